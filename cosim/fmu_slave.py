@@ -1,0 +1,347 @@
+"""An FMI 2.0 co-simulation FMU as a :class:`~cmmvib.cosim.slave.Slave`.
+
+fmpy loads the FMU and reads its ``modelDescription.xml`` (variables, units,
+causality, ``ModelStructure`` output dependencies); the stepping loop then calls the
+FMU's C functions ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` directly through
+ctypes with preallocated value-reference and value arrays, because fmpy's per-call
+Python wrappers cost more than the FMU itself at 4000 steps per simulated second.
+Every status is checked inline: anything worse than ``fmi2Warning`` raises
+:class:`~cmmvib.cosim.errors.FmuError` naming the FMU, the function, the status, the
+time and the FMU's last log message; a NaN or infinite output raises it too.
+"""
+
+import ctypes
+import hashlib
+import math
+import pathlib
+import shutil
+import tempfile
+
+import numpy as np
+
+from cmmvib.cosim.errors import FmuError
+from cmmvib.cosim.slave import RealPort, Slave, Variable
+
+__all__ = ["STATUS_NAMES", "read_fmu_variables", "FmuSlave"]
+
+#: FMI 2.0 status codes by value.
+STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
+
+_CAUSALITY = {
+    "input": "input",
+    "output": "output",
+    "parameter": "parameter",
+    "calculatedParameter": "local",
+    "local": "local",
+}
+
+
+def read_fmu_variables(model_description):
+    """The real scalar variables of a model description as :class:`Variable` objects.
+
+    Parameters
+    ----------
+    model_description : fmpy.model_description.ModelDescription
+        As returned by ``fmpy.read_model_description``.
+
+    Returns
+    -------
+    list of Variable
+        Inputs, outputs, parameters and locals of type Real, with unit, start value,
+        value reference and, for outputs, the inputs they depend on directly (from
+        ``ModelStructure``; an output listed without ``dependencies`` depends on every
+        input, as FMI 2.0 says; an output not listed at all is treated the same way).
+    """
+    variables = []
+    inputs = [v.name for v in model_description.modelVariables
+              if v.type == "Real" and v.causality == "input"]
+    dependencies = {}
+    for unknown in model_description.outputs:
+        if unknown.dependencies is None:
+            dependencies[unknown.variable.name] = tuple(inputs)
+        else:
+            dependencies[unknown.variable.name] = tuple(
+                d.name for d in unknown.dependencies if d.name in inputs
+            )
+    for v in model_description.modelVariables:
+        if v.type != "Real" or v.causality not in _CAUSALITY:
+            continue
+        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None) or ""
+        causality = _CAUSALITY[v.causality]
+        variables.append(Variable(
+            name=v.name,
+            causality=causality,
+            unit=unit,
+            start=float(v.start) if v.start not in (None, "") else 0.0,
+            description=v.description or "",
+            depends_on=dependencies.get(v.name, tuple(inputs)) if causality == "output" else (),
+            value_reference=int(v.valueReference),
+        ))
+    return variables
+
+
+class _FmuPort(RealPort):
+    """Port writing/reading straight through the FMU's C functions."""
+
+    def __init__(self, slave, indices):
+        super().__init__(slave, indices)
+        count = len(self.indices)
+        self._count = ctypes.c_size_t(count)
+        self._vrs = (ctypes.c_uint * count)(
+            *[slave.variables[i].value_reference for i in self.indices]
+        )
+        self._buffer = (ctypes.c_double * count)()
+        self.values = np.ctypeslib.as_array(self._buffer) if count else np.zeros(0)
+        self._names = [slave.variables[i].name for i in self.indices]
+
+    def write(self):
+        slave = self.slave
+        status = slave._set_real(slave._component, self._vrs, self._count, self._buffer)
+        if status > 1:
+            slave._raise("fmi2SetReal", status, self._names)
+
+    def read(self):
+        slave = self.slave
+        status = slave._get_real(slave._component, self._vrs, self._count, self._buffer)
+        if status > 1:
+            slave._raise("fmi2GetReal", status, self._names)
+        if not math.isfinite(sum(self._buffer)):
+            bad = [n for n, v in zip(self._names, self.values) if not math.isfinite(v)]
+            raise FmuError(
+                f"FMU '{slave.name}' ({slave.path.name}) returned a non-finite value for "
+                f"{', '.join(bad)} at t = {slave.time_s():.6f} s; the model diverged: check "
+                "its parameters and the communication step",
+                fmu=slave.name, function="fmi2GetReal", status="non-finite", time=slave.time_s(),
+            )
+        return self.values
+
+
+class FmuSlave(Slave):
+    """A slave backed by an FMI 2.0 co-simulation FMU.
+
+    Parameters
+    ----------
+    name : str
+        Instance name (also the slave name in connections and logs).
+    path : str or pathlib.Path
+        The ``.fmu`` file.
+    parameters : mapping of str to float, optional
+        Start values by variable name for parameters and inputs, applied before
+        initialisation.
+
+    Raises
+    ------
+    FmuError
+        The file is missing, not FMI 2.0, has no co-simulation interface, or a
+        parameter name is not one of its real parameters or inputs (the message lists
+        them).
+    """
+
+    def __init__(self, name, path, parameters=None):
+        import fmpy
+
+        self.path = pathlib.Path(path)
+        if not self.path.is_file():
+            raise FmuError(f"FMU file '{self.path}' of slave '{name}' does not exist", fmu=name)
+        try:
+            self.model_description = fmpy.read_model_description(str(self.path))
+        except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
+            raise FmuError(f"cannot read the model description of '{self.path}': {exc}", fmu=name) from exc
+        md = self.model_description
+        if md.fmiVersion != "2.0" or md.coSimulation is None:
+            raise FmuError(
+                f"'{self.path}' is FMI {md.fmiVersion} without an FMI 2.0 co-simulation "
+                "interface; only FMI 2.0 co-simulation FMUs can be used",
+                fmu=name,
+            )
+        variables = read_fmu_variables(md)
+        parameters = dict(parameters or {})
+        by_name = {v.name: v for v in variables}
+        # Integer and Boolean parameters can be set by name before initialisation
+        # (e.g. a noise seed); only reals are exchanged while stepping.
+        self._discrete_parameters = {
+            v.name: (v.type, int(v.valueReference))
+            for v in md.modelVariables
+            if v.type in ("Integer", "Boolean") and v.causality == "parameter"
+        }
+        self.discrete_parameters = {
+            key: parameters.pop(key) for key in list(parameters) if key in self._discrete_parameters
+        }
+        settable = [v.name for v in variables if v.causality in ("parameter", "input")]
+        settable += list(self._discrete_parameters)
+        for key in parameters:
+            if key not in by_name or by_name[key].causality not in ("parameter", "input"):
+                raise FmuError(
+                    f"FMU '{name}' ({self.path.name}) has no real parameter or input "
+                    f"'{key}'; it has: {', '.join(settable)}",
+                    fmu=name,
+                )
+        variables = [
+            Variable(v.name, v.causality, v.unit, float(parameters[v.name]), v.description,
+                     v.depends_on, v.value_reference) if v.name in parameters else v
+            for v in variables
+        ]
+        super().__init__(name, variables)
+        self.parameters = parameters
+        self._fmu = None
+        self._component = None
+        self._unzip_dir = None
+        self._time_ns = 0
+        self._log = []
+        self._started = False
+
+    # -- helpers -------------------------------------------------------------------------
+    def time_s(self):
+        """The slave's current time in seconds (for messages)."""
+        return self._time_ns * 1e-9
+
+    def _raise(self, function, status, names=()):
+        status_name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        last = f"; the FMU said: {self._log[-1]}" if self._log else ""
+        which = f" for {', '.join(names)}" if names else ""
+        raise FmuError(
+            f"FMU '{self.name}' ({self.path.name}): {function}{which} returned {status_name} "
+            f"at t = {self.time_s():.6f} s{last}",
+            fmu=self.name, function=function, status=status_name, time=self.time_s(),
+        )
+
+    def _check(self, function, status):
+        if status > 1:
+            self._raise(function, status)
+
+    def real_port(self, indices):
+        return _FmuPort(self, indices)
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def setup(self, start_time_ns, stop_time_ns):
+        from fmpy import extract
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+        from fmpy.fmi1 import calloc, free
+
+        super().setup(start_time_ns, stop_time_ns)
+        self._time_ns = int(start_time_ns)
+        md = self.model_description
+        self._unzip_dir = tempfile.mkdtemp(prefix=f"cmmvib-{self.name}-")
+        extract(str(self.path), self._unzip_dir)
+        self._fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=self._unzip_dir,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=self.name,
+        )
+
+        def log_message(env, instance, status, category, message):
+            text = message.decode("utf-8", "replace") if message else ""
+            self._log.append(text)
+            del self._log[:-20]
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(log_message)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(callbacks))
+        except Exception:  # noqa: BLE001 - without the proxy messages stay unformatted
+            pass
+        self._callbacks = callbacks
+        try:
+            self._fmu.instantiate(callbacks=callbacks, loggingOn=False)
+        except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
+            raise FmuError(
+                f"FMU '{self.name}' ({self.path.name}): fmi2Instantiate failed: {exc}",
+                fmu=self.name, function="fmi2Instantiate",
+            ) from exc
+        self._component = ctypes.c_void_p(self._fmu.component)
+        dll = self._fmu.dll
+        vr_array = ctypes.POINTER(ctypes.c_uint)
+        real_array = ctypes.POINTER(ctypes.c_double)
+        self._set_real = dll.fmi2SetReal
+        self._set_real.argtypes = [ctypes.c_void_p, vr_array, ctypes.c_size_t, real_array]
+        self._set_real.restype = ctypes.c_int
+        self._get_real = dll.fmi2GetReal
+        self._get_real.argtypes = [ctypes.c_void_p, vr_array, ctypes.c_size_t, real_array]
+        self._get_real.restype = ctypes.c_int
+        self._do_step = dll.fmi2DoStep
+        self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+        self._do_step.restype = ctypes.c_int
+        setup_experiment = dll.fmi2SetupExperiment
+        setup_experiment.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double,
+                                     ctypes.c_double, ctypes.c_int, ctypes.c_double]
+        setup_experiment.restype = ctypes.c_int
+        self._check("fmi2SetupExperiment", setup_experiment(
+            self._component, 0, 0.0, start_time_ns * 1e-9, 1, stop_time_ns * 1e-9))
+        if self.parameters:
+            indices = [self.index(n) for n in self.parameters]
+            self.set_real(indices, [self.parameters[n] for n in self.parameters])
+        for key, value in self.discrete_parameters.items():
+            kind, reference = self._discrete_parameters[key]
+            if int(value) != value:
+                raise FmuError(
+                    f"FMU '{self.name}' ({self.path.name}): parameter '{key}' is an "
+                    f"{kind}, got {value!r}", fmu=self.name, function="fmi2Set" + kind)
+            array = (ctypes.c_uint * 1)(reference)
+            data = (ctypes.c_int * 1)(int(value))
+            function = "fmi2SetInteger" if kind == "Integer" else "fmi2SetBoolean"
+            self._check(function, getattr(dll, function)(self._component, array, 1, data))
+        self._check("fmi2EnterInitializationMode",
+                    dll.fmi2EnterInitializationMode(self._component))
+
+    def start(self):
+        self._check("fmi2ExitInitializationMode", self._fmu.dll.fmi2ExitInitializationMode(self._component))
+        self._started = True
+
+    def set_real(self, indices, values):
+        port = _FmuPort(self, indices)
+        port.values[:] = values
+        port.write()
+
+    def get_real(self, indices):
+        return _FmuPort(self, indices).read().copy()
+
+    def do_step(self, current_time_ns, step_ns):
+        self._time_ns = current_time_ns
+        status = self._do_step(self._component, current_time_ns * 1e-9, step_ns * 1e-9, 1)
+        if status > 1:
+            self._raise("fmi2DoStep", status)
+        self._time_ns = current_time_ns + step_ns
+
+    def end(self):
+        fmu, self._fmu = self._fmu, None
+        if fmu is not None:
+            try:
+                if self._started:
+                    fmu.dll.fmi2Terminate(self._component)
+                fmu.dll.fmi2FreeInstance(self._component)
+            except Exception:  # noqa: BLE001 - end() must not raise
+                pass
+            try:
+                fmu.freeLibrary()
+            except Exception:  # noqa: BLE001
+                pass
+        self._started = False
+        if self._unzip_dir is not None:
+            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            self._unzip_dir = None
+
+    def metadata(self):
+        md = self.model_description
+        digest = hashlib.sha256(self.path.read_bytes()).hexdigest()
+        return {
+            "name": self.name,
+            "kind": "FmuSlave",
+            "fmu": str(self.path),
+            "sha256": digest,
+            "model_name": md.modelName,
+            "guid": md.guid,
+            "generation_tool": md.generationTool,
+            "fmi_version": md.fmiVersion,
+            "parameters": {**self.parameters, **self.discrete_parameters},
+        }
