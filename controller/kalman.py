@@ -1,0 +1,156 @@
+"""A time-varying Kalman filter for the identified model, with covariance reset.
+
+The filter estimates the state of :class:`~cmmvib.controller.state_space.ArxStateSpace`
+models whose matrices may change every sample (the identifier updates them).
+Each sample does a measurement update with ``y(k)`` (giving the filtered
+estimate ``x(k|k)`` that equation 8 starts from) and, once the command ``u(k)``
+is known, a time update to ``x(k+1|k)``. On an abrupt change the supervisor
+resets the covariance, ``P = P_s I`` (section 3.2 of the paper), so that the
+gain grows again and the estimate follows the new model quickly.
+"""
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ["KalmanFilter", "KalmanUpdate"]
+
+
+@dataclasses.dataclass(frozen=True)
+class KalmanUpdate:
+    """Result of one measurement update.
+
+    Attributes
+    ----------
+    state : ndarray
+        Filtered state estimate x(k|k).
+    gain : ndarray
+        Filter gain K(k) (x(k|k) = x(k|k-1) + K(k) innovation).
+    innovation : float
+        y(k) - C x(k|k-1) [output units].
+    """
+
+    state: np.ndarray
+    gain: np.ndarray
+    innovation: float
+
+
+class KalmanFilter:
+    """Kalman filter with ``Q = process_noise I`` and scalar ``measurement_noise``.
+
+    Parameters
+    ----------
+    order : int
+        Initial state dimension n.
+    process_noise : float
+        Process-noise variance q (Q = q I).
+    measurement_noise : float
+        Measurement-noise variance r.
+    initial_covariance : float
+        P_s: initial covariance P(0) = P_s I, also used by :meth:`reset_covariance`.
+
+    Raises
+    ------
+    ValueError
+        If a variance is not positive.
+    """
+
+    def __init__(self, order, process_noise, measurement_noise, initial_covariance):
+        for name, value in (("process_noise", process_noise),
+                            ("measurement_noise", measurement_noise),
+                            ("initial_covariance", initial_covariance)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"KalmanFilter: '{name}' must be positive, got {value!r}")
+        self.process_noise = float(process_noise)
+        self.measurement_noise = float(measurement_noise)
+        self.initial_covariance = float(initial_covariance)
+        self._resize(int(order))
+
+    def _resize(self, order):
+        self.state = np.zeros(order)
+        self.covariance = self.initial_covariance * np.eye(order)
+
+    @property
+    def order(self):
+        """Current state dimension."""
+        return self.state.size
+
+    def reset_covariance(self, value=None):
+        """Set ``P = P_s I`` (keeps the state estimate).
+
+        Parameters
+        ----------
+        value : float, optional
+            P_s; the filter's `initial_covariance` when omitted.
+        """
+        value = self.initial_covariance if value is None else float(value)
+        self.covariance = value * np.eye(self.order)
+
+    def reset(self, order=None):
+        """Cold start: zero state and ``P = P_s I``, optionally with a new order."""
+        self._resize(self.order if order is None else int(order))
+
+    def change_order(self, order):
+        """Change the state dimension, keeping the common leading part of the state.
+
+        In observer canonical form the leading state is the output itself, so
+        keeping it is the best guess; the covariance is reset to P_s I.
+        """
+        order = int(order)
+        if order == self.order:
+            return
+        state = np.zeros(order)
+        common = min(order, self.order)
+        state[:common] = self.state[:common]
+        self.state = state
+        self.covariance = self.initial_covariance * np.eye(order)
+
+    def measurement_update(self, model, y):
+        """Correct the predicted state with the measurement `y`.
+
+        Parameters
+        ----------
+        model : ArxStateSpace
+            Model of the current sample (its order must equal the filter's).
+        y : float
+            Measured output.
+
+        Returns
+        -------
+        KalmanUpdate
+
+        Raises
+        ------
+        ValueError
+            If the model order differs from the filter's.
+        """
+        if model.order != self.order:
+            raise ValueError(f"KalmanFilter: model order {model.order} differs from the "
+                             f"filter's {self.order}; call change_order first")
+        C = model.C
+        P = self.covariance
+        PC = P @ C
+        innovation_variance = float(C @ PC) + self.measurement_noise
+        gain = PC / innovation_variance
+        innovation = float(y - C @ self.state)
+        self.state = self.state + gain * innovation
+        # Joseph form keeps P symmetric and positive semi-definite.
+        IKC = np.eye(self.order) - np.outer(gain, C)
+        P = IKC @ P @ IKC.T + self.measurement_noise * np.outer(gain, gain)
+        self.covariance = 0.5 * (P + P.T)
+        return KalmanUpdate(self.state.copy(), gain, innovation)
+
+    def time_update(self, model, u):
+        """Propagate to the next sample with input `u`: x(k+1|k), P(k+1|k).
+
+        Parameters
+        ----------
+        model : ArxStateSpace
+        u : float
+            Input applied at this sample (the total command to the plant).
+        """
+        A = model.A
+        self.state = A @ self.state + model.B * float(u)
+        P = A @ self.covariance @ A.T
+        P[np.diag_indices_from(P)] += self.process_noise
+        self.covariance = 0.5 * (P + P.T)

@@ -1,0 +1,192 @@
+"""The predictive control law of equations 8-10 (Shi & Ni, section 2.2).
+
+With the model ``x(k+1) = A x(k) + B u(k)``, ``y = C x`` and the future
+control moves set to zero, the i-step prediction is (eq. 8)::
+
+    y(k+i|k) = C A^i x(k) + C A^(i-1) B u(k) + f_i,    i = 1..N_p
+
+where ``f_i`` is the response to inputs known in advance (here: the velocity
+reference held over the horizon; zero in the paper's equation). Minimising::
+
+    J(k) = 1/2 { sum_i y(k+i|k)^2 + R u(k)^2 }
+
+gives (eq. 10, extended by ``f``)::
+
+    u(k) = - sum_i g_i (C A^i x(k) + f_i) / (sum_i g_i^2 + R),   g_i = C A^(i-1) B
+
+Note on equation 9: read literally it adds ``R u^2`` once per horizon step
+(``N_p R u^2`` in total), while equation 10 has ``R`` once. The law here is
+equation 10, the paper's implemented law; it minimises equation 9 with the
+per-step weight ``R / N_p`` (checked by the tests against scipy).
+"""
+
+import dataclasses
+
+import numpy as np
+
+__all__ = [
+    "PredictionMatrices",
+    "prediction_matrices",
+    "PredictiveLaw",
+    "predictive_law",
+    "known_input_response",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class PredictionMatrices:
+    """The terms of equation 8 for one model and horizon.
+
+    Attributes
+    ----------
+    free : ndarray, shape (N_p, n)
+        Row i-1 is ``C A^i`` (response to the state).
+    forced : ndarray, shape (N_p,)
+        Entry i-1 is ``g_i = C A^(i-1) B`` (response to u(k)).
+    """
+
+    free: np.ndarray
+    forced: np.ndarray
+
+
+def prediction_matrices(A, B, C, horizon):
+    """Stack ``C A^i`` and ``C A^(i-1) B`` for i = 1..horizon.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B, C : ndarray, shape (n,)
+    horizon : int
+        Prediction horizon N_p >= 1.
+
+    Returns
+    -------
+    PredictionMatrices
+
+    Raises
+    ------
+    ValueError
+        If `horizon` < 1.
+    """
+    horizon = int(horizon)
+    if horizon < 1:
+        raise ValueError(f"prediction horizon N_p must be >= 1, got {horizon}")
+    n = A.shape[0]
+    free = np.empty((horizon, n))
+    forced = np.empty(horizon)
+    row = np.asarray(C, dtype=float)  # C A^(i-1)
+    for i in range(horizon):
+        forced[i] = row @ B
+        row = row @ A
+        free[i] = row
+    return PredictionMatrices(free, forced)
+
+
+def known_input_response(A, E, C, horizon):
+    """Response ``f_i / w`` of the output to a known input ``w`` held over the horizon.
+
+    ``f_i = C sum_{j=0}^{i-1} A^j E w`` for i = 1..horizon (the input acts from
+    sample k on, through the input matrix `E`).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    E, C : ndarray, shape (n,)
+    horizon : int
+
+    Returns
+    -------
+    ndarray, shape (horizon,)
+    """
+    response = np.empty(int(horizon))
+    accumulated = np.zeros_like(np.asarray(E, dtype=float))
+    power = np.asarray(E, dtype=float)
+    for i in range(int(horizon)):
+        accumulated = accumulated + power
+        response[i] = C @ accumulated
+        power = A @ power
+    return response
+
+
+@dataclasses.dataclass(frozen=True)
+class PredictiveLaw:
+    """The control law of equation 10 for one model.
+
+    ``u(k) = -(state_gain @ x(k) + known_gain @ f)``; evaluate with :meth:`command`.
+
+    Attributes
+    ----------
+    matrices : PredictionMatrices
+    weight : float
+        R.
+    state_gain : ndarray, shape (n,)
+        ``K = sum_i g_i C A^i / (sum_i g_i^2 + R)``.
+    known_gain : ndarray, shape (N_p,)
+        ``g / (sum_i g_i^2 + R)``: weight of the known-input response ``f``.
+    """
+
+    matrices: PredictionMatrices
+    weight: float
+    state_gain: np.ndarray
+    known_gain: np.ndarray
+
+    def command(self, state, known=None):
+        """The minimising control u(k).
+
+        Parameters
+        ----------
+        state : ndarray, shape (n,)
+            State estimate x(k|k).
+        known : ndarray, shape (N_p,), optional
+            Known-input response f (zero when omitted).
+
+        Returns
+        -------
+        float
+        """
+        value = self.state_gain @ state
+        if known is not None:
+            value += self.known_gain @ known
+        return -float(value)
+
+    def predicted_outputs(self, state, command, known=None):
+        """Predicted outputs y(k+1|k)..y(k+N_p|k) of equation 8 for a given u(k)."""
+        y = self.matrices.free @ state + self.matrices.forced * command
+        if known is not None:
+            y = y + known
+        return y
+
+    def cost(self, state, command, known=None):
+        """J(k) = 1/2 (sum_i y(k+i|k)^2 + R u^2), the cost equation 10 minimises."""
+        y = self.predicted_outputs(state, command, known)
+        return 0.5 * (float(y @ y) + self.weight * command * command)
+
+
+def predictive_law(A, B, C, horizon, weight):
+    """Build the law of equation 10 for the model (A, B, C).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B, C : ndarray, shape (n,)
+    horizon : int
+        N_p.
+    weight : float
+        R > 0.
+
+    Returns
+    -------
+    PredictiveLaw
+
+    Raises
+    ------
+    ValueError
+        If `weight` is not positive or `horizon` < 1.
+    """
+    if not (np.isfinite(weight) and weight > 0):
+        raise ValueError(f"control weight R must be positive, got {weight!r}")
+    matrices = prediction_matrices(A, B, C, horizon)
+    g = matrices.forced
+    denominator = float(g @ g) + float(weight)
+    state_gain = (g @ matrices.free) / denominator
+    return PredictiveLaw(matrices, float(weight), state_gain, g / denominator)

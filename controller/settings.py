@@ -1,0 +1,217 @@
+"""Settings of the supervisory adaptive controller, with every default in one place.
+
+The :data:`PAPER` preset holds the values of Shi & Ni, section 3.3 (the
+experiment's parameters). :data:`TUNED` starts from them and changes what the
+simulated plant needs; each change is explained in ``docs/controller.md``.
+Values that the paper does not give (Kalman noise levels, P_s, CUSUM
+threshold h, washout corner, transient length) are our choices and are marked
+*not in the paper* below.
+
+Use :func:`preset` to get a preset by name and :func:`dataclasses.replace` to
+change single fields.
+"""
+
+import dataclasses
+import math
+
+__all__ = [
+    "ControllerSettings",
+    "PAPER",
+    "TUNED",
+    "PRESETS",
+    "preset",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerSettings:
+    """All parameters of :class:`cmmvib.controller.adaptive.AdaptiveController`.
+
+    Parameters
+    ----------
+    sample_rate_hz : float
+        Controller sampling rate [Hz] (paper: 400).
+    initial_order : int
+        Model order used at cold start (paper: 2).
+    max_order : int
+        Largest ARX order of the candidate set, n_max (paper: 8).
+    forgetting_factor : float
+        Forgetting factor of the on-line identification (paper: 0.99).
+    order_window : int
+        Receding window N of the order F-test [samples] (paper: 120).
+    order_confidence : float
+        Confidence level of the order F-test (paper: 0.99).
+    order_change_count : int
+        N_f: consecutive agreeing F-tests before a new order is accepted (paper: 3).
+    identifier_initial_covariance : float
+        rho of D(0) = rho I, the initial covariance of the identifier (*not in the paper*: 1e4).
+    prediction_horizon : int
+        N_p of equations 8-10 (paper: 4).
+    control_weight : float
+        R of equation 10 (paper: 0.05) [1/V^2 relative to the output in V].
+    detector_window_before : int
+        N_1 of the variance F-test of eqs. 12-13 [samples] (paper: 50).
+    detector_window_after : int
+        N_2 of eqs. 12-13 [samples] (paper: 50).
+    detector_f_threshold : float
+        F_alpha of the variance F-test (paper: 2.73).
+    cusum_shift : float
+        Delta of the CUSUM of eq. 14, in residual units [V] (paper: 0.1).
+    cusum_threshold : float
+        h of the CUSUM (*not in the paper*: 5 Delta).
+    smoothing_coefficient : float
+        a_s of the reference smoothing of eq. 15 (paper: 0.95).
+    reference_smoothing : str
+        When eq. 15 applies: ``"transient"`` (only during a model transient,
+        as the paper's section 3.2), ``"always"`` or ``"off"``.
+    transient_samples : int
+        Length of the model transient after a reset [samples]: no control,
+        reference smoothed (*not in the paper*: 20, i.e. 50 ms).
+    min_samples_after_cold_start : int
+        Samples before control is allowed after a cold start (*not in the
+        paper*: 120, one order-test window).
+    covariance_reset : float
+        P_s of the Kalman covariance reset P = P_s I (*not in the paper*: 1.0).
+    process_noise : float
+        Kalman process-noise variance q of Q = q I [V^2] (*not in the paper*).
+    measurement_noise : float
+        Kalman measurement-noise variance r [V^2] (*not in the paper*).
+    washout_corner_hz : float
+        Corner frequency of the first-order high-pass (washout) through which
+        the control correction reaches the velocity command [Hz]; 0 turns the
+        washout off (*not in the paper*: 2 Hz, see docs/controller.md).
+    max_spectral_radius : float
+        The identified model and the predicted closed loop must have a
+        spectral radius below this value, or the controller falls back to no
+        control (1.0: stability itself).
+    dac_limit_v : float
+        D/A range: the total command is clipped to +-dac_limit_v [V].
+    max_correction_v : float
+        Limit of the control correction itself [V] (*not in the paper*).
+    use_order_rule, use_noise_mean, use_identifiability, use_variance_test, \
+use_cusum, use_direction_change, use_transient_supervision, \
+use_covariance_reset, use_fallback : bool
+        Switches of the supervisory rules (all on in both presets); the
+        ablation ``adaptive_no_supervision`` turns all of them off.
+    """
+
+    sample_rate_hz: float = 400.0
+    initial_order: int = 2
+    max_order: int = 8
+    forgetting_factor: float = 0.99
+    order_window: int = 120
+    order_confidence: float = 0.99
+    order_change_count: int = 3
+    identifier_initial_covariance: float = 1.0e4
+    prediction_horizon: int = 4
+    control_weight: float = 0.05
+    detector_window_before: int = 50
+    detector_window_after: int = 50
+    detector_f_threshold: float = 2.73
+    cusum_shift: float = 0.1
+    cusum_threshold: float = 0.5
+    smoothing_coefficient: float = 0.95
+    reference_smoothing: str = "transient"
+    transient_samples: int = 20
+    min_samples_after_cold_start: int = 120
+    covariance_reset: float = 1.0
+    process_noise: float = 1.0e-2
+    measurement_noise: float = 1.0e-4
+    washout_corner_hz: float = 2.0
+    max_spectral_radius: float = 1.0
+    dac_limit_v: float = 10.0
+    max_correction_v: float = 5.0
+    use_order_rule: bool = True
+    use_noise_mean: bool = True
+    use_identifiability: bool = True
+    use_variance_test: bool = True
+    use_cusum: bool = True
+    use_direction_change: bool = True
+    use_transient_supervision: bool = True
+    use_covariance_reset: bool = True
+    use_fallback: bool = True
+
+    def __post_init__(self):
+        _positive = ("sample_rate_hz", "identifier_initial_covariance", "control_weight",
+                     "detector_f_threshold", "cusum_shift", "cusum_threshold",
+                     "covariance_reset", "process_noise", "measurement_noise",
+                     "max_spectral_radius", "dac_limit_v", "max_correction_v")
+        for name in _positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"controller setting '{name}' must be a positive finite "
+                                 f"number, got {value!r}")
+        if not 1 <= self.initial_order <= self.max_order:
+            raise ValueError(f"controller setting 'initial_order' must be in 1..max_order="
+                             f"{self.max_order}, got {self.initial_order!r}")
+        if not 0.0 < self.forgetting_factor <= 1.0:
+            raise ValueError("controller setting 'forgetting_factor' must be in (0, 1], "
+                             f"got {self.forgetting_factor!r}")
+        if not 0.0 < self.order_confidence < 1.0:
+            raise ValueError("controller setting 'order_confidence' must be in (0, 1), "
+                             f"got {self.order_confidence!r}")
+        if not 0.0 < self.smoothing_coefficient <= 1.0:
+            raise ValueError("controller setting 'smoothing_coefficient' (a_s) must be in "
+                             f"(0, 1], got {self.smoothing_coefficient!r}")
+        if self.reference_smoothing not in ("transient", "always", "off"):
+            raise ValueError("controller setting 'reference_smoothing' must be 'transient', "
+                             f"'always' or 'off', got {self.reference_smoothing!r}")
+        if not 0.0 <= self.washout_corner_hz < self.sample_rate_hz / 2:
+            raise ValueError("controller setting 'washout_corner_hz' must be in "
+                             f"[0, Nyquist), got {self.washout_corner_hz!r}")
+        for name in ("prediction_horizon", "order_window", "order_change_count",
+                     "detector_window_before", "detector_window_after"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"controller setting '{name}' must be an integer >= 1, "
+                                 f"got {getattr(self, name)!r}")
+        for name in ("transient_samples", "min_samples_after_cold_start"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"controller setting '{name}' must be an integer >= 0, "
+                                 f"got {getattr(self, name)!r}")
+
+    @property
+    def sample_time_s(self):
+        """Sampling interval [s]."""
+        return 1.0 / self.sample_rate_hz
+
+    def without_supervision(self):
+        """These settings with every supervisory rule switched off (the ablation)."""
+        return dataclasses.replace(
+            self, use_order_rule=False, use_noise_mean=False, use_identifiability=False,
+            use_variance_test=False, use_cusum=False, use_direction_change=False,
+            use_transient_supervision=False, use_covariance_reset=False,
+            use_fallback=False, reference_smoothing="off")
+
+
+#: The parameters of the paper's experiment (section 3.3).
+PAPER = ControllerSettings()
+
+#: Tuned for the simulated plant: the paper's N_p = 4 with R = 0.05 is unstable
+#: in closed loop on it (see docs/controller.md); a longer horizon is not.
+TUNED = dataclasses.replace(PAPER, prediction_horizon=8, control_weight=0.1)
+
+PRESETS = {"paper": PAPER, "tuned": TUNED}
+
+
+def preset(name):
+    """Return the settings preset called `name`.
+
+    Parameters
+    ----------
+    name : str
+        ``"paper"`` or ``"tuned"``.
+
+    Returns
+    -------
+    ControllerSettings
+
+    Raises
+    ------
+    ValueError
+        If `name` is not a known preset; the message lists the known ones.
+    """
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown controller preset {name!r}; known presets: "
+                         f"{', '.join(sorted(PRESETS))}") from None

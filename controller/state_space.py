@@ -1,0 +1,106 @@
+"""ARX(n, n-1) models in state-space form (equation 7 of Shi & Ni).
+
+The sign convention is the project's (``docs/controller.md``)::
+
+    y(t) = a_1 y(t-1) + ... + a_n y(t-n) + b_1 u(t-1) + ... + b_n u(t-n) + e(t)
+
+so the transfer function is ``B(z)/A(z)`` with ``A(z) = 1 - a_1 z^-1 - ... -
+a_n z^-n`` and ``B(z) = b_1 z^-1 + ... + b_n z^-n``. The observer canonical
+form realises it without computation: the first column of ``A`` holds the
+``a_i``, ``B`` holds the ``b_i`` and ``C = [1, 0, ..., 0]``; there is no direct
+feed-through, as equation 8 assumes.
+"""
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ["ArxStateSpace", "arx_to_state_space", "spectral_radius"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ArxStateSpace:
+    """A discrete-time SISO model ``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k)``.
+
+    Attributes
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n,)
+    C : ndarray, shape (n,)
+    sample_time_s : float or None
+        Sampling interval [s] the model belongs to (None: not stated).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    sample_time_s: float | None = None
+
+    @property
+    def order(self):
+        """The state dimension n."""
+        return self.A.shape[0]
+
+    def to_control(self):
+        """The model as a :class:`control.StateSpace` (needs python-control)."""
+        import control
+
+        dt = True if self.sample_time_s is None else self.sample_time_s
+        return control.ss(self.A, self.B.reshape(-1, 1), self.C.reshape(1, -1),
+                          np.zeros((1, 1)), dt)
+
+
+def arx_to_state_space(a, b, sample_time_s=None):
+    """Observer canonical realisation of an ARX(n, n-1) model.
+
+    Parameters
+    ----------
+    a : array_like, shape (n,)
+        Autoregressive coefficients a_1..a_n (project sign convention).
+    b : array_like, shape (n,)
+        Input coefficients b_1..b_n.
+    sample_time_s : float, optional
+        Sampling interval [s], carried along.
+
+    Returns
+    -------
+    ArxStateSpace
+
+    Raises
+    ------
+    ValueError
+        If `a` and `b` are empty, have different lengths or are not finite.
+    """
+    a = np.asarray(a, dtype=float).ravel()
+    b = np.asarray(b, dtype=float).ravel()
+    if a.size == 0 or a.size != b.size:
+        raise ValueError(f"ARX coefficients 'a' (length {a.size}) and 'b' (length {b.size}) "
+                         "must have the same non-zero length n")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("ARX coefficients 'a' and 'b' must be finite")
+    n = a.size
+    A = np.zeros((n, n))
+    A[:, 0] = a
+    A[np.arange(n - 1), np.arange(1, n)] = 1.0
+    C = np.zeros(n)
+    C[0] = 1.0
+    return ArxStateSpace(A, b.copy(), C, sample_time_s)
+
+
+def spectral_radius(matrix):
+    """Largest absolute eigenvalue of a square matrix (inf if not finite).
+
+    Parameters
+    ----------
+    matrix : array_like, shape (n, n)
+
+    Returns
+    -------
+    float
+    """
+    matrix = np.asarray(matrix, dtype=float)
+    if matrix.size == 0:
+        return 0.0
+    if not np.all(np.isfinite(matrix)):
+        return float("inf")
+    return float(np.max(np.abs(np.linalg.eigvals(matrix))))

@@ -1,0 +1,80 @@
+"""The time-varying Kalman filter against python-control's steady-state estimator."""
+
+import control
+import numpy as np
+import pytest
+
+from cmmvib.controller.kalman import KalmanFilter
+from cmmvib.controller.state_space import arx_to_state_space
+
+
+def _model():
+    # A 17 Hz, 1.5 % damped mode at 400 Hz plus one real pole, ARX(3, 2).
+    w = 2 * np.pi * 17 / 400
+    r = np.exp(-0.015 * w)
+    poly = np.convolve([1.0, -2 * r * np.cos(w), r * r], [1.0, -0.5])
+    return arx_to_state_space(-poly[1:], [0.3, -0.1, 0.05], sample_time_s=0.0025)
+
+
+def test_gain_and_covariance_converge_to_dlqe():
+    model = _model()
+    q, r = 1e-3, 1e-2
+    kalman = KalmanFilter(model.order, q, r, initial_covariance=10.0)
+    rng = np.random.default_rng(1)
+    for _ in range(3000):
+        update = kalman.measurement_update(model, rng.normal())
+        kalman.time_update(model, rng.normal())
+    n = model.order
+    L, P, _ = control.dlqe(model.A, np.eye(n), model.C.reshape(1, -1), q * np.eye(n), [[r]])
+    # python-control's L is the predictor gain A K and P the prior covariance.
+    np.testing.assert_allclose(model.A @ update.gain, np.ravel(L), rtol=1e-6)
+    np.testing.assert_allclose(kalman.covariance, P, rtol=1e-6)
+
+
+def test_covariance_reset_restores_ps_identity_and_a_large_gain():
+    model = _model()
+    kalman = KalmanFilter(model.order, 1e-5, 1e-1, initial_covariance=5.0)
+    for _ in range(500):
+        steady = kalman.measurement_update(model, 0.0)
+        kalman.time_update(model, 0.0)
+    kalman.reset_covariance()
+    np.testing.assert_array_equal(kalman.covariance, 5.0 * np.eye(model.order))
+    after = kalman.measurement_update(model, 0.0)
+    # After P = P_s I the gain on the output is P_s / (P_s + r), far above steady state.
+    assert after.gain[0] == pytest.approx(5.0 / (5.0 + 1e-1), rel=1e-12)
+    assert after.gain[0] > 2 * steady.gain[0]
+
+
+def test_filter_tracks_the_true_state_of_a_noisy_simulation():
+    model = _model()
+    rng = np.random.default_rng(2)
+    q, r = 1e-4, 1e-2
+    kalman = KalmanFilter(model.order, q, r, initial_covariance=1.0)
+    x = np.zeros(model.order)
+    errors, raw = [], []
+    for _ in range(4000):
+        u = rng.normal()
+        y = model.C @ x + np.sqrt(r) * rng.normal()
+        estimate = kalman.measurement_update(model, y).state
+        errors.append(estimate[0] - model.C @ x)
+        raw.append(y - model.C @ x)
+        kalman.time_update(model, u)
+        x = model.A @ x + model.B * u + np.sqrt(q) * rng.normal(size=model.order)
+    # The empirical error variance of the filtered output is the Riccati value
+    # C P+ C^T, P+ = P - P C^T (C P C^T + r)^-1 C P with P from python-control.
+    n = model.order
+    _, P, _ = control.dlqe(model.A, np.eye(n), model.C.reshape(1, -1), q * np.eye(n), [[r]])
+    c = model.C
+    predicted = c @ P @ c - (c @ P @ c) ** 2 / (c @ P @ c + r)
+    assert np.var(errors[500:]) == pytest.approx(predicted, rel=0.15)
+    assert predicted < 0.6 * np.var(raw[500:])
+
+
+def test_order_change_keeps_the_leading_state():
+    kalman = KalmanFilter(3, 1e-3, 1e-2, 1.0)
+    kalman.state[:] = [1.0, 2.0, 3.0]
+    kalman.change_order(5)
+    np.testing.assert_array_equal(kalman.state, [1.0, 2.0, 3.0, 0.0, 0.0])
+    kalman.change_order(2)
+    np.testing.assert_array_equal(kalman.state, [1.0, 2.0])
+    assert kalman.covariance.shape == (2, 2)

@@ -1,0 +1,75 @@
+"""The law of eq. 10 against a direct numerical minimisation of eq. 9 (scipy)."""
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from cmmvib.controller.predictive import known_input_response, predictive_law
+from cmmvib.controller.state_space import arx_to_state_space
+
+
+def _random_model(rng, order):
+    roots = rng.uniform(0.3, 0.98, order) * np.exp(1j * rng.uniform(0, np.pi, order))
+    poly = np.real(np.poly(np.concatenate([roots[: order // 2], roots[: order // 2].conj(),
+                                           roots[order // 2 * 2:].real])))
+    return arx_to_state_space(-poly[1:], rng.normal(size=order))
+
+
+def _simulated_outputs(model, state, u0, horizon, known_input=0.0):
+    """y(k+1..k+N_p) by stepping the model: u(k) = u0 + w, then u = w (w known, held)."""
+    x = state.copy()
+    outputs = []
+    for i in range(horizon):
+        u = (u0 if i == 0 else 0.0) + known_input
+        x = model.A @ x + model.B * u
+        outputs.append(model.C @ x)
+    return np.array(outputs)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_law_minimises_equation_9(seed):
+    rng = np.random.default_rng(seed)
+    order = int(rng.integers(1, 9))
+    horizon = int(rng.integers(1, 9))
+    weight = float(rng.uniform(0.01, 1.0))
+    model = _random_model(rng, order)
+    state = rng.normal(size=order)
+    known_input = float(rng.normal())
+    law = predictive_law(model.A, model.B, model.C, horizon, weight)
+    known = known_input_response(model.A, model.B, model.C, horizon) * known_input
+    u = law.command(state, known)
+
+    def equation_9(values, per_step_weight):
+        y = _simulated_outputs(model, state, values[0], horizon, known_input)
+        return 0.5 * np.sum(y ** 2 + per_step_weight * values[0] ** 2)
+
+    # Equation 10 is the minimiser of eq. 9 with the per-step weight R / N_p.
+    result = scipy.optimize.minimize(equation_9, [0.0], args=(weight / horizon,),
+                                     method="BFGS", options={"gtol": 1e-12})
+    assert u == pytest.approx(result.x[0], rel=1e-5, abs=1e-7)
+    # Its predictions are the simulated ones.
+    np.testing.assert_allclose(law.predicted_outputs(state, u, known),
+                               _simulated_outputs(model, state, u, horizon, known_input),
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_paper_sized_case_without_known_input():
+    rng = np.random.default_rng(42)
+    model = _random_model(rng, 4)
+    state = rng.normal(size=4)
+    law = predictive_law(model.A, model.B, model.C, 4, 0.05)
+    u = law.command(state)
+    result = scipy.optimize.minimize_scalar(lambda v: law.cost(state, v), bracket=(-10, 10),
+                                            tol=1e-12)
+    assert u == pytest.approx(result.x, rel=1e-6, abs=1e-9)
+    # The closed form eq. 10 evaluated term by term.
+    g = [model.C @ np.linalg.matrix_power(model.A, i - 1) @ model.B for i in range(1, 5)]
+    h = [model.C @ np.linalg.matrix_power(model.A, i) @ state for i in range(1, 5)]
+    assert u == pytest.approx(-np.dot(g, h) / (np.dot(g, g) + 0.05), rel=1e-12)
+
+
+@pytest.mark.parametrize("horizon, weight", [(0, 0.05), (4, 0.0), (4, -1.0)])
+def test_bad_law_parameters_are_rejected(horizon, weight):
+    model = arx_to_state_space([0.5], [1.0])
+    with pytest.raises(ValueError, match="horizon|weight"):
+        predictive_law(model.A, model.B, model.C, horizon, weight)
