@@ -1,0 +1,42 @@
+"""The washout is the discrete filter (z - 1)/(z - a_w) and returns all travel."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from cmmvib.controller.washout import Washout
+
+
+def test_washout_equals_its_transfer_function():
+    washout = Washout(corner_hz=2.0, sample_time_s=0.0025)
+    pole = math.exp(-2 * math.pi * 2.0 * 0.0025)
+    assert washout.pole == pytest.approx(pole, rel=1e-15)
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=500)
+    out = []
+    for value in v:
+        out.append(washout.output(value))
+        washout.update(value)
+    np.testing.assert_allclose(out, scipy.signal.lfilter([1.0, -1.0], [1.0, -pole], v),
+                               rtol=1e-10, atol=1e-12)
+
+
+def test_a_transient_correction_moves_nothing_in_the_end():
+    washout = Washout(corner_hz=2.0, sample_time_s=0.0025)
+    v = np.zeros(2000)
+    v[:100] = -1.5  # a correction that would take 0.375 V s of command away
+    total = 0.0
+    for value in v:
+        total += washout.output(value)
+        washout.update(value)
+    assert abs(total) < 1e-6 * 100 * 1.5
+    # Without washout the same correction keeps its whole integral.
+    passthrough = Washout(corner_hz=0.0, sample_time_s=0.0025)
+    assert sum(passthrough.output(value) for value in v) == pytest.approx(-150.0)
+
+
+def test_bad_washout_parameters_are_rejected():
+    with pytest.raises(ValueError, match="corner_hz"):
+        Washout(corner_hz=-1.0, sample_time_s=0.0025)
