@@ -1,0 +1,69 @@
+"""``cmmvib identify``: on-line DDS modelling of a recorded input/output pair."""
+
+import json
+
+import click
+
+from cmmvib.ident.data import DEFAULT_INPUT_COLUMN, DEFAULT_OUTPUT_COLUMN, read_signals
+from cmmvib.ident.series import identify_series
+from cmmvib.ident.settings import DEFAULT_SETTINGS, IdentifierSettings
+
+__all__ = ["identify"]
+
+
+@click.command("identify")
+@click.argument("data", type=click.Path(dir_okay=False))
+@click.option("--input", "input_column", default=DEFAULT_INPUT_COLUMN, show_default=True,
+              help="Column of the input signal u.")
+@click.option("--output", "output_column", default=DEFAULT_OUTPUT_COLUMN, show_default=True,
+              help="Column of the output signal y.")
+@click.option("--max-order", type=click.IntRange(min=1), default=DEFAULT_SETTINGS.max_order,
+              show_default=True, help="Highest ARX(n, n-1) order identified.")
+@click.option("--forgetting", type=click.FloatRange(0.0, 1.0, min_open=True),
+              default=DEFAULT_SETTINGS.forgetting_factor, show_default=True,
+              help="Forgetting factor lambda.")
+@click.option("--window", type=click.IntRange(min=2), default=DEFAULT_SETTINGS.order_window,
+              show_default=True, help="Order-test window N, samples.")
+@click.option("--confidence", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
+              default=DEFAULT_SETTINGS.order_confidence, show_default=True,
+              help="Confidence level of the order F-test.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the order-over-time and two-step-prediction figure to FILE.")
+@click.option("--output-unit", default="V", show_default=True,
+              help="Unit of the output signal, for the plot axis.")
+def identify(data, input_column, output_column, max_order, forgetting, window, confidence,
+             as_json, plot_path, output_unit):
+    """Identify ARX models of orders 1..MAX_ORDER on line from DATA (CSV with a
+    'time' column [s] and the input and output columns)."""
+    try:
+        settings = IdentifierSettings(
+            max_order=max_order,
+            forgetting_factor=forgetting,
+            order_window=window,
+            order_confidence=confidence,
+            initial_order=min(DEFAULT_SETTINGS.initial_order, max_order),
+        )
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+    signals = read_signals(data, input_column, output_column)
+    result = identify_series(signals.time_s, signals.output, signals.input, settings)
+    if plot_path is not None:
+        from cmmvib.ident.plot import plot_identification
+
+        plot_identification(result, signals.output, output_column, plot_path, output_unit)
+    if as_json:
+        click.echo(json.dumps(result.as_dict()))
+        return
+    click.echo(f"{signals.source}: {signals.time_s.size} samples, "
+               f"u = '{input_column}', y = '{output_column}'")
+    click.echo(f"final order: {result.final_order}   two-step NRMSE: {result.two_step_nrmse:.4g}")
+    for change in result.order_changes:
+        click.echo(f"  t = {change['time']:.4f} s: order -> {change['order']}")
+    for model in result.models:
+        marker = "*" if model.order == result.final_order else " "
+        a = ", ".join(f"{value:.5g}" for value in model.a)
+        b = ", ".join(f"{value:.5g}" for value in model.b)
+        click.echo(f"{marker} order {model.order}: loss {model.loss:.5g}  a = [{a}]  b = [{b}]")
+    if plot_path is not None:
+        click.echo(f"figure written to {plot_path}")

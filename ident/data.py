@@ -1,0 +1,155 @@
+"""Read the input and output signals to identify from a CSV file (MCAP logs: not yet).
+
+A CSV has a header row; it must hold a ``time`` column (s, strictly increasing)
+and the named input and output columns; every cell of those columns must be a
+finite number. Errors are :class:`~cmmvib.cosim.errors.DataError` naming the
+file, the row (the line number in the file, the header being row 1) and the
+column.
+"""
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cmmvib.cosim.errors import DataError
+
+__all__ = ["Signals", "read_signals", "read_csv_signals"]
+
+#: Column names used when the caller names none.
+DEFAULT_INPUT_COLUMN = "velocity_command"
+DEFAULT_OUTPUT_COLUMN = "accelerometer"
+TIME_COLUMN = "time"
+
+
+@dataclass(frozen=True)
+class Signals:
+    """Time, input and output of a recording.
+
+    Parameters
+    ----------
+    time_s, input, output : numpy.ndarray
+    input_name, output_name : str
+    source : str
+        The file they were read from.
+    """
+
+    time_s: np.ndarray
+    input: np.ndarray
+    output: np.ndarray
+    input_name: str
+    output_name: str
+    source: str
+
+
+def read_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN):
+    """Read the signals of a recording (CSV; MCAP is not supported yet).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    input_column, output_column : str
+
+    Returns
+    -------
+    Signals
+
+    Raises
+    ------
+    DataError
+        On any invalid content (names row and column), a missing file, or an
+        MCAP file (not supported yet).
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".mcap":
+        return _read_mcap(path, input_column, output_column)
+    return read_csv_signals(path, input_column, output_column)
+
+
+def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN):
+    """Read and validate the ``time``, input and output columns of a CSV file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    input_column, output_column : str
+
+    Returns
+    -------
+    Signals
+
+    Raises
+    ------
+    DataError
+        Missing file or column, non-numeric or non-finite cell, non-increasing
+        time, fewer than 3 rows.
+    """
+    path = Path(path)
+    try:
+        handle = path.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise DataError(f"cannot open the data file: {exc.strerror}", file=path) from exc
+    with handle:
+        reader = csv.reader(handle)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise DataError("the file is empty; expected a header row", file=path, row=1) from None
+        header = [name.strip() for name in header]
+        wanted = [TIME_COLUMN, input_column, output_column]
+        positions = []
+        for name in wanted:
+            if name not in header:
+                raise DataError(
+                    f"missing column; the header has {', '.join(header) or 'no columns'} "
+                    f"(choose columns with --input/--output)",
+                    file=path, row=1, column=name,
+                )
+            positions.append(header.index(name))
+        columns = [[], [], []]
+        previous_time = -math.inf
+        for row_number, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                continue
+            for slot, (name, position) in enumerate(zip(wanted, positions)):
+                cell = row[position].strip() if position < len(row) else ""
+                try:
+                    value = float(cell)
+                except ValueError:
+                    raise DataError(
+                        f"'{cell}' is not a number", file=path, row=row_number, column=name
+                    ) from None
+                if not math.isfinite(value):
+                    raise DataError(
+                        f"'{cell}' is not finite; remove or interpolate the sample",
+                        file=path, row=row_number, column=name,
+                    )
+                columns[slot].append(value)
+            time_value = columns[0][-1]
+            if time_value <= previous_time:
+                raise DataError(
+                    f"time {time_value!r} s does not increase (previous {previous_time!r} s)",
+                    file=path, row=row_number, column=TIME_COLUMN,
+                )
+            previous_time = time_value
+    if len(columns[0]) < 3:
+        raise DataError(f"only {len(columns[0])} data rows; need at least 3", file=path)
+    return Signals(
+        time_s=np.array(columns[0]),
+        input=np.array(columns[1]),
+        output=np.array(columns[2]),
+        input_name=input_column,
+        output_name=output_column,
+        source=str(path),
+    )
+
+
+def _read_mcap(path, input_column, output_column):
+    raise DataError(
+        "reading MCAP logs is not supported yet (no log reader in cmmvib.cosim); "
+        f"export the 'time', '{input_column}' and '{output_column}' signals to CSV and "
+        "identify that file",
+        file=path,
+    )

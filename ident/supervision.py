@@ -1,0 +1,185 @@
+"""Supervision of the modelling: noise mean (eq. 11) and abrupt-change detectors.
+
+* :class:`NoiseMeanEstimator`: M(k) = (k-1)/k M(k-1) + y(k)/k (equation 11).
+* :class:`VarianceChangeDetector`: the two-window F-test of equations 12-13.
+  The old window holds N1 + 1 residuals e(k-N1-N2-1 .. k-N2-1), the new window
+  N2 + 1 residuals e(k-N2 .. k); f = S_2^2 / S_1^2 ~ F(N2, N1); an alarm starts
+  when f >= F_alpha.
+* :class:`CusumDetector`: the two-sided CUSUM of equation 14 with reference
+  b = Delta / 2. The paper writes the low-side alarm as S_L < -h; since
+  S_L >= 0 by construction we use S_L > h, the usual reading of [14]. Both sums
+  restart from zero after an alarm.
+
+Alarms are reported once, when they start (rising edge), as
+:class:`~cmmvib.ident.results.IdentificationEvent`.
+"""
+
+from cmmvib.ident.results import IdentificationEvent
+
+__all__ = ["NoiseMeanEstimator", "VarianceChangeDetector", "CusumDetector"]
+
+
+class NoiseMeanEstimator:
+    """The running mean of equation (11)."""
+
+    def __init__(self):
+        self.count = 0
+        self.mean = 0.0
+
+    def update(self, y):
+        """Add ``y``; return the new mean M(k).
+
+        Written as M += (y - M) / k, which is equation (11) and keeps M exactly
+        constant when y is constant and equal to M.
+        """
+        self.count += 1
+        self.mean += (y - self.mean) / self.count
+        return self.mean
+
+
+class VarianceChangeDetector:
+    """Two sliding windows and the variance-ratio F statistic (equations 12-13).
+
+    Parameters
+    ----------
+    window_old : int
+        N1.
+    window_new : int
+        N2.
+    threshold : float
+        F_alpha.
+    sample_time_s : float
+    recompute_every : int
+        The running sums are recomputed from the buffer this often (samples),
+        so that rounding errors of add/remove cannot accumulate.
+    """
+
+    def __init__(self, window_old, window_new, threshold, sample_time_s, recompute_every=256):
+        self.window_old = int(window_old)
+        self.window_new = int(window_new)
+        self.threshold = float(threshold)
+        self.sample_time_s = float(sample_time_s)
+        self.recompute_every = int(recompute_every)
+        self.length = self.window_old + self.window_new + 2
+        self.buffer = [0.0] * self.length
+        self.count = 0
+        self.sums = [0.0, 0.0, 0.0, 0.0]  # old sum, old squares, new sum, new squares
+        self.alarm = False
+        self.statistic = float("nan")
+
+    def _recompute(self):
+        buffer = self.buffer
+        newest = self.count
+        new = [buffer[(newest - i) % self.length] for i in range(self.window_new + 1)]
+        old = [
+            buffer[(newest - self.window_new - 1 - i) % self.length]
+            for i in range(self.window_old + 1)
+        ]
+        self.sums = [sum(old), sum(x * x for x in old), sum(new), sum(x * x for x in new)]
+
+    def update(self, residual, sample, armed=True):
+        """Add one residual; return an event when an alarm starts, else None.
+
+        Parameters
+        ----------
+        residual : float
+        sample : int
+            Sample index, for the event.
+        armed : bool
+            When False the buffers fill but no alarm is raised.
+        """
+        self.count += 1
+        length = self.length
+        buffer = self.buffer
+        slot = self.count % length
+        leaving = buffer[slot]  # e(k - N1 - N2 - 2) leaves the old window
+        buffer[slot] = residual
+        moving = buffer[(self.count - self.window_new - 1) % length]  # new -> old
+        sums = self.sums
+        sums[0] += moving - leaving
+        sums[1] += moving * moving - leaving * leaving
+        sums[2] += residual - moving
+        sums[3] += residual * residual - moving * moving
+        if self.count % self.recompute_every == 0:
+            self._recompute()
+            sums = self.sums
+        if self.count < length:
+            self.statistic = float("nan")
+            return None
+        n_old = self.window_old + 1
+        n_new = self.window_new + 1
+        var_old = (sums[1] - sums[0] * sums[0] / n_old) / self.window_old
+        var_new = (sums[3] - sums[2] * sums[2] / n_new) / self.window_new
+        if var_old > 0.0:
+            statistic = var_new / var_old
+        else:
+            statistic = float("inf") if var_new > 0.0 else 1.0
+        self.statistic = statistic
+        triggered = statistic >= self.threshold
+        event = None
+        if triggered and armed and not self.alarm:
+            event = IdentificationEvent(
+                kind="variance_change",
+                sample=sample,
+                time_s=sample * self.sample_time_s,
+                statistic=statistic,
+                threshold=self.threshold,
+                message=(
+                    f"residual variance ratio S2^2/S1^2 = {statistic:.4g} >= F_alpha = "
+                    f"{self.threshold:.4g} (N1 = {self.window_old}, N2 = {self.window_new})"
+                ),
+            )
+        self.alarm = triggered and armed
+        return event
+
+
+class CusumDetector:
+    """Two-sided CUSUM chart of equation (14).
+
+    Parameters
+    ----------
+    shift : float
+        Delta, the mean shift to detect (output units); b = Delta / 2.
+    threshold : float
+        h (output units).
+    sample_time_s : float
+    """
+
+    def __init__(self, shift, threshold, sample_time_s):
+        self.reference = 0.5 * float(shift)
+        self.threshold = float(threshold)
+        self.sample_time_s = float(sample_time_s)
+        self.high = 0.0
+        self.low = 0.0
+
+    def reset(self):
+        """Restart both sums from zero."""
+        self.high = 0.0
+        self.low = 0.0
+
+    def update(self, residual, sample, armed=True):
+        """Add one residual; return an event on an alarm (the sums restart), else None."""
+        high = self.high + residual - self.reference
+        low = self.low - residual - self.reference
+        self.high = high if high > 0.0 else 0.0
+        self.low = low if low > 0.0 else 0.0
+        if not armed:
+            return None
+        if self.high > self.threshold:
+            kind, statistic, direction = "mean_shift_up", self.high, "S_H"
+        elif self.low > self.threshold:
+            kind, statistic, direction = "mean_shift_down", self.low, "S_L"
+        else:
+            return None
+        self.reset()
+        return IdentificationEvent(
+            kind=kind,
+            sample=sample,
+            time_s=sample * self.sample_time_s,
+            statistic=statistic,
+            threshold=self.threshold,
+            message=(
+                f"CUSUM {direction} = {statistic:.4g} > h = {self.threshold:.4g} "
+                f"(Delta = {2 * self.reference:.4g})"
+            ),
+        )
