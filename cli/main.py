@@ -1,0 +1,49 @@
+"""The ``cmmvib`` command line: a thin click layer over importable library code.
+
+Each sub-command lives in its own module of this package and only parses
+options, calls library code and writes results. Errors derived from
+:class:`cmmvib.cosim.errors.CmmvibError` are printed as one line and turn
+into their exit code; anything else is a bug and keeps its traceback.
+"""
+
+import sys
+from importlib.metadata import version as _dist_version
+
+import click
+
+from cmmvib.cosim.errors import CmmvibError
+
+__all__ = ["cli", "main"]
+
+
+class _Group(click.Group):
+    """A click group that turns cmmvib errors into one clear line and an exit code."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except CmmvibError as exc:
+            click.echo(f"cmmvib: error: {exc}", err=True)
+            sys.exit(exc.code)
+
+
+@click.group(cls=_Group)
+@click.version_option(_dist_version("cmmvib"), prog_name="cmmvib")
+def cli():
+    """Active vibration control of a CMM by co-simulation."""
+
+
+def _register():
+    from cmmvib.cli.fmus import fmus
+
+    cli.add_command(fmus)
+    from cmmvib.cli.identify import identify
+
+    cli.add_command(identify)
+
+
+_register()
+
+
+def main():  # pragma: no cover - console entry point
+    cli()

@@ -1,0 +1,98 @@
+"""Every exception cmmvib raises on purpose, in one module.
+
+Each carries an exit ``code`` that the CLI returns, and says what was wrong,
+where (file, line, key, row, column, variable or FMU), and what to do.
+They subclass the standard exceptions a caller would expect (a bad value is a
+``ValueError``, a failing FMU a ``RuntimeError``).
+"""
+
+__all__ = [
+    "CmmvibError",
+    "ScenarioError",
+    "DataError",
+    "FmuError",
+    "BuildError",
+    "SlaveError",
+    "RunInterrupted",
+]
+
+
+class CmmvibError(Exception):
+    """Base of all cmmvib errors; ``code`` is the process exit code."""
+
+    code = 1
+
+
+class ScenarioError(CmmvibError, ValueError):
+    """An invalid scenario file: names the file, the line and the key path."""
+
+    code = 2
+
+    def __init__(self, message, *, file=None, line=None, key=None):
+        self.file = None if file is None else str(file)
+        self.line = line
+        self.key = key
+        where = []
+        if self.file is not None:
+            where.append(self.file if line is None else f"{self.file}:{line}")
+        if key:
+            where.append(f"key '{key}'")
+        prefix = ": ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class DataError(CmmvibError, ValueError):
+    """Invalid measured data (CSV or MCAP): names the file, row and column."""
+
+    code = 2
+
+    def __init__(self, message, *, file=None, row=None, column=None):
+        self.file = None if file is None else str(file)
+        self.row = row
+        self.column = column
+        where = []
+        if self.file is not None:
+            where.append(self.file)
+        if row is not None:
+            where.append(f"row {row}")
+        if column is not None:
+            where.append(f"column '{column}'")
+        prefix = ", ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class BuildError(CmmvibError, RuntimeError):
+    """The C compiler failed or is missing while building an FMU."""
+
+    code = 3
+
+
+class FmuError(CmmvibError, RuntimeError):
+    """An FMU returned a status worse than warning, or produced NaN/inf."""
+
+    code = 4
+
+    def __init__(self, message, *, fmu=None, function=None, status=None, time=None):
+        self.fmu = fmu
+        self.function = function
+        self.status = status
+        self.time = time
+        super().__init__(message)
+
+
+class SlaveError(CmmvibError, RuntimeError):
+    """A slave (FMU or Python) failed during a step; names slave and time."""
+
+    code = 4
+
+    def __init__(self, message, *, slave=None, time=None, causes=()):
+        self.slave = slave
+        self.time = time
+        self.causes = list(causes)
+        super().__init__(message)
+
+
+class RunInterrupted(CmmvibError):
+    """The user interrupted a run (Ctrl-C); the log up to then is kept."""
+
+    code = 130

@@ -1,0 +1,564 @@
+/* Shared FMI 2.0 co-simulation glue for every cmmvib model.
+ *
+ * This file is never edited per model: a model is config.h + model.c (see
+ * model.h). The glue enforces the FMI 2.0 co-simulation state machine (every
+ * entry point checks the allowed states and logs "Illegal call sequence"),
+ * keeps time as an integer count of fixed solver steps, refuses a
+ * communication point that is not the expected one, rejects NaN inputs, moves
+ * the instance to the error state on any error, and implements FMU state
+ * get/set/serialise as a copy of the model's plain-data struct.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "model.h"
+
+#define MASK_ANY (StartAndEnd | Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | ErrorState)
+#define MASK_SET_REAL (Instantiated | InitializationMode | StepComplete)
+#define MASK_GET (InitializationMode | StepComplete | StepFailed | Terminated | ErrorState)
+#define MASK_FMU_STATE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated)
+
+/* Serialised state layout: magic, format version, size of ModelData, then the
+ * instance's time counters and ModelData itself. */
+#define STATE_MAGIC 0x434d4d56u /* "CMMV" */
+#define STATE_FORMAT 1u
+
+typedef struct {
+    uint32_t magic;
+    uint32_t format;
+    uint64_t dataSize;
+    double startTime;
+    uint64_t nSteps;
+    int state;
+    ModelData data;
+} SavedState;
+
+/* ---- logging ------------------------------------------------------------- */
+
+static void logv(ModelInstance *comp, fmi2Status status, const char *category, const char *fmt, va_list args) {
+    char buffer[1024];
+    if (!comp || !comp->logger) return;
+    if (status == fmi2OK && !comp->loggingOn) return;
+    vsnprintf(buffer, sizeof(buffer), fmt, args);
+    /* The formatted text is passed as the message itself (importers such as
+     * FMPy print it without formatting); a '%' left in it would be read as a
+     * conversion by an importer that does format, so it is replaced. */
+    for (char *p = buffer; *p; p++)
+        if (*p == '%') *p = '#';
+    comp->logger(comp->componentEnvironment, comp->instanceName, status, category, buffer);
+}
+
+void logError(ModelInstance *comp, const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    logv(comp, fmi2Error, "logStatusError", fmt, args);
+    va_end(args);
+}
+
+void logEvent(ModelInstance *comp, const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    logv(comp, fmi2OK, "logEvents", fmt, args);
+    va_end(args);
+}
+
+double modelTime(const ModelInstance *comp) {
+    return comp->startTime + (double)comp->nSteps * FIXED_SOLVER_STEP;
+}
+
+/* ---- state machine helpers ---------------------------------------------- */
+
+static bool invalidState(ModelInstance *comp, const char *function, int allowed) {
+    if (!comp) return true;
+    if (!(comp->state & allowed)) {
+        logError(comp, "%s: Illegal call sequence (not allowed in the current state).", function);
+        comp->state = ErrorState;
+        return true;
+    }
+    return false;
+}
+
+static bool nullPointer(ModelInstance *comp, const char *function, const char *arg, const void *p) {
+    if (!p) {
+        logError(comp, "%s: Invalid argument %s = NULL.", function, arg);
+        comp->state = ErrorState;
+        return true;
+    }
+    return false;
+}
+
+static fmi2Status toFmi(ModelInstance *comp, Status status) {
+    switch (status) {
+        case OK: return fmi2OK;
+        case Warning: return fmi2Warning;
+        case Discard: return fmi2Discard;
+        case Error: comp->state = ErrorState; return fmi2Error;
+        default: comp->state = ErrorState; return fmi2Fatal;
+    }
+}
+
+/* ---- inquiry --------------------------------------------------------------- */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    ModelInstance *comp = (ModelInstance *)c;
+    (void)categories;
+    (void)nCategories;
+    if (invalidState(comp, "fmi2SetDebugLogging", MASK_ANY)) return fmi2Error;
+    comp->loggingOn = loggingOn ? true : false;
+    return fmi2OK;
+}
+
+/* ---- creation and destruction ------------------------------------------------ */
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    ModelInstance *comp;
+    (void)fmuResourceLocation;
+    (void)visible;
+    if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
+    comp = (ModelInstance *)functions->allocateMemory(1, sizeof(ModelInstance));
+    if (!comp) return NULL;
+    memset(comp, 0, sizeof(*comp));
+    snprintf(comp->instanceName, sizeof(comp->instanceName), "%s", instanceName ? instanceName : "?");
+    comp->componentEnvironment = functions->componentEnvironment;
+    comp->logger = (LogMessageFn)functions->logger;
+    comp->allocateMemory = functions->allocateMemory;
+    comp->freeMemory = functions->freeMemory;
+    comp->loggingOn = loggingOn ? true : false;
+    comp->state = Instantiated;
+    if (!instanceName || !instanceName[0]) {
+        logError(comp, "fmi2Instantiate: the instance name must not be empty.");
+        functions->freeMemory(comp);
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        logError(comp, "fmi2Instantiate: %s supports co-simulation only.", MODEL_IDENTIFIER);
+        functions->freeMemory(comp);
+        return NULL;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
+        logError(comp, "fmi2Instantiate: wrong GUID %s, expected %s.", fmuGUID ? fmuGUID : "NULL",
+                 INSTANTIATION_TOKEN);
+        functions->freeMemory(comp);
+        return NULL;
+    }
+    setStartValues(comp);
+    comp->valuesDirty = true;
+    return comp;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!comp) return;
+    comp->freeMemory(comp);
+}
+
+/* ---- initialisation, termination, reset ---------------------------------------- */
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    ModelInstance *comp = (ModelInstance *)c;
+    (void)toleranceDefined;
+    (void)tolerance;
+    if (invalidState(comp, "fmi2SetupExperiment", Instantiated)) return fmi2Error;
+    if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
+        logError(comp, "fmi2SetupExperiment: invalid start time %g or stop time %g.", startTime, stopTime);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
+    comp->startTime = startTime;
+    comp->nSteps = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2EnterInitializationMode", Instantiated)) return fmi2Error;
+    comp->state = InitializationMode;
+    comp->valuesDirty = true;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    Status status;
+    if (invalidState(comp, "fmi2ExitInitializationMode", InitializationMode)) return fmi2Error;
+    status = initializeModel(comp);
+    if (status > Warning) return toFmi(comp, status);
+    comp->valuesDirty = true;
+    comp->state = StepComplete;
+    return toFmi(comp, status);
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2Terminate", StepComplete | StepFailed)) return fmi2Error;
+    comp->state = Terminated;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2Reset", MASK_ANY)) return fmi2Error;
+    comp->state = Instantiated;
+    comp->startTime = 0.0;
+    comp->nSteps = 0;
+    setStartValues(comp);
+    comp->valuesDirty = true;
+    return fmi2OK;
+}
+
+/* ---- get and set ---------------------------------------------------------------- */
+
+static void refresh(ModelInstance *comp) {
+    if (comp->valuesDirty) {
+        calculateValues(comp);
+        comp->valuesDirty = false;
+    }
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    ModelInstance *comp = (ModelInstance *)c;
+    size_t i;
+    if (invalidState(comp, "fmi2GetReal", MASK_GET)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (nullPointer(comp, "fmi2GetReal", "vr[]", vr) || nullPointer(comp, "fmi2GetReal", "value[]", value))
+        return fmi2Error;
+    refresh(comp);
+    for (i = 0; i < nvr; i++) {
+        Status s = getFloat64(comp, vr[i], &value[i]);
+        if (s > Warning) return toFmi(comp, s);
+    }
+    return fmi2OK;
+}
+
+static bool settable(ModelInstance *comp, const char *function, unsigned int vr) {
+    int kind = variableKind(vr);
+    if (kind < 0) {
+        logError(comp, "%s: unknown value reference %u.", function, vr);
+        return false;
+    }
+    if (kind == VarOutput || kind == VarLocal) {
+        logError(comp, "%s: value reference %u is not an input or parameter; it cannot be set.", function, vr);
+        return false;
+    }
+    if (kind == VarFixedParameter && !(comp->state & (Instantiated | InitializationMode))) {
+        logError(comp, "%s: value reference %u is a fixed parameter; set it before fmi2ExitInitializationMode.",
+                 function, vr);
+        return false;
+    }
+    return true;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    ModelInstance *comp = (ModelInstance *)c;
+    size_t i;
+    if (invalidState(comp, "fmi2SetReal", MASK_SET_REAL)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (nullPointer(comp, "fmi2SetReal", "vr[]", vr) || nullPointer(comp, "fmi2SetReal", "value[]", value))
+        return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        Status s;
+        if (!settable(comp, "fmi2SetReal", vr[i])) return toFmi(comp, Error);
+        if (!isfinite(value[i])) {
+            logError(comp, "fmi2SetReal: value reference %u set to %g; values must be finite.", vr[i], value[i]);
+            return toFmi(comp, Error);
+        }
+        s = setFloat64(comp, vr[i], value[i]);
+        if (s > Warning) return toFmi(comp, s);
+    }
+    comp->valuesDirty = true;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+    ModelInstance *comp = (ModelInstance *)c;
+    size_t i;
+    if (invalidState(comp, "fmi2GetInteger", MASK_GET)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (nullPointer(comp, "fmi2GetInteger", "vr[]", vr) || nullPointer(comp, "fmi2GetInteger", "value[]", value))
+        return fmi2Error;
+    refresh(comp);
+    for (i = 0; i < nvr; i++) {
+        Status s = getInt32(comp, vr[i], &value[i]);
+        if (s > Warning) return toFmi(comp, s);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+    ModelInstance *comp = (ModelInstance *)c;
+    size_t i;
+    if (invalidState(comp, "fmi2SetInteger", MASK_SET_REAL)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (nullPointer(comp, "fmi2SetInteger", "vr[]", vr) || nullPointer(comp, "fmi2SetInteger", "value[]", value))
+        return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        Status s;
+        if (!settable(comp, "fmi2SetInteger", vr[i])) return toFmi(comp, Error);
+        s = setInt32(comp, vr[i], value[i]);
+        if (s > Warning) return toFmi(comp, s);
+    }
+    comp->valuesDirty = true;
+    return fmi2OK;
+}
+
+static fmi2Status noVariablesOfType(ModelInstance *comp, const char *function, int allowed, size_t nvr) {
+    if (invalidState(comp, function, allowed)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    logError(comp, "%s: %s has no variables of this type.", function, MODEL_IDENTIFIER);
+    comp->state = ErrorState;
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    (void)vr;
+    (void)value;
+    return noVariablesOfType((ModelInstance *)c, "fmi2GetBoolean", MASK_GET, nvr);
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
+    (void)vr;
+    (void)value;
+    return noVariablesOfType((ModelInstance *)c, "fmi2SetBoolean", MASK_SET_REAL, nvr);
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    return noVariablesOfType((ModelInstance *)c, "fmi2GetString", MASK_GET, nvr);
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    return noVariablesOfType((ModelInstance *)c, "fmi2SetString", MASK_SET_REAL, nvr);
+}
+
+/* ---- FMU state ------------------------------------------------------------------- */
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    ModelInstance *comp = (ModelInstance *)c;
+    SavedState *saved;
+    if (invalidState(comp, "fmi2GetFMUstate", MASK_FMU_STATE)) return fmi2Error;
+    if (nullPointer(comp, "fmi2GetFMUstate", "FMUstate", FMUstate)) return fmi2Error;
+    saved = (SavedState *)*FMUstate;
+    if (!saved) {
+        saved = (SavedState *)comp->allocateMemory(1, sizeof(SavedState));
+        if (!saved) {
+            logError(comp, "fmi2GetFMUstate: out of memory.");
+            return toFmi(comp, Error);
+        }
+    }
+    saved->magic = STATE_MAGIC;
+    saved->format = STATE_FORMAT;
+    saved->dataSize = sizeof(ModelData);
+    saved->startTime = comp->startTime;
+    saved->nSteps = comp->nSteps;
+    saved->state = (int)comp->state;
+    saved->data = comp->data;
+    *FMUstate = saved;
+    return fmi2OK;
+}
+
+static bool validSaved(ModelInstance *comp, const char *function, const SavedState *saved) {
+    if (saved->magic != STATE_MAGIC || saved->format != STATE_FORMAT || saved->dataSize != sizeof(ModelData)) {
+        logError(comp, "%s: the FMU state was not made by this version of %s.", function, MODEL_IDENTIFIER);
+        return false;
+    }
+    return true;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
+    ModelInstance *comp = (ModelInstance *)c;
+    const SavedState *saved = (const SavedState *)FMUstate;
+    if (invalidState(comp, "fmi2SetFMUstate", MASK_FMU_STATE)) return fmi2Error;
+    if (nullPointer(comp, "fmi2SetFMUstate", "FMUstate", FMUstate)) return fmi2Error;
+    if (!validSaved(comp, "fmi2SetFMUstate", saved)) return toFmi(comp, Error);
+    comp->startTime = saved->startTime;
+    comp->nSteps = saved->nSteps;
+    comp->state = (ModelState)saved->state;
+    comp->data = saved->data;
+    comp->valuesDirty = true;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2FreeFMUstate", MASK_ANY)) return fmi2Error;
+    if (!FMUstate || !*FMUstate) return fmi2OK;
+    comp->freeMemory(*FMUstate);
+    *FMUstate = NULL;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
+    ModelInstance *comp = (ModelInstance *)c;
+    (void)FMUstate;
+    if (invalidState(comp, "fmi2SerializedFMUstateSize", MASK_ANY)) return fmi2Error;
+    if (nullPointer(comp, "fmi2SerializedFMUstateSize", "size", size)) return fmi2Error;
+    *size = sizeof(SavedState);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2SerializeFMUstate", MASK_ANY)) return fmi2Error;
+    if (nullPointer(comp, "fmi2SerializeFMUstate", "FMUstate", FMUstate) ||
+        nullPointer(comp, "fmi2SerializeFMUstate", "serializedState", serializedState))
+        return fmi2Error;
+    if (size < sizeof(SavedState)) {
+        logError(comp, "fmi2SerializeFMUstate: buffer of %zu bytes, %zu needed.", size, sizeof(SavedState));
+        return toFmi(comp, Error);
+    }
+    memcpy(serializedState, FMUstate, sizeof(SavedState));
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *FMUstate) {
+    ModelInstance *comp = (ModelInstance *)c;
+    SavedState *saved;
+    if (invalidState(comp, "fmi2DeSerializeFMUstate", MASK_ANY)) return fmi2Error;
+    if (nullPointer(comp, "fmi2DeSerializeFMUstate", "serializedState", serializedState) ||
+        nullPointer(comp, "fmi2DeSerializeFMUstate", "FMUstate", FMUstate))
+        return fmi2Error;
+    if (size != sizeof(SavedState)) {
+        logError(comp, "fmi2DeSerializeFMUstate: %zu bytes given, %zu expected.", size, sizeof(SavedState));
+        return toFmi(comp, Error);
+    }
+    saved = (SavedState *)*FMUstate;
+    if (!saved) {
+        saved = (SavedState *)comp->allocateMemory(1, sizeof(SavedState));
+        if (!saved) {
+            logError(comp, "fmi2DeSerializeFMUstate: out of memory.");
+            return toFmi(comp, Error);
+        }
+    }
+    memcpy(saved, serializedState, sizeof(SavedState));
+    if (!validSaved(comp, "fmi2DeSerializeFMUstate", saved)) {
+        if (!*FMUstate) comp->freeMemory(saved);
+        return toFmi(comp, Error);
+    }
+    *FMUstate = saved;
+    return fmi2OK;
+}
+
+/* ---- capabilities not provided: answer with a logged error ------------------------ */
+
+static fmi2Status notSupported(fmi2Component c, const char *function) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!comp) return fmi2Error;
+    logError(comp, "%s: not supported by %s (the model description does not declare it).", function,
+             MODEL_IDENTIFIER);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+    (void)vUnknown_ref;
+    (void)nUnknown;
+    (void)vKnown_ref;
+    (void)nKnown;
+    (void)dvKnown;
+    (void)dvUnknown;
+    return notSupported(c, "fmi2GetDirectionalDerivative");
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    return notSupported(c, "fmi2SetRealInputDerivatives");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    return notSupported(c, "fmi2GetRealOutputDerivatives");
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) { return notSupported(c, "fmi2CancelStep"); }
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s;
+    (void)value;
+    return notSupported(c, "fmi2GetStatus");
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    (void)s;
+    (void)value;
+    return notSupported(c, "fmi2GetRealStatus");
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)s;
+    (void)value;
+    return notSupported(c, "fmi2GetIntegerStatus");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    (void)s;
+    (void)value;
+    return notSupported(c, "fmi2GetBooleanStatus");
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)s;
+    (void)value;
+    return notSupported(c, "fmi2GetStringStatus");
+}
+
+/* ---- stepping ------------------------------------------------------------------------- */
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    ModelInstance *comp = (ModelInstance *)c;
+    double expected, ratio;
+    uint64_t nSub, k;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (invalidState(comp, "fmi2DoStep", StepComplete)) return fmi2Error;
+    expected = modelTime(comp);
+    if (!isfinite(currentCommunicationPoint) ||
+        fabs(currentCommunicationPoint - expected) > 1e-3 * FIXED_SOLVER_STEP) {
+        logError(comp, "fmi2DoStep: currentCommunicationPoint = %.17g, expected %.17g (the end of the last step).",
+                 currentCommunicationPoint, expected);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
+    ratio = communicationStepSize / FIXED_SOLVER_STEP;
+    if (!isfinite(ratio) || ratio < 0.5 || fabs(ratio - floor(ratio + 0.5)) > 1e-6) {
+        logError(comp, "fmi2DoStep: communicationStepSize = %.17g is not a positive multiple of the fixed solver "
+                       "step %.17g s.", communicationStepSize, FIXED_SOLVER_STEP);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
+    nSub = (uint64_t)floor(ratio + 0.5);
+    for (k = 0; k < nSub; k++) {
+        Status s = doFixedStep(comp);
+        if (s > Warning) {
+            logError(comp, "fmi2DoStep: the model failed at t = %.17g s.", modelTime(comp));
+            comp->state = ErrorState;
+            return fmi2Error;
+        }
+        comp->nSteps++;
+    }
+    comp->valuesDirty = true;
+    return fmi2OK;
+}

@@ -1,0 +1,79 @@
+/* The interface between the shared FMI glue (fmi2Functions.c) and one model's
+ * physics (model.c). The glue owns the FMI state machine, logging, time and
+ * FMU-state copies; a model only sets start values, checks and stores values
+ * by value reference, and advances its state by one fixed solver step.
+ *
+ * Each model folder provides config.h with:
+ *   MODEL_IDENTIFIER, INSTANTIATION_TOKEN, FIXED_SOLVER_STEP [s],
+ *   the ValueReference enum (must match modelDescription.xml: a test checks it),
+ *   and `typedef struct {...} ModelData;` holding ALL parameters, inputs and
+ *   states as plain values (no pointers), so that an FMU state is a memcpy.
+ */
+#ifndef CMMVIB_MODEL_H
+#define CMMVIB_MODEL_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "config.h"
+
+typedef enum { OK, Warning, Discard, Error, Fatal } Status;
+
+/* FMI 2.0 co-simulation states, as bits so that a call can name its allowed set. */
+typedef enum {
+    StartAndEnd        = 1 << 0,
+    Instantiated       = 1 << 1,
+    InitializationMode = 1 << 2,
+    StepComplete       = 1 << 3,
+    StepFailed         = 1 << 4,
+    Terminated         = 1 << 5,
+    ErrorState         = 1 << 6
+} ModelState;
+
+/* Variability classes a model reports for a value reference, to police set calls. */
+typedef enum { VarFixedParameter, VarTunableParameter, VarInput, VarOutput, VarLocal } VarKind;
+
+typedef struct ModelInstance ModelInstance;
+
+typedef void (*LogMessageFn)(void *environment, const char *instanceName, int status,
+                             const char *category, const char *message, ...);
+
+struct ModelInstance {
+    char instanceName[128];
+    void *componentEnvironment;
+    LogMessageFn logger;
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    bool loggingOn;
+    ModelState state;
+    double startTime;
+    uint64_t nSteps;          /* fixed solver steps since startTime: time = startTime + nSteps*FIXED_SOLVER_STEP */
+    bool valuesDirty;         /* outputs must be recomputed before the next get */
+    ModelData data;           /* everything the model knows: copied whole by fmi2GetFMUstate */
+};
+
+/* Log through the importer's callback, formatted; a no-op when no logger. */
+void logError(ModelInstance *comp, const char *fmt, ...);
+void logEvent(ModelInstance *comp, const char *fmt, ...);
+
+/* Current simulation time, from the integer step count. */
+double modelTime(const ModelInstance *comp);
+
+/* --- implemented by each model's model.c --------------------------------- */
+void setStartValues(ModelInstance *comp);
+/* Called on leaving initialization mode: check the parameter set as a whole and
+ * compute derived quantities (initial equilibrium, filter coefficients ...). */
+Status initializeModel(ModelInstance *comp);
+/* Recompute outputs from states and inputs (called lazily before a get). */
+void calculateValues(ModelInstance *comp);
+/* Advance the state by one FIXED_SOLVER_STEP with inputs held. */
+Status doFixedStep(ModelInstance *comp);
+/* Kind of a value reference, or -1 when unknown. */
+int variableKind(unsigned int vr);
+Status getFloat64(ModelInstance *comp, unsigned int vr, double *value);
+Status setFloat64(ModelInstance *comp, unsigned int vr, double value);
+Status getInt32(ModelInstance *comp, unsigned int vr, int *value);
+Status setInt32(ModelInstance *comp, unsigned int vr, int value);
+
+#endif

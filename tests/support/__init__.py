@@ -1,0 +1,1 @@
+"""Test support code: independent references and small drivers used by several tests."""

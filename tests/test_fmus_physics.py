@@ -1,0 +1,198 @@
+"""The plant and servo FMUs against independent references and the paper's facts.
+
+- coupled co-simulation vs a monolithic python-control model of the same
+  linear equations (tests/support/linear_reference.py);
+- the plant's fixed-step RK4 vs the exact zero-order-hold discretisation;
+- spectra (paper Fig. 3 and 4) found by a peak finder on the computed spectrum;
+- travel, settling time, sensor offset and noise.
+"""
+
+import control
+import numpy as np
+import pytest
+from scipy import signal
+
+from support.fmu_pair import Instance, default_parameters, run_pair
+from support.linear_reference import OUTPUTS, closed_loop, plant_open_loop
+
+SAMPLE = 2.5e-3  # controller / A-D sample period [s]
+EVERY = 10       # communication steps per A/D sample at 0.25 ms
+
+
+def quiet_plant(**extra):
+    p = default_parameters("CmmPlant")
+    p.update(accelerometer_noise_std=0.0, accelerometer_offset=0.0, **extra)
+    return p
+
+
+def rel_l2(a, b):
+    return np.linalg.norm(a - b) / np.linalg.norm(b)
+
+
+# ---------------------------------------------------------------- coupling error
+
+def _coupled_vs_monolithic(step):
+    plant, servo = quiet_plant(), default_parameters("ServoLoop")
+    command = 0.5  # V: 1.25 rad/s step, 3.75 A peak demand, far from the 15 A limit
+    res = run_pair(lambda t: command if t >= 0.1 else 0.0, 1.5, plant, servo, step=step,
+                   hold_steps=int(round(SAMPLE / step)))
+    reference = control.forced_response(closed_loop(plant, servo), res.time,
+                                         np.where(res.time >= 0.1 - 1e-12, command, 0.0))
+    return {name: rel_l2(res.outputs[name], reference.outputs[OUTPUTS.index(name)])
+            for name in ("carriage_velocity", "accelerometer", "tip_acceleration")}
+
+
+def test_coupled_fmus_match_the_monolithic_linear_model():
+    """Documented bound (fmus/README.md): at the 0.25 ms communication step the
+    relative L2 error is below 2 % on the accelerometer and tip acceleration and
+    below 0.2 % on the carriage velocity, and it falls as the step (first order:
+    the torque is held over a step)."""
+    coarse = _coupled_vs_monolithic(2.5e-4)
+    fine = _coupled_vs_monolithic(1.25e-4)
+    assert coarse["carriage_velocity"] < 2e-3
+    assert coarse["accelerometer"] < 2e-2
+    assert coarse["tip_acceleration"] < 2e-2
+    for name in coarse:
+        assert 1.5 < coarse[name] / fine[name] < 2.6, name
+
+
+def test_plant_integration_error_against_exact_zoh_discretisation():
+    """The plant alone, driven by a torque held per communication step, vs the
+    exact ZOH discretisation of its linear model: the RK4 sub-steps (62.5 us)
+    leave a relative L2 error below 2e-5 (measured 8e-6 on motor speed, where
+    the free belt mode at ~390 Hz is fastest; smaller elsewhere)."""
+    # the random torque reverses the carriage: switch the direction-dependent
+    # mode off so that the linear reference holds (one direction only)
+    plant = quiet_plant(direction_mode_participation=0.0)
+    step = 2.5e-4
+    n = 2000
+    rng = np.random.default_rng(3)
+    torque = np.repeat(rng.normal(0.0, 0.3, n // 40), 40)
+    inst = Instance("CmmPlant", plant)
+    names = list(OUTPUTS)
+    got = np.zeros((n, len(names)))
+    try:
+        for k in range(n):
+            got[k] = inst.get(names)
+            inst.set("motor_torque", torque[k])
+            inst.slave.doStep(k * step, step)
+    finally:
+        inst.close()
+    sysd = control.c2d(plant_open_loop(plant), step, method="zoh")
+    ref = control.forced_response(sysd, np.arange(n) * step, torque)
+    for i, name in enumerate(names):
+        if name in ("carriage_position",):
+            continue  # drifts with the random torque; checked through velocity
+        assert rel_l2(got[:, i], ref.outputs[i]) < 2e-5, name
+
+
+# ---------------------------------------------------------------- spectra (paper Fig. 3, 4)
+
+def _spectrum_after_move(direction, extension):
+    plant = default_parameters("CmmPlant")
+    plant["initial_direction"] = direction
+    res = run_pair(lambda t: 2.0 * direction if 0.2 <= t < 3.2 else 0.0, 3.2, plant,
+                   plant_inputs={"arm_extension": extension})
+    t = res.time[::EVERY]
+    y = res.sampled("accelerometer", EVERY)
+    segment = y[t >= 0.2]
+    f, p = signal.periodogram(segment - segment.mean(), fs=1 / SAMPLE, window="hann", nfft=8192)
+    return f, 10 * np.log10(p + 1e-30)
+
+
+def _has_peak(f, p_db, f0, tolerance_hz=0.4, above_floor_db=15.0, prominence_db=10.0):
+    """A peak within tolerance of f0, standing out of the spectrum's floor."""
+    peaks, props = signal.find_peaks(p_db, prominence=prominence_db)
+    band = (f > 8) & (f < 45)
+    floor = np.median(p_db[band])
+    for i in peaks:
+        if abs(f[i] - f0) <= tolerance_hz and p_db[i] > floor + above_floor_db:
+            return True
+    return False
+
+
+@pytest.fixture(scope="module")
+def spectra():
+    return {(d, e): _spectrum_after_move(d, e) for d, e in [(1.0, 1.0), (-1.0, 1.0), (1.0, 0.0)]}
+
+
+@pytest.mark.parametrize("f0", [21.2, 26.5, 34.2])
+def test_extension_dependent_peaks(spectra, f0):
+    assert _has_peak(*spectra[(1.0, 1.0)], f0), f"{f0} Hz missing with the arm extended"
+    assert not _has_peak(*spectra[(1.0, 0.0)], f0), f"{f0} Hz present with the arm retracted"
+
+
+def test_direction_dependent_peak(spectra):
+    assert _has_peak(*spectra[(1.0, 1.0)], 30.8), "30.8 Hz missing moving +X"
+    assert not _has_peak(*spectra[(-1.0, 1.0)], 30.8), "30.8 Hz present moving -X"
+
+
+def test_dominant_mode_falls_as_the_arm_extends(spectra):
+    def dominant(f, p):
+        band = (f > 10) & (f < 25)
+        return f[band][np.argmax(p[band])]
+
+    assert dominant(*spectra[(1.0, 1.0)]) == pytest.approx(15.0, abs=0.3)
+    assert dominant(*spectra[(1.0, 0.0)]) == pytest.approx(19.0, abs=0.3)
+
+
+# ---------------------------------------------------------------- travel, settling, sensor
+
+@pytest.fixture(scope="module")
+def nominal_move():
+    return run_pair(lambda t: 2.0 if 0.5 <= t < 3.5 else 0.0, 6.0, default_parameters("CmmPlant"))
+
+
+def test_travel_is_velocity_times_time(nominal_move):
+    res = nominal_move
+    speed = 2.0 * default_parameters("ServoLoop")["speed_gain"] * default_parameters("CmmPlant")["pulley_radius"]
+    travel = res.outputs["carriage_position"][-1] - res.outputs["carriage_position"][0]
+    assert travel == pytest.approx(speed * 3.0, rel=0.01)
+
+
+def test_uncontrolled_settling_is_of_the_order_of_a_second(nominal_move):
+    res = nominal_move
+    t = res.time[::EVERY]
+    y = res.sampled("accelerometer", EVERY)
+    y = y - y[t < 0.5].mean()
+    after = (t >= 3.5)
+    above = np.nonzero(np.abs(y[after]) > 0.1)[0]
+    settling = (above[-1] + 1) * SAMPLE
+    assert 0.5 < settling < 2.5
+    # analytic check of the same figure: the dominant mode decays as exp(-zeta w t)
+    p = default_parameters("CmmPlant")
+    sigma = p["mode1_damping_ratio"] * 2 * np.pi * p["mode1_frequency_extended"]
+    peak = np.abs(y[after][:40]).max()
+    assert settling == pytest.approx(np.log(peak / 0.1) / sigma, rel=0.35)
+
+
+def test_offset_and_noise_are_what_the_parameters_say():
+    plant = default_parameters("CmmPlant")
+    plant.update(accelerometer_offset=0.123, accelerometer_noise_std=0.02, noise_seed=11)
+    res = run_pair(lambda t: 0.0, 5.0, plant)
+    y = res.sampled("accelerometer", EVERY)
+    n = len(y)
+    assert y.mean() == pytest.approx(0.123, abs=4 * 0.02 / np.sqrt(n))
+    assert y.std(ddof=1) == pytest.approx(0.02, rel=0.05)
+    # white: lag-1 autocorrelation within the 99 % band
+    r1 = np.corrcoef(y[:-1], y[1:])[0, 1]
+    assert abs(r1) < 2.58 / np.sqrt(n)
+    # reproducible for a seed, different for another
+    again = run_pair(lambda t: 0.0, 0.5, plant).sampled("accelerometer", EVERY)
+    assert np.array_equal(again, y[: len(again)])
+    plant["noise_seed"] = 12
+    other = run_pair(lambda t: 0.0, 0.5, plant).sampled("accelerometer", EVERY)
+    assert not np.allclose(other, again)
+
+
+def test_saturation_limits_the_current():
+    servo = default_parameters("ServoLoop")
+    res = run_pair(lambda t: 10.0 if t >= 0.05 else 0.0, 0.3, default_parameters("CmmPlant"), servo)
+    p = default_parameters("CmmPlant")
+    total_inertia = p["motor_inertia"] + p["carriage_mass"] * p["pulley_radius"] ** 2
+    max_accel = servo["current_limit"] * servo["torque_constant"] / total_inertia * p["pulley_radius"]
+    accel = np.diff(res.outputs["carriage_velocity"]) / 2.5e-4
+    # on average over the acceleration phase the carriage cannot beat the torque limit
+    window = slice(int(0.06 / 2.5e-4), int(0.08 / 2.5e-4))
+    assert accel[window].mean() <= max_accel * 1.01
+    assert accel[window].mean() >= max_accel * 0.8
