@@ -37,6 +37,9 @@ def _register():
     from cmmvib.cli.fmus import fmus
 
     cli.add_command(fmus)
+    from cmmvib.cli.run import run
+
+    cli.add_command(run)
     from cmmvib.cli.identify import identify
 
     cli.add_command(identify)

@@ -1,0 +1,165 @@
+"""Read a run's MCAP log back into arrays (used by ``run``, ``identify`` and ``report``).
+
+:func:`read_log` reads the file record by record with ``mcap``'s stream reader, so a
+file cut short (a run killed with SIGKILL, a full disk) gives everything up to the last
+complete chunk, with ``complete`` False, instead of an error.
+"""
+
+import json
+import pathlib
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from cmmvib.cosim.errors import DataError
+
+__all__ = ["LogData", "read_log", "decode_cdr_block"]
+
+
+@dataclass
+class LogData:
+    """The content of a log.
+
+    Attributes
+    ----------
+    signals : dict
+        ``"slave.variable"`` -> ``(time_s, values)``, two float ndarrays.
+    times_ns : dict
+        ``"slave"`` -> int64 ndarray of the slave's communication points [ns].
+    metadata : dict
+        Metadata record name -> dict; ``cmmvib.run`` values that are JSON are decoded.
+    units : dict
+        ``"slave.variable"`` -> unit string.
+    message_counts : dict
+        Topic -> number of messages read.
+    complete : bool
+        False when the file ended early (no valid footer).
+    """
+
+    signals: dict = field(default_factory=dict)
+    times_ns: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)
+    message_counts: dict = field(default_factory=dict)
+    complete: bool = True
+
+    def signal(self, name):
+        """``(time_s, values)`` of ``"slave.variable"``; DataError listing the names otherwise."""
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise DataError(f"the log has no signal '{name}'; it has: {', '.join(sorted(self.signals))}",
+                            column=name) from None
+
+
+def _field_names(schema_text):
+    names = []
+    for line in schema_text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            kind, name = line.split()[:2]
+            names.append((kind, name))
+    return names
+
+
+def decode_cdr_block(payload, fields):
+    """Decode a CDR block written by :func:`cmmvib.cosim.mcaplog.encode_cdr_block`.
+
+    Parameters
+    ----------
+    payload : bytes
+        Message data.
+    fields : list of (type, name)
+        From the ``ros2msg`` schema (``int64[]`` or ``float64[]``).
+
+    Returns
+    -------
+    dict
+        Field name -> ndarray.
+    """
+    offset = 4
+    out = {}
+    for kind, name in fields:
+        pad = (-(offset - 4)) % 4
+        offset += pad
+        (count,) = struct.unpack_from("<I", payload, offset)
+        offset += 4
+        offset += (-(offset - 4)) % 8 if count else 0
+        dtype = "<i8" if kind.startswith("int64") else "<f8"
+        out[name] = np.frombuffer(payload, dtype=dtype, count=count, offset=offset)
+        offset += 8 * count
+    return out
+
+
+def read_log(path):
+    """Read an MCAP log written by a run.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The ``.mcap`` file.
+
+    Returns
+    -------
+    LogData
+
+    Raises
+    ------
+    DataError
+        The file is missing or is not an MCAP file at all.
+    """
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise DataError("log file does not exist", file=path)
+    schemas, channels, parts = {}, {}, {}
+    result = LogData()
+    complete = False
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    parts.setdefault(record.id, [])
+                elif isinstance(record, Message):
+                    parts.setdefault(record.channel_id, []).append(record.data)
+                elif isinstance(record, Metadata):
+                    result.metadata[record.name] = dict(record.metadata)
+            complete = True
+        except Exception as exc:  # noqa: BLE001 - a truncated file ends in any of several errors
+            if not channels and not schemas:
+                raise DataError(f"not a readable MCAP file: {exc}", file=path) from None
+    result.complete = complete and "cmmvib.status" in result.metadata
+    run = result.metadata.get("cmmvib.run", {})
+    for key, value in list(run.items()):
+        try:
+            run[key] = json.loads(value)
+        except (TypeError, ValueError):
+            pass
+    for channel_id, channel in channels.items():
+        schema = schemas[channel.schema_id]
+        slave = channel.topic.lstrip("/")
+        blocks = parts.get(channel_id, [])
+        result.message_counts[channel.topic] = len(blocks)
+        if channel.message_encoding == "cdr":
+            fields = _field_names(schema.data.decode())
+            decoded = [decode_cdr_block(b, fields) for b in blocks]
+            names = [n for _, n in fields if n != "time_ns"]
+        else:
+            decoded = [json.loads(b) for b in blocks]
+            names = [n for n in json.loads(schema.data)["properties"] if n != "time_ns"]
+        times = (np.concatenate([np.asarray(d["time_ns"], dtype=np.int64) for d in decoded])
+                 if decoded else np.zeros(0, dtype=np.int64))
+        result.times_ns[slave] = times
+        time_s = times * 1e-9
+        units = json.loads(channel.metadata.get("units", "{}"))
+        for name in names:
+            values = (np.concatenate([np.asarray(d[name], dtype=float) for d in decoded])
+                      if decoded else np.zeros(0))
+            result.signals[f"{slave}.{name}"] = (time_s, values)
+            result.units[f"{slave}.{name}"] = units.get(name, "")
+    return result

@@ -1,0 +1,194 @@
+"""MCAP logging of a run: one channel per slave, packed blocks, self-explaining metadata.
+
+Each slave gets a channel ``/<slave>`` whose messages each hold ``block_steps`` of its
+steps as arrays: ``time_ns`` (int64, the communication points) and one float64 array per
+input, output and local. Two encodings, both decoded by common MCAP viewers (Foxglove)
+without plugins:
+
+``cdr`` (default)
+    ``ros2msg`` schema (``int64[] time_ns``, ``float64[] motor_speed``, ...), CDR
+    little-endian payload: the arrays go in as raw bytes, so logging costs little.
+``json``
+    ``jsonschema`` schema, JSON payload (``{"time_ns": [...], "motor_speed": [...]}``);
+    easy to read anywhere, several times slower to write.
+
+Message ``log_time`` and ``publish_time`` are the first ``time_ns`` of the block. The
+file's metadata records ``cmmvib.run`` (scenario path and text, resolved data, case,
+versions, slaves with their FMU hashes and parameters, motion events) at the start,
+and ``cmmvib.status`` (``ok`` or ``failed`` with the error and the time reached) at the
+end. :class:`McapLogger` finishes the file in every case, so a failed or interrupted
+run leaves a valid file with everything up to the failure.
+"""
+
+import json
+import struct
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from cmmvib.cosim.master import Observer
+
+__all__ = ["ENCODINGS", "McapLogger", "encode_cdr_block", "ros2msg_schema"]
+
+ENCODINGS = ("cdr", "json")
+_CDR_HEADER = b"\x00\x01\x00\x00"
+
+
+def ros2msg_schema(names):
+    """The ``ros2msg`` schema text of a block with ``time_ns`` and float64 arrays ``names``."""
+    return "int64[] time_ns\n" + "".join(f"float64[] {n}\n" for n in names)
+
+
+def encode_cdr_block(times_ns, columns):
+    """CDR (little endian) payload of a block.
+
+    Parameters
+    ----------
+    times_ns : numpy.ndarray of int64
+        The time stamps.
+    columns : numpy.ndarray, shape (n_fields, n_rows)
+        Contiguous float64 rows, one per field, in schema order.
+
+    Returns
+    -------
+    bytes
+    """
+    rows = len(times_ns)
+    parts = [_CDR_HEADER]
+    offset = 0
+    # Each sequence: uint32 length (4-aligned) then elements (8-aligned). After a
+    # length at an 8-aligned offset, 4 bytes of padding; the data is a multiple of 8.
+    count = struct.pack("<I", rows) + b"\x00\x00\x00\x00"
+    parts.append(count)
+    parts.append(np.ascontiguousarray(times_ns, dtype="<i8").tobytes())
+    offset += 8 + 8 * rows
+    data = np.ascontiguousarray(columns, dtype="<f8")
+    for row in data:
+        parts.append(count)
+        parts.append(row.tobytes())
+        offset += 8 + 8 * rows
+    return b"".join(parts)
+
+
+def _json_schema(names):
+    properties = {"time_ns": {"type": "array", "items": {"type": "integer"},
+                              "description": "communication points [ns]"}}
+    for name in names:
+        properties[name] = {"type": "array", "items": {"type": "number"}}
+    return json.dumps({"type": "object", "properties": properties}).encode()
+
+
+class _Block:
+    def __init__(self, names, rows):
+        self.names = names
+        self.times = np.zeros(rows, dtype=np.int64)
+        self.data = np.zeros((rows, len(names)))
+        self.count = 0
+        self.messages = 0
+
+
+class McapLogger(Observer):
+    """An observer writing every slave's inputs, outputs and locals to an MCAP file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file to write.
+    metadata : dict
+        JSON-able run description, stored as metadata ``cmmvib.run``.
+    block_steps : int, optional
+        Steps per message (default 400: 0.1 s of the fine step).
+    encoding : {"cdr", "json"}, optional
+        Payload encoding (see the module docstring).
+    """
+
+    def __init__(self, path, metadata, block_steps=400, encoding="cdr"):
+        if encoding not in ENCODINGS:
+            raise ValueError(f"encoding '{encoding}' is not one of {ENCODINGS}")
+        self.path = path
+        self.metadata = metadata
+        self.block_steps = int(block_steps)
+        self.encoding = encoding
+        self._file = None
+        self.message_counts = {}
+        self.last_time_ns = None
+
+    def start(self, master):
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="cmmvib")
+        self._writer.add_metadata("cmmvib.run", {k: v if isinstance(v, str) else json.dumps(v)
+                                                  for k, v in self.metadata.items()})
+        self._blocks, self._channels, self._widths = [], [], []
+        for number, slave in enumerate(master.slaves):
+            inputs, outputs = master.input_names(number), master.output_names(number)
+            names = inputs + outputs
+            if self.encoding == "cdr":
+                schema = self._writer.register_schema(
+                    name=f"cmmvib/msg/{slave.name.capitalize()}Block", encoding="ros2msg",
+                    data=ros2msg_schema(names).encode())
+                message_encoding = "cdr"
+            else:
+                schema = self._writer.register_schema(
+                    name=f"cmmvib.{slave.name}_block", encoding="jsonschema", data=_json_schema(names))
+                message_encoding = "json"
+            units = {v.name: v.unit for v in slave.variables}
+            channel = self._writer.register_channel(
+                topic=f"/{slave.name}", message_encoding=message_encoding, schema_id=schema,
+                metadata={"units": json.dumps({n: units.get(n, "") for n in names}),
+                          "step_ns": str(master.step_ns[number]),
+                          "inputs": json.dumps(inputs), "outputs": json.dumps(outputs)})
+            self._channels.append(channel)
+            self._blocks.append(_Block(names, self.block_steps))
+            self._widths.append(len(inputs))
+            self.message_counts[f"/{slave.name}"] = 0
+
+    def observe(self, slave_number, time_ns, input_values, output_values):
+        block = self._blocks[slave_number]
+        row = block.count
+        block.times[row] = time_ns
+        data = block.data[row]
+        width = self._widths[slave_number]
+        data[:width] = input_values
+        data[width:] = output_values
+        block.count = row + 1
+        if block.count == self.block_steps:
+            self._flush(slave_number)
+
+    def _flush(self, slave_number):
+        block = self._blocks[slave_number]
+        rows = block.count
+        if rows == 0:
+            return
+        times = block.times[:rows]
+        columns = np.ascontiguousarray(block.data[:rows].T)
+        if self.encoding == "cdr":
+            payload = encode_cdr_block(times, columns)
+        else:
+            payload = json.dumps({"time_ns": times.tolist(),
+                                  **{n: c.tolist() for n, c in zip(block.names, columns)}}).encode()
+        first = int(times[0])
+        self._writer.add_message(self._channels[slave_number], log_time=first, data=payload,
+                                 publish_time=first, sequence=block.messages)
+        block.messages += 1
+        self.message_counts[f"/{self.master_name(slave_number)}"] += 1
+        self.last_time_ns = int(times[-1]) if self.last_time_ns is None else max(self.last_time_ns, int(times[-1]))
+        block.count = 0
+
+    def master_name(self, slave_number):
+        return list(self.message_counts)[slave_number][1:]
+
+    def finish(self, error=None):
+        if self._file is None:
+            return
+        try:
+            for number in range(len(self._blocks)):
+                self._flush(number)
+            status = {"status": "ok" if error is None else "failed",
+                      "error": "" if error is None else f"{type(error).__name__}: {error}",
+                      "last_time_ns": str(self.last_time_ns if self.last_time_ns is not None else "")}
+            self._writer.add_metadata("cmmvib.status", status)
+            self._writer.finish()
+        finally:
+            self._file.close()
+            self._file = None

@@ -1,0 +1,339 @@
+"""Run a scenario: build the slaves of each case, step them, log, compute the J(s) table.
+
+The slaves of a run are ``motion`` (:class:`~cmmvib.cosim.motion.MotionSlave`, at the
+controller step), ``plant`` and ``servo`` (FMUs, at the fine step) and ``controller``
+(the case, at the controller step), connected as in ``docs/runner.md``. Each case
+writes ``<out>/<case>.mcap``; :func:`run_scenario` then writes ``j_table.json`` and
+``j_table.md``.
+"""
+
+import json
+import pathlib
+import platform
+import time
+from dataclasses import dataclass, field
+
+from cmmvib.cosim.cases import CaseContext, build_case
+from cmmvib.cosim.errors import CmmvibError, RunInterrupted, ScenarioError, SlaveError
+from cmmvib.cosim.fmu_slave import FmuSlave
+from cmmvib.cosim.logreader import read_log
+from cmmvib.cosim.master import Event, Master
+from cmmvib.cosim.mcaplog import McapLogger
+from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log
+from cmmvib.cosim.motion import MotionSlave
+
+__all__ = ["CaseResult", "ScenarioResult", "build_master", "run_case", "run_scenario",
+           "write_j_table", "format_j_table"]
+
+
+@dataclass
+class CaseResult:
+    """One case: its name and type, the log path, the metrics, timing figures.
+
+    Attributes
+    ----------
+    name, type : str
+    log_path : pathlib.Path or None
+    metrics : RunMetrics
+    simulated_s : float
+        Simulated time [s].
+    wall_s : float
+        Wall time of the stepping loop [s].
+    """
+
+    name: str
+    type: str
+    log_path: pathlib.Path | None
+    metrics: object
+    simulated_s: float
+    wall_s: float
+
+    @property
+    def real_time_factor(self):
+        """Simulated time over wall time."""
+        return self.simulated_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+@dataclass
+class ScenarioResult:
+    """All cases of a scenario and where the table went."""
+
+    scenario: object
+    cases: list = field(default_factory=list)
+    table_json: pathlib.Path | None = None
+    table_md: pathlib.Path | None = None
+
+
+def _versions():
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for package in ("cmmvib", "fmpy", "numpy", "mcap", "scipy"):
+        try:
+            out[package] = version(package)
+        except PackageNotFoundError:
+            out[package] = "unknown"
+    return out
+
+
+def _fmu_path(spec, model):
+    if spec.fmu is not None:
+        return spec.fmu
+    from cmmvib.fmus.build import ensure_built
+
+    return ensure_built(model)
+
+
+def build_master(scenario, case):
+    """The master of one case, with its slaves, connections and events.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    case : CaseSpec
+
+    Returns
+    -------
+    Master
+
+    Raises
+    ------
+    ScenarioError
+        The case's type or parameters, or an event's variable, are invalid.
+    FmuError
+        An FMU cannot be loaded.
+    """
+    master = Master()
+    plant_params = dict(scenario.plant.parameters)
+    plant_fmu = _fmu_path(scenario.plant, "CmmPlant")
+    plant = FmuSlave("plant", plant_fmu, {})
+    if "noise_seed" not in plant_params and (
+        plant.has_variable("noise_seed") or "noise_seed" in plant._discrete_parameters
+    ):
+        plant_params["noise_seed"] = scenario.seed
+    plant = FmuSlave("plant", plant_fmu, plant_params)
+    servo = FmuSlave("servo", _fmu_path(scenario.servo, "ServoLoop"), scenario.servo.parameters)
+    context = CaseContext(step_ns=scenario.controller_step_ns, adc_bits=scenario.adc_bits,
+                          adc_range_v=scenario.adc_range_v, dac_range_v=scenario.dac_range_v,
+                          speed_per_volt=scenario.motion.speed_per_volt, seed=scenario.seed,
+                          scenario_dir=str(scenario.path.parent))
+    try:
+        controller = build_case(case.type, "controller", case.parameters, context)
+    except (KeyError, ValueError, TypeError) as exc:
+        message = exc.args[0] if exc.args else str(exc)
+        raise ScenarioError(f"case '{case.name}': {message}", file=scenario.path, line=case.line,
+                            key="cases") from None
+    motion = MotionSlave(scenario.motion)
+    master.add_slave(motion, scenario.controller_step_ns)
+    master.add_slave(plant, scenario.fine_step_ns)
+    master.add_slave(servo, scenario.fine_step_ns)
+    master.add_slave(controller, scenario.controller_step_ns)
+    pm, sm = scenario.plant.mapping, scenario.servo.mapping
+    for name in ("reference_command", "direction", "move_index", "event_index"):
+        if controller.has_variable(name):
+            master.connect(f"motion.{name}", f"controller.{name}")
+    master.connect(f"plant.{pm['accelerometer']}", "controller.accelerometer")
+    master.connect("controller.velocity_command", f"servo.{sm['velocity_command']}")
+    master.connect(f"plant.{pm['motor_speed']}", f"servo.{sm['motor_speed']}")
+    master.connect(f"servo.{sm['motor_torque']}", f"plant.{pm['motor_torque']}")
+    if pm.get("arm_extension"):
+        master.connect("motion.arm_extension", f"plant.{pm['arm_extension']}")
+    for event in scenario.events:
+        try:
+            master.add_event(Event(int(round(event.time_s * 1e9)), event.slave, event.variable,
+                                   event.action, event.value))
+        except (KeyError, ValueError) as exc:
+            message = exc.args[0] if exc.args else str(exc)
+            raise ScenarioError(message, file=scenario.path, line=event.line,
+                                key="events") from None
+    return master
+
+
+def _run_metadata(scenario, case, master):
+    return {
+        "scenario_path": str(scenario.path),
+        "scenario_name": scenario.name,
+        "scenario_yaml": scenario.text,
+        "overrides": scenario.overrides,
+        "scenario": scenario.data,
+        "case": {"name": case.name, "type": case.type, "parameters": case.parameters},
+        "versions": _versions(),
+        "slaves": [s.metadata() for s in master.slaves],
+        "plant_mapping": scenario.plant.mapping,
+        "servo_mapping": scenario.servo.mapping,
+        "speed_per_volt": scenario.motion.speed_per_volt,
+        "metrics": {"samples": scenario.metrics.samples,
+                    "settling_threshold_v": scenario.metrics.settling_threshold_v,
+                    "speed_fraction": scenario.metrics.speed_fraction,
+                    "baseline": scenario.metrics.baseline},
+        "motion_events": [
+            {"time_s": e.time_ns * 1e-9, "kind": e.kind, "label": e.label, "direction": e.direction,
+             "move_index": e.move_index, "commanded_speed_m_per_s": e.commanded_speed_m_per_s,
+             "duration_s": e.duration_s}
+            for e in scenario.motion.events()
+        ],
+    }
+
+
+def run_case(scenario, case, out_dir=None, progress=None, log=True):
+    """Run one case.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    case : CaseSpec
+    out_dir : str or pathlib.Path, optional
+        Where ``<case>.mcap`` goes (required when ``log`` is True).
+    progress : callable, optional
+        ``progress(fraction)``.
+    log : bool, optional
+        Write the MCAP log (metrics need it; False is for benchmarks).
+
+    Returns
+    -------
+    CaseResult
+
+    Raises
+    ------
+    SlaveError, FmuError
+        A slave failed; the log up to the failure is finalised and named in the message.
+    RunInterrupted
+        Ctrl-C; the log is kept.
+    """
+    master = build_master(scenario, case)
+    log_path = None
+    if log:
+        out_dir = pathlib.Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        log_path = out_dir / f"{case.name}.mcap"
+        master.add_observer(McapLogger(log_path, _run_metadata(scenario, case, master),
+                                       scenario.log_block_steps, scenario.log_encoding))
+    stop_ns = scenario.stop_time_ns()
+    start = time.perf_counter()
+    kept = f"; the log up to then is in {log_path}" if log_path else ""
+    try:
+        master.run(0, stop_ns, progress=progress)
+    except KeyboardInterrupt:
+        raise RunInterrupted(
+            f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{kept}") from None
+    except SlaveError as exc:
+        raise SlaveError(f"case '{case.name}': {exc}{kept}", slave=exc.slave, time=exc.time,
+                         causes=exc.causes) from exc
+    except CmmvibError:
+        raise
+    wall = time.perf_counter() - start
+    metrics = metrics_from_log(read_log(log_path)) if log_path else None
+    return CaseResult(case.name, case.type, log_path, metrics, stop_ns * 1e-9, wall)
+
+
+def format_j_table(result):
+    """The J(s) table and the per-event details as Markdown text."""
+    cases = result.cases
+    header = "| J(s) [V^2] | " + " | ".join(EVENT_LABELS) + " |\n|---|" + "---:|" * len(EVENT_LABELS) + "\n"
+    rows = []
+    for case in cases:
+        j = case.metrics.j_by_label()
+        rows.append(f"| {case.name} | " + " | ".join(_fmt(j[label]) for label in EVENT_LABELS) + " |")
+    first = cases[0].metrics.j_by_label() if cases else {}
+    for case in cases[1:]:
+        j = case.metrics.j_by_label()
+        rows.append(f"| improvement {case.name} vs {cases[0].name} | "
+                    + " | ".join(_improvement(first[label], j[label]) for label in EVENT_LABELS) + " |")
+    text = f"# J(s) table: {result.scenario.name}\n\n" + header + "\n".join(rows) + "\n"
+    text += ("\nJ(s) = sum of y^2 over the first 256 controller samples (400 Hz) at or after each "
+             "event, y = A/D accelerometer minus its mean over the initial rest (docs/metrics.md). "
+             "With several cycles, the mean over cycles.\n")
+    text += ("\n## Per event\n\n| case | event | time [s] | J(s) [V^2] | peak-to-peak [V] | "
+             "settling [s] | 95 % speed [s] |\n|---|---|---:|---:|---:|---:|---:|\n")
+    for case in cases:
+        for e in case.metrics.events:
+            settling = _fmt(e.settling_time_s, 3) if e.settled else "not settled"
+            text += (f"| {case.name} | {e.label} | {e.time_s:.3f} | {_fmt(e.j)} | "
+                     f"{_fmt(e.peak_to_peak_v, 3)} | {settling} | {_fmt(e.rise_time_s, 4)} |\n")
+    text += ("\n## Travel per move\n\n| case | move | direction | travel [m] | commanded [m] | "
+             "error [%] |\n|---|---:|---:|---:|---:|---:|\n")
+    for case in cases:
+        for m in case.metrics.moves:
+            text += (f"| {case.name} | {m.move_index} | {'+X' if m.direction > 0 else '-X'} | "
+                     f"{m.travel_m:.5f} | {m.commanded_travel_m:.5f} | {m.travel_error_percent:+.2f} |\n")
+    return text
+
+
+def _fmt(value, digits=None):
+    if value is None:
+        return "-"
+    if digits is not None:
+        return f"{value:.{digits}f}"
+    return f"{value:.3g}" if abs(value) < 10 else f"{value:.1f}"
+
+
+def _improvement(reference, value):
+    if reference is None or value is None or reference == 0:
+        return "-"
+    return f"{100.0 * (reference - value) / reference:.1f}%"
+
+
+def write_j_table(result, out_dir):
+    """Write ``j_table.json`` and ``j_table.md`` into ``out_dir``; return both paths."""
+    out_dir = pathlib.Path(out_dir)
+    cases = result.cases
+    first = cases[0].metrics.j_by_label() if cases else {}
+    data = {
+        "scenario": str(result.scenario.path),
+        "columns": list(EVENT_LABELS),
+        "unit": "V^2",
+        "cases": [{"name": c.name, "type": c.type, "log": str(c.log_path), "j": c.metrics.j_by_label(),
+                   "real_time_factor": c.real_time_factor, **c.metrics.to_dict()} for c in cases],
+        "improvement_percent": {
+            c.name: {label: (None if first[label] in (None, 0) or c.metrics.j_by_label()[label] is None
+                             else 100.0 * (first[label] - c.metrics.j_by_label()[label]) / first[label])
+                     for label in EVENT_LABELS}
+            for c in cases[1:]
+        },
+    }
+    json_path, md_path = out_dir / "j_table.json", out_dir / "j_table.md"
+    json_path.write_text(json.dumps(data, indent=2) + "\n")
+    md_path.write_text(format_j_table(result))
+    result.table_json, result.table_md = json_path, md_path
+    return json_path, md_path
+
+
+def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
+    """Run the cases of a scenario and write the J(s) table.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out_dir : str or pathlib.Path
+    case_names : sequence of str, optional
+        Only these cases (by name), in the scenario's order.
+    progress_factory : callable, optional
+        ``progress_factory(case_name)`` -> context manager yielding ``progress(fraction)``.
+
+    Returns
+    -------
+    ScenarioResult
+
+    Raises
+    ------
+    ScenarioError
+        An unknown case name.
+    """
+    cases = scenario.cases
+    if case_names:
+        known = {c.name: c for c in cases}
+        for name in case_names:
+            if name not in known:
+                raise ScenarioError(f"no case '{name}' in the scenario; its cases: "
+                                    f"{', '.join(known)}", file=scenario.path, key="cases")
+        cases = [c for c in cases if c.name in set(case_names)]
+    result = ScenarioResult(scenario)
+    for case in cases:
+        if progress_factory is None:
+            result.cases.append(run_case(scenario, case, out_dir))
+        else:
+            with progress_factory(case.name) as progress:
+                result.cases.append(run_case(scenario, case, out_dir, progress=progress))
+    write_j_table(result, out_dir)
+    return result
+

@@ -1,0 +1,574 @@
+"""Scenario files: a versioned YAML schema, validated with file, line and key path.
+
+A scenario (``schema_version: 1``) says which plant and servo to use, their parameters,
+the timing, the motion program, the timed events, the controller cases, the seed and
+the metrics windows. Every key is documented in ``docs/runner.md``; defaults live in
+:data:`DEFAULTS`. Paths are relative to the scenario file. Unknown keys, wrong types and
+wrong values raise :class:`~cmmvib.cosim.errors.ScenarioError` naming the file, the line
+and the key path (``motion.moves[1].duration``); ``--set`` overrides are validated the
+same way and named as such.
+"""
+
+import copy
+import pathlib
+from dataclasses import dataclass, field
+
+import yaml
+
+from cmmvib.cosim.errors import ScenarioError
+from cmmvib.cosim.master import EVENT_ACTIONS
+from cmmvib.cosim.motion import DEFAULT_SPEED_PER_VOLT, Move, MotionProgram
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "DEFAULTS",
+    "PLANT_ROLES",
+    "SERVO_ROLES",
+    "SlaveSpec",
+    "CaseSpec",
+    "EventSpec",
+    "MetricsSpec",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "apply_overrides",
+]
+
+SCHEMA_VERSION = 1
+
+#: Roles the runner needs from the plant: role -> (causality, required).
+PLANT_ROLES = {
+    "motor_torque": ("input", True),
+    "motor_speed": ("output", True),
+    "accelerometer": ("output", True),
+    "carriage_position": ("output", True),
+    "carriage_velocity": ("output", True),
+    "arm_extension": ("input", False),
+}
+#: Roles the runner needs from the servo.
+SERVO_ROLES = {
+    "velocity_command": ("input", True),
+    "motor_speed": ("input", True),
+    "motor_torque": ("output", True),
+}
+
+#: Every default, in one place (units in docs/runner.md).
+DEFAULTS = {
+    "timing": {"fine_step": 0.25e-3, "controller_step": 2.5e-3, "initial_rest": 1.0},
+    "converters": {"adc_bits": 12, "adc_range": 10.0, "dac_range": 10.0},
+    "motion": {"cycles": 1, "speed_per_volt": DEFAULT_SPEED_PER_VOLT, "arm_extension": 1.0},
+    "metrics": {"samples": 256, "settling_threshold": 0.1, "speed_fraction": 0.95,
+                "baseline": "initial_rest"},
+    "logging": {"block_steps": 400, "encoding": "cdr"},
+    "seed": 1,
+    "cases": [{"name": "none", "type": "none"}],
+}
+
+
+@dataclass(frozen=True)
+class SlaveSpec:
+    """Plant or servo: an FMU (built-in when ``fmu`` is None), a role mapping, parameters."""
+
+    role: str
+    fmu: pathlib.Path | None
+    mapping: dict
+    parameters: dict
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """One controller case: display ``name``, registered ``type``, ``parameters``, ``line``."""
+
+    name: str
+    type: str
+    parameters: dict
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class EventSpec:
+    """A timed event: ``time_s``, ``slave``, ``variable``, ``action``, ``value``, ``line``."""
+
+    time_s: float
+    slave: str
+    variable: str
+    action: str
+    value: float
+    line: int | None = None
+
+
+@dataclass(frozen=True)
+class MetricsSpec:
+    """Metrics windows: J(s) window length [samples], settling threshold [V],
+    fraction of the commanded speed for the rise time, baseline window."""
+
+    samples: int = 256
+    settling_threshold_v: float = 0.1
+    speed_fraction: float = 0.95
+    baseline: str = "initial_rest"
+
+
+@dataclass
+class Scenario:
+    """A validated scenario (see the module docstring)."""
+
+    path: pathlib.Path
+    name: str
+    description: str
+    plant: SlaveSpec
+    servo: SlaveSpec
+    fine_step_ns: int
+    controller_step_ns: int
+    motion: MotionProgram
+    events: list
+    cases: list
+    seed: int
+    adc_bits: int
+    adc_range_v: float
+    dac_range_v: float
+    metrics: MetricsSpec
+    log_block_steps: int
+    log_encoding: str
+    data: dict = field(repr=False)
+    lines: dict = field(repr=False)
+    text: str = field(default="", repr=False)
+    overrides: list = field(default_factory=list)
+
+    def stop_time_ns(self):
+        """End of the run [ns]: the motion program's length."""
+        return self.motion.duration_ns()
+
+    def where(self, path):
+        """``(file, line)`` of a key path tuple, for error messages."""
+        return self.path, _line_of(self.lines, path)
+
+
+# -- YAML with line numbers ------------------------------------------------------------
+def _collect_lines(node, path, lines, file):
+    lines[path] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        seen = set()
+        for key_node, value_node in node.value:
+            key = key_node.value
+            if key in seen:
+                raise ScenarioError("duplicate key", file=file, line=key_node.start_mark.line + 1,
+                                    key=_format(path + (key,)))
+            seen.add(key)
+            lines[path + (key,)] = key_node.start_mark.line + 1
+            _collect_lines(value_node, path + (key,), lines, file)
+            lines[path + (key,)] = key_node.start_mark.line + 1
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _collect_lines(item, path + (i,), lines, file)
+
+
+def _line_of(lines, path):
+    path = tuple(path)
+    while path and path not in lines:
+        path = path[:-1]
+    return lines.get(path)
+
+
+def _format(path):
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+class _Checker:
+    def __init__(self, file, lines, overridden):
+        self.file = file
+        self.lines = lines
+        self.overridden = overridden
+
+    def error(self, path, message):
+        path = tuple(path)
+        for override in self.overridden:
+            if path[: len(override)] == override:
+                raise ScenarioError(f"{message} (set by --set)", file=self.file, key=_format(path))
+        raise ScenarioError(message, file=self.file, line=_line_of(self.lines, path), key=_format(path))
+
+    def mapping(self, value, path, allowed, required=()):
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            self.error(path, f"expected a mapping, got {type(value).__name__}")
+        for key in value:
+            if key not in allowed:
+                self.error(tuple(path) + (key,),
+                           f"unknown key; allowed here: {', '.join(sorted(allowed))}")
+        for key in required:
+            if key not in value:
+                self.error(path, f"missing required key '{key}'")
+        return value
+
+    def number(self, value, path, *, minimum=None, positive=False, integer=False, maximum=None):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.error(path, f"expected a number, got {type(value).__name__} {value!r}")
+        if integer and int(value) != value:
+            self.error(path, f"expected an integer, got {value!r}")
+        if positive and not value > 0:
+            self.error(path, f"must be positive, got {value!r}")
+        if minimum is not None and value < minimum:
+            self.error(path, f"must be at least {minimum}, got {value!r}")
+        if maximum is not None and value > maximum:
+            self.error(path, f"must be at most {maximum}, got {value!r}")
+        return int(value) if integer else float(value)
+
+    def string(self, value, path, choices=None):
+        if not isinstance(value, str):
+            self.error(path, f"expected a string, got {type(value).__name__} {value!r}")
+        if choices is not None and value not in choices:
+            self.error(path, f"'{value}' is not one of {', '.join(choices)}")
+        return value
+
+    def multiple(self, seconds, step_ns, path, what):
+        ns = int(round(seconds * 1e9))
+        if ns % step_ns:
+            self.error(path, f"{what} {seconds:g} s is not a multiple of the controller step "
+                             f"{step_ns * 1e-9:g} s")
+        return ns
+
+
+def _slave_spec(check, data, role, roles, base_dir):
+    path = (role,)
+    data = check.mapping(data, path, {"fmu", "mapping", "parameters"})
+    fmu = data.get("fmu", "builtin")
+    check.string(fmu, path + ("fmu",))
+    fmu_path = None
+    if fmu != "builtin":
+        fmu_path = (base_dir / fmu).resolve()
+        if not fmu_path.is_file():
+            check.error(path + ("fmu",), f"FMU file '{fmu_path}' does not exist")
+    mapping = check.mapping(data.get("mapping"), path + ("mapping",), set(roles))
+    full = {}
+    for name in roles:
+        value = mapping.get(name, name)
+        if value is not None:
+            check.string(value, path + ("mapping", name))
+        full[name] = value
+    parameters = check.mapping(data.get("parameters"), path + ("parameters",),
+                               set(data.get("parameters") or {}))
+    for key, value in parameters.items():
+        check.number(value, path + ("parameters", key))
+    return SlaveSpec(role, fmu_path, full, dict(parameters))
+
+
+def _check_fmu(check, spec, roles, fmu_path):
+    """Check mapping and parameters against the FMU's model description."""
+    import fmpy
+
+    try:
+        md = fmpy.read_model_description(str(fmu_path))
+    except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
+        check.error((spec.role, "fmu"), f"cannot read the FMU '{fmu_path}': {exc}")
+    variables = {v.name: v for v in md.modelVariables}
+    for role, (causality, required) in roles.items():
+        name = spec.mapping[role]
+        if name is None:
+            if required:
+                check.error((spec.role, "mapping", role), f"role '{role}' is required")
+            continue
+        variable = variables.get(name)
+        if variable is None or variable.causality != causality or variable.type != "Real":
+            check.error(
+                (spec.role, "mapping", role),
+                f"the FMU '{fmu_path.name}' has no real {causality} '{name}' for role '{role}'; "
+                f"its real {causality}s: "
+                + ", ".join(v.name for v in md.modelVariables
+                            if v.causality == causality and v.type == "Real"),
+            )
+    for key in spec.parameters:
+        variable = variables.get(key)
+        if variable is None or variable.causality not in ("parameter", "input"):
+            check.error((spec.role, "parameters", key),
+                        f"the FMU '{fmu_path.name}' has no parameter '{key}'; its parameters: "
+                        + ", ".join(v.name for v in md.modelVariables if v.causality == "parameter"))
+
+
+def _builtin(model):
+    from cmmvib.fmus.build import ensure_built
+
+    return ensure_built(model)
+
+
+TOP_KEYS = {"schema_version", "name", "description", "plant", "servo", "timing", "converters",
+            "motion", "events", "cases", "seed", "metrics", "logging"}
+
+
+def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
+    """Validate loaded YAML data.
+
+    Parameters
+    ----------
+    data : dict
+        The document.
+    lines : dict
+        Key path tuple -> line number.
+    path : pathlib.Path
+        The scenario file (for messages and relative paths).
+    overridden : sequence of tuple
+        Key paths set by ``--set`` (their errors say so).
+    check_fmus : bool
+        Read the FMUs (building the built-in ones) to check mappings and parameters.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+    """
+    path = pathlib.Path(path)
+    check = _Checker(path, lines, [tuple(o) for o in overridden])
+    data = check.mapping(data, (), TOP_KEYS, required=("schema_version", "motion"))
+    version = data["schema_version"]
+    if version != SCHEMA_VERSION:
+        check.error(("schema_version",), f"unsupported schema version {version!r}; this cmmvib "
+                                         f"reads version {SCHEMA_VERSION}")
+    base_dir = path.parent
+    plant = _slave_spec(check, data.get("plant"), "plant", PLANT_ROLES, base_dir)
+    servo = _slave_spec(check, data.get("servo"), "servo", SERVO_ROLES, base_dir)
+
+    timing = check.mapping(data.get("timing"), ("timing",), set(DEFAULTS["timing"]))
+    timing = {**DEFAULTS["timing"], **timing}
+    fine = check.number(timing["fine_step"], ("timing", "fine_step"), positive=True)
+    ctrl = check.number(timing["controller_step"], ("timing", "controller_step"), positive=True)
+    rest = check.number(timing["initial_rest"], ("timing", "initial_rest"), minimum=0.0)
+    fine_ns, ctrl_ns = int(round(fine * 1e9)), int(round(ctrl * 1e9))
+    if fine_ns <= 0 or ctrl_ns % fine_ns:
+        check.error(("timing", "controller_step"),
+                    f"must be a multiple of timing.fine_step ({fine:g} s), got {ctrl:g} s")
+    check.multiple(rest, ctrl_ns, ("timing", "initial_rest"), "the rest")
+
+    conv = check.mapping(data.get("converters"), ("converters",), set(DEFAULTS["converters"]))
+    conv = {**DEFAULTS["converters"], **conv}
+    adc_bits = check.number(conv["adc_bits"], ("converters", "adc_bits"), integer=True,
+                            minimum=2, maximum=24)
+    adc_range = check.number(conv["adc_range"], ("converters", "adc_range"), positive=True)
+    dac_range = check.number(conv["dac_range"], ("converters", "dac_range"), positive=True)
+
+    motion = check.mapping(data.get("motion"), ("motion",),
+                           {"cycles", "speed_per_volt", "arm_extension", "moves"},
+                           required=("moves",))
+    cycles = check.number(motion.get("cycles", DEFAULTS["motion"]["cycles"]), ("motion", "cycles"),
+                          integer=True, minimum=1)
+    speed_per_volt = check.number(motion.get("speed_per_volt", DEFAULTS["motion"]["speed_per_volt"]),
+                                  ("motion", "speed_per_volt"), positive=True)
+    default_ext = check.number(motion.get("arm_extension", DEFAULTS["motion"]["arm_extension"]),
+                               ("motion", "arm_extension"), minimum=0.0, maximum=1.0)
+    moves_data = motion["moves"]
+    if not isinstance(moves_data, list) or not moves_data:
+        check.error(("motion", "moves"), "expected a non-empty list of moves")
+    moves = []
+    for i, move in enumerate(moves_data):
+        mp = ("motion", "moves", i)
+        move = check.mapping(move, mp, {"direction", "speed", "command", "duration", "dwell",
+                                        "arm_extension"}, required=("direction", "duration"))
+        direction = check.string(move["direction"], mp + ("direction",), ("+X", "-X"))
+        if ("speed" in move) == ("command" in move):
+            check.error(mp, "give exactly one of 'speed' [m/s] or 'command' [V]")
+        if "speed" in move:
+            command = check.number(move["speed"], mp + ("speed",), minimum=0.0) / speed_per_volt
+        else:
+            command = check.number(move["command"], mp + ("command",), minimum=0.0)
+        if command > dac_range:
+            check.error(mp + ("speed" if "speed" in move else "command",),
+                        f"the command {command:g} V exceeds the D/A range {dac_range:g} V")
+        duration = check.number(move["duration"], mp + ("duration",), positive=True)
+        dwell = check.number(move.get("dwell", 0.0), mp + ("dwell",), minimum=0.0)
+        check.multiple(duration, ctrl_ns, mp + ("duration",), "the duration")
+        check.multiple(dwell, ctrl_ns, mp + ("dwell",), "the dwell")
+        extension = check.number(move.get("arm_extension", default_ext), mp + ("arm_extension",),
+                                 minimum=0.0, maximum=1.0)
+        moves.append(Move(1 if direction == "+X" else -1, command, duration, dwell, extension))
+    program = MotionProgram(tuple(moves), cycles, rest, speed_per_volt)
+
+    events = []
+    events_data = data.get("events") or []
+    if not isinstance(events_data, list):
+        check.error(("events",), "expected a list of events")
+    for i, event in enumerate(events_data):
+        ep = ("events", i)
+        event = check.mapping(event, ep, {"time", "variable", "action", "value"},
+                              required=("time", "variable", "action"))
+        time_s = check.number(event["time"], ep + ("time",), minimum=0.0)
+        variable = check.string(event["variable"], ep + ("variable",))
+        if variable.count(".") < 1:
+            check.error(ep + ("variable",), "write the variable as 'slave.variable', "
+                                            "e.g. plant.disturbance_force")
+        slave, name = variable.split(".", 1)
+        if slave not in ("plant", "servo", "controller"):
+            check.error(ep + ("variable",), f"unknown slave '{slave}'; events can manipulate "
+                                            "plant, servo or controller")
+        action = check.string(event["action"], ep + ("action",), EVENT_ACTIONS)
+        if action != "reset" and "value" not in event:
+            check.error(ep, f"action '{action}' needs a 'value'")
+        value = check.number(event.get("value", 0.0), ep + ("value",))
+        events.append(EventSpec(time_s, slave, name, action, value, _line_of(lines, ep)))
+
+    cases_data = data.get("cases", DEFAULTS["cases"])
+    if not isinstance(cases_data, list) or not cases_data:
+        check.error(("cases",), "expected a non-empty list of cases")
+    cases, names = [], set()
+    for i, case in enumerate(cases_data):
+        cp = ("cases", i)
+        if isinstance(case, str):
+            case = {"name": case, "type": case}
+        case = check.mapping(case, cp, {"name", "type", "parameters"}, required=("type",))
+        ctype = check.string(case["type"], cp + ("type",))
+        name = check.string(case.get("name", ctype), cp + ("name",))
+        if name in names:
+            check.error(cp + ("name",), f"case name '{name}' is used twice")
+        names.add(name)
+        parameters = case.get("parameters") or {}
+        if not isinstance(parameters, dict):
+            check.error(cp + ("parameters",), "expected a mapping")
+        cases.append(CaseSpec(name, ctype, dict(parameters), _line_of(lines, cp)))
+
+    seed = check.number(data.get("seed", DEFAULTS["seed"]), ("seed",), integer=True, minimum=0)
+
+    metrics = check.mapping(data.get("metrics"), ("metrics",), set(DEFAULTS["metrics"]))
+    metrics = {**DEFAULTS["metrics"], **metrics}
+    metrics_spec = MetricsSpec(
+        check.number(metrics["samples"], ("metrics", "samples"), integer=True, minimum=1),
+        check.number(metrics["settling_threshold"], ("metrics", "settling_threshold"), positive=True),
+        check.number(metrics["speed_fraction"], ("metrics", "speed_fraction"), positive=True,
+                     maximum=1.0),
+        check.string(metrics["baseline"], ("metrics", "baseline"), ("initial_rest", "none")),
+    )
+    if metrics_spec.baseline == "initial_rest" and rest <= 0:
+        check.error(("timing", "initial_rest"), "the baseline needs a rest before the first move; "
+                                                "set metrics.baseline: none or a positive rest")
+
+    log = check.mapping(data.get("logging"), ("logging",), set(DEFAULTS["logging"]))
+    log = {**DEFAULTS["logging"], **log}
+    block = check.number(log["block_steps"], ("logging", "block_steps"), integer=True, minimum=1)
+    encoding = check.string(log["encoding"], ("logging", "encoding"), ("cdr", "json"))
+
+    if check_fmus:
+        for spec, roles, model in ((plant, PLANT_ROLES, "CmmPlant"), (servo, SERVO_ROLES, "ServoLoop")):
+            fmu_path = spec.fmu if spec.fmu is not None else _builtin(model)
+            _check_fmu(check, spec, roles, fmu_path)
+
+    return Scenario(
+        path=path, name=str(data.get("name", path.stem)), description=str(data.get("description", "")),
+        plant=plant, servo=servo, fine_step_ns=fine_ns, controller_step_ns=ctrl_ns, motion=program,
+        events=events, cases=cases, seed=seed, adc_bits=adc_bits, adc_range_v=adc_range,
+        dac_range_v=dac_range, metrics=metrics_spec, log_block_steps=block, log_encoding=encoding,
+        data=data, lines=lines,
+    )
+
+
+def _parse_key_path(text):
+    parts = []
+    for part in text.split("."):
+        if not part:
+            raise ScenarioError(f"--set '{text}': empty key in the path", key=text)
+        parts.append(int(part) if part.lstrip("-").isdigit() else part)
+    return tuple(parts)
+
+
+def apply_overrides(data, overrides):
+    """Apply ``--set key.path=value`` overrides (the value is read as YAML).
+
+    Parameters
+    ----------
+    data : dict
+        The document (changed in place).
+    overrides : sequence of str
+        ``"motion.cycles=4"``, ``"motion.moves.0.duration=1.5"``, ...
+
+    Returns
+    -------
+    list of tuple
+        The key paths that were set.
+
+    Raises
+    ------
+    ScenarioError
+        A malformed override or a path through a missing list item.
+    """
+    paths = []
+    for text in overrides:
+        if "=" not in text:
+            raise ScenarioError(f"--set '{text}': write it as key.path=value", key=text)
+        key, raw = text.split("=", 1)
+        path = _parse_key_path(key.strip())
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ScenarioError(f"--set '{text}': the value is not valid YAML: {exc}", key=key) from None
+        node = data
+        for i, part in enumerate(path[:-1]):
+            if isinstance(node, list):
+                if not isinstance(part, int) or not -len(node) <= part < len(node):
+                    raise ScenarioError(f"--set '{text}': no list item {part}", key=_format(path[: i + 1]))
+                node = node[part]
+            elif isinstance(node, dict):
+                node = node.setdefault(part, {})
+            else:
+                raise ScenarioError(f"--set '{text}': '{_format(path[:i])}' is not a mapping or list",
+                                    key=_format(path[: i + 1]))
+        last = path[-1]
+        if isinstance(node, list):
+            if not isinstance(last, int) or not -len(node) <= last < len(node):
+                raise ScenarioError(f"--set '{text}': no list item {last}", key=_format(path))
+            node[last] = value
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise ScenarioError(f"--set '{text}': cannot set a key inside a {type(node).__name__}",
+                                key=_format(path))
+        paths.append(path)
+    return paths
+
+
+def load_scenario(path, overrides=(), check_fmus=True):
+    """Read, override and validate a scenario file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The YAML file.
+    overrides : sequence of str, optional
+        ``key.path=value`` strings (``--set``).
+    check_fmus : bool, optional
+        Check mappings and parameters against the FMUs (default True).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Missing file, malformed YAML, unknown key, wrong type or value; the message
+        names the file, the line and the key path.
+    """
+    path = pathlib.Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"cannot read the scenario: {exc.strerror}", file=path) from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ScenarioError(f"malformed YAML: {problem}", file=path,
+                            line=None if mark is None else mark.line + 1) from None
+    lines = {}
+    if node is not None:
+        _collect_lines(node, (), lines, path)
+    if not isinstance(data, dict):
+        raise ScenarioError("a scenario is a YAML mapping (key: value lines)", file=path, line=1)
+    data = copy.deepcopy(data)
+    overridden = apply_overrides(data, overrides)
+    scenario = parse_scenario(data, lines, path, overridden, check_fmus)
+    scenario.text = text
+    scenario.overrides = list(overrides)
+    return scenario
