@@ -34,8 +34,9 @@ __all__ = ["identify"]
               help="Unit of the output signal, for the plot axis.")
 def identify(data, input_column, output_column, max_order, forgetting, window, confidence,
              as_json, plot_path, output_unit):
-    """Identify ARX models of orders 1..MAX_ORDER on line from DATA (CSV with a
-    'time' column [s] and the input and output columns)."""
+    """Identify ARX models of orders 1..MAX_ORDER on line from DATA: a CSV with a
+    'time' column [s] and the input and output columns, or an MCAP log of a run
+    (columns named 'variable' or 'slave.variable')."""
     try:
         settings = IdentifierSettings(
             max_order=max_order,

@@ -1,4 +1,4 @@
-"""Read the input and output signals to identify from a CSV file (MCAP logs: not yet).
+"""Read the input and output signals to identify: a CSV file or an MCAP log of a run.
 
 A CSV has a header row; it must hold a ``time`` column (s, strictly increasing)
 and the named input and output columns; every cell of those columns must be a
@@ -45,7 +45,7 @@ class Signals:
 
 
 def read_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN):
-    """Read the signals of a recording (CSV; MCAP is not supported yet).
+    """Read the signals of a recording: a CSV file, or an MCAP log of a run (``.mcap``).
 
     Parameters
     ----------
@@ -59,8 +59,12 @@ def read_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_
     Raises
     ------
     DataError
-        On any invalid content (names row and column), a missing file, or an
-        MCAP file (not supported yet).
+        On any invalid content (names row and column), a missing file or signal.
+
+    Notes
+    -----
+    In an MCAP log a column is a signal ``"slave.variable"``, or just ``"variable"``
+    when one slave has it; the input is sampled (zero-order hold) at the output's times.
     """
     path = Path(path)
     if path.suffix.lower() == ".mcap":
@@ -146,10 +150,59 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
     )
 
 
-def _read_mcap(path, input_column, output_column):
+def _resolve_signal(log, name, path):
+    """Find ``name`` ("slave.variable", or a variable name unique among slaves)."""
+    if name in log.signals:
+        return log.signals[name]
+    matches = sorted(key for key in log.signals if key.split(".", 1)[-1] == name)
+    if len(matches) == 1:
+        return log.signals[matches[0]]
+    if not matches:
+        raise DataError(
+            f"the log has no signal '{name}'; it has: {', '.join(sorted(log.signals))}",
+            file=path, column=name,
+        )
     raise DataError(
-        "reading MCAP logs is not supported yet (no log reader in cmmvib.cosim); "
-        f"export the 'time', '{input_column}' and '{output_column}' signals to CSV and "
-        "identify that file",
-        file=path,
+        f"'{name}' is ambiguous in the log ({', '.join(matches)}); name it as slave.variable",
+        file=path, column=name,
+    )
+
+
+def _read_mcap(path, input_column, output_column):
+    from cmmvib.cosim.logreader import read_log
+
+    log = read_log(path)
+    output_time, output_values = _resolve_signal(log, output_column, path)
+    input_time, input_values = _resolve_signal(log, input_column, path)
+    output_time = np.asarray(output_time, dtype=float)
+    output_values = np.asarray(output_values, dtype=float)
+    input_time = np.asarray(input_time, dtype=float)
+    input_values = np.asarray(input_values, dtype=float)
+    for name, times, values in ((output_column, output_time, output_values),
+                                (input_column, input_time, input_values)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise DataError(f"value {values[bad[0]]!r} is not finite (message sample {bad[0]})",
+                            file=path, row=int(bad[0]), column=name)
+        steps = np.flatnonzero(np.diff(times) <= 0.0)
+        if steps.size:
+            raise DataError(f"time does not increase at sample {steps[0] + 1}",
+                            file=path, row=int(steps[0] + 1), column=name)
+    if output_time.size < 3:
+        raise DataError(f"only {output_time.size} samples of '{output_column}'", file=path)
+    # The input is held (zero-order hold) between its own samples: sample it at the
+    # output's times (identical time bases give the input unchanged).
+    index = np.searchsorted(input_time, output_time, side="right") - 1
+    if index[0] < 0:
+        raise DataError(
+            f"'{input_column}' starts at {input_time[0]} s, after '{output_column}' "
+            f"({output_time[0]} s)", file=path, column=input_column,
+        )
+    return Signals(
+        time_s=output_time,
+        input=input_values[index],
+        output=output_values,
+        input_name=input_column,
+        output_name=output_column,
+        source=str(path),
     )

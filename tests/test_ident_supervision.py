@@ -1,0 +1,129 @@
+"""Noise mean (eq. 11), the two-window variance F-test (eqs. 12-13) and the CUSUM (eq. 14)."""
+
+import numpy as np
+import pytest
+
+from cmmvib.ident import IdentifierSettings, OnlineIdentifier
+from cmmvib.ident.supervision import CusumDetector, NoiseMeanEstimator, VarianceChangeDetector
+
+
+def test_noise_mean_is_the_running_sample_mean():
+    values = np.random.default_rng(0).normal(0.3, 1.0, 500)
+    estimator = NoiseMeanEstimator()
+    means = [estimator.update(value) for value in values]
+    assert np.allclose(means, np.cumsum(values) / np.arange(1, values.size + 1), rtol=1e-12, atol=1e-14)
+
+
+def test_variance_statistic_equals_numpy_window_variances():
+    residuals = np.random.default_rng(1).standard_normal(2000)
+    detector = VarianceChangeDetector(50, 50, 2.73, 0.0025, recompute_every=256)
+    for k, value in enumerate(residuals, start=1):
+        detector.update(value, k)
+        if k >= 102 and k % 37 == 0:
+            # residuals[k-1] is e(k); old window e(k-101..k-51), new e(k-50..k).
+            old = residuals[k - 102:k - 51]
+            new = residuals[k - 51:k]
+            expected = np.var(new, ddof=1) / np.var(old, ddof=1)
+            assert detector.statistic == pytest.approx(expected, rel=1e-9)
+
+
+def _first_alarm(detector, residuals, start):
+    for k, value in enumerate(residuals, start=1):
+        event = detector.update(value, k)
+        if event is not None and k > start:
+            return k - start, event
+    return None, None
+
+
+def test_variance_step_is_caught_within_40_samples_and_false_alarm_rate():
+    rng = np.random.default_rng(2)
+    delays = []
+    for _ in range(20):
+        residuals = np.concatenate([rng.standard_normal(300), 3.0 * rng.standard_normal(100)])
+        delay, event = _first_alarm(VarianceChangeDetector(50, 50, 2.73, 0.0025), residuals, 300)
+        assert event is not None and event.statistic >= 2.73 and event.kind == "variance_change"
+        delays.append(delay)
+    print(f"variance x9: delays {sorted(delays)} samples")
+    assert max(delays) <= 40
+    detector = VarianceChangeDetector(50, 50, 2.73, 0.0025)
+    stationary = rng.standard_normal(50_000)
+    alarms = sum(detector.update(value, k) is not None for k, value in enumerate(stationary, 1))
+    print(f"variance test: {alarms} false alarms in 50000 stationary samples")
+    assert alarms <= 10
+
+
+def test_cusum_equals_the_closed_form_before_the_first_alarm():
+    """S_H(k) = C(k) - min(0, min_{j<=k} C(j)) with C the cumulative sum of e - b (Lindley)."""
+    residuals = np.random.default_rng(3).normal(0.0, 0.02, 3000)
+    detector = CusumDetector(0.1, 1e9, 0.0025)
+    high, low = [], []
+    for k, value in enumerate(residuals, start=1):
+        assert detector.update(value, k) is None
+        high.append(detector.high)
+        low.append(detector.low)
+    cumulative = np.cumsum(residuals - 0.05)
+    expected_high = cumulative - np.minimum(0.0, np.minimum.accumulate(cumulative))
+    cumulative_low = np.cumsum(-residuals - 0.05)
+    expected_low = cumulative_low - np.minimum(0.0, np.minimum.accumulate(cumulative_low))
+    assert np.allclose(high, expected_high, atol=1e-12)
+    assert np.allclose(low, expected_low, atol=1e-12)
+
+
+def test_cusum_catches_mean_steps_within_10_samples_and_false_alarm_rate():
+    rng = np.random.default_rng(4)
+    for sign, kind in ((1.0, "mean_shift_up"), (-1.0, "mean_shift_down")):
+        delays = []
+        for _ in range(20):
+            residuals = rng.normal(0.0, 0.05, 400)
+            residuals[300:] += sign * 0.2
+            delay, event = _first_alarm(CusumDetector(0.1, 0.5, 0.0025), residuals, 300)
+            assert event is not None and event.kind == kind and event.statistic > 0.5
+            delays.append(delay)
+        print(f"{kind} of 0.2 (noise 0.05): delays {sorted(delays)} samples")
+        assert max(delays) <= 10
+    detector = CusumDetector(0.1, 0.5, 0.0025)
+    alarms = sum(detector.update(value, k) is not None
+                 for k, value in enumerate(rng.normal(0.0, 0.05, 50_000), 1))
+    print(f"CUSUM: {alarms} false alarms in 50000 stationary samples (noise 0.05)")
+    assert alarms <= 5
+
+
+def test_identifier_reports_a_variance_step_of_the_process_noise():
+    rng = np.random.default_rng(5)
+    count, change = 1500, 1000
+    u = rng.standard_normal(count)
+    noise = 0.01 * rng.standard_normal(count)
+    noise[change:] *= 4.0
+    y = np.zeros(count)
+    for t in range(2, count):
+        y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] + noise[t]
+    identifier = OnlineIdentifier(IdentifierSettings(max_order=4))
+    found = []
+    for t in range(count):
+        step = identifier.update(y[t], u[t - 1] if t else 0.0)
+        found += [event for event in step.events if event.kind == "variance_change"]
+    assert [event for event in found if event.sample <= change] == []
+    assert found and found[0].sample - change <= 40
+    assert found[0].time_s == pytest.approx(found[0].sample * 0.0025)
+
+
+def test_mean_removal_keeps_the_parameters_under_a_sensor_offset():
+    """Equation 11: with a 0.3 offset on y, removing M(t) recovers the true model;
+    without it the offset biases the order-2 model (the paper: supervision is critical)."""
+    rng = np.random.default_rng(6)
+    count = 3000
+    u = rng.standard_normal(count)
+    y = np.zeros(count)
+    for t in range(2, count):
+        y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] + 0.01 * rng.standard_normal()
+    errors = {}
+    for remove in (True, False):
+        identifier = OnlineIdentifier(IdentifierSettings(remove_mean=remove))
+        for t in range(count):
+            step = identifier.update(y[t] + 0.3, u[t - 1] if t else 0.0)
+        model = identifier.model(2)
+        errors[remove] = np.max(np.abs(np.concatenate([model.a - [1.84, -0.94], model.b - [0.5, -0.5]])))
+        if remove:
+            assert step.mean_estimate == pytest.approx(0.3 + np.mean(y), abs=1e-12)
+    assert errors[True] < 0.01
+    assert errors[False] > 3 * errors[True]
