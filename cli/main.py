@@ -50,3 +50,7 @@ _register()
 
 def main():  # pragma: no cover - console entry point
     cli()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,109 @@
+"""The built FMUs as a third-party FMI user sees them: valid, loadable, self-contained."""
+
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from cmmvib.cli.main import cli
+from cmmvib.fmus.build import MODELS, ensure_built, source_hash
+from cmmvib.fmus.reference import read_reference, simulate_reference
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_validate_fmu_finds_no_problem(name):
+    assert validate_fmu(str(ensure_built(name))) == []
+
+
+def test_servo_alone_with_constant_input_follows_the_pi_law():
+    # 1 V command, tacho held at 2 rad/s: error 0.5 rad/s; i = Kp e + Ki e t until 15 A.
+    result = simulate_fmu(str(ensure_built("ServoLoop")), stop_time=1.0, step_size=2.5e-4, output_interval=2.5e-3,
+                          input=np.array([(0.0, 1.0, 2.0), (1.0, 1.0, 2.0)],
+                                         dtype=[("time", float), ("velocity_command", float), ("motor_speed", float)]),
+                          fmi_type="CoSimulation")
+    t, current = result["time"], result["motor_current"]
+    expected = np.minimum(3.0 * 0.5 + 30.0 * 0.5 * t, 15.0)
+    assert np.allclose(current, expected, atol=1e-9)
+    assert np.allclose(result["motor_torque"], 0.3 * expected, atol=1e-9)
+
+
+def test_plant_alone_with_constant_torque_moves_as_newton_says():
+    # constant torque from rest: after the belt transient, the whole drive accelerates as
+    # tau r / (J_m + m r^2) less the guide damping: check the velocity at 1 s analytically.
+    result = simulate_fmu(str(ensure_built("CmmPlant")), stop_time=1.0, step_size=2.5e-4, output_interval=2.5e-3,
+                          input=np.array([(0.0, 0.05, 0.0, 1.0), (1.0, 0.05, 0.0, 1.0)],
+                                         dtype=[("time", float), ("motor_torque", float), ("disturbance_force", float),
+                                                ("arm_extension", float)]),
+                          fmi_type="CoSimulation")
+    J, m, r, b = 2e-4, 15.0, 0.02, 20.0
+    m_eff = m + J / r**2
+    force = 0.05 / r
+    v_end = force / b * (1 - np.exp(-b / m_eff * 1.0))
+    assert result["carriage_velocity"][-1] == pytest.approx(v_end, rel=2e-3)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_fresh_build_reproduces_the_stored_reference_result(name):
+    stored = read_reference(name)
+    fresh = simulate_reference(name)
+    for column in stored:
+        assert np.allclose(fresh[column], stored[column], rtol=1e-9, atol=1e-12), column
+
+
+def test_archives_carry_sources_and_documentation(tmp_path):
+    result = CliRunner().invoke(cli, ["fmus", "build", "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    for name in MODELS:
+        path = tmp_path / "out" / f"{name}.fmu"
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+        assert {"modelDescription.xml", "sources/model.c", "sources/config.h", "sources/fmi2Functions.c",
+                "sources/model.h", "documentation/readme.md"} <= names
+        assert any(n.startswith("binaries/") and n.endswith((".so", ".dylib")) for n in names)
+        assert validate_fmu(str(path)) == []
+
+
+def test_the_cache_key_follows_the_sources(tmp_path, monkeypatch):
+    import shutil
+
+    from cmmvib.fmus import build as build_module
+
+    copy = tmp_path / "fmus"
+    shutil.copytree(build_module._HERE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = source_hash("CmmPlant")
+    monkeypatch.setattr(build_module, "_HERE", copy)
+    monkeypatch.setattr(build_module, "_COMMON", copy / "common")
+    assert source_hash("CmmPlant") == before
+    model_c = copy / "CmmPlant" / "model.c"
+    model_c.write_text(model_c.read_text().replace("d->carriage_mass = 15.0;", "d->carriage_mass = 16.0;"))
+    assert source_hash("CmmPlant") != before
+
+
+def test_a_compile_error_is_a_clear_build_error(tmp_path, monkeypatch):
+    import shutil
+
+    from cmmvib.cosim.errors import BuildError
+    from cmmvib.fmus import build as build_module
+
+    copy = tmp_path / "fmus"
+    shutil.copytree(build_module._HERE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / "ServoLoop" / "model.c").write_text("this is not C\n")
+    monkeypatch.setattr(build_module, "_HERE", copy)
+    monkeypatch.setattr(build_module, "_COMMON", copy / "common")
+    monkeypatch.setenv("CMMVIB_CACHE", str(tmp_path / "cache"))
+    with pytest.raises(BuildError, match="building the ServoLoop FMU failed"):
+        build_module.ensure_built("ServoLoop")
+
+
+def test_fmus_info_lists_the_contract_variables():
+    result = subprocess.run([sys.executable, "-m", "cmmvib.cli.main", "fmus", "info", "CmmPlant"],
+                            capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr
+    for name in ("motor_torque", "disturbance_force", "arm_extension", "motor_speed", "carriage_position",
+                 "carriage_velocity", "carriage_acceleration", "tip_acceleration", "accelerometer"):
+        assert f"    {name} [" in result.stdout

@@ -1,0 +1,67 @@
+"""The built wheel installs everything under the one ``cmmvib`` namespace.
+
+A fresh virtual environment (seeing the current interpreter's packages for
+the dependencies, so nothing is downloaded) gets the wheel built from this
+checkout; nothing generic (``cli``, ``cosim`` ...) may appear at the top of
+its site-packages, and the installed console script must work from a
+folder outside the checkout.
+"""
+
+import subprocess
+import sys
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    import shutil
+
+    out = tmp_path_factory.mktemp("wheel")
+    # build from a clean copy: a stale build/ folder in the checkout must not leak into the wheel
+    source = tmp_path_factory.mktemp("source") / "cmmvib"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", "build", "dist", "*.egg-info", "__pycache__",
+                                                                 ".pytest_cache", "out", "runs"))
+    done = subprocess.run([sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(out),
+                           str(source)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+    wheels = list(out.glob("cmmvib-*.whl"))
+    assert len(wheels) == 1
+    return wheels[0]
+
+
+def test_wheel_has_only_the_cmmvib_namespace(wheel):
+    with zipfile.ZipFile(wheel) as zf:
+        tops = {n.split("/")[0] for n in zf.namelist()}
+    assert tops == {"cmmvib", f"{wheel.name.split('-')[0]}-{wheel.name.split('-')[1]}.dist-info"}
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+    assert "cmmvib/fmus/CmmPlant/model.c" in names
+    assert "cmmvib/fmus/common/fmi2Functions.c" in names
+
+
+def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):
+    env_dir = tmp_path / "venv"
+    venv.EnvBuilder(system_site_packages=True, with_pip=False, symlinks=True).create(env_dir)
+    python = env_dir / "bin" / "python"
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
+                    "--no-index", "--quiet", str(wheel)], check=True, capture_output=True, text=True)
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               check=True, capture_output=True, text=True).stdout.strip())
+    installed = {p.name for p in site.iterdir()}
+    assert "cmmvib" in installed
+    for generic in ("cli", "cosim", "fmus", "ident", "controller"):
+        assert generic not in installed
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    out = subprocess.run([str(env_dir / "bin" / "cmmvib"), "--version"], cwd=outside, check=True,
+                         capture_output=True, text=True).stdout
+    assert "cmmvib, version" in out
+    where = subprocess.run([str(python), "-c", "import cmmvib.cosim.errors as m; print(m.__file__)"], cwd=outside,
+                           check=True, capture_output=True, text=True).stdout
+    assert where.startswith(str(site))
