@@ -1,0 +1,117 @@
+"""``cmmvib identify``: JSON, plot, bad data (CliRunner and the installed console script)."""
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cmmvib.cli.identify import identify
+from cmmvib.ident.data import read_signals
+from cmmvib.ident.series import identify_series
+from cmmvib.ident.settings import IdentifierSettings
+
+
+def _write(path, count=900, seed=0):
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal(count)
+    y = np.zeros(count)
+    for t in range(2, count):
+        y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] + 0.01 * rng.standard_normal()
+    time = np.arange(count) * 0.0025
+    np.savetxt(path, np.column_stack([time, u, y]), delimiter=",",
+               header="time,velocity_command,accelerometer", comments="")
+    return time, u, y
+
+
+def _main():
+    from cmmvib.cli.main import cli
+
+    return cli
+
+
+def test_json_matches_the_library_and_the_two_step_error_is_recomputed(tmp_path):
+    data = tmp_path / "run.csv"
+    time, u, y = _write(data)
+    result = CliRunner().invoke(identify, [str(data), "--json", "--max-order", "4"])
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.output)
+    assert set(document) == {"final_order", "models", "order_changes", "two_step_nrmse"}
+    series = identify_series(time, y, u, IdentifierSettings(max_order=4))
+    assert document == json.loads(json.dumps(series.as_dict()))
+    assert [model["order"] for model in document["models"]] == [1, 2, 3, 4]
+    assert all(len(m["a"]) == len(m["b"]) == m["order"] for m in document["models"])
+    # Independent two-step prediction from the selected models (numpy dot products).
+    errors = []
+    for k in range(series.orders.size - 2):
+        a, b, mean = series.selected_a[k], series.selected_b[k], series.mean_estimates[k]
+        n = a.size
+        yc = np.concatenate([np.zeros(n), y - mean])  # padded so that index k+n is y[k]
+        up = np.concatenate([np.zeros(n), u])
+        one = a @ yc[k + n + 1 - np.arange(1, n + 1)] + b @ up[k + n + 1 - np.arange(1, n + 1)]
+        lags_y = np.append(one, yc[k + n + 2 - np.arange(2, n + 1)])
+        two = a @ lags_y + b @ up[k + n + 2 - np.arange(1, n + 1)]
+        if k + 2 >= 120:
+            errors.append(y[k + 2] - (two + mean))
+    expected = np.sqrt(np.mean(np.square(errors))) / np.std(y[120:])
+    assert document["two_step_nrmse"] == pytest.approx(expected, rel=1e-9)
+    assert document["final_order"] == 2  # the simulated process is one mode
+    assert document["two_step_nrmse"] < 0.1
+
+
+def test_plot_is_written(tmp_path):
+    data = tmp_path / "run.csv"
+    _write(data, count=400)
+    figure = tmp_path / "ident.png"
+    result = CliRunner().invoke(identify, [str(data), "--plot", str(figure), "--max-order", "3"])
+    assert result.exit_code == 0, result.output
+    assert figure.stat().st_size > 10_000
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("content, row, column", [
+    ("time,velocity_command\n0,1\n", 1, "accelerometer"),
+    ("time,velocity_command,accelerometer\n0,1,2\n0.0025,x,3\n0.005,1,1\n", 3, "velocity_command"),
+    ("time,velocity_command,accelerometer\n0,1,2\n0.0025,1,3\n0.0025,1,1\n", 4, "time"),
+    ("time,velocity_command,accelerometer\n0,1,2\n0.0025,1,nan\n0.005,1,1\n", 3, "accelerometer"),
+])
+def test_bad_data_names_row_and_column(tmp_path, content, row, column):
+    data = tmp_path / "bad.csv"
+    data.write_text(content)
+    result = CliRunner().invoke(_main(), ["identify", str(data)])
+    assert result.exit_code == 2
+    assert f"row {row}" in result.output and f"column '{column}'" in result.output
+    assert str(data) in result.output
+
+
+def test_mcap_signals_are_resolved_by_variable_name(tmp_path, monkeypatch):
+    from cmmvib.cosim import logreader
+
+    time = np.arange(6) * 0.0025
+    log = logreader.LogData(signals={
+        "plant.accelerometer": (time, np.arange(6.0)),
+        "controller.velocity_command": (time[::2], np.array([1.0, 2.0, 3.0])),
+    })
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    signals = read_signals(tmp_path / "run.mcap")
+    assert np.array_equal(signals.time_s, time)
+    assert np.array_equal(signals.output, np.arange(6.0))
+    assert np.array_equal(signals.input, [1.0, 1.0, 2.0, 2.0, 3.0, 3.0])  # zero-order hold
+
+
+def test_installed_console_script(tmp_path):
+    executable = shutil.which("cmmvib")
+    assert executable is not None, "the cmmvib console script is not installed"
+    data = tmp_path / "run.csv"
+    _write(data, count=500)
+    done = subprocess.run([executable, "identify", str(data), "--json", "--max-order", "3"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["final_order"] in (1, 2, 3)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,velocity_command\n0,1\n")
+    done = subprocess.run([executable, "identify", str(bad)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert "column 'accelerometer'" in done.stderr
