@@ -16,14 +16,15 @@ import numpy as np
 __all__ = ["KalmanFilter", "KalmanUpdate"]
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(slots=True)  # not frozen: 2x faster to build, once per sample
 class KalmanUpdate:
     """Result of one measurement update.
 
     Attributes
     ----------
     state : ndarray
-        Filtered state estimate x(k|k).
+        Filtered state estimate x(k|k) (not modified by later updates: the
+        filter replaces its state array rather than writing into it).
     gain : ndarray
         Filter gain K(k) (x(k|k) = x(k|k-1) + K(k) innovation).
     innovation : float
@@ -129,16 +130,20 @@ class KalmanFilter:
                              f"filter's {self.order}; call change_order first")
         C = model.C
         P = self.covariance
-        PC = P @ C
-        innovation_variance = float(C @ PC) + self.measurement_noise
+        if model.canonical:  # C = [1, 0, ..., 0]: C P is the first row of P
+            PC = P[:, 0].copy()
+            innovation_variance = PC[0] + self.measurement_noise
+            innovation = float(y - self.state[0])
+        else:
+            PC = P @ C
+            innovation_variance = float(C @ PC) + self.measurement_noise
+            innovation = float(y - C @ self.state)
         gain = PC / innovation_variance
-        innovation = float(y - C @ self.state)
         self.state = self.state + gain * innovation
-        # Joseph form keeps P symmetric and positive semi-definite.
-        IKC = np.eye(self.order) - np.outer(gain, C)
-        P = IKC @ P @ IKC.T + self.measurement_noise * np.outer(gain, gain)
+        # P+ = P - K C P; symmetrised (the time update adds q I > 0 each sample).
+        P = P - np.outer(gain, PC)
         self.covariance = 0.5 * (P + P.T)
-        return KalmanUpdate(self.state.copy(), gain, innovation)
+        return KalmanUpdate(self.state, gain, innovation)
 
     def time_update(self, model, u):
         """Propagate to the next sample with input `u`: x(k+1|k), P(k+1|k).
@@ -151,6 +156,6 @@ class KalmanFilter:
         """
         A = model.A
         self.state = A @ self.state + model.B * float(u)
-        P = A @ self.covariance @ A.T
-        P[np.diag_indices_from(P)] += self.process_noise
-        self.covariance = 0.5 * (P + P.T)
+        P = A @ self.covariance @ A.T  # symmetric when P is
+        P.flat[::P.shape[0] + 1] += self.process_noise
+        self.covariance = P

@@ -21,6 +21,7 @@ per-step weight ``R / N_p`` (checked by the tests against scipy).
 """
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -119,6 +120,10 @@ class PredictiveLaw:
     matrices : PredictionMatrices
     weight : float
         R.
+    known_response : ndarray, shape (N_p,) or None
+        Response of the predicted outputs to a unit known input held over the
+        horizon (see :func:`known_input_response`), when a known-input matrix
+        was given.
     state_gain : ndarray, shape (n,)
         ``K = sum_i g_i C A^i / (sum_i g_i^2 + R)``.
     known_gain : ndarray, shape (N_p,)
@@ -129,6 +134,7 @@ class PredictiveLaw:
     weight: float
     state_gain: np.ndarray
     known_gain: np.ndarray
+    known_response: np.ndarray | None = None
 
     def command(self, state, known=None):
         """The minimising control u(k).
@@ -162,7 +168,7 @@ class PredictiveLaw:
         return 0.5 * (float(y @ y) + self.weight * command * command)
 
 
-def predictive_law(A, B, C, horizon, weight):
+def predictive_law(A, B, C, horizon, weight, known_input_matrix=None):
     """Build the law of equation 10 for the model (A, B, C).
 
     Parameters
@@ -173,6 +179,10 @@ def predictive_law(A, B, C, horizon, weight):
         N_p.
     weight : float
         R > 0.
+    known_input_matrix : ndarray, shape (n,), optional
+        E of a known input held over the horizon; the law then also holds its
+        unit response (:attr:`PredictiveLaw.known_response`), computed in the
+        same pass as the prediction matrices.
 
     Returns
     -------
@@ -183,10 +193,19 @@ def predictive_law(A, B, C, horizon, weight):
     ValueError
         If `weight` is not positive or `horizon` < 1.
     """
-    if not (np.isfinite(weight) and weight > 0):
+    if not (weight > 0 and math.isfinite(weight)):
         raise ValueError(f"control weight R must be positive, got {weight!r}")
-    matrices = prediction_matrices(A, B, C, horizon)
-    g = matrices.forced
-    denominator = float(g @ g) + float(weight)
-    state_gain = (g @ matrices.free) / denominator
-    return PredictiveLaw(matrices, float(weight), state_gain, g / denominator)
+    horizon = int(horizon)
+    if horizon < 1:
+        raise ValueError(f"prediction horizon N_p must be >= 1, got {horizon}")
+    # Rows C A^(i-1), i = 1..N_p+1, then all products with B and E at once.
+    rows = np.empty((horizon + 1, A.shape[0]))
+    row = rows[0] = C
+    for i in range(1, horizon + 1):
+        row = rows[i] = row @ A
+    free = rows[1:]
+    forced = rows[:-1] @ B
+    known = None if known_input_matrix is None else np.cumsum(rows[:-1] @ known_input_matrix)
+    denominator = float(forced @ forced) + float(weight)
+    return PredictiveLaw(PredictionMatrices(free, forced), float(weight),
+                         (forced @ free) / denominator, forced / denominator, known)

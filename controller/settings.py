@@ -45,6 +45,18 @@ class ControllerSettings:
         N_f: consecutive agreeing F-tests before a new order is accepted (paper: 3).
     identifier_initial_covariance : float
         rho of D(0) = rho I, the initial covariance of the identifier (*not in the paper*: 1e4).
+    identifier_covariance_limit : float
+        Identifiability bound of the identifier: estimation freezes while an
+        update would push a D entry above it (*not in the paper*: 1e10).
+    detector_warmup : int
+        Samples after start or a reset during which the abrupt-change
+        detectors raise no alarm (*not in the paper*: 120).
+    reset_identifier_on_change : bool
+        Also re-open the identifier (D = rho I) on an abrupt change (*not in
+        the paper*, which resets only the Kalman covariance; off in ``paper``).
+    control_order_floor : int
+        The controller uses the model of order max(F-test order, floor) (*not
+        in the paper*; 1 in ``paper``: the F-test's order as is).
     prediction_horizon : int
         N_p of equations 8-10 (paper: 4).
     control_weight : float
@@ -103,6 +115,10 @@ use_covariance_reset, use_fallback : bool
     order_confidence: float = 0.99
     order_change_count: int = 3
     identifier_initial_covariance: float = 1.0e4
+    identifier_covariance_limit: float = 1.0e10
+    detector_warmup: int = 120
+    reset_identifier_on_change: bool = False
+    control_order_floor: int = 1
     prediction_horizon: int = 4
     control_weight: float = 0.05
     detector_window_before: int = 50
@@ -164,7 +180,7 @@ use_covariance_reset, use_fallback : bool
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 1, "
                                  f"got {getattr(self, name)!r}")
-        for name in ("transient_samples", "min_samples_after_cold_start"):
+        for name in ("transient_samples", "min_samples_after_cold_start", "detector_warmup"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 0, "
                                  f"got {getattr(self, name)!r}")
@@ -180,15 +196,21 @@ use_covariance_reset, use_fallback : bool
             self, use_order_rule=False, use_noise_mean=False, use_identifiability=False,
             use_variance_test=False, use_cusum=False, use_direction_change=False,
             use_transient_supervision=False, use_covariance_reset=False,
-            use_fallback=False, reference_smoothing="off")
+            use_fallback=False, reference_smoothing="off",
+            reset_identifier_on_change=False)
 
 
 #: The parameters of the paper's experiment (section 3.3).
 PAPER = ControllerSettings()
 
-#: Tuned for the simulated plant: the paper's N_p = 4 with R = 0.05 is unstable
-#: in closed loop on it (see docs/controller.md); a longer horizon is not.
-TUNED = dataclasses.replace(PAPER, prediction_horizon=8, control_weight=0.1)
+#: Tuned on the 17 Hz mode plant (docs/controller.md, "Presets"): control with
+#: the full order-8 model (the F-test's order drops to 1 in quiet stretches),
+#: no control-free transient after a direction change (the identifier's model
+#: of the other direction is still good enough, and the start of the move is
+#: exactly when control matters), R = 0.1 so that the carriage reaches speed
+#: before it would behind a ZV shaper.
+TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
+                            control_weight=0.1)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

@@ -12,10 +12,12 @@ feed-through, as equation 8 assumes.
 """
 
 import dataclasses
+import math
 
 import numpy as np
+from scipy.linalg import lapack
 
-__all__ = ["ArxStateSpace", "arx_to_state_space", "spectral_radius"]
+__all__ = ["ArxStateSpace", "arx_to_state_space", "spectral_radius", "arx_is_stable"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,12 +31,16 @@ class ArxStateSpace:
     C : ndarray, shape (n,)
     sample_time_s : float or None
         Sampling interval [s] the model belongs to (None: not stated).
+    canonical : bool
+        True when ``C = [1, 0, ..., 0]`` (observer canonical form), which the
+        Kalman filter exploits.
     """
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     sample_time_s: float | None = None
+    canonical: bool = False
 
     @property
     def order(self):
@@ -76,15 +82,14 @@ def arx_to_state_space(a, b, sample_time_s=None):
     if a.size == 0 or a.size != b.size:
         raise ValueError(f"ARX coefficients 'a' (length {a.size}) and 'b' (length {b.size}) "
                          "must have the same non-zero length n")
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+    if not math.isfinite(float(a.sum() + b.sum())):
         raise ValueError("ARX coefficients 'a' and 'b' must be finite")
     n = a.size
-    A = np.zeros((n, n))
+    A = np.eye(n, k=1)
     A[:, 0] = a
-    A[np.arange(n - 1), np.arange(1, n)] = 1.0
     C = np.zeros(n)
     C[0] = 1.0
-    return ArxStateSpace(A, b.copy(), C, sample_time_s)
+    return ArxStateSpace(A, b.copy(), C, sample_time_s, canonical=True)
 
 
 def spectral_radius(matrix):
@@ -101,6 +106,48 @@ def spectral_radius(matrix):
     matrix = np.asarray(matrix, dtype=float)
     if matrix.size == 0:
         return 0.0
-    if not np.all(np.isfinite(matrix)):
+    if not math.isfinite(float(matrix.sum())):
         return float("inf")
-    return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+    # LAPACK dgeev without eigenvectors on a Fortran-ordered copy it may
+    # overwrite: a third of the time of numpy.linalg.eigvals for n ~ 9.
+    real, imaginary, _, _, info = lapack.dgeev(np.array(matrix, order="F"), compute_vl=0,
+                                               compute_vr=0, overwrite_a=1)
+    if info != 0:
+        return float("inf")
+    return float(np.sqrt(real * real + imaginary * imaginary).max())
+
+
+def arx_is_stable(a, max_radius=1.0):
+    """Whether all poles of ``1 - a_1 z^-1 - ... - a_n z^-n`` lie inside ``|z| < max_radius``.
+
+    The Schur-Cohn (step-down) recursion on the characteristic polynomial: the
+    model is stable iff every reflection coefficient has magnitude below one.
+    It needs no eigenvalues, so it is cheap enough for every sample.
+
+    Parameters
+    ----------
+    a : sequence of float
+        a_1..a_n (project sign convention).
+    max_radius : float, optional
+        Radius the poles must stay inside.
+
+    Returns
+    -------
+    bool
+        False also for non-finite coefficients.
+    """
+    scale = 1.0 / float(max_radius)
+    p = [1.0]
+    factor = 1.0
+    for value in a:
+        factor *= scale
+        p.append(-float(value) * factor)
+    n = len(p) - 1
+    while n > 0:
+        k = p[n] / p[0]
+        if not -1.0 < k < 1.0:  # also False for NaN
+            return False
+        d = 1.0 - k * k
+        p = [(p[i] - k * p[n - i]) / d for i in range(n)]
+        n -= 1
+    return True

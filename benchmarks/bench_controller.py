@@ -1,0 +1,83 @@
+"""Time one step of the supervisory adaptive controller (issue 5's speed target).
+
+One step is everything the controller does per sample: on-line identification
+(all orders, order test, detectors), supervision, Kalman filter and the
+predictive law with its fallback checks. The loop is closed on the small
+17 Hz mode plant of :mod:`cmmvib.controller.mode_plant` running the nominal
+motion program (moves +X and -X with dwells), so the identifier and the
+controller see realistic data; only the controller step is timed.
+
+Targets: median <= 150 us, 99th percentile <= 400 us. Run::
+
+    python benchmarks/bench_controller.py [--seconds 20] [--preset paper]
+"""
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+
+from cmmvib.controller.adaptive import AdaptiveController
+from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+from cmmvib.controller.settings import preset
+
+TARGET_MEDIAN_US = 150.0
+TARGET_P99_US = 400.0
+
+
+def _program(seconds, sample_rate_hz, command_v=2.0, move_s=1.0, dwell_s=0.5):
+    samples = int(seconds * sample_rate_hz)
+    period = int(2 * (move_s + dwell_s) * sample_rate_hz)
+    move, dwell = int(move_s * sample_rate_hz), int(dwell_s * sample_rate_hz)
+    phase = np.arange(samples) % period
+    forward = phase < move
+    backward = (phase >= move + dwell) & (phase < 2 * move + dwell)
+    reference = command_v * (forward.astype(float) - backward.astype(float))
+    direction = np.where(phase < move + dwell, 1.0, -1.0)
+    return reference, direction
+
+
+def measure(settings, seconds):
+    """Step durations [us] of the controller in closed loop over `seconds` of simulated time."""
+    plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=1)
+    controller = AdaptiveController(settings)
+    reference, direction = _program(seconds, settings.sample_rate_hz)
+    durations = np.empty(reference.size)
+    clock = time.perf_counter_ns
+    for k in range(reference.size):
+        y = plant.measure()
+        start = clock()
+        command = controller.step(y, reference[k], direction[k])
+        durations[k] = clock() - start
+        plant.step(command)
+    return durations * 1e-3
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="simulated time [s]")
+    parser.add_argument("--preset", default="paper", help="controller preset (paper, tuned)")
+    args = parser.parse_args()
+    settings = preset(args.preset)
+    measure(settings, 1.0)  # warm-up
+    variants = {
+        f"{args.preset}": settings,
+        f"{args.preset}, no supervision": settings.without_supervision(),
+        f"{args.preset}, order floor 8": dataclasses.replace(settings, control_order_floor=8),
+    }
+    print(f"controller step, closed loop on the 17 Hz mode plant, {args.seconds:g} s "
+          f"simulated ({int(args.seconds * settings.sample_rate_hz)} steps)")
+    print(f"{'variant':34s} {'median us':>10s} {'p99 us':>8s} {'max us':>8s} "
+          f"{'median/target':>14s} {'p99/target':>11s}")
+    for name, variant in variants.items():
+        durations = measure(variant, args.seconds)
+        median, p99 = np.median(durations), np.percentile(durations, 99)
+        print(f"{name:34s} {median:10.1f} {p99:8.1f} {durations.max():8.1f} "
+              f"{median / TARGET_MEDIAN_US:14.2f} {p99 / TARGET_P99_US:11.2f}")
+    print(f"targets: median <= {TARGET_MEDIAN_US:g} us, p99 <= {TARGET_P99_US:g} us "
+          "(ratio <= 1 meets the target)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,446 @@
+"""The supervisory adaptive controller of Shi & Ni, and its fixed-model sibling.
+
+One call of :meth:`AdaptiveController.step` per sample (400 Hz) does, in order:
+
+1. guard the measurement (a NaN or inf sample is never used);
+2. on-line identification of the ARX(n, n-1) model from the *total* command
+   ``u = u_s + u_c`` that reached the servo and the accelerometer sample
+   (through :mod:`cmmvib.controller.identifier_adapter`);
+3. abrupt-change supervision: detector events of the identifier and the
+   direction-change indicator of the motion program start a model transient
+   and reset the Kalman covariance to ``P = P_s I``;
+4. the Kalman measurement update on the identified model (eq. 7);
+5. the predictive law (eqs. 8-10) on the model augmented with the washout,
+   with the (smoothed, eq. 15) reference held over the horizon as a known input;
+6. the fallback rules: no new control when the model or the predicted closed
+   loop is not trustworthy, with the reason recorded;
+7. clipping to the D/A range and the Kalman time update with the applied command.
+
+Why the reference and the washout enter this way is explained in
+``docs/controller.md``.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+from cmmvib.controller.identifier_adapter import make_identifier
+from cmmvib.controller.kalman import KalmanFilter
+from cmmvib.controller.predictive import predictive_law
+from cmmvib.controller.settings import PAPER
+from cmmvib.controller.state_space import arx_is_stable, arx_to_state_space, spectral_radius
+from cmmvib.controller.washout import Washout
+
+__all__ = [
+    "FALLBACK_REASONS",
+    "StepRecord",
+    "PredictiveCore",
+    "AdaptiveController",
+    "FixedModelController",
+]
+
+#: Every reason the controller can give for not controlling at a sample.
+FALLBACK_REASONS = {
+    "": "control active",
+    "measurement_not_finite": "the measured sample was NaN or inf",
+    "model_not_finite": "the identified parameters were NaN or inf",
+    "cold_start": "too few samples since cold start",
+    "transient": "model transient after an abrupt change",
+    "model_unstable": "a pole of the identified model is outside |z| < max_spectral_radius",
+    "closed_loop_unstable": "the predicted closed loop's spectral radius is >= max_spectral_radius",
+    "command_not_finite": "the computed command was NaN or inf",
+}
+
+
+@dataclasses.dataclass(slots=True)  # not frozen: 2x faster to build, once per sample
+class StepRecord:
+    """Everything the controller decided at one sample.
+
+    Attributes
+    ----------
+    sample : int
+        Sample index since construction (0-based).
+    command_v : float
+        Total command sent to the D/A, u = u_s + u_c, clipped [V].
+    correction_v : float
+        Control correction after the washout, u_c [V].
+    law_output_v : float
+        Output v of the predictive law before the washout [V] (0 on fallback).
+    smoothed_reference_v : float
+        u_s after eq. 15 (equal to the reference outside smoothing) [V].
+    order : int
+        Model order in use.
+    a, b : ndarray
+        Model parameters in use.
+    state : ndarray
+        Filtered state estimate x(k|k) of the plant model.
+    predicted_outputs : ndarray
+        y(k+1|k)..y(k+N_p|k) for the chosen v (output units, mean removed) [V].
+    residual : float
+        Identifier residual of the highest order [V].
+    noise_mean : float
+        Output mean estimate removed before estimation [V].
+    identifiable : bool
+        Identifier's identifiability flag.
+    detector_events : tuple of str
+        Names of detector alarms raised at this sample.
+    detector_statistics : dict
+        Detector statistics at this sample.
+    abrupt_change : bool
+        An abrupt change was acted on (events or direction change).
+    direction_change : bool
+        The motion direction reversed at this sample.
+    covariance_reset : bool
+        P = P_s I was applied at this sample.
+    in_transient : bool
+        Inside a model transient (reference smoothing active if configured).
+    model_stable : bool or None
+        Whether the identified model's poles are inside max_spectral_radius
+        (Schur-Cohn test; None when the check did not run).
+    closed_loop_spectral_radius : float
+        Spectral radius of the predicted closed loop (nan when not computed).
+    fallback_reason : str
+        Key of :data:`FALLBACK_REASONS`; empty when control is active.
+    """
+
+    sample: int
+    command_v: float
+    correction_v: float
+    law_output_v: float
+    smoothed_reference_v: float
+    order: int
+    a: np.ndarray
+    b: np.ndarray
+    state: np.ndarray
+    predicted_outputs: np.ndarray
+    residual: float
+    noise_mean: float
+    identifiable: bool
+    detector_events: tuple
+    detector_statistics: dict
+    abrupt_change: bool
+    direction_change: bool
+    covariance_reset: bool
+    in_transient: bool
+    model_stable: bool | None
+    closed_loop_spectral_radius: float
+    fallback_reason: str
+
+
+class PredictiveCore:
+    """Kalman filter, washout-augmented predictive law and D/A limits.
+
+    Shared by :class:`AdaptiveController` (model changes every sample) and
+    :class:`FixedModelController` (one model).
+
+    Parameters
+    ----------
+    settings : ControllerSettings
+    order : int
+        Initial model order.
+    """
+
+    def __init__(self, settings, order):
+        self.settings = settings
+        self.kalman = KalmanFilter(order, settings.process_noise, settings.measurement_noise,
+                                   settings.covariance_reset)
+        self.washout = Washout(settings.washout_corner_hz, settings.sample_time_s)
+
+    def augmented(self, model):
+        """Plant model with the washout appended: (A, B, E, C) of the law's system.
+
+        State ``[x_p, x_w]``, law output v through ``B``, known input (the
+        reference) through ``E``: ``x_p+ = A x_p + B_p (u_s + v - x_w)``,
+        ``x_w+ = a_w x_w + (1 - a_w) v``.
+        """
+        if not self.washout.enabled:
+            return model.A, model.B, model.B, model.C
+        n = model.order
+        pole = self.washout.pole
+        A = np.zeros((n + 1, n + 1))
+        A[:n, :n] = model.A
+        A[:n, n] = -model.B
+        A[n, n] = pole
+        B = np.empty(n + 1)
+        B[:n] = model.B
+        B[n] = 1.0 - pole
+        E = np.zeros(n + 1)
+        E[:n] = model.B
+        C = np.zeros(n + 1)
+        C[:n] = model.C
+        return A, B, E, C
+
+    def compute(self, model, reference_v, check_stability):
+        """Law output v, predicted outputs and stability figures for the current state.
+
+        Parameters
+        ----------
+        model : ArxStateSpace
+            Plant model of this sample.
+        reference_v : float
+            Known input: the (smoothed) reference, held over the horizon [V].
+        check_stability : bool
+            Run the fallback checks (model poles, predicted closed loop).
+
+        Returns
+        -------
+        tuple
+            (v, predicted_outputs, model_stable, closed_loop_radius, reason);
+            ``model_stable`` is None and the radius nan when not checked.
+        """
+        settings = self.settings
+        A, B, E, C = self.augmented(model)
+        law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
+                             known_input_matrix=E)
+        if self.washout.enabled:
+            state = np.empty(A.shape[0])
+            state[:-1] = self.kalman.state
+            state[-1] = self.washout.state
+        else:
+            state = self.kalman.state
+        known = law.known_response * reference_v
+        v = law.command(state, known)
+        model_stable = None
+        loop_radius = math.nan
+        reason = ""
+        if check_stability:
+            model_stable = arx_is_stable(model.A[:, 0], settings.max_spectral_radius)
+            if not model_stable:
+                reason = "model_unstable"
+            else:
+                loop_radius = spectral_radius(A - np.outer(B, law.state_gain))
+                if not loop_radius < settings.max_spectral_radius:
+                    reason = "closed_loop_unstable"
+        if not math.isfinite(v) and not reason:
+            reason = "command_not_finite"
+        if reason:
+            v = 0.0
+        v = min(max(v, -settings.max_correction_v), settings.max_correction_v)
+        predicted = law.predicted_outputs(state, v, known)
+        return v, predicted, model_stable, loop_radius, reason
+
+    def apply(self, model, reference_v, v):
+        """Pass v through the washout, clip the total command, advance filter and washout.
+
+        Returns
+        -------
+        tuple
+            (command_v, correction_v)
+        """
+        limit = self.settings.dac_limit_v
+        correction = self.washout.output(v)
+        command = reference_v + correction
+        if not math.isfinite(command):
+            command, correction = reference_v, 0.0
+            self.washout.reset()
+        command = min(max(command, -limit), limit)
+        self.washout.update(v)
+        self.kalman.time_update(model, command)
+        return command, correction
+
+
+class AdaptiveController:
+    """The supervisory adaptive controller.
+
+    Parameters
+    ----------
+    settings : ControllerSettings, optional
+        Defaults to the ``paper`` preset.
+    identifier : OnlineIdentifier, optional
+        Defaults to :func:`~cmmvib.controller.identifier_adapter.make_identifier`.
+
+    Attributes
+    ----------
+    last_record : StepRecord or None
+        The record of the latest :meth:`step`.
+    """
+
+    def __init__(self, settings=PAPER, identifier=None):
+        self.settings = settings
+        self.identifier = make_identifier(settings) if identifier is None else identifier
+        self.core = PredictiveCore(settings, settings.initial_order)
+        self.sample = 0
+        self.samples_since_reset = 0
+        self.transient_remaining = 0
+        self.previous_command = 0.0
+        self.smoothed_reference = 0.0
+        self.previous_direction = 0.0
+        self.last_record = None
+        self._model = arx_to_state_space(np.zeros(settings.initial_order),
+                                         np.zeros(settings.initial_order),
+                                         settings.sample_time_s)
+
+    def reset(self):
+        """Cold start: identifier, Kalman filter and washout back to their initial state."""
+        self.__init__(self.settings, self.identifier)
+        self.identifier.reset()
+
+    def step(self, y_sample, reference_command, direction):
+        """One controller sample.
+
+        Parameters
+        ----------
+        y_sample : float
+            Accelerometer sample (after A/D) [V].
+        reference_command : float
+            Velocity reference of the motion program at this sample [V].
+        direction : float
+            Direction of travel from the motion program (+1, -1; 0 when idle).
+
+        Returns
+        -------
+        float
+            Command to the D/A [V]: finite and within +-dac_limit_v.
+        """
+        settings = self.settings
+        reference = float(reference_command) if math.isfinite(reference_command) else 0.0
+        direction = float(direction) if math.isfinite(direction) else 0.0
+        direction_change = (direction != 0.0 and self.previous_direction != 0.0
+                            and direction != self.previous_direction)
+        if direction != 0.0:
+            self.previous_direction = direction
+
+        y = float(y_sample)
+        reason = ""
+        identification = None
+        if not math.isfinite(y):
+            reason = "measurement_not_finite"
+        else:
+            identification = self.identifier.update(self.previous_command, y)
+            if not (np.all(np.isfinite(identification.a)) and np.all(np.isfinite(identification.b))):
+                reason = "model_not_finite"
+                identification = None
+
+        events = identification.events if identification is not None else ()
+        abrupt = bool(events) or (settings.use_direction_change and direction_change)
+        covariance_reset = False
+        if abrupt:
+            self.samples_since_reset = 0
+            if settings.use_covariance_reset:
+                self.core.kalman.reset_covariance()
+                covariance_reset = True
+            if settings.reset_identifier_on_change and identification is not None:
+                self.identifier.reset_covariance()
+            if settings.use_transient_supervision:
+                self.transient_remaining = settings.transient_samples
+        in_transient = self.transient_remaining > 0
+        if self.transient_remaining > 0:
+            self.transient_remaining -= 1
+
+        # Reference smoothing, eq. 15.
+        smoothing = (settings.reference_smoothing == "always"
+                     or (settings.reference_smoothing == "transient" and in_transient))
+        if smoothing:
+            self.smoothed_reference += settings.smoothing_coefficient * (
+                reference - self.smoothed_reference)
+        else:
+            self.smoothed_reference = reference
+        u_s = self.smoothed_reference
+
+        if identification is not None:
+            if identification.order != self._model.order:
+                self.core.kalman.change_order(identification.order)
+            self._model = arx_to_state_space(identification.a, identification.b,
+                                             settings.sample_time_s)
+            y_centred = y - identification.noise_mean if settings.use_noise_mean else y
+            estimate = self.core.kalman.measurement_update(self._model, y_centred).state
+        else:
+            estimate = self.core.kalman.state
+
+        model = self._model
+        v, predicted, model_stable, loop_radius = 0.0, np.zeros(0), None, math.nan
+        if not reason:
+            v, predicted, model_stable, loop_radius, reason = self.core.compute(
+                model, u_s, check_stability=settings.use_fallback)
+        if settings.use_fallback and not reason:
+            if self.sample < settings.min_samples_after_cold_start:
+                reason = "cold_start"
+            elif in_transient:
+                reason = "transient"
+        if reason:
+            v = 0.0
+        command, correction = self.core.apply(model, u_s, v)
+
+        self.previous_command = command
+        self.sample += 1
+        self.samples_since_reset += 1
+        self.last_record = StepRecord(
+            sample=self.sample - 1, command_v=command, correction_v=correction,
+            law_output_v=v, smoothed_reference_v=u_s, order=model.order,
+            a=model.A[:, 0], b=model.B, state=estimate, predicted_outputs=predicted,
+            residual=identification.residual if identification is not None else math.nan,
+            noise_mean=identification.noise_mean if identification is not None else math.nan,
+            identifiable=identification.identifiable if identification is not None else False,
+            detector_events=tuple(event.name for event in events),
+            detector_statistics=dict(identification.statistics) if identification is not None else {},
+            abrupt_change=abrupt, direction_change=direction_change,
+            covariance_reset=covariance_reset, in_transient=in_transient,
+            model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
+            fallback_reason=reason)
+        return command
+
+
+class FixedModelController:
+    """Predictive control with one given ARX model: the non-adaptive baseline.
+
+    The same Kalman filter, washout and law as :class:`AdaptiveController`,
+    without identification or supervision (except the never-NaN guard and the
+    stability fallback, which is checked once for the fixed model).
+
+    Parameters
+    ----------
+    a, b : array_like, shape (n,)
+        The ARX(n, n-1) model (project sign convention).
+    settings : ControllerSettings, optional
+        Only the Kalman, law, washout and limit fields are used.
+    noise_mean_v : float, optional
+        Output offset removed before state estimation [V].
+
+    Raises
+    ------
+    ValueError
+        If the model is not finite or has inconsistent lengths.
+    """
+
+    def __init__(self, a, b, settings=PAPER, noise_mean_v=0.0):
+        self.settings = settings
+        self.model = arx_to_state_space(a, b, settings.sample_time_s)
+        self.noise_mean_v = float(noise_mean_v)
+        self.core = PredictiveCore(settings, self.model.order)
+        self.sample = 0
+        self.last_record = None
+        self._unstable_reason = None  # decided at the first sample
+
+    def step(self, y_sample, reference_command, direction=0.0):
+        """One sample; see :meth:`AdaptiveController.step` (direction is ignored)."""
+        reference = float(reference_command) if math.isfinite(reference_command) else 0.0
+        y = float(y_sample)
+        reason = ""
+        v, predicted, model_stable, loop_radius = 0.0, np.zeros(0), None, math.nan
+        estimate = self.core.kalman.state
+        if not math.isfinite(y):
+            reason = "measurement_not_finite"
+        else:
+            estimate = self.core.kalman.measurement_update(self.model, y - self.noise_mean_v).state
+            first = self._unstable_reason is None
+            v, predicted, model_stable, loop_radius, reason = self.core.compute(
+                self.model, reference, check_stability=first)
+            if first:
+                self._unstable_reason = reason
+            elif self._unstable_reason:
+                reason = self._unstable_reason
+        if reason:
+            v = 0.0
+        command, correction = self.core.apply(self.model, reference, v)
+        self.sample += 1
+        self.last_record = StepRecord(
+            sample=self.sample - 1, command_v=command, correction_v=correction,
+            law_output_v=v, smoothed_reference_v=reference, order=self.model.order,
+            a=self.model.A[:, 0], b=self.model.B, state=estimate, predicted_outputs=predicted,
+            residual=math.nan, noise_mean=self.noise_mean_v, identifiable=True,
+            detector_events=(), detector_statistics={}, abrupt_change=False,
+            direction_change=False, covariance_reset=False, in_transient=False,
+            model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
+            fallback_reason=reason)
+        return command

@@ -1,0 +1,196 @@
+"""The one place where the controller meets the on-line identifier.
+
+The controller needs, every sample, the currently selected ARX(n, n-1) model,
+the residual of the highest order and the identifier's detector events. This
+module defines that protocol (:class:`IdentifierStep`, :class:`OnlineIdentifier`)
+and :func:`make_identifier`, which builds it from the controller settings.
+
+The identifier itself is :class:`cmmvib.ident.OnlineIdentifier` (the
+multiple-model UD identifier of issue 4); :class:`IdentAdapter` maps its
+steps and events to the protocol, so a change of the identifier's API touches
+only this module.
+"""
+
+import dataclasses
+
+import numpy as np
+
+__all__ = [
+    "DetectorEvent",
+    "IdentifierStep",
+    "OnlineIdentifier",
+    "IdentAdapter",
+    "make_identifier",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorEvent:
+    """An alarm of an abrupt-change detector.
+
+    Attributes
+    ----------
+    name : str
+        ``"variance_f_test"`` or ``"cusum_high"`` / ``"cusum_low"``.
+    statistic : float
+        Value of the test statistic when it fired.
+    threshold : float
+        The threshold it exceeded.
+    """
+
+    name: str
+    statistic: float
+    threshold: float
+
+
+@dataclasses.dataclass(slots=True)  # not frozen: 2x faster to build, once per sample
+class IdentifierStep:
+    """What the identifier reports after one sample.
+
+    Attributes
+    ----------
+    order : int
+        Selected model order n.
+    a, b : ndarray, shape (n,)
+        Parameters of the selected ARX(n, n-1) model (project sign convention).
+    residual : float
+        Residual of the highest-order model at this sample [V].
+    noise_mean : float
+        Estimate M(k) of the output mean (eq. 11) removed before identification [V].
+    identifiable : bool
+        False while estimation is frozen by the identifiability check.
+    events : tuple of DetectorEvent
+        Abrupt-change alarms raised at this sample.
+    statistics : dict
+        Detector statistics at this sample (name -> value), for the log.
+    """
+
+    order: int
+    a: np.ndarray
+    b: np.ndarray
+    residual: float
+    noise_mean: float
+    identifiable: bool
+    events: tuple
+    statistics: dict
+
+
+class OnlineIdentifier:
+    """Protocol of the identifier the controller drives (duck-typed).
+
+    ``update(u_previous, y)`` consumes the input applied over the last interval
+    and the new output sample and returns an :class:`IdentifierStep`;
+    ``reset()`` returns to cold start.
+    """
+
+    def update(self, u_previous, y):  # pragma: no cover - protocol
+        raise NotImplementedError
+
+    def reset(self):  # pragma: no cover - protocol
+        raise NotImplementedError
+
+
+class IdentAdapter(OnlineIdentifier):
+    """:class:`cmmvib.ident.OnlineIdentifier` behind the controller's protocol.
+
+    Parameters
+    ----------
+    identifier : cmmvib.ident.OnlineIdentifier
+        The multiple-model UD identifier of issue 4.
+    use_variance_test, use_cusum : bool
+        Whether the variance F-test (eqs. 12-13) and the CUSUM (eq. 14) alarms
+        reach the controller; switched off, their events are still computed by
+        the identifier but ignored.
+    control_order_floor : int
+        The controller uses the model of order ``max(selected, floor)``: the
+        identifier estimates every order at once, so a higher order than the
+        F-test's is available in the same sample (the paper's "robust
+        boundary" remark, section 3.3). 1 uses the F-test's order as is.
+    """
+
+    _DETECTOR_KINDS = {"variance_change": "use_variance_test",
+                       "mean_shift_up": "use_cusum", "mean_shift_down": "use_cusum"}
+
+    def __init__(self, identifier, use_variance_test=True, use_cusum=True,
+                 control_order_floor=1):
+        self.identifier = identifier
+        self.control_order_floor = int(control_order_floor)
+        self._enabled = {"use_variance_test": bool(use_variance_test),
+                         "use_cusum": bool(use_cusum)}
+        self._settings = identifier.settings
+
+    def reset(self):
+        """Cold start: a new identifier with the same settings."""
+        self.identifier = type(self.identifier)(self._settings)
+
+    def reset_covariance(self):
+        """Raise the parameter uncertainty after an abrupt change (D = rho I)."""
+        self.identifier.reset_covariance()
+
+    def update(self, u_previous, y):
+        """Feed one sample; return an :class:`IdentifierStep`."""
+        identifier = self.identifier
+        step = identifier.update(y, u_previous)
+        alarms = []
+        for event in step.events:
+            switch = self._DETECTOR_KINDS.get(event.kind)
+            if switch is not None and self._enabled[switch]:
+                alarms.append(DetectorEvent(event.kind, float(event.statistic),
+                                            float(event.threshold)))
+        statistics = {
+            "variance_ratio": float(identifier.variance_detector.statistic),
+            "cusum_high": float(identifier.cusum.high),
+            "cusum_low": float(identifier.cusum.low),
+        }
+        order, a, b = step.order, step.a, step.b
+        if order < self.control_order_floor:
+            model = identifier.model(self.control_order_floor)
+            order, a, b = model.order, model.a, model.b
+        return IdentifierStep(order, a, b, float(step.residual),
+                              float(step.mean_estimate), not step.frozen, tuple(alarms),
+                              statistics)
+
+
+def make_identifier(settings):
+    """The identifier the controller uses, configured from `settings`.
+
+    The identification fields of
+    :class:`~cmmvib.controller.settings.ControllerSettings` map one to one to
+    :class:`cmmvib.ident.IdentifierSettings`; switching off the order rule sets
+    N_f = 1 (every F-test decision is taken at once), switching off the
+    identifiability check raises the covariance bound out of reach, switching
+    off the noise-mean supervision identifies on the raw output.
+
+    Parameters
+    ----------
+    settings : cmmvib.controller.settings.ControllerSettings
+
+    Returns
+    -------
+    IdentAdapter
+    """
+    from cmmvib.ident import IdentifierSettings, OnlineIdentifier as UdIdentifier
+
+    identifier_settings = IdentifierSettings(
+        max_order=settings.max_order,
+        forgetting_factor=settings.forgetting_factor,
+        initial_covariance=settings.identifier_initial_covariance,
+        covariance_limit=(settings.identifier_covariance_limit if settings.use_identifiability
+                          else 1e300),
+        initial_order=settings.initial_order,
+        order_window=settings.order_window,
+        order_confidence=settings.order_confidence,
+        order_confirmations=settings.order_change_count if settings.use_order_rule else 1,
+        remove_mean=settings.use_noise_mean,
+        variance_window_old=settings.detector_window_before,
+        variance_window_new=settings.detector_window_after,
+        variance_threshold=settings.detector_f_threshold,
+        cusum_shift=settings.cusum_shift,
+        cusum_threshold=settings.cusum_threshold,
+        detector_warmup=settings.detector_warmup,
+        sample_time_s=settings.sample_time_s,
+    )
+    return IdentAdapter(UdIdentifier(identifier_settings),
+                        use_variance_test=settings.use_variance_test,
+                        use_cusum=settings.use_cusum,
+                        control_order_floor=min(settings.control_order_floor, settings.max_order))
