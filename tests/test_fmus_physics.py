@@ -196,3 +196,30 @@ def test_saturation_limits_the_current():
     window = slice(int(0.06 / 2.5e-4), int(0.08 / 2.5e-4))
     assert accel[window].mean() <= max_accel * 1.01
     assert accel[window].mean() >= max_accel * 0.8
+
+
+def test_disturbance_force_acts_on_the_carriage_at_once():
+    plant = quiet_plant()
+    inst = Instance("CmmPlant", plant)
+    try:
+        inst.set("disturbance_force", 30.0)
+        # direct feedthrough: the carriage acceleration is F/m before any step
+        assert inst.get(["carriage_acceleration"])[0] == pytest.approx(30.0 / plant["carriage_mass"])
+        for k in range(400):
+            inst.slave.doStep(k * 2.5e-4, 2.5e-4)
+        assert inst.get(["carriage_velocity"])[0] > 0.0
+    finally:
+        inst.close()
+
+
+def test_arm_extension_is_an_input_that_can_change_during_a_run():
+    plant = default_parameters("CmmPlant")
+    inst = Instance("CmmPlant", plant, {"arm_extension": 0.0})
+    try:
+        assert inst.get(["mode1_frequency"])[0] == pytest.approx(plant["mode1_frequency_retracted"])
+        inst.slave.doStep(0.0, 2.5e-4)
+        inst.set("arm_extension", 0.5)
+        expected = 0.5 * (plant["mode1_frequency_retracted"] + plant["mode1_frequency_extended"])
+        assert inst.get(["mode1_frequency"])[0] == pytest.approx(expected)
+    finally:
+        inst.close()
