@@ -81,39 +81,45 @@ def read_fmu_variables(model_description):
 
 
 class _FmuPort(RealPort):
-    """Port writing/reading straight through the FMU's C functions."""
+    """Port writing/reading straight through the FMU's C functions.
 
-    def __init__(self, slave, indices):
-        super().__init__(slave, indices)
+    The C functions are called without ctypes argument conversion: every argument is
+    a prebuilt ctypes object (component pointer, value-reference array, count, pointer
+    to the numpy storage).
+    """
+
+    def __init__(self, slave, indices, values=None):
+        super().__init__(slave, indices, values)
         count = len(self.indices)
         self._count = ctypes.c_size_t(count)
-        self._vrs = (ctypes.c_uint * count)(
+        self._vrs = (ctypes.c_uint * max(count, 1))(
             *[slave.variables[i].value_reference for i in self.indices]
         )
-        self._buffer = (ctypes.c_double * count)()
-        self.values = np.ctypeslib.as_array(self._buffer) if count else np.zeros(0)
+        self._pointer = ctypes.c_void_p(self.values.ctypes.data)
         self._names = [slave.variables[i].name for i in self.indices]
 
     def write(self):
         slave = self.slave
-        status = slave._set_real(slave._component, self._vrs, self._count, self._buffer)
+        status = slave._set_real_raw(slave._component, self._vrs, self._count, self._pointer)
         if status > 1:
             slave._raise("fmi2SetReal", status, self._names)
 
     def read(self):
         slave = self.slave
-        status = slave._get_real(slave._component, self._vrs, self._count, self._buffer)
+        status = slave._get_real_raw(slave._component, self._vrs, self._count, self._pointer)
         if status > 1:
             slave._raise("fmi2GetReal", status, self._names)
-        if not math.isfinite(sum(self._buffer)):
-            bad = [n for n, v in zip(self._names, self.values) if not math.isfinite(v)]
+        values = self.values
+        square = values.dot(values)  # NaN or inf if any value is (or |x| > 1e154)
+        if square - square != 0.0:
+            bad = [n for n, v in zip(self._names, values) if not math.isfinite(v)]
             raise FmuError(
                 f"FMU '{slave.name}' ({slave.path.name}) returned a non-finite value for "
-                f"{', '.join(bad)} at t = {slave.time_s():.6f} s; the model diverged: check "
-                "its parameters and the communication step",
+                f"{', '.join(bad) or 'a variable'} at t = {slave.time_s():.6f} s; the model "
+                "diverged: check its parameters and the communication step",
                 fmu=slave.name, function="fmi2GetReal", status="non-finite", time=slave.time_s(),
             )
-        return self.values
+        return values
 
 
 class FmuSlave(Slave):
@@ -209,8 +215,8 @@ class FmuSlave(Slave):
         if status > 1:
             self._raise(function, status)
 
-    def real_port(self, indices):
-        return _FmuPort(self, indices)
+    def real_port(self, indices, values=None):
+        return _FmuPort(self, indices, values)
 
     # -- lifecycle -----------------------------------------------------------------------
     def setup(self, start_time_ns, stop_time_ns):
@@ -269,6 +275,12 @@ class FmuSlave(Slave):
         self._get_real = dll.fmi2GetReal
         self._get_real.argtypes = [ctypes.c_void_p, vr_array, ctypes.c_size_t, real_array]
         self._get_real.restype = ctypes.c_int
+        # Prototypes without argument conversion for the stepping loop.
+        raw = ctypes.CFUNCTYPE(ctypes.c_int)
+        self._set_real_raw = raw(ctypes.cast(self._set_real, ctypes.c_void_p).value)
+        self._get_real_raw = raw(ctypes.cast(self._get_real, ctypes.c_void_p).value)
+        self._set_real_raw.argtypes = None
+        self._get_real_raw.argtypes = None
         self._do_step = dll.fmi2DoStep
         self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
         self._do_step.restype = ctypes.c_int

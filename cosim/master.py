@@ -19,7 +19,8 @@ One communication point ``t`` runs these phases, in this order:
 3. **Remaining inputs.** The other inputs of every due slave are set, now that every
    source has its outputs at ``t`` (so the plant gets the servo torque computed from
    the plant speed at ``t``: Gauss-Seidel, no step of delay).
-4. **Observers** see the inputs and outputs of every due slave at ``t``.
+4. **Observers** see the inputs and outputs of every due slave at ``t`` (one array per
+   slave, see :meth:`Master.frame_names`).
 5. **Steps.** Every due slave does ``do_step(t, step_ns)``.
 
 Manipulations (libcosim style): ``override`` replaces an input's value from then on
@@ -111,13 +112,26 @@ class Observer:
     def start(self, master):
         """Called once with the master, after the slaves are set up and started."""
 
-    def observe(self, slave_number, time_ns, input_values, output_values):
+    def observe(self, slave_number, time_ns, values):
         """Values of slave number ``slave_number`` (see :attr:`Master.slaves`) at ``time_ns``.
 
-        ``input_values`` follow ``Master.input_names(slave_number)``, ``output_values``
-        follow ``Master.output_names(slave_number)`` (outputs then locals). The arrays are
-        reused: copy what you keep.
+        ``values`` follows ``Master.frame_names(slave_number)``: the inputs as set
+        (manipulations included), then the outputs and locals. The array is reused:
+        copy what you keep.
         """
+
+    def bind(self, slave_number, values):
+        """A callable ``record(time_ns)`` the master calls at each step of the slave.
+
+        ``values`` is the slave's frame (see :meth:`observe`), updated in place before
+        each call. The default calls :meth:`observe`; an observer may return something
+        faster (the MCAP logger copies the frame into its block directly).
+        """
+
+        def record(time_ns):
+            self.observe(slave_number, time_ns, values)
+
+        return record
 
     def finish(self, error=None):
         """Called once at the end; ``error`` is the exception that ended the run, if any."""
@@ -220,14 +234,26 @@ class Master:
         self.observers.append(observer)
 
     # -- introspection for observers -------------------------------------------------------
+    def _split_inputs(self, slave_number):
+        slave = self.slaves[slave_number]
+        feed = set(slave.feedthrough_inputs())
+        inputs = slave.names_with("input")
+        return [n for n in inputs if n in feed], [n for n in inputs if n not in feed]
+
     def input_names(self, slave_number):
-        """Names of the inputs of slave ``slave_number``, in the order observers get them."""
-        return self.slaves[slave_number].names_with("input")
+        """Inputs of slave ``slave_number`` in frame order: feedthrough ones first."""
+        early, late = self._split_inputs(slave_number)
+        return early + late
 
     def output_names(self, slave_number):
         """Names of the outputs then locals of slave ``slave_number``."""
         slave = self.slaves[slave_number]
         return slave.names_with("output") + slave.names_with("local")
+
+    def frame_names(self, slave_number):
+        """Names of the values an observer gets for slave ``slave_number``: inputs, then
+        outputs and locals (``input_names + output_names``)."""
+        return self.input_names(slave_number) + self.output_names(slave_number)
 
     def order(self):
         """Slave numbers in the Gauss-Seidel order (topological on direct feedthrough).
@@ -266,58 +292,55 @@ class Master:
         self.base_step_ns = base
         self.decimation = [step // base for step in self.step_ns]
         self._order = self.order()
-        # Output ports: outputs then locals, read in phase 2.
-        self._out_ports, self._out_pos = [], []
-        for slave in self.slaves:
-            names = slave.names_with("output") + slave.names_with("local")
-            self._out_ports.append(slave.real_port([slave.index(n) for n in names]))
-            self._out_pos.append({name: k for k, name in enumerate(names)})
-        # Input ports: all inputs, split into early (some output depends on them
-        # directly: set in phase 2) and late (set in phase 3).
-        self._in_all, self._early, self._late = [], [], []
-        self._links_early, self._links_late = [], []
-        sources = {(c.target_slave, c.target_variable): c for c in self.connections}
-        for slave in self.slaves:
-            names = slave.names_with("input")
-            start_values = np.array([slave.variable(n).start for n in names], dtype=float)
-            self._in_all.append(start_values.copy())
-            feed = set(slave.feedthrough_inputs())
-            for early, ports, links in (
-                (True, self._early, self._links_early),
-                (False, self._late, self._links_late),
-            ):
-                chosen = [k for k, n in enumerate(names) if (n in feed) == early]
-                if not chosen:
-                    ports.append(None)
-                    links.append([])
-                    continue
-                port = slave.real_port([slave.index(names[k]) for k in chosen])
-                held = start_values[chosen]
-                port.values[:] = held
-                link, unconnected = [], []
-                for j, k in enumerate(chosen):
-                    c = sources.get((slave.name, names[k]))
-                    if c is None:
-                        unconnected.append(j)
-                    else:
-                        src = self._by_name[c.source_slave]
-                        link.append((j, self._out_ports[src].values, self._out_pos[src][c.source_variable]))
-                ports.append((port, chosen, np.array(chosen, dtype=np.intp), held,
-                              np.array(unconnected, dtype=np.intp), [False]))
-                links.append(link)
+        # One frame per slave: [feedthrough inputs | other inputs | outputs + locals];
+        # ports are views on it, so an observer copies a slave's values in one go.
+        self._frames, self._out_ports, self._early, self._late = [], [], [], []
+        self._input_slot = []  # per slave: input name -> (early?, position in port)
+        for number, slave in enumerate(self.slaves):
+            early, late = self._split_inputs(number)
+            outputs = self.output_names(number)
+            frame = np.zeros(len(early) + len(late) + len(outputs))
+            frame[: len(early) + len(late)] = [slave.variable(n).start for n in early + late]
+            self._frames.append(frame)
+            bounds = (0, len(early), len(early) + len(late), len(frame))
+            ports = []
+            for names, lo, hi in ((early, bounds[0], bounds[1]), (late, bounds[1], bounds[2]),
+                                  (outputs, bounds[2], bounds[3])):
+                ports.append(slave.real_port([slave.index(n) for n in names], frame[lo:hi])
+                             if names else None)
+            self._early.append(ports[0])
+            self._late.append(ports[1])
+            self._out_ports.append(ports[2])
+            slots = {n: (0, k) for k, n in enumerate(early)}
+            slots.update({n: (1, k) for k, n in enumerate(late)})
+            self._input_slot.append(slots)
+        out_pos = [{n: k for k, n in enumerate(self.output_names(i))} for i in range(count)]
+        # Links: for each port, (position, source values, source position).
+        self._links = [[[], []] for _ in range(count)]
+        self._held = [[None, None] for _ in range(count)]
+        for c in self.connections:
+            target = self._by_name[c.target_slave]
+            kind, position = self._input_slot[target][c.target_variable]
+            source = self._by_name[c.source_slave]
+            self._links[target][kind].append(
+                (position, self._out_ports[source].values, out_pos[source][c.source_variable]))
+        for number in range(count):
+            for kind, port in enumerate((self._early[number], self._late[number])):
+                if port is not None:
+                    self._held[number][kind] = port.values.copy()
         # Events per slave, sorted by time (stable: declaration order within a time).
         self._events = [[] for _ in range(count)]
         for event in sorted(self.events, key=lambda e: e.time_ns):
             self._events[self._by_name[event.slave]].append(event)
         self._next_event = [0] * count
-        self._manip = [dict() for _ in range(count)]  # input position -> _Manipulation
+        self._manip = [[dict(), dict()] for _ in range(count)]  # per port: position -> _Manipulation
+        self._touched = [[[False], [False]] for _ in range(count)]
         self._param_original = [dict() for _ in range(count)]
         self._start_time_ns = int(start_time_ns)
 
     def _apply_events(self, number, time_ns):
         events = self._events[number]
         slave = self.slaves[number]
-        input_names = self.input_names(number)
         while self._next_event[number] < len(events) and events[self._next_event[number]].time_ns <= time_ns:
             event = events[self._next_event[number]]
             self._next_event[number] += 1
@@ -333,36 +356,95 @@ class Master:
                 }[event.action]
                 slave.set_real([index], np.array([value]))
                 continue
-            position = input_names.index(event.variable)
-            manip = self._manip[number].setdefault(position, _Manipulation())
+            kind, position = self._input_slot[number][event.variable]
+            table = self._manip[number][kind]
+            manip = table.setdefault(position, _Manipulation())
             if event.action == "override":
                 manip.override = float(event.value)
             elif event.action == "bias":
                 manip.bias = float(event.value)
             else:
-                self._manip[number].pop(position, None)
-            for entry in (self._early[number], self._late[number]):
-                if entry is not None:
-                    entry[5][0] = True
+                table.pop(position, None)
+            self._touched[number][kind][0] = True
 
-    def _write_inputs(self, number, ports, links):
-        entry = ports[number]
-        if entry is None:
-            return
-        port, chosen, chosen_array, held, unconnected, touched = entry
-        values = port.values
-        for j, src_values, src_pos in links[number]:
-            values[j] = src_values[src_pos]
-        if touched[0]:
-            values[unconnected] = held[unconnected]
-            manip = self._manip[number]
-            for j, k in enumerate(chosen):
-                m = manip.get(k)
-                if m is not None:
-                    values[j] = (values[j] if m.override is None else m.override) + m.bias
-            touched[0] = bool(manip)
-        self._in_all[number][chosen_array] = values
-        port.write()
+    def _make_write(self, number, kind):
+        """The operation that sets one input port of a slave (links, then manipulations)."""
+        port = (self._early, self._late)[kind][number]
+        values, write = port.values, port.write
+        links = self._links[number][kind]
+        held = self._held[number][kind]
+        manip = self._manip[number][kind]
+        touched = self._touched[number][kind]
+        connected = {position for position, _, _ in links}
+        unconnected = [p for p in range(len(values)) if p not in connected]
+
+        def write_inputs(time_ns):
+            for position, source, source_position in links:
+                values[position] = source[source_position]
+            if touched[0]:
+                # Unconnected inputs start from their held value, so a bias does not
+                # accumulate and a reset restores them.
+                for position in unconnected:
+                    values[position] = held[position]
+                for position, m in manip.items():
+                    base = values[position] if m.override is None else m.override
+                    values[position] = base + m.bias
+                touched[0] = bool(manip)
+            write()
+
+        return write_inputs
+
+    def _make_observe(self, number):
+        frame = self._frames[number]
+        calls = [o.bind(number, frame) for o in self.observers]
+        if len(calls) == 1:
+            return calls[0]
+
+        def observe(time_ns):
+            for call in calls:
+                call(time_ns)
+
+        return observe
+
+    def _make_step(self, number):
+        do_step = self.slaves[number].do_step
+        step_ns = self.step_ns[number]
+
+        def step(time_ns):
+            do_step(time_ns, step_ns)
+
+        return step
+
+    def _plan(self):
+        """Per slot of the decimation period: the operations and (slave, phase) of each."""
+        period = 1
+        for d in self.decimation:
+            period = period * d // math.gcd(period, d)
+        ops = {}
+        for number in range(len(self.slaves)):
+            ops[number] = {
+                "early": self._make_write(number, 0) if self._early[number] is not None else None,
+                "read": (lambda port: (lambda time_ns: port.read()))(self._out_ports[number])
+                if self._out_ports[number] is not None else None,
+                "late": self._make_write(number, 1) if self._late[number] is not None else None,
+                "observe": self._make_observe(number) if self.observers else None,
+                "step": self._make_step(number),
+            }
+        plans, infos, dues = [], [], []
+        for slot in range(period):
+            due = [k for k in self._order if slot % self.decimation[k] == 0]
+            plan, info = [], []
+            for phase, names in ((2, ("early", "read")), (3, ("late",)), (4, ("observe",)),
+                                 (5, ("step",))):
+                for k in due:
+                    for name in names:
+                        if ops[k][name] is not None:
+                            plan.append(ops[k][name])
+                            info.append((k, phase))
+            plans.append(plan)
+            infos.append(info)
+            dues.append(due)
+        return period, plans, infos, dues
 
     def run(self, start_time_ns, stop_time_ns, progress=None):
         """Run from ``start_time_ns`` to ``stop_time_ns`` (int ns).
@@ -437,65 +519,54 @@ class Master:
     def _loop(self, start_time_ns, stop_time_ns, progress):
         base = self.base_step_ns
         total = (stop_time_ns - start_time_ns) // base
-        order = self._order
-        decimation = self.decimation
-        slaves = self.slaves
-        steps = self.step_ns
-        out_ports = self._out_ports
-        early, late = self._early, self._late
-        links_early, links_late = self._links_early, self._links_late
-        in_all = self._in_all
-        observers = self.observers
-        has_events = [bool(e) for e in self._events]
+        period, plans, infos, dues = self._plan()
+        pending = [e.time_ns for events in self._events for e in events]
+        next_event_ns = min(pending) if pending else None
         progress_every = max(1, total // 100)
-        write = self._write_inputs
-        period = 1
-        for d in decimation:
-            period = period * d // math.gcd(period, d)
-        schedule = [tuple(k for k in order if n % decimation[k] == 0) for n in range(period)]
         for n in range(total):
             time_ns = start_time_ns + n * base
             self.time_ns = time_ns
-            due = schedule[n % period]
-            failures = []
-            for k in due:
-                if has_events[k]:
-                    try:
-                        self._apply_events(k, time_ns)
-                    except Exception as exc:  # noqa: BLE001 - collected, raised below
-                        failures.append((k, exc))
-                    if self._next_event[k] >= len(self._events[k]):
-                        has_events[k] = False
-            if failures:
-                raise self._fail(failures, time_ns)
-            for k in due:
-                try:
-                    write(k, early, links_early)
-                    out_ports[k].read()
-                except Exception as exc:  # noqa: BLE001 - collected, raised below
-                    failures.append((k, exc))
-            if failures:
-                raise self._fail(failures, time_ns)
-            for k in due:
-                try:
-                    write(k, late, links_late)
-                except Exception as exc:  # noqa: BLE001 - collected, raised below
-                    failures.append((k, exc))
-            if failures:
-                raise self._fail(failures, time_ns)
-            for observer in observers:
-                for k in due:
-                    observer.observe(k, time_ns, in_all[k], out_ports[k].values)
-            for k in due:
-                try:
-                    slaves[k].do_step(time_ns, steps[k])
-                except Exception as exc:  # noqa: BLE001 - collected, raised below
-                    failures.append((k, exc))
-            if failures:
-                raise self._fail(failures, time_ns)
+            slot = n % period
+            if next_event_ns is not None and time_ns >= next_event_ns:
+                next_event_ns = self._events_due(dues[slot], time_ns)
+            plan = plans[slot]
+            try:
+                for op in plan:
+                    op(time_ns)
+            except Exception as exc:  # noqa: BLE001 - collected, raised below
+                position = next(i for i, candidate in enumerate(plan) if candidate is op)
+                raise self._fail(self._collect(plan, infos[slot], position, exc, time_ns), time_ns) from None
             if progress is not None and n % progress_every == 0:
                 progress(n / total)
         self.time_ns = stop_time_ns
         if progress is not None:
             progress(1.0)
         return total
+
+    def _events_due(self, due, time_ns):
+        """Apply the due slaves' events up to ``time_ns``; return the next event time."""
+        failures = []
+        for k in due:
+            try:
+                self._apply_events(k, time_ns)
+            except Exception as exc:  # noqa: BLE001 - collected, raised below
+                failures.append((k, exc))
+        if failures:
+            raise self._fail(failures, time_ns)
+        pending = [events[i].time_ns for events, i in zip(self._events, self._next_event)
+                   if i < len(events)]
+        return min(pending) if pending else None
+
+    def _collect(self, plan, info, position, exc, time_ns):
+        """After ``plan[position]`` raised: run the rest of that phase for the other
+        slaves, collecting their failures too."""
+        failed_slave, phase = info[position]
+        failures = [(failed_slave, exc)]
+        for op, (k, op_phase) in zip(plan[position + 1:], info[position + 1:]):
+            if op_phase != phase or k in {f for f, _ in failures}:
+                continue
+            try:
+                op(time_ns)
+            except Exception as other:  # noqa: BLE001 - collected
+                failures.append((k, other))
+        return failures

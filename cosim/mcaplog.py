@@ -115,14 +115,14 @@ class McapLogger(Observer):
 
     def start(self, master):
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.LZ4)
         self._writer.start(profile="", library="cmmvib")
         self._writer.add_metadata("cmmvib.run", {k: v if isinstance(v, str) else json.dumps(v)
                                                   for k, v in self.metadata.items()})
-        self._blocks, self._channels, self._widths = [], [], []
+        self._blocks, self._channels = [], []
         for number, slave in enumerate(master.slaves):
             inputs, outputs = master.input_names(number), master.output_names(number)
-            names = inputs + outputs
+            names = master.frame_names(number)
             if self.encoding == "cdr":
                 schema = self._writer.register_schema(
                     name=f"cmmvib/msg/{slave.name.capitalize()}Block", encoding="ros2msg",
@@ -140,20 +140,31 @@ class McapLogger(Observer):
                           "inputs": json.dumps(inputs), "outputs": json.dumps(outputs)})
             self._channels.append(channel)
             self._blocks.append(_Block(names, self.block_steps))
-            self._widths.append(len(inputs))
             self.message_counts[f"/{slave.name}"] = 0
 
-    def observe(self, slave_number, time_ns, input_values, output_values):
+    def observe(self, slave_number, time_ns, values):
         block = self._blocks[slave_number]
         row = block.count
         block.times[row] = time_ns
-        data = block.data[row]
-        width = self._widths[slave_number]
-        data[:width] = input_values
-        data[width:] = output_values
+        block.data[row] = values
         block.count = row + 1
-        if block.count == self.block_steps:
+        if row + 1 == self.block_steps:
             self._flush(slave_number)
+
+    def bind(self, slave_number, values):
+        block = self._blocks[slave_number]
+        times, data, rows = block.times, block.data, self.block_steps
+        flush = self._flush
+
+        def record(time_ns):
+            row = block.count
+            times[row] = time_ns
+            data[row] = values
+            block.count = row + 1
+            if row + 1 == rows:
+                flush(slave_number)
+
+        return record
 
     def _flush(self, slave_number):
         block = self._blocks[slave_number]

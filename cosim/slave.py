@@ -132,12 +132,19 @@ class RealPort:
         The slave the port belongs to.
     indices : sequence of int
         Variable indices (positions in ``slave.variables``).
+    values : numpy.ndarray, optional
+        Storage to use (a contiguous float64 array of ``len(indices)``, e.g. a slice
+        of a larger frame the master logs in one copy); a new array by default.
     """
 
-    def __init__(self, slave, indices):
+    def __init__(self, slave, indices, values=None):
         self.slave = slave
         self.indices = np.asarray(indices, dtype=np.intp)
-        self.values = np.zeros(len(self.indices))
+        if values is None:
+            values = np.zeros(len(self.indices))
+        if values.dtype != np.float64 or not values.flags.c_contiguous or len(values) != len(self.indices):
+            raise ValueError("port storage must be a contiguous float64 array of one value per index")
+        self.values = values
 
     def write(self):
         """Send ``values`` to the slave."""
@@ -237,9 +244,9 @@ class Slave:
                 names.update(variable.depends_on)
         return [n for n in self.names_with("input") if n in names]
 
-    def real_port(self, indices):
-        """A :class:`RealPort` bound to ``indices`` (see there)."""
-        return RealPort(self, indices)
+    def real_port(self, indices, values=None):
+        """A :class:`RealPort` bound to ``indices``, optionally on given storage (see there)."""
+        return RealPort(self, indices, values)
 
     # -- lifecycle -----------------------------------------------------------------------
     def setup(self, start_time_ns, stop_time_ns):

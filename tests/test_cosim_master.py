@@ -61,9 +61,10 @@ class Recorder(Observer):
     def start(self, master):
         self.master = master
 
-    def observe(self, slave_number, time_ns, input_values, output_values):
+    def observe(self, slave_number, time_ns, values):
+        width = len(self.master.input_names(slave_number))
         self.rows.append((self.master.slaves[slave_number].name, time_ns,
-                          input_values.copy(), output_values.copy()))
+                          values[:width].copy(), values[width:].copy()))
 
     def finish(self, error=None):
         self.finished = ("error", error) if error is not None else ("ok", None)
