@@ -1,0 +1,140 @@
+"""Closed loop on a lightly damped mode (17 Hz, zeta 0.015, 400 Hz), without FMUs.
+
+The plant (:mod:`cmmvib.controller.mode_plant`) is the exact zero-order-hold
+discretisation of a velocity servo, a base-excited mode and an accelerometer,
+so the measurement holds the rigid-body acceleration of every move as well as
+the vibration. Three cycles of +X and -X moves; figures of the last cycle.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cmmvib.controller.adaptive import AdaptiveController, FixedModelController
+from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+from cmmvib.controller.settings import PAPER, TUNED
+from cmmvib.controller.shaping import ShaperFilter, zv_shaper
+
+RATE_HZ, COMMAND_V, MOVE_S, DWELL_S, CYCLES = 400.0, 2.0, 1.0, 0.6, 3
+OFFSET_V = 0.02
+PARAMETERS = ModePlantParameters(noise_v=0.005, offset_v=OFFSET_V)
+SPEED_M_PER_S = COMMAND_V * PARAMETERS.velocity_per_volt
+
+
+def _program():
+    move, dwell = int(MOVE_S * RATE_HZ), int(DWELL_S * RATE_HZ)
+    reference, direction = [], []
+    for _ in range(CYCLES):
+        for sign in (1.0, -1.0):
+            reference += [sign * COMMAND_V] * move + [0.0] * dwell
+            direction += [sign] * (move + dwell)
+    return np.array(reference), np.array(direction), move, dwell
+
+
+def _run(policy):
+    """Run the program; policy(y, reference, direction) -> command, or None for no control."""
+    reference, direction, move, dwell = _program()
+    plant = ModePlant(PARAMETERS, seed=7)
+    y = np.empty(reference.size)
+    position = np.empty(reference.size)
+    velocity = np.empty(reference.size)
+    for k in range(reference.size):
+        y[k] = plant.measure()
+        command = reference[k] if policy is None else policy(y[k], reference[k], direction[k])
+        assert np.isfinite(command) and abs(command) <= 10.0
+        plant.step(command)
+        position[k], velocity[k] = plant.position_m, plant.state[0]
+    # The motion events of the last cycle: start(+X), stop(+X), start(-X), stop(-X).
+    period = move + dwell
+    first = 2 * (CYCLES - 1) * period
+    events = [first, first + move, first + period, first + period + move]
+    energy = [float(np.sum((y[e + 1:e + 257] - OFFSET_V) ** 2)) for e in events]
+    travel = [position[first + period - 1] - position[first - 1],
+              position[first + 2 * period - 1] - position[first + period - 1]]
+    rise = []
+    for start in (events[0], events[2]):
+        reached = np.abs(velocity[start:start + 200]) >= 0.95 * SPEED_M_PER_S
+        rise.append(int(np.argmax(reached)) if reached.any() else np.inf)
+    return energy, np.array(travel), np.array(rise)
+
+
+@pytest.fixture(scope="module")
+def uncontrolled():
+    return _run(None)
+
+
+@pytest.fixture(scope="module")
+def zv():
+    shaper = ShaperFilter(zv_shaper(PARAMETERS.frequency_hz, PARAMETERS.damping_ratio),
+                          1.0 / RATE_HZ)
+    return _run(lambda y, reference, direction: shaper.step(reference))
+
+
+def test_uncontrolled_move_travels_as_commanded(uncontrolled):
+    _, travel, rise = uncontrolled
+    expected = SPEED_M_PER_S * MOVE_S
+    np.testing.assert_allclose(travel, [expected, -expected], rtol=1e-3)
+    # First-order servo: 95 % of the speed after 3 time constants (+ one sample).
+    assert np.all(rise <= 3 * PARAMETERS.servo_time_constant_s * RATE_HZ + 1)
+
+
+def test_zv_baseline_removes_the_mode_and_delays_the_move(uncontrolled, zv):
+    energy0, _, rise0 = uncontrolled
+    energy, travel, rise = zv
+    assert np.all(np.array(energy) < 0.2 * np.array(energy0))
+    np.testing.assert_allclose(travel, uncontrolled[1], rtol=0.01)
+    half_period_samples = 0.5 / PARAMETERS.frequency_hz * RATE_HZ
+    assert np.all(rise >= rise0 + np.floor(half_period_samples) - 1)
+
+
+def test_adaptive_controller_reduces_vibration_and_keeps_the_move(uncontrolled, zv):
+    energy0, travel0, _ = uncontrolled
+    controller = AdaptiveController(TUNED)
+    energy, travel, rise = _run(controller.step)
+    improvement = 1.0 - np.array(energy) / np.array(energy0)
+    assert np.all(improvement >= 0.75), improvement
+    # Travel within 1 % of the uncontrolled move, speed reached no later than behind ZV.
+    np.testing.assert_allclose(travel, travel0, rtol=0.01)
+    assert np.all(rise <= zv[2]), (rise, zv[2])
+
+
+def test_paper_preset_also_reduces_vibration_without_losing_travel(uncontrolled):
+    energy0, travel0, _ = uncontrolled
+    controller = AdaptiveController(PAPER)
+    energy, travel, _ = _run(controller.step)
+    assert sum(energy) < 0.7 * sum(energy0)
+    np.testing.assert_allclose(travel, travel0, rtol=0.01)
+
+
+def test_the_washout_is_what_keeps_the_travel(uncontrolled):
+    # The design question of docs/controller.md: applied directly, the correction
+    # also minimises the rigid-body acceleration and its net integral costs
+    # travel; through the washout its integral is zero.
+    _, travel0, _ = uncontrolled
+    errors = {}
+    for corner_hz in (0.0, TUNED.washout_corner_hz):
+        controller = AdaptiveController(dataclasses.replace(TUNED, washout_corner_hz=corner_hz))
+        _, travel, _ = _run(controller.step)
+        errors[corner_hz] = np.max(np.abs(travel / travel0 - 1.0))
+    assert errors[TUNED.washout_corner_hz] < 1e-3
+    assert errors[0.0] > 10 * errors[TUNED.washout_corner_hz]
+
+
+def test_fixed_model_controller_with_a_batch_identified_model(uncontrolled):
+    energy0, travel0, _ = uncontrolled
+    # Identify ARX(4, 3) once, by batch least squares on open-loop data with noise.
+    rng = np.random.default_rng(3)
+    plant = ModePlant(PARAMETERS, seed=11)
+    u = np.repeat(rng.choice([-2.0, 0.0, 2.0], size=200), 10)
+    y = np.empty(u.size)
+    for k, value in enumerate(u):
+        y[k] = plant.measure() - OFFSET_V
+        plant.step(value)
+    n = 4
+    rows = [np.concatenate([y[t - n:t][::-1], u[t - n:t][::-1]]) for t in range(n, u.size)]
+    theta, *_ = np.linalg.lstsq(np.array(rows), y[n:], rcond=None)
+    controller = FixedModelController(theta[:n], theta[n:], TUNED, noise_mean_v=OFFSET_V)
+    energy, travel, _ = _run(controller.step)
+    assert np.all(np.array(energy) < 0.5 * np.array(energy0))
+    np.testing.assert_allclose(travel, travel0, rtol=0.01)

@@ -1,0 +1,212 @@
+"""Supervisory rules of the adaptive controller, driven by a scripted identifier."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from cmmvib.controller.adaptive import FALLBACK_REASONS, AdaptiveController, FixedModelController
+from cmmvib.controller.identifier_adapter import DetectorEvent, IdentifierStep
+from cmmvib.controller.settings import PAPER, TUNED, ControllerSettings, preset
+
+# Paper: one 17 Hz mode, 1.5 % damping, at 400 Hz (ARX(2, 1)).
+_W = 2 * np.pi * 17 / 400
+_R = np.exp(-0.015 * _W)
+MODE_A = np.array([2 * _R * np.cos(_W), -_R * _R])
+MODE_B = np.array([0.05, -0.04])
+
+
+class ScriptedIdentifier:
+    """Returns a fixed model; raises the detector events scheduled per sample."""
+
+    def __init__(self, a, b, events_at=(), noise_mean=0.0):
+        self.a, self.b = np.asarray(a, float), np.asarray(b, float)
+        self.events_at = set(events_at)
+        self.noise_mean = noise_mean
+        self.sample = 0
+        self.inputs = []
+
+    def update(self, u_previous, y):
+        self.inputs.append(u_previous)
+        events = ((DetectorEvent("variance_change", 5.0, 2.73),)
+                  if self.sample in self.events_at else ())
+        self.sample += 1
+        return IdentifierStep(self.a.size, self.a.copy(), self.b.copy(), 0.0, self.noise_mean,
+                              True, events, {"variance_ratio": 1.0})
+
+    def reset(self):
+        self.sample = 0
+
+    def reset_covariance(self):
+        pass
+
+
+def _settings(**changes):
+    base = dict(min_samples_after_cold_start=10, transient_samples=5)
+    base.update(changes)
+    return dataclasses.replace(PAPER, **base)
+
+
+def _run(controller, samples, reference=1.0, direction=1.0, rng=None):
+    rng = np.random.default_rng(0) if rng is None else rng
+    records = []
+    for _ in range(samples):
+        controller.step(0.1 * rng.normal(), reference, direction)
+        records.append(controller.last_record)
+    return records
+
+
+def test_paper_preset_holds_the_papers_parameters():
+    assert (PAPER.initial_order, PAPER.max_order, PAPER.forgetting_factor) == (2, 8, 0.99)
+    assert (PAPER.order_window, PAPER.order_confidence, PAPER.order_change_count) == (120, 0.99, 3)
+    assert (PAPER.prediction_horizon, PAPER.control_weight) == (4, 0.05)
+    assert (PAPER.detector_window_before, PAPER.detector_window_after) == (50, 50)
+    assert (PAPER.detector_f_threshold, PAPER.cusum_shift, PAPER.smoothing_coefficient) == (2.73, 0.1, 0.95)
+    assert PAPER.sample_rate_hz == 400.0
+    assert preset("paper") is PAPER and preset("tuned") is TUNED
+    with pytest.raises(ValueError, match="known presets: paper, tuned"):
+        preset("fast")
+
+
+@pytest.mark.parametrize("field, value", [("control_weight", 0.0), ("forgetting_factor", 1.5),
+                                          ("initial_order", 9), ("reference_smoothing", "never"),
+                                          ("prediction_horizon", 0)])
+def test_invalid_settings_name_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        ControllerSettings(**{field: value})
+
+
+def test_cold_start_falls_back_to_the_reference():
+    controller = AdaptiveController(_settings(min_samples_after_cold_start=10),
+                                    ScriptedIdentifier(MODE_A, MODE_B))
+    records = _run(controller, 20, reference=2.0)
+    assert [r.fallback_reason for r in records[:10]] == ["cold_start"] * 10
+    assert all(r.command_v == 2.0 for r in records[:10])
+    assert all(r.fallback_reason == "" for r in records[10:])
+    assert any(r.command_v != 2.0 for r in records[10:])
+    assert set(r.fallback_reason for r in records) <= set(FALLBACK_REASONS)
+
+
+def test_identification_sees_the_total_command():
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(_settings(), identifier)
+    records = _run(controller, 30)
+    # u(t-1) passed at sample k is the command sent at sample k-1.
+    assert identifier.inputs[1:] == [r.command_v for r in records[:-1]]
+
+
+def test_unstable_model_is_never_used():
+    a = np.array([1.02])  # pole at z = 1.02
+    controller = AdaptiveController(_settings(), ScriptedIdentifier(a, [0.5]))
+    records = _run(controller, 40)
+    assert all(r.fallback_reason == "model_unstable" for r in records[10:])
+    assert all(r.command_v == 1.0 for r in records)
+    assert all(r.model_stable is False for r in records[10:])
+
+
+def test_closed_loop_instability_is_caught_and_would_diverge_otherwise():
+    # A non-minimum-phase model (zero at z = -2) and a one-step horizon with a tiny
+    # weight: the law cancels the zero, so the predicted closed loop is unstable.
+    a, b = np.array([0.5, 0.0]), np.array([1.0, 2.0])
+    aggressive = dict(prediction_horizon=1, control_weight=1e-6, washout_corner_hz=0.0,
+                      max_correction_v=1e6)
+    guarded = AdaptiveController(_settings(**aggressive), ScriptedIdentifier(a, b))
+    records = _run(guarded, 60, reference=0.0)
+    assert all(r.fallback_reason == "closed_loop_unstable" for r in records[10:])
+    assert all(r.closed_loop_spectral_radius >= 1.0 for r in records[10:])
+    # Independent evidence: the same law without the fallback runs into the D/A limit.
+    unguarded = AdaptiveController(_settings(use_fallback=False, **aggressive),
+                                   ScriptedIdentifier(a, b))
+    records = _run(unguarded, 60, reference=0.0)
+    assert max(abs(r.command_v) for r in records) == PAPER.dac_limit_v
+
+
+class _Spy:
+    def __init__(self, kalman):
+        self.calls = 0
+        self._reset = kalman.reset_covariance
+        kalman.reset_covariance = self
+
+    def __call__(self, *args):
+        self.calls += 1
+        self._reset(*args)
+
+
+@pytest.mark.parametrize("use_direction_change", [True, False])
+def test_direction_change_resets_the_kalman_covariance(use_direction_change):
+    controller = AdaptiveController(_settings(use_direction_change=use_direction_change),
+                                    ScriptedIdentifier(MODE_A, MODE_B))
+    spy = _Spy(controller.core.kalman)
+    _run(controller, 30, direction=1.0)
+    _run(controller, 10, reference=0.0, direction=0.0)  # idle: no change
+    assert spy.calls == 0
+    records = _run(controller, 20, reference=-1.0, direction=-1.0)
+    assert records[0].direction_change
+    assert spy.calls == (1 if use_direction_change else 0)
+    assert records[0].covariance_reset == use_direction_change
+    expected = ["transient"] * 5 if use_direction_change else [""] * 5
+    assert [r.fallback_reason for r in records[:5]] == expected
+    assert records[5].fallback_reason == ""
+
+
+def test_detector_event_starts_a_transient_with_reference_smoothing():
+    a_s = 0.6
+    controller = AdaptiveController(_settings(smoothing_coefficient=a_s, transient_samples=6),
+                                    ScriptedIdentifier(MODE_A, MODE_B, events_at={40}))
+    spy = _Spy(controller.core.kalman)
+    records = _run(controller, 40, reference=0.0)
+    records += _run(controller, 20, reference=3.0)
+    assert spy.calls == 1 and records[40].covariance_reset
+    assert records[40].detector_events == ("variance_change",)
+    # Eq. 15 over the transient, computed here: u_s(k) = u_s(k-1) + a_s (u_ref - u_s(k-1)).
+    smoothed, expected = 0.0, []
+    for _ in range(6):
+        smoothed += a_s * (3.0 - smoothed)
+        expected.append(smoothed)
+    np.testing.assert_allclose([r.smoothed_reference_v for r in records[40:46]], expected, rtol=1e-12)
+    assert all(r.fallback_reason == "transient" for r in records[40:46])
+    # During the transient no new control: the command is u_s plus the washout's decay.
+    assert all(r.law_output_v == 0.0 for r in records[40:46])
+    assert records[46].smoothed_reference_v == 3.0 and records[46].fallback_reason == ""
+
+
+def test_switched_off_rules_do_nothing():
+    settings = _settings().without_supervision()
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B, events_at={5}))
+    spy = _Spy(controller.core.kalman)
+    records = _run(controller, 10, direction=1.0) + _run(controller, 10, direction=-1.0)
+    assert spy.calls == 0
+    assert all(r.fallback_reason == "" and not r.in_transient for r in records)
+    assert all(r.smoothed_reference_v == 1.0 for r in records)  # no eq. 15 smoothing
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_never_nan_or_inf_and_always_within_the_dac_range(bad):
+    # Large measurements on a model with a useful input gain push the law to large commands.
+    controller = AdaptiveController(_settings(max_correction_v=100.0),
+                                    ScriptedIdentifier(MODE_A, MODE_B))
+    rng = np.random.default_rng(1)
+    commands = []
+    for k in range(200):
+        y = bad if k % 7 == 3 else 50.0 * rng.normal()
+        commands.append(controller.step(y, 9.5 if k % 40 < 20 else -9.5, 1.0))
+        if k % 7 == 3:
+            assert controller.last_record.fallback_reason == "measurement_not_finite"
+    commands = np.array(commands)
+    assert np.all(np.isfinite(commands))
+    assert np.max(np.abs(commands)) == PAPER.dac_limit_v
+    assert controller.step(0.0, math.nan, math.nan) == controller.last_record.command_v
+    assert math.isfinite(controller.last_record.command_v)
+
+
+def test_fixed_model_controller_refuses_an_unstable_model_and_bad_samples():
+    fixed = FixedModelController([1.05], [1.0], PAPER)
+    assert fixed.step(0.3, 1.0) == 1.0
+    assert fixed.last_record.fallback_reason == "model_unstable"
+    assert fixed.step(0.2, 1.0) == 1.0 and fixed.last_record.fallback_reason == "model_unstable"
+    good = FixedModelController(MODE_A, MODE_B, PAPER)
+    assert math.isfinite(good.step(math.nan, 1.0))
+    assert good.last_record.fallback_reason == "measurement_not_finite"
+    good.step(0.5, 1.0)
+    assert good.last_record.fallback_reason == "" and good.last_record.command_v != 1.0
