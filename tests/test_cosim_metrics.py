@@ -1,0 +1,104 @@
+"""Metrics against independent computations on synthetic signals with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from cmmvib.cosim.metrics import compute_metrics
+
+RATE_HZ = 400.0
+FREQ_HZ, DECAY_PER_S, AMPLITUDE_V, OFFSET_V = 15.0, 3.0, 2.0, 0.25
+EVENT_TIMES = (1.0, 3.0)
+
+
+def _signal():
+    t = np.arange(0, int(5.0 * RATE_HZ)) / RATE_HZ
+    y = np.full_like(t, OFFSET_V)
+    for t0 in EVENT_TIMES:
+        tau = t - t0
+        on = tau >= 0
+        y[on] += AMPLITUDE_V * np.exp(-DECAY_PER_S * tau[on]) * np.sin(2 * np.pi * FREQ_HZ * tau[on])
+    return t, y
+
+
+def _events():
+    return [
+        {"time_s": 1.0, "kind": "start", "label": "start(+X)", "direction": 1, "move_index": 0,
+         "commanded_speed_m_per_s": 0.1, "duration_s": 2.0},
+        {"time_s": 3.0, "kind": "stop", "label": "stop(+X)", "direction": 1, "move_index": 0,
+         "commanded_speed_m_per_s": 0.1, "duration_s": 2.0},
+    ]
+
+
+def test_j_is_the_sum_of_squares_of_256_samples_after_the_baseline():
+    t, y = _signal()
+    result = compute_metrics(t, y, _events())
+    assert result.baseline_v == pytest.approx(OFFSET_V, abs=1e-12)
+    # Independent: the analytic sum over k = 0..255 of (A e^{-a k T} sin(w k T))^2,
+    # written as a geometric series: sin^2 = (1 - cos)/2, e^{-2akT} cos(2wkT) = Re(z^k).
+    period = 1 / RATE_HZ
+    r = math.exp(-2 * DECAY_PER_S * period)
+    z = r * complex(math.cos(4 * math.pi * FREQ_HZ * period), math.sin(4 * math.pi * FREQ_HZ * period))
+    n = 256
+    geometric = (1 - r ** n) / (1 - r)
+    oscillating = ((1 - z ** n) / (1 - z)).real
+    expected_first = AMPLITUDE_V ** 2 * 0.5 * (geometric - oscillating)
+    first = result.events[0]
+    assert first.j == pytest.approx(expected_first, rel=1e-9)
+    assert first.j_samples == 256
+    # The second event's window also holds the tail of the first decay: add it exactly.
+    k = np.arange(256)
+    tail = AMPLITUDE_V * np.exp(-DECAY_PER_S * (2.0 + k * period)) * np.sin(2 * np.pi * FREQ_HZ * (2.0 + k * period))
+    fresh = AMPLITUDE_V * np.exp(-DECAY_PER_S * k * period) * np.sin(2 * np.pi * FREQ_HZ * k * period)
+    assert result.events[1].j == pytest.approx(float(np.sum((tail + fresh) ** 2)), rel=1e-9)
+
+
+def test_peak_to_peak_and_settling_time():
+    t, y = _signal()
+    result = compute_metrics(t, y, _events(), settling_threshold_v=0.1)
+    first = result.events[0]
+    # Peak-to-peak over [1, 3): the envelope is largest near the first extrema.
+    mask = (t >= 1.0) & (t < 3.0)
+    assert first.peak_to_peak_v == pytest.approx(np.ptp(y[mask]), rel=1e-12)
+    assert first.peak_to_peak_v > 0.9 * 2 * AMPLITUDE_V * math.exp(-DECAY_PER_S / (2 * FREQ_HZ))
+    # Settling: the envelope A e^{-a tau} falls to 0.1 V at tau = ln(A / 0.1) / a; the
+    # last sample at or above the threshold lies within one oscillation period before it.
+    envelope_time = math.log(AMPLITUDE_V / 0.1) / DECAY_PER_S
+    assert first.settled
+    assert envelope_time - 1 / FREQ_HZ <= first.settling_time_s <= envelope_time + 1 / RATE_HZ
+    # Independent brute force: the first time after which |y| < 0.1 until t = 3 s.
+    seg_t, seg_y = t[mask], np.abs(y[mask] - OFFSET_V)
+    last = max(i for i in range(len(seg_y)) if seg_y[i] >= 0.1)
+    assert first.settling_time_s == pytest.approx(seg_t[last + 1] - 1.0, abs=1e-12)
+
+
+def test_not_settled_and_never_reached():
+    t, y = _signal()
+    events = _events()
+    result = compute_metrics(t, y, events, settling_threshold_v=1e-9)
+    assert result.events[0].settled is False and result.events[0].settling_time_s is None
+    quiet = compute_metrics(t, np.full_like(t, OFFSET_V), events)
+    assert quiet.events[0].settling_time_s == 0.0 and quiet.events[0].j == pytest.approx(0.0, abs=1e-20)
+
+
+def test_rise_time_and_travel_against_a_first_order_speed():
+    # Carriage speed v(t) = V (1 - e^{-(t - 1)/tau}) from 1 s to 3 s, then decays.
+    tau, speed = 0.02, 0.1
+    tf = np.arange(0, int(5.0 / 0.00025)) * 0.00025
+    v = np.where(tf >= 1.0, speed * (1 - np.exp(-(tf - 1.0) / tau)), 0.0)
+    v = np.where(tf >= 3.0, v[np.searchsorted(tf, 3.0)] * np.exp(-(tf - 3.0) / tau), v)
+    x = np.concatenate([[0.0], np.cumsum((v[1:] + v[:-1]) / 2 * np.diff(tf))])
+    t, y = _signal()
+    result = compute_metrics(t, y, _events(), velocity=(tf, v), position=(tf, x))
+    # 95 %: t95 = -tau ln(0.05), reached at the first fine sample at or after it.
+    t95 = -tau * math.log(0.05)
+    assert t95 <= result.events[0].rise_time_s <= t95 + 0.00025
+    assert result.events[1].rise_time_s is None
+    # Travel from 1 s to the end of the log: V (2 - tau (1 - e^{-2/tau})) + the decay tail.
+    v3 = speed * (1 - math.exp(-2.0 / tau))
+    expected = speed * (2.0 - tau * (1 - math.exp(-2.0 / tau))) + v3 * tau * (1 - math.exp(-(tf[-1] - 3.0) / tau))
+    move = result.moves[0]
+    assert move.travel_m == pytest.approx(expected, rel=1e-5)
+    assert move.commanded_travel_m == pytest.approx(0.2)
+    assert move.travel_error_percent == pytest.approx(100 * (expected - 0.2) / 0.2, abs=1e-3)

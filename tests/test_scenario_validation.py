@@ -1,0 +1,128 @@
+"""Bad scenarios: each gives one clear error naming file, line and key, and exit code 2."""
+
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from click.testing import CliRunner
+
+from cmmvib.cli.main import cli
+from cmmvib.cosim.errors import ScenarioError
+from cmmvib.cosim.scenario import load_scenario
+
+GOOD = """\
+schema_version: 1
+name: small
+timing:
+  initial_rest: 0.5
+motion:
+  moves:
+    - {direction: +X, command: 2.0, duration: 0.5, dwell: 0.5}
+    - {direction: -X, speed: 0.1, duration: 0.5, dwell: 0.5}
+cases:
+  - none
+"""
+
+
+def _write(tmp_path, text, name="scenario.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_good_scenario_loads_with_defaults(tmp_path):
+    scenario = load_scenario(_write(tmp_path, GOOD))
+    assert scenario.fine_step_ns == 250_000 and scenario.controller_step_ns == 2_500_000
+    moves = scenario.motion.moves
+    assert moves[0].command_v == 2.0 and moves[1].command_v == pytest.approx(0.1 / 0.05)
+    assert moves[1].direction == -1 and scenario.cases[0].type == "none"
+    assert scenario.stop_time_ns() == int(2.5e9)
+    events = scenario.motion.events()
+    assert [e.label for e in events] == ["start(+X)", "stop(+X)", "start(-X)", "stop(-X)"]
+    assert [e.time_ns for e in events] == [500_000_000, 1_000_000_000, 1_500_000_000, 2_000_000_000]
+
+
+BAD = [
+    ("malformed", GOOD.replace("  moves:\n", "  moves: [\n"), r"malformed YAML", None),
+    ("unknown key", GOOD.replace("  initial_rest: 0.5\n", "  initial_rest: 0.5\n  fine_stpe: 0.001\n"),
+     r"scenario.yaml:5: key 'timing.fine_stpe': unknown key", 5),
+    ("wrong type", GOOD.replace("command: 2.0", "command: fast"),
+     r"scenario.yaml:7: key 'motion.moves\[0\].command': expected a number", 7),
+    ("negative duration", GOOD.replace("duration: 0.5, dwell: 0.5}\n    - {direction: -X",
+                                       "duration: -0.5, dwell: 0.5}\n    - {direction: -X"),
+     r"scenario.yaml:7: key 'motion.moves\[0\].duration': must be positive", 7),
+    ("missing fmu", GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: nowhere/plant.fmu\n"),
+     r"scenario.yaml:4: key 'plant.fmu': FMU file .*nowhere/plant.fmu' does not exist", 4),
+    ("bad version", GOOD.replace("schema_version: 1", "schema_version: 7"),
+     r"scenario.yaml:1: key 'schema_version': unsupported schema version 7", 1),
+    ("bad direction", GOOD.replace("direction: +X", "direction: +Y"),
+     r"key 'motion.moves\[0\].direction': '\+Y' is not one of \+X, -X", 7),
+    ("both speed and command", GOOD.replace("speed: 0.1,", "speed: 0.1, command: 1.0,"),
+     r"key 'motion.moves\[1\]': give exactly one of 'speed'", 8),
+    ("off-grid duration", GOOD.replace("duration: 0.5, dwell: 0.5}\n    - {direction: -X",
+                                       "duration: 0.5001, dwell: 0.5}\n    - {direction: -X"),
+     r"not a multiple of the controller step", 7),
+]
+
+
+@pytest.mark.parametrize("label, text, message, line", BAD, ids=[b[0] for b in BAD])
+def test_bad_scenario_gives_one_clear_error_and_exit_2(tmp_path, label, text, message, line):
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError, match=message) as info:
+        load_scenario(path)
+    if line is not None:
+        assert info.value.line == line
+    assert info.value.file == str(path)
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    lines = [x for x in result.output.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("cmmvib: error: ") and str(path) in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_fmu_lacking_a_mapped_variable(tmp_path):
+    from cmmvib.fmus.build import ensure_built
+
+    fmu = shutil.copy(ensure_built("CmmPlant"), tmp_path / "ThirdParty.fmu")
+    text = GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: ThirdParty.fmu\n  mapping:\n"
+                                         "    accelerometer: accel_volts\n")
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError, match=r"no real output 'accel_volts' for role 'accelerometer'") as info:
+        load_scenario(path)
+    assert info.value.line == 6 and info.value.key == "plant.mapping.accelerometer"
+    assert fmu.exists()
+    bad_parameter = GOOD.replace("name: small\n", "name: small\nplant:\n  parameters:\n    belt_stifness: 1e5\n")
+    with pytest.raises(ScenarioError, match=r"no parameter 'belt_stifness'") as info:
+        load_scenario(_write(tmp_path, bad_parameter, "p.yaml"))
+    assert info.value.line == 5
+
+
+def test_set_overrides_are_validated_and_named(tmp_path):
+    path = _write(tmp_path, GOOD)
+    scenario = load_scenario(path, ["motion.cycles=3", "motion.moves.1.duration=1.0"])
+    assert scenario.motion.cycles == 3 and scenario.motion.moves[1].duration_s == 1.0
+    with pytest.raises(ScenarioError, match=r"key 'motion.moves\[0\].dwell': must be at least 0.0.*--set"):
+        load_scenario(path, ["motion.moves.0.dwell=-1"])
+    with pytest.raises(ScenarioError, match=r"no list item 5"):
+        load_scenario(path, ["motion.moves.5.dwell=1"])
+    result = CliRunner().invoke(cli, ["run", str(path), "--set", "seed=abc"])
+    assert result.exit_code == 2 and "key 'seed': expected a number" in result.output
+
+
+def test_unknown_case_type_names_the_registered_ones(tmp_path):
+    path = _write(tmp_path, GOOD.replace("  - none\n", "  - {name: mine, type: magic}\n"))
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert "unknown controller case type 'magic'" in result.output and "none" in result.output
+    assert "scenario.yaml:10" in result.output
+
+
+def test_installed_console_script_exits_2(tmp_path):
+    path = _write(tmp_path, GOOD.replace("cycles", "cycles").replace("name: small", "name: small\nnonsense: 1"))
+    exe = shutil.which("cmmvib") or pytest.fail("the cmmvib console script is not installed")
+    done = subprocess.run([exe, "run", str(path)], capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 2
+    assert "scenario.yaml:3: key 'nonsense': unknown key" in done.stderr
+    assert sys.executable
