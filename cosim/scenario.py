@@ -11,6 +11,7 @@ same way and named as such.
 
 import copy
 import pathlib
+import re
 from dataclasses import dataclass, field
 
 import yaml
@@ -176,6 +177,9 @@ def _format(path):
     return out
 
 
+_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 class _Checker:
     def __init__(self, file, lines, overridden):
         self.file = file
@@ -204,6 +208,8 @@ class _Checker:
         return value
 
     def number(self, value, path, *, minimum=None, positive=False, integer=False, maximum=None):
+        if isinstance(value, str) and _FLOAT.fullmatch(value.strip()):
+            value = float(value)  # YAML 1.1 reads 1e5 (no dot) as a string
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.error(path, f"expected a number, got {type(value).__name__} {value!r}")
         if integer and int(value) != value:
