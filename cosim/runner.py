@@ -175,7 +175,7 @@ def _run_metadata(scenario, case, master):
     }
 
 
-def run_case(scenario, case, out_dir=None, progress=None, log=True):
+def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()):
     """Run one case.
 
     Parameters
@@ -188,6 +188,8 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True):
         ``progress(fraction)``.
     log : bool, optional
         Write the MCAP log (metrics need it; False is for benchmarks).
+    observers : sequence of Observer, optional
+        Further observers (after the logger).
 
     Returns
     -------
@@ -208,6 +210,8 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True):
         log_path = out_dir / f"{case.name}.mcap"
         master.add_observer(McapLogger(log_path, _run_metadata(scenario, case, master),
                                        scenario.log_block_steps, scenario.log_encoding))
+    for observer in observers:
+        master.add_observer(observer)
     stop_ns = scenario.stop_time_ns()
     start = time.perf_counter()
     kept = f"; the log up to then is in {log_path}" if log_path else ""

@@ -1,0 +1,82 @@
+"""A run that fails midway leaves a finalised, readable MCAP and exits non-zero clearly."""
+
+import pytest
+from click.testing import CliRunner
+
+from cmmvib.cli.main import cli
+from cmmvib.cosim.cases import PassThrough, register_case
+from cmmvib.cosim.logreader import read_log
+
+SMALL = """\
+schema_version: 1
+name: small
+timing: {initial_rest: 0.25}
+motion:
+  moves:
+    - {direction: +X, command: 2.0, duration: 0.25, dwell: 0.25}
+logging: {block_steps: 100}
+"""
+
+
+class Exploding(PassThrough):
+    """Raises ``error`` in its step at ``at_s``."""
+
+    def __init__(self, name, context, at_s, error):
+        super().__init__(name, context)
+        self.at_ns, self.error = int(at_s * 1e9), error
+
+    def update(self, sample, command_v):
+        if sample.time_ns >= self.at_ns:
+            raise self.error
+
+
+register_case("test_exploding", lambda name, p, c: Exploding(name, c, p["at"], RuntimeError("boom")))
+register_case("test_interrupted", lambda name, p, c: Exploding(name, c, p["at"], KeyboardInterrupt()))
+
+
+def _run(tmp_path, extra):
+    path = tmp_path / "s.yaml"
+    path.write_text(SMALL + extra)
+    out = tmp_path / "out"
+    return CliRunner().invoke(cli, ["run", str(path), "--out", str(out)]), out
+
+
+def _check_log(path, failed_at_s):
+    log = read_log(path)
+    assert log.complete  # finalised: footer and summary written
+    status = log.metadata["cmmvib.status"]
+    assert status["status"] == "failed"
+    t, speed = log.signal("plant.motor_speed")
+    # Everything up to the failure, nothing after it.
+    assert t[-1] == pytest.approx(failed_at_s, abs=1e-9)
+    assert len(t) == round(failed_at_s / 0.00025) + 1
+    return status
+
+
+def test_fmu_error_status_stops_the_run_with_a_readable_log(tmp_path):
+    # arm_extension is limited to [0, 1]: the FMU answers fmi2SetReal with fmi2Error.
+    result, out = _run(tmp_path, "events:\n  - {time: 0.3, variable: plant.arm_extension, "
+                                 "action: override, value: 5.0}\n")
+    assert result.exit_code == 4
+    message = result.output.strip().splitlines()[-1]
+    assert "slave(s) plant failed at t = 0.300000 s" in message
+    assert "fmi2SetReal for" in message and "fmi2Error" in message and "arm_extension" in message
+    assert "CmmPlant.fmu" in message and str(out / "none.mcap") in message
+    status = _check_log(out / "none.mcap", 0.3 - 0.00025)
+    assert "FmuError" in status["error"] or "SlaveError" in status["error"]
+
+
+def test_python_slave_exception_stops_the_run_with_a_readable_log(tmp_path):
+    result, out = _run(tmp_path, "cases:\n  - {name: bad, type: test_exploding, parameters: {at: 0.4}}\n")
+    assert result.exit_code == 4
+    assert "slave(s) controller failed at t = 0.400000 s: controller: boom" in result.output
+    # The fine slaves were observed at 0.4 s (phase 4) before the controller's step failed.
+    _check_log(out / "bad.mcap", 0.4)
+
+
+def test_ctrl_c_keeps_the_log_and_exits_130(tmp_path):
+    result, out = _run(tmp_path, "cases:\n  - {name: stop, type: test_interrupted, parameters: {at: 0.2}}\n")
+    assert result.exit_code == 130
+    assert "case 'stop' interrupted at t = 0.2000 s" in result.output
+    status = _check_log(out / "stop.mcap", 0.2)
+    assert "KeyboardInterrupt" in status["error"]

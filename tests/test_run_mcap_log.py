@@ -1,0 +1,104 @@
+"""An MCAP written by a run, read back with the mcap library: channels, counts, values."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from cmmvib.cosim.logreader import decode_cdr_block, read_log
+from cmmvib.cosim.master import Observer
+from cmmvib.cosim.runner import run_case
+from cmmvib.cosim.scenario import load_scenario
+
+SMALL = """\
+schema_version: 1
+name: small
+timing: {initial_rest: 0.25}
+motion:
+  moves:
+    - {direction: +X, command: 2.0, duration: 0.25, dwell: 0.25}
+events:
+  - {time: 0.1, variable: plant.disturbance_force, action: override, value: 3.0}
+logging: {block_steps: 300, encoding: ENCODING}
+"""
+
+
+class Keeper(Observer):
+    """Keeps a copy of every frame the master hands to observers."""
+
+    def start(self, master):
+        self.names = {master.slaves[k].name: master.frame_names(k) for k in range(len(master.slaves))}
+        self.numbers = {k: master.slaves[k].name for k in range(len(master.slaves))}
+        self.rows = {name: [] for name in self.names}
+        self.times = {name: [] for name in self.names}
+
+    def observe(self, slave_number, time_ns, values):
+        name = self.numbers[slave_number]
+        self.rows[name].append(values.copy())
+        self.times[name].append(time_ns)
+
+
+@pytest.mark.parametrize("encoding", ["cdr", "json"])
+def test_log_channels_counts_and_values_match_the_run(tmp_path, encoding):
+    path = tmp_path / "small.yaml"
+    path.write_text(SMALL.replace("ENCODING", encoding))
+    scenario = load_scenario(path)
+    keeper = Keeper()
+    result = run_case(scenario, scenario.cases[0], tmp_path / "out", observers=[keeper])
+    steps = {"motion": 300, "plant": 3000, "servo": 3000, "controller": 300}  # 0.75 s
+    with open(result.log_path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert set(topics) == {f"/{name}" for name in steps}
+        counts = summary.statistics.channel_message_counts
+        for name, n in steps.items():
+            assert counts[topics[f"/{name}"].id] == math.ceil(n / 300)
+        schema = summary.schemas[topics["/plant"].schema_id]
+        assert schema.encoding == ("ros2msg" if encoding == "cdr" else "jsonschema")
+        assert topics["/plant"].message_encoding == encoding
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        first = next(reader.iter_messages(topics=["/plant"]))
+        message = first[2]
+    run = metadata["cmmvib.run"]
+    assert json.loads(run["case"])["type"] == "none"
+    assert "schema_version: 1" in run["scenario_yaml"] and "fmpy" in json.loads(run["versions"])
+    assert json.loads(run["slaves"])[1]["kind"] == "FmuSlave"
+    assert metadata["cmmvib.status"]["status"] == "ok"
+    # The first message decodes on its own, with integer-nanosecond time stamps.
+    if encoding == "cdr":
+        fields = [line.split() for line in schema.data.decode().splitlines()]
+        decoded = decode_cdr_block(message.data, fields)
+    else:
+        decoded = json.loads(message.data)
+    assert message.log_time == 0 and list(decoded["time_ns"][:3]) == [0, 250_000, 500_000]
+    # Every value equals what the master handed out during the run.
+    log = read_log(result.log_path)
+    for name, names in keeper.names.items():
+        kept = np.array(keeper.rows[name])
+        assert len(kept) == steps[name]
+        np.testing.assert_array_equal(log.times_ns[name], np.array(keeper.times[name]))
+        for column, variable in enumerate(names):
+            np.testing.assert_array_equal(log.signals[f"{name}.{variable}"][1], kept[:, column])
+    t, force = log.signal("plant.disturbance_force")
+    assert force[t < 0.1 - 1e-12].max() == 0.0 and force[t >= 0.1 - 1e-12].min() == 3.0
+    assert log.units["plant.motor_speed"] == "rad/s" and log.units["controller.measurement"] == "V"
+
+
+def test_truncated_log_is_read_up_to_the_cut(tmp_path):
+    path = tmp_path / "small.yaml"
+    path.write_text(SMALL.replace("ENCODING", "cdr").replace("block_steps: 300", "block_steps: 40"))
+    scenario = load_scenario(path)
+    result = run_case(scenario, scenario.cases[0], tmp_path / "out")
+    data = result.log_path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    whole, part = read_log(result.log_path), read_log(cut)
+    assert whole.complete and not part.complete
+    t_whole, v_whole = whole.signal("plant.motor_speed")
+    t_part, v_part = part.signal("plant.motor_speed")
+    assert 0 < len(t_part) < len(t_whole)
+    np.testing.assert_array_equal(v_part, v_whole[: len(v_part)])
+    assert part.metadata["cmmvib.run"]["scenario_name"] == "small"
