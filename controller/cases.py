@@ -1,0 +1,134 @@
+"""Registration of the controller cases with the runner's case registry.
+
+Imported by :mod:`cmmvib.cosim.cases` on the first registry lookup
+(``CASE_PROVIDERS``). Case types and their scenario parameters:
+
+``adaptive``
+    The supervisory adaptive controller. ``preset``: ``paper`` (default) or
+    ``tuned``; any other key is a field of
+    :class:`~cmmvib.controller.settings.ControllerSettings` overriding the preset
+    (e.g. ``prediction_horizon: 6``, ``use_cusum: false``).
+``adaptive_no_supervision``
+    The same with every supervisory rule off (the paper's ablation); same keys.
+``fixed_model``
+    Predictive control with one ARX model: ``a`` and ``b`` (lists of equal
+    length, project sign convention; required), ``noise_mean_v`` (default 0),
+    plus ``preset`` and settings fields as above.
+``zv``, ``zvd``
+    Input shaping of the reference: ``frequency_hz`` and ``damping_ratio`` of
+    the mode the shaper is tuned at (both required).
+
+The sample rate and the D/A range always come from the run (the scenario's
+controller step and converters), not from the preset.
+"""
+
+import dataclasses
+
+from cmmvib.controller.adaptive import AdaptiveController, FixedModelController
+from cmmvib.controller.settings import ControllerSettings, preset
+from cmmvib.controller.shaping import ShaperFilter, zv_shaper, zvd_shaper
+from cmmvib.controller.slave import AdaptiveSlave, FixedModelSlave, ShaperSlave
+from cmmvib.cosim.cases import register_case
+
+__all__ = ["settings_from_parameters"]
+
+_FIELDS = {f.name: f for f in dataclasses.fields(ControllerSettings)}
+_RUN_FIELDS = ("sample_rate_hz", "dac_limit_v")
+
+
+def settings_from_parameters(parameters, context, allowed_extra=()):
+    """Controller settings from a case's scenario parameters.
+
+    Parameters
+    ----------
+    parameters : dict
+        ``preset`` and settings fields (see the module docstring).
+    context : cmmvib.cosim.cases.CaseContext
+        Supplies the sample rate and the D/A range.
+    allowed_extra : sequence of str
+        Further keys the caller handles itself (left out of the settings).
+
+    Returns
+    -------
+    ControllerSettings
+
+    Raises
+    ------
+    ValueError
+        Unknown key (the message lists the known ones), a run-defined field, or
+        a bad value (names the field).
+    TypeError
+        A value of the wrong type (names the field).
+    """
+    values = dict(parameters)
+    base = preset(values.pop("preset", "paper"))
+    changes = {}
+    for key, value in values.items():
+        if key in allowed_extra:
+            continue
+        if key in _RUN_FIELDS:
+            raise ValueError(f"controller parameter '{key}' is set by the run (controller step "
+                             "and D/A range), not by the case")
+        if key not in _FIELDS:
+            known = ", ".join(["preset", *allowed_extra, *sorted(set(_FIELDS) - set(_RUN_FIELDS))])
+            raise ValueError(f"unknown controller parameter '{key}'; known parameters: {known}")
+        expected = type(getattr(base, key))
+        if expected is bool and not isinstance(value, bool):
+            raise TypeError(f"controller parameter '{key}' must be true or false, got {value!r}")
+        if expected in (int, float) and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise TypeError(f"controller parameter '{key}' must be a number, got {value!r}")
+        if expected is int and value != int(value):
+            raise TypeError(f"controller parameter '{key}' must be an integer, got {value!r}")
+        if expected is str and not isinstance(value, str):
+            raise TypeError(f"controller parameter '{key}' must be a string, got {value!r}")
+        changes[key] = expected(value)
+    changes["sample_rate_hz"] = 1e9 / context.step_ns
+    changes["dac_limit_v"] = float(context.dac_range_v)
+    return dataclasses.replace(base, **changes)
+
+
+def _build_adaptive(name, parameters, context):
+    settings = settings_from_parameters(parameters, context)
+    return AdaptiveSlave(name, context, AdaptiveController(settings))
+
+
+def _build_adaptive_no_supervision(name, parameters, context):
+    settings = settings_from_parameters(parameters, context).without_supervision()
+    return AdaptiveSlave(name, context, AdaptiveController(settings))
+
+
+def _build_fixed_model(name, parameters, context):
+    missing = [key for key in ("a", "b") if key not in parameters]
+    if missing:
+        raise ValueError(f"case type 'fixed_model' needs the model: missing {', '.join(missing)} "
+                         "(lists of ARX coefficients a_1..a_n and b_1..b_n)")
+    settings = settings_from_parameters(parameters, context, allowed_extra=("a", "b", "noise_mean_v"))
+    controller = FixedModelController(parameters["a"], parameters["b"], settings,
+                                      noise_mean_v=float(parameters.get("noise_mean_v", 0.0)))
+    return FixedModelSlave(name, context, controller)
+
+
+def _shaper_builder(type_name, make):
+    def build(name, parameters, context):
+        unknown = set(parameters) - {"frequency_hz", "damping_ratio"}
+        missing = {"frequency_hz", "damping_ratio"} - set(parameters)
+        if unknown or missing:
+            raise ValueError(f"case type '{type_name}' takes frequency_hz and damping_ratio "
+                             f"(the mode it is tuned at); "
+                             + (f"unknown: {', '.join(sorted(unknown))}" if unknown
+                                else f"missing: {', '.join(sorted(missing))}"))
+        shaper = make(float(parameters["frequency_hz"]), float(parameters["damping_ratio"]))
+        return ShaperSlave(name, context, ShaperFilter(shaper, context.step_ns * 1e-9))
+    return build
+
+
+register_case("adaptive", _build_adaptive,
+              description="supervisory adaptive control (preset paper or tuned)")
+register_case("adaptive_no_supervision", _build_adaptive_no_supervision,
+              description="adaptive control with every supervisory rule off (ablation)")
+register_case("fixed_model", _build_fixed_model,
+              description="predictive control with one given ARX model (a, b)")
+register_case("zv", _shaper_builder("zv", zv_shaper),
+              description="ZV input shaping of the reference (frequency_hz, damping_ratio)")
+register_case("zvd", _shaper_builder("zvd", zvd_shaper),
+              description="ZVD input shaping of the reference (frequency_hz, damping_ratio)")

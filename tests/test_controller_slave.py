@@ -1,0 +1,94 @@
+"""The controller cases as slaves: registry, lifecycle, A/D, logging of decisions."""
+
+import numpy as np
+import pytest
+
+from cmmvib.controller.adaptive import FALLBACK_REASONS, AdaptiveController
+from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+from cmmvib.controller.settings import TUNED
+from cmmvib.controller.shaping import ShaperFilter, zv_shaper
+from cmmvib.controller.slave import FALLBACK_CODES
+from cmmvib.cosim.cases import CaseContext, build_case, case_types, quantize
+
+CONTEXT = CaseContext()
+STEP_NS = CONTEXT.step_ns
+
+
+def _drive(slave, samples, reference=2.0, direction=1.0, read_twice=False):
+    """Step a slave in closed loop with the mode plant as the master would."""
+    plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=5)
+    names = ("reference_command", "direction", "move_index", "event_index", "accelerometer")
+    inputs = list(slave.index(*names))
+    output = slave.index("velocity_command")
+    slave.setup(0, samples * STEP_NS)
+    slave.start()
+    measurements, commands = [], []
+    for k in range(samples):
+        y = plant.measure()
+        measurements.append(y)
+        slave.set_real(inputs, np.array([reference, direction, 0.0, 1.0, y]))
+        command = float(slave.get_real([output])[0])
+        if read_twice:
+            assert float(slave.get_real([output])[0]) == command
+        commands.append(command)
+        slave.do_step(k * STEP_NS, STEP_NS)
+        plant.step(command)
+    slave.end()
+    return np.array(measurements), np.array(commands)
+
+
+def test_all_cases_are_registered():
+    assert {"none", "adaptive", "adaptive_no_supervision", "fixed_model", "zv", "zvd"} <= set(case_types())
+
+
+def test_adaptive_slave_equals_the_bare_controller_on_the_quantised_samples():
+    slave = build_case("adaptive", "controller", {"preset": "tuned"}, CONTEXT)
+    measurements, commands = _drive(slave, 400, read_twice=True)
+    # The same controller, fed the A/D values computed here, gives the same commands.
+    bare = AdaptiveController(TUNED)
+    expected = [bare.step(quantize(y, CONTEXT.adc_bits, CONTEXT.adc_range_v), 2.0, 1.0)
+                for y in measurements]
+    np.testing.assert_array_equal(commands, expected)
+    # What it decided is in its locals (logged by the runner).
+    record = bare.last_record
+    values = slave.get_real(list(slave.index("model_order", "fallback_code", "law_output", "a_1",
+                                             "x_1", "y_pred_1")))
+    assert values[0] == record.order
+    assert values[1] == FALLBACK_CODES[record.fallback_reason]
+    assert values[2] == record.law_output_v
+    assert values[3] == record.a[0] and values[4] == record.state[0]
+    assert values[5] == record.predicted_outputs[0]
+    assert list(FALLBACK_CODES) == list(FALLBACK_REASONS) and FALLBACK_CODES[""] == 0
+
+
+def test_zv_slave_shapes_the_reference():
+    slave = build_case("zv", "controller", {"frequency_hz": 17.0, "damping_ratio": 0.015}, CONTEXT)
+    _, commands = _drive(slave, 40)
+    shaper = ShaperFilter(zv_shaper(17.0, 0.015), STEP_NS * 1e-9)
+    np.testing.assert_allclose(commands, [shaper.step(2.0) for _ in range(40)], rtol=1e-12)
+
+
+def test_fixed_model_slave_runs_and_stays_finite():
+    w = 2 * np.pi * 17 / 400
+    r = np.exp(-0.015 * w)
+    slave = build_case("fixed_model", "controller",
+                       {"a": [2 * r * np.cos(w), -r * r], "b": [0.05, -0.04], "preset": "tuned"},
+                       CONTEXT)
+    _, commands = _drive(slave, 200)
+    assert np.all(np.isfinite(commands)) and np.max(np.abs(commands)) <= 10.0
+    assert np.any(commands != 2.0)
+
+
+@pytest.mark.parametrize("type_name, parameters, message", [
+    ("adaptive", {"horizon": 4}, "unknown controller parameter 'horizon'; known parameters: preset"),
+    ("adaptive", {"preset": "fast"}, "known presets: paper, tuned"),
+    ("adaptive", {"sample_rate_hz": 1000.0}, "set by the run"),
+    ("adaptive", {"use_cusum": 1}, "must be true or false"),
+    ("adaptive", {"prediction_horizon": 4.5}, "must be an integer"),
+    ("fixed_model", {"a": [0.5]}, "missing b"),
+    ("zv", {"frequency_hz": 17.0}, "missing: damping_ratio"),
+    ("zvd", {"frequency_hz": 17.0, "damping_ratio": 0.01, "order": 2}, "unknown: order"),
+])
+def test_bad_case_parameters_say_what_is_wrong(type_name, parameters, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        build_case(type_name, "controller", parameters, CONTEXT)
