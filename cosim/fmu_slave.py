@@ -110,8 +110,8 @@ class _FmuPort(RealPort):
         if status > 1:
             slave._raise("fmi2GetReal", status, self._names)
         values = self.values
-        square = values.dot(values)  # NaN or inf if any value is (or |x| > 1e154)
-        if square - square != 0.0:
+        # One dot product: NaN or inf if any value is (or absurdly large, |x| > 1e154).
+        if not math.isfinite(values.dot(values)):
             bad = [n for n, v in zip(self._names, values) if not math.isfinite(v)]
             raise FmuError(
                 f"FMU '{slave.name}' ({slave.path.name}) returned a non-finite value for "
