@@ -308,7 +308,7 @@ class AdaptiveController:
             reason = "measurement_not_finite"
         else:
             identification = self.identifier.update(self.previous_command, y)
-            if not (np.all(np.isfinite(identification.a)) and np.all(np.isfinite(identification.b))):
+            if not math.isfinite(float(identification.a.sum() + identification.b.sum())):
                 reason = "model_not_finite"
                 identification = None
 

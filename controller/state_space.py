@@ -77,8 +77,10 @@ def arx_to_state_space(a, b, sample_time_s=None):
     ValueError
         If `a` and `b` are empty, have different lengths or are not finite.
     """
-    a = np.asarray(a, dtype=float).ravel()
-    b = np.asarray(b, dtype=float).ravel()
+    if not (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1):
+        a = np.asarray(a, dtype=float).ravel()
+    if not (type(b) is np.ndarray and b.dtype == np.float64 and b.ndim == 1):
+        b = np.asarray(b, dtype=float).ravel()
     if a.size == 0 or a.size != b.size:
         raise ValueError(f"ARX coefficients 'a' (length {a.size}) and 'b' (length {b.size}) "
                          "must have the same non-zero length n")
@@ -89,7 +91,7 @@ def arx_to_state_space(a, b, sample_time_s=None):
     A[:, 0] = a
     C = np.zeros(n)
     C[0] = 1.0
-    return ArxStateSpace(A, b.copy(), C, sample_time_s, canonical=True)
+    return ArxStateSpace(A, b.copy(), C, sample_time_s, True)
 
 
 def spectral_radius(matrix):
