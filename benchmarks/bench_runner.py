@@ -81,16 +81,21 @@ def fmu_c_time(scenario, steps):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper_table2.yaml"))
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as out:
-        figures = {}
-        for label, overrides, log in (("logging off", [], False), ("logging on (cdr)", [], True),
-                                      ("logging on (json)", ["logging.encoding=json"], True)):
-            scenario = load_scenario(args.scenario, overrides)
-            simulated, wall = best_run(scenario, args.repeat, log, out)
-            figures[label] = wall
+        configs = (("logging off", [], False), ("logging on (cdr)", [], True),
+                   ("logging on (json)", ["logging.encoding=json"], True))
+        scenarios = {label: load_scenario(args.scenario, overrides) for label, overrides, _ in configs}
+        figures = {label: float("inf") for label, _, _ in configs}
+        # Interleaved repeats, best of each: other load on the machine hits all alike.
+        for _ in range(args.repeat):
+            for label, _, log in configs:
+                simulated, wall = best_run(scenarios[label], 1, log, out)
+                figures[label] = min(figures[label], wall)
+        for label, _, _ in configs:
+            wall = figures[label]
             print(f"{label:20s} {simulated:6.2f} s simulated in {wall:6.3f} s wall: "
                   f"x{simulated / wall:6.1f} real time")
         off, on = figures["logging off"], figures["logging on (cdr)"]

@@ -104,7 +104,7 @@ class _FmuPort(RealPort):
         if status > 1:
             slave._raise("fmi2SetReal", status, self._names)
 
-    def read(self):
+    def read(self, time_ns=None):
         slave = self.slave
         status = slave._get_real_raw(slave._component, self._vrs, self._count, self._pointer)
         if status > 1:
@@ -324,6 +324,18 @@ class FmuSlave(Slave):
         if status > 1:
             self._raise("fmi2DoStep", status)
         self._time_ns = current_time_ns + step_ns
+
+    def stepper(self, step_ns):
+        raw, component, step_s = self._do_step, self._component, step_ns * 1e-9
+
+        def step(current_time_ns):
+            status = raw(component, current_time_ns * 1e-9, step_s, 1)
+            if status > 1:
+                self._time_ns = current_time_ns
+                self._raise("fmi2DoStep", status)
+            self._time_ns = current_time_ns + step_ns
+
+        return step
 
     def end(self):
         fmu, self._fmu = self._fmu, None

@@ -407,13 +407,7 @@ class Master:
         return observe
 
     def _make_step(self, number):
-        do_step = self.slaves[number].do_step
-        step_ns = self.step_ns[number]
-
-        def step(time_ns):
-            do_step(time_ns, step_ns)
-
-        return step
+        return self.slaves[number].stepper(self.step_ns[number])
 
     def _plan(self):
         """Per slot of the decimation period: the operations and (slave, phase) of each."""
@@ -424,8 +418,7 @@ class Master:
         for number in range(len(self.slaves)):
             ops[number] = {
                 "early": self._make_write(number, 0) if self._early[number] is not None else None,
-                "read": (lambda port: (lambda time_ns: port.read()))(self._out_ports[number])
-                if self._out_ports[number] is not None else None,
+                "read": self._out_ports[number].read if self._out_ports[number] is not None else None,
                 "late": self._make_write(number, 1) if self._late[number] is not None else None,
                 "observe": self._make_observe(number) if self.observers else None,
                 "step": self._make_step(number),

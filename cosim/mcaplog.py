@@ -79,11 +79,15 @@ def _json_schema(names):
 
 
 class _Block:
-    def __init__(self, names, rows):
+    """Rows of one slave since the last message, as raw bytes (appending is the cheapest
+    copy in Python). Rows are consecutive steps, so times are first + k * step."""
+
+    def __init__(self, names, step_ns, start_ns):
         self.names = names
-        self.times = np.zeros(rows, dtype=np.int64)
-        self.data = np.zeros((rows, len(names)))
-        self.count = 0
+        self.step_ns = step_ns
+        self.first_ns = start_ns
+        self.buffer = bytearray()
+        self.row_bytes = 8 * len(names)
         self.messages = 0
 
 
@@ -119,7 +123,7 @@ class McapLogger(Observer):
         self._writer.start(profile="", library="cmmvib")
         self._writer.add_metadata("cmmvib.run", {k: v if isinstance(v, str) else json.dumps(v)
                                                   for k, v in self.metadata.items()})
-        self._blocks, self._channels = [], []
+        self._blocks, self._channels, self._topics = [], [], []
         for number, slave in enumerate(master.slaves):
             inputs, outputs = master.input_names(number), master.output_names(number)
             names = master.frame_names(number)
@@ -139,40 +143,36 @@ class McapLogger(Observer):
                           "step_ns": str(master.step_ns[number]),
                           "inputs": json.dumps(inputs), "outputs": json.dumps(outputs)})
             self._channels.append(channel)
-            self._blocks.append(_Block(names, self.block_steps))
+            self._blocks.append(_Block(names, master.step_ns[number], master.time_ns))
             self.message_counts[f"/{slave.name}"] = 0
+            self._topics.append(f"/{slave.name}")
 
     def observe(self, slave_number, time_ns, values):
         block = self._blocks[slave_number]
-        row = block.count
-        block.times[row] = time_ns
-        block.data[row] = values
-        block.count = row + 1
-        if row + 1 == self.block_steps:
+        block.buffer += memoryview(np.ascontiguousarray(values, dtype=float)).cast("B")
+        if len(block.buffer) >= self.block_steps * block.row_bytes:
             self._flush(slave_number)
 
     def bind(self, slave_number, values):
         block = self._blocks[slave_number]
-        times, data, rows = block.times, block.data, self.block_steps
+        buffer, view = block.buffer, memoryview(values).cast("B")
+        limit = self.block_steps * block.row_bytes
         flush = self._flush
 
         def record(time_ns):
-            row = block.count
-            times[row] = time_ns
-            data[row] = values
-            block.count = row + 1
-            if row + 1 == rows:
+            buffer.extend(view)
+            if len(buffer) >= limit:
                 flush(slave_number)
 
         return record
 
     def _flush(self, slave_number):
         block = self._blocks[slave_number]
-        rows = block.count
+        rows = len(block.buffer) // block.row_bytes
         if rows == 0:
             return
-        times = block.times[:rows]
-        columns = np.ascontiguousarray(block.data[:rows].T)
+        times = block.first_ns + block.step_ns * np.arange(rows, dtype=np.int64)
+        columns = np.frombuffer(block.buffer, dtype=float).reshape(rows, len(block.names)).T.copy()
         if self.encoding == "cdr":
             payload = encode_cdr_block(times, columns)
         else:
@@ -182,12 +182,11 @@ class McapLogger(Observer):
         self._writer.add_message(self._channels[slave_number], log_time=first, data=payload,
                                  publish_time=first, sequence=block.messages)
         block.messages += 1
-        self.message_counts[f"/{self.master_name(slave_number)}"] += 1
-        self.last_time_ns = int(times[-1]) if self.last_time_ns is None else max(self.last_time_ns, int(times[-1]))
-        block.count = 0
-
-    def master_name(self, slave_number):
-        return list(self.message_counts)[slave_number][1:]
+        self.message_counts[self._topics[slave_number]] += 1
+        last = int(times[-1])
+        self.last_time_ns = last if self.last_time_ns is None else max(self.last_time_ns, last)
+        block.first_ns = last + block.step_ns
+        del block.buffer[:]
 
     def finish(self, error=None):
         if self._file is None:

@@ -174,7 +174,7 @@ class MotionSlave(PythonSlave):
         segments = program.segments()
         # Breakpoints: at each time the outputs change to a new row.
         first_extension = program.moves[0].arm_extension if program.moves else 0.0
-        times = [np.iinfo(np.int64).min]
+        times = [-(2 ** 63)]
         rows = [(0.0, 0.0, -1.0, 0.0, first_extension)]
         events = 0
         for start, stop, index, move in segments:
@@ -185,12 +185,24 @@ class MotionSlave(PythonSlave):
             events += 1
             times.append(stop)
             rows.append((0.0, 0.0, float(index), float(events), move.arm_extension))
-        self._times = np.array(times, dtype=np.int64)
+        self._times = times  # a list: scalar comparisons on it are fast
         self._rows = np.array(rows, dtype=float)
+        self._row, self._filled = 0, False
+
+    def setup(self, start_time_ns, stop_time_ns):
+        super().setup(start_time_ns, stop_time_ns)
+        self._row, self._filled = 0, False
 
     def calculate_outputs(self, current_time_ns):
-        row = int(np.searchsorted(self._times, current_time_ns, side="right")) - 1
-        self.values[:] = self._rows[row]
+        # Time only moves forward: advance a cursor over the breakpoints.
+        row, times = self._row, self._times
+        if current_time_ns < times[row]:
+            row = int(np.searchsorted(times, current_time_ns, side="right")) - 1
+        while row + 1 < len(times) and times[row + 1] <= current_time_ns:
+            row += 1
+        if row != self._row or not self._filled:
+            self.values[:] = self._rows[row]
+            self._row, self._filled = row, True
 
     def metadata(self):
         return {"name": self.name, "kind": "MotionSlave",

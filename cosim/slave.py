@@ -150,8 +150,11 @@ class RealPort:
         """Send ``values`` to the slave."""
         self.slave.set_real(self.indices, self.values)
 
-    def read(self):
-        """Fetch the variables from the slave into ``values`` and return ``values``."""
+    def read(self, time_ns=None):
+        """Fetch the variables from the slave into ``values`` and return ``values``.
+
+        ``time_ns`` is ignored: it lets the master call every operation alike.
+        """
         self.values[:] = self.slave.get_real(self.indices)
         return self.values
 
@@ -269,6 +272,19 @@ class Slave:
         """Advance from ``current_time_ns`` to ``current_time_ns + step_ns`` (int ns)."""
         raise NotImplementedError
 
+    def stepper(self, step_ns):
+        """A callable ``step(current_time_ns)`` equal to ``do_step(current_time_ns, step_ns)``.
+
+        The master asks for it once after :meth:`start`; slaves may return something
+        faster than the generic closure (FMU-backed slaves call the C function directly).
+        """
+        do_step = self.do_step
+
+        def step(current_time_ns):
+            do_step(current_time_ns, step_ns)
+
+        return step
+
     def end(self):
         """Release resources. Called once, also after a failure; must not raise."""
 
@@ -331,6 +347,12 @@ class PythonSlave(Slave):
         self.current_time_ns = current_time_ns + step_ns
         self._outputs_stale = True
 
+    def real_port(self, indices, values=None):
+        indices = list(indices)
+        if indices and indices == list(range(indices[0], indices[0] + len(indices))):
+            return _SlicePort(self, indices, values)
+        return RealPort(self, indices, values)
+
     def calculate_outputs(self, current_time_ns):
         """Compute outputs with direct feedthrough from the current inputs.
 
@@ -348,3 +370,24 @@ class PythonSlave(Slave):
         Called after :meth:`calculate_outputs` for the same point. Outputs without
         direct feedthrough are set here to their values at the new time.
         """
+
+
+class _SlicePort(RealPort):
+    """Port on consecutive variables of a :class:`PythonSlave`: slice copies, no fancy indexing."""
+
+    def __init__(self, slave, indices, values=None):
+        super().__init__(slave, indices, values)
+        self._slice = slice(int(self.indices[0]), int(self.indices[-1]) + 1)
+
+    def write(self):
+        slave = self.slave
+        slave.values[self._slice] = self.values
+        slave._outputs_stale = True
+
+    def read(self, time_ns=None):
+        slave = self.slave
+        if slave._outputs_stale:
+            slave._outputs_stale = False
+            slave.calculate_outputs(slave.current_time_ns)
+        self.values[:] = slave.values[self._slice]
+        return self.values
