@@ -197,6 +197,10 @@ class FmuSlave(Slave):
         self._started = False
 
     # -- helpers -------------------------------------------------------------------------
+    def parameter_names(self):
+        """Names of every parameter that can be set by name: real, integer and boolean."""
+        return self.names_with("parameter") + list(self._discrete_parameters)
+
     def time_s(self):
         """The slave's current time in seconds (for messages)."""
         return self._time_ns * 1e-9

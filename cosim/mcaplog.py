@@ -55,18 +55,15 @@ def encode_cdr_block(times_ns, columns):
     """
     rows = len(times_ns)
     parts = [_CDR_HEADER]
-    offset = 0
     # Each sequence: uint32 length (4-aligned) then elements (8-aligned). After a
     # length at an 8-aligned offset, 4 bytes of padding; the data is a multiple of 8.
     count = struct.pack("<I", rows) + b"\x00\x00\x00\x00"
     parts.append(count)
     parts.append(np.ascontiguousarray(times_ns, dtype="<i8").tobytes())
-    offset += 8 + 8 * rows
     data = np.ascontiguousarray(columns, dtype="<f8")
     for row in data:
         parts.append(count)
         parts.append(row.tobytes())
-        offset += 8 + 8 * rows
     return b"".join(parts)
 
 

@@ -107,9 +107,7 @@ def build_master(scenario, case):
     plant_params = dict(scenario.plant.parameters)
     plant_fmu = _fmu_path(scenario.plant, "CmmPlant")
     plant = FmuSlave("plant", plant_fmu, {})
-    if "noise_seed" not in plant_params and (
-        plant.has_variable("noise_seed") or "noise_seed" in plant._discrete_parameters
-    ):
+    if "noise_seed" not in plant_params and "noise_seed" in plant.parameter_names():
         plant_params["noise_seed"] = scenario.seed
     plant = FmuSlave("plant", plant_fmu, plant_params)
     servo = FmuSlave("servo", _fmu_path(scenario.servo, "ServoLoop"), scenario.servo.parameters)
