@@ -31,7 +31,7 @@ def _progress_factory():
 
 
 @click.command("run")
-@click.argument("scenario", type=click.Path(dir_okay=False))
+@click.argument("scenario", type=click.Path(dir_okay=False), required=False)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output folder (default: runs/<scenario name>).")
 @click.option("--case", "case_names", multiple=True,
@@ -39,7 +39,14 @@ def _progress_factory():
 @click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
               help="Override a scenario value, e.g. --set motion.cycles=4 (value read as YAML).")
 def run(scenario, out_dir, case_names, overrides):
-    """Run SCENARIO (a YAML file): one MCAP log per case, j_table.json and j_table.md."""
+    """Run SCENARIO (a YAML file): one MCAP log per case, j_table.json and j_table.md.
+
+    Without SCENARIO, runs the built-in paper_table2.yaml (the paper's nominal case).
+    """
+    if scenario is None:
+        from cmmvib.scenarios import builtin_scenario
+
+        scenario = builtin_scenario()
     loaded = load_scenario(scenario, overrides)
     out_dir = out_dir or f"runs/{loaded.name}"
     result = run_scenario(loaded, out_dir, case_names, progress_factory=_progress_factory())

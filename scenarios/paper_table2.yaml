@@ -1,6 +1,7 @@
 # The paper's nominal case (Shi & Ni, Table 2 "without control"): arm at (0, 0, Zmax),
-# a +X move then a -X move, each a 2.0 V velocity-command step (0.1 m/s) for 2.0 s,
-# each followed by a 2.0 s dwell, after a 1.0 s rest. Keys: docs/runner.md.
+# a +X move then a -X move, each a 2.0 V velocity-command step (0.1 m/s) for 3.0 s,
+# each followed by a 4.0 s dwell, after a 1.0 s rest. The dwell lets the ~1.5 s ringing
+# decay (to 0.3 %) before the next event, so events do not interfere. Keys: docs/runner.md.
 schema_version: 1
 name: paper_table2
 description: Nominal case of the paper's Table 2, arm fully extended, one cycle.
@@ -16,8 +17,8 @@ motion:
   cycles: 1
   speed_per_volt: 0.05     # m/s per V of the built-in servo
   moves:
-    - {direction: +X, command: 2.0, duration: 2.0, dwell: 2.0, arm_extension: 1.0}
-    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.0, arm_extension: 1.0}
+    - {direction: +X, command: 2.0, duration: 3.0, dwell: 4.0, arm_extension: 1.0}
+    - {direction: -X, command: 2.0, duration: 3.0, dwell: 4.0, arm_extension: 1.0}
 cases:
   - {name: none, type: none}
 seed: 1

@@ -1,5 +1,5 @@
 # The paper's nominal case (Table 2) repeated for four cycles: arm at (0, 0, Zmax), a +X
-# then a -X move of 2.0 V (0.1 m/s) for 2.0 s with 2.0 s dwells, after a 1.0 s rest. The
+# then a -X move of 2.0 V (0.1 m/s) for 3.0 s with 4.0 s dwells, after a 1.0 s rest. The
 # J(s) table shows the mean per event label over the cycles; j_table.json has every event.
 # Keys: docs/runner.md.
 schema_version: 1
@@ -17,8 +17,8 @@ motion:
   cycles: 4
   speed_per_volt: 0.05     # m/s per V of the built-in servo
   moves:
-    - {direction: +X, command: 2.0, duration: 2.0, dwell: 2.0, arm_extension: 1.0}
-    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.0, arm_extension: 1.0}
+    - {direction: +X, command: 2.0, duration: 3.0, dwell: 4.0, arm_extension: 1.0}
+    - {direction: -X, command: 2.0, duration: 3.0, dwell: 4.0, arm_extension: 1.0}
 cases:
   - {name: none, type: none}
 seed: 1

@@ -15,8 +15,8 @@ motion:
   cycles: 1
   speed_per_volt: 0.05     # m/s per V of the built-in servo
   moves:
-    - {direction: +X, command: 2.0, duration: 2.0, dwell: 2.0, arm_extension: 0.0}
-    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.0, arm_extension: 0.0}
+    - {direction: +X, command: 2.0, duration: 3.0, dwell: 4.0, arm_extension: 0.0}
+    - {direction: -X, command: 2.0, duration: 3.0, dwell: 4.0, arm_extension: 0.0}
 cases:
   - {name: none, type: none}
 seed: 1

@@ -55,7 +55,7 @@ def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):
                                check=True, capture_output=True, text=True).stdout.strip())
     installed = {p.name for p in site.iterdir()}
     assert "cmmvib" in installed
-    for generic in ("cli", "cosim", "fmus", "ident", "controller"):
+    for generic in ("cli", "cosim", "fmus", "ident", "controller", "scenarios"):
         assert generic not in installed
     outside = tmp_path / "elsewhere"
     outside.mkdir()
@@ -65,3 +65,9 @@ def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):
     where = subprocess.run([str(python), "-c", "import cmmvib.cosim.errors as m; print(m.__file__)"], cwd=outside,
                            check=True, capture_output=True, text=True).stdout
     assert where.startswith(str(site))
+    # the main job runs on its built-in default (the paper's scenario), from anywhere
+    run = subprocess.run([str(env_dir / "bin" / "cmmvib"), "run", "--out", str(tmp_path / "run")], cwd=outside,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert "# J(s) table: paper_table2" in run.stdout
+    assert (tmp_path / "run" / "j_table.json").is_file() and (tmp_path / "run" / "none.mcap").stat().st_size > 0

@@ -58,4 +58,4 @@ def test_table_is_printed_and_matches_an_independent_recomputation(nominal_run):
     # Travel per move is what the velocity command asks for (plant.md anchor 4): within 1 %.
     for move in table["cases"][0]["moves"]:
         assert abs(move["travel_error_percent"]) < 1.0
-        assert move["commanded_travel_m"] == pytest.approx(0.1 * 2.0 * move["direction"])
+        assert move["commanded_travel_m"] == pytest.approx(0.1 * 3.0 * move["direction"])  # 0.1 m/s for 3 s
