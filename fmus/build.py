@@ -20,6 +20,7 @@ import sys
 import tempfile
 import zipfile
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from cmmvib.cosim.errors import BuildError
@@ -112,7 +113,10 @@ def _compiler():
     return cc
 
 
+@lru_cache(maxsize=None)
 def _compiler_identity(cc):
+    # `cc --version` is a subprocess: asked once per compiler and process, not on every
+    # ensure_built call (tests and runs call it for every FMU instance).
     try:
         out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30, check=False)
     except OSError as exc:

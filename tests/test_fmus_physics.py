@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from support.coupling import gauss_seidel_errors
 from support.fmu_pair import Instance, default_parameters, run_pair
-from support.linear_reference import OUTPUTS, closed_loop, plant_open_loop
+from support.linear_reference import OUTPUTS, plant_open_loop
 
 SAMPLE = 2.5e-3  # controller / A-D sample period [s]
 EVERY = 10       # communication steps per A/D sample at 0.25 ms
@@ -31,24 +32,13 @@ def rel_l2(a, b):
 
 # ---------------------------------------------------------------- coupling error
 
-def _coupled_vs_monolithic(step):
-    plant, servo = quiet_plant(), default_parameters("ServoLoop")
-    command = 0.5  # V: 1.25 rad/s step, 3.75 A peak demand, far from the 15 A limit
-    res = run_pair(lambda t: command if t >= 0.1 else 0.0, 1.5, plant, servo, step=step,
-                   hold_steps=int(round(SAMPLE / step)))
-    reference = control.forced_response(closed_loop(plant, servo), res.time,
-                                         np.where(res.time >= 0.1 - 1e-12, command, 0.0))
-    return {name: rel_l2(res.outputs[name], reference.outputs[OUTPUTS.index(name)])
-            for name in ("carriage_velocity", "accelerometer", "tip_acceleration")}
-
-
 def test_coupled_fmus_match_the_monolithic_linear_model():
     """Documented bound (fmus/README.md): at the 0.25 ms communication step the
     relative L2 error is below 2 % on the accelerometer and tip acceleration and
     below 0.2 % on the carriage velocity, and it falls as the step (first order:
     the torque is held over a step)."""
-    coarse = _coupled_vs_monolithic(2.5e-4)
-    fine = _coupled_vs_monolithic(1.25e-4)
+    coarse = gauss_seidel_errors(2.5e-4)
+    fine = gauss_seidel_errors(1.25e-4)
     assert coarse["carriage_velocity"] < 2e-3
     assert coarse["accelerometer"] < 2e-2
     assert coarse["tip_acceleration"] < 2e-2

@@ -17,8 +17,6 @@ acceleration, filtered accelerometer (without offset and noise).
 import numpy as np
 import control
 
-PLANT_DEFAULTS = None  # read from the model description by the caller
-
 OUTPUTS = ["motor_speed", "carriage_position", "carriage_velocity", "carriage_acceleration",
            "tip_acceleration", "accelerometer"]
 
