@@ -43,6 +43,10 @@ def _register():
     from cmmvib.cli.identify import identify
 
     cli.add_command(identify)
+    from cmmvib.cli.report import compare, report
+
+    cli.add_command(report)
+    cli.add_command(compare)
 
 
 _register()

@@ -1,0 +1,68 @@
+"""``cmmvib report`` and ``cmmvib compare``: one page of tables and figures from runs."""
+
+import click
+
+from cmmvib.report.compare import run_for_compare
+from cmmvib.report.document import FORMATS, build_report, write_report
+
+__all__ = ["report", "compare"]
+
+
+def _default_output(output, output_format):
+    return output or ("report.md" if output_format == "md" else "report.html")
+
+
+def _write(paths, baseline, output, output_format):
+    built = build_report(paths, baseline=baseline)
+    path = write_report(built, _default_output(output, output_format), output_format)
+    t = built.timings
+    click.echo(f"report of {len(built.runs)} run(s), baseline {built.baseline.label}: {path} "
+               f"({len(built.figures)} figures; read {t['reading']:.2f} s, metrics {t['metrics']:.2f} s, "
+               f"plots {t['plotting']:.2f} s, write {t['writing']:.2f} s)")
+    for record in built.runs:
+        for note in record.notes:
+            click.echo(f"note: {record.label}: {note}", err=True)
+    return path
+
+
+_OUTPUT = click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+                       help="Report file (default report.html, or report.md with --format md).")
+_FORMAT = click.option("--format", "output_format", type=click.Choice(FORMATS), default="html",
+                       show_default=True,
+                       help="html: one self-contained page; md: Markdown with PNGs in <name>_files/.")
+_BASELINE = click.option("--baseline", default=None, metavar="RUN",
+                         help="Run to compare against (case name, run label or log file); "
+                              "default: case 'none' if present, else the first run.")
+
+
+@click.command("report")
+@click.argument("logs", nargs=-1, required=True, type=click.Path())
+@_OUTPUT
+@_FORMAT
+@_BASELINE
+def report(logs, output, output_format, baseline):
+    """Report the runs in LOGS (MCAP files written by 'cmmvib run', or folders of them)."""
+    _write(logs, baseline, output, output_format)
+
+
+@click.command("compare")
+@click.argument("scenarios", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="runs/compare",
+              show_default=True, help="Logs go to OUT/<scenario name>/.")
+@click.option("--case", "case_names", multiple=True, help="Run only this case; repeat for several.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
+              help="Override a value in every scenario (read as YAML).")
+@_OUTPUT
+@_FORMAT
+@_BASELINE
+def compare(scenarios, out_dir, case_names, overrides, output, output_format, baseline):
+    """Run each of SCENARIOS (YAML files), then report all their runs on one page."""
+    from cmmvib.cli.run import _progress_factory
+
+    outcome = run_for_compare(scenarios, out_dir, case_names, overrides, _progress_factory())
+    for result in outcome.results:
+        click.echo(f"{result.scenario.name}: {len(result.cases)} case(s), table {result.table_json}")
+    if outcome.log_paths:
+        _write(outcome.log_paths, baseline, output, output_format)
+    if outcome.error is not None:
+        raise outcome.error

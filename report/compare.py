@@ -1,0 +1,88 @@
+"""Run several scenarios for one report (``cmmvib compare``).
+
+Each scenario runs like ``cmmvib run`` (one log per case and ``j_table.json`` in its own
+folder ``<out>/<scenario name>``). A run that fails midway stops the comparison; the
+logs written so far, the failed one included (it is finalised up to the failure), are
+returned with the error so that the report can still be written and show what happened.
+"""
+
+import pathlib
+from dataclasses import dataclass, field
+
+from cmmvib.cosim.errors import CmmvibError, ScenarioError
+from cmmvib.cosim.runner import ScenarioResult, run_case, write_j_table
+from cmmvib.cosim.scenario import load_scenario
+
+__all__ = ["CompareResult", "run_for_compare"]
+
+
+@dataclass
+class CompareResult:
+    """Logs of a comparison, the scenario results, and the error that stopped it (if any)."""
+
+    log_paths: list = field(default_factory=list)
+    results: list = field(default_factory=list)
+    error: CmmvibError | None = None
+
+
+def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progress_factory=None):
+    """Run every scenario's cases (or only those named) and collect the logs.
+
+    Parameters
+    ----------
+    scenario_paths : sequence of str or pathlib.Path
+    out_dir : str or pathlib.Path
+        Each scenario writes to ``out_dir/<scenario name>`` (``-2``, ``-3`` ... appended
+        when two scenarios share a name).
+    case_names : sequence of str, optional
+        Only cases with these names; each scenario must have at least one of them.
+    overrides : sequence of str
+        ``key.path=value`` applied to every scenario.
+    progress_factory : callable, optional
+        As for :func:`cmmvib.cosim.runner.run_scenario`.
+
+    Returns
+    -------
+    CompareResult
+
+    Raises
+    ------
+    ScenarioError
+        A scenario is invalid, or has none of ``case_names`` (before anything runs).
+    """
+    scenarios = [load_scenario(path, overrides) for path in scenario_paths]
+    plans, used = [], {}
+    for scenario in scenarios:
+        cases = [c for c in scenario.cases if not case_names or c.name in set(case_names)]
+        if not cases:
+            raise ScenarioError(f"none of the cases {', '.join(case_names)} is in the scenario; its "
+                                f"cases: {', '.join(c.name for c in scenario.cases)}",
+                                file=scenario.path, key="cases")
+        count = used.get(scenario.name, 0) + 1
+        used[scenario.name] = count
+        folder = pathlib.Path(out_dir) / (scenario.name if count == 1 else f"{scenario.name}-{count}")
+        plans.append((scenario, cases, folder))
+    outcome = CompareResult()
+    for scenario, cases, folder in plans:
+        result = ScenarioResult(scenario)
+        for case in cases:
+            try:
+                if progress_factory is None:
+                    case_result = run_case(scenario, case, folder)
+                else:
+                    with progress_factory(f"{scenario.name}/{case.name}") as progress:
+                        case_result = run_case(scenario, case, folder, progress=progress)
+            except CmmvibError as exc:
+                partial = folder / f"{case.name}.mcap"
+                if partial.is_file():
+                    outcome.log_paths.append(partial)
+                if result.cases:
+                    write_j_table(result, folder)
+                    outcome.results.append(result)
+                outcome.error = exc
+                return outcome
+            result.cases.append(case_result)
+            outcome.log_paths.append(case_result.log_path)
+        write_j_table(result, folder)
+        outcome.results.append(result)
+    return outcome

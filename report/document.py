@@ -1,0 +1,167 @@
+"""A report: runs, tables, figures and notes, built from MCAP logs and written to a file.
+
+:func:`build_report` reads the logs (:mod:`cmmvib.report.runs`), makes the tables
+(:mod:`cmmvib.report.tables`) and figures (:mod:`cmmvib.report.figures`);
+:func:`write_report` writes one self-contained HTML file (:mod:`cmmvib.report.html`)
+or a Markdown file with its PNGs in a folder beside it (:mod:`cmmvib.report.markdown`).
+``Report.timings`` holds the seconds spent reading, computing metrics, plotting and
+writing.
+"""
+
+import datetime
+import pathlib
+import time
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+
+from cmmvib.cosim.errors import DataError
+from cmmvib.report.figures import prediction_figure, spectrum_figures, timeline_figure, vibration_figures
+from cmmvib.report.runs import choose_baseline, load_runs
+from cmmvib.report.tables import all_tables
+
+__all__ = ["FORMATS", "Section", "Report", "build_report", "write_report"]
+
+#: Output formats of :func:`write_report`.
+FORMATS = ("html", "md")
+
+
+@dataclass
+class Section:
+    """A titled group of figures, with notes on what could not be drawn."""
+
+    title: str
+    figures: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+
+@dataclass
+class Report:
+    """Everything a report shows.
+
+    Attributes
+    ----------
+    title : str
+    generated : str
+        Who and when: ``cmmvib <version>, <UTC time>``.
+    runs : list of RunRecord
+    baseline_index : int
+    tables : list of Table
+    sections : list of Section
+    timings : dict
+        Seconds: ``reading``, ``metrics``, ``plotting`` and, after :func:`write_report`,
+        ``writing``.
+    """
+
+    title: str
+    generated: str
+    runs: list
+    baseline_index: int
+    tables: list
+    sections: list
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def figures(self):
+        """Every figure, in page order."""
+        return [f for s in self.sections for f in s.figures]
+
+    @property
+    def baseline(self):
+        """The baseline run."""
+        return self.runs[self.baseline_index]
+
+
+def _version():
+    try:
+        return version("cmmvib")
+    except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "unknown"
+
+
+def build_report(paths, baseline=None, title=None):
+    """Build the report of one or more runs.
+
+    Parameters
+    ----------
+    paths : sequence of str or pathlib.Path
+        MCAP logs (or folders of them).
+    baseline : str, optional
+        The run the improvements are computed against (label, case name or log file);
+        default: the case ``none`` if present, else the first run.
+    title : str, optional
+        Page title (default from the scenario names).
+
+    Returns
+    -------
+    Report
+
+    Raises
+    ------
+    DataError
+        A file is missing or not an MCAP log, or ``baseline`` matches no run.
+    """
+    runs = load_runs(paths)
+    baseline_index = choose_baseline(runs, baseline)
+    timings = {"reading": sum(r.timings["reading"] for r in runs),
+               "metrics": sum(r.timings["metrics"] for r in runs)}
+    start = time.perf_counter()
+    tables = all_tables(runs, baseline_index)
+    timings["metrics"] += time.perf_counter() - start
+    start = time.perf_counter()
+    vibration, vibration_notes = vibration_figures(runs, baseline_index)
+    spectrum, spectrum_notes = spectrum_figures(runs, baseline_index)
+    sections = [Section("Vibration around each event (Fig. 8)", vibration, vibration_notes),
+                Section("Output spectrum (Fig. 9)", spectrum, spectrum_notes)]
+    for number, record in enumerate(runs, start=1):
+        section = Section(f"Run {record.label}: command, model order and prediction (Fig. 5, 6/7)")
+        for make in (timeline_figure, prediction_figure):
+            figure, notes = make(record, number)
+            if figure is not None:
+                section.figures.append(figure)
+            section.notes.extend(notes)
+        sections.append(section)
+    timings["plotting"] = time.perf_counter() - start
+    scenarios = list(dict.fromkeys(r.scenario_name for r in runs))
+    title = title or f"cmmvib report: {', '.join(scenarios)}"
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    return Report(title, f"cmmvib {_version()}, {now}", runs, baseline_index, tables, sections, timings)
+
+
+def write_report(report, path, format="html"):
+    """Write a report.
+
+    Parameters
+    ----------
+    report : Report
+    path : str or pathlib.Path
+        The HTML or Markdown file. For ``md`` the PNGs go to ``<stem>_files/`` beside it.
+    format : {"html", "md"}
+
+    Returns
+    -------
+    pathlib.Path
+        The written file.
+
+    Raises
+    ------
+    DataError
+        Unknown format, or the file cannot be written (names the file).
+    """
+    from cmmvib.report.html import render_html
+    from cmmvib.report.markdown import write_markdown
+
+    if format not in FORMATS:
+        raise DataError(f"unknown report format '{format}'; expected one of: {', '.join(FORMATS)}",
+                        column="format")
+    path = pathlib.Path(path)
+    start = time.perf_counter()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if format == "html":
+            path.write_text(render_html(report), encoding="utf-8")
+        else:
+            write_markdown(report, path)
+    except OSError as exc:
+        raise DataError(f"cannot write the report: {exc.strerror or exc}", file=path) from None
+    report.timings["writing"] = time.perf_counter() - start
+    return path

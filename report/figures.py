@@ -1,0 +1,381 @@
+"""The figures of a report (matplotlib, Agg), each rendered to PNG bytes.
+
+* :func:`vibration_figures` - the paper's Fig. 8: y around each event, with and without
+  control (the baseline in black).
+* :func:`spectrum_figures` - Fig. 9: amplitude spectrum of y over the motion part.
+* :func:`timeline_figure` - the command and, for cases with an identifier, the selected
+  model order over time (Fig. 5) with markers for detector alarms, abrupt changes,
+  covariance resets, order changes and fallback intervals.
+* :func:`prediction_figure` - Fig. 6/7: the two-step-ahead prediction against the
+  measured output.
+
+Up to :data:`OVERLAY_LIMIT` runs are overlaid in one figure; with more, each figure
+shows the baseline and the next ``OVERLAY_LIMIT - 1`` runs (a sweep gives a row of
+figures that each compare against the same baseline). A figure that a log cannot give
+is left out and its reason is returned as a note.
+"""
+
+import io
+from dataclasses import dataclass
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+from cmmvib.cosim.metrics import EVENT_LABELS  # noqa: E402
+from cmmvib.report.runs import MEASUREMENT  # noqa: E402
+from cmmvib.report.tables import CONTROLLER_FLAGS, fallback_reasons  # noqa: E402
+
+__all__ = ["OVERLAY_LIMIT", "DPI", "ReportFigure", "overlay_groups", "amplitude_spectrum",
+           "two_step_prediction", "vibration_figures", "spectrum_figures", "timeline_figure",
+           "prediction_figure"]
+
+#: Most runs drawn in one figure.
+OVERLAY_LIMIT = 4
+#: Resolution of the PNGs [dots per inch].
+DPI = 90
+#: Time shown before and (at most) after an event in the vibration figure [s].
+PRE_EVENT_S, POST_EVENT_S = 0.1, 2.0
+#: Upper end of the spectrum plot [Hz] (the A/D's anti-alias filter is at 50 Hz).
+SPECTRUM_MAX_HZ = 100.0
+
+_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
+           "tab:pink", "tab:olive", "tab:cyan")
+_MARKERS = {"controller.detector_alarm": ("v", "tab:red"),
+            "controller.abrupt_change": ("x", "tab:purple"),
+            "controller.covariance_reset": ("s", "tab:brown"),
+            "controller.direction_change": ("D", "tab:gray")}
+
+
+@dataclass
+class ReportFigure:
+    """A rendered figure.
+
+    Attributes
+    ----------
+    id : str
+        Unique in the report (file stem of the PNG in Markdown output).
+    title, caption : str
+    png : bytes
+    """
+
+    id: str
+    title: str
+    caption: str
+    png: bytes
+
+
+def _png(figure):
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI)
+    plt.close(figure)
+    return buffer.getvalue()
+
+
+def _color(position, is_baseline):
+    return "black" if is_baseline else _COLORS[position % len(_COLORS)]
+
+
+def overlay_groups(count, baseline_index, limit=OVERLAY_LIMIT):
+    """Indices of the runs of each overlay figure.
+
+    All runs if ``count <= limit``; otherwise the baseline and the next ``limit - 1``
+    other runs per figure.
+    """
+    if count <= limit:
+        return [list(range(count))]
+    others = [i for i in range(count) if i != baseline_index]
+    return [[baseline_index] + others[k:k + limit - 1] for k in range(0, len(others), limit - 1)]
+
+
+def _legend_label(record, index, baseline_index):
+    return record.label + (" (baseline)" if index == baseline_index else "")
+
+
+def _captions(records, indices):
+    return "; ".join(f"{records[i].label}: {records[i].caption()}" for i in indices)
+
+
+def amplitude_spectrum(values, sample_time_s):
+    """Single-sided amplitude spectrum with a Hann window.
+
+    Parameters
+    ----------
+    values : array_like
+        Signal [unit].
+    sample_time_s : float
+        Sample period [s].
+
+    Returns
+    -------
+    frequency_hz, amplitude : ndarray
+        ``amplitude = 2 |FFT(w y)| / sum(w)``: a sine of amplitude A at a bin frequency
+        shows as A [unit].
+    """
+    y = np.asarray(values, dtype=float)
+    window = np.hanning(len(y))
+    spectrum = 2.0 * np.abs(np.fft.rfft(y * window)) / np.sum(window)
+    return np.fft.rfftfreq(len(y), sample_time_s), spectrum
+
+
+def two_step_prediction(record):
+    """The logged two-step-ahead prediction aligned with the sample it predicts.
+
+    ``controller.y_pred_2`` at sample k is y(k+2|k) of the output with the noise mean
+    removed, so the prediction of y(k) is ``y_pred_2(k-2) + noise_mean(k-2)``.
+
+    Returns
+    -------
+    (time_s, measured_v, predicted_v, steps) or None
+        ``steps`` is 2, or 1 when only ``y_pred_1`` is logged; None without either or
+        without the measurement.
+    """
+    for steps in (2, 1):
+        name = f"controller.y_pred_{steps}"
+        if record.has(name) and record.has(MEASUREMENT):
+            break
+    else:
+        return None
+    t, measured = record.log.signal(MEASUREMENT)
+    _, predicted = record.log.signal(name)
+    mean = np.zeros_like(predicted)
+    if record.has("controller.noise_mean"):
+        mean = np.nan_to_num(record.log.signal("controller.noise_mean")[1], nan=0.0)
+    count = min(len(t), len(predicted))
+    aligned = np.full(count, np.nan)
+    aligned[steps:] = (predicted + mean)[:count - steps]
+    return t[:count], measured[:count], aligned, steps
+
+
+def _event_lines(axis, record):
+    for event in record.run_metadata.get("motion_events", []) or []:
+        axis.axvline(event["time_s"], color="0.6", ls=":", lw=0.8)
+
+
+def _last_reached(record, label):
+    events = [e for e in record.reached_events() if e.label == label]
+    return events[-1] if events else None
+
+
+def vibration_figures(records, baseline_index):
+    """Fig. 8: y from just before each event to the next (at most 2 s), runs overlaid.
+
+    Returns
+    -------
+    figures : list of ReportFigure
+    notes : list of str
+    """
+    usable = [i for i, r in enumerate(records) if r.metrics is not None and r.reached_events()]
+    notes = [f"{records[i].label}: no vibration figure (no metrics; see the run's notes)."
+             for i in range(len(records)) if i not in usable]
+    if not usable:
+        return [], notes
+    labels = [lab for lab in EVENT_LABELS if any(_last_reached(records[i], lab) for i in usable)]
+    base = baseline_index if baseline_index in usable else usable[0]
+    groups = overlay_groups(len(usable), usable.index(base))
+    figures = []
+    threshold = float(records[base].run_metadata.get("metrics", {}).get("settling_threshold_v", 0.1))
+    for number, group in enumerate(groups):
+        indices = [usable[g] for g in group]
+        figure, axes = plt.subplots(1, len(labels), figsize=(3.2 * len(labels) + 0.6, 3.4),
+                                    sharey=True, squeeze=False)
+        for column, label in enumerate(labels):
+            axis = axes[0, column]
+            for position, i in enumerate(indices):
+                record = records[i]
+                event = _last_reached(record, label)
+                if event is None:
+                    continue
+                t, y = record.y()
+                following = [e.time_s for e in record.metrics.events if e.time_s > event.time_s + 1e-9]
+                end = min(event.time_s + POST_EVENT_S, following[0] if following else np.inf)
+                mask = (t >= event.time_s - PRE_EVENT_S) & (t < end)
+                axis.plot(t[mask] - event.time_s, y[mask], lw=0.9 if i == base else 0.8,
+                          color=_color(position, i == base), label=_legend_label(record, i, base))
+            for level in (threshold, -threshold):
+                axis.axhline(level, color="0.5", ls="--", lw=0.6)
+            axis.axvline(0.0, color="0.6", ls=":", lw=0.8)
+            axis.set_title(label)
+            axis.set_xlabel("time after event [s]")
+            axis.grid(True, alpha=0.3)
+        axes[0, 0].set_ylabel(f"y [{records[base].unit(MEASUREMENT, 'V')}]")
+        axes[0, -1].legend(loc="upper right", fontsize=7)
+        figure.tight_layout()
+        cycles = {len([e for e in records[i].reached_events() if e.label == labels[0]]) for i in indices}
+        cycle_text = "" if cycles == {1} else " Each panel shows the last cycle the run reached."
+        figures.append(ReportFigure(
+            f"vibration-{number + 1}", "Vibration around each event, with and without control (Fig. 8)",
+            "y = A/D accelerometer minus its mean over the initial rest, from 0.1 s before each "
+            f"event to the next event (at most {POST_EVENT_S:g} s); dashed: settling threshold "
+            f"±{threshold:g} V.{cycle_text} Runs: {_captions(records, indices)}.",
+            _png(figure)))
+    return figures, notes
+
+
+def spectrum_figures(records, baseline_index):
+    """Fig. 9: amplitude spectrum of y from the first event to the end of the log.
+
+    Returns
+    -------
+    figures : list of ReportFigure
+    notes : list of str
+    """
+    usable = [i for i, r in enumerate(records) if r.metrics is not None and r.reached_events()]
+    notes = [f"{records[i].label}: no spectrum (no metrics; see the run's notes)."
+             for i in range(len(records)) if i not in usable]
+    if not usable:
+        return [], notes
+    base = baseline_index if baseline_index in usable else usable[0]
+    figures = []
+    for number, group in enumerate(overlay_groups(len(usable), usable.index(base))):
+        indices = [usable[g] for g in group]
+        figure, axis = plt.subplots(figsize=(9, 3.6))
+        for position, i in enumerate(indices):
+            record = records[i]
+            t, y = record.y()
+            segment = y[t >= record.metrics.events[0].time_s - 1e-9]
+            if len(segment) < 8 or len(t) < 2:
+                continue
+            frequency, amplitude = amplitude_spectrum(segment, float(t[1] - t[0]))
+            keep = frequency <= SPECTRUM_MAX_HZ
+            axis.semilogy(frequency[keep], np.maximum(amplitude[keep], 1e-9), lw=0.9 if i == base else 0.8,
+                          color=_color(position, i == base), label=_legend_label(record, i, base))
+        axis.set_xlabel("frequency [Hz]")
+        axis.set_ylabel(f"amplitude of y [{records[base].unit(MEASUREMENT, 'V')}]")
+        axis.set_xlim(0, SPECTRUM_MAX_HZ)
+        axis.grid(True, which="both", alpha=0.3)
+        axis.legend(loc="upper right", fontsize=7)
+        figure.tight_layout()
+        figures.append(ReportFigure(
+            f"spectrum-{number + 1}", "Output spectrum with and without control (Fig. 9)",
+            "Single-sided amplitude spectrum (Hann window, amplitude-corrected) of y from the first "
+            f"event to the end of the log. Runs: {_captions(records, indices)}.", _png(figure)))
+    return figures, notes
+
+
+def _fallback_masks(record):
+    if not record.has("controller.fallback_code"):
+        return None, []
+    t, code = record.log.signal("controller.fallback_code")
+    names = fallback_reasons(record)
+    return t, [(names.get(int(c), f"code {int(c)}"), code == c) for c in np.unique(code) if c != 0]
+
+
+def timeline_figure(record, number):
+    """The command over time and, if logged, the model order with the controller's markers.
+
+    Returns
+    -------
+    figure : ReportFigure or None
+    notes : list of str
+    """
+    notes = []
+    reference = next((n for n in ("controller.reference_command", "motion.reference_command")
+                      if record.has(n)), None)
+    command = "controller.velocity_command" if record.has("controller.velocity_command") else None
+    if reference is None and command is None:
+        return None, [f"{record.label}: no command figure (the log lacks controller.velocity_command "
+                      "and the reference command)."]
+    has_order = record.has("controller.model_order")
+    if not has_order:
+        notes.append(f"{record.label}: no model-order figure: the log has no controller.model_order "
+                     f"(case type {record.case_type} logs no identifier).")
+    rows = 2 if has_order else 1
+    figure, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows + 0.4), sharex=True, squeeze=False)
+    axis = axes[0, 0]
+    if reference is not None:
+        axis.plot(*record.log.signal(reference), color="0.4", lw=0.9, label="reference command")
+    if command is not None:
+        axis.plot(*record.log.signal(command), color="tab:blue", lw=0.8, label="command to the servo")
+    axis.set_ylabel(f"command [{record.unit(command or reference, 'V')}]")
+    axis.grid(True, alpha=0.3)
+    fallback_t, fallbacks = _fallback_masks(record)
+    shades = plt.get_cmap("Pastel1")
+    for row in range(rows):
+        _event_lines(axes[row, 0], record)
+        for k, (reason, mask) in enumerate(fallbacks):
+            axes[row, 0].fill_between(fallback_t, 0, 1, where=mask, step="post", alpha=0.6,
+                                      color=shades(k % 9), transform=axes[row, 0].get_xaxis_transform(),
+                                      label=f"fallback: {reason}" if row == rows - 1 else None, lw=0)
+    axis.legend(loc="upper right", fontsize=7)
+    marked = []
+    if has_order:
+        axis = axes[1, 0]
+        t, order = record.log.signal("controller.model_order")
+        axis.step(t, order, where="post", color="tab:blue", lw=0.9, label="selected order")
+        changes = np.nonzero(np.diff(order) != 0)[0] + 1
+        axis.plot(t[changes], order[changes], ".", color="tab:blue", ms=3, label="order change")
+        for name, title in CONTROLLER_FLAGS:
+            if record.has(name):
+                ft, flag = record.log.signal(name)
+                hits = np.nonzero(flag > 0.5)[0]
+                hits = hits[hits < len(order)]
+                marker, color = _MARKERS[name]
+                axis.plot(ft[hits], order[hits] + 0.35, marker, color=color, ms=5, ls="none",
+                          label=title)
+                marked.append(title)
+            else:
+                notes.append(f"{record.label}: the log has no {name}; those markers are missing.")
+        axis.set_ylabel(f"model order [{record.unit('controller.model_order', '1')}]")
+        axis.set_ylim(-0.5, max(float(np.max(order)), 1.0) + 1.2)
+        axis.grid(True, alpha=0.3)
+        axis.legend(loc="upper right", fontsize=7, ncol=3)
+    axes[-1, 0].set_xlabel("time [s]")
+    figure.tight_layout()
+    what = "Command and selected model order (Fig. 5)" if has_order else "Command"
+    caption = ("Grey: reference command from the motion program; blue: command after the D/A. "
+               "Dotted lines: motion events.")
+    if has_order:
+        caption += (" Lower panel: model order selected by the F-test; markers: "
+                    + ", ".join(["order change"] + marked) + ".")
+    if fallbacks:
+        caption += " Shaded: samples in fallback (no control), by reason."
+    return ReportFigure(f"timeline-{number}", f"{what}: {record.label}",
+                        caption + f" Run: {record.caption()}.", _png(figure)), notes
+
+
+def prediction_figure(record, number):
+    """Fig. 6/7: the two-step-ahead prediction against the measured output.
+
+    Returns
+    -------
+    figure : ReportFigure or None
+    notes : list of str
+    """
+    aligned = two_step_prediction(record)
+    if aligned is None:
+        if record.has("controller.model_order"):
+            return None, [f"{record.label}: no prediction figure: the log has no controller.y_pred_2."]
+        return None, []
+    t, measured, predicted, steps = aligned
+    events = record.run_metadata.get("motion_events", []) or []
+    start = events[0]["time_s"] if events else float(t[0])
+    valid = np.isfinite(predicted) & (t >= start - 1e-9)
+    error = measured[valid] - predicted[valid]
+    spread = measured[valid] - np.mean(measured[valid]) if valid.any() else np.zeros(0)
+    nrmse = (float(np.sqrt(np.mean(error ** 2)) / np.sqrt(np.mean(spread ** 2)))
+             if valid.any() and np.any(spread) else float("nan"))
+    figure, axes = plt.subplots(2, 1, figsize=(10, 5.6))
+    unit = record.unit(MEASUREMENT, "V")
+    zoom = (t >= start - 0.05) & (t <= start + 0.6)
+    for axis, mask in ((axes[0], slice(None)), (axes[1], zoom)):
+        axis.plot(t[mask], predicted[mask], color="tab:orange", lw=1.1,
+                  label=f"{steps}-step-ahead prediction")
+        axis.plot(t[mask], measured[mask], color="black", lw=0.7, label="measured y")
+        axis.set_ylabel(f"y [{unit}]")
+        axis.grid(True, alpha=0.3)
+        _event_lines(axis, record)
+    axes[1].set_xlim(start - 0.05, start + 0.6)
+    axes[0].legend(loc="upper right", fontsize=7)
+    axes[1].set_xlabel("time [s]")
+    axes[0].set_title(f"whole run (NRMSE from the first event {nrmse:.3g})", fontsize=9)
+    axes[1].set_title(f"zoom: {start - 0.05:.2f} s to {start + 0.6:.2f} s", fontsize=9)
+    figure.tight_layout()
+    return ReportFigure(
+        f"prediction-{number}", f"{steps}-step-ahead prediction against the measured output (Fig. 6/7): "
+        f"{record.label}",
+        f"The prediction of y(k) made at sample k−{steps} (controller.y_pred_{steps} plus the "
+        "noise mean removed before estimation), against the A/D measurement. NRMSE = rms(y − ŷ) / "
+        f"std(y) from the first event on. Run: {record.caption()}.", _png(figure)), []

@@ -1,0 +1,60 @@
+"""A report as Markdown: ``report.md`` and its PNGs in ``report_files/`` beside it.
+
+Tables are pipe tables (the text of each cell as in the HTML page), figures are image
+links relative to the Markdown file, so the folder can be moved as a whole.
+"""
+
+import pathlib
+
+__all__ = ["figure_folder", "render_markdown", "write_markdown"]
+
+
+def figure_folder(path):
+    """The folder of the PNGs of the Markdown file ``path``: ``<stem>_files`` beside it."""
+    path = pathlib.Path(path)
+    return path.with_name(f"{path.stem}_files")
+
+
+def _cell(text):
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _table(table):
+    lines = [f"### {table.title}", "", "| " + " | ".join(_cell(h) for h in table.header) + " |",
+             "|" + "---|" + "---:|" * (len(table.header) - 1)]
+    for row in table.rows:
+        lines.append("| " + " | ".join(_cell(c.text) for c in row) + " |")
+    if table.note:
+        lines += ["", table.note]
+    return lines + [""]
+
+
+def render_markdown(report, folder_name):
+    """The Markdown text of ``report``; images are linked as ``folder_name/<id>.png``."""
+    lines = [f"# {report.title}", "",
+             f"Made by {report.generated} from {len(report.runs)} MCAP log(s); baseline (without "
+             f"control): {report.baseline.label}. Definitions: docs/report.md and docs/metrics.md.", ""]
+    run_notes = [f"{r.label}: {n}" for r in report.runs for n in r.notes]
+    if run_notes:
+        lines += ["## Notes", ""] + [f"- {n}" for n in run_notes] + [""]
+    lines += ["## Tables", ""]
+    for table in report.tables:
+        lines += _table(table)
+    for section in report.sections:
+        lines += [f"## {section.title}", ""]
+        lines += [f"- {n}" for n in section.notes] + ([""] if section.notes else [])
+        for figure in section.figures:
+            lines += [f"![{figure.title}]({folder_name}/{figure.id}.png)", "",
+                      f"*{figure.title}.* {figure.caption}", ""]
+    return "\n".join(lines)
+
+
+def write_markdown(report, path):
+    """Write ``path`` and the PNGs of its figures; return ``path``."""
+    path = pathlib.Path(path)
+    folder = figure_folder(path)
+    folder.mkdir(parents=True, exist_ok=True)
+    for figure in report.figures:
+        (folder / f"{figure.id}.png").write_bytes(figure.png)
+    path.write_text(render_markdown(report, folder.name), encoding="utf-8")
+    return path
