@@ -16,7 +16,7 @@ import numpy as np
 
 from cmmvib.cosim.errors import DataError
 
-__all__ = ["Signals", "read_signals", "read_csv_signals"]
+__all__ = ["Signals", "read_signals", "read_csv_signals", "read_csv_columns", "resolve_signal"]
 
 #: Column names used when the caller names none.
 DEFAULT_INPUT_COLUMN = "velocity_command"
@@ -90,6 +90,44 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
         Missing file or column, non-numeric or non-finite cell, non-increasing
         time, fewer than 3 rows.
     """
+    columns = read_csv_columns(path, [TIME_COLUMN, input_column, output_column],
+                               hint="choose columns with --input/--output")
+    return Signals(
+        time_s=columns[TIME_COLUMN],
+        input=columns[input_column],
+        output=columns[output_column],
+        input_name=input_column,
+        output_name=output_column,
+        source=str(Path(path)),
+    )
+
+
+def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint=""):
+    """Read and validate named columns of a CSV file with a header row.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    columns : sequence of str
+        Required columns; every cell must be a finite number.
+    optional : sequence of str, optional
+        Columns read the same way when the header has them.
+    time_column : str or None, optional
+        The column that must increase strictly (one of ``columns``); None: no check.
+    hint : str, optional
+        Appended to the missing-column message (e.g. which option chooses columns).
+
+    Returns
+    -------
+    dict
+        Column name -> float ndarray, for the required columns and the optional ones found.
+
+    Raises
+    ------
+    DataError
+        Missing file or column, non-numeric or non-finite cell (row and column named:
+        the header is row 1), non-increasing time, fewer than 3 data rows.
+    """
     path = Path(path)
     try:
         handle = path.open(newline="", encoding="utf-8")
@@ -102,17 +140,18 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
         except StopIteration:
             raise DataError("the file is empty; expected a header row", file=path, row=1) from None
         header = [name.strip() for name in header]
-        wanted = [TIME_COLUMN, input_column, output_column]
-        positions = []
+        wanted = list(columns)
         for name in wanted:
             if name not in header:
                 raise DataError(
-                    f"missing column; the header has {', '.join(header) or 'no columns'} "
-                    f"(choose columns with --input/--output)",
+                    f"missing column; the header has {', '.join(header) or 'no columns'}"
+                    + (f" ({hint})" if hint else ""),
                     file=path, row=1, column=name,
                 )
-            positions.append(header.index(name))
-        columns = [[], [], []]
+        wanted += [name for name in optional if name in header and name not in wanted]
+        positions = [header.index(name) for name in wanted]
+        time_slot = wanted.index(time_column) if time_column in wanted else None
+        values = [[] for _ in wanted]
         previous_time = -math.inf
         for row_number, row in enumerate(reader, start=2):
             if not row or all(not cell.strip() for cell in row):
@@ -130,28 +169,25 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
                         f"'{cell}' is not finite; remove or interpolate the sample",
                         file=path, row=row_number, column=name,
                     )
-                columns[slot].append(value)
-            time_value = columns[0][-1]
-            if time_value <= previous_time:
-                raise DataError(
-                    f"time {time_value!r} s does not increase (previous {previous_time!r} s)",
-                    file=path, row=row_number, column=TIME_COLUMN,
-                )
-            previous_time = time_value
-    if len(columns[0]) < 3:
-        raise DataError(f"only {len(columns[0])} data rows; need at least 3", file=path)
-    return Signals(
-        time_s=np.array(columns[0]),
-        input=np.array(columns[1]),
-        output=np.array(columns[2]),
-        input_name=input_column,
-        output_name=output_column,
-        source=str(path),
-    )
+                values[slot].append(value)
+            if time_slot is not None:
+                time_value = values[time_slot][-1]
+                if time_value <= previous_time:
+                    raise DataError(
+                        f"time {time_value!r} s does not increase (previous {previous_time!r} s)",
+                        file=path, row=row_number, column=time_column,
+                    )
+                previous_time = time_value
+    if len(values[0]) < 3:
+        raise DataError(f"only {len(values[0])} data rows; need at least 3", file=path)
+    return {name: np.array(column) for name, column in zip(wanted, values)}
 
 
-def _resolve_signal(log, name, path):
-    """Find ``name`` ("slave.variable", or a variable name unique among slaves)."""
+def resolve_signal(log, name, path):
+    """Find ``name`` ("slave.variable", or a variable name unique among slaves) in a log.
+
+    Returns ``(time_s, values)``; DataError naming the file and the column otherwise.
+    """
     if name in log.signals:
         return log.signals[name]
     matches = sorted(key for key in log.signals if key.split(".", 1)[-1] == name)
@@ -172,8 +208,8 @@ def _read_mcap(path, input_column, output_column):
     from cmmvib.cosim.logreader import read_log
 
     log = read_log(path)
-    output_time, output_values = _resolve_signal(log, output_column, path)
-    input_time, input_values = _resolve_signal(log, input_column, path)
+    output_time, output_values = resolve_signal(log, output_column, path)
+    input_time, input_values = resolve_signal(log, input_column, path)
     output_time = np.asarray(output_time, dtype=float)
     output_values = np.asarray(output_values, dtype=float)
     input_time = np.asarray(input_time, dtype=float)
