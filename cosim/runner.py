@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from cmmvib.cosim.cases import CaseContext, build_case
 from cmmvib.cosim.errors import CmmvibError, RunInterrupted, ScenarioError, SlaveError
-from cmmvib.cosim.fmu_slave import FmuSlave
+from cmmvib.cosim.mapping import fmu_slave_for
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.master import Event, Master
 from cmmvib.cosim.mcaplog import McapLogger
@@ -106,11 +106,12 @@ def build_master(scenario, case):
     master = Master()
     plant_params = dict(scenario.plant.parameters)
     plant_fmu = _fmu_path(scenario.plant, "CmmPlant")
-    plant = FmuSlave("plant", plant_fmu, {})
+    plant = fmu_slave_for(scenario.plant, "plant", plant_fmu, {})
     if "noise_seed" not in plant_params and "noise_seed" in plant.parameter_names():
         plant_params["noise_seed"] = scenario.seed
-    plant = FmuSlave("plant", plant_fmu, plant_params)
-    servo = FmuSlave("servo", _fmu_path(scenario.servo, "ServoLoop"), scenario.servo.parameters)
+    plant = fmu_slave_for(scenario.plant, "plant", plant_fmu, plant_params)
+    servo = fmu_slave_for(scenario.servo, "servo", _fmu_path(scenario.servo, "ServoLoop"),
+                          scenario.servo.parameters)
     context = CaseContext(step_ns=scenario.controller_step_ns, adc_bits=scenario.adc_bits,
                           adc_range_v=scenario.adc_range_v, dac_range_v=scenario.dac_range_v,
                           speed_per_volt=scenario.motion.speed_per_volt, seed=scenario.seed,

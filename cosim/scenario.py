@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import yaml
 
 from cmmvib.cosim.errors import ScenarioError
+from cmmvib.cosim.mapping import RoleMapping, check_mapping, check_parameters, parse_mapping_entry
 from cmmvib.cosim.master import EVENT_ACTIONS
 from cmmvib.cosim.motion import DEFAULT_SPEED_PER_VOLT, Move, MotionProgram
 
@@ -63,17 +64,27 @@ DEFAULTS = {
     "logging": {"block_steps": 400, "encoding": "cdr"},
     "seed": 1,
     "cases": [{"name": "none", "type": "none"}],
+    # plant/servo: run the FMU in its own process; longest wall time a call may take [s]
+    "slave": {"isolate": False, "step_timeout": 10.0},
 }
 
 
 @dataclass(frozen=True)
 class SlaveSpec:
-    """Plant or servo: an FMU (built-in when ``fmu`` is None), a role mapping, parameters."""
+    """Plant or servo: an FMU (built-in when ``fmu`` is None), a role mapping, parameters.
+
+    ``mapping`` is role -> FMU variable name (None: not served); ``role_mappings`` role ->
+    :class:`~cmmvib.cosim.mapping.RoleMapping` (with ``scale``/``offset``); ``isolate`` runs
+    the FMU in its own process with ``step_timeout_s`` per call (``cosim/isolation.py``).
+    """
 
     role: str
     fmu: pathlib.Path | None
     mapping: dict
     parameters: dict
+    role_mappings: dict = field(default_factory=dict)
+    isolate: bool = False
+    step_timeout_s: float = DEFAULTS["slave"]["step_timeout"]
 
 
 @dataclass(frozen=True)
@@ -239,7 +250,7 @@ class _Checker:
 
 def _slave_spec(check, data, role, roles, base_dir):
     path = (role,)
-    data = check.mapping(data, path, {"fmu", "mapping", "parameters"})
+    data = check.mapping(data, path, {"fmu", "mapping", "parameters", "isolate", "step_timeout"})
     fmu = data.get("fmu", "builtin")
     check.string(fmu, path + ("fmu",))
     fmu_path = None
@@ -248,49 +259,37 @@ def _slave_spec(check, data, role, roles, base_dir):
         if not fmu_path.is_file():
             check.error(path + ("fmu",), f"FMU file '{fmu_path}' does not exist")
     mapping = check.mapping(data.get("mapping"), path + ("mapping",), set(roles))
-    full = {}
+    full, entries = {}, {}
     for name in roles:
-        value = mapping.get(name, name)
-        if value is not None:
-            check.string(value, path + ("mapping", name))
-        full[name] = value
+        entry = parse_mapping_entry(mapping.get(name, name))
+        if isinstance(entry, str):
+            check.error(path + ("mapping", name), entry)
+        full[name], entries[name] = entry.variable, entry
+    isolate = data.get("isolate", DEFAULTS["slave"]["isolate"])
+    if not isinstance(isolate, bool):
+        check.error(path + ("isolate",), f"expected true or false, got {isolate!r}")
+    timeout = check.number(data.get("step_timeout", DEFAULTS["slave"]["step_timeout"]),
+                           path + ("step_timeout",), positive=True)
     parameters = check.mapping(data.get("parameters"), path + ("parameters",),
                                set(data.get("parameters") or {}))
     for key, value in parameters.items():
         check.number(value, path + ("parameters", key))
-    return SlaveSpec(role, fmu_path, full, dict(parameters))
+    return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout)
 
 
 def _check_fmu(check, spec, roles, fmu_path):
-    """Check mapping and parameters against the FMU's model description."""
+    """Check mapping (names, causality, units) and parameters against the FMU (cosim/mapping.py)."""
     import fmpy
 
     try:
         md = fmpy.read_model_description(str(fmu_path))
     except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
         check.error((spec.role, "fmu"), f"cannot read the FMU '{fmu_path}': {exc}")
-    variables = {v.name: v for v in md.modelVariables}
-    for role, (causality, required) in roles.items():
-        name = spec.mapping[role]
-        if name is None:
-            if required:
-                check.error((spec.role, "mapping", role), f"role '{role}' is required")
-            continue
-        variable = variables.get(name)
-        if variable is None or variable.causality != causality or variable.type != "Real":
-            check.error(
-                (spec.role, "mapping", role),
-                f"the FMU '{fmu_path.name}' has no real {causality} '{name}' for role '{role}'; "
-                f"its real {causality}s: "
-                + ", ".join(v.name for v in md.modelVariables
-                            if v.causality == causality and v.type == "Real"),
-            )
-    for key in spec.parameters:
-        variable = variables.get(key)
-        if variable is None or variable.causality not in ("parameter", "input"):
-            check.error((spec.role, "parameters", key),
-                        f"the FMU '{fmu_path.name}' has no parameter '{key}'; its parameters: "
-                        + ", ".join(v.name for v in md.modelVariables if v.causality == "parameter"))
+    entries = spec.role_mappings or {role: RoleMapping(name) for role, name in spec.mapping.items()}
+    problems = check_mapping(md, fmu_path.name, spec.role, roles, entries)
+    problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
+    if problems:
+        check.error(problems[0].key, problems[0].message)
 
 
 def _builtin(model):

@@ -1,0 +1,438 @@
+"""Role mapping: which variable of a (third-party) FMU plays which role for the runner.
+
+The runner needs a few signals from the plant and the servo, called *roles*
+(``motor_torque``, ``motor_speed``, ``accelerometer``, ...; the contract of
+``shared/design/plant.md``). A scenario maps each role to a variable of its FMU::
+
+    plant:
+      fmu: vendor_plant.fmu
+      mapping:
+        motor_torque: tau_in                            # same unit: just a name
+        motor_speed: {variable: omega_rpm, scale: 0.10471975511965977}
+        accelerometer: {variable: acc_out, scale: 0.001}   # mV -> V
+        arm_extension: null                             # optional role, not served
+
+A value in the runner's unit is ``scale * fmu_value + offset`` (inputs go the other
+way: ``fmu_value = (value - offset) / scale``). This module
+
+* says what each role needs (:data:`ROLE_UNITS`, causality from the scenario's role
+  tables) and checks a mapping against an FMU's model description
+  (:func:`check_mapping`): the variable exists, is real-valued, has the role's
+  causality, and its declared unit is the role's unit unless a ``scale`` is given
+  (units are compared by name and, where the FMU defines them, by their SI base
+  units; a unit the FMU does not declare is not checked);
+* checks parameters set by name (:func:`check_parameters`): each exists, is a
+  parameter (or an input, whose start value it sets), is not a constant and has a
+  type the runner can set (real, integer, boolean);
+* converts values at run time (:class:`ScaledSlave`), a wrapper around any slave that
+  exposes the FMU's variables under their own names with the mapped ones in the
+  runner's units.
+
+Every check returns :class:`MappingProblem` objects with the key path of the scenario
+entry at fault, so the scenario loader can name file, line and key and ``cmmvib fmus
+validate`` can list them all.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmmvib.cosim.slave import RealPort, Slave, Variable
+
+__all__ = [
+    "ROLE_UNITS",
+    "ROLE_BASE_UNITS",
+    "RoleMapping",
+    "MappingProblem",
+    "parse_mapping_entry",
+    "is_real",
+    "variable_unit",
+    "check_mapping",
+    "check_parameters",
+    "ScaledSlave",
+    "fmu_slave_for",
+]
+
+#: The unit each role carries in the runner (the built-in FMUs' contract).
+ROLE_UNITS = {
+    "plant": {
+        "motor_torque": "N.m",
+        "motor_speed": "rad/s",
+        "accelerometer": "V",
+        "carriage_position": "m",
+        "carriage_velocity": "m/s",
+        "arm_extension": "1",
+    },
+    "servo": {
+        "velocity_command": "V",
+        "motor_speed": "rad/s",
+        "motor_torque": "N.m",
+    },
+}
+
+#: SI base-unit exponents (kg, m, s, A, K, mol, cd, rad) of the role units, as the
+#: built-in model descriptions define them; an FMU unit with the same exponents,
+#: factor 1 and offset 0 is the same unit under another name.
+ROLE_BASE_UNITS = {
+    "N.m": (1, 2, -2, 0, 0, 0, 0, 0),
+    "rad/s": (0, 0, -1, 0, 0, 0, 0, 1),
+    "V": (1, 2, -3, -1, 0, 0, 0, 0),
+    "m": (0, 1, 0, 0, 0, 0, 0, 0),
+    "m/s": (0, 1, -1, 0, 0, 0, 0, 0),
+    "1": (0, 0, 0, 0, 0, 0, 0, 0),
+}
+
+_REAL_TYPES = ("Real", "Float64", "Float32")
+_SETTABLE_TYPES = _REAL_TYPES + ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt16",
+                                 "UInt8", "UInt64", "Boolean")
+
+
+@dataclass(frozen=True)
+class RoleMapping:
+    """One role's entry: the FMU ``variable`` (None: role not served), ``scale``, ``offset``.
+
+    ``scale`` is None when the scenario gives none (then units must match); a value in
+    the runner's unit is ``scale * fmu_value + offset``.
+    """
+
+    variable: str | None
+    scale: float | None = None
+    offset: float = 0.0
+
+    @property
+    def converts(self):
+        """Whether values are converted (a scale other than 1 or an offset other than 0)."""
+        return (self.scale is not None and self.scale != 1.0) or self.offset != 0.0
+
+
+@dataclass(frozen=True)
+class MappingProblem:
+    """Something that keeps an FMU from playing its role.
+
+    Attributes
+    ----------
+    key : tuple
+        Key path of the scenario entry at fault, e.g. ``("plant", "mapping", "motor_speed")``.
+    message : str
+        What is wrong and what to do; names the FMU file and the variable.
+    """
+
+    key: tuple
+    message: str
+
+
+def parse_mapping_entry(value):
+    """A :class:`RoleMapping` from a scenario value, or a str saying what is wrong.
+
+    Parameters
+    ----------
+    value : str, None or mapping
+        ``"name"``, ``None`` (role not served) or ``{variable, scale, offset}``.
+
+    Returns
+    -------
+    RoleMapping or str
+        The entry, or an error message (the caller knows file, line and key).
+    """
+    if value is None:
+        return RoleMapping(None)
+    if isinstance(value, str):
+        return RoleMapping(value)
+    if not isinstance(value, dict):
+        return (f"expected a variable name, null or {{variable, scale, offset}}, got "
+                f"{type(value).__name__} {value!r}")
+    unknown = sorted(set(value) - {"variable", "scale", "offset"})
+    if unknown:
+        return f"unknown key '{unknown[0]}'; allowed here: offset, scale, variable"
+    variable = value.get("variable")
+    if not isinstance(variable, str):
+        return "give the FMU variable as 'variable: name'"
+    numbers = {}
+    for key in ("scale", "offset"):
+        if key in value:
+            number = value[key]
+            if isinstance(number, str):
+                try:
+                    number = float(number)  # YAML 1.1 reads 1e-3 as a string
+                except ValueError:
+                    pass
+            if isinstance(number, bool) or not isinstance(number, (int, float)) or not math.isfinite(number):
+                return f"'{key}' must be a finite number, got {value[key]!r}"
+            numbers[key] = float(number)
+    if numbers.get("scale") == 0.0:
+        return "'scale' must not be 0"
+    return RoleMapping(variable, numbers.get("scale"), numbers.get("offset", 0.0))
+
+
+def is_real(variable):
+    """Whether an fmpy model variable is real-valued (FMI 2 Real, FMI 3 Float64/Float32)."""
+    return variable.type in _REAL_TYPES
+
+
+def variable_unit(variable):
+    """The declared unit of an fmpy model variable ('' when none)."""
+    unit = getattr(variable, "unit", None)
+    if not unit and getattr(variable, "declaredType", None) is not None:
+        unit = getattr(variable.declaredType, "unit", None)
+    return unit or ""
+
+
+def _base_unit(model_description, name):
+    for unit in getattr(model_description, "unitDefinitions", None) or []:
+        if unit.name == name and unit.baseUnit is not None:
+            b = unit.baseUnit
+            exponents = (b.kg, b.m, b.s, b.A, b.K, b.mol, b.cd, b.rad)
+            return tuple(int(e or 0) for e in exponents), float(b.factor or 1.0), float(b.offset or 0.0)
+    return None
+
+
+def _unit_problem(model_description, fmu_unit, role_unit):
+    """None when ``fmu_unit`` is ``role_unit``; else a sentence, with a hint at the scale."""
+    if not fmu_unit or fmu_unit == role_unit:
+        return None
+    base = _base_unit(model_description, fmu_unit)
+    role_base = ROLE_BASE_UNITS.get(role_unit)
+    if base is not None and role_base is not None and base[0] == role_base:
+        exponents, factor, offset = base
+        if factor == 1.0 and offset == 0.0:
+            return None
+        hint = f"scale: {factor!r}" + (f", offset: {offset!r}" if offset else "")
+        return (f"its unit '{fmu_unit}' is {factor:g} {role_unit}"
+                + (f" + {offset:g}" if offset else "") + f"; give {hint} in the mapping")
+    return (f"its unit is '{fmu_unit}', the role needs '{role_unit}'; give a 'scale' (and "
+            "'offset' if needed) that turns the FMU value into the role's unit")
+
+
+def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
+    """Check a role mapping against a model description.
+
+    Parameters
+    ----------
+    model_description : fmpy.model_description.ModelDescription
+    fmu_name : str
+        The FMU file name, for messages.
+    slave_role : {"plant", "servo"}
+        Which slave (key prefix and unit table).
+    roles : mapping of str to (causality, required)
+        The roles of that slave (``scenario.PLANT_ROLES`` or ``SERVO_ROLES``).
+    mapping : mapping of str to RoleMapping
+        The scenario's entries, one per role.
+
+    Returns
+    -------
+    list of MappingProblem
+        Empty when the FMU can play the role.
+    """
+    problems = []
+    variables = {v.name: v for v in model_description.modelVariables}
+    units = ROLE_UNITS.get(slave_role, {})
+    for role, (causality, required) in roles.items():
+        key = (slave_role, "mapping", role)
+        entry = mapping.get(role, RoleMapping(role))
+        if entry.variable is None:
+            if required:
+                problems.append(MappingProblem(key, f"role '{role}' is required; map it to a "
+                                                    f"{causality} of the FMU '{fmu_name}'"))
+            continue
+        name = entry.variable
+        variable = variables.get(name)
+        candidates = ", ".join(v.name for v in model_description.modelVariables
+                               if v.causality == causality and is_real(v)) or "none"
+        if variable is None:
+            problems.append(MappingProblem(
+                key, f"the FMU '{fmu_name}' has no real {causality} '{name}' for role '{role}'; its real "
+                     f"{causality}s: {candidates}"))
+            continue
+        if variable.causality != causality:
+            problems.append(MappingProblem(
+                key, f"role '{role}' needs an {causality}, but '{name}' is a {variable.causality} of "
+                     f"the FMU '{fmu_name}'; its real {causality}s: {candidates}"))
+            continue
+        if not is_real(variable):
+            problems.append(MappingProblem(
+                key, f"role '{role}' needs a real variable, but '{name}' of the FMU '{fmu_name}' is "
+                     f"a {variable.type}"))
+            continue
+        if entry.scale is None and role in units:
+            unit_problem = _unit_problem(model_description, variable_unit(variable), units[role])
+            if unit_problem:
+                problems.append(MappingProblem(
+                    key, f"'{name}' of the FMU '{fmu_name}' for role '{role}': {unit_problem}"))
+    return problems
+
+
+def check_parameters(model_description, fmu_name, slave_role, parameters):
+    """Check parameters set by name against a model description.
+
+    Parameters
+    ----------
+    model_description : fmpy.model_description.ModelDescription
+    fmu_name : str
+        The FMU file name, for messages.
+    slave_role : str
+        Key prefix (``"plant"`` or ``"servo"``).
+    parameters : mapping of str to float
+        Name -> value.
+
+    Returns
+    -------
+    list of MappingProblem
+    """
+    problems = []
+    variables = {v.name: v for v in model_description.modelVariables}
+    names = ", ".join(v.name for v in model_description.modelVariables
+                      if v.causality == "parameter" and v.variability != "constant") or "none"
+    for key in parameters:
+        path = (slave_role, "parameters", key)
+        variable = variables.get(key)
+        if variable is None:
+            problems.append(MappingProblem(
+                path, f"the FMU '{fmu_name}' has no parameter '{key}'; its parameters: {names}"))
+        elif variable.causality not in ("parameter", "input"):
+            problems.append(MappingProblem(
+                path, f"'{key}' of the FMU '{fmu_name}' is a {variable.causality}, not a parameter: "
+                      f"it cannot be set; its parameters: {names}"))
+        elif variable.variability == "constant":
+            problems.append(MappingProblem(
+                path, f"'{key}' of the FMU '{fmu_name}' is a constant: it cannot be set"))
+        elif variable.type not in _SETTABLE_TYPES:
+            problems.append(MappingProblem(
+                path, f"'{key}' of the FMU '{fmu_name}' is a {variable.type}; only real, integer "
+                      "and boolean parameters can be set"))
+    return problems
+
+
+class _ScaledPort(RealPort):
+    """A port converting between the runner's units (``values``) and the inner slave's."""
+
+    def __init__(self, slave, indices, values=None):
+        super().__init__(slave, indices, values)
+        self._inner = slave.inner.real_port(self.indices)
+        self._scale = slave._scale[self.indices].copy()
+        self._offset = slave._offset[self.indices].copy()
+
+    def write(self):
+        inner = self._inner.values
+        np.subtract(self.values, self._offset, out=inner)
+        np.divide(inner, self._scale, out=inner)
+        self._inner.write()
+
+    def read(self, time_ns=None):
+        np.multiply(self._inner.read(time_ns), self._scale, out=self.values)
+        self.values += self._offset
+        return self.values
+
+
+class ScaledSlave(Slave):
+    """A slave whose mapped variables are converted to the runner's units.
+
+    The variables keep the inner slave's names and order; a converted one carries the
+    role's unit. Everything else (lifecycle, stepping, metadata) is the inner slave's.
+
+    Parameters
+    ----------
+    inner : Slave
+        The FMU-backed slave (in-process or isolated).
+    conversions : mapping of str to (float, float, str)
+        Inner variable name -> ``(scale, offset, unit)``: a value in the runner's
+        ``unit`` is ``scale * inner_value + offset``.
+
+    Raises
+    ------
+    KeyError
+        A converted name is not a variable of ``inner``.
+    """
+
+    def __init__(self, inner, conversions):
+        self.inner = inner
+        self.conversions = dict(conversions)
+        variables = list(inner.variables)
+        self._scale = np.ones(len(variables))
+        self._offset = np.zeros(len(variables))
+        for name, (scale, offset, unit) in self.conversions.items():
+            index = inner.index(name)
+            v = variables[index]
+            self._scale[index], self._offset[index] = float(scale), float(offset)
+            variables[index] = Variable(v.name, v.causality, unit, float(scale) * v.start + float(offset),
+                                        v.description, v.depends_on, v.value_reference)
+        super().__init__(inner.name, variables)
+
+    def __getattr__(self, name):
+        # parameter_names(), time_s(), path, model_description ...: the inner slave's.
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def real_port(self, indices, values=None):
+        indices = np.asarray(indices, dtype=np.intp)
+        if not (self._scale[indices] != 1.0).any() and not (self._offset[indices] != 0.0).any():
+            return self.inner.real_port(indices, values)
+        return _ScaledPort(self, indices, values)
+
+    def setup(self, start_time_ns, stop_time_ns):
+        super().setup(start_time_ns, stop_time_ns)
+        self.inner.setup(start_time_ns, stop_time_ns)
+
+    def set_real(self, indices, values):
+        indices = np.asarray(indices, dtype=np.intp)
+        self.inner.set_real(indices, (np.asarray(values, dtype=float) - self._offset[indices])
+                            / self._scale[indices])
+
+    def get_real(self, indices):
+        indices = np.asarray(indices, dtype=np.intp)
+        return self.inner.get_real(indices) * self._scale[indices] + self._offset[indices]
+
+    def start(self):
+        self.inner.start()
+
+    def do_step(self, current_time_ns, step_ns):
+        self.inner.do_step(current_time_ns, step_ns)
+
+    def stepper(self, step_ns):
+        return self.inner.stepper(step_ns)
+
+    def end(self):
+        self.inner.end()
+
+    def metadata(self):
+        data = dict(self.inner.metadata())
+        data["unit_conversions"] = {name: {"scale": s, "offset": o, "unit": u}
+                                    for name, (s, o, u) in self.conversions.items()}
+        return data
+
+
+def fmu_slave_for(spec, name, path, parameters):
+    """The slave the runner steps for a plant or servo spec.
+
+    An :class:`~cmmvib.cosim.isolation.IsolatedSlave` when ``spec.isolate``, else the
+    in-process FMU slave; wrapped in a :class:`ScaledSlave` when a mapped role has a
+    ``scale`` or ``offset``.
+
+    Parameters
+    ----------
+    spec : cmmvib.cosim.scenario.SlaveSpec
+    name : str
+        Instance name (``"plant"`` or ``"servo"``).
+    path : pathlib.Path
+        The ``.fmu`` file.
+    parameters : mapping of str to float
+        Parameters by name.
+
+    Returns
+    -------
+    Slave
+    """
+    from cmmvib.cosim.isolation import IsolatedSlave, make_fmu_slave
+
+    if spec.isolate:
+        inner = IsolatedSlave(name, path, parameters, step_timeout_s=spec.step_timeout_s)
+    else:
+        inner = make_fmu_slave(name, path, parameters)
+    units = ROLE_UNITS.get(spec.role, {})
+    conversions = {
+        entry.variable: (1.0 if entry.scale is None else entry.scale, entry.offset, units.get(role, ""))
+        for role, entry in (spec.role_mappings or {}).items()
+        if entry.variable is not None and entry.converts
+    }
+    return ScaledSlave(inner, conversions) if conversions else inner
