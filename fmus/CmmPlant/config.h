@@ -69,6 +69,28 @@ typedef enum {
     vr_noise_seed = 65
 } ValueReference;
 
+/* Model exchange (FMI 3.0 model-exchange build): the continuous states not
+ * exposed above and the derivatives of every state, value reference
+ * vr_der_motor_angle + state index. The FMI 3.0 model-exchange description
+ * declares them from modelExchange.xml (a test compares the two). */
+typedef enum {
+    vr_mode1_displacement = 100,
+    vr_mode2_displacement = 101,
+    vr_mode3_displacement = 102,
+    vr_mode4_displacement = 103,
+    vr_direction_mode_displacement = 104,
+    vr_mode1_velocity = 105,
+    vr_mode2_velocity = 106,
+    vr_mode3_velocity = 107,
+    vr_mode4_velocity = 108,
+    vr_direction_mode_velocity = 109,
+    vr_filter_output = 110,
+    vr_filter_rate = 111,
+
+    vr_der_motor_angle = 200,
+    vr_der_last = 215
+} StateValueReference;
+
 /* State vector layout for the integrator. */
 enum {
     X_MOTOR_ANGLE = 0,
@@ -81,6 +103,10 @@ enum {
     X_FILTER_RATE,
     N_STATES
 };
+
+/* The physics has continuous states: the FMI 3.0 glue offers model exchange. */
+#define HAS_CONTINUOUS_STATES 1
+#define N_CONTINUOUS_STATES ((size_t)N_STATES)
 
 typedef struct {
     /* inputs */

@@ -7,6 +7,9 @@
 
 #include "model.h"
 
+/* one derivative value reference per state */
+typedef char derivative_references_match_states[(vr_der_last - vr_der_motor_angle + 1 == N_STATES) ? 1 : -1];
+
 #define G_STANDARD 9.80665
 #define TWO_PI 6.283185307179586
 
@@ -65,7 +68,7 @@ void setStartValues(ModelInstance *comp) {
 static Status checkRange(ModelInstance *comp, const char *name, double value, double lo, double hi,
                          int openLow) {
     if ((openLow ? !(value > lo) : !(value >= lo)) || !(value <= hi)) {
-        logError(comp, "fmi2SetReal: %s = %g is out of its range %s%g, %g].", name, value, openLow ? "(" : "[", lo,
+        logError(comp, "%s: %s = %g is out of its range %s%g, %g].", FN_SET_FLOAT64, name, value, openLow ? "(" : "[", lo,
                  hi);
         return Error;
     }
@@ -167,11 +170,21 @@ void calculateValues(ModelInstance *comp) {
     d->accelerometer = d->x[X_FILTER_OUTPUT] + d->accelerometer_offset + d->accelerometer_noise;
 }
 
+/* Travel direction after a step: switches abruptly once the carriage speed
+ * exceeds the threshold in the other direction (the direction-dependent mode's
+ * switch). Applied after every fixed co-simulation step, and after every
+ * completed integrator step in model exchange (a step event). */
+static double travelDirection(const ModelData *d) {
+    double v = d->x[X_CARRIAGE_VELOCITY];
+    if (v > d->direction_threshold) return 1.0;
+    if (v < -d->direction_threshold) return -1.0;
+    return d->travel_direction;
+}
+
 Status doFixedStep(ModelInstance *comp) {
     ModelData *d = &comp->data;
     const double h = FIXED_SOLVER_STEP;
     double k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], xt[N_STATES];
-    double v;
     int i;
 
     derivatives(d, d->x, k1, NULL);
@@ -188,13 +201,29 @@ Status doFixedStep(ModelInstance *comp) {
             return Error;
         }
     }
-    /* Travel direction: switches abruptly once the carriage speed exceeds the
-     * threshold in the other direction (the direction-dependent mode's switch). */
-    v = d->x[X_CARRIAGE_VELOCITY];
-    if (v > d->direction_threshold) d->travel_direction = 1.0;
-    else if (v < -d->direction_threshold) d->travel_direction = -1.0;
+    d->travel_direction = travelDirection(d);
     return OK;
 }
+
+/* ---- model exchange: the same derivatives and the same discrete rule ----------------- */
+
+void getContinuousStates(const ModelInstance *comp, double x[]) {
+    int i;
+    for (i = 0; i < N_STATES; i++) x[i] = comp->data.x[i];
+}
+
+void setContinuousStates(ModelInstance *comp, const double x[]) {
+    int i;
+    for (i = 0; i < N_STATES; i++) comp->data.x[i] = x[i];
+}
+
+void getDerivatives(ModelInstance *comp, double dx[]) { derivatives(&comp->data, comp->data.x, dx, NULL); }
+
+bool discreteStatesNeedUpdate(const ModelInstance *comp) {
+    return travelDirection(&comp->data) != comp->data.travel_direction;
+}
+
+void updateDiscreteStates(ModelInstance *comp) { comp->data.travel_direction = travelDirection(&comp->data); }
 
 Status initializeModel(ModelInstance *comp) {
     ModelData *d = &comp->data;
@@ -216,6 +245,8 @@ int variableKind(unsigned int vr) {
     if (vr >= 10 && vr <= 15) return VarOutput;
     if (vr >= 20 && vr <= 25) return VarLocal;
     if ((vr >= 30 && vr <= 35) || (vr >= 40 && vr <= 59) || (vr >= 60 && vr <= 65)) return VarFixedParameter;
+    if ((vr >= vr_mode1_displacement && vr <= vr_filter_rate) || (vr >= vr_der_motor_angle && vr <= vr_der_last))
+        return VarLocal;
     return -1;
 }
 
@@ -277,7 +308,17 @@ Status getFloat64(ModelInstance *comp, unsigned int vr, double *value) {
         case vr_accelerometer_offset: *value = d->accelerometer_offset; return OK;
         case vr_accelerometer_noise_std: *value = d->accelerometer_noise_std; return OK;
         default:
-            logError(comp, "fmi2GetReal: unknown value reference %u.", vr);
+            if (vr >= vr_mode1_displacement && vr <= vr_filter_rate) {
+                *value = d->x[X_MODE_DISPLACEMENT + (vr - vr_mode1_displacement)];
+                return OK;
+            }
+            if (vr >= vr_der_motor_angle && vr <= vr_der_last) {
+                double dx[N_STATES];
+                derivatives(d, d->x, dx, NULL);
+                *value = dx[vr - vr_der_motor_angle];
+                return OK;
+            }
+            logError(comp, "%s: unknown value reference %u.", FN_GET_FLOAT64, vr);
             return Error;
     }
 }
@@ -327,7 +368,7 @@ Status setFloat64(ModelInstance *comp, unsigned int vr, double value) {
         case vr_accelerometer_offset: SET_CHECKED(accelerometer_offset, -10.0, 10.0, 0);
         case vr_accelerometer_noise_std: SET_CHECKED(accelerometer_noise_std, 0.0, 10.0, 0);
         default:
-            logError(comp, "fmi2SetReal: value reference %u is not a Real input or parameter.", vr);
+            logError(comp, "%s: value reference %u is not a Real input or parameter.", FN_SET_FLOAT64, vr);
             return Error;
     }
 }
@@ -337,7 +378,7 @@ Status getInt32(ModelInstance *comp, unsigned int vr, int *value) {
         *value = comp->data.noise_seed;
         return OK;
     }
-    logError(comp, "fmi2GetInteger: value reference %u is not an Integer variable.", vr);
+    logError(comp, "%s: value reference %u is not an Integer variable.", FN_GET_INT32, vr);
     return Error;
 }
 
@@ -346,6 +387,6 @@ Status setInt32(ModelInstance *comp, unsigned int vr, int value) {
         comp->data.noise_seed = value;
         return OK;
     }
-    logError(comp, "fmi2SetInteger: value reference %u is not an Integer parameter.", vr);
+    logError(comp, "%s: value reference %u is not an Integer parameter.", FN_SET_INT32, vr);
     return Error;
 }

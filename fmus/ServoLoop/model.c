@@ -76,14 +76,14 @@ Status getFloat64(ModelInstance *comp, unsigned int vr, double *value) {
         case vr_torque_constant: *value = d->torque_constant; return OK;
         case vr_command_limit: *value = d->command_limit; return OK;
         default:
-            logError(comp, "fmi2GetReal: unknown value reference %u.", vr);
+            logError(comp, "%s: unknown value reference %u.", FN_GET_FLOAT64, vr);
             return Error;
     }
 }
 
 static Status positive(ModelInstance *comp, const char *name, double value, double *field) {
     if (!(value > 0.0)) {
-        logError(comp, "fmi2SetReal: %s = %g must be positive.", name, value);
+        logError(comp, "%s: %s = %g must be positive.", FN_SET_FLOAT64, name, value);
         return Error;
     }
     *field = value;
@@ -99,7 +99,7 @@ Status setFloat64(ModelInstance *comp, unsigned int vr, double value) {
         case vr_proportional_gain: return positive(comp, "proportional_gain", value, &d->proportional_gain);
         case vr_integral_gain:
             if (!(value >= 0.0)) {
-                logError(comp, "fmi2SetReal: integral_gain = %g must not be negative.", value);
+                logError(comp, "%s: integral_gain = %g must not be negative.", FN_SET_FLOAT64, value);
                 return Error;
             }
             d->integral_gain = value;
@@ -108,19 +108,19 @@ Status setFloat64(ModelInstance *comp, unsigned int vr, double value) {
         case vr_torque_constant: return positive(comp, "torque_constant", value, &d->torque_constant);
         case vr_command_limit: return positive(comp, "command_limit", value, &d->command_limit);
         default:
-            logError(comp, "fmi2SetReal: value reference %u is not a Real input or parameter.", vr);
+            logError(comp, "%s: value reference %u is not a Real input or parameter.", FN_SET_FLOAT64, vr);
             return Error;
     }
 }
 
 Status getInt32(ModelInstance *comp, unsigned int vr, int *value) {
     (void)value;
-    logError(comp, "fmi2GetInteger: value reference %u is not an Integer variable.", vr);
+    logError(comp, "%s: value reference %u is not an Integer variable.", FN_GET_INT32, vr);
     return Error;
 }
 
 Status setInt32(ModelInstance *comp, unsigned int vr, int value) {
     (void)value;
-    logError(comp, "fmi2SetInteger: value reference %u is not an Integer parameter.", vr);
+    logError(comp, "%s: value reference %u is not an Integer parameter.", FN_SET_INT32, vr);
     return Error;
 }

@@ -70,6 +70,11 @@ double modelTime(const ModelInstance *comp) {
     return comp->startTime + (double)comp->nSteps * FIXED_SOLVER_STEP;
 }
 
+const char *const FN_GET_FLOAT64 = "fmi2GetReal";
+const char *const FN_SET_FLOAT64 = "fmi2SetReal";
+const char *const FN_GET_INT32 = "fmi2GetInteger";
+const char *const FN_SET_INT32 = "fmi2SetInteger";
+
 /* ---- state machine helpers ---------------------------------------------- */
 
 static bool invalidState(ModelInstance *comp, const char *function, int allowed) {
