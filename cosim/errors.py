@@ -13,6 +13,7 @@ __all__ = [
     "FmuError",
     "BuildError",
     "SlaveError",
+    "FmuValidationError",
     "RunInterrupted",
 ]
 
@@ -89,6 +90,16 @@ class SlaveError(CmmvibError, RuntimeError):
         self.slave = slave
         self.time = time
         self.causes = list(causes)
+        super().__init__(message)
+
+
+class FmuValidationError(CmmvibError, ValueError):
+    """``cmmvib fmus validate`` found problems: the FMU cannot play its role as it is."""
+
+    code = 5
+
+    def __init__(self, message, *, problems=()):
+        self.problems = list(problems)
         super().__init__(message)
 
 
