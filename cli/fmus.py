@@ -53,3 +53,31 @@ def info(model):
                 unit = v.unit or v.declaredType and v.declaredType.unit or ""
                 start = "" if v.start is None else f" = {v.start}"
                 click.echo(f"    {v.name} [{unit or '1'}]{start}  {v.description or ''}".rstrip())
+
+
+@fmus.command()
+@click.argument("path", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--scenario", "scenario_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Also check that the FMU can play its role (mapping, units, causality, parameters) there.")
+@click.option("--role", type=click.Choice(["plant", "servo"]),
+              help="The role it plays in the scenario (default: the one whose fmu is PATH, else plant).")
+@click.option("--trial-steps", type=click.IntRange(min=0), default=None,
+              help="Steps of the isolated trial run (default 400; 0 skips it).")
+@click.option("--step-timeout", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Longest wall time of one call in the trial run [s] (default: the role's step_timeout, 10 s).")
+def validate(path, scenario_path, role, trial_steps, step_timeout):
+    """Check an FMU: fmpy's validation, FMI version and interface, and (with --scenario) its role.
+
+    Prints the problems found and exits 5 when there are any, 0 when there are none
+    (2 for an invalid scenario file).
+    """
+    from cmmvib.cosim.errors import FmuValidationError
+    from cmmvib.cosim.scenario import load_scenario
+    from cmmvib.cosim.validation import DEFAULT_TRIAL_STEPS, validate_fmu_for_role
+
+    scenario = load_scenario(scenario_path, check_fmus=False) if scenario_path else None
+    report = validate_fmu_for_role(path, scenario, role,
+                                   DEFAULT_TRIAL_STEPS if trial_steps is None else trial_steps, step_timeout)
+    click.echo(report.format())
+    if not report.ok:
+        raise FmuValidationError(f"{path}: {len(report.problems)} problem(s)", problems=report.problems)

@@ -236,12 +236,13 @@ class IsolatedSlave(Slave):
         try:
             os.write(self._command_fd, _HEADER.pack(command, argument, len(payload)) + payload)
             if not self._poll.poll(timeout_s * 1000.0):
-                self._kill()
-                raise FmuError(
+                error = FmuError(
                     f"{self._what(function)} {self._where()}: no answer within {timeout_s:g} s (the "
                     "FMU hangs or is far too slow); the process was killed. Raise the slave's "
                     "'step_timeout' if the model is just slow", fmu=self.name, function=function,
                     status="timeout", time=self.time_s())
+                self._kill()
+                raise error
             status, length = _REPLY.unpack(_read_exact(self._reply_fd, _REPLY.size))
             data = _read_exact(self._reply_fd, length) if length else b""
         except (EOFError, OSError):  # the child is gone (EOF, broken pipe)
