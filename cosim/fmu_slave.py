@@ -1,13 +1,24 @@
-"""An FMI 2.0 co-simulation FMU as a :class:`~cmmvib.cosim.slave.Slave`.
+"""An FMU as a :class:`~cmmvib.cosim.slave.Slave`: FMI 2.0 and 3.0, co-simulation and model exchange.
+
+``FmuSlave(name, path, parameters)`` is the one way to load any FMU: it reads the
+model description and returns the slave for what the FMU is (the version is never
+configured, it is read from the file):
+
+* FMI 2.0 co-simulation: :class:`FmuSlave` itself (this module);
+* FMI 3.0 co-simulation: :class:`~cmmvib.cosim.fmu3_slave.Fmu3Slave`;
+* FMI 3.0 model exchange only (or ``interface="me"``):
+  :class:`~cmmvib.cosim.me_slave.ModelExchangeSlave`, which integrates the FMU's
+  derivatives between communication points (documented there and in ``docs/fmi.md``).
 
 fmpy loads the FMU and reads its ``modelDescription.xml`` (variables, units,
 causality, ``ModelStructure`` output dependencies); the stepping loop then calls the
-FMU's C functions ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` directly through
-ctypes with preallocated value-reference and value arrays, because fmpy's per-call
-Python wrappers cost more than the FMU itself at 4000 steps per simulated second.
-Every status is checked inline: anything worse than ``fmi2Warning`` raises
-:class:`~cmmvib.cosim.errors.FmuError` naming the FMU, the function, the status, the
-time and the FMU's last log message; a NaN or infinite output raises it too.
+FMU's C functions (``fmi2SetReal``, ``fmi2GetReal``, ``fmi2DoStep`` or their FMI 3.0
+counterparts) directly through ctypes with preallocated value-reference and value
+arrays, because fmpy's per-call Python wrappers cost more than the FMU itself at 4000
+steps per simulated second. Every status is checked inline: anything worse than a
+warning raises :class:`~cmmvib.cosim.errors.FmuError` naming the FMU, the function,
+the status, the time and the FMU's last log message; a NaN or infinite output raises
+it too.
 """
 
 import ctypes
@@ -22,10 +33,14 @@ import numpy as np
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.slave import RealPort, Slave, Variable
 
-__all__ = ["STATUS_NAMES", "read_fmu_variables", "FmuSlave"]
+__all__ = ["STATUS_NAMES", "REAL_TYPES", "read_fmu_variables", "FmuSlave"]
 
 #: FMI 2.0 status codes by value.
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
+#: Variable types exchanged as float64: FMI 2.0 ``Real``, FMI 3.0 ``Float64``.
+REAL_TYPES = ("Real", "Float64")
+#: Integer and Boolean parameter types that can be set by name before initialisation.
+_DISCRETE_TYPES = ("Integer", "Int32", "Boolean")
 
 _CAUSALITY = {
     "input": "input",
@@ -47,14 +62,14 @@ def read_fmu_variables(model_description):
     Returns
     -------
     list of Variable
-        Inputs, outputs, parameters and locals of type Real, with unit, start value,
+        Inputs, outputs, parameters and locals of type Real (FMI 2.0) or Float64 (FMI 3.0), with unit, start value,
         value reference and, for outputs, the inputs they depend on directly (from
         ``ModelStructure``; an output listed without ``dependencies`` depends on every
         input, as FMI 2.0 says; an output not listed at all is treated the same way).
     """
     variables = []
     inputs = [v.name for v in model_description.modelVariables
-              if v.type == "Real" and v.causality == "input"]
+              if v.type in REAL_TYPES and v.causality == "input"]
     dependencies = {}
     for unknown in model_description.outputs:
         if unknown.dependencies is None:
@@ -64,7 +79,7 @@ def read_fmu_variables(model_description):
                 d.name for d in unknown.dependencies if d.name in inputs
             )
     for v in model_description.modelVariables:
-        if v.type != "Real" or v.causality not in _CAUSALITY:
+        if v.type not in REAL_TYPES or v.causality not in _CAUSALITY:
             continue
         unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None) or ""
         causality = _CAUSALITY[v.causality]
@@ -112,18 +127,70 @@ class _FmuPort(RealPort):
         values = self.values
         # One dot product: NaN or inf if any value is (or absurdly large, |x| > 1e154).
         if not math.isfinite(values.dot(values)):
-            bad = [n for n, v in zip(self._names, values) if not math.isfinite(v)]
-            raise FmuError(
-                f"FMU '{slave.name}' ({slave.path.name}) returned a non-finite value for "
-                f"{', '.join(bad) or 'a variable'} at t = {slave.time_s():.6f} s; the model "
-                "diverged: check its parameters and the communication step",
-                fmu=slave.name, function="fmi2GetReal", status="non-finite", time=slave.time_s(),
-            )
+            _non_finite(slave, self._names, values, "fmi2GetReal")
         return values
 
 
+def _non_finite(slave, names, values, function):
+    """Raise the error for a NaN or infinite output (shared by every FMU port)."""
+    bad = [n for n, v in zip(names, values) if not math.isfinite(v)]
+    raise FmuError(
+        f"FMU '{slave.name}' ({slave.path.name}) returned a non-finite value for "
+        f"{', '.join(bad) or 'a variable'} at t = {slave.time_s():.6f} s; the model "
+        "diverged: check its parameters and the communication step",
+        fmu=slave.name, function=function, status="non-finite", time=slave.time_s(),
+    )
+
+
+def _slave_class(name, path, md, interface):
+    """The slave class for an FMU's model description (see the module docstring)."""
+    version = str(md.fmiVersion)
+    if interface not in (None, "cs", "me"):
+        raise FmuError(f"slave '{name}': interface {interface!r} is not 'cs' or 'me'", fmu=name)
+    if version.startswith("2"):
+        if interface != "me" and md.coSimulation is not None:
+            return FmuSlave
+        raise FmuError(
+            f"'{path}' is an FMI 2.0 {'model-exchange' if md.modelExchange else ''} FMU without the "
+            f"interface asked for; FMI 2.0 FMUs are run through co-simulation only (model exchange is "
+            "supported for FMI 3.0: export the model as FMI 3.0 model exchange or FMI 2.0 co-simulation)",
+            fmu=name,
+        )
+    if version.startswith("3"):
+        if interface != "me" and md.coSimulation is not None:
+            from cmmvib.cosim.fmu3_slave import Fmu3Slave
+
+            return Fmu3Slave
+        if interface != "cs" and md.modelExchange is not None:
+            from cmmvib.cosim.me_slave import ModelExchangeSlave
+
+            return ModelExchangeSlave
+        raise FmuError(
+            f"'{path}' is FMI {version} without a {'model-exchange' if interface == 'me' else 'co-simulation'}"
+            " interface; FMI 3.0 co-simulation and model-exchange FMUs can be used (not scheduled execution)",
+            fmu=name,
+        )
+    raise FmuError(f"'{path}' is FMI {version}; only FMI 2.0 and 3.0 FMUs can be used", fmu=name)
+
+
+def _read_description(name, path):
+    import fmpy
+
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FmuError(f"FMU file '{path}' of slave '{name}' does not exist", fmu=name)
+    try:
+        return path, fmpy.read_model_description(str(path))
+    except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
+        raise FmuError(f"cannot read the model description of '{path}': {exc}", fmu=name) from exc
+
+
 class FmuSlave(Slave):
-    """A slave backed by an FMI 2.0 co-simulation FMU.
+    """A slave backed by an FMU; itself the FMI 2.0 co-simulation one.
+
+    Constructing ``FmuSlave(...)`` returns the subclass that fits the FMU (FMI 3.0
+    co-simulation, FMI 3.0 model exchange; see the module docstring), so callers need
+    not know the FMU's version.
 
     Parameters
     ----------
@@ -134,32 +201,39 @@ class FmuSlave(Slave):
     parameters : mapping of str to float, optional
         Start values by variable name for parameters and inputs, applied before
         initialisation.
+    interface : {None, "cs", "me"}, optional
+        Which interface to use when the FMU has both; ``None`` (default) prefers
+        co-simulation.
+    me_substep_s : float, optional
+        Model exchange only: the longest integrator substep [s]
+        (default :data:`cmmvib.cosim.me_slave.DEFAULT_SUBSTEP_S`).
 
     Raises
     ------
     FmuError
-        The file is missing, not FMI 2.0, has no co-simulation interface, or a
-        parameter name is not one of its real parameters or inputs (the message lists
-        them).
+        The file is missing, is neither FMI 2.0 co-simulation nor FMI 3.0
+        co-simulation or model exchange, or a parameter name is not one of its real
+        parameters or inputs (the message lists them).
     """
 
-    def __init__(self, name, path, parameters=None):
-        import fmpy
+    #: Status names by value, for messages.
+    status_names = STATUS_NAMES
+    #: Prefix of the C entry points, for messages ("fmi2" or "fmi3").
+    function_prefix = "fmi2"
 
-        self.path = pathlib.Path(path)
-        if not self.path.is_file():
-            raise FmuError(f"FMU file '{self.path}' of slave '{name}' does not exist", fmu=name)
-        try:
-            self.model_description = fmpy.read_model_description(str(self.path))
-        except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
-            raise FmuError(f"cannot read the model description of '{self.path}': {exc}", fmu=name) from exc
+    def __new__(cls, name, path, parameters=None, *, interface=None, me_substep_s=None):
+        resolved, md = _read_description(name, path)
+        chosen = _slave_class(name, resolved, md, interface)
+        if not issubclass(chosen, cls):
+            raise FmuError(f"'{resolved}' needs a {chosen.__name__}, not a {cls.__name__}", fmu=name)
+        instance = super().__new__(chosen)
+        instance._preread = (resolved, md)
+        return instance
+
+    def __init__(self, name, path, parameters=None, *, interface=None, me_substep_s=None):
+        preread = getattr(self, "_preread", None)
+        self.path, self.model_description = preread if preread else _read_description(name, path)
         md = self.model_description
-        if md.fmiVersion != "2.0" or md.coSimulation is None:
-            raise FmuError(
-                f"'{self.path}' is FMI {md.fmiVersion} without an FMI 2.0 co-simulation "
-                "interface; only FMI 2.0 co-simulation FMUs can be used",
-                fmu=name,
-            )
         variables = read_fmu_variables(md)
         parameters = dict(parameters or {})
         by_name = {v.name: v for v in variables}
@@ -168,7 +242,7 @@ class FmuSlave(Slave):
         self._discrete_parameters = {
             v.name: (v.type, int(v.valueReference))
             for v in md.modelVariables
-            if v.type in ("Integer", "Boolean") and v.causality == "parameter"
+            if v.type in _DISCRETE_TYPES and v.causality == "parameter"
         }
         self.discrete_parameters = {
             key: parameters.pop(key) for key in list(parameters) if key in self._discrete_parameters
@@ -206,7 +280,8 @@ class FmuSlave(Slave):
         return self._time_ns * 1e-9
 
     def _raise(self, function, status, names=()):
-        status_name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        names_by_value = self.status_names
+        status_name = names_by_value[status] if 0 <= status < len(names_by_value) else str(status)
         last = f"; the FMU said: {self._log[-1]}" if self._log else ""
         which = f" for {', '.join(names)}" if names else ""
         raise FmuError(
@@ -315,12 +390,12 @@ class FmuSlave(Slave):
         self._started = True
 
     def set_real(self, indices, values):
-        port = _FmuPort(self, indices)
+        port = self.real_port(indices)
         port.values[:] = values
         port.write()
 
     def get_real(self, indices):
-        return _FmuPort(self, indices).read().copy()
+        return self.real_port(indices).read().copy()
 
     def do_step(self, current_time_ns, step_ns):
         self._time_ns = current_time_ns
@@ -364,7 +439,7 @@ class FmuSlave(Slave):
         digest = hashlib.sha256(self.path.read_bytes()).hexdigest()
         return {
             "name": self.name,
-            "kind": "FmuSlave",
+            "kind": type(self).__name__,
             "fmu": str(self.path),
             "sha256": digest,
             "model_name": md.modelName,
