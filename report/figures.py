@@ -278,6 +278,9 @@ def timeline_figure(record, number):
     if reference is None and command is None:
         return None, [f"{record.label}: no command figure (the log lacks controller.velocity_command "
                       "and the reference command)."]
+    if command is None:
+        notes.append(f"{record.label}: the log has no controller.velocity_command: the command "
+                     "figure shows the reference only.")
     has_order = record.has("controller.model_order")
     if not has_order:
         notes.append(f"{record.label}: no model-order figure: the log has no controller.model_order "

@@ -58,6 +58,8 @@ class RunRecord:
         ``partial`` (the log ends during it) or ``missing`` (the log ends before it).
     notes : list of str
         What the log lacks and what that leaves out of the report.
+    timings : dict
+        Seconds spent ``reading`` the log and computing its ``metrics``.
     """
 
     path: pathlib.Path
@@ -117,6 +119,16 @@ class RunRecord:
             out[label] = float(np.mean(values)) if values else None
         return out
 
+    def seed(self):
+        """The plant's noise seed of the run (None if the log does not say)."""
+        for slave in self.run_metadata.get("slaves", []) or []:
+            if isinstance(slave, dict) and slave.get("name") == "plant":
+                seed = (slave.get("parameters") or {}).get("noise_seed")
+                if seed is not None:
+                    return int(seed)
+        scenario = self.run_metadata.get("scenario")
+        return scenario.get("seed") if isinstance(scenario, dict) else None
+
     def caption(self):
         """One line saying what was run: scenario, case, parameters, overrides, version."""
         parameters = ", ".join(f"{k}={v}" for k, v in self.case_parameters.items())
@@ -124,8 +136,7 @@ class RunRecord:
         text += f"; {parameters})" if parameters else ")"
         if self.overrides:
             text += f", --set {' '.join(self.overrides)}"
-        seed = self.run_metadata.get("scenario", {}).get("seed") if isinstance(
-            self.run_metadata.get("scenario"), dict) else None
+        seed = self.seed()
         if seed is not None:
             text += f", seed {seed}"
         return text + f", cmmvib {self.version}"
@@ -230,7 +241,16 @@ def load_run(path):
     """
     path = pathlib.Path(path)
     start = time.perf_counter()
-    log = read_log(path)
+    if path.is_file() and path.stat().st_size == 0:
+        raise DataError("the log is empty (0 bytes): the run wrote nothing, so there is nothing to "
+                        "report; run it again", file=path)
+    try:
+        log = read_log(path)
+    except DataError:
+        if not path.is_file():
+            raise
+        raise DataError(f"cannot be reported: not an MCAP log, or cut before its first channel "
+                        f"({path.stat().st_size} bytes)", file=path) from None
     read_s = time.perf_counter() - start
     record = RunRecord(path, log)
     _describe(record)
@@ -336,5 +356,5 @@ def choose_baseline(records, baseline=None):
         for i, record in enumerate(records):
             if key(record) == baseline:
                 return i
-    raise DataError(f"no run matches --baseline '{baseline}'; the runs are: "
-                    + ", ".join(r.label for r in records), column="baseline")
+    raise DataError(f"--baseline '{baseline}' matches no run; the runs are: "
+                    + ", ".join(r.label for r in records))

@@ -1,0 +1,112 @@
+"""Logs with missing signals, empty, cut short or from a failed run: a useful page or a clear error."""
+
+import re
+
+import pytest
+from click.testing import CliRunner
+from support.report_logs import ZV, cell_values, copy_log, parse_page, run_short, write_scenario
+
+from cmmvib.cli.main import cli
+from cmmvib.cosim.errors import DataError
+from cmmvib.report import build_report, write_report
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("bad")
+    result = run_short(folder, "  - {name: none, type: none}\n" + ZV)
+    return folder, {c.name: c.log_path for c in result.cases}
+
+
+def _page(report, path):
+    return parse_page(write_report(report, path))
+
+
+def test_log_without_the_controller_channel_gives_notes_not_a_crash(logs):
+    folder, paths = logs
+    lacking = copy_log(paths["zv"], folder / "no_controller.mcap", drop_topics=("/controller",))
+    report = build_report([paths["none"], lacking])
+    run = report.runs[1]
+    assert run.metrics is None and not run.has("controller.measurement")
+    assert any("lacks 'controller.measurement'" in n for n in run.notes)
+    assert any("zv: the log has no controller.velocity_command" in n
+               for s in report.sections for n in s.notes)
+    page = _page(report, folder / "no_controller.html")
+    j = cell_values(page, "j")
+    assert all(j[("zv", label, None)] is None for label in ("start(+X)", "stop(-X)"))
+    assert j[("none", "start(+X)", None)] > 1.0  # the complete run is still reported
+    assert [f.id for f in report.figures] == ["vibration-1", "spectrum-1", "timeline-1", "timeline-2"]
+    assert "Runs: none: scenario short" in report.figures[0].caption
+    assert "zv: scenario" not in report.figures[0].caption
+    assert "lacks &#x27;controller.measurement&#x27;" in (folder / "no_controller.html").read_text()
+
+
+def test_log_without_the_plant_channel_keeps_j_and_notes_travel(logs):
+    folder, paths = logs
+    lacking = copy_log(paths["zv"], folder / "no_plant.mcap", drop_topics=("/plant",))
+    run = build_report([lacking]).runs[0]
+    assert run.metrics is not None and len(run.metrics.events) == 4 and run.metrics.moves == []
+    assert any("lacks 'plant.carriage_position'" in n for n in run.notes)
+    assert any("lacks 'plant.carriage_velocity'" in n for n in run.notes)
+    assert all(e.rise_time_s is None for e in run.metrics.events)
+
+
+def test_log_with_channels_but_no_samples_gives_a_page(logs):
+    folder, paths = logs
+    empty = copy_log(paths["none"], folder / "no_samples.mcap", drop_messages=True)
+    report = build_report([empty])
+    assert any("has no samples" in n for n in report.runs[0].notes)
+    assert report.figures == []
+    page = _page(report, folder / "no_samples.html")
+    assert page.errors == [] and page.images == []
+
+
+@pytest.mark.parametrize("size, message", [(0, "the log is empty (0 bytes)"),
+                                           (200, "not an MCAP log, or cut before its first channel")])
+def test_empty_or_headless_file_is_a_clear_error_with_exit_code_2(logs, size, message):
+    folder, paths = logs
+    stub = folder / f"stub{size}.mcap"
+    stub.write_bytes(paths["none"].read_bytes()[:size])
+    with pytest.raises(DataError, match=re.escape(message)):
+        build_report([stub])
+    result = CliRunner().invoke(cli, ["report", str(stub), "-o", str(folder / "x.html")])
+    assert result.exit_code == 2
+    assert f"cmmvib: error: {stub}: " in result.output and message in result.output
+    assert "Traceback" not in result.output and not (folder / "x.html").exists()
+
+
+def test_truncated_log_is_reported_up_to_the_cut(logs):
+    folder, paths = logs
+    data = paths["zv"].read_bytes()
+    cut = folder / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 3 // 5])
+    report = build_report([paths["none"], cut])
+    run = report.runs[1]
+    assert run.status == "incomplete" and any("cut short" in n for n in run.notes)
+    assert 1.5 < run.end_time_s < 4.0
+    missed = [e.label for e, ok in zip(run.metrics.events, run.reached) if not ok]
+    assert missed and all(e.time_s > run.end_time_s for e in run.metrics.events if e.label in missed)
+    page = _page(report, folder / "cut.html")
+    j = cell_values(page, "j")
+    for label in missed:
+        assert j[(run.label, label, None)] is None  # shown as a dash, not as J = 0
+    reached = [e for e, ok in zip(run.metrics.events, run.reached) if ok]
+    assert j[(run.label, reached[0].label, None)] == reached[0].j > 0
+    assert {"vibration-1", "spectrum-1", "timeline-2"} <= {f.id for f in report.figures}
+
+
+def test_failed_run_log_shows_the_error(tmp_path):
+    path = write_scenario(tmp_path, "  - {name: bad, type: test_report_fails, parameters: {at: 1.2}}\n")
+    run = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert run.exit_code == 4
+    result = CliRunner().invoke(cli, ["report", str(tmp_path / "out" / "bad.mcap"), "-o",
+                                      str(tmp_path / "bad.html")])
+    assert result.exit_code == 0, result.output
+    report = build_report([tmp_path / "out" / "bad.mcap"])
+    run = report.runs[0]
+    assert run.status == "failed" and "test failure" in run.error
+    assert run.end_time_s == pytest.approx(1.2, abs=1e-9)
+    assert [e.label for e, ok in zip(run.metrics.events, run.reached) if ok] == ["start(+X)"]
+    assert run.move_coverage == ["partial", "missing"]
+    text = (tmp_path / "bad.html").read_text()
+    assert "The run failed" in text and "test failure" in text

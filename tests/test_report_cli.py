@@ -1,0 +1,95 @@
+"""``cmmvib report`` and ``cmmvib compare`` through click's CliRunner and the installed script."""
+
+import json
+import shutil
+import subprocess
+
+import pytest
+from click.testing import CliRunner
+from support.report_logs import SHORT, ZV, cell_values, parse_page, run_short, write_scenario
+
+from cmmvib.cli.main import cli
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cli")
+    result = run_short(folder, "  - {name: none, type: none}\n" + ZV)
+    return folder, result
+
+
+def test_report_command_writes_the_page_and_names_the_baseline(runs):
+    folder, result = runs
+    out = folder / "r.html"
+    done = CliRunner().invoke(cli, ["report", *(str(c.log_path) for c in result.cases), "-o", str(out),
+                                    "--baseline", "zv"])
+    assert done.exit_code == 0, done.output
+    assert f"report of 2 run(s), baseline zv: {out} (4 figures;" in done.output
+    page = parse_page(out)
+    assert len(page.images) == 4
+    assert cell_values(page, "improvement")[("zv", "start(+X)", None)] == 0.0
+
+
+def test_report_of_a_folder_in_markdown(runs):
+    folder, result = runs
+    out = folder / "md" / "report.md"
+    done = CliRunner().invoke(cli, ["report", str(result.cases[0].log_path.parent), "-o", str(out),
+                                    "--format", "md"])
+    assert done.exit_code == 0, done.output
+    text = out.read_text()
+    assert "| none | " in text and "| zv | " in text
+    assert sorted(p.name for p in (folder / "md" / "report_files").iterdir()) == [
+        "spectrum-1.png", "timeline-1.png", "timeline-2.png", "vibration-1.png"]
+
+
+def test_unknown_baseline_is_a_clear_error(runs):
+    folder, result = runs
+    done = CliRunner().invoke(cli, ["report", str(result.cases[0].log_path), "--baseline", "adaptive",
+                                    "-o", str(folder / "x.html")])
+    assert done.exit_code == 2
+    assert "cmmvib: error: --baseline 'adaptive' matches no run; the runs are: none" in done.output
+
+
+def test_compare_runs_two_scenarios_and_reports_them_together(tmp_path):
+    first = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    second = write_scenario(tmp_path / "b", ZV, SHORT.replace("name: short", "name: shaped"))
+    out = tmp_path / "compare.html"
+    done = CliRunner().invoke(cli, ["compare", str(first), str(second), "--out", str(tmp_path / "runs"),
+                                    "-o", str(out)])
+    assert done.exit_code == 0, done.output
+    assert (tmp_path / "runs" / "short" / "none.mcap").is_file()
+    table = json.loads((tmp_path / "runs" / "shaped" / "j_table.json").read_text())
+    page = parse_page(out)
+    j = cell_values(page, "j")
+    zv = next(c for c in table["cases"] if c["name"] == "zv")
+    assert j[("zv", "stop(+X)", None)] == zv["j"]["stop(+X)"]
+    assert "baseline none" in done.output and len(page.images) == 4
+
+
+def test_compare_with_a_failing_run_still_writes_the_report_and_exits_4(tmp_path):
+    ok = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    bad = write_scenario(tmp_path / "b", "  - {name: bad, type: test_report_fails, parameters: {at: 1.0}}\n",
+                SHORT.replace("name: short", "name: broken"))
+    out = tmp_path / "compare.html"
+    done = CliRunner().invoke(cli, ["compare", str(ok), str(bad), "--out", str(tmp_path / "runs"),
+                                    "-o", str(out)])
+    assert done.exit_code == 4
+    assert "slave(s) controller failed at t = 1.000000 s" in done.output
+    assert "report of 2 run(s)" in done.output
+    assert "The run failed" in out.read_text()
+
+
+def test_installed_console_script_reports(runs):
+    folder, result = runs
+    script = shutil.which("cmmvib")
+    assert script, "the cmmvib console script is not installed (pip install -e .)"
+    out = folder / "script.html"
+    done = subprocess.run([script, "report", str(result.cases[1].log_path), "-o", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert f"report of 1 run(s), baseline zv: {out}" in done.stdout
+    assert len(parse_page(out).images) == 3
+    missing = subprocess.run([script, "report", str(folder / "nothing.mcap")], capture_output=True,
+                             text=True, timeout=120)
+    assert missing.returncode == 2 and "log file does not exist" in missing.stderr
+    assert "Traceback" not in missing.stderr

@@ -1,0 +1,156 @@
+"""The HTML page: well-formed, self-contained, every figure embedded; one, three and a dozen runs."""
+
+import base64
+import io
+import re
+import xml.etree.ElementTree as ElementTree
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+from support.report_logs import ZV, cell_values, parse_page, run_short
+
+from cmmvib.report import build_report, write_report
+from cmmvib.report.figures import OVERLAY_LIMIT, amplitude_spectrum, two_step_prediction
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def three(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("three")
+    result = run_short(folder, "  - {name: none, type: none}\n" + ZV + "  - {name: adaptive, type: adaptive}\n")
+    report = build_report([c.log_path for c in result.cases])
+    return folder, report, write_report(report, folder / "report.html")
+
+
+def _decoded_images(parser):
+    out = []
+    for attrs in parser.images:
+        match = re.fullmatch(r"data:image/png;base64,([A-Za-z0-9+/=]+)", attrs["src"])
+        assert match, attrs["src"][:60]
+        out.append(base64.b64decode(match.group(1), validate=True))
+    return out
+
+
+def test_page_is_well_formed_xml_and_balanced_html(three):
+    _, report, path = three
+    text = path.read_text(encoding="utf-8")
+    root = ElementTree.fromstring(text.split("\n", 1)[1])  # after <!DOCTYPE html>
+    assert root.tag == "html"
+    assert len(root.findall(".//img")) == len(report.figures)
+    parser = parse_page(path)
+    assert parser.errors == [] and parser.stack == []
+
+
+def test_every_figure_is_an_embedded_png_and_nothing_is_external(three):
+    _, report, path = three
+    parser = parse_page(path)
+    images = _decoded_images(parser)
+    assert [f.id for f in report.figures] == parser.figures
+    assert len(images) == len(report.figures)
+    for png, figure in zip(images, report.figures):
+        assert png == figure.png and png.startswith(PNG_SIGNATURE)
+        pixels = imread(io.BytesIO(png))
+        assert pixels.shape[0] > 200 and pixels.shape[1] > 400
+        assert np.ptp(pixels[..., :3]) > 0.5  # drawn, not a blank canvas
+    assert all(ref.startswith("data:") for ref in parser.references), parser.references
+    text = path.read_text()
+    assert "<script" not in text and "<link" not in text and "url(" not in text
+
+
+def test_three_runs_give_overlays_timelines_and_the_adaptive_prediction(three):
+    _, report, _ = three
+    ids = [f.id for f in report.figures]
+    # 3 runs <= OVERLAY_LIMIT: one overlay of each kind, one timeline per run, and the
+    # prediction figure for the one case with an identifier.
+    assert sorted(ids) == sorted(["vibration-1", "spectrum-1", "timeline-1", "timeline-2", "timeline-3",
+                                  "prediction-3"])
+    notes = [n for s in report.sections for n in s.notes]
+    assert any("none: no model-order figure" in n for n in notes)
+    assert any("zv: no model-order figure" in n for n in notes)
+
+
+def test_captions_say_scenario_case_parameters_and_version(three):
+    _, report, _ = three
+    by_id = {f.id: f for f in report.figures}
+    for figure_id in ("vibration-1", "spectrum-1"):
+        caption = by_id[figure_id].caption
+        for text in ("scenario short", "case none (type none)", "case zv (type zv; frequency_hz=15.0, "
+                     "damping_ratio=0.015)", "case adaptive (type adaptive)", "cmmvib 0.1.0", "seed 1"):
+            assert text in caption, (figure_id, text)
+    assert "case zv (type zv; frequency_hz=15.0" in by_id["timeline-2"].caption
+
+
+def test_adaptive_log_has_the_signals_the_report_draws(three):
+    # The contract with the controller's logging (controller/slave.py): if a name changes,
+    # the model-order, marker and prediction figures silently lose their data.
+    _, report, _ = three
+    adaptive = report.runs[2]
+    for name in ("controller.model_order", "controller.y_pred_2", "controller.noise_mean",
+                 "controller.detector_alarm", "controller.abrupt_change", "controller.covariance_reset",
+                 "controller.fallback_code", "controller.velocity_command"):
+        assert adaptive.has(name), name
+
+
+def test_two_step_prediction_is_aligned_with_the_sample_it_predicts(three):
+    _, report, _ = three
+    adaptive = report.runs[2]
+    t, measured, predicted, steps = two_step_prediction(adaptive)
+    raw = adaptive.log.signal("controller.y_pred_2")[1]
+    mean = np.nan_to_num(adaptive.log.signal("controller.noise_mean")[1])
+    assert steps == 2 and np.isnan(predicted[:2]).all()
+    np.testing.assert_array_equal(predicted[2:], raw[:-2] + mean[:-2])
+    # A prediction shifted the wrong way would be visibly worse than this.
+    late = t > 1.0
+    error = np.sqrt(np.mean((measured[late] - predicted[late]) ** 2))
+    shifted = np.sqrt(np.mean((measured[late][4:] - predicted[late][:-4]) ** 2))
+    assert error < shifted
+
+
+def test_amplitude_spectrum_of_a_sine_is_its_amplitude():
+    t = np.arange(4000) * 0.0025
+    frequency, amplitude = amplitude_spectrum(0.7 * np.sin(2 * np.pi * 15.0 * t), 0.0025)
+    peak = np.argmax(amplitude)
+    assert frequency[peak] == pytest.approx(15.0, abs=0.1)
+    assert amplitude[peak] == pytest.approx(0.7, rel=0.01)
+
+
+def test_one_run_report_has_its_own_baseline(three):
+    folder, report, _ = three
+    single = build_report([report.runs[1].path])
+    page = parse_page(write_report(single, folder / "one.html"))
+    assert single.baseline.label == "zv"
+    assert set(cell_values(page, "improvement").values()) == {0.0}
+    assert [f.id for f in single.figures] == ["vibration-1", "spectrum-1", "timeline-1"]
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("sweep")
+    cases = "  - {name: none, type: none}\n" + "".join(
+        f"  - {{name: zv{f}, type: zv, parameters: {{frequency_hz: {f}.0, damping_ratio: 0.015}}}}\n"
+        for f in range(10, 21))
+    text = ("schema_version: 1\nname: sweep\ntiming: {initial_rest: 0.25}\nmotion:\n  moves:\n"
+            "    - {direction: +X, command: 2.0, duration: 0.5, dwell: 0.75}\n"
+            "    - {direction: -X, command: 2.0, duration: 0.5, dwell: 0.75}\n")
+    result = run_short(folder, cases, text)
+    report = build_report([c.log_path for c in result.cases][::-1])  # baseline last on purpose
+    return report, parse_page(write_report(report, folder / "sweep.html"))
+
+
+def test_a_dozen_runs_tile_overlays_against_the_baseline(sweep):
+    report, page = sweep
+    assert len(report.runs) == 12 and report.baseline.label == "none"
+    overlays = [f for f in report.figures if f.id.startswith("vibration-")]
+    groups = -(-11 // (OVERLAY_LIMIT - 1))
+    assert len(overlays) == groups == len([f for f in report.figures if f.id.startswith("spectrum-")])
+    labels = [r.label for r in report.runs]
+    for figure in overlays:  # each names the baseline and at most OVERLAY_LIMIT - 1 others
+        shown = [label for label in labels if f"{label}: scenario" in figure.caption]
+        assert "none" in shown and 2 <= len(shown) <= OVERLAY_LIMIT
+    named = [label for f in overlays for label in labels if f"{label}: scenario" in f.caption and label != "none"]
+    assert sorted(named) == sorted(label for label in labels if label != "none")
+    j = cell_values(page, "j")
+    assert len({k[0] for k in j}) == 12 and len(j) == 48
+    assert len(page.images) == len(report.figures) == 2 * groups + 12
