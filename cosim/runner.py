@@ -81,7 +81,7 @@ def _fmu_path(spec, model):
         return spec.fmu
     from cmmvib.fmus.build import ensure_built
 
-    return ensure_built(model)
+    return ensure_built(model, fmi_version=spec.fmi_version, interface=spec.interface)
 
 
 def build_master(scenario, case):

@@ -85,6 +85,9 @@ class SlaveSpec:
     role_mappings: dict = field(default_factory=dict)
     isolate: bool = False
     step_timeout_s: float = DEFAULTS["slave"]["step_timeout"]
+    #: Built-in FMU only: which build (FMI 2 or 3; "cs" or "me", see fmus/build.py).
+    fmi_version: int = 2
+    interface: str = "cs"
 
 
 @dataclass(frozen=True)
@@ -250,7 +253,8 @@ class _Checker:
 
 def _slave_spec(check, data, role, roles, base_dir):
     path = (role,)
-    data = check.mapping(data, path, {"fmu", "mapping", "parameters", "isolate", "step_timeout"})
+    data = check.mapping(data, path, {"fmu", "mapping", "parameters", "isolate", "step_timeout",
+                                      "fmi_version", "interface"})
     fmu = data.get("fmu", "builtin")
     check.string(fmu, path + ("fmu",))
     fmu_path = None
@@ -258,6 +262,7 @@ def _slave_spec(check, data, role, roles, base_dir):
         fmu_path = (base_dir / fmu).resolve()
         if not fmu_path.is_file():
             check.error(path + ("fmu",), f"FMU file '{fmu_path}' does not exist")
+    fmi_version, interface = _builtin_variant(check, data, role, fmu)
     mapping = check.mapping(data.get("mapping"), path + ("mapping",), set(roles))
     full, entries = {}, {}
     for name in roles:
@@ -274,7 +279,30 @@ def _slave_spec(check, data, role, roles, base_dir):
                                set(data.get("parameters") or {}))
     for key, value in parameters.items():
         check.number(value, path + ("parameters", key))
-    return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout)
+    return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout, fmi_version, interface)
+
+
+def _builtin_variant(check, data, role, fmu):
+    """``fmi_version`` and ``interface`` of a built-in FMU (a file's are read from the file)."""
+    from cmmvib.fmus.build import model_sources
+
+    for key in ("fmi_version", "interface"):
+        if key in data and fmu != "builtin":
+            check.error((role, key), f"'{key}' selects a build of the built-in FMU; the FMI version and "
+                                     f"interface of the file '{fmu}' are read from its model description")
+    fmi_version = data.get("fmi_version", 2)
+    if fmi_version not in (2, 3) or isinstance(fmi_version, bool):
+        check.error((role, "fmi_version"), f"expected 2 or 3, got {fmi_version!r}")
+    interface = check.string(data.get("interface", "cs"), (role, "interface"), ("cs", "me"))
+    try:
+        model_sources(_BUILTIN_MODELS[role], fmi_version, interface)
+    except ValueError as exc:
+        check.error((role, "interface"), str(exc))
+    return fmi_version, interface
+
+
+#: The built-in FMU of each slave role.
+_BUILTIN_MODELS = {"plant": "CmmPlant", "servo": "ServoLoop"}
 
 
 def _check_fmu(check, spec, roles, fmu_path):
@@ -292,10 +320,10 @@ def _check_fmu(check, spec, roles, fmu_path):
         check.error(problems[0].key, problems[0].message)
 
 
-def _builtin(model):
+def _builtin(model, fmi_version=2, interface="cs"):
     from cmmvib.fmus.build import ensure_built
 
-    return ensure_built(model)
+    return ensure_built(model, fmi_version=fmi_version, interface=interface)
 
 
 TOP_KEYS = {"schema_version", "name", "description", "plant", "servo", "timing", "converters",
@@ -455,7 +483,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
 
     if check_fmus:
         for spec, roles, model in ((plant, PLANT_ROLES, "CmmPlant"), (servo, SERVO_ROLES, "ServoLoop")):
-            fmu_path = spec.fmu if spec.fmu is not None else _builtin(model)
+            fmu_path = spec.fmu if spec.fmu is not None else _builtin(model, spec.fmi_version, spec.interface)
             _check_fmu(check, spec, roles, fmu_path)
 
     return Scenario(
