@@ -4,7 +4,7 @@ from pathlib import Path
 
 import click
 
-from cmmvib.fmus.build import MODELS, build_fmu, ensure_built
+from cmmvib.fmus.build import MODELS, build_fmu, ensure_built, fmu_file_name, model_sources
 
 __all__ = ["fmus"]
 
@@ -18,13 +18,33 @@ def fmus():
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Folder to write CmmPlant.fmu and ServoLoop.fmu into (created if missing).")
 @click.option("--model", "models", multiple=True, type=click.Choice(MODELS),
-              help="Build only this model (repeatable); default: all.")
-def build(out_dir, models):
+              help="Build only this model (repeatable); default: all (with --interface me: those that have it).")
+@click.option("--fmi-version", type=click.Choice(["2", "3"]), default="2", show_default=True,
+              help="FMI version of the archives (3: CmmPlant_fmi3.fmu ...).")
+@click.option("--interface", type=click.Choice(["cs", "me"]), default="cs", show_default=True,
+              help="Co-simulation or model exchange (FMI 3.0, CmmPlant only).")
+def build(out_dir, models, fmi_version, interface):
     """Compile the FMUs from C and write the .fmu archives (sources included)."""
+    version = int(fmi_version)
+    names = list(models) or [n for n in MODELS if _has_variant(n, version, interface)] or list(MODELS)
+    for name in names:
+        try:
+            model_sources(name, version, interface)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--interface") from None
     out_dir.mkdir(parents=True, exist_ok=True)
-    for name in models or MODELS:
-        path = build_fmu(name, out_dir / f"{name}.fmu")
+    for name in names:
+        path = build_fmu(name, out_dir / fmu_file_name(name, version, interface), fmi_version=version,
+                         interface=interface)
         click.echo(str(path))
+
+
+def _has_variant(name, fmi_version, interface):
+    try:
+        model_sources(name, fmi_version, interface)
+    except ValueError:
+        return False
+    return True
 
 
 @fmus.command()
