@@ -178,6 +178,10 @@ def variable_unit(variable):
     return unit or ""
 
 
+def _a(word):
+    return ("an " if str(word)[:1] in "aeiou" else "a ") + str(word)
+
+
 def _base_unit(model_description, name):
     for unit in getattr(model_description, "unitDefinitions", None) or []:
         if unit.name == name and unit.baseUnit is not None:
@@ -246,13 +250,13 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
             continue
         if variable.causality != causality:
             problems.append(MappingProblem(
-                key, f"role '{role}' needs an {causality}, but '{name}' is a {variable.causality} of "
+                key, f"role '{role}' needs {_a(causality)}, but '{name}' is {_a(variable.causality)} of "
                      f"the FMU '{fmu_name}'; its real {causality}s: {candidates}"))
             continue
         if not is_real(variable):
             problems.append(MappingProblem(
                 key, f"role '{role}' needs a real variable, but '{name}' of the FMU '{fmu_name}' is "
-                     f"a {variable.type}"))
+                     f"{_a(variable.type)}"))
             continue
         if entry.scale is None and role in units:
             unit_problem = _unit_problem(model_description, variable_unit(variable), units[role])
@@ -291,14 +295,14 @@ def check_parameters(model_description, fmu_name, slave_role, parameters):
                 path, f"the FMU '{fmu_name}' has no parameter '{key}'; its parameters: {names}"))
         elif variable.causality not in ("parameter", "input"):
             problems.append(MappingProblem(
-                path, f"'{key}' of the FMU '{fmu_name}' is a {variable.causality}, not a parameter: "
+                path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.causality)}, not a parameter: "
                       f"it cannot be set; its parameters: {names}"))
         elif variable.variability == "constant":
             problems.append(MappingProblem(
                 path, f"'{key}' of the FMU '{fmu_name}' is a constant: it cannot be set"))
         elif variable.type not in _SETTABLE_TYPES:
             problems.append(MappingProblem(
-                path, f"'{key}' of the FMU '{fmu_name}' is a {variable.type}; only real, integer "
+                path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}; only real, integer "
                       "and boolean parameters can be set"))
     return problems
 

@@ -1,0 +1,42 @@
+"""Scenario text and run helpers shared by the third-party, mapping, isolation and validate tests."""
+
+from click.testing import CliRunner
+
+from cmmvib.cli.main import cli
+
+__all__ = ["SMALL", "BROKEN_PLANT_YAML", "FINE_STEP_S", "write_scenario", "run_cli"]
+
+FINE_STEP_S = 0.00025
+
+#: 0.75 s: a rest, one move of 0.25 s and a dwell (3000 fine steps).
+SMALL = """\
+schema_version: 1
+name: small
+timing: {initial_rest: 0.25}
+motion:
+  moves:
+    - {direction: +X, command: 2.0, duration: 0.25, dwell: 0.25}
+logging: {block_steps: 16}
+"""
+
+#: The broken plants use the role names; they have no arm-extension input.
+BROKEN_PLANT_YAML = """\
+plant:
+  fmu: {fmu}
+  isolate: {isolate}
+  step_timeout: {timeout}
+  mapping: {{arm_extension: null}}
+  parameters: {{fail_at_step: {fail_at}}}
+"""
+
+
+def write_scenario(tmp_path, text, name="scenario.yaml"):
+    """Write a scenario file and return its path."""
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def run_cli(*args):
+    """``cmmvib ARGS`` in-process (CliRunner); returns the click result."""
+    return CliRunner().invoke(cli, [str(a) for a in args])
