@@ -1,0 +1,155 @@
+"""The scenario's role mapping: units, scale and offset, causality, unknown names, parameters."""
+
+import numpy as np
+import pytest
+
+from cmmvib.cosim.errors import ScenarioError
+from cmmvib.cosim.logreader import read_log
+from cmmvib.cosim.mapping import ScaledSlave
+from cmmvib.cosim.runner import run_case
+from cmmvib.cosim.scenario import load_scenario
+from cmmvib.cosim.slave import PythonSlave, Variable
+
+from support.pythonfmu_plant import VENDOR_MAPPING_YAML, build_vendor_plant
+from support.thirdparty import SMALL, write_scenario
+
+
+@pytest.fixture(scope="module")
+def vendor_fmu(tmp_path_factory):
+    return build_vendor_plant(tmp_path_factory.mktemp("vendor"))
+
+
+def _scenario(tmp_path, fmu, mapping_yaml):
+    text = SMALL + f"plant:\n  fmu: {fmu}\n" + mapping_yaml
+    path = write_scenario(tmp_path, text)
+    return path, text.splitlines()
+
+
+def _line_of(lines, needle):
+    return next(i for i, line in enumerate(lines, start=1) if needle in line)
+
+
+def test_unit_mismatch_without_scale_names_file_line_key_fmu_variable_and_the_factor(tmp_path, vendor_fmu):
+    mapping = VENDOR_MAPPING_YAML.replace("{variable: omega_rpm, scale: 0.10471975511965977}", "omega_rpm")
+    path, lines = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    error = info.value
+    assert error.file == str(path) and error.line == _line_of(lines, "motor_speed: omega_rpm")
+    assert error.key == "plant.mapping.motor_speed" and error.code == 2
+    message = str(error)
+    assert "'omega_rpm' of the FMU 'VendorPlant.fmu'" in message and "'rpm'" in message
+    assert f"scale: {2 * np.pi / 60!r}" in message  # from the FMU's own unit definition
+
+
+def test_incommensurable_units_without_scale_are_an_error(tmp_path, vendor_fmu):
+    mapping = VENDOR_MAPPING_YAML.replace("carriage_velocity: v_carriage", "carriage_velocity: acc_out")
+    path, lines = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError, match=r"its unit is 'mV', the role needs 'm/s'; give a 'scale'") as info:
+        load_scenario(path)
+    assert info.value.key == "plant.mapping.carriage_velocity"
+    assert info.value.line == _line_of(lines, "carriage_velocity: acc_out")
+
+
+def test_a_scale_makes_a_unit_mismatch_acceptable_and_is_applied(tmp_path, vendor_fmu):
+    # Everything scaled: the accelerometer offset given in the mapping, not the FMU.
+    mapping = VENDOR_MAPPING_YAML.replace("{variable: acc_out, scale: 0.001}",
+                                          "{variable: acc_out, scale: 0.001, offset: 0.25}")
+    path, _ = _scenario(tmp_path, vendor_fmu, mapping)
+    scenario = load_scenario(path)
+    assert scenario.plant.role_mappings["accelerometer"].offset == 0.25
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    # at rest: acc_out = offset_mV (50 mV, a parameter set by name) -> 0.001 * 50 + 0.25 V
+    np.testing.assert_allclose(log.signal("plant.acc_out")[1][:100], 0.001 * 50.0 + 0.25, rtol=1e-15)
+
+
+def test_an_input_role_mapped_to_an_output_is_an_error(tmp_path, vendor_fmu):
+    mapping = VENDOR_MAPPING_YAML.replace("motor_torque: tau_in", "motor_torque: v_carriage")
+    path, lines = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.key == "plant.mapping.motor_torque"
+    assert info.value.line == _line_of(lines, "motor_torque: v_carriage")
+    assert ("role 'motor_torque' needs an input, but 'v_carriage' is an output of the FMU "
+            "'VendorPlant.fmu'; its real inputs: tau_in, F_dist") in str(info.value)
+
+
+def test_an_unknown_variable_is_an_error_listing_the_candidates(tmp_path, vendor_fmu):
+    mapping = VENDOR_MAPPING_YAML.replace("carriage_velocity: v_carriage", "carriage_velocity: v_cart")
+    path, _ = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError, match=r"has no real output 'v_cart' for role 'carriage_velocity'; "
+                                            r"its real outputs: omega_rpm, x_mm, v_carriage, acc_out"):
+        load_scenario(path)
+
+
+def test_a_required_role_cannot_be_left_out(tmp_path, vendor_fmu):
+    mapping = VENDOR_MAPPING_YAML.replace("motor_torque: tau_in", "motor_torque: null")
+    path, _ = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError, match=r"role 'motor_torque' is required") as info:
+        load_scenario(path)
+    assert info.value.key == "plant.mapping.motor_torque"
+
+
+@pytest.mark.parametrize("entry, expected", [
+    ("{variable: x_mm, scale: 0}", "'scale' must not be 0"),
+    ("{variable: x_mm, factor: 0.001}", "unknown key 'factor'"),
+    ("{scale: 0.001}", "give the FMU variable as 'variable: name'"),
+    ("{variable: x_mm, scale: fast}", "'scale' must be a finite number"),
+    ("[x_mm]", "expected a variable name, null or {variable, scale, offset}"),
+])
+def test_malformed_mapping_entries(tmp_path, vendor_fmu, entry, expected):
+    mapping = VENDOR_MAPPING_YAML.replace("{variable: x_mm, scale: 0.001}", entry)
+    path, lines = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError, match=expected.replace("{", r"\{").replace("}", r"\}")) as info:
+        load_scenario(path, check_fmus=False)
+    assert info.value.key == "plant.mapping.carriage_position"
+    assert info.value.line == _line_of(lines, "carriage_position:")
+
+
+def test_parameters_by_name_are_set_in_the_fmu(tmp_path, vendor_fmu):
+    mapping = VENDOR_MAPPING_YAML.replace("offset_mV: 50.0", "offset_mV: 120.0")
+    path, _ = _scenario(tmp_path, vendor_fmu, mapping)
+    scenario = load_scenario(path)
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    np.testing.assert_allclose(log.signal("plant.acc_out")[1][:100], 0.12, rtol=1e-15)
+
+
+@pytest.mark.parametrize("parameter, expected", [
+    ("offset_volts", "the FMU 'VendorPlant.fmu' has no parameter 'offset_volts'; its parameters: J_rotor,"),
+    ("acc_out", "'acc_out' of the FMU 'VendorPlant.fmu' is an output, not a parameter: it cannot be set"),
+])
+def test_a_parameter_by_name_must_exist_and_be_a_parameter(tmp_path, vendor_fmu, parameter, expected):
+    mapping = VENDOR_MAPPING_YAML.replace("offset_mV: 50.0", f"{parameter}: 50.0")
+    path, lines = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError, match=expected) as info:
+        load_scenario(path)
+    assert info.value.key == f"plant.parameters.{parameter}"
+    assert info.value.line == _line_of(lines, f"{parameter}: 50.0")
+
+
+class _Doubler(PythonSlave):
+    """y = 2 u, in its own units."""
+
+    def __init__(self):
+        super().__init__("vendor", [Variable("u", "input", unit="mA"),
+                                    Variable("y", "output", unit="mV", depends_on=("u",)),
+                                    Variable("k", "parameter", unit="mV", start=3.0)])
+
+    def calculate_outputs(self, current_time_ns):
+        self.values[1] = 2.0 * self.values[0]
+
+
+def test_scaled_slave_converts_inputs_one_way_and_outputs_the_other():
+    inner = _Doubler()
+    slave = ScaledSlave(inner, {"u": (1e-3, 0.5, "A"), "y": (1e-3, -1.0, "V")})
+    assert slave.variable("u").unit == "A" and slave.variable("y").unit == "V"
+    assert slave.variable("k").unit == "mV"  # not mapped: untouched
+    slave.setup(0, 10)
+    u_port = slave.real_port([slave.index("u")])
+    y_port = slave.real_port([slave.index("y")])
+    u_port.values[:] = 2.5  # A, in the runner's unit: inner u = (2.5 - 0.5) / 1e-3 = 2000 mA
+    u_port.write()
+    assert inner.values[0] == pytest.approx(2000.0)
+    assert y_port.read()[0] == pytest.approx(1e-3 * 4000.0 - 1.0)  # V
+    assert slave.get_real([slave.index("k")])[0] == 3.0
+    assert slave.real_port([slave.index("k")]).__class__.__name__ == "_SlicePort"  # no conversion cost

@@ -1,0 +1,74 @@
+"""A plant FMU from another exporter (pythonfmu), its own names and units, through a mapping.
+
+``VendorPlant`` (tests/support/pythonfmu_plant) implements the CmmPlant equations with
+one arm mode; the built-in plant with its other modes and its noise switched off has
+the same physics. Both integrate with RK4 at the same 62.5 us sub-step from zero
+states, so the two runs may differ only by round-off: the order of floating-point
+operations and the unit conversions (rpm, mm, mV through the mapping's scale). Over
+3000 steps of a stable linear system that stays near 1e-13 of each signal's peak; the
+tolerance is 1e-9 of the peak, and a 0.1 % change of one parameter (the mode
+frequency) is shown to exceed it by orders of magnitude, so the check discriminates.
+"""
+
+import numpy as np
+import pytest
+
+from cmmvib.cosim.logreader import read_log
+from cmmvib.cosim.runner import run_case
+from cmmvib.cosim.scenario import load_scenario
+
+from support.pythonfmu_plant import BUILTIN_EQUIVALENT, VENDOR_MAPPING_YAML, build_vendor_plant
+from support.thirdparty import SMALL, write_scenario
+
+TOLERANCE = 1e-9  # of each signal's peak; see the module docstring
+PAIRS = [("motor_speed", "omega_rpm"), ("accelerometer", "acc_out"),
+         ("carriage_position", "x_mm"), ("carriage_velocity", "v_carriage")]
+
+
+@pytest.fixture(scope="module")
+def vendor_fmu(tmp_path_factory):
+    return build_vendor_plant(tmp_path_factory.mktemp("vendor"))
+
+
+def _builtin_log(tmp_path, extra=None):
+    parameters = {**BUILTIN_EQUIVALENT, **(extra or {})}
+    text = SMALL + "plant:\n  parameters:\n" + "".join(f"    {k}: {v}\n" for k, v in parameters.items())
+    scenario = load_scenario(write_scenario(tmp_path, text, "builtin.yaml"))
+    return read_log(run_case(scenario, scenario.cases[0], tmp_path / "builtin").log_path)
+
+
+@pytest.fixture(scope="module")
+def builtin_log(tmp_path_factory):
+    return _builtin_log(tmp_path_factory.mktemp("builtin"))
+
+
+def _deviation(reference, other, name, other_name):
+    u, v = reference.signal(name)[1], other.signal(other_name)[1]
+    assert len(u) == len(v) == 3000  # 0.75 s of 0.25 ms points
+    return np.max(np.abs(u - v)) / np.max(np.abs(u))
+
+
+@pytest.mark.parametrize("isolate", [False, True])
+def test_vendor_plant_through_the_mapping_agrees_with_the_builtin_plant(tmp_path, vendor_fmu, builtin_log,
+                                                                        isolate):
+    text = SMALL + f"plant:\n  fmu: {vendor_fmu}\n  isolate: {str(isolate).lower()}\n" + VENDOR_MAPPING_YAML
+    scenario = load_scenario(write_scenario(tmp_path, text))
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "vendor").log_path)
+    for role, variable in PAIRS:
+        assert log.units[f"plant.{variable}"] == builtin_log.units[f"plant.{role}"]  # converted units
+        assert _deviation(builtin_log, log, f"plant.{role}", f"plant.{variable}") < TOLERANCE, role
+    # the loop closed through the mapped names: the servo and the controller saw the same values
+    assert _deviation(builtin_log, log, "servo.motor_torque", "servo.motor_torque") < TOLERANCE
+    np.testing.assert_array_equal(log.signal("controller.measurement")[1],
+                                  builtin_log.signal("controller.measurement")[1])
+    assert np.ptp(log.signal("plant.v_carriage")[1]) > 0.09  # it moved (0.1 m/s commanded)
+    run = log.metadata["cmmvib.run"]
+    assert run["plant_mapping"]["motor_speed"] == "omega_rpm"
+    plant = next(s for s in run["slaves"] if s["name"] == "plant")
+    assert plant["generation_tool"].startswith("PythonFMU")
+    assert plant["unit_conversions"]["acc_out"] == {"scale": 0.001, "offset": 0.0, "unit": "V"}
+
+
+def test_the_tolerance_discriminates_a_small_physics_change(tmp_path, builtin_log):
+    changed = _builtin_log(tmp_path, {"mode1_frequency_extended": 15.015})
+    assert _deviation(builtin_log, changed, "plant.accelerometer", "plant.accelerometer") > 1e3 * TOLERANCE
