@@ -1,0 +1,220 @@
+"""Bad use of the FMI 3.0 builds gets an FMI error status and a log message, never a crash
+(the FMI 3.0 counterpart of test_fmus_bad_use.py); FMU state get/set/serialise restores
+a simulation exactly; each build refuses the interface it does not declare."""
+
+import ctypes
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+from cmmvib.fmus.build import ensure_built
+
+
+class Logged3:
+    """An FMI 3.0 instance (co-simulation or model exchange) whose log messages are collected."""
+
+    def __init__(self, name, interface="cs", instantiate=True, **options):
+        path = str(ensure_built(name, fmi_version=3, interface=interface))
+        self.md = read_model_description(path)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.messages = []
+        identifier = (self.md.coSimulation or self.md.modelExchange).modelIdentifier
+        cls = FMU3Slave if interface == "cs" else FMU3Model
+        self.fmu = cls(guid=self.md.guid, unzipDirectory=extract(path), modelIdentifier=identifier,
+                       instanceName=name)
+        if instantiate:
+            self.fmu.instantiate(loggingOn=True, logMessage=self.log, **options)
+
+    def log(self, env, status, category, message):
+        self.messages.append((status, message.decode()))
+
+    def initialise(self):
+        self.fmu.enterInitializationMode(startTime=0.0)
+        self.fmu.exitInitializationMode()
+
+    def errors(self):
+        return [m for s, m in self.messages if s >= 3]
+
+    def close(self):
+        self.fmu.freeInstance()
+
+
+@pytest.fixture
+def plant():
+    inst = Logged3("CmmPlant")
+    yield inst
+    inst.close()
+
+
+@pytest.fixture
+def plant_me():
+    inst = Logged3("CmmPlant", "me")
+    yield inst
+    inst.close()
+
+
+def test_illegal_call_sequence(plant):
+    with pytest.raises(FMICallException, match="fmi3DoStep"):
+        plant.fmu.doStep(0.0, 2.5e-4)  # before initialisation
+    assert any("Illegal call sequence" in m and "fmi3DoStep" in m for m in plant.errors())
+
+
+def test_unexpected_communication_point(plant):
+    plant.initialise()
+    plant.fmu.doStep(0.0, 2.5e-4)
+    with pytest.raises(FMICallException):
+        plant.fmu.doStep(0.0, 2.5e-4)  # the expected point is 2.5e-4
+    assert any("currentCommunicationPoint" in m and "expected 0.00025" in m for m in plant.errors())
+
+
+def test_step_that_is_not_a_multiple_of_the_solver_step(plant):
+    plant.initialise()
+    with pytest.raises(FMICallException):
+        plant.fmu.doStep(0.0, 1e-4)
+    assert any("not a positive multiple" in m for m in plant.errors())
+
+
+def test_out_of_range_nan_and_fixed_parameters_are_refused():
+    inst = Logged3("CmmPlant")
+    try:
+        inst.fmu.enterInitializationMode(startTime=0.0)
+        with pytest.raises(FMICallException, match="fmi3SetFloat64"):
+            inst.fmu.setFloat64([inst.vr["carriage_mass"]], [-1.0])
+        assert any("fmi3SetFloat64: carriage_mass = -1 is out of its range" in m for m in inst.errors())
+    finally:
+        inst.close()
+    for name, value, text in (("motor_torque", float("nan"), "must be finite"),
+                              ("belt_stiffness", 1e6, "fixed parameter"),
+                              ("accelerometer", 0.0, "cannot be set")):
+        inst = Logged3("CmmPlant")
+        try:
+            inst.initialise()
+            with pytest.raises(FMICallException):
+                inst.fmu.setFloat64([inst.vr[name]], [value])
+            assert any(text in m for m in inst.errors()), name
+        finally:
+            inst.close()
+
+
+def test_time_is_readable_and_not_settable_and_counts_must_match(plant):
+    plant.initialise()
+    plant.fmu.doStep(0.0, 5e-4)
+    assert plant.fmu.getFloat64([0]) == [5e-4]
+    with pytest.raises(FMICallException):
+        plant.fmu.setFloat64([0], [1.0])
+    assert any("independent variable time" in m for m in plant.errors())
+    other = Logged3("CmmPlant")
+    try:
+        other.initialise()
+        vrs = (ctypes.c_uint * 2)(other.vr["motor_speed"], other.vr["accelerometer"])
+        values = (ctypes.c_double * 2)()
+        with pytest.raises(FMICallException):
+            other.fmu.fmi3GetFloat64(other.fmu.component, vrs, 2, values, 1)
+        assert any("1 values for 2 value references" in m for m in other.errors())
+    finally:
+        other.close()
+
+
+def test_each_build_refuses_the_interface_it_does_not_declare():
+    cs = Logged3("CmmPlant", "cs", instantiate=False)
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        FMU3Model.instantiate(cs.fmu, logMessage=cs.log)
+    assert any("this build of CmmPlant is for co-simulation only" in m for m in cs.errors())
+    me = Logged3("CmmPlant", "me", instantiate=False)
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        FMU3Slave.instantiate(me.fmu, logMessage=me.log)
+    assert any("this build of CmmPlant is for model exchange only" in m for m in me.errors())
+    event = Logged3("CmmPlant", "cs", instantiate=False)
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        event.fmu.instantiate(eventModeUsed=True, logMessage=event.log)
+    assert any("eventModeUsed must be false" in m for m in event.errors())
+
+
+def test_wrong_instantiation_token_is_refused():
+    inst = Logged3("ServoLoop", instantiate=False)
+    inst.fmu.guid = "{00000000-0000-0000-0000-000000000000}"
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        inst.fmu.instantiate(logMessage=inst.log)
+    assert any("wrong instantiation token" in m for m in inst.errors())
+
+
+def test_model_exchange_call_sequence_and_state_count(plant_me):
+    with pytest.raises(FMICallException, match="fmi3SetContinuousStates"):
+        plant_me.fmu.setContinuousStates((ctypes.c_double * 16)(), 16)  # before initialisation
+    assert any("Illegal call sequence" in m and "fmi3SetContinuousStates" in m for m in plant_me.errors())
+    other = Logged3("CmmPlant", "me")
+    try:
+        other.initialise()
+        other.fmu.updateDiscreteStates()
+        other.fmu.enterContinuousTimeMode()
+        with pytest.raises(FMICallException):
+            other.fmu.setContinuousStates((ctypes.c_double * 15)(), 15)
+        assert any("15 continuous states given, CmmPlant has 16" in m for m in other.errors())
+    finally:
+        other.close()
+    stepping = Logged3("CmmPlant", "me")
+    try:
+        stepping.initialise()
+        with pytest.raises(FMICallException, match="fmi3DoStep"):
+            stepping.fmu.fmi3DoStep(stepping.fmu.component, 0.0, 2.5e-4, True, None, None, None, None)
+        assert any("model exchange only" in m for m in stepping.errors())
+    finally:
+        stepping.close()
+
+
+def test_step_event_requests_event_mode_and_switches_direction(plant_me):
+    """A carriage speed beyond the threshold in the other direction is a step event:
+    fmi3CompletedIntegratorStep asks for Event Mode, fmi3UpdateDiscreteStates switches."""
+    fmu, vr = plant_me.fmu, plant_me.vr
+    plant_me.initialise()
+    fmu.updateDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    x = (ctypes.c_double * 16)()
+    fmu.getContinuousStates(x, 16)
+    assert fmu.getFloat64([vr["travel_direction"]]) == [1.0]
+    assert fmu.completedIntegratorStep() == (False, False)
+    x[3] = -0.01  # carriage velocity -10 mm/s, threshold 1 mm/s
+    fmu.setContinuousStates(x, 16)
+    assert fmu.completedIntegratorStep() == (True, False)
+    fmu.enterEventMode()
+    need_update, terminate, _, values_changed, time_event, _ = fmu.updateDiscreteStates()
+    assert (need_update, terminate, values_changed, time_event) == (False, False, False, False)
+    assert fmu.getFloat64([vr["travel_direction"]]) == [-1.0]
+    fmu.enterContinuousTimeMode()
+    assert fmu.completedIntegratorStep() == (False, False)
+
+
+def test_fmu_state_get_set_and_serialise_restore_the_trajectory(plant):
+    plant.initialise()
+    outputs = [plant.vr[n] for n in ("carriage_velocity", "accelerometer", "tip_acceleration")]
+    torque = plant.vr["motor_torque"]
+    step = 2.5e-4
+
+    def advance(k0, n):
+        rows = []
+        for k in range(k0, k0 + n):
+            plant.fmu.setFloat64([torque], [0.2 * np.sin(30 * k * step)])
+            plant.fmu.doStep(k * step, step)
+            rows.append(plant.fmu.getFloat64(outputs))
+        return np.array(rows)
+
+    advance(0, 400)
+    state = plant.fmu.getFMUState()
+    blob = plant.fmu.serializeFMUState(state)
+    first = advance(400, 400)
+    plant.fmu.setFMUState(state)
+    again = advance(400, 400)
+    assert np.array_equal(first, again)
+    restored = plant.fmu.deserializeFMUState(blob)
+    plant.fmu.setFMUState(restored)
+    assert np.array_equal(first, advance(400, 400))
+    plant.fmu.freeFMUState(state)
+    plant.fmu.freeFMUState(restored)
+    broken = bytearray(blob)
+    broken[0] ^= 0xFF
+    with pytest.raises(FMICallException):
+        plant.fmu.deserializeFMUState(bytes(broken))
+    assert any("not made by this version" in m for m in plant.errors())
