@@ -186,25 +186,26 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
             role = "servo" if scenario.servo.fmu is not None and scenario.servo.fmu == path.resolve() else "plant"
         spec = scenario.plant if role == "plant" else scenario.servo
         report.role = role
-    parameters = dict(spec.parameters) if spec is not None else {}
-
-    report.checks.append("loader")
-    try:
-        make_fmu_slave(role or "fmu", path, parameters if spec is not None else {})
-        loadable = True
-    except FmuError as exc:
-        report.problems.append(f"cmmvib cannot load it: {exc}")
-        loadable = False
-
+    parameters = {}
     if spec is not None:
         report.checks.append(f"{role} mapping, units, causality, parameters")
         roles = PLANT_ROLES if role == "plant" else SERVO_ROLES
         found = check_mapping(md, path.name, role, roles, spec.role_mappings)
-        found += check_parameters(md, path.name, role, spec.parameters)
-        for problem in found:
+        bad_parameters = check_parameters(md, path.name, role, spec.parameters)
+        for problem in found + bad_parameters:
             file, line = scenario.where(problem.key)
             where = f"{file}:{line}" if line else str(file)
             report.problems.append(f"{where}: key '{_key(problem.key)}': {problem.message}")
+        # Load and try it with the scenario's parameters unless they are already reported.
+        parameters = {} if bad_parameters else dict(spec.parameters)
+
+    report.checks.append("loader")
+    try:
+        make_fmu_slave(role or "fmu", path, parameters)
+        loadable = True
+    except FmuError as exc:
+        report.problems.append(f"cmmvib cannot load it: {exc}")
+        loadable = False
 
     if trial_steps and loadable:
         step_ns = scenario.fine_step_ns if scenario is not None else int(round(DEFAULT_TRIAL_STEP_S * 1e9))
