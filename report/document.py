@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 
 from cmmvib.cosim.errors import DataError
-from cmmvib.report.figures import prediction_figure, spectrum_figures, timeline_figure, vibration_figures
+from cmmvib.report.figures import (prediction_figure, spectrum_figures, sweep_figure, timeline_figure,
+                                   vibration_figures)
 from cmmvib.report.runs import choose_baseline, load_runs
 from cmmvib.report.tables import all_tables
 
@@ -110,7 +111,9 @@ def build_report(paths, baseline=None, title=None):
     start = time.perf_counter()
     vibration, vibration_notes = vibration_figures(runs, baseline_index)
     spectrum, spectrum_notes = spectrum_figures(runs, baseline_index)
-    sections = [Section("Vibration around each event (Fig. 8)", vibration, vibration_notes),
+    sweep = sweep_figure(runs, baseline_index)
+    sections = [Section("Sweep overview", [sweep])] if sweep is not None else []
+    sections += [Section("Vibration around each event (Fig. 8)", vibration, vibration_notes),
                 Section("Output spectrum (Fig. 9)", spectrum, spectrum_notes)]
     for number, record in enumerate(runs, start=1):
         section = Section(f"Run {record.label}: command, model order and prediction (Fig. 5, 6/7)")

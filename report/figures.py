@@ -3,6 +3,8 @@
 * :func:`vibration_figures` - the paper's Fig. 8: y around each event, with and without
   control (the baseline in black).
 * :func:`spectrum_figures` - Fig. 9: amplitude spectrum of y over the motion part.
+* :func:`sweep_figure` - with more runs than :data:`OVERLAY_LIMIT`, J(s) of every run
+  and event as grouped bars, the baseline's level as lines: the sweep at a glance.
 * :func:`timeline_figure` - the command and, for cases with an identifier, the selected
   model order over time (Fig. 5) with markers for detector alarms, abrupt changes,
   covariance resets, order changes and fallback intervals.
@@ -29,7 +31,8 @@ from cmmvib.report.runs import MEASUREMENT  # noqa: E402
 from cmmvib.report.tables import CONTROLLER_FLAGS, fallback_reasons  # noqa: E402
 
 __all__ = ["OVERLAY_LIMIT", "DPI", "ReportFigure", "overlay_groups", "amplitude_spectrum",
-           "two_step_prediction", "vibration_figures", "spectrum_figures", "timeline_figure",
+           "two_step_prediction", "vibration_figures", "spectrum_figures", "sweep_figure",
+           "timeline_figure",
            "prediction_figure"]
 
 #: Most runs drawn in one figure.
@@ -253,6 +256,36 @@ def spectrum_figures(records, baseline_index):
             "Single-sided amplitude spectrum (Hann window, amplitude-corrected) of y from the first "
             f"event to the end of the log. Runs: {_captions(records, indices)}.", _png(figure)))
     return figures, notes
+
+
+def sweep_figure(records, baseline_index):
+    """J(s) per run and event label as grouped bars (only with more than OVERLAY_LIMIT runs).
+
+    Returns
+    -------
+    ReportFigure or None
+    """
+    if len(records) <= OVERLAY_LIMIT:
+        return None
+    figure, axis = plt.subplots(figsize=(max(8.0, 0.7 * len(records) + 2.0), 3.8))
+    width = 0.8 / len(EVENT_LABELS)
+    positions = np.arange(len(records))
+    base = records[baseline_index].j_mean_by_label()
+    for k, label in enumerate(EVENT_LABELS):
+        values = [r.j_mean_by_label()[label] for r in records]
+        heights = [np.nan if v is None else v for v in values]
+        axis.bar(positions + (k - 1.5) * width, heights, width, color=_COLORS[k], label=label)
+        if base[label] is not None:
+            axis.axhline(base[label], color=_COLORS[k], lw=0.7, ls="--")
+    axis.set_xticks(positions, [r.label for r in records], rotation=45, ha="right", fontsize=8)
+    axis.set_ylabel("J(s) [V²]")
+    axis.grid(True, axis="y", alpha=0.3)
+    axis.legend(loc="upper right", fontsize=7, ncol=4)
+    figure.tight_layout()
+    return ReportFigure("sweep-1", "J(s) of every run (sweep overview)",
+                        f"Bars: J(s) per event label of each run (mean over cycles); dashed lines: the "
+                        f"baseline {records[baseline_index].label}. Values are those of the J(s) table. "
+                        f"Runs: {_captions(records, range(len(records)))}.", _png(figure))
 
 
 def _fallback_masks(record):

@@ -66,6 +66,22 @@ def test_compare_runs_two_scenarios_and_reports_them_together(tmp_path):
     assert "baseline none" in done.output and len(page.images) == 4
 
 
+def test_compare_qualifies_labels_when_case_names_repeat(tmp_path):
+    first = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    second = write_scenario(tmp_path / "b", "  - {name: none, type: none}\n" + ZV,
+                            SHORT.replace("name: short", "name: other"))
+    out = tmp_path / "labels.html"
+    done = CliRunner().invoke(cli, ["compare", str(first), str(second), "--out", str(tmp_path / "runs"),
+                                    "--set", "seed=3", "-o", str(out), "--baseline", "other/none"])
+    assert done.exit_code == 0, done.output
+    assert "report of 3 run(s), baseline other/none" in done.output
+    improvement = cell_values(parse_page(out), "improvement")
+    assert {k[0] for k in improvement} == {"short/none", "other/none", "other/zv"}
+    assert improvement[("other/none", "start(+X)", None)] == 0.0
+    assert improvement[("short/none", "start(+X)", None)] == 0.0  # same plant, same seed: same run
+    assert "--set seed=3" in out.read_text()
+
+
 def test_compare_with_a_failing_run_still_writes_the_report_and_exits_4(tmp_path):
     ok = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
     bad = write_scenario(tmp_path / "b", "  - {name: bad, type: test_report_fails, parameters: {at: 1.0}}\n",

@@ -153,4 +153,24 @@ def test_a_dozen_runs_tile_overlays_against_the_baseline(sweep):
     assert sorted(named) == sorted(label for label in labels if label != "none")
     j = cell_values(page, "j")
     assert len({k[0] for k in j}) == 12 and len(j) == 48
-    assert len(page.images) == len(report.figures) == 2 * groups + 12
+    assert len(page.images) == len(report.figures) == 1 + 2 * groups + 12
+    assert report.figures[0].id == "sweep-1" and "dashed lines: the baseline none" in report.figures[0].caption
+
+
+def test_controller_activity_counts_and_markers_match_the_log(three):
+    folder, report, path = three
+    adaptive = report.runs[2]
+    log = adaptive.log
+    page = parse_page(path)
+    _, order = log.signal("controller.model_order")
+    assert cell_values(page, "order_changes")[("adaptive", "", None)] == np.sum(order[1:] != order[:-1]) > 0
+    for flag in ("detector_alarm", "abrupt_change", "covariance_reset"):
+        shown = cell_values(page, flag)[("adaptive", "", None)]
+        assert shown == np.sum(log.signal(f"controller.{flag}")[1] == 1.0), flag
+    _, code = log.signal("controller.fallback_code")
+    assert cell_values(page, "fallback_percent")[("adaptive", "", None)] == pytest.approx(
+        100 * np.mean(code != 0), rel=1e-12)
+    assert ("none", "", None) not in cell_values(page, "order_changes")  # dash: no identifier
+    caption = next(f.caption for f in report.figures if f.id == "timeline-3")
+    assert "markers: order change, detector alarms, abrupt changes, covariance resets" in caption
+    assert ("Shaded: samples in fallback" in caption) == bool(np.any(code != 0))

@@ -143,3 +143,23 @@ def test_markdown_has_the_same_tables_and_every_png_beside_it(runs):
         png = folder / "md" / "report_files" / f"{figure.id}.png"
         assert f"(report_files/{figure.id}.png)" in text
         assert imread(png).shape[0] > 100
+
+
+def test_several_cycles_give_one_row_per_cycle_and_the_mean_j(tmp_path):
+    from support.report_logs import SHORT
+
+    result = run_short(tmp_path, "  - {name: none, type: none}\n",
+                       SHORT.replace("motion:\n", "motion:\n  cycles: 2\n"))
+    table = json.loads(result.table_json.read_text())
+    page = parse_page(write_report(build_report([result.cases[0].log_path]), tmp_path / "r.html"))
+    mine, _ = independent_metrics(result.cases[0].log_path)
+    assert [e["label"] for e in mine] == list(LABELS) * 2
+    j = cell_values(page, "j")
+    p2p = cell_values(page, "peak_to_peak_v")
+    for k, label in enumerate(LABELS):
+        assert j[("none", label, None)] == table["cases"][0]["j"][label]
+        assert j[("none", label, None)] == pytest.approx((mine[k]["j"] + mine[k + 4]["j"]) / 2, rel=1e-12)
+        assert p2p[("none", label, k)] == pytest.approx(mine[k]["p2p"], rel=1e-12)
+        assert p2p[("none", label, k + 4)] == pytest.approx(mine[k + 4]["p2p"], rel=1e-12)
+    text = (tmp_path / "r.html").read_text()
+    assert "<th>cycle</th>" in text
