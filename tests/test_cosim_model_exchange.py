@@ -1,0 +1,181 @@
+"""The model-exchange wrapper (cosim/me_slave.py) against the co-simulation build of the
+same model, against RK4's error order, against the linear model's eigenvalues, and
+against an independent importer (fmpy's CVode driver); what it refuses, it refuses by name.
+"""
+
+import re
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+
+from cmmvib.cosim.errors import FmuError
+from cmmvib.cosim.fmu_slave import FmuSlave
+from cmmvib.cosim.me_slave import DEFAULT_SUBSTEP_S, STABILITY_LIMIT, ModelExchangeSlave
+from cmmvib.fmus.build import ensure_built
+from cmmvib.fmus.reference import REFERENCE_INPUTS, read_reference
+from support.fmu_pair import default_parameters
+from support.linear_reference import plant_open_loop
+
+STEP_NS = 250_000  # the scenario's plant communication step
+COMPARED = ("motor_speed", "carriage_position", "carriage_velocity", "carriage_acceleration", "tip_acceleration",
+            "accelerometer", "belt_force", "travel_direction", "tip_deflection")
+
+
+def me_fmu():
+    return ensure_built("CmmPlant", fmi_version=3, interface="me")
+
+
+def run(path, steps, parameters=None, torque=None, **options):
+    """Step a plant slave with a torque program; rows of COMPARED at every point."""
+    slave = FmuSlave("plant", path, parameters or {}, **options)
+    slave.setup(0, steps * STEP_NS)
+    try:
+        slave.start()
+        out = slave.real_port([slave.index(n) for n in COMPARED])
+        inputs = slave.real_port(slave.index("motor_torque", "disturbance_force", "arm_extension"))
+        step = slave.stepper(STEP_NS)
+        rows = [out.read().copy()]
+        for k in range(steps):
+            t = k * STEP_NS * 1e-9
+            inputs.values[:] = (torque(t), 2.0 if 0.05 < t < 0.06 else 0.0, 1.0 - 0.3 * t)
+            inputs.write()
+            step(k * STEP_NS)
+            rows.append(out.read().copy())
+        return slave, np.array(rows)
+    finally:
+        slave.end()
+
+
+def sine_through_zero(t):
+    return 0.3 * np.sin(40 * t) - 0.05  # the carriage reverses: step events
+
+
+def test_construction_picks_the_model_exchange_slave():
+    slave = FmuSlave("plant", me_fmu())
+    assert type(slave) is ModelExchangeSlave and slave.n_states == 16
+    assert type(FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3))).__name__ == "Fmu3Slave"
+    with pytest.raises(FmuError, match="without a model-exchange interface"):
+        FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3), interface="me")
+
+
+def test_me_wrapped_plant_reproduces_the_cs_fmu_at_the_default_substep():
+    """Same derivative function, same RK4, same 62.5 us step, same direction rule applied
+    after every step (a step event in ME): equal to round-off, direction switches included."""
+    _, cs = run(ensure_built("CmmPlant", fmi_version=3), 1200, {"noise_seed": 5}, sine_through_zero)
+    slave, me = run(me_fmu(), 1200, {"noise_seed": 5}, sine_through_zero)
+    assert slave.substeps == STEP_NS * 1e-9 / DEFAULT_SUBSTEP_S == 4
+    direction = cs[:, COMPARED.index("travel_direction")]
+    assert set(direction) == {-1.0, 1.0} and np.count_nonzero(np.diff(direction)) >= 2
+    scale = np.max(np.abs(cs), axis=0)
+    assert np.all(np.abs(me - cs) <= 1e-12 * scale)
+
+
+def test_me_error_falls_as_the_fourth_power_of_the_substep():
+    """RK4 is fourth order: with errors E(h) = c h^4 against the exact solution, the
+    differences to the 62.5 us co-simulation are E(4h0)-E(h0) = 255 c h0^4 and
+    E(2h0)-E(h0) = 15 c h0^4, a ratio of 17. (No direction switch here: its timing is
+    quantised to the substep, a first-order effect by design.)"""
+    quiet = {"direction_threshold": 1.0, "accelerometer_noise_std": 0.0}
+    torque = lambda t: 0.3 * np.sin(40 * t) + 0.1  # noqa: E731
+    _, cs = run(ensure_built("CmmPlant"), 800, quiet, torque)
+    errors = {}
+    for substep in (2 * DEFAULT_SUBSTEP_S, 4 * DEFAULT_SUBSTEP_S):
+        _, me = run(me_fmu(), 800, quiet, torque, me_substep_s=substep)
+        errors[substep] = np.max(np.abs(me - cs), axis=0)
+    for name in ("motor_speed", "carriage_velocity", "carriage_acceleration", "tip_acceleration", "accelerometer"):
+        i = COMPARED.index(name)
+        ratio = errors[4 * DEFAULT_SUBSTEP_S][i] / errors[2 * DEFAULT_SUBSTEP_S][i]
+        assert 17 / 1.3 < ratio < 17 * 1.3, (name, ratio)
+        # and small: below 0.2 % of the signal's range even at one substep per 250 us step
+        assert errors[4 * DEFAULT_SUBSTEP_S][i] < 2e-3 * np.ptp(cs[:, i]), name
+
+
+def test_stability_check_uses_the_plants_eigenvalues_and_refuses_a_long_substep():
+    slave = FmuSlave("plant", me_fmu())
+    slave.setup(0, 10 * STEP_NS)
+    try:
+        slave.start()
+        slave.do_step(0, STEP_NS)
+        radius = slave.spectral_radius
+    finally:
+        slave.end()
+    # the linear python-control model of the same equations (the PI state dropped)
+    a = plant_open_loop(default_parameters("CmmPlant")).A[:16, :16]
+    assert radius == pytest.approx(np.max(np.abs(np.linalg.eigvals(a))), rel=1e-5)
+    assert 2400 < radius < 2600  # the belt mode, ~396 Hz
+    slave = FmuSlave("plant", me_fmu(), me_substep_s=1e-3)
+    slave.setup(0, 10 * 4_000_000)
+    try:
+        slave.start()
+        with pytest.raises(FmuError, match=r"RK4 substep 0.001 s is too long.*set me_substep_s to at most") as info:
+            slave.do_step(0, 4_000_000)
+    finally:
+        slave.end()
+    advised = float(re.search(r"at most ([0-9.e-]+) s", str(info.value)).group(1))
+    assert advised == pytest.approx(STABILITY_LIMIT / radius, rel=1e-2)
+    _, rows = run(me_fmu(), 40, {}, lambda t: 0.1, me_substep_s=advised)
+    assert np.all(np.isfinite(rows))
+
+
+def test_an_independent_importer_integrates_the_me_fmu_to_the_cs_reference():
+    """fmpy's own model-exchange driver (CVode, variable step, its own event handling)
+    on the ME build against the stored co-simulation reference result: the CS RK4 error
+    is ~1e-6 of each signal's range and CVode runs at rtol 1e-8, so a 1e-4 agreement
+    checks the FMU's model-exchange interface, not the integrators."""
+    inputs = REFERENCE_INPUTS["CmmPlant"]
+    signals = np.array([(0.0, *inputs.values()), (1.0, *inputs.values())],
+                       dtype=[("time", float)] + [(k, float) for k in inputs])
+    result = simulate_fmu(str(me_fmu()), stop_time=1.0, output_interval=2.5e-3, input=signals,
+                          fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-8)
+    reference = read_reference("CmmPlant")
+    assert np.array_equal(result["time"], reference["time"])
+    for name in ("motor_speed", "carriage_position", "carriage_velocity", "carriage_acceleration",
+                 "tip_acceleration", "accelerometer"):
+        assert np.max(np.abs(result[name] - reference[name])) < 1e-4 * np.ptp(reference[name]), name
+
+
+def _edited_fmu(tmp_path, source, name, edit):
+    path = tmp_path / name
+    shutil.copyfile(source, path)
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(path, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = edit(data.decode()).encode()
+            zout.writestr(item, data)
+    return path
+
+
+def test_what_the_wrapper_does_not_support_is_refused_by_name(tmp_path):
+    indicator = _edited_fmu(tmp_path, me_fmu(), "indicator.fmu", lambda xml: xml.replace(
+        "</ModelStructure>", '  <EventIndicator valueReference="12" />\n  </ModelStructure>'))
+    with pytest.raises(FmuError, match="1 event indicator.*state events are not supported"):
+        FmuSlave("plant", indicator)
+    discrete = _edited_fmu(tmp_path, me_fmu(), "discrete.fmu", lambda xml: xml.replace(
+        'name="arm_extension" valueReference="3" causality="input" variability="continuous"',
+        'name="arm_extension" valueReference="3" causality="input" variability="discrete"'))
+    with pytest.raises(FmuError, match="arm_extension are not continuous Float64"):
+        FmuSlave("plant", discrete)
+    fmi2_me = _edited_fmu(tmp_path, ensure_built("CmmPlant"), "fmi2me.fmu", lambda xml: re.sub(
+        r"<CoSimulation .*?</CoSimulation>", '<ModelExchange modelIdentifier="CmmPlant"/>', xml, flags=re.S))
+    with pytest.raises(FmuError, match="FMI 2.0 FMUs are run through co-simulation only"):
+        FmuSlave("plant", fmi2_me)
+    with pytest.raises(FmuError, match="me_substep_s must be a positive"):
+        FmuSlave("plant", me_fmu(), me_substep_s=0.0)
+
+
+def test_log_metadata_names_the_integrator():
+    slave = FmuSlave("plant", me_fmu(), me_substep_s=1.25e-4)
+    slave.setup(0, 4 * STEP_NS)
+    try:
+        slave.start()
+        slave.stepper(STEP_NS)
+        meta = slave.metadata()
+    finally:
+        slave.end()
+    assert meta["interface"].startswith("model exchange")
+    assert meta["integrator"] == {"method": "RK4 (classical, fixed step)", "max_substep_s": 1.25e-4,
+                                  "substeps_per_step": 2}
