@@ -138,7 +138,11 @@ def _cycles(record):
 
 
 def event_tables(records):
-    """Peak-to-peak, settling time and time to speed per event (rows: run, or run and cycle)."""
+    """Peak-to-peak, settling time and time to speed per event (rows: run, or run and cycle).
+
+    When the metrics give a residual peak-to-peak (``residual_peak_to_peak_v``), it gets a
+    table too.
+    """
     specs = (
         ("peak-to-peak", "Peak-to-peak per event [V]", "peak_to_peak_v", EVENT_LABELS,
          "max(y) − min(y) from the event to the next event."),
@@ -150,6 +154,12 @@ def event_tables(records):
          "From the start event to the first fine-rate sample at which the carriage velocity in "
          "the direction of the move reaches the speed fraction of the commanded speed."),
     )
+    residual = ("residual-peak-to-peak", "Residual peak-to-peak after the speed change [V]",
+                "residual_peak_to_peak_v", EVENT_LABELS,
+                "max(y) − min(y) from the instant the carriage has made its speed change to the next "
+                "event (docs/metrics.md).")
+    if any(getattr(e, residual[2], None) is not None for r in records for e in r.reached_events()):
+        specs = specs[:1] + (residual,) + specs[1:]  # shown when the metrics provide it
     multi = any(max((c for c, _, _, _ in _cycles(r)), default=1) > 1 for r in records)
     tables = []
     for table_id, title, metric, labels, note in specs:
@@ -171,7 +181,7 @@ def event_tables(records):
                         row.append(Cell(_DASH, None, metric, label, r.label))
                         continue
                     event, index, _ = entry
-                    value = getattr(event, metric)
+                    value = getattr(event, metric, None)
                     if metric == "settling_time_s" and not event.settled:
                         text = "not settled"
                     else:

@@ -80,6 +80,21 @@ def test_event_numbers_equal_j_table_and_the_independent_computation(runs, case)
     assert [e["label"] for e in mine] == list(LABELS)
 
 
+def test_every_per_event_cell_equals_its_j_table_entry(runs):
+    # Whatever per-event metrics the runner's table has, the page shows the same values.
+    _, _, table, page = runs
+    checked = 0
+    for attrs in page.cells:
+        if "data-event" not in attrs or attrs["data-metric"].startswith("travel"):
+            continue
+        event = _table_case(table, attrs["data-run"])["events"][int(attrs["data-event"])]
+        assert event["label"] == attrs["data-label"]
+        expected = event[attrs["data-metric"]]
+        assert (float(attrs["data-value"]) if "data-value" in attrs else None) == expected
+        checked += 1
+    assert checked >= 2 * (4 + 4 + 2)
+
+
 @pytest.mark.parametrize("case", ["none", "zv"])
 def test_j_and_improvement_equal_j_table_and_the_independent_computation(runs, case):
     _, logs, table, page = runs
