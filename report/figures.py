@@ -18,6 +18,7 @@ is left out and its reason is returned as a note.
 """
 
 import io
+import warnings
 from dataclasses import dataclass
 
 import matplotlib
@@ -71,6 +72,9 @@ class ReportFigure:
 
 
 def _png(figure):
+    with warnings.catch_warnings():  # a crowded layout is still a figure: no warning for it
+        warnings.simplefilter("ignore", UserWarning)
+        figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=DPI)
     plt.close(figure)
@@ -205,7 +209,6 @@ def vibration_figures(records, baseline_index):
             axis.grid(True, alpha=0.3)
         axes[0, 0].set_ylabel(f"y [{records[base].unit(MEASUREMENT, 'V')}]")
         axes[0, -1].legend(loc="upper right", fontsize=7)
-        figure.tight_layout()
         cycles = {len([e for e in records[i].reached_events() if e.label == labels[0]]) for i in indices}
         cycle_text = "" if cycles == {1} else " Each panel shows the last cycle the run reached."
         figures.append(ReportFigure(
@@ -250,7 +253,6 @@ def spectrum_figures(records, baseline_index):
         axis.set_xlim(0, SPECTRUM_MAX_HZ)
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(loc="upper right", fontsize=7)
-        figure.tight_layout()
         figures.append(ReportFigure(
             f"spectrum-{number + 1}", "Output spectrum with and without control (Fig. 9)",
             "Single-sided amplitude spectrum (Hann window, amplitude-corrected) of y from the first "
@@ -281,7 +283,6 @@ def sweep_figure(records, baseline_index):
     axis.set_ylabel("J(s) [V²]")
     axis.grid(True, axis="y", alpha=0.3)
     axis.legend(loc="upper right", fontsize=7, ncol=4)
-    figure.tight_layout()
     return ReportFigure("sweep-1", "J(s) of every run (sweep overview)",
                         f"Bars: J(s) per event label of each run (mean over cycles); dashed lines: the "
                         f"baseline {records[baseline_index].label}. Values are those of the J(s) table. "
@@ -359,7 +360,6 @@ def timeline_figure(record, number):
         axis.grid(True, alpha=0.3)
         axis.legend(loc="upper right", fontsize=7, ncol=3)
     axes[-1, 0].set_xlabel("time [s]")
-    figure.tight_layout()
     what = "Command and selected model order (Fig. 5)" if has_order else "Command"
     caption = ("Grey: reference command from the motion program; blue: command after the D/A. "
                "Dotted lines: motion events.")
@@ -408,7 +408,6 @@ def prediction_figure(record, number):
     axes[1].set_xlabel("time [s]")
     axes[0].set_title(f"whole run (NRMSE from the first event {nrmse:.3g})", fontsize=9)
     axes[1].set_title(f"zoom: {start - 0.05:.2f} s to {start + 0.6:.2f} s", fontsize=9)
-    figure.tight_layout()
     return ReportFigure(
         f"prediction-{number}", f"{steps}-step-ahead prediction against the measured output (Fig. 6/7): "
         f"{record.label}",
