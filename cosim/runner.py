@@ -131,8 +131,25 @@ def build_master(scenario, case):
     for name in ("reference_command", "direction", "move_index", "event_index"):
         if controller.has_variable(name):
             master.connect(f"motion.{name}", f"controller.{name}")
-    master.connect(f"plant.{pm['accelerometer']}", "controller.accelerometer")
-    master.connect("controller.velocity_command", f"servo.{sm['velocity_command']}")
+    if scenario.effects:  # effects around the plant (cmmvib.calibrate.effects)
+        from cmmvib.calibrate.effects import insert_effects
+
+        try:
+            accelerometer = insert_effects(
+                master, [(e.name, e.parameters) for e in scenario.effects], plant_mapping=pm,
+                fine_step_ns=scenario.fine_step_ns, controller_step_ns=scenario.controller_step_ns,
+                speed_per_volt=scenario.motion.speed_per_volt,
+                command_source="controller.velocity_command",
+                command_target=f"servo.{sm['velocity_command']}",
+                sensor_source=f"plant.{pm['accelerometer']}")
+        except (KeyError, ValueError) as exc:
+            message = exc.args[0] if exc.args else str(exc)
+            raise ScenarioError(message, file=scenario.path, line=scenario.effects[0].line,
+                                key="effects") from None
+        master.connect(accelerometer, "controller.accelerometer")
+    else:
+        master.connect(f"plant.{pm['accelerometer']}", "controller.accelerometer")
+        master.connect("controller.velocity_command", f"servo.{sm['velocity_command']}")
     master.connect(f"plant.{pm['motor_speed']}", f"servo.{sm['motor_speed']}")
     master.connect(f"servo.{sm['motor_torque']}", f"plant.{pm['motor_torque']}")
     if pm.get("arm_extension"):

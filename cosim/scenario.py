@@ -29,6 +29,7 @@ __all__ = [
     "SlaveSpec",
     "CaseSpec",
     "EventSpec",
+    "EffectSpec",
     "MetricsSpec",
     "Scenario",
     "load_scenario",
@@ -113,6 +114,15 @@ class EventSpec:
 
 
 @dataclass(frozen=True)
+class EffectSpec:
+    """An effect added around the plant (``cmmvib.calibrate.effects``): ``name``, ``parameters``."""
+
+    name: str
+    parameters: dict
+    line: int | None = None
+
+
+@dataclass(frozen=True)
 class MetricsSpec:
     """Metrics windows: J(s) window length [samples], settling threshold [V],
     fraction of the commanded speed for the rise time, baseline window."""
@@ -148,6 +158,7 @@ class Scenario:
     lines: dict = field(repr=False)
     text: str = field(default="", repr=False)
     overrides: list = field(default_factory=list)
+    effects: list = field(default_factory=list)
 
     def stop_time_ns(self):
         """End of the run [ns]: the motion program's length."""
@@ -327,7 +338,7 @@ def _builtin(model, fmi_version=2, interface="cs"):
 
 
 TOP_KEYS = {"schema_version", "name", "description", "plant", "servo", "timing", "converters",
-            "motion", "events", "cases", "seed", "metrics", "logging"}
+            "motion", "events", "cases", "seed", "metrics", "logging", "effects"}
 
 
 def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
@@ -461,6 +472,24 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
             check.error(cp + ("parameters",), "expected a mapping")
         cases.append(CaseSpec(name, ctype, dict(parameters), _line_of(lines, cp)))
 
+    from cmmvib.calibrate.effects import validate_effect  # the effect library owns its schema
+
+    effects = []
+    effects_data = data.get("effects") or []
+    if not isinstance(effects_data, list):
+        check.error(("effects",), "expected a list of effects (name and parameters)")
+    for i, effect in enumerate(effects_data):
+        xp = ("effects", i)
+        effect = check.mapping(effect, xp, {"name", "parameters"}, required=("name",))
+        name = check.string(effect["name"], xp + ("name",))
+        parameters = check.mapping(effect.get("parameters"), xp + ("parameters",),
+                                   set(effect.get("parameters") or {}))
+        try:
+            validate_effect(name, parameters)
+        except (KeyError, ValueError) as exc:
+            check.error(xp, exc.args[0] if exc.args else str(exc))
+        effects.append(EffectSpec(name, dict(parameters), _line_of(lines, xp)))
+
     seed = check.number(data.get("seed", DEFAULTS["seed"]), ("seed",), integer=True, minimum=0)
 
     metrics = check.mapping(data.get("metrics"), ("metrics",), set(DEFAULTS["metrics"]))
@@ -491,7 +520,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         plant=plant, servo=servo, fine_step_ns=fine_ns, controller_step_ns=ctrl_ns, motion=program,
         events=events, cases=cases, seed=seed, adc_bits=adc_bits, adc_range_v=adc_range,
         dac_range_v=dac_range, metrics=metrics_spec, log_block_steps=block, log_encoding=encoding,
-        data=data, lines=lines,
+        data=data, lines=lines, effects=effects,
     )
 
 
