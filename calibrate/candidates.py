@@ -1,0 +1,433 @@
+"""Fit each candidate effect to the residual of the current model, without re-simulating.
+
+Each candidate predicts the change ``delta(theta)`` its effect would make to the
+simulated output, from signals of the current replay; the fit minimises
+``|r - delta(theta)|^2`` (``r`` the residual, measured minus simulated) with
+:func:`scipy.optimize.least_squares` or closed-form least squares. The predictions:
+
+* ``sensor_offset_drift``: ``offset + drift * t`` (linear).
+* ``sensor_gain``: ``gain_error * y_sim`` (linear).
+* ``command_delay``: ``y_sim(t - delay) - y_sim(t)``, cubic-spline interpolation of the
+  simulated output (exact for a time-invariant model started at rest).
+* ``coulomb_friction``: ``force * s_F`` with ``s_F`` the change of the output when a
+  1 N friction effect is added (one extra replay), then re-simulated at the estimate and
+  rescaled until the scale changes by less than 1 % (the response is not quite
+  proportional to the force: the servo's current limit, the linear zone).
+* ``backlash``: the change of the command the play operator makes, convolved with the
+  model's step responses (one per direction of travel, two short replays; linear
+  superposition).
+* ``missing_mode``: ``gain * mode_response(v_sim; frequency, damping_ratio)``, the same
+  discrete filter the effect slave runs; frequency started at the residual's spectral
+  maxima, direction 0, +1 and -1 each tried, the gain solved linearly (variable projection).
+
+Standard errors come from the Jacobian at the optimum, ``cov = s^2 (J^T J)^-1``, with
+``s^2`` the residual variance inflated by the residual's integrated autocorrelation time.
+Which candidate is kept, and whether, is decided after re-simulating
+(:mod:`cmmvib.calibrate.loop`).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.interpolate
+import scipy.ndimage
+import scipy.optimize
+import scipy.signal
+
+from cmmvib.calibrate.diagnostics import effective_samples, spectrum
+from cmmvib.calibrate.effects import (EFFECT_TYPES, backlash_command, mode_filter,
+                                      travel_direction, validate_effect)
+from cmmvib.calibrate.replay import replay
+
+__all__ = ["CANDIDATES", "CandidateFit", "FitContext", "fit_candidate", "mode_is_event_locked"]
+
+#: The candidate effects, in the order they are tried.
+CANDIDATES = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction",
+              "backlash", "missing_mode")
+#: Search ranges.
+MAX_DELAY_S = 0.05
+MAX_GAP_M = 0.01
+MODE_FREQUENCY_RANGE_HZ = (2.0, 150.0)
+MODE_DAMPING_RANGE = (0.002, 0.2)
+MODE_SEARCH_HALF_WIDTH_HZ = 1.5
+#: Number of spectral maxima tried as starting frequencies of a missing mode.
+MODE_STARTS = 3
+#: Re-simulations to settle the friction force (see ``_fit_friction``).
+FRICTION_ITERATIONS = 4
+#: Quiet time the event-lock check of a missing mode needs [s].
+QUIET_MIN_S = 0.5
+#: Length of the step responses used for backlash [s].
+STEP_RESPONSE_S = 2.5
+
+
+@dataclass
+class CandidateFit:
+    """A fitted candidate.
+
+    Attributes
+    ----------
+    name : str
+    parameters : dict
+        Every parameter of the effect (fitted and fixed).
+    standard_errors : dict
+        Fitted parameter -> standard error.
+    delta : numpy.ndarray
+        Predicted change of the simulated output [V].
+    rss : float
+        Sum of squares of ``r - delta``.
+    notes : list of str
+    """
+
+    name: str
+    parameters: dict
+    standard_errors: dict
+    delta: np.ndarray = field(repr=False)
+    rss: float = 0.0
+    notes: list = field(default_factory=list)
+
+    @property
+    def fitted_count(self):
+        """Number of fitted parameters."""
+        return len(EFFECT_TYPES[self.name].fitted)
+
+
+@dataclass
+class FitContext:
+    """What the candidate fits use: the data, the current model and its replay.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    effects : list of (name, parameters)
+        The effects already in the model.
+    time_s, measured, command : numpy.ndarray
+    simulated, velocity, position : numpy.ndarray
+        The current replay.
+    """
+
+    scenario: object
+    effects: list
+    time_s: np.ndarray
+    measured: np.ndarray
+    command: np.ndarray
+    simulated: np.ndarray
+    velocity: np.ndarray
+    position: np.ndarray
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def residual(self):
+        return self.measured - self.simulated
+
+    @property
+    def step_s(self):
+        return self.scenario.controller_step_ns * 1e-9
+
+    def friction_sensitivity(self):
+        """Change of the output for a 1 N Coulomb friction effect (one replay)."""
+        if "friction" not in self._cache:
+            with_friction = replay(self.scenario, self.command,
+                                   self.effects + [("coulomb_friction", {"force": 1.0})])
+            self._cache["friction"] = with_friction.accel - self.simulated
+        return self._cache["friction"]
+
+    def step_responses(self):
+        """Output change per volt of command jump, from rest, moving +X (key 1.0) and -X (key -1.0).
+
+        From replays of a +1 V and a -1 V step (the model with its effects); the -X one is
+        negated so that both are per +1 V of jump.
+        """
+        if "steps" not in self._cache:
+            n = min(self.command.size, int(round(STEP_RESPONSE_S / self.step_s)))
+            zero = replay(self.scenario, np.zeros(n), self.effects).accel
+            out = {}
+            for sign in (1.0, -1.0):
+                out[sign] = sign * (replay(self.scenario, np.full(n, sign), self.effects).accel - zero)
+            self._cache["steps"] = out
+        return self._cache["steps"]
+
+
+def _se(jacobian, residual):
+    """Standard errors from a Jacobian (columns: parameters) and the residual at the optimum."""
+    n, p = jacobian.shape
+    inflation = n / effective_samples(residual)
+    sigma2 = float(np.sum(residual ** 2)) / max(n - p, 1) * inflation
+    try:
+        cov = np.linalg.inv(jacobian.T @ jacobian) * sigma2
+    except np.linalg.LinAlgError:
+        return [float("inf")] * p
+    return [float(np.sqrt(max(c, 0.0))) for c in np.diag(cov)]
+
+
+def _linear(ctx, name, columns, keys, extra=None):
+    r = ctx.residual
+    x = np.column_stack(columns)
+    beta, *_ = np.linalg.lstsq(x, r, rcond=None)
+    delta = x @ beta
+    se = _se(x, r - delta)
+    params = validate_effect(name, {**(extra or {}), **dict(zip(keys, map(float, beta)))})
+    return CandidateFit(name, params, dict(zip(keys, se)), delta, float(np.sum((r - delta) ** 2)))
+
+
+def _fit_offset_drift(ctx):
+    t = ctx.time_s
+    return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
+
+
+def _fit_gain(ctx):
+    fit = _linear(ctx, "sensor_gain", [ctx.simulated], ["gain_error"])
+    return fit if fit.parameters["gain_error"] > -1.0 else None
+
+
+def _fit_friction(ctx):
+    s = ctx.friction_sensitivity()
+    if not np.any(s):
+        return None
+    r = ctx.residual
+    force = max(0.0, float(np.dot(s, r) / np.dot(s, s)))
+    notes = []
+    if force == 0.0:
+        notes.append("the best friction force is negative (less friction than modelled); "
+                     "clipped at 0")
+        delta = np.zeros_like(r)
+    else:
+        # The response is not proportional to the force (the servo's current limit, the
+        # linear zone): rescale by re-simulating at the estimate until it settles.
+        delta = None
+        for _ in range(FRICTION_ITERATIONS):
+            trial = replay(ctx.scenario, ctx.command,
+                           ctx.effects + [("coulomb_friction", {"force": force})]).accel
+            d = trial - ctx.simulated
+            scale = float(np.dot(d, r) / np.dot(d, d)) if np.any(d) else 0.0
+            delta, s = d, d / force
+            if abs(scale - 1.0) < 0.01 or scale <= 0:
+                break
+            force *= scale
+            delta = None
+        if delta is None:
+            delta = force * s
+    se = _se(s.reshape(-1, 1), r - delta)
+    params = validate_effect("coulomb_friction", {"force": force})
+    return CandidateFit("coulomb_friction", params, {"force": se[0]}, delta,
+                        float(np.sum((r - delta) ** 2)), notes)
+
+
+def _fit_delay(ctx):
+    t, y, r = ctx.time_s, ctx.simulated, ctx.residual
+    spline = scipy.interpolate.CubicSpline(t, y)
+
+    def delta(tau):
+        return spline(np.maximum(t - tau, t[0])) - y
+
+    def cost(tau):
+        d = r - delta(tau)
+        return float(np.dot(d, d))
+
+    grid = np.arange(0.0, MAX_DELAY_S + 1e-12, ctx.step_s / 4)
+    costs = [cost(tau) for tau in grid]
+    best = int(np.argmin(costs))
+    low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+    if high > low:
+        tau = float(scipy.optimize.minimize_scalar(cost, bounds=(low, high), method="bounded",
+                                                   options={"xatol": 1e-6}).x)
+    else:
+        tau = float(grid[best])
+    d = delta(tau)
+    jac = -spline(np.maximum(t - tau, t[0]), 1).reshape(-1, 1)
+    se = _se(jac, r - d)
+    return CandidateFit("command_delay", validate_effect("command_delay", {"delay": tau}),
+                        {"delay": se[0]}, d, cost(tau))
+
+
+def _commanded_direction(u):
+    """+1/-1 per sample: the sign of the last non-zero command (+1 before any)."""
+    sign = np.sign(u)
+    idx = np.flatnonzero(sign)
+    out = np.ones(u.size)
+    if idx.size:
+        filled = np.maximum.accumulate(np.where(sign != 0, np.arange(u.size), -1))
+        out = np.where(filled >= 0, sign[np.maximum(filled, 0)], 1.0)
+    return out
+
+
+def _fit_backlash(ctx):
+    u, r = ctx.command, ctx.residual
+    n = u.size
+    steps = ctx.step_responses()
+    direction = _commanded_direction(u)
+    speed = ctx.scenario.motion.speed_per_volt
+    if not np.any(u):
+        return None
+
+    def delta(gap, side):
+        du = backlash_command(u, ctx.step_s, gap, speed, side) - u
+        jumps = np.diff(du, prepend=0.0)
+        out = np.zeros(n)
+        for sign, response in steps.items():
+            part = jumps * (direction == sign)
+            if np.any(part):
+                full = np.concatenate([response, np.full(n, response[-1])])[:n]
+                out += scipy.signal.fftconvolve(part, full)[:n]
+        return out
+
+    best = None
+    for side in (1.0, -1.0):
+        def cost(gap, side=side):
+            d = r - delta(gap, side)
+            return float(np.dot(d, d))
+
+        grid = np.linspace(0.0, MAX_GAP_M, 41)
+        costs = [cost(g) for g in grid]
+        k = int(np.argmin(costs))
+        low, high = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        result = scipy.optimize.minimize_scalar(cost, bounds=(low, high), method="bounded",
+                                                options={"xatol": 1e-7})
+        gap = float(result.x)
+        value = cost(gap)
+        if best is None or value < best[0]:
+            best = (value, gap, side)
+    value, gap, side = best
+    d = delta(gap, side)
+    h = max(gap * 1e-3, 1e-7)
+    jac = ((delta(gap + h, side) - delta(max(gap - h, 0.0), side)) / (gap + h - max(gap - h, 0.0)))
+    se = _se(jac.reshape(-1, 1), r - d)
+    params = validate_effect("backlash", {"gap": gap, "initial_side": side})
+    return CandidateFit("backlash", params, {"gap": se[0]}, d, value)
+
+
+def _mode_basis(ctx, direction, threshold):
+    v = ctx.velocity
+    accel = np.diff(v, prepend=v[0]) / ctx.step_s
+    if direction:
+        accel = accel * (travel_direction(v, threshold) == direction)
+    return accel
+
+
+def _filter_settings(ctx):
+    defaults = EFFECT_TYPES["missing_mode"].defaults
+    params = ctx.scenario.plant.parameters
+    return (float(params.get("antialias_cutoff", defaults["filter_cutoff"])),
+            float(params.get("antialias_damping_ratio", defaults["filter_damping_ratio"])),
+            float(params.get("direction_threshold", defaults["direction_threshold"])))
+
+
+def _start_frequencies(ctx):
+    f, psd, _ = spectrum(ctx.residual, 1.0 / ctx.step_s)
+    low, high = MODE_FREQUENCY_RANGE_HZ
+    index, _ = scipy.signal.find_peaks(psd)
+    index = [i for i in index if low <= f[i] <= min(high, 0.45 / ctx.step_s)]
+    index.sort(key=lambda i: -psd[i])
+    return [float(f[i]) for i in index[:MODE_STARTS]]
+
+
+def _fit_mode(ctx):
+    r = ctx.residual
+    cutoff, filter_zeta, threshold = _filter_settings(ctx)
+    starts = _start_frequencies(ctx)
+    if not starts:
+        return None
+    best = None
+    for direction in (0.0, 1.0, -1.0):
+        accel = _mode_basis(ctx, direction, threshold)
+        if not np.any(accel):
+            continue
+
+        def shape(theta, accel=accel):
+            b, a = mode_filter(theta[0], theta[1], cutoff, filter_zeta, ctx.step_s)
+            return scipy.signal.lfilter(b, a, accel)
+
+        def residuals(theta, shape=shape):
+            m = shape(theta)
+            mm = float(np.dot(m, m))
+            gain = float(np.dot(m, r)) / mm if mm > 0 else 0.0
+            return r - gain * m
+
+        for f0 in starts:
+            lo = max(MODE_FREQUENCY_RANGE_HZ[0], f0 - MODE_SEARCH_HALF_WIDTH_HZ)
+            hi = min(MODE_FREQUENCY_RANGE_HZ[1], f0 + MODE_SEARCH_HALF_WIDTH_HZ)
+            result = scipy.optimize.least_squares(
+                residuals, x0=[f0, 0.02], bounds=([lo, MODE_DAMPING_RANGE[0]],
+                                                  [hi, MODE_DAMPING_RANGE[1]]),
+                x_scale=[0.1, 0.005], diff_step=[1e-4, 1e-3])
+            value = float(np.dot(result.fun, result.fun))
+            if best is None or value < best[0]:
+                best = (value, result.x.copy(), direction, shape)
+    if best is None:
+        return None
+    value, theta, direction, shape = best
+    m = shape(theta)
+    gain = float(np.dot(m, r) / np.dot(m, m))
+    d = gain * m
+    # Jacobian of gain * m(f, zeta) in (f, zeta, gain), by central differences.
+    cols = []
+    for i, h in enumerate((1e-3 * theta[0], 1e-3 * theta[1])):
+        up, down = theta.copy(), theta.copy()
+        up[i] += h
+        down[i] -= h
+        cols.append(gain * (shape(up) - shape(down)) / (2 * h))
+    cols.append(m)
+    se = _se(np.column_stack(cols), r - d)
+    params = validate_effect("missing_mode", {
+        "frequency": float(theta[0]), "damping_ratio": float(theta[1]), "gain": gain,
+        "direction": direction, "filter_cutoff": cutoff, "filter_damping_ratio": filter_zeta,
+        "direction_threshold": threshold})
+    fit = CandidateFit("missing_mode", params,
+                       {"frequency": se[0], "damping_ratio": se[1], "gain": se[2]}, d, value)
+    return fit
+
+
+def mode_is_event_locked(residual, mode_signal, fs, frequency_hz, quiet_fraction=0.05,
+                         ratio_limit=0.5):
+    """Whether the residual's content at a fitted mode's frequency comes with the mode's excitation.
+
+    A structural mode driven by the carriage is silent while the carriage has been still
+    long enough; a disturbance that is there all the time (a floor vibration, a
+    sinusoidal pick-up) is not. The residual is band-passed around ``frequency_hz``
+    (+-1.5 Hz, 4th-order Butterworth, zero phase); its RMS where the fitted mode's
+    envelope (running maximum of its magnitude over 1.5 periods) is below
+    ``quiet_fraction`` of its peak must be below ``ratio_limit`` times its RMS where the
+    envelope is above 20 % of the peak. The rest before the first move is always quiet.
+
+    Returns
+    -------
+    (bool, float)
+        The verdict and the ratio (NaN when there are fewer than :data:`QUIET_MIN_S` of
+        quiet samples: then the verdict is True, the check cannot tell).
+    """
+    nyquist = 0.5 * fs
+    low = max(0.1, frequency_hz - 1.5) / nyquist
+    high = min(frequency_hz + 1.5, 0.95 * nyquist) / nyquist
+    sos = scipy.signal.butter(4, [low, high], btype="bandpass", output="sos")
+    band = scipy.signal.sosfiltfilt(sos, residual)
+    period = max(3, int(round(1.5 * fs / frequency_hz)))
+    envelope = scipy.ndimage.maximum_filter1d(np.abs(mode_signal), size=period)
+    peak = float(envelope.max()) if envelope.size else 0.0
+    if peak <= 0:
+        return False, float("inf")
+    quiet = envelope < quiet_fraction * peak
+    active = envelope > 0.2 * peak
+    if np.count_nonzero(quiet) < max(QUIET_MIN_S * fs, 4 * period) or not np.any(active):
+        return True, float("nan")
+    ratio = float(np.sqrt(np.mean(band[quiet] ** 2)) / np.sqrt(np.mean(band[active] ** 2)))
+    return ratio < ratio_limit, ratio
+
+
+_FITTERS = {
+    "sensor_offset_drift": _fit_offset_drift,
+    "sensor_gain": _fit_gain,
+    "command_delay": _fit_delay,
+    "coulomb_friction": _fit_friction,
+    "backlash": _fit_backlash,
+    "missing_mode": _fit_mode,
+}
+
+
+def fit_candidate(name, ctx):
+    """Fit candidate ``name`` (one of :data:`CANDIDATES`) to the residual of ``ctx``.
+
+    Returns
+    -------
+    CandidateFit or None
+        None when the candidate does not apply (nothing it could explain).
+    """
+    return _FITTERS[name](ctx)

@@ -1,0 +1,302 @@
+"""The calibration loop: replay, diagnose, rank the candidates, fit, add, re-simulate, stop.
+
+One round:
+
+1. replay the measured command through the current model (the scenario's servo and plant
+   plus the effects found so far) and take the residual ``r = y - y_sim``;
+2. fit every remaining candidate to ``r`` (:mod:`cmmvib.calibrate.candidates`) and rank
+   them by the residual sum of squares they leave (the variance they explain);
+3. take the best, re-simulate with it added, and keep it when the **stopping rule** says the
+   improvement is significant; otherwise try the next one; stop when none passes.
+
+Stopping rule (each round, ``m`` candidates compared): an effect with ``p`` fitted
+parameters that lowers the re-simulated RSS from ``RSS0`` to ``RSS1`` is kept when
+
+    F = ((RSS0 - RSS1) / p) / (RSS1 / (N_eff - k))  >  F_{1 - 0.01/m}(p, N_eff - k)
+
+(an F-test at 99 % with a Bonferroni correction for the ``m`` candidates; ``k`` the
+number of fitted parameters of all kept effects; ``N_eff = N / tau`` the residual's
+effective number of samples, so that a coloured residual does not count as N independent
+samples), **and** it explains at least :data:`MIN_IMPROVEMENT` of ``RSS0`` (a practical
+floor, so that a large data set cannot make a negligible effect "significant"). A missing
+mode must also pass :func:`~cmmvib.calibrate.candidates.mode_is_event_locked`. What is left
+is reported by :func:`unexplained` from the final residual's diagnostics.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.stats
+
+from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, fit_candidate,
+                                         mode_is_event_locked)
+from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
+from cmmvib.calibrate.replay import replay
+from cmmvib.cosim.metrics import compute_metrics
+
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "Step", "RoundEntry", "CalibrationResult",
+           "fit_percent", "f_test", "calibrate", "unexplained"]
+
+#: Smallest share of the residual sum of squares an effect must explain to be kept.
+MIN_IMPROVEMENT = 0.01
+#: At most this many effects are added.
+MAX_EFFECTS = 5
+
+
+def fit_percent(measured, simulated):
+    """NRMSE fit [%]: ``100 (1 - |y - y_sim| / |y - mean(y)|)`` (System Identification Toolbox)."""
+    y = np.asarray(measured, dtype=float)
+    denominator = np.linalg.norm(y - y.mean())
+    if denominator == 0:
+        return float("nan")
+    return float(100.0 * (1.0 - np.linalg.norm(y - np.asarray(simulated)) / denominator))
+
+
+def f_test(rss0, rss1, added, total, n_eff, alpha):
+    """The stopping rule's F-test (see the module docstring).
+
+    Returns
+    -------
+    dict
+        ``f``, ``critical``, ``dof`` and ``significant``.
+    """
+    dof = max(n_eff - total, 1.0)
+    if rss1 <= 0:
+        return {"f": float("inf"), "critical": 0.0, "dof": dof, "significant": rss0 > 0}
+    f = ((rss0 - rss1) / added) / (rss1 / dof)
+    critical = float(scipy.stats.f.ppf(1.0 - alpha, added, dof))
+    return {"f": float(f), "critical": critical, "dof": float(dof), "significant": bool(f > critical)}
+
+
+@dataclass
+class Step:
+    """The model after a number of effects: its replay, residual and figures of merit."""
+
+    effects: list
+    simulated: np.ndarray = field(repr=False)
+    residual: np.ndarray = field(repr=False)
+    velocity: np.ndarray = field(repr=False)
+    position: np.ndarray = field(repr=False)
+    diagnostics: object = field(repr=False)
+    fit_percent: float = 0.0
+    rms: float = 0.0
+    j_events: list = field(default_factory=list)
+
+    def summary(self):
+        """JSON-able figures of merit."""
+        return {"effects": [name for name, _ in self.effects], "fit_percent": self.fit_percent,
+                "rms_residual": self.rms, "white": bool(self.diagnostics.whiteness["white"]),
+                "ljung_box_p": self.diagnostics.whiteness["p_value"], "j_events": self.j_events}
+
+
+@dataclass
+class RoundEntry:
+    """One candidate in one round: its fit, what it explains and the test verdict."""
+
+    round: int
+    name: str
+    parameters: dict
+    standard_errors: dict
+    explained_percent: float
+    resimulated: bool = False
+    test: dict = field(default_factory=dict)
+    accepted: bool = False
+    note: str = ""
+
+
+@dataclass
+class FoundEffect:
+    """An effect kept by the loop."""
+
+    name: str
+    parameters: dict
+    standard_errors: dict
+    fit_percent_before: float
+    fit_percent_after: float
+    test: dict
+
+
+@dataclass
+class CalibrationResult:
+    """Everything the loop found (see :func:`calibrate`)."""
+
+    scenario: object
+    data: object
+    steps: list
+    effects: list
+    rounds: list
+    unexplained: list
+    prior_effects: list
+
+    @property
+    def fit_percent_before(self):
+        return self.steps[0].fit_percent
+
+    @property
+    def fit_percent_after(self):
+        return self.steps[-1].fit_percent
+
+
+def _j_events(scenario, t, measured, simulated):
+    events = [{"time_s": e.time_ns * 1e-9, "label": e.label, "kind": e.kind,
+               "direction": e.direction, "move_index": e.move_index,
+               "commanded_speed_m_per_s": e.commanded_speed_m_per_s, "duration_s": e.duration_s}
+              for e in scenario.motion.events() if e.time_ns * 1e-9 < t[-1]]
+    if not events:
+        return []
+    spec = scenario.metrics
+    use_baseline = spec.baseline == "initial_rest"
+    m = compute_metrics(t, measured, events, samples=spec.samples, use_baseline=use_baseline)
+    s = compute_metrics(t, simulated, events, samples=spec.samples, use_baseline=use_baseline)
+    out = []
+    for em, es in zip(m.events, s.events):
+        error = 100.0 * (es.j - em.j) / em.j if em.j else float("nan")
+        out.append({"label": em.label, "time_s": em.time_s, "j_measured": em.j, "j_simulated": es.j,
+                    "j_error_percent": error})
+    return out
+
+
+def _step(scenario, data, effects, sim, velocity_threshold):
+    residual = data.accel - sim.accel
+    position = data.position if data.position is not None else sim.position
+    diagnostics = diagnose(data.time_s, residual, data.command, sim.velocity, position,
+                           1.0 / (scenario.controller_step_ns * 1e-9), velocity_threshold)
+    return Step(list(effects), sim.accel, residual, sim.velocity, position, diagnostics,
+                fit_percent(data.accel, sim.accel), float(np.sqrt(np.mean(residual ** 2))),
+                _j_events(scenario, data.time_s, data.accel, sim.accel))
+
+
+def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MAX_EFFECTS,
+              min_improvement=MIN_IMPROVEMENT, progress=None):
+    """Run the calibration loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The model to check (its ``effects`` are part of it).
+    data : MeasuredData
+        At the scenario's controller step.
+    candidates : sequence of str, optional
+        Effect names to try (default: all, :data:`~cmmvib.calibrate.candidates.CANDIDATES`).
+    level : float, optional
+        Confidence level of the stopping rule and the diagnostics.
+    max_effects : int, optional
+    min_improvement : float, optional
+        See :data:`MIN_IMPROVEMENT`.
+    progress : callable, optional
+        ``progress(message)``.
+
+    Returns
+    -------
+    CalibrationResult
+    """
+    say = progress or (lambda message: None)
+    threshold = float(scenario.plant.parameters.get("direction_threshold", 1e-3))
+    prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
+    effects = list(prior)
+    sim = replay(scenario, data.command, effects)
+    steps = [_step(scenario, data, effects, sim, threshold)]
+    found, rounds = [], []
+    remaining = [c for c in candidates if c not in {name for name, _ in effects}]
+    fitted_total = 0
+    fs = 1.0 / (scenario.controller_step_ns * 1e-9)
+    round_number = 0
+    while remaining and len(found) < max_effects:
+        round_number += 1
+        current = steps[-1]
+        rss0 = float(np.sum(current.residual ** 2))
+        ctx = FitContext(scenario, effects, data.time_s, data.accel, data.command,
+                         current.simulated, current.velocity, current.position)
+        fits = []
+        for name in remaining:
+            fit = fit_candidate(name, ctx)
+            if fit is not None:
+                fits.append(fit)
+        fits.sort(key=lambda f: f.rss)
+        alpha = (1.0 - level) / max(len(fits), 1)
+        accepted = None
+        for fit in fits:
+            entry = RoundEntry(round_number, fit.name, fit.parameters, fit.standard_errors,
+                               100.0 * (rss0 - fit.rss) / rss0 if rss0 > 0 else 0.0,
+                               note="; ".join(fit.notes))
+            rounds.append(entry)
+            if accepted is not None:
+                entry.note = (entry.note + "; " if entry.note else "") + "not tried: a better one was kept"
+                continue
+            k = fitted_total + fit.fitted_count
+            surrogate = f_test(rss0, fit.rss, fit.fitted_count, k,
+                               effective_samples(current.residual - fit.delta), alpha)
+            if not surrogate["significant"] or rss0 - fit.rss < min_improvement * rss0:
+                entry.test = surrogate
+                entry.note = (entry.note + "; " if entry.note else "") + "not significant"
+                continue
+            if fit.name == "missing_mode":
+                locked, ratio = mode_is_event_locked(current.residual, fit.delta, fs,
+                                                     fit.parameters["frequency"])
+                if not locked:
+                    entry.note = (f"the residual at {fit.parameters['frequency']:.2f} Hz is there "
+                                  f"while the carriage is still (quiet/active ratio {ratio:.2f}): "
+                                  "not a mode driven by the carriage")
+                    continue
+            say(f"round {round_number}: trying {fit.name}")
+            trial_effects = effects + [(fit.name, fit.parameters)]
+            trial = replay(scenario, data.command, trial_effects)
+            rss1 = float(np.sum((data.accel - trial.accel) ** 2))
+            entry.resimulated = True
+            entry.test = f_test(rss0, rss1, fit.fitted_count, k,
+                                effective_samples(data.accel - trial.accel), alpha)
+            entry.test["rss_before"], entry.test["rss_after"] = rss0, rss1
+            if entry.test["significant"] and rss0 - rss1 >= min_improvement * rss0:
+                entry.accepted = True
+                accepted = (fit, trial_effects, trial, entry.test)
+            else:
+                entry.note = (entry.note + "; " if entry.note else "") + \
+                    "not significant after re-simulation"
+        if accepted is None:
+            break
+        fit, effects, trial, test = accepted
+        fitted_total += fit.fitted_count
+        before = steps[-1].fit_percent
+        steps.append(_step(scenario, data, effects, trial, threshold))
+        found.append(FoundEffect(fit.name, fit.parameters, fit.standard_errors, before,
+                                 steps[-1].fit_percent, test))
+        remaining.remove(fit.name)
+    result = CalibrationResult(scenario, data, steps, found, rounds, [], prior)
+    result.unexplained = unexplained(result)
+    return result
+
+
+def unexplained(result):
+    """What the final residual still shows, each item with its signature.
+
+    Items (dicts with ``kind`` and the figures): ``spectral_peak`` (frequency, dB over the
+    floor), ``correlation`` (with what, r, bound), ``input_cross_correlation`` (lag, rho),
+    ``mean`` / ``drift`` (value, standard error), ``not_white`` (Ljung-Box p). A missing mode
+    rejected as not event-locked is named in the peak's note. None of these is attributed
+    to a candidate effect.
+    """
+    d = result.steps[-1].diagnostics
+    out = []
+    rejected_modes = [e for e in result.rounds if e.name == "missing_mode" and "not a mode" in e.note]
+    for peak in d.peaks:
+        item = {"kind": "spectral_peak", "frequency_hz": peak["frequency_hz"],
+                "ratio_db": peak["ratio_db"]}
+        for e in rejected_modes:
+            if abs(e.parameters["frequency"] - peak["frequency_hz"]) < 2.0:
+                item["note"] = e.note
+        out.append(item)
+    for name, c in d.correlations.items():
+        if c["significant"]:
+            out.append({"kind": "correlation", "with": name, "r": c["r"], "bound": c["bound"]})
+    if d.cross_peak["significant"]:
+        out.append({"kind": "input_cross_correlation", "lag_s": d.cross_peak["lag_s"],
+                    "rho": d.cross_peak["rho"], "band": d.cross_peak["band"]})
+    md = d.mean_drift
+    if md["mean_significant"]:
+        out.append({"kind": "mean", "value": md["mean"], "standard_error": md["mean_se"]})
+    if md["drift_significant"]:
+        out.append({"kind": "drift", "value": md["drift"], "standard_error": md["drift_se"]})
+    if not d.whiteness["white"]:
+        out.append({"kind": "not_white", "ljung_box_p": d.whiteness["p_value"],
+                    "lags_outside_band": d.whiteness["outside"], "lags": d.whiteness["lags"]})
+    return out

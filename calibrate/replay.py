@@ -1,0 +1,166 @@
+"""Replay a measured velocity command through the scenario's servo and plant.
+
+The replay master has the scenario's ``servo`` and ``plant`` FMUs (built-in or
+third-party, with the scenario's parameters and role mapping, made as the runner makes
+them: :func:`cmmvib.cosim.mapping.fmu_slave_for`), a ``source`` slave that
+plays the measured command at the controller rate (held between samples, like the D/A),
+the ``motion`` slave for the arm extension, the effects being tried
+(:func:`~cmmvib.calibrate.effects.insert_effects`) and a ``recorder`` slave that samples
+the accelerometer (after the sensor effects), the carriage velocity and position at the
+controller rate, like the A/D. Sample k of the replay is at ``k * controller_step``;
+nothing is logged.
+
+The replay predicts the model's deterministic output: plant parameters named in
+:data:`NOISE_PARAMETERS` that the plant has are set to 0 (the measured noise is what
+the residual's whiteness test looks for), and the prediction is not quantised.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmmvib.calibrate.effects import insert_effects
+from cmmvib.cosim.errors import ScenarioError
+from cmmvib.cosim.mapping import fmu_slave_for
+from cmmvib.cosim.master import Master
+from cmmvib.cosim.motion import MotionSlave
+from cmmvib.cosim.runner import _fmu_path
+from cmmvib.cosim.slave import PythonSlave, Variable
+
+__all__ = ["NOISE_PARAMETERS", "ReplayResult", "CommandSource", "Recorder", "replay"]
+
+#: Plant parameters set to 0 in a replay (measurement noise), when the plant has them.
+NOISE_PARAMETERS = ("accelerometer_noise_std",)
+
+
+@dataclass
+class ReplayResult:
+    """Sampled outputs of a replay, one value per controller sample.
+
+    Attributes
+    ----------
+    time_s, accel, velocity, position : numpy.ndarray
+        Sample time from the start [s], accelerometer after the sensor effects [V],
+        carriage velocity [m/s] and position [m].
+    """
+
+    time_s: np.ndarray
+    accel: np.ndarray
+    velocity: np.ndarray
+    position: np.ndarray
+
+
+class CommandSource(PythonSlave):
+    """Plays ``command[k]`` from ``k * step`` to ``(k + 1) * step`` (output ``velocity_command``)."""
+
+    def __init__(self, command, name="source"):
+        super().__init__(name, [Variable("velocity_command", "output", unit="V")])
+        self._command = np.asarray(command, dtype=float)
+        self._k = 0
+        self.values[0] = self._command[0]
+
+    def setup(self, start_time_ns, stop_time_ns):
+        super().setup(start_time_ns, stop_time_ns)
+        self._k = 0
+        self.values[0] = self._command[0]
+
+    def step(self, current_time_ns, step_ns):
+        self._k += 1
+        self.values[0] = self._command[min(self._k, self._command.size - 1)]
+
+
+class Recorder(PythonSlave):
+    """Stores its inputs ``accelerometer``, ``velocity``, ``position`` at every step."""
+
+    def __init__(self, samples, name="recorder"):
+        super().__init__(name, [Variable("accelerometer", "input", unit="V"),
+                                Variable("velocity", "input", unit="m/s"),
+                                Variable("position", "input", unit="m")])
+        self.data = np.zeros((samples, 3))
+        self._k = 0
+
+    def setup(self, start_time_ns, stop_time_ns):
+        super().setup(start_time_ns, stop_time_ns)
+        self._k = 0
+
+    def step(self, current_time_ns, step_ns):
+        if self._k < self.data.shape[0]:
+            self.data[self._k] = self.values
+        self._k += 1
+
+
+def _plant_parameters(scenario, plant_fmu, quiet):
+    params = dict(scenario.plant.parameters)
+    names = fmu_slave_for(scenario.plant, "plant", plant_fmu, {}).parameter_names()
+    if "noise_seed" not in params and "noise_seed" in names:
+        params["noise_seed"] = scenario.seed
+    if quiet:
+        for name in NOISE_PARAMETERS:
+            if name in names:
+                params[name] = 0.0
+    return params
+
+
+def replay(scenario, command, effects=(), *, quiet=True):
+    """Simulate the scenario's servo and plant driven by ``command``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant, servo, parameters, mapping, steps, arm extension (motion program).
+    command : array_like
+        Velocity command [V], one value per controller sample.
+    effects : sequence of (name, parameters), optional
+        Effects inserted around the plant.
+    quiet : bool, optional
+        Set the plant's noise parameters to 0 (see :data:`NOISE_PARAMETERS`).
+
+    Returns
+    -------
+    ReplayResult
+
+    Raises
+    ------
+    ScenarioError
+        An effect cannot be inserted (e.g. the plant has no ``disturbance_force``).
+    """
+    command = np.asarray(command, dtype=float)
+    samples = command.size
+    ctrl_ns, fine_ns = scenario.controller_step_ns, scenario.fine_step_ns
+    pm, sm = scenario.plant.mapping, scenario.servo.mapping
+    plant_fmu = _fmu_path(scenario.plant, "CmmPlant")
+    master = Master()
+    plant = fmu_slave_for(scenario.plant, "plant", plant_fmu,
+                          _plant_parameters(scenario, plant_fmu, quiet))
+    servo = fmu_slave_for(scenario.servo, "servo", _fmu_path(scenario.servo, "ServoLoop"),
+                          scenario.servo.parameters)
+    source = CommandSource(command)
+    recorder = Recorder(samples)
+    master.add_slave(source, ctrl_ns)
+    master.add_slave(plant, fine_ns)
+    master.add_slave(servo, fine_ns)
+    master.add_slave(recorder, ctrl_ns)
+    if pm.get("arm_extension"):
+        master.add_slave(MotionSlave(scenario.motion), ctrl_ns)
+        master.connect("motion.arm_extension", f"plant.{pm['arm_extension']}")
+    master.connect(f"plant.{pm['motor_speed']}", f"servo.{sm['motor_speed']}")
+    master.connect(f"servo.{sm['motor_torque']}", f"plant.{pm['motor_torque']}")
+    master.connect(f"plant.{pm['carriage_velocity']}", "recorder.velocity")
+    master.connect(f"plant.{pm['carriage_position']}", "recorder.position")
+    effects = list(effects)
+    try:
+        sensor = insert_effects(master, effects, plant_mapping=pm, fine_step_ns=fine_ns,
+                                controller_step_ns=ctrl_ns,
+                                speed_per_volt=scenario.motion.speed_per_volt,
+                                command_source="source.velocity_command",
+                                command_target=f"servo.{sm['velocity_command']}",
+                                sensor_source=f"plant.{pm['accelerometer']}")
+    except (KeyError, ValueError) as exc:
+        message = exc.args[0] if exc.args else str(exc)
+        raise ScenarioError(f"cannot add the effects around the plant: {message}",
+                            file=scenario.path, key="effects") from None
+    master.connect(sensor, "recorder.accelerometer")
+    master.run(0, samples * ctrl_ns)
+    data = recorder.data
+    return ReplayResult(np.arange(samples) * (ctrl_ns * 1e-9), data[:, 0].copy(),
+                        data[:, 1].copy(), data[:, 2].copy())
