@@ -13,6 +13,9 @@ last completed point.
 
 Exchange, designed for one round trip per step:
 
+* The child builds the slave with the same constructor as the runner
+  (:func:`make_fmu_slave`: FMI 2.0 or 3.0 co-simulation, or FMI 3.0 model exchange
+  through its integrator), so every kind of FMU can be isolated.
 * Values live in shared memory (an anonymous file mapped by both processes): one
   float64 slot per input (direct-feedthrough inputs first) and per output and local.
   Ports in the parent copy into and out of those slots; the child's FMU ports read and
@@ -176,7 +179,7 @@ class IsolatedSlave(Slave):
         self._steps = 0
         self._time_ns = 0
         self._step_ns = None
-        self._prefix = "fmi3" if str(self.description.model_description.fmiVersion).startswith("3") else "fmi2"
+        self._prefix = getattr(self.description, "function_prefix", "fmi2")
 
     # -- helpers -------------------------------------------------------------------------
     def parameter_names(self):
@@ -404,7 +407,7 @@ class IsolatedSlave(Slave):
     def metadata(self):
         data = dict(self.description.metadata())
         data["kind"] = "IsolatedSlave"
-        data["isolated"] = {"inner": "FmuSlave", "step_timeout_s": self.step_timeout_s}
+        data["isolated"] = {"inner": type(self.description).__name__, "step_timeout_s": self.step_timeout_s}
         return data
 
 

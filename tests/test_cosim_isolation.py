@@ -56,10 +56,11 @@ def _check_log_up_to(log_path, steps):
     return log
 
 
-def test_isolated_run_is_bit_identical_to_in_process(tmp_path):
+@pytest.mark.parametrize("build", ["fmi_version: 2", "fmi_version: 3, interface: me"])
+def test_isolated_run_is_bit_identical_to_in_process(tmp_path, build):
     logs = {}
     for isolate in (False, True):
-        path = write_scenario(tmp_path, SMALL + f"plant: {{isolate: {str(isolate).lower()}}}\n"
+        path = write_scenario(tmp_path, SMALL + f"plant: {{isolate: {str(isolate).lower()}, {build}}}\n"
                                               f"servo: {{isolate: {str(isolate).lower()}}}\n",
                               f"s{isolate}.yaml")
         scenario = load_scenario(path)

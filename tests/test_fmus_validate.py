@@ -23,7 +23,7 @@ def fmus(tmp_path_factory):
 
 
 def test_good_fmus_pass_with_exit_code_0(fmus):
-    for path in (fmus["good"], ensure_built("CmmPlant")):
+    for path in (fmus["good"], ensure_built("CmmPlant"), ensure_built("CmmPlant", fmi_version=3, interface="me")):
         result = run_cli("fmus", "validate", path)
         assert result.exit_code == 0, result.output
         assert "no problems" in result.output and "trial run (400 steps of 0.25 ms, isolated)" in result.output
