@@ -33,6 +33,13 @@ __all__ = ["STATUS_NAMES_3", "Fmu3Slave"]
 STATUS_NAMES_3 = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 
 
+def _raw(function):
+    """A ctypes prototype of ``function`` that passes its arguments unconverted."""
+    fast = ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(function, ctypes.c_void_p).value)
+    fast.argtypes = None
+    return fast
+
+
 class _Fmu3Port(RealPort):
     """Port writing/reading through ``fmi3SetFloat64``/``fmi3GetFloat64`` on shared storage."""
 
@@ -186,6 +193,12 @@ class Fmu3Slave(FmuSlave):
         self._last_time = ctypes.c_double(0.0)
         self._step_refs = (ctypes.byref(self._event_needed), ctypes.byref(self._terminate),
                            ctypes.byref(self._early_return), ctypes.byref(self._last_time))
+        # The stepping loop's prototype without argument conversion: the times go in
+        # preallocated c_double objects (ctypes cannot pass a Python float unconverted).
+        self._do_step_raw = _raw(do_step)
+        self._step_time = ctypes.c_double(0.0)
+        self._step_size = ctypes.c_double(0.0)
+        self._true = ctypes.c_bool(True)
 
     def start(self):
         dll = self._fmu.dll
@@ -219,12 +232,15 @@ class Fmu3Slave(FmuSlave):
         self._time_ns = current_time_ns + step_ns
 
     def stepper(self, step_ns):
-        raw, component, step_s = self._do_step, self._component, step_ns * 1e-9
+        raw, component = self._do_step_raw, self._component
+        time_s, step_s, true = self._step_time, self._step_size, self._true
+        step_s.value = step_ns * 1e-9
         event, terminate, early, last = self._step_refs
         terminate_flag, early_flag = self._terminate, self._early_return
 
         def step(current_time_ns):
-            status = raw(component, current_time_ns * 1e-9, step_s, True, event, terminate, early, last)
+            time_s.value = current_time_ns * 1e-9
+            status = raw(component, time_s, step_s, true, event, terminate, early, last)
             if status > 1:
                 self._time_ns = current_time_ns
                 self._raise("fmi3DoStep", status)

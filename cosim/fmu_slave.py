@@ -405,10 +405,15 @@ class FmuSlave(Slave):
         self._time_ns = current_time_ns + step_ns
 
     def stepper(self, step_ns):
-        raw, component, step_s = self._do_step, self._component, step_ns * 1e-9
+        # A prototype without argument conversion, times in preallocated c_double objects.
+        raw = ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(self._do_step, ctypes.c_void_p).value)
+        raw.argtypes = None
+        component, time_s = self._component, ctypes.c_double(0.0)
+        step_s, no_set_prior = ctypes.c_double(step_ns * 1e-9), ctypes.c_int(1)
 
         def step(current_time_ns):
-            status = raw(component, current_time_ns * 1e-9, step_s, 1)
+            time_s.value = current_time_ns * 1e-9
+            status = raw(component, time_s, step_s, no_set_prior)
             if status > 1:
                 self._time_ns = current_time_ns
                 self._raise("fmi2DoStep", status)

@@ -50,7 +50,7 @@ import math
 import numpy as np
 
 from cmmvib.cosim.errors import FmuError
-from cmmvib.cosim.fmu3_slave import Fmu3Slave
+from cmmvib.cosim.fmu3_slave import Fmu3Slave, _raw
 
 __all__ = ["DEFAULT_SUBSTEP_S", "STABILITY_LIMIT", "MAX_EVENT_ITERATIONS", "ModelExchangeSlave"]
 
@@ -148,6 +148,11 @@ class ModelExchangeSlave(Fmu3Slave):
         self._completed = dll.fmi3CompletedIntegratorStep
         self._completed.argtypes = [ctypes.c_void_p, ctypes.c_bool, flag, flag]
         self._completed.restype = ctypes.c_int
+        # Unconverted prototypes for the integrator loop (times in a c_double object).
+        self._set_time_raw = _raw(self._set_time)
+        self._completed_raw = _raw(self._completed)
+        self._time_arg = ctypes.c_double(0.0)
+        self._true = ctypes.c_bool(True)
         self._update = dll.fmi3UpdateDiscreteStates
         self._update.argtypes = [ctypes.c_void_p, flag, flag, flag, flag, flag, ctypes.POINTER(ctypes.c_double)]
         self._update.restype = ctypes.c_int
@@ -271,7 +276,15 @@ class ModelExchangeSlave(Fmu3Slave):
         """RK4 over one communication step; the FMU ends at the new time and states."""
         self._time_ns = current_time_ns
         component, count = self._component, self._count
-        set_time, set_states, get_slope = self._set_time, self._set_states_raw, self._get_derivatives_raw
+        set_time_raw, set_states, get_slope = self._set_time_raw, self._set_states_raw, self._get_derivatives_raw
+        time_arg, completed, true = self._time_arg, self._completed_raw, self._true
+        enter_event, terminate = self._enter_event, self._terminate
+        enter_ref, terminate_ref = self._completed_refs
+
+        def set_time(component, time_s):
+            time_arg.value = time_s
+            return set_time_raw(component, time_arg)
+
         x, stage, acc = self._x, self._stage, self._acc
         k1, k2, k3, k4 = self._k
         p1, p2, p3, p4 = self._k_ptr
@@ -317,9 +330,9 @@ class ModelExchangeSlave(Fmu3Slave):
                     fmu=self.name, function="fmi3SetContinuousStates", status="non-finite", time=t_end)
             if set_states(component, x_ptr, count) > 1:
                 self._fail("fmi3SetContinuousStates", t_end)
-            if self._completed(component, True, *self._completed_refs) > 1:
+            if completed(component, true, enter_ref, terminate_ref) > 1:
                 self._fail("fmi3CompletedIntegratorStep", t_end)
-            if self._enter_event.value or self._terminate.value:
+            if enter_event.value or terminate.value:
                 self._step_event(t_end)
         self._time_ns = current_time_ns + step_ns
 
