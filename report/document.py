@@ -15,8 +15,6 @@ from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 
 from cmmvib.cosim.errors import DataError
-from cmmvib.report.figures import (prediction_figure, spectrum_figures, sweep_figure, timeline_figure,
-                                   vibration_figures)
 from cmmvib.report.runs import choose_baseline, load_runs
 from cmmvib.report.tables import all_tables
 
@@ -101,6 +99,11 @@ def build_report(paths, baseline=None, title=None):
     DataError
         A file is missing or not an MCAP log, or ``baseline`` matches no run.
     """
+    # matplotlib is imported here, not at module import: the cmmvib command line loads
+    # this module for every command.
+    from cmmvib.report.figures import (prediction_figure, spectrum_figures, sweep_figure,
+                                       timeline_figure, vibration_figures)
+
     runs = load_runs(paths)
     baseline_index = choose_baseline(runs, baseline)
     timings = {"reading": sum(r.timings["reading"] for r in runs),
