@@ -4,7 +4,7 @@ Each FMU is driven through the slave the runner uses (``FmuSlave(...)``: raw cty
 calls; for the ME build, the fixed-step RK4 wrapper of ``cosim/me_slave.py``) with the
 same loop the master runs at every 0.25 ms communication point: write the inputs
 through a port, step, read the outputs through a port. ``doStep only`` is the step
-call alone. Best of ``--repeat`` runs, in microseconds per communication step.
+call alone. Best of ``--repeat`` interleaved runs, in microseconds per communication step.
 
     python benchmarks/bench_fmi_versions.py [--steps 20000] [--repeat 5]
 """
@@ -22,33 +22,30 @@ INPUTS = {"CmmPlant": ("motor_torque", "disturbance_force", "arm_extension"),
           "ServoLoop": ("velocity_command", "motor_speed")}
 
 
-def per_step_us(name, fmi_version, interface, steps, repeat, **options):
-    """(full loop, doStep only) in us per communication step, best of ``repeat``."""
-    best_full = best_step = float("inf")
-    for _ in range(repeat):
-        slave = FmuSlave(name, ensure_built(name, fmi_version=fmi_version, interface=interface), **options)
-        slave.setup(0, 2 * steps * STEP_NS)
-        try:
-            slave.start()
-            inputs = slave.real_port(slave.index(*INPUTS[name]))
-            outputs = slave.real_port(slave.indices_with("output"))
-            step = slave.stepper(STEP_NS)
-            values = inputs.values
-            values[:] = [0.1, 0.0, 1.0][:len(values)]
-            start = time.perf_counter()
-            for k in range(steps):
-                values[0] = 0.1 if (k // 4000) % 2 else -0.1
-                inputs.write()
-                step(k * STEP_NS)
-                outputs.read()
-            best_full = min(best_full, (time.perf_counter() - start) / steps * 1e6)
-            start = time.perf_counter()
-            for k in range(steps, 2 * steps):
-                step(k * STEP_NS)
-            best_step = min(best_step, (time.perf_counter() - start) / steps * 1e6)
-        finally:
-            slave.end()
-    return best_full, best_step
+def per_step_us(name, fmi_version, interface, steps, **options):
+    """(full loop, doStep only) in us per communication step, one run."""
+    slave = FmuSlave(name, ensure_built(name, fmi_version=fmi_version, interface=interface), **options)
+    slave.setup(0, 2 * steps * STEP_NS)
+    try:
+        slave.start()
+        inputs = slave.real_port(slave.index(*INPUTS[name]))
+        outputs = slave.real_port(slave.indices_with("output"))
+        step = slave.stepper(STEP_NS)
+        values = inputs.values
+        values[:] = [0.1, 0.0, 1.0][:len(values)]
+        start = time.perf_counter()
+        for k in range(steps):
+            values[0] = 0.1 if (k // 4000) % 2 else -0.1
+            inputs.write()
+            step(k * STEP_NS)
+            outputs.read()
+        full = (time.perf_counter() - start) / steps * 1e6
+        start = time.perf_counter()
+        for k in range(steps, 2 * steps):
+            step(k * STEP_NS)
+        return full, (time.perf_counter() - start) / steps * 1e6
+    finally:
+        slave.end()
 
 
 def main():
@@ -56,15 +53,20 @@ def main():
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
-    rows = []
-    for name in ("CmmPlant", "ServoLoop"):
-        rows.append((name, "FMI 2.0 CS", *per_step_us(name, 2, "cs", args.steps, args.repeat)))
-        rows.append((name, "FMI 3.0 CS", *per_step_us(name, 3, "cs", args.steps, args.repeat)))
     me_steps = max(1, args.steps // 5)
-    rows.append(("CmmPlant", "FMI 3.0 ME, RK4 4 x 62.5 us",
-                 *per_step_us("CmmPlant", 3, "me", me_steps, args.repeat)))
-    rows.append(("CmmPlant", "FMI 3.0 ME, RK4 1 x 250 us",
-                 *per_step_us("CmmPlant", 3, "me", me_steps, args.repeat, me_substep_s=2.5e-4)))
+    variants = [("CmmPlant", "FMI 2.0 CS", 2, "cs", args.steps, {}),
+                ("CmmPlant", "FMI 3.0 CS", 3, "cs", args.steps, {}),
+                ("ServoLoop", "FMI 2.0 CS", 2, "cs", args.steps, {}),
+                ("ServoLoop", "FMI 3.0 CS", 3, "cs", args.steps, {}),
+                ("CmmPlant", "FMI 3.0 ME, RK4 4 x 62.5 us", 3, "me", me_steps, {}),
+                ("CmmPlant", "FMI 3.0 ME, RK4 1 x 250 us", 3, "me", me_steps, {"me_substep_s": 2.5e-4})]
+    best = {v[:2]: (float("inf"), float("inf")) for v in variants}
+    # Interleaved repeats: a load spike on the shared machine hits every variant alike.
+    for _ in range(args.repeat):
+        for name, build, version, interface, steps, options in variants:
+            full, step = per_step_us(name, version, interface, steps, **options)
+            best[name, build] = (min(best[name, build][0], full), min(best[name, build][1], step))
+    rows = [(name, build, *best[name, build]) for name, build, *_ in variants]
     print(f"per 0.25 ms communication step, best of {args.repeat} ({args.steps} steps; ME {me_steps})")
     print(f"{'model':10s} {'build':28s} {'set+step+get [us]':>18s} {'doStep only [us]':>17s}")
     for name, build, full, step in rows:
