@@ -8,6 +8,7 @@ signal, the metadata, samples after a failure) becomes a note, never an exceptio
 only a file that is not an MCAP log at all is an error.
 """
 
+import dataclasses
 import pathlib
 import time
 from dataclasses import dataclass, field
@@ -187,7 +188,9 @@ def _compute_metrics(record):
         if record.run_metadata:
             record.notes.append("The log's metadata lists no motion events: no per-event metrics.")
         return
-    metrics = metrics_from_log(log)
+    # Signals without samples (a channel whose first block never came) count as absent.
+    present = dataclasses.replace(log, signals={k: v for k, v in log.signals.items() if len(v[0])})
+    metrics = metrics_from_log(present)
     record.metrics = metrics
     tol = 1e-9
     record.reached = [e.time_s <= record.end_time_s + tol for e in metrics.events]
@@ -195,9 +198,9 @@ def _compute_metrics(record):
     if missed:
         record.notes.append(f"The log ends at t = {record.end_time_s:.4f} s, before event(s) "
                             f"{', '.join(missed)}: they are shown as '—'.")
-    partial = [f"{e.label} ({e.j_samples} of {int(record.run_metadata.get('metrics', {}).get('samples', 256))} samples)"
-               for e, ok in zip(metrics.events, record.reached)
-               if ok and e.j_samples < int(record.run_metadata.get("metrics", {}).get("samples", 256))]
+    window = int(record.run_metadata.get("metrics", {}).get("samples", 256))
+    partial = [f"{e.label} ({e.j_samples} of {window} samples)"
+               for e, ok in zip(metrics.events, record.reached) if ok and e.j_samples < window]
     if partial:
         record.notes.append("J(s) covers fewer samples than the window for: " + ", ".join(partial) + ".")
     starts = [e for e in record.run_metadata.get("motion_events", []) if e.get("kind") == "start"]

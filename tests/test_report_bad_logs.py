@@ -51,6 +51,15 @@ def test_log_without_the_plant_channel_keeps_j_and_notes_travel(logs):
     assert all(e.rise_time_s is None for e in run.metrics.events)
 
 
+def test_plant_channel_without_samples_counts_as_missing(logs):
+    folder, paths = logs
+    lacking = copy_log(paths["zv"], folder / "empty_plant.mcap", empty_topics=("/plant",))
+    run = build_report([lacking]).runs[0]
+    assert "plant.carriage_position" in run.log.signals and not run.has("plant.carriage_position")
+    assert run.metrics is not None and run.metrics.moves == []
+    assert any("lacks 'plant.carriage_position'" in n for n in run.notes)
+
+
 def test_log_with_channels_but_no_samples_gives_a_page(logs):
     folder, paths = logs
     empty = copy_log(paths["none"], folder / "no_samples.mcap", drop_messages=True)

@@ -60,8 +60,9 @@ def run_short(folder, cases_yaml, text=SHORT):
     return run_scenario(load_scenario(path), pathlib.Path(folder) / "out")
 
 
-def copy_log(source, target, drop_topics=(), drop_messages=False):
-    """Copy an MCAP log, leaving out the channels ``drop_topics`` (or every message).
+def copy_log(source, target, drop_topics=(), drop_messages=False, empty_topics=()):
+    """Copy an MCAP log, leaving out the channels ``drop_topics``, every message
+    (``drop_messages``) or the messages of ``empty_topics`` (their channels stay).
 
     Returns
     -------
@@ -74,7 +75,7 @@ def copy_log(source, target, drop_topics=(), drop_messages=False):
         metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
         messages = [] if drop_messages else [
             (channel.topic, message) for _, channel, message in reader.iter_messages()
-            if channel.topic not in drop_topics]
+            if channel.topic not in drop_topics and channel.topic not in empty_topics]
     with open(target, "wb") as stream:
         writer = Writer(stream)
         writer.start()
