@@ -65,8 +65,28 @@ _OK, _ERROR, _DEFERRED = b"K", b"E", b"D"
 
 
 def make_fmu_slave(name, path, parameters=None):
-    """The in-process FMU slave for an FMU file (the one construction the runner,
-    the isolated child and the validator share)."""
+    """The in-process FMU slave for an FMU file: the one construction the runner, the
+    isolated child and the validator share.
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    path : str or pathlib.Path
+        The ``.fmu`` file (FMI 2.0 or 3.0 co-simulation, FMI 3.0 model exchange).
+    parameters : mapping of str to float, optional
+        Parameters by name.
+
+    Returns
+    -------
+    FmuSlave
+        The subclass that fits the FMU.
+
+    Raises
+    ------
+    FmuError
+        The FMU cannot be used (see :class:`~cmmvib.cosim.fmu_slave.FmuSlave`).
+    """
     from cmmvib.cosim.fmu_slave import FmuSlave
 
     return FmuSlave(name, path, parameters)
