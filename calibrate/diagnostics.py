@@ -10,6 +10,7 @@ Every test is at a stated level (99 % by default, :data:`LEVEL`) and says what i
   ``k = -K..K`` (positive k: the residual follows the input, as dynamics do), with the same
   band (valid when the residual is white, whatever the input).
 * **Spectrum**: Welch's estimate (Hann window, 50 % overlap); a *peak* is a local maximum
+  (its frequency refined by a parabola through the log spectrum at the three bins)
   above its running median (over :data:`FLOOR_WIDTH_HZ`) by more than the chi-square
   quantile of the estimate at ``1 - (1 - level) / n_frequencies`` (Bonferroni over the
   frequencies), with the estimate's equivalent degrees of freedom ``1.89 n_segments``.
@@ -152,7 +153,14 @@ def spectral_peaks(frequency, psd, segments, level=LEVEL, floor_width_hz=FLOOR_W
     for i in index:
         if not usable[i] or floor[i] <= 0 or psd[i] <= threshold * floor[i]:
             continue
-        peaks.append({"frequency_hz": float(frequency[i]), "power": float(psd[i]),
+        f_peak = float(frequency[i])
+        if 0 < i < psd.size - 1 and min(psd[i - 1], psd[i + 1]) > 0:
+            # parabolic interpolation of the log spectrum around the maximum
+            lo, mid, hi = np.log(psd[i - 1]), np.log(psd[i]), np.log(psd[i + 1])
+            curvature = lo - 2.0 * mid + hi
+            if curvature < 0:
+                f_peak += 0.5 * (lo - hi) / curvature * df
+        peaks.append({"frequency_hz": f_peak, "power": float(psd[i]),
                       "floor": float(floor[i]), "ratio_db": float(10 * np.log10(psd[i] / floor[i]))})
     return sorted(peaks, key=lambda p: -p["power"])
 
@@ -173,7 +181,7 @@ def correlation_test(r, g, level=LEVEL, max_lag=400):
     lags = min(max_lag, r.size - 1)
     bartlett = 1.0 + 2.0 * float(np.sum(autocorrelation(r, lags)[1:] * autocorrelation(g, lags)[1:]))
     bound = float(scipy.stats.norm.ppf(0.5 + 0.5 * level) * np.sqrt(max(bartlett, 1e-12) / r.size))
-    return {"r": rho, "bound": bound, "significant": abs(rho) > bound}
+    return {"r": rho, "bound": bound, "significant": bool(abs(rho) > bound)}
 
 
 def mean_and_drift(t, r, level=LEVEL):
@@ -197,8 +205,8 @@ def mean_and_drift(t, r, level=LEVEL):
     z = scipy.stats.norm.ppf(0.5 + 0.5 * level)
     mean = float(np.mean(r))
     return {"mean": mean, "mean_se": mean_se, "drift": float(slope), "drift_se": drift_se,
-            "mean_significant": abs(mean) > z * mean_se,
-            "drift_significant": abs(slope) > z * drift_se}
+            "mean_significant": bool(abs(mean) > z * mean_se),
+            "drift_significant": bool(abs(slope) > z * drift_se)}
 
 
 @dataclass
@@ -257,7 +265,7 @@ def diagnose(t, residual, command, velocity, position, fs, direction_threshold=1
     q, p = ljung_box(r, MAX_LAG)
     outside = int(np.count_nonzero(np.abs(rho[1:]) > band))
     whiteness = {"lags": MAX_LAG, "band": float(band), "outside": outside,
-                 "ljung_box_q": q, "p_value": p, "white": p > 1.0 - level}
+                 "ljung_box_q": q, "p_value": p, "white": bool(p > 1.0 - level)}
     lags, xc = cross_correlation(r, command, MAX_CROSS_LAG)
     k = int(np.argmax(np.abs(xc)))
     cross_peak = {"lag_samples": int(lags[k]), "lag_s": float(lags[k] / fs), "rho": float(xc[k]),

@@ -47,6 +47,9 @@ def _register():
 
     cli.add_command(report)
     cli.add_command(compare)
+    from cmmvib.cli.calibrate import calibrate
+
+    cli.add_command(calibrate)
 
 
 _register()
