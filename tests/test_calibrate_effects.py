@@ -1,0 +1,138 @@
+"""``calibrate`` finds an effect the scenario does not declare, fits it, and finds nothing else.
+
+The "measured" data come from ``tests/support/measured_data.py``: the built-in plant and
+servo with the effect added by the test's own code (not by ``cmmvib.calibrate.effects``),
+the plant's accelerometer noise (5 mV, another seed than the model) and a 12-bit A/D,
+10 s at 400 Hz with a +X and a -X move. Each test states its tolerance on the fitted
+parameter and the margin by which the NRMSE fit must improve.
+"""
+
+import numpy as np
+import pytest
+
+from cmmvib.calibrate.data import read_measured_data
+from cmmvib.calibrate.loop import calibrate
+from cmmvib.cosim.scenario import load_scenario
+from support.measured_data import STEP_S, measure, write_csv, write_scenario
+
+SENSITIVITY = 1.0 / 9.80665  # V per m/s^2, the plant's accelerometer
+
+
+def _calibrate(tmp_path, scenario_parameters=None, truth_parameters=None, **effect):
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml", scenario_parameters))
+    t, u, y, x = measure(truth_parameters, **effect)
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
+    return calibrate(scenario, data)
+
+
+def _only(result, name):
+    assert [e.name for e in result.effects] == [name], [(e.name, e.parameters) for e in result.effects]
+    return result.effects[0]
+
+
+def test_sensor_offset_and_drift(tmp_path):
+    result = _calibrate(tmp_path, offset_v=0.04, drift_v_per_s=0.004)
+    effect = _only(result, "sensor_offset_drift")
+    assert effect.parameters["offset"] == pytest.approx(0.04, abs=0.002)     # 5 %
+    assert effect.parameters["drift"] == pytest.approx(0.004, abs=0.0004)   # 10 %
+    assert result.fit_percent_after - result.fit_percent_before > 20.0
+    assert result.steps[-1].diagnostics.whiteness["white"]
+
+
+def test_sensor_gain_error(tmp_path):
+    result = _calibrate(tmp_path, gain_error=0.08)
+    effect = _only(result, "sensor_gain")
+    # the truth multiplies the plant's 0.05 V offset too, as a sensor gain does
+    assert effect.parameters["gain_error"] == pytest.approx(0.08, abs=0.004)   # 5 %
+    assert result.fit_percent_after - result.fit_percent_before > 4.0
+    assert result.fit_percent_after > 96.0
+
+
+def test_pure_time_delay_on_the_command(tmp_path):
+    result = _calibrate(tmp_path, delay_s=0.004)
+    effect = _only(result, "command_delay")
+    assert effect.parameters["delay"] == pytest.approx(0.004, abs=0.0002)    # 0.2 ms
+    assert effect.standard_errors["delay"] < 1e-4
+    assert result.fit_percent_after - result.fit_percent_before > 30.0
+
+
+def test_coulomb_friction_on_the_carriage(tmp_path):
+    result = _calibrate(tmp_path, friction_n=20.0)
+    effect = _only(result, "coulomb_friction")
+    # the truth is -Fc tanh(v / 1 mm/s), the effect -Fc sat(v / 1 mm/s): 5 % apart at most
+    assert effect.parameters["force"] == pytest.approx(20.0, rel=0.05)
+    assert result.fit_percent_after - result.fit_percent_before > 4.0
+    assert result.fit_percent_after > 96.0
+
+
+def test_backlash_in_the_belt_drive(tmp_path):
+    result = _calibrate(tmp_path, backlash_m=0.002)
+    effect = _only(result, "backlash")
+    assert effect.parameters["gap"] == pytest.approx(0.002, rel=0.05)
+    assert effect.parameters["initial_side"] == 1.0
+    assert result.fit_percent_after - result.fit_percent_before > 50.0
+    # the residual around start(-X), the event the lost motion shifts, is back to the noise
+    t = result.data.time_s
+    window = (t >= 5.5) & (t < 6.0)
+    assert np.std(result.steps[0].residual[window]) > 0.1
+    assert np.std(result.steps[-1].residual[window]) < 0.008
+    assert all(abs(e["j_error_percent"]) < 3.0 for e in result.steps[-1].j_events)
+
+
+def test_missing_structural_mode(tmp_path):
+    # the model lacks the plant's 21.2 Hz mode (participation 0.12 at full extension)
+    result = _calibrate(tmp_path, {"mode2_participation_extended": 0.0})
+    effect = _only(result, "missing_mode")
+    p = effect.parameters
+    assert p["frequency"] == pytest.approx(21.2, abs=0.1)
+    assert p["damping_ratio"] == pytest.approx(0.015, abs=0.002)
+    assert p["gain"] == pytest.approx(0.12 * SENSITIVITY, rel=0.05)
+    assert p["direction"] == 0.0
+    assert result.fit_percent_after - result.fit_percent_before > 8.0
+
+
+def test_missing_mode_present_in_one_direction_only(tmp_path):
+    # the model lacks the 30.8 Hz mode that the plant has only moving +X
+    result = _calibrate(tmp_path, {"direction_mode_participation": 0.0})
+    effect = _only(result, "missing_mode")
+    p = effect.parameters
+    assert p["frequency"] == pytest.approx(30.8, abs=0.1)
+    assert p["direction"] == 1.0
+    assert p["gain"] == pytest.approx(0.35 * SENSITIVITY, rel=0.05)
+    assert result.fit_percent_after - result.fit_percent_before > 20.0
+
+
+def test_two_effects_at_once(tmp_path):
+    result = _calibrate(tmp_path, {"direction_mode_participation": 0.0},
+                        offset_v=0.03, drift_v_per_s=0.003)
+    found = {e.name: e.parameters for e in result.effects}
+    assert sorted(found) == ["missing_mode", "sensor_offset_drift"]
+    assert found["sensor_offset_drift"]["offset"] == pytest.approx(0.03, abs=0.002)
+    assert found["sensor_offset_drift"]["drift"] == pytest.approx(0.003, abs=0.0004)
+    assert found["missing_mode"]["frequency"] == pytest.approx(30.8, abs=0.1)
+    assert found["missing_mode"]["direction"] == 1.0
+    assert result.fit_percent_after - result.fit_percent_before > 30.0
+    # each effect improved the fit when it was added
+    assert all(e.fit_percent_after > e.fit_percent_before + 5.0 for e in result.effects)
+
+
+def test_an_effect_outside_the_candidates_is_reported_unexplained(tmp_path):
+    # a 7.3 Hz, 30 mV sinusoid on the sensor (floor vibration): no candidate models it
+    result = _calibrate(tmp_path, sinusoid=(0.03, 7.3))
+    assert result.effects == []
+    peaks = [u for u in result.unexplained if u["kind"] == "spectral_peak"]
+    assert peaks and peaks[0]["frequency_hz"] == pytest.approx(7.3, abs=0.3)
+    # the missing-mode candidate was fitted there and refused, with the reason
+    mode = [r for r in result.rounds if r.name == "missing_mode"]
+    assert mode and "not a mode driven by the carriage" in mode[0].note
+    assert not result.steps[-1].diagnostics.whiteness["white"]
+
+
+def test_no_effect_no_false_discovery(tmp_path):
+    result = _calibrate(tmp_path)
+    assert result.effects == []
+    assert result.fit_percent_after == result.fit_percent_before
+    assert result.steps[-1].diagnostics.whiteness["white"]
+    # the residual is the measurement noise: 5 mV plus the A/D's 1.4 mV
+    lsb = 20.0 / 4096
+    assert result.steps[-1].rms == pytest.approx(np.hypot(0.005, lsb / np.sqrt(12)), rel=0.1)
