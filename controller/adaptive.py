@@ -31,6 +31,7 @@ from cmmvib.controller.predictive import predictive_law
 from cmmvib.controller.settings import PAPER
 from cmmvib.controller.state_space import arx_is_stable, arx_to_state_space, spectral_radius
 from cmmvib.controller.washout import Washout
+from cmmvib.ident.supervision import ExcitationDetector
 
 __all__ = [
     "FALLBACK_REASONS",
@@ -50,6 +51,8 @@ FALLBACK_REASONS = {
     "model_unstable": "a pole of the identified model is outside |z| < max_spectral_radius",
     "closed_loop_unstable": "the predicted closed loop's spectral radius is >= max_spectral_radius",
     "command_not_finite": "the computed command was NaN or inf",
+    "quiet": "the output is inside the excitation dead zone (control_when_quiet off)",
+    "prediction_unreliable": "the one-step prediction error is large against the output",
 }
 
 
@@ -102,6 +105,8 @@ class StepRecord:
         Spectral radius of the predicted closed loop (nan when not computed).
     fallback_reason : str
         Key of :data:`FALLBACK_REASONS`; empty when control is active.
+    excited : bool
+        The identifier adapted at this sample (always True without the dead zone).
     """
 
     sample: int
@@ -126,6 +131,7 @@ class StepRecord:
     model_stable: bool | None
     closed_loop_spectral_radius: float
     fallback_reason: str
+    excited: bool = True
 
 
 class PredictiveCore:
@@ -192,7 +198,7 @@ class PredictiveCore:
         settings = self.settings
         A, B, E, C = self.augmented(model)
         law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
-                             known_input_matrix=E)
+                             known_input_matrix=E, control_horizon=settings.control_horizon)
         if self.washout.enabled:
             state = np.empty(A.shape[0])
             state[:-1] = self.kalman.state
@@ -200,6 +206,7 @@ class PredictiveCore:
         else:
             state = self.kalman.state
         known = law.known_response * reference_v
+        self.last_law, self.last_state, self.last_known = law, state, known
         v = law.command(state, known)
         model_stable = None
         loop_radius = math.nan
@@ -266,6 +273,16 @@ class AdaptiveController:
         self.previous_command = 0.0
         self.smoothed_reference = 0.0
         self.previous_direction = 0.0
+        self.previous_noise_mean = 0.0
+        self.regime = 0.0
+        self.saved_models = {}
+        self.excited_samples = 0
+        self.predicted_next = 0.0
+        self.prediction_error_power = 0.0
+        self.output_power = 0.0
+        self.excitation = (ExcitationDetector(settings.excitation_ratio, settings.excitation_window,
+                                              settings.excitation_input_step)
+                           if settings.excitation_ratio > 0.0 else None)
         self.last_record = None
         self._model = arx_to_state_space(np.zeros(settings.initial_order),
                                          np.zeros(settings.initial_order),
@@ -300,14 +317,26 @@ class AdaptiveController:
                             and direction != self.previous_direction)
         if direction != 0.0:
             self.previous_direction = direction
+        if settings.model_memory and direction != self.regime:
+            self.saved_models[self.regime] = self.identifier.save_models()
+            if direction in self.saved_models:
+                self.identifier.restore_models(self.saved_models[direction])
+            self.regime = direction
 
         y = float(y_sample)
         reason = ""
         identification = None
+        excited = True
         if not math.isfinite(y):
             reason = "measurement_not_finite"
         else:
-            identification = self.identifier.update(self.previous_command, y)
+            if self.excitation is None:
+                identification = self.identifier.update(self.previous_command, y)
+            else:
+                excited = self.excitation.update(y - self.previous_noise_mean, reference)
+                identification = self.identifier.update(self.previous_command, y, excited)
+            self.previous_noise_mean = identification.noise_mean
+            self.excited_samples += excited
             if not math.isfinite(float(identification.a.sum() + identification.b.sum())):
                 reason = "model_not_finite"
                 identification = None
@@ -344,6 +373,11 @@ class AdaptiveController:
             self._model = arx_to_state_space(identification.a, identification.b,
                                              settings.sample_time_s)
             y_centred = y - identification.noise_mean if settings.use_noise_mean else y
+            if settings.prediction_error_ratio > 0.0:
+                weight = 1.0 / settings.prediction_error_window
+                error = y_centred - self.predicted_next
+                self.prediction_error_power += weight * (error * error - self.prediction_error_power)
+                self.output_power += weight * (y_centred * y_centred - self.output_power)
             estimate = self.core.kalman.measurement_update(self._model, y_centred).state
         else:
             estimate = self.core.kalman.state
@@ -353,13 +387,24 @@ class AdaptiveController:
         if not reason:
             v, predicted, model_stable, loop_radius, reason = self.core.compute(
                 model, u_s, check_stability=settings.use_fallback)
+        computed_v = v
         if settings.use_fallback and not reason:
-            if self.sample < settings.min_samples_after_cold_start:
+            informative = self.excited_samples if self.excitation is not None else self.sample
+            if informative < settings.min_samples_after_cold_start:
                 reason = "cold_start"
             elif in_transient:
                 reason = "transient"
+        if not reason and not excited and not settings.control_when_quiet:
+            reason = "quiet"
+        if (not reason and settings.prediction_error_ratio > 0.0
+                and self.prediction_error_power > settings.prediction_error_ratio * self.output_power):
+            reason = "prediction_unreliable"
         if reason:
             v = 0.0
+        if predicted.size and v != computed_v:  # a later fallback: predict for v = 0
+            predicted = self.core.last_law.predicted_outputs(self.core.last_state, v,
+                                                             self.core.last_known)
+        self.predicted_next = float(predicted[0]) if predicted.size else 0.0
         command, correction = self.core.apply(model, u_s, v)
 
         self.previous_command = command
@@ -377,7 +422,7 @@ class AdaptiveController:
             abrupt_change=abrupt, direction_change=direction_change,
             covariance_reset=covariance_reset, in_transient=in_transient,
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
-            fallback_reason=reason)
+            fallback_reason=reason, excited=excited)
         return command
 
 

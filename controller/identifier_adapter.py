@@ -80,7 +80,10 @@ class OnlineIdentifier:
 
     ``update(u_previous, y)`` consumes the input applied over the last interval
     and the new output sample and returns an :class:`IdentifierStep`;
-    ``reset()`` returns to cold start.
+    ``reset()`` returns to cold start. With the excitation dead zone on, the
+    controller calls ``update(u_previous, y, adapt)`` (``adapt=False``: keep the
+    models), and with ``model_memory`` it also calls ``save_models()`` and
+    ``restore_models(saved)``.
     """
 
     def update(self, u_previous, y):  # pragma: no cover - protocol
@@ -127,10 +130,18 @@ class IdentAdapter(OnlineIdentifier):
         """Raise the parameter uncertainty after an abrupt change (D = rho I)."""
         self.identifier.reset_covariance()
 
-    def update(self, u_previous, y):
-        """Feed one sample; return an :class:`IdentifierStep`."""
+    def save_models(self):
+        """An opaque copy of the current models (see ``OnlineIdentifier.parameter_state``)."""
+        return self.identifier.parameter_state()
+
+    def restore_models(self, saved):
+        """Bring back models saved by :meth:`save_models`."""
+        self.identifier.restore_parameter_state(saved)
+
+    def update(self, u_previous, y, adapt=True):
+        """Feed one sample; return an :class:`IdentifierStep` (``adapt=False``: keep the models)."""
         identifier = self.identifier
-        step = identifier.update(y, u_previous)
+        step = identifier.update(y, u_previous, adapt)
         alarms = []
         for event in step.events:
             switch = self._DETECTOR_KINDS.get(event.kind)

@@ -127,7 +127,14 @@ class PredictiveLaw:
     state_gain : ndarray, shape (n,)
         ``K = sum_i g_i C A^i / (sum_i g_i^2 + R)``.
     known_gain : ndarray, shape (N_p,)
-        ``g / (sum_i g_i^2 + R)``: weight of the known-input response ``f``.
+        ``g / (sum_i g_i^2 + R)``: weight of the known-input response ``f``
+        (with a control horizon N_u > 1: the first row of ``plan_gain``).
+    plan_gain : ndarray, shape (N_u, N_p) or None
+        With N_u > 1: ``(G^T G + R I)^-1 G^T``, the map from the free response
+        ``F x + f`` to minus the optimal moves u(k)..u(k+N_u-1).
+    plan_response : ndarray, shape (N_p, N_u) or None
+        With N_u > 1: ``G``, the lower-triangular Toeplitz matrix of the
+        Markov parameters (response of y(k+i) to the move u(k+j)).
     """
 
     matrices: PredictionMatrices
@@ -135,6 +142,8 @@ class PredictiveLaw:
     state_gain: np.ndarray
     known_gain: np.ndarray
     known_response: np.ndarray | None = None
+    plan_gain: np.ndarray | None = None
+    plan_response: np.ndarray | None = None
 
     def command(self, state, known=None):
         """The minimising control u(k).
@@ -156,20 +165,42 @@ class PredictiveLaw:
         return -float(value)
 
     def predicted_outputs(self, state, command, known=None):
-        """Predicted outputs y(k+1|k)..y(k+N_p|k) of equation 8 for a given u(k)."""
-        y = self.matrices.free @ state + self.matrices.forced * command
+        """Predicted outputs y(k+1|k)..y(k+N_p|k) of equation 8 for a given u(k).
+
+        With a control horizon N_u > 1 the later moves u(k+1)..u(k+N_u-1) are
+        those of the optimal plan for this state; u(k) is the one given.
+        """
+        free = self.matrices.free @ state
         if known is not None:
-            y = y + known
-        return y
+            free = free + known
+        if self.plan_gain is None:
+            return free + self.matrices.forced * command
+        moves = -(self.plan_gain @ free)
+        moves[0] = command
+        return free + self.plan_response @ moves
 
     def cost(self, state, command, known=None):
-        """J(k) = 1/2 (sum_i y(k+i|k)^2 + R u^2), the cost equation 10 minimises."""
+        """J(k) = 1/2 (sum_i y(k+i|k)^2 + R u^2), the cost equation 10 minimises.
+
+        With N_u > 1 the cost of the plan: ``R`` times the sum of its squared moves.
+        """
         y = self.predicted_outputs(state, command, known)
-        return 0.5 * (float(y @ y) + self.weight * command * command)
+        if self.plan_gain is None:
+            return 0.5 * (float(y @ y) + self.weight * command * command)
+        free = self.matrices.free @ state + (0.0 if known is None else known)
+        moves = -(self.plan_gain @ free)
+        moves[0] = command
+        return 0.5 * (float(y @ y) + self.weight * float(moves @ moves))
 
 
-def predictive_law(A, B, C, horizon, weight, known_input_matrix=None):
+def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_horizon=1):
     """Build the law of equation 10 for the model (A, B, C).
+
+    With ``control_horizon`` N_u = 1 (the paper) only u(k) is optimised and the
+    later moves are zero, as in equation 8. With N_u > 1 the moves
+    u(k)..u(k+N_u-1) are optimised together (moves after N_u are zero) for
+    ``J = 1/2 {sum_i y(k+i|k)^2 + R sum_j u(k+j)^2}``, a generalised predictive
+    law, and only u(k) is applied (receding horizon).
 
     Parameters
     ----------
@@ -183,6 +214,8 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None):
         E of a known input held over the horizon; the law then also holds its
         unit response (:attr:`PredictiveLaw.known_response`), computed in the
         same pass as the prediction matrices.
+    control_horizon : int, optional
+        N_u, 1 <= N_u <= N_p: number of future moves optimised (1: eq. 10).
 
     Returns
     -------
@@ -191,7 +224,8 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None):
     Raises
     ------
     ValueError
-        If `weight` is not positive or `horizon` < 1.
+        If `weight` is not positive, `horizon` < 1 or `control_horizon` is
+        outside 1..horizon.
     """
     if not (weight > 0 and math.isfinite(weight)):
         raise ValueError(f"control weight R must be positive, got {weight!r}")
@@ -206,6 +240,19 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None):
     free = rows[1:]
     forced = rows[:-1] @ B
     known = None if known_input_matrix is None else np.cumsum(rows[:-1] @ known_input_matrix)
-    denominator = float(forced @ forced) + float(weight)
-    return PredictiveLaw(PredictionMatrices(free, forced), float(weight),
-                         (forced @ free) / denominator, forced / denominator, known)
+    control_horizon = int(control_horizon)
+    if not 1 <= control_horizon <= horizon:
+        raise ValueError(f"control horizon N_u must be in 1..N_p = {horizon}, got {control_horizon}")
+    if control_horizon == 1:
+        denominator = float(forced @ forced) + float(weight)
+        return PredictiveLaw(PredictionMatrices(free, forced), float(weight),
+                             (forced @ free) / denominator, forced / denominator, known)
+    # G[i, j] = C A^(i-j) B for i >= j: response of y(k+i+1) to the move u(k+j).
+    index = np.arange(horizon)[:, None] - np.arange(control_horizon)[None, :]
+    response = np.where(index >= 0, forced[np.clip(index, 0, None)], 0.0)
+    hessian = response.T @ response
+    hessian[np.diag_indices_from(hessian)] += float(weight)
+    plan = np.linalg.solve(hessian, response.T)
+    first = plan[0]
+    return PredictiveLaw(PredictionMatrices(free, forced), float(weight), first @ free, first,
+                         known, plan, response)

@@ -61,6 +61,39 @@ class ControllerSettings:
         N_p of equations 8-10 (paper: 4).
     control_weight : float
         R of equation 10 (paper: 0.05) [1/V^2 relative to the output in V].
+    control_horizon : int
+        N_u, the number of future moves the law optimises together (1 <= N_u <=
+        N_p). 1 is equation 10 (later moves zero, as in eq. 8); N_u > 1 is the
+        generalised predictive form (not in the paper).
+    excitation_ratio : float
+        Dead zone of adaptation (not in the paper; 0 = off): the identifier
+        updates only while the output RMS over about ``excitation_window``
+        samples exceeds this multiple of the noise RMS measured at rest, or
+        just after the reference moved by more than ``excitation_input_step``
+        [V]. Outside, the models are kept instead of being refitted to noise.
+        See :class:`cmmvib.ident.supervision.ExcitationDetector`.
+    excitation_window : int
+        Samples of the short-time output power of the dead zone.
+    excitation_input_step : float
+        Reference change that counts as excitation [V].
+    model_memory : bool
+        Keep one identified model per motion regime (moving +X, moving -X,
+        at rest, from the motion program's direction; not in the paper): when
+        the regime changes, the identifier's models are saved under the old
+        regime and the ones last identified in the new regime, if any, are
+        restored, so that a move starts on a model of that direction instead of
+        on the model of the previous one.
+    prediction_error_ratio : float
+        Closed-loop prediction supervision (not in the paper; 0 = off): no
+        control (fallback ``prediction_unreliable``) while the mean square of
+        the one-step prediction error y(k) - y(k|k-1), over about
+        ``prediction_error_window`` samples, exceeds this multiple of the mean
+        square of the output: the model no longer predicts what the loop does.
+    prediction_error_window : int
+        Samples of those two averages.
+    control_when_quiet : bool
+        With the dead zone on: False gives no correction while the output is
+        not excited (fallback ``quiet``); True controls at every sample.
     detector_window_before : int
         N_1 of the variance F-test of eqs. 12-13 [samples] (paper: 50).
     detector_window_after : int
@@ -81,7 +114,8 @@ class ControllerSettings:
         reference smoothed (*not in the paper*: 20, i.e. 50 ms).
     min_samples_after_cold_start : int
         Samples before control is allowed after a cold start (*not in the
-        paper*: 120, one order-test window).
+        paper*: 120, one order-test window). With the excitation dead zone on,
+        only informative (excited) samples count.
     covariance_reset : float
         P_s of the Kalman covariance reset P = P_s I (*not in the paper*: 1.0).
     process_noise : float
@@ -121,6 +155,14 @@ use_covariance_reset, use_fallback : bool
     control_order_floor: int = 1
     prediction_horizon: int = 4
     control_weight: float = 0.05
+    control_horizon: int = 1
+    excitation_ratio: float = 0.0
+    excitation_window: int = 20
+    excitation_input_step: float = 0.05
+    control_when_quiet: bool = True
+    model_memory: bool = False
+    prediction_error_ratio: float = 0.0
+    prediction_error_window: int = 20
     detector_window_before: int = 50
     detector_window_after: int = 50
     detector_f_threshold: float = 2.73
@@ -180,6 +222,22 @@ use_covariance_reset, use_fallback : bool
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 1, "
                                  f"got {getattr(self, name)!r}")
+        if self.excitation_ratio != 0.0 and not self.excitation_ratio > 1.0:
+            raise ValueError("controller setting 'excitation_ratio' must be 0 (off) or > 1, "
+                             f"got {self.excitation_ratio!r}")
+        if int(self.excitation_window) < 1:
+            raise ValueError("controller setting 'excitation_window' must be an integer >= 1, "
+                             f"got {self.excitation_window!r}")
+        if not (math.isfinite(self.prediction_error_ratio) and self.prediction_error_ratio >= 0.0):
+            raise ValueError("controller setting 'prediction_error_ratio' must be >= 0 (0: off), "
+                             f"got {self.prediction_error_ratio!r}")
+        if int(self.prediction_error_window) < 1:
+            raise ValueError("controller setting 'prediction_error_window' must be an integer "
+                             f">= 1, got {self.prediction_error_window!r}")
+        if not 1 <= int(self.control_horizon) <= int(self.prediction_horizon):
+            raise ValueError("controller setting 'control_horizon' (N_u) must be in "
+                             f"1..prediction_horizon = {self.prediction_horizon}, "
+                             f"got {self.control_horizon!r}")
         for name in ("transient_samples", "min_samples_after_cold_start", "detector_warmup"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 0, "
@@ -197,20 +255,24 @@ use_covariance_reset, use_fallback : bool
             use_variance_test=False, use_cusum=False, use_direction_change=False,
             use_transient_supervision=False, use_covariance_reset=False,
             use_fallback=False, reference_smoothing="off",
-            reset_identifier_on_change=False)
+            reset_identifier_on_change=False, excitation_ratio=0.0, model_memory=False,
+            prediction_error_ratio=0.0)
 
 
 #: The parameters of the paper's experiment (section 3.3).
 PAPER = ControllerSettings()
 
-#: Tuned on the 17 Hz mode plant (docs/controller.md, "Presets"): control with
-#: the full order-8 model (the F-test's order drops to 1 in quiet stretches),
-#: no control-free transient after a direction change (the identifier's model
-#: of the other direction is still good enough, and the start of the move is
-#: exactly when control matters), R = 0.1 so that the carriage reaches speed
-#: before it would behind a ZV shaper.
+#: Tuned on the FMU plant of ``scenarios/paper_table2_cycles.yaml`` (the table and the
+#: reasons, each measured: docs/controller.md "Presets" and docs/results.md):
+#: control with the full order-8 model (the F-test's order drops to 1 in quiet
+#: stretches), no control-free transient after a direction change, N_p = 5 and
+#: R = 0.1 (J against the time to speed, which must stay before the ZV shaper's),
+#: the excitation dead zone (without it the models are refitted to noise in every
+#: dwell and each move starts on a wrong model), and the closed-loop prediction
+#: supervision as a safety net.
 TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
-                            control_weight=0.1)
+                            control_weight=0.1, prediction_horizon=5,
+                            excitation_ratio=2.5, prediction_error_ratio=2.0)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

@@ -53,6 +53,7 @@ _SCALARS = (
     ("model_stable", "1", "1 stable, 0 unstable identified model, -1 not checked"),
     ("closed_loop_spectral_radius", "1", "Spectral radius of the predicted closed loop"),
     ("fallback_code", "1", "0 control active, else the index of the reason in FALLBACK_REASONS"),
+    ("excited", "1", "1 while the identifier adapts, 0 inside the excitation dead zone"),
 )
 
 
@@ -123,6 +124,7 @@ class _RecordingSlave(SampledController):
             float(record.covariance_reset), float(record.in_transient),
             -1.0 if record.model_stable is None else float(record.model_stable),
             record.closed_loop_spectral_radius, FALLBACK_CODES[record.fallback_reason],
+            float(record.excited),
         )
         for index, value in zip(self._scalar_index, scalars):
             v[index] = value

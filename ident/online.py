@@ -95,6 +95,37 @@ class OnlineIdentifier:
         """Return the current models of all orders 1..max_order (list of ARXModel)."""
         return [self.estimator.model(order) for order in range(1, self.settings.max_order + 1)]
 
+    def parameter_state(self):
+        """A copy of what the models are made of: U, D and the selected order.
+
+        The regressor history, the noise mean and the detectors are not part of
+        it: they describe the signal, which goes on, not the model. Use with
+        :meth:`restore_parameter_state` to keep one model per operating regime
+        (e.g. per direction of motion).
+
+        Returns
+        -------
+        tuple
+            An opaque value for :meth:`restore_parameter_state`.
+        """
+        estimator = self.estimator
+        return ([list(column) for column in estimator.columns], list(estimator.diagonal),
+                self.selector.order)
+
+    def restore_parameter_state(self, state):
+        """Bring back the models saved by :meth:`parameter_state`.
+
+        The order selector continues from the saved order (pending order
+        changes are dropped) and the freeze is lifted.
+        """
+        columns, diagonal, order = state
+        self.estimator.columns = [list(column) for column in columns]
+        self.estimator.diagonal = list(diagonal)
+        self.selector.order = order
+        self.selector.pending = None
+        self.selector.pending_count = 0
+        self.frozen = False
+
     def reset_covariance(self, covariance=None):
         """Re-open the estimation after an abrupt change: D = covariance * I.
 
@@ -136,7 +167,7 @@ class OnlineIdentifier:
             message=f"D reset to {value:.4g} I",
         )
 
-    def update(self, y, u_previous):
+    def update(self, y, u_previous, adapt=True):
         """Process one sample.
 
         Parameters
@@ -146,6 +177,10 @@ class OnlineIdentifier:
         u_previous : float
             The input u(t-1) applied during the interval that ends at this sample
             (a controller passes the command it sent at the previous sample).
+        adapt : bool, optional
+            False keeps every model as it is at this sample (a dead zone:
+            the sample is not informative); the regressors still shift, the
+            residuals and detectors still run, the order test does not count it.
 
         Returns
         -------
@@ -182,8 +217,8 @@ class OnlineIdentifier:
         history[-1] = u_previous
         phi = [value - mean * is_output for value, is_output in zip(history, self._output_mask)]
         phi.append(centred)
-        outcome = estimator.update(phi)
-        if outcome.accepted == self.frozen:  # state change
+        outcome = estimator.update(phi, adapt)
+        if adapt and outcome.accepted == self.frozen:  # state change
             self.frozen = not outcome.accepted
             kind = "identifiability_lost" if self.frozen else "identifiability_restored"
             events.append(IdentificationEvent(
@@ -201,10 +236,11 @@ class OnlineIdentifier:
         history.append(y)
         history.append(0.0)
         selector = self.selector
-        selector.add(outcome.loss_increments)
-        change = selector.decide(sample)
-        if change is not None:
-            events.append(change)
+        if adapt:
+            selector.add(outcome.loss_increments)
+            change = selector.decide(sample)
+            if change is not None:
+                events.append(change)
         residual = outcome.prediction_errors[self._highest_column]
         armed = sample >= self._armed_from
         event = self.variance_detector.update(residual, sample, armed)

@@ -10,13 +10,18 @@
   S_L >= 0 by construction we use S_L > h, the usual reading of [14]. Both sums
   restart from zero after an alarm.
 
+* :class:`ExcitationDetector` (not in the paper): a dead zone for adaptation.
+  The output is informative while its short-time mean square stands above the
+  noise floor measured in quiet stretches; outside, the estimates are kept
+  rather than fitted to noise (Astrom & Wittenmark's dead zone).
+
 Alarms are reported once, when they start (rising edge), as
 :class:`~cmmvib.ident.results.IdentificationEvent`.
 """
 
 from cmmvib.ident.results import IdentificationEvent
 
-__all__ = ["NoiseMeanEstimator", "VarianceChangeDetector", "CusumDetector"]
+__all__ = ["NoiseMeanEstimator", "VarianceChangeDetector", "CusumDetector", "ExcitationDetector"]
 
 
 class NoiseMeanEstimator:
@@ -183,3 +188,73 @@ class CusumDetector:
                 f"(Delta = {2 * self.reference:.4g})"
             ),
         )
+
+
+class ExcitationDetector:
+    """Is the signal informative? A dead zone on the short-time output power.
+
+    ``power(k) = power(k-1) + (y_c(k)^2 - power(k-1)) / window`` (exponential
+    average of the centred output over about ``window`` samples). The noise
+    floor is the same average taken over a slower window (``8 window``), updated
+    only while the signal is not excited, and started from the first ``window``
+    samples (a cold start is normally at rest); when the short-time power falls
+    below the floor, the floor follows it within a window, so that a start in
+    the middle of a vibration does not leave the floor too high. A sample is excited while
+    ``power > ratio^2 floor``, or for ``window`` samples after the input moved by
+    more than ``input_step``: a velocity step is known to excite before the
+    output shows it.
+
+    Parameters
+    ----------
+    ratio : float
+        Output RMS over the noise RMS above which the output is informative (> 1).
+    window : int
+        Samples of the short-time average (>= 1).
+    input_step : float
+        Change of the input between two samples that counts as excitation
+        (input units); ``inf`` disables the input rule.
+
+    Attributes
+    ----------
+    power, floor : float
+        Short-time output power and noise floor (output units squared).
+    excited : bool
+        The decision of the latest :meth:`update`.
+    """
+
+    def __init__(self, ratio, window, input_step=float("inf")):
+        if not ratio > 1.0:
+            raise ValueError(f"excitation ratio must be > 1, got {ratio!r}")
+        if int(window) < 1:
+            raise ValueError(f"excitation window must be >= 1 sample, got {window!r}")
+        self.ratio_squared = float(ratio) ** 2
+        self.window = int(window)
+        self.input_step = float(input_step)
+        self.power = 0.0
+        self.floor = 0.0
+        self.count = 0
+        self.hold = 0
+        self.previous_input = 0.0
+        self.excited = False
+
+    def update(self, centred_output, input_value):
+        """Add one sample (output with its mean removed, and the input); return excited."""
+        y2 = centred_output * centred_output
+        self.count += 1
+        if abs(input_value - self.previous_input) > self.input_step:
+            self.hold = self.window
+        self.previous_input = input_value
+        if self.count <= self.window:  # cold start at rest: learn the floor
+            self.floor += (y2 - self.floor) / self.count
+            self.power = self.floor
+            self.excited = self.hold > 0
+        else:
+            self.power += (y2 - self.power) / self.window
+            self.excited = self.hold > 0 or self.power > self.ratio_squared * self.floor
+            if self.power < self.floor:  # follows a falling floor within a window
+                self.floor += (self.power - self.floor) / self.window
+            elif not self.excited:
+                self.floor += (self.power - self.floor) / (8 * self.window)
+        if self.hold > 0:
+            self.hold -= 1
+        return self.excited

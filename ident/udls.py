@@ -143,13 +143,16 @@ class MultipleModelLeastSquares:
         self.diagonal = [float(covariance)] * self.size
 
     # -- the recursion -------------------------------------------------
-    def update(self, phi):
+    def update(self, phi, adapt=True):
         """Process one regressor (Table 1 steps 2-7).
 
         Parameters
         ----------
         phi : list of float
             The augmented regressor of :meth:`regressor`.
+        adapt : bool, optional
+            False computes the prediction errors and loss increments of this
+            sample without changing U and D (no update, no forgetting).
 
         Returns
         -------
@@ -176,6 +179,8 @@ class MultipleModelLeastSquares:
         finite = all(map(math.isfinite, new_diagonal)) and math.isfinite(alpha)
         largest = max(new_diagonal) if finite else math.inf
         accepted = finite and largest <= self.covariance_limit and min(new_diagonal) > 0.0
+        if not adapt:
+            return UpdateOutcome(f, increments, True, largest)
         if not accepted:
             return UpdateOutcome(f, increments, False, largest)
         # Steps 5-6: Bierman's column sweep; gains use the old U_ij.

@@ -73,3 +73,65 @@ def test_bad_law_parameters_are_rejected(horizon, weight):
     model = arx_to_state_space([0.5], [1.0])
     with pytest.raises(ValueError, match="horizon|weight"):
         predictive_law(model.A, model.B, model.C, horizon, weight)
+
+
+def _simulated_plan_outputs(model, state, moves, horizon, known_input=0.0):
+    """y(k+1..k+N_p) by stepping the model with the moves u(k+j) (zero after N_u) plus w."""
+    x = state.copy()
+    outputs = []
+    for i in range(horizon):
+        u = (moves[i] if i < len(moves) else 0.0) + known_input
+        x = model.A @ x + model.B * u
+        outputs.append(model.C @ x)
+    return np.array(outputs)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_control_horizon_law_minimises_the_multi_move_cost(seed):
+    rng = np.random.default_rng(100 + seed)
+    order = int(rng.integers(1, 9))
+    horizon = int(rng.integers(2, 12))
+    moves_count = int(rng.integers(2, horizon + 1))
+    weight = float(rng.uniform(0.01, 1.0))
+    model = _random_model(rng, order)
+    state = rng.normal(size=order)
+    known_input = float(rng.normal())
+    law = predictive_law(model.A, model.B, model.C, horizon, weight,
+                         known_input_matrix=model.B, control_horizon=moves_count)
+    known = law.known_response * known_input
+
+    def cost(moves):
+        y = _simulated_plan_outputs(model, state, moves, horizon, known_input)
+        return 0.5 * (np.sum(y ** 2) + weight * np.sum(np.asarray(moves) ** 2))
+
+    # The cost is quadratic in the moves: its minimiser by linear least squares on the
+    # responses simulated move by move ([G; sqrt(R) I] u = [-y_free; 0]).
+    free = _simulated_plan_outputs(model, state, np.zeros(moves_count), horizon, known_input)
+    columns = [(_simulated_plan_outputs(model, state, np.eye(moves_count)[j], horizon, known_input)
+                - free) for j in range(moves_count)]
+    stacked = np.vstack([np.array(columns).T, np.sqrt(weight) * np.eye(moves_count)])
+    best, *_ = np.linalg.lstsq(stacked, np.concatenate([-free, np.zeros(moves_count)]), rcond=None)
+    u = law.command(state, known)
+    assert u == pytest.approx(best[0], rel=1e-9, abs=1e-12)
+    assert law.cost(state, u, known) == pytest.approx(cost(best), rel=1e-9, abs=1e-12)
+    # A general-purpose minimiser finds no lower cost.
+    result = scipy.optimize.minimize(cost, np.zeros(moves_count), method="BFGS")
+    assert law.cost(state, u, known) <= result.fun + 1e-12
+    # The predictions are those of the plan, stepped on the model.
+    plan = -(law.plan_gain @ (law.matrices.free @ state + known))
+    np.testing.assert_allclose(plan, best, rtol=1e-8, atol=1e-11)
+    np.testing.assert_allclose(law.predicted_outputs(state, u, known),
+                               _simulated_plan_outputs(model, state, plan, horizon, known_input),
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_control_horizon_one_is_equation_10_and_out_of_range_is_rejected():
+    rng = np.random.default_rng(7)
+    model = _random_model(rng, 3)
+    state = rng.normal(size=3)
+    single = predictive_law(model.A, model.B, model.C, 5, 0.1)
+    explicit = predictive_law(model.A, model.B, model.C, 5, 0.1, control_horizon=1)
+    assert single.command(state) == explicit.command(state)
+    for bad in (0, 6):
+        with pytest.raises(ValueError, match="control horizon N_u"):
+            predictive_law(model.A, model.B, model.C, 5, 0.1, control_horizon=bad)

@@ -26,9 +26,11 @@ class ScriptedIdentifier:
         self.noise_mean = noise_mean
         self.sample = 0
         self.inputs = []
+        self.adapted = []
 
-    def update(self, u_previous, y):
+    def update(self, u_previous, y, adapt=True):
         self.inputs.append(u_previous)
+        self.adapted.append(adapt)
         events = ((DetectorEvent("variance_change", 5.0, 2.73),)
                   if self.sample in self.events_at else ())
         self.sample += 1
@@ -40,6 +42,12 @@ class ScriptedIdentifier:
 
     def reset_covariance(self):
         pass
+
+    def save_models(self):
+        return self.a.copy(), self.b.copy()
+
+    def restore_models(self, saved):
+        self.a, self.b = saved[0].copy(), saved[1].copy()
 
 
 def _settings(**changes):
@@ -210,3 +218,71 @@ def test_fixed_model_controller_refuses_an_unstable_model_and_bad_samples():
     assert good.last_record.fallback_reason == "measurement_not_finite"
     good.step(0.5, 1.0)
     assert good.last_record.fallback_reason == "" and good.last_record.command_v != 1.0
+
+
+def test_dead_zone_stops_adaptation_and_control_on_noise_and_counts_only_informative_samples():
+    settings = _settings(excitation_ratio=4.0, excitation_window=20, control_when_quiet=False,
+                         min_samples_after_cold_start=30, transient_samples=0)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    rng = np.random.default_rng(5)
+    records = []
+    for _ in range(400):  # noise only, reference constant: nothing to learn
+        controller.step(0.005 * rng.normal(), 0.0, 0.0)
+        records.append(controller.last_record)
+    assert np.mean(identifier.adapted[20:]) < 0.01
+    assert {r.fallback_reason for r in records[200:]} <= {"quiet", "cold_start"}
+    assert all(r.correction_v == 0.0 for r in records)
+    # A vibration burst: adaptation, and control once 30 informative samples were seen.
+    for k in range(200):
+        controller.step(0.5 * np.sin(2 * np.pi * 17 * k / 400), 0.0, 0.0)
+        records.append(controller.last_record)
+    burst = records[400:]
+    assert all(r.excited for r in burst[5:])
+    first_control = next(i for i, r in enumerate(burst) if r.fallback_reason == "")
+    informative_before = sum(identifier.adapted[:400 + first_control + 1])  # this one included
+    assert informative_before == settings.min_samples_after_cold_start
+
+
+def test_model_memory_restores_the_model_of_each_direction():
+    settings = _settings(model_memory=True, transient_samples=0)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    _run(controller, 50, reference=1.0, direction=1.0)        # +X with model P
+    _run(controller, 1, reference=-1.0, direction=-1.0)        # -X: nothing saved yet, P goes on
+    np.testing.assert_allclose(identifier.a, MODE_A)
+    identifier.a = MODE_A * 0.9                                # the identifier learns Q in -X
+    _run(controller, 49, reference=-1.0, direction=-1.0)
+    _run(controller, 1, reference=1.0, direction=1.0)          # back to +X: P again
+    np.testing.assert_allclose(identifier.a, MODE_A)
+    _run(controller, 1, reference=-1.0, direction=-1.0)        # and -X: Q again
+    np.testing.assert_allclose(identifier.a, MODE_A * 0.9)
+
+
+def test_wrong_closed_loop_prediction_falls_back_and_recovers():
+    settings = _settings(prediction_error_ratio=2.0, prediction_error_window=20,
+                         transient_samples=0, min_samples_after_cold_start=0)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    rng = np.random.default_rng(6)
+    records = []
+    for k in range(600):
+        if k < 300:  # the measurement is what the model predicts: y = model output + small noise
+            y = 0.0 if not records else records[-1].predicted_outputs[0] + 0.001 * rng.normal()
+        else:        # the plant changed: a large oscillation the model does not predict
+            y = 1.0 * np.sign(np.sin(2 * np.pi * 60 * k / 400))
+        controller.step(y, 0.0, 1.0)
+        records.append(controller.last_record)
+    assert not any(r.fallback_reason == "prediction_unreliable" for r in records[:300])
+    flagged = [r.fallback_reason == "prediction_unreliable" for r in records[300:]]
+    assert any(flagged[:20])
+    assert all(np.isfinite(r.command_v) for r in records)
+    assert all(r.law_output_v == 0.0 for r, f in zip(records[300:], flagged) if f)
+
+
+@pytest.mark.parametrize("field, value", [("excitation_ratio", 0.5), ("excitation_window", 0),
+                                          ("prediction_error_ratio", -1.0),
+                                          ("control_horizon", 5)])
+def test_invalid_new_settings_name_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        ControllerSettings(**{field: value})
