@@ -11,6 +11,11 @@ Definitions (``docs/metrics.md`` has the same text, with the reasons):
   covers what exists and ``j_samples`` says how many.
 * Peak-to-peak: ``max(y) - min(y)`` over the samples from the event up to, not including,
   the next event (or the end of the log).
+* Residual peak-to-peak: the same over the samples from the instant the carriage has
+  made its speed change (start: reached ``speed_fraction`` of the commanded speed; stop:
+  fallen to ``1 - speed_fraction`` of it) up to the next event: the vibration left once
+  the rigid-body acceleration of the speed change is over (what delays a measurement).
+  None without a velocity signal or if the speed change is not made before the next event.
 * Settling time: from the event to the first sample after which ``|y|`` stays below the
   threshold (0.1 V) up to the next event. 0 if ``|y|`` never reaches the threshold; None
   (``settled`` False) if it is still at or above the threshold at the last sample before
@@ -56,6 +61,8 @@ class EventMetrics:
     settled : bool
     rise_time_s : float or None
         [s], start events only.
+    residual_peak_to_peak_v : float or None
+        [V], after the speed change is made (see the module docstring).
     """
 
     label: str
@@ -67,6 +74,7 @@ class EventMetrics:
     settling_time_s: float | None
     settled: bool
     rise_time_s: float | None
+    residual_peak_to_peak_v: float | None = None
 
 
 @dataclass(frozen=True)
@@ -167,16 +175,25 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
             settling, settled = None, False
         else:
             settling, settled = float(t[k0 + above[-1] + 1] - t0), True
-        rise = None
-        if event["kind"] == "start" and velocity is not None:
+        rise = residual = None
+        if velocity is not None:
             vt, vv = (np.asarray(a, dtype=float) for a in velocity)
-            target = speed_fraction * abs(event["commanded_speed_m_per_s"])
+            speed = abs(event["commanded_speed_m_per_s"])
             mask = (vt >= t0 - tol) & (vt < t1 - tol)
-            reached = np.nonzero(event["direction"] * vv[mask] >= target)[0]
+            along = event["direction"] * vv[mask]
+            if event["kind"] == "start":
+                reached = np.nonzero(along >= speed_fraction * speed)[0]
+            else:
+                reached = np.nonzero(np.abs(vv[mask]) <= (1.0 - speed_fraction) * speed)[0]
             if len(reached):
-                rise = float(vt[mask][reached[0]] - t0)
+                t_made = float(vt[mask][reached[0]])
+                if event["kind"] == "start":
+                    rise = t_made - t0
+                after = y[int(np.searchsorted(t, t_made - tol, side="left")):k1]
+                if len(after):
+                    residual = float(after.max() - after.min())
         result.events.append(EventMetrics(event["label"], t0, int(event["move_index"]), j,
-                                          len(window), p2p, settling, settled, rise))
+                                          len(window), p2p, settling, settled, rise, residual))
     if position is not None:
         pt, pv = (np.asarray(a, dtype=float) for a in position)
         starts = [e for e in events if e["kind"] == "start"]

@@ -102,3 +102,25 @@ def test_rise_time_and_travel_against_a_first_order_speed():
     assert move.travel_m == pytest.approx(expected, rel=1e-5)
     assert move.commanded_travel_m == pytest.approx(0.2)
     assert move.travel_error_percent == pytest.approx(100 * (expected - 0.2) / 0.2, abs=1e-3)
+
+
+def test_residual_peak_to_peak_starts_once_the_speed_change_is_made():
+    # Speed: first order (tau) up at 1 s, down at 3 s; y: the decaying 15 Hz ring of _signal.
+    tau, speed = 0.02, 0.1
+    tf = np.arange(0, int(5.0 / 0.00025)) * 0.00025
+    v = np.where(tf >= 1.0, speed * (1 - np.exp(-(tf - 1.0) / tau)), 0.0)
+    v = np.where(tf >= 3.0, v[np.searchsorted(tf, 3.0)] * np.exp(-(tf - 3.0) / tau), v)
+    t, y = _signal()
+    result = compute_metrics(t, y, _events(), velocity=(tf, v))
+    # Independent: the speed change is made at t95 = -tau ln(0.05) after each event (the
+    # stop falls from ~V to 5 % of V in the same time); from the first controller sample
+    # at or after it to the next event, the ring's max - min computed directly.
+    t95 = -tau * math.log(0.05)
+    for event, t0, t1 in ((result.events[0], 1.0, 3.0), (result.events[1], 3.0, 5.0)):
+        made = tf[np.searchsorted(tf, t0 + t95 - 1e-12)]
+        window = (t >= made - 1e-9) & (t < t1 - 1e-9)
+        expected = float(np.ptp(y[window]))
+        assert event.residual_peak_to_peak_v == pytest.approx(expected, rel=1e-12)
+        assert event.residual_peak_to_peak_v < event.peak_to_peak_v
+    # Without a velocity signal there is none.
+    assert compute_metrics(t, y, _events()).events[0].residual_peak_to_peak_v is None

@@ -1,0 +1,75 @@
+"""The adaptive controller on the FMU plant: the paper's Table 2 figures, honestly measured.
+
+Three cycles of ``scenarios/paper_table2_cycles.yaml``; every figure from the last cycle,
+against the uncontrolled run and the ZV shaper of the same scenario. The J(s) values are
+recomputed here from the logged measurement (numpy), not taken from the runner's metrics.
+"""
+
+import numpy as np
+import pytest
+
+from cmmvib.cosim.logreader import read_log
+from cmmvib.cosim.metrics import EVENT_LABELS
+from cmmvib.cosim.runner import run_case
+from cmmvib.cosim.scenario import CaseSpec, load_scenario
+from cmmvib.scenarios import builtin_scenario
+
+PAPER_IMPROVEMENT = dict(zip(EVENT_LABELS, (81.0, 79.6, 73.5, 76.1)))  # Table 2 [%]
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    scenario = load_scenario(builtin_scenario("paper_table2_cycles.yaml"), overrides=["motion.cycles=3"])
+    out = tmp_path_factory.mktemp("table2")
+    cases = {"none": CaseSpec("none", "none", {}),
+             "zv": CaseSpec("zv", "zv", {"frequency_hz": 15.0, "damping_ratio": 0.015}),
+             "tuned": CaseSpec("tuned", "adaptive", {"preset": "tuned"})}
+    return {name: run_case(scenario, case, out_dir=out) for name, case in cases.items()}
+
+
+def _last(metrics, label):
+    return [e for e in metrics.events if e.label == label][-1]
+
+
+def _j_from_log(result, event):
+    log = read_log(result.log_path)
+    t, y = log.signal("controller.measurement")
+    baseline = np.mean(y[t < 1.0 - 1e-9])
+    k0 = int(np.searchsorted(t, event.time_s - 1e-9))
+    return float(np.sum((y[k0:k0 + 256] - baseline) ** 2))
+
+
+def test_tuned_adaptive_beats_the_papers_improvement_in_every_column(runs):
+    for label in EVENT_LABELS:
+        none_j = _j_from_log(runs["none"], _last(runs["none"].metrics, label))
+        tuned_j = _j_from_log(runs["tuned"], _last(runs["tuned"].metrics, label))
+        assert tuned_j == pytest.approx(_last(runs["tuned"].metrics, label).j, rel=1e-9)
+        improvement = 100 * (1 - tuned_j / none_j)
+        assert improvement >= PAPER_IMPROVEMENT[label], label
+
+
+def test_settling_time_is_80_percent_shorter(runs):
+    for label in EVENT_LABELS:
+        before = _last(runs["none"].metrics, label).settling_time_s
+        after = _last(runs["tuned"].metrics, label).settling_time_s
+        assert after is not None and after <= 0.2 * before, label
+
+
+def test_travel_and_time_to_speed_are_preserved(runs):
+    none_moves = runs["none"].metrics.moves
+    for controlled, free in zip(runs["tuned"].metrics.moves, none_moves):
+        assert abs(controlled.travel_m - free.travel_m) <= 0.01 * abs(free.travel_m)
+    for label in ("start(+X)", "start(-X)"):
+        zv_rise = _last(runs["zv"].metrics, label).rise_time_s
+        rise = _last(runs["tuned"].metrics, label).rise_time_s
+        assert rise is not None and rise <= zv_rise, label
+
+
+def test_the_command_is_finite_and_within_the_converter_range(runs):
+    log = read_log(runs["tuned"].log_path)
+    _, command = log.signal("controller.velocity_command")
+    assert np.all(np.isfinite(command)) and np.max(np.abs(command)) <= 10.0
+    _, code = log.signal("controller.fallback_code")
+    assert np.mean(code == 0) > 0.05  # the controller does control
