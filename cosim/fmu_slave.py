@@ -28,8 +28,6 @@ import pathlib
 import shutil
 import tempfile
 
-import numpy as np
-
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.slave import RealPort, Slave, Variable
 
@@ -51,6 +49,11 @@ _CAUSALITY = {
 }
 
 
+def _exchanged(variable):
+    """Whether a model variable is a float64 scalar (what the slaves exchange)."""
+    return variable.type in REAL_TYPES and not getattr(variable, "dimensions", None)
+
+
 def read_fmu_variables(model_description):
     """The real scalar variables of a model description as :class:`Variable` objects.
 
@@ -62,14 +65,14 @@ def read_fmu_variables(model_description):
     Returns
     -------
     list of Variable
-        Inputs, outputs, parameters and locals of type Real (FMI 2.0) or Float64 (FMI 3.0), with unit, start value,
+        Scalar inputs, outputs, parameters and locals of type Real (FMI 2.0) or Float64
+        (FMI 3.0; arrays and Float32 are not exchanged), with unit, start value,
         value reference and, for outputs, the inputs they depend on directly (from
         ``ModelStructure``; an output listed without ``dependencies`` depends on every
         input, as FMI 2.0 says; an output not listed at all is treated the same way).
     """
     variables = []
-    inputs = [v.name for v in model_description.modelVariables
-              if v.type in REAL_TYPES and v.causality == "input"]
+    inputs = [v.name for v in model_description.modelVariables if _exchanged(v) and v.causality == "input"]
     dependencies = {}
     for unknown in model_description.outputs:
         if unknown.dependencies is None:
@@ -79,7 +82,7 @@ def read_fmu_variables(model_description):
                 d.name for d in unknown.dependencies if d.name in inputs
             )
     for v in model_description.modelVariables:
-        if v.type not in REAL_TYPES or v.causality not in _CAUSALITY:
+        if not _exchanged(v) or v.causality not in _CAUSALITY:
             continue
         unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None) or ""
         causality = _CAUSALITY[v.causality]

@@ -179,3 +179,20 @@ def test_log_metadata_names_the_integrator():
     assert meta["interface"].startswith("model exchange")
     assert meta["integrator"] == {"method": "RK4 (classical, fixed step)", "max_substep_s": 1.25e-4,
                                   "substeps_per_step": 2}
+
+
+def test_fmi3_array_variables_are_not_exchanged(tmp_path):
+    """An FMI 3.0 array variable is left out (the ports move float64 scalars), and an
+    output depending on it keeps its scalar dependencies only."""
+    def add_array(xml):
+        xml = xml.replace("</ModelVariables>", '  <Float64 name="gains" valueReference="300" causality="input" '
+                          'variability="continuous" start="1 2 3"><Dimension start="3" /></Float64>\n'
+                          "  </ModelVariables>")
+        return xml.replace('<Output valueReference="14" dependencies="2 3" />',
+                           '<Output valueReference="14" dependencies="2 3 300" />')
+    path = _edited_fmu(tmp_path, ensure_built("CmmPlant", fmi_version=3), "array.fmu", add_array)
+    slave = FmuSlave("plant", path)
+    assert not slave.has_variable("gains")
+    assert slave.variable("tip_acceleration").depends_on == ("disturbance_force", "arm_extension")
+    _, rows = run(path, 20, {}, lambda t: 0.1)
+    assert np.all(np.isfinite(rows))
