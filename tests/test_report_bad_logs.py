@@ -60,6 +60,18 @@ def test_plant_channel_without_samples_counts_as_missing(logs):
     assert any("lacks 'plant.carriage_position'" in n for n in run.notes)
 
 
+def test_log_without_run_metadata_is_reported_by_file_name(logs):
+    folder, paths = logs
+    bare = copy_log(paths["zv"], folder / "bare.mcap", drop_metadata=("cmmvib.run",))
+    report = build_report([paths["none"], bare])
+    run = report.runs[1]
+    assert run.label == "bare" and run.scenario_name == "?" and run.metrics is None
+    assert any("no 'cmmvib.run' metadata" in n for n in run.notes)
+    assert run.status == "ok"  # the status record is still there
+    j = cell_values(_page(report, folder / "bare.html"), "j")
+    assert j[("bare", "start(+X)", None)] is None and j[("none", "start(+X)", None)] > 1.0
+
+
 def test_log_with_channels_but_no_samples_gives_a_page(logs):
     folder, paths = logs
     empty = copy_log(paths["none"], folder / "no_samples.mcap", drop_messages=True)

@@ -60,9 +60,10 @@ def run_short(folder, cases_yaml, text=SHORT):
     return run_scenario(load_scenario(path), pathlib.Path(folder) / "out")
 
 
-def copy_log(source, target, drop_topics=(), drop_messages=False, empty_topics=()):
+def copy_log(source, target, drop_topics=(), drop_messages=False, empty_topics=(), drop_metadata=()):
     """Copy an MCAP log, leaving out the channels ``drop_topics``, every message
-    (``drop_messages``) or the messages of ``empty_topics`` (their channels stay).
+    (``drop_messages``), the messages of ``empty_topics`` (their channels stay) or the
+    metadata records ``drop_metadata``.
 
     Returns
     -------
@@ -72,7 +73,7 @@ def copy_log(source, target, drop_topics=(), drop_messages=False, empty_topics=(
     with open(source, "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
-        metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
+        metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata() if m.name not in drop_metadata]
         messages = [] if drop_messages else [
             (channel.topic, message) for _, channel, message in reader.iter_messages()
             if channel.topic not in drop_topics and channel.topic not in empty_topics]
