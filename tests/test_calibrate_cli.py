@@ -1,0 +1,156 @@
+"""``cmmvib calibrate``: bad data, the --json structure, the calibrated scenario runs, MCAP input,
+the report; CliRunner and the installed console script."""
+
+import json
+import pathlib
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from cmmvib.calibrate.data import read_measured_data
+from cmmvib.cosim.errors import DataError, ScenarioError
+from cmmvib.cosim.logreader import read_log
+from cmmvib.cosim.scenario import load_scenario
+from support.measured_data import STEP_S, measure, write_csv, write_scenario
+
+
+def _cli():
+    from cmmvib.cli.main import cli
+
+    return cli
+
+
+def _rows(n=40, step=STEP_S):
+    t = np.arange(n) * step
+    return ["time,command,accel,position"] + [f"{v:.6f},0.0,0.05,0.0" for v in t]
+
+
+@pytest.mark.parametrize("edit, row, column, message", [
+    (lambda rows: [rows[0].replace("accel", "acc")] + rows[1:], 1, "accel", "missing column"),
+    (lambda rows: rows[:5] + ["0.0100,abc,0.05,0.0"] + rows[6:], 6, "command", "not a number"),
+    (lambda rows: rows[:8] + ["0.0100,0.0,0.05,0.0"] + rows[9:], 9, "time", "does not increase"),
+    (lambda rows: rows[:12] + [rows[12].replace(",0.05,", ",nan,")] + rows[13:], 13, "accel",
+     "not finite"),
+    (lambda rows: rows[:12] + [rows[12].replace(",0.05,", ",,")] + rows[13:], 13, "accel",
+     "not a number"),
+    (lambda rows: rows[:20] + rows[21:], 21, "time", "does not match the scenario's controller step"),
+])
+def test_bad_data_names_row_and_column(tmp_path, edit, row, column, message):
+    path = tmp_path / "bad.csv"
+    path.write_text("\n".join(edit(_rows())) + "\n")
+    with pytest.raises(DataError, match=message) as info:
+        read_measured_data(path, STEP_S)
+    assert (info.value.row, info.value.column) == (row, column)
+    scenario = write_scenario(tmp_path / "model.yaml")
+    result = CliRunner().invoke(_cli(), ["calibrate", str(path), "--scenario", str(scenario),
+                                         "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert f"row {row}" in result.output and f"column '{column}'" in result.output
+
+
+def test_sample_rate_of_the_whole_file_must_be_the_controller_rate(tmp_path):
+    path = tmp_path / "slow.csv"
+    path.write_text("\n".join(_rows(step=0.005)) + "\n")
+    with pytest.raises(DataError, match=r"0.005 s .*controller step 0.0025 s \(400 Hz\)") as info:
+        read_measured_data(path, STEP_S)
+    assert (info.value.row, info.value.column) == (3, "time")
+
+
+def test_columns_are_mapped_by_options(tmp_path):
+    t, u, y, x = measure(offset_v=0.04)
+    data = write_csv(tmp_path / "renamed.csv", t, u, y, x, columns=("t_s", "u_v", "a_v", "x_m"))
+    columns = {"time": "t_s", "command": "u_v", "accel": "a_v", "position": "x_m"}
+    measured = read_measured_data(data, STEP_S, columns)
+    np.testing.assert_allclose(measured.accel, y, atol=1e-9)
+    np.testing.assert_allclose(measured.position, x, atol=1e-9)
+    with pytest.raises(DataError, match="--accel-column"):
+        read_measured_data(data, STEP_S)
+
+
+def test_json_structure_and_the_calibrated_scenario_runs(tmp_path):
+    t, u, y, x = measure(offset_v=0.04, drift_v_per_s=0.004)
+    data = write_csv(tmp_path / "measured.csv", t, u, y, x)
+    scenario = write_scenario(tmp_path / "model.yaml")
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(_cli(), ["calibrate", str(data), "--scenario", str(scenario),
+                                         "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.output)
+    assert set(document) == {"effects", "fit_percent_before", "fit_percent_after", "unexplained",
+                             "calibrated_scenario"}
+    assert [set(e) for e in document["effects"]] == [{"name", "parameters", "fit_percent_after"}]
+    effect = document["effects"][0]
+    assert effect["name"] == "sensor_offset_drift"
+    assert document["fit_percent_after"] == effect["fit_percent_after"] > document["fit_percent_before"]
+    # NRMSE fit recomputed from the report's RMS residuals: 100 (1 - |r| / |y - mean y|)
+    details = json.loads((out / "calibration.json").read_text())
+    rms = [s["rms_residual"] for s in details["steps"]]
+    spread = np.linalg.norm(y - y.mean())
+    assert document["fit_percent_before"] == pytest.approx(100 * (1 - rms[0] * np.sqrt(y.size) / spread))
+    assert document["fit_percent_after"] == pytest.approx(100 * (1 - rms[-1] * np.sqrt(y.size) / spread))
+    calibrated = document["calibrated_scenario"]
+    written = yaml.safe_load(pathlib.Path(calibrated).read_text())
+    assert written["effects"][0]["name"] == "sensor_offset_drift"
+    assert load_scenario(calibrated).effects[0].parameters["offset"] == effect["parameters"]["offset"]
+    # cmmvib run runs it: the controller sees the plant's accelerometer plus offset + drift t
+    run = CliRunner().invoke(_cli(), ["run", calibrated, "--out", str(tmp_path / "run")])
+    assert run.exit_code == 0, run.output
+    log = read_log(tmp_path / "run" / "none.mcap")
+    tm, measurement = log.signal("controller.measurement")
+    ta, raw = log.signal("plant.accelerometer")
+    raw_at = raw[np.searchsorted(ta, tm)]
+    added = effect["parameters"]["offset"] + effect["parameters"]["drift"] * tm
+    lsb = 20.0 / 4096
+    np.testing.assert_allclose(measurement - raw_at, added, atol=lsb / 2 + 1e-9)
+    # the report has the figures and the same numbers
+    text = (out / "calibration.md").read_text()
+    assert f"{effect['parameters']['offset']:.6g}" in text
+    for name in ("residual.png", "spectrum.png", "correlation.png"):
+        assert f"]({name})" in text
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_mcap_log_of_a_run_is_data_and_nothing_is_found_in_it(tmp_path):
+    from cmmvib.cosim.runner import run_case
+
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    case = run_case(scenario, scenario.cases[0], tmp_path / "run")
+    measured = read_measured_data(case.log_path, STEP_S)
+    log = read_log(case.log_path)
+    np.testing.assert_array_equal(measured.accel, log.signal("controller.measurement")[1])
+    assert np.max(measured.command) == pytest.approx(2.0) and np.min(measured.command) == pytest.approx(-2.0)
+    result = CliRunner().invoke(_cli(), ["calibrate", str(case.log_path), "--scenario",
+                                         str(scenario.path), "--out", str(tmp_path / "cal"),
+                                         "--json", "--no-figures"])
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.output)
+    assert document["effects"] == []
+    assert document["fit_percent_after"] == document["fit_percent_before"] > 95.0
+
+
+def test_effects_key_errors_name_the_line(tmp_path):
+    path = write_scenario(tmp_path / "model.yaml")
+    path.write_text(path.read_text() + "effects:\n  - {name: command_delay, parameters: {delay: 0.002}}\n"
+                    "  - {name: stiction, parameters: {force: 1.0}}\n")
+    with pytest.raises(ScenarioError, match="unknown effect 'stiction'") as info:
+        load_scenario(path)
+    assert info.value.line == path.read_text().splitlines().index(
+        "  - {name: stiction, parameters: {force: 1.0}}") + 1
+    assert info.value.key == "effects[1]"
+
+
+def test_console_script_exit_code_and_message(tmp_path):
+    exe = shutil.which("cmmvib")
+    assert exe is not None
+    path = tmp_path / "bad.csv"
+    rows = _rows()
+    path.write_text("\n".join(rows[:7] + ["0.0150,0.0,oops,0.0"] + rows[8:]) + "\n")
+    scenario = write_scenario(tmp_path / "model.yaml")
+    done = subprocess.run([exe, "calibrate", str(path), "--scenario", str(scenario)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert "row 8" in done.stderr and "column 'accel'" in done.stderr and "not a number" in done.stderr
