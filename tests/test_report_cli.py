@@ -105,7 +105,9 @@ def test_installed_console_script_reports(runs):
     assert done.returncode == 0, done.stderr
     assert f"report of 1 run(s), baseline zv: {out}" in done.stdout
     assert len(parse_page(out).images) == 3
-    missing = subprocess.run([script, "report", str(folder / "nothing.mcap")], capture_output=True,
-                             text=True, timeout=120)
-    assert missing.returncode == 2 and "log file does not exist" in missing.stderr
-    assert "Traceback" not in missing.stderr
+
+
+def test_missing_log_is_a_clear_error(tmp_path):
+    done = CliRunner().invoke(cli, ["report", str(tmp_path / "nothing.mcap"), "-o", str(tmp_path / "x.html")])
+    assert done.exit_code == 2
+    assert done.output.strip() == f"cmmvib: error: {tmp_path / 'nothing.mcap'}: log file does not exist"
