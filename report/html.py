@@ -1,7 +1,7 @@
 """One self-contained HTML page of a report: inline CSS, figures as base64 PNG data URIs.
 
 The page references nothing outside itself (no scripts, fonts, style sheets or image
-files), so it opens offline and can be mailed. It is also well-formed XML (every tag
+files; links are to anchors in the page), so it opens offline and can be mailed. It is also well-formed XML (every tag
 closed, text escaped), so ``xml.etree`` parses it as well as a browser does. Numeric
 table cells carry their exact value and meaning as ``data-value``, ``data-metric``,
 ``data-label``, ``data-run`` and ``data-event`` attributes.
@@ -27,6 +27,7 @@ p.note { font-size: 0.85em; color: #555; margin-top: 0.2em; }
 .notes { background: #fff6e0; border: 1px solid #e8c66a; padding: 0.4em 1em; }
 figure { margin: 1em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { font-size: 0.85em; color: #444; }
+nav { font-size: 0.85em; line-height: 1.6; }
 """
 
 
@@ -72,6 +73,15 @@ def _notes(items):
     return ['<div class="notes"><ul>'] + [f"<li>{escape(n)}</li>" for n in items] + ["</ul></div>"]
 
 
+def _contents(report):
+    out = ['<nav><b>Contents:</b> <a href="#tables">Tables</a> (']
+    out.append(", ".join(f'<a href="#{escape(t.id)}">{escape(t.title)}</a>' for t in report.tables))
+    out.append(")")
+    for number, section in enumerate(report.sections, start=1):
+        out.append(f' · <a href="#section-{number}">{escape(section.title)}</a>')
+    return out + ["</nav>"]
+
+
 def render_html(report):
     """The page of ``report`` (:class:`cmmvib.report.document.Report`) as a string."""
     out = ["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8"/>',
@@ -84,11 +94,12 @@ def render_html(report):
     if run_notes:
         out.append("<h2>Notes</h2>")
         out += _notes(run_notes)
-    out.append("<h2>Tables</h2>")
+    out += _contents(report)
+    out.append('<h2 id="tables">Tables</h2>')
     for table in report.tables:
         out += _table(table, report.baseline.label)
-    for section in report.sections:
-        out.append(f"<h2>{escape(section.title)}</h2>")
+    for number, section in enumerate(report.sections, start=1):
+        out.append(f'<h2 id="section-{number}">{escape(section.title)}</h2>')
         out += _notes(section.notes)
         for figure in section.figures:
             out += _figure(figure)

@@ -54,7 +54,10 @@ def test_every_figure_is_an_embedded_png_and_nothing_is_external(three):
         pixels = imread(io.BytesIO(png))
         assert pixels.shape[0] > 200 and pixels.shape[1] > 400
         assert np.ptp(pixels[..., :3]) > 0.5  # drawn, not a blank canvas
-    assert all(ref.startswith("data:") for ref in parser.references), parser.references
+    assert parser.references and all(ref.startswith(("data:", "#")) for ref in parser.references), \
+        parser.references
+    anchors = re.findall(r' id="([^"]+)"', path.read_text())
+    assert all(ref[1:] in anchors for ref in parser.references if ref.startswith("#"))
     text = path.read_text()
     assert "<script" not in text and "<link" not in text and "url(" not in text
 
