@@ -108,3 +108,9 @@ def test_chromium_screenshot_is_kept_and_not_blank(page, capsys):
     assert colour.sum() > 500
     with capsys.disabled():
         print(f"\nreport screenshot (CI artifact): {artifact}")
+
+
+def test_missing_chromium_fails_with_the_install_hint(monkeypatch):
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(pytest.fail.Exception, match="install Debian's chromium"):
+        _chromium()
