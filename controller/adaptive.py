@@ -318,8 +318,9 @@ class AdaptiveController:
         if direction != 0.0:
             self.previous_direction = direction
         if settings.model_memory and direction != self.regime:
-            self.saved_models[self.regime] = self.identifier.save_models()
-            if direction in self.saved_models:
+            if self.regime != 0.0:  # a move ends or reverses: keep its direction's models
+                self.saved_models[self.regime] = self.identifier.save_models()
+            if direction in self.saved_models:  # a move starts: its direction's models
                 self.identifier.restore_models(self.saved_models[direction])
             self.regime = direction
 

@@ -77,12 +77,12 @@ class ControllerSettings:
     excitation_input_step : float
         Reference change that counts as excitation [V].
     model_memory : bool
-        Keep one identified model per motion regime (moving +X, moving -X,
-        at rest, from the motion program's direction; not in the paper): when
-        the regime changes, the identifier's models are saved under the old
-        regime and the ones last identified in the new regime, if any, are
-        restored, so that a move starts on a model of that direction instead of
-        on the model of the previous one.
+        Keep one identified model per direction of motion (from the motion
+        program; not in the paper): when a move ends (or reverses), the
+        identifier's models are saved under its direction; when a move starts,
+        the models last identified in that direction, if any, are restored, so
+        that it starts on a model of its own direction instead of on the model
+        of the previous move. At a stop the models go on.
     prediction_error_ratio : float
         Closed-loop prediction supervision (not in the paper; 0 = off): no
         control (fallback ``prediction_unreliable``) while the mean square of
@@ -272,7 +272,7 @@ PAPER = ControllerSettings()
 #: supervision as a safety net.
 TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
                             control_weight=0.1, prediction_horizon=5,
-                            excitation_ratio=2.5, prediction_error_ratio=2.0)
+                            excitation_ratio=2.5, prediction_error_ratio=2.0, model_memory=True)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

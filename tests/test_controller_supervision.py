@@ -257,6 +257,14 @@ def test_model_memory_restores_the_model_of_each_direction():
     np.testing.assert_allclose(identifier.a, MODE_A)
     _run(controller, 1, reference=-1.0, direction=-1.0)        # and -X: Q again
     np.testing.assert_allclose(identifier.a, MODE_A * 0.9)
+    identifier.a = MODE_A * 0.8                                # learnt during this -X move
+    _run(controller, 20, reference=0.0, direction=0.0)         # a stop: the models go on
+    np.testing.assert_allclose(identifier.a, MODE_A * 0.8)
+    _run(controller, 1, reference=1.0, direction=1.0)          # a +X start: P
+    np.testing.assert_allclose(identifier.a, MODE_A)
+    _run(controller, 20, reference=0.0, direction=0.0)
+    _run(controller, 1, reference=-1.0, direction=-1.0)        # a -X start: saved at its end
+    np.testing.assert_allclose(identifier.a, MODE_A * 0.8)
 
 
 def test_wrong_closed_loop_prediction_falls_back_and_recovers():
