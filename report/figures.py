@@ -356,9 +356,10 @@ def timeline_figure(record, number):
             else:
                 notes.append(f"{record.label}: the log has no {name}; those markers are missing.")
         axis.set_ylabel(f"model order [{record.unit('controller.model_order', '1')}]")
-        axis.set_ylim(-0.5, max(float(np.max(order)), 1.0) + 1.2)
+        top = max(float(np.max(order)), 1.0)
+        axis.set_ylim(-0.5, 1.5 * top + 2.0)  # headroom above the order for the legend
         axis.grid(True, alpha=0.3)
-        axis.legend(loc="upper right", fontsize=7, ncol=3)
+        axis.legend(loc="upper center", fontsize=7, ncol=4)
     axes[-1, 0].set_xlabel("time [s]")
     what = "Command and selected model order (Fig. 5)" if has_order else "Command"
     caption = ("Grey: reference command from the motion program; blue: command after the D/A. "
