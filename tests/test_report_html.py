@@ -177,3 +177,23 @@ def test_controller_activity_counts_and_markers_match_the_log(three):
     caption = next(f.caption for f in report.figures if f.id == "timeline-3")
     assert "markers: order change, detector alarms, abrupt changes, covariance resets" in caption
     assert ("Shaded: samples in fallback" in caption) == bool(np.any(code != 0))
+
+
+def test_every_axis_carries_a_unit(three, monkeypatch):
+    import cmmvib.report.figures as figures
+
+    seen = []
+    original = figures._png
+
+    def recording(figure):
+        seen.append([(a.get_xlabel(), a.get_ylabel()) for a in figure.axes])
+        return original(figure)
+
+    monkeypatch.setattr(figures, "_png", recording)
+    report = build_report([r.path for r in three[1].runs])
+    assert len(seen) == len(report.figures) == 6
+    unit = re.compile(r".+ \[.+\]$")
+    for axes in seen:
+        assert unit.match(axes[-1][0]), axes  # the bottom (or only) row names time or frequency
+        assert all(unit.match(y) for x, y in axes if y), axes
+        assert any(y for _, y in axes), axes
