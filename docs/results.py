@@ -1,0 +1,275 @@
+"""Write docs/results.md: every controller case under every plant condition.
+
+    python docs/results.py [--jobs 2] [--cycles 4] [--out docs/results.md]
+
+Runs ``scenarios/paper_table2_cycles.yaml`` (the paper's nominal moves, repeated) with
+the cases ``none``, ``zv``, ``zvd``, ``fixed_model``, ``adaptive`` (presets ``paper`` and
+``tuned``) and ``adaptive_no_supervision`` (tuned, every rule off), at the nominal plant
+and with the arm at extension 0 and 0.5, the belt stiffness and the servo loop gain at
+-50 % and +50 %. Every figure is taken from the last cycle of each run, from the
+metrics of the run's MCAP log (``cmmvib.cosim.metrics``); nothing is typed in.
+
+The baselines are tuned once, at the nominal plant, as a user would: the shapers at the
+nominal dominant mode (15.0 Hz, 1.5 %, ``fmus/CmmPlant/readme.md``), the fixed-model
+controller on an ARX(8) model fitted by batch least squares
+(``cmmvib.ident.batch.fit_arx``) to the nominal uncontrolled run.
+"""
+
+import argparse
+import copy
+import datetime
+import multiprocessing
+import pathlib
+import sys
+import tempfile
+import time
+
+import fmpy
+import numpy as np
+import yaml
+
+from cmmvib.cosim.logreader import read_log
+from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log
+from cmmvib.cosim.runner import run_case
+from cmmvib.cosim.scenario import CaseSpec, load_scenario
+from cmmvib.fmus.build import ensure_built
+from cmmvib.ident.batch import fit_arx
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "paper_table2_cycles.yaml"
+NOMINAL_MODE_HZ, NOMINAL_DAMPING = 15.0, 0.015
+#: The paper's Table 2 improvements of J(s) [%].
+PAPER_IMPROVEMENT = dict(zip(EVENT_LABELS, (81.0, 79.6, 73.5, 76.1)))
+
+CASES = [
+    ("none", "none", {}),
+    ("zv", "zv", {"frequency_hz": NOMINAL_MODE_HZ, "damping_ratio": NOMINAL_DAMPING}),
+    ("zvd", "zvd", {"frequency_hz": NOMINAL_MODE_HZ, "damping_ratio": NOMINAL_DAMPING}),
+    ("fixed_model", "fixed_model", None),  # the model comes from the nominal 'none' run
+    ("adaptive_paper", "adaptive", {"preset": "paper"}),
+    ("adaptive_tuned", "adaptive", {"preset": "tuned"}),
+    ("no_supervision", "adaptive_no_supervision", {"preset": "tuned"}),
+]
+
+
+def _start_values(model):
+    md = fmpy.read_model_description(str(ensure_built(model)))
+    return {v.name: float(v.start) for v in md.modelVariables
+            if v.causality == "parameter" and v.start is not None}
+
+
+def conditions():
+    """(name, function that edits the scenario dict) for every plant condition."""
+    plant, servo = _start_values("CmmPlant"), _start_values("ServoLoop")
+
+    def extension(value):
+        def edit(data):
+            for move in data["motion"]["moves"]:
+                move["arm_extension"] = value
+        return edit
+
+    def plant_parameter(name, factor):
+        def edit(data):
+            data["plant"].setdefault("parameters", {})[name] = plant[name] * factor
+        return edit
+
+    def servo_gain(factor):  # the PI loop gain: both gains scaled together
+        def edit(data):
+            parameters = data["servo"].setdefault("parameters", {})
+            parameters["proportional_gain"] = servo["proportional_gain"] * factor
+            parameters["integral_gain"] = servo["integral_gain"] * factor
+        return edit
+
+    return [
+        ("nominal", lambda data: None),
+        ("extension 0", extension(0.0)),
+        ("extension 0.5", extension(0.5)),
+        ("belt stiffness -50 %", plant_parameter("belt_stiffness", 0.5)),
+        ("belt stiffness +50 %", plant_parameter("belt_stiffness", 1.5)),
+        ("servo gain -50 %", servo_gain(0.5)),
+        ("servo gain +50 %", servo_gain(1.5)),
+    ]
+
+
+def _scenario_file(condition_index, cycles, directory):
+    data = yaml.safe_load(SCENARIO.read_text())
+    data["motion"]["cycles"] = cycles
+    conditions()[condition_index][1](data)
+    path = pathlib.Path(directory) / f"condition{condition_index}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def run_one(job):
+    """Run one (condition, case); return the last-cycle metrics and every cycle's J."""
+    condition_index, case_name, case_type, parameters, cycles = job
+    with tempfile.TemporaryDirectory() as directory:
+        scenario = load_scenario(_scenario_file(condition_index, cycles, directory))
+        start = time.perf_counter()
+        result = run_case(scenario, CaseSpec(case_name, case_type, parameters), out_dir=directory)
+        wall = time.perf_counter() - start
+        log = read_log(result.log_path)
+        metrics = metrics_from_log(log)
+        fit = None
+        if case_name == "none" and condition_index == 0:
+            t, y = log.signal("controller.measurement")
+            _, u = log.signal("controller.velocity_command")
+            fit = fit_arx(y - metrics.baseline_v, u, 8)
+            fit = {"a": fit.a.tolist(), "b": fit.b.tolist(), "noise_mean_v": metrics.baseline_v}
+    last = {}
+    for event in metrics.events:
+        last[event.label] = event
+    j_cycles = {label: [e.j for e in metrics.events if e.label == label] for label in EVENT_LABELS}
+    return {
+        "condition": condition_index, "case": case_name, "wall_s": wall,
+        "simulated_s": result.simulated_s if hasattr(result, "simulated_s") else None,
+        "j": {label: last[label].j for label in EVENT_LABELS},
+        "j_cycles": j_cycles,
+        "peak_to_peak": {label: last[label].peak_to_peak_v for label in EVENT_LABELS},
+        "residual_peak_to_peak": {label: last[label].residual_peak_to_peak_v for label in EVENT_LABELS},
+        "settling": {label: last[label].settling_time_s for label in EVENT_LABELS},
+        "rise_ms": {label: (None if last[label].rise_time_s is None else 1e3 * last[label].rise_time_s)
+                    for label in EVENT_LABELS if label.startswith("start")},
+        "travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves[-2:]),
+        "fit": fit,
+    }
+
+
+def _reduction(reference, value):
+    if reference is None or value is None or reference == 0:
+        return None
+    return 100.0 * (1.0 - value / reference)
+
+
+def _f(value, digits=1):
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def write_report(results, cycles, seconds, out):
+    names = [name for name, _ in conditions()]
+    by = {(r["condition"], r["case"]): r for r in results}
+    lines = [
+        "# Controller results: every case, every plant condition",
+        "",
+        f"Written by `python docs/results.py` on {datetime.date.today().isoformat()} "
+        f"({len(results)} runs, {seconds:.0f} s on this machine). Scenario "
+        f"`scenarios/paper_table2_cycles.yaml` with {cycles} cycles; every figure is from the "
+        "**last cycle**, computed from the run's MCAP log (definitions: `docs/metrics.md`). "
+        "Baselines tuned at the nominal plant: ZV/ZVD at 15.0 Hz, 1.5 %; `fixed_model` = "
+        "ARX(8) by batch least squares on the nominal uncontrolled run, tuned-preset law. "
+        "Presets: `docs/controller.md`.",
+        "",
+        "## Table 2 at the nominal position (J(s) [V²], improvement against no control)",
+        "",
+        "| case | " + " | ".join(EVENT_LABELS) + " |",
+        "|---|" + "---:|" * len(EVENT_LABELS),
+        "| paper, improvement | " + " | ".join(f"{PAPER_IMPROVEMENT[l]:.1f} %" for l in EVENT_LABELS) + " |",
+    ]
+    none = by[(0, "none")]
+    for case, _, _ in CASES:
+        r = by[(0, case)]
+        cells = []
+        for label in EVENT_LABELS:
+            reduction = _reduction(none["j"][label], r["j"][label])
+            cells.append(f"{r['j'][label]:.2f}" + ("" if case == "none" else f" ({_f(reduction)} %)"))
+        lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "## Nominal position: vibration, settling, travel and time to speed",
+        "",
+        "Reductions against no control, per event of the last cycle "
+        "(start(+X) / stop(+X) / start(-X) / stop(-X)). Peak-to-peak over the whole "
+        "event window includes the acceleration of the move itself; the residual "
+        "peak-to-peak starts once the speed change is made. Time to speed: 95 % of the "
+        "commanded speed, start(+X) / start(-X), against the ZV shaper's.",
+        "",
+        "| case | peak-to-peak [%] | residual peak-to-peak [%] | settling time [%] | travel error [%] | time to speed [ms] | ZV's [ms] |",
+        "|---|---|---|---|---:|---|---|",
+    ]
+    zv = by[(0, "zv")]
+    for case, _, _ in CASES:
+        r = by[(0, case)]
+        p2p = " / ".join(_f(_reduction(none["peak_to_peak"][l], r["peak_to_peak"][l]), 0) for l in EVENT_LABELS)
+        res = " / ".join(_f(_reduction(none["residual_peak_to_peak"][l], r["residual_peak_to_peak"][l]), 0)
+                         for l in EVENT_LABELS)
+        settle = " / ".join(_f(_reduction(none["settling"][l], r["settling"][l]), 0) for l in EVENT_LABELS)
+        rise = " / ".join(_f(v, 1) for v in r["rise_ms"].values())
+        zv_rise = " / ".join(_f(v, 1) for v in zv["rise_ms"].values())
+        lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} | {rise} | {zv_rise} |")
+    lines += ["", "## Learning over cycles (nominal; J(s) [V²] of each cycle)", ""]
+    for case in ("adaptive_tuned", "adaptive_paper", "no_supervision"):
+        r = by[(0, case)]
+        lines.append(f"**{case}**: " + "; ".join(
+            f"{label} " + ", ".join(f"{j:.1f}" for j in r["j_cycles"][label]) for label in EVENT_LABELS))
+        lines.append("")
+    lines += [
+        "## Robustness: improvement of J(s) [%] against no control in the same condition",
+        "",
+        "Per condition and case: the four columns (start(+X) / stop(+X) / start(-X) / "
+        "stop(-X)), last cycle. Marks: **worse** = J above no control in a column; "
+        "**slow** = time to speed later than behind ZV in that condition; **travel** = "
+        "travel error above 1 %.",
+        "",
+        "| condition | " + " | ".join(case for case, _, _ in CASES[1:]) + " |",
+        "|---|" + "---|" * (len(CASES) - 1),
+    ]
+    checks = []
+    for index, name in enumerate(names):
+        none_c, zv_c = by[(index, "none")], by[(index, "zv")]
+        cells = []
+        for case, _, _ in CASES[1:]:
+            r = by[(index, case)]
+            red = [_reduction(none_c["j"][l], r["j"][l]) for l in EVENT_LABELS]
+            marks = []
+            if any(x is not None and x < 0 for x in red):
+                marks.append("**worse**")
+            slow = any(v is None or (z is not None and v > z + 1e-6)
+                       for v, z in zip(r["rise_ms"].values(), zv_c["rise_ms"].values()))
+            if slow and case != "zv":
+                marks.append("**slow**")
+            if r["travel_error_percent"] > 1.0:
+                marks.append("**travel**")
+            cells.append(" / ".join(_f(x, 0) for x in red) + (" " + " ".join(marks) if marks else ""))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        tuned = by[(index, "adaptive_tuned")]
+        for rival in ("fixed_model", "zv", "zvd"):
+            worse = [l for l in EVENT_LABELS if tuned["j"][l] >= by[(index, rival)]["j"][l]]
+            if worse and index != 0:
+                checks.append(f"- {name}: `adaptive_tuned` not better than `{rival}` at {', '.join(worse)}")
+    lines += ["", "## Where the tuned adaptive controller is not better than a baseline "
+              "(plant differing from the one the baseline was tuned on)", ""]
+    lines += checks or ["- nowhere"]
+    lines.append("")
+    pathlib.Path(out).write_text("\n".join(lines) + "\n")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--cycles", type=int, default=4)
+    parser.add_argument("--out", default=str(ROOT / "docs" / "results.md"))
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    first = run_one((0, "none", "none", {}, args.cycles))
+    fixed = dict(first["fit"], preset="tuned")
+    jobs = []
+    for index in range(len(conditions())):
+        for case, case_type, parameters in CASES:
+            if index == 0 and case == "none":
+                continue
+            jobs.append((index, case, case_type, fixed if case == "fixed_model" else parameters,
+                         args.cycles))
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        results = [first]
+        for r in pool.imap_unordered(run_one, jobs):
+            results.append(r)
+            print(f"{conditions()[r['condition']][0]:22s} {r['case']:16s} "
+                  + " ".join(f"{r['j'][l]:7.2f}" for l in EVENT_LABELS)
+                  + f"  ({r['wall_s']:.1f} s)", flush=True)
+    write_report(results, args.cycles, time.perf_counter() - start, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
