@@ -10,9 +10,10 @@ simulated output, from signals of the current replay; the fit minimises
 * ``command_delay``: ``y_sim(t - delay) - y_sim(t)``, cubic-spline interpolation of the
   simulated output (exact for a time-invariant model started at rest).
 * ``coulomb_friction``: ``force * s_F`` with ``s_F`` the change of the output when a
-  1 N friction effect is added (one extra replay), then re-simulated at the estimate and
-  rescaled until the scale changes by less than 1 % (the response is not quite
-  proportional to the force: the servo's current limit, the linear zone).
+  1 N friction effect is added (one extra replay); when that explains at least 0.5 % of
+  the residual, re-simulated at the estimate and rescaled until the scale changes by less
+  than 1 % (the response is not quite proportional to the force: the servo's current
+  limit, the linear zone).
 * ``backlash``: the change of the command the play operator makes, convolved with the
   model's step responses (one per direction of travel, two short replays; linear
   superposition).
@@ -21,7 +22,9 @@ simulated output, from signals of the current replay; the fit minimises
   maxima, direction 0, +1 and -1 each tried, the gain solved linearly (variable projection).
 
 Standard errors come from the Jacobian at the optimum, ``cov = s^2 (J^T J)^-1``, with
-``s^2`` the residual variance inflated by the residual's integrated autocorrelation time.
+``s^2`` the residual variance inflated by the residual's integrated autocorrelation time;
+the loop recomputes them with the final residual (the Jacobian of the fit, the residual
+of the final model), so an effect found early is not charged with what was found later.
 Which candidate is kept, and whether, is decided after re-simulating
 (:mod:`cmmvib.calibrate.loop`).
 """
@@ -39,7 +42,8 @@ from cmmvib.calibrate.effects import (EFFECT_TYPES, backlash_command, mode_filte
                                       travel_direction, validate_effect)
 from cmmvib.calibrate.replay import replay
 
-__all__ = ["CANDIDATES", "CandidateFit", "FitContext", "fit_candidate", "mode_is_event_locked"]
+__all__ = ["CANDIDATES", "CandidateFit", "FitContext", "fit_candidate", "mode_is_event_locked",
+           "standard_errors"]
 
 #: The candidate effects, in the order they are tried.
 CANDIDATES = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction",
@@ -54,10 +58,12 @@ MODE_SEARCH_HALF_WIDTH_HZ = 1.5
 MODE_STARTS = 3
 #: Re-simulations to settle the friction force (see ``_fit_friction``).
 FRICTION_ITERATIONS = 4
+#: ... done only when the 1 N sensitivity explains at least this share of the residual.
+FRICTION_REFINE_SHARE = 0.005
 #: Quiet time the event-lock check of a missing mode needs [s].
 QUIET_MIN_S = 0.5
-#: Length of the step responses used for backlash [s].
-STEP_RESPONSE_S = 2.5
+#: Length of the step responses used for backlash [s] (the ringing has decayed to < 1 %).
+STEP_RESPONSE_S = 4.0
 
 
 @dataclass
@@ -76,6 +82,8 @@ class CandidateFit:
     rss : float
         Sum of squares of ``r - delta``.
     notes : list of str
+    jacobian : numpy.ndarray
+        d delta / d (fitted parameters), one column each, for :func:`standard_errors`.
     """
 
     name: str
@@ -84,6 +92,7 @@ class CandidateFit:
     delta: np.ndarray = field(repr=False)
     rss: float = 0.0
     notes: list = field(default_factory=list)
+    jacobian: np.ndarray = field(default=None, repr=False)
 
     @property
     def fitted_count(self):
@@ -113,7 +122,7 @@ class FitContext:
     simulated: np.ndarray
     velocity: np.ndarray
     position: np.ndarray
-    _cache: dict = field(default_factory=dict, repr=False)
+    cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def residual(self):
@@ -123,13 +132,23 @@ class FitContext:
     def step_s(self):
         return self.scenario.controller_step_ns * 1e-9
 
+    def _dynamic_effects(self):
+        # the effects that change the mechanics; sensor effects only transform the output
+        return tuple((name, tuple(sorted(p.items()))) for name, p in self.effects
+                     if EFFECT_TYPES[name].kind != "sensor")
+
     def friction_sensitivity(self):
-        """Change of the output for a 1 N Coulomb friction effect (one replay)."""
-        if "friction" not in self._cache:
+        """Change of the output for a 1 N Coulomb friction effect (one replay).
+
+        Kept in :attr:`cache` while only sensor effects are added (they change this
+        sensitivity little; a friction candidate that is tried is re-simulated anyway).
+        """
+        key = ("friction", self._dynamic_effects())
+        if key not in self.cache:
             with_friction = replay(self.scenario, self.command,
                                    self.effects + [("coulomb_friction", {"force": 1.0})])
-            self._cache["friction"] = with_friction.accel - self.simulated
-        return self._cache["friction"]
+            self.cache[key] = with_friction.accel - self.simulated
+        return self.cache[key]
 
     def step_responses(self):
         """Output change per volt of command jump, from rest, moving +X (key 1.0) and -X (key -1.0).
@@ -137,18 +156,23 @@ class FitContext:
         From replays of a +1 V and a -1 V step (the model with its effects); the -X one is
         negated so that both are per +1 V of jump.
         """
-        if "steps" not in self._cache:
+        key = ("steps", self._dynamic_effects())
+        if key not in self.cache:
             n = min(self.command.size, int(round(STEP_RESPONSE_S / self.step_s)))
             zero = replay(self.scenario, np.zeros(n), self.effects).accel
             out = {}
             for sign in (1.0, -1.0):
                 out[sign] = sign * (replay(self.scenario, np.full(n, sign), self.effects).accel - zero)
-            self._cache["steps"] = out
-        return self._cache["steps"]
+            self.cache[key] = out
+        return self.cache[key]
 
 
-def _se(jacobian, residual):
-    """Standard errors from a Jacobian (columns: parameters) and the residual at the optimum."""
+def standard_errors(jacobian, residual):
+    """Standard errors from a Jacobian (columns: parameters) and a residual.
+
+    ``cov = s^2 (J^T J)^-1`` with ``s^2 = |r|^2 / (N - p)`` times ``N / N_eff`` (the
+    residual's integrated autocorrelation time, :func:`~cmmvib.calibrate.diagnostics.effective_samples`).
+    """
     n, p = jacobian.shape
     inflation = n / effective_samples(residual)
     sigma2 = float(np.sum(residual ** 2)) / max(n - p, 1) * inflation
@@ -164,9 +188,10 @@ def _linear(ctx, name, columns, keys, extra=None):
     x = np.column_stack(columns)
     beta, *_ = np.linalg.lstsq(x, r, rcond=None)
     delta = x @ beta
-    se = _se(x, r - delta)
+    se = standard_errors(x, r - delta)
     params = validate_effect(name, {**(extra or {}), **dict(zip(keys, map(float, beta)))})
-    return CandidateFit(name, params, dict(zip(keys, se)), delta, float(np.sum((r - delta) ** 2)))
+    return CandidateFit(name, params, dict(zip(keys, se)), delta, float(np.sum((r - delta) ** 2)),
+                        jacobian=x)
 
 
 def _fit_offset_drift(ctx):
@@ -190,6 +215,8 @@ def _fit_friction(ctx):
         notes.append("the best friction force is negative (less friction than modelled); "
                      "clipped at 0")
         delta = np.zeros_like(r)
+    elif np.sum((r - force * s) ** 2) > (1.0 - FRICTION_REFINE_SHARE) * np.sum(r ** 2):
+        delta = force * s  # explains too little to be worth the re-simulations
     else:
         # The response is not proportional to the force (the servo's current limit, the
         # linear zone): rescale by re-simulating at the estimate until it settles.
@@ -206,10 +233,10 @@ def _fit_friction(ctx):
             delta = None
         if delta is None:
             delta = force * s
-    se = _se(s.reshape(-1, 1), r - delta)
+    se = standard_errors(s.reshape(-1, 1), r - delta)
     params = validate_effect("coulomb_friction", {"force": force})
     return CandidateFit("coulomb_friction", params, {"force": se[0]}, delta,
-                        float(np.sum((r - delta) ** 2)), notes)
+                        float(np.sum((r - delta) ** 2)), notes, s.reshape(-1, 1))
 
 
 def _fit_delay(ctx):
@@ -234,9 +261,9 @@ def _fit_delay(ctx):
         tau = float(grid[best])
     d = delta(tau)
     jac = -spline(np.maximum(t - tau, t[0]), 1).reshape(-1, 1)
-    se = _se(jac, r - d)
+    se = standard_errors(jac, r - d)
     return CandidateFit("command_delay", validate_effect("command_delay", {"delay": tau}),
-                        {"delay": se[0]}, d, cost(tau))
+                        {"delay": se[0]}, d, cost(tau), jacobian=jac)
 
 
 def _commanded_direction(u):
@@ -266,8 +293,7 @@ def _fit_backlash(ctx):
         for sign, response in steps.items():
             part = jumps * (direction == sign)
             if np.any(part):
-                full = np.concatenate([response, np.full(n, response[-1])])[:n]
-                out += scipy.signal.fftconvolve(part, full)[:n]
+                out += scipy.signal.fftconvolve(part, response)[:n]
         return out
 
     best = None
@@ -290,9 +316,9 @@ def _fit_backlash(ctx):
     d = delta(gap, side)
     h = max(gap * 1e-3, 1e-7)
     jac = ((delta(gap + h, side) - delta(max(gap - h, 0.0), side)) / (gap + h - max(gap - h, 0.0)))
-    se = _se(jac.reshape(-1, 1), r - d)
+    se = standard_errors(jac.reshape(-1, 1), r - d)
     params = validate_effect("backlash", {"gap": gap, "initial_side": side})
-    return CandidateFit("backlash", params, {"gap": se[0]}, d, value)
+    return CandidateFit("backlash", params, {"gap": se[0]}, d, value, jacobian=jac.reshape(-1, 1))
 
 
 def _mode_basis(ctx, direction, threshold):
@@ -366,13 +392,15 @@ def _fit_mode(ctx):
         down[i] -= h
         cols.append(gain * (shape(up) - shape(down)) / (2 * h))
     cols.append(m)
-    se = _se(np.column_stack(cols), r - d)
+    jacobian = np.column_stack(cols)
+    se = standard_errors(jacobian, r - d)
     params = validate_effect("missing_mode", {
         "frequency": float(theta[0]), "damping_ratio": float(theta[1]), "gain": gain,
         "direction": direction, "filter_cutoff": cutoff, "filter_damping_ratio": filter_zeta,
         "direction_threshold": threshold})
     fit = CandidateFit("missing_mode", params,
-                       {"frequency": se[0], "damping_ratio": se[1], "gain": se[2]}, d, value)
+                       {"frequency": se[0], "damping_ratio": se[1], "gain": se[2]}, d, value,
+                       jacobian=jacobian)
     return fit
 
 

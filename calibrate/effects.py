@@ -313,16 +313,30 @@ def backlash_command(command, step_s, gap_m, speed_per_volt, initial_side=1.0):
         [V].
     """
     u = np.asarray(command, dtype=float)
-    out = np.empty(u.size)
     half = 0.5 * gap_m
-    p_in, p_out = 0.0, -initial_side * half
     scale = speed_per_volt * step_s
-    for k in range(u.size):
-        p_in += scale * u[k]
-        new = min(max(p_out, p_in - half), p_in + half)
-        out[k] = (new - p_out) / scale
-        p_out = new
-    return out
+    p_in = np.cumsum(scale * u)
+    p_out = np.empty(u.size)
+    # Within a run of commands of one sign the commanded position is monotone, so the play
+    # output is a running maximum (moving +X) or minimum (moving -X): one vector operation
+    # per run; zero commands join the run they are in.
+    sign = np.sign(u)
+    moving = np.flatnonzero(sign)
+    last = -initial_side * half
+    if moving.size == 0:
+        p_out[:] = last
+    else:
+        changes = moving[np.flatnonzero(np.diff(sign[moving]) != 0) + 1]
+        starts = np.concatenate(([0], changes))
+        stops = np.concatenate((changes, [u.size]))
+        for start, stop in zip(starts, stops):
+            segment = p_in[start:stop]
+            if sign[moving[np.searchsorted(moving, start)]] > 0:
+                p_out[start:stop] = np.maximum(np.maximum.accumulate(segment - half), last)
+            else:
+                p_out[start:stop] = np.minimum(np.minimum.accumulate(segment + half), last)
+            last = p_out[stop - 1]
+    return np.diff(p_out, prepend=-initial_side * half) / scale
 
 
 # -- slaves -------------------------------------------------------------------------------

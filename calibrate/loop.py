@@ -29,7 +29,7 @@ import numpy as np
 import scipy.stats
 
 from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, fit_candidate,
-                                         mode_is_event_locked)
+                                         mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.metrics import compute_metrics
@@ -196,17 +196,18 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     effects = list(prior)
     sim = replay(scenario, data.command, effects)
     steps = [_step(scenario, data, effects, sim, threshold)]
-    found, rounds = [], []
+    found, rounds, jacobians = [], [], []
     remaining = [c for c in candidates if c not in {name for name, _ in effects}]
     fitted_total = 0
     fs = 1.0 / (scenario.controller_step_ns * 1e-9)
     round_number = 0
+    cache = {}  # sensitivities shared between rounds (see FitContext)
     while remaining and len(found) < max_effects:
         round_number += 1
         current = steps[-1]
         rss0 = float(np.sum(current.residual ** 2))
         ctx = FitContext(scenario, effects, data.time_s, data.accel, data.command,
-                         current.simulated, current.velocity, current.position)
+                         current.simulated, current.velocity, current.position, cache)
         fits = []
         for name in remaining:
             fit = fit_candidate(name, ctx)
@@ -260,7 +261,13 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         steps.append(_step(scenario, data, effects, trial, threshold))
         found.append(FoundEffect(fit.name, fit.parameters, fit.standard_errors, before,
                                  steps[-1].fit_percent, test))
+        jacobians.append(fit.jacobian)
         remaining.remove(fit.name)
+    final = steps[-1].residual
+    for effect, jacobian in zip(found, jacobians):
+        if jacobian is not None:
+            values = standard_errors(jacobian, final)
+            effect.standard_errors = dict(zip(effect.standard_errors, values))
     result = CalibrationResult(scenario, data, steps, found, rounds, [], prior)
     result.unexplained = unexplained(result)
     return result

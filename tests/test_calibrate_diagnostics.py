@@ -141,6 +141,24 @@ def test_backlash_delays_the_move_after_a_reversal_by_gap_over_speed():
     assert np.sum(out) * step * speed == pytest.approx(np.sum(u) * step * speed + 0.002)
 
 
+def test_backlash_operator_equals_a_sample_by_sample_play():
+    def play(u, step, gap, speed, side):
+        out, half, p_in, p_out = np.empty(u.size), gap / 2, 0.0, -side * gap / 2
+        for k, value in enumerate(u):
+            p_in += speed * step * value
+            new = min(max(p_out, p_in - half), p_in + half)
+            out[k], p_out = (new - p_out) / (speed * step), new
+        return out
+
+    rng = np.random.default_rng(12)
+    for _ in range(10):
+        u = np.repeat(rng.choice([-2.0, 0.0, 2.0, 1.3, -0.7], size=60), rng.integers(1, 40, size=60))
+        for side in (1.0, -1.0):
+            gap = rng.uniform(0.0, 0.005)
+            np.testing.assert_allclose(backlash_command(u, 0.0025, gap, 0.05, side),
+                                       play(u, 0.0025, gap, 0.05, side), atol=1e-7)
+
+
 class _Ramp(PythonSlave):
     def __init__(self):
         super().__init__("ramp", [Variable("y", "output")])

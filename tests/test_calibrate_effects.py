@@ -35,6 +35,9 @@ def test_sensor_offset_and_drift(tmp_path):
     effect = _only(result, "sensor_offset_drift")
     assert effect.parameters["offset"] == pytest.approx(0.04, abs=0.002)     # 5 %
     assert effect.parameters["drift"] == pytest.approx(0.004, abs=0.0004)   # 10 %
+    # the standard errors are honest for this linear effect: the truth within 4 of them
+    for key, truth in (("offset", 0.04), ("drift", 0.004)):
+        assert abs(effect.parameters[key] - truth) < 4 * effect.standard_errors[key]
     assert result.fit_percent_after - result.fit_percent_before > 20.0
     assert result.steps[-1].diagnostics.whiteness["white"]
 
