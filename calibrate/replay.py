@@ -7,8 +7,9 @@ plays the measured command at the controller rate (held between samples, like th
 the ``motion`` slave for the arm extension, the effects being tried
 (:func:`~cmmvib.calibrate.effects.insert_effects`) and a ``recorder`` slave that samples
 the accelerometer (after the sensor effects), the carriage velocity and position at the
-controller rate, like the A/D. Sample k of the replay is at ``k * controller_step``;
-nothing is logged.
+controller rate, like the A/D. The scenario's events on ``plant`` and ``servo`` are
+applied (those on the controller are not: the replay has none). Sample k of the replay
+is at ``k * controller_step``; nothing is logged.
 
 The replay predicts the model's deterministic output: plant parameters named in
 :data:`NOISE_PARAMETERS` that the plant has are set to 0 (the measured noise is what
@@ -22,7 +23,7 @@ import numpy as np
 from cmmvib.calibrate.effects import insert_effects
 from cmmvib.cosim.errors import ScenarioError
 from cmmvib.cosim.mapping import fmu_slave_for
-from cmmvib.cosim.master import Master
+from cmmvib.cosim.master import Event, Master
 from cmmvib.cosim.motion import MotionSlave
 from cmmvib.cosim.runner import _fmu_path
 from cmmvib.cosim.slave import PythonSlave, Variable
@@ -160,6 +161,10 @@ def replay(scenario, command, effects=(), *, quiet=True):
         raise ScenarioError(f"cannot add the effects around the plant: {message}",
                             file=scenario.path, key="effects") from None
     master.connect(sensor, "recorder.accelerometer")
+    for event in scenario.events:  # the scenario's manipulations of plant and servo
+        if event.slave in ("plant", "servo"):
+            master.add_event(Event(int(round(event.time_s * 1e9)), event.slave, event.variable,
+                                   event.action, event.value))
     master.run(0, samples * ctrl_ns)
     data = recorder.data
     return ReplayResult(np.arange(samples) * (ctrl_ns * 1e-9), data[:, 0].copy(),

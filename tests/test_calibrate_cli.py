@@ -154,3 +154,33 @@ def test_console_script_exit_code_and_message(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert "row 8" in done.stderr and "column 'accel'" in done.stderr and "not a number" in done.stderr
+
+
+def test_plant_fmu_by_relative_path_and_a_scenario_event(tmp_path):
+    """A plant given as a file next to the scenario (as a third-party one would be), and a
+    timed disturbance-force event the replay applies: the model matches data from the same
+    plant, and the calibrated scenario written elsewhere still finds the FMU and runs."""
+    from cmmvib.fmus.build import ensure_built
+
+    (tmp_path / "model").mkdir()
+    shutil.copy(ensure_built("CmmPlant"), tmp_path / "model" / "ThirdPartyPlant.fmu")
+    path = write_scenario(tmp_path / "model" / "model.yaml")
+    text = path.read_text().replace("plant:\n  fmu: builtin", "plant:\n  fmu: ThirdPartyPlant.fmu")
+    path.write_text(text + "events:\n  - {time: 4.0, variable: plant.disturbance_force, "
+                           "action: override, value: 30.0}\n")
+    scenario = load_scenario(path)
+    assert scenario.plant.fmu.name == "ThirdPartyPlant.fmu"
+    from cmmvib.cosim.runner import run_case
+
+    case = run_case(scenario, scenario.cases[0], tmp_path / "run")
+    out = tmp_path / "elsewhere"
+    result = CliRunner().invoke(_cli(), ["calibrate", str(case.log_path), "--scenario", str(path),
+                                         "--out", str(out), "--json", "--no-figures",
+                                         "--candidates", "sensor_offset_drift,sensor_gain"])
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.output)
+    # the 30 N step at 4 s is in the data and in the replay: nothing to add
+    assert document["effects"] == [] and document["fit_percent_after"] > 95.0
+    calibrated = pathlib.Path(document["calibrated_scenario"])
+    assert calibrated.parent == out
+    assert load_scenario(calibrated).plant.fmu == (tmp_path / "model" / "ThirdPartyPlant.fmu").resolve()
