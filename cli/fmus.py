@@ -20,9 +20,9 @@ def fmus():
 @click.option("--model", "models", multiple=True, type=click.Choice(MODELS),
               help="Build only this model (repeatable); default: all (with --interface me: those that have it).")
 @click.option("--fmi-version", type=click.Choice(["2", "3"]), default="2", show_default=True,
-              help="FMI version of the archives (3: CmmPlant_fmi3.fmu ...).")
+              help="FMI version of the archives (3: CmmPlant_fmi3.fmu ..., me: CmmPlant_me.fmu ...).")
 @click.option("--interface", type=click.Choice(["cs", "me"]), default="cs", show_default=True,
-              help="Co-simulation or model exchange (FMI 3.0, CmmPlant only).")
+              help="Co-simulation or model exchange (CmmPlant only).")
 def build(out_dir, models, fmi_version, interface):
     """Compile the FMUs from C and write the .fmu archives (sources included)."""
     version = int(fmi_version)

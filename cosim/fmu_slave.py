@@ -6,8 +6,9 @@ configured, it is read from the file):
 
 * FMI 2.0 co-simulation: :class:`FmuSlave` itself (this module);
 * FMI 3.0 co-simulation: :class:`~cmmvib.cosim.fmu3_slave.Fmu3Slave`;
-* FMI 3.0 model exchange only (or ``interface="me"``):
-  :class:`~cmmvib.cosim.me_slave.ModelExchangeSlave`, which integrates the FMU's
+* FMI 3.0 or 2.0 model exchange only (or ``interface="me"``):
+  :class:`~cmmvib.cosim.me_slave.ModelExchangeSlave` or
+  :class:`~cmmvib.cosim.me_slave.Fmi2ModelExchangeSlave`, which integrate the FMU's
   derivatives between communication points (documented there and in ``docs/fmi.md``).
 
 fmpy loads the FMU and reads its ``modelDescription.xml`` (variables, units,
@@ -153,10 +154,13 @@ def _slave_class(name, path, md, interface):
     if version.startswith("2"):
         if interface != "me" and md.coSimulation is not None:
             return FmuSlave
+        if interface != "cs" and md.modelExchange is not None:
+            from cmmvib.cosim.me_slave import Fmi2ModelExchangeSlave
+
+            return Fmi2ModelExchangeSlave
         raise FmuError(
-            f"'{path}' is an FMI 2.0 {'model-exchange' if md.modelExchange else ''} FMU without the "
-            f"interface asked for; FMI 2.0 FMUs are run through co-simulation only (model exchange is "
-            "supported for FMI 3.0: export the model as FMI 3.0 model exchange or FMI 2.0 co-simulation)",
+            f"'{path}' is FMI 2.0 without a {'model-exchange' if interface == 'me' else 'co-simulation'} "
+            "interface; FMI 2.0 co-simulation and model-exchange FMUs can be used",
             fmu=name,
         )
     if version.startswith("3"):
@@ -214,8 +218,8 @@ class FmuSlave(Slave):
     Raises
     ------
     FmuError
-        The file is missing, is neither FMI 2.0 co-simulation nor FMI 3.0
-        co-simulation or model exchange, or a parameter name is not one of its real
+        The file is missing, is neither an FMI 2.0 nor an FMI 3.0 co-simulation or
+        model-exchange FMU, or a parameter name is not one of its real
         parameters or inputs (the message lists them).
     """
 
@@ -303,26 +307,37 @@ class FmuSlave(Slave):
     # -- lifecycle -----------------------------------------------------------------------
     def setup(self, start_time_ns, stop_time_ns):
         from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
+
+        super().setup(start_time_ns, stop_time_ns)
+        self._time_ns = int(start_time_ns)
+        self._unzip_dir = tempfile.mkdtemp(prefix=f"cmmvib-{self.name}-")
+        extract(str(self.path), self._unzip_dir)
+        self._instantiate_fmi2(FMU2Slave, self.model_description.coSimulation.modelIdentifier)
+        dll = self._bind_fmi2_real()
+        self._do_step = dll.fmi2DoStep
+        self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+        self._do_step.restype = ctypes.c_int
+        self._enter_fmi2_initialization(dll, start_time_ns, stop_time_ns)
+
+    # FMI 2.0 steps shared with the FMI 2.0 model-exchange slave (cosim/me_slave.py).
+    def _instantiate_fmi2(self, fmu_class, model_identifier):
+        """Load the binary with fmpy's ``fmu_class`` and instantiate it with a collecting logger."""
+        from fmpy.fmi1 import calloc, free
         from fmpy.fmi2 import (
-            FMU2Slave,
             fmi2CallbackAllocateMemoryTYPE,
             fmi2CallbackFreeMemoryTYPE,
             fmi2CallbackFunctions,
             fmi2CallbackLoggerTYPE,
         )
-        from fmpy.fmi1 import calloc, free
 
-        super().setup(start_time_ns, stop_time_ns)
-        self._time_ns = int(start_time_ns)
-        md = self.model_description
-        self._unzip_dir = tempfile.mkdtemp(prefix=f"cmmvib-{self.name}-")
-        extract(str(self.path), self._unzip_dir)
-        self._fmu = FMU2Slave(
-            guid=md.guid,
-            unzipDirectory=self._unzip_dir,
-            modelIdentifier=md.coSimulation.modelIdentifier,
-            instanceName=self.name,
-        )
+        try:
+            self._fmu = fmu_class(guid=self.model_description.guid, unzipDirectory=self._unzip_dir,
+                                  modelIdentifier=model_identifier, instanceName=self.name)
+        except Exception as exc:  # noqa: BLE001 - fmpy/ctypes raise OSError, AttributeError ...
+            raise FmuError(
+                f"FMU '{self.name}' ({self.path.name}): cannot load its binary for the interface the model "
+                f"description declares: {exc}", fmu=self.name, function="load") from exc
 
         def log_message(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
@@ -343,11 +358,15 @@ class FmuSlave(Slave):
         try:
             self._fmu.instantiate(callbacks=callbacks, loggingOn=False)
         except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
+            last = f"; the FMU said: {self._log[-1]}" if self._log else ""
             raise FmuError(
-                f"FMU '{self.name}' ({self.path.name}): fmi2Instantiate failed: {exc}",
+                f"FMU '{self.name}' ({self.path.name}): fmi2Instantiate failed: {exc}{last}",
                 fmu=self.name, function="fmi2Instantiate",
             ) from exc
         self._component = ctypes.c_void_p(self._fmu.component)
+
+    def _bind_fmi2_real(self):
+        """``fmi2SetReal``/``fmi2GetReal`` for the ports, as prototypes without argument conversion."""
         dll = self._fmu.dll
         vr_array = ctypes.POINTER(ctypes.c_uint)
         real_array = ctypes.POINTER(ctypes.c_double)
@@ -363,9 +382,10 @@ class FmuSlave(Slave):
         self._get_real_raw = raw(ctypes.cast(self._get_real, ctypes.c_void_p).value)
         self._set_real_raw.argtypes = None
         self._get_real_raw.argtypes = None
-        self._do_step = dll.fmi2DoStep
-        self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
-        self._do_step.restype = ctypes.c_int
+        return dll
+
+    def _enter_fmi2_initialization(self, dll, start_time_ns, stop_time_ns):
+        """fmi2SetupExperiment, parameters and start values by name, fmi2EnterInitializationMode."""
         setup_experiment = dll.fmi2SetupExperiment
         setup_experiment.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double,
                                      ctypes.c_double, ctypes.c_int, ctypes.c_double]

@@ -1,4 +1,4 @@
-"""A model-exchange FMU wrapped as a co-simulation :class:`~cmmvib.cosim.slave.Slave`.
+"""A model-exchange FMU (FMI 3.0 or 2.0) wrapped as a co-simulation :class:`~cmmvib.cosim.slave.Slave`.
 
 A model-exchange FMU gives derivatives, not steps: the importer integrates. This
 slave does it with a documented, fixed method so that a run is reproducible and its
@@ -28,6 +28,10 @@ nonlinear model can still need a smaller substep).
 
 FMI 3.0 model exchange, as this wrapper follows it
 ---------------------------------------------------
+(FMI 2.0 model exchange, :class:`Fmi2ModelExchangeSlave`, is the same sequence with the
+FMI 2.0 names: ``fmi2Instantiate(fmi2ModelExchange)``, ``fmi2SetupExperiment``,
+``fmi2NewDiscreteStates`` for the event iteration, ``fmi2GetDerivatives``.)
+
 * ``fmi3InstantiateModelExchange``; parameters and start inputs in the Instantiated
   state; ``fmi3EnterInitializationMode`` / ``fmi3ExitInitializationMode``; then the
   event iteration the standard requires after initialisation (``fmi3UpdateDiscreteStates``
@@ -41,7 +45,6 @@ FMI 3.0 model exchange, as this wrapper follows it
   (state events need root finding, which a fixed-step RK4 does not do), time events
   (``nextEventTimeDefined``), discrete or clocked inputs (FMI lets them change only in
   Event Mode), ``terminateSimulation``, and an event iteration that does not converge.
-* FMI 2.0 model exchange is not supported (the FMU must be FMI 3.0).
 """
 
 import ctypes
@@ -51,8 +54,25 @@ import numpy as np
 
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.fmu3_slave import Fmu3Slave, _raw
+from cmmvib.cosim.fmu_slave import REAL_TYPES, STATUS_NAMES, FmuSlave
+from cmmvib.cosim.slave import Slave
 
-__all__ = ["DEFAULT_SUBSTEP_S", "STABILITY_LIMIT", "MAX_EVENT_ITERATIONS", "ModelExchangeSlave"]
+__all__ = ["DEFAULT_SUBSTEP_S", "STABILITY_LIMIT", "MAX_EVENT_ITERATIONS", "ModelExchangeSlave",
+           "Fmi2ModelExchangeSlave"]
+
+#: The model-exchange entry points by FMI version.
+_FUNCTIONS = {
+    3: {"set_time": "fmi3SetTime", "set_states": "fmi3SetContinuousStates",
+        "get_derivatives": "fmi3GetContinuousStateDerivatives", "get_states": "fmi3GetContinuousStates",
+        "completed": "fmi3CompletedIntegratorStep", "update": "fmi3UpdateDiscreteStates",
+        "enter_event": "fmi3EnterEventMode", "enter_continuous": "fmi3EnterContinuousTimeMode",
+        "exit_initialization": "fmi3ExitInitializationMode"},
+    2: {"set_time": "fmi2SetTime", "set_states": "fmi2SetContinuousStates",
+        "get_derivatives": "fmi2GetDerivatives", "get_states": "fmi2GetContinuousStates",
+        "completed": "fmi2CompletedIntegratorStep", "update": "fmi2NewDiscreteStates",
+        "enter_event": "fmi2EnterEventMode", "enter_continuous": "fmi2EnterContinuousTimeMode",
+        "exit_initialization": "fmi2ExitInitializationMode"},
+}
 
 #: Default longest RK4 substep [s] (see the module docstring for why).
 DEFAULT_SUBSTEP_S = 6.25e-5
@@ -86,6 +106,9 @@ class ModelExchangeSlave(Fmu3Slave):
     """
 
     _interface_name = "model exchange (fixed-step RK4)"
+    #: Entry point names and the C type of a boolean flag (fmi3Boolean is a bool).
+    _names = _FUNCTIONS[3]
+    _flag = ctypes.c_bool
 
     def __init__(self, name, path, parameters=None, *, interface=None, me_substep_s=None):
         super().__init__(name, path, parameters, interface=interface)
@@ -102,11 +125,11 @@ class ModelExchangeSlave(Fmu3Slave):
                 "root finding); use a co-simulation export of the model",
                 fmu=name)
         discrete = [v.name for v in md.modelVariables
-                    if v.causality == "input" and (v.variability != "continuous" or v.type not in ("Float64",))]
+                    if v.causality == "input" and (v.variability != "continuous" or v.type not in REAL_TYPES)]
         if discrete:
             raise FmuError(
-                f"FMU '{name}' ({self.path.name}): input(s) {', '.join(discrete)} are not continuous Float64; "
-                "the model-exchange wrapper sets inputs in Continuous-Time Mode only, where FMI 3.0 allows "
+                f"FMU '{name}' ({self.path.name}): input(s) {', '.join(discrete)} are not continuous reals; "
+                "the model-exchange wrapper sets inputs in Continuous-Time Mode only, where FMI allows "
                 "continuous inputs alone",
                 fmu=name)
         self.n_states = int(md.numberOfContinuousStates)
@@ -130,32 +153,30 @@ class ModelExchangeSlave(Fmu3Slave):
             ) from exc
 
     def _bind_step(self, dll):
+        names, flag_type = self._names, self._flag
         double_array = ctypes.POINTER(ctypes.c_double)
-        flag = ctypes.POINTER(ctypes.c_bool)
-        self._set_time = dll.fmi3SetTime
+        flag = ctypes.POINTER(flag_type)
+        self._set_time = getattr(dll, names["set_time"])
         self._set_time.argtypes = [ctypes.c_void_p, ctypes.c_double]
         self._set_time.restype = ctypes.c_int
         raw = ctypes.CFUNCTYPE(ctypes.c_int)
-        for attribute, function in (("_set_states_raw", "fmi3SetContinuousStates"),
-                                    ("_get_derivatives_raw", "fmi3GetContinuousStateDerivatives"),
-                                    ("_get_states_raw", "fmi3GetContinuousStates")):
+        for attribute, function in (("_set_states_raw", names["set_states"]),
+                                    ("_get_derivatives_raw", names["get_derivatives"]),
+                                    ("_get_states_raw", names["get_states"])):
             bound = getattr(dll, function)
             bound.argtypes = [ctypes.c_void_p, double_array, ctypes.c_size_t]
             bound.restype = ctypes.c_int
             fast = raw(ctypes.cast(bound, ctypes.c_void_p).value)
             fast.argtypes = None
             setattr(self, attribute, fast)
-        self._completed = dll.fmi3CompletedIntegratorStep
-        self._completed.argtypes = [ctypes.c_void_p, ctypes.c_bool, flag, flag]
+        self._completed = getattr(dll, names["completed"])
+        self._completed.argtypes = [ctypes.c_void_p, flag_type, flag, flag]
         self._completed.restype = ctypes.c_int
         # Unconverted prototypes for the integrator loop (times in a c_double object).
         self._set_time_raw = _raw(self._set_time)
         self._completed_raw = _raw(self._completed)
         self._time_arg = ctypes.c_double(0.0)
-        self._true = ctypes.c_bool(True)
-        self._update = dll.fmi3UpdateDiscreteStates
-        self._update.argtypes = [ctypes.c_void_p, flag, flag, flag, flag, flag, ctypes.POINTER(ctypes.c_double)]
-        self._update.restype = ctypes.c_int
+        self._true = flag_type(True)
         n = self.n_states
         self._count = ctypes.c_size_t(n)
         # State, stage and the four slopes live in numpy arrays the C functions write into.
@@ -166,12 +187,26 @@ class ModelExchangeSlave(Fmu3Slave):
         pointer = lambda array: ctypes.c_void_p(array.ctypes.data)  # noqa: E731
         self._x_ptr, self._stage_ptr = pointer(self._x), pointer(self._stage)
         self._k_ptr = [pointer(k) for k in self._k]
-        self._enter_event = ctypes.c_bool(False)
-        self._terminate = ctypes.c_bool(False)
+        self._enter_event = flag_type(False)
+        self._terminate = flag_type(False)
         self._completed_refs = (ctypes.byref(self._enter_event), ctypes.byref(self._terminate))
+        self._bind_update(dll)
+
+    def _bind_update(self, dll):
+        """fmi3UpdateDiscreteStates and its six result flags."""
+        flag = ctypes.POINTER(ctypes.c_bool)
+        self._update = dll.fmi3UpdateDiscreteStates
+        self._update.argtypes = [ctypes.c_void_p, flag, flag, flag, flag, flag, ctypes.POINTER(ctypes.c_double)]
+        self._update.restype = ctypes.c_int
         self._flags = [ctypes.c_bool(False) for _ in range(5)]
         self._next_event_time = ctypes.c_double(0.0)
         self._update_refs = tuple(ctypes.byref(f) for f in self._flags) + (ctypes.byref(self._next_event_time),)
+
+    def _update_discrete_states(self):
+        """One update call: (needs another, terminate, state values changed, time event, its time)."""
+        self._check("fmi3UpdateDiscreteStates", self._update(self._component, *self._update_refs))
+        need, terminate, _nominals, values_changed, time_defined = (f.value for f in self._flags)
+        return need, terminate, values_changed, time_defined, self._next_event_time.value
 
     # -- FMI calls with checks -------------------------------------------------------------
     def _states_call(self, function, raw, pointer):
@@ -180,37 +215,37 @@ class ModelExchangeSlave(Fmu3Slave):
             self._raise(function, status)
 
     def _event_iteration(self):
-        """fmi3UpdateDiscreteStates until the FMU needs no more (the FMU is in Event Mode)."""
-        need, terminate, _nominals, values_changed, time_defined = self._flags
+        """Update the discrete states until the FMU needs no more (the FMU is in Event Mode)."""
+        function = self._names["update"]
         for _ in range(MAX_EVENT_ITERATIONS):
-            self._check("fmi3UpdateDiscreteStates", self._update(self._component, *self._update_refs))
-            if terminate.value:
+            need, terminate, values_changed, time_defined, next_time = self._update_discrete_states()
+            if terminate:
                 raise FmuError(
-                    f"FMU '{self.name}' ({self.path.name}): fmi3UpdateDiscreteStates asked to terminate the "
+                    f"FMU '{self.name}' ({self.path.name}): {function} asked to terminate the "
                     f"simulation at t = {self.time_s():.6f} s", fmu=self.name,
-                    function="fmi3UpdateDiscreteStates", status="terminateSimulation", time=self.time_s())
-            if time_defined.value:
+                    function=function, status="terminateSimulation", time=self.time_s())
+            if time_defined:
                 raise FmuError(
                     f"FMU '{self.name}' ({self.path.name}) defines a time event at "
-                    f"{self._next_event_time.value:.9g} s: time events are not supported by the "
+                    f"{next_time:.9g} s: time events are not supported by the "
                     "model-exchange wrapper; use a co-simulation export of the model", fmu=self.name,
-                    function="fmi3UpdateDiscreteStates", status="nextEventTimeDefined", time=self.time_s())
-            if values_changed.value:
-                self._states_call("fmi3GetContinuousStates", self._get_states_raw, self._x_ptr)
-            if not need.value:
+                    function=function, status="nextEventTimeDefined", time=self.time_s())
+            if values_changed:
+                self._states_call(self._names["get_states"], self._get_states_raw, self._x_ptr)
+            if not need:
                 return
         raise FmuError(
             f"FMU '{self.name}' ({self.path.name}): the event iteration did not converge in "
-            f"{MAX_EVENT_ITERATIONS} fmi3UpdateDiscreteStates calls at t = {self.time_s():.6f} s",
-            fmu=self.name, function="fmi3UpdateDiscreteStates", time=self.time_s())
+            f"{MAX_EVENT_ITERATIONS} {function} calls at t = {self.time_s():.6f} s",
+            fmu=self.name, function=function, time=self.time_s())
 
     def _derivatives_at(self, time_s, states, slope):
         """Slope at (time, states) into the float64 array ``slope``; leaves the FMU there."""
-        self._check("fmi3SetTime", self._set_time(self._component, time_s))
+        names = self._names
+        self._check(names["set_time"], self._set_time(self._component, time_s))
         self._stage[:] = states
-        self._states_call("fmi3SetContinuousStates", self._set_states_raw, self._stage_ptr)
-        self._states_call("fmi3GetContinuousStateDerivatives", self._get_derivatives_raw,
-                          ctypes.c_void_p(slope.ctypes.data))
+        self._states_call(names["set_states"], self._set_states_raw, self._stage_ptr)
+        self._states_call(names["get_derivatives"], self._get_derivatives_raw, ctypes.c_void_p(slope.ctypes.data))
 
     def _check_stability(self, step_ns):
         """Refuse a substep that RK4 cannot integrate stably at the initial point."""
@@ -238,17 +273,17 @@ class ModelExchangeSlave(Fmu3Slave):
                 f"FMU '{self.name}' ({self.path.name}): the RK4 substep {h:.3g} s is too long for this model "
                 f"(spectral radius of the Jacobian at start {radius:.4g} 1/s, h*radius = {h * radius:.3g} > "
                 f"{STABILITY_LIMIT}); set me_substep_s to at most {advised:.3g} s",
-                fmu=self.name, function="fmi3GetContinuousStateDerivatives", time=self.time_s())
+                fmu=self.name, function=self._names["get_derivatives"], time=self.time_s())
 
     # -- lifecycle -----------------------------------------------------------------------
     def start(self):
-        dll = self._fmu.dll
-        self._check("fmi3ExitInitializationMode", dll.fmi3ExitInitializationMode(self._component))
+        dll, names = self._fmu.dll, self._names
+        self._check(names["exit_initialization"], getattr(dll, names["exit_initialization"])(self._component))
         self._started = True
-        self._states_call("fmi3GetContinuousStates", self._get_states_raw, self._x_ptr)
+        self._states_call(names["get_states"], self._get_states_raw, self._x_ptr)
         self._event_iteration()
-        self._check("fmi3EnterContinuousTimeMode", dll.fmi3EnterContinuousTimeMode(self._component))
-        self._states_call("fmi3SetContinuousStates", self._set_states_raw, self._x_ptr)
+        self._check(names["enter_continuous"], getattr(dll, names["enter_continuous"])(self._component))
+        self._states_call(names["set_states"], self._set_states_raw, self._x_ptr)
         self._checked_steps = set()
 
     def _prepare(self, step_ns):
@@ -298,7 +333,7 @@ class ModelExchangeSlave(Fmu3Slave):
             # Stage 1 at (t, x): the FMU is there already (end of the last substep or
             # start), with the inputs the master has just set.
             if get_slope(component, p1, count) > 1:
-                self._fail("fmi3GetContinuousStateDerivatives", t)
+                self._fail(self._names["get_derivatives"], t)
             np.multiply(k1, half, out=stage)
             stage += x
             if set_time(component, t + half) > 1 or set_states(component, stage_ptr, count) > 1 \
@@ -327,11 +362,11 @@ class ModelExchangeSlave(Fmu3Slave):
                 raise FmuError(
                     f"FMU '{self.name}' ({self.path.name}): the RK4 integration diverged (a state became NaN "
                     f"or infinite) at t = {t_end:.6f} s; reduce me_substep_s (now {self.max_substep_s:g} s)",
-                    fmu=self.name, function="fmi3SetContinuousStates", status="non-finite", time=t_end)
+                    fmu=self.name, function=self._names["set_states"], status="non-finite", time=t_end)
             if set_states(component, x_ptr, count) > 1:
-                self._fail("fmi3SetContinuousStates", t_end)
+                self._fail(self._names["set_states"], t_end)
             if completed(component, true, enter_ref, terminate_ref) > 1:
-                self._fail("fmi3CompletedIntegratorStep", t_end)
+                self._fail(self._names["completed"], t_end)
             if enter_event.value or terminate.value:
                 self._step_event(t_end)
         self._time_ns = current_time_ns + step_ns
@@ -341,14 +376,14 @@ class ModelExchangeSlave(Fmu3Slave):
         self._time_ns = int(round(time_s * 1e9))
         if self._terminate.value:
             raise FmuError(
-                f"FMU '{self.name}' ({self.path.name}): fmi3CompletedIntegratorStep asked to terminate the "
-                f"simulation at t = {time_s:.6f} s", fmu=self.name, function="fmi3CompletedIntegratorStep",
+                f"FMU '{self.name}' ({self.path.name}): {self._names['completed']} asked to terminate the "
+                f"simulation at t = {time_s:.6f} s", fmu=self.name, function=self._names["completed"],
                 status="terminateSimulation", time=time_s)
-        dll = self._fmu.dll
-        self._check("fmi3EnterEventMode", dll.fmi3EnterEventMode(self._component))
+        dll, names = self._fmu.dll, self._names
+        self._check(names["enter_event"], getattr(dll, names["enter_event"])(self._component))
         self._event_iteration()
-        self._check("fmi3EnterContinuousTimeMode", dll.fmi3EnterContinuousTimeMode(self._component))
-        self._states_call("fmi3SetContinuousStates", self._set_states_raw, self._x_ptr)
+        self._check(names["enter_continuous"], getattr(dll, names["enter_continuous"])(self._component))
+        self._states_call(names["set_states"], self._set_states_raw, self._x_ptr)
 
     def _fail(self, what, time_s):
         """Raise for an error status inside the integrator (the status is in the FMU's log)."""
@@ -357,10 +392,59 @@ class ModelExchangeSlave(Fmu3Slave):
         raise FmuError(
             f"FMU '{self.name}' ({self.path.name}): {what} returned an error at t = {time_s:.6f} s "
             f"(model exchange, RK4 substep {self.max_substep_s:g} s){last}",
-            fmu=self.name, function=what, status="fmi3Error", time=time_s)
+            fmu=self.name, function=what, status="error", time=time_s)
 
     def metadata(self):
         data = super().metadata()
         data["integrator"] = {"method": "RK4 (classical, fixed step)", "max_substep_s": self.max_substep_s,
                               "substeps_per_step": self.substeps}
         return data
+
+
+class Fmi2ModelExchangeSlave(ModelExchangeSlave):
+    """An FMI 2.0 model-exchange FMU stepped as a co-simulation slave by fixed-step RK4.
+
+    The integrator, the checks and the refusals are those of :class:`ModelExchangeSlave`;
+    loading, get/set and the event iteration use the FMI 2.0 entry points.
+    ``FmuSlave(...)`` returns this class for an FMI 2.0 FMU with only the model-exchange
+    interface (or ``interface="me"``).
+    """
+
+    status_names = STATUS_NAMES
+    function_prefix = "fmi2"
+    _names = _FUNCTIONS[2]
+    _flag = ctypes.c_int  # fmi2Boolean
+
+    real_port = FmuSlave.real_port
+    end = FmuSlave.end
+
+    def setup(self, start_time_ns, stop_time_ns):
+        import tempfile
+
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Model
+
+        Slave.setup(self, start_time_ns, stop_time_ns)
+        self._time_ns = int(start_time_ns)
+        self._unzip_dir = tempfile.mkdtemp(prefix=f"cmmvib-{self.name}-")
+        extract(str(self.path), self._unzip_dir)
+        self._instantiate_fmi2(FMU2Model, self.model_description.modelExchange.modelIdentifier)
+        dll = self._bind_fmi2_real()
+        self._enter_fmi2_initialization(dll, start_time_ns, stop_time_ns)
+        self._bind_step(dll)
+
+    def _bind_update(self, dll):
+        """fmi2NewDiscreteStates and its fmi2EventInfo."""
+        from fmpy.fmi2 import fmi2EventInfo
+
+        self._update = dll.fmi2NewDiscreteStates
+        self._update.argtypes = [ctypes.c_void_p, ctypes.POINTER(fmi2EventInfo)]
+        self._update.restype = ctypes.c_int
+        self._event_info = fmi2EventInfo()
+        self._event_info_ref = ctypes.byref(self._event_info)
+
+    def _update_discrete_states(self):
+        self._check("fmi2NewDiscreteStates", self._update(self._component, self._event_info_ref))
+        info = self._event_info
+        return (bool(info.newDiscreteStatesNeeded), bool(info.terminateSimulation),
+                bool(info.valuesOfContinuousStatesChanged), bool(info.nextEventTimeDefined), info.nextEventTime)

@@ -1,5 +1,5 @@
-"""The model-exchange wrapper (cosim/me_slave.py) against the co-simulation build of the
-same model, against RK4's error order, against the linear model's eigenvalues, and
+"""The model-exchange wrapper (cosim/me_slave.py, FMI 3.0 and 2.0) against the co-simulation
+build of the same model, against RK4's error order, against the linear model's eigenvalues, and
 against an independent importer (fmpy's CVode driver); what it refuses, it refuses by name.
 """
 
@@ -10,10 +10,11 @@ import zipfile
 import numpy as np
 import pytest
 from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
 
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.fmu_slave import FmuSlave
-from cmmvib.cosim.me_slave import DEFAULT_SUBSTEP_S, STABILITY_LIMIT, ModelExchangeSlave
+from cmmvib.cosim.me_slave import DEFAULT_SUBSTEP_S, STABILITY_LIMIT, Fmi2ModelExchangeSlave, ModelExchangeSlave
 from cmmvib.fmus.build import ensure_built
 from cmmvib.fmus.reference import REFERENCE_INPUTS, read_reference
 from support.fmu_pair import default_parameters
@@ -24,8 +25,8 @@ COMPARED = ("motor_speed", "carriage_position", "carriage_velocity", "carriage_a
             "accelerometer", "belt_force", "travel_direction", "tip_deflection")
 
 
-def me_fmu():
-    return ensure_built("CmmPlant", fmi_version=3, interface="me")
+def me_fmu(fmi_version=3):
+    return ensure_built("CmmPlant", fmi_version=fmi_version, interface="me")
 
 
 def run(path, steps, parameters=None, torque=None, **options):
@@ -56,16 +57,20 @@ def sine_through_zero(t):
 def test_construction_picks_the_model_exchange_slave():
     slave = FmuSlave("plant", me_fmu())
     assert type(slave) is ModelExchangeSlave and slave.n_states == 16
+    slave = FmuSlave("plant", me_fmu(2))
+    assert type(slave) is Fmi2ModelExchangeSlave and slave.n_states == 16
+    assert validate_fmu(str(me_fmu(2))) == [] and validate_fmu(str(me_fmu(3))) == []
     assert type(FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3))).__name__ == "Fmu3Slave"
     with pytest.raises(FmuError, match="without a model-exchange interface"):
         FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3), interface="me")
 
 
-def test_me_wrapped_plant_reproduces_the_cs_fmu_at_the_default_substep():
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_me_wrapped_plant_reproduces_the_cs_fmu_at_the_default_substep(fmi_version):
     """Same derivative function, same RK4, same 62.5 us step, same direction rule applied
     after every step (a step event in ME): equal to round-off, direction switches included."""
-    _, cs = run(ensure_built("CmmPlant", fmi_version=3), 1200, {"noise_seed": 5}, sine_through_zero)
-    slave, me = run(me_fmu(), 1200, {"noise_seed": 5}, sine_through_zero)
+    _, cs = run(ensure_built("CmmPlant", fmi_version=fmi_version), 1200, {"noise_seed": 5}, sine_through_zero)
+    slave, me = run(me_fmu(fmi_version), 1200, {"noise_seed": 5}, sine_through_zero)
     assert slave.substeps == STEP_NS * 1e-9 / DEFAULT_SUBSTEP_S == 4
     direction = cs[:, COMPARED.index("travel_direction")]
     assert set(direction) == {-1.0, 1.0} and np.count_nonzero(np.diff(direction)) >= 2
@@ -120,7 +125,8 @@ def test_stability_check_uses_the_plants_eigenvalues_and_refuses_a_long_substep(
     assert np.all(np.isfinite(rows))
 
 
-def test_an_independent_importer_integrates_the_me_fmu_to_the_cs_reference():
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_an_independent_importer_integrates_the_me_fmu_to_the_cs_reference(fmi_version):
     """fmpy's own model-exchange driver (CVode, variable step, its own event handling)
     on the ME build against the stored co-simulation reference result: the CS RK4 error
     is ~1e-6 of each signal's range and CVode runs at rtol 1e-8, so a 1e-4 agreement
@@ -128,7 +134,7 @@ def test_an_independent_importer_integrates_the_me_fmu_to_the_cs_reference():
     inputs = REFERENCE_INPUTS["CmmPlant"]
     signals = np.array([(0.0, *inputs.values()), (1.0, *inputs.values())],
                        dtype=[("time", float)] + [(k, float) for k in inputs])
-    result = simulate_fmu(str(me_fmu()), stop_time=1.0, output_interval=2.5e-3, input=signals,
+    result = simulate_fmu(str(me_fmu(fmi_version)), stop_time=1.0, output_interval=2.5e-3, input=signals,
                           fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-8)
     reference = read_reference("CmmPlant")
     assert np.array_equal(result["time"], reference["time"])
@@ -157,12 +163,19 @@ def test_what_the_wrapper_does_not_support_is_refused_by_name(tmp_path):
     discrete = _edited_fmu(tmp_path, me_fmu(), "discrete.fmu", lambda xml: xml.replace(
         'name="arm_extension" valueReference="3" causality="input" variability="continuous"',
         'name="arm_extension" valueReference="3" causality="input" variability="discrete"'))
-    with pytest.raises(FmuError, match="arm_extension are not continuous Float64"):
+    with pytest.raises(FmuError, match="arm_extension are not continuous reals"):
         FmuSlave("plant", discrete)
+    with pytest.raises(FmuError, match="FMI 2.0 without a model-exchange interface"):
+        FmuSlave("plant", ensure_built("CmmPlant"), interface="me")
+    # an archive whose description says model exchange around a co-simulation binary:
+    # the missing entry point is named, as an FmuError
     fmi2_me = _edited_fmu(tmp_path, ensure_built("CmmPlant"), "fmi2me.fmu", lambda xml: re.sub(
         r"<CoSimulation .*?</CoSimulation>", '<ModelExchange modelIdentifier="CmmPlant"/>', xml, flags=re.S))
-    with pytest.raises(FmuError, match="FMI 2.0 FMUs are run through co-simulation only"):
-        FmuSlave("plant", fmi2_me)
+    slave = FmuSlave("plant", fmi2_me)
+    assert type(slave) is Fmi2ModelExchangeSlave
+    with pytest.raises(FmuError, match="cannot load its binary.*undefined symbol: fmi2"):
+        slave.setup(0, STEP_NS)
+    slave.end()
     with pytest.raises(FmuError, match="me_substep_s must be a positive"):
         FmuSlave("plant", me_fmu(), me_substep_s=0.0)
 

@@ -79,12 +79,12 @@ def test_cli_builds_the_fmi3_archives(tmp_path):
 def test_variants_that_do_not_exist_are_refused_by_name():
     with pytest.raises(ValueError, match="ServoLoop has no continuous states"):
         ensure_built("ServoLoop", fmi_version=3, interface="me")
-    with pytest.raises(ValueError, match="FMI 3.0 only"):
-        ensure_built("CmmPlant", fmi_version=2, interface="me")
+    with pytest.raises(ValueError, match="ServoLoop has no continuous states"):
+        model_sources("ServoLoop", 2, "me")
     with pytest.raises(ValueError, match="FMI version 4"):
         model_sources("CmmPlant", 4)
-    hashes = {source_hash("CmmPlant", fmi_version=v, interface=i) for v, i in ((2, "cs"), (3, "cs"), (3, "me"))}
-    assert len(hashes) == 3
+    variants = ((2, "cs"), (2, "me"), (3, "cs"), (3, "me"))
+    assert len({source_hash("CmmPlant", fmi_version=v, interface=i) for v, i in variants}) == 4
 
 
 @pytest.mark.parametrize("name, interface", VARIANTS)

@@ -1,5 +1,5 @@
-"""A full short scenario run with the FMI 3.0 plant and servo (and with the model-exchange
-plant) gives the same J(s) and the same logged signals as with the FMI 2.0 builds; the
+"""A full short scenario run with the FMI 3.0 plant and servo (and with the FMI 3.0 or 2.0
+model-exchange plant) gives the same J(s) and the same logged signals as with the FMI 2.0 builds; the
 scenario keys that select a build are checked."""
 
 import json
@@ -44,9 +44,10 @@ def _slave_metadata(log, name):
     return next(s for s in slaves if s["name"] == name)
 
 
-@pytest.mark.parametrize("plant, kind", [("{fmi_version: 3}", "Fmu3Slave"),
-                                         ("{fmi_version: 3, interface: me}", "ModelExchangeSlave")])
-def test_fmi3_plant_and_servo_give_the_j_of_fmi2(tmp_path, fmi2_run, plant, kind):
+@pytest.mark.parametrize("plant, kind, version", [("{fmi_version: 3}", "Fmu3Slave", "3.0"),
+                                                  ("{fmi_version: 3, interface: me}", "ModelExchangeSlave", "3.0"),
+                                                  ("{interface: me}", "Fmi2ModelExchangeSlave", "2.0")])
+def test_fmi3_plant_and_servo_give_the_j_of_fmi2(tmp_path, fmi2_run, plant, kind, version):
     reference, reference_log = fmi2_run
     result, log = _run(tmp_path, "fmi3", plant, "{fmi_version: 3}")
     j2 = [e.j for e in reference.metrics.events]
@@ -61,14 +62,14 @@ def test_fmi3_plant_and_servo_give_the_j_of_fmi2(tmp_path, fmi2_run, plant, kind
         assert np.array_equal(t2, t3)
         assert np.allclose(v3, v2, rtol=0, atol=1e-12 * np.max(np.abs(v2))), signal
     meta = _slave_metadata(log, "plant")
-    assert (meta["kind"], meta["fmi_version"]) == (kind, "3.0")
+    assert (meta["kind"], meta["fmi_version"]) == (kind, version)
     assert _slave_metadata(log, "servo")["kind"] == "Fmu3Slave"
     assert _slave_metadata(reference_log, "plant")["kind"] == "FmuSlave"
 
 
 @pytest.mark.parametrize("plant, key, text", [
     ("{fmi_version: 4}", "plant.fmi_version", "expected 2 or 3, got 4"),
-    ("{fmi_version: 2, interface: me}", "plant.interface", "FMI 3.0 only"),
+    ("{fmi_version: '3'}", "plant.fmi_version", "expected 2 or 3, got '3'"),
     ("{fmi_version: 3, interface: xx}", "plant.interface", "'xx' is not one of cs, me"),
     ("{fmu: other.fmu, fmi_version: 3}", "plant.fmi_version", "read from its model description"),
 ])

@@ -1,12 +1,20 @@
-/* Shared FMI 2.0 co-simulation glue for every cmmvib model.
+/* Shared FMI 2.0 glue for every cmmvib model: co-simulation and, built with
+ * CMMVIB_INTERFACE_ME for a model with continuous states, model exchange.
  *
  * This file is never edited per model: a model is config.h + model.c (see
- * model.h). The glue enforces the FMI 2.0 co-simulation state machine (every
+ * model.h). The glue enforces the FMI 2.0 state machine (every
  * entry point checks the allowed states and logs "Illegal call sequence"),
  * keeps time as an integer count of fixed solver steps, refuses a
  * communication point that is not the expected one, rejects NaN inputs, moves
  * the instance to the error state on any error, and implements FMU state
  * get/set/serialise as a copy of the model's plain-data struct.
+ *
+ * Model exchange works as in the FMI 3.0 glue (fmi3Functions.c): the importer
+ * sets time and states, the derivatives are the ones the co-simulation step
+ * integrates, the model's discrete rule is a step event reported by
+ * fmi2CompletedIntegratorStep and applied by fmi2NewDiscreteStates; no event
+ * indicators, no time events. A model-exchange build refuses co-simulation and
+ * the other way round.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -17,15 +25,22 @@
 #include "fmi2Functions.h"
 #include "model.h"
 
-#define MASK_ANY (StartAndEnd | Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | ErrorState)
-#define MASK_SET_REAL (Instantiated | InitializationMode | StepComplete)
-#define MASK_GET (InitializationMode | StepComplete | StepFailed | Terminated | ErrorState)
-#define MASK_FMU_STATE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated)
+#if defined(CMMVIB_INTERFACE_ME) && !defined(HAS_CONTINUOUS_STATES)
+#error "model exchange needs a model with continuous states (HAS_CONTINUOUS_STATES)"
+#endif
+
+#define MASK_ANY (StartAndEnd | Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | \
+                  ErrorState | EventMode | ContinuousTimeMode)
+#define MASK_SET_REAL (Instantiated | InitializationMode | StepComplete | EventMode | ContinuousTimeMode)
+#define MASK_GET (InitializationMode | StepComplete | StepFailed | Terminated | ErrorState | EventMode | \
+                  ContinuousTimeMode)
+#define MASK_FMU_STATE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | EventMode | \
+                        ContinuousTimeMode)
 
 /* Serialised state layout: magic, format version, size of ModelData, then the
  * instance's time counters and ModelData itself. */
 #define STATE_MAGIC 0x434d4d56u /* "CMMV" */
-#define STATE_FORMAT 1u
+#define STATE_FORMAT 2u
 
 typedef struct {
     uint32_t magic;
@@ -33,6 +48,7 @@ typedef struct {
     uint64_t dataSize;
     double startTime;
     uint64_t nSteps;
+    double time;
     int state;
     ModelData data;
 } SavedState;
@@ -67,6 +83,7 @@ void logEvent(ModelInstance *comp, const char *fmt, ...) {
 }
 
 double modelTime(const ModelInstance *comp) {
+    if (comp->modelExchange) return comp->time;
     return comp->startTime + (double)comp->nSteps * FIXED_SOLVER_STEP;
 }
 
@@ -145,11 +162,20 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         functions->freeMemory(comp);
         return NULL;
     }
+#ifdef CMMVIB_INTERFACE_ME
+    if (fmuType != fmi2ModelExchange) {
+        logError(comp, "fmi2Instantiate: this build of %s is for model exchange only.", MODEL_IDENTIFIER);
+        functions->freeMemory(comp);
+        return NULL;
+    }
+    comp->modelExchange = true;
+#else
     if (fmuType != fmi2CoSimulation) {
         logError(comp, "fmi2Instantiate: %s supports co-simulation only.", MODEL_IDENTIFIER);
         functions->freeMemory(comp);
         return NULL;
     }
+#endif
     if (!fmuGUID || strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
         logError(comp, "fmi2Instantiate: wrong GUID %s, expected %s.", fmuGUID ? fmuGUID : "NULL",
                  INSTANTIATION_TOKEN);
@@ -181,6 +207,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
         return fmi2Error;
     }
     comp->startTime = startTime;
+    comp->time = startTime;
     comp->nSteps = 0;
     return fmi2OK;
 }
@@ -200,13 +227,15 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     status = initializeModel(comp);
     if (status > Warning) return toFmi(comp, status);
     comp->valuesDirty = true;
-    comp->state = StepComplete;
+    /* Model exchange continues in Event Mode (FMI 2.0 section 3.1), co-simulation stepping. */
+    comp->state = comp->modelExchange ? EventMode : StepComplete;
     return toFmi(comp, status);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (invalidState(comp, "fmi2Terminate", StepComplete | StepFailed)) return fmi2Error;
+    if (invalidState(comp, "fmi2Terminate", StepComplete | StepFailed | EventMode | ContinuousTimeMode))
+        return fmi2Error;
     comp->state = Terminated;
     return fmi2OK;
 }
@@ -216,6 +245,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     if (invalidState(comp, "fmi2Reset", MASK_ANY)) return fmi2Error;
     comp->state = Instantiated;
     comp->startTime = 0.0;
+    comp->time = 0.0;
     comp->nSteps = 0;
     setStartValues(comp);
     comp->valuesDirty = true;
@@ -369,6 +399,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     saved->dataSize = sizeof(ModelData);
     saved->startTime = comp->startTime;
     saved->nSteps = comp->nSteps;
+    saved->time = comp->time;
     saved->state = (int)comp->state;
     saved->data = comp->data;
     *FMUstate = saved;
@@ -391,6 +422,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     if (!validSaved(comp, "fmi2SetFMUstate", saved)) return toFmi(comp, Error);
     comp->startTime = saved->startTime;
     comp->nSteps = saved->nSteps;
+    comp->time = saved->time;
     comp->state = (ModelState)saved->state;
     comp->data = saved->data;
     comp->valuesDirty = true;
@@ -567,3 +599,137 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     comp->valuesDirty = true;
     return fmi2OK;
 }
+
+/* ---- model exchange -------------------------------------------------------------------- */
+
+#ifdef CMMVIB_INTERFACE_ME
+
+static bool stateCount(ModelInstance *comp, const char *function, size_t n) {
+    if (n != N_CONTINUOUS_STATES) {
+        logError(comp, "%s: %zu continuous states given, %s has %zu.", function, n, MODEL_IDENTIFIER,
+                 (size_t)N_CONTINUOUS_STATES);
+        comp->state = ErrorState;
+        return false;
+    }
+    return true;
+}
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2EnterEventMode", ContinuousTimeMode)) return fmi2Error;
+    comp->state = EventMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2NewDiscreteStates", EventMode)) return fmi2Error;
+    if (nullPointer(comp, "fmi2NewDiscreteStates", "eventInfo", eventInfo)) return fmi2Error;
+    if (discreteStatesNeedUpdate(comp)) {
+        updateDiscreteStates(comp);
+        comp->valuesDirty = true;
+    }
+    eventInfo->newDiscreteStatesNeeded = fmi2False; /* the rule reaches its fixed point in one update */
+    eventInfo->terminateSimulation = fmi2False;
+    eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
+    eventInfo->nextEventTimeDefined = fmi2False;
+    eventInfo->nextEventTime = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2EnterContinuousTimeMode", EventMode)) return fmi2Error;
+    comp->state = ContinuousTimeMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    ModelInstance *comp = (ModelInstance *)c;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (invalidState(comp, "fmi2CompletedIntegratorStep", ContinuousTimeMode)) return fmi2Error;
+    if (nullPointer(comp, "fmi2CompletedIntegratorStep", "enterEventMode", enterEventMode) ||
+        nullPointer(comp, "fmi2CompletedIntegratorStep", "terminateSimulation", terminateSimulation))
+        return fmi2Error;
+    *enterEventMode = discreteStatesNeedUpdate(comp) ? fmi2True : fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2SetTime", EventMode | ContinuousTimeMode)) return fmi2Error;
+    if (!isfinite(time) || time < comp->startTime) {
+        logError(comp, "fmi2SetTime: time = %.17g is before the start time %.17g.", time, comp->startTime);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
+    comp->time = time;
+    /* the co-simulation solver-step counter, so that the noise sample at a time is the same */
+    comp->nSteps = (uint64_t)floor((time - comp->startTime) / FIXED_SOLVER_STEP + 1e-6);
+    comp->valuesDirty = true;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    size_t i;
+    if (invalidState(comp, "fmi2SetContinuousStates", ContinuousTimeMode)) return fmi2Error;
+    if (!stateCount(comp, "fmi2SetContinuousStates", nx)) return fmi2Error;
+    if (nullPointer(comp, "fmi2SetContinuousStates", "x[]", x)) return fmi2Error;
+    for (i = 0; i < nx; i++) {
+        if (!isfinite(x[i])) {
+            logError(comp, "fmi2SetContinuousStates: state %zu set to %g at t = %g s; states must be finite.", i,
+                     x[i], comp->time);
+            comp->state = ErrorState;
+            return fmi2Error;
+        }
+    }
+    setContinuousStates(comp, x);
+    comp->valuesDirty = true;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2GetDerivatives", MASK_GET)) return fmi2Error;
+    if (!stateCount(comp, "fmi2GetDerivatives", nx)) return fmi2Error;
+    if (nullPointer(comp, "fmi2GetDerivatives", "derivatives[]", derivatives)) return fmi2Error;
+    getDerivatives(comp, derivatives);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    ModelInstance *comp = (ModelInstance *)c;
+    (void)eventIndicators;
+    if (invalidState(comp, "fmi2GetEventIndicators", MASK_GET)) return fmi2Error;
+    if (ni != 0) {
+        logError(comp, "fmi2GetEventIndicators: %zu event indicators asked for; %s has none.", ni, MODEL_IDENTIFIER);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, "fmi2GetContinuousStates", MASK_GET)) return fmi2Error;
+    if (!stateCount(comp, "fmi2GetContinuousStates", nx)) return fmi2Error;
+    if (nullPointer(comp, "fmi2GetContinuousStates", "x[]", x)) return fmi2Error;
+    getContinuousStates(comp, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    size_t i;
+    if (invalidState(comp, "fmi2GetNominalsOfContinuousStates", MASK_GET | Instantiated)) return fmi2Error;
+    if (!stateCount(comp, "fmi2GetNominalsOfContinuousStates", nx)) return fmi2Error;
+    if (nullPointer(comp, "fmi2GetNominalsOfContinuousStates", "x_nominal[]", x_nominal)) return fmi2Error;
+    for (i = 0; i < nx; i++) x_nominal[i] = 1.0;
+    return fmi2OK;
+}
+
+#endif
