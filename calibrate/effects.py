@@ -343,8 +343,6 @@ def backlash_command(command, step_s, gap_m, speed_per_volt, initial_side=1.0):
 class _Effect(PythonSlave):
     """An effect slave: ``input`` -> ``output`` plus the effect's parameters."""
 
-    kind = "sensor"
-
     def __init__(self, name, parameters, extra=()):
         extra = list(extra)
         depends = ("input",) + tuple(v.name for v in extra if v.causality == "input")
@@ -371,8 +369,6 @@ class CommandDelay(_Effect):
     step_s : float
         The step the slave runs at (the fine step).
     """
-
-    kind = "command"
 
     def __init__(self, name, parameters, step_s):
         super().__init__(name, parameters)
@@ -424,8 +420,6 @@ class Backlash(_Effect):
         [m/s per V].
     """
 
-    kind = "command"
-
     def __init__(self, name, parameters, step_s, speed_per_volt):
         super().__init__(name, parameters)
         self._half = 0.5 * parameters["gap"]
@@ -463,8 +457,6 @@ class CoulombFriction(PythonSlave):
     parameters : dict
         ``force`` [N], ``velocity_band`` [m/s].
     """
-
-    kind = "force"
 
     def __init__(self, name, parameters):
         super().__init__(name, [
