@@ -1,4 +1,4 @@
-"""Per-step cost of the same model built as FMI 2.0 CS, FMI 3.0 CS and FMI 3.0 ME (wrapped).
+"""Per-step cost of the same model built as FMI 2.0 CS, FMI 3.0 CS and FMI 2.0/3.0 ME (wrapped).
 
 Each FMU is driven through the slave the runner uses (``FmuSlave(...)``: raw ctypes
 calls; for the ME build, the fixed-step RK4 wrapper of ``cosim/me_slave.py``) with the
@@ -58,6 +58,7 @@ def main():
                 ("CmmPlant", "FMI 3.0 CS", 3, "cs", args.steps, {}),
                 ("ServoLoop", "FMI 2.0 CS", 2, "cs", args.steps, {}),
                 ("ServoLoop", "FMI 3.0 CS", 3, "cs", args.steps, {}),
+                ("CmmPlant", "FMI 2.0 ME, RK4 4 x 62.5 us", 2, "me", me_steps, {}),
                 ("CmmPlant", "FMI 3.0 ME, RK4 4 x 62.5 us", 3, "me", me_steps, {}),
                 ("CmmPlant", "FMI 3.0 ME, RK4 1 x 250 us", 3, "me", me_steps, {"me_substep_s": 2.5e-4})]
     best = {v[:2]: (float("inf"), float("inf")) for v in variants}
