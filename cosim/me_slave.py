@@ -20,9 +20,9 @@ is stiff only relative to the 2.5 ms controller sample, not to the 250 us
 communication step; an explicit fixed-step method needs no Jacobian, costs four
 derivative calls per substep, and makes the result independent of tolerances.
 
-So that a too-coarse substep cannot silently diverge, :meth:`start` estimates the
-Jacobian of the derivatives at the initial point by finite differences (one call per
-state) and refuses to run, naming the substep to use, when ``h`` times its spectral
+So that a too-coarse substep cannot silently diverge, the first step of each step
+size (or :meth:`stepper`) estimates the Jacobian of the derivatives at the current
+point by finite differences (one call per state) and refuses to run, naming the substep to use, when ``h`` times its spectral
 radius exceeds :data:`STABILITY_LIMIT` (a local, linearised check: a strongly
 nonlinear model can still need a smaller substep).
 
