@@ -116,3 +116,20 @@ def test_fmu_state_restores_time_and_states(me):
     assert list(back) == list(x)
     assert me.fmu.getReal([me.vr["motor_speed"]]) == [x[1]]
     me.fmu.freeFMUstate(state)
+
+
+def test_fmi2_and_fmi3_me_descriptions_declare_the_same_states():
+    """Both generated from modelExchange.xml: the same derivatives of the same states, in
+    the same order (the FMI 3.0 order is checked against the binary in test_fmus_fmi3_builds)."""
+    md2 = read_model_description(str(ensure_built("CmmPlant", interface="me")))
+    md3 = read_model_description(str(ensure_built("CmmPlant", fmi_version=3, interface="me")))
+
+    def states(md):
+        return [(d.variable.name, d.variable.valueReference, d.variable.derivative.name,
+                 d.variable.derivative.valueReference) for d in md.derivatives]
+
+    assert states(md2) == states(md3) and len(states(md2)) == 16
+    assert md2.numberOfEventIndicators == 0
+    reals2 = {v.name: (v.valueReference, v.causality) for v in md2.modelVariables}
+    reals3 = {v.name: (v.valueReference, v.causality) for v in md3.modelVariables if v.name != "time"}
+    assert reals2 == reals3
