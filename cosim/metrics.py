@@ -112,9 +112,18 @@ class RunMetrics:
             out[label] = float(np.mean(values)) if values else None
         return out
 
+    def j_cycles(self):
+        """J(s) of every event of each Table-2 label, in time order (one per cycle) [V^2]."""
+        return {label: [e.j for e in self.events if e.label == label] for label in EVENT_LABELS}
+
+    def j_last_cycle(self):
+        """J(s) of the last event of each Table-2 label [V^2] (the learnt state); None if absent."""
+        return {label: (values[-1] if values else None) for label, values in self.j_cycles().items()}
+
     def to_dict(self):
         """JSON-able dictionary."""
         return {"baseline_v": self.baseline_v, "j_by_label": self.j_by_label(),
+                "j_last_cycle": self.j_last_cycle(), "j_cycles": self.j_cycles(),
                 "events": [asdict(e) for e in self.events], "moves": [asdict(m) for m in self.moves]}
 
 

@@ -247,22 +247,32 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
 
 
 def format_j_table(result):
-    """The J(s) table and the per-event details as Markdown text."""
+    """The J(s) table (last cycle), the learning over cycles and the per-event details as Markdown."""
     cases = result.cases
     header = "| J(s) [V^2] | " + " | ".join(EVENT_LABELS) + " |\n|---|" + "---:|" * len(EVENT_LABELS) + "\n"
     rows = []
     for case in cases:
-        j = case.metrics.j_by_label()
+        j = case.metrics.j_last_cycle()
         rows.append(f"| {case.name} | " + " | ".join(_fmt(j[label]) for label in EVENT_LABELS) + " |")
-    first = cases[0].metrics.j_by_label() if cases else {}
+    first = cases[0].metrics.j_last_cycle() if cases else {}
     for case in cases[1:]:
-        j = case.metrics.j_by_label()
+        j = case.metrics.j_last_cycle()
         rows.append(f"| improvement {case.name} vs {cases[0].name} | "
                     + " | ".join(_improvement(first[label], j[label]) for label in EVENT_LABELS) + " |")
     text = f"# J(s) table: {result.scenario.name}\n\n" + header + "\n".join(rows) + "\n"
     text += ("\nJ(s) = sum of y^2 over the first 256 controller samples (400 Hz) at or after each "
              "event, y = A/D accelerometer minus its mean over the initial rest (docs/metrics.md). "
-             "With several cycles, the mean over cycles.\n")
+             "With several cycles, the last cycle (what the controller has learnt); every cycle "
+             "below.\n")
+    cycles = max((len(v) for c in cases for v in c.metrics.j_cycles().values()), default=0)
+    if cycles > 1:
+        text += ("\n## Learning over cycles\n\n| case | event | "
+                 + " | ".join(f"cycle {i + 1}" for i in range(cycles)) + " |\n|---|---|"
+                 + "---:|" * cycles + "\n")
+        for case in cases:
+            for label, values in case.metrics.j_cycles().items():
+                cells = [_fmt(v) for v in values] + ["-"] * (cycles - len(values))
+                text += f"| {case.name} | {label} | " + " | ".join(cells) + " |\n"
     text += ("\n## Per event\n\n| case | event | time [s] | J(s) [V^2] | peak-to-peak [V] | "
              "settling [s] | 95 % speed [s] |\n|---|---|---:|---:|---:|---:|---:|\n")
     for case in cases:
@@ -284,7 +294,7 @@ def _fmt(value, digits=None):
         return "-"
     if digits is not None:
         return f"{value:.{digits}f}"
-    return f"{value:.3g}" if abs(value) < 10 else f"{value:.1f}"
+    return f"{value:.2f}" if abs(value) < 10 else f"{value:.1f}"
 
 
 def _improvement(reference, value):
@@ -298,12 +308,20 @@ def write_j_table(result, out_dir):
     out_dir = pathlib.Path(out_dir)
     cases = result.cases
     first = cases[0].metrics.j_by_label() if cases else {}
+    first_last = cases[0].metrics.j_last_cycle() if cases else {}
     data = {
         "scenario": str(result.scenario.path),
         "columns": list(EVENT_LABELS),
         "unit": "V^2",
         "cases": [{"name": c.name, "type": c.type, "log": str(c.log_path), "j": c.metrics.j_by_label(),
                    "real_time_factor": c.real_time_factor, **c.metrics.to_dict()} for c in cases],
+        "improvement_percent_last_cycle": {
+            c.name: {label: (None if first_last[label] in (None, 0) or c.metrics.j_last_cycle()[label] is None
+                             else 100.0 * (first_last[label] - c.metrics.j_last_cycle()[label])
+                             / first_last[label])
+                     for label in EVENT_LABELS}
+            for c in cases[1:]
+        },
         "improvement_percent": {
             c.name: {label: (None if first[label] in (None, 0) or c.metrics.j_by_label()[label] is None
                              else 100.0 * (first[label] - c.metrics.j_by_label()[label]) / first[label])

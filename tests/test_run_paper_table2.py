@@ -4,6 +4,7 @@ and the tables it writes agree with the metrics recomputed from its log."""
 import json
 import pathlib
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -47,10 +48,17 @@ def test_table_is_printed_and_matches_an_independent_recomputation(nominal_run):
     t, y = log.signal("controller.measurement")
     events = log.metadata["cmmvib.run"]["motion_events"]
     baseline = y[t < events[0]["time_s"]].mean()
-    for event in events:
+    by_label = {}
+    for event, logged in zip(events, table["cases"][0]["events"]):
         first = next(i for i, ti in enumerate(t) if ti >= event["time_s"] - 1e-9)
         expected = float(((y[first:first + 256] - baseline) ** 2).sum())
-        assert table["cases"][0]["j"][event["label"]] == pytest.approx(expected, rel=1e-12)
+        assert logged["label"] == event["label"]
+        assert logged["j"] == pytest.approx(expected, rel=1e-12)
+        by_label.setdefault(event["label"], []).append(expected)
+    for label, values in by_label.items():  # three cycles: the mean and the last one
+        assert table["cases"][0]["j"][label] == pytest.approx(np.mean(values), rel=1e-12)
+        assert table["cases"][0]["j_last_cycle"][label] == pytest.approx(values[-1], rel=1e-12)
+        assert len(values) == 3
     recomputed = compute_metrics(t, y, events, velocity=log.signal("plant.carriage_velocity"),
                                  position=log.signal("plant.carriage_position"))
     assert [e.peak_to_peak_v for e in recomputed.events] == pytest.approx(

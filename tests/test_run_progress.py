@@ -7,7 +7,8 @@ import sys
 
 
 def _run(tmp_path, stderr_is_tty):
-    cmd = [sys.executable, "-m", "cmmvib.cli.main", "run", "--out", str(tmp_path / ("tty" if stderr_is_tty else "pipe"))]
+    cmd = [sys.executable, "-m", "cmmvib.cli.main", "run", "--case", "none", "--set", "motion.cycles=1",
+           "--out", str(tmp_path / ("tty" if stderr_is_tty else "pipe"))]
     if not stderr_is_tty:
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
         assert done.returncode == 0, done.stderr
