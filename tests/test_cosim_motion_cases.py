@@ -104,5 +104,5 @@ def test_shipped_scenarios_load(name):
     assert [m.direction for m in moves] == [1, -1]
     assert all(m.command_v == 2.0 and m.duration_s == 3.0 and m.dwell_s == 4.0 for m in moves)
     assert scenario.motion.initial_rest_s == 1.0
-    assert scenario.motion.cycles == (4 if name.endswith("cycles") else 1)
+    assert scenario.motion.cycles == {"paper_table2": 3, "paper_table2_cycles": 4}.get(name, 1)
     assert all(m.arm_extension == (0.0 if name == "retracted_arm" else 1.0) for m in moves)
