@@ -160,7 +160,7 @@ def spectral_peaks(frequency, psd, segments, level=LEVEL, floor_width_hz=FLOOR_W
             curvature = lo - 2.0 * mid + hi
             if curvature < 0:
                 f_peak += 0.5 * (lo - hi) / curvature * df
-        peaks.append({"frequency_hz": f_peak, "power": float(psd[i]),
+        peaks.append({"frequency_hz": float(f_peak), "power": float(psd[i]),
                       "floor": float(floor[i]), "ratio_db": float(10 * np.log10(psd[i] / floor[i]))})
     return sorted(peaks, key=lambda p: -p["power"])
 

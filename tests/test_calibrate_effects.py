@@ -131,6 +131,19 @@ def test_an_effect_outside_the_candidates_is_reported_unexplained(tmp_path):
     assert not result.steps[-1].diagnostics.whiteness["white"]
 
 
+def test_a_quadratic_sensor_nonlinearity_is_not_absorbed_as_offset_or_gain(tmp_path):
+    # y + 0.3 (y - y0)^2: its mean looks like an offset, its shape like a gain; neither fits
+    result = _calibrate(tmp_path, quadratic=0.3)
+    assert result.effects == []
+    kinds = {u["kind"] for u in result.unexplained}
+    assert {"mean", "not_white"} <= kinds
+    # the square of the 15 Hz ringing: a peak at twice the dominant mode's frequency
+    peaks = [u["frequency_hz"] for u in result.unexplained if u["kind"] == "spectral_peak"]
+    assert any(abs(f - 30.0) < 1.0 for f in peaks)
+    offset = [r for r in result.rounds if r.name == "sensor_offset_drift"][0]
+    assert offset.explained_percent > 5.0 and not offset.accepted
+
+
 def test_no_effect_no_false_discovery(tmp_path):
     result = _calibrate(tmp_path)
     assert result.effects == []
