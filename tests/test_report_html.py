@@ -16,11 +16,24 @@ from cmmvib.report.figures import OVERLAY_LIMIT, amplitude_spectrum, two_step_pr
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
+AXIS_LABELS = []  # (xlabel, ylabel) of every axis of each figure of the `three` report
+
+
 @pytest.fixture(scope="module")
 def three(tmp_path_factory):
+    import cmmvib.report.figures as figures
+
     folder = tmp_path_factory.mktemp("three")
     result = run_short(folder, "  - {name: none, type: none}\n" + ZV + "  - {name: adaptive, type: adaptive}\n")
-    report = build_report([c.log_path for c in result.cases])
+    original = figures._png
+
+    def recording(figure):
+        AXIS_LABELS.append([(a.get_xlabel(), a.get_ylabel()) for a in figure.axes])
+        return original(figure)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(figures, "_png", recording)
+        report = build_report([c.log_path for c in result.cases])
     return folder, report, write_report(report, folder / "report.html")
 
 
@@ -179,21 +192,11 @@ def test_controller_activity_counts_and_markers_match_the_log(three):
     assert ("Shaded: samples in fallback" in caption) == bool(np.any(code != 0))
 
 
-def test_every_axis_carries_a_unit(three, monkeypatch):
-    import cmmvib.report.figures as figures
-
-    seen = []
-    original = figures._png
-
-    def recording(figure):
-        seen.append([(a.get_xlabel(), a.get_ylabel()) for a in figure.axes])
-        return original(figure)
-
-    monkeypatch.setattr(figures, "_png", recording)
-    report = build_report([r.path for r in three[1].runs])
-    assert len(seen) == len(report.figures) == 6
+def test_every_axis_carries_a_unit(three):
+    _, report, _ = three
+    assert len(AXIS_LABELS) == len(report.figures) == 6
     unit = re.compile(r".+ \[.+\]$")
-    for axes in seen:
+    for axes in AXIS_LABELS:
         assert unit.match(axes[-1][0]), axes  # the bottom (or only) row names time or frequency
         assert all(unit.match(y) for x, y in axes if y), axes
         assert any(y for _, y in axes), axes
