@@ -29,7 +29,7 @@ FAIL_AT = 1040  # the move starts at 0.25 s = step 1000
 def broken(tmp_path_factory):
     out = tmp_path_factory.mktemp("broken_fmus")
     return {kind: build_broken_fmu(kind, out)
-            for kind in ("good", "error_status", "nan", "segfault", "abort", "hang", "liar")}
+            for kind in ("good", "error_status", "nan", "segfault", "abort", "exit", "hang", "liar")}
 
 
 def _run(tmp_path, fmu, isolate, timeout=5.0):
@@ -73,14 +73,16 @@ def test_isolated_run_is_bit_identical_to_in_process(tmp_path, build):
     assert kinds["plant"] == kinds["servo"] == "IsolatedSlave"
 
 
-@pytest.mark.parametrize("kind, signal_name", [("segfault", "SIGSEGV"), ("abort", "SIGABRT")])
-def test_crash_in_isolated_fmu_names_fmu_step_and_signal(tmp_path, broken, kind, signal_name):
+@pytest.mark.parametrize("kind, what", [("segfault", "was killed by signal 11 (SIGSEGV)"),
+                                        ("abort", "was killed by signal 6 (SIGABRT)"),
+                                        ("exit", "exited with code 3")])
+def test_crash_in_isolated_fmu_names_fmu_step_and_signal(tmp_path, broken, kind, what):
     result, log_path = _run(tmp_path, broken[kind], isolate=True)
     assert result.exit_code == 4, result.output
     message = result.output.strip().splitlines()[-1]
     assert f"BrokenPlant_{kind}.fmu" in message and "fmi2DoStep" in message
     assert f"at step {FAIL_AT} (t = {(FAIL_AT - 1) * FINE_STEP_S:.6f} s)" in message
-    assert signal_name in message and "killed by signal" in message
+    assert f"the process {what}" in message
     assert str(log_path) in message
     _check_log_up_to(log_path, FAIL_AT)
 

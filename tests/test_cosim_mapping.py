@@ -153,3 +153,52 @@ def test_scaled_slave_converts_inputs_one_way_and_outputs_the_other():
     assert y_port.read()[0] == pytest.approx(1e-3 * 4000.0 - 1.0)  # V
     assert slave.get_real([slave.index("k")])[0] == 3.0
     assert slave.real_port([slave.index("k")]).__class__.__name__ == "_SlicePort"  # no conversion cost
+
+
+def _description_with(variable_name, unit_name=None, base_unit=None, **changes):
+    """The built-in CmmPlant's model description with one variable changed."""
+    import fmpy
+    from fmpy.model_description import BaseUnit, Unit
+
+    from cmmvib.fmus.build import ensure_built
+
+    md = fmpy.read_model_description(str(ensure_built("CmmPlant")))
+    variable = next(v for v in md.modelVariables if v.name == variable_name)
+    if unit_name is not None:
+        variable.unit = unit_name
+        if base_unit is not None:
+            md.unitDefinitions.append(Unit(name=unit_name, baseUnit=BaseUnit(**base_unit)))
+    for key, value in changes.items():
+        setattr(variable, key, value)
+    return md
+
+
+def _problems(md, parameters=None):
+    from cmmvib.cosim.mapping import RoleMapping, check_mapping, check_parameters
+    from cmmvib.cosim.scenario import PLANT_ROLES
+
+    entries = {role: RoleMapping(role) for role in PLANT_ROLES}
+    return (check_mapping(md, "X.fmu", "plant", PLANT_ROLES, entries)
+            + check_parameters(md, "X.fmu", "plant", parameters or {}))
+
+
+def test_units_are_compared_by_their_si_definition_not_only_by_name():
+    assert _problems(_description_with("motor_torque")) == []  # the contract itself
+    # 'Nm' defined as kg m2 s-2: the same unit under another name
+    assert _problems(_description_with("motor_torque", "Nm", {"kg": 1, "m": 2, "s": -2})) == []
+    # 'kN.m' = 1000 N.m: the problem says which scale to give
+    (problem,) = _problems(_description_with("motor_torque", "kN.m", {"kg": 1, "m": 2, "s": -2, "factor": 1000.0}))
+    assert problem.key == ("plant", "mapping", "motor_torque")
+    assert "its unit 'kN.m' is 1000 N.m; give scale: 1000.0 in the mapping" in problem.message
+    # an undefined unit of another name: a mismatch without a hint
+    (problem,) = _problems(_description_with("motor_torque", "lbf.ft"))
+    assert "its unit is 'lbf.ft', the role needs 'N.m'" in problem.message
+    # no declared unit: not checked
+    assert _problems(_description_with("motor_torque", "")) == []
+
+
+def test_a_constant_cannot_be_set_by_name():
+    md = _description_with("carriage_mass", variability="constant")
+    (problem,) = _problems(md, {"carriage_mass": 20.0})
+    assert problem.key == ("plant", "parameters", "carriage_mass")
+    assert "'carriage_mass' of the FMU 'X.fmu' is a constant: it cannot be set" in problem.message

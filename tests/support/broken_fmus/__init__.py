@@ -12,6 +12,7 @@ error_status   ``fmi2DoStep`` logs "the internal solver diverged" and returns fm
 nan            the accelerometer output becomes NaN from that step on
 segfault       writes through a NULL pointer (SIGSEGV)
 abort          calls ``abort()`` (SIGABRT)
+exit           calls ``exit(3)``: ends the whole process, as some vendor code does on an error
 hang           sleeps forever inside ``fmi2DoStep``
 liar           works, but its model description declares an output ``carriage_acceleration``
                (valueReference 14) the C code does not serve (fmi2GetReal returns fmi2Error)
@@ -31,7 +32,7 @@ from pathlib import Path
 __all__ = ["KINDS", "DEFAULT_FAIL_AT_STEP", "build_broken_fmu", "reference_speed"]
 
 HERE = Path(__file__).resolve().parent
-KINDS = {"good": 0, "error_status": 1, "nan": 2, "segfault": 3, "hang": 4, "abort": 5, "liar": 0}
+KINDS = {"good": 0, "error_status": 1, "nan": 2, "segfault": 3, "hang": 4, "abort": 5, "exit": 6, "liar": 0}
 DEFAULT_FAIL_AT_STEP = 40
 #: Defaults of the C code (J, r, b, S).
 DEFAULTS = {"total_inertia": 6.2e-3, "pulley_radius": 0.02, "viscous_damping": 8e-3,

@@ -8,7 +8,7 @@
  * BROKEN_MODE selects how it breaks at step `fail_at_step` (Integer parameter):
  *   0 never (the good one; also used with a lying model description),
  *   1 fmi2DoStep returns fmi2Error, 2 the accelerometer becomes NaN,
- *   3 segfault, 4 hang (sleeps forever in fmi2DoStep), 5 abort().
+ *   3 segfault, 4 hang (sleeps forever in fmi2DoStep), 5 abort(), 6 exit(3).
  */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
@@ -202,6 +202,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
             for (;;) nanosleep(&second, NULL);
         }
         if (BROKEN_MODE == 5) abort();
+        if (BROKEN_MODE == 6) exit(3);
     }
     p->w += h * (p->tau - p->b * p->w) / p->J;
     p->theta += h * p->w;
