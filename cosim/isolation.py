@@ -14,8 +14,8 @@ last completed point.
 Exchange, designed for one round trip per step:
 
 * The child builds the slave with the same constructor as the runner
-  (:func:`make_fmu_slave`: FMI 2.0 or 3.0 co-simulation, or FMI 3.0 model exchange
-  through its integrator), so every kind of FMU can be isolated.
+  (:func:`make_fmu_slave`: FMI 2.0 or 3.0, co-simulation or model exchange through
+  its integrator), so every kind of FMU can be isolated.
 * Values live in shared memory (an anonymous file mapped by both processes): one
   float64 slot per input (direct-feedthrough inputs first) and per output and local.
   Ports in the parent copy into and out of those slots; the child's FMU ports read and
@@ -73,7 +73,7 @@ def make_fmu_slave(name, path, parameters=None):
     name : str
         Instance name.
     path : str or pathlib.Path
-        The ``.fmu`` file (FMI 2.0 or 3.0 co-simulation, FMI 3.0 model exchange).
+        The ``.fmu`` file (FMI 2.0 or 3.0, co-simulation or model exchange).
     parameters : mapping of str to float, optional
         Parameters by name.
 
