@@ -180,6 +180,10 @@ def _slave_class(name, path, md, interface):
     raise FmuError(f"'{path}' is FMI {version}; only FMI 2.0 and 3.0 FMUs can be used", fmu=name)
 
 
+#: Modules of the slave classes FmuSlave(...) dispatches between.
+_OWN_MODULES = ("cmmvib.cosim.fmu_slave", "cmmvib.cosim.fmu3_slave", "cmmvib.cosim.me_slave")
+
+
 def _read_description(name, path):
     import fmpy
 
@@ -231,8 +235,11 @@ class FmuSlave(Slave):
     def __new__(cls, name, path, parameters=None, *, interface=None, me_substep_s=None):
         resolved, md = _read_description(name, path)
         chosen = _slave_class(name, resolved, md, interface)
-        if not issubclass(chosen, cls):
-            raise FmuError(f"'{resolved}' needs a {chosen.__name__}, not a {cls.__name__}", fmu=name)
+        if cls.__module__ in _OWN_MODULES:
+            if not issubclass(chosen, cls):
+                raise FmuError(f"'{resolved}' needs a {chosen.__name__}, not a {cls.__name__}", fmu=name)
+        else:
+            chosen = cls  # a subclass written elsewhere gets what it asked for, as before
         instance = super().__new__(chosen)
         instance._preread = (resolved, md)
         return instance

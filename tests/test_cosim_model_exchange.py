@@ -63,6 +63,13 @@ def test_construction_picks_the_model_exchange_slave():
     assert type(FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3))).__name__ == "Fmu3Slave"
     with pytest.raises(FmuError, match="without a model-exchange interface"):
         FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3), interface="me")
+    with pytest.raises(FmuError, match="needs a FmuSlave, not a Fmu3Slave"):
+        type(FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3)))("plant", ensure_built("CmmPlant"))
+
+    class Subclass(FmuSlave):  # a subclass written elsewhere keeps its class (backward compatible)
+        pass
+
+    assert type(Subclass("plant", ensure_built("CmmPlant"))) is Subclass
 
 
 @pytest.mark.parametrize("fmi_version", [2, 3])
