@@ -238,8 +238,11 @@ class FmuSlave(Slave):
         if cls.__module__ in _OWN_MODULES:
             if not issubclass(chosen, cls):
                 raise FmuError(f"'{resolved}' needs a {chosen.__name__}, not a {cls.__name__}", fmu=name)
-        else:
+        elif issubclass(cls, chosen):
             chosen = cls  # a subclass written elsewhere gets what it asked for, as before
+        else:
+            raise FmuError(f"'{resolved}' needs a {chosen.__name__}; {cls.__name__} derives from "
+                           f"{', '.join(b.__name__ for b in cls.__bases__)}", fmu=name)
         instance = super().__new__(chosen)
         instance._preread = (resolved, md)
         return instance

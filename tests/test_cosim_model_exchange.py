@@ -70,6 +70,8 @@ def test_construction_picks_the_model_exchange_slave():
         pass
 
     assert type(Subclass("plant", ensure_built("CmmPlant"))) is Subclass
+    with pytest.raises(FmuError, match="needs a ModelExchangeSlave; Subclass derives from FmuSlave"):
+        Subclass("plant", me_fmu())
 
 
 @pytest.mark.parametrize("fmi_version", [2, 3])
