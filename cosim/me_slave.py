@@ -309,7 +309,11 @@ class ModelExchangeSlave(Fmu3Slave):
 
     def _integrate(self, current_time_ns, step_ns, substeps):
         """RK4 over one communication step; the FMU ends at the new time and states."""
-        self._time_ns = current_time_ns
+        if current_time_ns != self._time_ns:
+            raise FmuError(
+                f"FMU '{self.name}' ({self.path.name}): a step from t = {current_time_ns * 1e-9:.9f} s, but the "
+                f"model-exchange slave is at t = {self.time_s():.9f} s (steps must follow each other)",
+                fmu=self.name, function="do_step", status="wrong communication point", time=self.time_s())
         component, count = self._component, self._count
         set_time_raw, set_states, get_slope = self._set_time_raw, self._set_states_raw, self._get_derivatives_raw
         time_arg, completed, true = self._time_arg, self._completed_raw, self._true

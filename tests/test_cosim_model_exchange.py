@@ -218,3 +218,17 @@ def test_fmi3_array_variables_are_not_exchanged(tmp_path):
     assert slave.variable("tip_acceleration").depends_on == ("disturbance_force", "arm_extension")
     _, rows = run(path, 20, {}, lambda t: 0.1)
     assert np.all(np.isfinite(rows))
+
+
+def test_a_step_from_the_wrong_communication_point_is_refused():
+    slave = FmuSlave("plant", me_fmu())
+    slave.setup(0, 10 * STEP_NS)
+    try:
+        slave.start()
+        step = slave.stepper(STEP_NS)
+        step(0)
+        with pytest.raises(FmuError, match=r"a step from t = 0.000000000 s, but the model-exchange slave is at "
+                                           r"t = 0.000250000 s"):
+            step(0)
+    finally:
+        slave.end()
