@@ -195,13 +195,15 @@ def format_markdown(result, scenario_path, figures=()):
             lines.append(f"| {e.name} | {e.fit_percent_before:.2f} | {e.fit_percent_after:.2f} | "
                          f"{e.test['f']:.4g} | {e.test['critical']:.4g} |")
     if first.j_events:
-        lines += ["", "## J(s) per event [V^2]", "",
-                  "| event | time [s] | measured | model before | error before [%] | model after | "
-                  "error after [%] |", "|---|---:|---:|---:|---:|---:|---:|"]
-        for b, a in zip(first.j_events, last.j_events):
-            lines.append(f"| {b['label']} | {b['time_s']:.3f} | {b['j_measured']:.4g} | "
-                         f"{b['j_simulated']:.4g} | {b['j_error_percent']:+.1f} | "
-                         f"{a['j_simulated']:.4g} | {a['j_error_percent']:+.1f} |")
+        lines += ["", "## J(s) per event [V^2], after each step", "",
+                  "| event | time [s] | measured | " + " | ".join(
+                      f"step {i}: model | error [%]" for i in range(len(result.steps))) + " |",
+                  "|---|---:|---:|" + "---:|---:|" * len(result.steps)]
+        for k, event in enumerate(first.j_events):
+            cells = " | ".join(f"{s.j_events[k]['j_simulated']:.4g} | {s.j_events[k]['j_error_percent']:+.1f}"
+                               for s in result.steps)
+            lines.append(f"| {event['label']} | {event['time_s']:.3f} | {event['j_measured']:.4g} | "
+                         f"{cells} |")
     lines += ["", "## Residual diagnostics before and after", "",
               "| | before | after |", "|---|---|---|"]
     for name, get in (

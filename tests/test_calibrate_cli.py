@@ -184,3 +184,26 @@ def test_plant_fmu_by_relative_path_and_a_scenario_event(tmp_path):
     calibrated = pathlib.Path(document["calibrated_scenario"])
     assert calibrated.parent == out
     assert load_scenario(calibrated).plant.fmu == (tmp_path / "model" / "ThirdPartyPlant.fmu").resolve()
+
+
+def test_runner_wires_command_and_force_effects_around_the_plant(tmp_path):
+    """cmmvib run with a command delay and a friction effect: the servo gets the controller's
+    command 4 ms late, the plant gets -20 N sat(v / 1 mm/s) one fine step late."""
+    from cmmvib.cosim.runner import run_case
+
+    path = write_scenario(tmp_path / "model.yaml")
+    path.write_text(path.read_text() + "effects:\n"
+                    "  - {name: command_delay, parameters: {delay: 0.004}}\n"
+                    "  - {name: coulomb_friction, parameters: {force: 20.0}}\n")
+    scenario = load_scenario(path)
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "run").log_path)
+    tc, command = log.signal("controller.velocity_command")
+    ts, servo_in = log.signal("servo.velocity_command")
+    held = command[np.clip(np.searchsorted(tc, ts - 0.004 + 1e-9, side="right") - 1, 0, None)]
+    np.testing.assert_allclose(servo_in, held, atol=1e-12)
+    tv, velocity = log.signal("plant.carriage_velocity")
+    tf, force = log.signal("plant.disturbance_force")
+    np.testing.assert_array_equal(tv, tf)
+    expected = np.r_[0.0, -20.0 * np.clip(velocity[:-1] / 1e-3, -1.0, 1.0)]
+    np.testing.assert_allclose(force, expected, atol=1e-9)
+    assert np.max(np.abs(force)) == pytest.approx(20.0)
