@@ -38,7 +38,6 @@ the simulated effect are the same numbers.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from cmmvib.cosim.slave import PythonSlave, Variable
 
@@ -289,6 +288,8 @@ def mode_response(velocity, step_s, frequency_hz, damping_ratio, filter_cutoff_h
     accel = np.diff(v, prepend=v[0]) / step_s
     if direction:
         accel = accel * (travel_direction(v, direction_threshold) == direction)
+    import scipy.signal  # here: the runner imports this module for every scenario with effects
+
     b, a = mode_filter(frequency_hz, damping_ratio, filter_cutoff_hz, filter_damping_ratio, step_s)
     return scipy.signal.lfilter(b, a, accel)
 

@@ -472,12 +472,12 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
             check.error(cp + ("parameters",), "expected a mapping")
         cases.append(CaseSpec(name, ctype, dict(parameters), _line_of(lines, cp)))
 
-    from cmmvib.calibrate.effects import validate_effect  # the effect library owns its schema
-
     effects = []
     effects_data = data.get("effects") or []
     if not isinstance(effects_data, list):
         check.error(("effects",), "expected a list of effects (name and parameters)")
+    if effects_data:
+        from cmmvib.calibrate.effects import validate_effect  # the effect library owns its schema
     for i, effect in enumerate(effects_data):
         xp = ("effects", i)
         effect = check.mapping(effect, xp, {"name", "parameters"}, required=("name",))
