@@ -50,6 +50,7 @@ __all__ = [
     "variable_unit",
     "check_mapping",
     "check_parameters",
+    "check_event_targets",
     "ScaledSlave",
     "fmu_slave_for",
 ]
@@ -304,6 +305,55 @@ def check_parameters(model_description, fmu_name, slave_role, parameters):
             problems.append(MappingProblem(
                 path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}; only real, integer "
                       "and boolean parameters can be set"))
+    return problems
+
+
+def check_event_targets(model_description, fmu_name, slave_role, events):
+    """Check that the scenario's events on this slave target variables they can change.
+
+    An event can manipulate an input, or a parameter whose variability is ``tunable``:
+    FMI forbids setting a ``fixed`` parameter after initialisation.
+
+    Parameters
+    ----------
+    model_description : fmpy.model_description.ModelDescription
+    fmu_name : str
+        The FMU file name, for messages.
+    slave_role : str
+        ``"plant"`` or ``"servo"``; events on other slaves are ignored.
+    events : sequence of EventSpec
+        All the scenario's events, in file order (their position is the key index).
+
+    Returns
+    -------
+    list of MappingProblem
+        Keyed ``("events", i, "variable")``.
+    """
+    problems = []
+    variables = {v.name: v for v in model_description.modelVariables}
+    for position, event in enumerate(events):
+        if event.slave != slave_role:
+            continue
+        key = ("events", position, "variable")
+        target = f"{slave_role}.{event.variable}"
+        variable = variables.get(event.variable)
+        changeable = ", ".join(v.name for v in model_description.modelVariables
+                               if is_real(v) and (v.causality == "input"
+                                                  or (v.causality == "parameter" and v.variability == "tunable")))
+        if variable is None or not is_real(variable):
+            problems.append(MappingProblem(
+                key, f"the FMU '{fmu_name}' has no real variable '{event.variable}' for the event on "
+                     f"'{target}'; it can change: {changeable or 'nothing'}"))
+        elif variable.causality == "parameter" and variable.variability != "tunable":
+            problems.append(MappingProblem(
+                key, f"'{event.variable}' of the FMU '{fmu_name}' is a {variable.variability or 'fixed'} "
+                     f"parameter: it can only be set before the run (under {slave_role}.parameters), not "
+                     f"by an event; events can change its inputs and tunable parameters: "
+                     f"{changeable or 'none'}"))
+        elif variable.causality not in ("input", "parameter"):
+            problems.append(MappingProblem(
+                key, f"'{event.variable}' of the FMU '{fmu_name}' is {_a(variable.causality)}: events can "
+                     f"change inputs and tunable parameters only: {changeable or 'none'}"))
     return problems
 
 

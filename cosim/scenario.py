@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 import yaml
 
 from cmmvib.cosim.errors import ScenarioError
-from cmmvib.cosim.mapping import RoleMapping, check_mapping, check_parameters, parse_mapping_entry
+from cmmvib.cosim.mapping import (RoleMapping, check_event_targets, check_mapping, check_parameters,
+                                   parse_mapping_entry)
 from cmmvib.cosim.master import EVENT_ACTIONS
 from cmmvib.cosim.motion import DEFAULT_SPEED_PER_VOLT, Move, MotionProgram
 
@@ -316,8 +317,9 @@ def _builtin_variant(check, data, role, fmu):
 _BUILTIN_MODELS = {"plant": "CmmPlant", "servo": "ServoLoop"}
 
 
-def _check_fmu(check, spec, roles, fmu_path):
-    """Check mapping (names, causality, units) and parameters against the FMU (cosim/mapping.py)."""
+def _check_fmu(check, spec, roles, fmu_path, events=()):
+    """Check mapping (names, causality, units), parameters and the events on this slave
+    against the FMU (cosim/mapping.py)."""
     import fmpy
 
     try:
@@ -327,6 +329,7 @@ def _check_fmu(check, spec, roles, fmu_path):
     entries = spec.role_mappings or {role: RoleMapping(name) for role, name in spec.mapping.items()}
     problems = check_mapping(md, fmu_path.name, spec.role, roles, entries)
     problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
+    problems += check_event_targets(md, fmu_path.name, spec.role, events)
     if problems:
         check.error(problems[0].key, problems[0].message)
 
@@ -513,7 +516,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     if check_fmus:
         for spec, roles, model in ((plant, PLANT_ROLES, "CmmPlant"), (servo, SERVO_ROLES, "ServoLoop")):
             fmu_path = spec.fmu if spec.fmu is not None else _builtin(model, spec.fmi_version, spec.interface)
-            _check_fmu(check, spec, roles, fmu_path)
+            _check_fmu(check, spec, roles, fmu_path, events)
 
     return Scenario(
         path=path, name=str(data.get("name", path.stem)), description=str(data.get("description", "")),

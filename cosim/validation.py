@@ -9,8 +9,8 @@ the first, in this order:
 3. the project's loader accepts it (:func:`cmmvib.cosim.isolation.make_fmu_slave`: what
    ``cmmvib run`` would build);
 4. with a scenario: the role mapping resolves (names, causality, real type, units or a
-   ``scale``) and the parameters set by name exist and can be set
-   (:mod:`cmmvib.cosim.mapping`);
+   ``scale``), the parameters set by name exist and can be set, and the events on the
+   slave target inputs or tunable parameters (:mod:`cmmvib.cosim.mapping`);
 5. a trial run, in an isolated process (:class:`~cmmvib.cosim.isolation.IsolatedSlave`)
    so that a crash or a hang is a finding, not the end of the validator: instantiate
    with the scenario's parameters, initialise, read every output and local, then
@@ -147,7 +147,7 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
     from fmpy.validation import validate_fmu
 
     from cmmvib.cosim.isolation import make_fmu_slave
-    from cmmvib.cosim.mapping import check_mapping, check_parameters
+    from cmmvib.cosim.mapping import check_event_targets, check_mapping, check_parameters
     from cmmvib.cosim.scenario import PLANT_ROLES, SERVO_ROLES
 
     path = pathlib.Path(path)
@@ -192,6 +192,7 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
         roles = PLANT_ROLES if role == "plant" else SERVO_ROLES
         found = check_mapping(md, path.name, role, roles, spec.role_mappings)
         bad_parameters = check_parameters(md, path.name, role, spec.parameters)
+        found += check_event_targets(md, path.name, role, scenario.events)
         for problem in found + bad_parameters:
             file, line = scenario.where(problem.key)
             where = f"{file}:{line}" if line else str(file)

@@ -1,5 +1,7 @@
 """The scenario's role mapping: units, scale and offset, causality, unknown names, parameters."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -202,3 +204,31 @@ def test_a_constant_cannot_be_set_by_name():
     (problem,) = _problems(md, {"carriage_mass": 20.0})
     assert problem.key == ("plant", "parameters", "carriage_mass")
     assert "'carriage_mass' of the FMU 'X.fmu' is a constant: it cannot be set" in problem.message
+
+
+@pytest.mark.parametrize("variable, expected", [
+    ("carriage_mass", "'carriage_mass' of the FMU 'CmmPlant.fmu' is a fixed parameter: it can only be set "
+                      "before the run (under plant.parameters), not by an event"),
+    ("motor_speed", "'motor_speed' of the FMU 'CmmPlant.fmu' is an output: events can change inputs and "
+                    "tunable parameters only: motor_torque, disturbance_force, arm_extension"),
+    ("tip_mass", "the FMU 'CmmPlant.fmu' has no real variable 'tip_mass' for the event on 'plant.tip_mass'"),
+])
+def test_events_may_change_inputs_and_tunable_parameters_only(tmp_path, variable, expected):
+    text = SMALL + f"events:\n  - {{time: 0.1, variable: plant.disturbance_force, action: override, value: 1}}\n" \
+                   f"  - {{time: 0.3, variable: plant.{variable}, action: override, value: 20.0}}\n"
+    path = write_scenario(tmp_path, text)
+    with pytest.raises(ScenarioError, match=re.escape(expected)) as info:
+        load_scenario(path)
+    assert info.value.key == "events[1].variable"
+    assert info.value.line == len(text.splitlines())
+
+
+def test_an_event_on_a_tunable_parameter_is_accepted(vendor_fmu, tmp_path):
+    text = (SMALL + f"plant:\n  fmu: {vendor_fmu}\n" + VENDOR_MAPPING_YAML
+            + "events:\n  - {time: 0.1, variable: plant.offset_mV, action: override, value: 80.0}\n")
+    scenario = load_scenario(write_scenario(tmp_path, text))
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    t, acc = log.signal("plant.acc_out")
+    # The vendor FMU computes its outputs in doStep: the new offset shows from the point after.
+    np.testing.assert_allclose(acc[t <= 0.1 + 1e-9], 0.05, rtol=1e-15)
+    np.testing.assert_allclose(acc[(t > 0.1 + 1e-9) & (t < 0.25)], 0.08, rtol=1e-15)  # at rest: offset only
