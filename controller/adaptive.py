@@ -280,9 +280,11 @@ class AdaptiveController:
         self.predicted_next = 0.0
         self.prediction_error_power = 0.0
         self.output_power = 0.0
+        dead_zone = settings.excitation_ratio > 0.0 or settings.excitation_hold_samples > 0
         self.excitation = (ExcitationDetector(settings.excitation_ratio, settings.excitation_window,
-                                              settings.excitation_input_step)
-                           if settings.excitation_ratio > 0.0 else None)
+                                              settings.excitation_input_step,
+                                              settings.excitation_hold_samples or None)
+                           if dead_zone else None)
         self.last_record = None
         self._model = arx_to_state_space(np.zeros(settings.initial_order),
                                          np.zeros(settings.initial_order),

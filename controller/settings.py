@@ -76,6 +76,12 @@ class ControllerSettings:
         Samples of the short-time output power of the dead zone.
     excitation_input_step : float
         Reference change that counts as excitation [V].
+    excitation_hold_samples : int
+        Samples counted as excited after such a reference change (0: the
+        ``excitation_window``). With ``excitation_ratio`` 0 and a hold > 0 the
+        identifier adapts only in that window after each motion event (the
+        tuned preset: 200 samples, 0.5 s), never in between, where the loop's
+        own noise would otherwise make the models drift.
     model_memory : bool
         Keep one identified model per direction of motion (from the motion
         program; not in the paper): when a move ends (or reverses), the
@@ -159,6 +165,7 @@ use_covariance_reset, use_fallback : bool
     excitation_ratio: float = 0.0
     excitation_window: int = 20
     excitation_input_step: float = 0.05
+    excitation_hold_samples: int = 0
     control_when_quiet: bool = True
     model_memory: bool = False
     prediction_error_ratio: float = 0.0
@@ -222,6 +229,9 @@ use_covariance_reset, use_fallback : bool
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 1, "
                                  f"got {getattr(self, name)!r}")
+        if int(self.excitation_hold_samples) < 0:
+            raise ValueError("controller setting 'excitation_hold_samples' must be an integer "
+                             f">= 0, got {self.excitation_hold_samples!r}")
         if self.excitation_ratio != 0.0 and not self.excitation_ratio > 1.0:
             raise ValueError("controller setting 'excitation_ratio' must be 0 (off) or > 1, "
                              f"got {self.excitation_ratio!r}")
@@ -255,7 +265,8 @@ use_covariance_reset, use_fallback : bool
             use_variance_test=False, use_cusum=False, use_direction_change=False,
             use_transient_supervision=False, use_covariance_reset=False,
             use_fallback=False, reference_smoothing="off",
-            reset_identifier_on_change=False, excitation_ratio=0.0, model_memory=False,
+            reset_identifier_on_change=False, excitation_ratio=0.0, excitation_hold_samples=0,
+            model_memory=False,
             prediction_error_ratio=0.0)
 
 
@@ -267,12 +278,14 @@ PAPER = ControllerSettings()
 #: control with the full order-8 model (the F-test's order drops to 1 in quiet
 #: stretches), no control-free transient after a direction change, N_p = 5 and
 #: R = 0.1 (J against the time to speed, which must stay before the ZV shaper's),
-#: the excitation dead zone (without it the models are refitted to noise in every
-#: dwell and each move starts on a wrong model), and the closed-loop prediction
-#: supervision as a safety net.
+#: adaptation only in the 0.5 s after each motion event (without a dead zone the
+#: models are refitted to noise in every dwell and each move starts on a wrong
+#: model), one model per direction of motion, less Kalman gain (less sensor noise
+#: fed back) and the closed-loop prediction supervision as a safety net.
 TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
                             control_weight=0.1, prediction_horizon=5,
-                            excitation_ratio=2.5, prediction_error_ratio=2.0, model_memory=True)
+                            excitation_hold_samples=200, prediction_error_ratio=2.0,
+                            model_memory=True, measurement_noise=4.0e-4)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

@@ -19,6 +19,8 @@ Alarms are reported once, when they start (rising edge), as
 :class:`~cmmvib.ident.results.IdentificationEvent`.
 """
 
+import math
+
 from cmmvib.ident.results import IdentificationEvent
 
 __all__ = ["NoiseMeanEstimator", "VarianceChangeDetector", "CusumDetector", "ExcitationDetector"]
@@ -201,18 +203,23 @@ class ExcitationDetector:
     below the floor, the floor follows it within a window, so that a start in
     the middle of a vibration does not leave the floor too high. A sample is excited while
     ``power > ratio^2 floor``, or for ``window`` samples after the input moved by
-    more than ``input_step``: a velocity step is known to excite before the
-    output shows it.
+    more than ``input_step`` (``hold`` samples when given): a velocity step is
+    known to excite before the output shows it. With ``ratio`` 0 the output rule
+    is off and only the input rule decides: adaptation in a window after each
+    step of the input (a motion event), none in between.
 
     Parameters
     ----------
     ratio : float
-        Output RMS over the noise RMS above which the output is informative (> 1).
+        Output RMS over the noise RMS above which the output is informative
+        (> 1; 0 switches the output rule off).
     window : int
         Samples of the short-time average (>= 1).
     input_step : float
         Change of the input between two samples that counts as excitation
         (input units); ``inf`` disables the input rule.
+    hold : int, optional
+        Samples counted as excited after such a change (default: ``window``).
 
     Attributes
     ----------
@@ -222,13 +229,17 @@ class ExcitationDetector:
         The decision of the latest :meth:`update`.
     """
 
-    def __init__(self, ratio, window, input_step=float("inf")):
-        if not ratio > 1.0:
-            raise ValueError(f"excitation ratio must be > 1, got {ratio!r}")
+    def __init__(self, ratio, window, input_step=float("inf"), hold=None):
+        if not (ratio == 0.0 or ratio > 1.0):
+            raise ValueError(f"excitation ratio must be 0 (output rule off) or > 1, got {ratio!r}")
         if int(window) < 1:
             raise ValueError(f"excitation window must be >= 1 sample, got {window!r}")
-        self.ratio_squared = float(ratio) ** 2
+        hold = int(window) if hold is None else int(hold)
+        if hold < 1:
+            raise ValueError(f"excitation hold must be >= 1 sample, got {hold!r}")
+        self.ratio_squared = float(ratio) ** 2 if ratio else math.inf
         self.window = int(window)
+        self.hold_samples = hold
         self.input_step = float(input_step)
         self.power = 0.0
         self.floor = 0.0
@@ -242,7 +253,7 @@ class ExcitationDetector:
         y2 = centred_output * centred_output
         self.count += 1
         if abs(input_value - self.previous_input) > self.input_step:
-            self.hold = self.window
+            self.hold = self.hold_samples
         self.previous_input = input_value
         if self.count <= self.window:  # cold start at rest: learn the floor
             self.floor += (y2 - self.floor) / self.count

@@ -113,3 +113,15 @@ def test_batch_fit_recovers_a_known_process_and_rejects_bad_input():
         fit_arx(y, u[:-1], 2)
     with pytest.raises(ValueError, match="finite"):
         fit_arx(np.r_[y[:-1], np.nan], u, 2)
+
+
+def test_input_rule_alone_adapts_only_in_a_window_after_each_step():
+    rng = np.random.default_rng(8)
+    detector = ExcitationDetector(0.0, 20, input_step=0.05, hold=200)
+    reference = np.zeros(2000)
+    reference[300:1300] = 2.0  # a move: steps at 300 and 1300
+    excited = np.array([detector.update(0.5 * rng.standard_normal(), r) for r in reference])
+    expected = np.zeros(2000, bool)
+    expected[300:500] = True
+    expected[1300:1500] = True
+    np.testing.assert_array_equal(excited, expected)  # large output alone never excites
