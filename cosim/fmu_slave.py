@@ -34,6 +34,9 @@ from cmmvib.cosim.slave import RealPort, Slave, Variable
 
 __all__ = ["STATUS_NAMES", "REAL_TYPES", "read_fmu_variables", "FmuSlave"]
 
+#: Recent log lines of each FMI 2.0 instance, by instance name (see ``_instantiate_fmi2``).
+_INSTANCE_LOGS = {}
+
 #: FMI 2.0 status codes by value.
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
 #: Variable types exchanged as float64: FMI 2.0 ``Real``, FMI 3.0 ``Float64``.
@@ -349,10 +352,17 @@ class FmuSlave(Slave):
                 f"FMU '{self.name}' ({self.path.name}): cannot load its binary for the interface the model "
                 f"description declares: {exc}", fmu=self.name, function="load") from exc
 
+        # fmpy's logger proxy (which formats the variadic message) keeps one global
+        # Python callback: the last instance's. Every callback therefore files the
+        # message under the instance that sent it, not under its own slave.
+        _INSTANCE_LOGS[self.name] = self._log
+
         def log_message(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
-            self._log.append(text)
-            del self._log[:-20]
+            sender = instance.decode("utf-8", "replace") if instance else self.name
+            log = _INSTANCE_LOGS.get(sender, self._log)
+            log.append(text)
+            del log[:-20]
 
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(log_message)

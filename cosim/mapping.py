@@ -84,7 +84,8 @@ ROLE_BASE_UNITS = {
     "1": (0, 0, 0, 0, 0, 0, 0, 0),
 }
 
-_REAL_TYPES = ("Real", "Float64", "Float32")
+#: Real types the FMU slaves exchange (FMI 3.0 Float32 variables are not exchanged).
+_REAL_TYPES = ("Real", "Float64")
 _SETTABLE_TYPES = _REAL_TYPES + ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt16",
                                  "UInt8", "UInt64", "Boolean")
 
@@ -167,7 +168,7 @@ def parse_mapping_entry(value):
 
 
 def is_real(variable):
-    """Whether an fmpy model variable is real-valued (FMI 2 Real, FMI 3 Float64/Float32)."""
+    """Whether an fmpy model variable is a real the slaves exchange (FMI 2 Real, FMI 3 Float64)."""
     return variable.type in _REAL_TYPES
 
 
@@ -256,8 +257,8 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
             continue
         if not is_real(variable):
             problems.append(MappingProblem(
-                key, f"role '{role}' needs a real variable, but '{name}' of the FMU '{fmu_name}' is "
-                     f"{_a(variable.type)}"))
+                key, f"role '{role}' needs a real variable (FMI 2.0 Real or FMI 3.0 Float64), but "
+                     f"'{name}' of the FMU '{fmu_name}' is {_a(variable.type)}"))
             continue
         if entry.scale is None and role in units:
             unit_problem = _unit_problem(model_description, variable_unit(variable), units[role])

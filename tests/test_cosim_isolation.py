@@ -103,11 +103,9 @@ def test_error_status_is_reported_with_the_fmu_log_message(tmp_path, broken, iso
     message = result.output.strip().splitlines()[-1]
     assert "BrokenPlant_error_status.fmu" in message
     assert "fmi2DoStep returned fmi2Error" in message
-    if isolate:
-        # The FMU's own log line travels with the error. (In process, with two FMUs loaded,
-        # fmpy's logger proxy keeps one global callback, so the plant's line may land in
-        # the servo's log: reported to the FmuSlave owner; the child has one FMU only.)
-        assert "the FMU said: BrokenPlant: the internal solver diverged" in message
+    # The FMU's own log line travels with the error, also in process with two FMUs loaded
+    # (fmpy's logger proxy has one global callback; messages are filed by instance name).
+    assert "the FMU said: BrokenPlant: the internal solver diverged" in message
     assert f"at t = {(FAIL_AT - 1) * FINE_STEP_S:.6f} s" in message
     _check_log_up_to(log_path, FAIL_AT)
 

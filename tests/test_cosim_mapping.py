@@ -232,3 +232,12 @@ def test_an_event_on_a_tunable_parameter_is_accepted(vendor_fmu, tmp_path):
     # The vendor FMU computes its outputs in doStep: the new offset shows from the point after.
     np.testing.assert_allclose(acc[t <= 0.1 + 1e-9], 0.05, rtol=1e-15)
     np.testing.assert_allclose(acc[(t > 0.1 + 1e-9) & (t < 0.25)], 0.08, rtol=1e-15)  # at rest: offset only
+
+
+def test_a_float32_role_is_refused_at_load_not_missed_at_run_time():
+    # The slaves exchange Real (FMI 2.0) and Float64 (FMI 3.0) only: a Float32 role must be a
+    # mapping problem naming the type, not a "no variable" failure in the middle of a run.
+    (problem,) = _problems(_description_with("accelerometer", type="Float32"))
+    assert problem.key == ("plant", "mapping", "accelerometer")
+    assert "needs a real variable (FMI 2.0 Real or FMI 3.0 Float64)" in problem.message
+    assert "is a Float32" in problem.message
