@@ -20,7 +20,6 @@ preallocated arrays. What FMI 3.0 changes for a slave without clocks:
 
 import ctypes
 import math
-import shutil
 import tempfile
 
 from cmmvib.cosim.errors import FmuError
@@ -249,24 +248,6 @@ class Fmu3Slave(FmuSlave):
             self._time_ns = current_time_ns + step_ns
 
         return step
-
-    def end(self):
-        fmu, self._fmu = self._fmu, None
-        if fmu is not None:
-            try:
-                if self._started:
-                    fmu.dll.fmi3Terminate(self._component)
-                fmu.dll.fmi3FreeInstance(self._component)
-            except Exception:  # noqa: BLE001 - end() must not raise
-                pass
-            try:
-                fmu.freeLibrary()
-            except Exception:  # noqa: BLE001
-                pass
-        self._started = False
-        if self._unzip_dir is not None:
-            shutil.rmtree(self._unzip_dir, ignore_errors=True)
-            self._unzip_dir = None
 
     def metadata(self):
         data = super().metadata()

@@ -469,8 +469,8 @@ class FmuSlave(Slave):
         if fmu is not None:
             try:
                 if self._started:
-                    fmu.dll.fmi2Terminate(self._component)
-                fmu.dll.fmi2FreeInstance(self._component)
+                    getattr(fmu.dll, f"{self.function_prefix}Terminate")(self._component)
+                getattr(fmu.dll, f"{self.function_prefix}FreeInstance")(self._component)
             except Exception:  # noqa: BLE001 - end() must not raise
                 pass
             try:

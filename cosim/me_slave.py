@@ -420,7 +420,6 @@ class Fmi2ModelExchangeSlave(ModelExchangeSlave):
     _flag = ctypes.c_int  # fmi2Boolean
 
     real_port = FmuSlave.real_port
-    end = FmuSlave.end
 
     def setup(self, start_time_ns, stop_time_ns):
         import tempfile

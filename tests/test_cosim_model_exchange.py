@@ -232,3 +232,26 @@ def test_a_step_from_the_wrong_communication_point_is_refused():
             step(0)
     finally:
         slave.end()
+
+
+class _RecordingLibrary:
+    """Forwards to the FMU's shared library and records the FMI function names called."""
+
+    def __init__(self, library, calls):
+        self._library, self._calls = library, calls
+
+    def __getattr__(self, name):
+        if name.startswith("fmi"):
+            self._calls.append(name)
+        return getattr(self._library, name)
+
+
+@pytest.mark.parametrize("fmi_version, interface", [(2, "cs"), (3, "cs"), (3, "me"), (2, "me")])
+def test_end_terminates_and_frees_with_the_functions_of_its_own_standard(fmi_version, interface):
+    slave = FmuSlave("plant", ensure_built("CmmPlant", fmi_version=fmi_version, interface=interface))
+    slave.setup(0, 10_000_000)
+    slave.start()
+    calls = []
+    slave._fmu.dll = _RecordingLibrary(slave._fmu.dll, calls)
+    slave.end()
+    assert calls == [f"fmi{fmi_version}Terminate", f"fmi{fmi_version}FreeInstance"]
