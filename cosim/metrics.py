@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 __all__ = ["EVENT_LABELS", "EventMetrics", "MoveMetrics", "RunMetrics", "compute_metrics",
-           "metrics_from_log"]
+           "metrics_from_log", "improvement_percent"]
 
 #: The column order of the paper's Table 2.
 EVENT_LABELS = ("start(+X)", "stop(+X)", "start(-X)", "stop(-X)")
@@ -127,6 +127,13 @@ class RunMetrics:
                 "events": [asdict(e) for e in self.events], "moves": [asdict(m) for m in self.moves]}
 
 
+def improvement_percent(reference, value):
+    """``100 (reference - value) / reference`` [%]; None if either is None or reference is 0."""
+    if reference is None or value is None or reference == 0:
+        return None
+    return 100.0 * (reference - value) / reference
+
+
 def compute_metrics(sample_time_s, measurement_v, events, velocity=None, position=None,
                     samples=256, settling_threshold_v=0.1, speed_fraction=0.95,
                     use_baseline=True):
@@ -166,6 +173,8 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
             baseline = float(np.mean(y[rest]))
     y = y - baseline
     result = RunMetrics(baseline)
+    if velocity is not None:
+        vt, vv = (np.asarray(a, dtype=float) for a in velocity)
     end_time = t[-1] + (t[1] - t[0] if len(t) > 1 else 0.0) if len(t) else 0.0
     tol = 1e-9
     for i, event in enumerate(events):
@@ -186,7 +195,6 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
             settling, settled = float(t[k0 + above[-1] + 1] - t0), True
         rise = residual = None
         if velocity is not None:
-            vt, vv = (np.asarray(a, dtype=float) for a in velocity)
             speed = abs(event["commanded_speed_m_per_s"])
             mask = (vt >= t0 - tol) & (vt < t1 - tol)
             along = event["direction"] * vv[mask]

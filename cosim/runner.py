@@ -19,7 +19,7 @@ from cmmvib.cosim.mapping import fmu_slave_for
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.master import Event, Master
 from cmmvib.cosim.mcaplog import McapLogger
-from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log
+from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent, metrics_from_log
 from cmmvib.cosim.motion import MotionSlave
 
 __all__ = ["CaseResult", "ScenarioResult", "build_master", "run_case", "run_scenario",
@@ -298,9 +298,13 @@ def _fmt(value, digits=None):
 
 
 def _improvement(reference, value):
-    if reference is None or value is None or reference == 0:
-        return "-"
-    return f"{100.0 * (reference - value) / reference:.1f}%"
+    percent = improvement_percent(reference, value)
+    return "-" if percent is None else f"{percent:.1f}%"
+
+
+def _improvements(reference, values):
+    """Improvement [%] per Table-2 column of ``values`` against ``reference`` (dicts by label)."""
+    return {label: improvement_percent(reference[label], values[label]) for label in EVENT_LABELS}
 
 
 def write_j_table(result, out_dir):
@@ -315,19 +319,9 @@ def write_j_table(result, out_dir):
         "unit": "V^2",
         "cases": [{"name": c.name, "type": c.type, "log": str(c.log_path), "j": c.metrics.j_by_label(),
                    "real_time_factor": c.real_time_factor, **c.metrics.to_dict()} for c in cases],
-        "improvement_percent_last_cycle": {
-            c.name: {label: (None if first_last[label] in (None, 0) or c.metrics.j_last_cycle()[label] is None
-                             else 100.0 * (first_last[label] - c.metrics.j_last_cycle()[label])
-                             / first_last[label])
-                     for label in EVENT_LABELS}
-            for c in cases[1:]
-        },
-        "improvement_percent": {
-            c.name: {label: (None if first[label] in (None, 0) or c.metrics.j_by_label()[label] is None
-                             else 100.0 * (first[label] - c.metrics.j_by_label()[label]) / first[label])
-                     for label in EVENT_LABELS}
-            for c in cases[1:]
-        },
+        "improvement_percent_last_cycle": {c.name: _improvements(first_last, c.metrics.j_last_cycle())
+                                           for c in cases[1:]},
+        "improvement_percent": {c.name: _improvements(first, c.metrics.j_by_label()) for c in cases[1:]},
     }
     json_path, md_path = out_dir / "j_table.json", out_dir / "j_table.md"
     json_path.write_text(json.dumps(data, indent=2) + "\n")

@@ -16,8 +16,8 @@ controller on an ARX(8) model fitted by batch least squares
 """
 
 import argparse
-import copy
 import datetime
+import functools
 import multiprocessing
 import pathlib
 import sys
@@ -25,11 +25,10 @@ import tempfile
 import time
 
 import fmpy
-import numpy as np
 import yaml
 
 from cmmvib.cosim.logreader import read_log
-from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log
+from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent, metrics_from_log
 from cmmvib.cosim.runner import run_case
 from cmmvib.cosim.scenario import CaseSpec, load_scenario
 from cmmvib.fmus.build import ensure_built
@@ -52,6 +51,7 @@ CASES = [
 ]
 
 
+@functools.lru_cache(maxsize=None)
 def _start_values(model):
     md = fmpy.read_model_description(str(ensure_built(model)))
     return {v.name: float(v.start) for v in md.modelVariables
@@ -122,7 +122,6 @@ def run_one(job):
     j_cycles = {label: [e.j for e in metrics.events if e.label == label] for label in EVENT_LABELS}
     return {
         "condition": condition_index, "case": case_name, "wall_s": wall,
-        "simulated_s": result.simulated_s if hasattr(result, "simulated_s") else None,
         "j": {label: last[label].j for label in EVENT_LABELS},
         "j_cycles": j_cycles,
         "peak_to_peak": {label: last[label].peak_to_peak_v for label in EVENT_LABELS},
@@ -133,12 +132,6 @@ def run_one(job):
         "travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves[-2:]),
         "fit": fit,
     }
-
-
-def _reduction(reference, value):
-    if reference is None or value is None or reference == 0:
-        return None
-    return 100.0 * (1.0 - value / reference)
 
 
 def _f(value, digits=1):
@@ -170,7 +163,7 @@ def write_report(results, cycles, seconds, out):
         r = by[(0, case)]
         cells = []
         for label in EVENT_LABELS:
-            reduction = _reduction(none["j"][label], r["j"][label])
+            reduction = improvement_percent(none["j"][label], r["j"][label])
             cells.append(f"{r['j'][label]:.2f}" + ("" if case == "none" else f" ({_f(reduction)} %)"))
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
     lines += [
@@ -189,10 +182,10 @@ def write_report(results, cycles, seconds, out):
     zv = by[(0, "zv")]
     for case, _, _ in CASES:
         r = by[(0, case)]
-        p2p = " / ".join(_f(_reduction(none["peak_to_peak"][l], r["peak_to_peak"][l]), 0) for l in EVENT_LABELS)
-        res = " / ".join(_f(_reduction(none["residual_peak_to_peak"][l], r["residual_peak_to_peak"][l]), 0)
+        p2p = " / ".join(_f(improvement_percent(none["peak_to_peak"][l], r["peak_to_peak"][l]), 0) for l in EVENT_LABELS)
+        res = " / ".join(_f(improvement_percent(none["residual_peak_to_peak"][l], r["residual_peak_to_peak"][l]), 0)
                          for l in EVENT_LABELS)
-        settle = " / ".join(_f(_reduction(none["settling"][l], r["settling"][l]), 0) for l in EVENT_LABELS)
+        settle = " / ".join(_f(improvement_percent(none["settling"][l], r["settling"][l]), 0) for l in EVENT_LABELS)
         rise = " / ".join(_f(v, 1) for v in r["rise_ms"].values())
         zv_rise = " / ".join(_f(v, 1) for v in zv["rise_ms"].values())
         lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} | {rise} | {zv_rise} |")
@@ -219,7 +212,7 @@ def write_report(results, cycles, seconds, out):
         cells = []
         for case, _, _ in CASES[1:]:
             r = by[(index, case)]
-            red = [_reduction(none_c["j"][l], r["j"][l]) for l in EVENT_LABELS]
+            red = [improvement_percent(none_c["j"][l], r["j"][l]) for l in EVENT_LABELS]
             marks = []
             if any(x is not None and x < 0 for x in red):
                 marks.append("**worse**")

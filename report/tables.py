@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cmmvib.cosim.metrics import EVENT_LABELS
+from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent
 
-__all__ = ["Cell", "Table", "improvement_percent", "run_table", "j_table", "event_tables",
+__all__ = ["Cell", "Table", "run_table", "j_table", "event_tables",
            "travel_table", "controller_table", "controller_activity", "fallback_reasons", "all_tables",
            "CONTROLLER_FLAGS"]
 
@@ -70,13 +70,6 @@ def _fmt(value, digits=3):
     if abs(value) >= 100:
         return f"{value:.1f}"
     return f"{value:.{digits}g}" if digits else f"{value}"
-
-
-def improvement_percent(reference, value):
-    """``100 (reference - value) / reference`` [%]; None if either is None or reference is 0."""
-    if reference is None or value is None or reference == 0:
-        return None
-    return 100.0 * (reference - value) / reference
 
 
 def run_table(records, baseline_index):
