@@ -178,7 +178,7 @@ class PredictiveCore:
         return A, B, E, C
 
     def compute(self, model, reference_v, check_stability):
-        """Law output v, predicted outputs and stability figures for the current state.
+        """Law output v, the prediction for a given v and stability figures for the current state.
 
         Parameters
         ----------
@@ -192,8 +192,10 @@ class PredictiveCore:
         Returns
         -------
         tuple
-            (v, predicted_outputs, model_stable, closed_loop_radius, reason);
-            ``model_stable`` is None and the radius nan when not checked.
+            (v, predict, model_stable, closed_loop_radius, reason); ``predict(v)``
+            gives y(k+1|k)..y(k+N_p|k) for the v finally applied (a later fallback
+            may set it to 0); ``model_stable`` is None and the radius nan when not
+            checked.
         """
         settings = self.settings
         A, B, E, C = self.augmented(model)
@@ -206,7 +208,6 @@ class PredictiveCore:
         else:
             state = self.kalman.state
         known = law.known_response * reference_v
-        self.last_law, self.last_state, self.last_known = law, state, known
         v = law.command(state, known)
         model_stable = None
         loop_radius = math.nan
@@ -224,8 +225,11 @@ class PredictiveCore:
         if reason:
             v = 0.0
         v = min(max(v, -settings.max_correction_v), settings.max_correction_v)
-        predicted = law.predicted_outputs(state, v, known)
-        return v, predicted, model_stable, loop_radius, reason
+
+        def predict(applied_v):
+            return law.predicted_outputs(state, applied_v, known)
+
+        return v, predict, model_stable, loop_radius, reason
 
     def apply(self, model, reference_v, v):
         """Pass v through the washout, clip the total command, advance filter and washout.
@@ -386,11 +390,10 @@ class AdaptiveController:
             estimate = self.core.kalman.state
 
         model = self._model
-        v, predicted, model_stable, loop_radius = 0.0, np.zeros(0), None, math.nan
+        v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         if not reason:
-            v, predicted, model_stable, loop_radius, reason = self.core.compute(
+            v, predict, model_stable, loop_radius, reason = self.core.compute(
                 model, u_s, check_stability=settings.use_fallback)
-        computed_v = v
         if settings.use_fallback and not reason:
             informative = self.excited_samples if self.excitation is not None else self.sample
             if informative < settings.min_samples_after_cold_start:
@@ -404,9 +407,7 @@ class AdaptiveController:
             reason = "prediction_unreliable"
         if reason:
             v = 0.0
-        if predicted.size and v != computed_v:  # a later fallback: predict for v = 0
-            predicted = self.core.last_law.predicted_outputs(self.core.last_state, v,
-                                                             self.core.last_known)
+        predicted = predict(v) if predict is not None else np.zeros(0)
         self.predicted_next = float(predicted[0]) if predicted.size else 0.0
         command, correction = self.core.apply(model, u_s, v)
 
@@ -465,14 +466,14 @@ class FixedModelController:
         reference = float(reference_command) if math.isfinite(reference_command) else 0.0
         y = float(y_sample)
         reason = ""
-        v, predicted, model_stable, loop_radius = 0.0, np.zeros(0), None, math.nan
+        v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         estimate = self.core.kalman.state
         if not math.isfinite(y):
             reason = "measurement_not_finite"
         else:
             estimate = self.core.kalman.measurement_update(self.model, y - self.noise_mean_v).state
             first = self._unstable_reason is None
-            v, predicted, model_stable, loop_radius, reason = self.core.compute(
+            v, predict, model_stable, loop_radius, reason = self.core.compute(
                 self.model, reference, check_stability=first)
             if first:
                 self._unstable_reason = reason
@@ -480,6 +481,7 @@ class FixedModelController:
                 reason = self._unstable_reason
         if reason:
             v = 0.0
+        predicted = predict(v) if predict is not None else np.zeros(0)
         command, correction = self.core.apply(self.model, reference, v)
         self.sample += 1
         self.last_record = StepRecord(
