@@ -106,11 +106,8 @@ class RunMetrics:
 
     def j_by_label(self):
         """Mean J(s) over the events of each Table-2 label [V^2] (over cycles); None if absent."""
-        out = {}
-        for label in EVENT_LABELS:
-            values = [e.j for e in self.events if e.label == label]
-            out[label] = float(np.mean(values)) if values else None
-        return out
+        return {label: (float(np.mean(values)) if values else None)
+                for label, values in self.j_cycles().items()}
 
     def j_cycles(self):
         """J(s) of every event of each Table-2 label, in time order (one per cycle) [V^2]."""
