@@ -11,7 +11,8 @@ One call of :meth:`AdaptiveController.step` per sample (400 Hz) does, in order:
    and reset the Kalman covariance to ``P = P_s I``;
 4. the Kalman measurement update on the identified model (eq. 7);
 5. the predictive law (eqs. 8-10) on the model augmented with the washout,
-   with the (smoothed, eq. 15) reference held over the horizon as a known input;
+   with the reference (ramped, smoothed by eq. 15) as a known input: held over
+   the horizon, or the ramp's known values;
 6. the fallback rules: no new control when the model or the predicted closed
    loop is not trustworthy, with the reason recorded;
 7. clipping to the D/A range and the Kalman time update with the applied command.
@@ -36,6 +37,7 @@ from cmmvib.ident.supervision import ExcitationDetector
 __all__ = [
     "FALLBACK_REASONS",
     "StepRecord",
+    "ReferenceRamp",
     "PredictiveCore",
     "AdaptiveController",
     "FixedModelController",
@@ -71,7 +73,8 @@ class StepRecord:
     law_output_v : float
         Output v of the predictive law before the washout [V] (0 on fallback).
     smoothed_reference_v : float
-        u_s after eq. 15 (equal to the reference outside smoothing) [V].
+        u_s after the rate limit (``reference_ramp_s``) and eq. 15 (equal to
+        the reference when both are off) [V].
     order : int
         Model order in use.
     a, b : ndarray
@@ -134,6 +137,45 @@ class StepRecord:
     excited: bool = True
 
 
+class ReferenceRamp:
+    """Rate limit of the reference: each step becomes a linear ramp of a given duration.
+
+    Parameters
+    ----------
+    duration_s : float
+        Ramp duration [s]; 0 passes the reference through unchanged.
+    sample_time_s : float
+    """
+
+    def __init__(self, duration_s, sample_time_s):
+        self.samples = max(1, int(round(duration_s / sample_time_s))) if duration_s > 0 else 0
+        self.value = 0.0
+        self.target = 0.0
+        self.rate = 0.0
+
+    def step(self, reference, horizon):
+        """The ramped reference at this sample and its known values over the horizon.
+
+        Returns
+        -------
+        tuple
+            (value, future): ``future`` holds the values at samples k..k+horizon-1
+            (None when the ramp is off or idle: the reference is then held).
+        """
+        if not self.samples:
+            return reference, None
+        if reference != self.target:
+            self.target = reference
+            self.rate = abs(reference - self.value) / self.samples
+        gap = self.target - self.value
+        if gap == 0.0:
+            return self.value, None
+        self.value = self.target if abs(gap) <= self.rate else self.value + math.copysign(self.rate, gap)
+        steps = self.value + math.copysign(self.rate, gap) * np.arange(horizon)
+        future = np.minimum(steps, self.target) if gap > 0 else np.maximum(steps, self.target)
+        return self.value, future
+
+
 class PredictiveCore:
     """Kalman filter, washout-augmented predictive law and D/A limits.
 
@@ -184,8 +226,9 @@ class PredictiveCore:
         ----------
         model : ArxStateSpace
             Plant model of this sample.
-        reference_v : float
-            Known input: the (smoothed) reference, held over the horizon [V].
+        reference_v : float or ndarray
+            Known input: the (smoothed) reference, held over the horizon, or
+            its known values over the horizon, shape (N_p,) [V].
         check_stability : bool
             Run the fallback checks (model poles, predicted closed loop).
 
@@ -207,7 +250,10 @@ class PredictiveCore:
             state[-1] = self.washout.state
         else:
             state = self.kalman.state
-        known = law.known_response * reference_v
+        if np.ndim(reference_v):
+            known = law.known_response_to(reference_v)
+        else:
+            known = law.known_response * reference_v
         v = law.command(state, known)
         model_stable = None
         loop_radius = math.nan
@@ -276,6 +322,7 @@ class AdaptiveController:
         self.transient_remaining = 0
         self.previous_command = 0.0
         self.smoothed_reference = 0.0
+        self.ramp = ReferenceRamp(settings.reference_ramp_s, settings.sample_time_s)
         self.previous_direction = 0.0
         self.previous_noise_mean = 0.0
         self.regime = 0.0
@@ -364,12 +411,14 @@ class AdaptiveController:
         if self.transient_remaining > 0:
             self.transient_remaining -= 1
 
-        # Reference smoothing, eq. 15.
+        # Rate limit (a ramp after each reference step), then the smoothing of eq. 15.
+        reference, future = self.ramp.step(reference, settings.prediction_horizon)
         smoothing = (settings.reference_smoothing == "always"
                      or (settings.reference_smoothing == "transient" and in_transient))
         if smoothing:
             self.smoothed_reference += settings.smoothing_coefficient * (
                 reference - self.smoothed_reference)
+            future = None
         else:
             self.smoothed_reference = reference
         u_s = self.smoothed_reference
@@ -393,7 +442,7 @@ class AdaptiveController:
         v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         if not reason:
             v, predict, model_stable, loop_radius, reason = self.core.compute(
-                model, u_s, check_stability=settings.use_fallback)
+                model, u_s if future is None else future, check_stability=settings.use_fallback)
         if settings.use_fallback and not reason:
             informative = self.excited_samples if self.excitation is not None else self.sample
             if informative < settings.min_samples_after_cold_start:

@@ -135,6 +135,10 @@ class PredictiveLaw:
     plan_response : ndarray, shape (N_p, N_u) or None
         With N_u > 1: ``G``, the lower-triangular Toeplitz matrix of the
         Markov parameters (response of y(k+i) to the move u(k+j)).
+    known_markov : ndarray, shape (N_p,) or None
+        ``C A^(i-1) E``, i = 1..N_p: the Markov parameters of the known input
+        (for a known input that changes over the horizon, see
+        :meth:`known_response_to`).
     """
 
     matrices: PredictionMatrices
@@ -144,6 +148,24 @@ class PredictiveLaw:
     known_response: np.ndarray | None = None
     plan_gain: np.ndarray | None = None
     plan_response: np.ndarray | None = None
+    known_markov: np.ndarray | None = None
+
+    def known_response_to(self, future):
+        """Response f of the predicted outputs to a known input sequence.
+
+        ``f_i = sum_{j=0}^{i-1} C A^(i-1-j) E w(k+j)``, i = 1..N_p.
+
+        Parameters
+        ----------
+        future : ndarray, shape (N_p,)
+            The known input w(k)..w(k+N_p-1).
+
+        Returns
+        -------
+        ndarray, shape (N_p,)
+        """
+        h = self.known_markov
+        return np.convolve(h, future)[:h.size]
 
     def command(self, state, known=None):
         """The minimising control u(k).
@@ -239,14 +261,16 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
         row = rows[i] = row @ A
     free = rows[1:]
     forced = rows[:-1] @ B
-    known = None if known_input_matrix is None else np.cumsum(rows[:-1] @ known_input_matrix)
+    markov = None if known_input_matrix is None else rows[:-1] @ known_input_matrix
+    known = None if markov is None else np.cumsum(markov)
     control_horizon = int(control_horizon)
     if not 1 <= control_horizon <= horizon:
         raise ValueError(f"control horizon N_u must be in 1..N_p = {horizon}, got {control_horizon}")
     if control_horizon == 1:
         denominator = float(forced @ forced) + float(weight)
         return PredictiveLaw(PredictionMatrices(free, forced), float(weight),
-                             (forced @ free) / denominator, forced / denominator, known)
+                             (forced @ free) / denominator, forced / denominator, known,
+                             known_markov=markov)
     # G[i, j] = C A^(i-j) B for i >= j: response of y(k+i+1) to the move u(k+j).
     index = np.arange(horizon)[:, None] - np.arange(control_horizon)[None, :]
     response = np.where(index >= 0, forced[np.clip(index, 0, None)], 0.0)
@@ -255,4 +279,4 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
     plan = np.linalg.solve(hessian, response.T)
     first = plan[0]
     return PredictiveLaw(PredictionMatrices(free, forced), float(weight), first @ free, first,
-                         known, plan, response)
+                         known, plan, response, markov)

@@ -115,6 +115,10 @@ class ControllerSettings:
     reference_smoothing : str
         When eq. 15 applies: ``"transient"`` (only during a model transient,
         as the paper's section 3.2), ``"always"`` or ``"off"``.
+    reference_ramp_s : float
+        Rate limit of the reference (*not in the paper*; 0: off): each step of
+        the motion program's reference becomes a linear ramp of this duration
+        [s], whose values over the horizon the law knows in advance.
     transient_samples : int
         Length of the model transient after a reset [samples]: no control,
         reference smoothed (*not in the paper*: 20, i.e. 50 ms).
@@ -177,6 +181,7 @@ use_covariance_reset, use_fallback : bool
     cusum_threshold: float = 0.5
     smoothing_coefficient: float = 0.95
     reference_smoothing: str = "transient"
+    reference_ramp_s: float = 0.0
     transient_samples: int = 20
     min_samples_after_cold_start: int = 120
     covariance_reset: float = 1.0
@@ -221,6 +226,9 @@ use_covariance_reset, use_fallback : bool
         if self.reference_smoothing not in ("transient", "always", "off"):
             raise ValueError("controller setting 'reference_smoothing' must be 'transient', "
                              f"'always' or 'off', got {self.reference_smoothing!r}")
+        if not (math.isfinite(self.reference_ramp_s) and self.reference_ramp_s >= 0.0):
+            raise ValueError("controller setting 'reference_ramp_s' must be >= 0 (0: off), "
+                             f"got {self.reference_ramp_s!r}")
         if not 0.0 <= self.washout_corner_hz < self.sample_rate_hz / 2:
             raise ValueError("controller setting 'washout_corner_hz' must be in "
                              f"[0, Nyquist), got {self.washout_corner_hz!r}")

@@ -138,3 +138,17 @@ def test_fixed_model_controller_with_a_batch_identified_model(uncontrolled):
     energy, travel, _ = _run(controller.step)
     assert np.all(np.array(energy) < 0.5 * np.array(energy0))
     np.testing.assert_allclose(travel, travel0, rtol=0.01)
+
+
+def test_a_reference_ramp_trades_time_to_speed_for_vibration(uncontrolled):
+    # reference_ramp_s: less rigid-body acceleration and less excitation of the mode,
+    # paid for with time to speed; the travel stays that of the uncontrolled move.
+    _, travel0, rise0 = uncontrolled
+    results = {}
+    for ramp_s in (0.0, 0.03):
+        controller = AdaptiveController(dataclasses.replace(TUNED, reference_ramp_s=ramp_s))
+        results[ramp_s] = _run(controller.step)
+    (energy_step, _, rise_step), (energy_ramp, travel, rise_ramp) = results[0.0], results[0.03]
+    np.testing.assert_allclose(travel, travel0, rtol=1e-3)
+    assert np.all(np.array(energy_ramp) < np.array(energy_step))
+    assert np.all(rise_ramp > rise_step)

@@ -135,3 +135,34 @@ def test_control_horizon_one_is_equation_10_and_out_of_range_is_rejected():
     for bad in (0, 6):
         with pytest.raises(ValueError, match="control horizon N_u"):
             predictive_law(model.A, model.B, model.C, 5, 0.1, control_horizon=bad)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_known_input_sequence_response_is_the_simulated_one(seed):
+    # A known input that changes over the horizon (the ramped reference): the law's
+    # response f and its command against stepping the model and minimising with scipy.
+    rng = np.random.default_rng(100 + seed)
+    order, horizon, weight = int(rng.integers(2, 9)), int(rng.integers(2, 9)), 0.2
+    model = _random_model(rng, order)
+    state = rng.normal(size=order)
+    future = rng.normal(size=horizon)
+    law = predictive_law(model.A, model.B, model.C, horizon, weight, known_input_matrix=model.B)
+
+    def simulated(u0):
+        x, outputs = state.copy(), []
+        for i in range(horizon):
+            x = model.A @ x + model.B * ((u0 if i == 0 else 0.0) + future[i])
+            outputs.append(model.C @ x)
+        return np.array(outputs)
+
+    known = law.known_response_to(future)
+    np.testing.assert_allclose(law.predicted_outputs(state, 0.3, known), simulated(0.3),
+                               rtol=1e-9, atol=1e-12)
+    u = law.command(state, known)
+    result = scipy.optimize.minimize(
+        lambda values: 0.5 * np.sum(simulated(values[0]) ** 2 + weight / horizon * values[0] ** 2),
+        [0.0], method="BFGS", options={"gtol": 1e-12})
+    assert u == pytest.approx(result.x[0], rel=1e-5, abs=1e-7)
+    # Held constant, the sequence gives the held-input response of equation 8.
+    np.testing.assert_allclose(law.known_response_to(np.full(horizon, 1.7)),
+                               law.known_response * 1.7, rtol=1e-12, atol=1e-14)

@@ -1,0 +1,71 @@
+"""The reference rate limit (``reference_ramp_s``): a ramp after each step, known ahead."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cmmvib.controller.adaptive import AdaptiveController, ReferenceRamp
+from cmmvib.controller.settings import TUNED, ControllerSettings
+
+T = 0.0025
+
+
+def test_a_step_becomes_a_linear_ramp_of_the_given_duration():
+    ramp = ReferenceRamp(0.03, T)  # 12 samples
+    values = [ramp.step(0.0, 5)[0] for _ in range(3)]
+    values += [ramp.step(2.0, 5)[0] for _ in range(20)]
+    np.testing.assert_allclose(values[:3], 0.0)
+    np.testing.assert_allclose(values[3:15], 2.0 * np.arange(1, 13) / 12, rtol=1e-12)
+    np.testing.assert_allclose(values[15:], 2.0)
+    # A change in the middle of a ramp: a new ramp of the same duration from there.
+    ramp = ReferenceRamp(0.03, T)
+    for _ in range(6):
+        middle, _ = ramp.step(2.0, 5)
+    after = [ramp.step(-1.0, 5)[0] for _ in range(12)]
+    np.testing.assert_allclose(after, middle + (-1.0 - middle) * np.arange(1, 13) / 12, atol=1e-12)
+
+
+def test_the_future_over_the_horizon_is_what_the_ramp_will_give():
+    horizon = 6
+    ramp = ReferenceRamp(0.02, T)  # 8 samples
+    reference = np.r_[np.zeros(3), np.full(14, -2.0), np.zeros(14)]
+    outputs, futures = [], []
+    for r in reference:
+        value, future = ramp.step(r, horizon)
+        outputs.append(value)
+        futures.append(future)
+    outputs = np.array(outputs + [0.0] * horizon)
+    checked = 0
+    for k, future in enumerate(futures):
+        # Known exactly as long as the reference does not step again inside the horizon.
+        if np.any(np.diff(reference[k:k + horizon]) != 0) or k + horizon > reference.size:
+            continue
+        expected = outputs[k:k + horizon]
+        if future is None:  # idle: the reference is held, which is exact
+            np.testing.assert_allclose(expected, outputs[k])
+        else:
+            checked += 1
+            np.testing.assert_allclose(future, expected, rtol=1e-12)
+    assert checked >= 12  # both ramps, each over most of its 8 samples
+
+
+def test_off_passes_the_reference_through():
+    ramp = ReferenceRamp(0.0, T)
+    assert ramp.step(1.5, 4) == (1.5, None)
+
+
+@pytest.mark.parametrize("value", [-0.01, float("nan"), float("inf")])
+def test_bad_ramp_duration_is_rejected_by_name(value):
+    with pytest.raises(ValueError, match="reference_ramp_s"):
+        ControllerSettings(reference_ramp_s=value)
+
+
+def test_the_controller_sends_the_ramp_and_logs_it():
+    controller = AdaptiveController(dataclasses.replace(TUNED, reference_ramp_s=0.025))
+    logged = []
+    for k in range(40):
+        controller.step(0.0, 2.0 if k >= 10 else 0.0, 1.0 if k >= 10 else 0.0)
+        logged.append(controller.last_record.smoothed_reference_v)
+    np.testing.assert_allclose(logged[10:20], 2.0 * np.arange(1, 11) / 10, rtol=1e-12)
+    np.testing.assert_allclose(logged[20:], 2.0)
