@@ -138,6 +138,18 @@ def _f(value, digits=1):
     return "—" if value is None else f"{value:.{digits}f}"
 
 
+def _constraint_marks(r, zv_c, case):
+    """The honesty rules a run breaks: **slow** (time to speed after ZV's), **travel** (> 1 %)."""
+    marks = []
+    slow = any(v is None or (z is not None and v > z + 1e-6)
+               for v, z in zip(r["rise_ms"].values(), zv_c["rise_ms"].values()))
+    if slow and case != "zv":
+        marks.append("**slow**")
+    if r["travel_error_percent"] > 1.0:
+        marks.append("**travel**")
+    return marks
+
+
 def write_report(results, cycles, seconds, out):
     names = [name for name, _ in conditions()]
     by = {(r["condition"], r["case"]): r for r in results}
@@ -206,32 +218,38 @@ def write_report(results, cycles, seconds, out):
         "| condition | " + " | ".join(case for case, _, _ in CASES[1:]) + " |",
         "|---|" + "---|" * (len(CASES) - 1),
     ]
-    checks = []
+    fair, unfair = [], []
     for index, name in enumerate(names):
         none_c, zv_c = by[(index, "none")], by[(index, "zv")]
         cells = []
         for case, _, _ in CASES[1:]:
             r = by[(index, case)]
             red = [improvement_percent(none_c["j"][l], r["j"][l]) for l in EVENT_LABELS]
-            marks = []
-            if any(x is not None and x < 0 for x in red):
-                marks.append("**worse**")
-            slow = any(v is None or (z is not None and v > z + 1e-6)
-                       for v, z in zip(r["rise_ms"].values(), zv_c["rise_ms"].values()))
-            if slow and case != "zv":
-                marks.append("**slow**")
-            if r["travel_error_percent"] > 1.0:
-                marks.append("**travel**")
+            marks = (["**worse**"] if any(x is not None and x < 0 for x in red) else [])
+            marks += _constraint_marks(r, zv_c, case)
             cells.append(" / ".join(_f(x, 0) for x in red) + (" " + " ".join(marks) if marks else ""))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
         tuned = by[(index, "adaptive_tuned")]
         for rival in ("fixed_model", "zv", "zvd"):
             worse = [l for l in EVENT_LABELS if tuned["j"][l] >= by[(index, rival)]["j"][l]]
             if worse and index != 0:
-                checks.append(f"- {name}: `adaptive_tuned` not better than `{rival}` at {', '.join(worse)}")
+                marks = _constraint_marks(by[(index, rival)], zv_c, rival)
+                line = (f"- {name}: `adaptive_tuned` not better than `{rival}` at {', '.join(worse)}"
+                        + (f" ({rival}: {' '.join(marks)})" if marks else ""))
+                (unfair if marks else fair).append(line)
     lines += ["", "## Where the tuned adaptive controller is not better than a baseline "
-              "(plant differing from the one the baseline was tuned on)", ""]
-    lines += checks or ["- nowhere"]
+              "(plant differing from the one the baseline was tuned on)", "",
+              "Against baselines that keep the travel within 1 % and reach speed no later "
+              "than behind ZV, as the adaptive controller must:", ""]
+    lines += fair or ["- nowhere"]
+    lines += ["", "Against baselines that do not (their J is bought with a slower move or a "
+              "travel error the adaptive controller is not allowed):", ""]
+    lines += unfair or ["- nowhere"]
+    own = [f"- {name}: {' '.join(_constraint_marks(by[(i, 'adaptive_tuned')], by[(i, 'zv')], 'adaptive_tuned'))}"
+           for i, name in enumerate(names)
+           if _constraint_marks(by[(i, "adaptive_tuned")], by[(i, "zv")], "adaptive_tuned")]
+    lines += ["", "Where the tuned adaptive controller itself breaks a rule:", ""]
+    lines += own or ["- nowhere"]
     lines.append("")
     pathlib.Path(out).write_text("\n".join(lines) + "\n")
 
