@@ -16,7 +16,7 @@ The replay predicts the model's deterministic output: plant parameters named in
 the residual's whiteness test looks for), and the prediction is not quantised.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,7 +28,8 @@ from cmmvib.cosim.motion import MotionSlave
 from cmmvib.cosim.runner import _fmu_path
 from cmmvib.cosim.slave import PythonSlave, Variable
 
-__all__ = ["NOISE_PARAMETERS", "ReplayResult", "CommandSource", "Recorder", "replay"]
+__all__ = ["NOISE_PARAMETERS", "ReplayResult", "CommandSource", "Recorder", "replay",
+           "StepResponses", "step_responses"]
 
 #: Plant parameters set to 0 in a replay (measurement noise), when the plant has them.
 NOISE_PARAMETERS = ("accelerometer_noise_std",)
@@ -43,12 +44,16 @@ class ReplayResult:
     time_s, accel, velocity, position : numpy.ndarray
         Sample time from the start [s], accelerometer after the sensor effects [V],
         carriage velocity [m/s] and position [m].
+    fine : dict
+        ``"slave.variable"`` -> values at every fine step (sample k of the controller
+        rate is value ``k * fine_per_sample``), for the names asked with ``fine_signals``.
     """
 
     time_s: np.ndarray
     accel: np.ndarray
     velocity: np.ndarray
     position: np.ndarray
+    fine: dict = field(default_factory=dict)
 
 
 class CommandSource(PythonSlave):
@@ -71,13 +76,12 @@ class CommandSource(PythonSlave):
 
 
 class Recorder(PythonSlave):
-    """Stores its inputs ``accelerometer``, ``velocity``, ``position`` at every step."""
+    """Stores its inputs (``accelerometer``, ``velocity``, ``position``) at every step."""
 
-    def __init__(self, samples, name="recorder"):
-        super().__init__(name, [Variable("accelerometer", "input", unit="V"),
-                                Variable("velocity", "input", unit="m/s"),
-                                Variable("position", "input", unit="m")])
-        self.data = np.zeros((samples, 3))
+    def __init__(self, samples, name="recorder",
+                 inputs=(("accelerometer", "V"), ("velocity", "m/s"), ("position", "m"))):
+        super().__init__(name, [Variable(n, "input", unit=unit) for n, unit in inputs])
+        self.data = np.zeros((samples, len(inputs)))
         self._k = 0
 
     def setup(self, start_time_ns, stop_time_ns):
@@ -102,7 +106,7 @@ def _plant_parameters(scenario, plant_fmu, quiet):
     return params
 
 
-def replay(scenario, command, effects=(), *, quiet=True):
+def replay(scenario, command, effects=(), *, quiet=True, fine_signals=()):
     """Simulate the scenario's servo and plant driven by ``command``.
 
     Parameters
@@ -115,6 +119,9 @@ def replay(scenario, command, effects=(), *, quiet=True):
         Effects inserted around the plant.
     quiet : bool, optional
         Set the plant's noise parameters to 0 (see :data:`NOISE_PARAMETERS`).
+    fine_signals : sequence of str, optional
+        Outputs of ``plant`` or ``servo`` (``"servo.motor_current"``) to record at every
+        fine step as well.
 
     Returns
     -------
@@ -161,11 +168,76 @@ def replay(scenario, command, effects=(), *, quiet=True):
         raise ScenarioError(f"cannot add the effects around the plant: {message}",
                             file=scenario.path, key="effects") from None
     master.connect(sensor, "recorder.accelerometer")
+    fine_names = list(fine_signals)
+    if fine_names:
+        fine_recorder = Recorder(samples * int(round(ctrl_ns / fine_ns)), name="fine_recorder",
+                                 inputs=[(name.replace(".", "_"), "") for name in fine_names])
+        master.add_slave(fine_recorder, fine_ns)
+        for name in fine_names:
+            master.connect(name, f"fine_recorder.{name.replace('.', '_')}")
     for event in scenario.events:  # the scenario's manipulations of plant and servo
         if event.slave in ("plant", "servo"):
             master.add_event(Event(int(round(event.time_s * 1e9)), event.slave, event.variable,
                                    event.action, event.value))
     master.run(0, samples * ctrl_ns)
     data = recorder.data
+    fine = ({name: fine_recorder.data[:, i].copy() for i, name in enumerate(fine_names)}
+            if fine_names else {})
     return ReplayResult(np.arange(samples) * (ctrl_ns * 1e-9), data[:, 0].copy(),
-                        data[:, 1].copy(), data[:, 2].copy())
+                        data[:, 1].copy(), data[:, 2].copy(), fine)
+
+
+@dataclass
+class StepResponses:
+    """Responses of the servo and plant to one step of the velocity command, per volt.
+
+    Attributes
+    ----------
+    accel : numpy.ndarray
+        Accelerometer change per volt of step, one value per controller sample from the
+        step on [V/V].
+    speed_fraction : numpy.ndarray
+        Carriage velocity change in units of the step's final one (0 -> 1).
+    fine : dict
+        ``"slave.variable"`` -> change per volt at every fine step from the step on.
+    final : dict
+        ``"slave.variable"`` -> value at the end of the replay (the steady value of the
+        move, e.g. the running current).
+    """
+
+    accel: np.ndarray
+    speed_fraction: np.ndarray
+    fine: dict
+    final: dict
+
+
+def step_responses(scenario, step_v, samples, *, rest=8, settle=400,
+                   fine_signals=("servo.motor_current",)):
+    """Replay a step of ``step_v`` from rest (noise off) and return its responses per volt.
+
+    The plant is linear while the servo current stays within its limit and the carriage
+    does not reverse, so these give the response to any command of that move by
+    superposition (``cmmvib.controller.limits``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    step_v : float
+        The step [V]; its sign sets the direction of travel.
+    samples : int
+        Controller samples of response returned.
+    rest, settle : int, optional
+        Samples at rest before the step, and after the returned window (to reach the
+        steady values of :attr:`StepResponses.final`).
+    """
+    command = np.r_[np.zeros(rest), np.full(samples + settle, float(step_v))]
+    result = replay(scenario, command, fine_signals=fine_signals)
+    per_sample = int(round(scenario.controller_step_ns / scenario.fine_step_ns))
+    window = slice(rest, rest + samples)
+    accel = (result.accel[window] - np.median(result.accel[:rest])) / step_v
+    speed = result.velocity[window] / (step_v * scenario.motion.speed_per_volt)
+    fine_window = slice(rest * per_sample, (rest + samples) * per_sample)
+    fine = {name: (values[fine_window] - values[rest * per_sample - 1]) / step_v
+            for name, values in result.fine.items()}
+    final = {name: float(values[-1]) for name, values in result.fine.items()}
+    return StepResponses(accel, speed, fine, final)

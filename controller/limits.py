@@ -1,0 +1,146 @@
+"""What any controller acting through the velocity command can achieve: a linear programme.
+
+The plant is linear while the servo current stays within its limit, so after a step of
+the reference the accelerometer, the carriage velocity and the servo current are sums
+of their responses to the steps of the command. Given those responses to a unit step
+(measured on the noise-free plant), :func:`least_peak_to_peak` chooses *every* command
+value of a window freely, with exact knowledge of the plant and in advance (a bound, not
+a controller), to minimise the peak-to-peak of the accelerometer over the window,
+subject to
+
+* the speed change having reached ``speed_fraction`` (95 %) at ``budget_samples`` and
+  staying there to the end of the window (the time-to-speed rule of the issue, for the
+  fall of the speed at a stop as well),
+* the carriage never reversing (at a start it does not move backwards, at a stop it does
+  not go past standstill: the plant's direction-dependent modes then stay those of the
+  response),
+* the D/A range and the servo current limit (where the linear model holds).
+
+Leaving out any other rule (travel, the rest of the event window) only lowers the
+optimum, so the result is a lower bound of the event's peak-to-peak for every controller
+that keeps the servo out of current saturation. Solved by HiGHS
+(``scipy.optimize.linprog``); ``docs/tradeoff.py`` applies it to the built-in plant.
+"""
+
+import dataclasses
+
+import numpy as np
+import scipy.optimize
+
+__all__ = ["LeastPeakToPeak", "least_peak_to_peak", "levels_to_outputs"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LeastPeakToPeak:
+    """The optimum of :func:`least_peak_to_peak`.
+
+    Attributes
+    ----------
+    peak_to_peak : float
+        Least peak-to-peak of the accelerometer over the window [V].
+    command_v : ndarray, shape (samples,)
+        The optimal command, one value per controller sample from the step on [V].
+    accel_v : ndarray, shape (samples,)
+        The accelerometer change it gives (the linear prediction) [V].
+    speed_fraction : ndarray, shape (samples,)
+        The speed change in units of the step's.
+    current_a : ndarray, shape (samples * current_substeps,)
+        The servo current [A].
+    """
+
+    peak_to_peak: float
+    command_v: np.ndarray
+    accel_v: np.ndarray
+    speed_fraction: np.ndarray
+    current_a: np.ndarray
+
+
+def levels_to_outputs(unit_step_response, substeps=1):
+    """Matrix mapping command levels ``w_0..w_{n-1}`` (``w_{-1} = 0``) to outputs.
+
+    ``y_i = sum_j s_{i - j m} (w_j - w_{j-1})`` for the unit step response ``s`` sampled
+    ``m = substeps`` times per command sample (``s`` has ``n m`` values; rows: its samples).
+    """
+    s = np.asarray(unit_step_response, dtype=float)
+    m = int(substeps)
+    n = s.size // m
+    lag = np.arange(s.size)[:, None] - m * np.arange(n)[None, :]
+    steps = np.where(lag >= 0, s[np.clip(lag, 0, None)], 0.0)
+    return steps - np.c_[steps[:, 1:], np.zeros(s.size)]
+
+
+def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_v,
+                       budget_samples, command_limit_v, current_limit_a, base_current_a=0.0,
+                       current_substeps=1, speed_fraction=0.95):
+    """Least accelerometer peak-to-peak of a speed change within a time budget.
+
+    Parameters
+    ----------
+    accel_step : array_like, shape (n,)
+        Accelerometer change per volt of command step, at the controller samples from the
+        step on [V/V].
+    speed_step : array_like, shape (n,)
+        Speed change in units of the final one (0 -> 1), per unit command step.
+    current_step : array_like, shape (n * current_substeps,)
+        Servo current change per volt of command step [A/V], sampled
+        `current_substeps` times per controller sample (the limit is then kept between
+        the controller samples too).
+    before_v, after_v : float
+        The reference before and after the step [V].
+    budget_samples : int
+        The speed change must have reached `speed_fraction` at this sample and stay there.
+    command_limit_v, current_limit_a : float
+        D/A range and servo current limit.
+    base_current_a : float, optional
+        Servo current before the step [A].
+
+    Returns
+    -------
+    LeastPeakToPeak
+
+    Raises
+    ------
+    ValueError
+        Inconsistent lengths, no step, or a budget outside the window.
+    RuntimeError
+        The programme has no solution (e.g. the budget is shorter than the servo allows).
+    """
+    accel_step, speed_step, current_step = (np.asarray(x, dtype=float)
+                                            for x in (accel_step, speed_step, current_step))
+    n = accel_step.size
+    if speed_step.size != n or current_step.size != n * int(current_substeps):
+        raise ValueError("the step responses must cover the same window (the current with "
+                         "current_substeps values per sample)")
+    step = float(after_v) - float(before_v)
+    if step == 0.0:
+        raise ValueError("the reference does not change: there is no speed change to plan")
+    if not 0 <= budget_samples < n:
+        raise ValueError(f"budget_samples must be in 0..{n - 1}, got {budget_samples}")
+    # At a start the speed change may not go below 0 (backwards), at a stop not above 1
+    # (past standstill).
+    stop = abs(after_v) < abs(before_v)
+    reversal = 1.0 if stop else -1.0
+    # In units of the step: w = (u - before) / step, 0 before the step, 1 for the plain step.
+    Y = step * levels_to_outputs(accel_step)
+    V = levels_to_outputs(speed_step)
+    C = step * levels_to_outputs(current_step, current_substeps)
+    zeros = np.zeros((C.shape[0], 2))
+    rows = n - budget_samples
+    a_ub = np.vstack([np.c_[Y, -np.ones(n), np.zeros(n)],        # y <= z_max
+                      np.c_[-Y, np.zeros(n), np.ones(n)],        # y >= z_min
+                      np.c_[-V[budget_samples:], np.zeros((rows, 2))],
+                      np.c_[reversal * V, np.zeros((n, 2))],        # no reversal
+                      np.c_[C, zeros], np.c_[-C, zeros]])
+    b_ub = np.r_[np.zeros(2 * n), -speed_fraction * np.ones(rows),
+                 (1.0 if stop else 0.0) * np.ones(n),
+                 (current_limit_a - base_current_a) * np.ones(C.shape[0]),
+                 (current_limit_a + base_current_a) * np.ones(C.shape[0])]
+    w_range = sorted(((-command_limit_v - before_v) / step, (command_limit_v - before_v) / step))
+    result = scipy.optimize.linprog(np.r_[np.zeros(n), 1.0, -1.0], A_ub=a_ub, b_ub=b_ub,
+                                    bounds=[tuple(w_range)] * n + [(None, None)] * 2,
+                                    method="highs")
+    if result.status != 0:
+        raise RuntimeError(f"the least-peak-to-peak programme has no solution: {result.message}")
+    w = result.x[:n]
+    return LeastPeakToPeak(float(result.fun), before_v + step * w, Y @ w, V @ w,
+                           base_current_a + C @ w)

@@ -1,0 +1,95 @@
+"""The least-peak-to-peak bound (controller/limits.py) on the built-in FMU plant.
+
+The programme trusts linear superposition of step responses; the optimum it returns is
+replayed through the real servo and plant FMUs (calibrate.replay, a separate
+simulation) and must give the peak-to-peak and the speed the programme predicts. Being a
+lower bound, it must also be below the peak-to-peak of commands that keep the rules,
+here the plain step and the ZV-shaped step.
+"""
+
+import pathlib
+
+import fmpy
+import numpy as np
+import pytest
+
+from cmmvib.calibrate.replay import replay, step_responses
+from cmmvib.controller.limits import least_peak_to_peak, levels_to_outputs
+from cmmvib.controller.shaping import ShaperFilter, zv_shaper
+from cmmvib.cosim.scenario import load_scenario
+from cmmvib.fmus.build import ensure_built
+
+SCENARIO = pathlib.Path(__file__).resolve().parents[1] / "scenarios" / "paper_table2.yaml"
+SAMPLES, REST, BUDGET = 160, 8, 18  # window, samples before the step, 45 ms
+CURRENT_MARGIN = 0.97  # the programme keeps the current within 97 % of the servo's limit
+
+
+def _scenario(command_v):
+    # The plant starts in the direction of the move: it does not switch its
+    # direction-dependent modes when the carriage passes the 1 mm/s threshold, and so
+    # stays linear (in the runs the switch comes within the first millisecond).
+    return load_scenario(SCENARIO, overrides=[f"plant.parameters.initial_direction={np.sign(command_v)}"])
+
+
+@pytest.fixture(scope="module")
+def current_limit():
+    servo = fmpy.read_model_description(str(ensure_built("ServoLoop")))
+    return next(float(v.start) for v in servo.modelVariables if v.name == "current_limit")
+
+
+@pytest.mark.parametrize("command_v", [2.0, -2.0], ids=["start(+X)", "start(-X)"])
+def test_the_optimum_is_real_and_below_every_command_that_keeps_the_rules(current_limit, command_v):
+    scenario = _scenario(command_v)
+    responses = step_responses(scenario, command_v, SAMPLES, rest=REST)
+    current = responses.fine["servo.motor_current"]
+    fine = current.size // SAMPLES
+    optimum = least_peak_to_peak(responses.accel, responses.speed_fraction, current,
+                                 before_v=0.0, after_v=command_v, budget_samples=BUDGET,
+                                 command_limit_v=scenario.dac_range_v,
+                                 current_limit_a=CURRENT_MARGIN * current_limit,
+                                 current_substeps=fine)
+    # The constraints hold on the linear prediction.
+    assert np.all(optimum.speed_fraction[BUDGET:] >= 0.95 - 1e-9)
+    assert np.all(optimum.speed_fraction >= -1e-9)
+    assert np.all(np.abs(optimum.current_a) <= current_limit + 1e-6)
+    assert np.all(np.abs(optimum.command_v) <= scenario.dac_range_v + 1e-9)
+    assert optimum.peak_to_peak == pytest.approx(np.ptp(optimum.accel_v), rel=1e-6)
+
+    def replayed(command):
+        result = replay(scenario, np.r_[np.zeros(REST), command, np.full(40, command_v)],
+                        fine_signals=("servo.motor_current",))
+        accel_v = result.accel[REST:REST + SAMPLES] - np.median(result.accel[:REST])
+        speed = result.velocity[REST:REST + SAMPLES] / (command_v * scenario.motion.speed_per_volt)
+        return accel_v, speed, result.fine["servo.motor_current"]
+
+    # The real FMUs, driven by the optimal command, do what the programme predicted.
+    accel_v, speed, current_a = replayed(optimum.command_v)
+    # (To 0.5 % of the peak-to-peak: with the full current limit in the programme the
+    # replay departed by 0.8 %, the discrete servo clipping where the optimum rides the
+    # limit; with CURRENT_MARGIN by 0.15 %.)
+    np.testing.assert_allclose(accel_v, optimum.accel_v, atol=5e-3 * np.ptp(optimum.accel_v))
+    assert np.ptp(accel_v) == pytest.approx(optimum.peak_to_peak, rel=5e-3)
+    assert np.all(speed[BUDGET:] >= 0.95 - 1e-6)
+    assert np.abs(current_a).max() <= current_limit * (1 + 1e-6)
+
+    # A lower bound: the plain step and the ZV-shaped step keep the rules (checked on
+    # the same linear model) and have a larger peak-to-peak.
+    shaper = ShaperFilter(zv_shaper(15.0, 0.015), scenario.controller_step_ns * 1e-9)
+    for command in (np.full(SAMPLES, command_v),
+                    np.array([shaper.step(command_v) for _ in range(SAMPLES)])):
+        w = command / command_v
+        assert np.all((levels_to_outputs(responses.speed_fraction) @ w)[BUDGET:] >= 0.95)
+        assert np.all(np.abs(command_v * levels_to_outputs(current, fine) @ w) <= current_limit)
+        assert np.ptp(replayed(command)[0]) > 1.5 * optimum.peak_to_peak
+
+
+def test_an_impossible_budget_and_a_missing_step_are_reported():
+    # A first-order lag cannot reach 95 % in one sample with the command limited to 1.25x.
+    n = 40
+    speed = 1.0 - np.exp(-np.arange(n) / 5.0)
+    with pytest.raises(RuntimeError, match="no solution"):
+        least_peak_to_peak(np.diff(np.r_[0.0, speed]), speed, np.zeros(n), before_v=0.0,
+                           after_v=2.0, budget_samples=1, command_limit_v=2.5, current_limit_a=1.0)
+    with pytest.raises(ValueError, match="does not change"):
+        least_peak_to_peak(speed, speed, speed, before_v=1.0, after_v=1.0, budget_samples=5,
+                           command_limit_v=10.0, current_limit_a=1.0)
