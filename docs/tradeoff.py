@@ -24,9 +24,12 @@ import tempfile
 import time
 
 import fmpy
+import numpy as np
 
+from cmmvib.calibrate.replay import step_responses
 from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent
 from cmmvib.cosim.runner import run_case
+from cmmvib.controller.limits import least_peak_to_peak
 from cmmvib.cosim.scenario import CaseSpec, load_scenario
 from cmmvib.fmus.build import ensure_built
 
@@ -92,6 +95,46 @@ def rigid_body_bound(none_ptp, budget_ms):
     return peak_v, [improvement_percent(p, peak_v) for p in none_ptp]
 
 
+#: The bound keeps the servo current within this fraction of its limit (where the
+#: replay of the optimum agrees with the programme to 0.15 %; tests/test_controller_limits.py).
+CURRENT_MARGIN = 0.97
+
+
+def plant_bound(budget_ms, samples=256):
+    """Least peak-to-peak per column for any command within the budget (an LP).
+
+    The unit step responses of the accelerometer, carriage velocity and servo current
+    come from a noise-free replay of the move's step through the servo and plant, with
+    the plant starting in the move's direction (``calibrate.replay.step_responses``); a
+    stop is the same response with the opposite sign, from the running current.
+    ``controller/limits.py`` has the programme and why it is a lower bound.
+
+    Returns
+    -------
+    tuple
+        (uncontrolled peak-to-peak per column [V], LeastPeakToPeak per column)
+    """
+    servo = fmpy.read_model_description(str(ensure_built("ServoLoop")))
+    current_limit = next(float(v.start) for v in servo.modelVariables if v.name == "current_limit")
+    none_ptp, optima = [], []
+    for move in load_scenario(SCENARIO).motion.moves:
+        scenario = load_scenario(SCENARIO, overrides=[
+            f"plant.parameters.initial_direction={float(move.direction)}"])
+        budget = int(np.ceil(budget_ms * 1e-3 / (scenario.controller_step_ns * 1e-9)))
+        signed = move.direction * move.command_v
+        responses = step_responses(scenario, signed, samples)
+        current = responses.fine["servo.motor_current"]
+        running = responses.final["servo.motor_current"]
+        for before, after, base in ((0.0, signed, 0.0), (signed, 0.0, running)):
+            none_ptp.append(float(np.ptp(responses.accel * (after - before))))
+            optima.append(least_peak_to_peak(
+                responses.accel, responses.speed_fraction, current, before_v=before, after_v=after,
+                budget_samples=budget, command_limit_v=scenario.dac_range_v,
+                current_limit_a=CURRENT_MARGIN * current_limit, base_current_a=base,
+                current_substeps=current.size // samples))
+    return none_ptp, optima
+
+
 def write(results, cycles, seconds, out):
     none, zv = results["none"], results["zv"]
     budget = max(zv["rise_ms"])
@@ -144,11 +187,27 @@ def write(results, cycles, seconds, out):
                "behind ZV. " if reaching else "No variant reaches 75 % in all four columns. ")
             + "The peak-to-peak of the event window is mostly the acceleration of the speed "
             "change, which only a slower change lowers.")
-    lines += ["", f"For scale, the rigid-body limit: a speed change that reaches 95 % within "
-              f"{budget:.1f} ms accelerates by at least {peak_v:.3f} V on the accelerometer "
-              f"(0.95 dv / T times the sensitivity), so no controller within the budget gets more "
-              f"than about {_cells(bound)} % less peak-to-peak; the 75 % asked for is inside "
-              "that limit, so the gap is this controller's, not the plant's."]
+    none_lp, optima = plant_bound(budget)
+    least = [o.peak_to_peak for o in optima]
+    commands = [float(np.abs(o.command_v).max()) for o in optima]
+    currents = [float(np.abs(o.current_a).max()) for o in optima]
+    lp_bound = [improvement_percent(a, b) for a, b in zip(none_lp, least)]
+    lines += ["", "## What the plant allows", "",
+              f"* Rigid-body limit: a speed change that reaches 95 % within {budget:.1f} ms "
+              f"accelerates by at least {peak_v:.3f} V on the accelerometer (0.95 dv / T times "
+              f"the sensitivity): at most about {_cells(bound)} % less peak-to-peak.",
+              f"* With the servo, belt and arm (`controller/limits.py`, a linear programme on the "
+              "noise-free plant's step responses; every command value of the 256-sample window "
+              f"free and known in advance, the servo current within {100 * CURRENT_MARGIN:.0f} % of its "
+              "limit, the carriage not reversing, the speed change at "
+              "95 % from the budget on): the "
+              f"least peak-to-peak is {' / '.join(f'{v:.3f}' for v in least)} V, "
+              f"{_cells(lp_bound)} % less than without control (commands up to "
+              f"{max(commands):.1f} V, servo current up to {max(currents):.1f} A).",
+              "",
+              "So 75 % within the budget is possible on this plant, for a controller that knows "
+              "the plant exactly and plans each whole speed change; the gap to the variants above "
+              "is the controller's, not the plant's (docs/controller.md lists what was tried)."]
     out.write_text("\n".join(lines) + "\n")
 
 
