@@ -277,7 +277,7 @@ class PredictiveCore:
 
         return v, predict, model_stable, loop_radius, reason
 
-    def apply(self, model, reference_v, v):
+    def apply(self, model, reference_v, v, correction_floor=None):
         """Pass v through the washout, clip the total command, advance filter and washout.
 
         Returns
@@ -287,12 +287,22 @@ class PredictiveCore:
         """
         limit = self.settings.dac_limit_v
         correction = self.washout.output(v)
+        clipped = False
+        if correction_floor is not None:  # (sign, bound): sign * correction >= -bound
+            sign, bound = correction_floor
+            if sign * correction < -bound:
+                correction, clipped = -sign * bound, True
         command = reference_v + correction
         if not math.isfinite(command):
             command, correction = reference_v, 0.0
             self.washout.reset()
         command = min(max(command, -limit), limit)
-        self.washout.update(v)
+        if clipped and self.washout.enabled:
+            # The washout's state accumulates the correction actually sent, so what it
+            # returns later is what was withheld: the travel stays exact.
+            self.washout.state += (1.0 - self.washout.pole) * correction
+        else:
+            self.washout.update(v)
         self.kalman.time_update(model, command)
         return command, correction
 
@@ -323,6 +333,10 @@ class AdaptiveController:
         self.previous_command = 0.0
         self.smoothed_reference = 0.0
         self.ramp = ReferenceRamp(settings.reference_ramp_s, settings.sample_time_s)
+        self.guard_reference = 0.0
+        self.guard_step = 0.0
+        self.guard_smoothed = 0.0
+        self.guard_age = 0
         self.previous_direction = 0.0
         self.previous_noise_mean = 0.0
         self.regime = 0.0
@@ -458,7 +472,18 @@ class AdaptiveController:
             v = 0.0
         predicted = predict(v) if predict is not None else np.zeros(0)
         self.predicted_next = float(predicted[0]) if predicted.size else 0.0
-        command, correction = self.core.apply(model, u_s, v)
+        floor = None
+        if settings.speed_guard_s > 0.0:
+            if reference_command != self.guard_reference and math.isfinite(reference_command):
+                self.guard_step = float(reference_command) - self.guard_reference
+                self.guard_reference = float(reference_command)
+            # The guard's time counts from the end of the reference's change (a ramp's end).
+            self.guard_age = 0 if u_s != self.guard_smoothed else self.guard_age + 1
+            self.guard_smoothed = u_s
+            if self.guard_step and self.guard_age >= settings.speed_guard_s * settings.sample_rate_hz:
+                floor = (math.copysign(1.0, self.guard_step),
+                         settings.speed_guard_fraction * abs(self.guard_step))
+        command, correction = self.core.apply(model, u_s, v, floor)
 
         self.previous_command = command
         self.sample += 1

@@ -115,6 +115,13 @@ class ControllerSettings:
     reference_smoothing : str
         When eq. 15 applies: ``"transient"`` (only during a model transient,
         as the paper's section 3.2), ``"always"`` or ``"off"``.
+    speed_guard_s : float
+        Time-to-speed guard (*not in the paper*; 0: off): from this time after a step
+        of the reference on [s], the correction never withholds more than
+        `speed_guard_fraction` of the step (it is clipped; the washout then counts the
+        correction actually sent, so the travel stays exact).
+    speed_guard_fraction : float
+        The most of a step the correction may withhold after `speed_guard_s` (0.03).
     reference_ramp_s : float
         Rate limit of the reference (*not in the paper*; 0: off): each step of
         the motion program's reference becomes a linear ramp of this duration
@@ -182,6 +189,8 @@ use_covariance_reset, use_fallback : bool
     smoothing_coefficient: float = 0.95
     reference_smoothing: str = "transient"
     reference_ramp_s: float = 0.0
+    speed_guard_s: float = 0.0
+    speed_guard_fraction: float = 0.03
     transient_samples: int = 20
     min_samples_after_cold_start: int = 120
     covariance_reset: float = 1.0
@@ -226,6 +235,12 @@ use_covariance_reset, use_fallback : bool
         if self.reference_smoothing not in ("transient", "always", "off"):
             raise ValueError("controller setting 'reference_smoothing' must be 'transient', "
                              f"'always' or 'off', got {self.reference_smoothing!r}")
+        if not (math.isfinite(self.speed_guard_s) and self.speed_guard_s >= 0.0):
+            raise ValueError("controller setting 'speed_guard_s' must be >= 0 (0: off), "
+                             f"got {self.speed_guard_s!r}")
+        if not 0.0 <= self.speed_guard_fraction < 1.0:
+            raise ValueError("controller setting 'speed_guard_fraction' must be in [0, 1), "
+                             f"got {self.speed_guard_fraction!r}")
         if not (math.isfinite(self.reference_ramp_s) and self.reference_ramp_s >= 0.0):
             raise ValueError("controller setting 'reference_ramp_s' must be >= 0 (0: off), "
                              f"got {self.reference_ramp_s!r}")
@@ -275,7 +290,7 @@ use_covariance_reset, use_fallback : bool
             use_fallback=False, reference_smoothing="off",
             reset_identifier_on_change=False, excitation_ratio=0.0, excitation_hold_samples=0,
             model_memory=False,
-            prediction_error_ratio=0.0)
+            prediction_error_ratio=0.0, speed_guard_s=0.0)
 
 
 #: The parameters of the paper's experiment (section 3.3).
@@ -289,11 +304,12 @@ PAPER = ControllerSettings()
 #: adaptation only in the 0.5 s after each motion event (without a dead zone the
 #: models are refitted to noise in every dwell and each move starts on a wrong
 #: model), one model per direction of motion, less Kalman gain (less sensor noise
-#: fed back) and the closed-loop prediction supervision as a safety net.
+#: fed back), the closed-loop prediction supervision as a safety net and the
+#: time-to-speed guard (with a stiffer servo the law held the move back past ZV's time).
 TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
                             control_weight=0.1, prediction_horizon=5,
                             excitation_hold_samples=200, prediction_error_ratio=2.0,
-                            model_memory=True, measurement_noise=4.0e-4)
+                            model_memory=True, measurement_noise=4.0e-4, speed_guard_s=0.03)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

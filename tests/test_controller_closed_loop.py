@@ -152,3 +152,18 @@ def test_a_reference_ramp_trades_time_to_speed_for_vibration(uncontrolled):
     np.testing.assert_allclose(travel, travel0, rtol=1e-3)
     assert np.all(np.array(energy_ramp) < np.array(energy_step))
     assert np.all(rise_ramp > rise_step)
+
+
+def test_the_speed_guard_keeps_the_time_to_speed_and_the_travel(uncontrolled, zv):
+    # A law that holds the move back (N_p 8 here) reaches speed after ZV; the guard
+    # (from 30 ms after a step the correction never withholds more than 3 % of the step)
+    # brings it before, with the travel still that of the uncontrolled move.
+    _, travel0, _ = uncontrolled
+    aggressive = dataclasses.replace(TUNED, prediction_horizon=8, speed_guard_s=0.0)
+    _, travel_off, rise_off = _run(AdaptiveController(aggressive).step)
+    guarded = dataclasses.replace(aggressive, speed_guard_s=0.03)
+    _, travel_on, rise_on = _run(AdaptiveController(guarded).step)
+    assert np.any(rise_off > zv[2]), (rise_off, zv[2])
+    assert np.all(rise_on <= zv[2]), (rise_on, zv[2])
+    np.testing.assert_allclose(travel_on, travel0, rtol=1e-3)
+    np.testing.assert_allclose(travel_off, travel0, rtol=1e-3)

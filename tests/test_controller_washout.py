@@ -40,3 +40,37 @@ def test_a_transient_correction_moves_nothing_in_the_end():
 def test_bad_washout_parameters_are_rejected():
     with pytest.raises(ValueError, match="corner_hz"):
         Washout(corner_hz=-1.0, sample_time_s=0.0025)
+
+
+def test_a_clipped_correction_still_returns_all_travel():
+    # The time-to-speed guard clips the correction after the washout; the core then
+    # advances the washout with the correction actually sent, so the sum of what was
+    # sent still comes back to zero (the travel stays exact), and the clip holds.
+    import dataclasses
+
+    from cmmvib.controller.adaptive import PredictiveCore
+    from cmmvib.controller.settings import TUNED
+    from cmmvib.controller.state_space import arx_to_state_space
+
+    core = PredictiveCore(dataclasses.replace(TUNED, washout_corner_hz=2.0), 2)
+    model = arx_to_state_space(np.array([0.5, -0.2]), np.array([0.1, 0.05]))
+    v = np.zeros(3000)
+    v[:150] = -1.5
+    sent, unclipped = [], []
+    for k, value in enumerate(v):
+        floor = (1.0, 0.06) if 20 <= k < 400 else None  # sign * correction >= -0.06
+        unclipped.append(core.washout.output(value))
+        _, correction = core.apply(model, 2.0, value, floor)
+        sent.append(correction)
+    sent = np.array(sent)
+    assert np.all(sent[20:400] >= -0.06 - 1e-12)
+    assert np.any(np.array(unclipped[20:400]) < -0.06 - 1e-3)  # the clip did act
+    assert abs(sent.sum()) < 1e-6 * 150 * 1.5
+    # Without the state correction the clipped part would come back too: net travel.
+    naive = Washout(corner_hz=2.0, sample_time_s=0.0025)
+    total = 0.0
+    for k, value in enumerate(v):
+        c = naive.output(value)
+        total += max(c, -0.06) if 20 <= k < 400 else c
+        naive.update(value)
+    assert abs(total) > 1e3 * abs(sent.sum())
