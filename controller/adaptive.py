@@ -194,6 +194,7 @@ class PredictiveCore:
         self.kalman = KalmanFilter(order, settings.process_noise, settings.measurement_noise,
                                    settings.covariance_reset)
         self.washout = Washout(settings.washout_corner_hz, settings.sample_time_s)
+        self._cache = None  # (check, A, law, stable, radius, reason) of the last model
 
     def augmented(self, model):
         """Plant model with the washout appended: (A, B, E, C) of the law's system.
@@ -219,7 +220,7 @@ class PredictiveCore:
         C[:n] = model.C
         return A, B, E, C
 
-    def compute(self, model, reference_v, check_stability):
+    def compute(self, model, reference_v, check_stability, model_changed=True):
         """Law output v, the prediction for a given v and stability figures for the current state.
 
         Parameters
@@ -231,6 +232,9 @@ class PredictiveCore:
             its known values over the horizon, shape (N_p,) [V].
         check_stability : bool
             Run the fallback checks (model poles, predicted closed loop).
+        model_changed : bool, optional
+            False when `model` has the parameters of the previous call's: the law
+            and the stability figures are then reused.
 
         Returns
         -------
@@ -241,9 +245,17 @@ class PredictiveCore:
             checked.
         """
         settings = self.settings
-        A, B, E, C = self.augmented(model)
-        law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
-                             known_input_matrix=E, control_horizon=settings.control_horizon)
+        cached = self._cache
+        if not model_changed and cached is not None and cached[0] == check_stability:
+            # The same model as at the last sample (the identifier holds it outside the
+            # adaptation windows): the law and the stability figures are the same too.
+            _, A, law, model_stable, loop_radius, reason = cached
+        else:
+            A, B, E, C = self.augmented(model)
+            law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
+                                 known_input_matrix=E, control_horizon=settings.control_horizon)
+            model_stable, loop_radius, reason = self._stability(model, A, B, law, check_stability)
+            self._cache = (check_stability, A, law, model_stable, loop_radius, reason)
         if self.washout.enabled:
             state = np.empty(A.shape[0])
             state[:-1] = self.kalman.state
@@ -255,17 +267,6 @@ class PredictiveCore:
         else:
             known = law.known_response * reference_v
         v = law.command(state, known)
-        model_stable = None
-        loop_radius = math.nan
-        reason = ""
-        if check_stability:
-            model_stable = arx_is_stable(model.A[:, 0], settings.max_spectral_radius)
-            if not model_stable:
-                reason = "model_unstable"
-            else:
-                loop_radius = spectral_radius(A - np.outer(B, law.state_gain))
-                if not loop_radius < settings.max_spectral_radius:
-                    reason = "closed_loop_unstable"
         if not math.isfinite(v) and not reason:
             reason = "command_not_finite"
         if reason:
@@ -276,6 +277,16 @@ class PredictiveCore:
             return law.predicted_outputs(state, applied_v, known)
 
         return v, predict, model_stable, loop_radius, reason
+
+    def _stability(self, model, A, B, law, check_stability):
+        """(model_stable, closed-loop spectral radius, fallback reason) of a model and law."""
+        if not check_stability:
+            return None, math.nan, ""
+        limit = self.settings.max_spectral_radius
+        if not arx_is_stable(model.A[:, 0], limit):
+            return False, math.nan, "model_unstable"
+        radius = spectral_radius(A - np.outer(B, law.state_gain))
+        return True, radius, ("" if radius < limit else "closed_loop_unstable")
 
     def apply(self, model, reference_v, v, correction_floor=None):
         """Pass v through the washout, clip the total command, advance filter and washout.
@@ -384,11 +395,13 @@ class AdaptiveController:
                             and direction != self.previous_direction)
         if direction != 0.0:
             self.previous_direction = direction
+        restored = False
         if settings.model_memory and direction != self.regime:
             if self.regime != 0.0:  # a move ends or reverses: keep its direction's models
                 self.saved_models[self.regime] = self.identifier.save_models()
             if direction in self.saved_models:  # a move starts: its direction's models
                 self.identifier.restore_models(self.saved_models[direction])
+                restored = True
             self.regime = direction
 
         y = float(y_sample)
@@ -409,6 +422,7 @@ class AdaptiveController:
                 reason = "model_not_finite"
                 identification = None
 
+        model_changed = True
         events = identification.events if identification is not None else ()
         abrupt = bool(events) or (settings.use_direction_change and direction_change)
         covariance_reset = False
@@ -438,10 +452,15 @@ class AdaptiveController:
         u_s = self.smoothed_reference
 
         if identification is not None:
-            if identification.order != self._model.order:
+            order_changed = identification.order != self._model.order
+            if order_changed:
                 self.core.kalman.change_order(identification.order)
-            self._model = arx_to_state_space(identification.a, identification.b,
-                                             settings.sample_time_s)
+            # The identifier holds its models while it does not adapt: then the model, and
+            # with it the law, is the last sample's.
+            model_changed = excited or restored or order_changed or self.sample == 0
+            if model_changed:
+                self._model = arx_to_state_space(identification.a, identification.b,
+                                                 settings.sample_time_s)
             y_centred = y - identification.noise_mean if settings.use_noise_mean else y
             if settings.prediction_error_ratio > 0.0:
                 weight = 1.0 / settings.prediction_error_window
@@ -456,7 +475,8 @@ class AdaptiveController:
         v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         if not reason:
             v, predict, model_stable, loop_radius, reason = self.core.compute(
-                model, u_s if future is None else future, check_stability=settings.use_fallback)
+                model, u_s if future is None else future, check_stability=settings.use_fallback,
+                model_changed=model_changed)
         if settings.use_fallback and not reason:
             informative = self.excited_samples if self.excitation is not None else self.sample
             if informative < settings.min_samples_after_cold_start:
@@ -548,7 +568,7 @@ class FixedModelController:
             estimate = self.core.kalman.measurement_update(self.model, y - self.noise_mean_v).state
             first = self._unstable_reason is None
             v, predict, model_stable, loop_radius, reason = self.core.compute(
-                self.model, reference, check_stability=first)
+                self.model, reference, check_stability=first, model_changed=first)
             if first:
                 self._unstable_reason = reason
             elif self._unstable_reason:

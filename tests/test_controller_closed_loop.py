@@ -167,3 +167,36 @@ def test_the_speed_guard_keeps_the_time_to_speed_and_the_travel(uncontrolled, zv
     assert np.all(rise_on <= zv[2]), (rise_on, zv[2])
     np.testing.assert_allclose(travel_on, travel0, rtol=1e-3)
     np.testing.assert_allclose(travel_off, travel0, rtol=1e-3)
+
+
+def test_reusing_the_law_while_the_identifier_holds_its_model_changes_nothing(monkeypatch):
+    # Outside the adaptation windows the model, and so the law and the stability
+    # figures, are the last sample's; the core then reuses them. The commands must be
+    # those of a controller that rebuilds everything at every sample.
+    from cmmvib.controller.adaptive import PredictiveCore
+
+    reference, direction, _, _ = _program()
+
+    def commands():
+        controller = AdaptiveController(TUNED)
+        plant = ModePlant(PARAMETERS, seed=7)
+        sent = []
+        for k in range(reference.size):
+            sent.append(controller.step(plant.measure(), reference[k], direction[k]))
+            plant.step(sent[-1])
+        return np.array(sent)
+
+    reused = []
+    original = PredictiveCore.compute
+
+    def counting(self, model, reference_v, check_stability, model_changed=True):
+        reused.append(not model_changed)
+        return original(self, model, reference_v, check_stability, model_changed)
+
+    monkeypatch.setattr(PredictiveCore, "compute", counting)
+    cached = commands()
+    assert 0.2 < np.mean(reused) < 0.9  # the reuse did happen, and not always
+    monkeypatch.setattr(PredictiveCore, "compute",
+                        lambda self, model, reference_v, check_stability, model_changed=True:
+                        original(self, model, reference_v, check_stability, True))
+    np.testing.assert_array_equal(cached, commands())
