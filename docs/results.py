@@ -17,21 +17,19 @@ controller on an ARX(8) model fitted by batch least squares
 
 import argparse
 import datetime
-import functools
 import multiprocessing
 import pathlib
 import sys
 import tempfile
 import time
 
-import fmpy
 import yaml
 
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent, metrics_from_log
 from cmmvib.cosim.runner import run_case
 from cmmvib.cosim.scenario import CaseSpec, load_scenario
-from cmmvib.fmus.build import ensure_built
+from cmmvib.fmus.build import parameter_start_values
 from cmmvib.ident.batch import fit_arx
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -51,16 +49,9 @@ CASES = [
 ]
 
 
-@functools.lru_cache(maxsize=None)
-def _start_values(model):
-    md = fmpy.read_model_description(str(ensure_built(model)))
-    return {v.name: float(v.start) for v in md.modelVariables
-            if v.causality == "parameter" and v.start is not None}
-
-
 def conditions():
     """(name, function that edits the scenario dict) for every plant condition."""
-    plant, servo = _start_values("CmmPlant"), _start_values("ServoLoop")
+    plant, servo = parameter_start_values("CmmPlant"), parameter_start_values("ServoLoop")
 
     def extension(value):
         def edit(data):

@@ -23,7 +23,6 @@ import sys
 import tempfile
 import time
 
-import fmpy
 import numpy as np
 
 from cmmvib.calibrate.replay import step_responses
@@ -31,7 +30,7 @@ from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent
 from cmmvib.cosim.runner import run_case
 from cmmvib.controller.limits import least_peak_to_peak
 from cmmvib.cosim.scenario import CaseSpec, load_scenario
-from cmmvib.fmus.build import ensure_built
+from cmmvib.fmus.build import parameter_start_values
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "paper_table2.yaml"
@@ -88,9 +87,7 @@ def rigid_body_bound(none_ptp, budget_ms):
     scenario = load_scenario(SCENARIO)
     move = scenario.motion.moves[0]
     speed_change = move.command_v * scenario.motion.speed_per_volt
-    description = fmpy.read_model_description(str(ensure_built("CmmPlant")))
-    sensitivity = next(float(v.start) for v in description.modelVariables
-                       if v.name == "accelerometer_sensitivity")
+    sensitivity = parameter_start_values("CmmPlant")["accelerometer_sensitivity"]
     peak_v = sensitivity * 0.95 * speed_change / (1e-3 * budget_ms)
     return peak_v, [improvement_percent(p, peak_v) for p in none_ptp]
 
@@ -114,8 +111,7 @@ def plant_bound(budget_ms, samples=256):
     tuple
         (uncontrolled peak-to-peak per column [V], LeastPeakToPeak per column)
     """
-    servo = fmpy.read_model_description(str(ensure_built("ServoLoop")))
-    current_limit = next(float(v.start) for v in servo.modelVariables if v.name == "current_limit")
+    current_limit = parameter_start_values("ServoLoop")["current_limit"]
     none_ptp, optima = [], []
     for move in load_scenario(SCENARIO).motion.moves:
         scenario = load_scenario(SCENARIO, overrides=[

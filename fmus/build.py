@@ -41,7 +41,8 @@ from pathlib import Path
 from cmmvib.cosim.errors import BuildError
 
 __all__ = ["MODELS", "FMI_VERSIONS", "INTERFACES", "FmuSources", "model_sources", "model_description_text",
-           "ensure_built", "build_fmu", "cache_dir", "source_hash", "fmu_file_name"]
+           "parameter_start_values", "ensure_built", "build_fmu", "cache_dir", "source_hash",
+           "fmu_file_name"]
 
 #: The models this project builds, by model identifier.
 MODELS = ("CmmPlant", "ServoLoop")
@@ -326,6 +327,24 @@ def model_description_text(sources):
             return sources.model_description.read_bytes()
         return _to_bytes(_fmi2_me_description(sources))
     return _to_bytes(_fmi3_description(sources))
+
+
+@lru_cache(maxsize=None)
+def parameter_start_values(name):
+    """``{parameter name: start value}`` of a built-in model, from its model description.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`MODELS`.
+    """
+    root = ET.fromstring(model_sources(name).model_description.read_bytes())
+    values = {}
+    for variable in root.iter("ScalarVariable"):
+        real = variable.find("Real")
+        if variable.get("causality") == "parameter" and real is not None and real.get("start"):
+            values[variable.get("name")] = float(real.get("start"))
+    return values
 
 
 def _fmi_header_dir():

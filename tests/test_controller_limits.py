@@ -9,7 +9,6 @@ here the plain step and the ZV-shaped step.
 
 import pathlib
 
-import fmpy
 import numpy as np
 import pytest
 
@@ -17,7 +16,7 @@ from cmmvib.calibrate.replay import replay, step_responses
 from cmmvib.controller.limits import least_peak_to_peak, levels_to_outputs
 from cmmvib.controller.shaping import ShaperFilter, zv_shaper
 from cmmvib.cosim.scenario import load_scenario
-from cmmvib.fmus.build import ensure_built
+from cmmvib.fmus.build import parameter_start_values
 
 SCENARIO = pathlib.Path(__file__).resolve().parents[1] / "scenarios" / "paper_table2.yaml"
 SAMPLES, REST, BUDGET = 160, 8, 18  # window, samples before the step, 45 ms
@@ -33,8 +32,7 @@ def _scenario(command_v):
 
 @pytest.fixture(scope="module")
 def current_limit():
-    servo = fmpy.read_model_description(str(ensure_built("ServoLoop")))
-    return next(float(v.start) for v in servo.modelVariables if v.name == "current_limit")
+    return parameter_start_values("ServoLoop")["current_limit"]
 
 
 @pytest.mark.parametrize("command_v", [2.0, -2.0], ids=["start(+X)", "start(-X)"])

@@ -87,3 +87,16 @@ def test_direct_feedthrough_is_declared_where_the_c_code_has_it():
         assert t0 - t1 == pytest.approx(kp * kt * 1.0)
     finally:
         inst.close()
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_parameter_start_values_are_those_fmpy_reads_from_the_built_fmu(name):
+    import fmpy
+
+    from cmmvib.fmus.build import ensure_built, parameter_start_values
+
+    description = fmpy.read_model_description(str(ensure_built(name)))
+    expected = {v.name: float(v.start) for v in description.modelVariables
+                if v.causality == "parameter" and v.type == "Real" and v.start is not None}
+    assert parameter_start_values(name) == expected
+    assert expected  # the models have real parameters
