@@ -38,6 +38,7 @@ __all__ = [
     "FALLBACK_REASONS",
     "StepRecord",
     "ReferenceRamp",
+    "SpeedGuard",
     "PredictiveCore",
     "AdaptiveController",
     "FixedModelController",
@@ -174,6 +175,51 @@ class ReferenceRamp:
         steps = self.value + math.copysign(self.rate, gap) * np.arange(horizon)
         future = np.minimum(steps, self.target) if gap > 0 else np.maximum(steps, self.target)
         return self.value, future
+
+
+class SpeedGuard:
+    """The time-to-speed rule: after a step, the correction may not withhold much of it.
+
+    From `delay_s` after the reference (as sent, after a ramp) stops changing, the
+    correction may not oppose the last step of the motion program's reference by more
+    than `fraction` of that step.
+
+    Parameters
+    ----------
+    delay_s : float
+        0 switches the guard off.
+    fraction : float
+    sample_time_s : float
+    """
+
+    def __init__(self, delay_s, fraction, sample_time_s):
+        self.delay_samples = round(delay_s / sample_time_s) if delay_s > 0 else math.inf
+        self.fraction = fraction
+        self.reference = 0.0
+        self.step = 0.0
+        self.sent = 0.0
+        self.age = 0
+
+    def floor(self, reference, sent_reference):
+        """``(sign, bound)`` with ``sign * correction >= -bound`` required, or None.
+
+        Parameters
+        ----------
+        reference : float
+            The motion program's reference at this sample [V].
+        sent_reference : float
+            The reference the controller sends (ramped, smoothed) [V].
+        """
+        if self.delay_samples == math.inf:
+            return None
+        if reference != self.reference and math.isfinite(reference):
+            self.step = float(reference) - self.reference
+            self.reference = float(reference)
+        self.age = 0 if sent_reference != self.sent else self.age + 1
+        self.sent = sent_reference
+        if self.step and self.age >= self.delay_samples:
+            return math.copysign(1.0, self.step), self.fraction * abs(self.step)
+        return None
 
 
 class PredictiveCore:
@@ -344,10 +390,8 @@ class AdaptiveController:
         self.previous_command = 0.0
         self.smoothed_reference = 0.0
         self.ramp = ReferenceRamp(settings.reference_ramp_s, settings.sample_time_s)
-        self.guard_reference = 0.0
-        self.guard_step = 0.0
-        self.guard_smoothed = 0.0
-        self.guard_age = 0
+        self.speed_guard = SpeedGuard(settings.speed_guard_s, settings.speed_guard_fraction,
+                                      settings.sample_time_s)
         self.previous_direction = 0.0
         self.previous_noise_mean = 0.0
         self.regime = 0.0
@@ -492,17 +536,7 @@ class AdaptiveController:
             v = 0.0
         predicted = predict(v) if predict is not None else np.zeros(0)
         self.predicted_next = float(predicted[0]) if predicted.size else 0.0
-        floor = None
-        if settings.speed_guard_s > 0.0:
-            if reference_command != self.guard_reference and math.isfinite(reference_command):
-                self.guard_step = float(reference_command) - self.guard_reference
-                self.guard_reference = float(reference_command)
-            # The guard's time counts from the end of the reference's change (a ramp's end).
-            self.guard_age = 0 if u_s != self.guard_smoothed else self.guard_age + 1
-            self.guard_smoothed = u_s
-            if self.guard_step and self.guard_age >= settings.speed_guard_s * settings.sample_rate_hz:
-                floor = (math.copysign(1.0, self.guard_step),
-                         settings.speed_guard_fraction * abs(self.guard_step))
+        floor = self.speed_guard.floor(reference_command, u_s)
         command, correction = self.core.apply(model, u_s, v, floor)
 
         self.previous_command = command

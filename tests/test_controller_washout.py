@@ -1,11 +1,15 @@
 """The washout is the discrete filter (z - 1)/(z - a_w) and returns all travel."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 import scipy.signal
 
+from cmmvib.controller.adaptive import PredictiveCore
+from cmmvib.controller.settings import TUNED
+from cmmvib.controller.state_space import arx_to_state_space
 from cmmvib.controller.washout import Washout
 
 
@@ -46,12 +50,6 @@ def test_a_clipped_correction_still_returns_all_travel():
     # The time-to-speed guard clips the correction after the washout; the core then
     # advances the washout with the correction actually sent, so the sum of what was
     # sent still comes back to zero (the travel stays exact), and the clip holds.
-    import dataclasses
-
-    from cmmvib.controller.adaptive import PredictiveCore
-    from cmmvib.controller.settings import TUNED
-    from cmmvib.controller.state_space import arx_to_state_space
-
     core = PredictiveCore(dataclasses.replace(TUNED, washout_corner_hz=2.0), 2)
     model = arx_to_state_space(np.array([0.5, -0.2]), np.array([0.1, 0.05]))
     v = np.zeros(3000)
