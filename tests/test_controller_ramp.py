@@ -69,3 +69,22 @@ def test_the_controller_sends_the_ramp_and_logs_it():
         logged.append(controller.last_record.smoothed_reference_v)
     np.testing.assert_allclose(logged[10:20], 2.0 * np.arange(1, 11) / 10, rtol=1e-12)
     np.testing.assert_allclose(logged[20:], 2.0)
+
+
+def test_the_speed_guard_starts_its_delay_when_the_sent_reference_stops_changing():
+    from cmmvib.controller.adaptive import SpeedGuard
+
+    assert SpeedGuard(0.0, 0.03, T).floor(2.0, 2.0) is None  # off
+    guard, ramp = SpeedGuard(0.01, 0.03, T), ReferenceRamp(0.02, T)  # 4 samples, 8 samples
+    floors = []
+    for k in range(30):
+        raw = 2.0 if k >= 5 else 0.0
+        sent, _ = ramp.step(raw, 3)
+        floors.append(guard.floor(raw, sent))
+    # The ramp runs over samples 5..12; its value then stays, and from 4 samples later the
+    # correction may no longer withhold more than 3 % of the 2 V step.
+    assert all(f is None for f in floors[:16])
+    assert all(f == (1.0, pytest.approx(0.06)) for f in floors[16:])
+    # A stop: the sign turns, the delay starts again.
+    stop = [guard.floor(0.0, 0.0) for _ in range(6)]
+    assert stop[:4] == [None] * 4 and stop[4] == (-1.0, pytest.approx(0.06))
