@@ -161,6 +161,19 @@ def _event_lines(axis, record):
         axis.axvline(event["time_s"], color="0.6", ls=":", lw=0.8)
 
 
+def _runs_with_events(records, baseline_index, missing):
+    """(indices of the runs with metrics and events, a note for each other run, the baseline).
+
+    The baseline is `baseline_index` if that run is usable, else the first usable run
+    (None when there is none).
+    """
+    usable = [i for i, r in enumerate(records) if r.metrics is not None and r.reached_events()]
+    notes = [f"{records[i].label}: {missing} (no metrics; see the run's notes)."
+             for i in range(len(records)) if i not in usable]
+    base = baseline_index if baseline_index in usable else (usable[0] if usable else None)
+    return usable, notes, base
+
+
 def _last_reached(record, label):
     events = [e for e in record.reached_events() if e.label == label]
     return events[-1] if events else None
@@ -174,13 +187,10 @@ def vibration_figures(records, baseline_index):
     figures : list of ReportFigure
     notes : list of str
     """
-    usable = [i for i, r in enumerate(records) if r.metrics is not None and r.reached_events()]
-    notes = [f"{records[i].label}: no vibration figure (no metrics; see the run's notes)."
-             for i in range(len(records)) if i not in usable]
+    usable, notes, base = _runs_with_events(records, baseline_index, "no vibration figure")
     if not usable:
         return [], notes
     labels = [lab for lab in EVENT_LABELS if any(_last_reached(records[i], lab) for i in usable)]
-    base = baseline_index if baseline_index in usable else usable[0]
     groups = overlay_groups(len(usable), usable.index(base))
     figures = []
     threshold = float(records[base].run_metadata.get("metrics", {}).get("settling_threshold_v", 0.1))
@@ -228,12 +238,9 @@ def spectrum_figures(records, baseline_index):
     figures : list of ReportFigure
     notes : list of str
     """
-    usable = [i for i, r in enumerate(records) if r.metrics is not None and r.reached_events()]
-    notes = [f"{records[i].label}: no spectrum (no metrics; see the run's notes)."
-             for i in range(len(records)) if i not in usable]
+    usable, notes, base = _runs_with_events(records, baseline_index, "no spectrum")
     if not usable:
         return [], notes
-    base = baseline_index if baseline_index in usable else usable[0]
     figures = []
     for number, group in enumerate(overlay_groups(len(usable), usable.index(base))):
         indices = [usable[g] for g in group]
