@@ -354,10 +354,8 @@ class PredictiveCore:
             command, correction = reference_v, 0.0
             self.washout.reset()
         command = min(max(command, -limit), limit)
-        if clipped and self.washout.enabled:
-            # The washout's state accumulates the correction actually sent, so what it
-            # returns later is what was withheld: the travel stays exact.
-            self.washout.state += (1.0 - self.washout.pole) * correction
+        if clipped:  # the travel stays exact: the washout returns what was withheld
+            self.washout.update_sent(correction)
         else:
             self.washout.update(v)
         self.kalman.time_update(model, command)

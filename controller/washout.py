@@ -61,6 +61,14 @@ class Washout:
         if self.enabled:
             self.state = self.pole * self.state + (1.0 - self.pole) * correction
 
+    def update_sent(self, sent):
+        """Advance the state with the correction actually sent, u_c(k), when it is not
+        ``output(v)`` (it was clipped): ``x_w += (1 - a_w) u_c``, as :meth:`update` does
+        for ``u_c = v - x_w``. The state then holds the integral of what was sent, so what
+        the washout returns later is what was withheld."""
+        if self.enabled:
+            self.state += (1.0 - self.pole) * sent
+
     def reset(self):
         """Zero the state."""
         self.state = 0.0
