@@ -42,7 +42,7 @@ from cmmvib.cosim.errors import BuildError
 
 __all__ = ["MODELS", "FMI_VERSIONS", "INTERFACES", "FmuSources", "model_sources", "model_description_text",
            "parameter_start_values", "ensure_built", "build_fmu", "cache_dir", "source_hash",
-           "fmu_file_name"]
+           "fmu_file_name", "c_compiler", "compiler_identity", "CFLAGS"]
 
 #: The models this project builds, by model identifier.
 MODELS = ("CmmPlant", "ServoLoop")
@@ -54,7 +54,7 @@ INTERFACES = ("cs", "me")
 _HERE = Path(__file__).resolve().parent
 _COMMON = _HERE / "common"
 #: Compiler flags: all warnings are errors, symbols hidden unless exported by the FMI headers.
-_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
+CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
 
 
 @dataclass(frozen=True)
@@ -357,18 +357,27 @@ def _fmi_header_dir():
     return path
 
 
-def _compiler():
+def c_compiler(purpose="to build the CmmPlant and ServoLoop FMUs"):
+    """The C compiler used for the FMUs and the identifier's kernel: ``$CC``, cc, gcc or clang.
+
+    Raises
+    ------
+    BuildError
+        If none is found (the message says what it was needed for).
+    """
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
     if not cc:
         raise BuildError(
-            "no C compiler found (tried $CC, cc, gcc, clang): install one (e.g. apt-get install gcc) "
-            "to build the CmmPlant and ServoLoop FMUs"
+            f"no C compiler found (tried $CC, cc, gcc, clang): install one (e.g. apt-get install gcc) "
+            f"{purpose}"
         )
     return cc
 
 
+
 @lru_cache(maxsize=None)
-def _compiler_identity(cc):
+def compiler_identity(cc):
+    """First line of ``cc --version``: part of every build's cache key."""
     # `cc --version` is a subprocess: asked once per compiler and process, not on every
     # ensure_built call (tests and runs call it for every FMU instance).
     try:
@@ -417,9 +426,9 @@ def source_hash(name, cc=None, *, fmi_version=2, interface="cs"):
     for path in sources.all_files():
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
-    cc = cc or _compiler()
-    digest.update(_compiler_identity(cc).encode())
-    digest.update(" ".join(_CFLAGS).encode())
+    cc = cc or c_compiler()
+    digest.update(compiler_identity(cc).encode())
+    digest.update(" ".join(CFLAGS).encode())
     digest.update(platform.machine().encode())
     digest.update(sys.platform.encode())
     return digest.hexdigest()[:16]
@@ -461,12 +470,12 @@ def build_fmu(name, out_path, cc=None, *, fmi_version=2, interface="cs"):
         messages are included).
     """
     sources = model_sources(name, fmi_version, interface)
-    cc = cc or _compiler()
+    cc = cc or c_compiler()
     folder, suffix = _platform_folder(fmi_version)
     out_path = Path(out_path)
     with tempfile.TemporaryDirectory(prefix=f"cmmvib-build-{name}-") as tmp:
         binary = Path(tmp) / f"{name}{suffix}"
-        cmd = [cc, *_CFLAGS, *[f"-D{d}" for d in sources.defines],
+        cmd = [cc, *CFLAGS, *[f"-D{d}" for d in sources.defines],
                "-I", str(sources.model_dir), "-I", str(_COMMON), "-I", str(_fmi_header_dir()),
                *[str(p) for p in sources.c_files], "-o", str(binary), "-lm"]
         try:
@@ -515,7 +524,7 @@ def ensure_built(name, cc=None, *, fmi_version=2, interface="cs"):
         The cached ``.fmu`` (FMI 2.0 co-simulation by default).
     """
     model_sources(name, fmi_version, interface)  # a clear ValueError for a variant that does not exist
-    cc = cc or _compiler()
+    cc = cc or c_compiler()
     target_dir = cache_dir() / source_hash(name, cc, fmi_version=fmi_version, interface=interface)
     target = target_dir / fmu_file_name(name, fmi_version, interface)
     if target.is_file():

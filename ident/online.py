@@ -108,9 +108,8 @@ class OnlineIdentifier:
         tuple
             An opaque value for :meth:`restore_parameter_state`.
         """
-        estimator = self.estimator
-        return ([list(column) for column in estimator.columns], list(estimator.diagonal),
-                self.selector.order)
+        unit, diagonal = self.estimator.snapshot()
+        return unit, diagonal, self.selector.order
 
     def restore_parameter_state(self, state):
         """Bring back the models saved by :meth:`parameter_state`.
@@ -118,9 +117,9 @@ class OnlineIdentifier:
         The order selector continues from the saved order (pending order
         changes are dropped) and the freeze is lifted.
         """
-        columns, diagonal, order = state
-        self.estimator.columns = [list(column) for column in columns]
-        self.estimator.diagonal = list(diagonal)
+        unit, diagonal, order = state
+        self.estimator.unit[...] = unit
+        self.estimator.diagonal = diagonal
         self.selector.order = order
         self.selector.pending = None
         self.selector.pending_count = 0
@@ -250,19 +249,17 @@ class OnlineIdentifier:
         if event is not None:
             events.append(event)
         order = selector.order
-        columns = estimator.columns
-        column = columns[2 * order]
-        a = np.array(column[2 * order - 2::-2])
-        b = np.array(column[2 * order - 1::-2])
+        a, b = estimator.parameters(order)
+        unit, diagonal = estimator.snapshot()
         return IdentificationStep(
             sample=sample,
             order=order,
-            a=-a,
-            b=-b,
+            a=a,
+            b=b,
             residual=residual,
             frozen=self.frozen,
             events=events,
             mean_estimate=mean,
-            _columns=tuple(columns),
-            _diagonal=tuple(estimator.diagonal),
+            _unit=unit,
+            _diagonal=diagonal,
         )

@@ -118,12 +118,12 @@ class IdentificationStep:
     frozen: bool
     events: list = field(default_factory=list)
     mean_estimate: float = 0.0
-    _columns: tuple = field(default=(), repr=False, compare=False)
-    _diagonal: tuple = field(default=(), repr=False, compare=False)
+    _unit: np.ndarray = field(default=None, repr=False, compare=False)
+    _diagonal: np.ndarray = field(default=None, repr=False, compare=False)
 
     @cached_property
     def models(self):
         """All orders' models 1..n_max at this sample, as a list of :class:`ARXModel`."""
         from cmmvib.ident.udls import models_from_factors
 
-        return models_from_factors(self._columns, self._diagonal)
+        return models_from_factors(self._unit.T, self._diagonal)

@@ -11,15 +11,16 @@ the unit upper-triangular U holds minus the parameters of order k and entry
 2k of the diagonal D holds the reciprocal of its loss (0-based indices).
 The derivation is in ``docs/identification.md``.
 
-Plain Python floats and lists are used on purpose: for 17 x 17 factors the
-per-call overhead of numpy is larger than the arithmetic.
+The update itself runs in C (``udls_kernel.c``, built on first use:
+:mod:`cmmvib.ident.kernel`): at 17 x 17 factors numpy's per-call overhead is
+larger than the arithmetic, and interpreted loops took a third of the
+controller's time budget. ``tests/test_ident_udls.py`` checks it against the
+same recursion written in Python, and both against batch least squares.
 """
-
-import math
-from operator import mul
 
 import numpy as np
 
+from cmmvib.ident.kernel import udls_update
 from cmmvib.ident.results import ARXModel
 
 __all__ = ["MultipleModelLeastSquares", "UpdateOutcome", "models_from_factors"]
@@ -74,7 +75,7 @@ def _model(columns, diagonal, order):
     # y(t-n+k) is regressed on y(t-n+k-i) at row 2(k-i) and u(t-n+k-i) at row 2(k-i)+1.
     a = np.array([-column[2 * (order - lag)] for lag in range(1, order + 1)])
     b = np.array([-column[2 * (order - lag) + 1] for lag in range(1, order + 1)])
-    return ARXModel(order=order, a=a, b=b, loss=1.0 / diagonal[2 * order])
+    return ARXModel(order=order, a=a, b=b, loss=1.0 / float(diagonal[2 * order]))
 
 
 class MultipleModelLeastSquares:
@@ -104,12 +105,48 @@ class MultipleModelLeastSquares:
         self.forgetting_factor = float(forgetting_factor)
         self.initial_covariance = float(initial_covariance)
         self.covariance_limit = float(covariance_limit)
-        self.size = 2 * self.max_order + 1
-        self.columns = [[0.0] * j for j in range(self.size)]
-        self.diagonal = [self.initial_covariance] * self.size
+        self.size = size = 2 * self.max_order + 1
+        # U (unit upper triangular; its strictly upper part is what is stored) and D,
+        # updated in place by the C kernel, plus the kernel's input and output buffers.
+        self.unit = np.zeros((size, size))
+        self._diagonal = np.full(size, self.initial_covariance)
+        self._phi = np.zeros(size)
+        self._errors = np.zeros(size)
+        self._increments = np.zeros(size)
+        self._largest = np.zeros(1)
+        self._work = np.zeros(3 * size)
+        self._kernel = udls_update()
+        self._pointers = tuple(array.ctypes.data for array in (
+            self.unit, self._diagonal, self._phi, self._errors, self._increments,
+            self._largest, self._work))
         self.history = [0.0] * (self.size - 1)
 
     # -- state access -------------------------------------------------
+    @property
+    def columns(self):
+        """Strictly-upper parts of U's columns as lists: ``columns[j][i] = U[i, j]``, i < j."""
+        return [self.unit[:j, j].tolist() for j in range(self.size)]
+
+    @columns.setter
+    def columns(self, columns):
+        unit = np.zeros((self.size, self.size))
+        for j, column in enumerate(columns):
+            unit[:j, j] = column
+        self.unit[...] = unit
+
+    @property
+    def diagonal(self):
+        """The diagonal of D as a list."""
+        return self._diagonal.tolist()
+
+    @diagonal.setter
+    def diagonal(self, values):
+        self._diagonal[...] = values
+
+    def snapshot(self):
+        """Copies of (U, D) as arrays, for reading every order's model later."""
+        return self.unit.copy(), self._diagonal.copy()
+
     def regressor(self, y):
         """Return phi(t) for a new output ``y`` (Table 1 step 1), as a list."""
         return self.history + [y]
@@ -125,30 +162,32 @@ class MultipleModelLeastSquares:
         """Return the current :class:`ARXModel` of ``order`` (1..max_order)."""
         if not 1 <= order <= self.max_order:
             raise ValueError(f"order {order!r} is outside 1..{self.max_order}")
-        return _model(self.columns, self.diagonal, order)
+        return _model(self.unit.T, self._diagonal, order)
+
+    def parameters(self, order):
+        """(a, b) of the current model of ``order`` as arrays, without the loss (per sample)."""
+        column = 2 * order
+        return -self.unit[column - 2::-2, column], -self.unit[column - 1::-2, column]
 
     def losses(self):
         """Return the losses J_0..J_n (order 0 is y alone) as a list of floats."""
-        return [1.0 / self.diagonal[2 * order] for order in range(self.max_order + 1)]
+        return [1.0 / self._diagonal[2 * order] for order in range(self.max_order + 1)]
 
     def factors(self):
         """Return (U, D) as numpy arrays: unit upper-triangular U and diagonal D."""
-        unit = np.eye(self.size)
-        for j, column in enumerate(self.columns):
-            unit[:j, j] = column
-        return unit, np.diag(self.diagonal)
+        return np.triu(self.unit, 1) + np.eye(self.size), np.diag(self._diagonal)
 
     def reset_covariance(self, covariance):
         """Set D = covariance * I, keeping U (the parameter estimates)."""
-        self.diagonal = [float(covariance)] * self.size
+        self._diagonal[...] = float(covariance)
 
     # -- the recursion -------------------------------------------------
     def update(self, phi, adapt=True):
-        """Process one regressor (Table 1 steps 2-7).
+        """Process one regressor (Table 1 steps 2-7), in the C kernel (``udls_kernel.c``).
 
         Parameters
         ----------
-        phi : list of float
+        phi : sequence of float
             The augmented regressor of :meth:`regressor`.
         adapt : bool, optional
             False computes the prediction errors and loss increments of this
@@ -158,39 +197,10 @@ class MultipleModelLeastSquares:
         -------
         UpdateOutcome
         """
-        lam = self.forgetting_factor
-        columns = self.columns
-        diagonal = self.diagonal
-        size = self.size
-        # Step 2: f = U^T phi (U unit upper triangular), g = D f.
-        f = [phi[j] + sum(map(mul, columns[j], phi)) for j in range(size)]
-        g = list(map(mul, diagonal, f))
-        # Steps 3-4: alpha_j = alpha_{j-1} + f_j g_j, tentative D_jj(t).
-        alphas = [lam]
-        new_diagonal = []
-        increments = []
-        alpha = lam
-        for j in range(size):
-            alpha_next = alpha + f[j] * g[j]
-            new_diagonal.append(diagonal[j] * alpha / (alpha_next * lam))
-            increments.append(lam * f[j] * f[j] / alpha)
-            alpha = alpha_next
-            alphas.append(alpha)
-        finite = all(map(math.isfinite, new_diagonal)) and math.isfinite(alpha)
-        largest = max(new_diagonal) if finite else math.inf
-        accepted = finite and largest <= self.covariance_limit and min(new_diagonal) > 0.0
-        if not adapt:
-            return UpdateOutcome(f, increments, True, largest)
-        if not accepted:
-            return UpdateOutcome(f, increments, False, largest)
-        # Steps 5-6: Bierman's column sweep; gains use the old U_ij.
-        gains = [g[0]]
-        for j in range(1, size):
-            old = columns[j]
-            factor = -f[j] / alphas[j]
-            columns[j] = [u + k * factor for u, k in zip(old, gains)]
-            g_j = g[j]
-            gains = [k + u * g_j for k, u in zip(gains, old)]
-            gains.append(g_j)
-        self.diagonal = new_diagonal
-        return UpdateOutcome(f, increments, True, largest)
+        self._phi[...] = phi
+        unit, diagonal, phi_p, errors, increments, largest, work = self._pointers
+        accepted = self._kernel(self.size, self.forgetting_factor, self.covariance_limit, unit,
+                                diagonal, phi_p, 1 if adapt else 0, errors, increments, largest,
+                                work)
+        return UpdateOutcome(self._errors.tolist(), self._increments.tolist(), bool(accepted),
+                             float(self._largest[0]))

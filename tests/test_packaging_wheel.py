@@ -43,6 +43,7 @@ def test_wheel_has_only_the_cmmvib_namespace(wheel):
         names = zf.namelist()
     assert "cmmvib/fmus/CmmPlant/model.c" in names
     assert "cmmvib/fmus/common/fmi2Functions.c" in names
+    assert "cmmvib/ident/udls_kernel.c" in names  # the identifier's kernel builds on first use
 
 
 def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):
