@@ -22,8 +22,10 @@ per-step weight ``R / N_p`` (checked by the tests against scipy).
 
 import dataclasses
 import math
+from functools import lru_cache
 
 import numpy as np
+from scipy.linalg import lapack
 
 __all__ = [
     "PredictionMatrices",
@@ -32,6 +34,34 @@ __all__ = [
     "predictive_law",
     "known_input_response",
 ]
+
+
+def _observability_rows(A, C, count):
+    """``C A^i`` for i = 0..count-1 as the rows of an array.
+
+    By doubling: the rows known so far times ``A^(2^m)`` give the next as many, so
+    that a horizon of 20 costs 5 products and 4 squarings instead of 20 products
+    (the controller rebuilds its law at every adapting sample).
+    """
+    rows = np.empty((count, A.shape[0]))
+    rows[0] = C
+    known, power = 1, A
+    while known < count:
+        step = min(known, count - known)
+        rows[known:known + step] = rows[:step] @ power
+        known += step
+        if known < count:
+            power = power @ power
+    return rows
+
+
+@lru_cache(maxsize=None)
+def _toeplitz_index(horizon, control_horizon):
+    """Index into ``[0, g_1..g_Np]`` that forms the lower-triangular Toeplitz matrix G."""
+    index = np.arange(horizon)[:, None] - np.arange(control_horizon)[None, :] + 1
+    index[index < 0] = 0
+    index.setflags(write=False)
+    return index
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,11 +284,7 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
     horizon = int(horizon)
     if horizon < 1:
         raise ValueError(f"prediction horizon N_p must be >= 1, got {horizon}")
-    # Rows C A^(i-1), i = 1..N_p+1, then all products with B and E at once.
-    rows = np.empty((horizon + 1, A.shape[0]))
-    row = rows[0] = C
-    for i in range(1, horizon + 1):
-        row = rows[i] = row @ A
+    rows = _observability_rows(A, C, horizon + 1)  # C A^(i-1), i = 1..N_p+1
     free = rows[1:]
     forced = rows[:-1] @ B
     markov = None if known_input_matrix is None else rows[:-1] @ known_input_matrix
@@ -272,11 +298,15 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
                              (forced @ free) / denominator, forced / denominator, known,
                              known_markov=markov)
     # G[i, j] = C A^(i-j) B for i >= j: response of y(k+i+1) to the move u(k+j).
-    index = np.arange(horizon)[:, None] - np.arange(control_horizon)[None, :]
-    response = np.where(index >= 0, forced[np.clip(index, 0, None)], 0.0)
+    padded = np.empty(horizon + 1)
+    padded[0] = 0.0
+    padded[1:] = forced
+    response = padded[_toeplitz_index(horizon, control_horizon)]
     hessian = response.T @ response
-    hessian[np.diag_indices_from(hessian)] += float(weight)
-    plan = np.linalg.solve(hessian, response.T)
+    hessian.flat[::control_horizon + 1] += float(weight)
+    _, plan, info = lapack.dposv(hessian, response.T)  # G^T G + R I is positive definite
+    if info != 0:  # not numerically: a model with non-finite or huge Markov parameters
+        plan = np.full((control_horizon, horizon), np.nan)
     first = plan[0]
     return PredictiveLaw(PredictionMatrices(free, forced), float(weight), first @ free, first,
                          known, plan, response, markov)
