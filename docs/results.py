@@ -6,7 +6,8 @@ Runs ``scenarios/paper_table2_cycles.yaml`` (the paper's nominal moves, repeated
 the cases ``none``, ``zv``, ``zvd``, ``fixed_model``, ``adaptive`` (presets ``paper`` and
 ``tuned``) and ``adaptive_no_supervision`` (tuned, every rule off), at the nominal plant
 and with the arm at extension 0 and 0.5, the belt stiffness and the servo loop gain at
--50 % and +50 %. Every figure is taken from the last cycle of each run, from the
+-50 % and +50 %, and the tuned controller at the nominal plant with five more noise
+seeds (its spread). Every figure is taken from the last cycle of each run, from the
 metrics of the run's MCAP log (``cmmvib.cosim.metrics``); nothing is typed in.
 
 The baselines are tuned once, at the nominal plant, as a user would: the shapers at the
@@ -37,6 +38,14 @@ SCENARIO = ROOT / "scenarios" / "paper_table2_cycles.yaml"
 NOMINAL_MODE_HZ, NOMINAL_DAMPING = 15.0, 0.015
 #: The paper's Table 2 improvements of J(s) [%].
 PAPER_IMPROVEMENT = dict(zip(EVENT_LABELS, (81.0, 79.6, 73.5, 76.1)))
+
+#: The fixed-model baseline's law: the one-move law of N_p = 5, R = 0.1. The tuned
+#: preset's plan (N_u = N_p = 20, R = 0.04) on the fixed nominal model holds every
+#: move back (95 % speed after about 190 ms, travel 15 % short at the nominal plant):
+#: a baseline that weak would flatter the adaptive controller.
+FIXED_MODEL_LAW = {"prediction_horizon": 5, "control_horizon": 1, "control_weight": 0.1}
+#: Further noise seeds of the nominal run (the scenario's own is 1), for the spread.
+SEEDS = (2, 3, 4, 5, 6)
 
 CASES = [
     ("none", "none", {}),
@@ -82,9 +91,11 @@ def conditions():
     ]
 
 
-def _scenario_file(condition_index, cycles, directory):
+def _scenario_file(condition_index, cycles, directory, seed=None):
     data = yaml.safe_load(SCENARIO.read_text())
     data["motion"]["cycles"] = cycles
+    if seed is not None:
+        data["seed"] = seed
     conditions()[condition_index][1](data)
     path = pathlib.Path(directory) / f"condition{condition_index}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -93,9 +104,10 @@ def _scenario_file(condition_index, cycles, directory):
 
 def run_one(job):
     """Run one (condition, case); return the last-cycle metrics and every cycle's J."""
-    condition_index, case_name, case_type, parameters, cycles = job
+    condition_index, case_name, case_type, parameters, cycles, *seed = job
+    seed = seed[0] if seed else None
     with tempfile.TemporaryDirectory() as directory:
-        scenario = load_scenario(_scenario_file(condition_index, cycles, directory))
+        scenario = load_scenario(_scenario_file(condition_index, cycles, directory, seed))
         start = time.perf_counter()
         result = run_case(scenario, CaseSpec(case_name, case_type, parameters), out_dir=directory)
         wall = time.perf_counter() - start
@@ -112,7 +124,7 @@ def run_one(job):
         last[event.label] = event
     j_cycles = {label: [e.j for e in metrics.events if e.label == label] for label in EVENT_LABELS}
     return {
-        "condition": condition_index, "case": case_name, "wall_s": wall,
+        "condition": condition_index, "case": case_name, "wall_s": wall, "seed": seed,
         "j": {label: last[label].j for label in EVENT_LABELS},
         "j_cycles": j_cycles,
         "peak_to_peak": {label: last[label].peak_to_peak_v for label in EVENT_LABELS},
@@ -141,9 +153,39 @@ def _constraint_marks(r, zv_c, case):
     return marks
 
 
+def _seed_section(by, by_seed):
+    """The tuned controller's figures at the nominal plant for every noise seed."""
+    seeds = [None] + sorted({seed for seed, _ in by_seed})
+    if len(seeds) == 1:
+        return []
+    lines = ["", "## Sensitivity to the noise seed (nominal, `adaptive_tuned`)", "",
+             "The adaptive loop is sensitive: a different noise sequence (or a different "
+             "rounding in the last bits) changes which samples the detectors and the order "
+             "test act on, and the last cycle's figures move by a point or two. Improvement "
+             "of J(s) and peak-to-peak reduction [%] against no control with the same seed; "
+             "seed 1 is the scenario's (the tables above).", "",
+             "| seed | J(s) [%] | peak-to-peak [%] | time to speed [ms] |", "|---|---|---|---|"]
+    table = []
+    for seed in seeds:
+        tuned = by[(0, "adaptive_tuned")] if seed is None else by_seed[(seed, "adaptive_tuned")]
+        none = by[(0, "none")] if seed is None else by_seed[(seed, "none")]
+        j = [improvement_percent(none["j"][l], tuned["j"][l]) for l in EVENT_LABELS]
+        p = [improvement_percent(none["peak_to_peak"][l], tuned["peak_to_peak"][l]) for l in EVENT_LABELS]
+        table.append((j, p))
+        lines.append(f"| {seed or 1} | " + " / ".join(_f(x) for x in j) + " | "
+                     + " / ".join(_f(x, 0) for x in p) + " | "
+                     + " / ".join(_f(v, 1) for v in tuned["rise_ms"].values()) + " |")
+    for name, pick in (("lowest", min), ("mean", lambda v: sum(v) / len(v))):
+        lines.append(f"| {name} | " + " / ".join(_f(pick([row[0][i] for row in table])) for i in range(4))
+                     + " | " + " / ".join(_f(pick([row[1][i] for row in table]), 0) for i in range(4))
+                     + " | |")
+    return lines
+
+
 def write_report(results, cycles, seconds, out):
     names = [name for name, _ in conditions()]
-    by = {(r["condition"], r["case"]): r for r in results}
+    by = {(r["condition"], r["case"]): r for r in results if r.get("seed") is None}
+    by_seed = {(r["seed"], r["case"]): r for r in results if r.get("seed") is not None}
     lines = [
         "# Controller results: every case, every plant condition",
         "",
@@ -152,7 +194,9 @@ def write_report(results, cycles, seconds, out):
         f"`scenarios/paper_table2_cycles.yaml` with {cycles} cycles; every figure is from the "
         "**last cycle**, computed from the run's MCAP log (definitions: `docs/metrics.md`). "
         "Baselines tuned at the nominal plant: ZV/ZVD at 15.0 Hz, 1.5 %; `fixed_model` = "
-        "ARX(8) by batch least squares on the nominal uncontrolled run, tuned-preset law. "
+        "ARX(8) by batch least squares on the nominal uncontrolled run, with the one-move law "
+        "N_p = 5, R = 0.1 (the tuned preset's 20-move plan on that fixed model holds the moves "
+        "back: `FIXED_MODEL_LAW` in the script). "
         "Presets: `docs/controller.md`.",
         "",
         "## Table 2 at the nominal position (J(s) [V²], improvement against no control)",
@@ -192,6 +236,7 @@ def write_report(results, cycles, seconds, out):
         rise = " / ".join(_f(v, 1) for v in r["rise_ms"].values())
         zv_rise = " / ".join(_f(v, 1) for v in zv["rise_ms"].values())
         lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} | {rise} | {zv_rise} |")
+    lines += _seed_section(by, by_seed)
     lines += ["", "## Learning over cycles (nominal; J(s) [V²] of each cycle)", ""]
     for case in ("adaptive_tuned", "adaptive_paper", "no_supervision"):
         r = by[(0, case)]
@@ -253,7 +298,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     start = time.perf_counter()
     first = run_one((0, "none", "none", {}, args.cycles))
-    fixed = dict(first["fit"], preset="tuned")
+    fixed = dict(first["fit"], preset="tuned", **FIXED_MODEL_LAW)
     jobs = []
     for index in range(len(conditions())):
         for case, case_type, parameters in CASES:
@@ -261,11 +306,14 @@ def main(argv=None):
                 continue
             jobs.append((index, case, case_type, fixed if case == "fixed_model" else parameters,
                          args.cycles))
+    for seed in SEEDS:
+        jobs.append((0, "none", "none", {}, args.cycles, seed))
+        jobs.append((0, "adaptive_tuned", "adaptive", {"preset": "tuned"}, args.cycles, seed))
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         results = [first]
         for r in pool.imap_unordered(run_one, jobs):
             results.append(r)
-            print(f"{conditions()[r['condition']][0]:22s} {r['case']:16s} "
+            print(f"{conditions()[r['condition']][0]:22s} {r['case']:16s} {r['seed'] or '':2} "
                   + " ".join(f"{r['j'][l]:7.2f}" for l in EVENT_LABELS)
                   + f"  ({r['wall_s']:.1f} s)", flush=True)
     write_report(results, args.cycles, time.perf_counter() - start, args.out)

@@ -38,7 +38,7 @@ ZV = {"frequency_hz": 15.0, "damping_ratio": 0.015}
 LAWS = {"N_p 5": {"prediction_horizon": 5, "control_horizon": 1},
         "N_p = N_u = 20": {"prediction_horizon": 20, "control_horizon": 20}}
 RAMPS_S = (0.0, 0.015, 0.02, 0.03, 0.036, 0.045)
-WEIGHTS = (0.05, 0.1, 0.2)
+WEIGHTS = (0.04, 0.05, 0.1, 0.2)
 
 
 def variants():

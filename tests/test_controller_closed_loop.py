@@ -155,11 +155,12 @@ def test_a_reference_ramp_trades_time_to_speed_for_vibration(uncontrolled):
 
 
 def test_the_speed_guard_keeps_the_time_to_speed_and_the_travel(uncontrolled, zv):
-    # A law that holds the move back (N_p 8 here) reaches speed after ZV; the guard
-    # (from 30 ms after a step the correction never withholds more than 3 % of the step)
-    # brings it before, with the travel still that of the uncontrolled move.
+    # A law that holds the move back (one move, N_p 8, R 0.1 here) reaches speed after
+    # ZV; the guard (from 30 ms after a step the correction never withholds more than
+    # 3 % of the step) brings it before, with the travel still that of the uncontrolled move.
     _, travel0, _ = uncontrolled
-    aggressive = dataclasses.replace(TUNED, prediction_horizon=8, speed_guard_s=0.0)
+    aggressive = dataclasses.replace(TUNED, prediction_horizon=8, control_horizon=1,
+                                     control_weight=0.1, speed_guard_s=0.0)
     _, travel_off, rise_off = _run(AdaptiveController(aggressive).step)
     guarded = dataclasses.replace(aggressive, speed_guard_s=0.03)
     _, travel_on, rise_on = _run(AdaptiveController(guarded).step)
