@@ -46,6 +46,8 @@ PAPER_IMPROVEMENT = dict(zip(EVENT_LABELS, (81.0, 79.6, 73.5, 76.1)))
 FIXED_MODEL_LAW = {"prediction_horizon": 5, "control_horizon": 1, "control_weight": 0.1}
 #: Further noise seeds of the nominal run (the scenario's own is 1), for the spread.
 SEEDS = (2, 3, 4, 5, 6)
+#: The cases run with those seeds too.
+SEED_CASES = ("adaptive_tuned", "adaptive_paper")
 
 CASES = [
     ("none", "none", {}),
@@ -154,31 +156,36 @@ def _constraint_marks(r, zv_c, case):
 
 
 def _seed_section(by, by_seed):
-    """The tuned controller's figures at the nominal plant for every noise seed."""
+    """The adaptive presets' figures at the nominal plant for every noise seed."""
     seeds = [None] + sorted({seed for seed, _ in by_seed})
     if len(seeds) == 1:
         return []
-    lines = ["", "## Sensitivity to the noise seed (nominal, `adaptive_tuned`)", "",
+    lines = ["", "## Sensitivity to the noise seed (nominal plant)", "",
              "The adaptive loop is sensitive: a different noise sequence (or a different "
              "rounding in the last bits) changes which samples the detectors and the order "
-             "test act on, and the last cycle's figures move by a point or two. Improvement "
-             "of J(s) and peak-to-peak reduction [%] against no control with the same seed; "
-             "seed 1 is the scenario's (the tables above).", "",
-             "| seed | J(s) [%] | peak-to-peak [%] | time to speed [ms] |", "|---|---|---|---|"]
-    table = []
-    for seed in seeds:
-        tuned = by[(0, "adaptive_tuned")] if seed is None else by_seed[(seed, "adaptive_tuned")]
-        none = by[(0, "none")] if seed is None else by_seed[(seed, "none")]
-        j = [improvement_percent(none["j"][l], tuned["j"][l]) for l in EVENT_LABELS]
-        p = [improvement_percent(none["peak_to_peak"][l], tuned["peak_to_peak"][l]) for l in EVENT_LABELS]
-        table.append((j, p))
-        lines.append(f"| {seed or 1} | " + " / ".join(_f(x) for x in j) + " | "
-                     + " / ".join(_f(x, 0) for x in p) + " | "
-                     + " / ".join(_f(v, 1) for v in tuned["rise_ms"].values()) + " |")
-    for name, pick in (("lowest", min), ("mean", lambda v: sum(v) / len(v))):
-        lines.append(f"| {name} | " + " / ".join(_f(pick([row[0][i] for row in table])) for i in range(4))
-                     + " | " + " / ".join(_f(pick([row[1][i] for row in table]), 0) for i in range(4))
-                     + " | |")
+             "test act on, and the last cycle's figures move with it: by a point or two for "
+             "the tuned preset, by far more for the paper's, whose loop is close to "
+             "instability on this plant. Improvement of J(s) and peak-to-peak reduction [%] "
+             "against no control with the same seed; seed 1 is the scenario's (the tables "
+             "above).", "",
+             "| case | seed | J(s) [%] | peak-to-peak [%] | time to speed [ms] |",
+             "|---|---|---|---|---|"]
+    for case in SEED_CASES:
+        table = []
+        for seed in seeds:
+            r = by[(0, case)] if seed is None else by_seed[(seed, case)]
+            none = by[(0, "none")] if seed is None else by_seed[(seed, "none")]
+            j = [improvement_percent(none["j"][l], r["j"][l]) for l in EVENT_LABELS]
+            p = [improvement_percent(none["peak_to_peak"][l], r["peak_to_peak"][l]) for l in EVENT_LABELS]
+            table.append((j, p))
+            lines.append(f"| {case} | {seed or 1} | " + " / ".join(_f(x) for x in j) + " | "
+                         + " / ".join(_f(x, 0) for x in p) + " | "
+                         + " / ".join(_f(v, 1) for v in r["rise_ms"].values()) + " |")
+        for name, pick in (("lowest", min), ("mean", lambda v: sum(v) / len(v))):
+            lines.append(f"| {case} | {name} | "
+                         + " / ".join(_f(pick([row[0][i] for row in table])) for i in range(4)) + " | "
+                         + " / ".join(_f(pick([row[1][i] for row in table]), 0) for i in range(4))
+                         + " | |")
     return lines
 
 
@@ -308,7 +315,8 @@ def main(argv=None):
                          args.cycles))
     for seed in SEEDS:
         jobs.append((0, "none", "none", {}, args.cycles, seed))
-        jobs.append((0, "adaptive_tuned", "adaptive", {"preset": "tuned"}, args.cycles, seed))
+        for case in SEED_CASES:
+            jobs.append((0, case, "adaptive", {"preset": case.split("_")[1]}, args.cycles, seed))
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         results = [first]
         for r in pool.imap_unordered(run_one, jobs):
