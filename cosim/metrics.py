@@ -79,13 +79,20 @@ class EventMetrics:
 
 @dataclass(frozen=True)
 class MoveMetrics:
-    """Travel of one move: measured and commanded [m], and the relative error [%]."""
+    """Travel of one move: measured and commanded [m], the relative error [%], the overshoot.
+
+    ``overshoot_m`` is how far the carriage runs past the position at which it waits for
+    the next move (the position at the next move's start, or at the end of the log):
+    ``max(0, max direction * (x(t) - x_end))`` from the move's stop event on [m]; None
+    when the move has no stop event.
+    """
 
     move_index: int
     direction: int
     travel_m: float
     commanded_travel_m: float
     travel_error_percent: float
+    overshoot_m: float | None = None
 
 
 @dataclass
@@ -218,8 +225,15 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
             p1 = float(np.interp(t1, pt, pv))
             commanded = event["commanded_speed_m_per_s"] * event["duration_s"]
             error = 100.0 * (p1 - p0 - commanded) / abs(commanded) if commanded else float("nan")
+            stop = next((e for e in events if e["kind"] == "stop"
+                         and e["move_index"] == event["move_index"]), None)
+            overshoot = None
+            if stop is not None:
+                dwell = (pt >= stop["time_s"] - tol) & (pt <= t1)
+                past = event["direction"] * (pv[dwell] - p1)
+                overshoot = max(0.0, float(past.max())) if past.size else 0.0
             result.moves.append(MoveMetrics(int(event["move_index"]), int(event["direction"]),
-                                            p1 - p0, commanded, error))
+                                            p1 - p0, commanded, error, overshoot))
     return result
 
 

@@ -281,11 +281,12 @@ def format_j_table(result):
             text += (f"| {case.name} | {e.label} | {e.time_s:.3f} | {_fmt(e.j)} | "
                      f"{_fmt(e.peak_to_peak_v, 3)} | {settling} | {_fmt(e.rise_time_s, 4)} |\n")
     text += ("\n## Travel per move\n\n| case | move | direction | travel [m] | commanded [m] | "
-             "error [%] |\n|---|---:|---:|---:|---:|---:|\n")
+             "error [%] | overshoot at the stop [mm] |\n|---|---:|---:|---:|---:|---:|---:|\n")
     for case in cases:
         for m in case.metrics.moves:
             text += (f"| {case.name} | {m.move_index} | {'+X' if m.direction > 0 else '-X'} | "
-                     f"{m.travel_m:.5f} | {m.commanded_travel_m:.5f} | {m.travel_error_percent:+.2f} |\n")
+                     f"{m.travel_m:.5f} | {m.commanded_travel_m:.5f} | {m.travel_error_percent:+.2f} | "
+                     f"{_fmt(None if m.overshoot_m is None else 1e3 * m.overshoot_m, 2)} |\n")
     return text
 
 

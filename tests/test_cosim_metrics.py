@@ -124,3 +124,24 @@ def test_residual_peak_to_peak_starts_once_the_speed_change_is_made():
         assert event.residual_peak_to_peak_v < event.peak_to_peak_v
     # Without a velocity signal there is none.
     assert compute_metrics(t, y, _events()).events[0].residual_peak_to_peak_v is None
+
+
+def test_overshoot_is_how_far_the_carriage_runs_past_where_it_rests():
+    # Position after the stop at 3 s: x_end + A e^{-(t-3)/tau} sin(w (t-3)) with x_end the
+    # rest position; before it a ramp up to x_end. The largest excursion past x_end is at
+    # tan(w s) = w tau (the derivative's zero), the analytic answer below.
+    amplitude, tau, w, x_end = 0.002, 0.05, 2 * np.pi * 4.0, 0.2
+    tf = np.arange(0, int(5.0 / 0.00025)) * 0.00025
+    s = tf - 3.0
+    x = np.where(tf < 1.0, 0.0, np.where(tf < 3.0, x_end * (tf - 1.0) / 2.0,
+                                         x_end + amplitude * np.exp(-s / tau) * np.sin(w * s)))
+    t, y = _signal()
+    s_peak = math.atan(w * tau) / w
+    expected = amplitude * math.exp(-s_peak / tau) * math.sin(w * s_peak)
+    move = compute_metrics(t, y, _events(), position=(tf, x)).moves[0]
+    assert move.overshoot_m == pytest.approx(expected, rel=1e-5)
+    # A -X move mirrored: the same overshoot; a carriage that stops short: none.
+    events = [dict(e, direction=-1, label=e["label"].replace("+", "-")) for e in _events()]
+    assert compute_metrics(t, y, events, position=(tf, -x)).moves[0].overshoot_m == pytest.approx(expected, rel=1e-5)
+    short = np.where(tf < 3.0, x, x_end - amplitude * np.exp(-s / tau) * np.abs(np.sin(w * s)))
+    assert compute_metrics(t, y, _events(), position=(tf, short)).moves[0].overshoot_m == 0.0
