@@ -305,8 +305,11 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
     hessian = response.T @ response
     hessian.flat[::control_horizon + 1] += float(weight)
     _, plan, info = lapack.dposv(hessian, response.T)  # G^T G + R I is positive definite
-    if info != 0:  # not numerically: a model with non-finite or huge Markov parameters
-        plan = np.full((control_horizon, horizon), np.nan)
+    if info != 0:  # not numerically (Markov parameters so large that R is lost): LU instead
+        try:
+            plan = np.linalg.solve(hessian, response.T)
+        except np.linalg.LinAlgError:  # singular or not finite: the law is NaN, the controller falls back
+            plan = np.full((control_horizon, horizon), np.nan)
     first = plan[0]
     return PredictiveLaw(PredictionMatrices(free, forced), float(weight), first @ free, first,
                          known, plan, response, markov)

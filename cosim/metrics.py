@@ -84,7 +84,8 @@ class MoveMetrics:
     ``overshoot_m`` is how far the carriage runs past the position at which it waits for
     the next move (the position at the next move's start, or at the end of the log):
     ``max(0, max direction * (x(t) - x_end))`` from the move's stop event on [m]; None
-    when the move has no stop event.
+    when the move has no stop event or the log ends before it. For the last move the rest
+    position is the last logged one: a log that ends soon after the stop under-reports.
     """
 
     move_index: int
@@ -231,7 +232,7 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
             if stop is not None:
                 dwell = (pt >= stop["time_s"] - tol) & (pt <= t1)
                 past = event["direction"] * (pv[dwell] - p1)
-                overshoot = max(0.0, float(past.max())) if past.size else 0.0
+                overshoot = max(0.0, float(past.max())) if past.size else None
             result.moves.append(MoveMetrics(int(event["move_index"]), int(event["direction"]),
                                             p1 - p0, commanded, error, overshoot))
     return result

@@ -135,7 +135,8 @@ def run_one(job):
         "rise_ms": {label: (None if last[label].rise_time_s is None else 1e3 * last[label].rise_time_s)
                     for label in EVENT_LABELS if label.startswith("start")},
         "travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves[-2:]),
-        "overshoot_mm": max(1e3 * m.overshoot_m for m in metrics.moves[-2:]),
+        "overshoot_mm": max((1e3 * m.overshoot_m for m in metrics.moves[-2:] if m.overshoot_m is not None),
+                            default=None),
         "fit": fit,
     }
 
@@ -246,7 +247,7 @@ def write_report(results, cycles, seconds, out):
         rise = " / ".join(_f(v, 1) for v in r["rise_ms"].values())
         zv_rise = " / ".join(_f(v, 1) for v in zv["rise_ms"].values())
         lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} | {rise} | {zv_rise} "
-                     f"| {r['overshoot_mm']:.2f} |")
+                     f"| {_f(r['overshoot_mm'], 2)} |")
     lines += _seed_section(by, by_seed)
     lines += ["", "## Learning over cycles (nominal; J(s) [V²] of each cycle)", ""]
     for case in ("adaptive_tuned", "adaptive_paper", "no_supervision"):

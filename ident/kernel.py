@@ -48,6 +48,7 @@ def _build(cc, target):
         if result.returncode != 0:
             raise BuildError(f"compiling the identifier's kernel {SOURCE} failed ({' '.join(command)}):\n"
                              f"{result.stderr.strip()}")
+        os.chmod(temporary, 0o755)  # mkstemp makes it 0600: others sharing the cache load it too
         os.replace(temporary, target)
     finally:
         if os.path.exists(temporary):

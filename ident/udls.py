@@ -14,16 +14,22 @@ The derivation is in ``docs/identification.md``.
 The update itself runs in C (``udls_kernel.c``, built on first use:
 :mod:`cmmvib.ident.kernel`): at 17 x 17 factors numpy's per-call overhead is
 larger than the arithmetic, and interpreted loops took a third of the
-controller's time budget. ``tests/test_ident_udls.py`` checks it against the
-same recursion written in Python, and both against batch least squares.
+controller's time budget. Without a C compiler the same recursion runs in Python
+(:func:`python_update`, about 25 times slower). ``tests/test_ident_kernel.py``
+checks the two against each other bit for bit, and ``tests/test_ident_udls.py``
+both against batch least squares.
 """
+
+import math
+from operator import mul
 
 import numpy as np
 
+from cmmvib.cosim.errors import BuildError
 from cmmvib.ident.kernel import udls_update
 from cmmvib.ident.results import ARXModel
 
-__all__ = ["MultipleModelLeastSquares", "UpdateOutcome", "models_from_factors"]
+__all__ = ["MultipleModelLeastSquares", "UpdateOutcome", "models_from_factors", "python_update"]
 
 
 class UpdateOutcome:
@@ -78,6 +84,46 @@ def _model(columns, diagonal, order):
     return ARXModel(order=order, a=a, b=b, loss=1.0 / float(diagonal[2 * order]))
 
 
+def python_update(columns, diagonal, phi, lam, limit, adapt):
+    """Table 1 steps 2-7 with Bierman's sweep in plain Python: what the C kernel computes.
+
+    The fallback when no C compiler is available (about 25 times slower), and the
+    reference the kernel is tested against. The inputs are not changed.
+
+    Returns
+    -------
+    tuple
+        (columns, diagonal, f, increments, accepted, largest): the factors after the
+        update (unchanged when rejected or not adapting), the prediction errors, the loss
+        increments, whether the update was accepted (True when only evaluated) and the
+        largest tentative D_jj.
+    """
+    size = len(diagonal)
+    f = [phi[j] + sum(map(mul, columns[j], phi)) for j in range(size)]
+    g = list(map(mul, diagonal, f))
+    alphas, tentative, increments = [lam], [], []
+    alpha = lam
+    for j in range(size):
+        following = alpha + f[j] * g[j]
+        tentative.append(diagonal[j] * alpha / (following * lam))
+        increments.append(lam * f[j] * f[j] / alpha)
+        alpha = following
+        alphas.append(alpha)
+    finite = all(map(math.isfinite, tentative)) and math.isfinite(alpha)
+    largest = max(tentative) if finite else math.inf
+    accepted = finite and largest <= limit and min(tentative) > 0.0
+    if not adapt or not accepted:
+        return [list(c) for c in columns], list(diagonal), f, increments, accepted or not adapt, largest
+    new_columns = [list(columns[0])]
+    gains = [g[0]]
+    for j in range(1, size):
+        old = columns[j]
+        factor = -f[j] / alphas[j]
+        new_columns.append([u + k * factor for u, k in zip(old, gains)])
+        gains = [k + u * g[j] for k, u in zip(gains, old)] + [g[j]]
+    return new_columns, tentative, f, increments, True, largest
+
+
 class MultipleModelLeastSquares:
     """Recursive UDU^T least squares of all ARX(k, k-1) models, k = 1..max_order.
 
@@ -115,7 +161,10 @@ class MultipleModelLeastSquares:
         self._increments = np.zeros(size)
         self._largest = np.zeros(1)
         self._work = np.zeros(3 * size)
-        self._kernel = udls_update()
+        try:
+            self._kernel = udls_update()
+        except BuildError:  # no C compiler: the same recursion in Python (python_update)
+            self._kernel = None
         self._pointers = tuple(array.ctypes.data for array in (
             self.unit, self._diagonal, self._phi, self._errors, self._increments,
             self._largest, self._work))
@@ -129,6 +178,8 @@ class MultipleModelLeastSquares:
 
     @columns.setter
     def columns(self, columns):
+        if len(columns) != self.size:
+            raise ValueError(f"U has {self.size} columns, got {len(columns)}")
         unit = np.zeros((self.size, self.size))
         for j, column in enumerate(columns):
             unit[:j, j] = column
@@ -141,6 +192,8 @@ class MultipleModelLeastSquares:
 
     @diagonal.setter
     def diagonal(self, values):
+        if len(values) != self.size:
+            raise ValueError(f"D has {self.size} entries, got {len(values)}")
         self._diagonal[...] = values
 
     def snapshot(self):
@@ -197,6 +250,15 @@ class MultipleModelLeastSquares:
         -------
         UpdateOutcome
         """
+        if len(phi) != self.size:
+            raise ValueError(f"the regressor has {self.size} entries, got {len(phi)}")
+        if self._kernel is None:
+            columns, diagonal, f, increments, accepted, largest = python_update(
+                self.columns, self.diagonal, list(phi), self.forgetting_factor,
+                self.covariance_limit, adapt)
+            if adapt and accepted:
+                self.columns, self.diagonal = columns, diagonal
+            return UpdateOutcome(f, increments, accepted, largest)
         self._phi[...] = phi
         unit, diagonal, phi_p, errors, increments, largest, work = self._pointers
         accepted = self._kernel(self.size, self.forgetting_factor, self.covariance_limit, unit,

@@ -166,3 +166,19 @@ def test_known_input_sequence_response_is_the_simulated_one(seed):
     # Held constant, the sequence gives the held-input response of equation 8.
     np.testing.assert_allclose(law.known_response_to(np.full(horizon, 1.7)),
                                law.known_response * 1.7, rtol=1e-12, atol=1e-14)
+
+
+def test_a_failed_cholesky_solve_falls_back_to_lu(monkeypatch):
+    # dposv can report a numerically indefinite G^T G + R I for huge Markov parameters
+    # (R is lost in the rounding); the law is then solved by LU and is still the minimiser.
+    from cmmvib.controller import predictive
+
+    rng = np.random.default_rng(9)
+    model = _random_model(rng, 4)
+    reference = predictive_law(model.A, model.B, model.C, 12, 0.04, known_input_matrix=model.B,
+                               control_horizon=12)
+    monkeypatch.setattr(predictive.lapack, "dposv", lambda a, b: (a, np.zeros_like(b), 1))
+    fallback = predictive_law(model.A, model.B, model.C, 12, 0.04, known_input_matrix=model.B,
+                              control_horizon=12)
+    np.testing.assert_allclose(fallback.plan_gain, reference.plan_gain, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fallback.state_gain, reference.state_gain, rtol=1e-9, atol=1e-12)

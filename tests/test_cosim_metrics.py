@@ -145,3 +145,12 @@ def test_overshoot_is_how_far_the_carriage_runs_past_where_it_rests():
     assert compute_metrics(t, y, events, position=(tf, -x)).moves[0].overshoot_m == pytest.approx(expected, rel=1e-5)
     short = np.where(tf < 3.0, x, x_end - amplitude * np.exp(-s / tau) * np.abs(np.sin(w * s)))
     assert compute_metrics(t, y, _events(), position=(tf, short)).moves[0].overshoot_m == 0.0
+
+
+def test_no_overshoot_without_a_stop_in_the_log():
+    tf = np.arange(0, int(2.5 / 0.00025)) * 0.00025  # the log ends before the stop at 3 s
+    x = np.where(tf < 1.0, 0.0, 0.1 * (tf - 1.0))
+    t, y = _signal()
+    keep = t < 2.5
+    move = compute_metrics(t[keep], y[keep], _events(), position=(tf, x)).moves[0]
+    assert move.overshoot_m is None

@@ -1,4 +1,4 @@
-"""The C kernel of the UDU^T update against the same recursion written in Python, and its build."""
+"""The C kernel of the UDU^T update against the same recursion in Python (the fallback), and its build."""
 
 import math
 
@@ -6,38 +6,9 @@ import numpy as np
 import pytest
 
 from cmmvib.ident import kernel
-from cmmvib.ident.udls import MultipleModelLeastSquares
-
-
-def _python_update(columns, diagonal, phi, lam, limit, adapt):
-    """Table 1 steps 2-7 with Bierman's sweep, in plain Python (the kernel's reference).
-
-    Returns (columns, diagonal, f, increments, accepted, largest); the inputs are not changed.
-    """
-    size = len(diagonal)
-    f = [phi[j] + sum(u * p for u, p in zip(columns[j], phi)) for j in range(size)]
-    g = [d * value for d, value in zip(diagonal, f)]
-    alphas, tentative, increments = [lam], [], []
-    alpha = lam
-    for j in range(size):
-        following = alpha + f[j] * g[j]
-        tentative.append(diagonal[j] * alpha / (following * lam))
-        increments.append(lam * f[j] * f[j] / alpha)
-        alpha = following
-        alphas.append(alpha)
-    finite = all(map(math.isfinite, tentative)) and math.isfinite(alpha)
-    largest = max(tentative) if finite else math.inf
-    accepted = finite and largest <= limit and min(tentative) > 0.0
-    if not adapt or not accepted:
-        return [list(c) for c in columns], list(diagonal), f, increments, accepted or not adapt, largest
-    new_columns = [list(columns[0])]
-    gains = [g[0]]
-    for j in range(1, size):
-        old = columns[j]
-        factor = -f[j] / alphas[j]
-        new_columns.append([u + k * factor for u, k in zip(old, gains)])
-        gains = [k + u * g[j] for k, u in zip(gains, old)] + [g[j]]
-    return new_columns, tentative, f, increments, True, largest
+from cmmvib.cosim.errors import BuildError
+from cmmvib.ident import udls
+from cmmvib.ident.udls import MultipleModelLeastSquares, python_update
 
 
 @pytest.mark.parametrize("max_order", [1, 3, 8])
@@ -51,7 +22,7 @@ def test_kernel_is_the_python_recursion_bit_for_bit(max_order):
         phi = (signal[t:t + estimator.size] + 0.01 * rng.standard_normal(estimator.size)).tolist()
         adapt = t % 7 != 3  # some samples only evaluated
         outcome = estimator.update(phi, adapt)
-        columns, diagonal, f, increments, accepted, largest = _python_update(
+        columns, diagonal, f, increments, accepted, largest = python_update(
             columns, diagonal, phi, lam, limit, adapt)
         assert outcome.prediction_errors == f
         assert outcome.loss_increments == increments
@@ -93,3 +64,31 @@ def test_a_source_that_does_not_compile_names_the_file(tmp_path, monkeypatch):
     with pytest.raises(kernel.BuildError, match="udls_kernel.c"):
         kernel._build(kernel.c_compiler(), kernel.library_path())
     assert not any((tmp_path / "kernels").iterdir())
+
+
+def test_without_a_compiler_the_python_recursion_gives_the_same_factors(monkeypatch):
+    rng = np.random.default_rng(4)
+    compiled = MultipleModelLeastSquares(8, 0.99, 1.0e4, 1.0e10)
+
+    def no_compiler():
+        raise BuildError("no C compiler found")
+
+    monkeypatch.setattr(udls, "udls_update", no_compiler)
+    fallback = MultipleModelLeastSquares(8, 0.99, 1.0e4, 1.0e10)
+    assert fallback._kernel is None and compiled._kernel is not None
+    for t in range(300):
+        phi = rng.standard_normal(compiled.size).tolist()
+        a, b = compiled.update(phi, t % 5 != 0), fallback.update(phi, t % 5 != 0)
+        assert (a.prediction_errors, a.loss_increments, a.accepted, a.largest_covariance) == \
+            (b.prediction_errors, b.loss_increments, b.accepted, b.largest_covariance)
+    assert compiled.columns == fallback.columns and compiled.diagonal == fallback.diagonal
+
+
+def test_a_regressor_or_factor_of_the_wrong_size_is_refused():
+    estimator = MultipleModelLeastSquares(2, 0.99, 1.0e4, 1.0e10)
+    with pytest.raises(ValueError, match="regressor has 5 entries, got 1"):
+        estimator.update([1.0])
+    with pytest.raises(ValueError, match="D has 5 entries, got 1"):
+        estimator.diagonal = [5.0]
+    with pytest.raises(ValueError, match="U has 5 columns, got 2"):
+        estimator.columns = [[], [0.0]]
