@@ -63,6 +63,10 @@ class EventMetrics:
         [s], start events only.
     residual_peak_to_peak_v : float or None
         [V], after the speed change is made (see the module docstring).
+    speed_change_time_s : float or None
+        [s], from the event to the speed change being made: at a start the rise time,
+        at a stop the time until the speed has fallen to ``1 - speed_fraction`` of the
+        commanded one (time to stand still); None if not made before the next event.
     """
 
     label: str
@@ -75,6 +79,7 @@ class EventMetrics:
     settled: bool
     rise_time_s: float | None
     residual_peak_to_peak_v: float | None = None
+    speed_change_time_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -198,7 +203,7 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
             settling, settled = None, False
         else:
             settling, settled = float(t[k0 + above[-1] + 1] - t0), True
-        rise = residual = None
+        rise = residual = made = None
         if velocity is not None:
             speed = abs(event["commanded_speed_m_per_s"])
             mask = (vt >= t0 - tol) & (vt < t1 - tol)
@@ -209,13 +214,15 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
                 reached = np.nonzero(np.abs(vv[mask]) <= (1.0 - speed_fraction) * speed)[0]
             if len(reached):
                 t_made = float(vt[mask][reached[0]])
+                made = t_made - t0
                 if event["kind"] == "start":
-                    rise = t_made - t0
+                    rise = made
                 after = y[int(np.searchsorted(t, t_made - tol, side="left")):k1]
                 if len(after):
                     residual = float(after.max() - after.min())
         result.events.append(EventMetrics(event["label"], t0, int(event["move_index"]), j,
-                                          len(window), p2p, settling, settled, rise, residual))
+                                          len(window), p2p, settling, settled, rise, residual,
+                                          made))
     if position is not None:
         pt, pv = (np.asarray(a, dtype=float) for a in position)
         starts = [e for e in events if e["kind"] == "start"]

@@ -134,6 +134,9 @@ def run_one(job):
         "settling": {label: last[label].settling_time_s for label in EVENT_LABELS},
         "rise_ms": {label: (None if last[label].rise_time_s is None else 1e3 * last[label].rise_time_s)
                     for label in EVENT_LABELS if label.startswith("start")},
+        "still_ms": {label: (None if last[label].speed_change_time_s is None
+                             else 1e3 * last[label].speed_change_time_s)
+                     for label in EVENT_LABELS if label.startswith("stop")},
         "travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves[-2:]),
         "overshoot_mm": max((1e3 * m.overshoot_m for m in metrics.moves[-2:] if m.overshoot_m is not None),
                             default=None),
@@ -230,12 +233,13 @@ def write_report(results, cycles, seconds, out):
         "(start(+X) / stop(+X) / start(-X) / stop(-X)). Peak-to-peak over the whole "
         "event window includes the acceleration of the move itself; the residual "
         "peak-to-peak starts once the speed change is made. Time to speed: 95 % of the "
-        "commanded speed, start(+X) / start(-X), against the ZV shaper's. Overshoot: how far "
+        "commanded speed, start(+X) / start(-X), against the ZV shaper's; to stand still: to 5 % "
+        "of it, stop(+X) / stop(-X) (not a rule of the issue). Overshoot: how far "
         "the carriage runs past the position where it then waits for the next move, the larger "
         "of the two stops (not a rule of the issue; `docs/metrics.md`).",
         "",
-        "| case | peak-to-peak [%] | residual peak-to-peak [%] | settling time [%] | travel error [%] | time to speed [ms] | ZV's [ms] | overshoot [mm] |",
-        "|---|---|---|---|---:|---|---|---:|",
+        "| case | peak-to-peak [%] | residual peak-to-peak [%] | settling time [%] | travel error [%] | time to speed [ms] | ZV's [ms] | to stand still [ms] | overshoot [mm] |",
+        "|---|---|---|---|---:|---|---|---|---:|",
     ]
     zv = by[(0, "zv")]
     for case, _, _ in CASES:
@@ -246,8 +250,9 @@ def write_report(results, cycles, seconds, out):
         settle = " / ".join(_f(improvement_percent(none["settling"][l], r["settling"][l]), 0) for l in EVENT_LABELS)
         rise = " / ".join(_f(v, 1) for v in r["rise_ms"].values())
         zv_rise = " / ".join(_f(v, 1) for v in zv["rise_ms"].values())
+        still = " / ".join(_f(v, 1) for v in r["still_ms"].values())
         lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} | {rise} | {zv_rise} "
-                     f"| {_f(r['overshoot_mm'], 2)} |")
+                     f"| {still} | {_f(r['overshoot_mm'], 2)} |")
     lines += _seed_section(by, by_seed)
     lines += ["", "## Learning over cycles (nominal; J(s) [V²] of each cycle)", ""]
     for case in ("adaptive_tuned", "adaptive_paper", "no_supervision"):

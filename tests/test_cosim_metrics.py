@@ -95,6 +95,11 @@ def test_rise_time_and_travel_against_a_first_order_speed():
     t95 = -tau * math.log(0.05)
     assert t95 <= result.events[0].rise_time_s <= t95 + 0.00025
     assert result.events[1].rise_time_s is None
+    # The stop: v3 e^{-s/tau} falls to 5 % of V at s = tau ln(v3 / (0.05 V)).
+    v3 = speed * (1 - math.exp(-2.0 / tau))
+    t_still = tau * math.log(v3 / (0.05 * speed))
+    assert result.events[0].speed_change_time_s == result.events[0].rise_time_s
+    assert t_still <= result.events[1].speed_change_time_s <= t_still + 0.00025
     # Travel from 1 s to the end of the log: V (2 - tau (1 - e^{-2/tau})) + the decay tail.
     v3 = speed * (1 - math.exp(-2.0 / tau))
     expected = speed * (2.0 - tau * (1 - math.exp(-2.0 / tau))) + v3 * tau * (1 - math.exp(-(tf[-1] - 3.0) / tau))
