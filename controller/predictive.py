@@ -102,15 +102,8 @@ def prediction_matrices(A, B, C, horizon):
     horizon = int(horizon)
     if horizon < 1:
         raise ValueError(f"prediction horizon N_p must be >= 1, got {horizon}")
-    n = A.shape[0]
-    free = np.empty((horizon, n))
-    forced = np.empty(horizon)
-    row = np.asarray(C, dtype=float)  # C A^(i-1)
-    for i in range(horizon):
-        forced[i] = row @ B
-        row = row @ A
-        free[i] = row
-    return PredictionMatrices(free, forced)
+    rows = _observability_rows(A, np.asarray(C, dtype=float), horizon + 1)  # C A^(i-1)
+    return PredictionMatrices(rows[1:], rows[:-1] @ B)
 
 
 def known_input_response(A, E, C, horizon):

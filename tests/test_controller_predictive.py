@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from cmmvib.controller.predictive import known_input_response, predictive_law
+from cmmvib.controller.predictive import known_input_response, prediction_matrices, predictive_law
 from cmmvib.controller.state_space import arx_to_state_space
 
 
@@ -182,3 +182,17 @@ def test_a_failed_cholesky_solve_falls_back_to_lu(monkeypatch):
                               control_horizon=12)
     np.testing.assert_allclose(fallback.plan_gain, reference.plan_gain, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(fallback.state_gain, reference.state_gain, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 5, 16, 21])
+def test_prediction_matrices_are_the_powers_of_a(horizon):
+    # Rows by doubling against explicit matrix powers: free_i = C A^i, forced_i = C A^(i-1) B.
+    rng = np.random.default_rng(horizon)
+    model = _random_model(rng, 6)
+    matrices = prediction_matrices(model.A, model.B, model.C, horizon)
+    for i in range(1, horizon + 1):
+        power = np.linalg.matrix_power(model.A, i)
+        np.testing.assert_allclose(matrices.free[i - 1], model.C @ power, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(matrices.forced[i - 1],
+                                   model.C @ np.linalg.matrix_power(model.A, i - 1) @ model.B,
+                                   rtol=1e-10, atol=1e-13)
