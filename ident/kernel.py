@@ -57,6 +57,14 @@ def _build(cc, target):
 
 @lru_cache(maxsize=None)
 def _library():
+    """The loaded function, or the BuildError that prevented it (asked once per process)."""
+    try:
+        return _load()
+    except BuildError as exc:  # every estimator would otherwise run the compiler again
+        return exc
+
+
+def _load():
     cc = c_compiler("to build the identifier's kernel (ident/udls_kernel.c)")
     path = library_path(cc)
     if not path.is_file():
@@ -76,6 +84,9 @@ def udls_update():
     Raises
     ------
     BuildError
-        No C compiler, or the source does not compile.
+        No C compiler, or the source does not compile (remembered for the process).
     """
-    return _library()
+    function = _library()
+    if isinstance(function, BuildError):
+        raise function.with_traceback(None)
+    return function
