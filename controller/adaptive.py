@@ -298,8 +298,13 @@ class PredictiveCore:
             _, A, law, model_stable, loop_radius, reason = cached
         else:
             A, B, E, C = self.augmented(model)
+            state_weight = None
+            if settings.travel_weight > 0.0 and self.washout.enabled:
+                state_weight = np.zeros(A.shape[0])  # the washout state: the travel held back
+                state_weight[-1] = math.sqrt(settings.travel_weight)
             law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
-                                 known_input_matrix=E, control_horizon=settings.control_horizon)
+                                 known_input_matrix=E, control_horizon=settings.control_horizon,
+                                 state_weight=state_weight)
             model_stable, loop_radius, reason = self._stability(model, A, B, law, check_stability)
             self._cache = (check_stability, A, law, model_stable, loop_radius, reason)
         if self.washout.enabled:

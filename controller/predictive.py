@@ -162,6 +162,12 @@ class PredictiveLaw:
         ``C A^(i-1) E``, i = 1..N_p: the Markov parameters of the known input
         (for a known input that changes over the horizon, see
         :meth:`known_response_to`).
+    weighted : PredictionMatrices or None
+        With a ``state_weight`` w: ``w A^i`` and ``w A^(i-1) B``, the predictions of
+        the weighted output z = w x that the cost also counts. With N_u > 1,
+        ``plan_gain`` then maps ``[F x + f, F_w x]`` (2 N_p values) to the moves.
+    weighted_response : ndarray, shape (N_p, N_u) or None
+        With N_u > 1 and a state weight: ``G_w``, the response of z to the moves.
     """
 
     matrices: PredictionMatrices
@@ -172,6 +178,16 @@ class PredictiveLaw:
     plan_gain: np.ndarray | None = None
     plan_response: np.ndarray | None = None
     known_markov: np.ndarray | None = None
+    weighted: PredictionMatrices | None = None
+    weighted_response: np.ndarray | None = None
+
+    def _plan(self, free, state, command):
+        """The moves of the plan for this state, with u(k) replaced by `command`."""
+        if self.weighted is not None:
+            free = np.concatenate((free, self.weighted.free @ state))
+        moves = -(self.plan_gain @ free)
+        moves[0] = command
+        return moves
 
     def known_response_to(self, future):
         """Response f of the predicted outputs to a known input sequence.
@@ -220,25 +236,30 @@ class PredictiveLaw:
             free = free + known
         if self.plan_gain is None:
             return free + self.matrices.forced * command
-        moves = -(self.plan_gain @ free)
-        moves[0] = command
-        return free + self.plan_response @ moves
+        return free + self.plan_response @ self._plan(free, state, command)
 
     def cost(self, state, command, known=None):
         """J(k) = 1/2 (sum_i y(k+i|k)^2 + R u^2), the cost equation 10 minimises.
 
         With N_u > 1 the cost of the plan: ``R`` times the sum of its squared moves.
+        With a state weight, ``sum_i z(k+i|k)^2`` is added.
         """
         y = self.predicted_outputs(state, command, known)
         if self.plan_gain is None:
-            return 0.5 * (float(y @ y) + self.weight * command * command)
-        free = self.matrices.free @ state + (0.0 if known is None else known)
-        moves = -(self.plan_gain @ free)
-        moves[0] = command
-        return 0.5 * (float(y @ y) + self.weight * float(moves @ moves))
+            moves = np.array([command])
+            z = None if self.weighted is None else (
+                self.weighted.free @ state + self.weighted.forced * command)
+        else:
+            free = self.matrices.free @ state + (0.0 if known is None else known)
+            moves = self._plan(free, state, command)
+            z = None if self.weighted is None else (
+                self.weighted.free @ state + self.weighted_response @ moves)
+        extra = 0.0 if z is None else float(z @ z)
+        return 0.5 * (float(y @ y) + extra + self.weight * float(moves @ moves))
 
 
-def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_horizon=1):
+def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_horizon=1,
+                   state_weight=None):
     """Build the law of equation 10 for the model (A, B, C).
 
     With ``control_horizon`` N_u = 1 (the paper) only u(k) is optimised and the
@@ -261,6 +282,11 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
         same pass as the prediction matrices.
     control_horizon : int, optional
         N_u, 1 <= N_u <= N_p: number of future moves optimised (1: eq. 10).
+    state_weight : ndarray, shape (n,), optional
+        w of a second output z = w x whose predictions the cost counts as well,
+        ``+ 1/2 sum_i z(k+i|k)^2`` (the controller weights the washout's state with
+        it: the travel the correction holds back). z must not respond to the known
+        input.
 
     Returns
     -------
@@ -269,8 +295,8 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
     Raises
     ------
     ValueError
-        If `weight` is not positive, `horizon` < 1 or `control_horizon` is
-        outside 1..horizon.
+        If `weight` is not positive, `horizon` < 1, `control_horizon` is
+        outside 1..horizon, or z responds to the known input.
     """
     if not (weight > 0 and math.isfinite(weight)):
         raise ValueError(f"control weight R must be positive, got {weight!r}")
@@ -285,24 +311,50 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
     control_horizon = int(control_horizon)
     if not 1 <= control_horizon <= horizon:
         raise ValueError(f"control horizon N_u must be in 1..N_p = {horizon}, got {control_horizon}")
+    weighted = None
+    if state_weight is not None:
+        rows_w = _observability_rows(A, np.asarray(state_weight, dtype=float), horizon + 1)
+        if known_input_matrix is not None and np.any(rows_w[:-1] @ known_input_matrix != 0.0):
+            raise ValueError("the weighted state responds to the known input; not supported")
+        weighted = PredictionMatrices(rows_w[1:], rows_w[:-1] @ B)
     if control_horizon == 1:
         denominator = float(forced @ forced) + float(weight)
+        numerator = forced @ free
+        if weighted is not None:
+            denominator += float(weighted.forced @ weighted.forced)
+            numerator = numerator + weighted.forced @ weighted.free
         return PredictiveLaw(PredictionMatrices(free, forced), float(weight),
-                             (forced @ free) / denominator, forced / denominator, known,
-                             known_markov=markov)
+                             numerator / denominator, forced / denominator, known,
+                             known_markov=markov, weighted=weighted)
     # G[i, j] = C A^(i-j) B for i >= j: response of y(k+i+1) to the move u(k+j).
-    padded = np.empty(horizon + 1)
-    padded[0] = 0.0
-    padded[1:] = forced
-    response = padded[_toeplitz_index(horizon, control_horizon)]
+    index = _toeplitz_index(horizon, control_horizon)
+    response = _padded(forced)[index]
     hessian = response.T @ response
+    right = response.T
+    weighted_response = None
+    if weighted is not None:
+        weighted_response = _padded(weighted.forced)[index]
+        hessian += weighted_response.T @ weighted_response
+        right = np.hstack((right, weighted_response.T))
     hessian.flat[::control_horizon + 1] += float(weight)
-    _, plan, info = lapack.dposv(hessian, response.T)  # G^T G + R I is positive definite
+    _, plan, info = lapack.dposv(hessian, right)  # the Hessian (+ R I) is positive definite
     if info != 0:  # not numerically (Markov parameters so large that R is lost): LU instead
         try:
-            plan = np.linalg.solve(hessian, response.T)
+            plan = np.linalg.solve(hessian, right)
         except np.linalg.LinAlgError:  # singular or not finite: the law is NaN, the controller falls back
-            plan = np.full((control_horizon, horizon), np.nan)
+            plan = np.full(right.shape, np.nan)
     first = plan[0]
-    return PredictiveLaw(PredictionMatrices(free, forced), float(weight), first @ free, first,
-                         known, plan, response, markov)
+    state_gain = first[:horizon] @ free
+    if weighted is not None:
+        state_gain = state_gain + first[horizon:] @ weighted.free
+    return PredictiveLaw(PredictionMatrices(free, forced), float(weight), state_gain,
+                         first[:horizon], known, plan, response, markov, weighted,
+                         weighted_response)
+
+
+def _padded(markov):
+    """``[0, g_1..g_Np]``, indexed by :func:`_toeplitz_index`."""
+    padded = np.empty(markov.size + 1)
+    padded[0] = 0.0
+    padded[1:] = markov
+    return padded

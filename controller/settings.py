@@ -143,6 +143,11 @@ class ControllerSettings:
         Corner frequency of the first-order high-pass (washout) through which
         the control correction reaches the velocity command [Hz]; 0 turns the
         washout off (*not in the paper*: 2 Hz, see docs/controller.md).
+    travel_weight : float
+        q >= 0 (*not in the paper*; 0: off, both presets): the law's cost also
+        counts q times the squared washout state over the horizon, i.e. the travel
+        the correction holds back. It trades J for less overshoot at the stops
+        (docs/controller.md, "The overshoot at the stops").
     max_spectral_radius : float
         The identified model and the predicted closed loop must have a
         spectral radius below this value, or the controller falls back to no
@@ -197,6 +202,7 @@ use_covariance_reset, use_fallback : bool
     process_noise: float = 1.0e-2
     measurement_noise: float = 1.0e-4
     washout_corner_hz: float = 2.0
+    travel_weight: float = 0.0
     max_spectral_radius: float = 1.0
     dac_limit_v: float = 10.0
     max_correction_v: float = 5.0
@@ -244,6 +250,9 @@ use_covariance_reset, use_fallback : bool
         if not (math.isfinite(self.reference_ramp_s) and self.reference_ramp_s >= 0.0):
             raise ValueError("controller setting 'reference_ramp_s' must be >= 0 (0: off), "
                              f"got {self.reference_ramp_s!r}")
+        if not (math.isfinite(self.travel_weight) and self.travel_weight >= 0.0):
+            raise ValueError("controller setting 'travel_weight' must be >= 0 (0: off), "
+                             f"got {self.travel_weight!r}")
         if not 0.0 <= self.washout_corner_hz < self.sample_rate_hz / 2:
             raise ValueError("controller setting 'washout_corner_hz' must be in "
                              f"[0, Nyquist), got {self.washout_corner_hz!r}")

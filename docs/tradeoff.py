@@ -11,8 +11,9 @@ itself, which only a slower speed change lowers. This script sweeps the controll
 knobs that move along that trade-off (the reference ramp ``reference_ramp_s``, the
 weight R, the law: the paper's one-move law with N_p 5 or a 20-move law), runs each
 variant of the tuned preset at the nominal position, and writes the last cycle's
-figures per variant, marking those within the time-to-speed budget. Each run takes a few
-seconds; the default sweep about 3 minutes on 2 cores.
+figures per variant, marking those within the time-to-speed budget. A second sweep, of
+the tuned preset's ``travel_weight``, gives the overshoot at the stops against J. Each run
+takes a few seconds; the default sweep about 3 minutes on 2 cores.
 """
 
 import argparse
@@ -39,6 +40,8 @@ LAWS = {"N_p 5": {"prediction_horizon": 5, "control_horizon": 1},
         "N_p = N_u = 20": {"prediction_horizon": 20, "control_horizon": 20}}
 RAMPS_S = (0.0, 0.015, 0.02, 0.03, 0.036, 0.045)
 WEIGHTS = (0.04, 0.05, 0.1, 0.2)
+#: Travel weights q of the tuned preset (its own is 0): overshoot at the stops against J.
+TRAVEL_WEIGHTS = (0.0, 0.1, 0.3, 1.0, 3.0)
 
 
 def variants():
@@ -51,6 +54,9 @@ def variants():
                 yield ((law, ramp, weight), "adaptive",
                        dict(preset="tuned", reference_ramp_s=ramp, control_weight=weight,
                             **law_parameters))
+    for travel_weight in TRAVEL_WEIGHTS:
+        yield (("travel weight", travel_weight), "adaptive",
+               dict(preset="tuned", travel_weight=travel_weight))
 
 
 def run_one(job):
@@ -66,6 +72,10 @@ def run_one(job):
         "rise_ms": [1e3 * last[l].rise_time_s if last[l].rise_time_s is not None else float("inf")
                     for l in EVENT_LABELS if l.startswith("start")],
         "travel": max(abs(m.travel_error_percent) for m in result.metrics.moves),
+        "still_ms": [1e3 * last[l].speed_change_time_s if last[l].speed_change_time_s is not None
+                     else float("inf") for l in EVENT_LABELS if l.startswith("stop")],
+        "overshoot_mm": max(1e3 * m.overshoot_m for m in result.metrics.moves[-2:]
+                            if m.overshoot_m is not None),
     }
 
 
@@ -156,7 +166,7 @@ def write(results, cycles, seconds, out):
     ]
     best, reaching = None, []
     for label, r in results.items():
-        if not isinstance(label, tuple):
+        if not isinstance(label, tuple) or len(label) != 3:
             continue
         law, ramp, weight = label
         ptp = _reductions(none["ptp"], r["ptp"])
@@ -183,6 +193,21 @@ def write(results, cycles, seconds, out):
                "behind ZV. " if reaching else "No variant reaches 75 % in all four columns. ")
             + "The peak-to-peak of the event window is mostly the acceleration of the speed "
             "change, which only a slower change lowers.")
+    lines += ["", "## Overshoot at the stops against J (`travel_weight` q)", "",
+              "The tuned preset with its cost also counting q times the squared washout state "
+              "(the travel the correction holds back; docs/controller.md, \"The overshoot at the "
+              "stops\"). Overshoot: how far the carriage runs past where it then waits, the larger "
+              "of the last two stops; to stand still: to 5 % of the speed, stop(+X) / stop(-X). "
+              f"Without control: {none['overshoot_mm']:.2f} mm, behind ZV: {zv['overshoot_mm']:.2f} mm.",
+              "",
+              "| q | J(s) [%] | peak-to-peak [%] | time to speed [ms] | to stand still [ms] | "
+              "overshoot [mm] | travel error [%] |",
+              "|---:|---|---|---|---|---:|---:|"]
+    for label, r in results.items():
+        if isinstance(label, tuple) and label[0] == "travel weight":
+            lines.append(f"| {label[1]:g} | {_cells(_reductions(none['j'], r['j']))} | "
+                         f"{_cells(_reductions(none['ptp'], r['ptp']))} | {_cells(r['rise_ms'])} | "
+                         f"{_cells(r['still_ms'])} | {r['overshoot_mm']:.2f} | {r['travel']:.3f} |")
     none_lp, optima = plant_bound(budget)
     least = [o.peak_to_peak for o in optima]
     commands = [float(np.abs(o.command_v).max()) for o in optima]

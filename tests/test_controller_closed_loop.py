@@ -201,3 +201,24 @@ def test_reusing_the_law_while_the_identifier_holds_its_model_changes_nothing(mo
                         lambda self, model, reference_v, check_stability, model_changed=True:
                         original(self, model, reference_v, check_stability, True))
     np.testing.assert_array_equal(cached, commands())
+
+
+def test_the_travel_weight_holds_less_travel_back(uncontrolled):
+    # With travel_weight q the law's cost counts the washout state (the travel its
+    # correction holds back): the largest held-back travel falls, J rises, travel stays.
+    _, travel0, _ = uncontrolled
+    held, energies = {}, {}
+    for q in (0.0, 3.0):
+        controller = AdaptiveController(dataclasses.replace(TUNED, travel_weight=q))
+        largest = [0.0]
+
+        def policy(y, reference, direction, controller=controller, largest=largest):
+            command = controller.step(y, reference, direction)
+            largest[0] = max(largest[0], abs(controller.core.washout.state))
+            return command
+
+        energy, travel, _ = _run(policy)
+        np.testing.assert_allclose(travel, travel0, rtol=0.01)
+        held[q], energies[q] = largest[0], sum(energy)
+    assert held[3.0] < 0.7 * held[0.0], held
+    assert energies[3.0] > energies[0.0], energies

@@ -196,3 +196,52 @@ def test_prediction_matrices_are_the_powers_of_a(horizon):
         np.testing.assert_allclose(matrices.forced[i - 1],
                                    model.C @ np.linalg.matrix_power(model.A, i - 1) @ model.B,
                                    rtol=1e-10, atol=1e-13)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_weighted_state_adds_its_predictions_to_the_cost(seed):
+    # J = 1/2 {sum y^2 + sum (w x)^2 + R sum u^2}: the law's moves against a linear least
+    # squares on responses simulated move by move, and no lower cost found by BFGS.
+    rng = np.random.default_rng(300 + seed)
+    order = int(rng.integers(2, 9))
+    horizon = int(rng.integers(2, 12))
+    moves_count = int(rng.integers(1, horizon + 1))
+    weight = float(rng.uniform(0.01, 1.0))
+    model = _random_model(rng, order)
+    state_weight = rng.normal(size=order)
+    state = rng.normal(size=order)
+    law = predictive_law(model.A, model.B, model.C, horizon, weight, control_horizon=moves_count,
+                         state_weight=state_weight)
+
+    def outputs(moves):
+        x, stacked = state.copy(), []
+        for i in range(horizon):
+            x = model.A @ x + model.B * (moves[i] if i < len(moves) else 0.0)
+            stacked.append([model.C @ x, state_weight @ x])
+        return np.array(stacked).T.ravel()  # y(k+1..k+N_p), then z(k+1..k+N_p)
+
+    def cost(moves):
+        return 0.5 * (np.sum(outputs(moves) ** 2) + weight * np.sum(np.asarray(moves) ** 2))
+
+    free = outputs(np.zeros(moves_count))
+    columns = [outputs(np.eye(moves_count)[j]) - free for j in range(moves_count)]
+    stacked = np.vstack([np.array(columns).T, np.sqrt(weight) * np.eye(moves_count)])
+    best, *_ = np.linalg.lstsq(stacked, np.concatenate([-free, np.zeros(moves_count)]), rcond=None)
+    u = law.command(state)
+    assert u == pytest.approx(best[0], rel=1e-9, abs=1e-12)
+    assert law.cost(state, u) == pytest.approx(cost(best), rel=1e-9, abs=1e-12)
+    result = scipy.optimize.minimize(cost, np.zeros(moves_count), method="BFGS")
+    assert law.cost(state, u) <= result.fun + 1e-12
+    # The y predictions are still those of the plan (y only).
+    np.testing.assert_allclose(law.predicted_outputs(state, u), outputs(best)[:horizon],
+                               rtol=1e-8, atol=1e-11)
+    # Without the weight the law is another one.
+    plain = predictive_law(model.A, model.B, model.C, horizon, weight, control_horizon=moves_count)
+    assert abs(plain.command(state) - u) > 1e-9
+
+
+def test_a_weighted_state_that_sees_the_known_input_is_refused():
+    model = _random_model(np.random.default_rng(5), 3)
+    with pytest.raises(ValueError, match="responds to the known input"):
+        predictive_law(model.A, model.B, model.C, 5, 0.1, known_input_matrix=model.B,
+                       control_horizon=3, state_weight=model.C)

@@ -290,7 +290,8 @@ def test_wrong_closed_loop_prediction_falls_back_and_recovers():
 
 @pytest.mark.parametrize("field, value", [("excitation_ratio", 0.5), ("excitation_window", 0),
                                           ("prediction_error_ratio", -1.0),
-                                          ("control_horizon", 5)])
+                                          ("control_horizon", 5), ("travel_weight", -0.1),
+                                          ("travel_weight", float("nan"))])
 def test_invalid_new_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerSettings(**{field: value})
