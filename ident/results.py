@@ -126,4 +126,4 @@ class IdentificationStep:
         """All orders' models 1..n_max at this sample, as a list of :class:`ARXModel`."""
         from cmmvib.ident.udls import models_from_factors
 
-        return models_from_factors(self._unit.T, self._diagonal)
+        return models_from_factors(self._unit, self._diagonal)

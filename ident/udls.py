@@ -57,13 +57,13 @@ class UpdateOutcome:
         self.largest_covariance = largest_covariance
 
 
-def models_from_factors(columns, diagonal):
+def models_from_factors(unit, diagonal):
     """Read the models of orders 1..n out of the factors.
 
     Parameters
     ----------
-    columns : sequence of sequence of float
-        Strictly-upper parts of the columns of U: ``columns[j][i] = U[i, j]``, i < j.
+    unit : ndarray, shape (2n+1, 2n+1)
+        U; only its strictly upper part is read.
     diagonal : sequence of float
         Diagonal of D.
 
@@ -73,14 +73,18 @@ def models_from_factors(columns, diagonal):
         Orders 1..n, with n = (len(diagonal) - 1) // 2.
     """
     max_order = (len(diagonal) - 1) // 2
-    return [_model(columns, diagonal, order) for order in range(1, max_order + 1)]
+    return [_model(unit, diagonal, order) for order in range(1, max_order + 1)]
 
 
-def _model(columns, diagonal, order):
-    column = columns[2 * order]
+def _parameters(unit, order):
+    """(a, b) of ``order`` in U: minus column 2 order, rows 2(order-lag) and 2(order-lag)+1."""
     # y(t-n+k) is regressed on y(t-n+k-i) at row 2(k-i) and u(t-n+k-i) at row 2(k-i)+1.
-    a = np.array([-column[2 * (order - lag)] for lag in range(1, order + 1)])
-    b = np.array([-column[2 * (order - lag) + 1] for lag in range(1, order + 1)])
+    column = 2 * order
+    return -unit[column - 2::-2, column], -unit[column - 1::-2, column]
+
+
+def _model(unit, diagonal, order):
+    a, b = _parameters(unit, order)
     return ARXModel(order=order, a=a, b=b, loss=1.0 / float(diagonal[2 * order]))
 
 
@@ -215,12 +219,11 @@ class MultipleModelLeastSquares:
         """Return the current :class:`ARXModel` of ``order`` (1..max_order)."""
         if not 1 <= order <= self.max_order:
             raise ValueError(f"order {order!r} is outside 1..{self.max_order}")
-        return _model(self.unit.T, self._diagonal, order)
+        return _model(self.unit, self._diagonal, order)
 
     def parameters(self, order):
         """(a, b) of the current model of ``order`` as arrays, without the loss (per sample)."""
-        column = 2 * order
-        return -self.unit[column - 2::-2, column], -self.unit[column - 1::-2, column]
+        return _parameters(self.unit, order)
 
     def losses(self):
         """Return the losses J_0..J_n (order 0 is y alone) as a list of floats."""
