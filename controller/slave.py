@@ -109,7 +109,13 @@ class _RecordingSlave(SampledController):
     def command(self, sample):
         return self._cache.command(sample, self.controller.step)
 
-    def update(self, sample, command_v):
+    def calculate_outputs(self, current_time_ns):
+        # The record of this sample goes into the locals with the command, so that the
+        # log shows what was decided at a sample at that sample's time.
+        super().calculate_outputs(current_time_ns)
+        self._write_record()
+
+    def _write_record(self):
         record = self.controller.last_record
         if record is None:
             return

@@ -14,8 +14,12 @@ CONTEXT = CaseContext()
 STEP_NS = CONTEXT.step_ns
 
 
-def _drive(slave, samples, reference=2.0, direction=1.0, read_twice=False):
-    """Step a slave in closed loop with the mode plant as the master would."""
+def _drive(slave, samples, reference=2.0, direction=1.0, read_twice=False, local_names=(),
+           frames=None):
+    """Step a slave in closed loop with the mode plant as the master would.
+
+    With `local_names`, their values as the master logs them (read with the command,
+    before the step) are appended to `frames`, one row per sample."""
     plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=5)
     names = ("reference_command", "direction", "move_index", "event_index", "accelerometer")
     inputs = list(slave.index(*names))
@@ -31,6 +35,8 @@ def _drive(slave, samples, reference=2.0, direction=1.0, read_twice=False):
         if read_twice:
             assert float(slave.get_real([output])[0]) == command
         commands.append(command)
+        if local_names:
+            frames.append(slave.get_real(list(slave.index(*local_names))).copy())
         slave.do_step(k * STEP_NS, STEP_NS)
         plant.step(command)
     slave.end()
@@ -49,16 +55,27 @@ def test_adaptive_slave_equals_the_bare_controller_on_the_quantised_samples():
     expected = [bare.step(quantize(y, CONTEXT.adc_bits, CONTEXT.adc_range_v), 2.0, 1.0)
                 for y in measurements]
     np.testing.assert_array_equal(commands, expected)
-    # What it decided is in its locals (logged by the runner).
-    record = bare.last_record
-    values = slave.get_real(list(slave.index("model_order", "fallback_code", "law_output", "a_1",
-                                             "x_1", "y_pred_1")))
-    assert values[0] == record.order
-    assert values[1] == FALLBACK_CODES[record.fallback_reason]
-    assert values[2] == record.law_output_v
-    assert values[3] == record.a[0] and values[4] == record.state[0]
-    assert values[5] == record.predicted_outputs[0]
     assert list(FALLBACK_CODES) == list(FALLBACK_REASONS) and FALLBACK_CODES[""] == 0
+
+
+def test_the_locals_of_a_sample_are_logged_with_its_command():
+    # The master logs a slave's frame before stepping it: the record of sample k must be
+    # in the locals by then, not one sample later.
+    slave = build_case("adaptive", "controller", {"preset": "tuned"}, CONTEXT)
+    names = ("law_output", "washout_correction", "fallback_code", "excited", "x_1", "model_order",
+             "a_1", "y_pred_1")
+    frames = []
+    measurements, _ = _drive(slave, 300, local_names=names, frames=frames)
+    bare = AdaptiveController(TUNED)
+    expected = []
+    for y in measurements:
+        bare.step(quantize(y, CONTEXT.adc_bits, CONTEXT.adc_range_v), 2.0, 1.0)
+        r = bare.last_record
+        expected.append([r.law_output_v, r.correction_v, FALLBACK_CODES[r.fallback_reason],
+                         float(r.excited), r.state[0], r.order, r.a[0],
+                         r.predicted_outputs[0] if r.predicted_outputs.size else 0.0])
+    np.testing.assert_array_equal(np.array(frames), np.array(expected))
+    assert len({row[2] for row in expected}) > 1  # cold start, then control: the codes change
 
 
 def test_zv_slave_shapes_the_reference():
