@@ -533,7 +533,8 @@ class AdaptiveController:
         if not reason and not excited and not settings.control_when_quiet:
             reason = "quiet"
         if (not reason and settings.prediction_error_ratio > 0.0
-                and self.prediction_error_power > settings.prediction_error_ratio * self.output_power):
+                and self.prediction_error_power > settings.prediction_error_ratio * max(
+                    self.output_power, settings.measurement_noise)):
             reason = "prediction_unreliable"
         if reason:
             v = 0.0

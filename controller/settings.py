@@ -94,7 +94,9 @@ class ControllerSettings:
         control (fallback ``prediction_unreliable``) while the mean square of
         the one-step prediction error y(k) - y(k|k-1), over about
         ``prediction_error_window`` samples, exceeds this multiple of the mean
-        square of the output: the model no longer predicts what the loop does.
+        square of the output, or of ``measurement_noise`` where that is larger
+        (errors at the level of the sensor noise say nothing of the model): the
+        model no longer predicts what the loop does.
     prediction_error_window : int
         Samples of those two averages.
     control_when_quiet : bool

@@ -288,6 +288,25 @@ def test_wrong_closed_loop_prediction_falls_back_and_recovers():
     assert all(r.law_output_v == 0.0 for r, f in zip(records[300:], flagged) if f)
 
 
+@pytest.mark.parametrize("amplitude_v, fires", [(0.005, False), (0.5, True)])
+def test_prediction_errors_at_the_sensor_noise_level_do_not_fall_back(amplitude_v, fires):
+    # At rest the output is sensor noise, which no model predicts: the error power is then
+    # several times the output's (here 8x, an alternating sign against a 17 Hz mode), yet it
+    # says nothing about the model. Errors below the noise the Kalman filter assumes
+    # (measurement_noise, 4e-4 V^2; this one has 2.5e-5) are not counted; the same pattern
+    # at 0.5 V is.
+    settings = _settings(prediction_error_ratio=2.0, prediction_error_window=20,
+                         measurement_noise=4e-4, transient_samples=0,
+                         min_samples_after_cold_start=0)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    reasons = []
+    for k in range(200):
+        controller.step(amplitude_v * (-1.0) ** k, 0.0, 1.0)
+        reasons.append(controller.last_record.fallback_reason)
+    assert controller.prediction_error_power > 4.0 * controller.output_power
+    assert ("prediction_unreliable" in reasons[40:]) is fires
+
+
 @pytest.mark.parametrize("field, value", [("excitation_ratio", 0.5), ("excitation_window", 0),
                                           ("prediction_error_ratio", -1.0),
                                           ("control_horizon", 5), ("travel_weight", -0.1),
