@@ -23,6 +23,7 @@ Why the reference and the washout enter this way is explained in
 
 import dataclasses
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -221,6 +222,47 @@ class SpeedGuard:
             return math.copysign(1.0, self.step), self.fraction * abs(self.step)
         return None
 
+    def window(self, horizon, settled_in=None):
+        """The guard over the coming samples, for a plan that respects it in advance.
+
+        Call after :meth:`floor` at this sample.
+
+        Parameters
+        ----------
+        horizon : int
+            Number of coming samples (k..k+horizon-1) the plan covers.
+        settled_in : int, optional
+            When the sent reference is still changing (a ramp): the number of
+            samples until it reaches its target (0: at this sample).
+
+        Returns
+        -------
+        tuple or None
+            ``(sign, bound, first)``: from sample k+first on, ``sign * correction >=
+            -bound``; None when the guard is off, no step was made, it does not start
+            within the horizon, or it is in force already (``first`` 0: the clip of
+            :meth:`floor` then holds it).
+        """
+        if self.delay_samples == math.inf or not self.step:
+            return None
+        if settled_in is None:
+            first = max(0, self.delay_samples - self.age)
+        else:
+            first = settled_in + self.delay_samples
+        if first == 0 or first >= horizon:
+            return None
+        return math.copysign(1.0, self.step), self.fraction * abs(self.step), first
+
+
+@lru_cache(maxsize=8)
+def _washout_basis(count, pole):
+    """M with ``v = M c + x_w(k)`` (the law's moves from the corrections sent) and M^-1."""
+    basis = np.eye(count) + (1.0 - pole) * np.tri(count, count, -1)
+    inverse = np.linalg.inv(basis)
+    basis.setflags(write=False)
+    inverse.setflags(write=False)
+    return basis, inverse
+
 
 class PredictiveCore:
     """Kalman filter, washout-augmented predictive law and D/A limits.
@@ -266,7 +308,7 @@ class PredictiveCore:
         C[:n] = model.C
         return A, B, E, C
 
-    def compute(self, model, reference_v, check_stability, model_changed=True):
+    def compute(self, model, reference_v, check_stability, model_changed=True, guard=None):
         """Law output v, the prediction for a given v and stability figures for the current state.
 
         Parameters
@@ -281,6 +323,10 @@ class PredictiveCore:
         model_changed : bool, optional
             False when `model` has the parameters of the previous call's: the law
             and the stability figures are then reused.
+        guard : tuple, optional
+            ``(sign, bound, first)`` of :meth:`SpeedGuard.window`: the plan (N_u > 1,
+            washout on) then keeps ``sign * correction >= -bound`` from its move
+            `first` on, instead of having its correction clipped when the time comes.
 
         Returns
         -------
@@ -317,7 +363,11 @@ class PredictiveCore:
             known = law.known_response_to(reference_v)
         else:
             known = law.known_response * reference_v
-        v = law.command(state, known)
+        moves = None
+        if (guard is not None and law.plan_gain is not None and self.washout.enabled
+                and not reason):
+            moves = self._guarded_plan(law, state, known, guard)
+        v = law.command(state, known) if moves is None else float(moves[0])
         if not math.isfinite(v) and not reason:
             reason = "command_not_finite"
         if reason:
@@ -325,9 +375,42 @@ class PredictiveCore:
         v = min(max(v, -settings.max_correction_v), settings.max_correction_v)
 
         def predict(applied_v):
-            return law.predicted_outputs(state, applied_v, known)
+            if moves is None:
+                return law.predicted_outputs(state, applied_v, known)
+            planned = moves.copy()
+            planned[0] = applied_v
+            return law.plan_outputs(state, planned, known)
 
         return v, predict, model_stable, loop_radius, reason
+
+    def _guarded_plan(self, law, state, known, guard):
+        """The plan's moves with the time-to-speed guard as bounds on the sent correction.
+
+        The correction sent at move j is ``c_j = v_j - x_w(k+j)`` and the washout state
+        integrates it, ``x_w(k+j) = x_w(k) + (1 - a_w) sum_{i<j} c_i``; so
+        ``v = M c + x_w(k)`` with M lower triangular (ones on the diagonal, 1 - a_w
+        below), and the guard is a bound on c_j for j >= first. None if the solver
+        fails (the clip at the output then still applies).
+        """
+        sign, bound, first = guard
+        count = law.plan_hessian.shape[0]
+        basis, inverse = _washout_basis(count, self.washout.pole)
+        offset = np.full(count, self.washout.state)
+        best = law.plan(state, known)
+        sent = inverse @ (best - offset)
+        if np.all(sign * sent[first:] >= -bound):  # the plan keeps the guard as it is
+            return None
+        lower = np.full(count, -np.inf)
+        upper = np.full(count, np.inf)
+        if sign > 0:
+            lower[first:] = -bound
+        else:
+            upper[first:] = bound
+        try:
+            moves, _, _ = law.bounded_plan(state, known, lower, upper, basis, offset, inverse, best)
+        except (RuntimeError, np.linalg.LinAlgError):
+            return None
+        return moves if np.all(np.isfinite(moves)) else None
 
     def _stability(self, model, A, B, law, check_stability):
         """(model_stable, closed-loop spectral radius, fallback reason) of a model and law."""
@@ -519,11 +602,19 @@ class AdaptiveController:
             estimate = self.core.kalman.state
 
         model = self._model
+        floor = self.speed_guard.floor(reference_command, u_s)
+        guard = None
+        if settings.speed_guard_planned and not smoothing:
+            settled_in = None
+            if future is not None:  # a ramp runs: it settles where it reaches its target
+                reached = np.flatnonzero(future == self.ramp.target)
+                settled_in = int(reached[0]) if reached.size else future.size
+            guard = self.speed_guard.window(settings.control_horizon, settled_in)
         v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         if not reason:
             v, predict, model_stable, loop_radius, reason = self.core.compute(
                 model, u_s if future is None else future, check_stability=settings.use_fallback,
-                model_changed=model_changed)
+                model_changed=model_changed, guard=guard)
         if settings.use_fallback and not reason:
             informative = self.excited_samples if self.excitation is not None else self.sample
             if informative < settings.min_samples_after_cold_start:
@@ -540,7 +631,6 @@ class AdaptiveController:
             v = 0.0
         predicted = predict(v) if predict is not None else np.zeros(0)
         self.predicted_next = float(predicted[0]) if predicted.size else 0.0
-        floor = self.speed_guard.floor(reference_command, u_s)
         command, correction = self.core.apply(model, u_s, v, floor)
 
         self.previous_command = command

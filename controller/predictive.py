@@ -27,6 +27,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import lapack
 
+from .bounded_qp import solve_bounded_qp
+
 __all__ = [
     "PredictionMatrices",
     "prediction_matrices",
@@ -168,6 +170,9 @@ class PredictiveLaw:
         ``plan_gain`` then maps ``[F x + f, F_w x]`` (2 N_p values) to the moves.
     weighted_response : ndarray, shape (N_p, N_u) or None
         With N_u > 1 and a state weight: ``G_w``, the response of z to the moves.
+    plan_hessian : ndarray, shape (N_u, N_u) or None
+        With N_u > 1: ``G^T G (+ G_w^T G_w) + R I``, the Hessian of the plan's cost
+        (for a plan under bounds, :meth:`bounded_plan`).
     """
 
     matrices: PredictionMatrices
@@ -180,6 +185,7 @@ class PredictiveLaw:
     known_markov: np.ndarray | None = None
     weighted: PredictionMatrices | None = None
     weighted_response: np.ndarray | None = None
+    plan_hessian: np.ndarray | None = None
 
     def _plan(self, free, state, command):
         """The moves of the plan for this state, with u(k) replaced by `command`."""
@@ -188,6 +194,64 @@ class PredictiveLaw:
         moves = -(self.plan_gain @ free)
         moves[0] = command
         return moves
+
+    def plan(self, state, known=None):
+        """The optimal moves u(k)..u(k+N_u-1) for this state (N_u > 1 only)."""
+        free = self.matrices.free @ state
+        if known is not None:
+            free = free + known
+        if self.weighted is not None:
+            free = np.concatenate((free, self.weighted.free @ state))
+        return -(self.plan_gain @ free)
+
+    def bounded_plan(self, state, known, lower, upper, basis=None, offset=None, inverse=None,
+                     best=None):
+        """The moves that minimise the plan's cost under bounds (N_u > 1 only).
+
+        The moves are ``u = basis @ c + offset`` and the bounds hold for ``c``:
+        ``lower <= c <= upper`` (with `basis` and `offset` omitted, ``c = u``). The
+        cost is the one :meth:`cost` gives; it differs from the unconstrained plan's
+        by ``1/2 (u - u*)^T H (u - u*)`` (:attr:`plan_hessian`), which is what is
+        minimised, by :func:`~cmmvib.controller.bounded_qp.solve_bounded_qp`.
+
+        Parameters
+        ----------
+        state : ndarray, shape (n,)
+        known : ndarray, shape (N_p,) or None
+        lower, upper : ndarray, shape (N_u,)
+            Bounds on c (``-inf`` / ``inf``: none).
+        basis : ndarray, shape (N_u, N_u), optional
+            Invertible.
+        offset : ndarray, shape (N_u,), optional
+        inverse : ndarray, shape (N_u, N_u), optional
+            ``basis^-1``, when the caller has it (saves a solve).
+        best : ndarray, shape (N_u,), optional
+            :meth:`plan` for this state, when the caller has it.
+
+        Returns
+        -------
+        tuple
+            (moves, c, active): the moves, c and which bounds hold with equality.
+        """
+        if best is None:
+            best = self.plan(state, known)
+        hessian = self.plan_hessian
+        if basis is None:
+            basis = np.eye(best.size)
+        if offset is None:
+            offset = np.zeros(best.size)
+        pulled = basis.T @ hessian
+        unconstrained = None if inverse is None else inverse @ (best - offset)
+        result = solve_bounded_qp(pulled @ basis, pulled @ (offset - best), lower, upper,
+                                  start=unconstrained)
+        return basis @ result.x + offset, result.x, result.active
+
+    def plan_outputs(self, state, moves, known=None):
+        """Predicted outputs y(k+1|k)..y(k+N_p|k) for the given moves (N_u > 1 only)."""
+        free = self.matrices.free @ state
+        if known is not None:
+            free = free + known
+        return free + self.plan_response @ moves
 
     def known_response_to(self, future):
         """Response f of the predicted outputs to a known input sequence.
@@ -349,7 +413,7 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
         state_gain = state_gain + first[horizon:] @ weighted.free
     return PredictiveLaw(PredictionMatrices(free, forced), float(weight), state_gain,
                          first[:horizon], known, plan, response, markov, weighted,
-                         weighted_response)
+                         weighted_response, hessian)
 
 
 def _padded(markov):

@@ -124,6 +124,10 @@ class ControllerSettings:
         correction actually sent, so the travel stays exact).
     speed_guard_fraction : float
         The most of a step the correction may withhold after `speed_guard_s` (0.03).
+    speed_guard_planned : bool
+        The law's plan (``control_horizon`` > 1) respects the guard in advance, as
+        bounds on the correction of its later moves, instead of meeting it as a clip
+        when the time comes (*not in the paper*).
     reference_ramp_s : float
         Rate limit of the reference (*not in the paper*; 0: off): each step of
         the motion program's reference becomes a linear ramp of this duration
@@ -198,6 +202,7 @@ use_covariance_reset, use_fallback : bool
     reference_ramp_s: float = 0.0
     speed_guard_s: float = 0.0
     speed_guard_fraction: float = 0.03
+    speed_guard_planned: bool = False
     transient_samples: int = 20
     min_samples_after_cold_start: int = 120
     covariance_reset: float = 1.0
@@ -317,11 +322,13 @@ PAPER = ControllerSettings()
 #: models are refitted to noise in every dwell and each move starts on a wrong
 #: model), one model per direction of motion, less Kalman gain (less sensor noise
 #: fed back), the closed-loop prediction supervision as a safety net and the
-#: time-to-speed guard (with a stiffer servo the law held the move back past ZV's time).
+#: time-to-speed guard (with a stiffer servo the law held the move back past ZV's time),
+#: which the plan respects in advance.
 TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
                             control_weight=0.04, prediction_horizon=20, control_horizon=20,
                             excitation_hold_samples=200, prediction_error_ratio=2.0,
-                            model_memory=True, measurement_noise=4.0e-4, speed_guard_s=0.03)
+                            model_memory=True, measurement_noise=4.0e-4, speed_guard_s=0.03,
+                            speed_guard_planned=True)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

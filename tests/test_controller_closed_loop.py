@@ -190,16 +190,16 @@ def test_reusing_the_law_while_the_identifier_holds_its_model_changes_nothing(mo
     reused = []
     original = PredictiveCore.compute
 
-    def counting(self, model, reference_v, check_stability, model_changed=True):
+    def counting(self, model, reference_v, check_stability, model_changed=True, guard=None):
         reused.append(not model_changed)
-        return original(self, model, reference_v, check_stability, model_changed)
+        return original(self, model, reference_v, check_stability, model_changed, guard)
 
     monkeypatch.setattr(PredictiveCore, "compute", counting)
     cached = commands()
     assert 0.2 < np.mean(reused) < 0.9  # the reuse did happen, and not always
     monkeypatch.setattr(PredictiveCore, "compute",
-                        lambda self, model, reference_v, check_stability, model_changed=True:
-                        original(self, model, reference_v, check_stability, True))
+                        lambda self, model, reference_v, check_stability, model_changed=True,
+                        guard=None: original(self, model, reference_v, check_stability, True, guard))
     np.testing.assert_array_equal(cached, commands())
 
 

@@ -1,0 +1,161 @@
+"""The bounded QP and the plan under the time-to-speed guard, against scipy's bounded least squares."""
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from cmmvib.controller import bounded_qp
+from cmmvib.controller.adaptive import PredictiveCore, SpeedGuard
+from cmmvib.controller.bounded_qp import solve_bounded_qp
+from cmmvib.controller.predictive import predictive_law
+from cmmvib.controller.settings import TUNED
+from cmmvib.controller.state_space import arx_to_state_space
+
+
+def _random_problem(rng, n):
+    factor = rng.normal(size=(n + 5, n))
+    hessian = factor.T @ factor + 0.05 * np.eye(n)
+    gradient = 3.0 * rng.normal(size=n)
+    lower = np.where(rng.random(n) < 0.5, 0.3 * rng.normal(size=n), -np.inf)
+    upper = np.where(rng.random(n) < 0.4,
+                     np.where(np.isfinite(lower), lower, 0.0) + np.abs(rng.normal(size=n)) + 1e-3,
+                     np.inf)
+    return hessian, gradient, lower, upper
+
+
+def _reference(hessian, gradient, lower, upper):
+    """The same problem as bounded least squares: |L^T x + L^-1 g|^2 with L L^T = H."""
+    cholesky = np.linalg.cholesky(hessian)
+    return lsq_linear(cholesky.T, -np.linalg.solve(cholesky, gradient), bounds=(lower, upper),
+                      method="bvls", tol=1e-14).x
+
+
+def _cost(hessian, gradient, x):
+    return 0.5 * x @ hessian @ x + gradient @ x
+
+
+@pytest.mark.parametrize("primal_only", [False, True])
+def test_bounded_qp_matches_bounded_least_squares(monkeypatch, primal_only):
+    if primal_only:  # the fallback path alone: the primal active-set method
+        monkeypatch.setattr(bounded_qp, "_primal_dual", lambda *args, **kwargs: None)
+    rng = np.random.default_rng(3)
+    bound_active = 0
+    for _ in range(300):
+        problem = _random_problem(rng, int(rng.integers(1, 21)))
+        result = solve_bounded_qp(*problem)
+        expected = _reference(*problem)
+        hessian, gradient, lower, upper = problem
+        assert np.all(result.x >= lower) and np.all(result.x <= upper)
+        assert _cost(hessian, gradient, result.x) <= _cost(hessian, gradient, expected) + 1e-10
+        np.testing.assert_allclose(result.x, expected, atol=1e-7)
+        bound_active += result.active.any()
+    assert bound_active > 100  # most of the problems do have bounds that hold
+
+
+def test_bounded_qp_without_active_bounds_is_the_linear_solve():
+    rng = np.random.default_rng(4)
+    hessian, gradient, _, _ = _random_problem(rng, 8)
+    free = np.linalg.solve(hessian, -gradient)
+    result = solve_bounded_qp(hessian, gradient, free - 1.0, free + 1.0)
+    np.testing.assert_allclose(result.x, free, rtol=1e-12)
+    assert result.iterations == 0 and not result.active.any()
+
+
+def test_bounded_qp_rejects_bad_input():
+    with pytest.raises(ValueError, match="do not agree"):
+        solve_bounded_qp(np.eye(3), np.zeros(2), np.zeros(3), np.ones(3))
+    with pytest.raises(ValueError, match="lower <= upper"):
+        solve_bounded_qp(np.eye(2), np.zeros(2), np.ones(2), np.zeros(2))
+
+
+def _mode_model():
+    w = 2 * np.pi * 17 / 400
+    r = np.exp(-0.015 * w)
+    # Rigid body (zero at z = 1) and a 17 Hz mode, ARX(4).
+    a = np.poly([r * np.exp(1j * w), r * np.exp(-1j * w), 0.6, 0.2]).real[1:] * -1.0
+    b = np.array([0.05, 0.03, -0.06, -0.02])
+    return arx_to_state_space(a, b, 1 / 400)
+
+
+def test_bounded_plan_is_the_bounded_least_squares_of_the_plan_cost():
+    # The law's own matrices give the cost of a plan v: |F x + f + G v|^2 + R |v|^2. With
+    # v = M c + m and bounds on c it is a bounded least-squares problem in c.
+    model = _mode_model()
+    core = PredictiveCore(TUNED, model.order)
+    A, B, E, C = core.augmented(model)
+    horizon = 20
+    law = predictive_law(A, B, C, horizon, 0.04, known_input_matrix=E, control_horizon=horizon)
+    rng = np.random.default_rng(8)
+    state = rng.normal(size=A.shape[0])
+    known = law.known_response * 2.0
+    pole = core.washout.pole
+    basis = np.eye(horizon) + (1 - pole) * np.tri(horizon, horizon, -1)
+    offset = np.full(horizon, state[-1])
+    lower = np.full(horizon, -np.inf)
+    lower[8:] = -0.06
+    upper = np.full(horizon, np.inf)
+    moves, c, active = law.bounded_plan(state, known, lower, upper, basis, offset)
+    free = law.matrices.free @ state + known
+    G = law.plan_response
+    R = law.weight
+    matrix = np.vstack((G @ basis, np.sqrt(R) * basis))
+    target = -np.concatenate((free + G @ offset, np.sqrt(R) * offset))
+    expected = lsq_linear(matrix, target, bounds=(lower, upper), method="bvls", tol=1e-14).x
+    np.testing.assert_allclose(c, expected, atol=1e-8)
+    np.testing.assert_allclose(moves, basis @ expected + offset, atol=1e-8)
+    assert active.any()  # the unconstrained plan holds the move back: the bounds matter
+    # The outputs of that plan are the law's prediction for it.
+    np.testing.assert_allclose(law.plan_outputs(state, moves, known), free + G @ moves)
+
+
+def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
+    model = _mode_model()
+    core = PredictiveCore(TUNED, model.order)
+    A, B, E, C = core.augmented(model)
+    rng = np.random.default_rng(9)
+    core.kalman.state = 0.1 * rng.normal(size=model.order)
+    core.washout.state = 0.2
+    state = np.append(core.kalman.state, core.washout.state)
+    free_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False)
+    law = core._cache[2]
+    known = law.known_response * 2.0
+    plan = law.plan(state, known)
+    sent = plan - (0.2 + (1 - core.washout.pole) * np.concatenate(([0.0], np.cumsum(plan - 0.2)[:-1])))
+    assert free_v == pytest.approx(plan[0])
+    # A guard this plan breaks: the first move of the bounded plan is applied.
+    breaking = (1.0, 0.05, 6)
+    assert np.any(sent[6:] < -0.05)
+    guarded_v, predict, _, _, _ = core.compute(model, 2.0, check_stability=False,
+                                               model_changed=False, guard=breaking)
+    lower = np.full(plan.size, -np.inf)
+    lower[6:] = -0.05
+    basis = np.eye(plan.size) + (1 - core.washout.pole) * np.tri(plan.size, plan.size, -1)
+    moves, c, _ = law.bounded_plan(state, known, lower, np.full(plan.size, np.inf), basis,
+                                   np.full(plan.size, 0.2))
+    assert guarded_v == pytest.approx(moves[0], abs=1e-12) and guarded_v != pytest.approx(free_v)
+    assert np.all(c[6:] >= -0.05 - 1e-12)
+    np.testing.assert_allclose(predict(guarded_v), law.plan_outputs(state, moves, known))
+    # A guard it keeps anyway (the bound below everything it sends): the law unchanged.
+    kept = (1.0, float(np.max(-sent)) + 1.0, 6)
+    kept_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False, model_changed=False,
+                                      guard=kept)
+    assert kept_v == free_v
+
+
+def test_speed_guard_window_counts_down_to_the_guard():
+    guard = SpeedGuard(0.03, 0.03, 0.0025)  # 12 samples
+    assert guard.window(20) is None            # no step yet
+    windows = []
+    for k in range(14):
+        floor = guard.floor(2.0 if k >= 1 else 0.0, 2.0 if k >= 1 else 0.0)
+        windows.append((floor, guard.window(20)))
+    assert windows[0] == (None, None)
+    assert windows[1][1] == (1.0, 0.06, 12)    # the step: the guard in 12 samples
+    assert windows[5][1] == (1.0, 0.06, 8)
+    assert windows[12][1] == (1.0, 0.06, 1)
+    assert windows[13] == ((1.0, 0.06), None)  # in force: the clip holds it
+    assert guard.window(5) is None             # beyond a short horizon
+    assert guard.window(20, settled_in=3) == (1.0, 0.06, 15)  # a ramp that settles in 3
+    off = SpeedGuard(0.0, 0.03, 0.0025)
+    off.floor(2.0, 2.0)
+    assert off.window(20) is None
