@@ -27,7 +27,10 @@ import dataclasses
 import numpy as np
 import scipy.optimize
 
-__all__ = ["LeastPeakToPeak", "least_peak_to_peak", "levels_to_outputs"]
+from cmmvib.controller.bounded_qp import solve_bounded_qp
+
+__all__ = ["LeastPeakToPeak", "least_peak_to_peak", "levels_to_outputs", "LeastEnergy",
+           "least_energy"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,3 +147,74 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
     w = result.x[:n]
     return LeastPeakToPeak(float(result.fun), before_v + step * w, Y @ w, V @ w,
                            base_current_a + C @ w)
+
+
+@dataclasses.dataclass(frozen=True)
+class LeastEnergy:
+    """The optimum of :func:`least_energy`.
+
+    Attributes
+    ----------
+    peak_to_peak : float
+        Accelerometer peak-to-peak over the window of the optimal command [V].
+    energy : float
+        Its sum of squared accelerometer samples over the window [V^2].
+    command_v : ndarray, shape (samples,)
+    accel_v : ndarray, shape (samples,)
+    speed_fraction : ndarray, shape (samples,)
+    """
+
+    peak_to_peak: float
+    energy: float
+    command_v: np.ndarray
+    accel_v: np.ndarray
+    speed_fraction: np.ndarray
+
+
+def least_energy(accel_step, speed_step, *, before_v, after_v, guard_samples, guard_fraction,
+                 weight):
+    """The command a J-minimising controller would send on the exact plant, under a guard.
+
+    Minimises ``sum_i y_i^2 + R sum_j (u_j - after_v)^2`` over every command value of the
+    window (``u_j - after_v`` is the correction), with the plant known exactly and in
+    advance, subject to the time-to-speed guard of the tuned controller: from sample
+    `guard_samples` on the correction withholds at most `guard_fraction` of the step.
+    It is what the adaptive controller's cost aims at, with a perfect model and an
+    unlimited horizon: its peak-to-peak shows how far minimising J goes towards a small
+    peak-to-peak (:func:`least_peak_to_peak` minimises that directly).
+
+    Parameters
+    ----------
+    accel_step, speed_step : array_like, shape (n,)
+        As for :func:`least_peak_to_peak`.
+    before_v, after_v : float
+    guard_samples : int
+    guard_fraction : float
+    weight : float
+        R [1], as the controller's ``control_weight``.
+
+    Returns
+    -------
+    LeastEnergy
+    """
+    accel_step, speed_step = (np.asarray(x, dtype=float) for x in (accel_step, speed_step))
+    n = accel_step.size
+    if speed_step.size != n:
+        raise ValueError("the step responses must cover the same window")
+    step = float(after_v) - float(before_v)
+    if step == 0.0:
+        raise ValueError("the reference does not change: there is no speed change to plan")
+    if not 0 <= guard_samples < n or not weight > 0:
+        raise ValueError(f"guard_samples must be in 0..{n - 1} and weight > 0, got "
+                         f"{guard_samples}, {weight}")
+    # In units of the step: w = 1 + c, c the correction.
+    Y = step * levels_to_outputs(accel_step)
+    V = levels_to_outputs(speed_step)
+    hessian = Y.T @ Y + weight * step * step * np.eye(n)
+    gradient = Y.T @ (Y @ np.ones(n))
+    lower = np.full(n, -np.inf)
+    lower[guard_samples:] = -float(guard_fraction)
+    c = solve_bounded_qp(hessian, gradient, lower, np.full(n, np.inf)).x
+    w = 1.0 + c
+    y = Y @ w
+    return LeastEnergy(float(np.ptp(y)), float(y @ y), before_v + step * w, y, V @ w)

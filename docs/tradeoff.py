@@ -27,9 +27,10 @@ import time
 import numpy as np
 
 from cmmvib.calibrate.replay import step_responses
+from cmmvib.controller.limits import least_energy, least_peak_to_peak
+from cmmvib.controller.settings import TUNED
 from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent
 from cmmvib.cosim.runner import run_case
-from cmmvib.controller.limits import least_peak_to_peak
 from cmmvib.cosim.scenario import CaseSpec, load_scenario
 from cmmvib.fmus.build import parameter_start_values
 
@@ -119,10 +120,11 @@ def plant_bound(budget_ms, samples=256):
     Returns
     -------
     tuple
-        (uncontrolled peak-to-peak per column [V], LeastPeakToPeak per column)
+        (uncontrolled peak-to-peak per column [V], LeastPeakToPeak per column,
+        LeastEnergy per column: the J-minimising command under the tuned guard)
     """
     current_limit = parameter_start_values("ServoLoop")["current_limit"]
-    none_ptp, optima = [], []
+    none_ptp, optima, energy = [], [], []
     for move in load_scenario(SCENARIO).motion.moves:
         scenario = load_scenario(SCENARIO, overrides=[
             f"plant.parameters.initial_direction={float(move.direction)}"])
@@ -138,7 +140,11 @@ def plant_bound(budget_ms, samples=256):
                 budget_samples=budget, command_limit_v=scenario.dac_range_v,
                 current_limit_a=CURRENT_MARGIN * current_limit, base_current_a=base,
                 current_substeps=current.size // samples))
-    return none_ptp, optima
+            energy.append(least_energy(
+                responses.accel, responses.speed_fraction, before_v=before, after_v=after,
+                guard_samples=round(TUNED.speed_guard_s / (scenario.controller_step_ns * 1e-9)),
+                guard_fraction=TUNED.speed_guard_fraction, weight=TUNED.control_weight))
+    return none_ptp, optima, energy
 
 
 def write(results, cycles, seconds, out):
@@ -208,7 +214,13 @@ def write(results, cycles, seconds, out):
             lines.append(f"| {label[1]:g} | {_cells(_reductions(none['j'], r['j']))} | "
                          f"{_cells(_reductions(none['ptp'], r['ptp']))} | {_cells(r['rise_ms'])} | "
                          f"{_cells(r['still_ms'])} | {r['overshoot_mm']:.2f} | {r['travel']:.3f} |")
-    none_lp, optima = plant_bound(budget)
+    none_lp, optima, energy = plant_bound(budget)
+    step_ms = 2.5
+    energy_ptp = [improvement_percent(a, o.peak_to_peak) for a, o in zip(none_lp, energy)]
+    energy_rise = []
+    for o in energy:
+        below = np.flatnonzero(o.speed_fraction < 0.95)
+        energy_rise.append(step_ms * (below[-1] + 1 if below.size else 0))
     least = [o.peak_to_peak for o in optima]
     commands = [float(np.abs(o.command_v).max()) for o in optima]
     currents = [float(np.abs(o.current_a).max()) for o in optima]
@@ -225,6 +237,17 @@ def write(results, cycles, seconds, out):
               f"least peak-to-peak is {' / '.join(f'{v:.3f}' for v in least)} V, "
               f"{_cells(lp_bound)} % less than without control (commands up to "
               f"{max(commands):.1f} V, servo current up to {max(currents):.1f} A).",
+              "",
+              f"* What minimising J buys (`controller/limits.py`, `least_energy`): the command "
+              "that minimises the sum of squared accelerometer samples plus R times the squared "
+              "correction over the whole window, on the same exact responses, under the tuned "
+              f"preset's guard (from {1e3 * TUNED.speed_guard_s:.0f} ms on at most "
+              f"{100 * TUNED.speed_guard_fraction:.0f} % of the step withheld, R "
+              f"{TUNED.control_weight:g}): {_cells(energy_ptp)} % less peak-to-peak, at speed "
+              f"after {_cells(energy_rise)} ms (controller samples). This is the adaptive "
+              "controller's cost with a perfect model and an unlimited horizon: a J-minimising "
+              "law gets only about 75 % even then, because J weighs the long ringing and the "
+              "peak-to-peak the one largest swing.",
               "",
               "So 75 % within the budget is possible on this plant, for a controller that knows "
               "the plant exactly and plans each whole speed change; the gap to the variants above "

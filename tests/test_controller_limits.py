@@ -91,3 +91,31 @@ def test_an_impossible_budget_and_a_missing_step_are_reported():
     with pytest.raises(ValueError, match="does not change"):
         least_peak_to_peak(speed, speed, speed, before_v=1.0, after_v=1.0, budget_samples=5,
                            command_limit_v=10.0, current_limit_a=1.0)
+
+
+def test_least_energy_is_the_bounded_least_squares_of_j_and_beats_the_plain_step():
+    # On a short exact response: the optimum is that of scipy's bounded least squares
+    # on [Y; sqrt(R) step I] w ~ [0; sqrt(R) step 1], and it keeps the guard.
+    from scipy.optimize import lsq_linear
+
+    from cmmvib.controller.limits import least_energy
+
+    scenario = load_scenario(SCENARIO)
+    samples = 120
+    responses = step_responses(scenario, 2.0, samples, rest=REST)
+    weight, guard, fraction = 0.04, 12, 0.03
+    result = least_energy(responses.accel, responses.speed_fraction, before_v=0.0, after_v=2.0,
+                          guard_samples=guard, guard_fraction=fraction, weight=weight)
+    Y = 2.0 * levels_to_outputs(responses.accel)
+    matrix = np.vstack((Y, np.sqrt(weight) * 2.0 * np.eye(samples)))
+    target = np.r_[np.zeros(samples), np.sqrt(weight) * 2.0 * np.ones(samples)]
+    lower = np.full(samples, -np.inf)
+    lower[guard:] = 1.0 - fraction
+    w = lsq_linear(matrix, target, bounds=(lower, np.full(samples, np.inf)), method="bvls",
+                   tol=1e-14).x
+    np.testing.assert_allclose(result.command_v, 2.0 * w, atol=1e-6)
+    assert np.all(result.command_v[guard:] >= 2.0 * (1.0 - fraction) - 1e-9)
+    plain = Y @ np.ones(samples)
+    assert result.energy < 0.2 * float(plain @ plain)
+    assert result.peak_to_peak < np.ptp(plain)
+    np.testing.assert_allclose(result.accel_v, Y @ w, atol=1e-6)
