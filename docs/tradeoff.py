@@ -215,7 +215,7 @@ def write(results, cycles, seconds, out):
                          f"{_cells(_reductions(none['ptp'], r['ptp']))} | {_cells(r['rise_ms'])} | "
                          f"{_cells(r['still_ms'])} | {r['overshoot_mm']:.2f} | {r['travel']:.3f} |")
     none_lp, optima, energy = plant_bound(budget)
-    step_ms = 2.5
+    step_ms = load_scenario(SCENARIO).controller_step_ns * 1e-6
     energy_ptp = [improvement_percent(a, o.peak_to_peak) for a, o in zip(none_lp, energy)]
     energy_rise = []
     for o in energy:
