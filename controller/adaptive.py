@@ -112,6 +112,9 @@ class StepRecord:
         Key of :data:`FALLBACK_REASONS`; empty when control is active.
     excited : bool
         The identifier adapted at this sample (always True without the dead zone).
+    speed_guard : int
+        What the time-to-speed guard did: 0 nothing, 1 the plan was bounded by the
+        guard ahead (``speed_guard_planned``), 2 the correction was clipped to it.
     """
 
     sample: int
@@ -137,6 +140,7 @@ class StepRecord:
     closed_loop_spectral_radius: float
     fallback_reason: str
     excited: bool = True
+    speed_guard: int = 0
 
 
 class ReferenceRamp:
@@ -283,6 +287,7 @@ class PredictiveCore:
                                    settings.covariance_reset)
         self.washout = Washout(settings.washout_corner_hz, settings.sample_time_s)
         self._cache = None  # (check, A, law, stable, radius, reason) of the last model
+        self.guard_action = 0  # StepRecord.speed_guard of the latest sample
 
     def augmented(self, model):
         """Plant model with the washout appended: (A, B, E, C) of the law's system.
@@ -367,6 +372,7 @@ class PredictiveCore:
         if (guard is not None and law.plan_gain is not None and self.washout.enabled
                 and not reason):
             moves = self._guarded_plan(law, state, known, guard)
+        self.guard_action = 0 if moves is None else 1
         v = law.command(state, known) if moves is None else float(moves[0])
         if not math.isfinite(v) and not reason:
             reason = "command_not_finite"
@@ -437,6 +443,7 @@ class PredictiveCore:
             sign, bound = correction_floor
             if sign * correction < -bound:
                 correction, clipped = -sign * bound, True
+                self.guard_action = 2
         command = reference_v + correction
         if not math.isfinite(command):
             command, correction = reference_v, 0.0
@@ -629,6 +636,8 @@ class AdaptiveController:
             reason = "prediction_unreliable"
         if reason:
             v = 0.0
+        if reason or predict is None:
+            self.core.guard_action = 0  # no plan of this sample was applied
         predicted = predict(v) if predict is not None else np.zeros(0)
         self.predicted_next = float(predicted[0]) if predicted.size else 0.0
         command, correction = self.core.apply(model, u_s, v, floor)
@@ -648,7 +657,7 @@ class AdaptiveController:
             abrupt_change=abrupt, direction_change=direction_change,
             covariance_reset=covariance_reset, in_transient=in_transient,
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
-            fallback_reason=reason, excited=excited)
+            fallback_reason=reason, excited=excited, speed_guard=self.core.guard_action)
         return command
 
 

@@ -54,6 +54,7 @@ _SCALARS = (
     ("closed_loop_spectral_radius", "1", "Spectral radius of the predicted closed loop"),
     ("fallback_code", "1", "0 control active, else the index of the reason in FALLBACK_REASONS"),
     ("excited", "1", "1 while the identifier adapts, 0 inside the excitation dead zone"),
+    ("speed_guard", "1", "Time-to-speed guard: 0 idle, 1 plan bounded by it, 2 correction clipped"),
 )
 
 
@@ -130,7 +131,7 @@ class _RecordingSlave(SampledController):
             float(record.covariance_reset), float(record.in_transient),
             -1.0 if record.model_stable is None else float(record.model_stable),
             record.closed_loop_spectral_radius, FALLBACK_CODES[record.fallback_reason],
-            float(record.excited),
+            float(record.excited), float(record.speed_guard),
         )
         for index, value in zip(self._scalar_index, scalars):
             v[index] = value

@@ -222,3 +222,28 @@ def test_the_travel_weight_holds_less_travel_back(uncontrolled):
         held[q], energies[q] = largest[0], sum(energy)
     assert held[3.0] < 0.7 * held[0.0], held
     assert energies[3.0] > energies[0.0], energies
+
+
+def test_the_guard_is_planned_before_it_takes_effect_and_clipped_after():
+    # StepRecord.speed_guard: 1 where the plan was bounded by the guard ahead (only in the
+    # samples between a step and the guard's delay), 2 where the correction was clipped
+    # (only from the delay on), and the correction sent keeps the guard from then on.
+    reference, direction, _, _ = _program()
+    controller = AdaptiveController(TUNED)
+    plant = ModePlant(PARAMETERS, seed=7)
+    delay = round(TUNED.speed_guard_s / TUNED.sample_time_s)
+    since_step, last, step, actions = 0, 0.0, 0.0, []
+    for k in range(reference.size):
+        if reference[k] != last:
+            since_step, step, last = 0, reference[k] - last, reference[k]
+        else:
+            since_step += 1
+        plant.step(controller.step(plant.measure(), reference[k], direction[k]))
+        record = controller.last_record
+        actions.append((since_step, record.speed_guard))
+        if since_step >= delay and step:
+            assert np.sign(step) * record.correction_v >= -TUNED.speed_guard_fraction * abs(step) - 1e-12
+    planned = [age for age, action in actions if action == 1]
+    clipped = [age for age, action in actions if action == 2]
+    assert planned and max(planned) < delay
+    assert all(age >= delay for age in clipped)
