@@ -158,27 +158,35 @@ class ReferenceRamp:
         self.value = 0.0
         self.target = 0.0
         self.rate = 0.0
+        self.remaining = 0  # samples after this one until the ramp reaches its target
 
     def step(self, reference, horizon):
         """The ramped reference at this sample and its known values over the horizon.
+
+        The ramp takes exactly ``samples`` steps, counted (not found by comparing values,
+        which rounding can make one step longer).
 
         Returns
         -------
         tuple
             (value, future): ``future`` holds the values at samples k..k+horizon-1
-            (None when the ramp is off or idle: the reference is then held).
+            (None when the ramp is off or idle: the reference is then held); from
+            ``future[remaining]`` on it is the target.
         """
         if not self.samples:
             return reference, None
         if reference != self.target:
             self.target = reference
             self.rate = abs(reference - self.value) / self.samples
-        gap = self.target - self.value
-        if gap == 0.0:
+            self.remaining = self.samples if self.rate > 0.0 else 0
+        if self.remaining == 0:
+            self.value = self.target
             return self.value, None
-        self.value = self.target if abs(gap) <= self.rate else self.value + math.copysign(self.rate, gap)
-        steps = self.value + math.copysign(self.rate, gap) * np.arange(horizon)
-        future = np.minimum(steps, self.target) if gap > 0 else np.maximum(steps, self.target)
+        self.remaining -= 1
+        slope = math.copysign(self.rate, self.target - self.value)
+        self.value = self.target if self.remaining == 0 else self.value + slope
+        future = self.value + slope * np.arange(horizon)
+        future[self.remaining:] = self.target
         return self.value, future
 
 
@@ -612,10 +620,7 @@ class AdaptiveController:
         floor = self.speed_guard.floor(reference_command, u_s)
         guard = None
         if settings.speed_guard_planned and not smoothing:
-            settled_in = None
-            if future is not None:  # a ramp runs: it settles where it reaches its target
-                reached = np.flatnonzero(future == self.ramp.target)
-                settled_in = int(reached[0]) if reached.size else future.size
+            settled_in = None if future is None else self.ramp.remaining  # a ramp runs
             guard = self.speed_guard.window(settings.control_horizon, settled_in)
         v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         if not reason:

@@ -5,16 +5,23 @@
 with ``H`` symmetric positive definite and bounds that may be infinite. The
 controller solves one of these, of 20 variables, at the samples where the
 time-to-speed rule lies within its plan (``docs/controller.md``, "The guard in
-the plan"). A primal active-set method (Nocedal & Wright, *Numerical
-Optimization*, 2nd ed., algorithm 16.3, specialised to bounds): it starts from
-the unconstrained minimiser projected onto the bounds, and ends, in finitely
-many steps, at the point whose KKT conditions hold.
+the plan"). Two methods:
+
+* first the primal-dual active-set iteration (Hintermueller, Ito & Kunisch,
+  SIAM J. Optim. 13, 2002): guess the bounds that hold from the last point and
+  its multipliers, solve, repeat until the guess repeats; on the controller's
+  problems it settles in 1-3 solves, and its answer is accepted only if the KKT
+  conditions hold;
+* otherwise a primal active-set method (Nocedal & Wright, *Numerical
+  Optimization*, 2nd ed., algorithm 16.3, specialised to bounds), which starts
+  from the unconstrained minimiser projected onto the bounds and ends, in
+  finitely many steps, at the point whose KKT conditions hold.
 """
 
 import numpy as np
 from scipy.linalg import lapack
 
-__all__ = ["BoundedQpResult", "solve_bounded_qp"]
+__all__ = ["BoundedQpResult", "solve_bounded_qp", "solve_positive_definite"]
 
 
 class BoundedQpResult:
@@ -65,6 +72,8 @@ def solve_bounded_qp(hessian, gradient, lower, upper, max_iterations=None, start
         If the active set does not settle within `max_iterations` (it cannot for a
         positive definite ``H`` in exact arithmetic; the message says so if rounding
         makes it cycle).
+    numpy.linalg.LinAlgError
+        If ``H`` (or a block of it) is singular in floating point.
     """
     hessian = np.asarray(hessian, dtype=float)
     gradient = np.asarray(gradient, dtype=float)
@@ -129,12 +138,24 @@ def solve_bounded_qp(hessian, gradient, lower, upper, max_iterations=None, start
                        "iterations (rounding in an ill-conditioned Hessian)")
 
 
-def _solve(matrix, rhs):
-    """``matrix^-1 rhs`` for a symmetric positive definite matrix (LAPACK ``dposv``)."""
+def solve_positive_definite(matrix, rhs):
+    """``matrix^-1 rhs`` for a symmetric positive definite matrix.
+
+    Cholesky (LAPACK ``dposv``); where that fails numerically (a matrix positive
+    definite in theory but not in floating point), LU by ``numpy.linalg.solve``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If the matrix is singular.
+    """
     _, solution, info = lapack.dposv(matrix, rhs)
     if info != 0:
         return np.linalg.solve(matrix, rhs)
     return solution
+
+
+_solve = solve_positive_definite
 
 
 def _primal_dual(hessian, gradient, lower, upper, x, max_iterations=8):

@@ -114,9 +114,7 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
     if speed_step.size != n or current_step.size != n * int(current_substeps):
         raise ValueError("the step responses must cover the same window (the current with "
                          "current_substeps values per sample)")
-    step = float(after_v) - float(before_v)
-    if step == 0.0:
-        raise ValueError("the reference does not change: there is no speed change to plan")
+    step = _step(before_v, after_v)
     if not 0 <= budget_samples < n:
         raise ValueError(f"budget_samples must be in 0..{n - 1}, got {budget_samples}")
     # At a start the speed change may not go below 0 (backwards), at a stop not above 1
@@ -171,6 +169,14 @@ class LeastEnergy:
     speed_fraction: np.ndarray
 
 
+def _step(before_v, after_v):
+    """The reference step [V]; an error if there is none."""
+    step = float(after_v) - float(before_v)
+    if step == 0.0:
+        raise ValueError("the reference does not change: there is no speed change to plan")
+    return step
+
+
 def least_energy(accel_step, speed_step, *, before_v, after_v, guard_samples, guard_fraction,
                  weight):
     """The command a J-minimising controller would send on the exact plant, under a guard.
@@ -179,9 +185,13 @@ def least_energy(accel_step, speed_step, *, before_v, after_v, guard_samples, gu
     window (``u_j - after_v`` is the correction), with the plant known exactly and in
     advance, subject to the time-to-speed guard of the tuned controller: from sample
     `guard_samples` on the correction withholds at most `guard_fraction` of the step.
-    It is what the adaptive controller's cost aims at, with a perfect model and an
-    unlimited horizon: its peak-to-peak shows how far minimising J goes towards a small
-    peak-to-peak (:func:`least_peak_to_peak` minimises that directly).
+    It is close to what the adaptive controller's cost aims at, with a perfect model and
+    an unlimited horizon, but relaxed in two ways: R weighs the correction sent (the law
+    weighs its output before the washout, which differs by the washout's state), and the
+    washout's condition that the correction returns all the travel it holds back is left
+    out (the optimum keeps about 3 samples of full-speed travel). Its peak-to-peak shows
+    how far minimising an energy goes towards a small peak-to-peak
+    (:func:`least_peak_to_peak` minimises that directly).
 
     Parameters
     ----------
@@ -201,9 +211,7 @@ def least_energy(accel_step, speed_step, *, before_v, after_v, guard_samples, gu
     n = accel_step.size
     if speed_step.size != n:
         raise ValueError("the step responses must cover the same window")
-    step = float(after_v) - float(before_v)
-    if step == 0.0:
-        raise ValueError("the reference does not change: there is no speed change to plan")
+    step = _step(before_v, after_v)
     if not 0 <= guard_samples < n or not weight > 0:
         raise ValueError(f"guard_samples must be in 0..{n - 1} and weight > 0, got "
                          f"{guard_samples}, {weight}")

@@ -25,9 +25,8 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import lapack
 
-from .bounded_qp import solve_bounded_qp
+from cmmvib.controller.bounded_qp import solve_bounded_qp, solve_positive_definite
 
 __all__ = [
     "PredictionMatrices",
@@ -188,21 +187,25 @@ class PredictiveLaw:
     plan_hessian: np.ndarray | None = None
 
     def _plan(self, free, state, command):
-        """The moves of the plan for this state, with u(k) replaced by `command`."""
-        if self.weighted is not None:
-            free = np.concatenate((free, self.weighted.free @ state))
-        moves = -(self.plan_gain @ free)
+        """The moves of the plan for the free response `free` (``F x + f``), with u(k)
+        replaced by `command`."""
+        moves = self._moves(free, state)
         moves[0] = command
         return moves
 
-    def plan(self, state, known=None):
-        """The optimal moves u(k)..u(k+N_u-1) for this state (N_u > 1 only)."""
-        free = self.matrices.free @ state
-        if known is not None:
-            free = free + known
+    def _moves(self, free, state):
         if self.weighted is not None:
             free = np.concatenate((free, self.weighted.free @ state))
         return -(self.plan_gain @ free)
+
+    def _free(self, state, known):
+        """``F x + f``: the predicted outputs without any move."""
+        free = self.matrices.free @ state
+        return free if known is None else free + known
+
+    def plan(self, state, known=None):
+        """The optimal moves u(k)..u(k+N_u-1) for this state (N_u > 1 only)."""
+        return self._moves(self._free(state, known), state)
 
     def bounded_plan(self, state, known, lower, upper, basis=None, offset=None, inverse=None,
                      best=None):
@@ -210,8 +213,9 @@ class PredictiveLaw:
 
         The moves are ``u = basis @ c + offset`` and the bounds hold for ``c``:
         ``lower <= c <= upper`` (with `basis` and `offset` omitted, ``c = u``). The
-        cost is the one :meth:`cost` gives; it differs from the unconstrained plan's
-        by ``1/2 (u - u*)^T H (u - u*)`` (:attr:`plan_hessian`), which is what is
+        cost is the plan's, ``1/2 {sum_i y(k+i|k)^2 (+ z^2) + R sum_j u(k+j)^2}``; for
+        any moves it exceeds the unconstrained optimum ``u*`` by
+        ``1/2 (u - u*)^T H (u - u*)`` (:attr:`plan_hessian`), which is what is
         minimised, by :func:`~cmmvib.controller.bounded_qp.solve_bounded_qp`.
 
         Parameters
@@ -248,10 +252,7 @@ class PredictiveLaw:
 
     def plan_outputs(self, state, moves, known=None):
         """Predicted outputs y(k+1|k)..y(k+N_p|k) for the given moves (N_u > 1 only)."""
-        free = self.matrices.free @ state
-        if known is not None:
-            free = free + known
-        return free + self.plan_response @ moves
+        return self._free(state, known) + self.plan_response @ moves
 
     def known_response_to(self, future):
         """Response f of the predicted outputs to a known input sequence.
@@ -295,9 +296,7 @@ class PredictiveLaw:
         With a control horizon N_u > 1 the later moves u(k+1)..u(k+N_u-1) are
         those of the optimal plan for this state; u(k) is the one given.
         """
-        free = self.matrices.free @ state
-        if known is not None:
-            free = free + known
+        free = self._free(state, known)
         if self.plan_gain is None:
             return free + self.matrices.forced * command
         return free + self.plan_response @ self._plan(free, state, command)
@@ -401,12 +400,11 @@ def predictive_law(A, B, C, horizon, weight, known_input_matrix=None, control_ho
         hessian += weighted_response.T @ weighted_response
         right = np.hstack((right, weighted_response.T))
     hessian.flat[::control_horizon + 1] += float(weight)
-    _, plan, info = lapack.dposv(hessian, right)  # the Hessian (+ R I) is positive definite
-    if info != 0:  # not numerically (Markov parameters so large that R is lost): LU instead
-        try:
-            plan = np.linalg.solve(hessian, right)
-        except np.linalg.LinAlgError:  # singular or not finite: the law is NaN, the controller falls back
-            plan = np.full(right.shape, np.nan)
+    try:  # the Hessian (+ R I) is positive definite, if not always numerically (Markov
+        # parameters so large that R is lost): then LU
+        plan = solve_positive_definite(hessian, right)
+    except np.linalg.LinAlgError:  # singular or not finite: the law is NaN, the controller falls back
+        plan = np.full(right.shape, np.nan)
     first = plan[0]
     state_gain = first[:horizon] @ free
     if weighted is not None:

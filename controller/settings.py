@@ -95,8 +95,10 @@ class ControllerSettings:
         the one-step prediction error y(k) - y(k|k-1), over about
         ``prediction_error_window`` samples, exceeds this multiple of the mean
         square of the output, or of ``measurement_noise`` where that is larger
-        (errors at the level of the sensor noise say nothing of the model): the
-        model no longer predicts what the loop does.
+        (errors at the level of the noise the Kalman filter is told to expect say
+        nothing of the model; note that raising ``measurement_noise`` to lower the
+        filter's gain also raises this floor): the model no longer predicts what
+        the loop does.
     prediction_error_window : int
         Samples of those two averages.
     control_when_quiet : bool
@@ -125,9 +127,11 @@ class ControllerSettings:
     speed_guard_fraction : float
         The most of a step the correction may withhold after `speed_guard_s` (0.03).
     speed_guard_planned : bool
-        The law's plan (``control_horizon`` > 1) respects the guard in advance, as
-        bounds on the correction of its later moves, instead of meeting it as a clip
-        when the time comes (*not in the paper*).
+        The law's plan respects the guard in advance, as bounds on the correction
+        of its later moves, instead of meeting it as a clip when the time comes
+        (*not in the paper*). Only in the samples before the guard takes effect,
+        and only with a plan of several moves (``control_horizon`` > 1), the washout
+        on and no reference smoothing (eq. 15) in force; otherwise the clip alone.
     reference_ramp_s : float
         Rate limit of the reference (*not in the paper*; 0: off): each step of
         the motion program's reference becomes a linear ramp of this duration

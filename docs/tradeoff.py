@@ -238,20 +238,22 @@ def write(results, cycles, seconds, out):
               f"{_cells(lp_bound)} % less than without control (commands up to "
               f"{max(commands):.1f} V, servo current up to {max(currents):.1f} A).",
               "",
-              f"* What minimising J buys (`controller/limits.py`, `least_energy`): the command "
-              "that minimises the sum of squared accelerometer samples plus R times the squared "
-              "correction over the whole window, on the same exact responses, under the tuned "
-              f"preset's guard (from {1e3 * TUNED.speed_guard_s:.0f} ms on at most "
-              f"{100 * TUNED.speed_guard_fraction:.0f} % of the step withheld, R "
-              f"{TUNED.control_weight:g}): {_cells(energy_ptp)} % less peak-to-peak, at speed "
-              f"after {_cells(energy_rise)} ms (controller samples). This is the adaptive "
-              "controller's cost with a perfect model and an unlimited horizon: a J-minimising "
-              "law gets only about 75 % even then, because J weighs the long ringing and the "
-              "peak-to-peak the one largest swing.",
-              "",
               "So 75 % within the budget is possible on this plant, for a controller that knows "
               "the plant exactly and plans each whole speed change; the gap to the variants above "
-              "is the controller's, not the plant's (docs/controller.md lists what was tried)."]
+              "is the controller's, not the plant's (docs/controller.md lists what was tried).",
+              "",
+              "* What minimising an energy buys (`controller/limits.py`, `least_energy`): the "
+              "command that minimises the sum of squared accelerometer samples plus R times the "
+              "squared correction over the whole window, on the same exact responses, under the "
+              f"tuned preset's guard (from {1e3 * TUNED.speed_guard_s:.0f} ms on at most "
+              f"{100 * TUNED.speed_guard_fraction:.0f} % of the step withheld, R "
+              f"{TUNED.control_weight:g}): {_cells(energy_ptp)} % less peak-to-peak, at speed "
+              f"after {_cells(energy_rise)} ms (controller samples). It is close to the adaptive "
+              "controller's cost with a perfect model and an unlimited horizon (relaxed: R on the "
+              "correction sent rather than the law's output, and no condition that the held-back "
+              "travel returns), so a J-minimising law gets at most about "
+              f"{max(energy_ptp):.0f} % even then: J weighs the long ringing, the peak-to-peak "
+              "the one largest swing."]
     out.write_text("\n".join(lines) + "\n")
 
 

@@ -135,6 +135,20 @@ def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
     assert guarded_v == pytest.approx(moves[0], abs=1e-12) and guarded_v != pytest.approx(free_v)
     assert np.all(c[6:] >= -0.05 - 1e-12)
     np.testing.assert_allclose(predict(guarded_v), law.plan_outputs(state, moves, known))
+    # The mirror image, a step down (a stop of a +X move, a start in -X): state, washout,
+    # reference and guard negated give the negated command, and the bound is kept from above.
+    core.kalman.state = -core.kalman.state
+    core.washout.state = -0.2
+    mirrored_v, _, _, _, _ = core.compute(model, -2.0, check_stability=False,
+                                          model_changed=False, guard=(-1.0, 0.05, 6))
+    assert mirrored_v == pytest.approx(-guarded_v, abs=1e-12)
+    moves_down, c_down, _ = law.bounded_plan(-state, -known, np.full(plan.size, -np.inf),
+                                             np.where(np.arange(plan.size) >= 6, 0.05, np.inf),
+                                             basis, np.full(plan.size, -0.2))
+    assert np.all(c_down[6:] <= 0.05 + 1e-12) and np.any(c_down[6:] == pytest.approx(0.05))
+    np.testing.assert_allclose(moves_down, -moves, atol=1e-12)
+    core.kalman.state = -core.kalman.state
+    core.washout.state = 0.2
     # A guard it keeps anyway (the bound below everything it sends): the law unchanged.
     kept = (1.0, float(np.max(-sent)) + 1.0, 6)
     kept_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False, model_changed=False,
@@ -152,10 +166,74 @@ def test_speed_guard_window_counts_down_to_the_guard():
     assert windows[0] == (None, None)
     assert windows[1][1] == (1.0, 0.06, 12)    # the step: the guard in 12 samples
     assert windows[5][1] == (1.0, 0.06, 8)
+    short = SpeedGuard(0.03, 0.03, 0.0025)
+    short.floor(2.0, 2.0)
+    assert short.window(12) is None and short.window(13) == (1.0, 0.06, 12)  # horizon 12: beyond
     assert windows[12][1] == (1.0, 0.06, 1)
     assert windows[13] == ((1.0, 0.06), None)  # in force: the clip holds it
-    assert guard.window(5) is None             # beyond a short horizon
     assert guard.window(20, settled_in=3) == (1.0, 0.06, 15)  # a ramp that settles in 3
     off = SpeedGuard(0.0, 0.03, 0.0025)
     off.floor(2.0, 2.0)
     assert off.window(20) is None
+
+
+@pytest.mark.parametrize("duration_s", [0.005, 0.01, 0.0225, 0.04])
+def test_speed_guard_window_predicts_the_floor_behind_a_ramp(duration_s):
+    # Behind a reference ramp the guard starts `delay` samples after the ramp reaches its
+    # target; the window computed at each ramp sample must name the sample at which floor()
+    # then acts, whatever rounding does to the ramp's last step.
+    from cmmvib.controller.adaptive import ReferenceRamp
+
+    T = 0.0025
+    mismatches, checked = [], 0
+    for start in (-0.7, 0.0, 1.3):
+        for target in np.linspace(-2.0, 2.0, 41):
+            if abs(target - start) < 1e-6:  # no step (or one below the rounding of the ramp)
+                continue
+            ramp, guard = ReferenceRamp(duration_s, T), SpeedGuard(0.03, 0.03, T)
+            for _ in range(40):  # settle at the start value
+                value, _ = ramp.step(start, 20)
+                guard.floor(start, value)
+            predicted = []
+            for k in range(60):
+                value, future = ramp.step(target, 20)
+                floor = guard.floor(target, value)
+                window = guard.window(40, None if future is None else ramp.remaining)
+                if window is not None:
+                    predicted.append(k + window[2])
+                if floor is not None:
+                    checked += 1
+                    if any(p != k for p in predicted):
+                        mismatches.append((start, target, predicted, k))
+                    break
+    assert checked > 100 and not mismatches
+
+
+def test_the_fast_path_solves_every_plan_of_a_closed_loop_run(monkeypatch):
+    # The primal-dual iteration must settle on the law's own QPs (up and down steps): the
+    # primal fallback would hide an error in it, so here a fallback is a failure. Each
+    # answer is also checked against scipy's bounded least squares.
+    from cmmvib.controller.adaptive import AdaptiveController
+    from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+
+    solved = []
+    original = bounded_qp._primal_dual
+
+    def recording(hessian, gradient, lower, upper, x, **kwargs):
+        result = original(hessian, gradient, lower, upper, x, **kwargs)
+        solved.append((hessian, gradient, lower, upper, result))
+        return result
+
+    monkeypatch.setattr(bounded_qp, "_primal_dual", recording)
+    controller = AdaptiveController(TUNED)
+    plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=7)
+    program = [2.0] * 400 + [0.0] * 240 + [-2.0] * 400 + [0.0] * 240
+    for reference in program * 2:
+        plant.step(controller.step(plant.measure(), reference, float(np.sign(reference))))
+    assert len(solved) > 20
+    assert all(result is not None for *_, result in solved)
+    upper_bounded = 0
+    for hessian, gradient, lower, upper, result in solved:
+        upper_bounded += bool(np.isfinite(upper).any())
+        np.testing.assert_allclose(result.x, _reference(hessian, gradient, lower, upper), atol=1e-7)
+    assert 0 < upper_bounded < len(solved)  # guards from above (down steps) and from below

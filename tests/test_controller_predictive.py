@@ -171,13 +171,13 @@ def test_known_input_sequence_response_is_the_simulated_one(seed):
 def test_a_failed_cholesky_solve_falls_back_to_lu(monkeypatch):
     # dposv can report a numerically indefinite G^T G + R I for huge Markov parameters
     # (R is lost in the rounding); the law is then solved by LU and is still the minimiser.
-    from cmmvib.controller import predictive
+    from cmmvib.controller import bounded_qp
 
     rng = np.random.default_rng(9)
     model = _random_model(rng, 4)
     reference = predictive_law(model.A, model.B, model.C, 12, 0.04, known_input_matrix=model.B,
                                control_horizon=12)
-    monkeypatch.setattr(predictive.lapack, "dposv", lambda a, b: (a, np.zeros_like(b), 1))
+    monkeypatch.setattr(bounded_qp.lapack, "dposv", lambda a, b: (a, np.zeros_like(b), 1))
     fallback = predictive_law(model.A, model.B, model.C, 12, 0.04, known_input_matrix=model.B,
                               control_horizon=12)
     np.testing.assert_allclose(fallback.plan_gain, reference.plan_gain, rtol=1e-9, atol=1e-12)

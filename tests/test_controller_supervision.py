@@ -292,9 +292,9 @@ def test_wrong_closed_loop_prediction_falls_back_and_recovers():
 def test_prediction_errors_at_the_sensor_noise_level_do_not_fall_back(amplitude_v, fires):
     # At rest the output is sensor noise, which no model predicts: the error power is then
     # several times the output's (here 8x, an alternating sign against a 17 Hz mode), yet it
-    # says nothing about the model. Errors below the noise the Kalman filter assumes
-    # (measurement_noise, 4e-4 V^2; this one has 2.5e-5) are not counted; the same pattern
-    # at 0.5 V is.
+    # says nothing about the model. The error power is compared with the larger of the
+    # output's and the noise the Kalman filter assumes (measurement_noise, 4e-4 V^2): at
+    # 5 mV (2.5e-5 V^2) the pattern is not counted, at 0.5 V it is.
     settings = _settings(prediction_error_ratio=2.0, prediction_error_window=20,
                          measurement_noise=4e-4, transient_samples=0,
                          min_samples_after_cold_start=0)
