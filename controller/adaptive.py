@@ -40,6 +40,7 @@ __all__ = [
     "StepRecord",
     "ReferenceRamp",
     "SpeedGuard",
+    "CarriageDirection",
     "PredictiveCore",
     "AdaptiveController",
     "FixedModelController",
@@ -188,6 +189,39 @@ class ReferenceRamp:
         future = self.value + slope * np.arange(horizon)
         future[self.remaining:] = self.target
         return self.value, future
+
+
+class CarriageDirection:
+    """The carriage's direction as the controller can estimate it: from its own commands.
+
+    ``s(k+1) = s(k) + (1 - exp(-T / tau)) (u(k) - s(k))``, the command through a
+    first-order lag (the servo), and the direction the sign of ``s`` once
+    ``|s|`` exceeds the threshold (kept in between).
+
+    Parameters
+    ----------
+    lag_s : float
+        tau [s]; 0 switches the estimate off (:meth:`update` returns 0).
+    threshold_v : float
+    sample_time_s : float
+    """
+
+    def __init__(self, lag_s, threshold_v, sample_time_s):
+        self.gain = 1.0 - math.exp(-sample_time_s / lag_s) if lag_s > 0 else 0.0
+        self.threshold = threshold_v
+        self.speed = 0.0
+        self.direction = 0.0
+
+    def update(self, command_v):
+        """Advance with the command sent at the previous sample; the direction (+1, -1, 0)."""
+        if not self.gain:
+            return 0.0
+        self.speed += self.gain * (command_v - self.speed)
+        if self.speed > self.threshold:
+            self.direction = 1.0
+        elif self.speed < -self.threshold:
+            self.direction = -1.0
+        return self.direction
 
 
 class SpeedGuard:
@@ -497,6 +531,10 @@ class AdaptiveController:
         self.previous_noise_mean = 0.0
         self.regime = 0.0
         self.saved_models = {}
+        self.moving = False
+        self.carriage = CarriageDirection(settings.rest_direction_lag_s,
+                                          settings.rest_direction_threshold_v,
+                                          settings.sample_time_s)
         self.excited_samples = 0
         self.predicted_next = 0.0
         self.prediction_error_power = 0.0
@@ -515,6 +553,38 @@ class AdaptiveController:
         """Cold start: identifier, Kalman filter and washout back to their initial state."""
         self.__init__(self.settings, self.identifier)
         self.identifier.reset()
+
+    def _schedule_models(self, direction, carriage):
+        """Model memory: save and restore the identifier's models per direction.
+
+        Keys: the motion program's direction while moving; at rest the carriage's
+        estimated direction (:class:`CarriageDirection`, when ``rest_direction_lag_s``
+        is set; otherwise the last move's, so that at a stop the models go on). When
+        the key or the moving state changes, the models are saved under the old key,
+        and also as the end of that direction's move (``("move", key)``) when a move
+        ends. A move starts from the end of its direction's last move; a rest takes the
+        models last used at rest (or in a move) in the carriage's new direction.
+
+        Returns
+        -------
+        bool
+            Whether models were restored.
+        """
+        moving = direction != 0.0
+        key = direction if moving else (carriage or self.regime)
+        if (key, moving) == (self.regime, self.moving):
+            return False
+        if self.regime != 0.0:
+            saved = self.identifier.save_models()
+            self.saved_models[self.regime] = saved
+            if self.moving:
+                self.saved_models[("move", self.regime)] = saved
+        source = ("move", key) if moving and ("move", key) in self.saved_models else key
+        restore = source in self.saved_models and (moving or key != self.regime)
+        if restore:
+            self.identifier.restore_models(self.saved_models[source])
+        self.regime, self.moving = key, moving
+        return restore
 
     def step(self, y_sample, reference_command, direction):
         """One controller sample.
@@ -540,14 +610,8 @@ class AdaptiveController:
                             and direction != self.previous_direction)
         if direction != 0.0:
             self.previous_direction = direction
-        restored = False
-        if settings.model_memory and direction != self.regime:
-            if self.regime != 0.0:  # a move ends or reverses: keep its direction's models
-                self.saved_models[self.regime] = self.identifier.save_models()
-            if direction in self.saved_models:  # a move starts: its direction's models
-                self.identifier.restore_models(self.saved_models[direction])
-                restored = True
-            self.regime = direction
+        carriage = self.carriage.update(self.previous_command)
+        restored = settings.model_memory and self._schedule_models(direction, carriage)
 
         y = float(y_sample)
         reason = ""

@@ -88,7 +88,21 @@ class ControllerSettings:
         identifier's models are saved under its direction; when a move starts,
         the models last identified in that direction, if any, are restored, so
         that it starts on a model of its own direction instead of on the model
-        of the previous move. At a stop the models go on.
+        of the previous move. At a stop the models go on (but see
+        ``rest_direction_lag_s``).
+    rest_direction_lag_s : float
+        With ``model_memory``, schedule the models at rest as well (*not in the
+        paper*; 0: off). After a stop the servo's overshoot and the correction's
+        return move the carriage, and the plant's direction-dependent modes follow
+        the carriage's direction, not the motion program's (0 at rest). The
+        controller estimates that direction from the commands it sent, through a
+        first-order lag of this time constant [s] (the servo's), and at rest
+        keeps one set of models per estimated direction; each move still starts
+        from the models of the end of its direction's last move.
+    rest_direction_threshold_v : float
+        The lagged command beyond which the carriage counts as moving in a
+        direction [V] (sticky in between; 0.02 V = 1 mm/s with the built-in
+        servo's 0.05 m/s per V, the plant's threshold).
     prediction_error_ratio : float
         Closed-loop prediction supervision (not in the paper; 0 = off): no
         control (fallback ``prediction_unreliable``) while the mean square of
@@ -194,6 +208,8 @@ use_covariance_reset, use_fallback : bool
     excitation_hold_samples: int = 0
     control_when_quiet: bool = True
     model_memory: bool = False
+    rest_direction_lag_s: float = 0.0
+    rest_direction_threshold_v: float = 0.02
     prediction_error_ratio: float = 0.0
     prediction_error_window: int = 20
     detector_window_before: int = 50
@@ -258,6 +274,13 @@ use_covariance_reset, use_fallback : bool
         if not 0.0 <= self.speed_guard_fraction < 1.0:
             raise ValueError("controller setting 'speed_guard_fraction' must be in [0, 1), "
                              f"got {self.speed_guard_fraction!r}")
+        if not (math.isfinite(self.rest_direction_lag_s) and self.rest_direction_lag_s >= 0.0):
+            raise ValueError("controller setting 'rest_direction_lag_s' must be >= 0 (0: off), "
+                             f"got {self.rest_direction_lag_s!r}")
+        if not (math.isfinite(self.rest_direction_threshold_v)
+                and self.rest_direction_threshold_v > 0.0):
+            raise ValueError("controller setting 'rest_direction_threshold_v' must be > 0, "
+                             f"got {self.rest_direction_threshold_v!r}")
         if not (math.isfinite(self.reference_ramp_s) and self.reference_ramp_s >= 0.0):
             raise ValueError("controller setting 'reference_ramp_s' must be >= 0 (0: off), "
                              f"got {self.reference_ramp_s!r}")

@@ -88,9 +88,11 @@ def test_zv_baseline_removes_the_mode_and_delays_the_move(uncontrolled, zv):
     assert np.all(rise >= rise0 + np.floor(half_period_samples) - 1)
 
 
-def test_adaptive_controller_reduces_vibration_and_keeps_the_move(uncontrolled, zv):
+@pytest.mark.parametrize("changes", [{}, {"rest_direction_lag_s": 0.005, "travel_weight": 0.2}],
+                         ids=["tuned", "rest-scheduled"])
+def test_adaptive_controller_reduces_vibration_and_keeps_the_move(uncontrolled, zv, changes):
     energy0, travel0, _ = uncontrolled
-    controller = AdaptiveController(TUNED)
+    controller = AdaptiveController(dataclasses.replace(TUNED, **changes))
     energy, travel, rise = _run(controller.step)
     improvement = 1.0 - np.array(energy) / np.array(energy0)
     assert np.all(improvement >= 0.75), improvement

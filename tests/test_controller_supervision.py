@@ -314,3 +314,64 @@ def test_prediction_errors_at_the_sensor_noise_level_do_not_fall_back(amplitude_
 def test_invalid_new_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerSettings(**{field: value})
+
+
+def test_carriage_direction_is_the_lagged_command_with_a_sticky_threshold():
+    from scipy.signal import lfilter
+
+    from cmmvib.controller.adaptive import CarriageDirection
+
+    T, lag, threshold = 0.0025, 0.005, 0.02
+    estimate = CarriageDirection(lag, threshold, T)
+    rng = np.random.default_rng(4)
+    commands = np.concatenate((np.full(40, -2.0), 0.1 * np.sin(np.arange(200) / 7.0),
+                               0.01 * rng.normal(size=100)))
+    directions = [estimate.update(u) for u in commands]
+    gain = 1.0 - np.exp(-T / lag)
+    lagged = lfilter([gain], [1.0, -(1.0 - gain)], commands)
+    np.testing.assert_allclose(estimate.speed, lagged[-1], rtol=1e-12)
+    expected, held = [], 0.0
+    for s in lagged:
+        held = 1.0 if s > threshold else -1.0 if s < -threshold else held
+        expected.append(held)
+    assert directions == expected
+    assert {-1.0, 1.0} <= set(directions)                       # it did turn both ways
+    assert CarriageDirection(0.0, threshold, T).update(5.0) == 0.0  # off
+
+
+def test_rest_scheduling_keeps_a_model_per_carriage_direction_at_rest():
+    # Scripted: the moves' and the rests' models are told apart by their values.
+    settings = _settings(model_memory=True, rest_direction_lag_s=0.005, transient_samples=0)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    schedule = controller._schedule_models
+    move_plus, rest_plus, rest_minus, move_minus = (MODE_A * f for f in (0.9, 0.8, 0.7, 0.6))
+    assert not schedule(1.0, 1.0)                 # a +X move starts: nothing saved yet
+    identifier.a = move_plus.copy()
+    assert not schedule(0.0, 1.0)                 # the stop, carriage still in +X: models go on
+    np.testing.assert_allclose(identifier.a, move_plus)
+    identifier.a = rest_plus.copy()               # learnt at rest
+    assert not schedule(0.0, -1.0)                # carriage back in -X: no -X models yet
+    identifier.a = rest_minus.copy()
+    assert schedule(0.0, 1.0)                     # +X again: the +X rest's models
+    np.testing.assert_allclose(identifier.a, rest_plus)
+    assert schedule(0.0, -1.0)                    # and -X again: the -X rest's
+    np.testing.assert_allclose(identifier.a, rest_minus)
+    assert schedule(-1.0, -1.0)                   # a -X move, none before: the -X rest's
+    np.testing.assert_allclose(identifier.a, rest_minus)
+    identifier.a = move_minus.copy()
+    schedule(0.0, -1.0)                           # its stop: models go on
+    np.testing.assert_allclose(identifier.a, move_minus)
+    assert schedule(0.0, 1.0)                     # at rest in +X: the +X rest's models
+    np.testing.assert_allclose(identifier.a, rest_plus)
+    assert schedule(1.0, 1.0)                     # a +X move: the end of the last +X move
+    np.testing.assert_allclose(identifier.a, move_plus)
+    schedule(0.0, 1.0)
+    assert schedule(-1.0, 1.0)                    # a -X move: the end of the last -X move
+    np.testing.assert_allclose(identifier.a, move_minus)
+
+
+def test_without_rest_scheduling_the_carriage_is_not_estimated():
+    controller = AdaptiveController(_settings(model_memory=True), ScriptedIdentifier(MODE_A, MODE_B))
+    _run(controller, 30, reference=2.0, direction=1.0)
+    assert controller.carriage.gain == 0.0 and controller.carriage.direction == 0.0
