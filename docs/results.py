@@ -4,11 +4,13 @@
 
 Runs ``scenarios/paper_table2_cycles.yaml`` (the paper's nominal moves, repeated) with
 the cases ``none``, ``zv``, ``zvd``, ``fixed_model``, ``adaptive`` (presets ``paper`` and
-``tuned``) and ``adaptive_no_supervision`` (tuned, every rule off), at the nominal plant
-and with the arm at extension 0 and 0.5, the belt stiffness and the servo loop gain at
--50 % and +50 %, and the tuned controller at the nominal plant with five more noise
-seeds (its spread). Every figure is taken from the last cycle of each run, from the
-metrics of the run's MCAP log (``cmmvib.cosim.metrics``); nothing is typed in.
+``tuned``, and the tuned preset with its models scheduled at rest, ``REST_SCHEDULED``) and
+``adaptive_no_supervision`` (tuned, every rule off), at the nominal plant and with the arm
+at extension 0 and 0.5, the belt stiffness and the servo loop gain at -50 % and +50 %, and
+the adaptive cases at the nominal plant with five more noise seeds (their spread). Every
+figure is taken from the last cycle of each run, from the metrics of the run's MCAP log
+(``cmmvib.cosim.metrics``); nothing is typed in, and the rules (travel, time to speed) are
+checked on every cycle.
 
 The baselines are tuned once, at the nominal plant, as a user would: the shapers at the
 nominal dominant mode (15.0 Hz, 1.5 %, ``fmus/CmmPlant/readme.md``), the fixed-model
@@ -47,7 +49,13 @@ FIXED_MODEL_LAW = {"prediction_horizon": 5, "control_horizon": 1, "control_weigh
 #: Further noise seeds of the nominal run (the scenario's own is 1), for the spread.
 SEEDS = (2, 3, 4, 5, 6)
 #: The cases run with those seeds too.
-SEED_CASES = ("adaptive_tuned", "adaptive_paper")
+SEED_CASES = ("adaptive_tuned", "adaptive_paper", "adaptive_rest_scheduled")
+#: The tuned preset with its models scheduled at rest on the carriage's own direction
+#: (docs/controller.md, "Models scheduled on the carriage's direction at rest"), and the
+#: cost on the held-back travel that keeps that loop at rest from creeping: not a preset.
+REST_SCHEDULED = {"preset": "tuned", "rest_direction_lag_s": 0.005, "travel_weight": 0.2}
+#: The adaptive cases whose shortfalls against the baselines are listed.
+UNDER_TEST = ("adaptive_tuned", "adaptive_rest_scheduled")
 
 CASES = [
     ("none", "none", {}),
@@ -56,6 +64,7 @@ CASES = [
     ("fixed_model", "fixed_model", None),  # the model comes from the nominal 'none' run
     ("adaptive_paper", "adaptive", {"preset": "paper"}),
     ("adaptive_tuned", "adaptive", {"preset": "tuned"}),
+    ("adaptive_rest_scheduled", "adaptive", REST_SCHEDULED),
     ("no_supervision", "adaptive_no_supervision", {"preset": "tuned"}),
 ]
 
@@ -138,10 +147,20 @@ def run_one(job):
                              else 1e3 * last[label].speed_change_time_s)
                      for label in EVENT_LABELS if label.startswith("stop")},
         "travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves[-2:]),
+        # The rules hold for every move, not only the last cycle's.
+        "worst_travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves),
+        "worst_rise_ms": {label: _worst_rise(metrics, label) for label in EVENT_LABELS
+                          if label.startswith("start")},
         "overshoot_mm": max((1e3 * m.overshoot_m for m in metrics.moves[-2:] if m.overshoot_m is not None),
                             default=None),
         "fit": fit,
     }
+
+
+def _worst_rise(metrics, label):
+    """The latest time to speed of a start over every cycle [ms] (None: speed not reached)."""
+    rises = [e.rise_time_s for e in metrics.events if e.label == label]
+    return None if any(r is None for r in rises) else 1e3 * max(rises)
 
 
 def _f(value, digits=1):
@@ -149,13 +168,14 @@ def _f(value, digits=1):
 
 
 def _constraint_marks(r, zv_c, case):
-    """The honesty rules a run breaks: **slow** (time to speed after ZV's), **travel** (> 1 %)."""
+    """The honesty rules a run breaks, in any cycle: **slow** (time to speed after ZV's),
+    **travel** (a move's travel more than 1 % off)."""
     marks = []
     slow = any(v is None or (z is not None and v > z + 1e-6)
-               for v, z in zip(r["rise_ms"].values(), zv_c["rise_ms"].values()))
+               for v, z in zip(r["worst_rise_ms"].values(), zv_c["worst_rise_ms"].values()))
     if slow and case != "zv":
         marks.append("**slow**")
-    if r["travel_error_percent"] > 1.0:
+    if r["worst_travel_error_percent"] > 1.0:
         marks.append("**travel**")
     return marks
 
@@ -232,14 +252,17 @@ def write_report(results, cycles, seconds, out):
         "Reductions against no control, per event of the last cycle "
         "(start(+X) / stop(+X) / start(-X) / stop(-X)). Peak-to-peak over the whole "
         "event window includes the acceleration of the move itself; the residual "
-        "peak-to-peak starts once the speed change is made. Time to speed: 95 % of the "
-        "commanded speed, start(+X) / start(-X), against the ZV shaper's; to stand still: to 5 % "
+        "peak-to-peak starts once the speed change is made. Travel error: the last cycle's "
+        "moves, and the worst move of the whole run (the rule holds for every move). Time to "
+        "speed: 95 % of the "
+        "commanded speed, start(+X) / start(-X), in the last cycle and the latest over every "
+        "cycle, against the ZV shaper's; to stand still: to 5 % "
         "of it, stop(+X) / stop(-X) (not a rule of the issue). Overshoot: how far "
         "the carriage runs past the position where it then waits for the next move, the larger "
         "of the two stops (not a rule of the issue; `docs/metrics.md`).",
         "",
-        "| case | peak-to-peak [%] | residual peak-to-peak [%] | settling time [%] | travel error [%] | time to speed [ms] | ZV's [ms] | to stand still [ms] | overshoot [mm] |",
-        "|---|---|---|---|---:|---|---|---|---:|",
+        "| case | peak-to-peak [%] | residual peak-to-peak [%] | settling time [%] | travel error [%] | worst move's [%] | time to speed [ms] | worst cycle's [ms] | ZV's [ms] | to stand still [ms] | overshoot [mm] |",
+        "|---|---|---|---|---:|---:|---|---|---|---|---:|",
     ]
     zv = by[(0, "zv")]
     for case, _, _ in CASES:
@@ -251,11 +274,13 @@ def write_report(results, cycles, seconds, out):
         rise = " / ".join(_f(v, 1) for v in r["rise_ms"].values())
         zv_rise = " / ".join(_f(v, 1) for v in zv["rise_ms"].values())
         still = " / ".join(_f(v, 1) for v in r["still_ms"].values())
-        lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} | {rise} | {zv_rise} "
+        worst_rise = " / ".join(_f(v, 1) for v in r["worst_rise_ms"].values())
+        lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} "
+                     f"| {r['worst_travel_error_percent']:.3f} | {rise} | {worst_rise} | {zv_rise} "
                      f"| {still} | {_f(r['overshoot_mm'], 2)} |")
     lines += _seed_section(by, by_seed)
     lines += ["", "## Learning over cycles (nominal; J(s) [V²] of each cycle)", ""]
-    for case in ("adaptive_tuned", "adaptive_paper", "no_supervision"):
+    for case in ("adaptive_tuned", "adaptive_rest_scheduled", "adaptive_paper", "no_supervision"):
         r = by[(0, case)]
         lines.append(f"**{case}**: " + "; ".join(
             f"{label} " + ", ".join(f"{j:.1f}" for j in r["j_cycles"][label]) for label in EVENT_LABELS))
@@ -265,8 +290,8 @@ def write_report(results, cycles, seconds, out):
         "",
         "Per condition and case: the four columns (start(+X) / stop(+X) / start(-X) / "
         "stop(-X)), last cycle. Marks: **worse** = J above no control in a column; "
-        "**slow** = time to speed later than behind ZV in that condition; **travel** = "
-        "travel error above 1 %.",
+        "**slow** = time to speed later than behind ZV in that condition, in any cycle; "
+        "**travel** = the travel of any move of the run more than 1 % off.",
         "",
         "| condition | " + " | ".join(case for case, _, _ in CASES[1:]) + " |",
         "|---|" + "---|" * (len(CASES) - 1),
@@ -282,26 +307,28 @@ def write_report(results, cycles, seconds, out):
             marks += _constraint_marks(r, zv_c, case)
             cells.append(" / ".join(_f(x, 0) for x in red) + (" " + " ".join(marks) if marks else ""))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-        tuned = by[(index, "adaptive_tuned")]
-        for rival in ("fixed_model", "zv", "zvd"):
-            worse = [l for l in EVENT_LABELS if tuned["j"][l] >= by[(index, rival)]["j"][l]]
-            if worse and index != 0:
-                marks = _constraint_marks(by[(index, rival)], zv_c, rival)
-                line = (f"- {name}: `adaptive_tuned` not better than `{rival}` at {', '.join(worse)}"
-                        + (f" ({rival}: {' '.join(marks)})" if marks else ""))
-                (unfair if marks else fair).append(line)
-    lines += ["", "## Where the tuned adaptive controller is not better than a baseline "
+        for adaptive in UNDER_TEST:
+            tested = by[(index, adaptive)]
+            for rival in ("fixed_model", "zv", "zvd"):
+                worse = [l for l in EVENT_LABELS if tested["j"][l] >= by[(index, rival)]["j"][l]]
+                if worse and index != 0:
+                    marks = _constraint_marks(by[(index, rival)], zv_c, rival)
+                    line = (f"- {name}: `{adaptive}` not better than `{rival}` at {', '.join(worse)}"
+                            + (f" ({rival}: {' '.join(marks)})" if marks else ""))
+                    (unfair if marks else fair).append(line)
+    lines += ["", "## Where the adaptive controller is not better than a baseline "
               "(plant differing from the one the baseline was tuned on)", "",
+              f"For {', '.join(f'`{c}`' for c in UNDER_TEST)}.", "",
               "Against baselines that keep the travel within 1 % and reach speed no later "
               "than behind ZV, as the adaptive controller must:", ""]
     lines += fair or ["- nowhere"]
     lines += ["", "Against baselines that do not (their J is bought with a slower move or a "
               "travel error the adaptive controller is not allowed):", ""]
     lines += unfair or ["- nowhere"]
-    own = [f"- {name}: {' '.join(_constraint_marks(by[(i, 'adaptive_tuned')], by[(i, 'zv')], 'adaptive_tuned'))}"
-           for i, name in enumerate(names)
-           if _constraint_marks(by[(i, "adaptive_tuned")], by[(i, "zv")], "adaptive_tuned")]
-    lines += ["", "Where the tuned adaptive controller itself breaks a rule:", ""]
+    own = [f"- {name}: `{case}` {' '.join(_constraint_marks(by[(i, case)], by[(i, 'zv')], case))}"
+           for case in UNDER_TEST for i, name in enumerate(names)
+           if _constraint_marks(by[(i, case)], by[(i, "zv")], case)]
+    lines += ["", "Where the adaptive controller itself breaks a rule (in any cycle):", ""]
     lines += own or ["- nowhere"]
     lines.append("")
     pathlib.Path(out).write_text("\n".join(lines) + "\n")
@@ -326,7 +353,8 @@ def main(argv=None):
     for seed in SEEDS:
         jobs.append((0, "none", "none", {}, args.cycles, seed))
         for case in SEED_CASES:
-            jobs.append((0, case, "adaptive", {"preset": case.split("_")[1]}, args.cycles, seed))
+            case_type, parameters = next((t, p) for name, t, p in CASES if name == case)
+            jobs.append((0, case, case_type, parameters, args.cycles, seed))
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         results = [first]
         for r in pool.imap_unordered(run_one, jobs):
