@@ -455,7 +455,7 @@ class PredictiveCore:
         else:
             upper[first:] = bound
         try:
-            moves, _, _ = law.bounded_plan(state, known, lower, upper, basis, offset, inverse, best)
+            moves, _, _ = law.bounded_plan(state, known, lower, upper, basis, offset, best, sent)
         except (RuntimeError, np.linalg.LinAlgError):
             return None
         return moves if np.all(np.isfinite(moves)) else None

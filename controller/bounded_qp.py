@@ -88,7 +88,7 @@ def solve_bounded_qp(hessian, gradient, lower, upper, max_iterations=None, start
     if max_iterations is None:
         max_iterations = 4 * n + 10
 
-    x = _solve(hessian, -gradient) if start is None else np.array(start, dtype=float)
+    x = solve_positive_definite(hessian, -gradient) if start is None else np.array(start, dtype=float)
     if np.all(x >= lower) and np.all(x <= upper):
         return BoundedQpResult(x, np.zeros(n, dtype=bool), 0)
     fast = _primal_dual(hessian, gradient, lower, upper, x)
@@ -104,7 +104,7 @@ def solve_bounded_qp(hessian, gradient, lower, upper, max_iterations=None, start
         target = x.copy()
         if free.any():
             rhs = -(gradient[free] + hessian[np.ix_(free, active)] @ x[active])
-            target[free] = _solve(hessian[np.ix_(free, free)], rhs)
+            target[free] = solve_positive_definite(hessian[np.ix_(free, free)], rhs)
         step = target - x
         if np.any(step[free] != 0.0):
             # Walk towards it up to the first bound in the way.
@@ -155,9 +155,6 @@ def solve_positive_definite(matrix, rhs):
     return solution
 
 
-_solve = solve_positive_definite
-
-
 def _primal_dual(hessian, gradient, lower, upper, x, max_iterations=8):
     """The primal-dual active-set iteration (Hintermueller, Ito & Kunisch, SIAM J. Optim.
     13, 2002): guess the active bounds from the last point and its multipliers, solve,
@@ -177,7 +174,7 @@ def _primal_dual(hessian, gradient, lower, upper, x, max_iterations=8):
             rhs = -gradient[free]
             if held.size:
                 rhs -= hessian[free[:, None], held] @ x[held]
-            x[free] = _solve(hessian[free[:, None], free], rhs)
+            x[free] = solve_positive_definite(hessian[free[:, None], free], rhs)
         multiplier = hessian @ x + gradient  # at a held bound: > 0 lower, < 0 upper
         multiplier[free] = 0.0
         new_lower = has_lower & (multiplier + lower > x)

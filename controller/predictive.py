@@ -207,8 +207,8 @@ class PredictiveLaw:
         """The optimal moves u(k)..u(k+N_u-1) for this state (N_u > 1 only)."""
         return self._moves(self._free(state, known), state)
 
-    def bounded_plan(self, state, known, lower, upper, basis=None, offset=None, inverse=None,
-                     best=None):
+    def bounded_plan(self, state, known, lower, upper, basis=None, offset=None, best=None,
+                     start=None):
         """The moves that minimise the plan's cost under bounds (N_u > 1 only).
 
         The moves are ``u = basis @ c + offset`` and the bounds hold for ``c``:
@@ -227,10 +227,11 @@ class PredictiveLaw:
         basis : ndarray, shape (N_u, N_u), optional
             Invertible.
         offset : ndarray, shape (N_u,), optional
-        inverse : ndarray, shape (N_u, N_u), optional
-            ``basis^-1``, when the caller has it (saves a solve).
         best : ndarray, shape (N_u,), optional
             :meth:`plan` for this state, when the caller has it.
+        start : ndarray, shape (N_u,), optional
+            ``c`` of that plan, ``basis^-1 (best - offset)``, when the caller has it
+            (saves a solve).
 
         Returns
         -------
@@ -245,9 +246,8 @@ class PredictiveLaw:
         if offset is None:
             offset = np.zeros(best.size)
         pulled = basis.T @ hessian
-        unconstrained = None if inverse is None else inverse @ (best - offset)
         result = solve_bounded_qp(pulled @ basis, pulled @ (offset - best), lower, upper,
-                                  start=unconstrained)
+                                  start=start)
         return basis @ result.x + offset, result.x, result.active
 
     def plan_outputs(self, state, moves, known=None):
@@ -313,8 +313,7 @@ class PredictiveLaw:
             z = None if self.weighted is None else (
                 self.weighted.free @ state + self.weighted.forced * command)
         else:
-            free = self.matrices.free @ state + (0.0 if known is None else known)
-            moves = self._plan(free, state, command)
+            moves = self._plan(self._free(state, known), state, command)
             z = None if self.weighted is None else (
                 self.weighted.free @ state + self.weighted_response @ moves)
         extra = 0.0 if z is None else float(z @ z)
