@@ -531,6 +531,7 @@ class AdaptiveController:
         self.previous_noise_mean = 0.0
         self.regime = 0.0
         self.saved_models = {}
+        self.rest_switches = 0
         self.moving = False
         self.carriage = CarriageDirection(settings.rest_direction_lag_s,
                                           settings.rest_direction_threshold_v,
@@ -563,7 +564,9 @@ class AdaptiveController:
         the key or the moving state changes, the models are saved under the old key,
         and also as the end of that direction's move (``("move", key)``) when a move
         ends. A move starts from the end of its direction's last move; a rest takes the
-        models last used at rest (or in a move) in the carriage's new direction.
+        models last used at rest (or in a move) in the carriage's new direction. With
+        ``rest_direction_switches`` N > 0, a rest changes its key at most N times (the
+        servo's overshoot at the stop is the first); later turns keep the models.
 
         Returns
         -------
@@ -572,6 +575,14 @@ class AdaptiveController:
         """
         moving = direction != 0.0
         key = direction if moving else (carriage or self.regime)
+        if moving:
+            self.rest_switches = 0
+        elif not self.moving and key != self.regime:  # the carriage turned at rest
+            limit = self.settings.rest_direction_switches
+            if limit and self.rest_switches >= limit:
+                key = self.regime  # latched: cuts the loop law -> carriage -> model -> law
+            else:
+                self.rest_switches += 1
         if (key, moving) == (self.regime, self.moving):
             return False
         if self.regime != 0.0:

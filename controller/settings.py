@@ -103,6 +103,13 @@ class ControllerSettings:
         The lagged command beyond which the carriage counts as moving in a
         direction [V] (sticky in between; 0.02 V = 1 mm/s with the built-in
         servo's 0.05 m/s per V, the plant's threshold).
+    rest_direction_switches : int
+        With ``rest_direction_lag_s``: how often a rest may change to the other
+        direction's models (*not in the paper*; 0: no limit). The servo's overshoot
+        at a stop turns the carriage once; later turns come from the correction
+        itself, and following them closes a loop (the law moves the carriage, the
+        models change, the law changes) that made the carriage creep at rest. 1
+        keeps the first turn only.
     prediction_error_ratio : float
         Closed-loop prediction supervision (not in the paper; 0 = off): no
         control (fallback ``prediction_unreliable``) while the mean square of
@@ -210,6 +217,7 @@ use_covariance_reset, use_fallback : bool
     model_memory: bool = False
     rest_direction_lag_s: float = 0.0
     rest_direction_threshold_v: float = 0.02
+    rest_direction_switches: int = 0
     prediction_error_ratio: float = 0.0
     prediction_error_window: int = 20
     detector_window_before: int = 50
@@ -295,6 +303,9 @@ use_covariance_reset, use_fallback : bool
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 1, "
                                  f"got {getattr(self, name)!r}")
+        if int(self.rest_direction_switches) < 0:
+            raise ValueError("controller setting 'rest_direction_switches' must be an integer "
+                             f">= 0 (0: no limit), got {self.rest_direction_switches!r}")
         if int(self.excitation_hold_samples) < 0:
             raise ValueError("controller setting 'excitation_hold_samples' must be an integer "
                              f">= 0, got {self.excitation_hold_samples!r}")
@@ -347,15 +358,17 @@ PAPER = ControllerSettings()
 #: the time to speed, which must stay before the ZV shaper's),
 #: adaptation only in the 0.5 s after each motion event (without a dead zone the
 #: models are refitted to noise in every dwell and each move starts on a wrong
-#: model), one model per direction of motion, less Kalman gain (less sensor noise
-#: fed back), the closed-loop prediction supervision as a safety net and the
-#: time-to-speed guard (with a stiffer servo the law held the move back past ZV's time),
-#: which the plan respects in advance.
+#: model), one model per direction of motion, and at rest per direction of the
+#: carriage, which the servo's overshoot turns at each stop (one turn per rest: more
+#: made it creep), less Kalman gain (less sensor noise fed back), the closed-loop
+#: prediction supervision as a safety net and the time-to-speed guard (with a stiffer
+#: servo the law held the move back past ZV's time), which the plan respects in advance.
 TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
                             control_weight=0.04, prediction_horizon=20, control_horizon=20,
                             excitation_hold_samples=200, prediction_error_ratio=2.0,
                             model_memory=True, measurement_noise=4.0e-4, speed_guard_s=0.03,
-                            speed_guard_planned=True)
+                            speed_guard_planned=True, rest_direction_lag_s=0.005,
+                            rest_direction_switches=1)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

@@ -4,7 +4,7 @@
 
 Runs ``scenarios/paper_table2_cycles.yaml`` (the paper's nominal moves, repeated) with
 the cases ``none``, ``zv``, ``zvd``, ``fixed_model``, ``adaptive`` (presets ``paper`` and
-``tuned``, and the tuned preset with its models scheduled at rest, ``REST_SCHEDULED``) and
+``tuned``, and the tuned preset without its models scheduled at rest, ``MOVE_MEMORY_ONLY``) and
 ``adaptive_no_supervision`` (tuned, every rule off), at the nominal plant and with the arm
 at extension 0 and 0.5, the belt stiffness and the servo loop gain at -50 % and +50 %, and
 the adaptive cases at the nominal plant with five more noise seeds (their spread). Every
@@ -49,13 +49,13 @@ FIXED_MODEL_LAW = {"prediction_horizon": 5, "control_horizon": 1, "control_weigh
 #: Further noise seeds of the nominal run (the scenario's own is 1), for the spread.
 SEEDS = (2, 3, 4, 5, 6)
 #: The cases run with those seeds too.
-SEED_CASES = ("adaptive_tuned", "adaptive_paper", "adaptive_rest_scheduled")
-#: The tuned preset with its models scheduled at rest on the carriage's own direction
-#: (docs/controller.md, "Models scheduled on the carriage's direction at rest"), and the
-#: cost on the held-back travel that keeps that loop at rest from creeping: not a preset.
-REST_SCHEDULED = {"preset": "tuned", "rest_direction_lag_s": 0.005, "travel_weight": 0.2}
+SEED_CASES = ("adaptive_tuned", "adaptive_paper", "adaptive_move_memory")
+#: The tuned preset without the models scheduled at rest on the carriage's own direction
+#: (the tuned preset until session 6; docs/controller.md, `rest_direction_lag_s`): what
+#: that scheduling buys, in every condition.
+MOVE_MEMORY_ONLY = {"preset": "tuned", "rest_direction_lag_s": 0.0}
 #: The adaptive cases whose shortfalls against the baselines are listed.
-UNDER_TEST = ("adaptive_tuned", "adaptive_rest_scheduled")
+UNDER_TEST = ("adaptive_tuned",)
 
 CASES = [
     ("none", "none", {}),
@@ -64,7 +64,7 @@ CASES = [
     ("fixed_model", "fixed_model", None),  # the model comes from the nominal 'none' run
     ("adaptive_paper", "adaptive", {"preset": "paper"}),
     ("adaptive_tuned", "adaptive", {"preset": "tuned"}),
-    ("adaptive_rest_scheduled", "adaptive", REST_SCHEDULED),
+    ("adaptive_move_memory", "adaptive", MOVE_MEMORY_ONLY),
     ("no_supervision", "adaptive_no_supervision", {"preset": "tuned"}),
 ]
 
@@ -280,7 +280,7 @@ def write_report(results, cycles, seconds, out):
                      f"| {still} | {_f(r['overshoot_mm'], 2)} |")
     lines += _seed_section(by, by_seed)
     lines += ["", "## Learning over cycles (nominal; J(s) [V²] of each cycle)", ""]
-    for case in ("adaptive_tuned", "adaptive_rest_scheduled", "adaptive_paper", "no_supervision"):
+    for case in ("adaptive_tuned", "adaptive_move_memory", "adaptive_paper", "no_supervision"):
         r = by[(0, case)]
         lines.append(f"**{case}**: " + "; ".join(
             f"{label} " + ", ".join(f"{j:.1f}" for j in r["j_cycles"][label]) for label in EVENT_LABELS))

@@ -88,8 +88,8 @@ def test_zv_baseline_removes_the_mode_and_delays_the_move(uncontrolled, zv):
     assert np.all(rise >= rise0 + np.floor(half_period_samples) - 1)
 
 
-@pytest.mark.parametrize("changes", [{}, {"rest_direction_lag_s": 0.005, "travel_weight": 0.2}],
-                         ids=["tuned", "rest-scheduled"])
+@pytest.mark.parametrize("changes", [{}, {"rest_direction_lag_s": 0.0}, {"rest_direction_switches": 0}],
+                         ids=["tuned", "not-scheduled-at-rest", "rest-switches-unlimited"])
 def test_adaptive_controller_reduces_vibration_and_keeps_the_move(uncontrolled, zv, changes):
     energy0, travel0, _ = uncontrolled
     controller = AdaptiveController(dataclasses.replace(TUNED, **changes))

@@ -310,7 +310,8 @@ def test_prediction_errors_at_the_sensor_noise_level_do_not_fall_back(amplitude_
 @pytest.mark.parametrize("field, value", [("excitation_ratio", 0.5), ("excitation_window", 0),
                                           ("prediction_error_ratio", -1.0),
                                           ("control_horizon", 5), ("travel_weight", -0.1),
-                                          ("travel_weight", float("nan"))])
+                                          ("travel_weight", float("nan")),
+                                          ("rest_direction_switches", -1)])
 def test_invalid_new_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerSettings(**{field: value})
@@ -369,6 +370,36 @@ def test_rest_scheduling_keeps_a_model_per_carriage_direction_at_rest():
     schedule(0.0, 1.0)
     assert schedule(-1.0, 1.0)                    # a -X move: the end of the last -X move
     np.testing.assert_allclose(identifier.a, move_minus)
+
+
+def test_a_rest_changes_its_models_at_most_rest_direction_switches_times():
+    settings = _settings(model_memory=True, rest_direction_lag_s=0.005, transient_samples=0,
+                         rest_direction_switches=1)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    schedule = controller._schedule_models
+    move_plus, rest_minus, rest_plus, move_minus = (MODE_A * f for f in (0.9, 0.8, 0.7, 0.6))
+    schedule(1.0, 1.0)
+    identifier.a = move_plus.copy()
+    schedule(0.0, 1.0)                            # the stop: not a turn
+    assert controller.regime == 1.0 and controller.rest_switches == 0
+    schedule(0.0, -1.0)                           # the servo's overshoot: the one turn
+    assert controller.regime == -1.0 and controller.rest_switches == 1
+    identifier.a = rest_minus.copy()
+    for _ in range(3):                            # the correction turns it back and forth:
+        assert not schedule(0.0, 1.0)             # latched, the models go on
+        assert not schedule(0.0, -1.0)
+    assert controller.regime == -1.0
+    np.testing.assert_allclose(identifier.a, rest_minus)
+    assert 1.0 in controller.saved_models and -1.0 not in controller.saved_models
+    assert schedule(-1.0, -1.0)                   # a move resets the count ...
+    identifier.a = move_minus.copy()
+    schedule(0.0, -1.0)
+    assert controller.rest_switches == 0
+    assert schedule(0.0, 1.0)                     # ... and its rest may turn once again:
+    np.testing.assert_allclose(identifier.a, move_plus)   # the +X models saved at the stop
+    assert not schedule(0.0, -1.0)
+    assert controller.regime == 1.0
 
 
 def test_without_rest_scheduling_the_carriage_is_not_estimated():
