@@ -577,7 +577,7 @@ class AdaptiveController:
         key = direction if moving else (carriage or self.regime)
         if moving:
             self.rest_switches = 0
-        elif not self.moving and key != self.regime:  # the carriage turned at rest
+        elif key != self.regime and self.regime != 0.0:  # the carriage turned at rest
             limit = self.settings.rest_direction_switches
             if limit and self.rest_switches >= limit:
                 key = self.regime  # latched: cuts the loop law -> carriage -> model -> law

@@ -13,6 +13,7 @@ change single fields.
 
 import dataclasses
 import math
+import numbers
 
 __all__ = [
     "ControllerSettings",
@@ -303,7 +304,8 @@ use_covariance_reset, use_fallback : bool
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 1, "
                                  f"got {getattr(self, name)!r}")
-        if int(self.rest_direction_switches) < 0:
+        switches = self.rest_direction_switches
+        if isinstance(switches, bool) or not isinstance(switches, numbers.Integral) or switches < 0:
             raise ValueError("controller setting 'rest_direction_switches' must be an integer "
                              f">= 0 (0: no limit), got {self.rest_direction_switches!r}")
         if int(self.excitation_hold_samples) < 0:

@@ -22,19 +22,21 @@ PARAMETERS = ModePlantParameters(noise_v=0.005, offset_v=OFFSET_V)
 SPEED_M_PER_S = COMMAND_V * PARAMETERS.velocity_per_volt
 
 
-def _program():
+def _program(idle_direction=None):
+    """The moves; the direction through each dwell is the move's, or `idle_direction`
+    (0: what the motion program says at rest, which the rest scheduling needs)."""
     move, dwell = int(MOVE_S * RATE_HZ), int(DWELL_S * RATE_HZ)
     reference, direction = [], []
     for _ in range(CYCLES):
         for sign in (1.0, -1.0):
             reference += [sign * COMMAND_V] * move + [0.0] * dwell
-            direction += [sign] * (move + dwell)
+            direction += [sign] * move + [sign if idle_direction is None else idle_direction] * dwell
     return np.array(reference), np.array(direction), move, dwell
 
 
-def _run(policy):
+def _run(policy, idle_direction=None):
     """Run the program; policy(y, reference, direction) -> command, or None for no control."""
-    reference, direction, move, dwell = _program()
+    reference, direction, move, dwell = _program(idle_direction)
     plant = ModePlant(PARAMETERS, seed=7)
     y = np.empty(reference.size)
     position = np.empty(reference.size)
@@ -91,9 +93,11 @@ def test_zv_baseline_removes_the_mode_and_delays_the_move(uncontrolled, zv):
 @pytest.mark.parametrize("changes", [{}, {"rest_direction_lag_s": 0.0}, {"rest_direction_switches": 0}],
                          ids=["tuned", "not-scheduled-at-rest", "rest-switches-unlimited"])
 def test_adaptive_controller_reduces_vibration_and_keeps_the_move(uncontrolled, zv, changes):
+    # With the direction 0 at rest, as the motion program gives it (the rest scheduling
+    # acts only then; the three variants give different commands).
     energy0, travel0, _ = uncontrolled
     controller = AdaptiveController(dataclasses.replace(TUNED, **changes))
-    energy, travel, rise = _run(controller.step)
+    energy, travel, rise = _run(controller.step, idle_direction=0.0)
     improvement = 1.0 - np.array(energy) / np.array(energy0)
     assert np.all(improvement >= 0.75), improvement
     # Travel within 1 % of the uncontrolled move, speed reached no later than behind ZV.
@@ -160,6 +164,9 @@ def test_the_speed_guard_keeps_the_time_to_speed_and_the_travel(uncontrolled, zv
     # A law that holds the move back (one move, N_p 8, R 0.1 here) reaches speed after
     # ZV; the guard (from 30 ms after a step the correction never withholds more than
     # 3 % of the step) brings it before, with the travel still that of the uncontrolled move.
+    # The guard acts on the command, not the speed, so it guarantees no time: with the
+    # direction 0 at rest (the motion program's) this law reaches speed one sample after ZV
+    # at start(+X), 22 against 21 samples. The tuned law keeps it there (test above).
     _, travel0, _ = uncontrolled
     aggressive = dataclasses.replace(TUNED, prediction_horizon=8, control_horizon=1,
                                      control_weight=0.1, speed_guard_s=0.0)

@@ -73,3 +73,22 @@ def test_the_command_is_finite_and_within_the_converter_range(runs):
     assert np.all(np.isfinite(command)) and np.max(np.abs(command)) <= 10.0
     _, code = log.signal("controller.fallback_code")
     assert np.mean(code == 0) > 0.05  # the controller does control
+
+
+def test_at_extension_0_the_rest_does_not_creep(tmp_path):
+    # Retracted, the models scheduled at rest once made the carriage creep after the
+    # stops (1.9 % of a move lost when a rest followed every turn of the carriage): the
+    # rules must hold in every cycle, not only the last.
+    moves = [f"motion.moves.{i}.arm_extension=0.0" for i in range(2)]
+    scenario = load_scenario(builtin_scenario("paper_table2_cycles.yaml"),
+                             overrides=["motion.cycles=3"] + moves)
+    tuned = run_case(scenario, CaseSpec("tuned", "adaptive", {"preset": "tuned"}), out_dir=tmp_path)
+    zv = run_case(scenario, CaseSpec("zv", "zv", {"frequency_hz": 15.0, "damping_ratio": 0.015}),
+                  out_dir=tmp_path)
+    assert len(tuned.metrics.moves) == 6
+    for move in tuned.metrics.moves:
+        assert abs(move.travel_m - move.commanded_travel_m) <= 0.01 * abs(move.commanded_travel_m), move
+    zv_rise = max(e.rise_time_s for e in zv.metrics.events if e.label.startswith("start"))
+    for event in tuned.metrics.events:
+        if event.label.startswith("start"):
+            assert event.rise_time_s is not None and event.rise_time_s <= zv_rise, event

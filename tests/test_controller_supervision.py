@@ -311,7 +311,10 @@ def test_prediction_errors_at_the_sensor_noise_level_do_not_fall_back(amplitude_
                                           ("prediction_error_ratio", -1.0),
                                           ("control_horizon", 5), ("travel_weight", -0.1),
                                           ("travel_weight", float("nan")),
-                                          ("rest_direction_switches", -1)])
+                                          ("rest_direction_switches", -1),
+                                          ("rest_direction_switches", 1.5),
+                                          ("rest_direction_switches", True),
+                                          ("rest_direction_switches", "1")])
 def test_invalid_new_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerSettings(**{field: value})
@@ -378,7 +381,7 @@ def test_a_rest_changes_its_models_at_most_rest_direction_switches_times():
     identifier = ScriptedIdentifier(MODE_A, MODE_B)
     controller = AdaptiveController(settings, identifier)
     schedule = controller._schedule_models
-    move_plus, rest_minus, rest_plus, move_minus = (MODE_A * f for f in (0.9, 0.8, 0.7, 0.6))
+    move_plus, rest_minus, move_minus = (MODE_A * f for f in (0.9, 0.8, 0.6))
     schedule(1.0, 1.0)
     identifier.a = move_plus.copy()
     schedule(0.0, 1.0)                            # the stop: not a turn
@@ -400,6 +403,29 @@ def test_a_rest_changes_its_models_at_most_rest_direction_switches_times():
     np.testing.assert_allclose(identifier.a, move_plus)   # the +X models saved at the stop
     assert not schedule(0.0, -1.0)
     assert controller.regime == 1.0
+    # A stop at which the carriage has turned already: that is the rest's one turn.
+    schedule(1.0, 1.0)
+    schedule(0.0, -1.0)
+    assert controller.regime == -1.0 and controller.rest_switches == 1
+    assert not schedule(0.0, 1.0) and controller.regime == -1.0
+
+
+@pytest.mark.parametrize("limit", [2, 3])
+def test_a_rest_may_turn_as_often_as_the_limit_says(limit):
+    settings = _settings(model_memory=True, rest_direction_lag_s=0.005, transient_samples=0,
+                         rest_direction_switches=limit)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    schedule = controller._schedule_models
+    schedule(0.0, 1.0)                            # before any move: not a turn
+    assert controller.regime == 1.0 and controller.rest_switches == 0
+    schedule(1.0, 1.0)
+    schedule(0.0, 1.0)
+    regimes = []
+    for k in range(2 * limit + 2):
+        schedule(0.0, -1.0 if k % 2 == 0 else 1.0)
+        regimes.append(controller.regime)
+    expected = [-1.0 if k % 2 == 0 else 1.0 for k in range(limit)]
+    assert regimes == expected + [expected[-1]] * (len(regimes) - limit)
 
 
 def test_without_rest_scheduling_the_carriage_is_not_estimated():
