@@ -116,6 +116,13 @@ class StepRecord:
     speed_guard : int
         What the time-to-speed guard did: 0 nothing, 1 the plan was bounded by the
         guard ahead (``speed_guard_planned``), 2 the correction was clipped to it.
+    carriage_direction : float
+        The carriage's direction estimated from the commands sent (+1, -1; 0 while
+        ``rest_direction_lag_s`` is off or before the first move).
+    model_regime : float
+        The direction whose models are in use (``model_memory``: +1, -1; 0 before any).
+    models_restored : bool
+        Saved models were restored at this sample.
     """
 
     sample: int
@@ -142,6 +149,9 @@ class StepRecord:
     fallback_reason: str
     excited: bool = True
     speed_guard: int = 0
+    carriage_direction: float = 0.0
+    model_regime: float = 0.0
+    models_restored: bool = False
 
 
 class ReferenceRamp:
@@ -737,7 +747,8 @@ class AdaptiveController:
             abrupt_change=abrupt, direction_change=direction_change,
             covariance_reset=covariance_reset, in_transient=in_transient,
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
-            fallback_reason=reason, excited=excited, speed_guard=self.core.guard_action)
+            fallback_reason=reason, excited=excited, speed_guard=self.core.guard_action,
+            carriage_direction=carriage, model_regime=self.regime, models_restored=bool(restored))
         return command
 
 

@@ -55,6 +55,9 @@ _SCALARS = (
     ("fallback_code", "1", "0 control active, else the index of the reason in FALLBACK_REASONS"),
     ("excited", "1", "1 while the identifier adapts, 0 inside the excitation dead zone"),
     ("speed_guard", "1", "Time-to-speed guard: 0 idle, 1 plan bounded by it, 2 correction clipped"),
+    ("carriage_direction", "1", "Carriage direction estimated from the commands sent (+1, -1, 0)"),
+    ("model_regime", "1", "Direction whose models are in use (+1, -1; 0 before any)"),
+    ("models_restored", "1", "1 when saved models were restored at this sample"),
 )
 
 
@@ -131,7 +134,8 @@ class _RecordingSlave(SampledController):
             float(record.covariance_reset), float(record.in_transient),
             -1.0 if record.model_stable is None else float(record.model_stable),
             record.closed_loop_spectral_radius, FALLBACK_CODES[record.fallback_reason],
-            float(record.excited), float(record.speed_guard),
+            float(record.excited), float(record.speed_guard), record.carriage_direction,
+            record.model_regime, float(record.models_restored),
         )
         for index, value in zip(self._scalar_index, scalars):
             v[index] = value

@@ -92,3 +92,28 @@ def test_at_extension_0_the_rest_does_not_creep(tmp_path):
     for event in tuned.metrics.events:
         if event.label.startswith("start"):
             assert event.rise_time_s is not None and event.rise_time_s <= zv_rise, event
+
+
+def test_the_log_shows_the_models_scheduled_at_rest_turning_once_per_rest(runs):
+    log = read_log(runs["tuned"].log_path)
+    t, regime = log.signal("controller.model_regime")
+    _, direction = log.signal("motion.direction")
+    _, restored = log.signal("controller.models_restored")
+    _, carriage = log.signal("controller.carriage_direction")
+    moving = direction != 0.0
+    # Split the run into rests (program direction 0) after a move; count the turns.
+    edges = np.flatnonzero(np.diff(moving.astype(int))) + 1
+    bounds = np.r_[0, edges, t.size]
+    turned = 0
+    for start, end in zip(bounds[:-1], bounds[1:]):
+        if moving[start] or start == 0:
+            continue
+        changes = np.count_nonzero(np.diff(regime[start - 1:end]))
+        assert changes <= 1, (t[start], changes)                 # rest_direction_switches 1
+        turned += changes
+        assert np.all(regime[start:end] != 0.0)
+    assert turned >= 1                                            # the servo's overshoot turns it
+    # Each move after the first in its direction starts from its saved models.
+    starts = np.flatnonzero(np.diff(moving.astype(int)) == 1) + 1
+    assert np.all(restored[starts[2:]] == 1.0)
+    assert set(np.unique(carriage)) <= {-1.0, 0.0, 1.0} and {-1.0, 1.0} <= set(np.unique(carriage))

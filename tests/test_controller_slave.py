@@ -63,7 +63,8 @@ def test_the_locals_of_a_sample_are_logged_with_its_command():
     # in the locals by then, not one sample later.
     slave = build_case("adaptive", "controller", {"preset": "tuned"}, CONTEXT)
     names = ("law_output", "washout_correction", "fallback_code", "excited", "x_1", "model_order",
-             "a_1", "y_pred_1", "speed_guard")
+             "a_1", "y_pred_1", "speed_guard", "carriage_direction", "model_regime",
+             "models_restored")
     frames = []
     measurements, _ = _drive(slave, 300, local_names=names, frames=frames)
     bare = AdaptiveController(TUNED)
@@ -74,7 +75,8 @@ def test_the_locals_of_a_sample_are_logged_with_its_command():
         expected.append([r.law_output_v, r.correction_v, FALLBACK_CODES[r.fallback_reason],
                          float(r.excited), r.state[0], r.order, r.a[0],
                          r.predicted_outputs[0] if r.predicted_outputs.size else 0.0,
-                         r.speed_guard])
+                         r.speed_guard, r.carriage_direction, r.model_regime,
+                         float(r.models_restored)])
     np.testing.assert_array_equal(np.array(frames), np.array(expected))
     assert len({row[2] for row in expected}) > 1  # cold start, then control: the codes change
 
