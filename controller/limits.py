@@ -16,6 +16,13 @@ subject to
   response),
 * the D/A range and the servo current limit (where the linear model holds).
 
+Two rules of a real controller can be added, to see what each costs: a range of the
+command within the D/A range (``command_range``; ``(0, 1)``: never beyond the new level
+and never against the step), and the time-to-speed guard of the tuned controller, which
+cannot see the carriage speed and so keeps the rule on its command instead
+(``guard_samples``, ``guard_fraction``: from that sample on at most that fraction of the
+step withheld, as in :func:`least_energy`).
+
 Leaving out any other rule (travel, the rest of the event window) only lowers the
 optimum, so the result is a lower bound of the event's peak-to-peak for every controller
 that keeps the servo out of current saturation. Solved by HiGHS
@@ -74,7 +81,8 @@ def levels_to_outputs(unit_step_response, substeps=1):
 
 def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_v,
                        budget_samples, command_limit_v, current_limit_a, base_current_a=0.0,
-                       current_substeps=1, speed_fraction=0.95):
+                       current_substeps=1, speed_fraction=0.95, command_range=None,
+                       guard_samples=None, guard_fraction=0.0):
     """Least accelerometer peak-to-peak of a speed change within a time budget.
 
     Parameters
@@ -96,6 +104,13 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
         D/A range and servo current limit.
     base_current_a : float, optional
         Servo current before the step [A].
+    command_range : tuple of float, optional
+        ``(low, high)`` bounds of the command in units of the step from the level before
+        it (0 the old level, 1 the new one), within the D/A range. None: the D/A range.
+    guard_samples : int, optional
+        From this sample on the command withholds at most `guard_fraction` of the step
+        (its level is at least ``1 - guard_fraction`` in units of the step). None: no guard.
+    guard_fraction : float, optional
 
     Returns
     -------
@@ -104,7 +119,8 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
     Raises
     ------
     ValueError
-        Inconsistent lengths, no step, or a budget outside the window.
+        Inconsistent lengths, no step, a budget or guard outside the window, or an
+        empty command range.
     RuntimeError
         The programme has no solution (e.g. the budget is shorter than the servo allows).
     """
@@ -117,6 +133,9 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
     step = _step(before_v, after_v)
     if not 0 <= budget_samples < n:
         raise ValueError(f"budget_samples must be in 0..{n - 1}, got {budget_samples}")
+    if guard_samples is not None and not (0 <= guard_samples < n and 0 <= guard_fraction <= 1):
+        raise ValueError(f"guard_samples must be in 0..{n - 1} and guard_fraction in [0, 1], "
+                         f"got {guard_samples}, {guard_fraction}")
     # At a start the speed change may not go below 0 (backwards), at a stop not above 1
     # (past standstill).
     stop = abs(after_v) < abs(before_v)
@@ -136,9 +155,17 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
                  (1.0 if stop else 0.0) * np.ones(n),
                  (current_limit_a - base_current_a) * np.ones(C.shape[0]),
                  (current_limit_a + base_current_a) * np.ones(C.shape[0])]
-    w_range = sorted(((-command_limit_v - before_v) / step, (command_limit_v - before_v) / step))
+    low, high = sorted(((-command_limit_v - before_v) / step, (command_limit_v - before_v) / step))
+    if command_range is not None:
+        low, high = max(low, float(command_range[0])), min(high, float(command_range[1]))
+        if not low <= high:
+            raise ValueError(f"command_range {tuple(command_range)} leaves no command within "
+                             f"the D/A range of +-{command_limit_v} V")
+    bounds = np.tile([low, high], (n, 1))
+    if guard_samples is not None:
+        bounds[guard_samples:, 0] = np.maximum(low, 1.0 - guard_fraction)
     result = scipy.optimize.linprog(np.r_[np.zeros(n), 1.0, -1.0], A_ub=a_ub, b_ub=b_ub,
-                                    bounds=[tuple(w_range)] * n + [(None, None)] * 2,
+                                    bounds=[tuple(b) for b in bounds] + [(None, None)] * 2,
                                     method="highs")
     if result.status != 0:
         raise RuntimeError(f"the least-peak-to-peak programme has no solution: {result.message}")

@@ -29,6 +29,7 @@ import numpy as np
 from cmmvib.calibrate.replay import step_responses
 from cmmvib.controller.limits import least_energy, least_peak_to_peak
 from cmmvib.controller.settings import TUNED
+from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent
 from cmmvib.cosim.runner import run_case
 from cmmvib.cosim.scenario import CaseSpec, load_scenario
@@ -65,6 +66,7 @@ def run_one(job):
     scenario = load_scenario(SCENARIO, overrides=[f"motion.cycles={cycles}"])
     with tempfile.TemporaryDirectory() as directory:
         result = run_case(scenario, CaseSpec("variant", case_type, parameters), out_dir=directory)
+        overdrive = start_overdrive(read_log(result.log_path))
     last = {event.label: event for event in result.metrics.events}
     return label, {
         "j": [last[l].j for l in EVENT_LABELS],
@@ -77,7 +79,28 @@ def run_one(job):
                      else float("inf") for l in EVENT_LABELS if l.startswith("stop")],
         "overshoot_mm": max(1e3 * m.overshoot_m for m in result.metrics.moves[-2:]
                             if m.overshoot_m is not None),
+        "overdrive": overdrive,
     }
+
+
+def start_overdrive(log):
+    """Largest velocity command beyond the step over the start windows, in units of the step.
+
+    Window: from each start event to the next event; 0 if the command never passes the
+    new reference level.
+    """
+    t, command = log.signal("controller.velocity_command")
+    _, reference = log.signal("motion.reference_command")
+    events = log.metadata["cmmvib.run"]["motion_events"]
+    largest = 0.0
+    for i, event in enumerate(events):
+        if event["kind"] != "start":
+            continue
+        end = events[i + 1]["time_s"] if i + 1 < len(events) else np.inf
+        window = (t >= event["time_s"] - 1e-9) & (t < end - 1e-9)
+        step = reference[window][0] - reference[t < event["time_s"] - 1e-9][-1]
+        largest = max(largest, float(np.max((command[window] - reference[window]) / step)))
+    return largest
 
 
 def _reductions(none, values):
@@ -108,6 +131,20 @@ def rigid_body_bound(none_ptp, budget_ms):
 CURRENT_MARGIN = 0.97
 
 
+def bound_rules(guard_samples):
+    """(label, keyword arguments of ``least_peak_to_peak``) of each set of rules compared.
+
+    The first is the bound itself (the time-to-speed rule on the carriage speed); the
+    others add the rules a controller that does not see the carriage speed keeps
+    instead: its command within the step, the tuned preset's guard on the command.
+    """
+    guard = dict(guard_samples=guard_samples, guard_fraction=TUNED.speed_guard_fraction)
+    return (("the speed rule only (the bound)", {}),
+            ("and the command within the step", dict(command_range=(0.0, 1.0))),
+            ("and the tuned guard on the command", guard),
+            ("and both", dict(guard, command_range=(0.0, 1.0))))
+
+
 def plant_bound(budget_ms, samples=256):
     """Least peak-to-peak per column for any command within the budget (an LP).
 
@@ -120,11 +157,13 @@ def plant_bound(budget_ms, samples=256):
     Returns
     -------
     tuple
-        (uncontrolled peak-to-peak per column [V], LeastPeakToPeak per column,
-        LeastEnergy per column: the J-minimising command under the tuned guard)
+        (uncontrolled peak-to-peak per column [V], {rules label: LeastPeakToPeak or
+        None (no command keeps those rules) per column} in the order of
+        :func:`bound_rules`, LeastEnergy per column: the J-minimising command under the
+        tuned guard)
     """
     current_limit = parameter_start_values("ServoLoop")["current_limit"]
-    none_ptp, optima, energy = [], [], []
+    none_ptp, optima, energy = [], {}, []
     for move in load_scenario(SCENARIO).motion.moves:
         scenario = load_scenario(SCENARIO, overrides=[
             f"plant.parameters.initial_direction={float(move.direction)}"])
@@ -133,17 +172,24 @@ def plant_bound(budget_ms, samples=256):
         responses = step_responses(scenario, signed, samples)
         current = responses.fine["servo.motor_current"]
         running = responses.final["servo.motor_current"]
+        guard = round(TUNED.speed_guard_s / (scenario.controller_step_ns * 1e-9))
         for before, after, base in ((0.0, signed, 0.0), (signed, 0.0, running)):
             none_ptp.append(float(np.ptp(responses.accel * (after - before))))
-            optima.append(least_peak_to_peak(
-                responses.accel, responses.speed_fraction, current, before_v=before, after_v=after,
-                budget_samples=budget, command_limit_v=scenario.dac_range_v,
-                current_limit_a=CURRENT_MARGIN * current_limit, base_current_a=base,
-                current_substeps=current.size // samples))
+            for label, rules in bound_rules(guard):
+                try:
+                    optimum = least_peak_to_peak(
+                        responses.accel, responses.speed_fraction, current, before_v=before,
+                        after_v=after, budget_samples=budget,
+                        command_limit_v=scenario.dac_range_v,
+                        current_limit_a=CURRENT_MARGIN * current_limit, base_current_a=base,
+                        current_substeps=current.size // samples, **rules)
+                except RuntimeError:  # infeasible under these rules
+                    optimum = None
+                optima.setdefault(label, []).append(optimum)
             energy.append(least_energy(
                 responses.accel, responses.speed_fraction, before_v=before, after_v=after,
-                guard_samples=round(TUNED.speed_guard_s / (scenario.controller_step_ns * 1e-9)),
-                guard_fraction=TUNED.speed_guard_fraction, weight=TUNED.control_weight))
+                guard_samples=guard, guard_fraction=TUNED.speed_guard_fraction,
+                weight=TUNED.control_weight))
     return none_ptp, optima, energy
 
 
@@ -221,10 +267,16 @@ def write(results, cycles, seconds, out):
     for o in energy:
         below = np.flatnonzero(o.speed_fraction < 0.95)
         energy_rise.append(step_ms * (below[-1] + 1 if below.size else 0))
-    least = [o.peak_to_peak for o in optima]
-    commands = [float(np.abs(o.command_v).max()) for o in optima]
-    currents = [float(np.abs(o.current_a).max()) for o in optima]
+    labels = list(optima)
+    least = [o.peak_to_peak for o in optima[labels[0]]]
+    commands = [float(np.abs(o.command_v).max()) for o in optima[labels[0]]]
+    currents = [float(np.abs(o.current_a).max()) for o in optima[labels[0]]]
     lp_bound = [improvement_percent(a, b) for a, b in zip(none_lp, least)]
+    ladder = {label: [None if o is None else improvement_percent(a, o.peak_to_peak)
+                      for a, o in zip(none_lp, row)] for label, row in optima.items()}
+    starts = [i for i, label in enumerate(EVENT_LABELS) if label.startswith("start")]
+    guarded, both = ([ladder[labels[k]][i] for i in starts] for k in (2, 3))
+    tuned_overdrive = results[("N_p = N_u = 20", 0.0, TUNED.control_weight)]["overdrive"]
     lines += ["", "## What the plant allows", "",
               f"* Rigid-body limit: a speed change that reaches 95 % within {budget:.1f} ms "
               f"accelerates by at least {peak_v:.3f} V on the accelerometer (0.95 dv / T times "
@@ -238,9 +290,32 @@ def write(results, cycles, seconds, out):
               f"{_cells(lp_bound)} % less than without control (commands up to "
               f"{max(commands):.1f} V, servo current up to {max(currents):.1f} A).",
               "",
+              "The same programme with rules added, to see what each costs: the command within "
+              "the step (never beyond the new level, never against the step), and the guard "
+              "the tuned preset keeps because it does not see the carriage speed: the "
+              "time-to-speed rule kept on the command (from "
+              f"{1e3 * TUNED.speed_guard_s:.0f} ms on at most "
+              f"{100 * TUNED.speed_guard_fraction:.0f} % of the step withheld). — : no command "
+              "keeps those rules and stops the carriage without turning it (the servo "
+              "overshoots the speed it is sent; once the carriage turns, its direction-dependent "
+              "modes switch and the linear programme no longer bounds anything).",
+              "",
+              "| rules | least peak-to-peak, reduction [%] | largest command [V] |",
+              "|---|---|---:|"]
+    for label, row in optima.items():
+        largest = max((float(np.abs(o.command_v).max()) for o in row if o is not None),
+                      default=float("nan"))
+        lines.append(f"| {label} | {_cells(ladder[label])} | {largest:.1f} |")
+    lines += ["",
               "So 75 % within the budget is possible on this plant, for a controller that knows "
-              "the plant exactly and plans each whole speed change; the gap to the variants above "
-              "is the controller's, not the plant's (docs/controller.md lists what was tried).",
+              "the plant exactly, plans each whole speed change and sees the carriage speed. "
+              "One that keeps its rule on the command, knowing the plant exactly, still has "
+              f"{_cells(guarded)} % at the starts, by overdriving the step (within the step "
+              f"{_cells(both)} %; the tuned preset's law does overdrive, by up to "
+              f"{100 * tuned_overdrive:.0f} % of the step beyond it at a start), but "
+              "at the stops it cannot keep the carriage from turning. The gap to the variants "
+              "above is then the controller's cost (below) and model (docs/controller.md lists "
+              "what was tried).",
               "",
               "* What minimising an energy buys (`controller/limits.py`, `least_energy`): the "
               "command that minimises the sum of squared accelerometer samples plus R times the "

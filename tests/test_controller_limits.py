@@ -119,3 +119,82 @@ def test_least_energy_is_the_bounded_least_squares_of_j_and_beats_the_plain_step
     assert result.energy < 0.2 * float(plain @ plain)
     assert result.peak_to_peak < np.ptp(plain)
     np.testing.assert_allclose(result.accel_v, Y @ w, atol=1e-6)
+
+
+def test_the_rules_of_a_controller_blind_to_the_speed_are_kept_and_only_raise_the_bound(
+        current_limit):
+    # The command within the step and the tuned guard on the command (controller/limits.py)
+    # are kept by each optimum, every added rule can only raise the least peak-to-peak, and
+    # the optimum with both is what the real FMUs give when it is replayed through them.
+    command_v, guard, fraction = 2.0, 12, 0.03
+    scenario = _scenario(command_v)
+    responses = step_responses(scenario, command_v, SAMPLES, rest=REST)
+    current = responses.fine["servo.motor_current"]
+
+    def optimum(**rules):
+        return least_peak_to_peak(responses.accel, responses.speed_fraction, current,
+                                  before_v=0.0, after_v=command_v, budget_samples=BUDGET,
+                                  command_limit_v=scenario.dac_range_v,
+                                  current_limit_a=CURRENT_MARGIN * current_limit,
+                                  current_substeps=current.size // SAMPLES, **rules)
+
+    free = optimum()
+    within = optimum(command_range=(0.0, 1.0))
+    guarded = optimum(guard_samples=guard, guard_fraction=fraction)
+    both = optimum(guard_samples=guard, guard_fraction=fraction, command_range=(0.0, 1.0))
+    assert np.abs(free.command_v).max() > 1.5 * command_v  # the free optimum overdrives
+    for result in (within, both):
+        assert np.all((result.command_v >= -1e-9) & (result.command_v <= command_v + 1e-9))
+    for result in (guarded, both):
+        assert np.all(result.command_v[guard:] >= (1.0 - fraction) * command_v - 1e-9)
+        assert np.all(result.speed_fraction[BUDGET:] >= 0.95 - 1e-9)
+    tol = 1e-9
+    assert free.peak_to_peak <= within.peak_to_peak + tol
+    assert free.peak_to_peak <= guarded.peak_to_peak + tol
+    assert max(within.peak_to_peak, guarded.peak_to_peak) <= both.peak_to_peak + tol
+    assert guarded.peak_to_peak > free.peak_to_peak * 1.05  # the guard costs something
+    result = replay(scenario, np.r_[np.zeros(REST), both.command_v, np.full(40, command_v)])
+    accel_v = result.accel[REST:REST + SAMPLES] - np.median(result.accel[:REST])
+    assert np.ptp(accel_v) == pytest.approx(both.peak_to_peak, rel=5e-3)
+    # The plain step keeps both rules, so it cannot beat their optimum.
+    assert np.ptp(responses.accel * command_v) > both.peak_to_peak
+
+
+def test_under_the_guard_no_stop_keeps_the_carriage_from_turning(current_limit):
+    # At a stop the servo overshoots the speed it is sent (to below standstill). With at
+    # most `fraction` of the step withheld from the guard on, the carriage cannot be kept
+    # from turning once the overshoot is larger than that; a guard that lets the command
+    # stay above the overshoot can.
+    command_v, guard = 2.0, 12
+    scenario = _scenario(command_v)
+    responses = step_responses(scenario, command_v, SAMPLES, rest=REST)
+    current = responses.fine["servo.motor_current"]
+    overshoot = responses.speed_fraction.max() - 1.0
+    assert overshoot > 0.03
+
+    def stop(fraction):
+        return least_peak_to_peak(
+            responses.accel, responses.speed_fraction, current, before_v=command_v,
+            after_v=0.0, budget_samples=BUDGET, command_limit_v=scenario.dac_range_v,
+            current_limit_a=CURRENT_MARGIN * current_limit,
+            base_current_a=float(current[-1]), current_substeps=current.size // SAMPLES,
+            guard_samples=guard, guard_fraction=fraction)
+
+    with pytest.raises(RuntimeError, match="no solution"):
+        stop(0.03)
+    result = stop(overshoot + 0.01)
+    assert np.all(result.speed_fraction <= 1.0 + 1e-9)  # never past standstill
+
+
+def test_empty_command_ranges_and_guards_outside_the_window_are_refused():
+    n = 40
+    speed = 1.0 - np.exp(-np.arange(n) / 5.0)
+    common = dict(before_v=0.0, after_v=2.0, budget_samples=20, command_limit_v=10.0,
+                  current_limit_a=1e3)
+    with pytest.raises(ValueError, match="command_range"):
+        least_peak_to_peak(speed, speed, np.zeros(n), command_range=(1.0, 0.5), **common)
+    with pytest.raises(ValueError, match="guard_samples"):
+        least_peak_to_peak(speed, speed, np.zeros(n), guard_samples=n, **common)
+    with pytest.raises(ValueError, match="guard_fraction"):
+        least_peak_to_peak(speed, speed, np.zeros(n), guard_samples=5, guard_fraction=1.5,
+                           **common)
