@@ -339,7 +339,8 @@ class PredictiveCore:
                                    settings.covariance_reset)
         self.washout = Washout(settings.washout_corner_hz, settings.sample_time_s)
         self._cache = None  # (check, A, law, stable, radius, reason) of the last model
-        self.guard_action = 0  # StepRecord.speed_guard of the latest sample
+        self.planned = False  # the latest compute() planned within the guard
+        self.clipped = False  # the latest apply() clipped the correction to the guard
 
     def augmented(self, model):
         """Plant model with the washout appended: (A, B, E, C) of the law's system.
@@ -424,7 +425,7 @@ class PredictiveCore:
         if (guard is not None and law.plan_gain is not None and self.washout.enabled
                 and not reason):
             moves = self._guarded_plan(law, state, known, guard)
-        self.guard_action = 0 if moves is None else 1
+        self.planned = moves is not None
         v = law.command(state, known) if moves is None else float(moves[0])
         if not math.isfinite(v) and not reason:
             reason = "command_not_finite"
@@ -495,7 +496,7 @@ class PredictiveCore:
             sign, bound = correction_floor
             if sign * correction < -bound:
                 correction, clipped = -sign * bound, True
-                self.guard_action = 2
+        self.clipped = clipped
         command = reference_v + correction
         if not math.isfinite(command):
             command, correction = reference_v, 0.0
@@ -726,11 +727,14 @@ class AdaptiveController:
             reason = "prediction_unreliable"
         if reason:
             v = 0.0
-        if reason or predict is None:
-            self.core.guard_action = 0  # no plan of this sample was applied
         predicted = predict(v) if predict is not None else np.zeros(0)
         self.predicted_next = float(predicted[0]) if predicted.size else 0.0
         command, correction = self.core.apply(model, u_s, v, floor)
+        # StepRecord.speed_guard: the clip acted, or a plan within the guard was applied.
+        if self.core.clipped:
+            speed_guard = 2
+        else:
+            speed_guard = 1 if self.core.planned and predict is not None and not reason else 0
 
         self.previous_command = command
         self.sample += 1
@@ -747,7 +751,7 @@ class AdaptiveController:
             abrupt_change=abrupt, direction_change=direction_change,
             covariance_reset=covariance_reset, in_transient=in_transient,
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
-            fallback_reason=reason, excited=excited, speed_guard=self.core.guard_action,
+            fallback_reason=reason, excited=excited, speed_guard=speed_guard,
             carriage_direction=carriage, model_regime=self.regime, models_restored=bool(restored))
         return command
 
