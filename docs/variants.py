@@ -1,0 +1,128 @@
+"""Compare variants of the tuned preset over noise seeds and plant conditions.
+
+    python docs/variants.py '{"f1": {"forgetting_factor": 1.0}}' \\
+        [--conditions 0,5] [--seeds 1,2,3,4,5,6] [--cycles 4] [--jobs 2] [--mode-plant]
+
+The figures of the "tried" lists of docs/controller.md come from this script. Each variant
+is a set of controller settings over the tuned preset (JSON: name -> {field: value}); the
+tuned preset itself and the ZV shaper of docs/results.py are always run. The conditions
+are the indices of ``docs/results.py``'s ``conditions()`` (0 nominal, 1 extension 0,
+2 extension 0.5, 3/4 belt stiffness -/+50 %, 5/6 servo gain -/+50 %). For each case it
+prints, over the seeds, the mean (and in brackets the lowest) improvement of J(s) and of
+the peak-to-peak against no control with the same seed, in the columns start(+X) /
+stop(+X) / start(-X) / stop(-X) of the last cycle, the latest time to 95 % speed over
+every cycle and seed [ms] and the worst move's travel error [%] (the issue's rules).
+
+``--mode-plant`` runs the variants instead on the 17 Hz mode plant of
+``tests/test_controller_closed_loop.py`` (no FMUs; its program, three cycles, last cycle):
+the J improvement of the four events, the travel error of both moves [%] and the time to
+speed of both starts against ZV's [samples].
+"""
+
+import argparse
+import json
+import multiprocessing
+import pathlib
+import statistics
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import results  # noqa: E402  (docs/results.py: the same runs, conditions and metrics)
+
+from cmmvib.cosim.metrics import EVENT_LABELS  # noqa: E402
+
+
+def _indices(text, name):
+    try:
+        return [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise SystemExit(f"--{name} must be comma-separated integers, got {text!r}") from None
+
+
+def mode_plant(variants):
+    """The variants (and the tuned preset) on the closed-loop tests' mode plant."""
+    import dataclasses
+
+    import numpy as np
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+    import test_controller_closed_loop as loop
+
+    from cmmvib.controller.adaptive import AdaptiveController
+    from cmmvib.controller.settings import TUNED
+
+    energy0, travel0, _ = loop._run(None)
+    shaper = loop.ShaperFilter(loop.zv_shaper(loop.PARAMETERS.frequency_hz,
+                                              loop.PARAMETERS.damping_ratio), 1.0 / loop.RATE_HZ)
+    zv_rise = loop._run(lambda y, reference, direction: shaper.step(reference))[2]
+    print(f"mode plant ({loop.CYCLES} cycles, last cycle); ZV reaches speed after {zv_rise} samples")
+    for name, changes in {"tuned": {}, **variants}.items():
+        controller = AdaptiveController(dataclasses.replace(TUNED, **changes))
+        energy, travel, rise = loop._run(controller.step, idle_direction=0.0)
+        improvement = 100.0 * (1.0 - np.array(energy) / np.array(energy0))
+        print(f"  {name:12s} J " + " / ".join(f"{v:.1f}" for v in improvement)
+              + "  travel error " + " / ".join(f"{v:.2f}" for v in 100 * (travel / travel0 - 1))
+              + f" %  time to speed {rise} samples")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("variants", help="JSON object: name -> {controller setting: value}")
+    parser.add_argument("--conditions", default="0")
+    parser.add_argument("--seeds", default="1,2,3,4,5,6")
+    parser.add_argument("--cycles", type=int, default=4)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--mode-plant", action="store_true",
+                        help="run on the closed-loop tests' mode plant instead of the FMUs")
+    args = parser.parse_args(argv)
+    try:
+        variants = json.loads(args.variants)
+    except json.JSONDecodeError as error:
+        raise SystemExit(f"variants: not JSON ({error})") from None
+    if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
+        raise SystemExit("variants: expected a JSON object of name -> {setting: value}")
+    if args.mode_plant:
+        mode_plant(variants)
+        return
+    conditions, seeds = _indices(args.conditions, "conditions"), _indices(args.seeds, "seeds")
+    names = [name for name, _ in results.conditions()]
+    for index in conditions:
+        if not 0 <= index < len(names):
+            raise SystemExit(f"--conditions: {index} is not one of 0..{len(names) - 1}")
+    cases = {"zv": ("zv", {"frequency_hz": results.NOMINAL_MODE_HZ,
+                           "damping_ratio": results.NOMINAL_DAMPING}),
+             "tuned": ("adaptive", {"preset": "tuned"})}
+    for name, changes in variants.items():
+        cases[name] = ("adaptive", {"preset": "tuned", **changes})
+    jobs = [(c, "none", "none", {}, args.cycles, s) for c in conditions for s in seeds]
+    jobs += [(c, name, kind, parameters, args.cycles, s) for c in conditions for s in seeds
+             for name, (kind, parameters) in cases.items()]
+    with multiprocessing.Pool(args.jobs) as pool:
+        runs = pool.map(results.run_one, jobs)
+    by = {(r["condition"], r["case"], r["seed"]): r for r in runs}
+
+    def summary(values):
+        return " / ".join(f"{statistics.mean(values[label]):.1f} ({min(values[label]):.1f})"
+                          for label in EVENT_LABELS)
+
+    for c in conditions:
+        print(f"{names[c]} ({len(seeds)} seeds, {args.cycles} cycles, last cycle)")
+        for name in cases:
+            j = {label: [] for label in EVENT_LABELS}
+            ptp = {label: [] for label in EVENT_LABELS}
+            rise, travel = 0.0, 0.0
+            for s in seeds:
+                run, none = by[(c, name, s)], by[(c, "none", s)]
+                for label in EVENT_LABELS:
+                    j[label].append(results.improvement_percent(none["j"][label], run["j"][label]))
+                    ptp[label].append(results.improvement_percent(
+                        none["peak_to_peak"][label], run["peak_to_peak"][label]))
+                rises = run["worst_rise_ms"].values()
+                rise = max(rise, *(float("inf") if r is None else r for r in rises))
+                travel = max(travel, run["worst_travel_error_percent"])
+            print(f"  {name:12s} J {summary(j)}\n  {'':12s} peak-to-peak {summary(ptp)}\n"
+                  f"  {'':12s} time to speed <= {rise:.1f} ms, travel error <= {travel:.2f} %")
+
+
+if __name__ == "__main__":
+    main()
