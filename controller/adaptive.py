@@ -31,7 +31,8 @@ from cmmvib.controller.identifier_adapter import make_identifier
 from cmmvib.controller.kalman import KalmanFilter
 from cmmvib.controller.predictive import predictive_law
 from cmmvib.controller.settings import PAPER
-from cmmvib.controller.state_space import arx_is_stable, arx_to_state_space, spectral_radius
+from cmmvib.controller.state_space import (arx_is_stable, arx_to_state_space, project_poles,
+                                           spectral_radius)
 from cmmvib.controller.washout import Washout
 from cmmvib.ident.supervision import ExcitationDetector
 
@@ -123,6 +124,9 @@ class StepRecord:
         The direction whose models are in use (``model_memory``: +1, -1; 0 before any).
     models_restored : bool
         Saved models were restored at this sample.
+    model_projected : bool
+        The model in use is the identified one with its unstable poles moved onto
+        ``pole_projection_radius`` (``model_stable`` is then the projected model's).
     """
 
     sample: int
@@ -152,6 +156,7 @@ class StepRecord:
     carriage_direction: float = 0.0
     model_regime: float = 0.0
     models_restored: bool = False
+    model_projected: bool = False
 
 
 class ReferenceRamp:
@@ -557,6 +562,7 @@ class AdaptiveController:
                                               settings.excitation_hold_samples or None)
                            if dead_zone else None)
         self.last_record = None
+        self.model_projected = False
         self._model = arx_to_state_space(np.zeros(settings.initial_order),
                                          np.zeros(settings.initial_order),
                                          settings.sample_time_s)
@@ -690,8 +696,14 @@ class AdaptiveController:
             # with it the law, is the last sample's.
             model_changed = excited or restored or order_changed or self.sample == 0
             if model_changed:
-                self._model = arx_to_state_space(identification.a, identification.b,
-                                                 settings.sample_time_s)
+                a, self.model_projected = identification.a, False
+                if settings.pole_projection_radius > 0.0 and not arx_is_stable(
+                        a, settings.max_spectral_radius):
+                    projected = project_poles(a, settings.pole_projection_radius,
+                                              settings.pole_projection_limit)
+                    if projected is not None:
+                        a, self.model_projected = projected, True
+                self._model = arx_to_state_space(a, identification.b, settings.sample_time_s)
             y_centred = y - identification.noise_mean if settings.use_noise_mean else y
             if settings.prediction_error_ratio > 0.0:
                 weight = 1.0 / settings.prediction_error_window
@@ -752,7 +764,8 @@ class AdaptiveController:
             covariance_reset=covariance_reset, in_transient=in_transient,
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
             fallback_reason=reason, excited=excited, speed_guard=speed_guard,
-            carriage_direction=carriage, model_regime=self.regime, models_restored=bool(restored))
+            carriage_direction=carriage, model_regime=self.regime, models_restored=bool(restored),
+            model_projected=self.model_projected)
         return command
 
 

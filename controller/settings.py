@@ -184,6 +184,15 @@ class ControllerSettings:
         The identified model and the predicted closed loop must have a
         spectral radius below this value, or the controller falls back to no
         control (1.0: stability itself).
+    pole_projection_radius : float
+        0 (off, both presets) or the radius, below `max_spectral_radius`, onto which
+        the poles of an unstable identified model are moved along their angles
+        before the Kalman filter and the law use it (*not in the paper*, whose
+        rule is the fallback): a lightly damped mode's estimate from closed-loop
+        noise can cross the unit circle. The model's poles beyond
+        `pole_projection_limit` still give the fallback ``model_unstable``.
+    pole_projection_limit : float
+        The largest pole magnitude that is projected (> 1).
     dac_limit_v : float
         D/A range: the total command is clipped to +-dac_limit_v [V].
     max_correction_v : float
@@ -240,6 +249,8 @@ use_covariance_reset, use_fallback : bool
     washout_corner_hz: float = 2.0
     travel_weight: float = 0.0
     max_spectral_radius: float = 1.0
+    pole_projection_radius: float = 0.0
+    pole_projection_limit: float = 1.05
     dac_limit_v: float = 10.0
     max_correction_v: float = 5.0
     use_order_rule: bool = True
@@ -265,6 +276,13 @@ use_covariance_reset, use_fallback : bool
         if not 1 <= self.initial_order <= self.max_order:
             raise ValueError(f"controller setting 'initial_order' must be in 1..max_order="
                              f"{self.max_order}, got {self.initial_order!r}")
+        radius, limit = self.pole_projection_radius, self.pole_projection_limit
+        if radius != 0.0 and not 0.0 < radius < self.max_spectral_radius:
+            raise ValueError("controller setting 'pole_projection_radius' must be 0 (off) or in "
+                             f"(0, max_spectral_radius = {self.max_spectral_radius}), got {radius!r}")
+        if not (isinstance(limit, (int, float)) and math.isfinite(limit) and limit > 1.0):
+            raise ValueError("controller setting 'pole_projection_limit' must be a number > 1, "
+                             f"got {limit!r}")
         if not 0.0 < self.forgetting_factor <= 1.0:
             raise ValueError("controller setting 'forgetting_factor' must be in (0, 1], "
                              f"got {self.forgetting_factor!r}")

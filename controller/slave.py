@@ -58,6 +58,7 @@ _SCALARS = (
     ("carriage_direction", "1", "Carriage direction estimated from the commands sent (+1, -1, 0)"),
     ("model_regime", "1", "Direction whose models are in use (+1, -1; 0 before any)"),
     ("models_restored", "1", "1 when saved models were restored at this sample"),
+    ("model_projected", "1", "1 while the model in use has its unstable poles projected"),
 )
 
 
@@ -135,7 +136,7 @@ class _RecordingSlave(SampledController):
             -1.0 if record.model_stable is None else float(record.model_stable),
             record.closed_loop_spectral_radius, FALLBACK_CODES[record.fallback_reason],
             float(record.excited), float(record.speed_guard), record.carriage_direction,
-            record.model_regime, float(record.models_restored),
+            record.model_regime, float(record.models_restored), float(record.model_projected),
         )
         for index, value in zip(self._scalar_index, scalars):
             v[index] = value

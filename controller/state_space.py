@@ -17,7 +17,7 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-__all__ = ["ArxStateSpace", "arx_to_state_space", "spectral_radius", "arx_is_stable"]
+__all__ = ["ArxStateSpace", "arx_to_state_space", "spectral_radius", "arx_is_stable", "project_poles"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,3 +153,43 @@ def arx_is_stable(a, max_radius=1.0):
         p = [(p[i] - k * p[n - i]) / d for i in range(n)]
         n -= 1
     return True
+
+
+def project_poles(a, radius, limit):
+    """Move the poles of ``1 - a_1 z^-1 - ... - a_n z^-n`` that lie at or outside `radius`
+    radially onto `radius`, if none lies beyond `limit`.
+
+    A lightly damped mode has its poles close to the unit circle (0.996 for 17 Hz,
+    zeta 0.015 at 400 Hz), and an estimate from noisy closed-loop data can put them just
+    outside. Pulled back onto `radius` along their own angle, each keeps its frequency and
+    the model its resonances; a pole beyond `limit` is taken as a model that is wrong, not
+    one that is noisy.
+
+    Parameters
+    ----------
+    a : array_like, shape (n,)
+        a_1..a_n (project sign convention).
+    radius : float
+        Where the poles are put, 0 < radius.
+    limit : float
+        The largest pole magnitude that is projected, limit >= radius.
+
+    Returns
+    -------
+    ndarray or None
+        The coefficients of the projected polynomial (real: complex poles move in
+        conjugate pairs), `a` itself when every pole is inside `radius`, None when a pole
+        lies beyond `limit` or the coefficients are not finite.
+    """
+    a = np.asarray(a, dtype=float).ravel()
+    if not np.all(np.isfinite(a)):
+        return None
+    if arx_is_stable(a, radius):
+        return a
+    roots = np.roots(np.concatenate(([1.0], -a)))
+    magnitude = np.abs(roots)
+    if not magnitude.max() <= limit:
+        return None
+    outside = magnitude >= radius
+    roots[outside] *= radius / magnitude[outside]
+    return -np.real(np.poly(roots))[1:]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from cmmvib.controller.state_space import arx_to_state_space, spectral_radius
+from cmmvib.controller.state_space import arx_to_state_space, project_poles, spectral_radius
 
 
 def _simulate_state_space(model, u):
@@ -54,3 +54,35 @@ def test_bad_coefficients_are_rejected(a, b):
 
 def test_spectral_radius_of_non_finite_matrix_is_infinite():
     assert spectral_radius(np.array([[np.nan]])) == np.inf
+
+
+def _poles(a):
+    return np.roots(np.concatenate(([1.0], -np.asarray(a))))
+
+
+def test_project_poles_moves_only_the_poles_outside_along_their_angles():
+    # Two lightly damped modes, one estimated just outside the circle, and a real pole.
+    wanted = np.array([1.003 * np.exp(0.27j), 1.003 * np.exp(-0.27j), 0.99 * np.exp(0.9j),
+                       0.99 * np.exp(-0.9j), -0.4, 0.0])
+    a = -np.real(np.poly(wanted))[1:]
+    projected = project_poles(a, 0.998, 1.05)
+    assert projected.shape == a.shape and projected.dtype == float
+    magnitude = np.abs(wanted)
+    expected = np.where(magnitude >= 0.998, wanted * 0.998 / np.maximum(magnitude, 1e-300), wanted)
+    key = lambda z: (round(z.real, 6), round(z.imag, 6))  # noqa: E731
+    np.testing.assert_allclose(sorted(_poles(projected), key=key), sorted(expected, key=key),
+                               atol=1e-9)
+    # The denominator changes by the moved poles' factors only (1 - p z^-1 each).
+    w = np.exp(1j * 0.6)
+    den = lambda c: 1 - sum(c[i] * w ** -(i + 1) for i in range(c.size))  # noqa: E731
+    ratio = np.prod((1 - expected[:2] / w) / (1 - wanted[:2] / w))
+    np.testing.assert_allclose(den(projected) / den(a), ratio, rtol=1e-9)
+
+
+def test_project_poles_leaves_stable_models_and_refuses_wrong_ones():
+    stable = np.array([1.2, -0.5])
+    assert project_poles(stable, 0.998, 1.05) is stable or np.array_equal(
+        project_poles(stable, 0.998, 1.05), stable)
+    assert project_poles([1.2], 0.998, 1.05) is None  # a pole at 1.2, beyond the limit
+    assert project_poles([np.nan, 0.1], 0.998, 1.05) is None
+    np.testing.assert_allclose(_poles(project_poles([1.01], 0.998, 1.05)), [0.998])

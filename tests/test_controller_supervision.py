@@ -113,6 +113,37 @@ def test_unstable_model_is_never_used():
     assert all(r.model_stable is False for r in records[10:])
 
 
+def test_a_slightly_unstable_mode_is_projected_and_controlled():
+    # The paper's 17 Hz mode estimated just outside the unit circle (|z| = 1.002): with the
+    # projection the model in use has the same angle on the projection radius, the law
+    # controls and the record says so; a pole beyond the limit still gives the fallback.
+    angle = 2 * np.pi * 17 / 400
+    a = np.array([2 * 1.002 * np.cos(angle), -1.002 ** 2])
+    settings = _settings(pole_projection_radius=0.998)
+    records = _run(AdaptiveController(settings, ScriptedIdentifier(a, MODE_B)), 40)
+    assert all(r.fallback_reason == "" and r.model_projected for r in records[10:])
+    assert all(r.model_stable is True for r in records[10:])
+    poles = np.roots(np.concatenate(([1.0], -records[-1].a)))
+    np.testing.assert_allclose(np.abs(poles), 0.998, rtol=1e-12)
+    np.testing.assert_allclose(np.sort(np.abs(np.angle(poles))), [angle, angle], rtol=1e-12)
+    assert any(r.command_v != 1.0 for r in records[10:])
+    plain = _run(AdaptiveController(_settings(), ScriptedIdentifier(a, MODE_B)), 40)
+    assert all(r.fallback_reason == "model_unstable" and not r.model_projected for r in plain[10:])
+    beyond = _run(AdaptiveController(settings, ScriptedIdentifier([1.06], [0.5])), 40)
+    assert all(r.fallback_reason == "model_unstable" and not r.model_projected for r in beyond[10:])
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"pole_projection_radius": 1.0}, "pole_projection_radius"),
+    ({"pole_projection_radius": -0.5}, "pole_projection_radius"),
+    ({"pole_projection_radius": 0.99, "max_spectral_radius": 0.98}, "pole_projection_radius"),
+    ({"pole_projection_limit": 1.0}, "pole_projection_limit"),
+    ({"pole_projection_limit": float("nan")}, "pole_projection_limit")])
+def test_invalid_pole_projection_names_the_field(changes, field):
+    with pytest.raises(ValueError, match=field):
+        ControllerSettings(**changes)
+
+
 def test_closed_loop_instability_is_caught_and_would_diverge_otherwise():
     # A non-minimum-phase model (zero at z = -2) and a one-step horizon with a tiny
     # weight: the law cancels the zero, so the predicted closed loop is unstable.
