@@ -1,7 +1,8 @@
 """Compare variants of the tuned preset over noise seeds and plant conditions.
 
     python docs/variants.py '{"f1": {"forgetting_factor": 1.0}}' \\
-        [--conditions 0,5] [--seeds 1,2,3,4,5,6] [--cycles 4] [--jobs 2] [--mode-plant]
+        [--conditions 0,5] [--seeds 1,2,3,4,5,6] [--cycles 4] [--jobs 2]
+        [--mode-plant | --position-change 1.0,0.0]
 
 The figures of the "tried" lists of docs/controller.md come from this script. Each variant
 is a set of controller settings over the tuned preset (JSON: name -> {field: value}); the
@@ -17,6 +18,11 @@ every cycle and seed [ms] and the worst move's travel error [%] (the issue's rul
 ``tests/test_controller_closed_loop.py`` (no FMUs; its program, three cycles, last cycle):
 the J improvement of the four events, the travel error of both moves [%] and the time to
 speed of both starts against ZV's [samples].
+
+``--position-change A,B`` runs the nominal moves with the arm at extension A for
+``--cycles`` cycles and then at B for as many, in one run (the arm moved between two
+measurements): the J improvement of every cycle (mean over the seeds), to show how fast
+each case re-adapts.
 """
 
 import argparse
@@ -25,6 +31,8 @@ import multiprocessing
 import pathlib
 import statistics
 import sys
+
+import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import results  # noqa: E402  (docs/results.py: the same runs, conditions and metrics)
@@ -42,8 +50,6 @@ def _indices(text, name):
 def mode_plant(variants):
     """The variants (and the tuned preset) on the closed-loop tests' mode plant."""
     import dataclasses
-
-    import numpy as np
 
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
     import test_controller_closed_loop as loop
@@ -65,6 +71,57 @@ def mode_plant(variants):
               + f" %  time to speed {rise} samples")
 
 
+def _position_run(job):
+    """One run of the moves at extension A then B; (case, seed, J per event, worst travel
+    error [%], latest time to speed [ms])."""
+    import tempfile
+
+    import yaml
+
+    from cmmvib.cosim.logreader import read_log
+    from cmmvib.cosim.metrics import metrics_from_log
+    from cmmvib.cosim.runner import run_case
+    from cmmvib.cosim.scenario import CaseSpec, load_scenario
+
+    name, kind, parameters, extensions, cycles, seed = job
+    data = yaml.safe_load(results.SCENARIO.read_text())
+    motion = data["motion"]
+    moves = motion["moves"]
+    motion["cycles"] = 1
+    motion["moves"] = [dict(move, arm_extension=extension)
+                       for extension in extensions for _ in range(cycles) for move in moves]
+    data["seed"] = seed
+    with tempfile.TemporaryDirectory() as directory:
+        path = pathlib.Path(directory) / "position_change.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        result = run_case(load_scenario(path), CaseSpec(name, kind, parameters), out_dir=directory)
+        metrics = metrics_from_log(read_log(result.log_path))
+    rises = [e.rise_time_s for e in metrics.events if e.label.startswith("start")]
+    return (name, seed, [e.j for e in metrics.events],
+            max(abs(m.travel_error_percent) for m in metrics.moves),
+            float("inf") if any(r is None for r in rises) else 1e3 * max(rises))
+
+
+def position_change(cases, extensions, cycles, seeds, jobs):
+    """Every cycle's J improvement when the arm moves from extensions[0] to [1]."""
+    runs = [(name, kind, parameters, extensions, cycles, seed)
+            for seed in seeds for name, (kind, parameters) in {"none": ("none", {}), **cases}.items()]
+    with multiprocessing.Pool(jobs) as pool:
+        by = {(name, seed): rest for name, seed, *rest in pool.map(_position_run, runs)}
+    print(f"arm extension {extensions[0]} for {cycles} cycles, then {extensions[1]} "
+          f"({len(seeds)} seeds, mean J improvement per cycle; columns as above)")
+    for name in cases:
+        improvement = np.mean([[results.improvement_percent(n, j) for j, n in
+                                zip(by[(name, seed)][0], by[("none", seed)][0])]
+                               for seed in seeds], axis=0)
+        travel = max(by[(name, seed)][1] for seed in seeds)
+        rise = max(by[(name, seed)][2] for seed in seeds)
+        print(f"  {name:12s} " + " | ".join(
+            " / ".join(f"{v:.1f}" for v in improvement[4 * c:4 * c + 4])
+            for c in range(2 * cycles)))
+        print(f"  {'':12s} time to speed <= {rise:.1f} ms, travel error <= {travel:.2f} %")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("variants", help="JSON object: name -> {controller setting: value}")
@@ -74,6 +131,8 @@ def main(argv=None):
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--mode-plant", action="store_true",
                         help="run on the closed-loop tests' mode plant instead of the FMUs")
+    parser.add_argument("--position-change", metavar="A,B",
+                        help="arm extension A, then B, in one run (re-adaptation)")
     args = parser.parse_args(argv)
     try:
         variants = json.loads(args.variants)
@@ -94,6 +153,16 @@ def main(argv=None):
              "tuned": ("adaptive", {"preset": "tuned"})}
     for name, changes in variants.items():
         cases[name] = ("adaptive", {"preset": "tuned", **changes})
+    if args.position_change is not None:
+        try:
+            extensions = [float(v) for v in args.position_change.split(",")]
+        except ValueError:
+            extensions = []
+        if len(extensions) != 2 or not all(0.0 <= v <= 1.0 for v in extensions):
+            raise SystemExit("--position-change: expected two arm extensions in [0, 1] as A,B, "
+                             f"got {args.position_change!r}")
+        position_change(cases, extensions, args.cycles, seeds, args.jobs)
+        return
     jobs = [(c, "none", "none", {}, args.cycles, s) for c in conditions for s in seeds]
     jobs += [(c, name, kind, parameters, args.cycles, s) for c in conditions for s in seeds
              for name, (kind, parameters) in cases.items()]
