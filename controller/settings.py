@@ -277,10 +277,12 @@ use_covariance_reset, use_fallback : bool
             raise ValueError(f"controller setting 'initial_order' must be in 1..max_order="
                              f"{self.max_order}, got {self.initial_order!r}")
         radius, limit = self.pole_projection_radius, self.pole_projection_limit
-        if radius != 0.0 and not 0.0 < radius < self.max_spectral_radius:
+        if not (isinstance(radius, (int, float)) and not isinstance(radius, bool)
+                and (radius == 0.0 or 0.0 < radius < self.max_spectral_radius)):
             raise ValueError("controller setting 'pole_projection_radius' must be 0 (off) or in "
                              f"(0, max_spectral_radius = {self.max_spectral_radius}), got {radius!r}")
-        if not (isinstance(limit, (int, float)) and math.isfinite(limit) and limit > 1.0):
+        if not (isinstance(limit, (int, float)) and not isinstance(limit, bool)
+                and math.isfinite(limit) and limit > 1.0):
             raise ValueError("controller setting 'pole_projection_limit' must be a number > 1, "
                              f"got {limit!r}")
         if not 0.0 < self.forgetting_factor <= 1.0:

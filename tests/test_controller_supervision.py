@@ -137,6 +137,8 @@ def test_a_slightly_unstable_mode_is_projected_and_controlled():
     ({"pole_projection_radius": 1.0}, "pole_projection_radius"),
     ({"pole_projection_radius": -0.5}, "pole_projection_radius"),
     ({"pole_projection_radius": 0.99, "max_spectral_radius": 0.98}, "pole_projection_radius"),
+    ({"pole_projection_radius": "0.998"}, "pole_projection_radius"),
+    ({"pole_projection_radius": float("nan")}, "pole_projection_radius"),
     ({"pole_projection_limit": 1.0}, "pole_projection_limit"),
     ({"pole_projection_limit": float("nan")}, "pole_projection_limit")])
 def test_invalid_pole_projection_names_the_field(changes, field):
