@@ -31,13 +31,18 @@ import multiprocessing
 import pathlib
 import statistics
 import sys
+import tempfile
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import results  # noqa: E402  (docs/results.py: the same runs, conditions and metrics)
 
-from cmmvib.cosim.metrics import EVENT_LABELS  # noqa: E402
+from cmmvib.cosim.logreader import read_log  # noqa: E402
+from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log  # noqa: E402
+from cmmvib.cosim.runner import run_case  # noqa: E402
+from cmmvib.cosim.scenario import CaseSpec, load_scenario  # noqa: E402
 
 
 def _indices(text, name):
@@ -74,15 +79,6 @@ def mode_plant(variants):
 def _position_run(job):
     """One run of the moves at extension A then B; (case, seed, J per event, worst travel
     error [%], latest time to speed [ms])."""
-    import tempfile
-
-    import yaml
-
-    from cmmvib.cosim.logreader import read_log
-    from cmmvib.cosim.metrics import metrics_from_log
-    from cmmvib.cosim.runner import run_case
-    from cmmvib.cosim.scenario import CaseSpec, load_scenario
-
     name, kind, parameters, extensions, cycles, seed = job
     data = yaml.safe_load(results.SCENARIO.read_text())
     motion = data["motion"]
