@@ -16,11 +16,17 @@ can show a p99 of 250 us and the next 600 us for the same code. Each variant is
 therefore measured ``--repeat`` times; the table shows the best run (the cost of the
 code: a pause only ever adds time, as timeit's documentation argues) and the worst
 run beside it, so that the spread is visible.
+
+The speed of the machine itself also changes from day to day (the same commit measured
+141 us on one day and 300-440 us on another). The first line therefore times two fixed
+workloads that do not depend on this project, a pure-Python loop and a small numpy
+product, best of five: compare runs on different days by them, not by the step alone.
 """
 
 import argparse
 import dataclasses
 import time
+import timeit
 
 import numpy as np
 
@@ -60,6 +66,14 @@ def measure(settings, seconds):
     return durations * 1e-3
 
 
+def machine_reference():
+    """(pure-Python loop, 8x8 numpy product) [us], best of five: this machine's speed."""
+    matrix = np.ones((8, 8))
+    python_us = min(timeit.repeat(lambda: sum(range(100)), number=20000, repeat=5)) / 20000 * 1e6
+    numpy_us = min(timeit.repeat(lambda: matrix @ matrix, number=20000, repeat=5)) / 20000 * 1e6
+    return python_us, numpy_us
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated time [s]")
@@ -73,6 +87,9 @@ def main():
         f"{args.preset}, no supervision": settings.without_supervision(),
         f"{args.preset}, order floor 8": dataclasses.replace(settings, control_order_floor=8),
     }
+    python_us, numpy_us = machine_reference()
+    print(f"this machine: sum(range(100)) {python_us:.2f} us, 8x8 matmul {numpy_us:.2f} us "
+          "(best of 5)")
     print(f"controller step, closed loop on the 17 Hz mode plant, {args.seconds:g} s "
           f"simulated ({int(args.seconds * settings.sample_rate_hz)} steps), best of {args.repeat} runs")
     print(f"{'variant':34s} {'median us':>10s} {'p99 us':>8s} {'max us':>8s} "
