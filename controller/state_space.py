@@ -179,14 +179,17 @@ def project_poles(a, radius, limit):
     ndarray or None
         The coefficients of the projected polynomial (real: complex poles move in
         conjugate pairs), `a` itself when every pole is inside `radius`, None when a pole
-        lies beyond `limit` or the coefficients are not finite.
+        lies beyond `limit`, the coefficients are not finite or the roots cannot be found.
     """
     a = np.asarray(a, dtype=float).ravel()
     if not np.all(np.isfinite(a)):
         return None
     if arx_is_stable(a, radius):
         return a
-    roots = np.roots(np.concatenate(([1.0], -a)))
+    try:
+        roots = np.roots(np.concatenate(([1.0], -a)))
+    except np.linalg.LinAlgError:  # the eigenvalues did not converge: no model to project
+        return None
     magnitude = np.abs(roots)
     if not magnitude.max() <= limit:
         return None

@@ -86,3 +86,11 @@ def test_project_poles_leaves_stable_models_and_refuses_wrong_ones():
     assert project_poles([1.2], 0.998, 1.05) is None  # a pole at 1.2, beyond the limit
     assert project_poles([np.nan, 0.1], 0.998, 1.05) is None
     np.testing.assert_allclose(_poles(project_poles([1.01], 0.998, 1.05)), [0.998])
+
+
+def test_project_poles_gives_none_when_the_roots_cannot_be_found(monkeypatch):
+    def no_convergence(coefficients):
+        raise np.linalg.LinAlgError("Eigenvalues did not converge")
+
+    monkeypatch.setattr(np, "roots", no_convergence)
+    assert project_poles([1.01], 0.998, 1.05) is None
