@@ -81,8 +81,7 @@ def test_project_poles_moves_only_the_poles_outside_along_their_angles():
 
 def test_project_poles_leaves_stable_models_and_refuses_wrong_ones():
     stable = np.array([1.2, -0.5])
-    assert project_poles(stable, 0.998, 1.05) is stable or np.array_equal(
-        project_poles(stable, 0.998, 1.05), stable)
+    np.testing.assert_array_equal(project_poles(stable, 0.998, 1.05), stable)
     assert project_poles([1.2], 0.998, 1.05) is None  # a pole at 1.2, beyond the limit
     assert project_poles([np.nan, 0.1], 0.998, 1.05) is None
     np.testing.assert_allclose(_poles(project_poles([1.01], 0.998, 1.05)), [0.998])
