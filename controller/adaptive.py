@@ -252,10 +252,16 @@ class SpeedGuard:
         0 switches the guard off.
     fraction : float
     sample_time_s : float
+    stop_delay_s : float, optional
+        The delay after a step to a zero reference (a stop), when it differs from
+        `delay_s` (which then applies to starts only).
     """
 
-    def __init__(self, delay_s, fraction, sample_time_s):
-        self.delay_samples = round(delay_s / sample_time_s) if delay_s > 0 else math.inf
+    def __init__(self, delay_s, fraction, sample_time_s, stop_delay_s=None):
+        self.start_delay_samples = round(delay_s / sample_time_s) if delay_s > 0 else math.inf
+        self.stop_delay_samples = (self.start_delay_samples if stop_delay_s is None or delay_s <= 0
+                                   else round(stop_delay_s / sample_time_s))
+        self.delay_samples = self.start_delay_samples
         self.fraction = fraction
         self.reference = 0.0
         self.step = 0.0
@@ -277,6 +283,8 @@ class SpeedGuard:
         if reference != self.reference and math.isfinite(reference):
             self.step = float(reference) - self.reference
             self.reference = float(reference)
+            self.delay_samples = (self.stop_delay_samples if self.reference == 0.0
+                                  else self.start_delay_samples)
         self.age = 0 if sent_reference != self.sent else self.age + 1
         self.sent = sent_reference
         if self.step and self.age >= self.delay_samples:
@@ -542,7 +550,7 @@ class AdaptiveController:
         self.smoothed_reference = 0.0
         self.ramp = ReferenceRamp(settings.reference_ramp_s, settings.sample_time_s)
         self.speed_guard = SpeedGuard(settings.speed_guard_s, settings.speed_guard_fraction,
-                                      settings.sample_time_s)
+                                      settings.sample_time_s, settings.speed_guard_stop_s or None)
         self.previous_direction = 0.0
         self.previous_noise_mean = 0.0
         self.regime = 0.0

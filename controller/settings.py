@@ -148,6 +148,10 @@ class ControllerSettings:
         correction actually sent, so the travel stays exact).
     speed_guard_fraction : float
         The most of a step the correction may withhold after `speed_guard_s` (0.03).
+    speed_guard_stop_s : float
+        The guard's delay after a stop (a step to a zero reference) [s], when it
+        differs from `speed_guard_s`, which then applies to starts only (*not in the
+        paper*; 0: the same as `speed_guard_s`). Ignored when the guard is off.
     speed_guard_planned : bool
         The law's plan respects the guard in advance, as bounds on the correction
         of its later moves, instead of meeting it as a clip when the time comes
@@ -240,6 +244,7 @@ use_covariance_reset, use_fallback : bool
     reference_ramp_s: float = 0.0
     speed_guard_s: float = 0.0
     speed_guard_fraction: float = 0.03
+    speed_guard_stop_s: float = 0.0
     speed_guard_planned: bool = False
     transient_samples: int = 20
     min_samples_after_cold_start: int = 120
@@ -300,6 +305,11 @@ use_covariance_reset, use_fallback : bool
         if not (math.isfinite(self.speed_guard_s) and self.speed_guard_s >= 0.0):
             raise ValueError("controller setting 'speed_guard_s' must be >= 0 (0: off), "
                              f"got {self.speed_guard_s!r}")
+        stop = self.speed_guard_stop_s
+        if not (isinstance(stop, (int, float)) and not isinstance(stop, bool)
+                and math.isfinite(stop) and stop >= 0.0):
+            raise ValueError("controller setting 'speed_guard_stop_s' must be >= 0 (0: as "
+                             f"'speed_guard_s'), got {stop!r}")
         if not 0.0 <= self.speed_guard_fraction < 1.0:
             raise ValueError("controller setting 'speed_guard_fraction' must be in [0, 1), "
                              f"got {self.speed_guard_fraction!r}")

@@ -88,3 +88,28 @@ def test_the_speed_guard_starts_its_delay_when_the_sent_reference_stops_changing
     # A stop: the sign turns, the delay starts again.
     stop = [guard.floor(0.0, 0.0) for _ in range(6)]
     assert stop[:4] == [None] * 4 and stop[4] == (-1.0, pytest.approx(0.06))
+
+
+def test_the_speed_guard_waits_its_own_delay_after_a_stop():
+    from cmmvib.controller.adaptive import SpeedGuard
+
+    guard = SpeedGuard(0.01, 0.03, T, stop_delay_s=0.02)  # starts 4 samples, stops 8
+    start = [guard.floor(2.0, 2.0) for _ in range(6)]
+    assert start[:4] == [None] * 4 and start[4] == (1.0, pytest.approx(0.06))
+    assert guard.window(20) is None  # in force
+    stop = [(guard.floor(0.0, 0.0), guard.window(20)) for _ in range(10)]
+    assert [f for f, _ in stop[:8]] == [None] * 8
+    assert stop[8][0] == (-1.0, pytest.approx(0.06))
+    assert stop[0][1] == (-1.0, pytest.approx(0.06), 8)  # the plan sees the stop's delay
+    # A reversal straight to the other direction is a start: the start's delay.
+    reverse = [guard.floor(-2.0, -2.0) for _ in range(6)]
+    assert reverse[:4] == [None] * 4 and reverse[4] == (-1.0, pytest.approx(0.06))
+    # Off stays off, whatever the stop's delay.
+    off = SpeedGuard(0.0, 0.03, T, stop_delay_s=0.02)
+    assert [off.floor(v, v) for v in (2.0, 0.0, 0.0)] == [None] * 3
+
+
+@pytest.mark.parametrize("value", [-0.01, float("nan"), float("inf"), "0.035", True])
+def test_invalid_stop_guard_delay_names_the_field(value):
+    with pytest.raises(ValueError, match="speed_guard_stop_s"):
+        ControllerSettings(speed_guard_stop_s=value)
