@@ -149,17 +149,20 @@ def run_one(job):
         "travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves[-2:]),
         # The rules hold for every move, not only the last cycle's.
         "worst_travel_error_percent": max(abs(m.travel_error_percent) for m in metrics.moves),
-        "worst_rise_ms": {label: _worst_rise(metrics, label) for label in EVENT_LABELS
+        "worst_rise_ms": {label: _worst_speed_change(metrics, label) for label in EVENT_LABELS
                           if label.startswith("start")},
+        "worst_still_ms": {label: _worst_speed_change(metrics, label) for label in EVENT_LABELS
+                           if label.startswith("stop")},
         "overshoot_mm": max((1e3 * m.overshoot_m for m in metrics.moves[-2:] if m.overshoot_m is not None),
                             default=None),
         "fit": fit,
     }
 
 
-def _worst_rise(metrics, label):
-    """The latest time to speed of a start over every cycle [ms] (None: speed not reached)."""
-    rises = [e.rise_time_s for e in metrics.events if e.label == label]
+def _worst_speed_change(metrics, label):
+    """The latest time to speed of a start, or to stand still of a stop, over every cycle [ms]
+    (None: not reached)."""
+    rises = [e.speed_change_time_s for e in metrics.events if e.label == label]
     return None if any(r is None for r in rises) else 1e3 * max(rises)
 
 

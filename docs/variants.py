@@ -11,8 +11,10 @@ are the indices of ``docs/results.py``'s ``conditions()`` (0 nominal, 1 extensio
 2 extension 0.5, 3/4 belt stiffness -/+50 %, 5/6 servo gain -/+50 %). For each case it
 prints, over the seeds, the mean (and in brackets the lowest) improvement of J(s) and of
 the peak-to-peak against no control with the same seed, in the columns start(+X) /
-stop(+X) / start(-X) / stop(-X) of the last cycle, the latest time to 95 % speed over
-every cycle and seed [ms] and the worst move's travel error [%] (the issue's rules).
+stop(+X) / start(-X) / stop(-X) of the last cycle, and of the residual peak-to-peak (from
+the speed change made on, docs/metrics.md), the latest time to 95 % speed over every
+cycle and seed [ms] and the worst move's travel error [%] (the issue's rules), and the
+latest time to stand still after a stop [ms] (the project's own rule: no later than ZV).
 
 ``--mode-plant`` runs the variants instead on the 17 Hz mode plant of
 ``tests/test_controller_closed_loop.py`` (no FMUs; its program, three cycles, last cycle):
@@ -167,26 +169,36 @@ def main(argv=None):
     by = {(r["condition"], r["case"], r["seed"]): r for r in runs}
 
     def summary(values):
-        return " / ".join(f"{statistics.mean(values[label]):.1f} ({min(values[label]):.1f})"
-                          for label in EVENT_LABELS)
+        # None: not measured (a residual peak-to-peak whose speed change was not made).
+        return " / ".join(
+            "—" if None in values[label] else
+            f"{statistics.mean(values[label]):.1f} ({min(values[label]):.1f})"
+            for label in EVENT_LABELS)
 
     for c in conditions:
         print(f"{names[c]} ({len(seeds)} seeds, {args.cycles} cycles, last cycle)")
         for name in cases:
             j = {label: [] for label in EVENT_LABELS}
             ptp = {label: [] for label in EVENT_LABELS}
-            rise, travel = 0.0, 0.0
+            residual = {label: [] for label in EVENT_LABELS}
+            rise, travel, still = 0.0, 0.0, 0.0
             for s in seeds:
                 run, none = by[(c, name, s)], by[(c, "none", s)]
                 for label in EVENT_LABELS:
                     j[label].append(results.improvement_percent(none["j"][label], run["j"][label]))
                     ptp[label].append(results.improvement_percent(
                         none["peak_to_peak"][label], run["peak_to_peak"][label]))
+                    residual[label].append(results.improvement_percent(
+                        none["residual_peak_to_peak"][label], run["residual_peak_to_peak"][label]))
                 rises = run["worst_rise_ms"].values()
                 rise = max(rise, *(float("inf") if r is None else r for r in rises))
                 travel = max(travel, run["worst_travel_error_percent"])
+                still = max(still, *(float("inf") if r is None else r
+                                     for r in run["worst_still_ms"].values()))
             print(f"  {name:12s} J {summary(j)}\n  {'':12s} peak-to-peak {summary(ptp)}\n"
-                  f"  {'':12s} time to speed <= {rise:.1f} ms, travel error <= {travel:.2f} %")
+                  f"  {'':12s} residual peak-to-peak {summary(residual)}\n"
+                  f"  {'':12s} time to speed <= {rise:.1f} ms, travel error <= {travel:.2f} %, "
+                  f"to stand still <= {still:.1f} ms")
 
 
 if __name__ == "__main__":
