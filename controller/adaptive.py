@@ -29,7 +29,7 @@ import numpy as np
 
 from cmmvib.controller.identifier_adapter import make_identifier
 from cmmvib.controller.kalman import KalmanFilter
-from cmmvib.controller.predictive import predictive_law
+from cmmvib.controller.predictive import prediction_matrices, predictive_law
 from cmmvib.controller.settings import PAPER
 from cmmvib.controller.state_space import (arx_is_stable, arx_to_state_space, project_poles,
                                            spectral_radius)
@@ -127,6 +127,9 @@ class StepRecord:
     model_projected : bool
         The model in use is the identified one with its unstable poles moved onto
         ``pole_projection_radius`` (``model_stable`` is then the projected model's).
+    control_weight : float
+        R of the law at this sample (``control_weight``, or its scaled value with
+        ``weight_scaling_gain``).
     """
 
     sample: int
@@ -157,6 +160,7 @@ class StepRecord:
     model_regime: float = 0.0
     models_restored: bool = False
     model_projected: bool = False
+    control_weight: float = math.nan
 
 
 class ReferenceRamp:
@@ -323,6 +327,31 @@ class SpeedGuard:
         return math.copysign(1.0, self.step), self.fraction * abs(self.step), first
 
 
+def scaled_weight(model, settings):
+    """R for the model's authority: ``control_weight * max(floor, g^T g / gain)``.
+
+    g holds the first ``weight_scaling_markov`` Markov parameters ``C A^(i-1) B`` of the
+    plant model (without the washout). A model with no authority (g = 0, as at a cold
+    start) or a non-finite one keeps ``control_weight``.
+
+    Parameters
+    ----------
+    model : ArxStateSpace
+    settings : ControllerSettings
+        With ``weight_scaling_gain`` > 0.
+
+    Returns
+    -------
+    float
+    """
+    g = prediction_matrices(model.A, model.B, model.C, settings.weight_scaling_markov).forced
+    authority = float(g @ g)
+    if not (math.isfinite(authority) and authority > 0.0):
+        return settings.control_weight
+    return settings.control_weight * max(settings.weight_scaling_floor,
+                                         authority / settings.weight_scaling_gain)
+
+
 @lru_cache(maxsize=8)
 def _washout_basis(count, pole):
     """M with ``v = M c + x_w(k)`` (the law's moves from the corrections sent) and M^-1."""
@@ -351,7 +380,8 @@ class PredictiveCore:
         self.kalman = KalmanFilter(order, settings.process_noise, settings.measurement_noise,
                                    settings.covariance_reset)
         self.washout = Washout(settings.washout_corner_hz, settings.sample_time_s)
-        self._cache = None  # (check, A, law, stable, radius, reason) of the last model
+        self._cache = None  # (check, A, law, stable, radius, reason, R) of the last law
+        self.weight = settings.control_weight  # R of the law (weight_scaling_gain changes it)
         self.planned = False  # the latest compute() planned within the guard
         self.clipped = False  # the latest apply() clipped the correction to the guard
 
@@ -409,21 +439,22 @@ class PredictiveCore:
         """
         settings = self.settings
         cached = self._cache
-        if not model_changed and cached is not None and cached[0] == check_stability:
+        if (not model_changed and cached is not None and cached[0] == check_stability
+                and cached[6] == self.weight):
             # The same model as at the last sample (the identifier holds it outside the
             # adaptation windows): the law and the stability figures are the same too.
-            _, A, law, model_stable, loop_radius, reason = cached
+            _, A, law, model_stable, loop_radius, reason, _ = cached
         else:
             A, B, E, C = self.augmented(model)
             state_weight = None
             if settings.travel_weight > 0.0 and self.washout.enabled:
                 state_weight = np.zeros(A.shape[0])  # the washout state: the travel held back
                 state_weight[-1] = math.sqrt(settings.travel_weight)
-            law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
+            law = predictive_law(A, B, C, settings.prediction_horizon, self.weight,
                                  known_input_matrix=E, control_horizon=settings.control_horizon,
                                  state_weight=state_weight)
             model_stable, loop_radius, reason = self._stability(model, A, B, law, check_stability)
-            self._cache = (check_stability, A, law, model_stable, loop_radius, reason)
+            self._cache = (check_stability, A, law, model_stable, loop_radius, reason, self.weight)
         if self.washout.enabled:
             state = np.empty(A.shape[0])
             state[:-1] = self.kalman.state
@@ -571,6 +602,7 @@ class AdaptiveController:
                            if dead_zone else None)
         self.last_record = None
         self.model_projected = False
+        self.previous_reference = 0.0
         self._model = arx_to_state_space(np.zeros(settings.initial_order),
                                          np.zeros(settings.initial_order),
                                          settings.sample_time_s)
@@ -723,6 +755,11 @@ class AdaptiveController:
             estimate = self.core.kalman.state
 
         model = self._model
+        program_reference = (float(reference_command) if math.isfinite(reference_command)
+                             else self.previous_reference)
+        if settings.weight_scaling_gain > 0.0 and program_reference != self.previous_reference:
+            self.core.weight = scaled_weight(model, settings)  # at each step of the program
+        self.previous_reference = program_reference
         floor = self.speed_guard.floor(reference_command, u_s)
         guard = None
         if settings.speed_guard_planned and not smoothing:
@@ -773,7 +810,7 @@ class AdaptiveController:
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
             fallback_reason=reason, excited=excited, speed_guard=speed_guard,
             carriage_direction=carriage, model_regime=self.regime, models_restored=bool(restored),
-            model_projected=self.model_projected)
+            model_projected=self.model_projected, control_weight=self.core.weight)
         return command
 
 
@@ -839,5 +876,5 @@ class FixedModelController:
             detector_events=(), detector_statistics={}, abrupt_change=False,
             direction_change=False, covariance_reset=False, in_transient=False,
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
-            fallback_reason=reason)
+            fallback_reason=reason, control_weight=self.core.weight)
         return command

@@ -152,6 +152,18 @@ class ControllerSettings:
         The guard's delay after a stop (a step to a zero reference) [s], when it
         differs from `speed_guard_s`, which then applies to starts only (*not in the
         paper*; 0: the same as `speed_guard_s`). Ignored when the guard is off.
+    weight_scaling_gain : float
+        R scaled by the model's authority (*not in the paper*; 0: off). At each step of
+        the reference, R becomes ``control_weight * max(weight_scaling_floor, g^T g /
+        weight_scaling_gain)``, with g the first `weight_scaling_markov` Markov parameters
+        of the plant model then (its response to the command), until the next step: the
+        law's balance between vibration and command no longer follows the plant's gain,
+        so a weaker servo gets a bolder law. Set it to the g^T g of the plant for which
+        `control_weight` was chosen.
+    weight_scaling_markov : int
+        Number of Markov parameters in that g (4: the servo's quick response, 10 ms).
+    weight_scaling_floor : float
+        The least factor on R (0: none): how bold the scaled law may get.
     speed_guard_planned : bool
         The law's plan respects the guard in advance, as bounds on the correction
         of its later moves, instead of meeting it as a clip when the time comes
@@ -245,6 +257,9 @@ use_covariance_reset, use_fallback : bool
     speed_guard_s: float = 0.0
     speed_guard_fraction: float = 0.03
     speed_guard_stop_s: float = 0.0
+    weight_scaling_gain: float = 0.0
+    weight_scaling_markov: int = 4
+    weight_scaling_floor: float = 0.0
     speed_guard_planned: bool = False
     transient_samples: int = 20
     min_samples_after_cold_start: int = 120
@@ -305,6 +320,16 @@ use_covariance_reset, use_fallback : bool
         if not (math.isfinite(self.speed_guard_s) and self.speed_guard_s >= 0.0):
             raise ValueError("controller setting 'speed_guard_s' must be >= 0 (0: off), "
                              f"got {self.speed_guard_s!r}")
+        for name in ("weight_scaling_gain", "weight_scaling_floor"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                    and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"controller setting '{name}' must be a finite number >= 0 "
+                                 f"(0: off), got {value!r}")
+        markov = self.weight_scaling_markov
+        if not (isinstance(markov, int) and not isinstance(markov, bool) and markov >= 1):
+            raise ValueError("controller setting 'weight_scaling_markov' must be an integer "
+                             f">= 1, got {markov!r}")
         stop = self.speed_guard_stop_s
         if not (isinstance(stop, (int, float)) and not isinstance(stop, bool)
                 and math.isfinite(stop) and stop >= 0.0):

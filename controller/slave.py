@@ -59,6 +59,7 @@ _SCALARS = (
     ("model_regime", "1", "Direction whose models are in use (+1, -1; 0 before any)"),
     ("models_restored", "1", "1 when saved models were restored at this sample"),
     ("model_projected", "1", "1 while the model in use has its unstable poles projected"),
+    ("control_weight", "1", "R of the law (scaled by the model's authority with weight_scaling_gain)"),
 )
 
 
@@ -137,6 +138,7 @@ class _RecordingSlave(SampledController):
             record.closed_loop_spectral_radius, FALLBACK_CODES[record.fallback_reason],
             float(record.excited), float(record.speed_guard), record.carriage_direction,
             record.model_regime, float(record.models_restored), float(record.model_projected),
+            record.control_weight,
         )
         for index, value in zip(self._scalar_index, scalars):
             v[index] = value
