@@ -602,7 +602,7 @@ class AdaptiveController:
                            if dead_zone else None)
         self.last_record = None
         self.model_projected = False
-        self.previous_reference = 0.0
+        self.previous_reference = 0.0  # the program's, for weight_scaling_gain
         self._model = arx_to_state_space(np.zeros(settings.initial_order),
                                          np.zeros(settings.initial_order),
                                          settings.sample_time_s)
@@ -755,11 +755,10 @@ class AdaptiveController:
             estimate = self.core.kalman.state
 
         model = self._model
-        program_reference = (float(reference_command) if math.isfinite(reference_command)
-                             else self.previous_reference)
-        if settings.weight_scaling_gain > 0.0 and program_reference != self.previous_reference:
-            self.core.weight = scaled_weight(model, settings)  # at each step of the program
-        self.previous_reference = program_reference
+        if settings.weight_scaling_gain > 0.0 and math.isfinite(reference_command):
+            if reference_command != self.previous_reference:  # a step of the program
+                self.core.weight = scaled_weight(model, settings)
+            self.previous_reference = float(reference_command)
         floor = self.speed_guard.floor(reference_command, u_s)
         guard = None
         if settings.speed_guard_planned and not smoothing:

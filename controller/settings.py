@@ -320,21 +320,17 @@ use_covariance_reset, use_fallback : bool
         if not (math.isfinite(self.speed_guard_s) and self.speed_guard_s >= 0.0):
             raise ValueError("controller setting 'speed_guard_s' must be >= 0 (0: off), "
                              f"got {self.speed_guard_s!r}")
-        for name in ("weight_scaling_gain", "weight_scaling_floor"):
+        for name, zero in (("weight_scaling_gain", "off"), ("weight_scaling_floor", "none"),
+                           ("speed_guard_stop_s", "as 'speed_guard_s'")):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool)
                     and math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"controller setting '{name}' must be a finite number >= 0 "
-                                 f"(0: off), got {value!r}")
+                                 f"(0: {zero}), got {value!r}")
         markov = self.weight_scaling_markov
         if not (isinstance(markov, int) and not isinstance(markov, bool) and markov >= 1):
             raise ValueError("controller setting 'weight_scaling_markov' must be an integer "
                              f">= 1, got {markov!r}")
-        stop = self.speed_guard_stop_s
-        if not (isinstance(stop, (int, float)) and not isinstance(stop, bool)
-                and math.isfinite(stop) and stop >= 0.0):
-            raise ValueError("controller setting 'speed_guard_stop_s' must be >= 0 (0: as "
-                             f"'speed_guard_s'), got {stop!r}")
         if not 0.0 <= self.speed_guard_fraction < 1.0:
             raise ValueError("controller setting 'speed_guard_fraction' must be in [0, 1), "
                              f"got {self.speed_guard_fraction!r}")

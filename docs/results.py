@@ -162,8 +162,8 @@ def run_one(job):
 def _worst_speed_change(metrics, label):
     """The latest time to speed of a start, or to stand still of a stop, over every cycle [ms]
     (None: not reached)."""
-    rises = [e.speed_change_time_s for e in metrics.events if e.label == label]
-    return None if any(r is None for r in rises) else 1e3 * max(rises)
+    times = [e.speed_change_time_s for e in metrics.events if e.label == label]
+    return None if any(t is None for t in times) else 1e3 * max(times)
 
 
 def _f(value, digits=1):

@@ -54,6 +54,11 @@ def _indices(text, name):
         raise SystemExit(f"--{name} must be comma-separated integers, got {text!r}") from None
 
 
+def _latest(times):
+    """The largest of a run's {event: time [ms] or None}; inf if one was never reached."""
+    return max(float("inf") if t is None else t for t in times.values())
+
+
 def mode_plant(variants):
     """The variants (and the tuned preset) on the closed-loop tests' mode plant."""
     import dataclasses
@@ -190,11 +195,9 @@ def main(argv=None):
                         none["peak_to_peak"][label], run["peak_to_peak"][label]))
                     residual[label].append(results.improvement_percent(
                         none["residual_peak_to_peak"][label], run["residual_peak_to_peak"][label]))
-                rises = run["worst_rise_ms"].values()
-                rise = max(rise, *(float("inf") if r is None else r for r in rises))
+                rise = max(rise, _latest(run["worst_rise_ms"]))
                 travel = max(travel, run["worst_travel_error_percent"])
-                still = max(still, *(float("inf") if r is None else r
-                                     for r in run["worst_still_ms"].values()))
+                still = max(still, _latest(run["worst_still_ms"]))
             print(f"  {name:12s} J {summary(j)}\n  {'':12s} peak-to-peak {summary(ptp)}\n"
                   f"  {'':12s} residual peak-to-peak {summary(residual)}\n"
                   f"  {'':12s} time to speed <= {rise:.1f} ms, travel error <= {travel:.2f} %, "
