@@ -29,11 +29,13 @@ import numpy as np
 
 from cmmvib.controller.identifier_adapter import make_identifier
 from cmmvib.controller.kalman import KalmanFilter
+from cmmvib.controller.kernel import LawKernel
 from cmmvib.controller.predictive import prediction_matrices, predictive_law
 from cmmvib.controller.settings import PAPER
 from cmmvib.controller.state_space import (arx_is_stable, arx_to_state_space, project_poles,
                                            spectral_radius)
 from cmmvib.controller.washout import Washout
+from cmmvib.cosim.errors import BuildError
 from cmmvib.ident.supervision import ExcitationDetector
 
 __all__ = [
@@ -384,6 +386,15 @@ class PredictiveCore:
         self.weight = settings.control_weight  # R of the law (weight_scaling_gain changes it)
         self.planned = False  # the latest compute() planned within the guard
         self.clipped = False  # the latest apply() clipped the correction to the guard
+        # The law and its checks in C where the kernel covers them (N_u > 1, no travel
+        # weight, the washout on); otherwise, or without a C compiler, in numpy.
+        self.kernel = None
+        if (settings.control_horizon > 1 and settings.travel_weight == 0.0
+                and self.washout.enabled):
+            try:
+                self.kernel = LawKernel(settings.prediction_horizon, settings.control_horizon)
+            except BuildError:
+                self.kernel = None
 
     def augmented(self, model):
         """Plant model with the washout appended: (A, B, E, C) of the law's system.
@@ -446,14 +457,23 @@ class PredictiveCore:
             _, A, law, model_stable, loop_radius, reason, _ = cached
         else:
             A, B, E, C = self.augmented(model)
-            state_weight = None
-            if settings.travel_weight > 0.0 and self.washout.enabled:
-                state_weight = np.zeros(A.shape[0])  # the washout state: the travel held back
-                state_weight[-1] = math.sqrt(settings.travel_weight)
-            law = predictive_law(A, B, C, settings.prediction_horizon, self.weight,
-                                 known_input_matrix=E, control_horizon=settings.control_horizon,
-                                 state_weight=state_weight)
-            model_stable, loop_radius, reason = self._stability(model, A, B, law, check_stability)
+            built = None
+            if self.kernel is not None:
+                built = self.kernel.build(A, B, E, C, self.weight, model.order,
+                                          settings.max_spectral_radius, check_stability)
+            if built is not None:
+                law, model_stable, loop_radius = built
+                reason = self._stability_reason(model_stable, loop_radius)
+            else:
+                state_weight = None
+                if settings.travel_weight > 0.0 and self.washout.enabled:
+                    state_weight = np.zeros(A.shape[0])  # the washout state: the travel held back
+                    state_weight[-1] = math.sqrt(settings.travel_weight)
+                law = predictive_law(A, B, C, settings.prediction_horizon, self.weight,
+                                     known_input_matrix=E, control_horizon=settings.control_horizon,
+                                     state_weight=state_weight)
+                model_stable, loop_radius, reason = self._stability(model, A, B, law,
+                                                                    check_stability)
             self._cache = (check_stability, A, law, model_stable, loop_radius, reason, self.weight)
         if self.washout.enabled:
             state = np.empty(A.shape[0])
@@ -519,11 +539,18 @@ class PredictiveCore:
         """(model_stable, closed-loop spectral radius, fallback reason) of a model and law."""
         if not check_stability:
             return None, math.nan, ""
-        limit = self.settings.max_spectral_radius
-        if not arx_is_stable(model.A[:, 0], limit):
-            return False, math.nan, "model_unstable"
+        if not arx_is_stable(model.A[:, 0], self.settings.max_spectral_radius):
+            return False, math.nan, self._stability_reason(False, math.nan)
         radius = spectral_radius(A - np.outer(B, law.state_gain))
-        return True, radius, ("" if radius < limit else "closed_loop_unstable")
+        return True, radius, self._stability_reason(True, radius)
+
+    def _stability_reason(self, model_stable, radius):
+        """The fallback reason of the checks' outcome ("" when the law may act)."""
+        if model_stable is None:
+            return ""
+        if not model_stable:
+            return "model_unstable"
+        return "" if radius < self.settings.max_spectral_radius else "closed_loop_unstable"
 
     def apply(self, model, reference_v, v, correction_floor=None):
         """Pass v through the washout, clip the total command, advance filter and washout.

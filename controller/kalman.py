@@ -7,11 +7,19 @@ estimate ``x(k|k)`` that equation 8 starts from) and, once the command ``u(k)``
 is known, a time update to ``x(k+1|k)``. On an abrupt change the supervisor
 resets the covariance, ``P = P_s I`` (section 3.2 of the paper), so that the
 gain grows again and the estimate follows the new model quickly.
+
+For models in observer canonical form both updates run in C
+(:func:`cmmvib.controller.kernel.kalman_functions`; the time update by the structure of
+A, in O(n^2)); the numpy code below is the reference and the path for other models or
+without a C compiler.
 """
 
 import dataclasses
 
 import numpy as np
+
+from cmmvib.controller.kernel import address, kalman_functions
+from cmmvib.cosim.errors import BuildError
 
 __all__ = ["KalmanFilter", "KalmanUpdate"]
 
@@ -65,11 +73,45 @@ class KalmanFilter:
         self.process_noise = float(process_noise)
         self.measurement_noise = float(measurement_noise)
         self.initial_covariance = float(initial_covariance)
+        try:
+            self._measurement_c, self._time_c = kalman_functions()
+        except BuildError:  # no C compiler: the numpy updates
+            self._measurement_c = self._time_c = None
+        self._model = None  # the last model of the time update and its data addresses
+        self._work = self._pc = np.empty(0)  # scratch of the C updates (see _scratch)
         self._resize(int(order))
 
     def _resize(self, order):
         self.state = np.zeros(order)
         self.covariance = self.initial_covariance * np.eye(order)
+
+    def _scratch(self, n):
+        """Addresses of the C updates' scratch for order n: (n doubles, n * n doubles)."""
+        if self._work.size < n * n:
+            self._work = np.empty(n * n)
+            self._pc = np.empty(n)
+            self._scratch_addresses = (address(self._pc), address(self._work))
+        return self._scratch_addresses
+
+    @property
+    def state(self):
+        """The state estimate (an update replaces the array, it never writes into it)."""
+        return self._state
+
+    @state.setter
+    def state(self, value):
+        state = np.array(value, dtype=float)
+        self._state, self._state_address = state, address(state)
+
+    @property
+    def covariance(self):
+        """A copy of the covariance P (the C updates write the filter's own array)."""
+        return self._covariance.copy()
+
+    @covariance.setter
+    def covariance(self, value):
+        covariance = np.array(value, dtype=float)
+        self._covariance, self._covariance_address = covariance, address(covariance)
 
     @property
     def order(self):
@@ -128,8 +170,17 @@ class KalmanFilter:
         if model.order != self.order:
             raise ValueError(f"KalmanFilter: model order {model.order} differs from the "
                              f"filter's {self.order}; call change_order first")
+        if model.canonical and self._measurement_c is not None:
+            n = self._state.size
+            out = np.empty(2 * n)  # the new state and the gain
+            base = address(out)
+            innovation = self._measurement_c(n, self._state_address, self._covariance_address,
+                                             self.measurement_noise, float(y), base,
+                                             base + 8 * n, self._scratch(n)[0])
+            self._state, self._state_address = out[:n], base
+            return KalmanUpdate(self._state, out[n:], innovation)
         C = model.C
-        P = self.covariance
+        P = self._covariance
         if model.canonical:  # C = [1, 0, ..., 0]: C P is the first row of P
             PC = P[:, 0].copy()
             innovation_variance = PC[0] + self.measurement_noise
@@ -154,8 +205,23 @@ class KalmanFilter:
         u : float
             Input applied at this sample (the total command to the plant).
         """
+        if model.canonical and self._time_c is not None and model.order == self._state.size:
+            if model is not self._model:
+                A, B = model.A, model.B
+                contiguous = A.flags.c_contiguous and B.flags.c_contiguous
+                self._model = model
+                self._model_addresses = (address(A), address(B)) if contiguous else None
+            if self._model_addresses is not None:
+                n = self._state.size
+                state = np.empty(n)
+                base = address(state)
+                self._time_c(n, *self._model_addresses, float(u), self.process_noise,
+                             self._state_address, self._covariance_address, base,
+                             self._scratch(n)[1])
+                self._state, self._state_address = state, base
+                return
         A = model.A
-        self.state = A @ self.state + model.B * float(u)
-        P = A @ self.covariance @ A.T  # symmetric when P is
+        self.state = A @ self._state + model.B * float(u)
+        P = A @ self._covariance @ A.T  # symmetric when P is
         P.flat[::P.shape[0] + 1] += self.process_noise
         self.covariance = P

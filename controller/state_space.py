@@ -32,8 +32,10 @@ class ArxStateSpace:
     sample_time_s : float or None
         Sampling interval [s] the model belongs to (None: not stated).
     canonical : bool
-        True when ``C = [1, 0, ..., 0]`` (observer canonical form), which the
-        Kalman filter exploits.
+        True when the model is in observer canonical form (as
+        :func:`arx_to_state_space` makes it): ``C = [1, 0, ..., 0]``, the ARX
+        coefficients in the first column of A and ones on its superdiagonal, which
+        the Kalman filter exploits.
     """
 
     A: np.ndarray

@@ -1,0 +1,201 @@
+"""The controller's per-sample arithmetic in C (``controller_kernel.c``).
+
+:class:`LawKernel` builds, for a control horizon N_u > 1 without a state weight, the same
+:class:`~cmmvib.controller.predictive.PredictiveLaw` as
+:func:`~cmmvib.controller.predictive.predictive_law`, and with it the checks of
+:meth:`~cmmvib.controller.adaptive.PredictiveCore._stability` (the model's poles by the
+Schur-Cohn recursion, the spectral radius of the predicted closed loop by a QR iteration),
+in one ctypes call instead of some 60 small numpy calls. The library is built on first use
+like the identifier's kernel (:func:`cmmvib.ident.kernel.load_library`). The numpy
+functions stay the reference and the path for every other law:
+``tests/test_controller_kernel.py`` checks the kernel against them and the closed-loop
+radius against LAPACK.
+
+:func:`kalman_functions` gives the Kalman filter's measurement and time updates for a
+model in observer canonical form (:class:`~cmmvib.controller.kalman.KalmanFilter` uses
+them when the library builds).
+"""
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+
+from cmmvib.controller.predictive import PredictionMatrices, PredictiveLaw
+from cmmvib.ident.kernel import load_library
+
+__all__ = ["SOURCE", "LawKernel", "kalman_functions", "spectral_radius"]
+
+#: The C source of the kernel.
+SOURCE = Path(__file__).with_name("controller_kernel.c")
+
+
+def address(array):
+    """The address of a C-contiguous array's data (for a ctypes pointer argument)."""
+    return array.__array_interface__["data"][0]
+
+
+def spectral_radius(matrix):
+    """The kernel's spectral radius of a square matrix (balancing, Hessenberg form and
+    Francis double-shift QR steps, as the law's closed-loop check uses it).
+
+    Parameters
+    ----------
+    matrix : array_like, shape (n, n)
+
+    Returns
+    -------
+    float
+        inf when an entry is not finite or the iteration does not converge.
+
+    Raises
+    ------
+    cmmvib.cosim.errors.BuildError
+        No C compiler, or the kernel does not compile.
+    """
+    matrix = np.ascontiguousarray(matrix, dtype=float)
+    n = matrix.shape[0]
+    if matrix.shape != (n, n):
+        raise ValueError(f"spectral_radius needs a square matrix, got shape {matrix.shape}")
+    function = load_library(SOURCE).cmmvib_spectral_radius
+    function.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    function.restype = None
+    work = np.empty(n * n + n)
+    radius = np.empty(1)
+    function(n, address(matrix), address(work), address(radius))
+    return float(radius[0])
+
+
+def kalman_functions():
+    """``(measurement, time)``: the C functions ``cmmvib_kalman_measurement`` and
+    ``cmmvib_kalman_time`` (arguments: see ``controller_kernel.c``).
+
+    Raises
+    ------
+    cmmvib.cosim.errors.BuildError
+        No C compiler, or the kernel does not compile.
+    """
+    library = load_library(SOURCE)
+    pointer, integer, double = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+    measurement = library.cmmvib_kalman_measurement
+    measurement.argtypes = [integer, pointer, pointer, double, double, pointer, pointer, pointer]
+    measurement.restype = double
+    time = library.cmmvib_kalman_time
+    time.argtypes = [integer, pointer, pointer, double, double, pointer, pointer, pointer, pointer]
+    time.restype = None
+    return measurement, time
+
+
+class LawKernel:
+    """The C law rebuild for one prediction horizon N_p and control horizon N_u > 1.
+
+    Parameters
+    ----------
+    horizon, control_horizon : int
+        N_p and N_u, 1 < N_u <= N_p.
+
+    Raises
+    ------
+    cmmvib.cosim.errors.BuildError
+        No C compiler, or the kernel does not compile.
+    ValueError
+        If the horizons are not 1 < N_u <= N_p.
+    """
+
+    def __init__(self, horizon, control_horizon):
+        self.horizon, self.control_horizon = int(horizon), int(control_horizon)
+        if not 1 < self.control_horizon <= self.horizon:
+            raise ValueError(f"the kernel needs 1 < N_u <= N_p, got N_u = {control_horizon}, "
+                             f"N_p = {horizon}")
+        library = load_library(SOURCE)
+        self._size = library.cmmvib_law_size
+        self._work_size = library.cmmvib_law_work_size
+        for function in (self._size, self._work_size):
+            function.argtypes = [ctypes.c_int] * 3
+            function.restype = ctypes.c_int
+        self._build = library.cmmvib_law_build
+        pointer, integer, double = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+        self._build.argtypes = [integer, pointer, pointer, pointer, pointer, integer, integer,
+                                double, integer, integer, double, pointer, pointer, pointer,
+                                pointer]
+        self._build.restype = integer
+        self._layouts = {}  # n -> (sizes, work buffer and its address)
+        self._stable = ctypes.c_int()
+        self._radius = ctypes.c_double()
+        self._stable_ref = ctypes.byref(self._stable)
+        self._radius_ref = ctypes.byref(self._radius)
+
+    def _layout(self, n):
+        layout = self._layouts.get(n)
+        if layout is None:
+            P, U = self.horizon, self.control_horizon
+            work = np.zeros(self._work_size(n, P, U))
+            layout = (n * n + 3 * n, self._size(n, P, U), work, address(work))
+            self._layouts[n] = layout
+        return layout
+
+    def build(self, A, B, E, C, weight, plant_order=None, max_radius=1.0, check=False):
+        """The law of (A, B, E, C) with weight R, and the fallback checks.
+
+        Parameters
+        ----------
+        A : ndarray, shape (n, n)
+        B, E, C : ndarray, shape (n,)
+            Input, known-input and output vectors of the law's system.
+        weight : float
+            R > 0.
+        plant_order : int, optional
+            m: the plant model whose poles are checked is the first column of A's leading
+            m x m block (the ARX coefficients of :func:`arx_to_state_space`); default n.
+        max_radius : float, optional
+            The radius the model's poles and the closed loop must stay inside.
+        check : bool, optional
+            Run the checks.
+
+        Returns
+        -------
+        tuple or None
+            ``(law, model_stable, radius)``: ``model_stable`` None and ``radius`` NaN when
+            not checked, radius NaN too when the model is unstable and inf when the closed
+            loop is not finite or its eigenvalues did not converge. None when an input is
+            not finite or the Hessian is not positive definite in floating point: then
+            :func:`predictive_law` decides.
+        """
+        n = A.shape[0]
+        P, U = self.horizon, self.control_horizon
+        inputs, size, work, work_address = self._layout(n)
+        buffer = np.empty(inputs + size)
+        buffer[:n * n] = A.reshape(-1)
+        buffer[n * n:n * n + n] = B
+        buffer[n * n + n:n * n + 2 * n] = E
+        buffer[n * n + 2 * n:inputs] = C
+        base = address(buffer)
+        step = buffer.itemsize
+        status = self._build(n, base, base + n * n * step, base + (n * n + n) * step,
+                             base + (n * n + 2 * n) * step, P, U, float(weight), 1 if check else 0,
+                             n if plant_order is None else int(plant_order), float(max_radius),
+                             base + inputs * step, work_address, self._stable_ref, self._radius_ref)
+        if status != 0:
+            return None
+        out = buffer[inputs:]
+        offset = 0
+
+        def take(count, shape=None):
+            nonlocal offset
+            part = out[offset:offset + count]
+            offset += count
+            return part if shape is None else part.reshape(shape)
+
+        rows = take((P + 1) * n, (P + 1, n))
+        forced = take(P)
+        markov = take(P)
+        known = take(P)
+        response = take(P * U, (P, U))
+        hessian = take(U * U, (U, U))
+        plan = take(U * P, (U, P))
+        gain = take(n)
+        law = PredictiveLaw(PredictionMatrices(rows[1:], forced), float(weight), gain, plan[0],
+                            known, plan, response, markov, None, None, hessian)
+        stable = self._stable.value
+        model_stable = None if stable < 0 else bool(stable)
+        return law, model_stable, self._radius.value

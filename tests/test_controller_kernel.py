@@ -1,0 +1,223 @@
+"""The controller's C kernel against the numpy code it replaces, and against LAPACK.
+
+The law rebuild and the fallback checks (``LawKernel``) against ``predictive_law``,
+``arx_is_stable`` and ``numpy.linalg.eigvals``; the Kalman updates against the filter's
+numpy path; the controller with the kernel against the same controller without it.
+"""
+
+import numpy as np
+import pytest
+
+from cmmvib.controller import kernel
+from cmmvib.controller.adaptive import AdaptiveController, PredictiveCore
+from cmmvib.controller.kalman import KalmanFilter
+from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+from cmmvib.controller.predictive import predictive_law
+from cmmvib.controller.settings import preset
+from cmmvib.controller.state_space import arx_is_stable, arx_to_state_space
+from cmmvib.cosim.errors import BuildError
+
+TUNED = preset("tuned")
+
+
+def _random_model(rng, order, unstable=False):
+    """An ARX model with poles of random radius (one outside the unit circle if asked)."""
+    pairs, reals = order // 2, order % 2
+    radius = rng.uniform(0.2, 0.999, pairs + reals)
+    if unstable:
+        radius[0] = rng.uniform(1.001, 1.2)
+    angle = rng.uniform(0.05, np.pi - 0.05, pairs)
+    poles = np.concatenate([radius[:pairs] * np.exp(1j * angle),
+                            radius[:pairs] * np.exp(-1j * angle),
+                            radius[pairs:] * rng.choice([-1.0, 1.0], reals)])
+    a = -np.real(np.poly(poles))[1:]
+    b = rng.normal(size=order) * rng.uniform(0.01, 1.0)
+    return arx_to_state_space(a, b, TUNED.sample_time_s)
+
+
+@pytest.mark.parametrize("horizon, control_horizon", [(20, 20), (12, 5), (4, 2)])
+def test_law_is_predictive_law(horizon, control_horizon):
+    rng = np.random.default_rng(horizon + control_horizon)
+    core = PredictiveCore(TUNED, 8)
+    law_kernel = kernel.LawKernel(horizon, control_horizon)
+    for trial in range(60):
+        model = _random_model(rng, int(rng.integers(1, 9)))
+        A, B, E, C = core.augmented(model)
+        weight = float(rng.uniform(0.01, 1.0))
+        reference = predictive_law(A, B, C, horizon, weight, known_input_matrix=E,
+                                   control_horizon=control_horizon)
+        law, stable, radius = law_kernel.build(A, B, E, C, weight)
+        assert stable is None and np.isnan(radius)  # not checked
+        # The plan solves a system whose conditioning bounds the agreement of any two
+        # backward-stable solvers (LAPACK's Cholesky and the kernel's).
+        tolerance = 1e-14 * np.linalg.cond(reference.plan_hessian)
+        for name in ("state_gain", "known_gain", "plan_gain"):
+            ours, theirs = getattr(law, name), getattr(reference, name)
+            assert np.max(np.abs(ours - theirs)) <= tolerance * np.max(np.abs(theirs)), name
+        # C A^i by sequential products here and by doubling in numpy: equal to the
+        # rounding of the powers.
+        for name in ("known_response", "plan_response", "known_markov", "plan_hessian"):
+            theirs = getattr(reference, name)
+            np.testing.assert_allclose(getattr(law, name), theirs, rtol=1e-10,
+                                       atol=1e-13 * np.max(np.abs(theirs)), err_msg=name)
+        for ours, theirs in ((law.matrices.free, reference.matrices.free),
+                             (law.matrices.forced, reference.matrices.forced)):
+            np.testing.assert_allclose(ours, theirs, rtol=1e-10, atol=1e-13 * np.max(np.abs(theirs)))
+        # And what it must be: H plan = G^T, the gain from the plan's first row.
+        residual = law.plan_hessian @ law.plan_gain - law.plan_response.T
+        assert np.max(np.abs(residual)) <= 1e-12 * np.max(np.abs(law.plan_hessian))
+        np.testing.assert_allclose(law.state_gain, law.plan_gain[0] @ law.matrices.free,
+                                   rtol=1e-12, atol=1e-15)
+        state = rng.normal(size=A.shape[0])
+        np.testing.assert_allclose(law.command(state, law.known_response * 0.5),
+                                   reference.command(state, reference.known_response * 0.5),
+                                   rtol=1e-8, atol=1e-12)
+
+
+def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
+    rng = np.random.default_rng(7)
+    core = PredictiveCore(TUNED, 8)
+    law_kernel = kernel.LawKernel(20, 20)
+    outcomes = set()
+    for trial in range(200):
+        model = _random_model(rng, int(rng.integers(1, 9)), unstable=trial % 4 == 0)
+        limit = float(rng.choice([1.0, 0.99, 1.05]))
+        A, B, E, C = core.augmented(model)
+        law, stable, radius = law_kernel.build(A, B, E, C, 0.04, model.order, limit, True)
+        assert stable == arx_is_stable(model.A[:, 0], limit)
+        if stable:
+            loop = A - np.outer(B, law.state_gain)
+            expected = np.max(np.abs(np.linalg.eigvals(loop)))
+            assert radius == pytest.approx(expected, rel=1e-10)
+            outcomes.add(radius < limit)
+        else:
+            assert np.isnan(radius)
+            outcomes.add("unstable model")
+    assert outcomes == {True, False, "unstable model"}  # every branch was met
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 9, 12])
+def test_spectral_radius_is_lapacks(n):
+    rng = np.random.default_rng(n)
+    for trial in range(100):
+        matrix = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 3)
+        if trial % 5 == 0:  # badly scaled rows and columns: what the balancing is for
+            scale = 10.0 ** rng.uniform(-4, 4, n)
+            matrix = matrix * scale[:, None] / scale[None, :]
+        expected = np.max(np.abs(np.linalg.eigvals(matrix)))
+        assert kernel.spectral_radius(matrix) == pytest.approx(expected, rel=1e-10)
+
+
+def test_spectral_radius_of_structured_matrices():
+    rotation = [[0.0, -1.0], [1.0, 0.0]]
+    assert kernel.spectral_radius(rotation) == pytest.approx(1.0, rel=1e-14)
+    assert kernel.spectral_radius(np.zeros((4, 4))) == 0.0
+    assert kernel.spectral_radius(np.eye(6, k=1)) == 0.0  # nilpotent
+    assert kernel.spectral_radius(np.diag([0.5, -2.0, 1.0])) == 2.0
+    roots = [0.9 * np.exp(0.3j), 0.9 * np.exp(-0.3j), -0.5, 0.999, 0.999]  # a double root
+    companion = arx_to_state_space(-np.real(np.poly(roots))[1:], np.ones(5)).A
+    assert kernel.spectral_radius(companion) == pytest.approx(0.999, rel=1e-7)
+    assert kernel.spectral_radius([[np.nan, 0.0], [0.0, 1.0]]) == np.inf
+    with pytest.raises(ValueError, match="square"):
+        kernel.spectral_radius(np.zeros((2, 3)))
+
+
+def test_the_kernel_declines_what_numpy_must_decide():
+    law_kernel = kernel.LawKernel(20, 20)
+    core = PredictiveCore(TUNED, 2)
+    model = arx_to_state_space([1.2, -0.5], [0.1, 0.05])
+    A, B, E, C = core.augmented(model)
+    bad = A.copy()
+    bad[0, 0] = np.nan
+    assert law_kernel.build(bad, B, E, C, 0.04) is None
+    assert law_kernel.build(A, B, E, C, 0.0) is None  # R must be positive
+    # Markov parameters so large that R is lost: Cholesky fails in floating point.
+    huge = arx_to_state_space([1.0, 0.0], [1e200, 1e200])
+    assert law_kernel.build(*core.augmented(huge), 1e-300) is None
+    with pytest.raises(ValueError, match="N_u"):
+        kernel.LawKernel(20, 1)
+
+
+def _kalman_pair(order):
+    compiled = KalmanFilter(order, 0.01, 0.0004, 1.0)
+    reference = KalmanFilter(order, 0.01, 0.0004, 1.0)
+    reference._measurement_c = reference._time_c = None
+    assert compiled._measurement_c is not None
+    return compiled, reference
+
+
+def test_kalman_updates_are_the_numpy_updates():
+    rng = np.random.default_rng(3)
+    compiled, reference = _kalman_pair(4)
+    model = _random_model(rng, 4)
+    for k in range(400):
+        if k % 50 == 0:  # a new model, a new order, a covariance reset
+            order = int(rng.integers(1, 9))
+            model = _random_model(rng, order)
+            for f in (compiled, reference):
+                f.change_order(order)
+        if k % 70 == 0:
+            for f in (compiled, reference):
+                f.reset_covariance()
+        y = float(rng.normal())
+        ours, theirs = compiled.measurement_update(model, y), reference.measurement_update(model, y)
+        np.testing.assert_allclose(ours.state, theirs.state, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ours.gain, theirs.gain, rtol=1e-9, atol=1e-12)
+        assert ours.innovation == pytest.approx(theirs.innovation, rel=1e-9, abs=1e-12)
+        before = ours.state.copy()
+        u = float(rng.normal())
+        compiled.time_update(model, u)
+        reference.time_update(model, u)
+        np.testing.assert_array_equal(ours.state, before)  # replaced, not written into
+        np.testing.assert_allclose(compiled.state, reference.state, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(compiled.covariance, reference.covariance, rtol=1e-9,
+                                   atol=1e-12)
+    # One measurement update from the same state is the numpy one bit for bit.
+    compiled.state, compiled.covariance = reference.state, reference.covariance
+    ours, theirs = compiled.measurement_update(model, 0.3), reference.measurement_update(model, 0.3)
+    np.testing.assert_array_equal(ours.state, theirs.state)
+    np.testing.assert_array_equal(compiled.covariance, reference.covariance)
+
+
+def _closed_loop(with_kernel, seconds=6.0):
+    plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=2)
+    controller = AdaptiveController(TUNED)
+    assert controller.core.kernel is not None
+    if not with_kernel:
+        controller.core.kernel = None
+        controller.core.kalman._measurement_c = controller.core.kalman._time_c = None
+    samples = int(seconds * TUNED.sample_rate_hz)
+    phase = np.arange(samples) % 1200
+    reference = 2.0 * ((phase < 400).astype(float) - ((phase >= 600) & (phase < 1000)))
+    direction = np.where(phase < 600, 1.0, -1.0)
+    commands, reasons, radii = [], [], []
+    for k in range(samples):
+        command = controller.step(plant.measure(), reference[k], direction[k])
+        plant.step(command)
+        commands.append(command)
+        reasons.append(controller.last_record.fallback_reason)
+        radii.append(controller.last_record.closed_loop_spectral_radius)
+    return np.array(commands), reasons, np.array(radii)
+
+
+def test_controller_with_the_kernel_is_the_numpy_controller():
+    commands, reasons, radii = _closed_loop(True)
+    expected, expected_reasons, expected_radii = _closed_loop(False)
+    assert reasons == expected_reasons
+    assert {"", "cold_start"} <= set(reasons)
+    np.testing.assert_allclose(commands, expected, rtol=0, atol=1e-9 * np.max(np.abs(expected)))
+    np.testing.assert_allclose(radii, expected_radii, rtol=1e-9)  # NaN where not checked
+
+
+def test_without_a_compiler_the_controller_runs_in_numpy(monkeypatch):
+    def no_compiler(source):
+        raise BuildError("no C compiler found")
+
+    monkeypatch.setattr(kernel, "load_library", no_compiler)
+    controller = AdaptiveController(TUNED)
+    assert controller.core.kernel is None and controller.core.kalman._measurement_c is None
+    plant = ModePlant(ModePlantParameters(noise_v=0.005), seed=1)
+    for k in range(300):
+        command = controller.step(plant.measure(), 2.0 if k > 150 else 0.0, 1.0)
+        assert np.isfinite(command)
+        plant.step(command)
