@@ -456,15 +456,15 @@ class PredictiveCore:
             # adaptation windows): the law and the stability figures are the same too.
             _, A, law, model_stable, loop_radius, reason, _ = cached
         else:
-            A, B, E, C = self.augmented(model)
             built = None
-            if self.kernel is not None:
-                built = self.kernel.build(A, B, E, C, self.weight, model.order,
-                                          settings.max_spectral_radius, check_stability)
-            if built is not None:
-                law, model_stable, loop_radius = built
+            if self.kernel is not None and model.canonical:
+                built = self.kernel.build_arx(model, self.washout.pole, self.weight,
+                                              settings.max_spectral_radius, check_stability)
+            if built is not None:  # the kernel formed the augmented system itself
+                law, model_stable, loop_radius, (A, B, E, C) = built
                 reason = self._stability_reason(model_stable, loop_radius)
             else:
+                A, B, E, C = self.augmented(model)
                 state_weight = None
                 if settings.travel_weight > 0.0 and self.washout.enabled:
                     state_weight = np.zeros(A.shape[0])  # the washout state: the travel held back
@@ -481,7 +481,7 @@ class PredictiveCore:
             state[-1] = self.washout.state
         else:
             state = self.kalman.state
-        if np.ndim(reference_v):
+        if not isinstance(reference_v, (float, int)) and np.ndim(reference_v):  # (floats: fast)
             known = law.known_response_to(reference_v)
         else:
             known = law.known_response * reference_v

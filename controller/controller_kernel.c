@@ -393,20 +393,45 @@ double cmmvib_kalman_measurement(int n, const double *state, double *P, double r
     return innovation;
 }
 
-/* The time update of KalmanFilter.time_update for A in observer canonical form (first
- * column a, ones on the superdiagonal; A[i * n] = a_i): x+ = A x + B u and
- * P+ = A P A^T + q I by the structure of A, O(n^2). P is updated in place; work holds
- * n * n doubles. */
-void cmmvib_kalman_time(int n, const double *A, const double *B, double u, double q,
+/* The time update of KalmanFilter.time_update for the model (a, b) in observer canonical
+ * form (A with a in its first column and ones on its superdiagonal, B = b):
+ * x+ = A x + B u and P+ = A P A^T + q I by the structure of A, O(n^2). P is updated in
+ * place; work holds n * n doubles. */
+void cmmvib_kalman_time(int n, const double *a, const double *b, double u, double q,
                         const double *state, double *P, double *state_out, double *work) {
     int i, j;
     for (i = 0; i < n; i++)
-        state_out[i] = A[i * n] * state[0] + (i + 1 < n ? state[i + 1] : 0.0) + B[i] * u;
+        state_out[i] = a[i] * state[0] + (i + 1 < n ? state[i + 1] : 0.0) + b[i] * u;
     for (i = 0; i < n; i++)  /* work = A P: row i is a_i P[0] + P[i + 1] */
         for (j = 0; j < n; j++)
-            work[i * n + j] = A[i * n] * P[j] + (i + 1 < n ? P[(i + 1) * n + j] : 0.0);
+            work[i * n + j] = a[i] * P[j] + (i + 1 < n ? P[(i + 1) * n + j] : 0.0);
     for (i = 0; i < n; i++)  /* P+ = work A^T: entry (i, j) is work[i][0] a_j + work[i][j + 1] */
         for (j = 0; j < n; j++)
-            P[i * n + j] = work[i * n] * A[j * n] + (j + 1 < n ? work[i * n + j + 1] : 0.0);
+            P[i * n + j] = work[i * n] * a[j] + (j + 1 < n ? work[i * n + j + 1] : 0.0);
     for (i = 0; i < n; i++) P[i * n + i] += q;
+}
+
+/* cmmvib_law_build for the plant model (a, b) of order m in observer canonical form with
+ * the washout of pole a_w appended, the system of PredictiveCore.augmented (n = m + 1):
+ *   A = [[A_p, -b], [0, a_w]], B = [b, 1 - a_w], E = [b, 0], C = [1, 0, ..., 0],
+ * A_p with a in its first column and ones on its superdiagonal. The four are written to
+ * the start of `out` (A, B, E, C, n * n + 3 n doubles), the law after them. */
+int cmmvib_law_build_arx(int m, const double *a, const double *b, double pole, int P, int U,
+                         double R, int check, double max_radius, double *out, double *work,
+                         int *model_stable, double *radius) {
+    int n = m + 1, i;
+    double *A = out, *B = A + n * n, *E = B + n, *C = E + n;
+    for (i = 0; i < n * n + 3 * n; i++) out[i] = 0.0;
+    for (i = 0; i < m; i++) {
+        A[i * n] = a[i];
+        if (i + 1 < m) A[i * n + i + 1] = 1.0;
+        A[i * n + m] = -b[i];
+        B[i] = b[i];
+        E[i] = b[i];
+    }
+    A[m * n + m] = pole;
+    B[m] = 1.0 - pole;
+    C[0] = 1.0;
+    return cmmvib_law_build(n, A, B, E, C, P, U, R, check, m, max_radius, out + n * n + 3 * n,
+                            work, model_stable, radius);
 }

@@ -155,8 +155,8 @@ class IdentAdapter(OnlineIdentifier):
         }
         order, a, b = step.order, step.a, step.b
         if order < self.control_order_floor:
-            model = identifier.model(self.control_order_floor)
-            order, a, b = model.order, model.a, model.b
+            order = self.control_order_floor
+            a, b = identifier.estimator.parameters(order)
         return IdentifierStep(order, a, b, float(step.residual),
                               float(step.mean_estimate), not step.frozen, tuple(alarms),
                               statistics)

@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from cmmvib.controller.kernel import address, kalman_functions
+from cmmvib.controller.kernel import address, kalman_functions, new_array
 from cmmvib.cosim.errors import BuildError
 
 __all__ = ["KalmanFilter", "KalmanUpdate"]
@@ -77,7 +77,7 @@ class KalmanFilter:
             self._measurement_c, self._time_c = kalman_functions()
         except BuildError:  # no C compiler: the numpy updates
             self._measurement_c = self._time_c = None
-        self._model = None  # the last model of the time update and its data addresses
+        self._model = None  # the last model of the C time update (its a, b: self._ab)
         self._work = self._pc = np.empty(0)  # scratch of the C updates (see _scratch)
         self._resize(int(order))
 
@@ -172,8 +172,7 @@ class KalmanFilter:
                              f"filter's {self.order}; call change_order first")
         if model.canonical and self._measurement_c is not None:
             n = self._state.size
-            out = np.empty(2 * n)  # the new state and the gain
-            base = address(out)
+            out, base = new_array(2 * n)  # the new state and the gain
             innovation = self._measurement_c(n, self._state_address, self._covariance_address,
                                              self.measurement_noise, float(y), base,
                                              base + 8 * n, self._scratch(n)[0])
@@ -204,22 +203,23 @@ class KalmanFilter:
         model : ArxStateSpace
         u : float
             Input applied at this sample (the total command to the plant).
+
+        The C update reads a model's a and b once, at its first time update: a model's
+        arrays are not to be changed in place (the controller makes a new model instead).
         """
         if model.canonical and self._time_c is not None and model.order == self._state.size:
-            if model is not self._model:
-                A, B = model.A, model.B
-                contiguous = A.flags.c_contiguous and B.flags.c_contiguous
+            n = self._state.size
+            if model is not self._model:  # its a and b, where the kernel reads them
                 self._model = model
-                self._model_addresses = (address(A), address(B)) if contiguous else None
-            if self._model_addresses is not None:
-                n = self._state.size
-                state = np.empty(n)
-                base = address(state)
-                self._time_c(n, *self._model_addresses, float(u), self.process_noise,
-                             self._state_address, self._covariance_address, base,
-                             self._scratch(n)[1])
-                self._state, self._state_address = state, base
-                return
+                self._ab, self._ab_address = new_array(2 * n)
+                self._ab[:n] = model.A[:, 0]
+                self._ab[n:] = model.B
+            state, base = new_array(n)
+            self._time_c(n, self._ab_address, self._ab_address + 8 * n, float(u),
+                         self.process_noise, self._state_address, self._covariance_address, base,
+                         self._scratch(n)[1])
+            self._state, self._state_address = state, base
+            return
         A = model.A
         self.state = A @ self._state + model.B * float(u)
         P = A @ self._covariance @ A.T  # symmetric when P is

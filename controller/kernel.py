@@ -17,6 +17,7 @@ them when the library builds).
 """
 
 import ctypes
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ import numpy as np
 from cmmvib.controller.predictive import PredictionMatrices, PredictiveLaw
 from cmmvib.ident.kernel import load_library
 
-__all__ = ["SOURCE", "LawKernel", "kalman_functions", "spectral_radius"]
+__all__ = ["SOURCE", "LawKernel", "address", "kalman_functions", "new_array", "spectral_radius"]
 
 #: The C source of the kernel.
 SOURCE = Path(__file__).with_name("controller_kernel.c")
@@ -33,6 +34,18 @@ SOURCE = Path(__file__).with_name("controller_kernel.c")
 def address(array):
     """The address of a C-contiguous array's data (for a ctypes pointer argument)."""
     return array.__array_interface__["data"][0]
+
+
+@lru_cache(maxsize=None)
+def _buffer_type(count):
+    return ctypes.c_double * count
+
+
+def new_array(count):
+    """``(array, address)``: a fresh zeroed float array of `count` entries and the address
+    of its data, a quarter of the cost of numpy's array interface for the address."""
+    buffer = _buffer_type(count)()
+    return np.frombuffer(buffer), ctypes.addressof(buffer)
 
 
 def spectral_radius(matrix):
@@ -119,6 +132,10 @@ class LawKernel:
                                 double, integer, integer, double, pointer, pointer, pointer,
                                 pointer]
         self._build.restype = integer
+        self._build_arx = library.cmmvib_law_build_arx
+        self._build_arx.argtypes = [integer, pointer, pointer, double, integer, integer, double,
+                                    integer, double, pointer, pointer, pointer, pointer]
+        self._build_arx.restype = integer
         self._layouts = {}  # n -> (sizes, work buffer and its address)
         self._stable = ctypes.c_int()
         self._radius = ctypes.c_double()
@@ -164,12 +181,11 @@ class LawKernel:
         n = A.shape[0]
         P, U = self.horizon, self.control_horizon
         inputs, size, work, work_address = self._layout(n)
-        buffer = np.empty(inputs + size)
+        buffer, base = new_array(inputs + size)
         buffer[:n * n] = A.reshape(-1)
         buffer[n * n:n * n + n] = B
         buffer[n * n + n:n * n + 2 * n] = E
         buffer[n * n + 2 * n:inputs] = C
-        base = address(buffer)
         step = buffer.itemsize
         status = self._build(n, base, base + n * n * step, base + (n * n + n) * step,
                              base + (n * n + 2 * n) * step, P, U, float(weight), 1 if check else 0,
@@ -177,7 +193,40 @@ class LawKernel:
                              base + inputs * step, work_address, self._stable_ref, self._radius_ref)
         if status != 0:
             return None
-        out = buffer[inputs:]
+        return self._law(buffer[inputs:], n, weight)
+
+    def build_arx(self, model, pole, weight, max_radius=1.0, check=False):
+        """:meth:`build` for the plant `model` (in observer canonical form) with the washout
+        of pole `pole` appended, the system of
+        :meth:`~cmmvib.controller.adaptive.PredictiveCore.augmented`, which the kernel
+        forms itself.
+
+        Returns
+        -------
+        tuple or None
+            As :meth:`build`, with the law's system ``(A, B, E, C)`` appended.
+        """
+        m = model.order
+        n = m + 1
+        inputs, size, work, work_address = self._layout(n)
+        buffer, base = new_array(2 * m + inputs + size)  # a, b; then A, B, E, C and the law
+        buffer[:m] = model.A[:, 0]
+        buffer[m:2 * m] = model.B
+        step = buffer.itemsize
+        status = self._build_arx(m, base, base + m * step, float(pole), self.horizon,
+                                 self.control_horizon, float(weight), 1 if check else 0,
+                                 float(max_radius), base + 2 * m * step, work_address,
+                                 self._stable_ref, self._radius_ref)
+        if status != 0:
+            return None
+        system = buffer[2 * m:2 * m + inputs]
+        A = system[:n * n].reshape(n, n)
+        B, E, C = system[n * n:n * n + n], system[n * n + n:n * n + 2 * n], system[n * n + 2 * n:]
+        return (*self._law(buffer[2 * m + inputs:], n, weight), (A, B, E, C))
+
+    def _law(self, out, n, weight):
+        """(law, model_stable, radius) from the kernel's output `out`."""
+        P, U = self.horizon, self.control_horizon
         offset = 0
 
         def take(count, shape=None):

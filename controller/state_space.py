@@ -13,6 +13,7 @@ feed-through, as equation 8 assumes.
 
 import dataclasses
 import math
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import lapack
@@ -89,11 +90,21 @@ def arx_to_state_space(a, b, sample_time_s=None):
     if not math.isfinite(float(a.sum() + b.sum())):
         raise ValueError("ARX coefficients 'a' and 'b' must be finite")
     n = a.size
-    A = np.eye(n, k=1)
+    shift, C = _canonical_parts(n)
+    A = shift.copy()
     A[:, 0] = a
+    return ArxStateSpace(A, b.copy(), C, sample_time_s, True)
+
+
+@lru_cache(maxsize=None)
+def _canonical_parts(n):
+    """The superdiagonal of ones and the read-only ``C = [1, 0, ..., 0]`` of order n."""
+    shift = np.eye(n, k=1)
     C = np.zeros(n)
     C[0] = 1.0
-    return ArxStateSpace(A, b.copy(), C, sample_time_s, True)
+    shift.setflags(write=False)
+    C.setflags(write=False)
+    return shift, C
 
 
 def spectral_radius(matrix):

@@ -126,20 +126,32 @@ class OrderSelector:
         (Testing k against every higher order, as a first prototype did, gives
         more false order changes for no gain in detection: see the docs.)
         """
-        sums = self.windowed_sums()
-        n = self.max_order
-        top = sums[n]
-        if top is None or any(entry is None for entry in sums[1:n]):
+        # The sums of windowed_sums(), taken only as far as the test goes (it runs at
+        # every adapting sample): the highest order's, then the lower ones' in turn.
+        n, count, window, length = self.max_order, self.count, self.window, self.length
+        if count - n < 1:  # the highest order has no sample yet (the lower ones have)
             return OrderTest(None, float("nan"), float("nan"))
-        r_high, samples = top
+        cumulative = self.cumulative
+        c = count - n
+        history = cumulative[n]
+        if c > window:
+            r_high, samples = history[c % length] - history[(c - window) % length], window
+        else:
+            r_high, samples = history[c % length], c
         df2 = samples - 2 * n
         if df2 < 1 or r_high <= 0.0:
             return OrderTest(None, float("nan"), float("nan"))
         scale = df2 / r_high
         critical = self.critical
         for low in range(1, n):
+            c = count - low
+            history = cumulative[low]
+            if c > window:
+                r_low = history[c % length] - history[(c - window) % length]
+            else:
+                r_low = history[c % length]
             df1 = 2 * (n - low)
-            value = (sums[low][0] - r_high) / df1 * scale
+            value = (r_low - r_high) / df1 * scale
             threshold = critical[df1][df2]
             if value <= threshold:
                 return OrderTest(low, value, threshold)

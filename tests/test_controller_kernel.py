@@ -74,6 +74,21 @@ def test_law_is_predictive_law(horizon, control_horizon):
                                    rtol=1e-8, atol=1e-12)
 
 
+def test_the_kernel_forms_the_augmented_system_of_the_core():
+    rng = np.random.default_rng(11)
+    core = PredictiveCore(TUNED, 8)
+    law_kernel = kernel.LawKernel(20, 20)
+    for order in range(1, 9):
+        model = _random_model(rng, order)
+        law, stable, radius, system = law_kernel.build_arx(model, core.washout.pole, 0.04,
+                                                           check=True)
+        for ours, theirs in zip(system, core.augmented(model)):
+            np.testing.assert_array_equal(ours, theirs)
+        expected = law_kernel.build(*core.augmented(model), 0.04, model.order, check=True)
+        np.testing.assert_array_equal(law.plan_gain, expected[0].plan_gain)
+        assert (stable, radius) == expected[1:] or np.isnan(radius) and np.isnan(expected[2])
+
+
 def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
     rng = np.random.default_rng(7)
     core = PredictiveCore(TUNED, 8)
