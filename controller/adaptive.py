@@ -386,11 +386,10 @@ class PredictiveCore:
         self.weight = settings.control_weight  # R of the law (weight_scaling_gain changes it)
         self.planned = False  # the latest compute() planned within the guard
         self.clipped = False  # the latest apply() clipped the correction to the guard
-        # The law and its checks in C where the kernel covers them (N_u > 1, no travel
-        # weight, the washout on); otherwise, or without a C compiler, in numpy.
+        # The law and its checks in C where the kernel covers them (no travel weight, the
+        # washout on); otherwise, or without a C compiler, in numpy.
         self.kernel = None
-        if (settings.control_horizon > 1 and settings.travel_weight == 0.0
-                and self.washout.enabled):
+        if settings.travel_weight == 0.0 and self.washout.enabled:
             try:
                 self.kernel = LawKernel(settings.prediction_horizon, settings.control_horizon)
             except BuildError:

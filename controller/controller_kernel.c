@@ -1,6 +1,6 @@
 /* The controller's per-sample arithmetic in C: the predictive law's rebuild and its
- * fallback checks (cmmvib.controller.predictive.predictive_law for a control horizon
- * N_u > 1 without a state weight, and cmmvib.controller.adaptive.PredictiveCore._stability:
+ * fallback checks (cmmvib.controller.predictive.predictive_law without a state weight,
+ * and cmmvib.controller.adaptive.PredictiveCore._stability:
  * the model's poles by the Schur-Cohn recursion, the spectral radius of the predicted
  * closed loop), and the Kalman filter's updates for a model in observer canonical form
  * (cmmvib.controller.kalman.KalmanFilter).
@@ -255,8 +255,9 @@ void cmmvib_spectral_radius(int n, const double *m, double *work, double *radius
     if (spectral_radius(n, work, work + n * n, radius) != 0) *radius = INFINITY;
 }
 
-/* Build the law of (A, B, E, C) for N_p = P, N_u = U > 1 and weight R into `out` (layout
- * above) and, when `check` is set, the fallback checks:
+/* Build the law of (A, B, E, C) for N_p = P, N_u = U and weight R into `out` (layout
+ * above; with U = 1, the law of equation 10: hessian holds sum g_i^2 + R and plan the
+ * known-input gain g / hessian) and, when `check` is set, the fallback checks:
  *   *model_stable  1 / 0: the poles of the plant model (the first column of A's leading
  *                  plant_order x plant_order block) inside |z| < max_radius; -1 unchecked
  *   *radius        the spectral radius of A - B gain^T when the model is stable (inf if
@@ -304,6 +305,20 @@ int cmmvib_law_build(int n, const double *A, const double *B, const double *E, c
     }
     for (i = 0; i < P; i++)
         for (j = 0; j < U; j++) response[i * U + j] = i >= j ? forced[i - j] : 0.0;
+
+    if (U == 1) {  /* the one-move law of equation 10, in the order of its numpy code */
+        double denominator = 0.0;
+        for (i = 0; i < P; i++) denominator += forced[i] * forced[i];
+        denominator += R;
+        hessian[0] = denominator;
+        for (i = 0; i < P; i++) plan[i] = forced[i] / denominator;
+        for (j = 0; j < n; j++) {
+            double s = 0.0;
+            for (i = 0; i < P; i++) s += forced[i] * rows[(i + 1) * n + j];
+            gain[j] = s / denominator;
+        }
+        goto checks;
+    }
 
     /* The Hessian G^T G + R I. With G Toeplitz, (G^T G)[i][j] = sum_{k >= max(i, j)}
      * g_(k-i+1) g_(k-j+1) over k < P: its last row directly, then each entry from the one
@@ -356,6 +371,7 @@ int cmmvib_law_build(int n, const double *A, const double *B, const double *E, c
         for (j = 0; j < n; j++) gain[j] += factor * free_row[j];
     }
 
+checks:
     *model_stable = -1;
     *radius = NAN;
     if (!check) return 0;

@@ -1,6 +1,6 @@
 """The controller's per-sample arithmetic in C (``controller_kernel.c``).
 
-:class:`LawKernel` builds, for a control horizon N_u > 1 without a state weight, the same
+:class:`LawKernel` builds, for any control horizon without a state weight, the same
 :class:`~cmmvib.controller.predictive.PredictiveLaw` as
 :func:`~cmmvib.controller.predictive.predictive_law`, and with it the checks of
 :meth:`~cmmvib.controller.adaptive.PredictiveCore._stability` (the model's poles by the
@@ -100,25 +100,25 @@ def kalman_functions():
 
 
 class LawKernel:
-    """The C law rebuild for one prediction horizon N_p and control horizon N_u > 1.
+    """The C law rebuild for one prediction horizon N_p and control horizon N_u.
 
     Parameters
     ----------
     horizon, control_horizon : int
-        N_p and N_u, 1 < N_u <= N_p.
+        N_p and N_u, 1 <= N_u <= N_p (1: the one-move law of equation 10).
 
     Raises
     ------
     cmmvib.cosim.errors.BuildError
         No C compiler, or the kernel does not compile.
     ValueError
-        If the horizons are not 1 < N_u <= N_p.
+        If the horizons are not 1 <= N_u <= N_p.
     """
 
     def __init__(self, horizon, control_horizon):
         self.horizon, self.control_horizon = int(horizon), int(control_horizon)
-        if not 1 < self.control_horizon <= self.horizon:
-            raise ValueError(f"the kernel needs 1 < N_u <= N_p, got N_u = {control_horizon}, "
+        if not 1 <= self.control_horizon <= self.horizon:
+            raise ValueError(f"the kernel needs 1 <= N_u <= N_p, got N_u = {control_horizon}, "
                              f"N_p = {horizon}")
         library = load_library(SOURCE)
         self._size = library.cmmvib_law_size
@@ -243,8 +243,12 @@ class LawKernel:
         hessian = take(U * U, (U, U))
         plan = take(U * P, (U, P))
         gain = take(n)
-        law = PredictiveLaw(PredictionMatrices(rows[1:], forced), float(weight), gain, plan[0],
-                            known, plan, response, markov, None, None, hessian)
+        if U == 1:  # equation 10: no plan
+            law = PredictiveLaw(PredictionMatrices(rows[1:], forced), float(weight), gain,
+                                plan[0], known, known_markov=markov)
+        else:
+            law = PredictiveLaw(PredictionMatrices(rows[1:], forced), float(weight), gain,
+                                plan[0], known, plan, response, markov, None, None, hessian)
         stable = self._stable.value
         model_stable = None if stable < 0 else bool(stable)
         return law, model_stable, self._radius.value

@@ -35,40 +35,66 @@ def _random_model(rng, order, unstable=False):
     return arx_to_state_space(a, b, TUNED.sample_time_s)
 
 
-@pytest.mark.parametrize("horizon, control_horizon", [(20, 20), (12, 5), (4, 2)])
+def _rounding_scale(A, vector, count):
+    """``|v| |A|^i`` for i = 0..count-1: the scale of the rounding error of ``v A^i``,
+    however its products are ordered (the standard bound for a product is n eps times
+    the product of the absolute values)."""
+    rows = [np.abs(vector)]
+    for _ in range(count - 1):
+        rows.append(rows[-1] @ np.abs(A))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("horizon, control_horizon", [(20, 20), (12, 5), (4, 2), (4, 1), (20, 1)])
 def test_law_is_predictive_law(horizon, control_horizon):
     rng = np.random.default_rng(horizon + control_horizon)
     core = PredictiveCore(TUNED, 8)
     law_kernel = kernel.LawKernel(horizon, control_horizon)
+    eps = np.finfo(float).eps
     for trial in range(60):
         model = _random_model(rng, int(rng.integers(1, 9)))
         A, B, E, C = core.augmented(model)
+        n = A.shape[0]
         weight = float(rng.uniform(0.01, 1.0))
         reference = predictive_law(A, B, C, horizon, weight, known_input_matrix=E,
                                    control_horizon=control_horizon)
         law, stable, radius = law_kernel.build(A, B, E, C, weight)
         assert stable is None and np.isnan(radius)  # not checked
-        # The plan solves a system whose conditioning bounds the agreement of any two
-        # backward-stable solvers (LAPACK's Cholesky and the kernel's).
-        tolerance = 1e-14 * np.linalg.cond(reference.plan_hessian)
-        for name in ("state_gain", "known_gain", "plan_gain"):
-            ours, theirs = getattr(law, name), getattr(reference, name)
-            assert np.max(np.abs(ours - theirs)) <= tolerance * np.max(np.abs(theirs)), name
-        # C A^i by sequential products here and by doubling in numpy: equal to the
-        # rounding of the powers.
-        for name in ("known_response", "plan_response", "known_markov", "plan_hessian"):
-            theirs = getattr(reference, name)
-            np.testing.assert_allclose(getattr(law, name), theirs, rtol=1e-10,
-                                       atol=1e-13 * np.max(np.abs(theirs)), err_msg=name)
-        for ours, theirs in ((law.matrices.free, reference.matrices.free),
-                             (law.matrices.forced, reference.matrices.forced)):
-            np.testing.assert_allclose(ours, theirs, rtol=1e-10, atol=1e-13 * np.max(np.abs(theirs)))
-        # And what it must be: H plan = G^T, the gain from the plan's first row.
-        residual = law.plan_hessian @ law.plan_gain - law.plan_response.T
-        assert np.max(np.abs(residual)) <= 1e-12 * np.max(np.abs(law.plan_hessian))
-        np.testing.assert_allclose(law.state_gain, law.plan_gain[0] @ law.matrices.free,
-                                   rtol=1e-12, atol=1e-15)
-        state = rng.normal(size=A.shape[0])
+        # 1. The powers C A^i (sequential products here, doubling in numpy) and the Markov
+        # parameters agree within twice the rounding bound of either.
+        scale = _rounding_scale(A, C, horizon + 1)
+        bound = 4.0 * (horizon + 1) * n * eps
+        assert np.all(np.abs(law.matrices.free - reference.matrices.free) <= bound * scale[1:])
+        for ours, theirs, vector in ((law.matrices.forced, reference.matrices.forced, B),
+                                     (law.known_markov, reference.known_markov, E)):
+            assert np.all(np.abs(ours - theirs) <= bound * (scale[:-1] @ np.abs(vector)))
+        np.testing.assert_allclose(law.known_response, np.cumsum(law.known_markov), rtol=1e-13,
+                                   atol=1e-16)
+        # 2. The law from those: what predictive_law's algebra gives on the kernel's own
+        # powers (the plan solves a system whose conditioning bounds the agreement of two
+        # backward-stable solvers, LAPACK's Cholesky and the kernel's).
+        g, free = law.matrices.forced, law.matrices.free
+        if control_horizon == 1:  # equation 10 has no plan
+            assert law.plan_gain is law.plan_response is law.plan_hessian is None
+            denominator = g @ g + weight
+            np.testing.assert_allclose(law.known_gain, g / denominator, rtol=1e-13, atol=1e-300)
+            assert np.all(np.abs(law.state_gain - g @ free / denominator)
+                          <= 1e-13 * (np.abs(g) @ np.abs(free)) / denominator)
+        else:
+            G = np.array([[g[i - j] if i >= j else 0.0 for j in range(control_horizon)]
+                          for i in range(horizon)])
+            np.testing.assert_array_equal(law.plan_response, G)
+            hessian = G.T @ G + weight * np.eye(control_horizon)
+            assert np.all(np.abs(law.plan_hessian - hessian)
+                          <= 4.0 * horizon * eps * (np.abs(G).T @ np.abs(G) + weight))
+            plan = np.linalg.solve(hessian, G.T)
+            tolerance = 1e-14 * np.linalg.cond(hessian) * np.max(np.abs(plan))
+            assert np.max(np.abs(law.plan_gain - plan)) <= tolerance
+            np.testing.assert_array_equal(law.known_gain, law.plan_gain[0])
+            assert np.all(np.abs(law.state_gain - law.plan_gain[0] @ free)
+                          <= 1e-13 * (np.abs(law.plan_gain[0]) @ np.abs(free)))
+        # 3. And the command of the two laws for a state and a held reference.
+        state = rng.normal(size=n)
         np.testing.assert_allclose(law.command(state, law.known_response * 0.5),
                                    reference.command(state, reference.known_response * 0.5),
                                    rtol=1e-8, atol=1e-12)
@@ -150,7 +176,7 @@ def test_the_kernel_declines_what_numpy_must_decide():
     huge = arx_to_state_space([1.0, 0.0], [1e200, 1e200])
     assert law_kernel.build(*core.augmented(huge), 1e-300) is None
     with pytest.raises(ValueError, match="N_u"):
-        kernel.LawKernel(20, 1)
+        kernel.LawKernel(4, 5)
 
 
 def _kalman_pair(order):
@@ -194,14 +220,14 @@ def test_kalman_updates_are_the_numpy_updates():
     np.testing.assert_array_equal(compiled.covariance, reference.covariance)
 
 
-def _closed_loop(with_kernel, seconds=6.0):
+def _closed_loop(with_kernel, settings, seconds=6.0):
     plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=2)
-    controller = AdaptiveController(TUNED)
+    controller = AdaptiveController(settings)
     assert controller.core.kernel is not None
     if not with_kernel:
         controller.core.kernel = None
         controller.core.kalman._measurement_c = controller.core.kalman._time_c = None
-    samples = int(seconds * TUNED.sample_rate_hz)
+    samples = int(seconds * settings.sample_rate_hz)
     phase = np.arange(samples) % 1200
     reference = 2.0 * ((phase < 400).astype(float) - ((phase >= 600) & (phase < 1000)))
     direction = np.where(phase < 600, 1.0, -1.0)
@@ -215,9 +241,10 @@ def _closed_loop(with_kernel, seconds=6.0):
     return np.array(commands), reasons, np.array(radii)
 
 
-def test_controller_with_the_kernel_is_the_numpy_controller():
-    commands, reasons, radii = _closed_loop(True)
-    expected, expected_reasons, expected_radii = _closed_loop(False)
+@pytest.mark.parametrize("name", ["tuned", "paper"])
+def test_controller_with_the_kernel_is_the_numpy_controller(name):
+    commands, reasons, radii = _closed_loop(True, preset(name))
+    expected, expected_reasons, expected_radii = _closed_loop(False, preset(name))
     assert reasons == expected_reasons
     assert {"", "cold_start"} <= set(reasons)
     np.testing.assert_allclose(commands, expected, rtol=0, atol=1e-9 * np.max(np.abs(expected)))
