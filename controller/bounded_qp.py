@@ -11,15 +11,22 @@ the plan"). Two methods:
   SIAM J. Optim. 13, 2002): guess the bounds that hold from the last point and
   its multipliers, solve, repeat until the guess repeats; on the controller's
   problems it settles in 1-3 solves, and its answer is accepted only if the KKT
-  conditions hold;
+  conditions hold. It runs in C (``controller_kernel.c``,
+  :func:`cmmvib.controller.kernel.bounded_qp_function`) when the kernel builds;
+  :func:`_primal_dual` is the same iteration in numpy, the reference and the
+  fallback;
 * otherwise a primal active-set method (Nocedal & Wright, *Numerical
   Optimization*, 2nd ed., algorithm 16.3, specialised to bounds), which starts
   from the unconstrained minimiser projected onto the bounds and ends, in
   finitely many steps, at the point whose KKT conditions hold.
 """
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.linalg import lapack
+
+from cmmvib.cosim.errors import BuildError
 
 __all__ = ["BoundedQpResult", "solve_bounded_qp", "solve_positive_definite"]
 
@@ -91,7 +98,7 @@ def solve_bounded_qp(hessian, gradient, lower, upper, max_iterations=None, start
     x = solve_positive_definite(hessian, -gradient) if start is None else np.array(start, dtype=float)
     if np.all(x >= lower) and np.all(x <= upper):
         return BoundedQpResult(x, np.zeros(n, dtype=bool), 0)
-    fast = _primal_dual(hessian, gradient, lower, upper, x)
+    fast = _kernel_primal_dual(hessian, gradient, lower, upper, x)
     if fast is not None:
         return fast
     x = np.minimum(np.maximum(x, lower), upper)
@@ -153,6 +160,42 @@ def solve_positive_definite(matrix, rhs):
     if info != 0:
         return np.linalg.solve(matrix, rhs)
     return solution
+
+
+@lru_cache(maxsize=1)
+def _kernel():
+    """The C iteration, or None without a compiler (the kernel imports this module's users)."""
+    from cmmvib.controller.kernel import bounded_qp_function, new_array
+
+    try:
+        return bounded_qp_function(), new_array
+    except BuildError:
+        return None
+
+
+def _kernel_primal_dual(hessian, gradient, lower, upper, x, max_iterations=8):
+    """:func:`_primal_dual` in C; the numpy one where the kernel is missing or its
+    Cholesky factorisation failed (numpy then falls back to LU)."""
+    kernel = _kernel()
+    if kernel is None:
+        return _primal_dual(hessian, gradient, lower, upper, x, max_iterations)
+    function, new_array = kernel
+    n = x.size
+    buffer, base = new_array(2 * n * n + 9 * n)  # H, g, lower, upper, x, active; work
+    step = buffer.itemsize
+    buffer[:n * n] = hessian.reshape(-1)
+    buffer[n * n:n * n + n] = gradient
+    buffer[n * n + n:n * n + 2 * n] = lower
+    buffer[n * n + 2 * n:n * n + 3 * n] = upper
+    buffer[n * n + 3 * n:n * n + 4 * n] = x
+    offsets = [base + (n * n + i * n) * step for i in range(6)]
+    status = function(n, base, *offsets[:5], max_iterations, base + (n * n + 5 * n) * step)
+    if status < 0:
+        return _primal_dual(hessian, gradient, lower, upper, x, max_iterations)
+    if status == 0:
+        return None
+    active = buffer[n * n + 4 * n:n * n + 5 * n].view(np.intc)[:n] != 0
+    return BoundedQpResult(buffer[n * n + 3 * n:n * n + 4 * n].copy(), active, status)
 
 
 def _primal_dual(hessian, gradient, lower, upper, x, max_iterations=8):

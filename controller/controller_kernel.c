@@ -451,3 +451,97 @@ int cmmvib_law_build_arx(int m, const double *a, const double *b, double pole, i
     return cmmvib_law_build(n, A, B, E, C, P, U, R, check, m, max_radius, out + n * n + 3 * n,
                             work, model_stable, radius);
 }
+
+/* The primal-dual active-set iteration of cmmvib.controller.bounded_qp._primal_dual for
+ * min 1/2 x^T H x + g^T x with lower <= x <= upper (+-inf: no bound), in its order of
+ * steps: guess the held bounds from the point and its multipliers, solve over the free
+ * variables, repeat until the guess repeats.
+ *   x       in: the unconstrained minimiser; out: the minimiser (clipped to the bounds)
+ *   active  out: 1 where a bound holds (n ints)
+ *   work    n * n + 4 n doubles
+ * Returns the iterations used when the guess settled and the KKT conditions hold; 0 when
+ * it did not settle in max_iterations or the KKT check failed, -1 when a Cholesky
+ * factorisation failed (the caller's methods then decide; x is then undefined). */
+int cmmvib_bounded_qp(int n, const double *H, const double *g, const double *lower,
+                      const double *upper, double *x, int *active, int max_iterations,
+                      double *work) {
+    double *chol = work, *rhs = work + n * n, *multiplier = rhs + n;
+    int *flags = (int *)(multiplier + n);  /* 4 n ints in the last 2 n doubles */
+    int *at_lower = flags, *at_upper = flags + n, *new_lower = flags + 2 * n;
+    int *new_upper = flags + 3 * n, *free_index = active;  /* active is scratch until the end */
+    int iteration, i, j, k;
+    for (i = 0; i < n; i++) {
+        at_lower[i] = x[i] < lower[i];
+        at_upper[i] = x[i] > upper[i];
+    }
+    for (iteration = 1; iteration <= max_iterations; iteration++) {
+        int m = 0, same = 1;
+        for (i = 0; i < n; i++) {
+            if (!(at_lower[i] || at_upper[i])) free_index[m++] = i;
+            x[i] = at_lower[i] ? lower[i] : upper[i];
+        }
+        if (m > 0) {
+            /* rhs = -g[free] - H[free, held] x[held]; chol: the Cholesky factor of H[free, free] */
+            for (i = 0; i < m; i++) {
+                int r = free_index[i];
+                double s = -g[r];
+                for (j = 0; j < n; j++)
+                    if (at_lower[j] || at_upper[j]) s -= H[r * n + j] * x[j];
+                rhs[i] = s;
+            }
+            for (j = 0; j < m; j++) {
+                double d = H[free_index[j] * n + free_index[j]];
+                for (k = 0; k < j; k++) d -= chol[j * m + k] * chol[j * m + k];
+                if (!(d > 0.0 && isfinite(d))) return -1;
+                chol[j * m + j] = sqrt(d);
+                for (i = j + 1; i < m; i++) {
+                    double s = H[free_index[i] * n + free_index[j]];
+                    for (k = 0; k < j; k++) s -= chol[i * m + k] * chol[j * m + k];
+                    chol[i * m + j] = s / chol[j * m + j];
+                }
+            }
+            for (i = 0; i < m; i++) {  /* L y = rhs */
+                double s = rhs[i];
+                for (k = 0; k < i; k++) s -= chol[i * m + k] * rhs[k];
+                rhs[i] = s / chol[i * m + i];
+            }
+            for (i = m - 1; i >= 0; i--) {  /* L^T x = y */
+                double s = rhs[i];
+                for (k = i + 1; k < m; k++) s -= chol[k * m + i] * rhs[k];
+                rhs[i] = s / chol[i * m + i];
+            }
+            for (i = 0; i < m; i++) x[free_index[i]] = rhs[i];
+        }
+        for (i = 0; i < n; i++) {  /* H x + g at the held bounds (> 0 lower, < 0 upper), else 0 */
+            double s = g[i];
+            if (!(at_lower[i] || at_upper[i])) {
+                multiplier[i] = 0.0;
+                continue;
+            }
+            for (j = 0; j < n; j++) s += H[i * n + j] * x[j];
+            multiplier[i] = s;
+        }
+        for (i = 0; i < n; i++) {
+            new_lower[i] = isfinite(lower[i]) && multiplier[i] + lower[i] > x[i];
+            new_upper[i] = isfinite(upper[i]) && x[i] - multiplier[i] > upper[i] && !new_lower[i];
+            if (new_lower[i] != at_lower[i] || new_upper[i] != at_upper[i]) same = 0;
+        }
+        if (same) {
+            for (i = 0; i < n; i++) {
+                if (at_lower[i] && !(multiplier[i] >= 0.0)) return 0;
+                if (at_upper[i] && !(multiplier[i] <= 0.0)) return 0;
+            }
+            for (i = 0; i < n; i++) {
+                if (x[i] < lower[i]) x[i] = lower[i];
+                if (x[i] > upper[i]) x[i] = upper[i];
+                active[i] = at_lower[i] || at_upper[i];
+            }
+            return iteration;
+        }
+        for (i = 0; i < n; i++) {
+            at_lower[i] = new_lower[i];
+            at_upper[i] = new_upper[i];
+        }
+    }
+    return 0;
+}

@@ -25,7 +25,8 @@ import numpy as np
 from cmmvib.controller.predictive import PredictionMatrices, PredictiveLaw
 from cmmvib.ident.kernel import load_library
 
-__all__ = ["SOURCE", "LawKernel", "address", "kalman_functions", "new_array", "spectral_radius"]
+__all__ = ["SOURCE", "LawKernel", "address", "bounded_qp_function", "kalman_functions", "new_array",
+           "spectral_radius"]
 
 #: The C source of the kernel.
 SOURCE = Path(__file__).with_name("controller_kernel.c")
@@ -77,6 +78,23 @@ def spectral_radius(matrix):
     radius = np.empty(1)
     function(n, address(matrix), address(work), address(radius))
     return float(radius[0])
+
+
+def bounded_qp_function():
+    """The C function ``cmmvib_bounded_qp`` (the primal-dual active-set iteration of
+    :mod:`cmmvib.controller.bounded_qp`; arguments: see ``controller_kernel.c``).
+
+    Raises
+    ------
+    cmmvib.cosim.errors.BuildError
+        No C compiler, or the kernel does not compile.
+    """
+    function = load_library(SOURCE).cmmvib_bounded_qp
+    pointer = ctypes.c_void_p
+    function.argtypes = [ctypes.c_int, pointer, pointer, pointer, pointer, pointer, pointer,
+                         ctypes.c_int, pointer]
+    function.restype = ctypes.c_int
+    return function
 
 
 def kalman_functions():

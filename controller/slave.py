@@ -25,6 +25,8 @@ asks of ``calculate_outputs``).
 
 import math
 
+import numpy as np
+
 from cmmvib.controller.adaptive import FALLBACK_REASONS
 from cmmvib.cosim.cases import SampledController
 from cmmvib.cosim.slave import Variable
@@ -96,6 +98,13 @@ class _CachedSample:
         return self._command
 
 
+def _place(indices):
+    """(slice or index array, count) of a vector's locals."""
+    if indices == list(range(indices[0], indices[0] + len(indices))):
+        return slice(indices[0], indices[0] + len(indices)), len(indices)
+    return np.array(indices), len(indices)
+
+
 class _RecordingSlave(SampledController):
     """Shared part of the predictive slaves: caches the step and logs the record."""
 
@@ -105,12 +114,12 @@ class _RecordingSlave(SampledController):
         self._cache = _CachedSample()
         self._max_order = max_order
         self._horizon = horizon
-        self._scalar_index = [self.index(n) for n, _, _ in _SCALARS]
+        self._scalar_index = np.array([self.index(n) for n, _, _ in _SCALARS])
         orders = range(1, max_order + 1)
-        self._a_index = [self.index(f"a_{i}") for i in orders]
-        self._b_index = [self.index(f"b_{i}") for i in orders]
-        self._x_index = [self.index(f"x_{i}") for i in orders]
-        self._y_index = [self.index(f"y_pred_{i}") for i in range(1, horizon + 1)]
+        # Each vector's locals, as a slice where they are consecutive (one assignment).
+        self._vectors = [_place([self.index(f"{prefix}_{i}") for i in numbers])
+                         for prefix, numbers in (("a", orders), ("b", orders), ("x", orders),
+                                                 ("y_pred", range(1, horizon + 1)))]
 
     def command(self, sample):
         return self._cache.command(sample, self.controller.step)
@@ -140,13 +149,17 @@ class _RecordingSlave(SampledController):
             record.model_regime, float(record.models_restored), float(record.model_projected),
             record.control_weight,
         )
-        for index, value in zip(self._scalar_index, scalars):
-            v[index] = value
-        for indices, values in ((self._a_index, record.a), (self._b_index, record.b),
-                                (self._x_index, record.state), (self._y_index, record.predicted_outputs)):
-            count = min(len(indices), len(values))
-            for position in range(len(indices)):
-                v[indices[position]] = values[position] if position < count else 0.0
+        v[self._scalar_index] = scalars
+        for (place, size), values in zip(self._vectors, (record.a, record.b, record.state,
+                                                         record.predicted_outputs)):
+            count = min(size, len(values))  # a lower order or no prediction: zeros after
+            if isinstance(place, slice):
+                start = place.start
+                v[start:start + count] = values[:count]
+                v[start + count:place.stop] = 0.0
+            else:
+                v[place[:count]] = values[:count]
+                v[place[count:]] = 0.0
 
     def metadata(self):
         data = super().metadata()

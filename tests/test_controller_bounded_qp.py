@@ -217,14 +217,14 @@ def test_the_fast_path_solves_every_plan_of_a_closed_loop_run(monkeypatch):
     from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
 
     solved = []
-    original = bounded_qp._primal_dual
+    original = bounded_qp._kernel_primal_dual  # the iteration in C (numpy without a compiler)
 
-    def recording(hessian, gradient, lower, upper, x, **kwargs):
-        result = original(hessian, gradient, lower, upper, x, **kwargs)
-        solved.append((hessian, gradient, lower, upper, result))
+    def recording(hessian, gradient, lower, upper, x, *args):
+        result = original(hessian, gradient, lower, upper, x, *args)
+        solved.append((hessian, gradient, lower, upper, x.copy(), result))
         return result
 
-    monkeypatch.setattr(bounded_qp, "_primal_dual", recording)
+    monkeypatch.setattr(bounded_qp, "_kernel_primal_dual", recording)
     controller = AdaptiveController(TUNED)
     plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=7)
     program = [2.0] * 400 + [0.0] * 240 + [-2.0] * 400 + [0.0] * 240
@@ -233,7 +233,50 @@ def test_the_fast_path_solves_every_plan_of_a_closed_loop_run(monkeypatch):
     assert len(solved) > 20
     assert all(result is not None for *_, result in solved)
     upper_bounded = 0
-    for hessian, gradient, lower, upper, result in solved:
+    for hessian, gradient, lower, upper, start, result in solved:
         upper_bounded += bool(np.isfinite(upper).any())
         np.testing.assert_allclose(result.x, _reference(hessian, gradient, lower, upper), atol=1e-7)
+        # and the C iteration is the numpy one: the same bounds held, the same minimiser
+        expected = bounded_qp._primal_dual(hessian, gradient, lower, upper, start)
+        np.testing.assert_array_equal(result.active, expected.active)
+        assert result.iterations == expected.iterations
+        np.testing.assert_allclose(result.x, expected.x, rtol=1e-9, atol=1e-12)
     assert 0 < upper_bounded < len(solved)  # guards from above (down steps) and from below
+
+
+def test_the_c_iteration_is_the_numpy_iteration_on_random_problems():
+    rng = np.random.default_rng(21)
+    outcomes = set()
+    for trial in range(300):
+        n = int(rng.integers(1, 25))
+        factor = rng.normal(size=(n, n))
+        hessian = factor @ factor.T + 0.1 * np.eye(n)
+        gradient = rng.normal(size=n) * 3.0
+        lower = np.where(rng.random(n) < 0.6, rng.normal(size=n) - 0.5, -np.inf)
+        upper = np.where(rng.random(n) < 0.3, np.maximum(lower, 0.0) + rng.random(n), np.inf)
+        start = np.linalg.solve(hessian, -gradient)
+        ours = bounded_qp._kernel_primal_dual(hessian, gradient, lower, upper, start)
+        theirs = bounded_qp._primal_dual(hessian, gradient, lower, upper, start)
+        outcomes.add(theirs is None)
+        if theirs is None:  # did not settle (or failed its KKT check): the primal method decides
+            assert ours is None
+            continue
+        np.testing.assert_array_equal(ours.active, theirs.active)
+        assert ours.iterations == theirs.iterations
+        np.testing.assert_allclose(ours.x, theirs.x, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ours.x, _reference(hessian, gradient, lower, upper), atol=1e-6)
+    assert outcomes == {True, False}  # both outcomes were met
+
+
+def test_without_the_kernel_the_numpy_iteration_runs(monkeypatch):
+    rng = np.random.default_rng(5)
+    factor = rng.normal(size=(6, 6))
+    hessian = factor @ factor.T + np.eye(6)
+    gradient = rng.normal(size=6) * 3.0
+    lower, upper = np.full(6, -0.2), np.full(6, np.inf)
+    compiled = solve_bounded_qp(hessian, gradient, lower, upper)
+    monkeypatch.setattr(bounded_qp, "_kernel", lambda: None)
+    fallback = solve_bounded_qp(hessian, gradient, lower, upper)
+    assert compiled.active.any()  # a bound holds: the iteration ran
+    np.testing.assert_array_equal(fallback.active, compiled.active)
+    np.testing.assert_allclose(fallback.x, compiled.x, rtol=1e-9, atol=1e-12)
