@@ -393,7 +393,7 @@ class PredictiveCore:
             try:
                 self.kernel = LawKernel(settings.prediction_horizon, settings.control_horizon)
             except BuildError:
-                self.kernel = None
+                pass
 
     def augmented(self, model):
         """Plant model with the washout appended: (A, B, E, C) of the law's system.

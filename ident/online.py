@@ -17,8 +17,6 @@ the two abrupt-change detectors on the highest order's residual.
 
 import math
 
-import numpy as np
-
 from cmmvib.cosim.errors import DataError
 from cmmvib.ident.order import OrderSelector
 from cmmvib.ident.results import IdentificationEvent, IdentificationStep
