@@ -386,10 +386,10 @@ class PredictiveCore:
         self.weight = settings.control_weight  # R of the law (weight_scaling_gain changes it)
         self.planned = False  # the latest compute() planned within the guard
         self.clipped = False  # the latest apply() clipped the correction to the guard
-        # The law and its checks in C where the kernel covers them (no travel weight, the
-        # washout on); otherwise, or without a C compiler, in numpy.
+        # The law and its checks in C where the kernel covers them (the washout on);
+        # otherwise, or without a C compiler, in numpy.
         self.kernel = None
-        if settings.travel_weight == 0.0 and self.washout.enabled:
+        if self.washout.enabled:
             try:
                 self.kernel = LawKernel(settings.prediction_horizon, settings.control_horizon)
             except BuildError:
@@ -458,7 +458,8 @@ class PredictiveCore:
             built = None
             if self.kernel is not None and model.canonical:
                 built = self.kernel.build_arx(model, self.washout.pole, self.weight,
-                                              settings.max_spectral_radius, check_stability)
+                                              settings.max_spectral_radius, check_stability,
+                                              settings.travel_weight)
             if built is not None:  # the kernel formed the augmented system itself
                 law, model_stable, loop_radius, (A, B, E, C) = built
                 reason = self._stability_reason(model_stable, loop_radius)

@@ -18,19 +18,26 @@
 
 #include <float.h>
 #include <math.h>
+#include <stddef.h>
 
-/* Offsets of the outputs in `out` (in doubles), in this order:
- *   rows     (P + 1) x n   C A^i, i = 0..P (rows 1..P are the free response F)
- *   forced   P             g_i = C A^(i-1) B, i = 1..P
- *   markov   P             C A^(i-1) E
- *   known    P             cumulative sums of markov: the response to a held unit input
- *   response P x U         G[i][j] = g_(i-j+1) for i >= j, else 0
- *   hessian  U x U         G^T G + R I
- *   plan     U x P         hessian^-1 G^T
- *   gain     n             plan[0] . F: the state gain of the law's first move
- * Their total is cmmvib_law_size(n, P, U). */
-int cmmvib_law_size(int n, int P, int U) {
-    return (P + 1) * n + 3 * P + P * U + U * U + U * P + n;
+/* Offsets of the outputs in `out` (in doubles), in this order; Q = P, or 2 P with a state
+ * weight w (a second output z = w x whose predictions the cost counts too):
+ *   rows      (P + 1) x n   C A^i, i = 0..P (rows 1..P are the free response F)
+ *   forced    P             g_i = C A^(i-1) B, i = 1..P
+ *   markov    P             C A^(i-1) E
+ *   known     P             cumulative sums of markov: the response to a held unit input
+ *   response  P x U         G[i][j] = g_(i-j+1) for i >= j, else 0
+ *   hessian   U x U         G^T G (+ G_w^T G_w) + R I
+ *   plan      U x Q         hessian^-1 [G^T (, G_w^T)]
+ *   gain      n             plan[0] . [F (; F_w)]: the state gain of the law's first move
+ * and with a state weight:
+ *   rows_w    (P + 1) x n   w A^i (rows 1..P are F_w)
+ *   forced_w  P             w A^(i-1) B
+ *   response_w P x U        G_w, from forced_w as G from forced
+ * Their total is cmmvib_law_size(n, P, U, weighted). */
+int cmmvib_law_size(int n, int P, int U, int weighted) {
+    int size = (P + 1) * n + 3 * P + P * U + U * U + U * P + n;
+    return weighted ? size + U * P + (P + 1) * n + P + P * U : size;
 }
 
 /* Doubles of scratch that cmmvib_law_build needs. */
@@ -255,33 +262,11 @@ void cmmvib_spectral_radius(int n, const double *m, double *work, double *radius
     if (spectral_radius(n, work, work + n * n, radius) != 0) *radius = INFINITY;
 }
 
-/* Build the law of (A, B, E, C) for N_p = P, N_u = U and weight R into `out` (layout
- * above; with U = 1, the law of equation 10: hessian holds sum g_i^2 + R and plan the
- * known-input gain g / hessian) and, when `check` is set, the fallback checks:
- *   *model_stable  1 / 0: the poles of the plant model (the first column of A's leading
- *                  plant_order x plant_order block) inside |z| < max_radius; -1 unchecked
- *   *radius        the spectral radius of A - B gain^T when the model is stable (inf if
- *                  not finite or the eigenvalues did not converge), NaN otherwise
- * Returns 0 on success; 1 when an input is not finite or the Hessian is not positive
- * definite in floating point (the caller then takes the numpy path, which decides). */
-int cmmvib_law_build(int n, const double *A, const double *B, const double *E, const double *C,
-                     int P, int U, double R, int check, int plant_order, double max_radius,
-                     double *out, double *work, int *model_stable, double *radius) {
-    double *rows = out, *forced = rows + (P + 1) * n, *markov = forced + P, *known = markov + P;
-    double *response = known + P, *hessian = response + P * U, *plan = hessian + U * U;
-    double *gain = plan + U * P;
-    double *chol = work, *loop = work + U * U, *v = loop + n * n, *sc = v + n;
-    double sum;
+/* C A^i for i = 0..P into rows ((P + 1) x n, each row a sum of A's rows), and from
+ * C A^(i-1) the Markov parameters of B (and of E, when markov is not NULL). */
+static void powers(int n, const double *A, const double *B, const double *E, const double *C,
+                   int P, double *rows, double *forced, double *markov) {
     int i, j, k;
-
-    for (i = 0; i < n * n; i++)
-        if (!isfinite(A[i])) return 1;
-    for (i = 0; i < n; i++)
-        if (!(isfinite(B[i]) && isfinite(E[i]) && isfinite(C[i]))) return 1;
-    if (!(isfinite(R) && R > 0.0)) return 1;
-
-    /* C A^i (row by row: each a sum of A's rows), and the Markov parameters of B and E
-     * from C A^(i-1). */
     for (j = 0; j < n; j++) rows[j] = C[j];
     for (i = 1; i <= P; i++) {
         const double *previous = rows + (i - 1) * n;
@@ -289,15 +274,49 @@ int cmmvib_law_build(int n, const double *A, const double *B, const double *E, c
         for (j = 0; j < n; j++) {
             row[j] = 0.0;
             g += previous[j] * B[j];
-            h += previous[j] * E[j];
+            if (markov) h += previous[j] * E[j];
         }
         for (k = 0; k < n; k++) {
             const double factor = previous[k], *a_row = A + k * n;
             for (j = 0; j < n; j++) row[j] += factor * a_row[j];
         }
         forced[i - 1] = g;
-        markov[i - 1] = h;
+        if (markov) markov[i - 1] = h;
     }
+}
+
+/* Build the law of (A, B, E, C) for N_p = P, N_u = U and weight R into `out` (layout
+ * above; with U = 1, the law of equation 10: hessian holds sum g_i^2 (+ sum g_w,i^2) + R
+ * and plan the known-input gain g / hessian), with the state weight W (NULL: none), and,
+ * when `check` is set, the fallback checks:
+ *   *model_stable  1 / 0: the poles of the plant model (the first column of A's leading
+ *                  plant_order x plant_order block) inside |z| < max_radius; -1 unchecked
+ *   *radius        the spectral radius of A - B gain^T when the model is stable (inf if
+ *                  not finite or the eigenvalues did not converge), NaN otherwise
+ * Returns 0 on success; 1 when an input is not finite, the weighted output responds to
+ * the known input, or the Hessian is not positive definite in floating point (the caller
+ * then takes the numpy path, which decides). */
+int cmmvib_law_build(int n, const double *A, const double *B, const double *E, const double *C,
+                     const double *W, int P, int U, double R, int check, int plant_order,
+                     double max_radius, double *out, double *work, int *model_stable,
+                     double *radius) {
+    int Q = W ? 2 * P : P;
+    double *rows = out, *forced = rows + (P + 1) * n, *markov = forced + P, *known = markov + P;
+    double *response = known + P, *hessian = response + P * U, *plan = hessian + U * U;
+    double *gain = plan + U * Q;
+    double *rows_w = gain + n, *forced_w = rows_w + (P + 1) * n, *response_w = forced_w + P;
+    double *chol = work, *loop = work + U * U, *v = loop + n * n, *sc = v + n;
+    double sum;
+    int i, j, k;
+
+    for (i = 0; i < n * n; i++)
+        if (!isfinite(A[i])) return 1;
+    for (i = 0; i < n; i++)
+        if (!(isfinite(B[i]) && isfinite(E[i]) && isfinite(C[i]) && (!W || isfinite(W[i]))))
+            return 1;
+    if (!(isfinite(R) && R > 0.0)) return 1;
+
+    powers(n, A, B, E, C, P, rows, forced, markov);
     sum = 0.0;
     for (i = 0; i < P; i++) {
         sum += markov[i];
@@ -305,33 +324,55 @@ int cmmvib_law_build(int n, const double *A, const double *B, const double *E, c
     }
     for (i = 0; i < P; i++)
         for (j = 0; j < U; j++) response[i * U + j] = i >= j ? forced[i - j] : 0.0;
+    if (W) {
+        powers(n, A, B, E, W, P, rows_w, forced_w, NULL);
+        for (i = 0; i < P; i++) {  /* z must not respond to the known input */
+            double s = 0.0;
+            for (j = 0; j < n; j++) s += rows_w[i * n + j] * E[j];
+            if (s != 0.0) return 1;
+        }
+        for (i = 0; i < P; i++)
+            for (j = 0; j < U; j++) response_w[i * U + j] = i >= j ? forced_w[i - j] : 0.0;
+    }
 
     if (U == 1) {  /* the one-move law of equation 10, in the order of its numpy code */
-        double denominator = 0.0;
+        double denominator = 0.0, extra = 0.0;
         for (i = 0; i < P; i++) denominator += forced[i] * forced[i];
         denominator += R;
+        if (W) {
+            for (i = 0; i < P; i++) extra += forced_w[i] * forced_w[i];
+            denominator += extra;
+        }
         hessian[0] = denominator;
         for (i = 0; i < P; i++) plan[i] = forced[i] / denominator;
+        if (W)
+            for (i = 0; i < P; i++) plan[P + i] = forced_w[i] / denominator;
         for (j = 0; j < n; j++) {
-            double s = 0.0;
+            double s = 0.0, t = 0.0;
             for (i = 0; i < P; i++) s += forced[i] * rows[(i + 1) * n + j];
-            gain[j] = s / denominator;
+            if (W)
+                for (i = 0; i < P; i++) t += forced_w[i] * rows_w[(i + 1) * n + j];
+            gain[j] = (s + t) / denominator;
         }
         goto checks;
     }
 
-    /* The Hessian G^T G + R I. With G Toeplitz, (G^T G)[i][j] = sum_{k >= max(i, j)}
-     * g_(k-i+1) g_(k-j+1) over k < P: its last row directly, then each entry from the one
-     * below and to the right, (G^T G)[i][j] = (G^T G)[i+1][j+1] + g_(P-i) g_(P-j), a sum of
-     * the same terms (the diagonal: of positive ones, without cancellation). */
+    /* The Hessian G^T G (+ G_w^T G_w) + R I. With G Toeplitz, (G^T G)[i][j] =
+     * sum_{k >= max(i, j)} g_(k-i+1) g_(k-j+1) over k < P: its last row directly, then each
+     * entry from the one below and to the right, (G^T G)[i][j] = (G^T G)[i+1][j+1] +
+     * g_(P-i) g_(P-j), a sum of the same terms (the diagonal: of positive ones, without
+     * cancellation); the same for G_w, in the same sums. */
     for (j = 0; j < U; j++) {
         double s = 0.0;
         for (k = U - 1; k < P; k++) s += forced[k - (U - 1)] * forced[k - j];
+        if (W)
+            for (k = U - 1; k < P; k++) s += forced_w[k - (U - 1)] * forced_w[k - j];
         hessian[(U - 1) * U + j] = hessian[j * U + U - 1] = s;
     }
     for (i = U - 2; i >= 0; i--)
         for (j = i; j >= 0; j--) {
             double s = hessian[(i + 1) * U + j + 1] + forced[P - 1 - i] * forced[P - 1 - j];
+            if (W) s += forced_w[P - 1 - i] * forced_w[P - 1 - j];
             hessian[i * U + j] = hessian[j * U + i] = s;
         }
     for (i = 0; i < U; i++) hessian[i * U + i] += R;
@@ -347,29 +388,37 @@ int cmmvib_law_build(int n, const double *A, const double *B, const double *E, c
             chol[i * U + j] = s / chol[j * U + j];
         }
     }
-    /* plan = H^-1 G^T: L Y = G^T, then L^T X = Y, a row of all P columns at a time. */
+    /* plan = H^-1 [G^T, G_w^T]: L Y = the right-hand sides, then L^T X = Y, a row of all
+     * Q columns at a time. */
     for (i = 0; i < U; i++) {
-        double *row = plan + i * P, scale = 1.0 / chol[i * U + i];
+        double *row = plan + i * Q, scale = 1.0 / chol[i * U + i];
         for (j = 0; j < P; j++) row[j] = response[j * U + i];
+        if (W)
+            for (j = 0; j < P; j++) row[P + j] = response_w[j * U + i];
         for (k = 0; k < i; k++) {
-            const double factor = chol[i * U + k], *done = plan + k * P;
-            for (j = 0; j < P; j++) row[j] -= factor * done[j];
+            const double factor = chol[i * U + k], *done = plan + k * Q;
+            for (j = 0; j < Q; j++) row[j] -= factor * done[j];
         }
-        for (j = 0; j < P; j++) row[j] *= scale;
+        for (j = 0; j < Q; j++) row[j] *= scale;
     }
     for (i = U - 1; i >= 0; i--) {
-        double *row = plan + i * P, scale = 1.0 / chol[i * U + i];
+        double *row = plan + i * Q, scale = 1.0 / chol[i * U + i];
         for (k = i + 1; k < U; k++) {
-            const double factor = chol[k * U + i], *done = plan + k * P;
-            for (j = 0; j < P; j++) row[j] -= factor * done[j];
+            const double factor = chol[k * U + i], *done = plan + k * Q;
+            for (j = 0; j < Q; j++) row[j] -= factor * done[j];
         }
-        for (j = 0; j < P; j++) row[j] *= scale;
+        for (j = 0; j < Q; j++) row[j] *= scale;
     }
     for (j = 0; j < n; j++) gain[j] = 0.0;
     for (i = 0; i < P; i++) {
         const double factor = plan[i], *free_row = rows + (i + 1) * n;
         for (j = 0; j < n; j++) gain[j] += factor * free_row[j];
     }
+    if (W)
+        for (i = 0; i < P; i++) {
+            const double factor = plan[P + i], *free_row = rows_w + (i + 1) * n;
+            for (j = 0; j < n; j++) gain[j] += factor * free_row[j];
+        }
 
 checks:
     *model_stable = -1;
@@ -430,14 +479,18 @@ void cmmvib_kalman_time(int n, const double *a, const double *b, double u, doubl
 /* cmmvib_law_build for the plant model (a, b) of order m in observer canonical form with
  * the washout of pole a_w appended, the system of PredictiveCore.augmented (n = m + 1):
  *   A = [[A_p, -b], [0, a_w]], B = [b, 1 - a_w], E = [b, 0], C = [1, 0, ..., 0],
- * A_p with a in its first column and ones on its superdiagonal. The four are written to
- * the start of `out` (A, B, E, C, n * n + 3 n doubles), the law after them. */
-int cmmvib_law_build_arx(int m, const double *a, const double *b, double pole, int P, int U,
-                         double R, int check, double max_radius, double *out, double *work,
-                         int *model_stable, double *radius) {
+ * A_p with a in its first column and ones on its superdiagonal, and with travel_weight
+ * q > 0 the state weight w = sqrt(q) e_n on the washout's state (the travel the correction
+ * holds back). The five are written to the start of `out` (A, B, E, C, w: n * n + 4 n
+ * doubles), the law after them. */
+int cmmvib_law_build_arx(int m, const double *a, const double *b, double pole,
+                         double travel_weight, int P, int U, double R, int check,
+                         double max_radius, double *out, double *work, int *model_stable,
+                         double *radius) {
     int n = m + 1, i;
-    double *A = out, *B = A + n * n, *E = B + n, *C = E + n;
-    for (i = 0; i < n * n + 3 * n; i++) out[i] = 0.0;
+    double *A = out, *B = A + n * n, *E = B + n, *C = E + n, *W = C + n;
+    for (i = 0; i < n * n + 4 * n; i++) out[i] = 0.0;
+    W[m] = sqrt(travel_weight);
     for (i = 0; i < m; i++) {
         A[i * n] = a[i];
         if (i + 1 < m) A[i * n + i + 1] = 1.0;
@@ -448,8 +501,8 @@ int cmmvib_law_build_arx(int m, const double *a, const double *b, double pole, i
     A[m * n + m] = pole;
     B[m] = 1.0 - pole;
     C[0] = 1.0;
-    return cmmvib_law_build(n, A, B, E, C, P, U, R, check, m, max_radius, out + n * n + 3 * n,
-                            work, model_stable, radius);
+    return cmmvib_law_build(n, A, B, E, C, travel_weight > 0.0 ? W : NULL, P, U, R, check, m,
+                            max_radius, out + n * n + 4 * n, work, model_stable, radius);
 }
 
 /* The primal-dual active-set iteration of cmmvib.controller.bounded_qp._primal_dual for

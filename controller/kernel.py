@@ -139,37 +139,40 @@ class LawKernel:
             raise ValueError(f"the kernel needs 1 <= N_u <= N_p, got N_u = {control_horizon}, "
                              f"N_p = {horizon}")
         library = load_library(SOURCE)
-        self._size = library.cmmvib_law_size
-        self._work_size = library.cmmvib_law_work_size
-        for function in (self._size, self._work_size):
-            function.argtypes = [ctypes.c_int] * 3
-            function.restype = ctypes.c_int
-        self._build = library.cmmvib_law_build
         pointer, integer, double = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
-        self._build.argtypes = [integer, pointer, pointer, pointer, pointer, integer, integer,
-                                double, integer, integer, double, pointer, pointer, pointer,
-                                pointer]
+        self._size = library.cmmvib_law_size
+        self._size.argtypes = [integer] * 4
+        self._size.restype = integer
+        self._work_size = library.cmmvib_law_work_size
+        self._work_size.argtypes = [integer] * 3
+        self._work_size.restype = integer
+        self._build = library.cmmvib_law_build
+        self._build.argtypes = [integer, pointer, pointer, pointer, pointer, pointer, integer,
+                                integer, double, integer, integer, double, pointer, pointer,
+                                pointer, pointer]
         self._build.restype = integer
         self._build_arx = library.cmmvib_law_build_arx
-        self._build_arx.argtypes = [integer, pointer, pointer, double, integer, integer, double,
-                                    integer, double, pointer, pointer, pointer, pointer]
+        self._build_arx.argtypes = [integer, pointer, pointer, double, double, integer, integer,
+                                    double, integer, double, pointer, pointer, pointer, pointer]
         self._build_arx.restype = integer
-        self._layouts = {}  # n -> (sizes, work buffer and its address)
+        self._layouts = {}  # (n, weighted) -> (sizes, work buffer and its address)
         self._stable = ctypes.c_int()
         self._radius = ctypes.c_double()
         self._stable_ref = ctypes.byref(self._stable)
         self._radius_ref = ctypes.byref(self._radius)
 
-    def _layout(self, n):
-        layout = self._layouts.get(n)
+    def _layout(self, n, weighted):
+        """(doubles of the system A, B, E, C, w; of the law; the work buffer, its address)."""
+        layout = self._layouts.get((n, weighted))
         if layout is None:
             P, U = self.horizon, self.control_horizon
             work = np.zeros(self._work_size(n, P, U))
-            layout = (n * n + 3 * n, self._size(n, P, U), work, address(work))
-            self._layouts[n] = layout
+            layout = (n * n + 4 * n, self._size(n, P, U, int(weighted)), work, address(work))
+            self._layouts[(n, weighted)] = layout
         return layout
 
-    def build(self, A, B, E, C, weight, plant_order=None, max_radius=1.0, check=False):
+    def build(self, A, B, E, C, weight, plant_order=None, max_radius=1.0, check=False,
+              state_weight=None):
         """The law of (A, B, E, C) with weight R, and the fallback checks.
 
         Parameters
@@ -186,6 +189,8 @@ class LawKernel:
             The radius the model's poles and the closed loop must stay inside.
         check : bool, optional
             Run the checks.
+        state_weight : ndarray, shape (n,), optional
+            w of :func:`~cmmvib.controller.predictive.predictive_law`.
 
         Returns
         -------
@@ -193,31 +198,33 @@ class LawKernel:
             ``(law, model_stable, radius)``: ``model_stable`` None and ``radius`` NaN when
             not checked, radius NaN too when the model is unstable and inf when the closed
             loop is not finite or its eigenvalues did not converge. None when an input is
-            not finite or the Hessian is not positive definite in floating point: then
-            :func:`predictive_law` decides.
+            not finite, the weighted output responds to the known input or the Hessian is
+            not positive definite in floating point: then :func:`predictive_law` decides.
         """
         n = A.shape[0]
-        P, U = self.horizon, self.control_horizon
-        inputs, size, work, work_address = self._layout(n)
+        weighted = state_weight is not None
+        inputs, size, work, work_address = self._layout(n, weighted)
         buffer, base = new_array(inputs + size)
         buffer[:n * n] = A.reshape(-1)
-        buffer[n * n:n * n + n] = B
-        buffer[n * n + n:n * n + 2 * n] = E
-        buffer[n * n + 2 * n:inputs] = C
+        for position, vector in enumerate((B, E, C) + ((state_weight,) if weighted else ())):
+            buffer[n * n + position * n:n * n + (position + 1) * n] = vector
         step = buffer.itemsize
-        status = self._build(n, base, base + n * n * step, base + (n * n + n) * step,
-                             base + (n * n + 2 * n) * step, P, U, float(weight), 1 if check else 0,
-                             n if plant_order is None else int(plant_order), float(max_radius),
-                             base + inputs * step, work_address, self._stable_ref, self._radius_ref)
+        status = self._build(n, base, *(base + (n * n + i * n) * step for i in range(3)),
+                             base + (n * n + 3 * n) * step if weighted else None,
+                             self.horizon, self.control_horizon, float(weight),
+                             1 if check else 0, n if plant_order is None else int(plant_order),
+                             float(max_radius), base + inputs * step, work_address,
+                             self._stable_ref, self._radius_ref)
         if status != 0:
             return None
-        return self._law(buffer[inputs:], n, weight)
+        return self._law(buffer[inputs:], n, weight, weighted)
 
-    def build_arx(self, model, pole, weight, max_radius=1.0, check=False):
+    def build_arx(self, model, pole, weight, max_radius=1.0, check=False, travel_weight=0.0):
         """:meth:`build` for the plant `model` (in observer canonical form) with the washout
         of pole `pole` appended, the system of
         :meth:`~cmmvib.controller.adaptive.PredictiveCore.augmented`, which the kernel
-        forms itself.
+        forms itself; with `travel_weight` q > 0 the state weight ``sqrt(q)`` on the
+        washout's state (the controller's ``travel_weight``).
 
         Returns
         -------
@@ -226,25 +233,27 @@ class LawKernel:
         """
         m = model.order
         n = m + 1
-        inputs, size, work, work_address = self._layout(n)
-        buffer, base = new_array(2 * m + inputs + size)  # a, b; then A, B, E, C and the law
+        weighted = travel_weight > 0.0
+        inputs, size, work, work_address = self._layout(n, weighted)
+        buffer, base = new_array(2 * m + inputs + size)  # a, b; A, B, E, C, w; the law
         buffer[:m] = model.A[:, 0]
         buffer[m:2 * m] = model.B
         step = buffer.itemsize
-        status = self._build_arx(m, base, base + m * step, float(pole), self.horizon,
-                                 self.control_horizon, float(weight), 1 if check else 0,
-                                 float(max_radius), base + 2 * m * step, work_address,
-                                 self._stable_ref, self._radius_ref)
+        status = self._build_arx(m, base, base + m * step, float(pole), float(travel_weight),
+                                 self.horizon, self.control_horizon, float(weight),
+                                 1 if check else 0, float(max_radius), base + 2 * m * step,
+                                 work_address, self._stable_ref, self._radius_ref)
         if status != 0:
             return None
         system = buffer[2 * m:2 * m + inputs]
         A = system[:n * n].reshape(n, n)
-        B, E, C = system[n * n:n * n + n], system[n * n + n:n * n + 2 * n], system[n * n + 2 * n:]
-        return (*self._law(buffer[2 * m + inputs:], n, weight), (A, B, E, C))
+        B, E, C = system[n * n:n * n + n], system[n * n + n:n * n + 2 * n], system[n * n + 2 * n:n * n + 3 * n]
+        return (*self._law(buffer[2 * m + inputs:], n, weight, weighted), (A, B, E, C))
 
-    def _law(self, out, n, weight):
+    def _law(self, out, n, weight, weighted):
         """(law, model_stable, radius) from the kernel's output `out`."""
         P, U = self.horizon, self.control_horizon
+        Q = 2 * P if weighted else P
         offset = 0
 
         def take(count, shape=None):
@@ -259,14 +268,20 @@ class LawKernel:
         known = take(P)
         response = take(P * U, (P, U))
         hessian = take(U * U, (U, U))
-        plan = take(U * P, (U, P))
+        plan = take(U * Q, (U, Q))
         gain = take(n)
+        matrices = PredictionMatrices(rows[1:], forced)
+        weighted_matrices = weighted_response = None
+        if weighted:
+            rows_w = take((P + 1) * n, (P + 1, n))
+            weighted_matrices = PredictionMatrices(rows_w[1:], take(P))
+            weighted_response = take(P * U, (P, U))
         if U == 1:  # equation 10: no plan
-            law = PredictiveLaw(PredictionMatrices(rows[1:], forced), float(weight), gain,
-                                plan[0], known, known_markov=markov)
+            law = PredictiveLaw(matrices, float(weight), gain, plan[0, :P], known,
+                                known_markov=markov, weighted=weighted_matrices)
         else:
-            law = PredictiveLaw(PredictionMatrices(rows[1:], forced), float(weight), gain,
-                                plan[0], known, plan, response, markov, None, None, hessian)
+            law = PredictiveLaw(matrices, float(weight), gain, plan[0, :P], known, plan,
+                                response, markov, weighted_matrices, weighted_response, hessian)
         stable = self._stable.value
         model_stable = None if stable < 0 else bool(stable)
         return law, model_stable, self._radius.value

@@ -5,6 +5,8 @@ The law rebuild and the fallback checks (``LawKernel``) against ``predictive_law
 numpy path; the controller with the kernel against the same controller without it.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -45,8 +47,10 @@ def _rounding_scale(A, vector, count):
     return np.array(rows)
 
 
-@pytest.mark.parametrize("horizon, control_horizon", [(20, 20), (12, 5), (4, 2), (4, 1), (20, 1)])
-def test_law_is_predictive_law(horizon, control_horizon):
+@pytest.mark.parametrize("horizon, control_horizon, travel", [
+    (20, 20, 0.0), (12, 5, 0.0), (4, 2, 0.0), (4, 1, 0.0), (20, 1, 0.0),
+    (20, 20, 0.3), (4, 1, 0.3)])
+def test_law_is_predictive_law(horizon, control_horizon, travel):
     rng = np.random.default_rng(horizon + control_horizon)
     core = PredictiveCore(TUNED, 8)
     law_kernel = kernel.LawKernel(horizon, control_horizon)
@@ -55,10 +59,14 @@ def test_law_is_predictive_law(horizon, control_horizon):
         model = _random_model(rng, int(rng.integers(1, 9)))
         A, B, E, C = core.augmented(model)
         n = A.shape[0]
+        w = None
+        if travel:  # the controller's travel weight: sqrt(q) on the washout's state
+            w = np.zeros(n)
+            w[-1] = np.sqrt(travel)
         weight = float(rng.uniform(0.01, 1.0))
         reference = predictive_law(A, B, C, horizon, weight, known_input_matrix=E,
-                                   control_horizon=control_horizon)
-        law, stable, radius = law_kernel.build(A, B, E, C, weight)
+                                   control_horizon=control_horizon, state_weight=w)
+        law, stable, radius = law_kernel.build(A, B, E, C, weight, state_weight=w)
         assert stable is None and np.isnan(radius)  # not checked
         # 1. The powers C A^i (sequential products here, doubling in numpy) and the Markov
         # parameters agree within twice the rounding bound of either.
@@ -70,47 +78,80 @@ def test_law_is_predictive_law(horizon, control_horizon):
             assert np.all(np.abs(ours - theirs) <= bound * (scale[:-1] @ np.abs(vector)))
         np.testing.assert_allclose(law.known_response, np.cumsum(law.known_markov), rtol=1e-13,
                                    atol=1e-16)
+        if travel:
+            assert law.weighted is not None
+            scale_w = _rounding_scale(A, w, horizon + 1)
+            assert np.all(np.abs(law.weighted.free - reference.weighted.free)
+                          <= bound * scale_w[1:])
+            assert np.all(np.abs(law.weighted.forced - reference.weighted.forced)
+                          <= bound * (scale_w[:-1] @ np.abs(B)))
+        else:
+            assert law.weighted is None
         # 2. The law from those: what predictive_law's algebra gives on the kernel's own
         # powers (the plan solves a system whose conditioning bounds the agreement of two
         # backward-stable solvers, LAPACK's Cholesky and the kernel's).
         g, free = law.matrices.forced, law.matrices.free
+        h, free_w = ((law.weighted.forced, law.weighted.free) if travel
+                     else (np.zeros(horizon), np.zeros((horizon, n))))
         if control_horizon == 1:  # equation 10 has no plan
             assert law.plan_gain is law.plan_response is law.plan_hessian is None
-            denominator = g @ g + weight
+            denominator = g @ g + weight + h @ h
             np.testing.assert_allclose(law.known_gain, g / denominator, rtol=1e-13, atol=1e-300)
-            assert np.all(np.abs(law.state_gain - g @ free / denominator)
-                          <= 1e-13 * (np.abs(g) @ np.abs(free)) / denominator)
+            assert np.all(np.abs(law.state_gain - (g @ free + h @ free_w) / denominator)
+                          <= 1e-13 * (np.abs(g) @ np.abs(free) + np.abs(h) @ np.abs(free_w))
+                          / denominator)
         else:
-            G = np.array([[g[i - j] if i >= j else 0.0 for j in range(control_horizon)]
-                          for i in range(horizon)])
+            def toeplitz(markov):
+                return np.array([[markov[i - j] if i >= j else 0.0
+                                  for j in range(control_horizon)] for i in range(horizon)])
+
+            G, G_w = toeplitz(g), toeplitz(h)
             np.testing.assert_array_equal(law.plan_response, G)
-            hessian = G.T @ G + weight * np.eye(control_horizon)
-            assert np.all(np.abs(law.plan_hessian - hessian)
-                          <= 4.0 * horizon * eps * (np.abs(G).T @ np.abs(G) + weight))
-            plan = np.linalg.solve(hessian, G.T)
+            if travel:
+                np.testing.assert_array_equal(law.weighted_response, G_w)
+            hessian = G.T @ G + G_w.T @ G_w + weight * np.eye(control_horizon)
+            assert np.all(np.abs(law.plan_hessian - hessian) <= 4.0 * horizon * eps * (
+                np.abs(G).T @ np.abs(G) + np.abs(G_w).T @ np.abs(G_w) + weight))
+            right = np.hstack((G.T, G_w.T)) if travel else G.T
+            plan = np.linalg.solve(hessian, right)
             tolerance = 1e-14 * np.linalg.cond(hessian) * np.max(np.abs(plan))
+            assert law.plan_gain.shape == right.shape
             assert np.max(np.abs(law.plan_gain - plan)) <= tolerance
-            np.testing.assert_array_equal(law.known_gain, law.plan_gain[0])
-            assert np.all(np.abs(law.state_gain - law.plan_gain[0] @ free)
-                          <= 1e-13 * (np.abs(law.plan_gain[0]) @ np.abs(free)))
-        # 3. And the command of the two laws for a state and a held reference.
+            first = law.plan_gain[0]
+            np.testing.assert_array_equal(law.known_gain, first[:horizon])
+            expected = first[:horizon] @ free + (first[horizon:] @ free_w if travel else 0.0)
+            assert np.all(np.abs(law.state_gain - expected) <= 1e-13 * (
+                np.abs(first[:horizon]) @ np.abs(free)
+                + (np.abs(first[horizon:]) @ np.abs(free_w) if travel else 0.0)))
+        # 3. And the command, prediction and cost of the two laws for a state and a held
+        # reference.
         state = rng.normal(size=n)
-        np.testing.assert_allclose(law.command(state, law.known_response * 0.5),
-                                   reference.command(state, reference.known_response * 0.5),
+        known, known_reference = law.known_response * 0.5, reference.known_response * 0.5
+        command = law.command(state, known)
+        np.testing.assert_allclose(command, reference.command(state, known_reference),
+                                   rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(law.cost(state, command, known),
+                                   reference.cost(state, command, known_reference),
                                    rtol=1e-8, atol=1e-12)
 
 
-def test_the_kernel_forms_the_augmented_system_of_the_core():
+@pytest.mark.parametrize("travel", [0.0, 0.02])
+def test_the_kernel_forms_the_augmented_system_of_the_core(travel):
     rng = np.random.default_rng(11)
     core = PredictiveCore(TUNED, 8)
     law_kernel = kernel.LawKernel(20, 20)
     for order in range(1, 9):
         model = _random_model(rng, order)
         law, stable, radius, system = law_kernel.build_arx(model, core.washout.pole, 0.04,
-                                                           check=True)
+                                                           check=True, travel_weight=travel)
         for ours, theirs in zip(system, core.augmented(model)):
             np.testing.assert_array_equal(ours, theirs)
-        expected = law_kernel.build(*core.augmented(model), 0.04, model.order, check=True)
+        w = None
+        if travel:
+            w = np.zeros(order + 1)
+            w[-1] = np.sqrt(travel)
+        expected = law_kernel.build(*core.augmented(model), 0.04, model.order, check=True,
+                                    state_weight=w)
         np.testing.assert_array_equal(law.plan_gain, expected[0].plan_gain)
         assert (stable, radius) == expected[1:] or np.isnan(radius) and np.isnan(expected[2])
 
@@ -175,6 +216,12 @@ def test_the_kernel_declines_what_numpy_must_decide():
     # Markov parameters so large that R is lost: Cholesky fails in floating point.
     huge = arx_to_state_space([1.0, 0.0], [1e200, 1e200])
     assert law_kernel.build(*core.augmented(huge), 1e-300) is None
+    responding = np.zeros(A.shape[0])
+    responding[0] = 1.0  # z = x_1 responds to the known input: numpy refuses it
+    assert law_kernel.build(A, B, E, C, 0.04, state_weight=responding) is None
+    with pytest.raises(ValueError, match="known input"):
+        predictive_law(A, B, C, 20, 0.04, known_input_matrix=E, control_horizon=20,
+                       state_weight=responding)
     with pytest.raises(ValueError, match="N_u"):
         kernel.LawKernel(4, 5)
 
@@ -241,10 +288,12 @@ def _closed_loop(with_kernel, settings, seconds=6.0):
     return np.array(commands), reasons, np.array(radii)
 
 
-@pytest.mark.parametrize("name", ["tuned", "paper"])
-def test_controller_with_the_kernel_is_the_numpy_controller(name):
-    commands, reasons, radii = _closed_loop(True, preset(name))
-    expected, expected_reasons, expected_radii = _closed_loop(False, preset(name))
+@pytest.mark.parametrize("name, changes", [("tuned", {}), ("paper", {}),
+                                           ("tuned", {"travel_weight": 0.2})])
+def test_controller_with_the_kernel_is_the_numpy_controller(name, changes):
+    settings = dataclasses.replace(preset(name), **changes)
+    commands, reasons, radii = _closed_loop(True, settings)
+    expected, expected_reasons, expected_radii = _closed_loop(False, settings)
     assert reasons == expected_reasons
     assert {"", "cold_start"} <= set(reasons)
     np.testing.assert_allclose(commands, expected, rtol=0, atol=1e-9 * np.max(np.abs(expected)))
