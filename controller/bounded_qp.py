@@ -164,7 +164,9 @@ def solve_positive_definite(matrix, rhs):
 
 @lru_cache(maxsize=1)
 def _kernel():
-    """The C iteration, or None without a compiler (the kernel imports this module's users)."""
+    """The C iteration, or None without a compiler. Imported here, not at the top:
+    :mod:`cmmvib.controller.kernel` imports :mod:`~cmmvib.controller.predictive`, which
+    imports this module."""
     from cmmvib.controller.kernel import bounded_qp_function, new_array
 
     try:

@@ -1,9 +1,10 @@
 /* The controller's per-sample arithmetic in C: the predictive law's rebuild and its
- * fallback checks (cmmvib.controller.predictive.predictive_law without a state weight,
- * and cmmvib.controller.adaptive.PredictiveCore._stability:
- * the model's poles by the Schur-Cohn recursion, the spectral radius of the predicted
- * closed loop), and the Kalman filter's updates for a model in observer canonical form
- * (cmmvib.controller.kalman.KalmanFilter).
+ * fallback checks (cmmvib.controller.predictive.predictive_law, with a state weight or
+ * without, and cmmvib.controller.adaptive.PredictiveCore._stability: the model's poles by
+ * the Schur-Cohn recursion, the spectral radius of the predicted closed loop), the Kalman
+ * filter's updates for a model in observer canonical form
+ * (cmmvib.controller.kalman.KalmanFilter), and the primal-dual active-set iteration of
+ * the bounded QP (cmmvib.controller.bounded_qp._primal_dual).
  *
  * The controller rebuilds its law at every sample in which the model adapts. In numpy
  * that is some 60 small calls (about 120 us on the benchmark machine), of which the

@@ -1,19 +1,21 @@
 """The controller's per-sample arithmetic in C (``controller_kernel.c``).
 
-:class:`LawKernel` builds, for any control horizon without a state weight, the same
-:class:`~cmmvib.controller.predictive.PredictiveLaw` as
-:func:`~cmmvib.controller.predictive.predictive_law`, and with it the checks of
+:class:`LawKernel` builds the same :class:`~cmmvib.controller.predictive.PredictiveLaw` as
+:func:`~cmmvib.controller.predictive.predictive_law` (either law, with a state weight or
+without), and with it the checks of
 :meth:`~cmmvib.controller.adaptive.PredictiveCore._stability` (the model's poles by the
 Schur-Cohn recursion, the spectral radius of the predicted closed loop by a QR iteration),
 in one ctypes call instead of some 60 small numpy calls. The library is built on first use
 like the identifier's kernel (:func:`cmmvib.ident.kernel.load_library`). The numpy
-functions stay the reference and the path for every other law:
+functions stay the reference, the path where the kernel does not apply (washout off, a
+model not in canonical form) and the one without a compiler:
 ``tests/test_controller_kernel.py`` checks the kernel against them and the closed-loop
 radius against LAPACK.
 
 :func:`kalman_functions` gives the Kalman filter's measurement and time updates for a
 model in observer canonical form (:class:`~cmmvib.controller.kalman.KalmanFilter` uses
-them when the library builds).
+them when the library builds), :func:`bounded_qp_function` the bounded QP's iteration
+(:mod:`cmmvib.controller.bounded_qp`).
 """
 
 import ctypes
@@ -117,6 +119,13 @@ def kalman_functions():
     return measurement, time
 
 
+def _system_views(buffer, n):
+    """Views (A, B, E, C, w) of the law's system at the start of `buffer`, the layout
+    ``cmmvib_law_build_arx`` writes and :meth:`LawKernel.build` fills (n * n + 4 n doubles)."""
+    A = buffer[:n * n].reshape(n, n)
+    return (A, *(buffer[n * n + i * n:n * n + (i + 1) * n] for i in range(4)))
+
+
 class LawKernel:
     """The C law rebuild for one prediction horizon N_p and control horizon N_u.
 
@@ -205,9 +214,9 @@ class LawKernel:
         weighted = state_weight is not None
         inputs, size, work, work_address = self._layout(n, weighted)
         buffer, base = new_array(inputs + size)
-        buffer[:n * n] = A.reshape(-1)
-        for position, vector in enumerate((B, E, C) + ((state_weight,) if weighted else ())):
-            buffer[n * n + position * n:n * n + (position + 1) * n] = vector
+        views = _system_views(buffer, n)
+        for view, value in zip(views, (A, B, E, C) + ((state_weight,) if weighted else ())):
+            view[...] = value
         step = buffer.itemsize
         status = self._build(n, base, *(base + (n * n + i * n) * step for i in range(3)),
                              base + (n * n + 3 * n) * step if weighted else None,
@@ -245,9 +254,7 @@ class LawKernel:
                                  work_address, self._stable_ref, self._radius_ref)
         if status != 0:
             return None
-        system = buffer[2 * m:2 * m + inputs]
-        A = system[:n * n].reshape(n, n)
-        B, E, C = system[n * n:n * n + n], system[n * n + n:n * n + 2 * n], system[n * n + 2 * n:n * n + 3 * n]
+        A, B, E, C, _ = _system_views(buffer[2 * m:], n)
         return (*self._law(buffer[2 * m + inputs:], n, weight, weighted), (A, B, E, C))
 
     def _law(self, out, n, weight, weighted):
