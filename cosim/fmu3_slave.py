@@ -230,6 +230,10 @@ class Fmu3Slave(FmuSlave):
             self._step_flags(current_time_ns)
         self._time_ns = current_time_ns + step_ns
 
+    def native_stepper(self, step_ns):
+        """None: the native loop calls FMI 2.0 functions only; an FMI 3.0 FMU steps in Python."""
+        return None
+
     def stepper(self, step_ns):
         raw, component = self._do_step_raw, self._component
         time_s, step_s, true = self._step_time, self._step_size, self._true

@@ -137,6 +137,24 @@ class _FmuPort(RealPort):
             _non_finite(slave, self._names, values, "fmi2GetReal")
         return values
 
+    def native_call(self, direction):
+        from cmmvib.cosim.native import NativeCall
+
+        slave = self.slave
+        writing = direction == "write"
+        function = "fmi2SetReal" if writing else "fmi2GetReal"
+
+        def fail(status):
+            if status < 0:
+                _non_finite(slave, self._names, self.values, function)
+            slave._raise(function, status, self._names)
+
+        raw = slave._set_real_raw if writing else slave._get_real_raw
+        return NativeCall(
+            function=ctypes.cast(raw, ctypes.c_void_p).value, component=slave._component.value,
+            vrs=ctypes.addressof(self._vrs), count=self._count.value, values=self._pointer.value,
+            fail=fail)
+
 
 def _non_finite(slave, names, values, function):
     """Raise the error for a NaN or infinite output (shared by every FMU port)."""
@@ -463,6 +481,20 @@ class FmuSlave(Slave):
             self._time_ns = current_time_ns + step_ns
 
         return step
+
+    def native_stepper(self, step_ns):
+        from cmmvib.cosim.native import NativeStep
+
+        def advanced(time_ns):
+            self._time_ns = time_ns
+
+        def fail(current_time_ns, status):
+            self._time_ns = current_time_ns
+            self._raise("fmi2DoStep", status)
+
+        return NativeStep(function=ctypes.cast(self._do_step, ctypes.c_void_p).value,
+                          component=self._component.value, step_ns=int(step_ns),
+                          advanced=advanced, fail=fail)
 
     def end(self):
         fmu, self._fmu = self._fmu, None

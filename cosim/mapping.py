@@ -447,6 +447,9 @@ class ScaledSlave(Slave):
     def stepper(self, step_ns):
         return self.inner.stepper(step_ns)
 
+    def native_stepper(self, step_ns):
+        return self.inner.native_stepper(step_ns)
+
     def end(self):
         self.inner.end()
 

@@ -29,6 +29,14 @@ Manipulations (libcosim style): ``override`` replaces an input's value from then
 it had before its first event. The values an input really received, manipulations
 included, are what the observers see.
 
+The points at which every due slave is an FMI 2.0 co-simulation FMU (nine in ten in the
+built-in scenarios: the servo and the plant without the controller) run in C, many per
+call (:mod:`cmmvib.cosim.native`, ``native_loop.c``): the same operations, in the same
+order, with the same arguments to the FMUs, so the run is the same to the last bit
+(``tests/test_cosim_native.py`` runs both loops). The master stays in Python while an
+input is manipulated, where a slave cannot be called from C, and without a C compiler;
+``Master.native = False`` keeps it in Python throughout.
+
 A slave that raises is marked broken; the other due slaves still run their phase, the
 failures of the point are collected, and one :class:`~cmmvib.cosim.errors.SlaveError`
 is raised naming every failing slave and the time. ``end()`` is called on every slave
@@ -133,6 +141,18 @@ class Observer:
 
         return record
 
+    def bind_rows(self, slave_number, values):
+        """A callable ``record_rows(times_ns, rows)`` for many steps of the slave at once, or None.
+
+        At the points the master runs in C (see :mod:`cmmvib.cosim.native`) it records the
+        frames and hands them over after each call: ``rows[i]`` is the frame at
+        ``times_ns[i]``, in time order (the arrays are reused: copy what you keep). The
+        default, None, has the master replay those points through :meth:`bind`'s callable
+        instead, one by one and in the order of the Python loop, which every observer
+        understands; an observer that can take a block (the MCAP logger) says so here.
+        """
+        return None
+
     def finish(self, error=None):
         """Called once at the end; ``error`` is the exception that ended the run, if any."""
 
@@ -159,6 +179,9 @@ class Master:
     """
 
     def __init__(self):
+        #: Run the points at which only FMI 2.0 FMUs are due in C (:mod:`cmmvib.cosim.native`);
+        #: the same operations in the same order, so the results are the same bit for bit.
+        self.native = True
         self.slaves = []
         self.step_ns = []
         self.connections = []
@@ -395,8 +418,7 @@ class Master:
         return write_inputs
 
     def _make_observe(self, number):
-        frame = self._frames[number]
-        calls = [o.bind(number, frame) for o in self.observers]
+        calls = self._recorders[number]
         if len(calls) == 1:
             return calls[0]
 
@@ -415,6 +437,9 @@ class Master:
         for d in self.decimation:
             period = period * d // math.gcd(period, d)
         ops = {}
+        frames = self._frames
+        self._recorders = [[o.bind(number, frames[number]) for o in self.observers]
+                           for number in range(len(self.slaves))]
         for number in range(len(self.slaves)):
             ops[number] = {
                 "early": self._make_write(number, 0) if self._early[number] is not None else None,
@@ -423,21 +448,78 @@ class Master:
                 "observe": self._make_observe(number) if self.observers else None,
                 "step": self._make_step(number),
             }
-        plans, infos, dues = [], [], []
+        natives = self._native_operations(ops) if self.native else None
+        plans, infos, dues, slots = [], [], [], []
         for slot in range(period):
             due = [k for k in self._order if slot % self.decimation[k] == 0]
-            plan, info = [], []
+            plan, info, native = [], [], []
             for phase, names in ((2, ("early", "read")), (3, ("late",)), (4, ("observe",)),
                                  (5, ("step",))):
                 for k in due:
                     for name in names:
                         if ops[k][name] is not None:
+                            if native is not None and natives is not None:
+                                operations = natives[k][name]
+                                native = None if operations is None else native + [
+                                    (len(plan), kind, payload) for kind, payload in operations]
                             plan.append(ops[k][name])
                             info.append((k, phase))
             plans.append(plan)
             infos.append(info)
             dues.append(due)
-        return period, plans, infos, dues
+            slots.append(native if natives is not None else None)
+        return period, plans, infos, dues, slots
+
+    def _native_operations(self, ops):
+        """Per slave and operation of :meth:`_plan`: its native form (a list of
+        ``(kind, payload)`` for :class:`~cmmvib.cosim.native.NativeLoop`) or None."""
+        natives = {}
+        for number, slave in enumerate(self.slaves):
+            step = slave.native_stepper(self.step_ns[number])
+            forms = {"step": None if step is None else [("step", step)],
+                     "observe": [("record", number)]}
+            for kind, port in ((0, self._early[number]), (1, self._late[number])):
+                call = None if port is None else port.native_call("write")
+                links = [(port.values, position, source, source_position)
+                         for position, source, source_position in self._links[number][kind]]
+                forms[("early", "late")[kind]] = None if call is None else [
+                    ("link", links), ("set", call)]
+            port = self._out_ports[number]
+            call = None if port is None else port.native_call("read")
+            forms["read"] = None if call is None else [("get", call)]
+            natives[number] = {name: forms[name] if op is not None else None
+                               for name, op in ops[number].items()}
+        return natives
+
+    def _native_loop(self, period, slots, start_time_ns):
+        """The compiled :class:`~cmmvib.cosim.native.NativeLoop` of the run, or None."""
+        if not any(slot is not None for slot in slots):
+            return None
+        from cmmvib.cosim.errors import BuildError
+        from cmmvib.cosim.native import NativeLoop
+
+        def recorders(number):
+            blocks, points = [], []
+            for observer, point in zip(self.observers, self._recorders[number]):
+                block = observer.bind_rows(number, self._frames[number])
+                if block is None:
+                    points.append(point)
+                else:
+                    blocks.append(block)
+            return blocks, points
+
+        try:
+            return NativeLoop(period, slots, self._frames, recorders, start_time_ns,
+                              self.base_step_ns)
+        except BuildError:
+            return None
+
+    def _inputs_plain(self):
+        """Whether no input is manipulated (the native loop only moves connected values)."""
+        for tables, touched in zip(self._manip, self._touched):
+            if tables[0] or tables[1] or touched[0][0] or touched[1][0]:
+                return False
+        return True
 
     def run(self, start_time_ns, stop_time_ns, progress=None):
         """Run from ``start_time_ns`` to ``stop_time_ns`` (int ns).
@@ -512,14 +594,32 @@ class Master:
     def _loop(self, start_time_ns, stop_time_ns, progress):
         base = self.base_step_ns
         total = (stop_time_ns - start_time_ns) // base
-        period, plans, infos, dues = self._plan()
+        period, plans, infos, dues, slots = self._plan()
+        native = self._native_loop(period, slots, start_time_ns) if self.native else None
         pending = [e.time_ns for events in self._events for e in events]
         next_event_ns = min(pending) if pending else None
         progress_every = max(1, total // 100)
-        for n in range(total):
+        n = 0
+        while n < total:
             time_ns = start_time_ns + n * base
-            self.time_ns = time_ns
             slot = n % period
+            if (native is not None and native.runs(slot)
+                    and (next_event_ns is None or time_ns < next_event_ns) and self._inputs_plain()):
+                steps = total - n
+                if next_event_ns is not None:  # every point it runs is before the next event
+                    steps = min(steps, -(-(next_event_ns - time_ns) // base))
+                if progress is not None:  # it ends at the next point that reports progress
+                    steps = min(steps, -n % progress_every + 1)
+                done, failure = native.run(n, steps)
+                if failure is not None:
+                    self._native_failure(failure, n + done, period, plans, infos, start_time_ns)
+                if done:
+                    self.time_ns = start_time_ns + (n + done - 1) * base
+                    n += done
+                    if progress is not None and (n - 1) % progress_every == 0:
+                        progress((n - 1) / total)
+                    continue
+            self.time_ns = time_ns
             if next_event_ns is not None and time_ns >= next_event_ns:
                 next_event_ns = self._events_due(dues[slot], time_ns)
             plan = plans[slot]
@@ -531,10 +631,30 @@ class Master:
                 raise self._fail(self._collect(plan, infos[slot], position, exc, time_ns), time_ns) from None
             if progress is not None and n % progress_every == 0:
                 progress(n / total)
+            n += 1
         self.time_ns = stop_time_ns
         if progress is not None:
             progress(1.0)
         return total
+
+    def _native_failure(self, failure, n, period, plans, infos, start_time_ns):
+        """Raise the SlaveError of an operation that failed in the native loop at point ``n``.
+
+        The failing operation's own error (the one its Python form raises), then the rest
+        of its phase in Python for the other slaves, as for any failure."""
+        position, kind, payload, status = failure
+        time_ns = start_time_ns + n * self.base_step_ns
+        self.time_ns = time_ns
+        slot = n % period
+        try:
+            if kind == "step":
+                payload.fail(time_ns, status)
+            else:
+                payload.fail(status)
+        except Exception as exc:  # noqa: BLE001 - collected, raised below
+            raise self._fail(self._collect(plans[slot], infos[slot], position, exc, time_ns),
+                             time_ns) from None
+        raise AssertionError(f"the native {kind} failed with status {status} but raised nothing")
 
     def _events_due(self, due, time_ns):
         """Apply the due slaves' events up to ``time_ns``; return the next event time."""

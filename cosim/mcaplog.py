@@ -163,13 +163,29 @@ class McapLogger(Observer):
 
         return record
 
-    def _flush(self, slave_number):
+    def bind_rows(self, slave_number, values):
         block = self._blocks[slave_number]
-        rows = len(block.buffer) // block.row_bytes
+        buffer = block.buffer
+        limit = self.block_steps * block.row_bytes
+        flush, steps = self._flush, self.block_steps
+
+        def record_rows(times_ns, rows):
+            buffer.extend(memoryview(rows).cast("B"))
+            while len(buffer) >= limit:  # the same messages as step by step
+                flush(slave_number, steps)
+
+        return record_rows
+
+    def _flush(self, slave_number, rows=None):
+        """Write the block's first ``rows`` rows (default: all) as one message."""
+        block = self._blocks[slave_number]
+        held = len(block.buffer) // block.row_bytes
+        rows = held if rows is None else min(rows, held)
         if rows == 0:
             return
         times = block.first_ns + block.step_ns * np.arange(rows, dtype=np.int64)
-        columns = np.frombuffer(block.buffer, dtype=float).reshape(rows, len(block.names)).T.copy()
+        columns = np.frombuffer(block.buffer, dtype=float, count=rows * len(block.names)).reshape(
+            rows, len(block.names)).T.copy()
         if self.encoding == "cdr":
             payload = encode_cdr_block(times, columns)
         else:
@@ -183,7 +199,7 @@ class McapLogger(Observer):
         last = int(times[-1])
         self.last_time_ns = last if self.last_time_ns is None else max(self.last_time_ns, last)
         block.first_ns = last + block.step_ns
-        del block.buffer[:]
+        del block.buffer[:rows * block.row_bytes]
 
     def finish(self, error=None):
         if self._file is None:

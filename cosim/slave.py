@@ -158,6 +158,15 @@ class RealPort:
         self.values[:] = self.slave.get_real(self.indices)
         return self.values
 
+    def native_call(self, direction):
+        """The port's C function for the master's native loop, or None (the default).
+
+        ``direction`` is ``"write"`` or ``"read"``. A port that returns a
+        :class:`~cmmvib.cosim.native.NativeCall` lets the master make the call from C at
+        the points where only such slaves are due (see :mod:`cmmvib.cosim.native`).
+        """
+        return None
+
 
 class Slave:
     """Base class of every slave: the lifecycle the master relies on.
@@ -284,6 +293,14 @@ class Slave:
             do_step(current_time_ns, step_ns)
 
         return step
+
+    def native_stepper(self, step_ns):
+        """The slave's step as a C function for the master's native loop, or None (the default).
+
+        A :class:`~cmmvib.cosim.native.NativeStep` equal to :meth:`stepper`'s callable; see
+        :mod:`cmmvib.cosim.native`.
+        """
+        return None
 
     def end(self):
         """Release resources. Called once, also after a failure; must not raise."""

@@ -1,7 +1,9 @@
 """The project's C kernels, built on first use and called by ctypes.
 
-Two kernels: the identifier's UDU^T update (``udls_kernel.c``, :func:`udls_update`) and
-the controller's law rebuild (``controller/law_kernel.c``, :mod:`cmmvib.controller.kernel`).
+Three kernels: the identifier's UDU^T update (``udls_kernel.c``, :func:`udls_update`), the
+controller's per-sample arithmetic (``controller/controller_kernel.c``,
+:mod:`cmmvib.controller.kernel`) and the master's inner loop (``cosim/native_loop.c``,
+:mod:`cmmvib.cosim.native`).
 Each library is compiled like the FMUs (:func:`cmmvib.fmus.build.c_compiler`, the same
 flags) into the build cache, ``$CMMVIB_CACHE/kernels`` (default
 ``~/.cache/cmmvib/kernels``), under a name that hashes the source, the compiler and the

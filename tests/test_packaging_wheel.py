@@ -45,6 +45,7 @@ def test_wheel_has_only_the_cmmvib_namespace(wheel):
     assert "cmmvib/fmus/common/fmi2Functions.c" in names
     assert "cmmvib/ident/udls_kernel.c" in names  # the identifier's kernel builds on first use
     assert "cmmvib/controller/controller_kernel.c" in names  # and the controller's
+    assert "cmmvib/cosim/native_loop.c" in names  # and the master's inner loop
 
 
 def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):

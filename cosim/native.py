@@ -1,0 +1,280 @@
+"""The master's inner loop in C (``native_loop.c``), for the points at which only FMUs are due.
+
+A communication point of :class:`~cmmvib.cosim.master.Master` is a list of operations:
+set inputs, read outputs, record for the observers, step. Where every due slave is an
+FMI 2.0 co-simulation FMU, each operation is one call of the FMU's C functions or a copy
+between buffers, and the Python around the calls costs more than the FMUs themselves (the
+servo and the plant at 4000 points per simulated second). :class:`NativeLoop` compiles
+those operations into a program for ``native_loop.c``, which runs many points per call in
+the same order, with the same arguments to the FMUs, as the Python loop; the master keeps
+the Python loop for every point at which another slave is due (the controller, every tenth
+point), while an input is manipulated, and where no C compiler is available.
+
+What the pieces offer the compiler (each returns None where it cannot take part):
+
+* :meth:`RealPort.native_call <cmmvib.cosim.slave.RealPort.native_call>`: a
+  :class:`NativeCall`, the port's ``fmi2SetReal``/``fmi2GetReal`` on its buffer;
+* :meth:`Slave.native_stepper <cmmvib.cosim.slave.Slave.native_stepper>`: a
+  :class:`NativeStep`, the slave's ``fmi2DoStep``;
+* every observer receives the recorded frames in blocks through
+  :meth:`Observer.bind_rows <cmmvib.cosim.master.Observer.bind_rows>`.
+
+A failure inside the loop (an FMI status worse than warning, a NaN or infinite output)
+stops it at the failing call; :meth:`NativeLoop.run` hands the recorded rows to the
+observers and returns the failing operation, whose ``fail(status)`` raises the same
+error the Python operation raises. The master then finishes the point's phase in Python
+as it does for any failure.
+"""
+
+import ctypes
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from cmmvib.cosim.errors import BuildError
+
+__all__ = ["SOURCE", "NativeCall", "NativeStep", "NativeLoop", "run_function"]
+
+#: The C source of the loop.
+SOURCE = Path(__file__).with_name("native_loop.c")
+
+_LINK, _SET, _GET, _STEP, _RECORD = 1, 2, 3, 4, 5
+_NON_FINITE = -1
+_NOT_STEPPED = np.iinfo(np.int64).min
+#: Rows of each slave's record buffer: the most points one call runs.
+ROWS = 512
+
+
+@dataclass(frozen=True)
+class NativeCall:
+    """One port's FMU function, for the native loop.
+
+    Attributes
+    ----------
+    function, component, vrs, values : int
+        Addresses: ``fmi2SetReal`` or ``fmi2GetReal``, the FMU instance, the value
+        references (``unsigned int``) and the port's values (``double``).
+    count : int
+        Number of values.
+    fail : callable
+        ``fail(status)`` raises the error the port's Python method raises for an FMI
+        status (or, for a read, status -1: a non-finite value).
+    """
+
+    function: int
+    component: int
+    vrs: int
+    count: int
+    values: int
+    fail: Callable[[int], None]
+
+
+@dataclass(frozen=True)
+class NativeStep:
+    """A slave's ``fmi2DoStep``, for the native loop.
+
+    Attributes
+    ----------
+    function, component : int
+        Addresses of ``fmi2DoStep`` and of the FMU instance.
+    step_ns : int
+        The communication step.
+    advanced : callable
+        ``advanced(time_ns)`` tells the slave it is now at ``time_ns`` (after a step the
+        loop made).
+    fail : callable
+        ``fail(time_ns, status)`` raises the slave's error for a step from ``time_ns``
+        that returned ``status``.
+    """
+
+    function: int
+    component: int
+    step_ns: int
+    advanced: Callable[[int], None]
+    fail: Callable[[int, int], None]
+
+
+@lru_cache(maxsize=None)
+def run_function():
+    """``cmmvib_native_run`` from ``native_loop.c`` (built on first use), or None without a compiler."""
+    from cmmvib.ident.kernel import load_library
+
+    try:
+        library = load_library(SOURCE)
+    except BuildError:
+        return None
+    # A prototype without argument conversion: every argument is a prebuilt c_void_p.
+    function = ctypes.CFUNCTYPE(None)(ctypes.cast(library.cmmvib_native_run, ctypes.c_void_p).value)
+    function.argtypes = None
+    fields = library.cmmvib_native_fields
+    fields.restype = ctypes.c_int
+    run_function.fields = fields()
+    return function
+
+
+def _address(array):
+    return array.ctypes.data
+
+
+class _Record:
+    """The row buffer of one slave's frame, and who gets the rows."""
+
+    def __init__(self, number, frame, blocks, points, counters, slot):
+        self.number = number
+        self.frame = frame
+        self.rows = np.zeros((ROWS, len(frame)))
+        self.times = np.zeros(ROWS, dtype=np.int64)
+        self.counters, self.slot = counters, slot  # the row count is counters[slot]
+        self.blocks = blocks  # record_rows(times_ns, rows) callables
+        self.points = points  # record(time_ns) callables, replayed in journal order
+
+
+class NativeLoop:
+    """The compiled program of one run's native points.
+
+    Parameters
+    ----------
+    period : int
+        Slots in the decimation period.
+    slots : list
+        Per slot, None where the slot needs Python, else its operations in plan order,
+        each ``(position, kind, payload)``: ``("link", [(target array, index, source array,
+        index), ...])``, ``("set" | "get", NativeCall)``, ``("step", NativeStep)``,
+        ``("record", slave number)``.
+    frames : list of numpy.ndarray
+        Each slave's frame (what the record operations copy).
+    recorders : callable
+        ``recorders(slave_number)`` gives ``(blocks, points)`` for a slave: the observers'
+        ``record_rows(times_ns, rows)`` callables, which get each call's rows at once, and
+        the ``record(time_ns)`` callables of the observers without them, which get the
+        points one by one, in the order the Python loop would make them (the slave's frame
+        is filled with each point's row first).
+    start_ns, base_ns : int
+        The run's start and base step.
+
+    Raises
+    ------
+    BuildError
+        No compiled loop (no C compiler): the master then stays in Python.
+    """
+
+    def __init__(self, period, slots, frames, recorders, start_ns, base_ns):
+        function = run_function()
+        if function is None:
+            raise BuildError("the native loop is not available (no C compiler)")
+        self._function = function
+        fields = run_function.fields
+        self.native = np.array([slot is not None for slot in slots], dtype=np.int64)
+        # The loop's counters: a row count per recorded slave and a time per stepped one.
+        self._counters = (ctypes.c_int64 * (2 * len(frames) + 1))()
+        self._journal = np.zeros(1 + ROWS * len(frames), dtype=np.int64)
+        self.records, self.steps = {}, {}
+        ops, first, self.operations = [], [0], []
+        for slot in slots:
+            for position, kind, payload in slot or ():
+                for row in self._encode(kind, payload, frames, recorders):
+                    row[1] = position
+                    ops.append(row + [0] * (fields - len(row)))
+                    self.operations.append((position, kind, payload))
+            first.append(len(ops))
+        self._ops = np.array(ops or [[0] * fields], dtype=np.int64)
+        self._first = np.array(first, dtype=np.int64)
+        self._run = (ctypes.c_int64 * 8)(period, 0, 0, int(start_ns), int(base_ns))
+        self._arguments = tuple(ctypes.c_void_p(a) for a in (
+            self._ops.ctypes.data, self._first.ctypes.data, self.native.ctypes.data,
+            ctypes.addressof(self._run)))
+        self._stepped = [(step, slot) for step, slot in self.steps.values()]
+        for _, slot in self._stepped:
+            self._counters[slot] = _NOT_STEPPED
+        self._blocks = [r for r in self.records.values() if r.blocks]
+        self._replay = any(r.points for r in self.records.values())
+
+    def _counter(self, slot):
+        return ctypes.addressof(self._counters) + 8 * slot
+
+    def _encode(self, kind, payload, frames, recorders):
+        if kind == "link":
+            return [[_LINK, 0, _address(target) + 8 * i, _address(source) + 8 * j]
+                    for target, i, source, j in payload]
+        if kind in ("set", "get"):
+            call = payload
+            return [[_SET if kind == "set" else _GET, 0, call.function, call.component, call.vrs,
+                     call.count, call.values]]
+        if kind == "step":
+            step = payload
+            slot = self.steps.setdefault(id(step), (step, 1 + len(frames) + len(self.steps)))[1]
+            return [[_STEP, 0, step.function, step.component, step.step_ns, self._counter(slot)]]
+        if kind == "record":
+            number = payload
+            if number not in self.records:
+                self.records[number] = _Record(number, frames[number], *recorders(number),
+                                               self._counters, 1 + number)
+            record = self.records[number]
+            return [[_RECORD, 0, _address(record.frame), len(record.frame), _address(record.rows),
+                     self._counter(record.slot), _address(record.times), _address(self._journal),
+                     number]]
+        raise ValueError(f"unknown native operation {kind!r}")
+
+    def runs(self, slot):
+        """Whether the loop runs ``slot`` of the period (all its slaves are native)."""
+        return bool(self.native[slot])
+
+    def run(self, first_step, steps):
+        """Run points ``first_step`` .. ``first_step + steps - 1``, stopping at a Python slot.
+
+        At most :data:`ROWS` points. Returns ``(done, failure)``: the number of points
+        completed, and None or ``(position, kind, payload, status)`` of the operation that
+        failed in point ``first_step + done`` (the rows recorded before it are handed to
+        the observers either way).
+        """
+        run = self._run
+        run[1] = first_step
+        run[2] = steps if steps < ROWS else ROWS
+        self._function(*self._arguments)
+        counters = self._counters
+        for step, slot in self._stepped:
+            time_ns = counters[slot]
+            if time_ns != _NOT_STEPPED:
+                step.advanced(time_ns)
+                counters[slot] = _NOT_STEPPED
+        self._hand_over()
+        done, index = run[5], run[6]
+        if index < 0:
+            return done, None
+        position, kind, payload = self.operations[index]
+        return done, (position, kind, payload, run[7])
+
+    def _hand_over(self):
+        """Give the rows recorded by the last call to the observers; empty the buffers."""
+        counters = self._counters
+        for record in self._blocks:
+            count = counters[record.slot]
+            if count:
+                rows, times = record.rows[:count], record.times[:count]
+                for block in record.blocks:
+                    block(times, rows)
+        if self._replay:  # through the frames, which then get back what the loop left in them
+            self._replay_points()
+        for record in self.records.values():
+            counters[record.slot] = 0
+        self._journal[0] = 0
+
+    def _replay_points(self):
+        journal = self._journal
+        entries = int(journal[0])
+        current = {number: record.frame.copy() for number, record in self.records.items()}
+        cursor = dict.fromkeys(self.records, 0)
+        for number in journal[1:1 + entries].tolist():
+            record = self.records[number]
+            row = cursor[number]
+            cursor[number] = row + 1
+            if record.points:
+                record.frame[:] = record.rows[row]
+                time_ns = int(record.times[row])
+                for point in record.points:
+                    point(time_ns)
+        for number, record in self.records.items():
+            record.frame[:] = current[number]

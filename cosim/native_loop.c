@@ -1,0 +1,124 @@
+/* The master's inner loop in C, for the communication points at which only FMUs are due.
+ *
+ * cmmvib.cosim.master.Master runs every communication point as a list of operations (see
+ * its module docstring: events, outputs in dependency order, remaining inputs, observers,
+ * steps). At the points where every due slave is an FMI 2.0 co-simulation FMU the same
+ * operations are only calls of the FMUs' C functions and copies between their buffers, and
+ * Python's cost per call (about 1 us each, some ten calls per point at 4000 points per
+ * simulated second) is most of the run. cmmvib.cosim.native turns those points' operations
+ * into the program below, once per run, and this loop runs as many points as it is told in
+ * one call, in exactly the order the Python loop would.
+ *
+ * A program is a flat array of operations of FIELDS int64 each:
+ *   kind, position (in the Python plan, for error reports), then per kind:
+ *   LINK    target double *, source double *               (a connection: one value copied)
+ *   SET     fmi2SetReal, component, vr array, count, values (inputs to the FMU)
+ *   GET     fmi2GetReal, component, vr array, count, values (outputs; finite or a failure)
+ *   STEP    fmi2DoStep, component, step [ns], int64 * time after the step
+ *   RECORD  frame double *, width, row buffer double *, int64 * row count, int64 * times,
+ *           int64 * journal, record number  (a copy of a slave's frame for the observers; the
+ *           journal lists the record numbers in the order the copies were made, after its
+ *           count in journal[0])
+ * Pointers are stored as integers. slot_first[s] .. slot_first[s + 1] are the operations of
+ * slot s of the decimation period; native[s] is 0 where a slot needs Python (a Python slave
+ * is due), and the loop stops there.
+ *
+ * Times are computed as the Python loop computes them (an int64 count of nanoseconds times
+ * 1e-9 in double), so an FMU sees bit for bit the same arguments on either path.
+ */
+
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef int (*set_real_fn)(void *, const unsigned int *, size_t, const double *);
+typedef int (*get_real_fn)(void *, const unsigned int *, size_t, double *);
+typedef int (*do_step_fn)(void *, double, double, int);
+
+enum { OP_LINK = 1, OP_SET = 2, OP_GET = 3, OP_STEP = 4, OP_RECORD = 5 };
+enum { FIELDS = 9 };
+
+/* Status reported for an output that is NaN or infinite (FMI statuses are >= 0). */
+#define NON_FINITE (-1)
+
+int cmmvib_native_fields(void) { return FIELDS; }
+
+/* The arguments that change from call to call, in one int64 array `run`:
+ *   run[0] period, run[1] first point, run[2] points to run, run[3] start [ns],
+ *   run[4] base step [ns]; on return run[5] the points completed, run[6] the index in `ops`
+ *   of the operation that failed (-1 when none did), run[7] its status (NON_FINITE for a
+ *   non-finite output).
+ * The loop runs points run[1] .. run[1] + run[2] - 1, and stops early at a slot that needs
+ * Python or inside a point at a failure (an FMI status worse than warning, a non-finite
+ * output); run[5] then counts the points completed before it. */
+void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int64_t *native,
+                       int64_t *run) {
+    const int64_t period = run[0], first_step = run[1], steps = run[2];
+    const int64_t start_ns = run[3], base_ns = run[4];
+    run[5] = steps;
+    run[6] = -1;
+    run[7] = 0;
+    for (int64_t k = 0; k < steps; ++k) {
+        int64_t n = first_step + k;
+        int64_t slot = n % period;
+        if (!native[slot]) {
+            run[5] = k;
+            return;
+        }
+        int64_t time_ns = start_ns + n * base_ns;
+        double time_s = (double)time_ns * 1e-9;
+        for (int64_t i = slot_first[slot]; i < slot_first[slot + 1]; ++i) {
+            const int64_t *op = ops + FIELDS * i;
+            int status = 0;
+            switch (op[0]) {
+            case OP_LINK:
+                *(double *)(intptr_t)op[2] = *(const double *)(intptr_t)op[3];
+                break;
+            case OP_SET:
+                status = ((set_real_fn)(intptr_t)op[2])((void *)(intptr_t)op[3],
+                                                        (const unsigned int *)(intptr_t)op[4],
+                                                        (size_t)op[5], (const double *)(intptr_t)op[6]);
+                break;
+            case OP_GET: {
+                double *values = (double *)(intptr_t)op[6];
+                status = ((get_real_fn)(intptr_t)op[2])((void *)(intptr_t)op[3],
+                                                        (const unsigned int *)(intptr_t)op[4],
+                                                        (size_t)op[5], values);
+                if (status <= 1) {
+                    /* The Python port's test: the sum of squares is finite. */
+                    double sum = 0.0;
+                    for (int64_t j = 0; j < op[5]; ++j) sum += values[j] * values[j];
+                    if (!isfinite(sum)) status = NON_FINITE;
+                }
+                break;
+            }
+            case OP_STEP:
+                status = ((do_step_fn)(intptr_t)op[2])((void *)(intptr_t)op[3], time_s,
+                                                       (double)op[4] * 1e-9, 1);
+                if (status <= 1) *(int64_t *)(intptr_t)op[5] = time_ns + op[4];
+                break;
+            case OP_RECORD: {
+                int64_t width = op[3];
+                int64_t *row = (int64_t *)(intptr_t)op[5];
+                memcpy((double *)(intptr_t)op[4] + *row * width, (const double *)(intptr_t)op[2],
+                       (size_t)width * sizeof(double));
+                ((int64_t *)(intptr_t)op[6])[*row] = time_ns;
+                *row += 1;
+                int64_t *journal = (int64_t *)(intptr_t)op[7];
+                journal[1 + journal[0]] = op[8];
+                journal[0] += 1;
+                break;
+            }
+            default:
+                status = 5; /* an unknown operation: a bug in the program builder */
+            }
+            if (status > 1 || status == NON_FINITE) {
+                run[5] = k;
+                run[6] = i;
+                run[7] = status;
+                return;
+            }
+        }
+    }
+}

@@ -1,0 +1,187 @@
+"""The master's native loop (cosim/native_loop.c) against its Python loop.
+
+The C loop must make the same FMU calls with the same arguments in the same order as the
+Python loop, so every test runs a master twice, ``native`` on and off, and asserts the
+two runs equal to the last bit: what every observer saw (values, times and the order of
+the calls), the MCAP file, the progress reports, the errors. Each test also counts the
+points the C loop really ran, so that a silent fallback to Python cannot pass for
+agreement.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from cmmvib.cosim import native
+from cmmvib.cosim.errors import SlaveError
+from cmmvib.cosim.fmu_slave import FmuSlave
+from cmmvib.cosim.logreader import read_log
+from cmmvib.cosim.master import Event, Master, Observer
+from cmmvib.cosim.mcaplog import McapLogger
+from cmmvib.cosim.slave import PythonSlave, Variable
+from cmmvib.fmus.build import ensure_built
+
+from support.broken_fmus import build_broken_fmu
+
+H = 250_000  # the fine step [ns]
+MS = 1_000_000
+
+
+class Command(PythonSlave):
+    """A velocity command stepped every ten fine steps: a ramp to 2 V, then a hold."""
+
+    def __init__(self):
+        super().__init__("command", [Variable("velocity_command", "output", unit="V"),
+                                     Variable("speed_seen", "input", unit="rad/s")])
+        self.samples = 0
+
+    def step(self, current_time_ns, step_ns):
+        self.samples += 1
+        self.values[0] = min(2.0, 0.05 * self.samples)
+
+
+class Journal(Observer):
+    """Every call the master makes, in order: (slave number, time, copy of the frame)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def observe(self, slave_number, time_ns, values):
+        self.calls.append((slave_number, time_ns, values.tobytes()))
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """The (first point, points done) of every call of the C loop."""
+    calls = []
+    run = native.NativeLoop.run
+
+    def counting(self, first_step, steps):
+        done, failure = run(self, first_step, steps)
+        calls.append((first_step, done))
+        return done, failure
+
+    monkeypatch.setattr(native.NativeLoop, "run", counting)
+    return calls
+
+
+def _master(plant_fmu, use_native, observers, events=()):
+    master = Master()
+    master.native = use_native
+    master.add_slave(Command(), 10 * H)
+    master.add_slave(FmuSlave("servo", ensure_built("ServoLoop")), H)
+    master.add_slave(FmuSlave("plant", plant_fmu), H)
+    master.connect("command.velocity_command", "servo.velocity_command")
+    master.connect("plant.motor_speed", "servo.motor_speed")
+    master.connect("servo.motor_torque", "plant.motor_torque")
+    master.connect("plant.motor_speed", "command.speed_seen")
+    for event in events:
+        master.add_event(event)
+    for observer in observers:
+        master.add_observer(observer)
+    return master
+
+
+EVENTS = (
+    Event(40 * MS, "plant", "disturbance_force", "override", 5.0),
+    Event(60 * MS, "plant", "disturbance_force", "bias", 1.0),
+    Event(75 * MS, "plant", "disturbance_force", "reset"),
+    Event(90 * MS + 1, "plant", "arm_extension", "override", 0.5),  # between two points
+    Event(95 * MS, "plant", "arm_extension", "reset"),
+)
+
+
+def _run_both(tmp_path, counted, plant_fmu, stop_ns, events=()):
+    runs = {}
+    for use_native in (True, False):
+        journal = Journal()
+        log = tmp_path / f"native_{use_native}.mcap"
+        master = _master(plant_fmu, use_native, [journal, McapLogger(log, {"test": "native"}, 64)],
+                         events)
+        reports = []
+        error = None
+        try:
+            master.run(0, stop_ns, progress=reports.append)
+        except SlaveError as exc:
+            error = exc
+        runs[use_native] = (journal.calls, log.read_bytes(), reports, error, master.time_ns)
+        if use_native:
+            native_calls = list(counted)
+        else:
+            assert len(counted) == len(native_calls), "the Python loop called the C loop"
+    return runs, native_calls
+
+
+def test_the_native_loop_runs_the_same_points_as_the_python_loop(tmp_path, counted):
+    stop_ns = 120 * MS
+    runs, calls = _run_both(tmp_path, counted, ensure_built("CmmPlant"), stop_ns, EVENTS)
+    native_run, python_run = runs[True], runs[False]
+    assert native_run[0] == python_run[0]  # every observer call, in order, to the last bit
+    assert native_run[1] == python_run[1]  # the MCAP file, byte for byte
+    total = stop_ns // H
+    every = total // 100
+    assert native_run[2] == python_run[2]  # progress reports: at every fourth point, then 1
+    assert native_run[2] == [n / total for n in range(0, total, every)] + [1.0]
+    assert native_run[3] is None and python_run[3] is None
+    assert native_run[4] == python_run[4] == stop_ns
+    # The plant moved: the comparison is not one of zeros.
+    log = read_log(tmp_path / "native_True.mcap")
+    assert np.abs(log.signal("plant.motor_speed")[1]).max() > 1.0
+    # The C loop ran every point at which no Python slave is due and no input is
+    # manipulated (the disturbance from 40 to 75 ms, the arm from 90.25 to 95 ms, and the
+    # point after each reset, whose write clears the manipulation in Python).
+    ran = {n for first, done in calls for n in range(first, first + done)}
+    manipulated = set(range(40 * MS // H, 75 * MS // H + 1)) | set(range(90 * MS // H + 1, 95 * MS // H + 1))
+    expected = {n for n in range(total) if n % 10 and n not in manipulated}
+    assert ran == expected
+
+
+def test_without_a_compiler_the_master_runs_in_python(tmp_path, counted, monkeypatch):
+    monkeypatch.setattr(native, "run_function", lambda: None)
+    runs, calls = _run_both(tmp_path, counted, ensure_built("CmmPlant"), 20 * MS)
+    assert calls == []
+    assert runs[True][0] == runs[False][0] and runs[True][1] == runs[False][1]
+
+
+def test_an_fmi3_plant_steps_in_python_and_the_fmi2_servo_with_it(tmp_path, counted):
+    runs, calls = _run_both(tmp_path, counted, ensure_built("CmmPlant", fmi_version=3), 20 * MS)
+    assert calls == []  # no point has only FMI 2.0 slaves due
+    assert runs[True][0] == runs[False][0]
+
+
+@pytest.fixture(scope="module")
+def broken(tmp_path_factory):
+    out = tmp_path_factory.mktemp("broken_fmus_native")
+    return {kind: build_broken_fmu(kind, out) for kind in ("error_status", "nan")}
+
+
+@pytest.mark.parametrize("kind", ["error_status", "nan"])
+@pytest.mark.parametrize("fail_at", [45, 50, 51])
+def test_a_failure_in_the_native_loop_is_the_python_loop_s_failure(tmp_path, counted, broken, kind,
+                                                                   fail_at):
+    # The plant's fail_at-th fmi2DoStep (at point fail_at - 1) returns fmi2Error, or its
+    # output is NaN from then on (read at point fail_at): points 44 and 45 are the C
+    # loop's, 49 and 50 are the Python loop's (the command slave is due), 51 the C loop's.
+    plant = broken[kind]
+    runs = {}
+    for use_native in (True, False):
+        journal = Journal()
+        master = Master()
+        master.native = use_native
+        master.add_slave(Command(), 10 * H)
+        master.add_slave(FmuSlave("servo", ensure_built("ServoLoop")), H)
+        master.add_slave(FmuSlave("plant", plant, {"fail_at_step": fail_at}), H)
+        master.connect("command.velocity_command", "servo.velocity_command")
+        master.connect("plant.motor_speed", "servo.motor_speed")
+        master.connect("servo.motor_torque", "plant.motor_torque")
+        master.add_observer(journal)
+        with pytest.raises(SlaveError) as raised:
+            master.run(0, 100 * MS)
+        runs[use_native] = (str(raised.value), raised.value.time, journal.calls, master.time_ns)
+    assert runs[True] == runs[False]
+    message, time_s, calls, _ = runs[True]
+    assert "plant" in message and ("fmi2DoStep" in message if kind == "error_status" else "non-finite" in message)
+    assert len(calls) > 2 * fail_at  # the points before the failure were all observed
+    assert math.isfinite(time_s) and time_s > 0.0
+    assert sum(done for _, done in counted) > 0  # the C loop ran the points before it
