@@ -141,15 +141,16 @@ class Observer:
 
         return record
 
-    def bind_rows(self, slave_number, values):
-        """A callable ``record_rows(times_ns, rows)`` for many steps of the slave at once, or None.
+    def sink(self, slave_number, values):
+        """A :class:`~cmmvib.cosim.native.RowSink` for the slave's frames, or None (the default).
 
-        At the points the master runs in C (see :mod:`cmmvib.cosim.native`) it records the
-        frames and hands them over after each call: ``rows[i]`` is the frame at
-        ``times_ns[i]``, in time order (the arrays are reused: copy what you keep). The
-        default, None, has the master replay those points through :meth:`bind`'s callable
-        instead, one by one and in the order of the Python loop, which every observer
-        understands; an observer that can take a block (the MCAP logger) says so here.
+        At the points the master runs in C (see :mod:`cmmvib.cosim.native`), an observer
+        with a sink gets each frame copied into its buffer there and then, and is called
+        (``sink.full()``) when the buffer is full; its :meth:`bind` callable is still what
+        the Python loop calls, and must write into the same buffer. Every other observer
+        gets those points replayed through :meth:`bind`'s callable after each call of the
+        C loop, one by one and in the order of the Python loop. The MCAP logger has a
+        sink: its block.
         """
         return None
 
@@ -178,10 +179,12 @@ class Master:
     >>> master.run(0, 1_000_000_000)                               # doctest: +SKIP
     """
 
+    #: Run the points at which only FMI 2.0 FMUs are due in C (:mod:`cmmvib.cosim.native`):
+    #: the same operations in the same order, so the results are the same bit for bit.
+    #: False (on an instance, or on the class for every master) keeps the Python loop.
+    native = True
+
     def __init__(self):
-        #: Run the points at which only FMI 2.0 FMUs are due in C (:mod:`cmmvib.cosim.native`);
-        #: the same operations in the same order, so the results are the same bit for bit.
-        self.native = True
         self.slaves = []
         self.step_ns = []
         self.connections = []
@@ -499,14 +502,14 @@ class Master:
         from cmmvib.cosim.native import NativeLoop
 
         def recorders(number):
-            blocks, points = [], []
+            sinks, points = [], []
             for observer, point in zip(self.observers, self._recorders[number]):
-                block = observer.bind_rows(number, self._frames[number])
-                if block is None:
+                sink = observer.sink(number, self._frames[number])
+                if sink is None:
                     points.append(point)
                 else:
-                    blocks.append(block)
-            return blocks, points
+                    sinks.append(sink)
+            return sinks, points
 
         try:
             return NativeLoop(period, slots, self._frames, recorders, start_time_ns,

@@ -20,6 +20,7 @@ end. :class:`McapLogger` finishes the file in every case, so a failed or interru
 run leaves a valid file with everything up to the failure.
 """
 
+import ctypes
 import json
 import struct
 
@@ -76,15 +77,16 @@ def _json_schema(names):
 
 
 class _Block:
-    """Rows of one slave since the last message, as raw bytes (appending is the cheapest
-    copy in Python). Rows are consecutive steps, so times are first + k * step."""
+    """Rows of one slave since the last message, in a preallocated array that the master's
+    Python loop and its native loop both write (:class:`~cmmvib.cosim.native.RowSink`).
+    Rows are consecutive steps, so times are first + k * step."""
 
-    def __init__(self, names, step_ns, start_ns):
+    def __init__(self, names, step_ns, start_ns, capacity):
         self.names = names
         self.step_ns = step_ns
         self.first_ns = start_ns
-        self.buffer = bytearray()
-        self.row_bytes = 8 * len(names)
+        self.rows = np.zeros((capacity, len(names)))
+        self.count = np.zeros(1, dtype=np.int64)
         self.messages = 0
 
 
@@ -140,52 +142,52 @@ class McapLogger(Observer):
                           "step_ns": str(master.step_ns[number]),
                           "inputs": json.dumps(inputs), "outputs": json.dumps(outputs)})
             self._channels.append(channel)
-            self._blocks.append(_Block(names, master.step_ns[number], master.time_ns))
+            self._blocks.append(_Block(names, master.step_ns[number], master.time_ns,
+                                       self.block_steps))
             self.message_counts[f"/{slave.name}"] = 0
             self._topics.append(f"/{slave.name}")
 
     def observe(self, slave_number, time_ns, values):
         block = self._blocks[slave_number]
-        block.buffer += memoryview(np.ascontiguousarray(values, dtype=float)).cast("B")
-        if len(block.buffer) >= self.block_steps * block.row_bytes:
+        count = block.count[0]
+        block.rows[count] = values
+        block.count[0] = count + 1
+        if count + 1 == self.block_steps:
             self._flush(slave_number)
 
     def bind(self, slave_number, values):
         block = self._blocks[slave_number]
-        buffer, view = block.buffer, memoryview(values).cast("B")
-        limit = self.block_steps * block.row_bytes
+        # Byte slices of the block and a ctypes counter: the cheapest row copy in Python.
+        rows, frame = memoryview(block.rows).cast("B"), memoryview(values).cast("B")
+        counter = (ctypes.c_int64 * 1).from_buffer(block.count)
+        width, limit = len(frame), self.block_steps
         flush = self._flush
 
         def record(time_ns):
-            buffer.extend(view)
-            if len(buffer) >= limit:
+            count = counter[0]
+            start = count * width
+            rows[start:start + width] = frame
+            count += 1
+            counter[0] = count
+            if count == limit:
                 flush(slave_number)
 
         return record
 
-    def bind_rows(self, slave_number, values):
+    def sink(self, slave_number, values):
+        from cmmvib.cosim.native import RowSink
+
         block = self._blocks[slave_number]
-        buffer = block.buffer
-        limit = self.block_steps * block.row_bytes
-        flush, steps = self._flush, self.block_steps
+        return RowSink(block.rows, block.count, lambda: self._flush(slave_number))
 
-        def record_rows(times_ns, rows):
-            buffer.extend(memoryview(rows).cast("B"))
-            while len(buffer) >= limit:  # the same messages as step by step
-                flush(slave_number, steps)
-
-        return record_rows
-
-    def _flush(self, slave_number, rows=None):
-        """Write the block's first ``rows`` rows (default: all) as one message."""
+    def _flush(self, slave_number):
+        """Write the block's rows as one message and empty it."""
         block = self._blocks[slave_number]
-        held = len(block.buffer) // block.row_bytes
-        rows = held if rows is None else min(rows, held)
+        rows = int(block.count[0])
         if rows == 0:
             return
         times = block.first_ns + block.step_ns * np.arange(rows, dtype=np.int64)
-        columns = np.frombuffer(block.buffer, dtype=float, count=rows * len(block.names)).reshape(
-            rows, len(block.names)).T.copy()
+        columns = block.rows[:rows].T.copy()
         if self.encoding == "cdr":
             payload = encode_cdr_block(times, columns)
         else:
@@ -199,7 +201,7 @@ class McapLogger(Observer):
         last = int(times[-1])
         self.last_time_ns = last if self.last_time_ns is None else max(self.last_time_ns, last)
         block.first_ns = last + block.step_ns
-        del block.buffer[:rows * block.row_bytes]
+        block.count[0] = 0
 
     def finish(self, error=None):
         if self._file is None:

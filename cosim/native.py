@@ -16,8 +16,10 @@ What the pieces offer the compiler (each returns None where it cannot take part)
   :class:`NativeCall`, the port's ``fmi2SetReal``/``fmi2GetReal`` on its buffer;
 * :meth:`Slave.native_stepper <cmmvib.cosim.slave.Slave.native_stepper>`: a
   :class:`NativeStep`, the slave's ``fmi2DoStep``;
-* every observer receives the recorded frames in blocks through
-  :meth:`Observer.bind_rows <cmmvib.cosim.master.Observer.bind_rows>`.
+* an observer may offer a :class:`RowSink` (:meth:`Observer.sink
+  <cmmvib.cosim.master.Observer.sink>`), its own buffer the loop copies the frames into
+  (the MCAP logger's block); every other observer gets the points replayed one by one
+  after each call, in the order of the Python loop.
 
 A failure inside the loop (an FMI status worse than warning, a NaN or infinite output)
 stops it at the failing call; :meth:`NativeLoop.run` hands the recorded rows to the
@@ -36,12 +38,12 @@ import numpy as np
 
 from cmmvib.cosim.errors import BuildError
 
-__all__ = ["SOURCE", "NativeCall", "NativeStep", "NativeLoop", "run_function"]
+__all__ = ["SOURCE", "NativeCall", "NativeStep", "RowSink", "NativeLoop", "run_function"]
 
 #: The C source of the loop.
 SOURCE = Path(__file__).with_name("native_loop.c")
 
-_LINK, _SET, _GET, _STEP, _RECORD = 1, 2, 3, 4, 5
+_LINK, _SET, _GET, _STEP, _RECORD, _SINK = 1, 2, 3, 4, 5, 6
 _NON_FINITE = -1
 _NOT_STEPPED = np.iinfo(np.int64).min
 #: Rows of each slave's record buffer: the most points one call runs.
@@ -97,6 +99,26 @@ class NativeStep:
     fail: Callable[[int, int], None]
 
 
+@dataclass(frozen=True, eq=False)
+class RowSink:
+    """An observer's buffer for one slave's frames, written by the Python loop and the C loop alike.
+
+    Attributes
+    ----------
+    rows : numpy.ndarray, shape (capacity, width)
+        C-contiguous float64: row ``count[0]`` receives the next frame.
+    count : numpy.ndarray, shape (1,)
+        int64: the rows filled.
+    full : callable
+        ``full()``, called once the buffer is full (``count[0] == capacity``), before any
+        further frame: it must empty the buffer (set ``count[0]`` to 0).
+    """
+
+    rows: np.ndarray
+    count: np.ndarray
+    full: Callable[[], None]
+
+
 @lru_cache(maxsize=None)
 def run_function():
     """``cmmvib_native_run`` from ``native_loop.c`` (built on first use), or None without a compiler."""
@@ -120,15 +142,13 @@ def _address(array):
 
 
 class _Record:
-    """The row buffer of one slave's frame, and who gets the rows."""
+    """The frames of one slave recorded for the observers that see points one by one."""
 
-    def __init__(self, number, frame, blocks, points, counters, slot):
-        self.number = number
+    def __init__(self, frame, points, slot):
         self.frame = frame
         self.rows = np.zeros((ROWS, len(frame)))
         self.times = np.zeros(ROWS, dtype=np.int64)
-        self.counters, self.slot = counters, slot  # the row count is counters[slot]
-        self.blocks = blocks  # record_rows(times_ns, rows) callables
+        self.slot = slot  # the row count is the loop's counters[slot]
         self.points = points  # record(time_ns) callables, replayed in journal order
 
 
@@ -147,11 +167,11 @@ class NativeLoop:
     frames : list of numpy.ndarray
         Each slave's frame (what the record operations copy).
     recorders : callable
-        ``recorders(slave_number)`` gives ``(blocks, points)`` for a slave: the observers'
-        ``record_rows(times_ns, rows)`` callables, which get each call's rows at once, and
-        the ``record(time_ns)`` callables of the observers without them, which get the
-        points one by one, in the order the Python loop would make them (the slave's frame
-        is filled with each point's row first).
+        ``recorders(slave_number)`` gives ``(sinks, points)`` for a slave: the observers'
+        :class:`RowSink` objects, and the ``record(time_ns)`` callables of the observers
+        without one, which get the points one by one after each call, in the order the
+        Python loop would make them (the slave's frame is filled with each point's row
+        first, and given back its current values after).
     start_ns, base_ns : int
         The run's start and base step.
 
@@ -171,7 +191,7 @@ class NativeLoop:
         # The loop's counters: a row count per recorded slave and a time per stepped one.
         self._counters = (ctypes.c_int64 * (2 * len(frames) + 1))()
         self._journal = np.zeros(1 + ROWS * len(frames), dtype=np.int64)
-        self.records, self.steps = {}, {}
+        self.records, self.steps, self.sinks, self._observed = {}, {}, [], {}
         ops, first, self.operations = [], [0], []
         for slot in slots:
             for position, kind, payload in slot or ():
@@ -182,15 +202,13 @@ class NativeLoop:
             first.append(len(ops))
         self._ops = np.array(ops or [[0] * fields], dtype=np.int64)
         self._first = np.array(first, dtype=np.int64)
-        self._run = (ctypes.c_int64 * 8)(period, 0, 0, int(start_ns), int(base_ns))
+        self._run = (ctypes.c_int64 * 9)(period, 0, 0, int(start_ns), int(base_ns))
         self._arguments = tuple(ctypes.c_void_p(a) for a in (
             self._ops.ctypes.data, self._first.ctypes.data, self.native.ctypes.data,
             ctypes.addressof(self._run)))
         self._stepped = [(step, slot) for step, slot in self.steps.values()]
         for _, slot in self._stepped:
             self._counters[slot] = _NOT_STEPPED
-        self._blocks = [r for r in self.records.values() if r.blocks]
-        self._replay = any(r.points for r in self.records.values())
 
     def _counter(self, slot):
         return ctypes.addressof(self._counters) + 8 * slot
@@ -209,13 +227,19 @@ class NativeLoop:
             return [[_STEP, 0, step.function, step.component, step.step_ns, self._counter(slot)]]
         if kind == "record":
             number = payload
-            if number not in self.records:
-                self.records[number] = _Record(number, frames[number], *recorders(number),
-                                               self._counters, 1 + number)
-            record = self.records[number]
-            return [[_RECORD, 0, _address(record.frame), len(record.frame), _address(record.rows),
-                     self._counter(record.slot), _address(record.times), _address(self._journal),
-                     number]]
+            if number not in self._observed:
+                self._observed[number] = recorders(number)
+            sinks, points = self._observed[number]
+            frame = frames[number]
+            ops = [[_SINK, 0, _address(frame), len(frame), _address(sink.rows),
+                    _address(sink.count), len(sink.rows)] for sink in sinks]
+            self.sinks.extend(sink for sink in sinks if sink not in self.sinks)
+            if points:
+                record = self.records.setdefault(number, _Record(frame, points, 1 + number))
+                ops.append([_RECORD, 0, _address(frame), len(frame), _address(record.rows),
+                            self._counter(record.slot), _address(record.times),
+                            _address(self._journal), number])
+            return ops
         raise ValueError(f"unknown native operation {kind!r}")
 
     def runs(self, slot):
@@ -240,31 +264,26 @@ class NativeLoop:
             if time_ns != _NOT_STEPPED:
                 step.advanced(time_ns)
                 counters[slot] = _NOT_STEPPED
-        self._hand_over()
+        if run[8]:  # a sink is full: empty it before the next frame
+            for sink in self.sinks:
+                if sink.count[0] >= len(sink.rows):
+                    sink.full()
+        if self.records:
+            self._replay_points()
         done, index = run[5], run[6]
         if index < 0:
             return done, None
         position, kind, payload = self.operations[index]
         return done, (position, kind, payload, run[7])
 
-    def _hand_over(self):
-        """Give the rows recorded by the last call to the observers; empty the buffers."""
-        counters = self._counters
-        for record in self._blocks:
-            count = counters[record.slot]
-            if count:
-                rows, times = record.rows[:count], record.times[:count]
-                for block in record.blocks:
-                    block(times, rows)
-        if self._replay:  # through the frames, which then get back what the loop left in them
-            self._replay_points()
-        for record in self.records.values():
-            counters[record.slot] = 0
-        self._journal[0] = 0
-
     def _replay_points(self):
+        """Give the points recorded by the last call to the observers that see them one by
+        one, in the order they were made, through the frames (which then get back what
+        the loop left in them); empty the buffers."""
         journal = self._journal
         entries = int(journal[0])
+        if not entries:
+            return
         current = {number: record.frame.copy() for number, record in self.records.items()}
         cursor = dict.fromkeys(self.records, 0)
         for number in journal[1:1 + entries].tolist():
@@ -278,3 +297,5 @@ class NativeLoop:
                     point(time_ns)
         for number, record in self.records.items():
             record.frame[:] = current[number]
+            self._counters[record.slot] = 0
+        journal[0] = 0

@@ -16,9 +16,12 @@
  *   GET     fmi2GetReal, component, vr array, count, values (outputs; finite or a failure)
  *   STEP    fmi2DoStep, component, step [ns], int64 * time after the step
  *   RECORD  frame double *, width, row buffer double *, int64 * row count, int64 * times,
- *           int64 * journal, record number  (a copy of a slave's frame for the observers; the
- *           journal lists the record numbers in the order the copies were made, after its
- *           count in journal[0])
+ *           int64 * journal, record number  (a copy of a slave's frame for the observers that
+ *           see points one by one, replayed by Python after the call; the journal lists the
+ *           record numbers in the order the copies were made, after its count in journal[0])
+ *   SINK    frame double *, width, row buffer double *, int64 * row count, capacity
+ *           (a copy of the frame into an observer's own buffer, e.g. the MCAP logger's
+ *           block; when it is full the loop stops after the point, so that Python empties it)
  * Pointers are stored as integers. slot_first[s] .. slot_first[s + 1] are the operations of
  * slot s of the decimation period; native[s] is 0 where a slot needs Python (a Python slave
  * is due), and the loop stops there.
@@ -36,7 +39,7 @@ typedef int (*set_real_fn)(void *, const unsigned int *, size_t, const double *)
 typedef int (*get_real_fn)(void *, const unsigned int *, size_t, double *);
 typedef int (*do_step_fn)(void *, double, double, int);
 
-enum { OP_LINK = 1, OP_SET = 2, OP_GET = 3, OP_STEP = 4, OP_RECORD = 5 };
+enum { OP_LINK = 1, OP_SET = 2, OP_GET = 3, OP_STEP = 4, OP_RECORD = 5, OP_SINK = 6 };
 enum { FIELDS = 9 };
 
 /* Status reported for an output that is NaN or infinite (FMI statuses are >= 0). */
@@ -48,10 +51,11 @@ int cmmvib_native_fields(void) { return FIELDS; }
  *   run[0] period, run[1] first point, run[2] points to run, run[3] start [ns],
  *   run[4] base step [ns]; on return run[5] the points completed, run[6] the index in `ops`
  *   of the operation that failed (-1 when none did), run[7] its status (NON_FINITE for a
- *   non-finite output).
+ *   non-finite output), run[8] 1 if a sink is full.
  * The loop runs points run[1] .. run[1] + run[2] - 1, and stops early at a slot that needs
- * Python or inside a point at a failure (an FMI status worse than warning, a non-finite
- * output); run[5] then counts the points completed before it. */
+ * Python, after a point that filled a sink, or inside a point at a failure (an FMI status
+ * worse than warning, a non-finite output); run[5] then counts the points completed
+ * before it. */
 void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int64_t *native,
                        int64_t *run) {
     const int64_t period = run[0], first_step = run[1], steps = run[2];
@@ -59,6 +63,7 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
     run[5] = steps;
     run[6] = -1;
     run[7] = 0;
+    run[8] = 0;
     for (int64_t k = 0; k < steps; ++k) {
         int64_t n = first_step + k;
         int64_t slot = n % period;
@@ -110,6 +115,15 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                 journal[0] += 1;
                 break;
             }
+            case OP_SINK: {
+                int64_t width = op[3];
+                int64_t *count = (int64_t *)(intptr_t)op[5];
+                memcpy((double *)(intptr_t)op[4] + *count * width, (const double *)(intptr_t)op[2],
+                       (size_t)width * sizeof(double));
+                *count += 1;
+                if (*count >= op[6]) run[8] = 1;
+                break;
+            }
             default:
                 status = 5; /* an unknown operation: a bug in the program builder */
             }
@@ -119,6 +133,10 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                 run[7] = status;
                 return;
             }
+        }
+        if (run[8]) {
+            run[5] = k + 1;
+            return;
         }
     }
 }
