@@ -70,6 +70,32 @@ class _Fmu3Port(RealPort):
             _non_finite(slave, self._names, values, "fmi3GetFloat64")
         return values
 
+    def native_call(self, direction):
+        from cmmvib.cosim.native import NativeCall
+
+        slave = self.slave
+        writing = direction == "write"
+        function = "fmi3SetFloat64" if writing else "fmi3GetFloat64"
+
+        def fail(status):
+            if status < 0:
+                _non_finite(slave, self._names, self.values, function)
+            slave._raise(function, status, self._names)
+
+        raw = slave._set_real_raw if writing else slave._get_real_raw
+        return NativeCall(
+            function=ctypes.cast(raw, ctypes.c_void_p).value, component=slave._component.value,
+            vrs=ctypes.addressof(self._vrs), count=self._count.value, values=self._pointer.value,
+            fail=fail, fmi=3)
+
+
+class _StepFlags(ctypes.Structure):
+    """The output arguments of ``fmi3DoStep`` in one block (``struct step_flags`` of
+    ``native_loop.c``)."""
+
+    _fields_ = [("event_handling_needed", ctypes.c_bool), ("terminate_simulation", ctypes.c_bool),
+                ("early_return", ctypes.c_bool), ("last_successful_time", ctypes.c_double)]
+
 
 class Fmu3Slave(FmuSlave):
     """A slave backed by an FMI 3.0 co-simulation FMU.
@@ -231,8 +257,27 @@ class Fmu3Slave(FmuSlave):
         self._time_ns = current_time_ns + step_ns
 
     def native_stepper(self, step_ns):
-        """None: the native loop calls FMI 2.0 functions only; an FMI 3.0 FMU steps in Python."""
-        return None
+        from cmmvib.cosim.native import FLAGGED, NativeStep
+
+        flags = _StepFlags()  # the native loop's own output arguments of fmi3DoStep
+
+        def advanced(time_ns):
+            self._time_ns = time_ns
+
+        def fail(current_time_ns, status):
+            self._time_ns = current_time_ns
+            if status == FLAGGED:
+                self._terminate.value = flags.terminate_simulation
+                self._early_return.value = flags.early_return
+                self._last_time.value = flags.last_successful_time
+                self._step_flags(current_time_ns)
+            self._raise("fmi3DoStep", status)
+
+        step = NativeStep(function=ctypes.cast(self._do_step, ctypes.c_void_p).value,
+                          component=self._component.value, step_ns=int(step_ns),
+                          advanced=advanced, fail=fail, fmi=3, flags=ctypes.addressof(flags))
+        self._native_flags = flags  # kept alive with the slave
+        return step
 
     def stepper(self, step_ns):
         raw, component = self._do_step_raw, self._component

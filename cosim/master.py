@@ -29,7 +29,7 @@ Manipulations (libcosim style): ``override`` replaces an input's value from then
 it had before its first event. The values an input really received, manipulations
 included, are what the observers see.
 
-The points at which every due slave is an FMI 2.0 co-simulation FMU (nine in ten in the
+The points at which every due slave is an FMI 2.0 or 3.0 co-simulation FMU (nine in ten in the
 built-in scenarios: the servo and the plant without the controller) run in C, many per
 call (:mod:`cmmvib.cosim.native`, ``native_loop.c``): the same operations, in the same
 order, with the same arguments to the FMUs, so the run is the same to the last bit
@@ -179,7 +179,7 @@ class Master:
     >>> master.run(0, 1_000_000_000)                               # doctest: +SKIP
     """
 
-    #: Run the points at which only FMI 2.0 FMUs are due in C (:mod:`cmmvib.cosim.native`):
+    #: Run the points at which only co-simulation FMUs are due in C (:mod:`cmmvib.cosim.native`):
     #: the same operations in the same order, so the results are the same bit for bit.
     #: False (on an instance, or on the class for every master) keeps the Python loop.
     native = True

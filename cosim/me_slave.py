@@ -297,6 +297,10 @@ class ModelExchangeSlave(Fmu3Slave):
         self._prepare(step_ns)
         self._integrate(current_time_ns, step_ns, self.substeps)
 
+    def native_stepper(self, step_ns):
+        """None: the integration between communication points is Python's."""
+        return None
+
     def stepper(self, step_ns):
         self._prepare(step_ns)
         substeps = self.substeps

@@ -2,7 +2,7 @@
 
 A communication point of :class:`~cmmvib.cosim.master.Master` is a list of operations:
 set inputs, read outputs, record for the observers, step. Where every due slave is an
-FMI 2.0 co-simulation FMU, each operation is one call of the FMU's C functions or a copy
+FMI 2.0 or 3.0 co-simulation FMU, each operation is one call of the FMU's C functions or a copy
 between buffers, and the Python around the calls costs more than the FMUs themselves (the
 servo and the plant at 4000 points per simulated second). :class:`NativeLoop` compiles
 those operations into a program for ``native_loop.c``, which runs many points per call in
@@ -13,9 +13,10 @@ point), while an input is manipulated, and where no C compiler is available.
 What the pieces offer the compiler (each returns None where it cannot take part):
 
 * :meth:`RealPort.native_call <cmmvib.cosim.slave.RealPort.native_call>`: a
-  :class:`NativeCall`, the port's ``fmi2SetReal``/``fmi2GetReal`` on its buffer;
+  :class:`NativeCall`, the port's ``fmi2SetReal``/``fmi2GetReal`` (or ``fmi3SetFloat64``/
+  ``fmi3GetFloat64``) on its buffer;
 * :meth:`Slave.native_stepper <cmmvib.cosim.slave.Slave.native_stepper>`: a
-  :class:`NativeStep`, the slave's ``fmi2DoStep``;
+  :class:`NativeStep`, the slave's ``fmi2DoStep`` (or ``fmi3DoStep``);
 * an observer may offer a :class:`RowSink` (:meth:`Observer.sink
   <cmmvib.cosim.master.Observer.sink>`), its own buffer the loop copies the frames into
   (the MCAP logger's block); every other observer gets the points replayed one by one
@@ -43,8 +44,11 @@ __all__ = ["SOURCE", "NativeCall", "NativeStep", "RowSink", "NativeLoop", "run_f
 #: The C source of the loop.
 SOURCE = Path(__file__).with_name("native_loop.c")
 
-_LINK, _SET, _GET, _STEP, _RECORD, _SINK = 1, 2, 3, 4, 5, 6
-_NON_FINITE = -1
+_LINK, _SET, _GET, _STEP, _RECORD, _SINK, _SET3, _GET3, _STEP3 = 1, 2, 3, 4, 5, 6, 7, 8, 9
+#: The status of a read whose values are not all finite.
+NON_FINITE = -1
+#: The status of an FMI 3.0 step that asked to terminate or returned early (its flags).
+FLAGGED = -2
 _NOT_STEPPED = np.iinfo(np.int64).min
 #: Rows of each slave's record buffer: the most points one call runs.
 ROWS = 512
@@ -63,7 +67,10 @@ class NativeCall:
         Number of values.
     fail : callable
         ``fail(status)`` raises the error the port's Python method raises for an FMI
-        status (or, for a read, status -1: a non-finite value).
+        status (or, for a read, :data:`NON_FINITE`).
+    fmi : {2, 3}
+        The FMI version of the function (``fmi3SetFloat64`` and ``fmi3GetFloat64`` take
+        the number of values as a last argument).
     """
 
     function: int
@@ -72,6 +79,7 @@ class NativeCall:
     count: int
     values: int
     fail: Callable[[int], None]
+    fmi: int = 2
 
 
 @dataclass(frozen=True)
@@ -89,7 +97,13 @@ class NativeStep:
         loop made).
     fail : callable
         ``fail(time_ns, status)`` raises the slave's error for a step from ``time_ns``
-        that returned ``status``.
+        that returned ``status`` (:data:`FLAGGED`: the flags at ``flags``).
+    fmi : {2, 3}
+        The FMI version of ``function``.
+    flags : int
+        FMI 3.0: the address of the step's output arguments (event handling needed,
+        terminate, early return: three C ``bool``; the last successful time, a double
+        at offset 8), which ``fmi3DoStep`` writes.
     """
 
     function: int
@@ -97,6 +111,8 @@ class NativeStep:
     step_ns: int
     advanced: Callable[[int], None]
     fail: Callable[[int, int], None]
+    fmi: int = 2
+    flags: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,12 +235,14 @@ class NativeLoop:
                     for target, i, source, j in payload]
         if kind in ("set", "get"):
             call = payload
-            return [[_SET if kind == "set" else _GET, 0, call.function, call.component, call.vrs,
+            code = {("set", 2): _SET, ("get", 2): _GET, ("set", 3): _SET3, ("get", 3): _GET3}
+            return [[code[kind, call.fmi], 0, call.function, call.component, call.vrs,
                      call.count, call.values]]
         if kind == "step":
             step = payload
             slot = self.steps.setdefault(id(step), (step, 1 + len(frames) + len(self.steps)))[1]
-            return [[_STEP, 0, step.function, step.component, step.step_ns, self._counter(slot)]]
+            return [[_STEP if step.fmi == 2 else _STEP3, 0, step.function, step.component,
+                     step.step_ns, self._counter(slot), step.flags]]
         if kind == "record":
             number = payload
             if number not in self._observed:

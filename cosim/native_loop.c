@@ -2,7 +2,7 @@
  *
  * cmmvib.cosim.master.Master runs every communication point as a list of operations (see
  * its module docstring: events, outputs in dependency order, remaining inputs, observers,
- * steps). At the points where every due slave is an FMI 2.0 co-simulation FMU the same
+ * steps). At the points where every due slave is an FMI 2.0 or 3.0 co-simulation FMU the same
  * operations are only calls of the FMUs' C functions and copies between their buffers, and
  * Python's cost per call (about 1 us each, some ten calls per point at 4000 points per
  * simulated second) is most of the run. cmmvib.cosim.native turns those points' operations
@@ -19,6 +19,9 @@
  *           int64 * journal, record number  (a copy of a slave's frame for the observers that
  *           see points one by one, replayed by Python after the call; the journal lists the
  *           record numbers in the order the copies were made, after its count in journal[0])
+ *   SET3, GET3, STEP3   the same with the FMI 3.0 functions (fmi3SetFloat64, fmi3GetFloat64,
+ *           fmi3DoStep); STEP3 takes a pointer to its step_flags after the time pointer, and
+ *           a step that asks to terminate or returns early fails with status FLAGGED
  *   SINK    frame double *, width, row buffer double *, int64 * row count, capacity
  *           (a copy of the frame into an observer's own buffer, e.g. the MCAP logger's
  *           block; when it is full the loop stops after the point, so that Python empties it)
@@ -31,6 +34,7 @@
  */
 
 #include <math.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <string.h>
@@ -38,12 +42,33 @@
 typedef int (*set_real_fn)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_fn)(void *, const unsigned int *, size_t, double *);
 typedef int (*do_step_fn)(void *, double, double, int);
+typedef int (*set_float64_fn)(void *, const unsigned int *, size_t, const double *, size_t);
+typedef int (*get_float64_fn)(void *, const unsigned int *, size_t, double *, size_t);
+typedef int (*do_step3_fn)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
-enum { OP_LINK = 1, OP_SET = 2, OP_GET = 3, OP_STEP = 4, OP_RECORD = 5, OP_SINK = 6 };
+/* The output arguments of fmi3DoStep (cmmvib.cosim.fmu3_slave._StepFlags). */
+struct step_flags {
+    bool event_handling_needed;
+    bool terminate_simulation;
+    bool early_return;
+    double last_successful_time;
+};
+
+enum { OP_LINK = 1, OP_SET = 2, OP_GET = 3, OP_STEP = 4, OP_RECORD = 5, OP_SINK = 6,
+       OP_SET3 = 7, OP_GET3 = 8, OP_STEP3 = 9 };
 enum { FIELDS = 9 };
 
-/* Status reported for an output that is NaN or infinite (FMI statuses are >= 0). */
+/* Statuses of our own (FMI statuses are >= 0): an output that is NaN or infinite, and an
+ * FMI 3.0 step that asked to terminate or returned early. */
 #define NON_FINITE (-1)
+#define FLAGGED (-2)
+
+/* The Python port's test of the values read: the sum of squares is finite. */
+static int finite_values(const double *values, int64_t count) {
+    double sum = 0.0;
+    for (int64_t j = 0; j < count; ++j) sum += values[j] * values[j];
+    return isfinite(sum);
+}
 
 int cmmvib_native_fields(void) { return FIELDS; }
 
@@ -51,7 +76,7 @@ int cmmvib_native_fields(void) { return FIELDS; }
  *   run[0] period, run[1] first point, run[2] points to run, run[3] start [ns],
  *   run[4] base step [ns]; on return run[5] the points completed, run[6] the index in `ops`
  *   of the operation that failed (-1 when none did), run[7] its status (NON_FINITE for a
- *   non-finite output), run[8] 1 if a sink is full.
+ *   non-finite output, FLAGGED for an FMI 3.0 step's flags), run[8] 1 if a sink is full.
  * The loop runs points run[1] .. run[1] + run[2] - 1, and stops early at a slot that needs
  * Python, after a point that filled a sink, or inside a point at a failure (an FMI status
  * worse than warning, a non-finite output); run[5] then counts the points completed
@@ -90,12 +115,33 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                 status = ((get_real_fn)(intptr_t)op[2])((void *)(intptr_t)op[3],
                                                         (const unsigned int *)(intptr_t)op[4],
                                                         (size_t)op[5], values);
-                if (status <= 1) {
-                    /* The Python port's test: the sum of squares is finite. */
-                    double sum = 0.0;
-                    for (int64_t j = 0; j < op[5]; ++j) sum += values[j] * values[j];
-                    if (!isfinite(sum)) status = NON_FINITE;
-                }
+                if (status <= 1 && !finite_values(values, op[5])) status = NON_FINITE;
+                break;
+            }
+            case OP_SET3:
+                status = ((set_float64_fn)(intptr_t)op[2])((void *)(intptr_t)op[3],
+                                                           (const unsigned int *)(intptr_t)op[4],
+                                                           (size_t)op[5], (const double *)(intptr_t)op[6],
+                                                           (size_t)op[5]);
+                break;
+            case OP_GET3: {
+                double *values = (double *)(intptr_t)op[6];
+                status = ((get_float64_fn)(intptr_t)op[2])((void *)(intptr_t)op[3],
+                                                           (const unsigned int *)(intptr_t)op[4],
+                                                           (size_t)op[5], values, (size_t)op[5]);
+                if (status <= 1 && !finite_values(values, op[5])) status = NON_FINITE;
+                break;
+            }
+            case OP_STEP3: {
+                struct step_flags *flags = (struct step_flags *)(intptr_t)op[6];
+                status = ((do_step3_fn)(intptr_t)op[2])(
+                    (void *)(intptr_t)op[3], time_s, (double)op[4] * 1e-9, true,
+                    &flags->event_handling_needed, &flags->terminate_simulation,
+                    &flags->early_return, &flags->last_successful_time);
+                if (status <= 1 && (flags->terminate_simulation || flags->early_return))
+                    status = FLAGGED;
+                else if (status <= 1)
+                    *(int64_t *)(intptr_t)op[5] = time_ns + op[4];
                 break;
             }
             case OP_STEP:
@@ -127,7 +173,7 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
             default:
                 status = 5; /* an unknown operation: a bug in the program builder */
             }
-            if (status > 1 || status == NON_FINITE) {
+            if (status > 1 || status < 0) {
                 run[5] = k;
                 run[6] = i;
                 run[7] = status;

@@ -144,10 +144,41 @@ def test_without_a_compiler_the_master_runs_in_python(tmp_path, counted, monkeyp
     assert runs[True][0] == runs[False][0] and runs[True][1] == runs[False][1]
 
 
-def test_an_fmi3_plant_steps_in_python_and_the_fmi2_servo_with_it(tmp_path, counted):
-    runs, calls = _run_both(tmp_path, counted, ensure_built("CmmPlant", fmi_version=3), 20 * MS)
-    assert calls == []  # no point has only FMI 2.0 slaves due
-    assert runs[True][0] == runs[False][0]
+@pytest.mark.parametrize("plant", ["fmi3", "fmi3_me", "fmi2_me"])
+def test_fmi3_and_model_exchange_plants(tmp_path, counted, plant):
+    fmu = {"fmi3": lambda: ensure_built("CmmPlant", fmi_version=3),
+           "fmi3_me": lambda: ensure_built("CmmPlant", fmi_version=3, interface="me"),
+           "fmi2_me": lambda: ensure_built("CmmPlant", interface="me")}[plant]()
+    runs, calls = _run_both(tmp_path, counted, fmu, 30 * MS, EVENTS[:1])
+    assert runs[True][0] == runs[False][0] and runs[True][1] == runs[False][1]
+    ran = sum(done for _, done in calls)
+    if plant == "fmi3":  # the servo (FMI 2.0) and the plant (FMI 3.0) run in C together
+        assert ran == sum(1 for n in range(30 * MS // H) if n % 10)
+    else:  # a model-exchange plant integrates in Python: no point is the C loop's
+        assert ran == 0
+
+
+def test_an_fmi3_step_that_asks_to_terminate_fails_as_in_python(tmp_path):
+    from cmmvib.cosim.errors import FmuError
+
+    slave = FmuSlave("plant", ensure_built("CmmPlant", fmi_version=3))
+    slave.setup(0, 10 * MS)
+    slave.start()
+    try:
+        step = slave.native_stepper(H)
+        assert step.fmi == 3
+        flags = slave._native_flags
+        flags.terminate_simulation = True
+        with pytest.raises(FmuError, match="asked to terminate the simulation .* at t = 0.001000 s"):
+            step.fail(MS, native.FLAGGED)
+        flags.terminate_simulation, flags.early_return = False, True
+        flags.last_successful_time = 0.0011
+        with pytest.raises(FmuError, match="returned early at 0.001100000 s"):
+            step.fail(MS, native.FLAGGED)
+        with pytest.raises(FmuError, match="fmi3DoStep returned fmi3Error at t = 0.001000 s"):
+            step.fail(MS, 3)
+    finally:
+        slave.end()
 
 
 @pytest.fixture(scope="module")
