@@ -722,7 +722,7 @@ class AdaptiveController:
                 identification = self.identifier.update(self.previous_command, y, excited)
             self.previous_noise_mean = identification.noise_mean
             self.excited_samples += excited
-            if not math.isfinite(float(identification.a.sum() + identification.b.sum())):
+            if not math.isfinite(sum(identification.a.tolist()) + sum(identification.b.tolist())):
                 reason = "model_not_finite"
                 identification = None
 

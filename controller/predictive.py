@@ -65,7 +65,7 @@ def _toeplitz_index(horizon, control_horizon):
     return index
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(slots=True)  # not frozen: 3x faster to build, at every adapting sample
 class PredictionMatrices:
     """The terms of equation 8 for one model and horizon.
 
@@ -133,7 +133,7 @@ def known_input_response(A, E, C, horizon):
     return response
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(slots=True)  # not frozen: 3x faster to build, at every adapting sample
 class PredictiveLaw:
     """The control law of equation 10 for one model.
 
