@@ -25,7 +25,6 @@ asks of ``calculate_outputs``).
 
 import math
 
-import numpy as np
 
 from cmmvib.controller.adaptive import FALLBACK_REASONS
 from cmmvib.cosim.cases import SampledController
@@ -98,13 +97,6 @@ class _CachedSample:
         return self._command
 
 
-def _place(indices):
-    """(slice or index array, count) of a vector's locals."""
-    if indices == list(range(indices[0], indices[0] + len(indices))):
-        return slice(indices[0], indices[0] + len(indices)), len(indices)
-    return np.array(indices), len(indices)
-
-
 class _RecordingSlave(SampledController):
     """Shared part of the predictive slaves: caches the step and logs the record."""
 
@@ -114,12 +106,18 @@ class _RecordingSlave(SampledController):
         self._cache = _CachedSample()
         self._max_order = max_order
         self._horizon = horizon
-        self._scalar_index = np.array([self.index(n) for n, _, _ in _SCALARS])
         orders = range(1, max_order + 1)
-        # Each vector's locals, as a slice where they are consecutive (one assignment).
-        self._vectors = [_place([self.index(f"{prefix}_{i}") for i in numbers])
-                         for prefix, numbers in (("a", orders), ("b", orders), ("x", orders),
-                                                 ("y_pred", range(1, horizon + 1)))]
+        # The record's locals (_record_variables: the scalars, then a, b, x and y_pred) are
+        # consecutive: a sample's record goes in with one slice assignment of one list.
+        names = [n for n, _, _ in _SCALARS] + [
+            f"{prefix}_{i}" for prefix, numbers in (("a", orders), ("b", orders), ("x", orders),
+                                                    ("y_pred", range(1, horizon + 1)))
+            for i in numbers]
+        first = self.index(names[0])
+        if [self.index(n) for n in names] != list(range(first, first + len(names))):
+            raise RuntimeError(f"slave '{name}': the record's locals are not consecutive")
+        self._block = slice(first, first + len(names))
+        self._sizes = (max_order, max_order, max_order, horizon)  # a, b, x, y_pred
 
     def command(self, sample):
         return self._cache.command(sample, self.controller.step)
@@ -134,7 +132,6 @@ class _RecordingSlave(SampledController):
         record = self.controller.last_record
         if record is None:
             return
-        v = self.values
         statistics = record.detector_statistics
         scalars = (
             record.order, record.law_output_v, record.correction_v, record.smoothed_reference_v,
@@ -149,17 +146,14 @@ class _RecordingSlave(SampledController):
             record.model_regime, float(record.models_restored), float(record.model_projected),
             record.control_weight,
         )
-        v[self._scalar_index] = scalars
-        for (place, size), values in zip(self._vectors, (record.a, record.b, record.state,
-                                                         record.predicted_outputs)):
-            count = min(size, len(values))  # a lower order or no prediction: zeros after
-            if isinstance(place, slice):
-                start = place.start
-                v[start:start + count] = values[:count]
-                v[start + count:place.stop] = 0.0
-            else:
-                v[place[:count]] = values[:count]
-                v[place[count:]] = 0.0
+        row = list(scalars)
+        for size, values in zip(self._sizes, (record.a, record.b, record.state,
+                                              record.predicted_outputs)):
+            values = values.tolist()[:size]  # a lower order or no prediction: zeros after
+            row += values
+            if len(values) < size:
+                row += [0.0] * (size - len(values))
+        self.values[self._block] = row
 
     def metadata(self):
         data = super().metadata()
