@@ -71,14 +71,16 @@ class _Fmu3Port(RealPort):
         return values
 
     def native_call(self, direction):
-        from cmmvib.cosim.native import NativeCall
+        from cmmvib.cosim.native import NON_FINITE, NativeCall
 
+        if type(self).write is not _Fmu3Port.write or type(self).read is not _Fmu3Port.read:
+            return None  # a subclass's own calls: only Python makes them
         slave = self.slave
         writing = direction == "write"
         function = "fmi3SetFloat64" if writing else "fmi3GetFloat64"
 
         def fail(status):
-            if status < 0:
+            if status == NON_FINITE:
                 _non_finite(slave, self._names, self.values, function)
             slave._raise(function, status, self._names)
 
@@ -259,6 +261,8 @@ class Fmu3Slave(FmuSlave):
     def native_stepper(self, step_ns):
         from cmmvib.cosim.native import FLAGGED, NativeStep
 
+        if type(self).stepper is not Fmu3Slave.stepper or type(self).do_step is not Fmu3Slave.do_step:
+            return None  # a subclass's own step (model exchange's integration, for one)
         flags = _StepFlags()  # the native loop's own output arguments of fmi3DoStep
 
         def advanced(time_ns):
@@ -276,7 +280,7 @@ class Fmu3Slave(FmuSlave):
         step = NativeStep(function=ctypes.cast(self._do_step, ctypes.c_void_p).value,
                           component=self._component.value, step_ns=int(step_ns),
                           advanced=advanced, fail=fail, fmi=3, flags=ctypes.addressof(flags))
-        self._native_flags = flags  # kept alive with the slave
+        self._native_flags = flags  # the latest run's (the closures keep each alive)
         return step
 
     def stepper(self, step_ns):

@@ -138,14 +138,16 @@ class _FmuPort(RealPort):
         return values
 
     def native_call(self, direction):
-        from cmmvib.cosim.native import NativeCall
+        from cmmvib.cosim.native import NON_FINITE, NativeCall
 
+        if type(self).write is not _FmuPort.write or type(self).read is not _FmuPort.read:
+            return None  # a subclass's own calls: only Python makes them
         slave = self.slave
         writing = direction == "write"
         function = "fmi2SetReal" if writing else "fmi2GetReal"
 
         def fail(status):
-            if status < 0:
+            if status == NON_FINITE:
                 _non_finite(slave, self._names, self.values, function)
             slave._raise(function, status, self._names)
 
@@ -484,6 +486,9 @@ class FmuSlave(Slave):
 
     def native_stepper(self, step_ns):
         from cmmvib.cosim.native import NativeStep
+
+        if type(self).stepper is not FmuSlave.stepper or type(self).do_step is not FmuSlave.do_step:
+            return None  # a subclass's own step: only Python makes it
 
         def advanced(time_ns):
             self._time_ns = time_ns

@@ -34,7 +34,8 @@ built-in scenarios: the servo and the plant without the controller) run in C, ma
 call (:mod:`cmmvib.cosim.native`, ``native_loop.c``): the same operations, in the same
 order, with the same arguments to the FMUs, so the run is the same to the last bit
 (``tests/test_cosim_native.py`` runs both loops). The master stays in Python while an
-input is manipulated, where a slave cannot be called from C, and without a C compiler;
+input is manipulated, where a slave cannot be called from C, when an observer cannot take
+the frames in a buffer of its own (:meth:`Observer.sink`), and without a C compiler;
 ``Master.native = False`` keeps it in Python throughout.
 
 A slave that raises is marked broken; the other due slaves still run their phase, the
@@ -144,13 +145,14 @@ class Observer:
     def sink(self, slave_number, values):
         """A :class:`~cmmvib.cosim.native.RowSink` for the slave's frames, or None (the default).
 
-        At the points the master runs in C (see :mod:`cmmvib.cosim.native`), an observer
-        with a sink gets each frame copied into its buffer there and then, and is called
-        (``sink.full()``) when the buffer is full; its :meth:`bind` callable is still what
-        the Python loop calls, and must write into the same buffer. Every other observer
-        gets those points replayed through :meth:`bind`'s callable after each call of the
-        C loop, one by one and in the order of the Python loop. The MCAP logger has a
-        sink: its block.
+        The master runs the points at which only FMUs are due in C (see
+        :mod:`cmmvib.cosim.native`) only when every observer has a sink: the C loop copies
+        each frame into it there and then, and stops after a point that fills it, so that
+        ``sink.full()`` empties it where the Python loop would. The observer's :meth:`bind`
+        callable is still what the Python loop calls, and must write into the same buffer
+        (the MCAP logger's block is its sink). An observer that must run at each point, to
+        read other state of the master or to be able to raise, returns None, and the master
+        then stays in Python.
         """
         return None
 
@@ -501,18 +503,13 @@ class Master:
         from cmmvib.cosim.errors import BuildError
         from cmmvib.cosim.native import NativeLoop
 
-        def recorders(number):
-            sinks, points = [], []
-            for observer, point in zip(self.observers, self._recorders[number]):
-                sink = observer.sink(number, self._frames[number])
-                if sink is None:
-                    points.append(point)
-                else:
-                    sinks.append(sink)
-            return sinks, points
-
+        sinks = [[observer.sink(number, frame) for observer in self.observers]
+                 for number, frame in enumerate(self._frames)]
+        if any(sink is None for own in sinks for sink in own):
+            return None  # an observer that must see each point as it happens
         try:
-            return NativeLoop(period, slots, self._frames, recorders, start_time_ns,
+            return NativeLoop(period, slots, self._frames, sinks, self._order,
+                              [slave.name for slave in self.slaves], start_time_ns,
                               self.base_step_ns)
         except BuildError:
             return None
@@ -613,7 +610,11 @@ class Master:
                     steps = min(steps, -(-(next_event_ns - time_ns) // base))
                 if progress is not None:  # it ends at the next point that reports progress
                     steps = min(steps, -n % progress_every + 1)
-                done, failure = native.run(n, steps)
+                try:
+                    done, failure = native.run(n, steps)
+                except KeyboardInterrupt:  # after the call: its points were made
+                    self.time_ns = start_time_ns + (n + max(native.done - 1, 0)) * base
+                    raise
                 if failure is not None:
                     self._native_failure(failure, n + done, period, plans, infos, start_time_ns)
                 if done:

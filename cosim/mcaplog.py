@@ -108,6 +108,8 @@ class McapLogger(Observer):
     def __init__(self, path, metadata, block_steps=400, encoding="cdr"):
         if encoding not in ENCODINGS:
             raise ValueError(f"encoding '{encoding}' is not one of {ENCODINGS}")
+        if int(block_steps) < 1:
+            raise ValueError(f"block_steps must be at least 1, got {block_steps!r}")
         self.path = path
         self.metadata = metadata
         self.block_steps = int(block_steps)
@@ -177,6 +179,8 @@ class McapLogger(Observer):
     def sink(self, slave_number, values):
         from cmmvib.cosim.native import RowSink
 
+        if type(self).bind is not McapLogger.bind or type(self).observe is not McapLogger.observe:
+            return None  # a subclass that sees points its own way: the master stays in Python
         block = self._blocks[slave_number]
         return RowSink(block.rows, block.count, lambda: self._flush(slave_number))
 

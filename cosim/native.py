@@ -8,7 +8,8 @@ servo and the plant at 4000 points per simulated second). :class:`NativeLoop` co
 those operations into a program for ``native_loop.c``, which runs many points per call in
 the same order, with the same arguments to the FMUs, as the Python loop; the master keeps
 the Python loop for every point at which another slave is due (the controller, every tenth
-point), while an input is manipulated, and where no C compiler is available.
+point), while an input is manipulated, when an observer cannot take the points in a
+:class:`RowSink`, and where no C compiler is available.
 
 What the pieces offer the compiler (each returns None where it cannot take part):
 
@@ -17,19 +18,22 @@ What the pieces offer the compiler (each returns None where it cannot take part)
   ``fmi3GetFloat64``) on its buffer;
 * :meth:`Slave.native_stepper <cmmvib.cosim.slave.Slave.native_stepper>`: a
   :class:`NativeStep`, the slave's ``fmi2DoStep`` (or ``fmi3DoStep``);
-* an observer may offer a :class:`RowSink` (:meth:`Observer.sink
-  <cmmvib.cosim.master.Observer.sink>`), its own buffer the loop copies the frames into
-  (the MCAP logger's block); every other observer gets the points replayed one by one
-  after each call, in the order of the Python loop.
+* every observer: a :class:`RowSink` (:meth:`Observer.sink
+  <cmmvib.cosim.master.Observer.sink>`), its own buffer that both loops copy the frames
+  into (the MCAP logger's block). The C loop stops after a point that fills one, and
+  Python empties it, as the Python loop does after the same point. An observer that
+  needs to run at each point (to read other state of the master, or to raise) offers
+  none, and the master then stays in Python.
 
-A failure inside the loop (an FMI status worse than warning, a NaN or infinite output)
-stops it at the failing call; :meth:`NativeLoop.run` hands the recorded rows to the
-observers and returns the failing operation, whose ``fail(status)`` raises the same
-error the Python operation raises. The master then finishes the point's phase in Python
-as it does for any failure.
+A failure inside the loop (an FMI status worse than warning, a NaN or infinite output,
+an FMI 3.0 step that asks to terminate or returns early) stops it at the failing call;
+:meth:`NativeLoop.run` returns the failing operation, whose ``fail(status)`` raises the
+same error the Python operation raises, and the master then finishes the point's phase
+in Python as it does for any failure.
 """
 
 import ctypes
+import subprocess
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -44,13 +48,17 @@ __all__ = ["SOURCE", "NativeCall", "NativeStep", "RowSink", "NativeLoop", "run_f
 #: The C source of the loop.
 SOURCE = Path(__file__).with_name("native_loop.c")
 
-_LINK, _SET, _GET, _STEP, _RECORD, _SINK, _SET3, _GET3, _STEP3 = 1, 2, 3, 4, 5, 6, 7, 8, 9
-#: The status of a read whose values are not all finite.
-NON_FINITE = -1
-#: The status of an FMI 3.0 step that asked to terminate or returned early (its flags).
-FLAGGED = -2
+_LINK, _SET, _GET, _STEP, _SINK, _SET3, _GET3, _STEP3 = 1, 2, 3, 4, 6, 7, 8, 9
+#: The status passed to ``fail`` for a read whose values are not all finite.
+NON_FINITE = "non-finite"
+#: The status passed to ``fail`` for an FMI 3.0 step that asked to terminate or returned early.
+FLAGGED = "flagged"
+# Why the C loop stopped at an operation (run[9] of native_loop.c).
+_REASONS = {1: None, 2: NON_FINITE, 3: FLAGGED}
+_BUGS = {4: "a sink was full when the loop copied a frame into it (its full() must empty it)",
+         5: "an unknown operation in the program"}
 _NOT_STEPPED = np.iinfo(np.int64).min
-#: Rows of each slave's record buffer: the most points one call runs.
+#: The most points one call of the loop runs.
 ROWS = 512
 
 
@@ -127,7 +135,8 @@ class RowSink:
         int64: the rows filled.
     full : callable
         ``full()``, called once the buffer is full (``count[0] == capacity``), before any
-        further frame: it must empty the buffer (set ``count[0]`` to 0).
+        further frame: it must empty the buffer in place (set ``count[0]`` to 0), never
+        replace ``rows`` or ``count`` (the C loop holds their addresses).
     """
 
     rows: np.ndarray
@@ -142,8 +151,8 @@ def run_function():
 
     try:
         library = load_library(SOURCE)
-    except BuildError:
-        return None
+    except (BuildError, OSError, subprocess.SubprocessError):  # no compiler, a library that
+        return None  # does not load, a compiler that hangs: the loop is only a speed-up
     # A prototype without argument conversion: every argument is a prebuilt c_void_p.
     function = ctypes.CFUNCTYPE(None)(ctypes.cast(library.cmmvib_native_run, ctypes.c_void_p).value)
     function.argtypes = None
@@ -155,17 +164,6 @@ def run_function():
 
 def _address(array):
     return array.ctypes.data
-
-
-class _Record:
-    """The frames of one slave recorded for the observers that see points one by one."""
-
-    def __init__(self, frame, points, slot):
-        self.frame = frame
-        self.rows = np.zeros((ROWS, len(frame)))
-        self.times = np.zeros(ROWS, dtype=np.int64)
-        self.slot = slot  # the row count is the loop's counters[slot]
-        self.points = points  # record(time_ns) callables, replayed in journal order
 
 
 class NativeLoop:
@@ -182,12 +180,13 @@ class NativeLoop:
         ``("record", slave number)``.
     frames : list of numpy.ndarray
         Each slave's frame (what the record operations copy).
-    recorders : callable
-        ``recorders(slave_number)`` gives ``(sinks, points)`` for a slave: the observers'
-        :class:`RowSink` objects, and the ``record(time_ns)`` callables of the observers
-        without one, which get the points one by one after each call, in the order the
-        Python loop would make them (the slave's frame is filled with each point's row
-        first, and given back its current values after).
+    sinks : list of list of RowSink
+        Per slave, the observers' sinks, in the observers' order.
+    order : list of int
+        The slaves in the order the master visits them (the order in which the Python loop
+        records them, and so empties full sinks, at a point).
+    names : list of str
+        The slaves' names (for errors).
     start_ns, base_ns : int
         The run's start and base step.
 
@@ -195,41 +194,65 @@ class NativeLoop:
     ------
     BuildError
         No compiled loop (no C compiler): the master then stays in Python.
+    ValueError
+        A sink that does not fit its slave's frame, or one sink for two slaves.
     """
 
-    def __init__(self, period, slots, frames, recorders, start_ns, base_ns):
+    def __init__(self, period, slots, frames, sinks, order, names, start_ns, base_ns):
         function = run_function()
         if function is None:
             raise BuildError("the native loop is not available (no C compiler)")
         self._function = function
         fields = run_function.fields
         self.native = np.array([slot is not None for slot in slots], dtype=np.int64)
-        # The loop's counters: a row count per recorded slave and a time per stepped one.
-        self._counters = (ctypes.c_int64 * (2 * len(frames) + 1))()
-        self._journal = np.zeros(1 + ROWS * len(frames), dtype=np.int64)
-        self.records, self.steps, self.sinks, self._observed = {}, {}, [], {}
+        self._counters = (ctypes.c_int64 * (len(frames) + 1))()  # a time per stepped slave
+        self._frames, self._sinks, self.steps = frames, sinks, {}
+        self._check_sinks(frames, sinks, names)
         ops, first, self.operations = [], [0], []
         for slot in slots:
             for position, kind, payload in slot or ():
-                for row in self._encode(kind, payload, frames, recorders):
+                for row in self._encode(kind, payload):
                     row[1] = position
                     ops.append(row + [0] * (fields - len(row)))
                     self.operations.append((position, kind, payload))
             first.append(len(ops))
         self._ops = np.array(ops or [[0] * fields], dtype=np.int64)
         self._first = np.array(first, dtype=np.int64)
-        self._run = (ctypes.c_int64 * 9)(period, 0, 0, int(start_ns), int(base_ns))
+        self._run = (ctypes.c_int64 * 10)(period, 0, 0, int(start_ns), int(base_ns))
         self._arguments = tuple(ctypes.c_void_p(a) for a in (
             self._ops.ctypes.data, self._first.ctypes.data, self.native.ctypes.data,
             ctypes.addressof(self._run)))
-        self._stepped = [(step, slot) for step, slot in self.steps.values()]
+        self._stepped = list(self.steps.values())
         for _, slot in self._stepped:
             self._counters[slot] = _NOT_STEPPED
+        # Full sinks are emptied in the Python loop's order: slaves as visited, then observers.
+        self._emptied = [sink for number in order for sink in sinks[number]]
+
+    @staticmethod
+    def _check_sinks(frames, sinks, names):
+        seen = set()
+        for name, frame, own in zip(names, frames, sinks):
+            for sink in own:
+                rows, count = sink.rows, sink.count
+                if not (isinstance(rows, np.ndarray) and rows.dtype == np.float64
+                        and rows.flags.c_contiguous and rows.ndim == 2
+                        and rows.shape[1] == len(frame) and rows.shape[0] >= 1):
+                    raise ValueError(f"an observer's sink for slave '{name}' must be a C-contiguous "
+                                     f"float64 array of (capacity, {len(frame)}), got "
+                                     f"{getattr(rows, 'shape', rows)!r}")
+                if not (isinstance(count, np.ndarray) and count.dtype == np.int64
+                        and count.size >= 1):
+                    raise ValueError(f"an observer's sink for slave '{name}' needs an int64 count "
+                                     "array")
+                if id(sink) in seen:
+                    raise ValueError(f"an observer gives one sink for two slaves ('{name}' and "
+                                     "another)")
+                seen.add(id(sink))
 
     def _counter(self, slot):
         return ctypes.addressof(self._counters) + 8 * slot
 
-    def _encode(self, kind, payload, frames, recorders):
+    def _encode(self, kind, payload):
         if kind == "link":
             return [[_LINK, 0, _address(target) + 8 * i, _address(source) + 8 * j]
                     for target, i, source, j in payload]
@@ -240,80 +263,55 @@ class NativeLoop:
                      call.count, call.values]]
         if kind == "step":
             step = payload
-            slot = self.steps.setdefault(id(step), (step, 1 + len(frames) + len(self.steps)))[1]
+            if id(step) not in self.steps:
+                self.steps[id(step)] = (step, 1 + len(self.steps))
+            slot = self.steps[id(step)][1]
             return [[_STEP if step.fmi == 2 else _STEP3, 0, step.function, step.component,
                      step.step_ns, self._counter(slot), step.flags]]
         if kind == "record":
-            number = payload
-            if number not in self._observed:
-                self._observed[number] = recorders(number)
-            sinks, points = self._observed[number]
-            frame = frames[number]
-            ops = [[_SINK, 0, _address(frame), len(frame), _address(sink.rows),
-                    _address(sink.count), len(sink.rows)] for sink in sinks]
-            self.sinks.extend(sink for sink in sinks if sink not in self.sinks)
-            if points:
-                record = self.records.setdefault(number, _Record(frame, points, 1 + number))
-                ops.append([_RECORD, 0, _address(frame), len(frame), _address(record.rows),
-                            self._counter(record.slot), _address(record.times),
-                            _address(self._journal), number])
-            return ops
+            frame = self._frames[payload]
+            return [[_SINK, 0, _address(frame), len(frame), _address(sink.rows),
+                     _address(sink.count), len(sink.rows)] for sink in self._sinks[payload]]
         raise ValueError(f"unknown native operation {kind!r}")
 
     def runs(self, slot):
         """Whether the loop runs ``slot`` of the period (all its slaves are native)."""
         return bool(self.native[slot])
 
+    @property
+    def done(self):
+        """The points the last call completed (also after an interruption)."""
+        return self._run[5]
+
     def run(self, first_step, steps):
         """Run points ``first_step`` .. ``first_step + steps - 1``, stopping at a Python slot.
 
         At most :data:`ROWS` points. Returns ``(done, failure)``: the number of points
         completed, and None or ``(position, kind, payload, status)`` of the operation that
-        failed in point ``first_step + done`` (the rows recorded before it are handed to
-        the observers either way).
+        failed in point ``first_step + done`` (an FMI status, :data:`NON_FINITE` or
+        :data:`FLAGGED`). Full sinks are emptied either way.
         """
         run = self._run
         run[1] = first_step
         run[2] = steps if steps < ROWS else ROWS
         self._function(*self._arguments)
-        counters = self._counters
-        for step, slot in self._stepped:
-            time_ns = counters[slot]
-            if time_ns != _NOT_STEPPED:
-                step.advanced(time_ns)
-                counters[slot] = _NOT_STEPPED
-        if run[8]:  # a sink is full: empty it before the next frame
-            for sink in self.sinks:
-                if sink.count[0] >= len(sink.rows):
-                    sink.full()
-        if self.records:
-            self._replay_points()
+        try:
+            counters = self._counters
+            for step, slot in self._stepped:
+                time_ns = counters[slot]
+                if time_ns != _NOT_STEPPED:
+                    step.advanced(time_ns)
+                    counters[slot] = _NOT_STEPPED
+        finally:  # also on Ctrl-C: the rows are the sinks' own; those of full ones go out
+            if run[8]:
+                for sink in self._emptied:
+                    if sink.count[0] >= len(sink.rows):
+                        sink.full()
         done, index = run[5], run[6]
         if index < 0:
             return done, None
+        reason = run[9]
+        if reason in _BUGS:
+            raise RuntimeError(f"the native loop stopped: {_BUGS[reason]}")
         position, kind, payload = self.operations[index]
-        return done, (position, kind, payload, run[7])
-
-    def _replay_points(self):
-        """Give the points recorded by the last call to the observers that see them one by
-        one, in the order they were made, through the frames (which then get back what
-        the loop left in them); empty the buffers."""
-        journal = self._journal
-        entries = int(journal[0])
-        if not entries:
-            return
-        current = {number: record.frame.copy() for number, record in self.records.items()}
-        cursor = dict.fromkeys(self.records, 0)
-        for number in journal[1:1 + entries].tolist():
-            record = self.records[number]
-            row = cursor[number]
-            cursor[number] = row + 1
-            if record.points:
-                record.frame[:] = record.rows[row]
-                time_ns = int(record.times[row])
-                for point in record.points:
-                    point(time_ns)
-        for number, record in self.records.items():
-            record.frame[:] = current[number]
-            self._counters[record.slot] = 0
-        journal[0] = 0
+        return done, (position, kind, payload, _REASONS[reason] or run[7])

@@ -15,13 +15,9 @@
  *   SET     fmi2SetReal, component, vr array, count, values (inputs to the FMU)
  *   GET     fmi2GetReal, component, vr array, count, values (outputs; finite or a failure)
  *   STEP    fmi2DoStep, component, step [ns], int64 * time after the step
- *   RECORD  frame double *, width, row buffer double *, int64 * row count, int64 * times,
- *           int64 * journal, record number  (a copy of a slave's frame for the observers that
- *           see points one by one, replayed by Python after the call; the journal lists the
- *           record numbers in the order the copies were made, after its count in journal[0])
  *   SET3, GET3, STEP3   the same with the FMI 3.0 functions (fmi3SetFloat64, fmi3GetFloat64,
  *           fmi3DoStep); STEP3 takes a pointer to its step_flags after the time pointer, and
- *           a step that asks to terminate or returns early fails with status FLAGGED
+ *           a step that asks to terminate or returns early fails for that reason
  *   SINK    frame double *, width, row buffer double *, int64 * row count, capacity
  *           (a copy of the frame into an observer's own buffer, e.g. the MCAP logger's
  *           block; when it is full the loop stops after the point, so that Python empties it)
@@ -54,14 +50,17 @@ struct step_flags {
     double last_successful_time;
 };
 
-enum { OP_LINK = 1, OP_SET = 2, OP_GET = 3, OP_STEP = 4, OP_RECORD = 5, OP_SINK = 6,
+enum { OP_LINK = 1, OP_SET = 2, OP_GET = 3, OP_STEP = 4, OP_SINK = 6,
        OP_SET3 = 7, OP_GET3 = 8, OP_STEP3 = 9 };
 enum { FIELDS = 9 };
 
-/* Statuses of our own (FMI statuses are >= 0): an output that is NaN or infinite, and an
- * FMI 3.0 step that asked to terminate or returned early. */
-#define NON_FINITE (-1)
-#define FLAGGED (-2)
+/* Why the loop stopped at an operation (run[9]): an FMI status worse than warning (in
+ * run[7]; a status the standard does not define, e.g. negative, passes as in Python), an
+ * output that is NaN or infinite, an FMI 3.0 step that asked to terminate or returned early,
+ * a sink that was full before a copy (Python did not empty it) or an unknown operation (both
+ * bugs of the caller). */
+enum { FAILED_STATUS = 1, FAILED_NON_FINITE = 2, FAILED_FLAGGED = 3, FAILED_SINK_FULL = 4,
+       FAILED_UNKNOWN_OPERATION = 5 };
 
 /* The Python port's test of the values read: the sum of squares is finite. */
 static int finite_values(const double *values, int64_t count) {
@@ -75,8 +74,8 @@ int cmmvib_native_fields(void) { return FIELDS; }
 /* The arguments that change from call to call, in one int64 array `run`:
  *   run[0] period, run[1] first point, run[2] points to run, run[3] start [ns],
  *   run[4] base step [ns]; on return run[5] the points completed, run[6] the index in `ops`
- *   of the operation that failed (-1 when none did), run[7] its status (NON_FINITE for a
- *   non-finite output, FLAGGED for an FMI 3.0 step's flags), run[8] 1 if a sink is full.
+ *   of the operation that failed (-1 when none did), run[7] its FMI status, run[8] 1 if a
+ *   sink is full, run[9] why the operation failed (FAILED_...).
  * The loop runs points run[1] .. run[1] + run[2] - 1, and stops early at a slot that needs
  * Python, after a point that filled a sink, or inside a point at a failure (an FMI status
  * worse than warning, a non-finite output); run[5] then counts the points completed
@@ -89,6 +88,7 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
     run[6] = -1;
     run[7] = 0;
     run[8] = 0;
+    run[9] = 0;
     for (int64_t k = 0; k < steps; ++k) {
         int64_t n = first_step + k;
         int64_t slot = n % period;
@@ -100,7 +100,7 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
         double time_s = (double)time_ns * 1e-9;
         for (int64_t i = slot_first[slot]; i < slot_first[slot + 1]; ++i) {
             const int64_t *op = ops + FIELDS * i;
-            int status = 0;
+            int status = 0, failed = 0;
             switch (op[0]) {
             case OP_LINK:
                 *(double *)(intptr_t)op[2] = *(const double *)(intptr_t)op[3];
@@ -115,7 +115,7 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                 status = ((get_real_fn)(intptr_t)op[2])((void *)(intptr_t)op[3],
                                                         (const unsigned int *)(intptr_t)op[4],
                                                         (size_t)op[5], values);
-                if (status <= 1 && !finite_values(values, op[5])) status = NON_FINITE;
+                if (status <= 1 && !finite_values(values, op[5])) failed = FAILED_NON_FINITE;
                 break;
             }
             case OP_SET3:
@@ -129,7 +129,7 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                 status = ((get_float64_fn)(intptr_t)op[2])((void *)(intptr_t)op[3],
                                                            (const unsigned int *)(intptr_t)op[4],
                                                            (size_t)op[5], values, (size_t)op[5]);
-                if (status <= 1 && !finite_values(values, op[5])) status = NON_FINITE;
+                if (status <= 1 && !finite_values(values, op[5])) failed = FAILED_NON_FINITE;
                 break;
             }
             case OP_STEP3: {
@@ -139,7 +139,7 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                     &flags->event_handling_needed, &flags->terminate_simulation,
                     &flags->early_return, &flags->last_successful_time);
                 if (status <= 1 && (flags->terminate_simulation || flags->early_return))
-                    status = FLAGGED;
+                    failed = FAILED_FLAGGED;
                 else if (status <= 1)
                     *(int64_t *)(intptr_t)op[5] = time_ns + op[4];
                 break;
@@ -149,21 +149,13 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                                                        (double)op[4] * 1e-9, 1);
                 if (status <= 1) *(int64_t *)(intptr_t)op[5] = time_ns + op[4];
                 break;
-            case OP_RECORD: {
-                int64_t width = op[3];
-                int64_t *row = (int64_t *)(intptr_t)op[5];
-                memcpy((double *)(intptr_t)op[4] + *row * width, (const double *)(intptr_t)op[2],
-                       (size_t)width * sizeof(double));
-                ((int64_t *)(intptr_t)op[6])[*row] = time_ns;
-                *row += 1;
-                int64_t *journal = (int64_t *)(intptr_t)op[7];
-                journal[1 + journal[0]] = op[8];
-                journal[0] += 1;
-                break;
-            }
             case OP_SINK: {
                 int64_t width = op[3];
                 int64_t *count = (int64_t *)(intptr_t)op[5];
+                if (*count >= op[6]) {
+                    failed = FAILED_SINK_FULL;
+                    break;
+                }
                 memcpy((double *)(intptr_t)op[4] + *count * width, (const double *)(intptr_t)op[2],
                        (size_t)width * sizeof(double));
                 *count += 1;
@@ -171,12 +163,14 @@ void cmmvib_native_run(const int64_t *ops, const int64_t *slot_first, const int6
                 break;
             }
             default:
-                status = 5; /* an unknown operation: a bug in the program builder */
+                failed = FAILED_UNKNOWN_OPERATION;
             }
-            if (status > 1 || status < 0) {
+            if (status > 1 && !failed) failed = FAILED_STATUS;
+            if (failed) {
                 run[5] = k;
                 run[6] = i;
                 run[7] = status;
+                run[9] = failed;
                 return;
             }
         }

@@ -2,9 +2,9 @@
 
 The C loop must make the same FMU calls with the same arguments in the same order as the
 Python loop, so every test runs a master twice, ``native`` on and off, and asserts the
-two runs equal to the last bit: what every observer saw (values, times and the order of
-the calls), the MCAP file, the progress reports, the errors. Each test also counts the
-points the C loop really ran, so that a silent fallback to Python cannot pass for
+two runs equal to the last bit: what every observer saw (values, the order of the
+slaves' blocks), the MCAP file, the progress reports, the errors. Each test also counts
+the points the C loop really ran, so that a silent fallback to Python cannot pass for
 agreement.
 """
 
@@ -42,7 +42,46 @@ class Command(PythonSlave):
 
 
 class Journal(Observer):
-    """Every call the master makes, in order: (slave number, time, copy of the frame)."""
+    """Every frame the master records, through a sink of ``capacity`` rows per slave: the
+    blocks in the order they fill, as (slave number, bytes of the rows)."""
+
+    def __init__(self, capacity=7):
+        self.capacity = capacity
+        self.blocks = []
+
+    def start(self, master):
+        self.rows = [np.zeros((self.capacity, len(master.frame_names(k))))
+                     for k in range(len(master.slaves))]
+        self.counts = [np.zeros(1, dtype=np.int64) for _ in master.slaves]
+
+    def _empty(self, number):
+        count = int(self.counts[number][0])
+        if count:
+            self.blocks.append((number, self.rows[number][:count].tobytes()))
+            self.counts[number][0] = 0
+
+    def bind(self, slave_number, values):
+        rows, counter = self.rows[slave_number], self.counts[slave_number]
+
+        def record(time_ns):
+            rows[counter[0]] = values
+            counter[0] += 1
+            if counter[0] == len(rows):
+                self._empty(slave_number)
+
+        return record
+
+    def sink(self, slave_number, values):
+        return native.RowSink(self.rows[slave_number], self.counts[slave_number],
+                              lambda: self._empty(slave_number))
+
+    def finish(self, error=None):
+        for number in range(len(self.rows)):
+            self._empty(number)
+
+
+class PointJournal(Observer):
+    """Every call the master makes, as it makes it: no sink, so the master stays in Python."""
 
     def __init__(self):
         self.calls = []
@@ -66,12 +105,12 @@ def counted(monkeypatch):
     return calls
 
 
-def _master(plant_fmu, use_native, observers, events=()):
+def _master(plant_fmu, use_native, observers, events=(), steps=(10 * H, H, H)):
     master = Master()
     master.native = use_native
-    master.add_slave(Command(), 10 * H)
-    master.add_slave(FmuSlave("servo", ensure_built("ServoLoop")), H)
-    master.add_slave(FmuSlave("plant", plant_fmu), H)
+    master.add_slave(Command(), steps[0])
+    master.add_slave(FmuSlave("servo", ensure_built("ServoLoop")), steps[1])
+    master.add_slave(FmuSlave("plant", plant_fmu), steps[2])
     master.connect("command.velocity_command", "servo.velocity_command")
     master.connect("plant.motor_speed", "servo.motor_speed")
     master.connect("servo.motor_torque", "plant.motor_torque")
@@ -92,20 +131,22 @@ EVENTS = (
 )
 
 
-def _run_both(tmp_path, counted, plant_fmu, stop_ns, events=()):
+def _run_both(tmp_path, counted, plant_fmu, stop_ns, events=(), steps=(10 * H, H, H),
+              capacity=7, block_steps=64):
     runs = {}
     for use_native in (True, False):
-        journal = Journal()
+        journal = Journal(capacity)
         log = tmp_path / f"native_{use_native}.mcap"
-        master = _master(plant_fmu, use_native, [journal, McapLogger(log, {"test": "native"}, 64)],
-                         events)
+        master = _master(plant_fmu, use_native,
+                         [journal, McapLogger(log, {"test": "native"}, block_steps)], events, steps)
         reports = []
         error = None
         try:
             master.run(0, stop_ns, progress=reports.append)
         except SlaveError as exc:
             error = exc
-        runs[use_native] = (journal.calls, log.read_bytes(), reports, error, master.time_ns)
+        times = [slave._time_ns for slave in master.slaves[1:]]
+        runs[use_native] = (journal.blocks, log.read_bytes(), reports, error, master.time_ns, times)
         if use_native:
             native_calls = list(counted)
         else:
@@ -117,8 +158,10 @@ def test_the_native_loop_runs_the_same_points_as_the_python_loop(tmp_path, count
     stop_ns = 120 * MS
     runs, calls = _run_both(tmp_path, counted, ensure_built("CmmPlant"), stop_ns, EVENTS)
     native_run, python_run = runs[True], runs[False]
-    assert native_run[0] == python_run[0]  # every observer call, in order, to the last bit
+    assert native_run[0] == python_run[0]  # every frame, blocks in order, to the last bit
+    assert len(native_run[0]) > 100
     assert native_run[1] == python_run[1]  # the MCAP file, byte for byte
+    assert native_run[5] == python_run[5] == [stop_ns, stop_ns]  # the FMUs' own clocks
     total = stop_ns // H
     every = total // 100
     assert native_run[2] == python_run[2]  # progress reports: at every fourth point, then 1
@@ -129,19 +172,88 @@ def test_the_native_loop_runs_the_same_points_as_the_python_loop(tmp_path, count
     log = read_log(tmp_path / "native_True.mcap")
     assert np.abs(log.signal("plant.motor_speed")[1]).max() > 1.0
     # The C loop ran every point at which no Python slave is due and no input is
-    # manipulated (the disturbance from 40 to 75 ms, the arm from 90.25 to 95 ms, and the
-    # point after each reset, whose write clears the manipulation in Python).
+    # manipulated (the disturbance from 40 to 75 ms, the arm from 90.25 to 95 ms, the
+    # reset points included: their writes clear the manipulation in Python).
     ran = {n for first, done in calls for n in range(first, first + done)}
     manipulated = set(range(40 * MS // H, 75 * MS // H + 1)) | set(range(90 * MS // H + 1, 95 * MS // H + 1))
     expected = {n for n in range(total) if n % 10 and n not in manipulated}
     assert ran == expected
 
 
+@pytest.mark.parametrize("steps, capacity, block_steps", [
+    ((10 * H, H, 2 * H), 1, 1),  # full blocks of the servo and the plant at the same point
+    ((10 * H, H, 3 * H), 2, 2),
+    ((5 * H, 2 * H, 2 * H), 3, 5),
+])
+def test_slaves_of_different_steps_fill_their_blocks_in_the_python_loop_s_order(
+        tmp_path, counted, steps, capacity, block_steps):
+    runs, calls = _run_both(tmp_path, counted, ensure_built("CmmPlant"), 30 * MS, EVENTS[:1],
+                            steps, capacity, block_steps)
+    assert runs[True][:5] == runs[False][:5]
+    assert sum(done for _, done in calls) > 0
+
+
+def test_an_observer_without_a_sink_keeps_the_master_in_python(tmp_path, counted):
+    runs = {}
+    for use_native in (True, False):
+        journal = PointJournal()
+        master = _master(ensure_built("CmmPlant"), use_native,
+                         [journal, McapLogger(tmp_path / f"{use_native}.mcap", {}, 64)])
+        master.run(0, 20 * MS)
+        runs[use_native] = journal.calls, master.time_ns
+    assert counted == []  # it sees every point as it is made, so none is the C loop's
+    assert runs[True] == runs[False] and len(runs[True][0]) == 2 * 80 + 8
+
+
+def test_a_subclass_s_own_step_or_port_is_not_bypassed(tmp_path, counted):
+    from cmmvib.cosim.fmu_slave import _FmuPort
+
+    steps = []
+
+    class CountingFmu(FmuSlave):
+        def stepper(self, step_ns):
+            step = super().stepper(step_ns)
+
+            def counting(time_ns):
+                steps.append(time_ns)
+                step(time_ns)
+
+            return counting
+
+    class Port(_FmuPort):
+        def read(self, time_ns=None):
+            return super().read(time_ns)
+
+    class PortedFmu(FmuSlave):
+        def real_port(self, indices, values=None):
+            return Port(self, indices, values)
+
+    for kind in (CountingFmu, PortedFmu):
+        master = _master(ensure_built("CmmPlant"), True, [])
+        plant = kind("plant", ensure_built("CmmPlant"))
+        master.slaves[2], master._by_name["plant"] = plant, 2
+        master.run(0, 10 * MS)
+        assert counted == []
+    assert len(steps) == 40  # every step of the subclass was its own
+
+
+def test_a_sink_that_does_not_fit_its_frame_is_refused(tmp_path):
+    class Narrow(Journal):
+        def sink(self, slave_number, values):
+            return native.RowSink(np.zeros((4, len(values) - 1)), self.counts[slave_number],
+                                  lambda: None)
+
+    master = _master(ensure_built("CmmPlant"), True, [Narrow()])
+    with pytest.raises(ValueError, match="sink for slave 'command' must be a C-contiguous float64 "
+                                         r"array of \(capacity, 2\), got \(4, 1\)"):
+        master.run(0, 10 * MS)
+
+
 def test_without_a_compiler_the_master_runs_in_python(tmp_path, counted, monkeypatch):
     monkeypatch.setattr(native, "run_function", lambda: None)
     runs, calls = _run_both(tmp_path, counted, ensure_built("CmmPlant"), 20 * MS)
     assert calls == []
-    assert runs[True][0] == runs[False][0] and runs[True][1] == runs[False][1]
+    assert runs[True] == runs[False]
 
 
 @pytest.mark.parametrize("plant", ["fmi3", "fmi3_me", "fmi2_me"])
@@ -150,7 +262,7 @@ def test_fmi3_and_model_exchange_plants(tmp_path, counted, plant):
            "fmi3_me": lambda: ensure_built("CmmPlant", fmi_version=3, interface="me"),
            "fmi2_me": lambda: ensure_built("CmmPlant", interface="me")}[plant]()
     runs, calls = _run_both(tmp_path, counted, fmu, 30 * MS, EVENTS[:1])
-    assert runs[True][0] == runs[False][0] and runs[True][1] == runs[False][1]
+    assert runs[True] == runs[False]
     ran = sum(done for _, done in calls)
     if plant == "fmi3":  # the servo (FMI 2.0) and the plant (FMI 3.0) run in C together
         assert ran == sum(1 for n in range(30 * MS // H) if n % 10)
@@ -198,6 +310,7 @@ def test_a_failure_in_the_native_loop_is_the_python_loop_s_failure(tmp_path, cou
     runs = {}
     for use_native in (True, False):
         journal = Journal()
+        log = tmp_path / f"failed_{use_native}.mcap"
         master = Master()
         master.native = use_native
         master.add_slave(Command(), 10 * H)
@@ -207,12 +320,18 @@ def test_a_failure_in_the_native_loop_is_the_python_loop_s_failure(tmp_path, cou
         master.connect("plant.motor_speed", "servo.motor_speed")
         master.connect("servo.motor_torque", "plant.motor_torque")
         master.add_observer(journal)
+        master.add_observer(McapLogger(log, {"test": "failure"}, 16))
         with pytest.raises(SlaveError) as raised:
             master.run(0, 100 * MS)
-        runs[use_native] = (str(raised.value), raised.value.time, journal.calls, master.time_ns)
+        runs[use_native] = (str(raised.value), raised.value.time, journal.blocks, master.time_ns,
+                            [slave._time_ns for slave in master.slaves[1:]], master.broken,
+                            log.read_bytes())
     assert runs[True] == runs[False]
-    message, time_s, calls, _ = runs[True]
+    message, time_s, blocks, *_ = runs[True]
     assert "plant" in message and ("fmi2DoStep" in message if kind == "error_status" else "non-finite" in message)
-    assert len(calls) > 2 * fail_at  # the points before the failure were all observed
+    width = len(master.frame_names(2))
+    rows = sum(len(data) for number, data in blocks if number == 2) // (8 * width)
+    assert rows in (fail_at, fail_at + 1)  # the points before the failure were all recorded
+    assert read_log(tmp_path / "failed_True.mcap").metadata["cmmvib.status"]["status"] == "failed"
     assert math.isfinite(time_s) and time_s > 0.0
     assert sum(done for _, done in counted) > 0  # the C loop ran the points before it
