@@ -23,7 +23,7 @@ import math
 import tempfile
 
 from cmmvib.cosim.errors import FmuError
-from cmmvib.cosim.fmu_slave import FmuSlave, _non_finite
+from cmmvib.cosim.fmu_slave import FmuSlave, _native_call, _non_finite
 from cmmvib.cosim.slave import RealPort
 
 __all__ = ["STATUS_NAMES_3", "Fmu3Slave"]
@@ -71,24 +71,7 @@ class _Fmu3Port(RealPort):
         return values
 
     def native_call(self, direction):
-        from cmmvib.cosim.native import NON_FINITE, NativeCall
-
-        if type(self).write is not _Fmu3Port.write or type(self).read is not _Fmu3Port.read:
-            return None  # a subclass's own calls: only Python makes them
-        slave = self.slave
-        writing = direction == "write"
-        function = "fmi3SetFloat64" if writing else "fmi3GetFloat64"
-
-        def fail(status):
-            if status == NON_FINITE:
-                _non_finite(slave, self._names, self.values, function)
-            slave._raise(function, status, self._names)
-
-        raw = slave._set_real_raw if writing else slave._get_real_raw
-        return NativeCall(
-            function=ctypes.cast(raw, ctypes.c_void_p).value, component=slave._component.value,
-            vrs=ctypes.addressof(self._vrs), count=self._count.value, values=self._pointer.value,
-            fail=fail, fmi=3)
+        return _native_call(self, direction, _Fmu3Port, ("fmi3SetFloat64", "fmi3GetFloat64"), 3)
 
 
 class _StepFlags(ctypes.Structure):

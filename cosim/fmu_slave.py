@@ -138,24 +138,33 @@ class _FmuPort(RealPort):
         return values
 
     def native_call(self, direction):
-        from cmmvib.cosim.native import NON_FINITE, NativeCall
+        return _native_call(self, direction, _FmuPort, ("fmi2SetReal", "fmi2GetReal"), 2)
 
-        if type(self).write is not _FmuPort.write or type(self).read is not _FmuPort.read:
-            return None  # a subclass's own calls: only Python makes them
-        slave = self.slave
-        writing = direction == "write"
-        function = "fmi2SetReal" if writing else "fmi2GetReal"
 
-        def fail(status):
-            if status == NON_FINITE:
-                _non_finite(slave, self._names, self.values, function)
-            slave._raise(function, status, self._names)
+def _native_call(port, direction, port_class, functions, fmi):
+    """The :class:`~cmmvib.cosim.native.NativeCall` of an FMU port (shared by FMI 2.0 and 3.0).
 
-        raw = slave._set_real_raw if writing else slave._get_real_raw
-        return NativeCall(
-            function=ctypes.cast(raw, ctypes.c_void_p).value, component=slave._component.value,
-            vrs=ctypes.addressof(self._vrs), count=self._count.value, values=self._pointer.value,
-            fail=fail)
+    None when the port is a subclass of `port_class` with its own write or read: only
+    Python makes those calls. `functions` names the set and get functions for errors.
+    """
+    from cmmvib.cosim.native import NON_FINITE, NativeCall
+
+    if type(port).write is not port_class.write or type(port).read is not port_class.read:
+        return None
+    slave = port.slave
+    writing = direction == "write"
+    function = functions[0] if writing else functions[1]
+
+    def fail(status):
+        if status == NON_FINITE:
+            _non_finite(slave, port._names, port.values, function)
+        slave._raise(function, status, port._names)
+
+    raw = slave._set_real_raw if writing else slave._get_real_raw
+    return NativeCall(
+        function=ctypes.cast(raw, ctypes.c_void_p).value, component=slave._component.value,
+        vrs=ctypes.addressof(port._vrs), count=port._count.value, values=port._pointer.value,
+        fail=fail, fmi=fmi)
 
 
 def _non_finite(slave, names, values, function):
