@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cmmvib.cosim.errors import ScenarioError, SlaveError
+from cmmvib.cosim.errors import BuildError, ScenarioError, SlaveError
 
 __all__ = [
     "EVENT_ACTIONS",
@@ -423,7 +423,8 @@ class Master:
         return write_inputs
 
     def _make_observe(self, number):
-        calls = self._recorders[number]
+        frame = self._frames[number]
+        calls = [o.bind(number, frame) for o in self.observers]
         if len(calls) == 1:
             return calls[0]
 
@@ -442,9 +443,6 @@ class Master:
         for d in self.decimation:
             period = period * d // math.gcd(period, d)
         ops = {}
-        frames = self._frames
-        self._recorders = [[o.bind(number, frames[number]) for o in self.observers]
-                           for number in range(len(self.slaves))]
         for number in range(len(self.slaves)):
             ops[number] = {
                 "early": self._make_write(number, 0) if self._early[number] is not None else None,
@@ -499,8 +497,7 @@ class Master:
     def _native_loop(self, period, slots, start_time_ns):
         """The compiled :class:`~cmmvib.cosim.native.NativeLoop` of the run, or None."""
         if not any(slot is not None for slot in slots):
-            return None
-        from cmmvib.cosim.errors import BuildError
+            return None  # no point has only native slaves due, or Master.native is off
         from cmmvib.cosim.native import NativeLoop
 
         sinks = [[observer.sink(number, frame) for observer in self.observers]
@@ -595,7 +592,7 @@ class Master:
         base = self.base_step_ns
         total = (stop_time_ns - start_time_ns) // base
         period, plans, infos, dues, slots = self._plan()
-        native = self._native_loop(period, slots, start_time_ns) if self.native else None
+        native = self._native_loop(period, slots, start_time_ns)
         pending = [e.time_ns for events in self._events for e in events]
         next_event_ns = min(pending) if pending else None
         progress_every = max(1, total // 100)
