@@ -59,7 +59,7 @@ _BUGS = {4: "a sink was full when the loop copied a frame into it (its full() mu
          5: "an unknown operation in the program"}
 _NOT_STEPPED = np.iinfo(np.int64).min
 #: The most points one call of the loop runs.
-ROWS = 512
+POINTS_PER_CALL = 512
 
 
 @dataclass(frozen=True)
@@ -286,14 +286,14 @@ class NativeLoop:
     def run(self, first_step, steps):
         """Run points ``first_step`` .. ``first_step + steps - 1``, stopping at a Python slot.
 
-        At most :data:`ROWS` points. Returns ``(done, failure)``: the number of points
+        At most :data:`POINTS_PER_CALL` points. Returns ``(done, failure)``: the number of points
         completed, and None or ``(position, kind, payload, status)`` of the operation that
         failed in point ``first_step + done`` (an FMI status, :data:`NON_FINITE` or
         :data:`FLAGGED`). Full sinks are emptied either way.
         """
         run = self._run
         run[1] = first_step
-        run[2] = steps if steps < ROWS else ROWS
+        run[2] = steps if steps < POINTS_PER_CALL else POINTS_PER_CALL
         self._function(*self._arguments)
         try:
             counters = self._counters
