@@ -521,7 +521,7 @@ class PredictiveCore:
         offset = np.full(count, self.washout.state)
         best = law.plan(state, known)
         sent = inverse @ (best - offset)
-        if np.all(sign * sent[first:] >= -bound):  # the plan keeps the guard as it is
+        if (sign * sent[first:] >= -bound).all():  # the plan keeps the guard as it is
             return None
         lower = np.full(count, -np.inf)
         upper = np.full(count, np.inf)
@@ -533,7 +533,7 @@ class PredictiveCore:
             moves, _, _ = law.bounded_plan(state, known, lower, upper, basis, offset, best, sent)
         except (RuntimeError, np.linalg.LinAlgError):
             return None
-        return moves if np.all(np.isfinite(moves)) else None
+        return moves if np.isfinite(moves).all() else None
 
     def _stability(self, model, A, B, law, check_stability):
         """(model_stable, closed-loop spectral radius, fallback reason) of a model and law."""

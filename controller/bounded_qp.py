@@ -90,13 +90,13 @@ def solve_bounded_qp(hessian, gradient, lower, upper, max_iterations=None, start
     if hessian.shape != (n, n) or lower.shape != (n,) or upper.shape != (n,):
         raise ValueError(f"bounded QP: hessian {hessian.shape}, gradient {gradient.shape}, "
                          f"bounds {lower.shape} / {upper.shape} do not agree")
-    if np.isnan(lower).any() or np.isnan(upper).any() or np.any(lower > upper):
+    if not (lower <= upper).all():  # False where either is NaN, as where lower > upper
         raise ValueError("bounded QP: bounds must not be NaN and lower <= upper")
     if max_iterations is None:
         max_iterations = 4 * n + 10
 
     x = solve_positive_definite(hessian, -gradient) if start is None else np.array(start, dtype=float)
-    if np.all(x >= lower) and np.all(x <= upper):
+    if (x >= lower).all() and (x <= upper).all():  # (array methods: np.all costs 2x)
         return BoundedQpResult(x, np.zeros(n, dtype=bool), 0)
     fast = _kernel_primal_dual(hessian, gradient, lower, upper, x)
     if fast is not None:
