@@ -25,7 +25,6 @@ asks of ``calculate_outputs``).
 
 import math
 
-
 from cmmvib.controller.adaptive import FALLBACK_REASONS
 from cmmvib.cosim.cases import SampledController
 from cmmvib.cosim.slave import Variable
@@ -104,8 +103,6 @@ class _RecordingSlave(SampledController):
         super().__init__(name, context, _record_variables(max_order, horizon))
         self.controller = controller
         self._cache = _CachedSample()
-        self._max_order = max_order
-        self._horizon = horizon
         orders = range(1, max_order + 1)
         # The record's locals (_record_variables: the scalars, then a, b, x and y_pred) are
         # consecutive: a sample's record goes in with one slice assignment of one list.
