@@ -90,15 +90,24 @@ class PointJournal(Observer):
         self.calls.append((slave_number, time_ns, values.tobytes()))
 
 
+class _Calls(list):
+    def __init__(self):
+        super().__init__()
+        self.failed = []
+
+
 @pytest.fixture
 def counted(monkeypatch):
-    """The (first point, points done) of every call of the C loop."""
-    calls = []
+    """The (first point, points done) of every call of the C loop; ``calls.failed``: the
+    points at which a call stopped at a failing FMU call."""
+    calls = _Calls()
     run = native.NativeLoop.run
 
     def counting(self, first_step, steps):
         done, failure = run(self, first_step, steps)
         calls.append((first_step, done))
+        if failure is not None:
+            calls.failed.append(first_step + done)
         return done, failure
 
     monkeypatch.setattr(native.NativeLoop, "run", counting)
@@ -299,14 +308,9 @@ def broken(tmp_path_factory):
     return {kind: build_broken_fmu(kind, out) for kind in ("error_status", "nan")}
 
 
-@pytest.mark.parametrize("kind", ["error_status", "nan"])
-@pytest.mark.parametrize("fail_at", [45, 50, 51])
-def test_a_failure_in_the_native_loop_is_the_python_loop_s_failure(tmp_path, counted, broken, kind,
-                                                                   fail_at):
-    # The plant's fail_at-th fmi2DoStep (at point fail_at - 1) returns fmi2Error, or its
-    # output is NaN from then on (read at point fail_at): points 44 and 45 are the C
-    # loop's, 49 and 50 are the Python loop's (the command slave is due), 51 the C loop's.
-    plant = broken[kind]
+def _run_failing_both(tmp_path, plant_fmu, parameters=None):
+    """Run the command, servo and `plant_fmu` into the plant's failure with either loop:
+    {native: (message, time, blocks, clocks, broken, MCAP bytes)} and the blocks' plant rows."""
     runs = {}
     for use_native in (True, False):
         journal = Journal()
@@ -315,7 +319,7 @@ def test_a_failure_in_the_native_loop_is_the_python_loop_s_failure(tmp_path, cou
         master.native = use_native
         master.add_slave(Command(), 10 * H)
         master.add_slave(FmuSlave("servo", ensure_built("ServoLoop")), H)
-        master.add_slave(FmuSlave("plant", plant, {"fail_at_step": fail_at}), H)
+        master.add_slave(FmuSlave("plant", plant_fmu, parameters), H)
         master.connect("command.velocity_command", "servo.velocity_command")
         master.connect("plant.motor_speed", "servo.motor_speed")
         master.connect("servo.motor_torque", "plant.motor_torque")
@@ -326,12 +330,49 @@ def test_a_failure_in_the_native_loop_is_the_python_loop_s_failure(tmp_path, cou
         runs[use_native] = (str(raised.value), raised.value.time, journal.blocks, master.time_ns,
                             [slave._time_ns for slave in master.slaves[1:]], master.broken,
                             log.read_bytes())
-    assert runs[True] == runs[False]
-    message, time_s, blocks, *_ = runs[True]
-    assert "plant" in message and ("fmi2DoStep" in message if kind == "error_status" else "non-finite" in message)
+        assert read_log(log).metadata["cmmvib.status"]["status"] == "failed"
     width = len(master.frame_names(2))
-    rows = sum(len(data) for number, data in blocks if number == 2) // (8 * width)
+    rows = sum(len(data) for number, data in runs[True][2] if number == 2) // (8 * width)
+    return runs, rows
+
+
+@pytest.mark.parametrize("kind", ["error_status", "nan"])
+@pytest.mark.parametrize("fail_at", [45, 50, 51])
+def test_a_failure_in_the_native_loop_is_the_python_loop_s_failure(tmp_path, counted, broken, kind,
+                                                                   fail_at):
+    # The plant's fail_at-th fmi2DoStep (at point fail_at - 1) returns fmi2Error, or its
+    # output is NaN from then on (read at point fail_at): points 44 and 45 are the C
+    # loop's, 49 and 50 are the Python loop's (the command slave is due), 51 the C loop's.
+    runs, rows = _run_failing_both(tmp_path, broken[kind], {"fail_at_step": fail_at})
+    assert runs[True] == runs[False]
+    message, time_s, *_ = runs[True]
+    assert "plant" in message and ("fmi2DoStep" in message if kind == "error_status" else "non-finite" in message)
     assert rows in (fail_at, fail_at + 1)  # the points before the failure were all recorded
-    assert read_log(tmp_path / "failed_True.mcap").metadata["cmmvib.status"]["status"] == "failed"
     assert math.isfinite(time_s) and time_s > 0.0
     assert sum(done for _, done in counted) > 0  # the C loop ran the points before it
+
+
+@pytest.mark.parametrize("kind, text", [
+    ("terminate", "asked to terminate the simulation (terminateSimulation)"),
+    ("early_return", "returned early at"),
+])
+@pytest.mark.parametrize("at_step", [45, 50, 51])
+def test_an_fmi3_step_flag_in_the_native_loop_is_the_python_loop_s_failure(
+        tmp_path, counted, kind, text, at_step):
+    # The FMI 3.0 plant's at_step-th fmi3DoStep (at point at_step - 1) returns fmi3OK with
+    # terminateSimulation or earlyReturn set: the C loop must stop at that call and fail
+    # as the Python loop does (points 44 and 49 are the C loop's, 50 the Python loop's).
+    from support.flagging_fmu import build_flagging_fmu
+
+    fmu = build_flagging_fmu(kind, at_step, tmp_path)
+    runs, rows = _run_failing_both(tmp_path, fmu)
+    assert runs[True] == runs[False]
+    message, time_s, *_ = runs[True]
+    assert "fmi3DoStep " + text in message
+    step_s = (at_step - 1) * H * 1e-9
+    assert f"t = {step_s:.6f} s" in message and time_s == pytest.approx(step_s)
+    assert rows == at_step  # the initial frame and every step before the flagged one, not it
+    ran = {n for first, done in counted for n in range(first, first + done)}
+    assert at_step - 2 in ran  # the C loop ran the point before the flagged step
+    # ... and the flagged step itself, unless the Python loop was due (the C loop stopped at it)
+    assert counted.failed == ([] if (at_step - 1) % 10 == 0 else [at_step - 1])
