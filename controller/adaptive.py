@@ -391,7 +391,8 @@ class PredictiveCore:
         self.kernel = None
         if self.washout.enabled:
             try:
-                self.kernel = LawKernel(settings.prediction_horizon, settings.control_horizon)
+                self.kernel = LawKernel(settings.prediction_horizon, settings.control_horizon,
+                                         reuse=True)
             except BuildError:
                 pass
 

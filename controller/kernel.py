@@ -133,6 +133,12 @@ class LawKernel:
     ----------
     horizon, control_horizon : int
         N_p and N_u, 1 <= N_u <= N_p (1: the one-move law of equation 10).
+    reuse : bool, optional
+        :meth:`build_arx` writes into one of two buffers per model order, in turn, and
+        returns the same law and system objects for a buffer each time: a result is
+        valid until the second call after it (:class:`~cmmvib.controller.adaptive.
+        PredictiveCore` keeps only its latest law). It saves the arrays' and the law's
+        construction, a third of a build. Default False: every result is new.
 
     Raises
     ------
@@ -142,7 +148,7 @@ class LawKernel:
         If the horizons are not 1 <= N_u <= N_p.
     """
 
-    def __init__(self, horizon, control_horizon):
+    def __init__(self, horizon, control_horizon, reuse=False):
         self.horizon, self.control_horizon = int(horizon), int(control_horizon)
         if not 1 <= self.control_horizon <= self.horizon:
             raise ValueError(f"the kernel needs 1 <= N_u <= N_p, got N_u = {control_horizon}, "
@@ -165,6 +171,8 @@ class LawKernel:
                                     double, integer, double, pointer, pointer, pointer, pointer]
         self._build_arx.restype = integer
         self._layouts = {}  # (n, weighted) -> (sizes, work buffer and its address)
+        self.reuse = bool(reuse)
+        self._slots = {}  # (m, weighted) -> [next slot, two (buffer, base, a, b, result)]
         self._stable = ctypes.c_int()
         self._radius = ctypes.c_double()
         self._stable_ref = ctypes.byref(self._stable)
@@ -244,6 +252,9 @@ class LawKernel:
         n = m + 1
         weighted = travel_weight > 0.0
         inputs, size, work, work_address = self._layout(n, weighted)
+        if self.reuse:
+            return self._build_arx_into(model, pole, weight, max_radius, check, travel_weight,
+                                        m, weighted, inputs, size, work_address)
         buffer, base = new_array(2 * m + inputs + size)  # a, b; A, B, E, C, w; the law
         buffer[:m] = model.A[:, 0]
         buffer[m:2 * m] = model.B
@@ -256,6 +267,34 @@ class LawKernel:
             return None
         A, B, E, C, _ = _system_views(buffer[2 * m:], n)
         return (*self._law(buffer[2 * m + inputs:], n, weight, weighted), (A, B, E, C))
+
+    def _build_arx_into(self, model, pole, weight, max_radius, check, travel_weight, m,
+                        weighted, inputs, size, work_address):
+        """:meth:`build_arx` into the next of the two reused buffers of (m, weighted)."""
+        slots = self._slots.get((m, weighted))
+        if slots is None:
+            slots = [0]
+            for _ in range(2):
+                buffer, base = new_array(2 * m + inputs + size)
+                A, B, E, C, _ = _system_views(buffer[2 * m:], m + 1)
+                law = self._law(buffer[2 * m + inputs:], m + 1, weight, weighted)[0]
+                slots.append((buffer[:m], buffer[m:2 * m], base, base + buffer.itemsize * m,
+                              base + buffer.itemsize * 2 * m, law, (A, B, E, C)))
+            self._slots[(m, weighted)] = slots
+        index = slots[0]
+        slots[0] = 1 - index
+        a, b, base, b_address, out_address, law, system = slots[1 + index]
+        a[:] = model.A[:, 0]
+        b[:] = model.B
+        status = self._build_arx(m, base, b_address, float(pole), float(travel_weight),
+                                 self.horizon, self.control_horizon, float(weight),
+                                 1 if check else 0, float(max_radius), out_address,
+                                 work_address, self._stable_ref, self._radius_ref)
+        if status != 0:
+            return None
+        law.weight = float(weight)
+        stable = self._stable.value
+        return law, None if stable < 0 else bool(stable), self._radius.value, system
 
     def _law(self, out, n, weight, weighted):
         """(law, model_stable, radius) from the kernel's output `out`."""

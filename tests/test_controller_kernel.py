@@ -156,6 +156,47 @@ def test_the_kernel_forms_the_augmented_system_of_the_core(travel):
         assert (stable, radius) == expected[1:] or np.isnan(radius) and np.isnan(expected[2])
 
 
+def _law_arrays(law):
+    """Every array of a law, by field (the nested prediction matrices' too)."""
+    out = {}
+    for name in type(law).__slots__:
+        value = getattr(law, name)
+        if hasattr(value, "__slots__"):
+            out.update({f"{name}.{inner}": getattr(value, inner) for inner in value.__slots__})
+        elif isinstance(value, np.ndarray):
+            out[name] = value
+    return out
+
+
+@pytest.mark.parametrize("horizon, control_horizon, travel", [(20, 20, 0.0), (4, 1, 0.02)])
+def test_a_reusing_kernel_builds_the_same_laws_valid_until_the_second_call_after(
+        horizon, control_horizon, travel):
+    rng = np.random.default_rng(5)
+    core = PredictiveCore(TUNED, 8)
+    fresh = kernel.LawKernel(horizon, control_horizon)
+    reusing = kernel.LawKernel(horizon, control_horizon, reuse=True)
+    previous = None
+    for trial in range(40):
+        model = _random_model(rng, int(rng.choice([3, 8])), unstable=trial % 5 == 0)
+        weight = float(rng.choice([0.04, 0.1]))
+        expected = fresh.build_arx(model, core.washout.pole, weight, 1.0, True, travel)
+        built = reusing.build_arx(model, core.washout.pole, weight, 1.0, True, travel)
+        assert built[0].weight == expected[0].weight == weight
+        assert built[1] == expected[1]
+        assert built[2] == expected[2] or np.isnan(built[2]) and np.isnan(expected[2])
+        for name, array in _law_arrays(expected[0]).items():
+            np.testing.assert_array_equal(_law_arrays(built[0])[name], array, err_msg=name)
+        for ours, theirs in zip(built[3], expected[3]):
+            np.testing.assert_array_equal(ours, theirs)
+        if previous is not None:  # the last call's result is still intact
+            model_before, arrays_before = previous
+            if model_before == model.order:
+                assert built[0] is not arrays_before[0]
+            for name, array in arrays_before[1].items():
+                np.testing.assert_array_equal(_law_arrays(arrays_before[0])[name], array)
+        previous = model.order, (built[0], {k: v.copy() for k, v in _law_arrays(built[0]).items()})
+
+
 def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
     rng = np.random.default_rng(7)
     core = PredictiveCore(TUNED, 8)
