@@ -253,9 +253,19 @@ class LawKernel:
         weighted = travel_weight > 0.0
         inputs, size, work, work_address = self._layout(n, weighted)
         if self.reuse:
-            return self._build_arx_into(model, pole, weight, max_radius, check, travel_weight,
-                                        m, weighted, inputs, size, work_address)
-        buffer, base = new_array(2 * m + inputs + size)  # a, b; A, B, E, C, w; the law
+            slots = self._slots.get((m, weighted))
+            if slots is None:  # two buffers, each with its law and system views made once
+                slots = [0]
+                for _ in range(2):
+                    buffer, base = new_array(2 * m + inputs + size)
+                    law = self._law(buffer[2 * m + inputs:], n, weight, weighted)[0]
+                    slots.append((buffer, base, law, _system_views(buffer[2 * m:], n)[:4]))
+                self._slots[(m, weighted)] = slots
+            index = slots[0]
+            slots[0] = 1 - index
+            buffer, base, law, system = slots[1 + index]
+        else:
+            buffer, base = new_array(2 * m + inputs + size)  # a, b; A, B, E, C, w; the law
         buffer[:m] = model.A[:, 0]
         buffer[m:2 * m] = model.B
         step = buffer.itemsize
@@ -265,33 +275,9 @@ class LawKernel:
                                  work_address, self._stable_ref, self._radius_ref)
         if status != 0:
             return None
-        A, B, E, C, _ = _system_views(buffer[2 * m:], n)
-        return (*self._law(buffer[2 * m + inputs:], n, weight, weighted), (A, B, E, C))
-
-    def _build_arx_into(self, model, pole, weight, max_radius, check, travel_weight, m,
-                        weighted, inputs, size, work_address):
-        """:meth:`build_arx` into the next of the two reused buffers of (m, weighted)."""
-        slots = self._slots.get((m, weighted))
-        if slots is None:
-            slots = [0]
-            for _ in range(2):
-                buffer, base = new_array(2 * m + inputs + size)
-                A, B, E, C, _ = _system_views(buffer[2 * m:], m + 1)
-                law = self._law(buffer[2 * m + inputs:], m + 1, weight, weighted)[0]
-                slots.append((buffer[:m], buffer[m:2 * m], base, base + buffer.itemsize * m,
-                              base + buffer.itemsize * 2 * m, law, (A, B, E, C)))
-            self._slots[(m, weighted)] = slots
-        index = slots[0]
-        slots[0] = 1 - index
-        a, b, base, b_address, out_address, law, system = slots[1 + index]
-        a[:] = model.A[:, 0]
-        b[:] = model.B
-        status = self._build_arx(m, base, b_address, float(pole), float(travel_weight),
-                                 self.horizon, self.control_horizon, float(weight),
-                                 1 if check else 0, float(max_radius), out_address,
-                                 work_address, self._stable_ref, self._radius_ref)
-        if status != 0:
-            return None
+        if not self.reuse:
+            system = _system_views(buffer[2 * m:], n)[:4]
+            return (*self._law(buffer[2 * m + inputs:], n, weight, weighted), system)
         law.weight = float(weight)
         stable = self._stable.value
         return law, None if stable < 0 else bool(stable), self._radius.value, system
