@@ -14,6 +14,7 @@ from fmpy.validation import validate_fmu
 
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.fmu_slave import FmuSlave
+from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.me_slave import DEFAULT_SUBSTEP_S, STABILITY_LIMIT, Fmi2ModelExchangeSlave, ModelExchangeSlave
 from cmmvib.fmus.build import ensure_built
 from cmmvib.fmus.reference import REFERENCE_INPUTS, read_reference
@@ -187,6 +188,57 @@ def test_what_the_wrapper_does_not_support_is_refused_by_name(tmp_path):
     slave.end()
     with pytest.raises(FmuError, match="me_substep_s must be a positive"):
         FmuSlave("plant", me_fmu(), me_substep_s=0.0)
+
+
+@pytest.mark.parametrize("fmi_version", [3, 2])
+@pytest.mark.parametrize("kind, text, status", [
+    ("completed_terminate", r"{p}CompletedIntegratorStep asked to terminate the simulation at "
+                            r"t = 0\.002813 s", "terminateSimulation"),
+    ("update_terminate", r"{update} asked to terminate the simulation at t = 0\.002813 s",
+     "terminateSimulation"),
+    ("time_event", r"defines a time event at 1 s: time events are not supported by the "
+                   r"model-exchange wrapper", "nextEventTimeDefined"),
+    ("no_convergence", r"the event iteration did not converge in 100 {update} calls at "
+                       r"t = 0\.002813 s", None),
+])
+def test_what_an_fmu_asks_for_at_a_step_event_is_refused_by_name(tmp_path, fmi_version, kind,
+                                                                 text, status):
+    # The plant's 45th completed integrator step (RK4 substeps of 62.5 us: the first
+    # substep of the step from 2.75 ms) asks to terminate, or asks for Event Mode, after
+    # which its discrete-state update asks to terminate, defines a time event, or never
+    # converges (tests/support/flagging_fmu). Each is refused with the function and time.
+    from support.flagging_fmu import build_flagging_me_fmu
+
+    fmu = build_flagging_me_fmu(kind, 45, tmp_path, fmi_version)
+    prefix = f"fmi{fmi_version}"
+    update = "fmi3UpdateDiscreteStates" if fmi_version == 3 else "fmi2NewDiscreteStates"
+    with pytest.raises(FmuError, match=text.format(p=prefix, update=update)) as raised:
+        run(fmu, 40, torque=lambda t: 0.2)
+    assert raised.value.status == status
+    assert raised.value.time == pytest.approx(11 * STEP_NS * 1e-9 + DEFAULT_SUBSTEP_S)
+    assert raised.value.function == (f"{prefix}CompletedIntegratorStep"
+                                     if kind == "completed_terminate" else update)
+    # The same FMU without the shim's flag runs through: the refusal is the flag's.
+    slave, rows = run(me_fmu(fmi_version), 40, torque=lambda t: 0.2)
+    assert np.isfinite(rows).all() and np.abs(rows[:, 0]).max() > 0.0
+
+
+def test_a_run_whose_model_exchange_plant_asks_to_terminate_keeps_its_log(tmp_path):
+    # The 4161st substep is the first of fine step 1040 (0.26 s), inside the move.
+    from support.flagging_fmu import build_flagging_me_fmu
+    from support.thirdparty import FINE_STEP_S, SMALL, run_cli, write_scenario
+
+    fmu = build_flagging_me_fmu("update_terminate", 4 * 1040 + 1, tmp_path)
+    result = run_cli("run", write_scenario(tmp_path, SMALL + f"plant: {{fmu: {fmu}}}\n"),
+                     "--out", tmp_path / "out")
+    assert result.exit_code == 4, result.output
+    assert ("fmi3UpdateDiscreteStates asked to terminate the simulation at t = 0.260063 s"
+            in result.output)
+    log = read_log(tmp_path / "out" / "none.mcap")
+    assert log.complete and log.metadata["cmmvib.status"]["status"] == "failed"
+    t, speed = log.signal("plant.motor_speed")
+    np.testing.assert_allclose(t, np.arange(1041) * FINE_STEP_S, rtol=0, atol=1e-12)
+    assert np.abs(speed).max() > 1.0  # the move had started: the points before were kept
 
 
 def test_log_metadata_names_the_integrator():

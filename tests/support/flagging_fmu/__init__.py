@@ -1,10 +1,17 @@
-"""The built-in FMI 3.0 CmmPlant made to raise an fmi3DoStep flag, for the master's tests.
+"""The built-in CmmPlant made to raise what a master must refuse, for the master's tests.
 
-:func:`build_flagging_fmu` packs the built plant with ``flag_shim.c`` as its binary (the
-real binary beside it, a dependency of the shim): the FMU is the plant in every call, but
-its ``at_step``-th ``fmi3DoStep`` after each instantiation (counted from 1) returns with ``terminateSimulation``
-(kind ``terminate``) or ``earlyReturn`` (kind ``early_return``) set. The project's own
-FMUs never raise them.
+The project's own FMUs never raise these, so each builder here packs a build of the plant
+with a small shim as its binary (the real binary beside it, a dependency of the shim, so
+that every other function is the real one's):
+
+* :func:`build_flagging_fmu` (``flag_shim.c``): the FMI 3.0 co-simulation plant whose
+  ``at_step``-th ``fmi3DoStep`` after instantiation returns with ``terminateSimulation``
+  (kind ``terminate``) or ``earlyReturn`` (kind ``early_return``) set;
+* :func:`build_flagging_me_fmu` (``me_flag_shim.c``): the FMI 3.0 or 2.0 model-exchange
+  plant whose ``at_step``-th completed integrator step (counted from 1 after instantiation)
+  asks to terminate (``completed_terminate``), or asks for Event Mode, after which the
+  discrete-state update asks to terminate (``update_terminate``), defines a time event
+  (``time_event``) or never stops needing another update (``no_convergence``).
 """
 
 import os
@@ -15,44 +22,70 @@ from pathlib import Path
 
 from cmmvib.fmus.build import ensure_built
 
-__all__ = ["FLAG_KINDS", "build_flagging_fmu"]
+__all__ = ["FLAG_KINDS", "ME_FLAG_KINDS", "build_flagging_fmu", "build_flagging_me_fmu"]
 
 HERE = Path(__file__).resolve().parent
 FLAG_KINDS = {"terminate": 1, "early_return": 2}
-_BINARIES = "binaries/x86_64-linux"
+ME_FLAG_KINDS = {"completed_terminate": 1, "update_terminate": 2, "time_event": 3, "no_convergence": 4}
+_BINARIES = {3: "binaries/x86_64-linux", 2: "binaries/linux64"}
 
 
 def build_flagging_fmu(kind, at_step, out_dir):
-    """Compile the shim for `kind` and `at_step` and pack ``CmmPlant_<kind>_<at_step>.fmu``.
+    """The FMI 3.0 co-simulation plant raising `kind` at its `at_step`-th step.
 
     Returns
     -------
     pathlib.Path
-        The ``.fmu`` in `out_dir`.
+        ``CmmPlant_<kind>_<at_step>.fmu`` in `out_dir`.
     """
+    return _shimmed(ensure_built("CmmPlant", fmi_version=3), 3, "flag_shim.c",
+                    {"FLAG_KIND": FLAG_KINDS[kind], "FLAG_AT_STEP": int(at_step)},
+                    f"CmmPlant_{kind}_{at_step}", out_dir)
+
+
+def build_flagging_me_fmu(kind, at_step, out_dir, fmi_version=3):
+    """The model-exchange plant of `fmi_version` raising `kind` at its `at_step`-th
+    completed integrator step.
+
+    Returns
+    -------
+    pathlib.Path
+        ``CmmPlant_me<fmi_version>_<kind>_<at_step>.fmu`` in `out_dir`.
+    """
+    plant = ensure_built("CmmPlant", fmi_version=fmi_version, interface="me")
+    return _shimmed(plant, fmi_version, "me_flag_shim.c",
+                    {"FMI_VERSION": fmi_version, "FLAG_KIND": ME_FLAG_KINDS[kind],
+                     "FLAG_AT_STEP": int(at_step)},
+                    f"CmmPlant_me{fmi_version}_{kind}_{at_step}", out_dir)
+
+
+def _shimmed(plant, fmi_version, source, defines, name, out_dir):
+    """`plant` with the shim compiled from `source` as its binary ``CmmPlant.so``."""
     import fmpy
 
-    plant = ensure_built("CmmPlant", fmi_version=3)
-    work = Path(out_dir) / f"flagging_{kind}_{at_step}"
+    binaries = _BINARIES[fmi_version]
+    work = Path(out_dir) / f"shim_{name}"
     work.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(plant) as zf:
-        names = zf.namelist()
         real = work / "CmmPlantReal.so"
-        real.write_bytes(zf.read(f"{_BINARIES}/CmmPlant.so"))
-        contents = {name: zf.read(name) for name in names if not name.startswith("binaries/")}
+        real.write_bytes(zf.read(f"{binaries}/CmmPlant.so"))
+        contents = {entry: zf.read(entry) for entry in zf.namelist()
+                    if not entry.startswith("binaries/")}
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
     shim = work / "CmmPlant.so"
+    # --no-as-needed: the shim calls nothing of the real binary by name, and must still
+    # depend on it, so that a lookup in the shim finds the real binary's other functions.
     subprocess.run([cc, "-std=c99", "-O1", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
-                    f"-DFLAG_KIND={FLAG_KINDS[kind]}", f"-DFLAG_AT_STEP={int(at_step)}",
-                    "-I", str(headers), str(HERE / "flag_shim.c"), "-o", str(shim),
-                    f"-L{work}", "-Wl,--no-as-needed", "-l:CmmPlantReal.so", "-Wl,-rpath,$ORIGIN", "-ldl"],
-                   check=True, capture_output=True, text=True)
-    fmu = Path(out_dir) / f"CmmPlant_{kind}_{at_step}.fmu"
+                    *[f"-D{key}={value}" for key, value in defines.items()],
+                    "-I", str(headers), str(HERE / source), "-o", str(shim),
+                    f"-L{work}", "-Wl,--no-as-needed", "-l:CmmPlantReal.so", "-Wl,-rpath,$ORIGIN",
+                    "-ldl"], check=True, capture_output=True, text=True)
+    fmu = Path(out_dir) / f"{name}.fmu"
     with zipfile.ZipFile(fmu, "w") as zf:
-        for name, data in contents.items():
-            zf.writestr(name, data)
-        zf.write(shim, f"{_BINARIES}/CmmPlant.so")
-        zf.write(real, f"{_BINARIES}/CmmPlantReal.so")
-        zf.write(HERE / "flag_shim.c", "sources/flag_shim.c")
+        for entry, data in contents.items():
+            zf.writestr(entry, data)
+        zf.write(shim, f"{binaries}/CmmPlant.so")
+        zf.write(real, f"{binaries}/CmmPlantReal.so")
+        zf.write(HERE / source, f"sources/{source}")
     return fmu
