@@ -134,11 +134,12 @@ class LawKernel:
     horizon, control_horizon : int
         N_p and N_u, 1 <= N_u <= N_p (1: the one-move law of equation 10).
     reuse : bool, optional
-        :meth:`build_arx` writes into one of two buffers per model order, in turn, and
-        returns the same law and system objects for a buffer each time: a result is
-        valid until the second call after it (:class:`~cmmvib.controller.adaptive.
-        PredictiveCore` keeps only its latest law). It saves the arrays' and the law's
-        construction, a third of a build. Default False: every result is new.
+        :meth:`build_arx` writes into one of two buffers per model order and law kind
+        (with the travel weight or without), in turn, and returns the same law and system
+        objects for a buffer each time: a result is valid until the second call after it
+        (:class:`~cmmvib.controller.adaptive.PredictiveCore` keeps only its latest law).
+        It saves the arrays' and the law's construction, a third of a build. Default
+        False: every result is new.
 
     Raises
     ------
@@ -172,7 +173,7 @@ class LawKernel:
         self._build_arx.restype = integer
         self._layouts = {}  # (n, weighted) -> (sizes, work buffer and its address)
         self.reuse = bool(reuse)
-        self._slots = {}  # (m, weighted) -> [next slot, two (buffer, base, a, b, result)]
+        self._slots = {}  # (m, weighted) -> [next slot, two (buffer, base, law, system)]
         self._stable = ctypes.c_int()
         self._radius = ctypes.c_double()
         self._stable_ref = ctypes.byref(self._stable)

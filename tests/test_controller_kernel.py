@@ -195,6 +195,17 @@ def test_a_reusing_kernel_builds_the_same_laws_valid_until_the_second_call_after
             for name, array in arrays_before[1].items():
                 np.testing.assert_array_equal(_law_arrays(arrays_before[0])[name], array)
         previous = model.order, (built[0], {k: v.copy() for k, v in _law_arrays(built[0]).items()})
+    # The buffers are reused: the same law object every second call of an order, also
+    # across a build the kernel declines (R = 0: None, its buffer used up).
+    model = _random_model(rng, 5)
+    first = reusing.build_arx(model, core.washout.pole, 0.04, 1.0, True, travel)[0]
+    second = reusing.build_arx(model, core.washout.pole, 0.04, 1.0, True, travel)[0]
+    assert reusing.build_arx(model, core.washout.pole, 0.0, 1.0, True, travel) is None
+    fourth = reusing.build_arx(model, core.washout.pole, 0.1, 1.0, True, travel)
+    assert first is not second and fourth[0] is second and fourth[0].weight == 0.1
+    expected = fresh.build_arx(model, core.washout.pole, 0.1, 1.0, True, travel)
+    for name, array in _law_arrays(expected[0]).items():
+        np.testing.assert_array_equal(_law_arrays(fourth[0])[name], array, err_msg=name)
 
 
 def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
