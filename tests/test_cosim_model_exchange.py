@@ -218,9 +218,13 @@ def test_what_an_fmu_asks_for_at_a_step_event_is_refused_by_name(tmp_path, fmi_v
     assert raised.value.time == pytest.approx(11 * STEP_NS * 1e-9 + DEFAULT_SUBSTEP_S)
     assert raised.value.function == (f"{prefix}CompletedIntegratorStep"
                                      if kind == "completed_terminate" else update)
-    # The same FMU without the shim's flag runs through: the refusal is the flag's.
-    slave, rows = run(me_fmu(fmi_version), 40, torque=lambda t: 0.2)
-    assert np.isfinite(rows).all() and np.abs(rows[:, 0]).max() > 0.0
+    # The same shim with a flag that never comes runs through, and is the plant to the
+    # last bit: the refusal is the flag's, not the shim's.
+    quiet = build_flagging_me_fmu(kind, 10**9, tmp_path / "quiet", fmi_version)
+    _, rows = run(quiet, 40, torque=lambda t: 0.2)
+    _, plain = run(me_fmu(fmi_version), 40, torque=lambda t: 0.2)
+    np.testing.assert_array_equal(rows, plain)
+    assert np.abs(rows[:, 0]).max() > 0.0
 
 
 def test_a_run_whose_model_exchange_plant_asks_to_terminate_keeps_its_log(tmp_path):

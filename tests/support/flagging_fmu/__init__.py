@@ -14,20 +14,19 @@ that every other function is the real one's):
   (``time_event``) or never stops needing another update (``no_convergence``).
 """
 
-import os
-import shutil
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
-from cmmvib.fmus.build import ensure_built
+from cmmvib.cosim.errors import BuildError
+from cmmvib.fmus.build import _platform_folder, c_compiler, ensure_built
 
 __all__ = ["FLAG_KINDS", "ME_FLAG_KINDS", "build_flagging_fmu", "build_flagging_me_fmu"]
 
 HERE = Path(__file__).resolve().parent
 FLAG_KINDS = {"terminate": 1, "early_return": 2}
 ME_FLAG_KINDS = {"completed_terminate": 1, "update_terminate": 2, "time_event": 3, "no_convergence": 4}
-_BINARIES = {3: "binaries/x86_64-linux", 2: "binaries/linux64"}
 
 
 def build_flagging_fmu(kind, at_step, out_dir):
@@ -60,32 +59,44 @@ def build_flagging_me_fmu(kind, at_step, out_dir, fmi_version=3):
 
 
 def _shimmed(plant, fmi_version, source, defines, name, out_dir):
-    """`plant` with the shim compiled from `source` as its binary ``CmmPlant.so``."""
+    """`plant` with the shim compiled from `source` as its binary ``CmmPlant.so``.
+
+    The real binary goes beside it as ``CmmPlant_real_<name>.so``: a name of its own, since
+    the loader takes an already loaded library of the same name (the real binary has no
+    soname) for the shim's dependency, whichever folder and build it came from.
+    """
     import fmpy
 
-    binaries = _BINARIES[fmi_version]
+    if not sys.platform.startswith("linux"):  # GNU ld's flags and dladdr below
+        raise BuildError(f"the flagging shims are built for Linux only, not {sys.platform}")
+    folder, suffix = _platform_folder(fmi_version)
+    binaries = f"binaries/{folder}"
+    real_name = f"CmmPlant_real_{name}{suffix}"
     work = Path(out_dir) / f"shim_{name}"
     work.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(plant) as zf:
-        real = work / "CmmPlantReal.so"
-        real.write_bytes(zf.read(f"{binaries}/CmmPlant.so"))
+        real = work / real_name
+        real.write_bytes(zf.read(f"{binaries}/CmmPlant{suffix}"))
         contents = {entry: zf.read(entry) for entry in zf.namelist()
                     if not entry.startswith("binaries/")}
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
-    shim = work / "CmmPlant.so"
+    shim = work / f"CmmPlant{suffix}"
+    defines = dict(defines, REAL_BINARY=f'"{real_name}"')
     # --no-as-needed: the shim calls nothing of the real binary by name, and must still
     # depend on it, so that a lookup in the shim finds the real binary's other functions.
-    subprocess.run([cc, "-std=c99", "-O1", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror",
-                    *[f"-D{key}={value}" for key, value in defines.items()],
-                    "-I", str(headers), str(HERE / source), "-o", str(shim),
-                    f"-L{work}", "-Wl,--no-as-needed", "-l:CmmPlantReal.so", "-Wl,-rpath,$ORIGIN",
-                    "-ldl"], check=True, capture_output=True, text=True)
+    command = [c_compiler("to build the tests' flagging shims"), "-std=c99", "-O1", "-fPIC",
+               "-shared", "-Wall", "-Wextra", "-Werror",
+               *[f"-D{key}={value}" for key, value in defines.items()],
+               "-I", str(headers), str(HERE / source), "-o", str(shim), f"-L{work}",
+               "-Wl,--no-as-needed", f"-l:{real_name}", "-Wl,-rpath,$ORIGIN", "-ldl"]
+    built = subprocess.run(command, capture_output=True, text=True)
+    if built.returncode != 0:
+        raise BuildError(f"the flagging shim {source} did not compile:\n{built.stderr}")
     fmu = Path(out_dir) / f"{name}.fmu"
     with zipfile.ZipFile(fmu, "w") as zf:
         for entry, data in contents.items():
             zf.writestr(entry, data)
-        zf.write(shim, f"{binaries}/CmmPlant.so")
-        zf.write(real, f"{binaries}/CmmPlantReal.so")
+        zf.write(shim, f"{binaries}/CmmPlant{suffix}")
+        zf.write(real, f"{binaries}/{real_name}")
         zf.write(HERE / source, f"sources/{source}")
     return fmu

@@ -3,21 +3,24 @@
  * which the project's own FMUs never raise.
  *
  * The shim is the FMU's binary; the real one (the built-in CmmPlant) sits beside it
- * under another name and is a dependency of the shim, so every fmi3 symbol a loader
- * looks up in the shim is found in the real binary, except fmi3DoStep, which the shim
- * and fmi3InstantiateCoSimulation, which the shim defines: they forward each call to
- * the real function (RTLD_NEXT), and on the FLAG_AT_STEP-th fmi3DoStep since the last
- * instantiation (counted from 1) the shim sets the flag FLAG_KIND names after the real
- * step returned:
+ * under a name of its own (REAL_BINARY) and is a dependency of the shim, so every fmi3
+ * symbol a loader looks up in the shim is found in the real binary, except the two the
+ * shim defines, fmi3InstantiateCoSimulation and fmi3DoStep. These forward each call to
+ * the real function; on the FLAG_AT_STEP-th fmi3DoStep since the last instantiation
+ * (counted from 1) the shim sets the flag FLAG_KIND names after the real step returned:
  *   1 terminateSimulation,
  *   2 earlyReturn, with lastSuccessfulTime half-way through the step.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <stddef.h>
+#include <string.h>
 
 #include "fmi3Functions.h"
 
+#ifndef REAL_BINARY
+#error "REAL_BINARY must be the file name of the real binary, beside the shim"
+#endif
 #ifndef FLAG_KIND
 #error "FLAG_KIND must be 1 (terminateSimulation) or 2 (earlyReturn)"
 #endif
@@ -35,13 +38,36 @@ typedef fmi3Instance Instantiate(fmi3String, fmi3String, fmi3String, fmi3Boolean
 
 static long steps = 0;
 
+/* The real binary, by absolute path: REAL_BINARY (a name unique to this build) in the
+ * shim's own folder. It is already loaded, as the shim's dependency, so dlopen returns
+ * it; looking the functions up there, and not with RTLD_NEXT, cannot reach another
+ * FMU's functions. */
+static void *real_library(void) {
+    static void *library = NULL;
+    if (library == NULL) {
+        Dl_info info;
+        char path[4096];
+        const char *slash;
+        size_t folder;
+        if (!dladdr((void *)&real_library, &info) || info.dli_fname == NULL) return NULL;
+        slash = strrchr(info.dli_fname, '/');
+        folder = slash == NULL ? 0 : (size_t)(slash - info.dli_fname) + 1;
+        if (folder + strlen(REAL_BINARY) + 1 > sizeof path) return NULL;
+        memcpy(path, info.dli_fname, folder);
+        strcpy(path + folder, REAL_BINARY);
+        library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    }
+    return library;
+}
+
 fmi3Instance fmi3InstantiateCoSimulation(
         fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
         fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
         fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
         size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
         fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
-    Instantiate *real = (Instantiate *)dlsym(RTLD_NEXT, "fmi3InstantiateCoSimulation");
+    void *library = real_library();
+    Instantiate *real = library ? (Instantiate *)dlsym(library, "fmi3InstantiateCoSimulation") : NULL;
     if (real == NULL) return NULL;
     steps = 0;
     return real(instanceName, instantiationToken, resourcePath, visible, loggingOn, eventModeUsed,
@@ -56,7 +82,8 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     static DoStep *real = NULL;
     fmi3Status status;
     if (real == NULL) {
-        real = (DoStep *)dlsym(RTLD_NEXT, "fmi3DoStep");
+        void *library = real_library();
+        real = library ? (DoStep *)dlsym(library, "fmi3DoStep") : NULL;
         if (real == NULL) return fmi3Fatal;
     }
     status = real(instance, currentCommunicationPoint, communicationStepSize,

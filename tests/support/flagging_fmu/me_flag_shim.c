@@ -1,9 +1,10 @@
 /* A shim that makes a model-exchange FMU (FMI 3.0 or 2.0) raise what the model-exchange
  * wrapper must refuse: the tests' way to exercise cmmvib.cosim.me_slave's refusals, which
  * the project's own FMUs never trigger. The linking is that of flag_shim.c: the real
- * binary (the built-in CmmPlant's model-exchange build) is a dependency of the shim, which
- * defines only the instantiation (the counter restarts), the completed-integrator-step
- * call and the discrete-state update, and forwards each to the real function (RTLD_NEXT).
+ * binary (the built-in CmmPlant's model-exchange build, REAL_BINARY) is a dependency of the
+ * shim, which defines only the instantiation (the counter restarts), the
+ * completed-integrator-step call and the discrete-state update, and forwards each to the
+ * real function.
  *
  * FMI_VERSION 3 or 2. On the FLAG_AT_STEP-th completed integrator step (counted from 1),
  * FLAG_KIND
@@ -15,9 +16,13 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <stddef.h>
+#include <string.h>
 
 #ifndef FMI_VERSION
 #error "FMI_VERSION must be 3 or 2"
+#endif
+#ifndef REAL_BINARY
+#error "REAL_BINARY must be the file name of the real binary, beside the shim"
 #endif
 #ifndef FLAG_KIND
 #error "FLAG_KIND must be 1..4"
@@ -29,9 +34,31 @@
 static long steps = 0;
 static int armed = 0; /* a later update raises the flag */
 
+/* The real binary, by absolute path: REAL_BINARY (a name unique to this build) in the
+ * shim's own folder. It is already loaded, as the shim's dependency, so dlopen returns
+ * it; looking the functions up there, and not with RTLD_NEXT, cannot reach another
+ * FMU's functions. */
+static void *real_library(void) {
+    static void *library = NULL;
+    if (library == NULL) {
+        Dl_info info;
+        char path[4096];
+        const char *slash;
+        size_t folder;
+        if (!dladdr((void *)&real_library, &info) || info.dli_fname == NULL) return NULL;
+        slash = strrchr(info.dli_fname, '/');
+        folder = slash == NULL ? 0 : (size_t)(slash - info.dli_fname) + 1;
+        if (folder + strlen(REAL_BINARY) + 1 > sizeof path) return NULL;
+        memcpy(path, info.dli_fname, folder);
+        strcpy(path + folder, REAL_BINARY);
+        library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    }
+    return library;
+}
+
 #define REAL(type, name) \
     static type *real = NULL; \
-    if (real == NULL) real = (type *)dlsym(RTLD_NEXT, name)
+    if (real == NULL && real_library() != NULL) real = (type *)dlsym(real_library(), name)
 
 /* After the real completed step: the flags it returned, possibly overridden. */
 static void completed(int *enter, int *terminate) {
