@@ -41,7 +41,8 @@ ZV = {"frequency_hz": 15.0, "damping_ratio": 0.015}
 LAWS = {"N_p 5": {"prediction_horizon": 5, "control_horizon": 1},
         "N_p = N_u = 20": {"prediction_horizon": 20, "control_horizon": 20}}
 RAMPS_S = (0.0, 0.015, 0.02, 0.03, 0.036, 0.045)
-WEIGHTS = (0.04, 0.05, 0.1, 0.2)
+#: R values swept; the tuned preset's own is always among them.
+WEIGHTS = tuple(sorted({TUNED.control_weight, 0.04, 0.05, 0.1, 0.2}))
 #: Travel weights q of the tuned preset (its own is 0): overshoot at the stops against J.
 TRAVEL_WEIGHTS = (0.0, 0.1, 0.3, 1.0, 3.0)
 
