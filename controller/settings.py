@@ -405,10 +405,12 @@ PAPER = ControllerSettings()
 
 #: Tuned on the FMU plant of ``scenarios/paper_table2_cycles.yaml`` (the table and the
 #: reasons, each measured: docs/controller.md "Presets" and docs/results.md):
-#: control with the full order-8 model (the F-test's order drops to 1 in quiet
-#: stretches), no control-free transient after a direction change, a plan of
-#: N_u = N_p = 20 moves (50 ms, the whole speed change) with R = 0.04 (J against
-#: the time to speed, which must stay before the ZV shaper's),
+#: models up to order 16 with slower forgetting, 0.998 (the plant is an ARX(16): at the
+#: paper's order 8 a noise-free fit of its step response is 65-71 % off), control with
+#: the full order-16 model (the F-test's order drops to 1 in quiet stretches), no
+#: control-free transient after a direction change, a plan of N_u = N_p = 20 moves
+#: (50 ms, the whole speed change) with R = 0.025 (J against the time to speed, which
+#: must stay before the ZV shaper's),
 #: adaptation only in the 0.5 s after each motion event (without a dead zone the
 #: models are refitted to noise in every dwell and each move starts on a wrong
 #: model), one model per direction of motion, and at rest per direction of the
@@ -416,8 +418,9 @@ PAPER = ControllerSettings()
 #: made it creep), less Kalman gain (less sensor noise fed back), the closed-loop
 #: prediction supervision as a safety net and the time-to-speed guard (with a stiffer
 #: servo the law held the move back past ZV's time), which the plan respects in advance.
-TUNED = dataclasses.replace(PAPER, control_order_floor=8, transient_samples=0,
-                            control_weight=0.04, prediction_horizon=20, control_horizon=20,
+TUNED = dataclasses.replace(PAPER, max_order=16, control_order_floor=16,
+                            forgetting_factor=0.998, transient_samples=0,
+                            control_weight=0.025, prediction_horizon=20, control_horizon=20,
                             excitation_hold_samples=200, prediction_error_ratio=2.0,
                             model_memory=True, measurement_noise=4.0e-4, speed_guard_s=0.03,
                             speed_guard_planned=True, rest_direction_lag_s=0.005,

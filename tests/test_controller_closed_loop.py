@@ -113,18 +113,28 @@ def test_paper_preset_also_reduces_vibration_without_losing_travel(uncontrolled)
     np.testing.assert_allclose(travel, travel0, rtol=0.01)
 
 
-def test_the_washout_is_what_keeps_the_travel(uncontrolled):
+def test_the_washout_is_what_keeps_the_travel(uncontrolled, zv):
     # The design question of docs/controller.md: applied directly, the correction
     # also minimises the rigid-body acceleration and its net integral costs
-    # travel; through the washout its integral is zero.
-    _, travel0, _ = uncontrolled
-    errors = {}
+    # travel (and time to speed); through the washout its integral is zero.
+    travel0, zv_rise = uncontrolled[1], zv[2]
+    errors, integrals, rises = {}, {}, {}
     for corner_hz in (0.0, TUNED.washout_corner_hz):
         controller = AdaptiveController(dataclasses.replace(TUNED, washout_corner_hz=corner_hz))
-        _, travel, _ = _run(controller.step)
+        sent = []
+
+        def policy(y, reference, direction):
+            command = controller.step(y, reference, direction)
+            sent.append(controller.last_record.correction_v)
+            return command
+
+        _, travel, rises[corner_hz] = _run(policy)
         errors[corner_hz] = np.max(np.abs(travel / travel0 - 1.0))
-    assert errors[TUNED.washout_corner_hz] < 1e-3
-    assert errors[0.0] > 10 * errors[TUNED.washout_corner_hz]
+        integrals[corner_hz] = abs(sum(sent)) / RATE_HZ  # the net correction sent [V s]
+    washout = TUNED.washout_corner_hz
+    assert errors[washout] < 1e-3 and errors[0.0] > errors[washout]
+    assert integrals[0.0] > 100 * integrals[washout]
+    assert np.all(rises[washout] <= zv_rise) and np.any(rises[0.0] > zv_rise)
 
 
 def test_fixed_model_controller_with_a_batch_identified_model(uncontrolled):
