@@ -406,7 +406,8 @@ PAPER = ControllerSettings()
 #: Tuned on the FMU plant of ``scenarios/paper_table2_cycles.yaml`` (the table and the
 #: reasons, each measured: docs/controller.md "Presets" and docs/results.md):
 #: models up to order 16 with slower forgetting, 0.998 (the plant is an ARX(16): at the
-#: paper's order 8 a noise-free fit of its step response is 65-71 % off), control with
+#: paper's order 8 a noise-free fit of its step response is 56-71 % off,
+#: docs/model_order.py), control with
 #: the full order-16 model (the F-test's order drops to 1 in quiet stretches), no
 #: control-free transient after a direction change, a plan of N_u = N_p = 20 moves
 #: (50 ms, the whole speed change) with R = 0.025 (J against the time to speed, which

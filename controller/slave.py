@@ -7,7 +7,7 @@ the converters and the 400 Hz sample timing.
 * :class:`AdaptiveSlave` - :class:`~cmmvib.controller.adaptive.AdaptiveController`
   (cases ``adaptive`` and ``adaptive_no_supervision``). Everything it decides
   at a sample is exposed as ``local`` variables, so the runner logs it to the
-  MCAP: order, parameters ``a_1..a_8``, ``b_1..b_8``, state ``x_1..x_8``,
+  MCAP: order, parameters ``a_1..a_n``, ``b_1..b_n``, state ``x_1..x_n`` (n = n_max),
   predictions ``y_pred_1..y_pred_N``, residual, noise mean, detector
   statistics and alarms, abrupt change, covariance reset, transient, model
   stability, closed-loop spectral radius, fallback code and the law output.

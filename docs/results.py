@@ -42,9 +42,10 @@ NOMINAL_MODE_HZ, NOMINAL_DAMPING = 15.0, 0.015
 PAPER_IMPROVEMENT = dict(zip(EVENT_LABELS, (81.0, 79.6, 73.5, 76.1)))
 
 #: The fixed-model baseline's law: the one-move law of N_p = 5, R = 0.1. The tuned
-#: preset's plan (N_u = N_p = 20, R = 0.04) on the fixed nominal model holds every
-#: move back (95 % speed after about 190 ms, travel 15 % short at the nominal plant):
-#: a baseline that weak would flatter the adaptive controller.
+#: preset's plan (N_u = N_p = 20, with the order-8 preset's R = 0.04, measured then) on
+#: the fixed nominal model holds every move back (95 % speed after about 190 ms, travel
+#: 15 % short at the nominal plant): a baseline that weak would flatter the adaptive
+#: controller.
 FIXED_MODEL_LAW = {"prediction_horizon": 5, "control_horizon": 1, "control_weight": 0.1}
 #: Further noise seeds of the nominal run (the scenario's own is 1), for the spread.
 SEEDS = (2, 3, 4, 5, 6)

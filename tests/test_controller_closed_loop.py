@@ -132,7 +132,7 @@ def test_the_washout_is_what_keeps_the_travel(uncontrolled, zv):
         errors[corner_hz] = np.max(np.abs(travel / travel0 - 1.0))
         integrals[corner_hz] = abs(sum(sent)) / RATE_HZ  # the net correction sent [V s]
     washout = TUNED.washout_corner_hz
-    assert errors[washout] < 1e-3 and errors[0.0] > errors[washout]
+    assert errors[washout] < 1e-3 and errors[0.0] > 3 * errors[washout]  # (7x measured)
     assert integrals[0.0] > 100 * integrals[washout]
     assert np.all(rises[washout] <= zv_rise) and np.any(rises[0.0] > zv_rise)
 
