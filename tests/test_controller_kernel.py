@@ -56,7 +56,7 @@ def test_law_is_predictive_law(horizon, control_horizon, travel):
     law_kernel = kernel.LawKernel(horizon, control_horizon)
     eps = np.finfo(float).eps
     for trial in range(60):
-        model = _random_model(rng, int(rng.integers(1, 9)))
+        model = _random_model(rng, int(rng.integers(1, 17)))
         A, B, E, C = core.augmented(model)
         n = A.shape[0]
         w = None
@@ -140,7 +140,7 @@ def test_the_kernel_forms_the_augmented_system_of_the_core(travel):
     rng = np.random.default_rng(11)
     core = PredictiveCore(TUNED, 8)
     law_kernel = kernel.LawKernel(20, 20)
-    for order in range(1, 9):
+    for order in range(1, 17):
         model = _random_model(rng, order)
         law, stable, radius, system = law_kernel.build_arx(model, core.washout.pole, 0.04,
                                                            check=True, travel_weight=travel)
@@ -214,7 +214,7 @@ def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
     law_kernel = kernel.LawKernel(20, 20)
     outcomes = set()
     for trial in range(200):
-        model = _random_model(rng, int(rng.integers(1, 9)), unstable=trial % 4 == 0)
+        model = _random_model(rng, int(rng.integers(1, 17)), unstable=trial % 4 == 0)
         limit = float(rng.choice([1.0, 0.99, 1.05]))
         A, B, E, C = core.augmented(model)
         law, stable, radius = law_kernel.build(A, B, E, C, 0.04, model.order, limit, True)
@@ -230,7 +230,7 @@ def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
     assert outcomes == {True, False, "unstable model"}  # every branch was met
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 5, 9, 12])
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 9, 12, 17])
 def test_spectral_radius_is_lapacks(n):
     rng = np.random.default_rng(n)
     for trial in range(100):
@@ -292,7 +292,7 @@ def test_kalman_updates_are_the_numpy_updates():
     model = _random_model(rng, 4)
     for k in range(400):
         if k % 50 == 0:  # a new model, a new order, a covariance reset
-            order = int(rng.integers(1, 9))
+            order = int(rng.integers(1, 17))
             model = _random_model(rng, order)
             for f in (compiled, reference):
                 f.change_order(order)
