@@ -99,4 +99,5 @@ def _shimmed(plant, fmi_version, source, defines, name, out_dir):
         zf.write(shim, f"{binaries}/CmmPlant{suffix}")
         zf.write(real, f"{binaries}/{real_name}")
         zf.write(HERE / source, f"sources/{source}")
+        zf.write(HERE / "real_library.h", "sources/real_library.h")
     return fmu
