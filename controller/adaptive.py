@@ -132,6 +132,9 @@ class StepRecord:
     control_weight : float
         R of the law at this sample (``control_weight``, or its scaled value with
         ``weight_scaling_gain``).
+    tested_order : float
+        The order the F-test selected at this sample, before ``control_order_floor``
+        (`order` is the one in use); nan without an identifier.
     """
 
     sample: int
@@ -163,6 +166,7 @@ class StepRecord:
     models_restored: bool = False
     model_projected: bool = False
     control_weight: float = math.nan
+    tested_order: float = math.nan
 
 
 class ReferenceRamp:
@@ -837,8 +841,17 @@ class AdaptiveController:
             model_stable=model_stable, closed_loop_spectral_radius=loop_radius,
             fallback_reason=reason, excited=excited, speed_guard=speed_guard,
             carriage_direction=carriage, model_regime=self.regime, models_restored=bool(restored),
-            model_projected=self.model_projected, control_weight=self.core.weight)
+            model_projected=self.model_projected, control_weight=self.core.weight,
+            tested_order=_tested_order(identification))
         return command
+
+
+def _tested_order(identification):
+    """The F-test's order of an identifier step (nan without one)."""
+    if identification is None:
+        return math.nan
+    tested = identification.tested_order
+    return float(identification.order if tested is None else tested)
 
 
 class FixedModelController:

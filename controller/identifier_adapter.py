@@ -63,6 +63,9 @@ class IdentifierStep:
         Abrupt-change alarms raised at this sample.
     statistics : dict
         Detector statistics at this sample (name -> value), for the log.
+    tested_order : int or None
+        The order the F-test selected, before ``control_order_floor`` raised it to
+        `order` (None: the identifier has no such test; then it is `order`).
     """
 
     order: int
@@ -73,6 +76,7 @@ class IdentifierStep:
     identifiable: bool
     events: tuple
     statistics: dict
+    tested_order: int | None = None
 
 
 class OnlineIdentifier:
@@ -159,7 +163,7 @@ class IdentAdapter(OnlineIdentifier):
             a, b = identifier.estimator.parameters(order)
         return IdentifierStep(order, a, b, float(step.residual),
                               float(step.mean_estimate), not step.frozen, tuple(alarms),
-                              statistics)
+                              statistics, step.order)
 
 
 def make_identifier(settings):

@@ -60,6 +60,7 @@ _SCALARS = (
     ("models_restored", "1", "1 when saved models were restored at this sample"),
     ("model_projected", "1", "1 while the model in use has its unstable poles projected"),
     ("control_weight", "1", "R of the law (scaled by the model's authority with weight_scaling_gain)"),
+    ("tested_order", "1", "Model order the F-test selected, before control_order_floor"),
 )
 
 
@@ -141,7 +142,7 @@ class _RecordingSlave(SampledController):
             record.closed_loop_spectral_radius, FALLBACK_CODES[record.fallback_reason],
             float(record.excited), float(record.speed_guard), record.carriage_direction,
             record.model_regime, float(record.models_restored), float(record.model_projected),
-            record.control_weight,
+            record.control_weight, record.tested_order,
         )
         row = list(scalars)
         for size, values in zip(self._sizes, (record.a, record.b, record.state,

@@ -348,7 +348,11 @@ def timeline_figure(record, number):
     if has_order:
         axis = axes[1, 0]
         t, order = record.log.signal("controller.model_order")
-        axis.step(t, order, where="post", color="tab:blue", lw=0.9, label="selected order")
+        tested = record.has("controller.tested_order")
+        if tested:  # the F-test's own order, below the floor the law may use instead
+            axis.step(*record.log.signal("controller.tested_order"), where="post", color="0.45",
+                      lw=0.8, ls="--", label="selected by the F-test")
+        axis.step(t, order, where="post", color="tab:blue", lw=0.9, label="order in use")
         changes = np.nonzero(np.diff(order) != 0)[0] + 1
         axis.plot(t[changes], order[changes], ".", color="tab:blue", ms=3, label="order change")
         for name, title in CONTROLLER_FLAGS:
@@ -372,8 +376,11 @@ def timeline_figure(record, number):
     caption = ("Grey: reference command from the motion program; blue: command after the D/A. "
                "Dotted lines: motion events.")
     if has_order:
-        caption += (" Lower panel: model order selected by the F-test; markers: "
-                    + ", ".join(["order change"] + marked) + ".")
+        caption += (" Lower panel, blue: the model order in use (the order the F-test selected, "
+                    "raised to the preset's control_order_floor where that is higher)"
+                    + ("; dashed grey: the F-test's own order" if tested else
+                       " (this log does not hold the F-test's own order)")
+                    + "; markers: " + ", ".join(["order change"] + marked) + ".")
     if fallbacks:
         caption += " Shaded: samples in fallback (no control), by reason."
     return ReportFigure(f"timeline-{number}", f"{what}: {record.label}",

@@ -64,7 +64,7 @@ def test_the_locals_of_a_sample_are_logged_with_its_command():
     slave = build_case("adaptive", "controller", {"preset": "tuned"}, CONTEXT)
     names = ("law_output", "washout_correction", "fallback_code", "excited", "x_1", "model_order",
              "a_1", "y_pred_1", "speed_guard", "carriage_direction", "model_regime",
-             "models_restored", "model_projected", "control_weight")
+             "models_restored", "model_projected", "control_weight", "tested_order")
     frames = []
     measurements, _ = _drive(slave, 300, local_names=names, frames=frames)
     bare = AdaptiveController(TUNED)
@@ -76,7 +76,8 @@ def test_the_locals_of_a_sample_are_logged_with_its_command():
                          float(r.excited), r.state[0], r.order, r.a[0],
                          r.predicted_outputs[0] if r.predicted_outputs.size else 0.0,
                          r.speed_guard, r.carriage_direction, r.model_regime,
-                         float(r.models_restored), float(r.model_projected), r.control_weight])
+                         float(r.models_restored), float(r.model_projected), r.control_weight,
+                         r.tested_order])
     np.testing.assert_array_equal(np.array(frames), np.array(expected))
     assert len({row[2] for row in expected}) > 1  # cold start, then control: the codes change
 

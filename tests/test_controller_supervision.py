@@ -465,3 +465,39 @@ def test_without_rest_scheduling_the_carriage_is_not_estimated():
     controller = AdaptiveController(_settings(model_memory=True), ScriptedIdentifier(MODE_A, MODE_B))
     _run(controller, 30, reference=2.0, direction=1.0)
     assert controller.carriage.gain == 0.0 and controller.carriage.direction == 0.0
+
+
+def test_the_order_in_use_is_the_f_tests_raised_to_the_floor():
+    # The law uses max(F-test order, control_order_floor) (the paper's "robust boundary"
+    # remark); the record keeps both. A second identifier fed the same samples gives the
+    # F-test's own order.
+    from cmmvib.controller.identifier_adapter import make_identifier
+    from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+
+    settings = dataclasses.replace(TUNED, max_order=8, control_order_floor=5)
+    controller = AdaptiveController(settings)
+    plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=3)
+    second = make_identifier(settings).identifier
+    tested, used = [], []
+    previous = 0.0
+    for k in range(1600):
+        y = plant.measure()
+        reference = 2.0 if 200 <= k % 800 < 600 else 0.0
+        command = controller.step(y, reference, 1.0 if k % 1600 < 800 else -1.0)
+        plant.step(command)
+        record = controller.last_record
+        own = second.update(y, previous, record.excited).order
+        previous = command
+        assert record.tested_order == own
+        assert record.order == max(own, settings.control_order_floor)
+        np.testing.assert_array_equal(record.a, second.estimator.parameters(record.order)[0])
+        tested.append(own)
+        used.append(record.order)
+    assert min(tested) < settings.control_order_floor <= max(used)  # the floor acted
+    assert max(tested) > settings.control_order_floor  # and the F-test went above it
+
+
+def test_without_an_identifier_the_tested_order_is_not_a_number():
+    controller = FixedModelController(MODE_A, MODE_B, PAPER)
+    controller.step(0.0, 1.0)
+    assert math.isnan(controller.last_record.tested_order)
