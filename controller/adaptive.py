@@ -135,6 +135,9 @@ class StepRecord:
     tested_order : float
         The order the F-test selected at this sample, before ``control_order_floor``
         (`order` is the one in use); nan without an identifier.
+    model_position : float
+        With ``position_memory_step``: the centre of the arm-position bin whose models
+        are in use (``bin * position_memory_step``); nan otherwise.
     """
 
     sample: int
@@ -167,6 +170,7 @@ class StepRecord:
     model_projected: bool = False
     control_weight: float = math.nan
     tested_order: float = math.nan
+    model_position: float = math.nan
 
 
 class ReferenceRamp:
@@ -617,7 +621,9 @@ class AdaptiveController:
         self.previous_direction = 0.0
         self.previous_noise_mean = 0.0
         self.regime = 0.0
-        self.saved_models = {}
+        self.saved_models = {}  # the current arm-position bin's (see _schedule_models)
+        self.position = None  # that bin: round(arm extension / position_memory_step)
+        self.position_memories = {None: self.saved_models}
         self.rest_switches = 0
         self.moving = False
         self.carriage = CarriageDirection(settings.rest_direction_lag_s,
@@ -644,7 +650,17 @@ class AdaptiveController:
         self.__init__(self.settings, self.identifier)
         self.identifier.reset()
 
-    def _schedule_models(self, direction, carriage):
+    def _position_bin(self, arm_extension):
+        """The arm-position bin of `arm_extension` (None without position memory; the
+        current bin when the extension is not known)."""
+        step = self.settings.position_memory_step
+        if step <= 0.0:
+            return None
+        if arm_extension is None or not math.isfinite(arm_extension):
+            return self.position
+        return round(float(arm_extension) / step)
+
+    def _schedule_models(self, direction, carriage, position=None):
         """Model memory: save and restore the identifier's models per direction.
 
         Keys: the motion program's direction while moving; at rest the carriage's
@@ -656,6 +672,11 @@ class AdaptiveController:
         models last used at rest (or in a move) in the carriage's new direction. With
         ``rest_direction_switches`` N > 0, a rest changes its key at most N times (the
         servo's overshoot at the stop is the first); later turns keep the models.
+
+        With ``position_memory_step``, every arm-position bin (`position`) has its own
+        such memory: when the bin changes, the models are saved under the old bin and
+        the new bin's are restored, if it has any for the new key (a first visit goes on
+        from the identifier's current models).
 
         Returns
         -------
@@ -672,21 +693,25 @@ class AdaptiveController:
                 key = self.regime  # latched: cuts the loop law -> carriage -> model -> law
             else:
                 self.rest_switches += 1
-        if (key, moving) == (self.regime, self.moving):
+        moved = position != self.position
+        if (key, moving) == (self.regime, self.moving) and not moved:
             return False
         if self.regime != 0.0:
             saved = self.identifier.save_models()
             self.saved_models[self.regime] = saved
             if self.moving:
                 self.saved_models[("move", self.regime)] = saved
+        if moved:
+            self.saved_models = self.position_memories.setdefault(position, {})
+            self.position = position
         source = ("move", key) if moving and ("move", key) in self.saved_models else key
-        restore = source in self.saved_models and (moving or key != self.regime)
+        restore = source in self.saved_models and (moving or key != self.regime or moved)
         if restore:
             self.identifier.restore_models(self.saved_models[source])
         self.regime, self.moving = key, moving
         return restore
 
-    def step(self, y_sample, reference_command, direction):
+    def step(self, y_sample, reference_command, direction, arm_extension=None):
         """One controller sample.
 
         Parameters
@@ -697,6 +722,9 @@ class AdaptiveController:
             Velocity reference of the motion program at this sample [V].
         direction : float
             Direction of travel from the motion program (+1, -1; 0 when idle).
+        arm_extension : float, optional
+            The arm's extension from the motion program (0..1), for
+            ``position_memory_step``; None or nan: not known.
 
         Returns
         -------
@@ -711,7 +739,8 @@ class AdaptiveController:
         if direction != 0.0:
             self.previous_direction = direction
         carriage = self.carriage.update(self.previous_command)
-        restored = settings.model_memory and self._schedule_models(direction, carriage)
+        restored = settings.model_memory and self._schedule_models(
+            direction, carriage, self._position_bin(arm_extension))
 
         y = float(y_sample)
         reason = ""
@@ -842,7 +871,9 @@ class AdaptiveController:
             fallback_reason=reason, excited=excited, speed_guard=speed_guard,
             carriage_direction=carriage, model_regime=self.regime, models_restored=bool(restored),
             model_projected=self.model_projected, control_weight=self.core.weight,
-            tested_order=_tested_order(identification))
+            tested_order=_tested_order(identification),
+            model_position=(math.nan if self.position is None
+                            else self.position * settings.position_memory_step))
         return command
 
 
@@ -885,8 +916,9 @@ class FixedModelController:
         self.last_record = None
         self._unstable_reason = None  # decided at the first sample
 
-    def step(self, y_sample, reference_command, direction=0.0):
-        """One sample; see :meth:`AdaptiveController.step` (direction is ignored)."""
+    def step(self, y_sample, reference_command, direction=0.0, arm_extension=None):
+        """One sample; see :meth:`AdaptiveController.step` (direction and arm_extension
+        are ignored)."""
         reference = float(reference_command) if math.isfinite(reference_command) else 0.0
         y = float(y_sample)
         reason = ""

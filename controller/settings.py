@@ -104,6 +104,16 @@ class ControllerSettings:
         The lagged command beyond which the carriage counts as moving in a
         direction [V] (sticky in between; 0.02 V = 1 mm/s with the built-in
         servo's 0.05 m/s per V, the plant's threshold).
+    position_memory_step : float
+        With ``model_memory``, keep the models per arm position as well (*not in the
+        paper*; 0: off, one memory for every position). The motion program knows the
+        arm's extension; positions are grouped in bins of this width (in extension
+        units, 0..1), and each bin has its own models per direction. When the arm
+        moves to another bin, the models of the old one are not restored there: the
+        identifier goes on from the models it has and learns the new position's, and
+        a return to a bin restores the models last identified in it. Without this, a
+        move after the arm moved started from its direction's models of the old
+        position.
     rest_direction_switches : int
         With ``rest_direction_lag_s``: how often a rest may change to the other
         direction's models (*not in the paper*; 0: no limit). The servo's overshoot
@@ -244,6 +254,7 @@ use_covariance_reset, use_fallback : bool
     rest_direction_lag_s: float = 0.0
     rest_direction_threshold_v: float = 0.02
     rest_direction_switches: int = 0
+    position_memory_step: float = 0.0
     prediction_error_ratio: float = 0.0
     prediction_error_window: int = 20
     detector_window_before: int = 50
@@ -337,6 +348,9 @@ use_covariance_reset, use_fallback : bool
         if not (math.isfinite(self.rest_direction_lag_s) and self.rest_direction_lag_s >= 0.0):
             raise ValueError("controller setting 'rest_direction_lag_s' must be >= 0 (0: off), "
                              f"got {self.rest_direction_lag_s!r}")
+        if not (math.isfinite(self.position_memory_step) and self.position_memory_step >= 0.0):
+            raise ValueError("controller setting 'position_memory_step' must be >= 0 (0: off), "
+                             f"got {self.position_memory_step!r}")
         if not (math.isfinite(self.rest_direction_threshold_v)
                 and self.rest_direction_threshold_v > 0.0):
             raise ValueError("controller setting 'rest_direction_threshold_v' must be > 0, "
@@ -416,7 +430,8 @@ PAPER = ControllerSettings()
 #: models are refitted to noise in every dwell and each move starts on a wrong
 #: model), one model per direction of motion, and at rest per direction of the
 #: carriage, which the servo's overshoot turns at each stop (one turn per rest: more
-#: made it creep), less Kalman gain (less sensor noise fed back), the closed-loop
+#: made it creep), and per arm position (bins of 0.1 of the extension: a move after the
+#: arm moved started on the old position's models), less Kalman gain (less sensor noise fed back), the closed-loop
 #: prediction supervision as a safety net and the time-to-speed guard (with a stiffer
 #: servo the law held the move back past ZV's time), which the plan respects in advance.
 TUNED = dataclasses.replace(PAPER, max_order=16, control_order_floor=16,
@@ -425,7 +440,7 @@ TUNED = dataclasses.replace(PAPER, max_order=16, control_order_floor=16,
                             excitation_hold_samples=200, prediction_error_ratio=2.0,
                             model_memory=True, measurement_noise=4.0e-4, speed_guard_s=0.03,
                             speed_guard_planned=True, rest_direction_lag_s=0.005,
-                            rest_direction_switches=1)
+                            rest_direction_switches=1, position_memory_step=0.1)
 
 PRESETS = {"paper": PAPER, "tuned": TUNED}
 

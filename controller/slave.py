@@ -61,6 +61,7 @@ _SCALARS = (
     ("model_projected", "1", "1 while the model in use has its unstable poles projected"),
     ("control_weight", "1", "R of the law (scaled by the model's authority with weight_scaling_gain)"),
     ("tested_order", "1", "Model order the F-test selected, before control_order_floor"),
+    ("model_position", "1", "Arm position whose models are in use (position_memory_step bins)"),
 )
 
 
@@ -85,14 +86,16 @@ class _CachedSample:
         self._command = 0.0
 
     def command(self, sample, step):
-        key = (sample.time_ns, sample.measurement_v, sample.reference_v, sample.direction)
+        key = (sample.time_ns, sample.measurement_v, sample.reference_v, sample.direction,
+               sample.arm_extension)
         if key != self._key:
             if self._key is not None and self._key[0] == sample.time_ns:
                 raise RuntimeError(
                     f"controller inputs changed at t = {sample.time_ns} ns after its command "
                     "was computed; the controller is sampled once per point (set every input "
                     "before reading velocity_command)")
-            self._command = float(step(sample.measurement_v, sample.reference_v, sample.direction))
+            self._command = float(step(sample.measurement_v, sample.reference_v, sample.direction,
+                                       sample.arm_extension))
             self._key = key
         return self._command
 
@@ -142,7 +145,7 @@ class _RecordingSlave(SampledController):
             record.closed_loop_spectral_radius, FALLBACK_CODES[record.fallback_reason],
             float(record.excited), float(record.speed_guard), record.carriage_direction,
             record.model_regime, float(record.models_restored), float(record.model_projected),
-            record.control_weight, record.tested_order,
+            record.control_weight, record.tested_order, record.model_position,
         )
         row = list(scalars)
         for size, values in zip(self._sizes, (record.a, record.b, record.state,
@@ -203,7 +206,7 @@ class ShaperSlave(SampledController):
         self._cache = _CachedSample()
 
     def command(self, sample):
-        return self._cache.command(sample, lambda y, reference, direction:
+        return self._cache.command(sample, lambda y, reference, direction, arm_extension:
                                    self.shaper_filter.step(reference))
 
     def metadata(self):

@@ -8,6 +8,7 @@ The runner connects it like the DSP of the paper (Fig. 1)::
     motion.direction         -> controller.direction           [1]  +1, -1, 0
     motion.move_index        -> controller.move_index          [1]
     motion.event_index       -> controller.event_index         [1]
+    motion.arm_extension     -> controller.arm_extension       [1]  of the current or last move
     plant.accelerometer      -> controller.accelerometer       [V]  (raw, before the A/D)
     controller.velocity_command -> servo.velocity_command      [V]  (after the D/A)
 
@@ -100,6 +101,7 @@ class ControllerSample(NamedTuple):
     move_index: float
     event_index: float
     measurement_v: float
+    arm_extension: float = float("nan")
 
 
 def quantize(value_v, bits, range_v):
@@ -157,6 +159,7 @@ class SampledController(PythonSlave):
         ("move_index", "1"),
         ("event_index", "1"),
         ("accelerometer", "V"),
+        ("arm_extension", "1"),
     )
 
     def __init__(self, name, context, extra_variables=()):
@@ -172,10 +175,11 @@ class SampledController(PythonSlave):
         ] + list(extra_variables)
         super().__init__(name, variables)
         self.context = context
-        (self._ref, self._dir, self._move, self._event, self._accel, self._out, self._meas,
-         self._corr) = self.index("reference_command", "direction", "move_index", "event_index",
-                                  "accelerometer", "velocity_command", "measurement",
-                                  "control_correction")
+        (self._ref, self._dir, self._move, self._event, self._accel, self._arm, self._out,
+         self._meas, self._corr) = self.index("reference_command", "direction", "move_index",
+                                              "event_index", "accelerometer", "arm_extension",
+                                              "velocity_command", "measurement",
+                                              "control_correction")
         self._sample = None
         self._command = 0.0
 
@@ -183,7 +187,8 @@ class SampledController(PythonSlave):
         v = self.values
         measurement = quantize(float(v[self._accel]), self.context.adc_bits, self.context.adc_range_v)
         return ControllerSample(time_ns, float(v[self._ref]), float(v[self._dir]),
-                                float(v[self._move]), float(v[self._event]), measurement)
+                                float(v[self._move]), float(v[self._event]), measurement,
+                                float(v[self._arm]))
 
     def calculate_outputs(self, current_time_ns):
         sample = self._make_sample(current_time_ns)
@@ -204,7 +209,8 @@ class SampledController(PythonSlave):
         Parameters
         ----------
         sample : ControllerSample
-            Time, reference, direction, move and event index, A/D measurement.
+            Time, reference, direction, move and event index, A/D measurement, arm
+            extension.
 
         Returns
         -------

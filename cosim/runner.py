@@ -128,7 +128,7 @@ def build_master(scenario, case):
     master.add_slave(servo, scenario.fine_step_ns)
     master.add_slave(controller, scenario.controller_step_ns)
     pm, sm = scenario.plant.mapping, scenario.servo.mapping
-    for name in ("reference_command", "direction", "move_index", "event_index"):
+    for name in ("reference_command", "direction", "move_index", "event_index", "arm_extension"):
         if controller.has_variable(name):
             master.connect(f"motion.{name}", f"controller.{name}")
     if scenario.effects:  # effects around the plant (cmmvib.calibrate.effects)

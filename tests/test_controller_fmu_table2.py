@@ -7,6 +7,7 @@ recomputed here from the logged measurement (numpy), not taken from the runner's
 
 import numpy as np
 import pytest
+import yaml
 
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.metrics import EVENT_LABELS
@@ -117,3 +118,45 @@ def test_the_log_shows_the_models_scheduled_at_rest_turning_once_per_rest(runs):
     starts = np.flatnonzero(np.diff(moving.astype(int)) == 1) + 1
     assert np.all(restored[starts[2:]] == 1.0)
     assert set(np.unique(carriage)) <= {-1.0, 0.0, 1.0} and {-1.0, 1.0} <= set(np.unique(carriage))
+
+
+def _improvement(case, none, index):
+    """J improvement [%] of event `index`, from the logged measurement."""
+    event = none.metrics.events[index]
+    return 100.0 * (1.0 - _j_from_log(case, case.metrics.events[index]) / _j_from_log(none, event))
+
+
+def test_a_return_to_an_arm_position_starts_on_its_own_models(tmp_path):
+    # The arm at extension 1 for a cycle, at 0 for one, then back at 1. With the models
+    # kept per arm position (the tuned preset's position_memory_step), the return cycle
+    # starts on extension 1's models; without, on extension 0's.
+    with open(builtin_scenario("paper_table2_cycles.yaml")) as file:
+        data = yaml.safe_load(file)
+    moves = data["motion"]["moves"]
+    data["motion"]["cycles"] = 1
+    data["motion"]["moves"] = [dict(move, arm_extension=e) for e in (1.0, 0.0, 1.0) for move in moves]
+    path = tmp_path / "return.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    scenario = load_scenario(path)
+    cases = {"none": ("none", {}), "zv": ("zv", {"frequency_hz": 15.0, "damping_ratio": 0.015}),
+             "memory": ("adaptive", {"preset": "tuned"}),
+             "one_memory": ("adaptive", {"preset": "tuned", "position_memory_step": 0.0})}
+    runs = {name: run_case(scenario, CaseSpec(name, kind, parameters), out_dir=tmp_path)
+            for name, (kind, parameters) in cases.items()}
+    log = read_log(runs["memory"].log_path)
+    _, extension = log.signal("controller.arm_extension")
+    _, position = log.signal("controller.model_position")
+    assert set(np.unique(extension)) == {0.0, 1.0}  # the motion program's, wired in
+    np.testing.assert_allclose(position[1:], extension[1:])  # its bin (0.1 wide) in use
+    back = range(8, 12)  # the return cycle's four events
+    memory = [_improvement(runs["memory"], runs["none"], i) for i in back]
+    one = [_improvement(runs["one_memory"], runs["none"], i) for i in back]
+    # Three seeds: 94.7 / 93.7 / 94.5 / 94.4 % with, 79.5 / 85.5 / 85.5 / 94.2 % without.
+    assert min(memory) >= 90.0, memory
+    assert np.mean(memory) >= np.mean(one) + 5.0, (memory, one)
+    zv_rise = max(e.rise_time_s for e in runs["zv"].metrics.events if e.label.startswith("start"))
+    for move in runs["memory"].metrics.moves:
+        assert abs(move.travel_m - move.commanded_travel_m) <= 0.01 * abs(move.commanded_travel_m)
+    for event in runs["memory"].metrics.events:
+        if event.label.startswith("start"):
+            assert event.rise_time_s is not None and event.rise_time_s <= zv_rise, event

@@ -56,11 +56,11 @@ def _settings(**changes):
     return dataclasses.replace(PAPER, **base)
 
 
-def _run(controller, samples, reference=1.0, direction=1.0, rng=None):
+def _run(controller, samples, reference=1.0, direction=1.0, rng=None, arm_extension=None):
     rng = np.random.default_rng(0) if rng is None else rng
     records = []
     for _ in range(samples):
-        controller.step(0.1 * rng.normal(), reference, direction)
+        controller.step(0.1 * rng.normal(), reference, direction, arm_extension)
         records.append(controller.last_record)
     return records
 
@@ -300,6 +300,61 @@ def test_model_memory_restores_the_model_of_each_direction():
     np.testing.assert_allclose(identifier.a, MODE_A * 0.8)
 
 
+def test_position_memory_keeps_the_models_of_each_arm_position():
+    settings = _settings(model_memory=True, transient_samples=0, position_memory_step=0.1)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    P, Q, R, S = MODE_A, MODE_A * 0.9, MODE_A * 0.8, MODE_A * 0.7
+    _run(controller, 50, 1.0, 1.0, arm_extension=1.0)         # +X at extension 1: P
+    _run(controller, 1, -1.0, -1.0, arm_extension=1.0)
+    identifier.a = Q
+    _run(controller, 49, -1.0, -1.0, arm_extension=1.0)       # -X at 1: Q
+    records = _run(controller, 20, 0.0, 0.0, arm_extension=1.0)
+    assert records[-1].model_position == pytest.approx(1.0)
+    # The arm moves to 0 with the next move: nothing of extension 1 is restored there,
+    # the identifier goes on from its models (without the bins +X would bring back P).
+    records = _run(controller, 1, 1.0, 1.0, arm_extension=0.0)
+    assert not records[-1].models_restored and records[-1].model_position == 0.0
+    np.testing.assert_allclose(identifier.a, Q)
+    identifier.a = R                                           # +X at 0: R
+    _run(controller, 49, 1.0, 1.0, arm_extension=0.0)
+    _run(controller, 1, -1.0, -1.0, arm_extension=0.0)         # -X at 0: nothing saved yet
+    np.testing.assert_allclose(identifier.a, R)
+    identifier.a = S                                           # -X at 0: S
+    _run(controller, 49, -1.0, -1.0, arm_extension=0.04)       # the same bin (0.04 / 0.1 -> 0)
+    # Back to extension 1 (0.96 is in its bin): its +X models, then its -X ones.
+    records = _run(controller, 1, 1.0, 1.0, arm_extension=0.96)
+    assert records[-1].models_restored and records[-1].model_position == pytest.approx(1.0)
+    np.testing.assert_allclose(identifier.a, P)
+    _run(controller, 1, -1.0, -1.0, arm_extension=1.0)
+    np.testing.assert_allclose(identifier.a, Q)
+    # And to 0 again: its own -X, then +X models.
+    _run(controller, 1, -1.0, -1.0, arm_extension=0.0)
+    np.testing.assert_allclose(identifier.a, S)
+    _run(controller, 1, 1.0, 1.0, arm_extension=0.0)
+    np.testing.assert_allclose(identifier.a, R)
+    # An unknown extension (nan, None) keeps the bin in use.
+    records = _run(controller, 1, 1.0, 1.0, arm_extension=float("nan"))
+    assert records[-1].model_position == 0.0 and not records[-1].models_restored
+
+
+def test_without_position_memory_the_arm_position_changes_nothing():
+    def run(extensions):
+        identifier = ScriptedIdentifier(MODE_A, MODE_B)
+        controller = AdaptiveController(_settings(model_memory=True, transient_samples=0),
+                                        identifier)
+        out = []
+        for k, extension in enumerate(extensions):
+            if k == 60:
+                identifier.a = MODE_A * 0.9
+            direction = 1.0 if (k // 40) % 2 == 0 else -1.0
+            out.append(controller.step(0.01 * np.sin(k), direction, direction, extension))
+            assert math.isnan(controller.last_record.model_position)
+        return out
+
+    assert run([1.0] * 200) == run([1.0] * 100 + [0.0] * 100) == run([None] * 200)
+
+
 def test_wrong_closed_loop_prediction_falls_back_and_recovers():
     settings = _settings(prediction_error_ratio=2.0, prediction_error_window=20,
                          transient_samples=0, min_samples_after_cold_start=0)
@@ -347,7 +402,9 @@ def test_prediction_errors_at_the_sensor_noise_level_do_not_fall_back(amplitude_
                                           ("rest_direction_switches", -1),
                                           ("rest_direction_switches", 1.5),
                                           ("rest_direction_switches", True),
-                                          ("rest_direction_switches", "1")])
+                                          ("rest_direction_switches", "1"),
+                                          ("position_memory_step", -0.1),
+                                          ("position_memory_step", float("inf"))])
 def test_invalid_new_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         ControllerSettings(**{field: value})
