@@ -477,136 +477,6 @@ void cmmvib_kalman_time(int n, const double *a, const double *b, double u, doubl
     for (i = 0; i < n; i++) P[i * n + i] += q;
 }
 
-/* The characteristic polynomial z^n + c_1 z^(n-1) + ... + c_n of the closed loop
- * A - B gain^T of cmmvib_law_build_arx's system (n = m + 1) into c[0..n], c[0] = 1, in
- * O(n^2) by its structure: det(zI - A + B gain^T) = det(zI - A) (1 + gain^T (zI - A)^-1 B),
- * with det(zI - A) = (z^m - a_1 z^(m-1) - ... - a_m)(z - a_w), and gain^T (zI - A)^-1 B
- * = sum_k h_k z^-(k+1) with the Markov parameters h_k = gain^T A^k B, k = 0..n-1 (A x
- * from A's structure). work holds 2 n doubles. */
-static void closed_loop_polynomial(int m, const double *a, const double *b, double pole,
-                                   const double *gain, double *c, double *work) {
-    int n = m + 1, i, j;
-    double *x = work, *h = work + n;
-    c[0] = 1.0;  /* det(zI - A) first */
-    for (i = 0; i < m; i++) c[i + 1] = -a[i];
-    c[n] = 0.0;
-    for (i = n; i > 0; i--) c[i] -= pole * c[i - 1];
-    for (i = 0; i < m; i++) x[i] = b[i];
-    x[m] = 1.0 - pole;
-    for (j = 0; j < n; j++) {
-        double sum = 0.0, first = x[0], last = x[m];
-        for (i = 0; i < n; i++) sum += gain[i] * x[i];
-        h[j] = sum;
-        for (i = 0; i < m; i++) x[i] = a[i] * first + (i + 1 < m ? x[i + 1] : 0.0) - b[i] * last;
-        x[m] = pole * last;
-    }
-    for (j = n - 1; j >= 0; j--) {  /* c_(j+1) += sum_k det_(j-k) h_k, from the top down */
-        double sum = 0.0;
-        for (i = 0; i <= j; i++) sum += c[j - i] * h[i];
-        c[j + 1] += sum;
-    }
-}
-
-/* The error amplification of the Schur-Cohn recursion above which polynomial_radius hands
- * the closed loop to the QR iteration. On random clusters of up to 8 lightly damped pairs
- * (radii 0.985-0.9995, 10-60 Hz at 400 Hz) the radius was then within 1e-10 of the
- * rounded polynomial's exact roots; the built-in plant's closed loops stay below 1e6. */
-#define MAX_GROWTH 1e9
-
-/* 1 when every root of the monic z^n + c_1 z^(n-1) + ... + c_n lies inside |z| < r: the
- * Schur-Cohn step-down recursion of schur_cohn_stable, in place. In exact arithmetic each
- * step keeps p_0 (p_0 - k p_order = p_0 (1 - k^2)), so p_0 stays 1 and k is p_order; the
- * pair p_i, p_(order-i) is updated together. With `growth`, *growth gets the product of
- * the steps' 1 / (1 - k^2), by which the recursion can amplify rounding errors (when the
- * roots are inside). work holds n + 1 doubles. */
-static int roots_inside(int n, const double *c, double r, double *work, double *growth) {
-    double *p = work, scale = 1.0 / r, factor = 1.0, product = 1.0;
-    int i, order;
-    p[0] = 1.0;
-    for (i = 1; i <= n; i++) {
-        factor *= scale;
-        p[i] = c[i] * factor;
-    }
-    for (order = n; order > 1; order--) {
-        double k = p[order], inverse;
-        if (!(-1.0 < k && k < 1.0)) return 0;  /* also for NaN */
-        inverse = 1.0 / (1.0 - k * k);
-        product *= inverse;
-        for (i = 1; 2 * i < order; i++) {
-            double low = p[i], high = p[order - i];
-            p[i] = (low - k * high) * inverse;
-            p[order - i] = (high - k * low) * inverse;
-        }
-        if (2 * i == order) p[i] = p[i] * (1.0 - k) * inverse;
-    }
-    if (growth) *growth = product / (1.0 - p[1] * p[1]);
-    return -1.0 < p[1] && p[1] < 1.0;
-}
-
-/* The largest |root| of the monic polynomial c of degree n (the spectral radius of the
- * matrix whose characteristic polynomial it is), by bisection on roots_inside: first at
- * `limit`, so that the result is below `limit` exactly when the roots are inside it (a
- * root within the tolerance of `limit` counts as on it), then between the bounds
- * |c_n|^(1/n) (the geometric mean of the moduli) and 1 + max |c_i| (Cauchy's), to a
- * relative width of 2^-42. inf when a coefficient is not finite; NaN when the recursion
- * just outside the radius amplifies rounding by more than MAX_GROWTH (clustered roots
- * near the circle, where its result is not to be trusted). work holds n + 1 doubles. */
-static double polynomial_radius(int n, const double *c, double limit, double *work) {
-    double lo = 0.0, hi = 0.0, mean, growth;
-    int i, iterations;
-    for (i = 1; i <= n; i++) {
-        if (!isfinite(c[i])) return INFINITY;
-        if (fabs(c[i]) > hi) hi = fabs(c[i]);
-    }
-    if (hi == 0.0) return 0.0;  /* z^n */
-    hi += 1.0;
-    if (roots_inside(n, c, limit, work, NULL)) hi = limit;
-    else lo = limit;
-    mean = pow(fabs(c[n]), 1.0 / n);
-    if (mean > lo && mean < hi) lo = mean;
-    for (iterations = 0; iterations < 200 && hi - lo > 0x1p-42 * hi; iterations++) {
-        double middle = 0.5 * (lo + hi);
-        if (roots_inside(n, c, middle, work, NULL)) hi = middle;
-        else lo = middle;
-    }
-    if (!roots_inside(n, c, hi * (1.0 + 1e-3), work, &growth) || !(growth <= MAX_GROWTH))
-        return NAN;
-    return hi;
-}
-
-/* The spectral radius of the closed loop A - B gain^T of cmmvib_law_build_arx's system
- * (the plant model (a, b) of order m with the washout of pole a_w; n = m + 1), from its
- * characteristic polynomial: below `limit` exactly when the closed loop's poles are
- * inside |z| < limit (polynomial_radius); by the QR iteration on its matrix when that
- * result is not to be trusted (then A - B gain^T entry by entry, as cmmvib_law_build
- * forms it); inf when a gain or a coefficient is not finite or the QR iteration does not
- * converge. work holds n * n + n doubles (at least 3 n + 3). */
-double cmmvib_closed_loop_radius(int m, const double *a, const double *b, double pole,
-                                 const double *gain, double limit, double *work) {
-    int n = m + 1, i, j;
-    double radius, *loop = work;
-    for (i = 0; i < n; i++)
-        if (!isfinite(gain[i])) return INFINITY;
-    closed_loop_polynomial(m, a, b, pole, gain, work, work + n + 1);
-    radius = polynomial_radius(n, work, limit, work + n + 1);
-    if (!isnan(radius)) return radius;
-    for (i = 0; i < n; i++) {  /* not to be trusted: QR on the loop's matrix */
-        double input = i < m ? b[i] : 1.0 - pole;
-        for (j = 0; j < n; j++) loop[i * n + j] = -input * gain[j];
-        if (i < m) {
-            loop[i * n] += a[i];
-            if (i + 1 < m) loop[i * n + i + 1] += 1.0;
-            loop[i * n + m] -= b[i];
-        } else {
-            loop[i * n + m] += pole;
-        }
-    }
-    for (i = 0; i < n * n; i++)
-        if (!isfinite(loop[i])) return INFINITY;
-    if (spectral_radius(n, loop, loop + n * n, &radius) != 0) return INFINITY;
-    return radius;
-}
-
 /* cmmvib_law_build for the plant model (a, b) of order m in observer canonical form with
  * the washout of pole a_w appended, the system of PredictiveCore.augmented (n = m + 1):
  *   A = [[A_p, -b], [0, a_w]], B = [b, 1 - a_w], E = [b, 0], C = [1, 0, ..., 0],
@@ -618,11 +488,8 @@ int cmmvib_law_build_arx(int m, const double *a, const double *b, double pole,
                          double travel_weight, int P, int U, double R, int check,
                          double max_radius, double *out, double *work, int *model_stable,
                          double *radius) {
-    int n = m + 1, i, status;
-    double *A = out, *B = A + n * n, *E = B + n, *C = E + n, *W = C + n, *law = W + n;
-    /* the law's state gain (the layout above); the checks use the work buffer past the
-     * Cholesky factor: 3 n + 3 of its n * n + 3 n + 2 doubles */
-    double *gain = law + (P + 1) * n + 3 * P + P * U + U * U + U * (travel_weight > 0.0 ? 2 * P : P);
+    int n = m + 1, i;
+    double *A = out, *B = A + n * n, *E = B + n, *C = E + n, *W = C + n;
     for (i = 0; i < n * n + 4 * n; i++) out[i] = 0.0;
     W[m] = sqrt(travel_weight);
     for (i = 0; i < m; i++) {
@@ -635,15 +502,8 @@ int cmmvib_law_build_arx(int m, const double *a, const double *b, double pole,
     A[m * n + m] = pole;
     B[m] = 1.0 - pole;
     C[0] = 1.0;
-    status = cmmvib_law_build(n, A, B, E, C, travel_weight > 0.0 ? W : NULL, P, U, R, 0, m,
-                              max_radius, law, work, model_stable, radius);
-    if (status != 0 || !check) return status;
-    /* The checks of cmmvib_law_build, by the closed loop's characteristic polynomial
-     * instead of a QR iteration on its matrix (a third of the build's time at n = 17). */
-    *model_stable = schur_cohn_stable(m, a, 1, max_radius, work + U * U);
-    if (!*model_stable) return 0;
-    *radius = cmmvib_closed_loop_radius(m, a, b, pole, gain, max_radius, work + U * U);
-    return 0;
+    return cmmvib_law_build(n, A, B, E, C, travel_weight > 0.0 ? W : NULL, P, U, R, check, m,
+                            max_radius, out + n * n + 4 * n, work, model_stable, radius);
 }
 
 /* The primal-dual active-set iteration of cmmvib.controller.bounded_qp._primal_dual for

@@ -4,8 +4,7 @@
 :func:`~cmmvib.controller.predictive.predictive_law` (either law, with a state weight or
 without), and with it the checks of
 :meth:`~cmmvib.controller.adaptive.PredictiveCore._stability` (the model's poles by the
-Schur-Cohn recursion, the spectral radius of the predicted closed loop by a QR iteration,
-or for :meth:`LawKernel.build_arx`'s structured system from its characteristic polynomial),
+Schur-Cohn recursion, the spectral radius of the predicted closed loop by a QR iteration),
 in one ctypes call instead of some 60 small numpy calls. The library is built on first use
 like the identifier's kernel (:func:`cmmvib.ident.kernel.load_library`). The numpy
 functions stay the reference, the path where the kernel does not apply (washout off, a
@@ -28,8 +27,8 @@ import numpy as np
 from cmmvib.controller.predictive import PredictionMatrices, PredictiveLaw
 from cmmvib.ident.kernel import load_library
 
-__all__ = ["SOURCE", "LawKernel", "address", "bounded_qp_function", "closed_loop_radius",
-           "kalman_functions", "new_array", "spectral_radius"]
+__all__ = ["SOURCE", "LawKernel", "address", "bounded_qp_function", "kalman_functions", "new_array",
+           "spectral_radius"]
 
 #: The C source of the kernel.
 SOURCE = Path(__file__).with_name("controller_kernel.c")
@@ -81,54 +80,6 @@ def spectral_radius(matrix):
     radius = np.empty(1)
     function(n, address(matrix), address(work), address(radius))
     return float(radius[0])
-
-
-def closed_loop_radius(a, b, pole, gain, limit=1.0):
-    """The kernel's spectral radius of the closed loop ``A - B gain^T`` of
-    :meth:`LawKernel.build_arx`'s system (the ARX model (a, b) in observer canonical form
-    with the washout of pole `pole` appended), as the law's check computes it: from the
-    loop's characteristic polynomial, formed in O(n^2) from the structure, by bisection on
-    the Schur-Cohn test to a relative width of 2^-42, first at `limit`; by the QR iteration
-    of :func:`spectral_radius` on the loop's matrix when the recursion amplifies rounding
-    too much to be trusted (roots clustered near the circle; ``controller_kernel.c``).
-
-    Parameters
-    ----------
-    a, b : array_like, shape (m,)
-        The model's coefficients (``A[:, 0]`` and ``B`` of its state-space form).
-    pole : float
-        The washout's pole.
-    gain : array_like, shape (m + 1,)
-        The law's state gain.
-    limit : float, optional
-        The radius the check compares with: the result is below it exactly when every
-        pole of the closed loop is inside ``|z| < limit`` by the Schur-Cohn test.
-
-    Returns
-    -------
-    float
-        inf when a gain or a coefficient of the polynomial is not finite.
-
-    Raises
-    ------
-    cmmvib.cosim.errors.BuildError
-        No C compiler, or the kernel does not compile.
-    """
-    a, b = (np.ascontiguousarray(v, dtype=float).ravel() for v in (a, b))
-    gain = np.ascontiguousarray(gain, dtype=float).ravel()
-    m = a.size
-    if b.size != m or gain.size != m + 1:
-        raise ValueError(f"closed_loop_radius needs a and b of one length m and gain of m + 1, "
-                         f"got {a.size}, {b.size}, {gain.size}")
-    function = load_library(SOURCE).cmmvib_closed_loop_radius
-    pointer = ctypes.c_void_p
-    function.argtypes = [ctypes.c_int, pointer, pointer, ctypes.c_double, pointer,
-                         ctypes.c_double, pointer]
-    function.restype = ctypes.c_double
-    n = m + 1
-    work = np.empty(max(n * n + n, 3 * n + 3))
-    return float(function(m, address(a), address(b), float(pole), address(gain), float(limit),
-                          address(work)))
 
 
 def bounded_qp_function():

@@ -153,13 +153,7 @@ def test_the_kernel_forms_the_augmented_system_of_the_core(travel):
         expected = law_kernel.build(*core.augmented(model), 0.04, model.order, check=True,
                                     state_weight=w)
         np.testing.assert_array_equal(law.plan_gain, expected[0].plan_gain)
-        # The same checks; the radius from the closed loop's characteristic polynomial,
-        # the general build's by QR on its matrix.
-        assert stable == expected[1]
-        if stable:
-            assert radius == pytest.approx(expected[2], rel=1e-10)
-        else:
-            assert np.isnan(radius) and np.isnan(expected[2])
+        assert (stable, radius) == expected[1:] or np.isnan(radius) and np.isnan(expected[2])
 
 
 def _law_arrays(law):
@@ -234,91 +228,6 @@ def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
             assert np.isnan(radius)
             outcomes.add("unstable model")
     assert outcomes == {True, False, "unstable model"}  # every branch was met
-
-
-def _eigenvalue_radius(model, pole, gain):
-    """The closed loop's spectral radius by LAPACK, from the system the core augments."""
-    A, B, _, _ = PredictiveCore(TUNED, 8).augmented(model) if pole == TUNED_POLE else _augment(
-        model, pole)
-    return np.max(np.abs(np.linalg.eigvals(A - np.outer(B, gain))))
-
-
-def _augment(model, pole):
-    m = model.order
-    A = np.zeros((m + 1, m + 1))
-    A[:m, :m] = model.A
-    A[:m, m] = -model.B
-    A[m, m] = pole
-    return A, np.r_[model.B, 1.0 - pole], None, None
-
-
-TUNED_POLE = PredictiveCore(TUNED, 8).washout.pole
-
-
-def test_the_closed_loop_radius_is_lapacks():
-    # Random models, washout poles and gains: many closed loops are unstable, some far.
-    rng = np.random.default_rng(17)
-    outcomes = set()
-    for trial in range(400):
-        model = _random_model(rng, int(rng.integers(1, 17)), unstable=trial % 5 == 0)
-        pole = TUNED_POLE if trial % 2 else float(rng.uniform(0.0, 0.999))
-        gain = rng.normal(size=model.order + 1) * 10.0 ** rng.uniform(-3, 0.5)
-        limit = float(rng.choice([1.0, 0.99, 1.05]))
-        expected = _eigenvalue_radius(model, pole, gain)
-        radius = kernel.closed_loop_radius(model.A[:, 0], model.B, pole, gain, limit)
-        assert radius == pytest.approx(expected, rel=1e-10)
-        if abs(expected - limit) > 1e-9:
-            assert (radius < limit) == (expected < limit)
-            outcomes.add(expected < limit)
-    assert outcomes == {True, False}
-
-
-def test_the_closed_loop_radius_of_clustered_and_boundary_poles():
-    # With a zero gain the closed loop is the model and the washout, so its radius is
-    # known by construction: lightly damped pairs near the unit circle (the built-in
-    # plant's kind), a double root, the washout's pole the largest.
-    def model_with(poles):
-        a = -np.real(np.poly(poles))[1:]
-        return arx_to_state_space(a, np.ones(a.size), TUNED.sample_time_s)
-
-    angles = 2 * np.pi * np.linspace(15.0, 50.0, 8) / 400.0  # 8 modes, 1.5 % damping
-    cluster = np.r_[0.995 * np.exp(1j * angles), 0.995 * np.exp(-1j * angles)]
-    # Rounding the polynomial's coefficients alone moves such roots (the cluster's by 4e-7,
-    # the double root's by 1e-8), for LAPACK as for the kernel: the kernel must be as
-    # close to the construction as LAPACK's eigenvalues, within a factor 2.
-    for poles, radius in [
-            (cluster, 0.995),
-            ([0.9 * np.exp(0.3j), 0.9 * np.exp(-0.3j), -0.5, 0.999, 0.999], 0.999),
-            ([0.3, -0.2], TUNED_POLE)]:
-        model = model_with(poles)
-        gain = np.zeros(model.order + 1)
-        ours = kernel.closed_loop_radius(model.A[:, 0], model.B, TUNED_POLE, gain)
-        lapack = _eigenvalue_radius(model, TUNED_POLE, gain)
-        assert abs(ours - radius) <= 2.0 * abs(lapack - radius) + 1e-13
-        assert ours == pytest.approx(radius, rel=1e-6)
-    # Eight pairs 2.5 Hz apart at radius 0.9995: the recursion amplifies rounding by
-    # some 1e14, and the bisection alone says 1.0096 where the rounded polynomial's roots
-    # are at 0.99978. The kernel hands such a loop to the QR iteration on its matrix: the
-    # QR's answer to the last bit (itself only good to some 1e-4 here).
-    angles = np.linspace(0.1, 0.5, 8)
-    model = model_with(np.r_[0.9995 * np.exp(1j * angles), 0.9995 * np.exp(-1j * angles)])
-    gain = np.zeros(model.order + 1)
-    A, _, _, _ = PredictiveCore(TUNED, 8).augmented(model)
-    radius = kernel.closed_loop_radius(model.A[:, 0], model.B, TUNED_POLE, gain)
-    assert radius == kernel.spectral_radius(A)
-    # A pair at 0.98: the decision is right a hair on either side of it, and the radius is
-    # below the limit exactly when the decision says inside.
-    model = model_with([0.98 * np.exp(0.2j), 0.98 * np.exp(-0.2j), 0.5])
-    gain = np.zeros(model.order + 1)
-    for limit, inside in [(0.98 * (1 + 1e-10), True), (0.98 * (1 - 1e-10), False)]:
-        radius = kernel.closed_loop_radius(model.A[:, 0], model.B, 0.9, gain, limit)
-        assert (radius < limit) == inside
-        assert radius == pytest.approx(0.98, rel=1e-11)
-    # Not finite: inf, as the QR path.
-    assert kernel.closed_loop_radius([0.5], [1.0], 0.9, [np.nan, 0.0]) == np.inf
-    assert kernel.closed_loop_radius([0.5], [1e308], 0.9, [1e308, 0.0]) == np.inf
-    with pytest.raises(ValueError, match="gain of m \\+ 1"):
-        kernel.closed_loop_radius([0.5, 0.1], [1.0, 0.0], 0.9, [0.0, 0.0])
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 9, 12, 17])
