@@ -4,7 +4,7 @@
 
 Runs ``scenarios/paper_table2.yaml`` (43 s simulated) with the adaptive controller (tuned
 preset) twice, ``Master.native`` on and off, and compares every logged signal of every
-slave (105 of them) and every communication time: the native loop makes the same FMU calls
+slave (132 with the tuned preset) and every communication time: the native loop makes the same FMU calls
 with the same arguments in the same order, so the two logs must be equal, NaN for NaN
 (``tests/test_cosim_native.py`` checks the same on short runs with events, failures and
 several observers). Prints the number of signals that differ (0 expected), the largest

@@ -348,10 +348,13 @@ def timeline_figure(record, number):
     if has_order:
         axis = axes[1, 0]
         t, order = record.log.signal("controller.model_order")
-        tested = record.has("controller.tested_order")
-        if tested:  # the F-test's own order, below the floor the law may use instead
-            axis.step(*record.log.signal("controller.tested_order"), where="post", color="0.45",
-                      lw=0.8, ls="--", label="selected by the F-test")
+        tested = None
+        if record.has("controller.tested_order"):  # nan throughout for the fixed model
+            tested = record.log.signal("controller.tested_order")
+            tested = tested if np.isfinite(tested[1]).any() else None
+        if tested is not None:  # the F-test's own order, below the floor the law may use
+            axis.step(*tested, where="post", color="0.45", lw=0.8, ls="--",
+                      label="selected by the F-test")
         axis.step(t, order, where="post", color="tab:blue", lw=0.9, label="order in use")
         changes = np.nonzero(np.diff(order) != 0)[0] + 1
         axis.plot(t[changes], order[changes], ".", color="tab:blue", ms=3, label="order change")
@@ -376,10 +379,12 @@ def timeline_figure(record, number):
     caption = ("Grey: reference command from the motion program; blue: command after the D/A. "
                "Dotted lines: motion events.")
     if has_order:
-        caption += (" Lower panel, blue: the model order in use (the order the F-test selected, "
-                    "raised to the preset's control_order_floor where that is higher)"
-                    + ("; dashed grey: the F-test's own order" if tested else
-                       " (this log does not hold the F-test's own order)")
+        caption += (" Lower panel, blue: the model order in use"
+                    + (" (the order the F-test selected, raised to the preset's "
+                       "control_order_floor where that is higher); dashed grey: the F-test's "
+                       "own order" if tested is not None else
+                       " (this log holds no F-test order: an older log, or a case without an "
+                       "identifier)")
                     + "; markers: " + ", ".join(["order change"] + marked) + ".")
     if fallbacks:
         caption += " Shaded: samples in fallback (no control), by reason."

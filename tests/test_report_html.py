@@ -105,7 +105,8 @@ def test_adaptive_log_has_the_signals_the_report_draws(three):
     adaptive = report.runs[2]
     for name in ("controller.model_order", "controller.y_pred_2", "controller.noise_mean",
                  "controller.detector_alarm", "controller.abrupt_change", "controller.covariance_reset",
-                 "controller.fallback_code", "controller.velocity_command"):
+                 "controller.fallback_code", "controller.velocity_command",
+                 "controller.tested_order"):
         assert adaptive.has(name), name
 
 
@@ -189,6 +190,7 @@ def test_controller_activity_counts_and_markers_match_the_log(three):
     assert ("none", "", None) not in cell_values(page, "order_changes")  # dash: no identifier
     caption = next(f.caption for f in report.figures if f.id == "timeline-3")
     assert "markers: order change, detector alarms, abrupt changes, covariance resets" in caption
+    assert "dashed grey: the F-test's own order" in caption
     assert ("Shaded: samples in fallback" in caption) == bool(np.any(code != 0))
 
 
