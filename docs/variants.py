@@ -2,7 +2,7 @@
 
     python docs/variants.py '{"f1": {"forgetting_factor": 1.0}}' \\
         [--conditions 0,5] [--seeds 1,2,3,4,5,6] [--cycles 4] [--jobs 2]
-        [--mode-plant | --position-change 1.0,0.0]
+        [--mode-plant | --position-change 1.0,0.0[,1.0]]
 
 The figures of the "tried" lists of docs/controller.md come from this script. Each variant
 is a set of controller settings over the tuned preset (JSON: name -> {field: value}); the
@@ -21,10 +21,10 @@ latest time to stand still after a stop [ms] (the project's own rule: no later t
 the J improvement of the four events, the travel error of both moves [%] and the time to
 speed of both starts against ZV's [samples].
 
-``--position-change A,B`` runs the nominal moves with the arm at extension A for
-``--cycles`` cycles and then at B for as many, in one run (the arm moved between two
-measurements): the J improvement of every cycle (mean over the seeds), to show how fast
-each case re-adapts.
+``--position-change A,B[,C...]`` runs the nominal moves with the arm at extension A for
+``--cycles`` cycles, then at B for as many, and so on, in one run (the arm moved between
+measurements; ``1,0,1`` comes back): the J improvement of every cycle (mean over the
+seeds), to show how fast each case re-adapts.
 """
 
 import argparse
@@ -84,8 +84,8 @@ def mode_plant(variants):
 
 
 def _position_run(job):
-    """One run of the moves at extension A then B; (case, seed, J per event, worst travel
-    error [%], latest time to speed [ms])."""
+    """One run of the moves at each extension in turn; (case, seed, J per event, worst
+    travel error [%], latest time to speed [ms])."""
     name, kind, parameters, extensions, cycles, seed = job
     data = yaml.safe_load(results.SCENARIO.read_text())
     motion = data["motion"]
@@ -106,12 +106,12 @@ def _position_run(job):
 
 
 def position_change(cases, extensions, cycles, seeds, jobs):
-    """Every cycle's J improvement when the arm moves from extensions[0] to [1]."""
+    """Every cycle's J improvement when the arm moves through `extensions` in turn."""
     runs = [(name, kind, parameters, extensions, cycles, seed)
             for seed in seeds for name, (kind, parameters) in {"none": ("none", {}), **cases}.items()]
     with multiprocessing.Pool(jobs) as pool:
         by = {(name, seed): rest for name, seed, *rest in pool.map(_position_run, runs)}
-    print(f"arm extension {extensions[0]} for {cycles} cycles, then {extensions[1]} "
+    print(f"arm extension {' then '.join(str(e) for e in extensions)}, {cycles} cycles each "
           f"({len(seeds)} seeds, mean J improvement per cycle; columns as above)")
     for name in cases:
         improvement = np.mean([[results.improvement_percent(n, j) for j, n in
@@ -121,7 +121,7 @@ def position_change(cases, extensions, cycles, seeds, jobs):
         rise = max(by[(name, seed)][2] for seed in seeds)
         print(f"  {name:12s} " + " | ".join(
             " / ".join(f"{v:.1f}" for v in improvement[4 * c:4 * c + 4])
-            for c in range(2 * cycles)))
+            for c in range(len(extensions) * cycles)))
         print(f"  {'':12s} time to speed <= {rise:.1f} ms, travel error <= {travel:.2f} %")
 
 
@@ -134,8 +134,8 @@ def main(argv=None):
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--mode-plant", action="store_true",
                         help="run on the closed-loop tests' mode plant instead of the FMUs")
-    parser.add_argument("--position-change", metavar="A,B",
-                        help="arm extension A, then B, in one run (re-adaptation)")
+    parser.add_argument("--position-change", metavar="A,B[,C...]",
+                        help="arm extension A, then B, ... in one run (re-adaptation)")
     args = parser.parse_args(argv)
     try:
         variants = json.loads(args.variants)
@@ -161,9 +161,9 @@ def main(argv=None):
             extensions = [float(v) for v in args.position_change.split(",")]
         except ValueError:
             extensions = []
-        if len(extensions) != 2 or not all(0.0 <= v <= 1.0 for v in extensions):
-            raise SystemExit("--position-change: expected two arm extensions in [0, 1] as A,B, "
-                             f"got {args.position_change!r}")
+        if len(extensions) < 2 or not all(0.0 <= v <= 1.0 for v in extensions):
+            raise SystemExit("--position-change: expected two or more arm extensions in [0, 1] "
+                             f"as A,B[,C...], got {args.position_change!r}")
         position_change(cases, extensions, args.cycles, seeds, args.jobs)
         return
     jobs = [(c, "none", "none", {}, args.cycles, s) for c in conditions for s in seeds]
