@@ -658,7 +658,7 @@ class AdaptiveController:
             return None
         if arm_extension is None or not math.isfinite(arm_extension):
             return self.position
-        return round(float(arm_extension) / step)
+        return math.floor(float(arm_extension) / step + 0.5)  # half up, not to even
 
     def _schedule_models(self, direction, carriage, position=None):
         """Model memory: save and restore the identifier's models per direction.

@@ -78,6 +78,11 @@ def _record_variables(max_order, horizon):
     return variables
 
 
+def _same(key, other):
+    """Whether two input keys are equal, nan equal to nan (an input not known)."""
+    return other is not None and all(a == b or (a != a and b != b) for a, b in zip(key, other))
+
+
 class _CachedSample:
     """Runs a controller's one-pass step once per sample (see module docstring)."""
 
@@ -88,7 +93,7 @@ class _CachedSample:
     def command(self, sample, step):
         key = (sample.time_ns, sample.measurement_v, sample.reference_v, sample.direction,
                sample.arm_extension)
-        if key != self._key:
+        if not _same(key, self._key):
             if self._key is not None and self._key[0] == sample.time_ns:
                 raise RuntimeError(
                     f"controller inputs changed at t = {sample.time_ns} ns after its command "

@@ -163,7 +163,9 @@ class SampledController(PythonSlave):
     )
 
     def __init__(self, name, context, extra_variables=()):
-        inputs = [Variable(n, "input", unit=u) for n, u in self.INPUTS]
+        # An unconnected arm_extension is not known (nan), not extension 0.
+        inputs = [Variable(n, "input", unit=u, start=float("nan") if n == "arm_extension" else 0.0)
+                  for n, u in self.INPUTS]
         variables = inputs + [
             Variable("velocity_command", "output", unit="V",
                      depends_on=tuple(n for n, _ in self.INPUTS),

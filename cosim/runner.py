@@ -128,9 +128,12 @@ def build_master(scenario, case):
     master.add_slave(servo, scenario.fine_step_ns)
     master.add_slave(controller, scenario.controller_step_ns)
     pm, sm = scenario.plant.mapping, scenario.servo.mapping
-    for name in ("reference_command", "direction", "move_index", "event_index", "arm_extension"):
+    for name in ("reference_command", "direction", "move_index", "event_index"):
         if controller.has_variable(name):
             master.connect(f"motion.{name}", f"controller.{name}")
+    if pm.get("arm_extension") and controller.has_variable("arm_extension"):
+        # the arm position the plant is at (a plant without that role has none to know)
+        master.connect("motion.arm_extension", "controller.arm_extension")
     if scenario.effects:  # effects around the plant (cmmvib.calibrate.effects)
         from cmmvib.calibrate.effects import insert_effects
 

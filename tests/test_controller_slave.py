@@ -15,7 +15,7 @@ STEP_NS = CONTEXT.step_ns
 
 
 def _drive(slave, samples, reference=2.0, direction=1.0, read_twice=False, local_names=(),
-           frames=None):
+           frames=None, arm_extension=None):
     """Step a slave in closed loop with the mode plant as the master would.
 
     With `local_names`, their values as the master logs them (read with the command,
@@ -31,6 +31,8 @@ def _drive(slave, samples, reference=2.0, direction=1.0, read_twice=False, local
         y = plant.measure()
         measurements.append(y)
         slave.set_real(inputs, np.array([reference, direction, 0.0, 1.0, y]))
+        if arm_extension is not None:
+            slave.set_real([slave.index("arm_extension")], np.array([arm_extension(k)]))
         command = float(slave.get_real([output])[0])
         if read_twice:
             assert float(slave.get_real([output])[0]) == command
@@ -80,6 +82,24 @@ def test_the_locals_of_a_sample_are_logged_with_its_command():
                          r.tested_order])
     np.testing.assert_array_equal(np.array(frames), np.array(expected))
     assert len({row[2] for row in expected}) > 1  # cold start, then control: the codes change
+
+
+def test_an_unconnected_arm_extension_is_not_known_and_a_connected_one_picks_the_bin():
+    # Unconnected, the input is nan ("not known"): one memory, model_position nan, and the
+    # command can be read twice at a sample (nan != nan must not look like a new input).
+    slave = build_case("adaptive", "controller", {"preset": "tuned"}, CONTEXT)
+    frames = []
+    _drive(slave, 40, read_twice=True, local_names=("model_position", "arm_extension"),
+           frames=frames)
+    assert np.all(np.isnan(np.array(frames)))
+    slave = build_case("adaptive", "controller", {"preset": "tuned"}, CONTEXT)
+    frames = []
+    _drive(slave, 40, read_twice=True, local_names=("model_position", "arm_extension"),
+           frames=frames, arm_extension=lambda k: 1.0 if k < 20 else 0.26)
+    position, extension = np.array(frames).T
+    np.testing.assert_array_equal(extension, [1.0] * 20 + [0.26] * 20)
+    np.testing.assert_allclose(position[:20], 1.0)    # logged with the sample's command
+    np.testing.assert_allclose(position[20:], 0.3)    # 0.26 is in the bin of 0.3
 
 
 def test_zv_slave_shapes_the_reference():

@@ -338,6 +338,39 @@ def test_position_memory_keeps_the_models_of_each_arm_position():
     assert records[-1].model_position == 0.0 and not records[-1].models_restored
 
 
+def test_position_memory_with_the_rest_scheduling_of_the_tuned_preset():
+    # The tuned preset also keys the models at rest by the carriage's direction. A bin
+    # change at rest restores the new bin's models of the carriage's direction; one in
+    # mid-move saves the move's models in the old bin, and they come back with it.
+    settings = _settings(model_memory=True, transient_samples=0, position_memory_step=0.1,
+                         rest_direction_lag_s=0.005, rest_direction_switches=1)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    P, Q, R = MODE_A, MODE_A * 0.9, MODE_A * 0.8
+    _run(controller, 60, 1.0, 1.0, arm_extension=1.0)          # +X at 1: P
+    records = _run(controller, 60, 0.0, 0.0, arm_extension=1.0)
+    assert records[-1].carriage_direction == 1.0           # at rest, still +X's models
+    _run(controller, 1, 1.0, 1.0, arm_extension=0.5)           # a +X move at 0.5
+    identifier.a = Q
+    _run(controller, 59, 1.0, 1.0, arm_extension=0.5)
+    records = _run(controller, 60, 0.0, 0.0, arm_extension=0.5)
+    assert records[-1].model_position == pytest.approx(0.5)
+    identifier.a = R                                            # learnt at rest at 0.5
+    records = _run(controller, 1, 0.0, 0.0, arm_extension=1.0)  # the arm moves at rest
+    assert records[-1].models_restored and records[-1].model_position == pytest.approx(1.0)
+    np.testing.assert_allclose(identifier.a, P)                 # 1's +X models
+    records = _run(controller, 1, 0.0, 0.0, arm_extension=0.5)  # and back: 0.5's rest models
+    np.testing.assert_allclose(identifier.a, R)
+    # In mid-move: the +X move at 0.5 ends in bin 1, its models saved in bin 0.5.
+    _run(controller, 1, 1.0, 1.0, arm_extension=0.5)           # 0.5's end-of-move models
+    np.testing.assert_allclose(identifier.a, Q)
+    identifier.a = Q * 0.9
+    records = _run(controller, 1, 1.0, 1.0, arm_extension=1.0)
+    np.testing.assert_allclose(identifier.a, P)
+    records = _run(controller, 1, 1.0, 1.0, arm_extension=0.5)
+    np.testing.assert_allclose(identifier.a, Q * 0.9)
+
+
 def test_without_position_memory_the_arm_position_changes_nothing():
     def run(extensions):
         identifier = ScriptedIdentifier(MODE_A, MODE_B)

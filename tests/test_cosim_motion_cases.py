@@ -106,3 +106,19 @@ def test_shipped_scenarios_load(name):
     assert scenario.motion.initial_rest_s == 1.0
     assert scenario.motion.cycles == {"paper_table2": 3, "paper_table2_cycles": 4}.get(name, 1)
     assert all(m.arm_extension == (0.0 if name == "retracted_arm" else 1.0) for m in moves)
+
+
+@pytest.mark.parametrize("overrides, wired", [([], True), (["plant.mapping.arm_extension=null"], False)])
+def test_the_controller_knows_the_arm_extension_only_when_the_plant_follows_it(overrides, wired):
+    # The runner gives the controller the motion program's arm extension where the plant
+    # has that role; a plant without it has no arm position for the controller to know.
+    from cmmvib.cosim.runner import build_master
+    from cmmvib.cosim.scenario import CaseSpec
+    from cmmvib.scenarios import builtin_scenario
+
+    scenario = load_scenario(builtin_scenario("paper_table2.yaml"), overrides=overrides)
+    master = build_master(scenario, CaseSpec("adaptive", "adaptive", {"preset": "tuned"}))
+    targets = {(c.target_slave, c.target_variable) for c in master.connections
+               if (c.source_slave, c.source_variable) == ("motion", "arm_extension")}
+    assert (("controller", "arm_extension") in targets) == wired
+    assert (("plant", "arm_extension") in targets) == wired
