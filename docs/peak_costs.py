@@ -1,0 +1,95 @@
+"""Peak-aware costs on the exact plant: what they buy towards the peak-to-peak point.
+
+    python docs/peak_costs.py        # about 15 s
+
+On the noise-free step responses of ``scenarios/paper_table2.yaml`` (as ``docs/tradeoff.py``
+and ``controller/limits.py`` use them), every command value of the 256-sample window is
+chosen freely, in advance, under the tuned preset's guard on the command (from 30 ms on at
+most 3 % of the step withheld), to minimise
+
+* J with its first K samples weighted 1 + alpha: ``sum_i w_i y_i^2 + R mean(w) sum_j c_j^2``;
+* a p-norm of the accelerometer, ``sum_i |y_i|^p + R ...``, by iteratively reweighted least
+  squares (the weights ``|y_i|^(p - 2)``, damped by half at each of 40 iterations).
+
+It prints the peak-to-peak and J reductions against no control per column, start(+X) /
+stop(+X) / start(-X) / stop(-X), and the controller sample at which the carriage is at 95 %
+of its speed after each start (ZV's time to speed is 44.8 ms). The figures are quoted in
+docs/controller.md ("Tried in session 13", with the J-minimising command of
+``limits.least_energy``).
+"""
+
+import pathlib
+import sys
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from tradeoff import SCENARIO  # noqa: E402  (the same scenario as the other bounds)
+
+from cmmvib.calibrate.replay import step_responses  # noqa: E402
+from cmmvib.controller.bounded_qp import solve_bounded_qp  # noqa: E402
+from cmmvib.controller.limits import levels_to_outputs  # noqa: E402
+from cmmvib.controller.settings import TUNED  # noqa: E402
+from cmmvib.cosim.scenario import load_scenario  # noqa: E402
+
+SAMPLES = 256
+
+
+def events():
+    """(accelerometer and speed-fraction step responses, before, after, guard sample) per column."""
+    out = []
+    for move in load_scenario(SCENARIO).motion.moves:
+        scenario = load_scenario(SCENARIO, overrides=[
+            f"plant.parameters.initial_direction={float(move.direction)}"])
+        signed = move.direction * move.command_v
+        responses = step_responses(scenario, signed, SAMPLES)
+        guard = round(TUNED.speed_guard_s / (scenario.controller_step_ns * 1e-9))
+        for before, after in ((0.0, signed), (signed, 0.0)):
+            out.append((responses.accel, responses.speed_fraction, before, after, guard))
+    return out
+
+
+def optimum(event, weights_of, weight=TUNED.control_weight, iterations=1):
+    """(accelerometer, speed fraction) of the command minimising the weighted cost."""
+    accel, speed, before, after, guard = event
+    step = after - before
+    Y = step * levels_to_outputs(accel)
+    n = Y.shape[1]
+    lower = np.full(n, -np.inf)
+    lower[guard:] = -TUNED.speed_guard_fraction
+    w = np.ones(SAMPLES)
+    for _ in range(iterations):
+        hessian = Y.T @ (w[:, None] * Y) + weight * step * step * w.mean() * np.eye(n)
+        gradient = Y.T @ (w * (Y @ np.ones(n)))
+        c = solve_bounded_qp(hessian, gradient, lower, np.full(n, np.inf)).x
+        y = Y @ (1.0 + c)
+        w = weights_of(w, y)
+    return y, levels_to_outputs(speed) @ (1.0 + c)
+
+
+def report(label, results, none):
+    ptp = [100 * (1 - np.ptp(y) / np.ptp(n)) for (y, _), n in zip(results, none)]
+    j = [100 * (1 - (y @ y) / (n @ n)) for (y, _), n in zip(results, none)]
+    at_speed = [2.5 * int(np.argmax(s >= 0.95)) for (_, s), k in zip(results, range(4)) if k % 2 == 0]
+    print(f"{label:34s} peak-to-peak {' / '.join(f'{v:.1f}' for v in ptp)} %   "
+          f"J {' / '.join(f'{v:.1f}' for v in j)} %   95 % speed at the "
+          f"{' / '.join(f'{v:.1f}' for v in at_speed)} ms sample")
+
+
+def main():
+    columns = events()
+    none = [a * (after - before) for a, _, before, after, _ in columns]
+    report("J (the law's cost, plain)", [optimum(e, lambda w, y: w) for e in columns], none)
+    for alpha, first in ((2, 16), (5, 16), (10, 16), (5, 24)):
+        fixed = np.ones(SAMPLES)
+        fixed[:first] += alpha
+        report(f"J, first {2.5 * first:.0f} ms x{1 + alpha}",
+               [optimum(e, lambda w, y, f=fixed: f, iterations=2) for e in columns], none)
+    for p in (4, 6):
+        def reweight(w, y, p=p):
+            return 0.5 * w + 0.5 * np.maximum(np.abs(y) / np.abs(y).max(), 1e-3) ** (p - 2)
+        report(f"p-norm, p = {p}", [optimum(e, reweight, iterations=40) for e in columns], none)
+
+
+if __name__ == "__main__":
+    main()
