@@ -10,7 +10,9 @@ at extension 0 and 0.5, the belt stiffness and the servo loop gain at -50 % and 
 the adaptive cases at the nominal plant with five more noise seeds (their spread). Every
 figure is taken from the last cycle of each run, from the metrics of the run's MCAP log
 (``cmmvib.cosim.metrics``); nothing is typed in, and the rules (travel, time to speed) are
-checked on every cycle.
+checked on every cycle. A last section moves the arm between measurements (extension 1, 0,
+then 1 again, a cycle each, ``POSITION_SEEDS``) and gives every cycle: how each case copes
+with a position it was not tuned at, and with a return.
 
 The baselines are tuned once, at the nominal plant, as a user would: the shapers at the
 nominal dominant mode (15.0 Hz, 1.5 %, ``fmus/CmmPlant/readme.md``), the fixed-model
@@ -26,6 +28,7 @@ import sys
 import tempfile
 import time
 
+import numpy as np
 import yaml
 
 from cmmvib.cosim.logreader import read_log
@@ -57,6 +60,11 @@ SEED_CASES = ("adaptive_tuned", "adaptive_paper", "adaptive_move_memory")
 MOVE_MEMORY_ONLY = {"preset": "tuned", "rest_direction_lag_s": 0.0}
 #: The adaptive cases whose shortfalls against the baselines are listed.
 UNDER_TEST = ("adaptive_tuned",)
+#: The arm's extension in turn, one cycle each, and the seeds of those runs.
+POSITIONS = (1.0, 0.0, 1.0)
+POSITION_SEEDS = (1, 2, 3)
+#: The tuned preset with one model memory for every arm position (before session 13).
+ONE_MEMORY = {"preset": "tuned", "position_memory_step": 0.0}
 
 CASES = [
     ("none", "none", {}),
@@ -160,6 +168,63 @@ def run_one(job):
     }
 
 
+def run_positions(job):
+    """One run of the nominal moves at each arm extension in turn, `cycles` cycles each.
+
+    Returns
+    -------
+    tuple
+        (case, seed, J per event, worst move's travel error [%], latest time to speed over
+        the starts [ms]; inf if one never got there)
+    """
+    name, kind, parameters, extensions, cycles, seed = job
+    data = yaml.safe_load(SCENARIO.read_text())
+    motion = data["motion"]
+    moves = motion["moves"]
+    motion["cycles"] = 1
+    motion["moves"] = [dict(move, arm_extension=extension)
+                       for extension in extensions for _ in range(cycles) for move in moves]
+    data["seed"] = seed
+    with tempfile.TemporaryDirectory() as directory:
+        path = pathlib.Path(directory) / "positions.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        result = run_case(load_scenario(path), CaseSpec(name, kind, parameters), out_dir=directory)
+        metrics = metrics_from_log(read_log(result.log_path))
+    rises = [e.rise_time_s for e in metrics.events if e.label.startswith("start")]
+    return (name, seed, [e.j for e in metrics.events],
+            max(abs(m.travel_error_percent) for m in metrics.moves),
+            float("inf") if any(r is None for r in rises) else 1e3 * max(rises))
+
+
+def _positions_section(runs):
+    """The arm moved between measurements: every cycle's J improvement, seed means."""
+    if not runs:
+        return []
+    by = {(name, seed): rest for name, seed, *rest in runs}
+    order = [name for name in dict.fromkeys(name for name, *_ in runs) if name != "none"]
+    zv_rise = max(by[("zv", seed)][2] for seed in POSITION_SEEDS)
+    header = " | ".join(f"cycle {k + 1}, extension {e:g}" for k, e in enumerate(POSITIONS))
+    lines = ["", "## The arm moves between measurements", "",
+             f"The nominal moves with the arm at extension {', then '.join(f'{e:g}' for e in POSITIONS)}, "
+             "one cycle each, in one run: J(s) improvement [%] of every cycle, start(+X) / stop(+X) / "
+             f"start(-X) / stop(-X), mean over the seeds {', '.join(map(str, POSITION_SEEDS))}. "
+             "The baselines are tuned at extension 1. `adaptive_one_memory` is the tuned preset "
+             "with one model memory for every position (`position_memory_step` 0, the tuned preset "
+             "before session 13). Travel: the worst move of every run; time to speed: the latest "
+             f"start of every run, against ZV's {zv_rise:.1f} ms.", "",
+             f"| case | {header} | worst travel error [%] | latest time to speed [ms] |",
+             "|---|" + "---|" * len(POSITIONS) + "---:|---:|"]
+    for case in order:
+        improvement = np.mean([[improvement_percent(n, j) for j, n in
+                                zip(by[(case, seed)][0], by[("none", seed)][0])]
+                               for seed in POSITION_SEEDS], axis=0)
+        cells = [" / ".join(_f(v) for v in improvement[4 * k:4 * k + 4]) for k in range(len(POSITIONS))]
+        travel = max(by[(case, seed)][1] for seed in POSITION_SEEDS)
+        rise = max(by[(case, seed)][2] for seed in POSITION_SEEDS)
+        lines.append(f"| {case} | " + " | ".join(cells) + f" | {travel:.2f} | {rise:.1f} |")
+    return lines
+
+
 def _worst_speed_change(metrics, label):
     """The latest time to speed of a start, or to stand still of a stop, over every cycle [ms]
     (None: not reached)."""
@@ -218,7 +283,7 @@ def _seed_section(by, by_seed):
     return lines
 
 
-def write_report(results, cycles, seconds, out):
+def write_report(results, cycles, seconds, out, positions=()):
     names = [name for name, _ in conditions()]
     by = {(r["condition"], r["case"]): r for r in results if r.get("seed") is None}
     by_seed = {(r["seed"], r["case"]): r for r in results if r.get("seed") is not None}
@@ -334,6 +399,7 @@ def write_report(results, cycles, seconds, out):
            if _constraint_marks(by[(i, case)], by[(i, "zv")], case)]
     lines += ["", "Where the adaptive controller itself breaks a rule (in any cycle):", ""]
     lines += own or ["- nowhere"]
+    lines += _positions_section(positions)
     lines.append("")
     pathlib.Path(out).write_text("\n".join(lines) + "\n")
 
@@ -359,6 +425,11 @@ def main(argv=None):
         for case in SEED_CASES:
             case_type, parameters = next((t, p) for name, t, p in CASES if name == case)
             jobs.append((0, case, case_type, parameters, args.cycles, seed))
+    position_cases = [(name, kind, fixed if name == "fixed_model" else parameters)
+                      for name, kind, parameters in CASES if name != "adaptive_move_memory"]
+    position_cases.append(("adaptive_one_memory", "adaptive", ONE_MEMORY))
+    position_jobs = [(name, kind, parameters, POSITIONS, 1, seed) for seed in POSITION_SEEDS
+                     for name, kind, parameters in position_cases]
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         results = [first]
         for r in pool.imap_unordered(run_one, jobs):
@@ -366,7 +437,8 @@ def main(argv=None):
             print(f"{conditions()[r['condition']][0]:22s} {r['case']:16s} {r['seed'] or '':2} "
                   + " ".join(f"{r['j'][l]:7.2f}" for l in EVENT_LABELS)
                   + f"  ({r['wall_s']:.1f} s)", flush=True)
-    write_report(results, args.cycles, time.perf_counter() - start, args.out)
+        positions = pool.map(run_positions, position_jobs)
+    write_report(results, args.cycles, time.perf_counter() - start, args.out, positions)
     print(f"wrote {args.out}")
     return 0
 

@@ -33,18 +33,13 @@ import multiprocessing
 import pathlib
 import statistics
 import sys
-import tempfile
 
 import numpy as np
-import yaml
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import results  # noqa: E402  (docs/results.py: the same runs, conditions and metrics)
 
-from cmmvib.cosim.logreader import read_log  # noqa: E402
-from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log  # noqa: E402
-from cmmvib.cosim.runner import run_case  # noqa: E402
-from cmmvib.cosim.scenario import CaseSpec, load_scenario  # noqa: E402
+from cmmvib.cosim.metrics import EVENT_LABELS  # noqa: E402
 
 
 def _indices(text, name):
@@ -83,34 +78,12 @@ def mode_plant(variants):
               + f" %  time to speed {rise} samples")
 
 
-def _position_run(job):
-    """One run of the moves at each extension in turn; (case, seed, J per event, worst
-    travel error [%], latest time to speed [ms])."""
-    name, kind, parameters, extensions, cycles, seed = job
-    data = yaml.safe_load(results.SCENARIO.read_text())
-    motion = data["motion"]
-    moves = motion["moves"]
-    motion["cycles"] = 1
-    motion["moves"] = [dict(move, arm_extension=extension)
-                       for extension in extensions for _ in range(cycles) for move in moves]
-    data["seed"] = seed
-    with tempfile.TemporaryDirectory() as directory:
-        path = pathlib.Path(directory) / "position_change.yaml"
-        path.write_text(yaml.safe_dump(data, sort_keys=False))
-        result = run_case(load_scenario(path), CaseSpec(name, kind, parameters), out_dir=directory)
-        metrics = metrics_from_log(read_log(result.log_path))
-    rises = [e.rise_time_s for e in metrics.events if e.label.startswith("start")]
-    return (name, seed, [e.j for e in metrics.events],
-            max(abs(m.travel_error_percent) for m in metrics.moves),
-            float("inf") if any(r is None for r in rises) else 1e3 * max(rises))
-
-
 def position_change(cases, extensions, cycles, seeds, jobs):
     """Every cycle's J improvement when the arm moves through `extensions` in turn."""
     runs = [(name, kind, parameters, extensions, cycles, seed)
             for seed in seeds for name, (kind, parameters) in {"none": ("none", {}), **cases}.items()]
     with multiprocessing.Pool(jobs) as pool:
-        by = {(name, seed): rest for name, seed, *rest in pool.map(_position_run, runs)}
+        by = {(name, seed): rest for name, seed, *rest in pool.map(results.run_positions, runs)}
     print(f"arm extension {' then '.join(str(e) for e in extensions)}, {cycles} cycles each "
           f"({len(seeds)} seeds, mean J improvement per cycle; columns as above)")
     for name in cases:
