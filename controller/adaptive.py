@@ -622,7 +622,7 @@ class AdaptiveController:
         self.previous_noise_mean = 0.0
         self.regime = 0.0
         self.saved_models = {}  # the current arm-position bin's (see _schedule_models)
-        self.position = None  # that bin: round(arm extension / position_memory_step)
+        self.position = None  # that bin (_position_bin), None without position memory
         self.position_memories = {None: self.saved_models}
         self.rest_switches = 0
         self.moving = False
