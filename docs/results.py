@@ -11,8 +11,9 @@ the adaptive cases at the nominal plant with five more noise seeds (their spread
 figure is taken from the last cycle of each run, from the metrics of the run's MCAP log
 (``cmmvib.cosim.metrics``); nothing is typed in, and the rules (travel, time to speed) are
 checked on every cycle. A last section moves the arm between measurements (extension 1, 0,
-then 1 again, a cycle each, ``POSITION_SEEDS``) and gives every cycle: how each case copes
-with a position it was not tuned at, and with a return.
+then 1 again, a cycle each, ``POSITION_SEEDS``; the cases above but ``MOVE_MEMORY_ONLY``,
+and the tuned preset with one model memory for every position, ``ONE_MEMORY``) and gives
+every cycle: how each case copes with a position it was not tuned at, and with a return.
 
 The baselines are tuned once, at the nominal plant, as a user would: the shapers at the
 nominal dominant mode (15.0 Hz, 1.5 %, ``fmus/CmmPlant/readme.md``), the fixed-model
@@ -291,7 +292,7 @@ def write_report(results, cycles, seconds, out, positions=()):
         "# Controller results: every case, every plant condition",
         "",
         f"Written by `python docs/results.py` on {datetime.date.today().isoformat()} "
-        f"({len(results)} runs, {seconds:.0f} s on this machine). Scenario "
+        f"({len(results) + len(positions)} runs, {seconds:.0f} s on this machine). Scenario "
         f"`scenarios/paper_table2_cycles.yaml` with {cycles} cycles; every figure is from the "
         "**last cycle**, computed from the run's MCAP log (definitions: `docs/metrics.md`). "
         "Baselines tuned at the nominal plant: ZV/ZVD at 15.0 Hz, 1.5 %; `fixed_model` = "
