@@ -70,7 +70,7 @@ def optimum(event, weights_of, weight=TUNED.control_weight, iterations=1):
 def report(label, results, none):
     ptp = [100 * (1 - np.ptp(y) / np.ptp(n)) for (y, _), n in zip(results, none)]
     j = [100 * (1 - (y @ y) / (n @ n)) for (y, _), n in zip(results, none)]
-    at_speed = [2.5 * int(np.argmax(s >= 0.95)) for (_, s), k in zip(results, range(4)) if k % 2 == 0]
+    at_speed = [2.5 * int(np.argmax(s >= 0.95)) for _, s in results[::2]]  # the starts
     print(f"{label:34s} peak-to-peak {' / '.join(f'{v:.1f}' for v in ptp)} %   "
           f"J {' / '.join(f'{v:.1f}' for v in j)} %   95 % speed at the "
           f"{' / '.join(f'{v:.1f}' for v in at_speed)} ms sample")

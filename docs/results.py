@@ -197,13 +197,23 @@ def run_positions(job):
             float("inf") if any(r is None for r in rises) else 1e3 * max(rises))
 
 
+def position_summary(runs, case, seeds):
+    """(J improvement [%] per event, mean over `seeds`; worst travel error [%]; latest time
+    to speed [ms]) of `case` in the :func:`run_positions` results `runs`, against 'none'."""
+    by = {(name, seed): rest for name, seed, *rest in runs}
+    improvement = np.mean([[improvement_percent(n, j) for j, n in
+                            zip(by[(case, seed)][0], by[("none", seed)][0])]
+                           for seed in seeds], axis=0)
+    return (improvement, max(by[(case, seed)][1] for seed in seeds),
+            max(by[(case, seed)][2] for seed in seeds))
+
+
 def _positions_section(runs):
     """The arm moved between measurements: every cycle's J improvement, seed means."""
     if not runs:
         return []
-    by = {(name, seed): rest for name, seed, *rest in runs}
     order = [name for name in dict.fromkeys(name for name, *_ in runs) if name != "none"]
-    zv_rise = max(by[("zv", seed)][2] for seed in POSITION_SEEDS)
+    zv_rise = position_summary(runs, "zv", POSITION_SEEDS)[2]
     header = " | ".join(f"cycle {k + 1}, extension {e:g}" for k, e in enumerate(POSITIONS))
     lines = ["", "## The arm moves between measurements", "",
              f"The nominal moves with the arm at extension {', then '.join(f'{e:g}' for e in POSITIONS)}, "
@@ -216,12 +226,8 @@ def _positions_section(runs):
              f"| case | {header} | worst travel error [%] | latest time to speed [ms] |",
              "|---|" + "---|" * len(POSITIONS) + "---:|---:|"]
     for case in order:
-        improvement = np.mean([[improvement_percent(n, j) for j, n in
-                                zip(by[(case, seed)][0], by[("none", seed)][0])]
-                               for seed in POSITION_SEEDS], axis=0)
+        improvement, travel, rise = position_summary(runs, case, POSITION_SEEDS)
         cells = [" / ".join(_f(v) for v in improvement[4 * k:4 * k + 4]) for k in range(len(POSITIONS))]
-        travel = max(by[(case, seed)][1] for seed in POSITION_SEEDS)
-        rise = max(by[(case, seed)][2] for seed in POSITION_SEEDS)
         lines.append(f"| {case} | " + " | ".join(cells) + f" | {travel:.2f} | {rise:.1f} |")
     return lines
 

@@ -83,15 +83,11 @@ def position_change(cases, extensions, cycles, seeds, jobs):
     runs = [(name, kind, parameters, extensions, cycles, seed)
             for seed in seeds for name, (kind, parameters) in {"none": ("none", {}), **cases}.items()]
     with multiprocessing.Pool(jobs) as pool:
-        by = {(name, seed): rest for name, seed, *rest in pool.map(results.run_positions, runs)}
+        done = pool.map(results.run_positions, runs)
     print(f"arm extension {' then '.join(str(e) for e in extensions)}, {cycles} cycles each "
           f"({len(seeds)} seeds, mean J improvement per cycle; columns as above)")
     for name in cases:
-        improvement = np.mean([[results.improvement_percent(n, j) for j, n in
-                                zip(by[(name, seed)][0], by[("none", seed)][0])]
-                               for seed in seeds], axis=0)
-        travel = max(by[(name, seed)][1] for seed in seeds)
-        rise = max(by[(name, seed)][2] for seed in seeds)
+        improvement, travel, rise = results.position_summary(done, name, seeds)
         print(f"  {name:12s} " + " | ".join(
             " / ".join(f"{v:.1f}" for v in improvement[4 * c:4 * c + 4])
             for c in range(len(extensions) * cycles)))
