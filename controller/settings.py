@@ -432,8 +432,9 @@ PAPER = ControllerSettings()
 #: carriage, which the servo's overshoot turns at each stop (one turn per rest: more
 #: made it creep), and per arm position (bins of 0.1 of the extension: a move after the
 #: arm moved started on the old position's models), less Kalman gain (less sensor noise
-#: fed back), the closed-loop prediction supervision as a safety net and the time-to-speed guard (with a stiffer
-#: servo the law held the move back past ZV's time), which the plan respects in advance.
+#: fed back), the closed-loop prediction supervision as a safety net and the
+#: time-to-speed guard (with a stiffer servo the law held the move back past ZV's time),
+#: which the plan respects in advance.
 TUNED = dataclasses.replace(PAPER, max_order=16, control_order_floor=16,
                             forgetting_factor=0.998, transient_samples=0,
                             control_weight=0.025, prediction_horizon=20, control_horizon=20,
