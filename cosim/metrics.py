@@ -20,6 +20,10 @@ Definitions (``docs/metrics.md`` has the same text, with the reasons):
   threshold (0.1 V) up to the next event. 0 if ``|y|`` never reaches the threshold; None
   (``settled`` False) if it is still at or above the threshold at the last sample before
   the next event.
+* Late RMS: ``sqrt(mean(y^2))`` over the samples after the J(s) window up to, not
+  including, the next event: the vibration J(s) does not see (after a stop, what the
+  machine's probe sees while it measures; in a move, at constant speed). The sensor noise
+  alone gives its RMS. None when the next event comes within the J(s) window.
 * Rise time (start events): from the event to the first fine-rate instant at which the
   carriage velocity in the direction of the move reaches ``speed_fraction`` (95 %) of the
   commanded speed; None if it never does before the next event.
@@ -67,6 +71,9 @@ class EventMetrics:
         [s], from the event to the speed change being made: at a start the rise time,
         at a stop the time until the speed has fallen to ``1 - speed_fraction`` of the
         commanded one (time to stand still); None if not made before the next event.
+    late_rms_v : float or None
+        [V], RMS after the J(s) window up to the next event (see the module docstring);
+        None when the next event comes within the window.
     """
 
     label: str
@@ -80,6 +87,7 @@ class EventMetrics:
     rise_time_s: float | None
     residual_peak_to_peak_v: float | None = None
     speed_change_time_s: float | None = None
+    late_rms_v: float | None = None
 
 
 @dataclass(frozen=True)
@@ -196,6 +204,8 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
         k1 = int(np.searchsorted(t, t1 - tol, side="left"))
         segment = y[k0:k1]
         p2p = float(segment.max() - segment.min()) if len(segment) else 0.0
+        late = segment[samples:]
+        late_rms = float(np.sqrt(np.mean(late ** 2))) if len(late) else None
         above = np.nonzero(np.abs(segment) >= settling_threshold_v)[0]
         if len(above) == 0:
             settling, settled = 0.0, True
@@ -222,7 +232,7 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
                     residual = float(after.max() - after.min())
         result.events.append(EventMetrics(event["label"], t0, int(event["move_index"]), j,
                                           len(window), p2p, settling, settled, rise, residual,
-                                          made))
+                                          made, late_rms))
     if position is not None:
         pt, pv = (np.asarray(a, dtype=float) for a in position)
         starts = [e for e in events if e["kind"] == "start"]

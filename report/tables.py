@@ -131,7 +131,8 @@ def _cycles(record):
 
 
 def event_tables(records):
-    """Peak-to-peak, settling time and time to speed per event (rows: run, or run and cycle).
+    """Peak-to-peak, settling time, the RMS after the J(s) window and time to speed per event
+    (rows: run, or run and cycle).
 
     When the metrics give a residual peak-to-peak (``residual_peak_to_peak_v``), it gets a
     table too.
@@ -142,6 +143,10 @@ def event_tables(records):
         ("settling", "Settling time per event [s]", "settling_time_s", EVENT_LABELS,
          "From the event until |y| stays below the settling threshold up to the next event; "
          "'not settled' if it is still above it then."),
+        ("late-rms", "RMS after the J(s) window per event [V]", "late_rms_v", EVENT_LABELS,
+         "sqrt(mean(y²)) from the end of the J(s) window to the next event: the vibration J(s) "
+         "does not see (after a stop, while the machine measures); the sensor noise alone gives "
+         "its RMS."),
         ("move-time", "Move time: time to 95 % of the commanded speed [s]", "rise_time_s",
          tuple(lab for lab in EVENT_LABELS if lab.startswith("start")),
          "From the start event to the first fine-rate sample at which the carriage velocity in "
@@ -178,7 +183,7 @@ def event_tables(records):
                     if metric == "settling_time_s" and not event.settled:
                         text = "not settled"
                     else:
-                        text = _fmt(value, 4 if metric == "rise_time_s" else 3)
+                        text = _fmt(value, 4 if metric in ("rise_time_s", "late_rms_v") else 3)
                     row.append(Cell(text, value, metric, label, r.label, index))
                 table.rows.append(row)
         tables.append(table)

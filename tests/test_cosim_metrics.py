@@ -82,6 +82,28 @@ def test_not_settled_and_never_reached():
     assert quiet.events[0].settling_time_s == 0.0 and quiet.events[0].j == pytest.approx(0.0, abs=1e-20)
 
 
+def test_late_rms_is_the_rms_after_the_j_window_up_to_the_next_event():
+    t, y = _signal()
+    result = compute_metrics(t, y, _events())
+    # Independent: the first ring alone from sample 256 to 799 (the next event at 3 s),
+    # sum_k (A e^{-a kT} sin(w kT))^2 = A^2/2 sum_k (r^k - Re z^k), a geometric series.
+    period = 1 / RATE_HZ
+    r = math.exp(-2 * DECAY_PER_S * period)
+    z = r * complex(math.cos(4 * math.pi * FREQ_HZ * period), math.sin(4 * math.pi * FREQ_HZ * period))
+    first, last = 256, int(2.0 * RATE_HZ)
+    total = AMPLITUDE_V ** 2 / 2 * ((r ** first - r ** last) / (1 - r)
+                                    - ((z ** first - z ** last) / (1 - z)).real)
+    assert result.events[0].late_rms_v == pytest.approx(math.sqrt(total / (last - first)), rel=1e-9)
+    # A full-period sine after the window: its RMS is A / sqrt(2) whatever the phase.
+    ring = np.where(np.arange(t.size) >= int(RATE_HZ) + 256, 0.3 * np.sin(2 * np.pi * 20.0 * t + 0.4), 0.0)
+    events = _events()[:1] + [dict(_events()[1], time_s=1.0 + (256 + 20 * 20) / RATE_HZ)]
+    sine = compute_metrics(t, ring + OFFSET_V, events)  # 20 periods of 20 samples
+    assert sine.events[0].late_rms_v == pytest.approx(0.3 / math.sqrt(2), rel=1e-9)
+    # The next event within the window: nothing after it.
+    close = _events()[:1] + [dict(_events()[1], time_s=1.5)]
+    assert compute_metrics(t, y, close).events[0].late_rms_v is None
+
+
 def test_rise_time_and_travel_against_a_first_order_speed():
     # Carriage speed v(t) = V (1 - e^{-(t - 1)/tau}) from 1 s to 3 s, then decays.
     tau, speed = 0.02, 0.1
