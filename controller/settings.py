@@ -417,28 +417,28 @@ use_covariance_reset, use_fallback : bool
 #: The parameters of the paper's experiment (section 3.3).
 PAPER = ControllerSettings()
 
-#: Tuned on the FMU plant of ``scenarios/paper_table2_cycles.yaml`` (the table and the
-#: reasons, each measured: docs/controller.md "Presets" and docs/results.md):
-#: models up to order 16 with slower forgetting, 0.998 (the plant is an ARX(16): at the
-#: paper's order 8 a noise-free fit of its step response is 56-71 % off,
-#: docs/model_order.py), control with
-#: the full order-16 model (the F-test's order drops to 1 in quiet stretches), no
-#: control-free transient after a direction change, a plan of N_u = N_p = 20 moves
-#: (50 ms, the whole speed change) with R = 0.025 (J against the time to speed, which
-#: must stay before the ZV shaper's),
-#: adaptation only in the 0.5 s after each motion event (without a dead zone the
-#: models are refitted to noise in every dwell and each move starts on a wrong
-#: model), one model per direction of motion, and at rest per direction of the
-#: carriage, which the servo's overshoot turns at each stop (one turn per rest: more
-#: made it creep), and per arm position (bins of 0.1 of the extension: a move after the
-#: arm moved started on the old position's models), less Kalman gain (less sensor noise
-#: fed back), the closed-loop prediction supervision as a safety net and the
-#: time-to-speed guard (with a stiffer servo the law held the move back past ZV's time),
-#: which the plan respects in advance.
+#: Tuned on the FMU plant of ``scenarios/paper_table2_cycles.yaml`` (the table and the reasons,
+#: each measured: docs/controller.md "Presets" and docs/results.md): models up to order 16 with
+#: slower forgetting, 0.998 (the plant is an ARX(16): at the paper's order 8 a noise-free fit
+#: of its step response is 56-71 % off, docs/model_order.py), control with the full order-16
+#: model (the F-test's order drops to 1 in quiet stretches), no control-free transient after a
+#: direction change, a plan of N_u = N_p = 20 moves (50 ms, the whole speed change) with R =
+#: 0.025 (J against the time to speed, which must stay before the ZV shaper's), adaptation only
+#: in the 0.5 s after each motion event (without a dead zone the models are refitted to noise
+#: in every dwell and each move starts on a wrong model), and control only there too
+#: (controlling on at rest fed the sensor noise back: after the J(s) window the accelerometer
+#: RMS was 1.4-5 times the noise, the arm's deflection 3-9 um rms, more than behind ZV at the
+#: stops), one model per direction of motion, and at rest per direction of the carriage, which
+#: the servo's overshoot turns at each stop (one turn per rest: more made it creep), and per
+#: arm position (bins of 0.1 of the extension: a move after the arm moved started on the old
+#: position's models), less Kalman gain (less sensor noise fed back), the closed-loop
+#: prediction supervision as a safety net and the time-to-speed guard (with a stiffer servo the
+#: law held the move back past ZV's time), which the plan respects in advance.
 TUNED = dataclasses.replace(PAPER, max_order=16, control_order_floor=16,
                             forgetting_factor=0.998, transient_samples=0,
                             control_weight=0.025, prediction_horizon=20, control_horizon=20,
-                            excitation_hold_samples=200, prediction_error_ratio=2.0,
+                            excitation_hold_samples=200, control_when_quiet=False,
+                            prediction_error_ratio=2.0,
                             model_memory=True, measurement_noise=4.0e-4, speed_guard_s=0.03,
                             speed_guard_planned=True, rest_direction_lag_s=0.005,
                             rest_direction_switches=1, position_memory_step=0.1)

@@ -118,22 +118,27 @@ def test_the_washout_is_what_keeps_the_travel(uncontrolled, zv):
     # also minimises the rigid-body acceleration and its net integral costs
     # travel (and time to speed); through the washout its integral is zero.
     travel0, zv_rise = uncontrolled[1], zv[2]
-    errors, integrals, rises = {}, {}, {}
+    errors, nets, rises = {}, {}, {}
     for corner_hz in (0.0, TUNED.washout_corner_hz):
         controller = AdaptiveController(dataclasses.replace(TUNED, washout_corner_hz=corner_hz))
-        sent = []
+        sent, references = [], []
 
         def policy(y, reference, direction):
             command = controller.step(y, reference, direction)
             sent.append(controller.last_record.correction_v)
+            references.append(reference)
             return command
 
         _, travel, rises[corner_hz] = _run(policy)
         errors[corner_hz] = np.max(np.abs(travel / travel0 - 1.0))
-        integrals[corner_hz] = abs(sum(sent)) / RATE_HZ  # the net correction sent [V s]
+        # The net correction sent over each move and its dwell [V s] (the move's travel
+        # error is that times the speed per volt), summed over the moves the run completes.
+        moving = np.asarray(references) != 0.0
+        starts = np.flatnonzero(moving[1:] & ~moving[:-1]) + 1
+        nets[corner_hz] = sum(abs(sum(sent[a:b])) for a, b in zip(starts[:-1], starts[1:])) / RATE_HZ
     washout = TUNED.washout_corner_hz
-    assert errors[washout] < 1e-3 and errors[0.0] > 3 * errors[washout]  # (7x measured)
-    assert integrals[0.0] > 100 * integrals[washout]
+    assert errors[washout] < 1e-3 and errors[0.0] > 3 * errors[washout]  # (5x measured)
+    assert nets[0.0] > 20 * nets[washout]  # (80x measured)
     assert np.all(rises[washout] <= zv_rise) and np.any(rises[0.0] > zv_rise)
 
 

@@ -95,6 +95,42 @@ def test_at_extension_0_the_rest_does_not_creep(tmp_path):
             assert event.rise_time_s is not None and event.rise_time_s <= zv_rise, event
 
 
+def _late_rms_from_log(result, index):
+    """RMS of y after event `index`'s J(s) window up to the next event, from the log (numpy)."""
+    log = read_log(result.log_path)
+    t, y = log.signal("controller.measurement")
+    baseline = np.mean(y[t < 1.0 - 1e-9])
+    events = result.metrics.events
+    k0 = int(np.searchsorted(t, events[index].time_s - 1e-9)) + 256
+    k1 = int(np.searchsorted(t, events[index + 1].time_s - 1e-9)) if index + 1 < len(events) else t.size
+    return float(np.sqrt(np.mean((y[k0:k1] - baseline) ** 2)))
+
+
+def test_after_the_j_window_the_controller_does_not_feed_the_noise_back(runs, tmp_path):
+    # The tuned preset controls only while it adapts, in the 0.5 s after each event
+    # (control_when_quiet false). Controlling on through the dwells fed the sensor noise
+    # back: 1.4-5 times its RMS after the J(s) window, more than behind ZV at the stops.
+    log = read_log(runs["tuned"].log_path)
+    _, noise = log.signal("plant.accelerometer_noise")
+    sigma = float(np.std(noise))
+    scenario = load_scenario(builtin_scenario("paper_table2_cycles.yaml"), overrides=["motion.cycles=3"])
+    always = run_case(scenario, CaseSpec("always", "adaptive", {"preset": "tuned",
+                                                                "control_when_quiet": True}),
+                      out_dir=tmp_path)
+    last = range(len(runs["tuned"].metrics.events) - 4, len(runs["tuned"].metrics.events))
+    for index in last:
+        tuned = _late_rms_from_log(runs["tuned"], index)
+        assert tuned == pytest.approx(runs["tuned"].metrics.events[index].late_rms_v, rel=1e-9)
+        label = runs["tuned"].metrics.events[index].label
+        assert sigma <= tuned <= 2.0 * sigma, (label, tuned, sigma)   # seed 1: 1.04-1.5 sigma
+        assert tuned < _late_rms_from_log(runs["zv"], index), label
+        assert tuned < _late_rms_from_log(always, index), label     # 0.0075-0.019 V
+    # The J(s) of the first 0.64 s is no worse for it (seed 1: within 5 % in every column).
+    for index in last:
+        assert _j_from_log(runs["tuned"], runs["tuned"].metrics.events[index]) <= 1.05 * _j_from_log(
+            always, always.metrics.events[index])
+
+
 def test_the_log_shows_the_models_scheduled_at_rest_turning_once_per_rest(runs):
     log = read_log(runs["tuned"].log_path)
     t, regime = log.signal("controller.model_regime")
