@@ -23,8 +23,9 @@ def runs(tmp_path_factory):
 
 
 def independent_metrics(path):
-    """J, peak-to-peak, settling, time to speed per event and travel per move, from the
-    raw logged signals with numpy only (the definitions of docs/metrics.md)."""
+    """J, peak-to-peak, settling, the RMS after the J window, time to speed per event and
+    travel per move, from the raw logged signals with numpy only (the definitions of
+    docs/metrics.md)."""
     log = read_log(path)
     run = log.metadata["cmmvib.run"]
     events = run["motion_events"]
@@ -48,8 +49,10 @@ def independent_metrics(path):
             fine = (vt >= t0 - 1e-9) & (vt < t1 - 1e-9)
             fast = np.flatnonzero(event["direction"] * v[fine] >= 0.95 * abs(event["commanded_speed_m_per_s"]))
             rise = vt[fine][fast[0]] - t0 if fast.size else None
+        late = ys[256:]
         out.append({"label": event["label"], "j": j, "p2p": ys.max() - ys.min(),
-                    "settling": settling, "rise": rise})
+                    "settling": settling, "rise": rise,
+                    "late": float(np.sqrt(np.mean(late ** 2))) if late.size else None})
     starts = [e["time_s"] for e in events if e["kind"] == "start"] + [pt[-1]]
     travel = [np.interp(b, pt, p) - np.interp(a, pt, p) for a, b in zip(starts[:-1], starts[1:])]
     return out, travel
@@ -66,6 +69,7 @@ def test_event_numbers_equal_j_table_and_the_independent_computation(runs, case)
     mine, _ = independent_metrics(next(p for p in logs if p.stem == case))
     for metric, key, independent in (("peak_to_peak_v", "peak_to_peak_v", "p2p"),
                                      ("settling_time_s", "settling_time_s", "settling"),
+                                     ("late_rms_v", "late_rms_v", "late"),
                                      ("rise_time_s", "rise_time_s", "rise")):
         shown = {k[2]: v for k, v in cell_values(page, metric).items() if k[0] == case}
         expected_events = [i for i, e in enumerate(reference["events"])
