@@ -54,11 +54,14 @@ FIXED_MODEL_LAW = {"prediction_horizon": 5, "control_horizon": 1, "control_weigh
 #: Further noise seeds of the nominal run (the scenario's own is 1), for the spread.
 SEEDS = (2, 3, 4, 5, 6)
 #: The cases run with those seeds too.
-SEED_CASES = ("adaptive_tuned", "adaptive_paper", "adaptive_move_memory")
+SEED_CASES = ("adaptive_tuned", "adaptive_paper", "adaptive_move_memory", "adaptive_control_at_rest")
 #: The tuned preset without the models scheduled at rest on the carriage's own direction
 #: (the tuned preset until session 6; docs/controller.md, `rest_direction_lag_s`): what
 #: that scheduling buys, in every condition.
 MOVE_MEMORY_ONLY = {"preset": "tuned", "rest_direction_lag_s": 0.0}
+#: The tuned preset controlling through the dwells too (`control_when_quiet` true, the tuned
+#: preset until session 14): the sensor noise it fed back at rest.
+CONTROL_AT_REST = {"preset": "tuned", "control_when_quiet": True}
 #: The adaptive cases whose shortfalls against the baselines are listed.
 UNDER_TEST = ("adaptive_tuned",)
 #: The arm's extension in turn, one cycle each, and the seeds of those runs.
@@ -75,6 +78,7 @@ CASES = [
     ("adaptive_paper", "adaptive", {"preset": "paper"}),
     ("adaptive_tuned", "adaptive", {"preset": "tuned"}),
     ("adaptive_move_memory", "adaptive", MOVE_MEMORY_ONLY),
+    ("adaptive_control_at_rest", "adaptive", CONTROL_AT_REST),
     ("no_supervision", "adaptive_no_supervision", {"preset": "tuned"}),
 ]
 
@@ -151,6 +155,11 @@ def run_one(job):
         "peak_to_peak": {label: last[label].peak_to_peak_v for label in EVENT_LABELS},
         "residual_peak_to_peak": {label: last[label].residual_peak_to_peak_v for label in EVENT_LABELS},
         "settling": {label: last[label].settling_time_s for label in EVENT_LABELS},
+        "late_rms": {label: last[label].late_rms_v for label in EVENT_LABELS},
+        "noise_rms": (float(np.std(log.signal("plant.accelerometer_noise")[1]))
+                      if "plant.accelerometer_noise" in log.signals else None),
+        "late_deflection_um": _late_deflection(
+            log, metrics, last, scenario.metrics.samples * scenario.controller_step_ns * 1e-9),
         "rise_ms": {label: (None if last[label].rise_time_s is None else 1e3 * last[label].rise_time_s)
                     for label in EVENT_LABELS if label.startswith("start")},
         "still_ms": {label: (None if last[label].speed_change_time_s is None
@@ -167,6 +176,22 @@ def run_one(job):
                             default=None),
         "fit": fit,
     }
+
+
+def _late_deflection(log, metrics, last, window_s):
+    """RMS of the arm's tip deflection about its mean [um] over each last-cycle event's window
+    after J(s), from the built-in plant's ``plant.tip_deflection`` (None without it)."""
+    if "plant.tip_deflection" not in log.signals:
+        return None
+    t, deflection = log.signal("plant.tip_deflection")
+    times = [e.time_s for e in metrics.events]
+    out = {}
+    for label, event in last.items():
+        index = times.index(event.time_s)
+        end = times[index + 1] if index + 1 < len(times) else t[-1] + 1.0
+        part = deflection[(t >= event.time_s + window_s) & (t < end)]
+        out[label] = float(1e6 * np.std(part)) if part.size else None
+    return out
 
 
 def run_positions(job):
@@ -254,6 +279,36 @@ def _constraint_marks(r, zv_c, case):
     if r["worst_travel_error_percent"] > 1.0:
         marks.append("**travel**")
     return marks
+
+
+def _late_section(by, by_seed):
+    """After the J(s) window: the accelerometer's RMS and the arm's deflection (nominal)."""
+    noise = by[(0, "none")]["noise_rms"]
+    lines = ["", "## After the J(s) window: the dwell and the constant-speed move", "",
+             "J(s) covers the first 0.64 s after each event. From there to the next event (after a "
+             "stop, the dwell in which the machine measures; after a start, the move at constant "
+             "speed): the RMS of the accelerometer y [V] (`late_rms_v`, docs/metrics.md) and the "
+             "RMS of the arm's tip deflection about its mean [um] (the built-in plant's "
+             "`plant.tip_deflection`), start(+X) / stop(+X) / start(-X) / stop(-X), last cycle. "
+             f"The sensor noise alone has an RMS of {_f(noise, 4)} V. "
+             "`adaptive_control_at_rest` is the tuned preset controlling through the dwells too "
+             "(`control_when_quiet` true, the tuned preset before session 14). Means over the "
+             f"seeds 1, {', '.join(map(str, SEEDS))} where the case was run with them.", "",
+             "| case | RMS of y [V], seed 1 | seed mean | tip deflection [um], seed 1 | seed mean |",
+             "|---|---|---|---|---|"]
+    for case, _, _ in CASES:
+        r = by[(0, case)]
+        runs = [r] + [by_seed[(seed, case)] for seed in SEEDS if (seed, case) in by_seed]
+        cells = []
+        for key, digits in (("late_rms", 4), ("late_deflection_um", 1)):
+            if r[key] is None:
+                cells += ["—", "—"]
+                continue
+            cells.append(" / ".join(_f(r[key][l], digits) for l in EVENT_LABELS))
+            cells.append(" / ".join(_f(float(np.mean([x[key][l] for x in runs])), digits)
+                                    for l in EVENT_LABELS) if len(runs) > 1 else "—")
+        lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _seed_section(by, by_seed):
@@ -354,6 +409,7 @@ def write_report(results, cycles, seconds, out, positions=()):
         lines.append(f"| {case} | {p2p} | {res} | {settle} | {r['travel_error_percent']:.3f} "
                      f"| {r['worst_travel_error_percent']:.3f} | {rise} | {worst_rise} | {zv_rise} "
                      f"| {still} | {_f(r['overshoot_mm'], 2)} |")
+    lines += _late_section(by, by_seed)
     lines += _seed_section(by, by_seed)
     lines += ["", "## Learning over cycles (nominal; J(s) [V²] of each cycle)", ""]
     for case in ("adaptive_tuned", "adaptive_move_memory", "adaptive_paper", "no_supervision"):
@@ -433,7 +489,8 @@ def main(argv=None):
             case_type, parameters = next((t, p) for name, t, p in CASES if name == case)
             jobs.append((0, case, case_type, parameters, args.cycles, seed))
     position_cases = [(name, kind, fixed if name == "fixed_model" else parameters)
-                      for name, kind, parameters in CASES if name != "adaptive_move_memory"]
+                      for name, kind, parameters in CASES
+                      if name not in ("adaptive_move_memory", "adaptive_control_at_rest")]
     position_cases.append(("adaptive_one_memory", "adaptive", ONE_MEMORY))
     position_jobs = [(name, kind, parameters, POSITIONS, 1, seed) for seed in POSITION_SEEDS
                      for name, kind, parameters in position_cases]
