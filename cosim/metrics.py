@@ -23,7 +23,8 @@ Definitions (``docs/metrics.md`` has the same text, with the reasons):
 * Late RMS: ``sqrt(mean(y^2))`` over the samples after the J(s) window up to, not
   including, the next event: the vibration J(s) does not see (after a stop, what the
   machine's probe sees while it measures; in a move, at constant speed). The sensor noise
-  alone gives its RMS. None when the next event comes within the J(s) window.
+  alone gives its RMS. None when nothing is left after the window (the next event or the
+  end of the log comes within it).
 * Rise time (start events): from the event to the first fine-rate instant at which the
   carriage velocity in the direction of the move reaches ``speed_fraction`` (95 %) of the
   commanded speed; None if it never does before the next event.
@@ -73,7 +74,7 @@ class EventMetrics:
         commanded one (time to stand still); None if not made before the next event.
     late_rms_v : float or None
         [V], RMS after the J(s) window up to the next event (see the module docstring);
-        None when the next event comes within the window.
+        None when the next event or the end of the log comes within the window.
     """
 
     label: str

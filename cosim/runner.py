@@ -284,7 +284,7 @@ def format_j_table(result):
             settling = _fmt(e.settling_time_s, 3) if e.settled else "not settled"
             text += (f"| {case.name} | {e.label} | {e.time_s:.3f} | {_fmt(e.j)} | "
                      f"{_fmt(e.peak_to_peak_v, 3)} | {settling} | {_fmt(e.rise_time_s, 4)} | "
-                     f"{_fmt(e.late_rms_v, 4)} |\n")
+                     f"{_fmt(e.late_rms_v, 5)} |\n")
     text += ("\n## Travel per move\n\n| case | move | direction | travel [m] | commanded [m] | "
              "error [%] | overshoot at the stop [mm] |\n|---|---:|---:|---:|---:|---:|---:|\n")
     for case in cases:

@@ -54,7 +54,8 @@ FIXED_MODEL_LAW = {"prediction_horizon": 5, "control_horizon": 1, "control_weigh
 #: Further noise seeds of the nominal run (the scenario's own is 1), for the spread.
 SEEDS = (2, 3, 4, 5, 6)
 #: The cases run with those seeds too.
-SEED_CASES = ("adaptive_tuned", "adaptive_paper", "adaptive_move_memory", "adaptive_control_at_rest")
+SEED_CASES = ("zv", "adaptive_tuned", "adaptive_paper", "adaptive_move_memory",
+              "adaptive_control_at_rest")
 #: The tuned preset without the models scheduled at rest on the carriage's own direction
 #: (the tuned preset until session 6; docs/controller.md, `rest_direction_lag_s`): what
 #: that scheduling buys, in every condition.
@@ -312,7 +313,7 @@ def _late_section(by, by_seed):
 
 
 def _seed_section(by, by_seed):
-    """The adaptive presets' figures at the nominal plant for every noise seed."""
+    """The adaptive presets' figures (and ZV's) at the nominal plant for every noise seed."""
     seeds = [None] + sorted({seed for seed, _ in by_seed})
     if len(seeds) == 1:
         return []
@@ -321,11 +322,11 @@ def _seed_section(by, by_seed):
              "rounding in the last bits) changes which samples the detectors and the order "
              "test act on, and the last cycle's figures move with it: by a point or two for "
              "the tuned preset, by far more for the paper's, whose loop is close to "
-             "instability on this plant. Improvement of J(s) and peak-to-peak reduction [%] "
-             "against no control with the same seed; seed 1 is the scenario's (the tables "
-             "above).", "",
-             "| case | seed | J(s) [%] | peak-to-peak [%] | time to speed [ms] |",
-             "|---|---|---|---|---|"]
+             "instability on this plant (ZV's hardly move). Improvement of J(s), peak-to-peak "
+             "and settling-time reductions [%] against no control with the same seed; seed 1 "
+             "is the scenario's (the tables above).", "",
+             "| case | seed | J(s) [%] | peak-to-peak [%] | settling time [%] | time to speed [ms] |",
+             "|---|---|---|---|---|---|"]
     for case in SEED_CASES:
         table = []
         for seed in seeds:
@@ -333,15 +334,21 @@ def _seed_section(by, by_seed):
             none = by[(0, "none")] if seed is None else by_seed[(seed, "none")]
             j = [improvement_percent(none["j"][l], r["j"][l]) for l in EVENT_LABELS]
             p = [improvement_percent(none["peak_to_peak"][l], r["peak_to_peak"][l]) for l in EVENT_LABELS]
-            table.append((j, p))
+            st = [improvement_percent(none["settling"][l], r["settling"][l]) for l in EVENT_LABELS]
+            table.append((j, p, st))
             lines.append(f"| {case} | {seed or 1} | " + " / ".join(_f(x) for x in j) + " | "
                          + " / ".join(_f(x, 0) for x in p) + " | "
+                         + " / ".join(_f(x, 0) for x in st) + " | "
                          + " / ".join(_f(v, 1) for v in r["rise_ms"].values()) + " |")
+
+        def summary(pick, column, i, digits):
+            values = [row[column][i] for row in table]
+            return "—" if None in values else _f(pick(values), digits)
         for name, pick in (("lowest", min), ("mean", lambda v: sum(v) / len(v))):
             lines.append(f"| {case} | {name} | "
-                         + " / ".join(_f(pick([row[0][i] for row in table])) for i in range(4)) + " | "
-                         + " / ".join(_f(pick([row[1][i] for row in table]), 0) for i in range(4))
-                         + " | |")
+                         + " / ".join(summary(pick, 0, i, 1) for i in range(4)) + " | "
+                         + " / ".join(summary(pick, 1, i, 0) for i in range(4)) + " | "
+                         + " / ".join(summary(pick, 2, i, 0) for i in range(4)) + " | |")
     return lines
 
 

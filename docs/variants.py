@@ -11,8 +11,9 @@ are the indices of ``docs/results.py``'s ``conditions()`` (0 nominal, 1 extensio
 2 extension 0.5, 3/4 belt stiffness -/+50 %, 5/6 servo gain -/+50 %). For each case it
 prints, over the seeds, the mean (and in brackets the lowest) improvement of J(s) and of
 the peak-to-peak against no control with the same seed, in the columns start(+X) /
-stop(+X) / start(-X) / stop(-X) of the last cycle, and of the residual peak-to-peak (from
-the speed change made on, docs/metrics.md), the latest time to 95 % speed over every
+stop(+X) / start(-X) / stop(-X) of the last cycle, of the residual peak-to-peak (from the
+speed change made on, docs/metrics.md) and of the settling time, the accelerometer's RMS
+after the J(s) window [mV] (in brackets the highest), the latest time to 95 % speed over every
 cycle and seed [ms] and the worst move's travel error [%] (the issue's rules), and the
 latest time to stand still after a stop [ms] (the project's own rule: no later than ZV).
 
@@ -142,11 +143,12 @@ def main(argv=None):
         runs = pool.map(results.run_one, jobs)
     by = {(r["condition"], r["case"], r["seed"]): r for r in runs}
 
-    def summary(values):
-        # None: not measured (a residual peak-to-peak whose speed change was not made).
+    def summary(values, scale=1.0, worst=min):
+        # None: not measured (a residual peak-to-peak whose speed change was not made, a
+        # settling that did not happen). In brackets the worst seed: the lowest reduction.
         return " / ".join(
             "—" if None in values[label] else
-            f"{statistics.mean(values[label]):.1f} ({min(values[label]):.1f})"
+            f"{scale * statistics.mean(values[label]):.1f} ({scale * worst(values[label]):.1f})"
             for label in EVENT_LABELS)
 
     for c in conditions:
@@ -155,6 +157,8 @@ def main(argv=None):
             j = {label: [] for label in EVENT_LABELS}
             ptp = {label: [] for label in EVENT_LABELS}
             residual = {label: [] for label in EVENT_LABELS}
+            settling = {label: [] for label in EVENT_LABELS}
+            late = {label: [] for label in EVENT_LABELS}
             rise, travel, still = 0.0, 0.0, 0.0
             for s in seeds:
                 run, none = by[(c, name, s)], by[(c, "none", s)]
@@ -164,11 +168,16 @@ def main(argv=None):
                         none["peak_to_peak"][label], run["peak_to_peak"][label]))
                     residual[label].append(results.improvement_percent(
                         none["residual_peak_to_peak"][label], run["residual_peak_to_peak"][label]))
+                    settling[label].append(results.improvement_percent(
+                        none["settling"][label], run["settling"][label]))
+                    late[label].append(run["late_rms"][label])
                 rise = max(rise, _latest(run["worst_rise_ms"]))
                 travel = max(travel, run["worst_travel_error_percent"])
                 still = max(still, _latest(run["worst_still_ms"]))
             print(f"  {name:12s} J {summary(j)}\n  {'':12s} peak-to-peak {summary(ptp)}\n"
                   f"  {'':12s} residual peak-to-peak {summary(residual)}\n"
+                  f"  {'':12s} settling time {summary(settling)}\n"
+                  f"  {'':12s} RMS after the J window [mV] {summary(late, 1e3, max)}\n"
                   f"  {'':12s} time to speed <= {rise:.1f} ms, travel error <= {travel:.2f} %, "
                   f"to stand still <= {still:.1f} ms")
 

@@ -132,13 +132,15 @@ def test_the_washout_is_what_keeps_the_travel(uncontrolled, zv):
         _, travel, rises[corner_hz] = _run(policy)
         errors[corner_hz] = np.max(np.abs(travel / travel0 - 1.0))
         # The net correction sent over each move and its dwell [V s] (the move's travel
-        # error is that times the speed per volt), summed over the moves the run completes.
+        # error is that times the speed per volt), summed over every move of the run.
         moving = np.asarray(references) != 0.0
-        starts = np.flatnonzero(moving[1:] & ~moving[:-1]) + 1
-        nets[corner_hz] = sum(abs(sum(sent[a:b])) for a, b in zip(starts[:-1], starts[1:])) / RATE_HZ
+        starts = np.flatnonzero(np.r_[moving[0], moving[1:] & ~moving[:-1]])
+        bounds = np.r_[starts, moving.size]
+        assert starts.size == 2 * CYCLES
+        nets[corner_hz] = sum(abs(sum(sent[a:b])) for a, b in zip(bounds[:-1], bounds[1:])) / RATE_HZ
     washout = TUNED.washout_corner_hz
     assert errors[washout] < 1e-3 and errors[0.0] > 3 * errors[washout]  # (5x measured)
-    assert nets[0.0] > 20 * nets[washout]  # (80x measured)
+    assert nets[0.0] > 20 * nets[washout]  # (54x measured; with control at rest 34x)
     assert np.all(rises[washout] <= zv_rise) and np.any(rises[0.0] > zv_rise)
 
 

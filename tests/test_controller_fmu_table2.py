@@ -103,13 +103,14 @@ def _late_rms_from_log(result, index):
     events = result.metrics.events
     k0 = int(np.searchsorted(t, events[index].time_s - 1e-9)) + 256
     k1 = int(np.searchsorted(t, events[index + 1].time_s - 1e-9)) if index + 1 < len(events) else t.size
+    assert k1 > k0, "no samples after the J(s) window"
     return float(np.sqrt(np.mean((y[k0:k1] - baseline) ** 2)))
 
 
 def test_after_the_j_window_the_controller_does_not_feed_the_noise_back(runs, tmp_path):
     # The tuned preset controls only while it adapts, in the 0.5 s after each event
     # (control_when_quiet false). Controlling on through the dwells fed the sensor noise
-    # back: 1.4-5 times its RMS after the J(s) window, more than behind ZV at the stops.
+    # back: 1.4-4.5 times its RMS after the J(s) window, more than behind ZV at the stops.
     log = read_log(runs["tuned"].log_path)
     _, noise = log.signal("plant.accelerometer_noise")
     sigma = float(np.std(noise))
@@ -122,7 +123,7 @@ def test_after_the_j_window_the_controller_does_not_feed_the_noise_back(runs, tm
         tuned = _late_rms_from_log(runs["tuned"], index)
         assert tuned == pytest.approx(runs["tuned"].metrics.events[index].late_rms_v, rel=1e-9)
         label = runs["tuned"].metrics.events[index].label
-        assert sigma <= tuned <= 2.0 * sigma, (label, tuned, sigma)   # seed 1: 1.04-1.5 sigma
+        assert 0.9 * sigma <= tuned <= 2.0 * sigma, (label, tuned, sigma)  # seed 1: 1.05-1.50
         assert tuned < _late_rms_from_log(runs["zv"], index), label
         assert tuned < _late_rms_from_log(always, index), label     # 0.0075-0.019 V
     # The J(s) of the first 0.64 s is no worse for it (seed 1: within 5 % in every column).

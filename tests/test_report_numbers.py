@@ -96,7 +96,7 @@ def test_every_per_event_cell_equals_its_j_table_entry(runs):
         expected = event[attrs["data-metric"]]
         assert (float(attrs["data-value"]) if "data-value" in attrs else None) == expected
         checked += 1
-    assert checked >= 2 * (4 + 4 + 2)
+    assert checked >= 2 * (4 + 4 + 4 + 2)  # peak-to-peak, settling, late RMS, time to speed
 
 
 @pytest.mark.parametrize("case", ["none", "zv"])
