@@ -641,6 +641,7 @@ class AdaptiveController:
         self.last_record = None
         self.model_projected = False
         self.previous_reference = 0.0  # the program's, for weight_scaling_gain
+        self.fade = 0  # samples of the law's fade-out left (quiet_fade_samples)
         self._model = arx_to_state_space(np.zeros(settings.initial_order),
                                          np.zeros(settings.initial_order),
                                          settings.sample_time_s)
@@ -836,14 +837,22 @@ class AdaptiveController:
                 reason = "cold_start"
             elif in_transient:
                 reason = "transient"
+        fade = 1.0  # quiet_fade_samples: the law's output fades out as the dead zone begins
         if not reason and not excited and not settings.control_when_quiet:
-            reason = "quiet"
+            if self.fade > 0:
+                fade = self.fade / (settings.quiet_fade_samples + 1)
+                self.fade -= 1
+            else:
+                reason = "quiet"
+        elif excited:
+            self.fade = settings.quiet_fade_samples
         if (not reason and settings.prediction_error_ratio > 0.0
                 and self.prediction_error_power > settings.prediction_error_ratio * max(
                     self.output_power, settings.measurement_noise)):
             reason = "prediction_unreliable"
         if reason:
             v = 0.0
+        v *= fade
         predicted = predict(v) if predict is not None else np.zeros(0)
         self.predicted_next = float(predicted[0]) if predicted.size else 0.0
         command, correction = self.core.apply(model, u_s, v, floor)

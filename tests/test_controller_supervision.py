@@ -277,6 +277,43 @@ def test_dead_zone_stops_adaptation_and_control_on_noise_and_counts_only_informa
     assert informative_before == settings.min_samples_after_cold_start
 
 
+def test_the_law_fades_out_when_the_adaptation_window_ends():
+    # Adaptation and control only in the 40 samples after a reference step (the tuned
+    # preset's rule); with quiet_fade_samples N the law's output is scaled by N/(N+1),
+    # (N-1)/(N+1), ..., 1/(N+1) over the next N samples, then the fallback 'quiet' holds.
+    fade = 10
+    base = _settings(excitation_hold_samples=40, control_when_quiet=False,
+                     transient_samples=0, min_samples_after_cold_start=5)
+    variants = {"fade": dataclasses.replace(base, quiet_fade_samples=fade), "cut": base,
+                "always": dataclasses.replace(base, control_when_quiet=True)}
+    records = {}
+    for name, settings in variants.items():
+        controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+        rng = np.random.default_rng(3)
+        records[name] = []
+        for k in range(120):  # a step of the reference at sample 0, then a ringing output
+            y = 0.4 * np.sin(2 * np.pi * 17 * k / 400) * np.exp(-k / 200) + 0.01 * rng.normal()
+            controller.step(y, 1.0, 1.0)
+            records[name].append(controller.last_record)
+    end = next(k for k, r in enumerate(records["fade"]) if not r.excited)
+    assert end == 40
+    for k in range(end):  # the same loop until the window ends
+        assert records["fade"][k].law_output_v == records["always"][k].law_output_v
+    # The first faded sample: the same state, the law's output scaled by N/(N+1).
+    assert records["always"][end].law_output_v != 0.0
+    assert records["fade"][end].law_output_v == pytest.approx(
+        fade / (fade + 1) * records["always"][end].law_output_v, rel=1e-12)
+    assert [r.fallback_reason for r in records["fade"][end:end + fade]] == [""] * fade
+    assert all(r.fallback_reason == "quiet" and r.law_output_v == 0.0
+               for r in records["fade"][end + fade:])
+    assert records["cut"][end].fallback_reason == "quiet" and records["cut"][end].law_output_v == 0.0
+    # Cut at once, the correction steps by the law's last output; faded, it does not.
+    def largest_step(name):
+        sent = [r.correction_v for r in records[name][end - 1:]]
+        return max(abs(b - a) for a, b in zip(sent[:-1], sent[1:]))
+    assert largest_step("fade") < 0.5 * largest_step("cut")
+
+
 def test_model_memory_restores_the_model_of_each_direction():
     settings = _settings(model_memory=True, transient_samples=0)
     identifier = ScriptedIdentifier(MODE_A, MODE_B)
