@@ -132,6 +132,22 @@ def test_after_the_j_window_the_controller_does_not_feed_the_noise_back(runs, tm
             always, always.metrics.events[index])
 
 
+def test_the_law_fading_out_does_not_kick_the_arm_at_the_end_of_the_window(tmp_path):
+    # Seed 6 at extension 0.5: with the law cut at once when its window ends, its last
+    # output stepped the correction and stop(+X) rang on past the settling threshold
+    # (51 % shorter than uncontrolled; seed 4: 56 %). Faded out over 0.1 s: 95 %.
+    overrides = ["motion.cycles=4", "seed=6"] + [f"motion.moves.{i}.arm_extension=0.5" for i in range(2)]
+    scenario = load_scenario(builtin_scenario("paper_table2_cycles.yaml"), overrides=overrides)
+    cases = {"none": ("none", {}), "fade": ("adaptive", {"preset": "tuned"}),
+             "cut": ("adaptive", {"preset": "tuned", "quiet_fade_samples": 0})}
+    settling = {}
+    for name, (kind, parameters) in cases.items():
+        result = run_case(scenario, CaseSpec(name, kind, parameters), out_dir=tmp_path)
+        settling[name] = _last(result.metrics, "stop(+X)").settling_time_s
+    assert settling["fade"] <= 0.2 * settling["none"], settling
+    assert settling["cut"] > 0.4 * settling["none"], settling
+
+
 def test_the_log_shows_the_models_scheduled_at_rest_turning_once_per_rest(runs):
     log = read_log(runs["tuned"].log_path)
     t, regime = log.signal("controller.model_regime")
