@@ -844,7 +844,7 @@ class AdaptiveController:
                 self.fade -= 1
             else:
                 reason = "quiet"
-        elif excited:
+        elif excited and math.isfinite(y):  # (a bad sample says nothing of excitation)
             self.fade = settings.quiet_fade_samples
         if (not reason and settings.prediction_error_ratio > 0.0
                 and self.prediction_error_power > settings.prediction_error_ratio * max(

@@ -141,7 +141,8 @@ class ControllerSettings:
         stops being excited, the law's output is scaled down linearly to zero
         before the fallback ``quiet`` takes over (*not in the paper*; 0: at once).
         Cut at once, the law's last output is a step of the correction, which
-        kicks the arm as a small move would.
+        kicks the arm as a small move would. Every excited sample starts the fade
+        afresh; the washout goes on returning what it holds.
     detector_window_before : int
         N_1 of the variance F-test of eqs. 12-13 [samples] (paper: 50).
     detector_window_after : int
@@ -381,7 +382,7 @@ use_covariance_reset, use_fallback : bool
             raise ValueError("controller setting 'rest_direction_switches' must be an integer "
                              f">= 0 (0: no limit), got {self.rest_direction_switches!r}")
         fade = self.quiet_fade_samples
-        if not (isinstance(fade, int) and not isinstance(fade, bool) and fade >= 0):
+        if isinstance(fade, bool) or not isinstance(fade, numbers.Integral) or fade < 0:
             raise ValueError("controller setting 'quiet_fade_samples' must be an integer >= 0 "
                              f"(0: no fade), got {fade!r}")
         if int(self.excitation_hold_samples) < 0:
@@ -439,14 +440,15 @@ PAPER = ControllerSettings()
 #: in every dwell and each move starts on a wrong model), and control only there too
 #: (controlling on at rest fed the sensor noise back: after the J(s) window the accelerometer
 #: RMS was 1.4-4.5 times the noise, the arm's deflection 3-9 um rms, more than behind ZV at the
-#: stops; the law fades out over 0.1 s, since cut at once its last output kicked the arm:
-#: settling at stop(+X) 51 % shorter in one seed at extension 0.5), one model per direction of
-#: motion, and at rest per direction of the carriage, which the servo's overshoot turns at each
-#: stop (one turn per rest: more made it creep, measured while it still controlled at rest),
-#: and per arm position (bins of 0.1 of the extension: a move after the arm moved started on
-#: the old position's models), less Kalman gain (less sensor noise fed back), the closed-loop
-#: prediction supervision as a safety net and the time-to-speed guard (with a stiffer servo the
-#: law held the move back past ZV's time), which the plan respects in advance.
+#: stops; the law fades out over 0.1 s, since cut at once its last output kicked the arm: cut,
+#: one seed's stop(+X) at extension 0.5 settled only 51 % sooner, faded 95 %), one model per
+#: direction of motion, and at rest per direction of the carriage, which the servo's overshoot
+#: turns at each stop (one turn per rest: more made it creep, measured while it still
+#: controlled at rest), and per arm position (bins of 0.1 of the extension: a move after the
+#: arm moved started on the old position's models), less Kalman gain (less sensor noise fed
+#: back), the closed-loop prediction supervision as a safety net and the time-to-speed guard
+#: (with a stiffer servo the law held the move back past ZV's time), which the plan respects in
+#: advance.
 TUNED = dataclasses.replace(PAPER, max_order=16, control_order_floor=16,
                             forgetting_factor=0.998, transient_samples=0,
                             control_weight=0.025, prediction_horizon=20, control_horizon=20,

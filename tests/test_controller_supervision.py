@@ -314,6 +314,32 @@ def test_the_law_fades_out_when_the_adaptation_window_ends():
     assert largest_step("fade") < 0.5 * largest_step("cut")
 
 
+def test_the_fade_is_a_linear_ramp_that_a_bad_sample_does_not_restart():
+    # The law stubbed to always ask for 1 V: what reaches the washout is the fade itself.
+    fade = 4
+    settings = _settings(excitation_hold_samples=10, control_when_quiet=False,
+                         quiet_fade_samples=fade, transient_samples=0,
+                         min_samples_after_cold_start=1)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    controller.core.compute = lambda *args, **kwargs: (1.0, lambda v: np.zeros(0), True, 0.5, "")
+    outputs, reasons = [], []
+
+    def run(references, samples=None):
+        for k, reference in enumerate(references):
+            controller.step(math.nan if k == samples else 0.001, reference, 1.0)
+            outputs.append(controller.last_record.law_output_v)
+            reasons.append(controller.last_record.fallback_reason)
+
+    run([1.0] * 30, samples=20)                    # a step, its window, the fade; a NaN at 20
+    assert outputs[:10] == [1.0] * 10                              # the window (10 samples)
+    assert outputs[10:10 + fade] == [(fade - i) / (fade + 1) for i in range(fade)]
+    assert outputs[10 + fade:] == [0.0] * (20 - fade)              # quiet, the NaN included
+    assert reasons[10 + fade:20] == ["quiet"] * (10 - fade)
+    assert reasons[20] == "measurement_not_finite" and reasons[21:] == ["quiet"] * 9
+    run([-1.0] * 12)                                               # the next event
+    assert outputs[30:40] == [1.0] * 10 and outputs[40] == fade / (fade + 1)
+
+
 def test_model_memory_restores_the_model_of_each_direction():
     settings = _settings(model_memory=True, transient_samples=0)
     identifier = ScriptedIdentifier(MODE_A, MODE_B)
