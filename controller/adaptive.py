@@ -838,13 +838,18 @@ class AdaptiveController:
             elif in_transient:
                 reason = "transient"
         fade = 1.0  # quiet_fade_samples: the law's output fades out as the dead zone begins
-        if not reason and not excited and not settings.control_when_quiet:
+        # quiet_control_ratio: outside the window the law still acts while the output
+        # vibrates (a disturbance in a dwell), without adapting the models.
+        vibrating = (settings.quiet_control_ratio > 0.0 and self.excitation is not None
+                     and self.excitation.power
+                     > settings.quiet_control_ratio ** 2 * self.excitation.floor)
+        if not reason and not excited and not vibrating and not settings.control_when_quiet:
             if self.fade > 0:
                 fade = self.fade / (settings.quiet_fade_samples + 1)
                 self.fade -= 1
             else:
                 reason = "quiet"
-        elif excited and math.isfinite(y):  # (a bad sample says nothing of excitation)
+        elif (excited or vibrating) and math.isfinite(y):  # (a bad sample tells nothing)
             self.fade = settings.quiet_fade_samples
         if (not reason and settings.prediction_error_ratio > 0.0
                 and self.prediction_error_power > settings.prediction_error_ratio * max(

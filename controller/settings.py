@@ -143,6 +143,13 @@ class ControllerSettings:
         Cut at once, the law's last output is a step of the correction, which
         kicks the arm as a small move would. Every excited sample starts the fade
         afresh; the washout goes on returning what it holds.
+    quiet_control_ratio : float
+        With ``control_when_quiet`` False: outside the adaptation window the law
+        still acts while the short-time RMS of the output (the dead zone's, over
+        ``excitation_window`` samples) exceeds this multiple of its noise floor, so
+        that a disturbance in a dwell is corrected; the models are not adapted then
+        (*not in the paper*; 0: off, both presets). Use it with the fade: cut at
+        once, the law's own kick switched it on again.
     detector_window_before : int
         N_1 of the variance F-test of eqs. 12-13 [samples] (paper: 50).
     detector_window_after : int
@@ -258,6 +265,7 @@ use_covariance_reset, use_fallback : bool
     excitation_hold_samples: int = 0
     control_when_quiet: bool = True
     quiet_fade_samples: int = 0
+    quiet_control_ratio: float = 0.0
     model_memory: bool = False
     rest_direction_lag_s: float = 0.0
     rest_direction_threshold_v: float = 0.02
@@ -381,6 +389,11 @@ use_covariance_reset, use_fallback : bool
         if isinstance(switches, bool) or not isinstance(switches, numbers.Integral) or switches < 0:
             raise ValueError("controller setting 'rest_direction_switches' must be an integer "
                              f">= 0 (0: no limit), got {self.rest_direction_switches!r}")
+        ratio = self.quiet_control_ratio
+        if not (isinstance(ratio, (int, float)) and not isinstance(ratio, bool)
+                and (ratio == 0.0 or ratio > 1.0)):
+            raise ValueError("controller setting 'quiet_control_ratio' must be 0 (off) or > 1, "
+                             f"got {ratio!r}")
         fade = self.quiet_fade_samples
         if isinstance(fade, bool) or not isinstance(fade, numbers.Integral) or fade < 0:
             raise ValueError("controller setting 'quiet_fade_samples' must be an integer >= 0 "

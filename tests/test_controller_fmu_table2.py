@@ -148,6 +148,32 @@ def test_the_law_fading_out_does_not_kick_the_arm_at_the_end_of_the_window(tmp_p
     assert settling["cut"] > 0.4 * settling["none"], settling
 
 
+def test_a_kick_in_the_dwell_is_corrected_with_quiet_control_ratio(tmp_path):
+    # A 200 N, 5 ms push on the carriage 2 s into the last dwell. The tuned preset is
+    # quiet there and lets the arm ring as without control (about 0.95 s to settle);
+    # with quiet_control_ratio 3 the law comes back while the arm rings (0.49 s).
+    with open(builtin_scenario("paper_table2_cycles.yaml")) as file:
+        data = yaml.safe_load(file)
+    data["motion"]["cycles"] = 3
+    data["events"] = [{"time": 41.0, "variable": "plant.disturbance_force", "action": "override",
+                       "value": 200.0},
+                      {"time": 41.005, "variable": "plant.disturbance_force", "action": "reset"}]
+    path = tmp_path / "kick.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    scenario = load_scenario(path)
+    settled = {}
+    for name, parameters in (("tuned", {"preset": "tuned"}),
+                             ("ratio", {"preset": "tuned", "quiet_control_ratio": 3.0})):
+        log = read_log(run_case(scenario, CaseSpec(name, "adaptive", parameters),
+                                out_dir=tmp_path).log_path)
+        t, y = log.signal("controller.measurement")
+        after = t >= 41.0
+        ringing = np.flatnonzero(np.abs(y[after] - np.mean(y[t < 1.0])) >= 0.1)
+        settled[name] = t[after][ringing[-1]] - 41.0
+    assert settled["tuned"] > 0.8, settled  # nothing corrects it
+    assert settled["ratio"] < 0.7 * settled["tuned"], settled
+
+
 def test_the_log_shows_the_models_scheduled_at_rest_turning_once_per_rest(runs):
     log = read_log(runs["tuned"].log_path)
     t, regime = log.signal("controller.model_regime")
