@@ -34,12 +34,16 @@ def _last(metrics, label):
     return [e for e in metrics.events if e.label == label][-1]
 
 
+def _centred_measurement(result):
+    """(t, y): the logged measurement minus its mean over the initial rest (1 s)."""
+    t, y = read_log(result.log_path).signal("controller.measurement")
+    return t, y - np.mean(y[t < 1.0 - 1e-9])
+
+
 def _j_from_log(result, event):
-    log = read_log(result.log_path)
-    t, y = log.signal("controller.measurement")
-    baseline = np.mean(y[t < 1.0 - 1e-9])
+    t, y = _centred_measurement(result)
     k0 = int(np.searchsorted(t, event.time_s - 1e-9))
-    return float(np.sum((y[k0:k0 + 256] - baseline) ** 2))
+    return float(np.sum(y[k0:k0 + 256] ** 2))
 
 
 def test_tuned_adaptive_beats_the_papers_improvement_in_every_column(runs):
@@ -95,16 +99,15 @@ def test_at_extension_0_the_rest_does_not_creep(tmp_path):
             assert event.rise_time_s is not None and event.rise_time_s <= zv_rise, event
 
 
-def _late_rms_from_log(result, index):
-    """RMS of y after event `index`'s J(s) window up to the next event, from the log (numpy)."""
-    log = read_log(result.log_path)
-    t, y = log.signal("controller.measurement")
-    baseline = np.mean(y[t < 1.0 - 1e-9])
-    events = result.metrics.events
-    k0 = int(np.searchsorted(t, events[index].time_s - 1e-9)) + 256
-    k1 = int(np.searchsorted(t, events[index + 1].time_s - 1e-9)) if index + 1 < len(events) else t.size
-    assert k1 > k0, "no samples after the J(s) window"
-    return float(np.sqrt(np.mean((y[k0:k1] - baseline) ** 2)))
+def _late_rms_from_log(result):
+    """RMS of y after each event's J(s) window up to the next event, from the log (numpy)."""
+    t, y = _centred_measurement(result)
+    starts = [int(np.searchsorted(t, e.time_s - 1e-9)) for e in result.metrics.events] + [t.size]
+    out = []
+    for k0, k1 in zip(starts[:-1], starts[1:]):
+        assert k1 > k0 + 256, "no samples after the J(s) window"
+        out.append(float(np.sqrt(np.mean(y[k0 + 256:k1] ** 2))))
+    return out
 
 
 def test_after_the_j_window_the_controller_does_not_feed_the_noise_back(runs, tmp_path):
@@ -119,13 +122,15 @@ def test_after_the_j_window_the_controller_does_not_feed_the_noise_back(runs, tm
                                                                 "control_when_quiet": True}),
                       out_dir=tmp_path)
     last = range(len(runs["tuned"].metrics.events) - 4, len(runs["tuned"].metrics.events))
+    late = {name: _late_rms_from_log(result)
+            for name, result in (("tuned", runs["tuned"]), ("zv", runs["zv"]), ("always", always))}
     for index in last:
-        tuned = _late_rms_from_log(runs["tuned"], index)
+        tuned = late["tuned"][index]
         assert tuned == pytest.approx(runs["tuned"].metrics.events[index].late_rms_v, rel=1e-9)
         label = runs["tuned"].metrics.events[index].label
         assert 0.9 * sigma <= tuned <= 2.0 * sigma, (label, tuned, sigma)  # seed 1: 1.05-1.50
-        assert tuned < _late_rms_from_log(runs["zv"], index), label
-        assert tuned < _late_rms_from_log(always, index), label     # 0.0075-0.019 V
+        assert tuned < late["zv"][index], label
+        assert tuned < late["always"][index], label     # 0.0075-0.019 V
     # The J(s) of the first 0.64 s is no worse for it (seed 1: within 5 % in every column).
     for index in last:
         assert _j_from_log(runs["tuned"], runs["tuned"].metrics.events[index]) <= 1.05 * _j_from_log(
@@ -164,11 +169,10 @@ def test_a_kick_in_the_dwell_is_corrected_with_quiet_control_ratio(tmp_path):
     settled = {}
     for name, parameters in (("tuned", {"preset": "tuned"}),
                              ("ratio", {"preset": "tuned", "quiet_control_ratio": 3.0})):
-        log = read_log(run_case(scenario, CaseSpec(name, "adaptive", parameters),
-                                out_dir=tmp_path).log_path)
-        t, y = log.signal("controller.measurement")
+        t, y = _centred_measurement(run_case(scenario, CaseSpec(name, "adaptive", parameters),
+                                             out_dir=tmp_path))
         after = t >= 41.0
-        ringing = np.flatnonzero(np.abs(y[after] - np.mean(y[t < 1.0])) >= 0.1)
+        ringing = np.flatnonzero(np.abs(y[after]) >= 0.1)
         settled[name] = t[after][ringing[-1]] - 41.0
     assert settled["tuned"] > 0.8, settled  # nothing corrects it
     assert settled["ratio"] < 0.7 * settled["tuned"], settled

@@ -347,26 +347,27 @@ def test_with_quiet_control_ratio_a_vibration_in_the_dwell_brings_the_law_back()
     settings = _settings(excitation_hold_samples=10, control_when_quiet=False,
                          quiet_fade_samples=4, quiet_control_ratio=3.0, transient_samples=0,
                          min_samples_after_cold_start=1)
-    identifier = ScriptedIdentifier(MODE_A, MODE_B)
-    controller = AdaptiveController(settings, identifier)
-    controller.core.compute = lambda *args, **kwargs: (1.0, lambda v: np.zeros(0), True, 0.5, "")
-    rng = np.random.default_rng(2)
-    outputs, adapted = [], []
-    for k in range(200):  # a step, then noise; a 17 Hz burst from sample 60 to 90
-        burst = 0.5 * np.sin(2 * np.pi * 17 * k / 400) if 60 <= k < 90 else 0.0
-        controller.step(0.002 * rng.normal() + burst, 1.0, 1.0)
-        outputs.append(controller.last_record.law_output_v)
-        adapted.append(identifier.adapted[-1])
+
+    def run(settings):
+        """Law outputs and adaptation flags: a step, then noise, a 17 Hz burst at 60-90."""
+        identifier = ScriptedIdentifier(MODE_A, MODE_B)
+        controller = AdaptiveController(settings, identifier)
+        controller.core.compute = lambda *args, **kwargs: (1.0, lambda v: np.zeros(0), True,
+                                                           0.5, "")
+        rng = np.random.default_rng(2)
+        outputs = []
+        for k in range(200):
+            burst = 0.5 * np.sin(2 * np.pi * 17 * k / 400) if 60 <= k < 90 else 0.0
+            controller.step(0.002 * rng.normal() + burst, 1.0, 1.0)
+            outputs.append(controller.last_record.law_output_v)
+        return outputs, identifier.adapted
+
+    outputs, adapted = run(settings)
     assert outputs[20:60] == [0.0] * 40                      # quiet after the window and fade
     assert max(outputs[61:90]) == 1.0 and not any(adapted[60:200])  # back, models kept
     assert outputs[-1] == 0.0                                 # and gone once it died down
-    off = AdaptiveController(dataclasses.replace(settings, quiet_control_ratio=0.0), identifier)
-    off.core.compute = controller.core.compute
-    rng = np.random.default_rng(2)
-    for k in range(200):
-        burst = 0.5 * np.sin(2 * np.pi * 17 * k / 400) if 60 <= k < 90 else 0.0
-        off.step(0.002 * rng.normal() + burst, 1.0, 1.0)
-        assert k < 14 or off.last_record.law_output_v == 0.0  # without it: never back
+    outputs, _ = run(dataclasses.replace(settings, quiet_control_ratio=0.0))
+    assert outputs[14:] == [0.0] * 186                        # without it: never back
 
 
 def test_model_memory_restores_the_model_of_each_direction():
