@@ -11,6 +11,14 @@ most 3 % of the step withheld), to minimise
 * a p-norm of the accelerometer, ``sum_i |y_i|^p + R ...``, by iteratively reweighted least
   squares (the weights ``|y_i|^(p - 2)``, damped by half at each of 40 iterations).
 
+Then the same costs (J, p = 4) with the guard on the command replaced by a constraint on the
+carriage speed itself: from the sample ZV's move is at 95 % speed on (44.8 ms,
+``docs/results.md``: the 45.0 ms sample, as ``docs/tradeoff.py``'s linear programme), the
+speed stays at 95 % or more of the change; it never reverses (a start does not go backwards,
+a stop not past standstill) and the command stays in the D/A range. This is what a law that
+knew the carriage speed could do (session 15; ``docs/controller.md``); these take SLSQP
+about a minute.
+
 It prints the peak-to-peak and J reductions against no control per column, start(+X) /
 stop(+X) / start(-X) / stop(-X), and the controller sample at which the carriage is at 95 %
 of its speed after each start (ZV's time to speed is 44.8 ms). The figures are quoted in
@@ -22,6 +30,7 @@ import pathlib
 import sys
 
 import numpy as np
+import scipy.optimize
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from tradeoff import SCENARIO  # noqa: E402  (the same scenario as the other bounds)
@@ -33,6 +42,8 @@ from cmmvib.controller.settings import TUNED  # noqa: E402
 from cmmvib.cosim.scenario import load_scenario  # noqa: E402
 
 SAMPLES = 256
+#: ZV's time to 95 % speed on this scenario [ms] (docs/results.md), the time-to-speed budget.
+ZV_TIME_TO_SPEED_MS = 44.8
 
 
 def events():
@@ -67,6 +78,42 @@ def optimum(event, weights_of, weight=TUNED.control_weight, iterations=1):
     return y, levels_to_outputs(speed) @ (1.0 + c)
 
 
+def speed_constrained(event, p=2, weight=TUNED.control_weight, iterations=30,
+                      dac_limit_v=10.0, sample_ms=2.5):
+    """(accelerometer, speed fraction) of the command minimising J (p = 2) or the p-norm
+    under the speed constraint of the module docstring instead of the command guard."""
+    accel, speed, before, after, _ = event
+    step = after - before
+    Y = step * levels_to_outputs(accel)
+    V = levels_to_outputs(speed)
+    budget = int(np.ceil(ZV_TIME_TO_SPEED_MS / sample_ms))
+    stop = abs(after) < abs(before)
+    # In units of the step, w = 1 + c the command level; at speed: V w >= 0.95 from the
+    # budget on; no reversal: V w >= 0 (start) or V w <= 1 (stop).
+    a_ineq = np.vstack([V[budget:], -V if stop else V])
+    b_ineq = np.r_[np.full(SAMPLES - budget, 0.95), np.full(SAMPLES, -1.0 if stop else 0.0)]
+    low, high = sorted(((-dac_limit_v - before) / step, (dac_limit_v - before) / step))
+    w = np.ones(SAMPLES)
+    levels = np.ones(SAMPLES)
+    for _ in range(1 if p == 2 else iterations):
+        r = weight * step * step * w.mean()
+        hessian = Y.T @ (w[:, None] * Y) + r * np.eye(SAMPLES)
+        # The cost of the levels: 1/2 w^T H w - r sum(w) (r (w - 1)^2 on the correction).
+        result = scipy.optimize.minimize(
+            lambda x: 0.5 * x @ hessian @ x - r * x.sum(), levels,
+            jac=lambda x: hessian @ x - r, method="SLSQP",
+            bounds=[(low, high)] * SAMPLES,
+            constraints=[{"type": "ineq", "fun": lambda x: a_ineq @ x - b_ineq,
+                          "jac": lambda x: a_ineq}],
+            options={"maxiter": 300, "ftol": 1e-12})
+        if not result.success:
+            raise RuntimeError(f"SLSQP did not converge: {result.message}")
+        levels = result.x
+        y = Y @ levels
+        w = 0.5 * w + 0.5 * np.maximum(np.abs(y) / np.abs(y).max(), 1e-3) ** (p - 2)
+    return Y @ levels, V @ levels
+
+
 def report(label, results, none):
     ptp = [100 * (1 - np.ptp(y) / np.ptp(n)) for (y, _), n in zip(results, none)]
     j = [100 * (1 - (y @ y) / (n @ n)) for (y, _), n in zip(results, none)]
@@ -89,6 +136,9 @@ def main():
         def reweight(w, y, p=p):
             return 0.5 * w + 0.5 * np.maximum(np.abs(y) / np.abs(y).max(), 1e-3) ** (p - 2)
         report(f"p-norm, p = {p}", [optimum(e, reweight, iterations=40) for e in columns], none)
+    for p in (2, 4):
+        report(f"{'J' if p == 2 else f'p-norm, p = {p}'}, speed constraint",
+               [speed_constrained(e, p) for e in columns], none)
 
 
 if __name__ == "__main__":
