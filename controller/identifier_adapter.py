@@ -145,9 +145,11 @@ class IdentAdapter(OnlineIdentifier):
     def update(self, u_previous, y, adapt=True):
         """Feed one sample; return an :class:`IdentifierStep` (``adapt=False``: keep the models)."""
         identifier = self.identifier
-        step = identifier.update(y, u_previous, adapt)
+        # advance(), not update(): the controller reads one model (below), so the
+        # selected order's parameters and the copy of U and D are not needed.
+        residual, mean, events = identifier.advance(y, u_previous, adapt)
         alarms = []
-        for event in step.events:
+        for event in events:
             switch = self._DETECTOR_KINDS.get(event.kind)
             if switch is not None and self._enabled[switch]:
                 alarms.append(DetectorEvent(event.kind, float(event.statistic),
@@ -157,13 +159,11 @@ class IdentAdapter(OnlineIdentifier):
             "cusum_high": float(identifier.cusum.high),
             "cusum_low": float(identifier.cusum.low),
         }
-        order, a, b = step.order, step.a, step.b
-        if order < self.control_order_floor:
-            order = self.control_order_floor
-            a, b = identifier.estimator.parameters(order)
-        return IdentifierStep(order, a, b, float(step.residual),
-                              float(step.mean_estimate), not step.frozen, tuple(alarms),
-                              statistics, step.order)
+        tested = identifier.order
+        order = max(tested, self.control_order_floor)
+        a, b = identifier.estimator.parameters(order)
+        return IdentifierStep(order, a, b, float(residual), float(mean), not identifier.frozen,
+                              tuple(alarms), statistics, tested)
 
 
 def make_identifier(settings):

@@ -188,6 +188,38 @@ class OnlineIdentifier:
         DataError
             If ``y`` or ``u_previous`` is not a finite number (names the sample).
         """
+        residual, mean, events = self.advance(y, u_previous, adapt)
+        order = self.selector.order
+        a, b = self.estimator.parameters(order)
+        unit, diagonal = self.estimator.snapshot()
+        return IdentificationStep(
+            sample=self.sample,
+            order=order,
+            a=a,
+            b=b,
+            residual=residual,
+            frozen=self.frozen,
+            events=events,
+            mean_estimate=mean,
+            _unit=unit,
+            _diagonal=diagonal,
+        )
+
+    def advance(self, y, u_previous, adapt=True):
+        """Process one sample as :meth:`update` does, without building its step.
+
+        For a caller that reads only the model it needs afterwards, with
+        ``estimator.parameters(order)``, :attr:`order` and :attr:`frozen` (the
+        controller, at every sample): :meth:`update` also reads the selected order's
+        parameters and copies U and D for :attr:`IdentificationStep.models`.
+        Parameters and errors: as :meth:`update`.
+
+        Returns
+        -------
+        tuple
+            (residual, mean_estimate, events): the fields of the same names of
+            :class:`IdentificationStep` (events a list).
+        """
         y = float(y)
         u_previous = float(u_previous)
         sample = self.sample + 1
@@ -246,18 +278,4 @@ class OnlineIdentifier:
         event = self.cusum.update(residual, sample, armed)
         if event is not None:
             events.append(event)
-        order = selector.order
-        a, b = estimator.parameters(order)
-        unit, diagonal = estimator.snapshot()
-        return IdentificationStep(
-            sample=sample,
-            order=order,
-            a=a,
-            b=b,
-            residual=residual,
-            frozen=self.frozen,
-            events=events,
-            mean_estimate=mean,
-            _unit=unit,
-            _diagonal=diagonal,
-        )
+        return residual, mean, events
