@@ -186,6 +186,11 @@ class PredictiveLaw:
     weighted_response: np.ndarray | None = None
     plan_hessian: np.ndarray | None = None
 
+    # The evaluations at every sample (the free response, the command, the plan) take their
+    # products with ndarray.dot rather than @: for these contiguous float arrays both make
+    # the same BLAS call, so the same result to the bit, and dot skips the ufunc dispatch
+    # of @, about 1 us a product.
+
     def _plan(self, free, state, command):
         """The moves of the plan for the free response `free` (``F x + f``), with u(k)
         replaced by `command`."""
@@ -195,12 +200,12 @@ class PredictiveLaw:
 
     def _moves(self, free, state):
         if self.weighted is not None:
-            free = np.concatenate((free, self.weighted.free @ state))
-        return -(self.plan_gain @ free)
+            free = np.concatenate((free, self.weighted.free.dot(state)))
+        return -self.plan_gain.dot(free)
 
     def _free(self, state, known):
         """``F x + f``: the predicted outputs without any move."""
-        free = self.matrices.free @ state
+        free = self.matrices.free.dot(state)
         return free if known is None else free + known
 
     def plan(self, state, known=None):
@@ -252,7 +257,7 @@ class PredictiveLaw:
 
     def plan_outputs(self, state, moves, known=None):
         """Predicted outputs y(k+1|k)..y(k+N_p|k) for the given moves (N_u > 1 only)."""
-        return self._free(state, known) + self.plan_response @ moves
+        return self._free(state, known) + self.plan_response.dot(moves)
 
     def known_response_to(self, future):
         """Response f of the predicted outputs to a known input sequence.
@@ -285,9 +290,9 @@ class PredictiveLaw:
         -------
         float
         """
-        value = self.state_gain @ state
+        value = self.state_gain.dot(state)
         if known is not None:
-            value += self.known_gain @ known
+            value += self.known_gain.dot(known)
         return -float(value)
 
     def predicted_outputs(self, state, command, known=None):
@@ -299,7 +304,7 @@ class PredictiveLaw:
         free = self._free(state, known)
         if self.plan_gain is None:
             return free + self.matrices.forced * command
-        return free + self.plan_response @ self._plan(free, state, command)
+        return free + self.plan_response.dot(self._plan(free, state, command))
 
     def cost(self, state, command, known=None):
         """J(k) = 1/2 (sum_i y(k+i|k)^2 + R u^2), the cost equation 10 minimises.
