@@ -127,3 +127,34 @@ def test_mean_removal_keeps_the_parameters_under_a_sensor_offset():
             assert step.mean_estimate == pytest.approx(0.3 + np.mean(y), abs=1e-12)
     assert errors[True] < 0.01
     assert errors[False] > 3 * errors[True]
+
+
+def test_advance_takes_the_same_path_as_update():
+    """advance() (the controller's call) is update() without building the step: fed the
+    same samples, with a variance step and dead-zone samples, both identifiers report the
+    same residuals, means and events and end with the same models, bit for bit."""
+    rng = np.random.default_rng(8)
+    count = 1200
+    u = rng.standard_normal(count)
+    noise = 0.01 * rng.standard_normal(count)
+    noise[800:] *= 5.0
+    y = np.zeros(count)
+    for t in range(2, count):
+        y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] + noise[t] + 0.1
+    settings = IdentifierSettings(max_order=6)
+    updated, advanced = OnlineIdentifier(settings), OnlineIdentifier(settings)
+    kinds = set()
+    for t in range(count):
+        adapt = t % 7 != 3
+        step = updated.update(y[t], u[t - 1] if t else 0.0, adapt)
+        residual, mean, events = advanced.advance(y[t], u[t - 1] if t else 0.0, adapt)
+        assert (residual, mean) == (step.residual, step.mean_estimate)
+        assert [(e.kind, e.sample) for e in events] == [(e.kind, e.sample) for e in step.events]
+        assert (advanced.order, advanced.frozen, advanced.sample) == (step.order, step.frozen,
+                                                                       step.sample)
+        kinds.update(e.kind for e in events)
+    assert "variance_change" in kinds  # the events path was exercised
+    for order in range(1, 7):
+        a1, b1 = updated.estimator.parameters(order)
+        a2, b2 = advanced.estimator.parameters(order)
+        assert np.array_equal(a1, a2) and np.array_equal(b1, b2)
