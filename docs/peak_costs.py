@@ -1,6 +1,6 @@
 """Peak-aware costs on the exact plant: what they buy towards the peak-to-peak point.
 
-    python docs/peak_costs.py        # about 15 s
+    python docs/peak_costs.py        # about 1 minute (15 s without the speed constraint)
 
 On the noise-free step responses of ``scenarios/paper_table2.yaml`` (as ``docs/tradeoff.py``
 and ``controller/limits.py`` use them), every command value of the 256-sample window is
@@ -16,8 +16,8 @@ carriage speed itself: from the sample ZV's move is at 95 % speed on (44.8 ms,
 ``docs/results.md``: the 45.0 ms sample, as ``docs/tradeoff.py``'s linear programme), the
 speed stays at 95 % or more of the change; it never reverses (a start does not go backwards,
 a stop not past standstill) and the command stays in the D/A range. This is what a law that
-knew the carriage speed could do (session 15; ``docs/controller.md``); these take SLSQP
-about a minute.
+knew the carriage speed could do (session 15; ``docs/controller.md``). SLSQP solves these, in
+most of the minute the script takes.
 
 It prints the peak-to-peak and J reductions against no control per column, start(+X) /
 stop(+X) / start(-X) / stop(-X), and the controller sample at which the carriage is at 95 %
