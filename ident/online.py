@@ -227,7 +227,7 @@ class OnlineIdentifier:
             column = "y" if not math.isfinite(y) else "u_previous"
             raise DataError(
                 f"non-finite value {y if column == 'y' else u_previous!r} passed to "
-                "OnlineIdentifier.update; clean or drop the sample before identifying",
+                "OnlineIdentifier.update/advance; clean or drop the sample before identifying",
                 row=sample, column=column,
             )
         self.sample = sample

@@ -130,9 +130,12 @@ def test_mean_removal_keeps_the_parameters_under_a_sensor_offset():
 
 
 def test_advance_takes_the_same_path_as_update():
-    """advance() (the controller's call) is update() without building the step: fed the
-    same samples, with a variance step and dead-zone samples, both identifiers report the
-    same residuals, means and events and end with the same models, bit for bit."""
+    """advance() (the controller's call) and update() (the public one, which builds its step
+    on top of advance) stay one path: fed the same samples, with a variance step and
+    dead-zone samples, both identifiers report the same residuals, means, events and order
+    and end with the same models, bit for bit. (This guards against the two drifting apart;
+    that the controller's call behaves as before session 15 was checked against 27829ad's
+    code by a review, on 3000 samples with order floors and each detector switched off.)"""
     rng = np.random.default_rng(8)
     count = 1200
     u = rng.standard_normal(count)
