@@ -31,8 +31,9 @@ SOURCE = Path(__file__).with_name("udls_kernel.c")
 # Bit-for-bit the arithmetic of the Python loops it replaced: no fused multiply-add.
 # -O3 (the last -O wins) vectorises the kernels' element-wise loops, such as the rows of
 # the law's matrix products and the QR step's reflections: a fifth off the closed-loop
-# check. It keeps IEEE arithmetic (no reassociation without -ffast-math), so the results
-# stay bit for bit those of -O2.
+# check. It keeps IEEE arithmetic: without -ffast-math GCC does not reassociate, and the
+# sums it vectorises it folds in their sequential order, so the results stay bit for bit
+# those of -O2.
 _FLAGS = [*CFLAGS, "-O3", "-ffp-contract=off", "-fvisibility=default"]
 
 
