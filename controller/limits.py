@@ -37,7 +37,7 @@ import scipy.optimize
 from cmmvib.controller.bounded_qp import solve_bounded_qp
 
 __all__ = ["LeastPeakToPeak", "least_peak_to_peak", "levels_to_outputs", "LeastEnergy",
-           "least_energy"]
+           "least_energy", "speed_change_rules"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,26 +136,17 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
     if guard_samples is not None and not (0 <= guard_samples < n and 0 <= guard_fraction <= 1):
         raise ValueError(f"guard_samples must be in 0..{n - 1} and guard_fraction in [0, 1], "
                          f"got {guard_samples}, {guard_fraction}")
-    # At a start the speed change may not go below 0 (backwards), at a stop not above 1
-    # (past standstill).
-    stop = abs(after_v) < abs(before_v)
-    reversal = 1.0 if stop else -1.0
     # In units of the step: w = (u - before) / step, 0 before the step, 1 for the plain step.
     Y = step * levels_to_outputs(accel_step)
-    V = levels_to_outputs(speed_step)
-    C = step * levels_to_outputs(current_step, current_substeps)
-    zeros = np.zeros((C.shape[0], 2))
-    rows = n - budget_samples
+    rules, limits, (low, high) = speed_change_rules(
+        speed_step, current_step, before_v=before_v, after_v=after_v,
+        budget_samples=budget_samples, command_limit_v=command_limit_v,
+        current_limit_a=current_limit_a, base_current_a=base_current_a,
+        current_substeps=current_substeps, speed_fraction=speed_fraction)
     a_ub = np.vstack([np.c_[Y, -np.ones(n), np.zeros(n)],        # y <= z_max
                       np.c_[-Y, np.zeros(n), np.ones(n)],        # y >= z_min
-                      np.c_[-V[budget_samples:], np.zeros((rows, 2))],
-                      np.c_[reversal * V, np.zeros((n, 2))],        # no reversal
-                      np.c_[C, zeros], np.c_[-C, zeros]])
-    b_ub = np.r_[np.zeros(2 * n), -speed_fraction * np.ones(rows),
-                 (1.0 if stop else 0.0) * np.ones(n),
-                 (current_limit_a - base_current_a) * np.ones(C.shape[0]),
-                 (current_limit_a + base_current_a) * np.ones(C.shape[0])]
-    low, high = sorted(((-command_limit_v - before_v) / step, (command_limit_v - before_v) / step))
+                      np.c_[rules, np.zeros((rules.shape[0], 2))]])
+    b_ub = np.r_[np.zeros(2 * n), limits]
     if command_range is not None:
         low, high = max(low, float(command_range[0])), min(high, float(command_range[1]))
         if not low <= high:
@@ -170,8 +161,52 @@ def least_peak_to_peak(accel_step, speed_step, current_step, *, before_v, after_
     if result.status != 0:
         raise RuntimeError(f"the least-peak-to-peak programme has no solution: {result.message}")
     w = result.x[:n]
-    return LeastPeakToPeak(float(result.fun), before_v + step * w, Y @ w, V @ w,
-                           base_current_a + C @ w)
+    return LeastPeakToPeak(float(result.fun), before_v + step * w, Y @ w,
+                           levels_to_outputs(speed_step) @ w,
+                           base_current_a + step * levels_to_outputs(current_step,
+                                                                     current_substeps) @ w)
+
+
+def speed_change_rules(speed_step, current_step, *, before_v, after_v, budget_samples,
+                       command_limit_v, current_limit_a, base_current_a=0.0, current_substeps=1,
+                       speed_fraction=0.95, current_samples=None):
+    """The rules of :func:`least_peak_to_peak` on the command levels, for other costs too.
+
+    The levels are ``w = (u - before) / step`` (0 before the step, 1 for the plain step).
+
+    Parameters
+    ----------
+    speed_step, current_step, before_v, after_v, budget_samples, command_limit_v,
+    current_limit_a, base_current_a, current_substeps, speed_fraction
+        As :func:`least_peak_to_peak`.
+    current_samples : int, optional
+        Keep the current within its limit over the first this many controller samples
+        only (None: the whole window).
+
+    Returns
+    -------
+    tuple
+        ``(A, b, (low, high))``: ``A w <= b`` holds the speed at `speed_fraction` from
+        `budget_samples` on, no reversal and the servo current within its limit; low and
+        high bound every level to the D/A range.
+    """
+    step = _step(before_v, after_v)
+    n = np.asarray(speed_step).size
+    # At a start the speed change may not go below 0 (backwards), at a stop not above 1
+    # (past standstill).
+    stop = abs(after_v) < abs(before_v)
+    reversal = 1.0 if stop else -1.0
+    V = levels_to_outputs(speed_step)
+    C = step * levels_to_outputs(current_step, current_substeps)
+    if current_samples is not None:
+        C = C[:int(current_samples) * int(current_substeps)]
+    rows = n - budget_samples
+    A = np.vstack([-V[budget_samples:], reversal * V, C, -C])
+    b = np.r_[-speed_fraction * np.ones(rows), (1.0 if stop else 0.0) * np.ones(n),
+              (current_limit_a - base_current_a) * np.ones(C.shape[0]),
+              (current_limit_a + base_current_a) * np.ones(C.shape[0])]
+    low, high = sorted(((-command_limit_v - before_v) / step, (command_limit_v - before_v) / step))
+    return A, b, (low, high)
 
 
 @dataclasses.dataclass(frozen=True)

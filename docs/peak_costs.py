@@ -30,6 +30,7 @@ docs/controller.md ("Tried in session 13", with the J-minimising command of
 
 import pathlib
 import sys
+from typing import NamedTuple
 
 import numpy as np
 import scipy.optimize
@@ -39,7 +40,7 @@ from tradeoff import CURRENT_MARGIN, SCENARIO  # noqa: E402  (the same scenario 
 
 from cmmvib.calibrate.replay import step_responses  # noqa: E402
 from cmmvib.controller.bounded_qp import solve_bounded_qp  # noqa: E402
-from cmmvib.controller.limits import levels_to_outputs  # noqa: E402
+from cmmvib.controller.limits import levels_to_outputs, speed_change_rules  # noqa: E402
 from cmmvib.controller.settings import TUNED  # noqa: E402
 from cmmvib.cosim.scenario import load_scenario  # noqa: E402
 from cmmvib.fmus.build import parameter_start_values  # noqa: E402
@@ -52,32 +53,52 @@ ZV_TIME_TO_SPEED_MS = 44.8
 CURRENT_SAMPLES = 64
 
 
+class Column(NamedTuple):
+    """One event column: the unit step responses and the step."""
+
+    accel: np.ndarray  # accelerometer per volt of command step, at the controller samples
+    speed: np.ndarray  # speed fraction per unit step
+    before: float  # reference before and after the step [V]
+    after: float
+    guard: int  # the tuned guard's first sample
+    current: np.ndarray  # servo current per volt at the fine steps [A/V]
+    base_current: float  # servo current before the step [A]
+    sample_s: float  # controller sample time
+    dac_limit_v: float
+
+
 def events():
-    """(accelerometer and speed-fraction step responses, before, after, guard sample, servo
-    current step response at the fine steps [A/V], current before the step [A]) per column."""
+    """The four columns, start(+X) / stop(+X) / start(-X) / stop(-X)."""
     out = []
     for move in load_scenario(SCENARIO).motion.moves:
         scenario = load_scenario(SCENARIO, overrides=[
             f"plant.parameters.initial_direction={float(move.direction)}"])
         signed = move.direction * move.command_v
         responses = step_responses(scenario, signed, SAMPLES)
-        guard = round(TUNED.speed_guard_s / (scenario.controller_step_ns * 1e-9))
+        sample_s = scenario.controller_step_ns * 1e-9
+        guard = round(TUNED.speed_guard_s / sample_s)
         current = responses.fine["servo.motor_current"]
         running = responses.final["servo.motor_current"]
         for before, after, base in ((0.0, signed, 0.0), (signed, 0.0, running)):
-            out.append((responses.accel, responses.speed_fraction, before, after, guard,
-                        current, base))
+            out.append(Column(responses.accel, responses.speed_fraction, before, after, guard,
+                              current, base, sample_s, scenario.dac_range_v))
     return out
+
+
+def p_norm_weights(p):
+    """The reweighting of a p-norm: ``|y_i|^(p - 2)`` (scaled, floored), damped by half."""
+    def reweight(w, y):
+        return 0.5 * w + 0.5 * np.maximum(np.abs(y) / np.abs(y).max(), 1e-3) ** (p - 2)
+    return reweight
 
 
 def optimum(event, weights_of, weight=TUNED.control_weight, iterations=1):
     """(accelerometer, speed fraction) of the command minimising the weighted cost."""
-    accel, speed, before, after, guard = event[:5]
-    step = after - before
-    Y = step * levels_to_outputs(accel)
+    step = event.after - event.before
+    Y = step * levels_to_outputs(event.accel)
     n = Y.shape[1]
     lower = np.full(n, -np.inf)
-    lower[guard:] = -TUNED.speed_guard_fraction
+    lower[event.guard:] = -TUNED.speed_guard_fraction
     w = np.ones(SAMPLES)
     for _ in range(iterations):
         hessian = Y.T @ (w[:, None] * Y) + weight * step * step * w.mean() * np.eye(n)
@@ -85,32 +106,27 @@ def optimum(event, weights_of, weight=TUNED.control_weight, iterations=1):
         c = solve_bounded_qp(hessian, gradient, lower, np.full(n, np.inf)).x
         y = Y @ (1.0 + c)
         w = weights_of(w, y)
-    return y, levels_to_outputs(speed) @ (1.0 + c)
+    return y, levels_to_outputs(event.speed) @ (1.0 + c)
 
 
-def speed_constrained(event, p=2, weight=TUNED.control_weight, iterations=30,
-                      dac_limit_v=10.0, sample_ms=2.5):
-    """(accelerometer, speed fraction) of the command minimising J (p = 2) or the p-norm
-    under the speed constraint of the module docstring instead of the command guard."""
-    accel, speed, before, after, _, current, base = event
-    step = after - before
-    Y = step * levels_to_outputs(accel)
-    V = levels_to_outputs(speed)
-    substeps = current.size // SAMPLES
-    C = step * levels_to_outputs(current, substeps)[:CURRENT_SAMPLES * substeps]
-    limit = CURRENT_MARGIN * parameter_start_values("ServoLoop")["current_limit"]
-    budget = int(np.ceil(ZV_TIME_TO_SPEED_MS / sample_ms))
-    stop = abs(after) < abs(before)
-    # x: the command level in units of the step (1: the plain step); at speed: V x >= 0.95
-    # from the budget on; no reversal: V x >= 0 (start) or V x <= 1 (stop); the servo
-    # current within the limit: |base + C x| <= limit (as controller/limits.py's programme).
-    a_ineq = np.vstack([V[budget:], -V if stop else V, -C, C])
-    b_ineq = np.r_[np.full(SAMPLES - budget, 0.95), np.full(SAMPLES, -1.0 if stop else 0.0),
-                   np.full(C.shape[0], base - limit), np.full(C.shape[0], -base - limit)]
-    low, high = sorted(((-dac_limit_v - before) / step, (dac_limit_v - before) / step))
+def speed_constrained(event, weights_of, weight=TUNED.control_weight, iterations=1):
+    """(accelerometer, speed fraction) of the command minimising the weighted cost, as
+    :func:`optimum`, under the rules of ``limits.least_peak_to_peak`` (the speed, no
+    reversal, the D/A range, the current over the first `CURRENT_SAMPLES`) instead of
+    the command guard."""
+    step = event.after - event.before
+    Y = step * levels_to_outputs(event.accel)
+    # x: the command level in units of the step (1: the plain step); A x <= b.
+    A, b, (low, high) = speed_change_rules(
+        event.speed, event.current, before_v=event.before, after_v=event.after,
+        budget_samples=int(np.ceil(ZV_TIME_TO_SPEED_MS * 1e-3 / event.sample_s)),
+        command_limit_v=event.dac_limit_v,
+        current_limit_a=CURRENT_MARGIN * parameter_start_values("ServoLoop")["current_limit"],
+        base_current_a=event.base_current, current_substeps=event.current.size // SAMPLES,
+        current_samples=CURRENT_SAMPLES)
     w = np.ones(SAMPLES)
     levels = np.ones(SAMPLES)
-    for _ in range(1 if p == 2 else iterations):
+    for _ in range(iterations):
         r = weight * step * step * w.mean()
         hessian = Y.T @ (w[:, None] * Y) + r * np.eye(SAMPLES)
         # The cost of the levels x: 1/2 x^T H x - r sum(x) (r (x - 1)^2 on the correction).
@@ -118,15 +134,13 @@ def speed_constrained(event, p=2, weight=TUNED.control_weight, iterations=30,
             lambda x: 0.5 * x @ hessian @ x - r * x.sum(), levels,
             jac=lambda x: hessian @ x - r, method="SLSQP",
             bounds=[(low, high)] * SAMPLES,
-            constraints=[{"type": "ineq", "fun": lambda x: a_ineq @ x - b_ineq,
-                          "jac": lambda x: a_ineq}],
+            constraints=[{"type": "ineq", "fun": lambda x: b - A @ x, "jac": lambda x: -A}],
             options={"maxiter": 300, "ftol": 1e-12})
         if not result.success:
             raise RuntimeError(f"SLSQP did not converge: {result.message}")
         levels = result.x
-        y = Y @ levels
-        w = 0.5 * w + 0.5 * np.maximum(np.abs(y) / np.abs(y).max(), 1e-3) ** (p - 2)
-    return Y @ levels, V @ levels
+        w = weights_of(w, Y @ levels)
+    return Y @ levels, levels_to_outputs(event.speed) @ levels
 
 
 def report(label, results, none):
@@ -141,7 +155,7 @@ def report(label, results, none):
 
 def main():
     columns = events()
-    none = [e[0] * (e[3] - e[2]) for e in columns]
+    none = [e.accel * (e.after - e.before) for e in columns]
     report("J (the law's cost, plain)", [optimum(e, lambda w, y: w) for e in columns], none)
     for alpha, first in ((2, 16), (5, 16), (10, 16), (5, 24)):
         fixed = np.ones(SAMPLES)
@@ -149,12 +163,12 @@ def main():
         report(f"J, first {2.5 * first:.0f} ms x{1 + alpha}",
                [optimum(e, lambda w, y, f=fixed: f, iterations=2) for e in columns], none)
     for p in (4, 6):
-        def reweight(w, y, p=p):
-            return 0.5 * w + 0.5 * np.maximum(np.abs(y) / np.abs(y).max(), 1e-3) ** (p - 2)
-        report(f"p-norm, p = {p}", [optimum(e, reweight, iterations=40) for e in columns], none)
-    for p in (2, 4):
-        report(f"{'J' if p == 2 else f'p-norm, p = {p}'}, speed constraint",
-               [speed_constrained(e, p) for e in columns], none)
+        report(f"p-norm, p = {p}", [optimum(e, p_norm_weights(p), iterations=40)
+                                    for e in columns], none)
+    report("J, speed constraint",
+           [speed_constrained(e, lambda w, y: w) for e in columns], none)
+    report("p-norm, p = 4, speed constraint",
+           [speed_constrained(e, p_norm_weights(4), iterations=30) for e in columns], none)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from cmmvib.calibrate.replay import replay, step_responses
-from cmmvib.controller.limits import least_peak_to_peak, levels_to_outputs
+from cmmvib.controller.limits import (least_peak_to_peak, levels_to_outputs,
+                                     speed_change_rules)
 from cmmvib.controller.shaping import ShaperFilter, zv_shaper
 from cmmvib.cosim.scenario import load_scenario
 from cmmvib.fmus.build import parameter_start_values
@@ -198,3 +199,35 @@ def test_empty_command_ranges_and_guards_outside_the_window_are_refused():
     with pytest.raises(ValueError, match="guard_fraction"):
         least_peak_to_peak(speed, speed, np.zeros(n), guard_samples=5, guard_fraction=1.5,
                            **common)
+
+
+def test_speed_change_rules_check_the_speed_the_reversal_and_the_current_of_a_command():
+    """On a first-order servo (speed 1 - exp(-k/4), current exp(-k/4) A per volt of step):
+    the plain step keeps every rule (its speed is at 95 % from sample 12, the budget); a
+    command that holds the move back breaks the speed rows, one at three times the step
+    for two samples the current rows (6 A against 5), a stop that turns the carriage the
+    reversal rows; the D/A range comes back in units of the step."""
+    n, budget = 64, 12
+    k = np.arange(n)
+    speed, current = 1.0 - np.exp(-k / 4.0), np.exp(-k / 4.0)
+    kwargs = dict(budget_samples=budget, command_limit_v=10.0, current_limit_a=5.0)
+
+    def broken(A, b, levels):
+        """Which groups of rows the levels break: (speed, reversal, current)."""
+        bad = A @ levels > b + 1e-12
+        speed_rows, reversal_rows = slice(0, n - budget), slice(n - budget, 2 * n - budget)
+        return (bad[speed_rows].any(), bad[reversal_rows].any(),
+                bad[reversal_rows.stop:].any())
+
+    A, b, bounds = speed_change_rules(speed, current, before_v=0.0, after_v=2.0, **kwargs)
+    assert bounds == (-5.0, 5.0)  # +-10 V over the 2 V step
+    assert broken(A, b, np.ones(n)) == (False, False, False)
+    assert broken(A, b, np.where(k < 20, 0.5, 1.0)) == (True, False, False)
+    assert broken(A, b, np.where(k < 2, 3.0, 1.0)) == (False, False, True)
+    assert broken(A, b, np.where(k < 8, -0.5, 1.0)) == (True, True, False)  # backwards first
+    A, b, _ = speed_change_rules(speed, current, before_v=2.0, after_v=0.0, **kwargs)
+    assert broken(A, b, np.ones(n)) == (False, False, False)
+    assert broken(A, b, np.where(k < 8, 1.5, 1.0))[1]  # past standstill
+    short, _, _ = speed_change_rules(speed, current, before_v=0.0, after_v=2.0,
+                                     current_samples=8, **kwargs)
+    assert short.shape[0] == (n - budget) + n + 2 * 8  # the current over 8 samples only
