@@ -1,14 +1,21 @@
 """The built wheel installs everything under the one ``cmmvib`` namespace.
 
-A fresh virtual environment (seeing the current interpreter's packages for
-the dependencies, so nothing is downloaded) gets the wheel built from this
-checkout; nothing generic (``cli``, ``cosim`` ...) may appear at the top of
-its site-packages, and the installed console script must work from a
-folder outside the checkout.
+A fresh virtual environment gets the wheel built from this checkout; its
+site-packages must then hold ``cmmvib`` and its dist-info and nothing else
+(nothing generic such as ``cli`` or ``cosim``), and the installed console
+script must work from a folder outside the checkout. The dependencies come
+from the environment running the tests: a ``.pth`` line appends that
+environment's site-packages to the new one's path (after its own, so the
+wheel's ``cmmvib`` is the one imported; the line adds a folder, it does not
+run that folder's ``.pth`` files, so an editable install there stays
+invisible), and nothing is downloaded. ``system_site_packages`` would not
+do: from inside a virtualenv it exposes the base interpreter's packages, not
+the virtualenv's.
 """
 
 import subprocess
 import sys
+import sysconfig
 import venv
 import zipfile
 from pathlib import Path
@@ -50,16 +57,21 @@ def test_wheel_has_only_the_cmmvib_namespace(wheel):
 
 def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):
     env_dir = tmp_path / "venv"
-    venv.EnvBuilder(system_site_packages=True, with_pip=False, symlinks=True).create(env_dir)
+    venv.EnvBuilder(system_site_packages=False, with_pip=False, symlinks=True).create(env_dir)
     python = env_dir / "bin" / "python"
-    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
-                    "--no-index", "--quiet", str(wheel)], check=True, capture_output=True, text=True)
     site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                check=True, capture_output=True, text=True).stdout.strip())
-    installed = {p.name for p in site.iterdir()}
-    assert "cmmvib" in installed
-    for generic in ("cli", "cosim", "fmus", "ident", "controller", "scenarios"):
-        assert generic not in installed
+    assert not any(site.iterdir())  # a fresh environment: nothing in it yet
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
+                    "--no-index", "--quiet", str(wheel)], check=True, capture_output=True, text=True)
+    # only now the dependencies: with them visible, pip would find the running
+    # environment's own cmmvib (a non-editable install, as in .ci/run) and install nothing
+    paths = sysconfig.get_paths()
+    parent = sorted({paths["purelib"], paths["platlib"]})
+    (site / "_test_dependencies.pth").write_text("".join(f"{p}\n" for p in parent))
+    dist_info = "-".join(wheel.name.split("-")[:2]) + ".dist-info"
+    installed = {p.name for p in site.iterdir()} - {"_test_dependencies.pth"}
+    assert installed == {"cmmvib", dist_info}
     outside = tmp_path / "elsewhere"
     outside.mkdir()
     out = subprocess.run([str(env_dir / "bin" / "cmmvib"), "--version"], cwd=outside, check=True,
