@@ -6,6 +6,8 @@ parts inactive, and compares with the same linear equations solved as one
 continuous-time system by python-control. Prints the relative L2 error per
 output at three communication steps, and the same for a strict-Jacobi
 exchange (torque from the previous step's speed) to show why the order matters.
+Then the plant alone against the exact zero-order-hold solution of its linear
+model: the error of its own RK4 sub-steps.
 
     python benchmarks/coupling_error.py
 """
@@ -17,7 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from support.coupling import (COMMAND_V, DURATION_S, NAMES, STEP_TIME_S, gauss_seidel_errors,  # noqa: E402
-                              linear_parameters, relative_errors)
+                              linear_parameters, plant_integration_errors, relative_errors)
 from support.fmu_pair import Instance  # noqa: E402
 
 
@@ -55,6 +57,9 @@ def main():
     t, outs = jacobi(plant, servo, 2.5e-4, DURATION_S)
     errs = relative_errors(t, outs, plant, servo)
     print(f"{'strict Jacobi':>14} {0.25:>10.4f} " + " ".join(f"{errs[n]:>21.3%} " for n in NAMES))
+    errors = plant_integration_errors()
+    print("the plant alone (RK4 sub-steps) vs the exact zero-order-hold solution, relative L2:")
+    print("  " + ", ".join(f"{name} {error:.1e}" for name, error in errors.items()))
 
 
 if __name__ == "__main__":

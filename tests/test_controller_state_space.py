@@ -1,5 +1,6 @@
 """ARX(n, n-1) -> state space (eq. 7) against the difference equation itself."""
 
+import control
 import numpy as np
 import pytest
 import scipy.signal
@@ -35,7 +36,6 @@ def test_state_space_reproduces_the_arx_difference_equation(order):
 
 
 def test_to_control_has_the_same_transfer_function():
-    control = pytest.importorskip("control")
     a, b = np.array([1.6, -0.8]), np.array([0.5, 0.2])
     system = arx_to_state_space(a, b, sample_time_s=0.0025).to_control()
     assert system.dt == 0.0025

@@ -7,14 +7,12 @@
 - travel, settling time, sensor offset and noise.
 """
 
-import control
 import numpy as np
 import pytest
 from scipy import signal
 
-from support.coupling import gauss_seidel_errors
+from support.coupling import gauss_seidel_errors, plant_integration_errors
 from support.fmu_pair import Instance, default_parameters, run_pair
-from support.linear_reference import OUTPUTS, plant_open_loop
 
 SAMPLE = 2.5e-3  # controller / A-D sample period [s]
 EVERY = 10       # communication steps per A/D sample at 0.25 ms
@@ -33,7 +31,7 @@ def rel_l2(a, b):
 # ---------------------------------------------------------------- coupling error
 
 def test_coupled_fmus_match_the_monolithic_linear_model():
-    """Documented bound (fmus/README.md): at the 0.25 ms communication step the
+    """Documented bound (docs/runner.md): at the 0.25 ms communication step the
     relative L2 error is below 2 % on the accelerometer and tip acceleration and
     below 0.2 % on the carriage velocity, and it falls as the step (first order:
     the torque is held over a step)."""
@@ -49,31 +47,13 @@ def test_coupled_fmus_match_the_monolithic_linear_model():
 def test_plant_integration_error_against_exact_zoh_discretisation():
     """The plant alone, driven by a torque held per communication step, vs the
     exact ZOH discretisation of its linear model: the RK4 sub-steps (62.5 us)
-    leave a relative L2 error below 2e-5 (measured 8e-6 on motor speed, where
-    the free belt mode at ~390 Hz is fastest; smaller elsewhere)."""
-    # the random torque reverses the carriage: switch the direction-dependent
-    # mode off so that the linear reference holds (one direction only)
-    plant = quiet_plant(direction_mode_participation=0.0)
-    step = 2.5e-4
-    n = 2000
-    rng = np.random.default_rng(3)
-    torque = np.repeat(rng.normal(0.0, 0.3, n // 40), 40)
-    inst = Instance("CmmPlant", plant)
-    names = list(OUTPUTS)
-    got = np.zeros((n, len(names)))
-    try:
-        for k in range(n):
-            got[k] = inst.get(names)
-            inst.set("motor_torque", torque[k])
-            inst.slave.doStep(k * step, step)
-    finally:
-        inst.close()
-    sysd = control.c2d(plant_open_loop(plant), step, method="zoh")
-    ref = control.forced_response(sysd, np.arange(n) * step, torque)
-    for i, name in enumerate(names):
-        if name in ("carriage_position",):
-            continue  # drifts with the random torque; checked through velocity
-        assert rel_l2(got[:, i], ref.outputs[i]) < 2e-5, name
+    leave a relative L2 error below 2e-5 on every output (measured 1.0e-5 on the
+    carriage acceleration and 8e-6 on motor speed, where the free belt mode at
+    ~390 Hz acts most; ``python benchmarks/coupling_error.py`` prints them)."""
+    errors = plant_integration_errors()
+    assert set(errors) >= {"motor_speed", "carriage_velocity", "accelerometer"}
+    for name, error in errors.items():
+        assert error < 2e-5, name
 
 
 # ---------------------------------------------------------------- spectra (paper Fig. 3, 4)

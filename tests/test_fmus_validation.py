@@ -4,6 +4,7 @@ import subprocess
 import sys
 import zipfile
 
+import control
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -12,7 +13,10 @@ from fmpy.validation import validate_fmu
 
 from cmmvib.cli.main import cli
 from cmmvib.fmus.build import MODELS, ensure_built, source_hash
-from cmmvib.fmus.reference import read_reference, simulate_reference
+from cmmvib.fmus.reference import REFERENCE_INPUTS, read_reference, simulate_reference
+
+from support.fmu_pair import default_parameters
+from support.linear_reference import OUTPUTS, plant_open_loop
 
 
 @pytest.mark.parametrize("name", MODELS)
@@ -47,8 +51,46 @@ def test_plant_alone_with_constant_torque_moves_as_newton_says():
     assert result["carriage_velocity"][-1] == pytest.approx(v_end, rel=2e-3)
 
 
+def test_stored_reference_results_match_independent_solutions():
+    """The shipped ``reference.csv`` files are right, not only reproducible.
+
+    ServoLoop (command 1 V, speed 2 rad/s held): the PI's current ramps as
+    ``K_p e + K_i e t`` with ``e = K_v u - w`` until it saturates at the limit.
+    CmmPlant (torque held): every mechanical output against python-control's
+    solution of the linear model (tests/support/linear_reference.py); the
+    accelerometer against the same plus the sensor offset, its remainder being
+    the sensor's seeded noise (mean near 0, standard deviation the parameter's).
+    """
+    servo = read_reference("ServoLoop")
+    p = default_parameters("ServoLoop")
+    inputs = REFERENCE_INPUTS["ServoLoop"]
+    error = p["speed_gain"] * inputs["velocity_command"] - inputs["motor_speed"]
+    current = np.minimum(p["proportional_gain"] * error + p["integral_gain"] * error * servo["time"],
+                         p["current_limit"])
+    assert servo["time"][-1] > (p["current_limit"] / error - p["proportional_gain"]) / p["integral_gain"]
+    np.testing.assert_allclose(servo["motor_current"], current, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(servo["motor_torque"], p["torque_constant"] * current, rtol=1e-12, atol=1e-12)
+
+    plant = read_reference("CmmPlant")
+    p = default_parameters("CmmPlant")
+    inputs = REFERENCE_INPUTS["CmmPlant"]
+    model = plant_open_loop(p, extension=inputs["arm_extension"], direction=1.0)
+    exact = control.forced_response(model, plant["time"], np.full(plant["time"].size, inputs["motor_torque"]))
+    for i, name in enumerate(OUTPUTS):
+        if name == "accelerometer":
+            continue
+        relative = np.linalg.norm(plant[name] - exact.outputs[i]) / np.linalg.norm(exact.outputs[i])
+        assert relative < 1e-5, name  # measured at most 8e-7 (the carriage acceleration)
+    remainder = plant["accelerometer"] - p["accelerometer_offset"] - exact.outputs[OUTPUTS.index("accelerometer")]
+    assert abs(remainder.mean()) < 4 * p["accelerometer_noise_std"] / np.sqrt(remainder.size)
+    assert remainder.std() == pytest.approx(p["accelerometer_noise_std"], rel=0.1)
+
+
 @pytest.mark.parametrize("name", MODELS)
 def test_fresh_build_reproduces_the_stored_reference_result(name):
+    """A change detector, not a correctness test (the one above checks the stored
+    results): any change of the physics must show up as a reviewed change of the
+    shipped reference, which FMI tools compare against."""
     stored = read_reference(name)
     fresh = simulate_reference(name)
     for column in stored:

@@ -72,17 +72,31 @@ def test_updates_without_adaptation_keep_the_models_and_adaptation_matches_batch
             assert np.isfinite(step.residual)
     np.testing.assert_array_equal(before.a, during.a)
     np.testing.assert_array_equal(before.b, during.b)
-    # What was learnt equals batch least squares on the informative equations only.
+    # What was learnt equals batch least squares on the informative equations only, with
+    # the identifier's prior (D = initial_covariance I, the regularisation 1/rho). The
+    # ladder's order-n model of an order-3 estimator regresses y(t - (3 - n)) on the lags
+    # before it, so the sample t an update adapts on carries the equation of y(t - 1).
     u_previous = np.concatenate([[0.0], u[:-1]])
-    rows, targets = [], []
-    for t in range(2, y.size):
-        if informative[t]:
-            rows.append([y[t - 1], y[t - 2], u_previous[t], u_previous[t - 1]])
-            targets.append(y[t])
-    theta, *_ = np.linalg.lstsq(np.array(rows), np.array(targets), rcond=None)
+
+    def lagged(x, t, lag):
+        return x[t - lag] if t - lag >= 0 else 0.0
+
+    def batch(rows_of):
+        rows = [[lagged(y, t - 1, 1), lagged(y, t - 1, 2), lagged(u_previous, t - 1, 0),
+                 lagged(u_previous, t - 1, 1)] for t in rows_of]
+        targets = [lagged(y, t - 1, 0) for t in rows_of]
+        prior = np.sqrt(1.0 / identifier.settings.initial_covariance) * np.eye(4)
+        theta, *_ = np.linalg.lstsq(np.vstack([rows, prior]), np.concatenate([targets, np.zeros(4)]),
+                                    rcond=None)
+        return theta
+
+    theta = batch(np.flatnonzero(informative))
     final = identifier.model(2)
-    np.testing.assert_allclose(final.a, theta[:2], atol=2e-3)
-    np.testing.assert_allclose(final.b, theta[2:], atol=2e-3)
+    np.testing.assert_allclose(final.a, theta[:2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(final.b, theta[2:], rtol=0, atol=1e-9)
+    # and not least squares on every equation (an identifier that learnt in the window anyway)
+    everything = batch(np.arange(y.size))
+    assert np.max(np.abs(np.concatenate([final.a, final.b]) - everything)) > 1e-5
 
 
 def test_saved_models_come_back_and_the_signal_history_goes_on():
