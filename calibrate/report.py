@@ -24,6 +24,7 @@ import scipy.stats
 import yaml
 
 from cmmvib.calibrate.effects import EFFECT_TYPES
+from cmmvib.cosim.errors import OutputError
 
 __all__ = ["write_calibrated_scenario", "write_figures", "format_markdown", "details_json",
            "summary_json", "write_report"]
@@ -276,7 +277,10 @@ def write_report(result, out_dir, figures=True):
         ``scenario``, ``markdown``, ``json`` and ``figures`` paths.
     """
     out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError.from_os_error(out_dir, exc, option="--out") from None
     scenario_path = write_calibrated_scenario(result, out_dir)
     figure_paths = write_figures(result, out_dir) if figures else []
     md = out_dir / "calibration.md"

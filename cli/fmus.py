@@ -4,6 +4,7 @@ from pathlib import Path
 
 import click
 
+from cmmvib.cosim.errors import OutputError
 from cmmvib.fmus.build import MODELS, build_fmu, ensure_built, fmu_file_name, model_sources
 
 __all__ = ["fmus"]
@@ -32,7 +33,10 @@ def build(out_dir, models, fmi_version, interface):
             model_sources(name, version, interface)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--interface") from None
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError.from_os_error(out_dir, exc, option="--out") from None
     for name in names:
         path = build_fmu(name, out_dir / fmu_file_name(name, version, interface), fmi_version=version,
                          interface=interface)
@@ -59,7 +63,10 @@ def info(model):
         if name not in MODELS and not Path(name).is_file():
             raise click.BadParameter(f"{name!r} is neither a built-in model ({', '.join(MODELS)}) nor an FMU file",
                                      param_hint="MODEL")
-        md = read_model_description(path)
+        try:
+            md = read_model_description(path)
+        except Exception as exc:  # fmpy raises zipfile, XML and its own errors alike
+            raise click.BadParameter(f"{name!r} is not an FMU fmpy can read: {exc}", param_hint="MODEL") from None
         click.echo(f"{md.modelName}  FMI {md.fmiVersion}  guid {md.guid}")
         click.echo(f"  file: {path}")
         if md.description:

@@ -320,6 +320,10 @@ use_covariance_reset, use_fallback : bool
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"controller setting '{name}' must be a positive finite "
                                  f"number, got {value!r}")
+        if not (isinstance(self.max_order, int) and not isinstance(self.max_order, bool)
+                and self.max_order >= 1):
+            raise ValueError("controller setting 'max_order' must be an integer >= 1, "
+                             f"got {self.max_order!r}")
         if not 1 <= self.initial_order <= self.max_order:
             raise ValueError(f"controller setting 'initial_order' must be in 1..max_order="
                              f"{self.max_order}, got {self.initial_order!r}")

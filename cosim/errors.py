@@ -14,6 +14,7 @@ __all__ = [
     "BuildError",
     "SlaveError",
     "FmuValidationError",
+    "OutputError",
     "RunInterrupted",
 ]
 
@@ -101,6 +102,23 @@ class FmuValidationError(CmmvibError, ValueError):
     def __init__(self, message, *, problems=()):
         self.problems = list(problems)
         super().__init__(message)
+
+
+class OutputError(CmmvibError, OSError):
+    """A file or folder cmmvib was asked to write cannot be created: names it and why."""
+
+    code = 2
+
+    def __init__(self, path, reason, *, option=None):
+        self.path = str(path)
+        self.option = option
+        what = f" ({option})" if option else ""
+        super().__init__(f"cannot write '{self.path}'{what}: {reason}")
+
+    @classmethod
+    def from_os_error(cls, path, exc, *, option=None):
+        """From the OSError of creating or writing ``path``."""
+        return cls(path, exc.strerror or str(exc), option=option)
 
 
 class RunInterrupted(CmmvibError):

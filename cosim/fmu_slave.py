@@ -170,8 +170,12 @@ def _native_call(port, direction, port_class, functions, fmi):
 def _non_finite(slave, names, values, function):
     """Raise the error for a NaN or infinite output (shared by every FMU port)."""
     bad = [n for n, v in zip(names, values) if not math.isfinite(v)]
+    what = "a non-finite value"
+    if not bad:  # the ports' one-dot-product check also catches |x| > 1e154
+        bad = [n for n, v in zip(names, values) if abs(v) > 1e154]
+        what = "a value beyond 1e154 in magnitude"
     raise FmuError(
-        f"FMU '{slave.name}' ({slave.path.name}) returned a non-finite value for "
+        f"FMU '{slave.name}' ({slave.path.name}) returned {what} for "
         f"{', '.join(bad) or 'a variable'} at t = {slave.time_s():.6f} s; the model "
         "diverged: check its parameters and the communication step",
         fmu=slave.name, function=function, status="non-finite", time=slave.time_s(),

@@ -238,17 +238,18 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
         entry = mapping.get(role, RoleMapping(role))
         if entry.variable is None:
             if required:
-                problems.append(MappingProblem(key, f"role '{role}' is required; map it to a "
-                                                    f"{causality} of the FMU '{fmu_name}'"))
+                problems.append(MappingProblem(key, f"role '{role}' is required; map it to "
+                                                    f"{_a(causality)} of the FMU '{fmu_name}'"))
             continue
         name = entry.variable
         variable = variables.get(name)
         candidates = ", ".join(v.name for v in model_description.modelVariables
                                if v.causality == causality and is_real(v)) or "none"
         if variable is None:
+            optional = "" if required else f"; or '{role}: null' to leave this optional role unconnected"
             problems.append(MappingProblem(
                 key, f"the FMU '{fmu_name}' has no real {causality} '{name}' for role '{role}'; its real "
-                     f"{causality}s: {candidates}"))
+                     f"{causality}s: {candidates}{optional}"))
             continue
         if variable.causality != causality:
             problems.append(MappingProblem(

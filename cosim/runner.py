@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass, field
 
 from cmmvib.cosim.cases import CaseContext, build_case
-from cmmvib.cosim.errors import CmmvibError, RunInterrupted, ScenarioError, SlaveError
+from cmmvib.cosim.errors import CmmvibError, OutputError, RunInterrupted, ScenarioError, SlaveError
 from cmmvib.cosim.mapping import fmu_slave_for
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.master import Event, Master
@@ -120,8 +120,9 @@ def build_master(scenario, case):
         controller = build_case(case.type, "controller", case.parameters, context)
     except (KeyError, ValueError, TypeError) as exc:
         message = exc.args[0] if exc.args else str(exc)
-        raise ScenarioError(f"case '{case.name}': {message}", file=scenario.path, line=case.line,
-                            key="cases") from None
+        where = " (set by --set)" if case.overridden else ""
+        raise ScenarioError(f"case '{case.name}': {message}{where}", file=scenario.path, line=case.line,
+                            key=case.key) from None
     motion = MotionSlave(scenario.motion)
     master.add_slave(motion, scenario.controller_step_ns)
     master.add_slave(plant, scenario.fine_step_ns)
@@ -225,7 +226,10 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     log_path = None
     if log:
         out_dir = pathlib.Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError.from_os_error(out_dir, exc, option="the output folder") from None
         log_path = out_dir / f"{case.name}.mcap"
         master.add_observer(McapLogger(log_path, _run_metadata(scenario, case, master),
                                        scenario.log_block_steps, scenario.log_encoding))
@@ -263,11 +267,11 @@ def format_j_table(result):
         rows.append(f"| improvement {case.name} vs {cases[0].name} | "
                     + " | ".join(_improvement(first[label], j[label]) for label in EVENT_LABELS) + " |")
     text = f"# J(s) table: {result.scenario.name}\n\n" + header + "\n".join(rows) + "\n"
-    text += ("\nJ(s) = sum of y^2 over the first 256 controller samples (400 Hz) at or after each "
-             "event, y = A/D accelerometer minus its mean over the initial rest (docs/metrics.md). "
-             "With several cycles, the last cycle (what the controller has learnt); every cycle "
-             "below.\n")
     cycles = max((len(v) for c in cases for v in c.metrics.j_cycles().values()), default=0)
+    text += ("\nJ(s) = sum of y^2 over the first 256 controller samples (400 Hz) at or after each "
+             "event, y = A/D accelerometer minus its mean over the initial rest (docs/metrics.md)."
+             + (" The last of the cycles (what the controller has learnt); every cycle below."
+                if cycles > 1 else "") + "\n")
     if cycles > 1:
         text += ("\n## Learning over cycles\n\n| case | event | "
                  + " | ".join(f"cycle {i + 1}" for i in range(cycles)) + " |\n|---|---|"

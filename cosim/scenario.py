@@ -94,12 +94,17 @@ class SlaveSpec:
 
 @dataclass(frozen=True)
 class CaseSpec:
-    """One controller case: display ``name``, registered ``type``, ``parameters``, ``line``."""
+    """One controller case: display ``name``, registered ``type``, ``parameters``, ``line``.
+
+    ``key`` and ``overridden`` say where an error in its parameters points.
+    """
 
     name: str
     type: str
     parameters: dict
     line: int | None = None
+    key: str = "cases"  # where its parameters are, e.g. "cases[1].parameters"
+    overridden: bool = False  # given by --set, not by the file (line is then None)
 
 
 @dataclass(frozen=True)
@@ -473,7 +478,9 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         parameters = case.get("parameters") or {}
         if not isinstance(parameters, dict):
             check.error(cp + ("parameters",), "expected a mapping")
-        cases.append(CaseSpec(name, ctype, dict(parameters), _line_of(lines, cp)))
+        overridden = any(cp[: len(o)] == o for o in check.overridden)
+        cases.append(CaseSpec(name, ctype, dict(parameters), None if overridden else _line_of(lines, cp),
+                              _format(cp + ("parameters",)), overridden))
 
     effects = []
     effects_data = data.get("effects") or []
@@ -536,7 +543,7 @@ def _parse_key_path(text):
     return tuple(parts)
 
 
-def apply_overrides(data, overrides):
+def apply_overrides(data, overrides, file=None):
     """Apply ``--set key.path=value`` overrides (the value is read as YAML).
 
     Parameters
@@ -545,6 +552,8 @@ def apply_overrides(data, overrides):
         The document (changed in place).
     overrides : sequence of str
         ``"motion.cycles=4"``, ``"motion.moves.0.duration=1.5"``, ...
+    file : str or pathlib.Path, optional
+        The scenario file, named in the errors.
 
     Returns
     -------
@@ -559,34 +568,37 @@ def apply_overrides(data, overrides):
     paths = []
     for text in overrides:
         if "=" not in text:
-            raise ScenarioError(f"--set '{text}': write it as key.path=value", key=text)
+            raise ScenarioError(f"--set '{text}': write it as key.path=value", key=text, file=file)
         key, raw = text.split("=", 1)
         path = _parse_key_path(key.strip())
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError as exc:
-            raise ScenarioError(f"--set '{text}': the value is not valid YAML: {exc}", key=key) from None
+            raise ScenarioError(f"--set '{text}': the value is not valid YAML: {exc}", key=key,
+                                file=file) from None
         node = data
         for i, part in enumerate(path[:-1]):
             if isinstance(node, list):
                 if not isinstance(part, int) or not -len(node) <= part < len(node):
-                    raise ScenarioError(f"--set '{text}': no list item {part}", key=_format(path[: i + 1]))
+                    raise ScenarioError(f"--set '{text}': no list item {part} (the list has {len(node)})",
+                                        key=_format(path[: i + 1]), file=file)
                 node = node[part]
             elif isinstance(node, dict):
                 node = node.setdefault(part, {})
             else:
                 raise ScenarioError(f"--set '{text}': '{_format(path[:i])}' is not a mapping or list",
-                                    key=_format(path[: i + 1]))
+                                    key=_format(path[: i + 1]), file=file)
         last = path[-1]
         if isinstance(node, list):
             if not isinstance(last, int) or not -len(node) <= last < len(node):
-                raise ScenarioError(f"--set '{text}': no list item {last}", key=_format(path))
+                raise ScenarioError(f"--set '{text}': no list item {last} (the list has {len(node)})",
+                                    key=_format(path), file=file)
             node[last] = value
         elif isinstance(node, dict):
             node[last] = value
         else:
             raise ScenarioError(f"--set '{text}': cannot set a key inside a {type(node).__name__}",
-                                key=_format(path))
+                                key=_format(path), file=file)
         paths.append(path)
     return paths
 
@@ -632,7 +644,7 @@ def load_scenario(path, overrides=(), check_fmus=True):
     if not isinstance(data, dict):
         raise ScenarioError("a scenario is a YAML mapping (key: value lines)", file=path, line=1)
     data = copy.deepcopy(data)
-    overridden = apply_overrides(data, overrides)
+    overridden = apply_overrides(data, overrides, path)
     scenario = parse_scenario(data, lines, path, overridden, check_fmus)
     scenario.text = text
     scenario.overrides = list(overrides)

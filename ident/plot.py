@@ -7,6 +7,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
+from cmmvib.cosim.errors import OutputError  # noqa: E402
+
 __all__ = ["plot_identification"]
 
 
@@ -48,6 +50,10 @@ def plot_identification(result, output, output_name, path, output_unit="V"):
     output_axis.grid(True, alpha=0.3)
     output_axis.legend(loc="upper right")
     figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
+    try:
+        figure.savefig(path)
+    except OSError as exc:
+        raise OutputError.from_os_error(path, exc, option="the figure") from None
+    finally:
+        plt.close(figure)
     return Path(path)

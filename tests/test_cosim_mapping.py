@@ -87,9 +87,18 @@ def test_an_unknown_variable_is_an_error_listing_the_candidates(tmp_path, vendor
 def test_a_required_role_cannot_be_left_out(tmp_path, vendor_fmu):
     mapping = VENDOR_MAPPING_YAML.replace("motor_torque: tau_in", "motor_torque: null")
     path, _ = _scenario(tmp_path, vendor_fmu, mapping)
-    with pytest.raises(ScenarioError, match=r"role 'motor_torque' is required") as info:
+    with pytest.raises(ScenarioError, match=r"role 'motor_torque' is required; map it to an input of") as info:
         load_scenario(path)
     assert info.value.key == "plant.mapping.motor_torque"
+
+
+def test_a_missing_optional_role_says_that_null_leaves_it_out(tmp_path, vendor_fmu):
+    mapping = VENDOR_MAPPING_YAML.replace("arm_extension: null", "arm_extension: arm")
+    assert mapping != VENDOR_MAPPING_YAML
+    path, _ = _scenario(tmp_path, vendor_fmu, mapping)
+    with pytest.raises(ScenarioError, match=r"no real input 'arm' for role 'arm_extension'; .*"
+                                            r"or 'arm_extension: null' to leave this optional role"):
+        load_scenario(path)
 
 
 @pytest.mark.parametrize("entry, expected", [

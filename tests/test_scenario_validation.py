@@ -105,10 +105,42 @@ def test_set_overrides_are_validated_and_named(tmp_path):
     assert scenario.motion.cycles == 3 and scenario.motion.moves[1].duration_s == 1.0
     with pytest.raises(ScenarioError, match=r"key 'motion.moves\[0\].dwell': must be at least 0.0.*--set"):
         load_scenario(path, ["motion.moves.0.dwell=-1"])
-    with pytest.raises(ScenarioError, match=r"no list item 5"):
+    with pytest.raises(ScenarioError, match=r"no list item 5 \(the list has 2\)") as info:
         load_scenario(path, ["motion.moves.5.dwell=1"])
+    assert info.value.file == str(path)
     result = CliRunner().invoke(cli, ["run", str(path), "--set", "seed=abc"])
     assert result.exit_code == 2 and "key 'seed': expected a number" in result.output
+
+
+def test_a_bad_case_parameter_names_the_case_its_key_and_the_setting(tmp_path):
+    path = _write(tmp_path, GOOD.replace("  - none\n", "  - none\n  - {name: mine, type: adaptive, "
+                                                      "parameters: {max_order: 0}}\n"))
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert ("scenario.yaml:11: key 'cases[1].parameters': case 'mine': controller setting "
+            "'max_order' must be an integer >= 1, got 0") in result.output
+    # given by --set, the error says so and points at no line of the file
+    result = CliRunner().invoke(cli, ["run", str(_write(tmp_path, GOOD, "good.yaml")), "--out",
+                                      str(tmp_path / "o"), "--set",
+                                      "cases=[{name: a, type: adaptive, parameters: {max_order: -1}}]"])
+    assert result.exit_code == 2
+    assert "good.yaml: key 'cases[0].parameters'" in result.output and "(set by --set)" in result.output
+    assert "'max_order'" in result.output and "Traceback" not in result.output
+
+
+def test_output_folders_that_cannot_be_created_are_named(tmp_path):
+    """--out under a regular file: exit 2, the path and the reason, no traceback, nothing run."""
+    path = _write(tmp_path, GOOD)
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    for args in (["run", str(path), "--out", str(blocker / "x")],
+                 ["fmus", "build", "--out", str(blocker / "x")]):
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert "Traceback" not in result.output and not isinstance(result.exception, OSError)
+        assert f"cannot write '{blocker / 'x'}'" in result.output and "Not a directory" in result.output
+    result = CliRunner().invoke(cli, ["fmus", "info", str(path)])
+    assert result.exit_code == 2 and "is not an FMU fmpy can read" in result.output
 
 
 def test_unknown_case_type_names_the_registered_ones(tmp_path):
