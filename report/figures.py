@@ -279,9 +279,9 @@ def sweep_figure(records, baseline_index):
     figure, axis = plt.subplots(figsize=(max(8.0, 0.7 * len(records) + 2.0), 3.8))
     width = 0.8 / len(EVENT_LABELS)
     positions = np.arange(len(records))
-    base = records[baseline_index].j_mean_by_label()
+    base = records[baseline_index].j_last_by_label()
     for k, label in enumerate(EVENT_LABELS):
-        values = [r.j_mean_by_label()[label] for r in records]
+        values = [r.j_last_by_label()[label] for r in records]
         heights = [np.nan if v is None else v for v in values]
         axis.bar(positions + (k - 1.5) * width, heights, width, color=_COLORS[k], label=label)
         if base[label] is not None:
@@ -291,7 +291,7 @@ def sweep_figure(records, baseline_index):
     axis.grid(True, axis="y", alpha=0.3)
     axis.legend(loc="upper right", fontsize=7, ncol=4)
     return ReportFigure("sweep-1", "J(s) of every run (sweep overview)",
-                        f"Bars: J(s) per event label of each run (mean over cycles); dashed lines: the "
+                        f"Bars: J(s) per event label of each run (last cycle); dashed lines: the "
                         f"baseline {records[baseline_index].label}. Values are those of the J(s) table. "
                         f"Runs: {_captions(records, range(len(records)))}.", _png(figure))
 

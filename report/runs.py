@@ -13,7 +13,6 @@ import pathlib
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.logreader import read_log
@@ -107,17 +106,16 @@ class RunRecord:
             return []
         return [e for e, ok in zip(self.metrics.events, self.reached) if ok]
 
-    def j_mean_by_label(self):
-        """Mean J(s) over the reached events of each label [V^2] (None if none reached).
+    def j_last_by_label(self):
+        """J(s) of the last reached event of each label [V^2] (None if none reached).
 
-        For a complete run this is :meth:`RunMetrics.j_by_label`, the ``j`` of
-        ``j_table.json`` (same values, same order, same ``np.mean``).
+        For a complete run this is :meth:`RunMetrics.j_last_cycle`, the ``j_last_cycle``
+        of ``j_table.json`` and the table ``cmmvib run`` prints: the last cycle, what the
+        controller has learnt.
         """
-        events = self.reached_events()
-        out = {}
-        for label in EVENT_LABELS:
-            values = [e.j for e in events if e.label == label]
-            out[label] = float(np.mean(values)) if values else None
+        out = {label: None for label in EVENT_LABELS}
+        for event in self.reached_events():
+            out[event.label] = event.j
         return out
 
     def seed(self):

@@ -96,9 +96,9 @@ def j_table(records, baseline_index):
     for label in EVENT_LABELS:
         header += [f"{label} J(s) [V²]", f"{label} vs {base.label} [%]"]
     table = Table("j-table", "J(s) per event and improvement", header)
-    reference = base.j_mean_by_label()
+    reference = base.j_last_by_label()
     for r in records:
-        j = r.j_mean_by_label()
+        j = r.j_last_by_label()
         row = [Cell(r.label)]
         for label in EVENT_LABELS:
             imp = improvement_percent(reference[label], j[label])
@@ -106,8 +106,9 @@ def j_table(records, baseline_index):
             row.append(Cell(_DASH if imp is None else f"{imp:+.1f}", imp, "improvement", label, r.label))
         table.rows.append(row)
     table.note = (f"J(s) = sum of y² over the {_samples(records)} controller samples at or after each "
-                  "event, y the A/D accelerometer minus its mean over the initial rest; the mean over "
-                  f"cycles when a run has several. Improvement = 100 (J_{base.label} − J) / "
+                  "event, y the A/D accelerometer minus its mean over the initial rest; of the last "
+                  "cycle a run reached when it has several (what the controller has learnt, as in "
+                  "the table of cmmvib run; every cycle in 'J(s) per event'). Improvement = 100 (J_{base.label} − J) / "
                   f"J_{base.label}: positive is less vibration than the baseline.")
     return table
 
@@ -131,13 +132,16 @@ def _cycles(record):
 
 
 def event_tables(records):
-    """Peak-to-peak, settling time, the RMS after the J(s) window and time to speed per event
+    """J(s), peak-to-peak, settling time, the RMS after the J(s) window and time to speed per event
     (rows: run, or run and cycle).
 
     When the metrics give a residual peak-to-peak (``residual_peak_to_peak_v``), it gets a
     table too.
     """
     specs = (
+        ("j-events", "J(s) per event [V²]", "j", EVENT_LABELS,
+         "sum of y² over the J(s) window after the event; with several cycles, the learning "
+         "over cycles."),
         ("peak-to-peak", "Peak-to-peak per event [V]", "peak_to_peak_v", EVENT_LABELS,
          "max(y) − min(y) from the event to the next event."),
         ("settling", "Settling time per event [s]", "settling_time_s", EVENT_LABELS,
@@ -157,7 +161,7 @@ def event_tables(records):
                 "max(y) − min(y) from the instant the carriage has made its speed change to the next "
                 "event (docs/metrics.md).")
     if any(getattr(e, residual[2], None) is not None for r in records for e in r.reached_events()):
-        specs = specs[:1] + (residual,) + specs[1:]  # shown when the metrics provide it
+        specs = specs[:2] + (residual,) + specs[2:]  # shown when the metrics provide it
     multi = any(max((c for c, _, _, _ in _cycles(r)), default=1) > 1 for r in records)
     tables = []
     for table_id, title, metric, labels, note in specs:

@@ -1,10 +1,11 @@
 # The paper's nominal case (Table 2) repeated for four cycles: arm at (0, 0, Zmax), a +X
 # then a -X move of 2.0 V (0.1 m/s) for 3.0 s with 4.0 s dwells, after a 1.0 s rest. The
-# J(s) table shows the mean per event label over the cycles; j_table.json has every event.
-# Keys: docs/runner.md.
+# J(s) table shows the last cycle and the learning over cycles; j_table.json has every
+# event. Only the uncontrolled case is listed: docs/results.py runs it with every controller
+# and baseline case (cmmvib run --set 'cases=[...]' does the same by hand). Keys: docs/runner.md.
 schema_version: 1
 name: paper_table2_cycles
-description: The nominal case of Table 2 repeated for four cycles (adaptation across cycles).
+description: The nominal case of Table 2 repeated for four cycles (the base of docs/results.py).
 plant:
   fmu: builtin
 servo:

@@ -169,7 +169,8 @@ def test_a_dozen_runs_tile_overlays_against_the_baseline(sweep):
     named = [label for f in overlays for label in labels if f"{label}: scenario" in f.caption and label != "none"]
     assert sorted(named) == sorted(label for label in labels if label != "none")
     j = cell_values(page, "j")
-    assert len({k[0] for k in j}) == 12 and len(j) == 48
+    headline = {k: v for k, v in j.items() if k[2] is None}  # the J(s) table; the rest per event
+    assert len({k[0] for k in headline}) == 12 and len(headline) == 48 and len(j) == 96
     assert len(page.images) == len(report.figures) == 1 + 2 * groups + 12
     assert report.figures[0].id == "sweep-1" and "dashed lines: the baseline none" in report.figures[0].caption
 

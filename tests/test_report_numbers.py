@@ -164,7 +164,7 @@ def test_markdown_has_the_same_tables_and_every_png_beside_it(runs):
         assert imread(png).shape[0] > 100
 
 
-def test_several_cycles_give_one_row_per_cycle_and_the_mean_j(tmp_path):
+def test_several_cycles_give_one_row_per_cycle_and_the_last_cycles_j(tmp_path):
     from support.report_logs import SHORT
 
     result = run_short(tmp_path, "  - {name: none, type: none}\n",
@@ -176,8 +176,12 @@ def test_several_cycles_give_one_row_per_cycle_and_the_mean_j(tmp_path):
     j = cell_values(page, "j")
     p2p = cell_values(page, "peak_to_peak_v")
     for k, label in enumerate(LABELS):
-        assert j[("none", label, None)] == table["cases"][0]["j"][label]
-        assert j[("none", label, None)] == pytest.approx((mine[k]["j"] + mine[k + 4]["j"]) / 2, rel=1e-12)
+        # the headline J(s) is the last cycle's, as cmmvib run's table; every cycle's below it
+        assert j[("none", label, None)] == table["cases"][0]["j_last_cycle"][label]
+        assert j[("none", label, None)] == pytest.approx(mine[k + 4]["j"], rel=1e-12)
+        assert j[("none", label, k)] == pytest.approx(mine[k]["j"], rel=1e-12)
+        assert j[("none", label, k + 4)] == pytest.approx(mine[k + 4]["j"], rel=1e-12)
+        assert mine[k]["j"] != mine[k + 4]["j"]  # (the noise differs: the two cycles can be told apart)
         assert p2p[("none", label, k)] == pytest.approx(mine[k]["p2p"], rel=1e-12)
         assert p2p[("none", label, k + 4)] == pytest.approx(mine[k + 4]["p2p"], rel=1e-12)
     text = (tmp_path / "r.html").read_text()
