@@ -4,7 +4,8 @@ import json
 
 import click
 
-from cmmvib.ident.data import DEFAULT_INPUT_COLUMN, DEFAULT_OUTPUT_COLUMN, read_signals
+from cmmvib.ident.data import (DEFAULT_INPUT_COLUMN, DEFAULT_MCAP_INPUT_COLUMN, DEFAULT_MCAP_OUTPUT_COLUMN,
+                               DEFAULT_OUTPUT_COLUMN, read_signals)
 from cmmvib.ident.series import identify_series
 from cmmvib.ident.settings import DEFAULT_SETTINGS, IdentifierSettings
 
@@ -13,10 +14,12 @@ __all__ = ["identify"]
 
 @click.command("identify")
 @click.argument("data", type=click.Path(dir_okay=False))
-@click.option("--input", "input_column", default=DEFAULT_INPUT_COLUMN, show_default=True,
-              help="Column of the input signal u.")
-@click.option("--output", "output_column", default=DEFAULT_OUTPUT_COLUMN, show_default=True,
-              help="Column of the output signal y.")
+@click.option("--input", "input_column", default=None,
+              help=f"Column of the input signal u (CSV: '{DEFAULT_INPUT_COLUMN}'; MCAP: "
+                   f"'{DEFAULT_MCAP_INPUT_COLUMN}').")
+@click.option("--output", "output_column", default=None,
+              help=f"Column of the output signal y (CSV: '{DEFAULT_OUTPUT_COLUMN}'; MCAP: "
+                   f"'{DEFAULT_MCAP_OUTPUT_COLUMN}').")
 @click.option("--max-order", type=click.IntRange(min=1), default=DEFAULT_SETTINGS.max_order,
               show_default=True, help="Highest ARX(n, n-1) order identified.")
 @click.option("--forgetting", type=click.FloatRange(0.0, 1.0, min_open=True),
@@ -52,12 +55,12 @@ def identify(data, input_column, output_column, max_order, forgetting, window, c
     if plot_path is not None:
         from cmmvib.ident.plot import plot_identification
 
-        plot_identification(result, signals.output, output_column, plot_path, output_unit)
+        plot_identification(result, signals.output, signals.output_name, plot_path, output_unit)
     if as_json:
         click.echo(json.dumps(result.as_dict()))
         return
     click.echo(f"{signals.source}: {signals.time_s.size} samples, "
-               f"u = '{input_column}', y = '{output_column}'")
+               f"u = '{signals.input_name}', y = '{signals.output_name}'")
     click.echo(f"final order: {result.final_order}   two-step NRMSE: {result.two_step_nrmse:.4g}")
     for change in result.order_changes:
         click.echo(f"  t = {change['time']:.4f} s: order -> {change['order']}")

@@ -18,9 +18,13 @@ from cmmvib.cosim.errors import DataError
 
 __all__ = ["Signals", "read_signals", "read_csv_signals", "read_csv_columns", "resolve_signal"]
 
-#: Column names used when the caller names none.
+#: Column names used when the caller names none: of a CSV ...
 DEFAULT_INPUT_COLUMN = "velocity_command"
 DEFAULT_OUTPUT_COLUMN = "accelerometer"
+#: ... and of a run's MCAP log: the command the controller sent and the accelerometer it
+#: sampled (12-bit A/D, controller rate), what its own identifier sees.
+DEFAULT_MCAP_INPUT_COLUMN = "controller.velocity_command"
+DEFAULT_MCAP_OUTPUT_COLUMN = "controller.measurement"
 TIME_COLUMN = "time"
 
 
@@ -44,13 +48,15 @@ class Signals:
     source: str
 
 
-def read_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN):
+def read_signals(path, input_column=None, output_column=None):
     """Read the signals of a recording: a CSV file, or an MCAP log of a run (``.mcap``).
 
     Parameters
     ----------
     path : str or pathlib.Path
-    input_column, output_column : str
+    input_column, output_column : str, optional
+        Default: :data:`DEFAULT_INPUT_COLUMN` and :data:`DEFAULT_OUTPUT_COLUMN` for a CSV,
+        :data:`DEFAULT_MCAP_INPUT_COLUMN` and :data:`DEFAULT_MCAP_OUTPUT_COLUMN` for a log.
 
     Returns
     -------
@@ -68,8 +74,10 @@ def read_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_
     """
     path = Path(path)
     if path.suffix.lower() == ".mcap":
-        return _read_mcap(path, input_column, output_column)
-    return read_csv_signals(path, input_column, output_column)
+        return _read_mcap(path, input_column or DEFAULT_MCAP_INPUT_COLUMN,
+                          output_column or DEFAULT_MCAP_OUTPUT_COLUMN)
+    return read_csv_signals(path, input_column or DEFAULT_INPUT_COLUMN,
+                            output_column or DEFAULT_OUTPUT_COLUMN)
 
 
 def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN):

@@ -9,6 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from cmmvib.cli.identify import identify
+from cmmvib.cosim.errors import DataError
 from cmmvib.ident.data import read_signals
 from cmmvib.ident.series import identify_series
 from cmmvib.ident.settings import IdentifierSettings
@@ -95,10 +96,42 @@ def test_mcap_signals_are_resolved_by_variable_name(tmp_path, monkeypatch):
         "controller.velocity_command": (time[::2], np.array([1.0, 2.0, 3.0])),
     })
     monkeypatch.setattr(logreader, "read_log", lambda path: log)
-    signals = read_signals(tmp_path / "run.mcap")
+    signals = read_signals(tmp_path / "run.mcap", "velocity_command", "accelerometer")
     assert np.array_equal(signals.time_s, time)
     assert np.array_equal(signals.output, np.arange(6.0))
     assert np.array_equal(signals.input, [1.0, 1.0, 2.0, 2.0, 3.0, 3.0])  # zero-order hold
+
+
+def test_a_runs_log_defaults_to_what_the_controller_sent_and_sampled(tmp_path, monkeypatch):
+    """cmmvib's own logs have 'accelerometer' and 'velocity_command' in two slaves each; the
+    defaults for a log are the controller's command and its A/D sample, not an ambiguity error."""
+    from cmmvib.cosim import logreader
+
+    time = np.arange(6) * 0.0025
+    log = logreader.LogData(signals={
+        "plant.accelerometer": (time, np.full(6, 9.0)),
+        "controller.accelerometer": (time, np.full(6, 8.0)),
+        "controller.measurement": (time, np.arange(6.0)),
+        "controller.velocity_command": (time, np.arange(6.0) + 1.0),
+        "servo.velocity_command": (time, np.full(6, 7.0)),
+    })
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    signals = read_signals(tmp_path / "run.mcap")
+    assert (signals.input_name, signals.output_name) == ("controller.velocity_command", "controller.measurement")
+    assert np.array_equal(signals.output, np.arange(6.0)) and np.array_equal(signals.input, np.arange(6.0) + 1.0)
+    with pytest.raises(DataError, match="ambiguous"):
+        read_signals(tmp_path / "run.mcap", "velocity_command", "accelerometer")
+
+
+def test_a_figure_that_cannot_be_written_is_named(tmp_path):
+    data = tmp_path / "run.csv"
+    _write(data, count=300)
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    result = CliRunner().invoke(_main(), ["identify", str(data), "--max-order", "2", "--plot",
+                                          str(blocker / "f.png")])
+    assert result.exit_code == 2 and not isinstance(result.exception, OSError)
+    assert f"cannot write '{blocker / 'f.png'}' (the figure)" in result.output
 
 
 def test_installed_console_script(tmp_path):
