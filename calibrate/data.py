@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cmmvib.calibrate.diagnostics import MAX_LAG, MIN_SAMPLES, SEGMENT
 from cmmvib.cosim.errors import DataError
 from cmmvib.ident.data import read_csv_columns, resolve_signal
 
@@ -90,12 +91,24 @@ def read_measured_data(path, step_s, columns=None):
     ------
     DataError
         Missing file or column, bad cell, time not increasing, a sample interval that is
-        not the controller step.
+        not the controller step, fewer than :data:`MIN_SAMPLES` samples.
     """
     path = Path(path)
     given = {k: v for k, v in (columns or {}).items() if v}
     if path.suffix.lower() == ".mcap":
-        return _read_mcap(path, step_s, {**MCAP_COLUMNS, **given})
+        measured = _read_mcap(path, step_s, {**MCAP_COLUMNS, **given})
+    else:
+        measured = _read_csv(path, step_s, given)
+    count = measured.time_s.size
+    if count < MIN_SAMPLES:
+        raise DataError(f"only {count} samples ({count * step_s:g} s); the residual diagnostics need "
+                        f"at least {MIN_SAMPLES} ({MIN_SAMPLES * step_s:g} s at the controller step: "
+                        f"spectra in segments of {SEGMENT}, whiteness over lags 1..{MAX_LAG})",
+                        file=path)
+    return measured
+
+
+def _read_csv(path, step_s, given):
     names = {**CSV_COLUMNS, **given}
     hint = "map columns with --time-column, --command-column, --accel-column, --position-column"
     data = read_csv_columns(path, [names["time"], names["command"], names["accel"]],

@@ -44,6 +44,7 @@ __all__ = [
     "mean_and_drift",
     "Diagnostics",
     "diagnose",
+    "MIN_SAMPLES",
 ]
 
 #: Confidence level of every test.
@@ -56,6 +57,9 @@ MAX_LAG = 50
 MAX_CROSS_LAG = 100
 #: Samples per Welch segment.
 SEGMENT = 512
+#: The fewest samples the diagnostics mean something on: one Welch segment, which also
+#: holds the whiteness test's and the cross-correlation's lags several times over.
+MIN_SAMPLES = SEGMENT
 
 
 def autocorrelation(x, max_lag):

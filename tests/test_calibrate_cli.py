@@ -52,6 +52,25 @@ def test_bad_data_names_row_and_column(tmp_path, edit, row, column, message):
     assert f"row {row}" in result.output and f"column '{column}'" in result.output
 
 
+def test_too_short_data_is_refused_before_any_fit(tmp_path):
+    """The diagnostics need a Welch segment (512 samples); 511 are refused, 512 are read."""
+    from cmmvib.calibrate.diagnostics import MIN_SAMPLES, SEGMENT
+
+    assert MIN_SAMPLES == SEGMENT
+    path = tmp_path / "short.csv"
+    path.write_text("\n".join(_rows(MIN_SAMPLES - 1)) + "\n")
+    with pytest.raises(DataError, match=f"only {MIN_SAMPLES - 1} samples .*at least {MIN_SAMPLES}") as info:
+        read_measured_data(path, STEP_S)
+    assert info.value.file == str(path)
+    scenario = write_scenario(tmp_path / "model.yaml")
+    result = CliRunner().invoke(_cli(), ["calibrate", str(path), "--scenario", str(scenario),
+                                         "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and str(path) in result.output
+    assert not (tmp_path / "out").exists()  # nothing written
+    path.write_text("\n".join(_rows(MIN_SAMPLES)) + "\n")
+    assert read_measured_data(path, STEP_S).time_s.size == MIN_SAMPLES
+
+
 def test_sample_rate_of_the_whole_file_must_be_the_controller_rate(tmp_path):
     path = tmp_path / "slow.csv"
     path.write_text("\n".join(_rows(step=0.005)) + "\n")
