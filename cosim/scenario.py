@@ -447,6 +447,10 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         event = check.mapping(event, ep, {"time", "variable", "action", "value"},
                               required=("time", "variable", "action"))
         time_s = check.number(event["time"], ep + ("time",), minimum=0.0)
+        end_s = program.duration_ns() * 1e-9
+        if time_s >= end_s:
+            check.error(ep + ("time",), f"{time_s:g} s is at or after the end of the run ({end_s:g} s: "
+                                        "rest, moves and dwells); the event would never take effect")
         variable = check.string(event["variable"], ep + ("variable",))
         if variable.count(".") < 1:
             check.error(ep + ("variable",), "write the variable as 'slave.variable', "

@@ -64,6 +64,9 @@ BAD = [
     ("off-grid duration", GOOD.replace("duration: 0.5, dwell: 0.5}\n    - {direction: -X",
                                        "duration: 0.5001, dwell: 0.5}\n    - {direction: -X"),
      r"not a multiple of the controller step", 7),
+    ("event after the end", GOOD + "events:\n  - {time: 2.5, variable: plant.disturbance_force, "
+                                   "action: override, value: 10.0}\n",
+     r"scenario.yaml:12: key 'events\[0\].time': 2.5 s is at or after the end of the run \(2.5 s", 12),
 ]
 
 
