@@ -2,20 +2,21 @@
 
 A fresh virtual environment gets the wheel built from this checkout; its
 site-packages must then hold ``cmmvib`` and its dist-info and nothing else
-(nothing generic such as ``cli`` or ``cosim``), and the installed console
-script must work from a folder outside the checkout. The dependencies come
-from the environment running the tests: a ``.pth`` line appends that
-environment's site-packages to the new one's path (after its own, so the
-wheel's ``cmmvib`` is the one imported; the line adds a folder, it does not
-run that folder's ``.pth`` files, so an editable install there stays
-invisible), and nothing is downloaded. ``system_site_packages`` would not
-do: from inside a virtualenv it exposes the base interpreter's packages, not
-the virtualenv's.
+(nothing generic such as ``cli`` or ``cosim``), every subpackage must import
+from there, and the installed console script must work from a folder outside
+the checkout. The dependencies come from the environment running the tests,
+without downloading anything: a folder of links to every entry of its
+site-packages folders (``site.getsitepackages()``, the base interpreter's too
+for a virtualenv made with ``--system-site-packages``, and the user site) except
+cmmvib's own, put on the new environment's path by a ``.pth`` line. Leaving
+cmmvib out matters: ``cmmvib`` is a namespace package, so a second ``cmmvib``
+folder on the path would quietly supply any subpackage the wheel lacks.
+``system_site_packages`` would not do either: from inside a virtualenv it
+exposes the base interpreter's packages, not the virtualenv's.
 """
 
 import subprocess
 import sys
-import sysconfig
 import venv
 import zipfile
 from pathlib import Path
@@ -55,6 +56,26 @@ def test_wheel_has_only_the_cmmvib_namespace(wheel):
     assert "cmmvib/cosim/native_loop.c" in names  # and the master's inner loop
 
 
+def _link_dependencies(folder):
+    """A folder linking every entry of this interpreter's site-packages folders but cmmvib's."""
+    import site as site_module
+
+    folder.mkdir()
+    sources = list(site_module.getsitepackages())
+    if site_module.ENABLE_USER_SITE:
+        sources.append(site_module.getusersitepackages())
+    for source in map(Path, sources):
+        if not source.is_dir():
+            continue
+        for entry in source.iterdir():
+            name = entry.name
+            if (name.startswith(("cmmvib", "__editable__")) or name.endswith(".pth") or name == "__pycache__"
+                    or (folder / name).exists()):
+                continue  # cmmvib's own (installed or editable) and path hooks stay out; first one wins
+            (folder / name).symlink_to(entry)
+    return folder
+
+
 def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):
     env_dir = tmp_path / "venv"
     venv.EnvBuilder(system_site_packages=False, with_pip=False, symlinks=True).create(env_dir)
@@ -64,22 +85,28 @@ def test_wheel_in_a_fresh_virtualenv(wheel, tmp_path):
     assert not any(site.iterdir())  # a fresh environment: nothing in it yet
     subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
                     "--no-index", "--quiet", str(wheel)], check=True, capture_output=True, text=True)
-    # only now the dependencies: with them visible, pip would find the running
-    # environment's own cmmvib (a non-editable install, as in .ci/run) and install nothing
-    paths = sysconfig.get_paths()
-    parent = sorted({paths["purelib"], paths["platlib"]})
-    (site / "_test_dependencies.pth").write_text("".join(f"{p}\n" for p in parent))
+    # only now the dependencies (with them visible, pip would find the running
+    # environment's own cmmvib, a non-editable install in .ci/run, and install nothing)
+    dependencies = _link_dependencies(tmp_path / "dependencies")
+    (site / "_test_dependencies.pth").write_text(f"{dependencies}\n")
     dist_info = "-".join(wheel.name.split("-")[:2]) + ".dist-info"
     installed = {p.name for p in site.iterdir()} - {"_test_dependencies.pth"}
     assert installed == {"cmmvib", dist_info}
+    with zipfile.ZipFile(wheel) as zf:
+        subpackages = sorted({n.split("/")[1] for n in zf.namelist() if n.startswith("cmmvib/") and n.count("/") >= 2})
+    assert {"cli", "cosim", "controller", "ident", "fmus", "report", "calibrate", "scenarios"} <= set(subpackages)
+    # where each subpackage is imported from: the folder of its package
+    probe = ("import importlib\n"
+             f"for name in {subpackages!r}:\n"
+             "    print(list(importlib.import_module('cmmvib.' + name).__path__)[0])\n")
     outside = tmp_path / "elsewhere"
     outside.mkdir()
     out = subprocess.run([str(env_dir / "bin" / "cmmvib"), "--version"], cwd=outside, check=True,
                          capture_output=True, text=True).stdout
     assert "cmmvib, version" in out
-    where = subprocess.run([str(python), "-c", "import cmmvib.cosim.errors as m; print(m.__file__)"], cwd=outside,
-                           check=True, capture_output=True, text=True).stdout
-    assert where.startswith(str(site))
+    where = subprocess.run([str(python), "-c", probe], cwd=outside, check=True, capture_output=True,
+                           text=True).stdout.split()
+    assert len(where) == len(subpackages) and all(w.startswith(str(site)) for w in where), where
     # the main job runs on its built-in default (the paper's scenario), from anywhere
     run = subprocess.run([str(env_dir / "bin" / "cmmvib"), "run", "--out", str(tmp_path / "run")], cwd=outside,
                          capture_output=True, text=True)
