@@ -106,17 +106,40 @@ class RunRecord:
             return []
         return [e for e, ok in zip(self.metrics.events, self.reached) if ok]
 
+    def cycles(self):
+        """The reached events of each cycle, in order: a list of ``{label: event}``."""
+        out = []
+        for event in self.reached_events():
+            if not out or event.label in out[-1]:
+                out.append({})
+            out[-1][event.label] = event
+        return out
+
+    def headline_cycle(self):
+        """``(number, count)``: the cycle the J(s) table shows (1-based) and how many were reached.
+
+        The last cycle in which every label's event was reached with a full J(s) window; if
+        no cycle is that complete, the last one reached. ``(None, 0)`` when none was.
+        """
+        cycles = self.cycles()
+        window = int(self.run_metadata.get("metrics", {}).get("samples", 256))
+        for number in range(len(cycles), 0, -1):
+            events = cycles[number - 1]
+            if set(events) == set(EVENT_LABELS) and all(e.j_samples >= window for e in events.values()):
+                return number, len(cycles)
+        return (len(cycles) or None), len(cycles)
+
     def j_last_by_label(self):
-        """J(s) of the last reached event of each label [V^2] (None if none reached).
+        """J(s) of each label in :meth:`headline_cycle` [V^2] (None where not reached).
 
         For a complete run this is :meth:`RunMetrics.j_last_cycle`, the ``j_last_cycle``
         of ``j_table.json`` and the table ``cmmvib run`` prints: the last cycle, what the
-        controller has learnt.
+        controller has learnt. Of a run cut short, the last cycle complete in the log, so
+        that a row never mixes cycles or shows a cut window as the headline.
         """
-        out = {label: None for label in EVENT_LABELS}
-        for event in self.reached_events():
-            out[event.label] = event.j
-        return out
+        number, _ = self.headline_cycle()
+        events = self.cycles()[number - 1] if number else {}
+        return {label: (events[label].j if label in events else None) for label in EVENT_LABELS}
 
     def seed(self):
         """The plant's noise seed of the run (None if the log does not say)."""
@@ -201,6 +224,10 @@ def _compute_metrics(record):
                for e, ok in zip(metrics.events, record.reached) if ok and e.j_samples < window]
     if partial:
         record.notes.append("J(s) covers fewer samples than the window for: " + ", ".join(partial) + ".")
+    number, count = record.headline_cycle()
+    if number is not None and number < count:
+        record.notes.append(f"The J(s) table shows cycle {number}, the last one complete in the log "
+                            f"(cycle {count} is not); every cycle is in 'J(s) per event'.")
     starts = [e for e in record.run_metadata.get("motion_events", []) if e.get("kind") == "start"]
     position_signal = "plant." + record.run_metadata.get("plant_mapping", {}).get(
         "carriage_position", "carriage_position")

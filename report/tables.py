@@ -108,7 +108,8 @@ def j_table(records, baseline_index):
     table.note = (f"J(s) = sum of y² over the {_samples(records)} controller samples at or after each "
                   "event, y the A/D accelerometer minus its mean over the initial rest; of the last "
                   "cycle a run reached when it has several (what the controller has learnt, as in "
-                  "the table of cmmvib run; every cycle in 'J(s) per event'). Improvement = 100 (J_{base.label} − J) / "
+                  "the table of cmmvib run; of a run cut short, its last complete cycle; every "
+                  f"cycle in 'J(s) per event'). Improvement = 100 (J_{base.label} − J) / "
                   f"J_{base.label}: positive is less vibration than the baseline.")
     return table
 
@@ -180,7 +181,8 @@ def event_tables(records):
                 for label in labels:
                     entry = by_cycle[cycle].get(label)
                     if entry is None or not entry[2]:
-                        row.append(Cell(_DASH, None, metric, label, r.label))
+                        # (a J(s) cell without an event would read as the J(s) table's own)
+                        row.append(Cell(_DASH) if metric == "j" else Cell(_DASH, None, metric, label, r.label))
                         continue
                     event, index, _ = entry
                     value = getattr(event, metric, None)

@@ -131,3 +131,25 @@ def test_failed_run_log_shows_the_error(tmp_path):
     assert run.move_coverage == ["partial", "missing"]
     text = (tmp_path / "bad.html").read_text()
     assert "The run failed" in text and "test failure" in text
+
+
+def test_a_run_cut_in_its_second_cycle_shows_its_first_complete_cycle(tmp_path):
+    """The headline J(s) row never mixes cycles or puts a cut window first: cut at 5.7 s,
+    cycle 2 has start(+X) and 80 samples of stop(+X); the row is cycle 1's, every cycle below."""
+    from support.report_logs import SHORT
+
+    path = write_scenario(tmp_path, "  - {name: bad, type: test_report_fails, parameters: {at: 5.7}}\n",
+                          SHORT.replace("motion:\n", "motion:\n  cycles: 2\n"))
+    run = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert run.exit_code == 4
+    report = build_report([tmp_path / "out" / "bad.mcap"])
+    record = report.runs[0]
+    assert record.headline_cycle() == (1, 2)
+    cycles = record.cycles()
+    assert sorted(cycles[1]) == ["start(+X)", "stop(+X)"] and cycles[1]["stop(+X)"].j_samples < 256
+    page = _page(report, tmp_path / "bad.html")
+    j = cell_values(page, "j")
+    for label, event in cycles[0].items():
+        assert j[("bad", label, None)] == event.j  # all four from cycle 1
+    assert j[("bad", "start(+X)", None)] != cycles[1]["start(+X)"].j
+    assert any("shows cycle 1, the last one complete" in n for n in record.notes)
