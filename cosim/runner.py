@@ -359,8 +359,9 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
     Raises
     ------
     ScenarioError
-        An unknown case name.
+        An unknown case name, or an event that would never take effect.
     """
+    scenario.check_events_act()
     cases = scenario.cases
     if case_names:
         known = {c.name: c for c in cases}

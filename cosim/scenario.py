@@ -170,6 +170,24 @@ class Scenario:
         """End of the run [ns]: the motion program's length."""
         return self.motion.duration_ns()
 
+    def check_events_act(self):
+        """Raise ScenarioError for an event that would never take effect in a run.
+
+        An event acts at its slave's first step at or after its time (docs/runner.md), so
+        one after the slave's last step of the motion program is never applied. Checked
+        by the runner, not at loading: ``cmmvib calibrate`` replays over the data's length,
+        which the motion program does not bound.
+        """
+        stop_ns = self.stop_time_ns()
+        for i, event in enumerate(self.events):
+            step_ns = self.controller_step_ns if event.slave == "controller" else self.fine_step_ns
+            if int(round(event.time_s * 1e9)) > stop_ns - step_ns:
+                raise ScenarioError(
+                    f"{event.time_s:g} s is after the {event.slave}'s last step of the run (at "
+                    f"{(stop_ns - step_ns) * 1e-9:g} s; the run ends at {stop_ns * 1e-9:g} s: rest, moves "
+                    "and dwells); the event would never take effect",
+                    file=self.path, line=event.line, key=f"events[{i}].time")
+
     def where(self, path):
         """``(file, line)`` of a key path tuple, for error messages."""
         return self.path, _line_of(self.lines, path)
@@ -447,10 +465,6 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         event = check.mapping(event, ep, {"time", "variable", "action", "value"},
                               required=("time", "variable", "action"))
         time_s = check.number(event["time"], ep + ("time",), minimum=0.0)
-        end_s = program.duration_ns() * 1e-9
-        if time_s >= end_s:
-            check.error(ep + ("time",), f"{time_s:g} s is at or after the end of the run ({end_s:g} s: "
-                                        "rest, moves and dwells); the event would never take effect")
         variable = check.string(event["variable"], ep + ("variable",))
         if variable.count(".") < 1:
             check.error(ep + ("variable",), "write the variable as 'slave.variable', "
@@ -482,7 +496,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         parameters = case.get("parameters") or {}
         if not isinstance(parameters, dict):
             check.error(cp + ("parameters",), "expected a mapping")
-        overridden = any(cp[: len(o)] == o for o in check.overridden)
+        overridden = any(cp[: len(o)] == o or o[: len(cp)] == cp for o in check.overridden)
         cases.append(CaseSpec(name, ctype, dict(parameters), None if overridden else _line_of(lines, cp),
                               _format(cp + ("parameters",)), overridden))
 

@@ -64,9 +64,6 @@ BAD = [
     ("off-grid duration", GOOD.replace("duration: 0.5, dwell: 0.5}\n    - {direction: -X",
                                        "duration: 0.5001, dwell: 0.5}\n    - {direction: -X"),
      r"not a multiple of the controller step", 7),
-    ("event after the end", GOOD + "events:\n  - {time: 2.5, variable: plant.disturbance_force, "
-                                   "action: override, value: 10.0}\n",
-     r"scenario.yaml:12: key 'events\[0\].time': 2.5 s is at or after the end of the run \(2.5 s", 12),
 ]
 
 
@@ -129,6 +126,11 @@ def test_a_bad_case_parameter_names_the_case_its_key_and_the_setting(tmp_path):
     assert result.exit_code == 2
     assert "good.yaml: key 'cases[0].parameters'" in result.output and "(set by --set)" in result.output
     assert "'max_order'" in result.output and "Traceback" not in result.output
+    # one parameter of a file's case set by --set: the same
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "o"), "--set",
+                                      "cases.1.parameters.max_order=0"])
+    assert result.exit_code == 2 and "(set by --set)" in result.output
+    assert "scenario.yaml: key 'cases[1].parameters'" in result.output  # no line: the file does not say 0
 
 
 def test_output_folders_that_cannot_be_created_are_named(tmp_path):
@@ -144,6 +146,29 @@ def test_output_folders_that_cannot_be_created_are_named(tmp_path):
         assert f"cannot write '{blocker / 'x'}'" in result.output and "Not a directory" in result.output
     result = CliRunner().invoke(cli, ["fmus", "info", str(path)])
     assert result.exit_code == 2 and "is not an FMU fmpy can read" in result.output
+
+
+@pytest.mark.parametrize("variable, time_s, acts", [
+    ("plant.disturbance_force", 2.49975, True),   # the plant's last 0.25 ms step
+    ("plant.disturbance_force", 2.4999, False),
+    ("controller.measurement", 2.4975, True),     # the controller's last 2.5 ms step
+    ("controller.measurement", 2.498, False),
+    ("plant.disturbance_force", 100.0, False),
+])
+def test_an_event_that_would_never_act_is_refused_before_the_run(tmp_path, variable, time_s, acts):
+    """The run ends at 2.5 s; an event acts at its slave's first step at or after its time."""
+    path = _write(tmp_path, GOOD + f"events:\n  - {{time: {time_s}, variable: {variable}, action: override, "
+                                   "value: 1.0}\n")
+    scenario = load_scenario(path)  # loading accepts it (calibrate replays over its data's length)
+    if acts:
+        scenario.check_events_act()
+        return
+    with pytest.raises(ScenarioError, match=r"after the (plant|controller)'s last step of the run") as info:
+        scenario.check_events_act()
+    assert (info.value.file, info.value.line, info.value.key) == (str(path), 12, "events[0].time")
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and "would never take effect" in result.output
+    assert not (tmp_path / "out").exists()
 
 
 def test_unknown_case_type_names_the_registered_ones(tmp_path):
