@@ -226,3 +226,18 @@ def test_runner_wires_command_and_force_effects_around_the_plant(tmp_path):
     expected = np.r_[0.0, -20.0 * np.clip(velocity[:-1] / 1e-3, -1.0, 1.0)]
     np.testing.assert_allclose(force, expected, atol=1e-9)
     assert np.max(np.abs(force)) == pytest.approx(20.0)
+
+
+def test_an_unwritable_out_folder_is_refused_before_the_fit(tmp_path, monkeypatch):
+    import cmmvib.cli.calibrate as command
+
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_rows(600)) + "\n")
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    monkeypatch.setattr(command, "run_calibration", lambda *a, **k: pytest.fail("the fit ran"))
+    scenario = write_scenario(tmp_path / "model.yaml")
+    result = CliRunner().invoke(_cli(), ["calibrate", str(path), "--scenario", str(scenario),
+                                         "--out", str(blocker / "out")])
+    assert result.exit_code == 2, result.output
+    assert f"cannot write '{blocker / 'out'}' (--out): Not a directory" in result.output
