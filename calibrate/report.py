@@ -277,10 +277,7 @@ def write_report(result, out_dir, figures=True):
         ``scenario``, ``markdown``, ``json`` and ``figures`` paths.
     """
     out_dir = pathlib.Path(out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError.from_os_error(out_dir, exc, option="--out") from None
+    OutputError.make_folder(out_dir, option="--out")
     scenario_path = write_calibrated_scenario(result, out_dir)
     figure_paths = write_figures(result, out_dir) if figures else []
     md = out_dir / "calibration.md"

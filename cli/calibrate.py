@@ -1,7 +1,6 @@
 """``cmmvib calibrate``: fit the scenario's plant model to measured data, effect by effect."""
 
 import json
-from pathlib import Path
 
 import click
 
@@ -62,10 +61,7 @@ def calibrate(data, scenario_path, out_dir, as_json, time_column, command_column
     measured = read_measured_data(data, scenario.controller_step_ns * 1e-9,
                                   {"time": time_column, "command": command_column,
                                    "accel": accel_column, "position": position_column})
-    try:  # before the fit, so that an unwritable --out does not cost a whole calibration
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError.from_os_error(out_dir, exc, option="--out") from None
+    OutputError.make_folder(out_dir, option="--out")  # before the fit: not a whole calibration lost
     result = run_calibration(scenario, measured, candidates=candidates, level=level,
                              max_effects=max_effects)
     paths = write_report(result, out_dir, figures=not no_figures)

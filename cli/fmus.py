@@ -33,10 +33,7 @@ def build(out_dir, models, fmi_version, interface):
             model_sources(name, version, interface)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--interface") from None
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError.from_os_error(out_dir, exc, option="--out") from None
+    OutputError.make_folder(out_dir, option="--out")
     for name in names:
         path = build_fmu(name, out_dir / fmu_file_name(name, version, interface), fmi_version=version,
                          interface=interface)

@@ -6,6 +6,8 @@ They subclass the standard exceptions a caller would expect (a bad value is a
 ``ValueError``, a failing FMU a ``RuntimeError``).
 """
 
+import os
+
 __all__ = [
     "CmmvibError",
     "ScenarioError",
@@ -119,6 +121,14 @@ class OutputError(CmmvibError, OSError):
     def from_os_error(cls, path, exc, *, option=None):
         """From the OSError of creating or writing ``path``."""
         return cls(path, exc.strerror or str(exc), option=option)
+
+    @classmethod
+    def make_folder(cls, path, *, option=None):
+        """Create folder ``path`` (and its parents) if missing; this error if it cannot be."""
+        try:
+            os.makedirs(path, exist_ok=True)
+        except OSError as exc:
+            raise cls.from_os_error(path, exc, option=option) from None
 
 
 class RunInterrupted(CmmvibError):

@@ -226,10 +226,7 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     log_path = None
     if log:
         out_dir = pathlib.Path(out_dir)
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OutputError.from_os_error(out_dir, exc, option="the output folder") from None
+        OutputError.make_folder(out_dir, option="the output folder")
         log_path = out_dir / f"{case.name}.mcap"
         master.add_observer(McapLogger(log_path, _run_metadata(scenario, case, master),
                                        scenario.log_block_steps, scenario.log_encoding))
