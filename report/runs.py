@@ -13,7 +13,6 @@ import pathlib
 import time
 from dataclasses import dataclass, field
 
-
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log
@@ -107,12 +106,18 @@ class RunRecord:
         return [e for e, ok in zip(self.metrics.events, self.reached) if ok]
 
     def cycles(self):
-        """The reached events of each cycle, in order: a list of ``{label: event}``."""
-        out = []
+        """The reached events of each cycle, in order: a list of ``{label: event}``.
+
+        An event's cycle is the how-manieth of its label it is, as in
+        :meth:`RunMetrics.j_cycles` and the per-cycle rows of the event tables.
+        """
+        out, seen = [], {}
         for event in self.reached_events():
-            if not out or event.label in out[-1]:
+            number = seen.get(event.label, 0)
+            seen[event.label] = number + 1
+            if number == len(out):
                 out.append({})
-            out[-1][event.label] = event
+            out[number][event.label] = event
         return out
 
     def headline_cycle(self):
