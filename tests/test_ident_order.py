@@ -107,3 +107,68 @@ def test_windowed_residual_sums_are_batch_loss_differences_without_forgetting():
                 expected = losses[c - 1][order] - (losses[c - window - 1][order] if c > window else settings.initial_covariance ** -1)
                 assert samples == min(c, window)
                 assert np.isclose(value, expected, rtol=1e-7, atol=1e-12)
+
+
+def test_f_statistic_degrees_of_freedom_and_candidate_against_scipy():
+    """Steps 8-9 recomputed from the windowed sums: F_{k,n} with (2 (n - k), N - 2 n)
+    degrees of freedom, the critical value from scipy's F quantile at the configured
+    confidence, and the candidate as the first k whose F is not significant."""
+    from scipy.stats import f as f_distribution
+
+    y, u = _simulate([(3000, ONE_MODE, [0.5]), (1500, TWO_MODES, [0.5, 0.2])], seed=7)
+    for confidence in (0.99, 0.9):
+        settings = IdentifierSettings(order_confidence=confidence)
+        identifier = OnlineIdentifier(settings)
+        n, window = settings.max_order, settings.order_window
+        checked, candidates = 0, set()
+        for t in range(y.size):
+            identifier.update(y[t], u[t - 1] if t else 0.0)
+            if t < 2 * window or t % 7:
+                continue
+            sums = identifier.selector.windowed_sums()
+            r_high, samples = sums[n]
+            assert samples == window
+            df2 = window - 2 * n
+            expected = None
+            for low in range(1, n):
+                df1 = 2 * (n - low)
+                statistic = (sums[low][0] - r_high) / df1 / (r_high / df2)
+                threshold = f_distribution.ppf(confidence, df1, df2)
+                if statistic <= threshold:
+                    expected = (low, statistic, threshold)
+                    break
+            if expected is None:
+                expected = (n, statistic, threshold)
+            result = identifier.selector.test()
+            assert result.candidate == expected[0]
+            assert np.isclose(result.statistic, expected[1], rtol=1e-9)
+            assert np.isclose(result.threshold, expected[2], rtol=1e-12)
+            checked += 1
+            candidates.add(result.candidate)
+        assert checked > 400
+        assert len(candidates) >= 2  # both a low and a high candidate were tested
+
+
+def test_an_order_change_needs_n_f_consecutive_proposals():
+    """The N_f rule driven by scripted test outcomes: an order changes at the N_f-th
+    consecutive proposal of the same candidate, and any other outcome in between
+    (another candidate, the current order, no test) starts the count again."""
+    from cmmvib.ident.order import OrderSelector, OrderTest
+
+    script = [4, 4, 5, 4, 4, None, 4, 4, 2, 4, 4, 4, 6, 6, 6]
+    expected = {1: [(0, 4), (2, 5), (3, 4), (8, 2), (9, 4), (12, 6)],
+                2: [(1, 4), (13, 6)],
+                3: [(11, 4), (14, 6)]}
+    for confirmations, changes_expected in expected.items():
+        selector = OrderSelector(max_order=8, window=120, confidence=0.99, initial_order=2,
+                                 confirmations=confirmations, sample_time_s=0.0025)
+        outcomes = iter(script)
+        selector.test = lambda: OrderTest(next(outcomes), 1.0, 2.0)
+        changes = []
+        for sample in range(len(script)):
+            event = selector.decide(sample)
+            if event is not None:
+                assert event.kind == "order_change" and event.time_s == sample * 0.0025
+                changes.append((sample, event.order))
+        assert changes == changes_expected
+        assert selector.order == 6
