@@ -103,6 +103,30 @@ def test_mean_and_drift_against_least_squares():
     assert not flat["drift_significant"] and not flat["mean_significant"]
 
 
+def test_mean_and_drift_standard_errors_of_coloured_noise():
+    """For AR(1) noise (phi 0.9) the autocorrelation-corrected standard errors match the
+    spread of the estimates over 1000 realisations, and the mean's the analytic
+    sigma_x sqrt((1 + phi) / (1 - phi) / N); a zero-mean, drift-free series is flagged
+    at about the test's 1 % level (without the correction: most of the time)."""
+    phi, n, runs = 0.9, 4000, 1000
+    t = np.arange(n) * 0.0025
+    rng = np.random.default_rng(3)
+    results = [dg.mean_and_drift(t, scipy.signal.lfilter([1.0], [1.0, -phi], rng.standard_normal(n)))
+               for _ in range(runs)]
+    means = np.array([r["mean"] for r in results])
+    drifts = np.array([r["drift"] for r in results])
+    analytic = np.sqrt(1.0 / (1.0 - phi ** 2) * (1.0 + phi) / (1.0 - phi) / n)
+    mean_se = np.mean([r["mean_se"] for r in results])
+    drift_se = np.mean([r["drift_se"] for r in results])
+    print(f"mean SE {mean_se:.4f} (spread {np.std(means):.4f}, analytic {analytic:.4f}); "
+          f"drift SE {drift_se:.4f} (spread {np.std(drifts):.4f})")
+    assert mean_se == pytest.approx(analytic, rel=0.05)
+    assert mean_se == pytest.approx(np.std(means), rel=0.1)
+    assert drift_se == pytest.approx(np.std(drifts), rel=0.1)
+    assert np.mean([r["mean_significant"] for r in results]) < 0.03
+    assert np.mean([r["drift_significant"] for r in results]) < 0.03
+
+
 def test_mode_filter_equals_the_zero_order_hold_state_space_model():
     w, wf, zeta, zf, step = 2 * np.pi * 21.2, 2 * np.pi * 50.0, 0.015, 0.7071, 0.0025
     a = np.array([[0, 1, 0, 0], [-w * w, -2 * zeta * w, 0, 0], [0, 0, 0, 1],
