@@ -224,3 +224,31 @@ def test_effect_parameters_are_validated():
         validate_effect("command_delay", {"delay": -0.1})
     with pytest.raises(ValueError, match="direction must be"):
         validate_effect("missing_mode", {"direction": 0.5})
+
+
+def test_parameter_standard_errors_are_ols_and_corrected_for_colour():
+    """``candidates.standard_errors``: for white residuals the textbook OLS errors
+    sqrt(diag(s^2 (X^T X)^-1)), s^2 = RSS / (N - p); for AR(1) residuals (phi 0.8) the
+    spread of the least-squares estimates over 400 realisations, which the OLS formula
+    understates by about sqrt((1 + phi) / (1 - phi)) = 3."""
+    from cmmvib.calibrate.candidates import standard_errors
+
+    n = 3000
+    t = np.arange(n) * 0.0025
+    x = np.column_stack([np.ones(n), t, np.sin(2 * np.pi * 3.0 * t)])
+    rng = np.random.default_rng(21)
+    white = 0.01 * rng.standard_normal(n)
+    beta, *_ = np.linalg.lstsq(x, white, rcond=None)
+    residual = white - x @ beta
+    ols = np.sqrt(np.diag(np.sum(residual ** 2) / (n - 3) * np.linalg.inv(x.T @ x)))
+    assert standard_errors(x, residual) == pytest.approx(ols, rel=0.1)
+
+    estimates, reported = [], []
+    for _ in range(400):
+        noise = _ar1(n, 0.8, int(rng.integers(1 << 31)))
+        beta, *_ = np.linalg.lstsq(x, noise, rcond=None)
+        estimates.append(beta)
+        reported.append(standard_errors(x, noise - x @ beta))
+    spread = np.std(estimates, axis=0)
+    print("SE", np.mean(reported, axis=0), "spread", spread)
+    assert np.mean(reported, axis=0) == pytest.approx(spread, rel=0.15)
