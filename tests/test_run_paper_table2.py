@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from cmmvib.cli.main import cli
 from cmmvib.cosim.logreader import read_log
-from cmmvib.cosim.metrics import EVENT_LABELS, compute_metrics
+from cmmvib.cosim.metrics import EVENT_LABELS
 
 SCENARIOS = pathlib.Path(__file__).resolve().parents[1] / "scenarios"
 #: Shi & Ni, Table 2, "Without control": J(s) at start(+X), stop(+X), start(-X), stop(-X).
@@ -59,10 +59,11 @@ def test_table_is_printed_and_matches_an_independent_recomputation(nominal_run):
         assert table["cases"][0]["j"][label] == pytest.approx(np.mean(values), rel=1e-12)
         assert table["cases"][0]["j_last_cycle"][label] == pytest.approx(values[-1], rel=1e-12)
         assert len(values) == 3
-    recomputed = compute_metrics(t, y, events, velocity=log.signal("plant.carriage_velocity"),
-                                 position=log.signal("plant.carriage_position"))
-    assert [e.peak_to_peak_v for e in recomputed.events] == pytest.approx(
-        [e["peak_to_peak_v"] for e in table["cases"][0]["events"]])
+    # Peak-to-peak by hand too: max - min from the event up to the next one (docs/metrics.md).
+    starts = [event["time_s"] - 1e-9 for event in events] + [np.inf]
+    for (begin, end), logged in zip(zip(starts, starts[1:]), table["cases"][0]["events"]):
+        window = y[(t >= begin) & (t < end)]
+        assert logged["peak_to_peak_v"] == pytest.approx(float(np.ptp(window)), rel=1e-12)
     # Travel per move is what the velocity command asks for (plant.md anchor 4): within 1 %.
     for move in table["cases"][0]["moves"]:
         assert abs(move["travel_error_percent"]) < 1.0
