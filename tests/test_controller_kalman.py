@@ -66,7 +66,9 @@ def test_filter_tracks_the_true_state_of_a_noisy_simulation():
     _, P, _ = control.dlqe(model.A, np.eye(n), model.C.reshape(1, -1), q * np.eye(n), [[r]])
     c = model.C
     predicted = c @ P @ c - (c @ P @ c) ** 2 / (c @ P @ c + r)
-    assert np.var(errors[500:]) == pytest.approx(predicted, rel=0.15)
+    # 3500 samples estimate a variance to about sqrt(2 / 3500) = 2.4 %: 8 % is over three of
+    # those (measured: 0.3 %).
+    assert np.var(errors[500:]) == pytest.approx(predicted, rel=0.08)
     assert predicted < 0.6 * np.var(raw[500:])
 
 
