@@ -161,3 +161,40 @@ def test_advance_takes_the_same_path_as_update():
         a1, b1 = updated.estimator.parameters(order)
         a2, b2 = advanced.estimator.parameters(order)
         assert np.array_equal(a1, a2) and np.array_equal(b1, b2)
+
+
+def _alarms_after_a_noise_step(step_at, reset_at=None, count=1000):
+    """The samples of the identifier's abrupt-change alarms when the process noise of an
+    order-2 process grows six-fold at `step_at` (and D is reset at `reset_at`)."""
+    rng = np.random.default_rng(5)
+    u = rng.standard_normal(count)
+    noise = 0.01 * rng.standard_normal(count)
+    noise[step_at:] *= 6.0
+    y = np.zeros(count)
+    for t in range(2, count):
+        y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] + noise[t]
+    identifier = OnlineIdentifier(IdentifierSettings(max_order=4))
+    alarms = []
+    for t in range(count):
+        if t == reset_at:
+            identifier.reset_covariance()
+        step = identifier.update(y[t], u[t - 1] if t else 0.0)
+        alarms += [event.sample for event in step.events
+                   if event.kind in ("variance_change", "mean_shift_up", "mean_shift_down")]
+    return alarms
+
+
+def test_detectors_raise_no_alarm_in_their_warm_up():
+    """``detector_warmup`` (120): after the cold start and after a covariance reset the
+    detectors fill their windows but do not alarm. The same step that is caught within a
+    few samples once they are armed is then reported at the first armed sample at the
+    earliest (its windows still differ there) or not at all (they no longer do)."""
+    warmup = IdentifierSettings().detector_warmup
+    armed = _alarms_after_a_noise_step(300)
+    assert armed and 300 <= armed[0] <= 340
+    cold = _alarms_after_a_noise_step(80)
+    assert cold and min(cold) == warmup + 1  # the first sample is sample 1
+    plain = _alarms_after_a_noise_step(620)
+    assert plain and 620 <= plain[0] <= 660
+    reset = _alarms_after_a_noise_step(620, reset_at=600)
+    assert all(sample > 600 + warmup for sample in reset)
