@@ -54,6 +54,24 @@ def test_j_is_the_sum_of_squares_of_256_samples_after_the_baseline():
     assert result.events[1].j == pytest.approx(float(np.sum((tail + fresh) ** 2)), rel=1e-9)
 
 
+def test_without_baseline_the_offset_stays_in_j_and_the_settling():
+    """``metrics.baseline: none``: nothing is subtracted, so J(s) of the first event is
+    the sum of (offset + decay)^2, i.e. the decay's J plus 256 offset^2 plus the cross
+    term, and the settling threshold applies to the raw signal."""
+    t, y = _signal()
+    result = compute_metrics(t, y, _events(), use_baseline=False)
+    assert result.baseline_v == 0.0
+    k = np.arange(256) / RATE_HZ
+    decay = AMPLITUDE_V * np.exp(-DECAY_PER_S * k) * np.sin(2 * np.pi * FREQ_HZ * k)
+    expected = float(np.sum(decay ** 2) + 256 * OFFSET_V ** 2 + 2 * OFFSET_V * np.sum(decay))
+    assert result.events[0].j == pytest.approx(expected, rel=1e-9)
+    with_baseline = compute_metrics(t, y, _events())
+    assert result.events[0].j - with_baseline.events[0].j == pytest.approx(
+        256 * OFFSET_V ** 2 + 2 * OFFSET_V * np.sum(decay), rel=1e-9)
+    # |y| stays at the 0.25 V offset, above the 0.1 V threshold: never settled.
+    assert not result.events[0].settled and with_baseline.events[0].settled
+
+
 def test_peak_to_peak_and_settling_time():
     t, y = _signal()
     result = compute_metrics(t, y, _events(), settling_threshold_v=0.1)
