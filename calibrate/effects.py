@@ -595,7 +595,8 @@ def insert_effects(master, effects, *, plant_mapping, fine_step_ns, controller_s
     effects : sequence of (name, parameters)
         In order; effects of one kind are chained in this order.
     plant_mapping : dict
-        Role -> plant variable name (``carriage_velocity``; ``disturbance_force`` by default).
+        Role -> plant variable name (``carriage_velocity``; ``disturbance_force``, None when the
+        plant has none, by default the variable of that name).
     fine_step_ns, controller_step_ns : int
     speed_per_volt : float
     command_source : str
@@ -618,7 +619,7 @@ def insert_effects(master, effects, *, plant_mapping, fine_step_ns, controller_s
         An invalid effect, or the plant lacks a variable an effect needs.
     """
     velocity = f"plant.{plant_mapping['carriage_velocity']}"
-    force_target = f"plant.{plant_mapping.get('disturbance_force') or 'disturbance_force'}"
+    force_input = plant_mapping.get("disturbance_force", "disturbance_force")
     command, sensor, force = command_source, sensor_source, None
     for index, (name, parameters) in enumerate(effects):
         slave, step_s = build_effect_slave(
@@ -642,5 +643,10 @@ def insert_effects(master, effects, *, plant_mapping, fine_step_ns, controller_s
             force = f"{slave.name}.force_out"
     master.connect(command, command_target)
     if force is not None:
-        master.connect(force, force_target)
+        if force_input is None:
+            raise ValueError(
+                "the plant FMU has no input for a force on the carriage (role "
+                "'disturbance_force'), which a force effect drives; map one with "
+                "'plant.mapping.disturbance_force'")
+        master.connect(force, f"plant.{force_input}")
     return sensor

@@ -31,6 +31,7 @@ import scipy.stats
 from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, fit_candidate,
                                          mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
+from cmmvib.calibrate.effects import EFFECT_TYPES
 from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.metrics import compute_metrics
 
@@ -196,8 +197,15 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     effects = list(prior)
     sim = replay(scenario, data.command, effects)
     steps = [_step(scenario, data, effects, sim, threshold)]
-    found, rounds, jacobians = [], [], []
+    found, jacobians = [], []
     remaining = [c for c in candidates if c not in {name for name, _ in effects}]
+    rounds = []
+    if scenario.plant.mapping.get("disturbance_force", "disturbance_force") is None:
+        for name in [c for c in remaining if EFFECT_TYPES[c].kind == "force"]:
+            remaining.remove(name)  # it has nothing to act on
+            rounds.append(RoundEntry(1, name, {}, {}, 0.0, note=(
+                "not tried: the plant FMU has no input for a force on the carriage (map one "
+                "with 'plant.mapping.disturbance_force')")))
     fitted_total = 0
     fs = 1.0 / (scenario.controller_step_ns * 1e-9)
     round_number = 0

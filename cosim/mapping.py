@@ -64,6 +64,7 @@ ROLE_UNITS = {
         "carriage_position": "m",
         "carriage_velocity": "m/s",
         "arm_extension": "1",
+        "disturbance_force": "N",
     },
     "servo": {
         "velocity_command": "V",
@@ -82,6 +83,7 @@ ROLE_BASE_UNITS = {
     "m": (0, 1, 0, 0, 0, 0, 0, 0),
     "m/s": (0, 1, -1, 0, 0, 0, 0, 0),
     "1": (0, 0, 0, 0, 0, 0, 0, 0),
+    "N": (1, 1, -2, 0, 0, 0, 0, 0),
 }
 
 #: Real types the FMU slaves exchange (FMI 3.0 Float32 variables are not exchanged).
@@ -221,7 +223,9 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
     slave_role : {"plant", "servo"}
         Which slave (key prefix and unit table).
     roles : mapping of str to (causality, required)
-        The roles of that slave (``scenario.PLANT_ROLES`` or ``SERVO_ROLES``).
+        The roles of that slave (``scenario.PLANT_ROLES`` or ``SERVO_ROLES``); ``required``
+        None: optional, and not a problem when left to a variable of its own name that the
+        FMU does not have.
     mapping : mapping of str to RoleMapping
         The scenario's entries, one per role.
 
@@ -246,6 +250,8 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
         candidates = ", ".join(v.name for v in model_description.modelVariables
                                if v.causality == causality and is_real(v)) or "none"
         if variable is None:
+            if required is None and name == role:  # served only by a variable of its name
+                continue
             optional = "" if required else f"; or '{role}: null' to leave this optional role unconnected"
             problems.append(MappingProblem(
                 key, f"the FMU '{fmu_name}' has no real {causality} '{name}' for role '{role}'; its real "

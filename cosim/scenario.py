@@ -40,7 +40,10 @@ __all__ = [
 
 SCHEMA_VERSION = 1
 
-#: Roles the runner needs from the plant: role -> (causality, required).
+#: Roles the runner needs from the plant: role -> (causality, required). ``required`` None:
+#: optional and, left unmapped, served by the FMU's variable of the role's name when it has
+#: one, otherwise not served (``disturbance_force``, the input the calibration's friction
+#: effect drives; a plant without it cannot take that effect).
 PLANT_ROLES = {
     "motor_torque": ("input", True),
     "motor_speed": ("output", True),
@@ -48,6 +51,7 @@ PLANT_ROLES = {
     "carriage_position": ("output", True),
     "carriage_velocity": ("output", True),
     "arm_extension": ("input", False),
+    "disturbance_force": ("input", None),
 }
 #: Roles the runner needs from the servo.
 SERVO_ROLES = {
@@ -350,6 +354,11 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
     except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
         check.error((spec.role, "fmu"), f"cannot read the FMU '{fmu_path}': {exc}")
     entries = spec.role_mappings or {role: RoleMapping(name) for role, name in spec.mapping.items()}
+    names = {v.name for v in md.modelVariables}
+    for role, (_, required) in roles.items():  # left unmapped, and the FMU has no such variable
+        if required is None and spec.mapping.get(role) == role and role not in names:
+            spec.mapping[role] = None
+            entries[role] = spec.role_mappings[role] = RoleMapping(None)
     problems = check_mapping(md, fmu_path.name, spec.role, roles, entries)
     problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
     problems += check_event_targets(md, fmu_path.name, spec.role, events)

@@ -72,3 +72,57 @@ def test_vendor_plant_through_the_mapping_agrees_with_the_builtin_plant(tmp_path
 def test_the_tolerance_discriminates_a_small_physics_change(tmp_path, builtin_log):
     changed = _builtin_log(tmp_path, {"mode1_frequency_extended": 15.015})
     assert _deviation(builtin_log, changed, "plant.accelerometer", "plant.accelerometer") > 1e3 * TOLERANCE
+
+
+def _vendor_scenario(tmp_path, fmu, mapping_extra=""):
+    mapping = VENDOR_MAPPING_YAML.replace("    arm_extension: null\n",
+                                          "    arm_extension: null\n" + mapping_extra)
+    text = SMALL + f"plant:\n  fmu: {fmu}\n" + mapping
+    return write_scenario(tmp_path, text, "vendor.yaml")
+
+
+def test_the_force_input_is_mapped_found_by_name_or_left_out(tmp_path, vendor_fmu):
+    """The optional role ``disturbance_force`` (what calibrate's friction effect drives): a
+    variable of that name serves it unmapped (the built-in plant), a mapping names the
+    vendor's own, and a plant with neither does not serve it."""
+    builtin = load_scenario(write_scenario(tmp_path, SMALL, "builtin.yaml"))
+    assert builtin.plant.mapping["disturbance_force"] == "disturbance_force"
+    assert load_scenario(_vendor_scenario(tmp_path, vendor_fmu)).plant.mapping["disturbance_force"] is None
+    mapped = load_scenario(_vendor_scenario(tmp_path, vendor_fmu, "    disturbance_force: F_dist\n"))
+    assert mapped.plant.mapping["disturbance_force"] == "F_dist"
+    from cmmvib.cosim.errors import ScenarioError
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_vendor_scenario(tmp_path, vendor_fmu, "    disturbance_force: F_push\n"))
+    message = str(info.value)
+    assert "plant.mapping.disturbance_force" in message and "its real inputs: tau_in, F_dist" in message
+
+
+def test_calibration_friction_on_a_vendor_plant(tmp_path, vendor_fmu):
+    """Through ``disturbance_force: F_dist`` the friction effect acts on the vendor plant as
+    on the built-in one with the same physics (their replays agree); without a force input
+    the calibration does not try friction and says why, instead of failing."""
+    from cmmvib.calibrate.data import MeasuredData
+    from cmmvib.calibrate.loop import calibrate
+    from cmmvib.calibrate.replay import replay
+
+    command = np.zeros(300)
+    command[100:200] = 2.0
+    friction = [("coulomb_friction", {"force": 20.0})]
+    vendor = load_scenario(_vendor_scenario(tmp_path, vendor_fmu, "    disturbance_force: F_dist\n"))
+    text = SMALL + "plant:\n  parameters:\n" + "".join(
+        f"    {k}: {v}\n" for k, v in {**BUILTIN_EQUIVALENT, "accelerometer_offset": 0.05}.items())
+    builtin = load_scenario(write_scenario(tmp_path, text, "builtin.yaml"))
+    plain = replay(vendor, command).velocity
+    with_friction = replay(vendor, command, friction)
+    reference = replay(builtin, command, friction)
+    assert np.max(plain - with_friction.velocity) > 1e-3  # 20 N slows the 0.1 m/s carriage
+    for name in ("velocity", "accel"):
+        other, ours = getattr(reference, name), getattr(with_friction, name)
+        assert np.max(np.abs(ours - other)) <= 1e-9 * np.max(np.abs(other))
+
+    without = load_scenario(_vendor_scenario(tmp_path, vendor_fmu))
+    data = MeasuredData(with_friction.time_s, command, with_friction.accel, None, "test", {})
+    result = calibrate(without, data, candidates=("coulomb_friction",))
+    assert result.effects == []
+    assert [(r.name, r.resimulated) for r in result.rounds] == [("coulomb_friction", False)]
+    assert "no input for a force on the carriage" in result.rounds[0].note
