@@ -96,7 +96,7 @@ def read_measured_data(path, step_s, columns=None):
     path = Path(path)
     given = {k: v for k, v in (columns or {}).items() if v}
     if path.suffix.lower() == ".mcap":
-        measured = _read_mcap(path, step_s, {**MCAP_COLUMNS, **given})
+        measured = _read_mcap(path, step_s, {**MCAP_COLUMNS, **given}, "position" in given)
     else:
         measured = _read_csv(path, step_s, given)
     count = measured.time_s.size
@@ -121,7 +121,7 @@ def _read_csv(path, step_s, given):
                         data.get(names["position"]), str(path), names)
 
 
-def _read_mcap(path, step_s, names):
+def _read_mcap(path, step_s, names, position_required=False):
     from cmmvib.cosim.logreader import read_log
 
     log = read_log(path)
@@ -148,8 +148,10 @@ def _read_mcap(path, step_s, names):
         return values[index]
 
     position = None
-    if names.get("position") and (names["position"] in log.signals
-                                  or any(k.endswith("." + names["position"]) for k in log.signals)):
+    if position_required or (names.get("position") and (
+            names["position"] in log.signals
+            or any(k.endswith("." + names["position"]) for k in log.signals))):
+        # (given explicitly, it must be there: resolve_signal names what the log has)
         t_pos, pos = (np.asarray(a, dtype=float) for a in resolve_signal(log, names["position"], path))
         position = held(t_pos, pos, names["position"])
     return MeasuredData(t_accel - t_accel[0], held(t_cmd, command, names["command"]), accel,

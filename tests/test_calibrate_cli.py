@@ -142,6 +142,11 @@ def test_mcap_log_of_a_run_is_data_and_nothing_is_found_in_it(tmp_path):
     log = read_log(case.log_path)
     np.testing.assert_array_equal(measured.accel, log.signal("controller.measurement")[1])
     assert np.max(measured.command) == pytest.approx(2.0) and np.min(measured.command) == pytest.approx(-2.0)
+    _, x = log.signal("plant.carriage_position")
+    assert measured.position is not None and measured.position[-1] == pytest.approx(x[-1], abs=1e-4)
+    # a position signal asked for by name must be there (as a CSV column must)
+    with pytest.raises(DataError, match="nonsense_xyz"):
+        read_measured_data(case.log_path, STEP_S, {"position": "nonsense_xyz"})
     result = CliRunner().invoke(_cli(), ["calibrate", str(case.log_path), "--scenario",
                                          str(scenario.path), "--out", str(tmp_path / "cal"),
                                          "--json", "--no-figures"])
