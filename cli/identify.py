@@ -1,15 +1,32 @@
 """``cmmvib identify``: on-line DDS modelling of a recorded input/output pair."""
 
+import dataclasses
 import json
 
 import click
+import numpy as np
 
 from cmmvib.ident.data import (DEFAULT_INPUT_COLUMN, DEFAULT_MCAP_INPUT_COLUMN, DEFAULT_MCAP_OUTPUT_COLUMN,
-                               DEFAULT_OUTPUT_COLUMN, read_signals)
+                               DEFAULT_OUTPUT_COLUMN, TIME_COLUMN, read_signals)
 from cmmvib.ident.series import identify_series
 from cmmvib.ident.settings import DEFAULT_SETTINGS, IdentifierSettings
 
 __all__ = ["identify"]
+
+
+def _figure_path(value):
+    """The --plot file, refused before anything runs unless matplotlib writes its format."""
+    if value is None:
+        return None
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    suffix = value.rsplit(".", 1)[-1].lower() if "." in value.rsplit("/", 1)[-1] else ""
+    if suffix not in formats:
+        raise click.BadParameter(
+            f"'{value}': the figure's format is taken from its extension; expected one of "
+            f"{', '.join('.' + name for name in sorted(formats))}", param_hint="'--plot'")
+    return value
 
 
 @click.command("identify")
@@ -20,6 +37,8 @@ __all__ = ["identify"]
 @click.option("--output", "output_column", default=None,
               help=f"Column of the output signal y (CSV: '{DEFAULT_OUTPUT_COLUMN}'; MCAP: "
                    f"'{DEFAULT_MCAP_OUTPUT_COLUMN}').")
+@click.option("--time", "time_column", default=TIME_COLUMN, show_default=True,
+              help="CSV column of the sample time [s].")
 @click.option("--max-order", type=click.IntRange(min=1), default=DEFAULT_SETTINGS.max_order,
               show_default=True, help="Highest ARX(n, n-1) order identified.")
 @click.option("--forgetting", type=click.FloatRange(0.0, 1.0, min_open=True),
@@ -32,11 +51,13 @@ __all__ = ["identify"]
               help="Confidence level of the order F-test.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
-              help="Write the order-over-time and two-step-prediction figure to FILE.")
+              callback=lambda ctx, param, value: _figure_path(value),
+              help="Write the order-over-time and two-step-prediction figure to FILE "
+                   "(.png, .pdf, .svg, ...).")
 @click.option("--output-unit", default="V", show_default=True,
               help="Unit of the output signal, for the plot axis.")
-def identify(data, input_column, output_column, max_order, forgetting, window, confidence,
-             as_json, plot_path, output_unit):
+def identify(data, input_column, output_column, time_column, max_order, forgetting, window,
+             confidence, as_json, plot_path, output_unit):
     """Identify ARX models of orders 1..MAX_ORDER on line from DATA: a CSV with a
     'time' column [s] and the input and output columns, or an MCAP log of a run
     (columns named 'variable' or 'slave.variable')."""
@@ -50,7 +71,9 @@ def identify(data, input_column, output_column, max_order, forgetting, window, c
         )
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
-    signals = read_signals(data, input_column, output_column)
+    signals = read_signals(data, input_column, output_column, time_column)
+    interval = float(np.median(np.diff(signals.time_s)))
+    settings = dataclasses.replace(settings, sample_time_s=interval)  # (the events' times)
     result = identify_series(signals.time_s, signals.output, signals.input, settings)
     if plot_path is not None:
         from cmmvib.ident.plot import plot_identification
@@ -59,7 +82,7 @@ def identify(data, input_column, output_column, max_order, forgetting, window, c
     if as_json:
         click.echo(json.dumps(result.as_dict()))
         return
-    click.echo(f"{signals.source}: {signals.time_s.size} samples, "
+    click.echo(f"{signals.source}: {signals.time_s.size} samples at {1.0 / interval:.6g} Hz, "
                f"u = '{signals.input_name}', y = '{signals.output_name}'")
     click.echo(f"final order: {result.final_order}   two-step NRMSE: {result.two_step_nrmse:.4g}")
     for change in result.order_changes:

@@ -1,7 +1,7 @@
 """Read the input and output signals to identify: a CSV file or an MCAP log of a run.
 
-A CSV has a header row; it must hold a ``time`` column (s, strictly increasing)
-and the named input and output columns; every cell of those columns must be a
+A CSV has a header row; it must hold a ``time`` column (s, strictly increasing, one
+sample interval; another name can be given) and the named input and output columns; every cell of those columns must be a
 finite number. Errors are :class:`~cmmvib.cosim.errors.DataError` naming the
 file, the row (the line number in the file, the header being row 1) and the
 column.
@@ -16,7 +16,8 @@ import numpy as np
 
 from cmmvib.cosim.errors import DataError
 
-__all__ = ["Signals", "read_signals", "read_csv_signals", "read_csv_columns", "resolve_signal"]
+__all__ = ["Signals", "read_signals", "read_csv_signals", "read_csv_columns", "resolve_signal",
+           "check_uniform_sampling", "INTERVAL_TOLERANCE"]
 
 #: Column names used when the caller names none: of a CSV ...
 DEFAULT_INPUT_COLUMN = "velocity_command"
@@ -48,7 +49,27 @@ class Signals:
     source: str
 
 
-def read_signals(path, input_column=None, output_column=None):
+#: The most a sample interval may differ from the recording's median interval, relative:
+#: an ARX model is a model per sample, so a dropped or repeated sample misplaces every lag.
+INTERVAL_TOLERANCE = 0.01
+
+
+def check_uniform_sampling(path, time_s, column, first_row):
+    """Raise DataError unless ``time_s`` has one sample interval (within
+    :data:`INTERVAL_TOLERANCE` of the median), naming the row of the first other one."""
+    steps = np.diff(np.asarray(time_s, dtype=float))
+    interval = float(np.median(steps))
+    bad = np.flatnonzero(np.abs(steps - interval) > INTERVAL_TOLERANCE * interval)
+    if bad.size:
+        k = int(bad[0])
+        raise DataError(
+            f"the sample interval {steps[k]:.9g} s (time {time_s[k]:.9g} -> {time_s[k + 1]:.9g} s) "
+            f"is not the recording's {interval:.9g} s ({1.0 / interval:.6g} Hz): the models need "
+            "uniformly sampled data; resample it or cut it at the gap",
+            file=path, row=first_row + k + 1, column=column)
+
+
+def read_signals(path, input_column=None, output_column=None, time_column=TIME_COLUMN):
     """Read the signals of a recording: a CSV file, or an MCAP log of a run (``.mcap``).
 
     Parameters
@@ -57,6 +78,8 @@ def read_signals(path, input_column=None, output_column=None):
     input_column, output_column : str, optional
         Default: :data:`DEFAULT_INPUT_COLUMN` and :data:`DEFAULT_OUTPUT_COLUMN` for a CSV,
         :data:`DEFAULT_MCAP_INPUT_COLUMN` and :data:`DEFAULT_MCAP_OUTPUT_COLUMN` for a log.
+    time_column : str, optional
+        A CSV's time column [s] (default ``time``).
 
     Returns
     -------
@@ -65,7 +88,8 @@ def read_signals(path, input_column=None, output_column=None):
     Raises
     ------
     DataError
-        On any invalid content (names row and column), a missing file or signal.
+        On any invalid content (names row and column), a missing file or signal, or a
+        sample interval that is not uniform (:func:`check_uniform_sampling`).
 
     Notes
     -----
@@ -74,19 +98,24 @@ def read_signals(path, input_column=None, output_column=None):
     """
     path = Path(path)
     if path.suffix.lower() == ".mcap":
-        return _read_mcap(path, input_column or DEFAULT_MCAP_INPUT_COLUMN,
-                          output_column or DEFAULT_MCAP_OUTPUT_COLUMN)
-    return read_csv_signals(path, input_column or DEFAULT_INPUT_COLUMN,
-                            output_column or DEFAULT_OUTPUT_COLUMN)
+        signals = _read_mcap(path, input_column or DEFAULT_MCAP_INPUT_COLUMN,
+                             output_column or DEFAULT_MCAP_OUTPUT_COLUMN)
+        check_uniform_sampling(path, signals.time_s, signals.output_name, first_row=0)
+        return signals
+    signals = read_csv_signals(path, input_column or DEFAULT_INPUT_COLUMN,
+                               output_column or DEFAULT_OUTPUT_COLUMN, time_column)
+    check_uniform_sampling(path, signals.time_s, time_column, first_row=2)
+    return signals
 
 
-def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN):
-    """Read and validate the ``time``, input and output columns of a CSV file.
+def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN,
+                     time_column=TIME_COLUMN):
+    """Read and validate the time, input and output columns of a CSV file.
 
     Parameters
     ----------
     path : str or pathlib.Path
-    input_column, output_column : str
+    input_column, output_column, time_column : str
 
     Returns
     -------
@@ -98,10 +127,11 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
         Missing file or column, non-numeric or non-finite cell, non-increasing
         time, fewer than 3 rows.
     """
-    columns = read_csv_columns(path, [TIME_COLUMN, input_column, output_column],
-                               hint="choose columns with --input/--output")
+    columns = read_csv_columns(path, [time_column, input_column, output_column],
+                               time_column=time_column,
+                               hint="choose columns with --time/--input/--output")
     return Signals(
-        time_s=columns[TIME_COLUMN],
+        time_s=columns[time_column],
         input=columns[input_column],
         output=columns[output_column],
         input_name=input_column,
@@ -138,7 +168,7 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
     """
     path = Path(path)
     try:
-        handle = path.open(newline="", encoding="utf-8")
+        handle = path.open(newline="", encoding="utf-8-sig")  # (a spreadsheet's BOM)
     except OSError as exc:
         raise DataError(f"cannot open the data file: {exc.strerror}", file=path) from exc
     with handle:

@@ -134,6 +134,50 @@ def test_a_figure_that_cannot_be_written_is_named(tmp_path):
     assert f"cannot write '{blocker / 'f.png'}' (the figure)" in result.output
 
 
+def test_a_figure_format_matplotlib_cannot_write_is_refused_before_the_run(tmp_path, monkeypatch):
+    data = tmp_path / "run.csv"
+    _write(data, count=300)
+    import cmmvib.cli.identify as module
+
+    monkeypatch.setattr(module, "identify_series", lambda *a, **k: pytest.fail("identified"))
+    result = CliRunner().invoke(_main(), ["identify", str(data), "--plot", str(tmp_path / "id.xyz")])
+    assert result.exit_code == 2
+    assert "'--plot'" in result.output and "id.xyz" in result.output and ".png" in result.output
+
+
+def test_a_gap_in_the_samples_is_refused_with_its_row(tmp_path):
+    """The ARX models are per sample: 100 rows missing (0.25 s) would misplace every lag."""
+    data = tmp_path / "run.csv"
+    _write(data, count=1500)
+    lines = data.read_text().splitlines()
+    (tmp_path / "gap.csv").write_text("\n".join(lines[:1001] + lines[1101:]) + "\n")
+    result = CliRunner().invoke(_main(), ["identify", str(tmp_path / "gap.csv")])
+    assert result.exit_code == 2
+    # rows 2.. hold samples 0..; the gap is after sample 999, before the next row (1002)
+    assert "row 1002" in result.output and "column 'time'" in result.output
+    assert "0.2525 s" in result.output and "0.0025 s (400 Hz)" in result.output
+
+
+def test_another_time_column_a_bom_and_the_rate_in_the_output(tmp_path):
+    """``--time`` names the time column; a spreadsheet's UTF-8 byte-order mark is not part of
+    the first column's name; the text output states the rate it read (the times are s)."""
+    data = tmp_path / "run.csv"
+    time, u, y = _write(data, count=400)
+    text = data.read_text().replace("time,", "t_s,", 1)
+    (tmp_path / "t.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    result = CliRunner().invoke(_main(), ["identify", str(tmp_path / "t.csv"), "--time", "t_s",
+                                          "--max-order", "3", "--json"])
+    assert result.exit_code == 0, result.output
+    expected = identify_series(time, y, u, IdentifierSettings(max_order=3))
+    assert json.loads(result.output) == json.loads(json.dumps(expected.as_dict()))
+    result = CliRunner().invoke(_main(), ["identify", str(tmp_path / "t.csv"), "--max-order", "3"])
+    assert result.exit_code == 2 and "column 'time'" in result.output and "--time" in result.output
+    data.write_bytes(b"\xef\xbb\xbf" + data.read_bytes())
+    result = CliRunner().invoke(_main(), ["identify", str(data), "--max-order", "3"])
+    assert result.exit_code == 0, result.output
+    assert "400 samples at 400 Hz" in result.output
+
+
 def test_installed_console_script(tmp_path):
     executable = shutil.which("cmmvib")
     assert executable is not None, "the cmmvib console script is not installed"
