@@ -1,5 +1,7 @@
 """``cmmvib report`` and ``cmmvib compare``: one page of tables and figures from runs."""
 
+import pathlib
+
 import click
 
 from cmmvib.report.compare import run_for_compare
@@ -8,13 +10,32 @@ from cmmvib.report.document import FORMATS, build_report, write_report
 __all__ = ["report", "compare"]
 
 
-def _default_output(output, output_format):
-    return output or ("report.md" if output_format == "md" else "report.html")
+#: The file suffixes of each format.
+SUFFIXES = {"html": (".html", ".htm"), "md": (".md", ".markdown")}
+
+
+def _output_and_format(output, output_format):
+    """The report file and its format: the format from ``--format``, or else from the
+    file's suffix; a suffix that says another format, or none known, is a usage error."""
+    if output is None:
+        output_format = output_format or "html"
+        return ("report.md" if output_format == "md" else "report.html"), output_format
+    suffix = pathlib.Path(output).suffix.lower()
+    implied = next((name for name, known in SUFFIXES.items() if suffix in known), None)
+    if output_format is None and implied is None:
+        raise click.BadParameter(
+            f"'{output}': cannot tell the format from the suffix '{suffix}'; name the file "
+            "*.html or *.md, or give --format", param_hint="'-o' / '--output'")
+    if output_format is not None and implied is not None and implied != output_format:
+        raise click.BadParameter(
+            f"'{output}' is a {implied} name but --format is {output_format}",
+            param_hint="'-o' / '--output'")
+    return output, output_format or implied
 
 
 def _write(paths, baseline, output, output_format):
     built = build_report(paths, baseline=baseline)
-    path = write_report(built, _default_output(output, output_format), output_format)
+    path = write_report(built, output, output_format)
     t = built.timings
     click.echo(f"report of {len(built.runs)} run(s), baseline {built.baseline.label}: {path} "
                f"({len(built.figures)} figures; read {t['reading']:.2f} s, metrics {t['metrics']:.2f} s, "
@@ -26,10 +47,11 @@ def _write(paths, baseline, output, output_format):
 
 
 _OUTPUT = click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-                       help="Report file (default report.html, or report.md with --format md).")
-_FORMAT = click.option("--format", "output_format", type=click.Choice(FORMATS), default="html",
-                       show_default=True,
-                       help="html: one self-contained page; md: Markdown with PNGs in <name>_files/.")
+                       help="Report file (default report.html, or report.md with --format md); "
+                            "its suffix, .html or .md, sets the format.")
+_FORMAT = click.option("--format", "output_format", type=click.Choice(FORMATS), default=None,
+                       help="html (default): one self-contained page; md: Markdown with PNGs in "
+                            "<name>_files/. Default: from the -o file's suffix.")
 _BASELINE = click.option("--baseline", default=None, metavar="RUN",
                          help="Run to compare against (case name, run label or log file); "
                               "default: case 'none' if present, else the first run.")
@@ -42,6 +64,7 @@ _BASELINE = click.option("--baseline", default=None, metavar="RUN",
 @_BASELINE
 def report(logs, output, output_format, baseline):
     """Report the runs in LOGS (MCAP files written by 'cmmvib run', or folders of them)."""
+    output, output_format = _output_and_format(output, output_format)
     _write(logs, baseline, output, output_format)
 
 
@@ -59,6 +82,7 @@ def compare(scenarios, out_dir, case_names, overrides, output, output_format, ba
     """Run each of SCENARIOS (YAML files), then report all their runs on one page."""
     from cmmvib.cli.run import _progress_factory
 
+    output, output_format = _output_and_format(output, output_format)  # (before running)
     outcome = run_for_compare(scenarios, out_dir, case_names, overrides, _progress_factory())
     for result in outcome.results:
         click.echo(f"{result.scenario.name}: {len(result.cases)} case(s), table {result.table_json}")

@@ -42,6 +42,24 @@ def test_report_of_a_folder_in_markdown(runs):
         "spectrum-1.png", "timeline-1.png", "timeline-2.png", "vibration-1.png"]
 
 
+def test_the_report_format_follows_the_file_name(runs, tmp_path):
+    """``-o report.md`` writes Markdown without ``--format md``; a suffix that names no
+    format, or another one than ``--format``, is refused before anything is read or run."""
+    folder, result = runs
+    log = str(result.cases[0].log_path)
+    done = CliRunner().invoke(cli, ["report", log, "-o", str(tmp_path / "page.md")])
+    assert done.exit_code == 0, done.output
+    assert (tmp_path / "page.md").read_text().startswith("#")
+    assert (tmp_path / "page_files").is_dir()
+    for args, expected in ((["-o", str(tmp_path / "page.pdf")], "cannot tell the format from the suffix '.pdf'"),
+                           (["-o", str(tmp_path / "x.md"), "--format", "html"], "is a md name but --format is html")):
+        done = CliRunner().invoke(cli, ["report", log, *args])
+        assert done.exit_code == 2 and expected in done.output, done.output
+    done = CliRunner().invoke(cli, ["compare", str(folder / "nonexistent.yaml"), "--out", str(tmp_path / "runs"),
+                                    "-o", str(tmp_path / "c.pdf")])
+    assert done.exit_code == 2 and "'.pdf'" in done.output and not (tmp_path / "runs").exists()
+
+
 def test_unknown_baseline_is_a_clear_error(runs):
     folder, result = runs
     done = CliRunner().invoke(cli, ["report", str(result.cases[0].log_path), "--baseline", "adaptive",
