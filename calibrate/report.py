@@ -81,6 +81,10 @@ def write_calibrated_scenario(result, out_dir):
     return path
 
 
+#: The figures :func:`write_figures` writes.
+FIGURE_NAMES = ("residual.png", "spectrum.png", "correlation.png")
+
+
 def write_figures(result, out_dir):
     """Residual traces, spectra and correlations before and after; return the paths."""
     import matplotlib
@@ -271,6 +275,8 @@ def details_json(result, scenario_path):
 def write_report(result, out_dir, figures=True):
     """Write the calibrated scenario, figures, calibration.md and calibration.json.
 
+    Without ``figures``, figures of an earlier calibration in ``out_dir`` are removed.
+
     Returns
     -------
     dict
@@ -280,6 +286,9 @@ def write_report(result, out_dir, figures=True):
     OutputError.make_folder(out_dir, option="--out")
     scenario_path = write_calibrated_scenario(result, out_dir)
     figure_paths = write_figures(result, out_dir) if figures else []
+    if not figures:  # an earlier calibration's figures would sit beside this report
+        for name in FIGURE_NAMES:
+            (out_dir / name).unlink(missing_ok=True)
     md = out_dir / "calibration.md"
     md.write_text(format_markdown(result, scenario_path, figure_paths))
     js = out_dir / "calibration.json"

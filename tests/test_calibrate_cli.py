@@ -147,10 +147,14 @@ def test_mcap_log_of_a_run_is_data_and_nothing_is_found_in_it(tmp_path):
     # a position signal asked for by name must be there (as a CSV column must)
     with pytest.raises(DataError, match="nonsense_xyz"):
         read_measured_data(case.log_path, STEP_S, {"position": "nonsense_xyz"})
+    stale = tmp_path / "cal" / "spectrum.png"  # an earlier calibration's, into the same --out
+    stale.parent.mkdir()
+    stale.write_bytes(b"\x89PNG old")
     result = CliRunner().invoke(_cli(), ["calibrate", str(case.log_path), "--scenario",
                                          str(scenario.path), "--out", str(tmp_path / "cal"),
                                          "--json", "--no-figures"])
     assert result.exit_code == 0, result.output
+    assert not stale.exists() and "## Figures" not in (tmp_path / "cal" / "calibration.md").read_text()
     document = json.loads(result.output)
     assert document["effects"] == []
     assert document["fit_percent_after"] == document["fit_percent_before"] > 95.0
