@@ -77,6 +77,25 @@ def _version():
         return "unknown"
 
 
+def _motion(record):
+    """The motion program a run followed: its events' labels and times [s]."""
+    events = record.log.metadata.get("cmmvib.run", {}).get("motion_events", [])
+    return [(e.get("label"), round(float(e.get("time_s", 0.0)), 9)) for e in events]
+
+
+def _note_other_motion(runs, baseline_index):
+    """A note on each run whose motion program is not the baseline's: its improvements
+    compare different moves (a folder can hold the logs of several scenarios)."""
+    baseline = runs[baseline_index]
+    reference = _motion(baseline)
+    for record in runs:
+        if record is not baseline and _motion(record) != reference:
+            record.notes.append(
+                f"its motion program (scenario '{record.scenario_name}') is not the baseline's "
+                f"({baseline.label}, scenario '{baseline.scenario_name}'): its improvements "
+                "compare different moves")
+
+
 def build_report(paths, baseline=None, title=None):
     """Build the report of one or more runs.
 
@@ -106,6 +125,7 @@ def build_report(paths, baseline=None, title=None):
 
     runs = load_runs(paths)
     baseline_index = choose_baseline(runs, baseline)
+    _note_other_motion(runs, baseline_index)
     timings = {"reading": sum(r.timings["reading"] for r in runs),
                "metrics": sum(r.timings["metrics"] for r in runs)}
     start = time.perf_counter()

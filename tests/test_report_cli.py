@@ -1,5 +1,6 @@
 """``cmmvib report`` and ``cmmvib compare`` through click's CliRunner and the installed script."""
 
+import html
 import json
 import shutil
 import subprocess
@@ -82,6 +83,18 @@ def test_compare_runs_two_scenarios_and_reports_them_together(tmp_path):
     zv = next(c for c in table["cases"] if c["name"] == "zv")
     assert j[("zv", "stop(+X)", None)] == zv["j"]["stop(+X)"]
     assert "baseline none" in done.output and len(page.images) == 4
+    assert "motion program" not in done.output  # the same moves: nothing to note
+    # A run of other moves is compared all the same, with a note on the page and stderr.
+    third = write_scenario(tmp_path / "c", ZV, SHORT.replace("name: short", "name: longer")
+                           .replace("duration: 1.0, dwell: 1.0}\n    - {direction: -X",
+                                    "duration: 1.5, dwell: 1.0}\n    - {direction: -X"))
+    done = CliRunner().invoke(cli, ["compare", str(first), str(third), "--out", str(tmp_path / "runs"),
+                                    "-o", str(out)])
+    assert done.exit_code == 0, done.output
+    note = ("its motion program (scenario 'longer') is not the baseline's (none, scenario 'short'): "
+            "its improvements compare different moves")
+    assert f"note: zv: {note}" in done.output
+    assert note in html.unescape(out.read_text())
 
 
 def test_compare_qualifies_labels_when_case_names_repeat(tmp_path):
