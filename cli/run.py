@@ -1,6 +1,7 @@
 """``cmmvib run``: run a scenario's cases, log them to MCAP and print the J(s) table."""
 
 import contextlib
+import pathlib
 import sys
 
 import click
@@ -55,3 +56,9 @@ def run(scenario, out_dir, case_names, overrides):
         click.echo(f"case {case.name}: {case.simulated_s:.2f} s simulated in {case.wall_s:.2f} s "
                    f"(x{case.real_time_factor:.1f} real time), log {case.log_path}")
     click.echo(f"tables: {result.table_json}, {result.table_md}")
+    written = {pathlib.Path(case.log_path).resolve() for case in result.cases}
+    others = sorted(path.name for path in pathlib.Path(out_dir).glob("*.mcap")
+                    if path.resolve() not in written)
+    if others:
+        click.echo(f"note: {out_dir} also holds logs this run did not write ({', '.join(others)}); "
+                   f"'cmmvib report {out_dir}' would report them beside this run's", err=True)

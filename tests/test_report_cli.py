@@ -142,3 +142,18 @@ def test_missing_log_is_a_clear_error(tmp_path):
     done = CliRunner().invoke(cli, ["report", str(tmp_path / "nothing.mcap"), "-o", str(tmp_path / "x.html")])
     assert done.exit_code == 2
     assert done.output.strip() == f"cmmvib: error: {tmp_path / 'nothing.mcap'}: log file does not exist"
+
+
+def test_run_names_logs_in_its_folder_that_it_did_not_write(runs, tmp_path):
+    """``cmmvib report DIR`` reports every log in DIR, so ``cmmvib run --out DIR`` says when
+    DIR holds logs of an earlier run that this one did not overwrite."""
+    folder, result = runs
+    scenario = write_scenario(tmp_path / "s", "  - {name: none, type: none}\n")
+    out = tmp_path / "out"
+    done = CliRunner().invoke(cli, ["run", str(scenario), "--out", str(out)])
+    assert done.exit_code == 0, done.output
+    assert "also holds logs" not in done.output
+    shutil.copy(result.cases[1].log_path, out / "zv_of_another_run.mcap")
+    done = CliRunner().invoke(cli, ["run", str(scenario), "--out", str(out)])
+    assert done.exit_code == 0, done.output
+    assert f"note: {out} also holds logs this run did not write (zv_of_another_run.mcap)" in done.output
