@@ -217,10 +217,14 @@ def _collect_lines(node, path, lines, file):
 
 
 def _line_of(lines, path):
+    """The line of a key path, or of its nearest parent in the file; None when not even
+    its first key is there (the document's first line would say nothing)."""
     path = tuple(path)
+    if not path:
+        return lines.get(path)
     while path and path not in lines:
         path = path[:-1]
-    return lines.get(path)
+    return lines.get(path) if path else None
 
 
 def _format(path):

@@ -44,6 +44,15 @@ def test_good_scenario_loads_with_defaults(tmp_path):
     assert [e.time_ns for e in events] == [500_000_000, 1_000_000_000, 1_500_000_000, 2_000_000_000]
 
 
+def test_a_key_path_points_at_its_line_or_its_nearest_parent_never_at_line_one(tmp_path):
+    scenario = load_scenario(_write(tmp_path, GOOD))
+    assert scenario.where(("motion", "moves", 1, "duration")) == (scenario.path, 8)
+    assert scenario.where(("motion", "moves", 1, "arm_extension")) == (scenario.path, 8)
+    assert scenario.where(("timing", "fine_step")) == (scenario.path, 3)
+    # not in the file at all (the default servo's mapping): no line rather than line 1
+    assert scenario.where(("servo", "mapping", "velocity_command")) == (scenario.path, None)
+
+
 BAD = [
     ("malformed", GOOD.replace("  moves:\n", "  moves: [\n"), r"malformed YAML", None),
     ("unknown key", GOOD.replace("  initial_rest: 0.5\n", "  initial_rest: 0.5\n  fine_stpe: 0.001\n"),
