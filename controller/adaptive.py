@@ -269,14 +269,18 @@ class SpeedGuard:
     stop_delay_s : float, optional
         The delay after a step to a zero reference (a stop), when it differs from
         `delay_s` (which then applies to starts only).
+    from_step : bool, optional
+        Count the delay from the motion program's step, not from when the reference
+        sent stops changing: a ramp then runs inside the delay rather than before it.
     """
 
-    def __init__(self, delay_s, fraction, sample_time_s, stop_delay_s=None):
+    def __init__(self, delay_s, fraction, sample_time_s, stop_delay_s=None, from_step=False):
         self.start_delay_samples = round(delay_s / sample_time_s) if delay_s > 0 else math.inf
         self.stop_delay_samples = (self.start_delay_samples if stop_delay_s is None or delay_s <= 0
                                    else round(stop_delay_s / sample_time_s))
         self.delay_samples = self.start_delay_samples
         self.fraction = fraction
+        self.from_step = bool(from_step)
         self.reference = 0.0
         self.step = 0.0
         self.sent = 0.0
@@ -294,12 +298,14 @@ class SpeedGuard:
         """
         if self.delay_samples == math.inf:
             return None
-        if reference != self.reference and math.isfinite(reference):
+        stepped = reference != self.reference and math.isfinite(reference)
+        if stepped:
             self.step = float(reference) - self.reference
             self.reference = float(reference)
             self.delay_samples = (self.stop_delay_samples if self.reference == 0.0
                                   else self.start_delay_samples)
-        self.age = 0 if sent_reference != self.sent else self.age + 1
+        restart = stepped if self.from_step else sent_reference != self.sent
+        self.age = 0 if restart else self.age + 1
         self.sent = sent_reference
         if self.step and self.age >= self.delay_samples:
             return math.copysign(1.0, self.step), self.fraction * abs(self.step)
@@ -316,7 +322,8 @@ class SpeedGuard:
             Number of coming samples (k..k+horizon-1) the plan covers.
         settled_in : int, optional
             When the sent reference is still changing (a ramp): the number of
-            samples until it reaches its target (0: at this sample).
+            samples until it reaches its target (0: at this sample); not used when the
+            delay counts from the program's step.
 
         Returns
         -------
@@ -328,7 +335,7 @@ class SpeedGuard:
         """
         if self.delay_samples == math.inf or not self.step:
             return None
-        if settled_in is None:
+        if settled_in is None or self.from_step:
             first = max(0, self.delay_samples - self.age)
         else:
             first = settled_in + self.delay_samples
@@ -617,7 +624,8 @@ class AdaptiveController:
         self.smoothed_reference = 0.0
         self.ramp = ReferenceRamp(settings.reference_ramp_s, settings.sample_time_s)
         self.speed_guard = SpeedGuard(settings.speed_guard_s, settings.speed_guard_fraction,
-                                      settings.sample_time_s, settings.speed_guard_stop_s or None)
+                                      settings.sample_time_s, settings.speed_guard_stop_s or None,
+                                      settings.speed_guard_from_step)
         self.previous_direction = 0.0
         self.previous_noise_mean = 0.0
         self.regime = 0.0

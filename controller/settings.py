@@ -176,6 +176,12 @@ class ControllerSettings:
         The guard's delay after a stop (a step to a zero reference) [s], when it
         differs from `speed_guard_s`, which then applies to starts only (*not in the
         paper*; 0: the same as `speed_guard_s`). Ignored when the guard is off.
+    speed_guard_from_step : bool
+        Count the guard's delay from the motion program's step (*not in the paper*;
+        both presets: false, from when the reference sent, ramped by `reference_ramp_s`
+        or smoothed, stops changing). With a ramp, the ramp then runs inside the delay,
+        so the guard still holds the move to its time: docs/controller.md, "Tried in
+        session 17".
     weight_scaling_gain : float
         R scaled by the model's authority (*not in the paper*; 0: off). At each step of
         the reference, R becomes ``control_weight * max(weight_scaling_floor, g^T g /
@@ -284,6 +290,7 @@ use_covariance_reset, use_fallback : bool
     speed_guard_s: float = 0.0
     speed_guard_fraction: float = 0.03
     speed_guard_stop_s: float = 0.0
+    speed_guard_from_step: bool = False
     weight_scaling_gain: float = 0.0
     weight_scaling_markov: int = 4
     weight_scaling_floor: float = 0.0

@@ -113,3 +113,22 @@ def test_the_speed_guard_waits_its_own_delay_after_a_stop():
 def test_invalid_stop_guard_delay_names_the_field(value):
     with pytest.raises(ValueError, match="speed_guard_stop_s"):
         ControllerSettings(speed_guard_stop_s=value)
+
+
+def test_the_speed_guard_can_count_its_delay_from_the_programs_step():
+    """``speed_guard_from_step``: the delay runs from the motion program's step, so a ramp
+    longer than it is held to the program's time (the floor acts while the ramp runs),
+    and the plan sees the guard's first sample counted the same way."""
+    from cmmvib.controller.adaptive import SpeedGuard
+
+    guard, ramp = SpeedGuard(0.01, 0.03, T, from_step=True), ReferenceRamp(0.02, T)  # 4, 8 samples
+    floors, windows = [], []
+    for k in range(20):
+        raw = 2.0 if k >= 5 else 0.0
+        sent, _ = ramp.step(raw, 3)
+        floors.append(guard.floor(raw, sent))
+        windows.append(guard.window(20, ramp.remaining))
+    assert all(f is None for f in floors[:9])  # the step at 5, the delay of 4 samples
+    assert all(f == (1.0, pytest.approx(0.06)) for f in floors[9:])
+    assert windows[5] == (1.0, pytest.approx(0.06), 4)  # not 4 after the ramp's 8
+    assert ControllerSettings(speed_guard_from_step=True).speed_guard_from_step
