@@ -140,7 +140,7 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
     )
 
 
-def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint=""):
+def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="", min_rows=3):
     """Read and validate named columns of a CSV file with a header row.
 
     Parameters
@@ -154,6 +154,8 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
         The column that must increase strictly (one of ``columns``); None: no check.
     hint : str, optional
         Appended to the missing-column message (e.g. which option chooses columns).
+    min_rows : int, optional
+        Fewer data rows are an error (the caller may check a larger minimum itself).
 
     Returns
     -------
@@ -216,8 +218,8 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
                         file=path, row=row_number, column=time_column,
                     )
                 previous_time = time_value
-    if len(values[0]) < 3:
-        raise DataError(f"only {len(values[0])} data rows; need at least 3", file=path)
+    if len(values[0]) < min_rows:
+        raise DataError(f"only {len(values[0])} data rows; need at least {min_rows}", file=path)
     return {name: np.array(column) for name, column in zip(wanted, values)}
 
 

@@ -69,6 +69,9 @@ def test_too_short_data_is_refused_before_any_fit(tmp_path):
     assert not (tmp_path / "out").exists()  # nothing written
     path.write_text("\n".join(_rows(MIN_SAMPLES)) + "\n")
     assert read_measured_data(path, STEP_S).time_s.size == MIN_SAMPLES
+    path.write_text(_rows(0)[0] + "\n")  # the header alone: the same reason, not "need 3"
+    with pytest.raises(DataError, match=f"only 0 samples .*at least {MIN_SAMPLES}"):
+        read_measured_data(path, STEP_S)
 
 
 def test_sample_rate_of_the_whole_file_must_be_the_controller_rate(tmp_path):
