@@ -212,7 +212,7 @@ def _unit_problem(model_description, fmu_unit, role_unit):
             "'offset' if needed) that turns the FMU value into the role's unit")
 
 
-def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
+def check_mapping(model_description, fmu_name, slave_role, roles, mapping, unmapped=()):
     """Check a role mapping against a model description.
 
     Parameters
@@ -224,10 +224,12 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
         Which slave (key prefix and unit table).
     roles : mapping of str to (causality, required)
         The roles of that slave (``scenario.PLANT_ROLES`` or ``SERVO_ROLES``); ``required``
-        None: optional, and not a problem when left to a variable of its own name that the
-        FMU does not have.
+        None: optional, and served by a variable of its name only if one can serve it.
     mapping : mapping of str to RoleMapping
         The scenario's entries, one per role.
+    unmapped : collection of str, optional
+        The roles the scenario does not map; those with ``required`` None are not
+        checked (whether they are served is the loader's decision, not a problem).
 
     Returns
     -------
@@ -238,6 +240,8 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
     variables = {v.name: v for v in model_description.modelVariables}
     units = ROLE_UNITS.get(slave_role, {})
     for role, (causality, required) in roles.items():
+        if required is None and role in unmapped:
+            continue
         key = (slave_role, "mapping", role)
         entry = mapping.get(role, RoleMapping(role))
         if entry.variable is None:
@@ -250,8 +254,6 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping):
         candidates = ", ".join(v.name for v in model_description.modelVariables
                                if v.causality == causality and is_real(v)) or "none"
         if variable is None:
-            if required is None and name == role:  # served only by a variable of its name
-                continue
             optional = "" if required else f"; or '{role}: null' to leave this optional role unconnected"
             problems.append(MappingProblem(
                 key, f"the FMU '{fmu_name}' has no real {causality} '{name}' for role '{role}'; its real "

@@ -94,6 +94,8 @@ class SlaveSpec:
     #: Built-in FMU only: which build (FMI 2 or 3; "cs" or "me", see fmus/build.py).
     fmi_version: int = 2
     interface: str = "cs"
+    #: Roles the scenario does not map (left to the variable of the role's name).
+    unmapped: frozenset = frozenset()
 
 
 @dataclass(frozen=True)
@@ -322,7 +324,8 @@ def _slave_spec(check, data, role, roles, base_dir):
                                set(data.get("parameters") or {}))
     for key, value in parameters.items():
         check.number(value, path + ("parameters", key))
-    return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout, fmi_version, interface)
+    return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout, fmi_version, interface,
+                     frozenset(name for name in roles if name not in mapping))
 
 
 def _builtin_variant(check, data, role, fmu):
@@ -358,12 +361,14 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
     except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
         check.error((spec.role, "fmu"), f"cannot read the FMU '{fmu_path}': {exc}")
     entries = spec.role_mappings or {role: RoleMapping(name) for role, name in spec.mapping.items()}
-    names = {v.name for v in md.modelVariables}
-    for role, (_, required) in roles.items():  # left unmapped, and the FMU has no such variable
-        if required is None and spec.mapping.get(role) == role and role not in names:
+    for role, (causality, required) in roles.items():
+        # An optional role left unmapped is served only by a variable of its name that can
+        # serve it; otherwise by nothing (no error: the scenario never asked for it).
+        if required is None and role in spec.unmapped and check_mapping(
+                md, fmu_path.name, spec.role, {role: (causality, False)}, entries):
             spec.mapping[role] = None
             entries[role] = spec.role_mappings[role] = RoleMapping(None)
-    problems = check_mapping(md, fmu_path.name, spec.role, roles, entries)
+    problems = check_mapping(md, fmu_path.name, spec.role, roles, entries, spec.unmapped)
     problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
     problems += check_event_targets(md, fmu_path.name, spec.role, events)
     if problems:

@@ -190,7 +190,7 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
     if spec is not None:
         report.checks.append(f"{role} mapping, units, causality, parameters")
         roles = PLANT_ROLES if role == "plant" else SERVO_ROLES
-        found = check_mapping(md, path.name, role, roles, spec.role_mappings)
+        found = check_mapping(md, path.name, role, roles, spec.role_mappings, spec.unmapped)
         bad_parameters = check_parameters(md, path.name, role, spec.parameters)
         found += check_event_targets(md, path.name, role, scenario.events)
         for problem in found + bad_parameters:

@@ -91,10 +91,38 @@ def test_the_force_input_is_mapped_found_by_name_or_left_out(tmp_path, vendor_fm
     mapped = load_scenario(_vendor_scenario(tmp_path, vendor_fmu, "    disturbance_force: F_dist\n"))
     assert mapped.plant.mapping["disturbance_force"] == "F_dist"
     from cmmvib.cosim.errors import ScenarioError
-    with pytest.raises(ScenarioError) as info:
-        load_scenario(_vendor_scenario(tmp_path, vendor_fmu, "    disturbance_force: F_push\n"))
-    message = str(info.value)
-    assert "plant.mapping.disturbance_force" in message and "its real inputs: tau_in, F_dist" in message
+    for name in ("F_push", "disturbance_force"):  # a name the scenario gives must be there
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(_vendor_scenario(tmp_path, vendor_fmu, f"    disturbance_force: {name}\n"))
+        message = str(info.value)
+        assert "plant.mapping.disturbance_force" in message and "its real inputs: tau_in, F_dist" in message
+
+
+def test_an_unmapped_force_role_never_refuses_a_plant(tmp_path):
+    """A plant with a variable called ``disturbance_force`` that cannot serve the role (here
+    an output) loads as before the role existed: the role is simply not served; mapped
+    explicitly to that variable, it is an error naming the role."""
+    import sys
+    import subprocess
+
+    from cmmvib.cosim.errors import ScenarioError
+    from support.pythonfmu_plant import SCRIPT
+
+    text = (SCRIPT.read_text().replace("class VendorPlant(", "class OutPlant(")
+            .replace('"tau_in": "N.m", "F_dist": "N",', '"tau_in": "N.m", "F_dist": "N", "disturbance_force": "N",')
+            .replace("        self.F_dist = 0.0\n", "        self.F_dist = 0.0\n        self.disturbance_force = 0.0\n")
+            .replace('for name in ("omega_rpm", "x_mm", "v_carriage", "acc_out"):',
+                     'for name in ("omega_rpm", "x_mm", "v_carriage", "acc_out", "disturbance_force"):'))
+    assert text.count("disturbance_force") == 3
+    script = tmp_path / "OutPlant.py"
+    script.write_text(text)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(tmp_path)],
+                   check=True, capture_output=True, cwd=tmp_path)
+    scenario = load_scenario(_vendor_scenario(tmp_path, tmp_path / "OutPlant.fmu"))
+    assert scenario.plant.mapping["disturbance_force"] is None
+    with pytest.raises(ScenarioError, match="role 'disturbance_force' needs an input"):
+        load_scenario(_vendor_scenario(tmp_path, tmp_path / "OutPlant.fmu",
+                                       "    disturbance_force: disturbance_force\n"))
 
 
 def test_calibration_friction_on_a_vendor_plant(tmp_path, vendor_fmu):
