@@ -58,7 +58,7 @@ class MeasuredData:
     columns: dict
 
 
-def _check_step(path, time_s, step_s, time_column, first_row):
+def _check_step(path, time_s, step_s, time_column, rows):
     steps = np.diff(time_s)
     bad = np.flatnonzero(np.abs(steps - step_s) > STEP_TOLERANCE * step_s)
     if bad.size:
@@ -67,7 +67,7 @@ def _check_step(path, time_s, step_s, time_column, first_row):
             f"the sample interval {steps[k]:.9g} s (time {time_s[k]:.9g} -> {time_s[k + 1]:.9g} s) "
             f"does not match the scenario's controller step {step_s:g} s ({1.0 / step_s:g} Hz); "
             "resample the data or set timing.controller_step",
-            file=path, row=first_row + k + 1, column=time_column)
+            file=path, row=int(rows[k + 1]) if np.ndim(rows) else rows + k + 1, column=time_column)
 
 
 def read_measured_data(path, step_s, columns=None):
@@ -111,13 +111,14 @@ def read_measured_data(path, step_s, columns=None):
 def _read_csv(path, step_s, given):
     names = {**CSV_COLUMNS, **given}
     hint = "map columns with --time-column, --command-column, --accel-column, --position-column"
-    data = read_csv_columns(path, [names["time"], names["command"], names["accel"]],
-                            optional=[names["position"]], time_column=names["time"], hint=hint,
-                            min_rows=0)  # (read_measured_data says why it needs MIN_SAMPLES)
+    data, rows = read_csv_columns(path, [names["time"], names["command"], names["accel"]],
+                                  optional=[names["position"]], time_column=names["time"], hint=hint,
+                                  min_rows=0,  # (read_measured_data says why it needs MIN_SAMPLES)
+                                  row_numbers=True)
     if "position" in given and names["position"] not in data:
         raise DataError(f"missing column ({hint})", file=path, row=1, column=names["position"])
     time_s = data[names["time"]]
-    _check_step(path, time_s, step_s, names["time"], first_row=2)
+    _check_step(path, time_s, step_s, names["time"], rows)
     return MeasuredData(time_s - (time_s[0] if time_s.size else 0.0), data[names["command"]], data[names["accel"]],
                         data.get(names["position"]), str(path), names)
 
@@ -139,7 +140,7 @@ def _read_mcap(path, step_s, names, position_required=False):
                             file=path, row=int(back[0] + 1), column=name)
     if t_accel.size < 3:
         raise DataError(f"only {t_accel.size} samples", file=path, column=names["accel"])
-    _check_step(path, t_accel, step_s, names["accel"], first_row=0)
+    _check_step(path, t_accel, step_s, names["accel"], rows=0)
 
     def held(times, values, name):
         index = np.searchsorted(times, t_accel + 1e-12, side="right") - 1

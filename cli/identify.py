@@ -1,6 +1,5 @@
 """``cmmvib identify``: on-line DDS modelling of a recorded input/output pair."""
 
-import dataclasses
 import json
 
 import click
@@ -20,7 +19,8 @@ def _figure_path(value):
         return None
     from matplotlib.backend_bases import FigureCanvasBase
 
-    formats = FigureCanvasBase.get_supported_filetypes()
+    # pgf needs a LaTeX installation; the others are matplotlib's own (or Pillow's)
+    formats = {k: v for k, v in FigureCanvasBase.get_supported_filetypes().items() if k != "pgf"}
     suffix = value.rsplit(".", 1)[-1].lower() if "." in value.rsplit("/", 1)[-1] else ""
     if suffix not in formats:
         raise click.BadParameter(
@@ -73,7 +73,6 @@ def identify(data, input_column, output_column, time_column, max_order, forgetti
         raise click.BadParameter(str(exc)) from exc
     signals = read_signals(data, input_column, output_column, time_column)
     interval = float(np.median(np.diff(signals.time_s)))
-    settings = dataclasses.replace(settings, sample_time_s=interval)  # (the events' times)
     result = identify_series(signals.time_s, signals.output, signals.input, settings)
     if plot_path is not None:
         from cmmvib.ident.plot import plot_identification

@@ -54,9 +54,10 @@ class Signals:
 INTERVAL_TOLERANCE = 0.01
 
 
-def check_uniform_sampling(path, time_s, column, first_row):
+def check_uniform_sampling(path, time_s, column, rows):
     """Raise DataError unless ``time_s`` has one sample interval (within
-    :data:`INTERVAL_TOLERANCE` of the median), naming the row of the first other one."""
+    :data:`INTERVAL_TOLERANCE` of the median), naming the row of the first other one
+    (``rows``: each sample's row, or the row of the first sample when they follow on)."""
     steps = np.diff(np.asarray(time_s, dtype=float))
     interval = float(np.median(steps))
     bad = np.flatnonzero(np.abs(steps - interval) > INTERVAL_TOLERANCE * interval)
@@ -66,7 +67,12 @@ def check_uniform_sampling(path, time_s, column, first_row):
             f"the sample interval {steps[k]:.9g} s (time {time_s[k]:.9g} -> {time_s[k + 1]:.9g} s) "
             f"is not the recording's {interval:.9g} s ({1.0 / interval:.6g} Hz): the models need "
             "uniformly sampled data; resample it or cut it at the gap",
-            file=path, row=first_row + k + 1, column=column)
+            file=path, row=_row(rows, k + 1), column=column)
+
+
+def _row(rows, index):
+    """The row of sample ``index``: from the rows read, or counted on from the first."""
+    return int(rows[index]) if np.ndim(rows) else int(rows) + index
 
 
 def read_signals(path, input_column=None, output_column=None, time_column=TIME_COLUMN):
@@ -100,22 +106,25 @@ def read_signals(path, input_column=None, output_column=None, time_column=TIME_C
     if path.suffix.lower() == ".mcap":
         signals = _read_mcap(path, input_column or DEFAULT_MCAP_INPUT_COLUMN,
                              output_column or DEFAULT_MCAP_OUTPUT_COLUMN)
-        check_uniform_sampling(path, signals.time_s, signals.output_name, first_row=0)
+        check_uniform_sampling(path, signals.time_s, signals.output_name, rows=0)
         return signals
-    signals = read_csv_signals(path, input_column or DEFAULT_INPUT_COLUMN,
-                               output_column or DEFAULT_OUTPUT_COLUMN, time_column)
-    check_uniform_sampling(path, signals.time_s, time_column, first_row=2)
+    signals, rows = read_csv_signals(path, input_column or DEFAULT_INPUT_COLUMN,
+                                     output_column or DEFAULT_OUTPUT_COLUMN, time_column,
+                                     row_numbers=True)
+    check_uniform_sampling(path, signals.time_s, time_column, rows)
     return signals
 
 
 def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFAULT_OUTPUT_COLUMN,
-                     time_column=TIME_COLUMN):
+                     time_column=TIME_COLUMN, row_numbers=False):
     """Read and validate the time, input and output columns of a CSV file.
 
     Parameters
     ----------
     path : str or pathlib.Path
     input_column, output_column, time_column : str
+    row_numbers : bool, optional
+        Also return each sample's row in the file (``(signals, rows)``).
 
     Returns
     -------
@@ -127,10 +136,10 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
         Missing file or column, non-numeric or non-finite cell, non-increasing
         time, fewer than 3 rows.
     """
-    columns = read_csv_columns(path, [time_column, input_column, output_column],
-                               time_column=time_column,
-                               hint="choose columns with --time/--input/--output")
-    return Signals(
+    columns, rows = read_csv_columns(path, [time_column, input_column, output_column],
+                                     time_column=time_column, row_numbers=True,
+                                     hint="choose columns with --time/--input/--output")
+    signals = Signals(
         time_s=columns[time_column],
         input=columns[input_column],
         output=columns[output_column],
@@ -138,9 +147,11 @@ def read_csv_signals(path, input_column=DEFAULT_INPUT_COLUMN, output_column=DEFA
         output_name=output_column,
         source=str(Path(path)),
     )
+    return (signals, rows) if row_numbers else signals
 
 
-def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="", min_rows=3):
+def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="", min_rows=3,
+                     row_numbers=False):
     """Read and validate named columns of a CSV file with a header row.
 
     Parameters
@@ -156,11 +167,14 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
         Appended to the missing-column message (e.g. which option chooses columns).
     min_rows : int, optional
         Fewer data rows are an error (the caller may check a larger minimum itself).
+    row_numbers : bool, optional
+        Also return each value's row (line number in the file; blank lines are skipped).
 
     Returns
     -------
     dict
-        Column name -> float ndarray, for the required columns and the optional ones found.
+        Column name -> float ndarray, for the required columns and the optional ones found;
+        with ``row_numbers``, ``(that dict, int ndarray of rows)``.
 
     Raises
     ------
@@ -192,10 +206,12 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
         positions = [header.index(name) for name in wanted]
         time_slot = wanted.index(time_column) if time_column in wanted else None
         values = [[] for _ in wanted]
+        rows = []
         previous_time = -math.inf
         for row_number, row in enumerate(reader, start=2):
             if not row or all(not cell.strip() for cell in row):
                 continue
+            rows.append(row_number)
             for slot, (name, position) in enumerate(zip(wanted, positions)):
                 cell = row[position].strip() if position < len(row) else ""
                 try:
@@ -220,7 +236,8 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
                 previous_time = time_value
     if len(values[0]) < min_rows:
         raise DataError(f"only {len(values[0])} data rows; need at least {min_rows}", file=path)
-    return {name: np.array(column) for name, column in zip(wanted, values)}
+    data = {name: np.array(column) for name, column in zip(wanted, values)}
+    return (data, np.array(rows, dtype=int)) if row_numbers else data
 
 
 def resolve_signal(log, name, path):

@@ -54,6 +54,8 @@ def plot_identification(result, output, output_name, path, output_unit="V"):
         figure.savefig(path)
     except OSError as exc:
         raise OutputError.from_os_error(path, exc, option="the figure") from None
+    except (RuntimeError, ValueError) as exc:  # a format whose writer is missing or refuses
+        raise OutputError(path, str(exc), option="the figure") from None
     finally:
         plt.close(figure)
     return Path(path)

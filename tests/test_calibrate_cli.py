@@ -69,6 +69,11 @@ def test_too_short_data_is_refused_before_any_fit(tmp_path):
     assert not (tmp_path / "out").exists()  # nothing written
     path.write_text("\n".join(_rows(MIN_SAMPLES)) + "\n")
     assert read_measured_data(path, STEP_S).time_s.size == MIN_SAMPLES
+    rows = _rows(MIN_SAMPLES + 20)  # a sample missing after a blank line: the file's row is named
+    path.write_text("\n".join(rows[:6] + [""] + rows[6:300] + rows[301:]) + "\n")
+    with pytest.raises(DataError, match="sample interval") as info:
+        read_measured_data(path, STEP_S)
+    assert info.value.row == 302 and path.read_text().splitlines()[302 - 1].startswith(f"{300 * STEP_S:.6f}")
     path.write_text(_rows(0)[0] + "\n")  # the header alone: the same reason, not "need 3"
     with pytest.raises(DataError, match=f"only 0 samples .*at least {MIN_SAMPLES}"):
         read_measured_data(path, STEP_S)

@@ -140,9 +140,10 @@ def test_a_figure_format_matplotlib_cannot_write_is_refused_before_the_run(tmp_p
     import cmmvib.cli.identify as module
 
     monkeypatch.setattr(module, "identify_series", lambda *a, **k: pytest.fail("identified"))
-    result = CliRunner().invoke(_main(), ["identify", str(data), "--plot", str(tmp_path / "id.xyz")])
-    assert result.exit_code == 2
-    assert "'--plot'" in result.output and "id.xyz" in result.output and ".png" in result.output
+    for name in ("id.xyz", "id.pgf"):  # (pgf: matplotlib lists it, but it needs LaTeX)
+        result = CliRunner().invoke(_main(), ["identify", str(data), "--plot", str(tmp_path / name)])
+        assert result.exit_code == 2
+        assert "'--plot'" in result.output and name in result.output and ".png" in result.output
 
 
 def test_a_gap_in_the_samples_is_refused_with_its_row(tmp_path):
@@ -156,6 +157,11 @@ def test_a_gap_in_the_samples_is_refused_with_its_row(tmp_path):
     # rows 2.. hold samples 0..; the gap is after sample 999, before the next row (1002)
     assert "row 1002" in result.output and "column 'time'" in result.output
     assert "0.2525 s" in result.output and "0.0025 s (400 Hz)" in result.output
+    # a blank line (skipped) before the gap moves the row the message names with it
+    (tmp_path / "gap.csv").write_text("\n".join(lines[:11] + [""] + lines[11:1001] + lines[1101:]) + "\n")
+    result = CliRunner().invoke(_main(), ["identify", str(tmp_path / "gap.csv")])
+    assert result.exit_code == 2 and "row 1003" in result.output
+    assert (tmp_path / "gap.csv").read_text().splitlines()[1003 - 1].startswith("2.75")
 
 
 def test_another_time_column_a_bom_and_the_rate_in_the_output(tmp_path):

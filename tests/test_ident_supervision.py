@@ -198,3 +198,5 @@ def test_detectors_raise_no_alarm_in_their_warm_up():
     assert plain and 620 <= plain[0] <= 660
     reset = _alarms_after_a_noise_step(620, reset_at=600)
     assert all(sample > 600 + warmup for sample in reset)
+    rearmed = _alarms_after_a_noise_step(760, reset_at=600)  # after the reset's warm-up
+    assert rearmed and 760 <= rearmed[0] <= 800
