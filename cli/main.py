@@ -11,7 +11,7 @@ from importlib.metadata import version as _dist_version
 
 import click
 
-from cmmvib.cosim.errors import CmmvibError
+from cmmvib.cosim.errors import CmmvibError, RunInterrupted
 
 __all__ = ["cli", "main"]
 
@@ -25,6 +25,9 @@ class _Group(click.Group):
         except CmmvibError as exc:
             click.echo(f"cmmvib: error: {exc}", err=True)
             sys.exit(exc.code)
+        except KeyboardInterrupt:  # outside a run's stepping (which says what it kept)
+            click.echo("cmmvib: interrupted", err=True)
+            sys.exit(RunInterrupted.code)
 
 
 @click.group(cls=_Group)

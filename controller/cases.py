@@ -23,6 +23,7 @@ controller step and converters), not from the preset.
 """
 
 import dataclasses
+import math
 
 from cmmvib.controller.adaptive import AdaptiveController, FixedModelController
 from cmmvib.controller.settings import ControllerSettings, preset
@@ -77,6 +78,8 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
             raise TypeError(f"controller parameter '{key}' must be true or false, got {value!r}")
         if expected in (int, float) and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise TypeError(f"controller parameter '{key}' must be a number, got {value!r}")
+        if expected in (int, float) and not math.isfinite(value):
+            raise ValueError(f"controller parameter '{key}' must be a finite number, got {value!r}")
         if expected is int and value != int(value):
             raise TypeError(f"controller parameter '{key}' must be an integer, got {value!r}")
         if expected is str and not isinstance(value, str):

@@ -31,6 +31,7 @@ so cases registered there are always available to ``cmmvib run``.
 """
 
 import importlib
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -120,11 +121,15 @@ def quantize(value_v, bits, range_v):
     -------
     float
         ``code * lsb`` with ``lsb = 2 * range_v / 2**bits`` and the code clipped to
-        ``[-2**(bits-1), 2**(bits-1) - 1]``.
+        ``[-2**(bits-1), 2**(bits-1) - 1]`` (an infinite input saturates as a large one
+        does; NaN stays NaN, a sample the controller then does not use).
     """
     lsb = 2.0 * range_v / (1 << bits)
     half = 1 << (bits - 1)
-    code = min(max(round(value_v / lsb), -half), half - 1)
+    scaled = value_v / lsb
+    if math.isnan(scaled):
+        return math.nan
+    code = min(max(round(min(max(scaled, -half), half - 1)), -half), half - 1)
     return code * lsb
 
 

@@ -315,7 +315,33 @@ def check_parameters(model_description, fmu_name, slave_role, parameters):
             problems.append(MappingProblem(
                 path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}; only real, integer "
                       "and boolean parameters can be set"))
+        else:
+            problem = _value_problem(variable, parameters[key])
+            if problem:
+                problems.append(MappingProblem(path, f"'{key}' of the FMU '{fmu_name}': {problem}"))
     return problems
+
+
+def _value_problem(variable, value):
+    """Why ``value`` cannot be set on ``variable`` (type, finiteness, declared range), or ""."""
+    if variable.type == "Boolean":
+        return "" if isinstance(value, bool) else f"expects true or false, got {value!r}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"expects a number, got {value!r}"
+    if not math.isfinite(value):
+        return f"expects a finite number, got {value!r}"
+    if variable.type in ("Integer", "Int32", "Int64", "UInt32", "UInt64", "Int8", "UInt8",
+                         "Int16", "UInt16") and value != int(value):
+        return f"is an integer, got {value!r}"
+    for bound, text, fails in (("min", "at least", lambda b: value < b), ("max", "at most", lambda b: value > b)):
+        limit = getattr(variable, bound, None)
+        try:
+            limit = None if limit in (None, "") else float(limit)
+        except (TypeError, ValueError):
+            limit = None
+        if limit is not None and fails(limit):
+            return f"the FMU declares it {text} {limit:g}, got {value!r}"
+    return ""
 
 
 def check_event_targets(model_description, fmu_name, slave_role, events):

@@ -112,17 +112,7 @@ def build_master(scenario, case):
     plant = fmu_slave_for(scenario.plant, "plant", plant_fmu, plant_params)
     servo = fmu_slave_for(scenario.servo, "servo", _fmu_path(scenario.servo, "ServoLoop"),
                           scenario.servo.parameters)
-    context = CaseContext(step_ns=scenario.controller_step_ns, adc_bits=scenario.adc_bits,
-                          adc_range_v=scenario.adc_range_v, dac_range_v=scenario.dac_range_v,
-                          speed_per_volt=scenario.motion.speed_per_volt, seed=scenario.seed,
-                          scenario_dir=str(scenario.path.parent))
-    try:
-        controller = build_case(case.type, "controller", case.parameters, context)
-    except (KeyError, ValueError, TypeError) as exc:
-        message = exc.args[0] if exc.args else str(exc)
-        where = " (set by --set)" if case.overridden else ""
-        raise ScenarioError(f"case '{case.name}': {message}{where}", file=scenario.path, line=case.line,
-                            key=case.key) from None
+    controller = _build_controller(scenario, case)
     motion = MotionSlave(scenario.motion)
     master.add_slave(motion, scenario.controller_step_ns)
     master.add_slave(plant, scenario.fine_step_ns)
@@ -238,13 +228,22 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     try:
         master.run(0, stop_ns, progress=progress)
     except KeyboardInterrupt:
-        raise RunInterrupted(
-            f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{kept}") from None
+        error = RunInterrupted(
+            f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{kept}")
+        error.log_path = log_path
+        raise error from None
     except SlaveError as exc:
-        raise SlaveError(f"case '{case.name}': {exc}{kept}", slave=exc.slave, time=exc.time,
-                         causes=exc.causes) from exc
+        error = SlaveError(f"case '{case.name}': {exc}{kept}", slave=exc.slave, time=exc.time,
+                           causes=exc.causes)
+        error.log_path = log_path
+        raise error from exc
     except CmmvibError:
         raise
+    except OSError as exc:  # the log's disk (full, gone): what was written is kept
+        error = OutputError(log_path, f"{exc.strerror or exc} at t = {master.time_ns * 1e-9:.4f} s"
+                            f"{kept}", option="the log")
+        error.log_path = log_path
+        raise error from None
     wall = time.perf_counter() - start
     metrics = metrics_from_log(read_log(log_path)) if log_path else None
     return CaseResult(case.name, case.type, log_path, metrics, stop_ns * 1e-9, wall)
@@ -337,6 +336,29 @@ def write_j_table(result, out_dir):
     return json_path, md_path
 
 
+def _build_controller(scenario, case):
+    """The case's controller slave; ScenarioError naming the case's key when it cannot be built."""
+    context = CaseContext(step_ns=scenario.controller_step_ns, adc_bits=scenario.adc_bits,
+                          adc_range_v=scenario.adc_range_v, dac_range_v=scenario.dac_range_v,
+                          speed_per_volt=scenario.motion.speed_per_volt, seed=scenario.seed,
+                          scenario_dir=str(scenario.path.parent))
+    try:
+        return build_case(case.type, "controller", case.parameters, context)
+    except (KeyError, ValueError, TypeError) as exc:
+        message = exc.args[0] if exc.args else str(exc)
+        where = " (set by --set)" if case.overridden else ""
+        key = case.key.rsplit(".", 1)[0] + ".type" if isinstance(exc, KeyError) else case.key
+        raise ScenarioError(f"case '{case.name}': {message}{where}", file=scenario.path, line=case.line,
+                            key=key) from None
+
+
+def check_cases(scenario, cases=None):
+    """Build every case's controller once, so that a bad type or parameter of the last case
+    is refused before the first case runs (ScenarioError naming its key)."""
+    for case in scenario.cases if cases is None else cases:
+        _build_controller(scenario, case)
+
+
 def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
     """Run the cases of a scenario and write the J(s) table.
 
@@ -356,7 +378,9 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
     Raises
     ------
     ScenarioError
-        An unknown case name, or an event that would never take effect.
+        An unknown case name, a case that cannot be built (checked for all before the
+        first runs), or an event that would never take effect. On any failure after a
+        case has finished, the table of the finished cases is written first.
     """
     scenario.check_events_act()
     cases = scenario.cases
@@ -367,13 +391,19 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
                 raise ScenarioError(f"no case '{name}' in the scenario; its cases: "
                                     f"{', '.join(known)}", file=scenario.path, key="cases")
         cases = [c for c in cases if c.name in set(case_names)]
+    check_cases(scenario, cases)
     result = ScenarioResult(scenario)
-    for case in cases:
-        if progress_factory is None:
-            result.cases.append(run_case(scenario, case, out_dir))
-        else:
-            with progress_factory(case.name) as progress:
-                result.cases.append(run_case(scenario, case, out_dir, progress=progress))
+    try:
+        for case in cases:
+            if progress_factory is None:
+                result.cases.append(run_case(scenario, case, out_dir))
+            else:
+                with progress_factory(case.name) as progress:
+                    result.cases.append(run_case(scenario, case, out_dir, progress=progress))
+    except BaseException:
+        if result.cases:  # the cases that finished keep their table
+            write_j_table(result, out_dir)
+        raise
     write_j_table(result, out_dir)
     return result
 

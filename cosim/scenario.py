@@ -10,6 +10,7 @@ same way and named as such.
 """
 
 import copy
+import math
 import pathlib
 import re
 from dataclasses import dataclass, field
@@ -239,6 +240,19 @@ def _format(path):
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader reading ``4e-4`` and ``1e12`` as numbers, as YAML 1.2 does
+    (YAML 1.1, PyYAML's, wants a dot: ``4.0e-4``), so that no parameter gets a string."""
+
+
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(f"^(?:{_FLOAT.pattern})$"),
+                              list("-+0123456789."))
+
+
+def _yaml_load(text):
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+
+
 class _Checker:
     def __init__(self, file, lines, overridden):
         self.file = file
@@ -271,6 +285,8 @@ class _Checker:
             value = float(value)  # YAML 1.1 reads 1e5 (no dot) as a string
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.error(path, f"expected a number, got {type(value).__name__} {value!r}")
+        if not math.isfinite(value):
+            self.error(path, f"expected a finite number, got {value!r}")
         if integer and int(value) != value:
             self.error(path, f"expected an integer, got {value!r}")
         if positive and not value > 0:
@@ -508,6 +524,10 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         case = check.mapping(case, cp, {"name", "type", "parameters"}, required=("type",))
         ctype = check.string(case["type"], cp + ("type",))
         name = check.string(case.get("name", ctype), cp + ("name",))
+        if not name or name.startswith(".") or any(c in name for c in "/\\\0"):
+            check.error(cp + ("name",), f"case name {name!r} is its log's file name (<name>.mcap in "
+                                        "the output folder): it must not be empty, start with '.' "
+                                        "or hold '/' or '\\'")
         if name in names:
             check.error(cp + ("name",), f"case name '{name}' is used twice")
         names.add(name)
@@ -608,7 +628,7 @@ def apply_overrides(data, overrides, file=None):
         key, raw = text.split("=", 1)
         path = _parse_key_path(key.strip())
         try:
-            value = yaml.safe_load(raw)
+            value = _yaml_load(raw)
         except yaml.YAMLError as exc:
             raise ScenarioError(f"--set '{text}': the value is not valid YAML: {exc}", key=key,
                                 file=file) from None
@@ -667,8 +687,8 @@ def load_scenario(path, overrides=(), check_fmus=True):
     except OSError as exc:
         raise ScenarioError(f"cannot read the scenario: {exc.strerror}", file=path) from None
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        node = yaml.compose(text, Loader=_Loader)
+        data = _yaml_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or str(exc)

@@ -10,7 +10,7 @@ import pathlib
 from dataclasses import dataclass, field
 
 from cmmvib.cosim.errors import CmmvibError, ScenarioError
-from cmmvib.cosim.runner import ScenarioResult, run_case, write_j_table
+from cmmvib.cosim.runner import ScenarioResult, check_cases, run_case, write_j_table
 from cmmvib.cosim.scenario import load_scenario
 
 __all__ = ["CompareResult", "run_for_compare"]
@@ -62,6 +62,9 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
         used[scenario.name] = count
         folder = pathlib.Path(out_dir) / (scenario.name if count == 1 else f"{scenario.name}-{count}")
         plans.append((scenario, cases, folder))
+    for scenario, cases, _ in plans:  # what run refuses, refused before anything runs
+        scenario.check_events_act()
+        check_cases(scenario, cases)
     outcome = CompareResult()
     for scenario, cases, folder in plans:
         result = ScenarioResult(scenario)
@@ -73,9 +76,9 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
                     with progress_factory(f"{scenario.name}/{case.name}") as progress:
                         case_result = run_case(scenario, case, folder, progress=progress)
             except CmmvibError as exc:
-                partial = folder / f"{case.name}.mcap"
-                if partial.is_file():
-                    outcome.log_paths.append(partial)
+                partial = getattr(exc, "log_path", None)  # (only a log this run wrote)
+                if partial is not None and pathlib.Path(partial).is_file():
+                    outcome.log_paths.append(pathlib.Path(partial))
                 if result.cases:
                     write_j_table(result, folder)
                     outcome.results.append(result)

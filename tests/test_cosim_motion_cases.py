@@ -53,6 +53,10 @@ def test_quantize_is_a_12_bit_converter():
         assert q / lsb == pytest.approx(round(q / lsb), abs=1e-9)
     assert quantize(25.0, 12, 10.0) == pytest.approx(10.0 - lsb)
     assert quantize(-25.0, 12, 10.0) == -10.0
+    # an infinite input saturates like a large one; NaN stays NaN (the controller skips it)
+    assert quantize(float("inf"), 12, 10.0) == quantize(1e300, 12, 10.0) == pytest.approx(10.0 - lsb)
+    assert quantize(float("-inf"), 12, 10.0) == -10.0
+    assert np.isnan(quantize(float("nan"), 12, 10.0))
 
 
 def test_case_none_passes_the_reference_through_the_converters():

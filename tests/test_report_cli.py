@@ -157,3 +157,21 @@ def test_run_names_logs_in_its_folder_that_it_did_not_write(runs, tmp_path):
     done = CliRunner().invoke(cli, ["run", str(scenario), "--out", str(out)])
     assert done.exit_code == 0, done.output
     assert f"note: {out} also holds logs this run did not write (zv_of_another_run.mcap)" in done.output
+
+
+def test_compare_never_reports_an_earlier_runs_log_as_this_ones(tmp_path):
+    """A compare whose case fails before its log starts (the plant refuses a parameter)
+    reports nothing, not the log an earlier compare left in the folder; one that names an
+    event after the run's end is refused before running, as cmmvib run refuses it."""
+    scenario = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    runs = str(tmp_path / "runs")
+    done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", runs, "-o", str(tmp_path / "c1.html")])
+    assert done.exit_code == 0, done.output
+    done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", runs, "-o", str(tmp_path / "c2.html"),
+                                    "--set", "plant.parameters.belt_stiffness=1e15"])
+    assert done.exit_code == 4 and "belt_stiffness" in done.output
+    assert not (tmp_path / "c2.html").exists() and "report of" not in done.output
+    done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(tmp_path / "runs2"), "--set",
+                                    "events=[{time: 100, variable: plant.disturbance_force, action: override, value: 5}]"])
+    assert done.exit_code == 2 and "would never take effect" in done.output
+    assert not (tmp_path / "runs2").exists()

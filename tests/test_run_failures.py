@@ -80,3 +80,56 @@ def test_ctrl_c_keeps_the_log_and_exits_130(tmp_path):
     assert "case 'stop' interrupted at t = 0.2000 s" in result.output
     status = _check_log(out / "stop.mcap", 0.2)
     assert "KeyboardInterrupt" in status["error"]
+
+
+def test_every_case_is_checked_before_the_first_runs(tmp_path):
+    """A bad last case is refused before anything runs: no log of the first case is made only
+    to be followed by the error."""
+    result, out = _run(tmp_path, "cases:\n  - none\n  - {name: a, type: adaptive, parameters: "
+                                 "{prediction_horizon: 0}}\n  - {name: b, type: nosuchtype}\n")
+    assert result.exit_code == 2 and "key 'cases[1].parameters'" in result.output
+    assert not out.exists()
+    result, out = _run(tmp_path, "cases:\n  - none\n  - {name: b, type: nosuchtype}\n")
+    assert result.exit_code == 2 and "key 'cases[1].type'" in result.output
+
+
+def test_the_cases_that_finished_keep_their_table_when_a_later_one_fails(tmp_path):
+    import json
+
+    result, out = _run(tmp_path, "cases:\n  - none\n  - {name: bad, type: test_exploding, parameters: {at: 0.4}}\n")
+    assert result.exit_code == 4
+    table = json.loads((out / "j_table.json").read_text())
+    assert [c["name"] for c in table["cases"]] == ["none"]
+    assert table["cases"][0]["j"] and (out / "bad.mcap").is_file()
+
+
+def test_ctrl_c_outside_the_stepping_exits_130(tmp_path, monkeypatch):
+    import cmmvib.cli.run as run_module
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_module, "load_scenario", interrupted)
+    result, _ = _run(tmp_path, "")
+    assert result.exit_code == 130 and "cmmvib: interrupted" in result.output
+
+
+def test_a_disk_error_while_logging_is_an_output_error_and_keeps_what_was_written(tmp_path, monkeypatch):
+    import errno
+
+    from cmmvib.cosim import mcaplog
+
+    flush = mcaplog.McapLogger._flush
+    calls = {"n": 0}
+
+    def full_disk(self, slave_number):
+        calls["n"] += 1
+        if calls["n"] > 20:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return flush(self, slave_number)
+
+    monkeypatch.setattr(mcaplog.McapLogger, "_flush", full_disk)
+    result, out = _run(tmp_path, "")
+    assert result.exit_code == 2, result.output
+    assert f"cannot write '{out / 'none.mcap'}' (the log): No space left on device at t = " in result.output
+    assert f"the log up to then is in {out / 'none.mcap'}" in result.output

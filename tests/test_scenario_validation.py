@@ -195,3 +195,32 @@ def test_installed_console_script_exits_2(tmp_path):
     assert done.returncode == 2
     assert "scenario.yaml:3: key 'nonsense': unknown key" in done.stderr
     assert sys.executable
+
+
+@pytest.mark.parametrize("override, key", [
+    ("timing.fine_step=.inf", "timing.fine_step"),
+    ("motion.cycles=.nan", "motion.cycles"),
+    ("motion.moves.0.duration=.inf", "motion.moves[0].duration"),
+    ("converters.dac_range=.inf", "converters.dac_range"),
+    ("events=[{time: .nan, variable: plant.disturbance_force, action: override, value: 1}]", "events[0].time"),
+    ("cases=[{name: a, type: adaptive, parameters: {max_order: .inf}}]", "cases[0].parameters"),
+    ("plant.parameters.carriage_mass=.nan", "plant.parameters.carriage_mass"),
+    ("plant.parameters.noise_seed=1.5", "plant.parameters.noise_seed"),
+    ("cases=[{name: ../escaped, type: none}]", "cases[0].name"),
+    ("cases=[{name: '', type: none}]", "cases[0].name"),
+])
+def test_non_finite_numbers_bad_parameter_values_and_path_like_case_names_are_refused(tmp_path, override, key):
+    from cmmvib.cosim.runner import check_cases
+
+    with pytest.raises(ScenarioError) as info:  # (case parameters: before any case runs)
+        check_cases(load_scenario(_write(tmp_path, GOOD), [override]))
+    assert info.value.key == key and "(set by --set)" in str(info.value)
+
+
+def test_exponents_without_a_dot_are_numbers_as_in_yaml_1_2(tmp_path):
+    """PyYAML (YAML 1.1) reads 4e-4 as a string; a scenario reads it as the number."""
+    text = GOOD.replace("  - none\n", "  - {name: a, type: adaptive, parameters: {measurement_noise: 4e-4}}\n")
+    scenario = load_scenario(_write(tmp_path, text), ["plant.parameters.noise_seed=1e3"])
+    assert scenario.cases[0].parameters["measurement_noise"] == 4e-4
+    assert scenario.plant.parameters["noise_seed"] == 1000
+    assert load_scenario(_write(tmp_path, GOOD), ["name=1e5abc"]).name == "1e5abc"  # not a number
