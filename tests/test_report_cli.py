@@ -168,8 +168,8 @@ def test_compare_never_reports_an_earlier_runs_log_as_this_ones(tmp_path):
     done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", runs, "-o", str(tmp_path / "c1.html")])
     assert done.exit_code == 0, done.output
     done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", runs, "-o", str(tmp_path / "c2.html"),
-                                    "--set", "plant.parameters.belt_stiffness=1e15"])
-    assert done.exit_code == 4 and "belt_stiffness" in done.output
+                                    "--set", "plant.parameters.carriage_mass=0"])  # (min 0: open in the FMU)
+    assert done.exit_code == 4 and "carriage_mass" in done.output
     assert not (tmp_path / "c2.html").exists() and "report of" not in done.output
     done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(tmp_path / "runs2"), "--set",
                                     "events=[{time: 100, variable: plant.disturbance_force, action: override, value: 5}]"])

@@ -206,6 +206,7 @@ def test_installed_console_script_exits_2(tmp_path):
     ("cases=[{name: a, type: adaptive, parameters: {max_order: .inf}}]", "cases[0].parameters"),
     ("plant.parameters.carriage_mass=.nan", "plant.parameters.carriage_mass"),
     ("plant.parameters.noise_seed=1.5", "plant.parameters.noise_seed"),
+    ("plant.parameters.belt_stiffness=1e15", "plant.parameters.belt_stiffness"),  # max 1e9
     ("cases=[{name: ../escaped, type: none}]", "cases[0].name"),
     ("cases=[{name: '', type: none}]", "cases[0].name"),
 ])

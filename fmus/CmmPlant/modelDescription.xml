@@ -107,52 +107,52 @@
     <!-- index 16 -->
     <ScalarVariable name="motor_inertia" valueReference="30" causality="parameter" variability="fixed" initial="exact"
       description="Rotor + pulley inertia">
-      <Real unit="kg.m2" start="2e-4" min="0"/>
+      <Real unit="kg.m2" start="2e-4" min="0" max="1"/>
     </ScalarVariable>
     <!-- index 17 -->
     <ScalarVariable name="pulley_radius" valueReference="31" causality="parameter" variability="fixed" initial="exact"
       description="Drive pulley radius">
-      <Real unit="m" start="0.02" min="0"/>
+      <Real unit="m" start="0.02" min="0" max="1"/>
     </ScalarVariable>
     <!-- index 18 -->
     <ScalarVariable name="belt_stiffness" valueReference="32" causality="parameter" variability="fixed" initial="exact"
       description="Belt stiffness between pulley surface and carriage (belt tension)">
-      <Real unit="N/m" start="3e6" min="0"/>
+      <Real unit="N/m" start="3e6" min="0" max="1e+09"/>
     </ScalarVariable>
     <!-- index 19 -->
     <ScalarVariable name="belt_damping" valueReference="33" causality="parameter" variability="fixed" initial="exact"
       description="Belt damping">
-      <Real unit="N.s/m" start="300.0" min="0"/>
+      <Real unit="N.s/m" start="300.0" min="0" max="1e+06"/>
     </ScalarVariable>
     <!-- index 20 -->
     <ScalarVariable name="carriage_mass" valueReference="34" causality="parameter" variability="fixed" initial="exact"
       description="Carriage + column mass">
-      <Real unit="kg" start="15.0" min="0"/>
+      <Real unit="kg" start="15.0" min="0" max="10000"/>
     </ScalarVariable>
     <!-- index 21 -->
     <ScalarVariable name="guide_damping" valueReference="35" causality="parameter" variability="fixed" initial="exact"
       description="Viscous damping of the X guide">
-      <Real unit="N.s/m" start="20.0" min="0"/>
+      <Real unit="N.s/m" start="20.0" min="0" max="1e+06"/>
     </ScalarVariable>
     <!-- index 22 -->
     <ScalarVariable name="mode1_frequency_retracted" valueReference="40" causality="parameter" variability="fixed" initial="exact"
       description="Dominant arm mode frequency, arm retracted">
-      <Real unit="Hz" start="19.0" min="0"/>
+      <Real unit="Hz" start="19.0" min="0" max="150"/>
     </ScalarVariable>
     <!-- index 23 -->
     <ScalarVariable name="mode1_frequency_extended" valueReference="41" causality="parameter" variability="fixed" initial="exact"
       description="Dominant arm mode frequency, arm extended">
-      <Real unit="Hz" start="15.0" min="0"/>
+      <Real unit="Hz" start="15.0" min="0" max="150"/>
     </ScalarVariable>
     <!-- index 24 -->
     <ScalarVariable name="mode1_participation_retracted" valueReference="42" causality="parameter" variability="fixed" initial="exact"
       description="Dominant mode participation factor, arm retracted">
-      <Real start="0.45"/>
+      <Real start="0.45" min="-10" max="10"/>
     </ScalarVariable>
     <!-- index 25 -->
     <ScalarVariable name="mode1_participation_extended" valueReference="43" causality="parameter" variability="fixed" initial="exact"
       description="Dominant mode participation factor, arm extended">
-      <Real start="0.77"/>
+      <Real start="0.77" min="-10" max="10"/>
     </ScalarVariable>
     <!-- index 26 -->
     <ScalarVariable name="mode1_damping_ratio" valueReference="44" causality="parameter" variability="fixed" initial="exact"
@@ -162,12 +162,12 @@
     <!-- index 27 -->
     <ScalarVariable name="mode2_frequency" valueReference="45" causality="parameter" variability="fixed" initial="exact"
       description="Second arm mode frequency (absent retracted)">
-      <Real unit="Hz" start="21.2" min="0"/>
+      <Real unit="Hz" start="21.2" min="0" max="150"/>
     </ScalarVariable>
     <!-- index 28 -->
     <ScalarVariable name="mode2_participation_extended" valueReference="46" causality="parameter" variability="fixed" initial="exact"
       description="Second mode participation at full extension (grows linearly from 0)">
-      <Real start="0.12"/>
+      <Real start="0.12" min="-10" max="10"/>
     </ScalarVariable>
     <!-- index 29 -->
     <ScalarVariable name="mode2_damping_ratio" valueReference="47" causality="parameter" variability="fixed" initial="exact"
@@ -177,12 +177,12 @@
     <!-- index 30 -->
     <ScalarVariable name="mode3_frequency" valueReference="48" causality="parameter" variability="fixed" initial="exact"
       description="Third arm mode frequency (absent retracted)">
-      <Real unit="Hz" start="26.5" min="0"/>
+      <Real unit="Hz" start="26.5" min="0" max="150"/>
     </ScalarVariable>
     <!-- index 31 -->
     <ScalarVariable name="mode3_participation_extended" valueReference="49" causality="parameter" variability="fixed" initial="exact"
       description="Third mode participation at full extension (grows linearly from 0)">
-      <Real start="0.1"/>
+      <Real start="0.1" min="-10" max="10"/>
     </ScalarVariable>
     <!-- index 32 -->
     <ScalarVariable name="mode3_damping_ratio" valueReference="50" causality="parameter" variability="fixed" initial="exact"
@@ -192,12 +192,12 @@
     <!-- index 33 -->
     <ScalarVariable name="mode4_frequency" valueReference="51" causality="parameter" variability="fixed" initial="exact"
       description="Fourth arm mode frequency (absent retracted)">
-      <Real unit="Hz" start="34.2" min="0"/>
+      <Real unit="Hz" start="34.2" min="0" max="150"/>
     </ScalarVariable>
     <!-- index 34 -->
     <ScalarVariable name="mode4_participation_extended" valueReference="52" causality="parameter" variability="fixed" initial="exact"
       description="Fourth mode participation at full extension (grows linearly from 0)">
-      <Real start="0.15"/>
+      <Real start="0.15" min="-10" max="10"/>
     </ScalarVariable>
     <!-- index 35 -->
     <ScalarVariable name="mode4_damping_ratio" valueReference="53" causality="parameter" variability="fixed" initial="exact"
@@ -207,12 +207,12 @@
     <!-- index 36 -->
     <ScalarVariable name="direction_mode_frequency" valueReference="54" causality="parameter" variability="fixed" initial="exact"
       description="Frequency of the direction-dependent mode">
-      <Real unit="Hz" start="30.8" min="0"/>
+      <Real unit="Hz" start="30.8" min="0" max="150"/>
     </ScalarVariable>
     <!-- index 37 -->
     <ScalarVariable name="direction_mode_participation" valueReference="55" causality="parameter" variability="fixed" initial="exact"
       description="Participation of the direction-dependent mode when present">
-      <Real start="0.35"/>
+      <Real start="0.35" min="-10" max="10"/>
     </ScalarVariable>
     <!-- index 38 -->
     <ScalarVariable name="direction_mode_damping_ratio" valueReference="56" causality="parameter" variability="fixed" initial="exact"
@@ -227,7 +227,7 @@
     <!-- index 40 -->
     <ScalarVariable name="direction_threshold" valueReference="58" causality="parameter" variability="fixed" initial="exact"
       description="Carriage speed beyond which the travel direction switches">
-      <Real unit="m/s" start="1e-3" min="0"/>
+      <Real unit="m/s" start="1e-3" min="0" max="1"/>
     </ScalarVariable>
     <!-- index 41 -->
     <ScalarVariable name="initial_direction" valueReference="59" causality="parameter" variability="fixed" initial="exact"
@@ -237,27 +237,27 @@
     <!-- index 42 -->
     <ScalarVariable name="accelerometer_sensitivity" valueReference="60" causality="parameter" variability="fixed" initial="exact"
       description="Accelerometer sensitivity (1000 mV/g)">
-      <Real unit="V.s2/m" start="0.10197162129779283" min="0"/>
+      <Real unit="V.s2/m" start="0.10197162129779283" min="0" max="100"/>
     </ScalarVariable>
     <!-- index 43 -->
     <ScalarVariable name="antialias_cutoff" valueReference="61" causality="parameter" variability="fixed" initial="exact"
       description="Cut-off frequency of the second-order anti-alias low-pass">
-      <Real unit="Hz" start="50.0" min="0"/>
+      <Real unit="Hz" start="50.0" min="0" max="800"/>
     </ScalarVariable>
     <!-- index 44 -->
     <ScalarVariable name="antialias_damping_ratio" valueReference="62" causality="parameter" variability="fixed" initial="exact"
       description="Damping ratio of the anti-alias low-pass (0.7071: Butterworth)">
-      <Real start="0.7071067811865476" min="0"/>
+      <Real start="0.7071067811865476" min="0" max="2"/>
     </ScalarVariable>
     <!-- index 45 -->
     <ScalarVariable name="accelerometer_offset" valueReference="63" causality="parameter" variability="fixed" initial="exact"
       description="Accelerometer offset (non-zero mean of the signal)">
-      <Real unit="V" start="0.05"/>
+      <Real unit="V" start="0.05" min="-10" max="10"/>
     </ScalarVariable>
     <!-- index 46 -->
     <ScalarVariable name="accelerometer_noise_std" valueReference="64" causality="parameter" variability="fixed" initial="exact"
       description="Standard deviation of the broadband accelerometer noise">
-      <Real unit="V" start="0.005" min="0"/>
+      <Real unit="V" start="0.005" min="0" max="10"/>
     </ScalarVariable>
     <!-- index 47 -->
     <ScalarVariable name="noise_seed" valueReference="65" causality="parameter" variability="fixed" initial="exact"
