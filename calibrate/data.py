@@ -20,7 +20,7 @@ import numpy as np
 
 from cmmvib.calibrate.diagnostics import MAX_LAG, MIN_SAMPLES, SEGMENT
 from cmmvib.cosim.errors import DataError
-from cmmvib.ident.data import read_csv_columns, resolve_signal
+from cmmvib.ident.data import check_uniform_sampling, read_csv_columns, resolve_signal
 
 __all__ = ["CSV_COLUMNS", "MCAP_COLUMNS", "MeasuredData", "read_measured_data"]
 
@@ -59,15 +59,10 @@ class MeasuredData:
 
 
 def _check_step(path, time_s, step_s, time_column, rows):
-    steps = np.diff(time_s)
-    bad = np.flatnonzero(np.abs(steps - step_s) > STEP_TOLERANCE * step_s)
-    if bad.size:
-        k = int(bad[0])
-        raise DataError(
-            f"the sample interval {steps[k]:.9g} s (time {time_s[k]:.9g} -> {time_s[k + 1]:.9g} s) "
-            f"does not match the scenario's controller step {step_s:g} s ({1.0 / step_s:g} Hz); "
-            "resample the data or set timing.controller_step",
-            file=path, row=int(rows[k + 1]) if np.ndim(rows) else rows + k + 1, column=time_column)
+    check_uniform_sampling(
+        path, time_s, time_column, rows, interval=step_s, tolerance=STEP_TOLERANCE,
+        mismatch=(f"does not match the scenario's controller step {step_s:g} s ({1.0 / step_s:g} Hz); "
+                  "resample the data or set timing.controller_step"))
 
 
 def read_measured_data(path, step_s, columns=None):

@@ -54,20 +54,25 @@ class Signals:
 INTERVAL_TOLERANCE = 0.01
 
 
-def check_uniform_sampling(path, time_s, column, rows):
-    """Raise DataError unless ``time_s`` has one sample interval (within
-    :data:`INTERVAL_TOLERANCE` of the median), naming the row of the first other one
-    (``rows``: each sample's row, or the row of the first sample when they follow on)."""
+def check_uniform_sampling(path, time_s, column, rows, interval=None, tolerance=INTERVAL_TOLERANCE,
+                           mismatch=None):
+    """Raise DataError unless every sample interval of ``time_s`` is ``interval`` (default:
+    the recording's median) within ``tolerance`` of it, naming the row of the first other one
+    (``rows``: each sample's row, or the row of the first sample when they follow on).
+    ``mismatch`` says what the interval should be and what to do (the default: uniform)."""
     steps = np.diff(np.asarray(time_s, dtype=float))
-    interval = float(np.median(steps))
-    bad = np.flatnonzero(np.abs(steps - interval) > INTERVAL_TOLERANCE * interval)
+    if not steps.size:
+        return
+    reference = float(np.median(steps)) if interval is None else float(interval)
+    bad = np.flatnonzero(np.abs(steps - reference) > tolerance * reference)
     if bad.size:
         k = int(bad[0])
+        mismatch = mismatch or (
+            f"is not the recording's {reference:.9g} s ({1.0 / reference:.6g} Hz): the models "
+            "need uniformly sampled data; resample it or cut it at the gap")
         raise DataError(
             f"the sample interval {steps[k]:.9g} s (time {time_s[k]:.9g} -> {time_s[k + 1]:.9g} s) "
-            f"is not the recording's {interval:.9g} s ({1.0 / interval:.6g} Hz): the models need "
-            "uniformly sampled data; resample it or cut it at the gap",
-            file=path, row=_row(rows, k + 1), column=column)
+            f"{mismatch}", file=path, row=_row(rows, k + 1), column=column)
 
 
 def _row(rows, index):

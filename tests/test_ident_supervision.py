@@ -88,20 +88,37 @@ def test_cusum_catches_mean_steps_within_10_samples_and_false_alarm_rate():
     assert alarms <= 5
 
 
-def test_identifier_reports_a_variance_step_of_the_process_noise():
+ALARMS = ("variance_change", "mean_shift_up", "mean_shift_down")
+
+
+def _events_after_a_noise_step(step_at, reset_at=None, count=1000, factor=6.0, kinds=ALARMS):
+    """The identifier's events of ``kinds`` when the process noise of an order-2 process
+    grows ``factor``-fold at sample `step_at` (and D is reset at `reset_at`)."""
     rng = np.random.default_rng(5)
-    count, change = 1500, 1000
     u = rng.standard_normal(count)
     noise = 0.01 * rng.standard_normal(count)
-    noise[change:] *= 4.0
+    noise[step_at:] *= factor
     y = np.zeros(count)
     for t in range(2, count):
         y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] + noise[t]
     identifier = OnlineIdentifier(IdentifierSettings(max_order=4))
     found = []
     for t in range(count):
+        if t == reset_at:
+            identifier.reset_covariance()
         step = identifier.update(y[t], u[t - 1] if t else 0.0)
-        found += [event for event in step.events if event.kind == "variance_change"]
+        found += [event for event in step.events if event.kind in kinds]
+    return found
+
+
+def _alarms_after_a_noise_step(step_at, reset_at=None):
+    """The samples of the abrupt-change alarms after a six-fold noise step."""
+    return [event.sample for event in _events_after_a_noise_step(step_at, reset_at)]
+
+
+def test_identifier_reports_a_variance_step_of_the_process_noise():
+    change = 1000
+    found = _events_after_a_noise_step(change, count=1500, factor=4.0, kinds=("variance_change",))
     assert [event for event in found if event.sample <= change] == []
     assert found and found[0].sample - change <= 40
     assert found[0].time_s == pytest.approx(found[0].sample * 0.0025)
@@ -161,27 +178,6 @@ def test_advance_takes_the_same_path_as_update():
         a1, b1 = updated.estimator.parameters(order)
         a2, b2 = advanced.estimator.parameters(order)
         assert np.array_equal(a1, a2) and np.array_equal(b1, b2)
-
-
-def _alarms_after_a_noise_step(step_at, reset_at=None, count=1000):
-    """The samples of the identifier's abrupt-change alarms when the process noise of an
-    order-2 process grows six-fold at `step_at` (and D is reset at `reset_at`)."""
-    rng = np.random.default_rng(5)
-    u = rng.standard_normal(count)
-    noise = 0.01 * rng.standard_normal(count)
-    noise[step_at:] *= 6.0
-    y = np.zeros(count)
-    for t in range(2, count):
-        y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] + noise[t]
-    identifier = OnlineIdentifier(IdentifierSettings(max_order=4))
-    alarms = []
-    for t in range(count):
-        if t == reset_at:
-            identifier.reset_covariance()
-        step = identifier.update(y[t], u[t - 1] if t else 0.0)
-        alarms += [event.sample for event in step.events
-                   if event.kind in ("variance_change", "mean_shift_up", "mean_shift_down")]
-    return alarms
 
 
 def test_detectors_raise_no_alarm_in_their_warm_up():
