@@ -48,6 +48,7 @@ __all__ = [
     "validate_effect",
     "build_effect_slave",
     "insert_effects",
+    "plant_force_input",
     "mode_filter",
     "mode_response",
     "travel_direction",
@@ -584,6 +585,12 @@ def build_effect_slave(index, name, parameters, *, fine_step_s, controller_step_
     return MissingMode(slave_name, params, controller_step_s), controller_step_s
 
 
+def plant_force_input(plant_mapping):
+    """The plant variable a force effect drives (role ``disturbance_force``; by default the
+    variable of that name), or None when the plant has none (the loader resolved it so)."""
+    return plant_mapping.get("disturbance_force", "disturbance_force")
+
+
 def insert_effects(master, effects, *, plant_mapping, fine_step_ns, controller_step_ns,
                    speed_per_volt, command_source, command_target, sensor_source):
     """Add effect slaves to ``master`` and connect their chains.
@@ -619,7 +626,7 @@ def insert_effects(master, effects, *, plant_mapping, fine_step_ns, controller_s
         An invalid effect, or the plant lacks a variable an effect needs.
     """
     velocity = f"plant.{plant_mapping['carriage_velocity']}"
-    force_input = plant_mapping.get("disturbance_force", "disturbance_force")
+    force_input = plant_force_input(plant_mapping)
     command, sensor, force = command_source, sensor_source, None
     for index, (name, parameters) in enumerate(effects):
         slave, step_s = build_effect_slave(

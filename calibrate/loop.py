@@ -31,7 +31,7 @@ import scipy.stats
 from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, fit_candidate,
                                          mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
-from cmmvib.calibrate.effects import EFFECT_TYPES
+from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
 from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.metrics import compute_metrics
 
@@ -200,7 +200,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     found, jacobians = [], []
     remaining = [c for c in candidates if c not in {name for name, _ in effects}]
     rounds = []
-    if scenario.plant.mapping.get("disturbance_force", "disturbance_force") is None:
+    if plant_force_input(scenario.plant.mapping) is None:
         for name in [c for c in remaining if EFFECT_TYPES[c].kind == "force"]:
             remaining.remove(name)  # it has nothing to act on
             rounds.append(RoundEntry(1, name, {}, {}, 0.0, note=(

@@ -1,6 +1,7 @@
 """``cmmvib identify``: on-line DDS modelling of a recorded input/output pair."""
 
 import json
+import pathlib
 
 import click
 import numpy as np
@@ -21,7 +22,7 @@ def _figure_path(value):
 
     # pgf needs a LaTeX installation; the others are matplotlib's own (or Pillow's)
     formats = {k: v for k, v in FigureCanvasBase.get_supported_filetypes().items() if k != "pgf"}
-    suffix = value.rsplit(".", 1)[-1].lower() if "." in value.rsplit("/", 1)[-1] else ""
+    suffix = pathlib.Path(value).suffix[1:].lower()
     if suffix not in formats:
         raise click.BadParameter(
             f"'{value}': the figure's format is taken from its extension; expected one of "

@@ -129,7 +129,7 @@ def quantize(value_v, bits, range_v):
     scaled = value_v / lsb
     if math.isnan(scaled):
         return math.nan
-    code = min(max(round(min(max(scaled, -half), half - 1)), -half), half - 1)
+    code = round(min(max(scaled, -half), half - 1))  # (clipped first: inf saturates)
     return code * lsb
 
 

@@ -88,8 +88,8 @@ ROLE_BASE_UNITS = {
 
 #: Real types the FMU slaves exchange (FMI 3.0 Float32 variables are not exchanged).
 _REAL_TYPES = ("Real", "Float64")
-_SETTABLE_TYPES = _REAL_TYPES + ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt16",
-                                 "UInt8", "UInt64", "Boolean")
+_INTEGER_TYPES = ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt16", "UInt8", "UInt64")
+_SETTABLE_TYPES = _REAL_TYPES + _INTEGER_TYPES + ("Boolean",)
 
 
 @dataclass(frozen=True)
@@ -330,8 +330,7 @@ def _value_problem(variable, value):
         return f"expects a number, got {value!r}"
     if not math.isfinite(value):
         return f"expects a finite number, got {value!r}"
-    if variable.type in ("Integer", "Int32", "Int64", "UInt32", "UInt64", "Int8", "UInt8",
-                         "Int16", "UInt16") and value != int(value):
+    if variable.type in _INTEGER_TYPES and value != int(value):
         return f"is an integer, got {value!r}"
     for bound, text, fails in (("min", "at least", lambda b: value < b), ("max", "at most", lambda b: value > b)):
         limit = getattr(variable, bound, None)

@@ -225,25 +225,24 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     stop_ns = scenario.stop_time_ns()
     start = time.perf_counter()
     kept = f"; the log up to then is in {log_path}" if log_path else ""
+    error = None
     try:
         master.run(0, stop_ns, progress=progress)
     except KeyboardInterrupt:
         error = RunInterrupted(
             f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{kept}")
-        error.log_path = log_path
-        raise error from None
     except SlaveError as exc:
         error = SlaveError(f"case '{case.name}': {exc}{kept}", slave=exc.slave, time=exc.time,
                            causes=exc.causes)
-        error.log_path = log_path
-        raise error from exc
+        error.__cause__ = exc
     except CmmvibError:
         raise
     except OSError as exc:  # the log's disk (full, gone): what was written is kept
         error = OutputError(log_path, f"{exc.strerror or exc} at t = {master.time_ns * 1e-9:.4f} s"
                             f"{kept}", option="the log")
-        error.log_path = log_path
-        raise error from None
+    if error is not None:
+        error.log_path = log_path  # (what compare may report: only a log this run wrote)
+        raise error
     wall = time.perf_counter() - start
     metrics = metrics_from_log(read_log(log_path)) if log_path else None
     return CaseResult(case.name, case.type, log_path, metrics, stop_ns * 1e-9, wall)

@@ -282,7 +282,7 @@ class _Checker:
 
     def number(self, value, path, *, minimum=None, positive=False, integer=False, maximum=None):
         if isinstance(value, str) and _FLOAT.fullmatch(value.strip()):
-            value = float(value)  # YAML 1.1 reads 1e5 (no dot) as a string
+            value = float(value)  # a quoted "1e5" (unquoted, _Loader reads it as a number)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.error(path, f"expected a number, got {type(value).__name__} {value!r}")
         if not math.isfinite(value):
