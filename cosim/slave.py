@@ -32,7 +32,9 @@ Semantics (the same as FMI 2.0 co-simulation):
 * A slave signals failure by raising: an FMU-backed slave raises
   :class:`~cmmvib.cosim.errors.FmuError`, a Python slave any exception; the master
   marks it broken, collects the failures of the step and raises one
-  :class:`~cmmvib.cosim.errors.SlaveError`.
+  :class:`~cmmvib.cosim.errors.SlaveError`. A NaN or infinite *output* is a failure
+  for every kind of slave, named with its variable and time when its port reads it
+  (a *local* may hold nan, "not computed", as the controller's do).
 
 Writing a Python slave (e.g. a controller) means subclassing :class:`PythonSlave`,
 declaring variables and overriding one or two hooks::
@@ -59,6 +61,7 @@ and may set outputs without feedthrough. A discrete controller sampled at ``t`` 
 the master holds its outputs constant until its next step (zero-order hold).
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -145,6 +148,12 @@ class RealPort:
         if values.dtype != np.float64 or not values.flags.c_contiguous or len(values) != len(self.indices):
             raise ValueError("port storage must be a contiguous float64 array of one value per index")
         self.values = values
+        # The outputs among the port's variables, which must be finite when read (locals
+        # may hold nan for "not computed"): a slice when they are consecutive, else None.
+        outputs = [k for k, i in enumerate(self.indices) if slave.variables[i].causality == "output"]
+        self._outputs = (slice(outputs[0], outputs[-1] + 1)
+                         if outputs and outputs == list(range(outputs[0], outputs[-1] + 1))
+                         else (np.array(outputs, dtype=np.intp) if outputs else None))
 
     def write(self):
         """Send ``values`` to the slave."""
@@ -154,9 +163,32 @@ class RealPort:
         """Fetch the variables from the slave into ``values`` and return ``values``.
 
         ``time_ns`` is ignored: it lets the master call every operation alike.
+
+        Raises
+        ------
+        ValueError
+            An output (not a local) is NaN or infinite, naming it and the slave's time,
+            as an FMU's port does: the next slave must not be fed a value that means
+            the model diverged. (Locals may hold nan: "not computed".)
         """
         self.values[:] = self.slave.get_real(self.indices)
+        self._check_outputs()
         return self.values
+
+    def _check_outputs(self):
+        outputs = self._outputs
+        if outputs is None:
+            return
+        checked = self.values[outputs].tolist()
+        if all(map(math.isfinite, checked)):
+            return
+        slave = self.slave
+        names = [slave.variables[i].name for i in self.indices[outputs]]
+        bad = [n for n, v in zip(names, checked) if not math.isfinite(v)]
+        time_ns = getattr(slave, "current_time_ns", None)
+        when = "" if time_ns is None else f" at t = {time_ns * 1e-9:.6f} s"
+        raise ValueError(f"slave '{slave.name}' ({type(slave).__name__}) output a non-finite value for "
+                         f"{', '.join(bad)}{when}; a slave's outputs must be finite")
 
     def native_call(self, direction):
         """The port's C function for the master's native loop, or None (the default).
@@ -407,4 +439,5 @@ class _SlicePort(RealPort):
             slave._outputs_stale = False
             slave.calculate_outputs(slave.current_time_ns)
         self.values[:] = slave.values[self._slice]
+        self._check_outputs()
         return self.values

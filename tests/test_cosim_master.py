@@ -172,6 +172,54 @@ def test_failures_of_a_step_are_collected_into_one_error():
     assert max(t for _, t, _, _ in recorder.rows) == 2 * MS
 
 
+class Diverging(PythonSlave):
+    """Outputs ``y`` (and ``z``, not consecutive with it) become non-finite from a given time;
+    the local ``note`` is nan throughout ("not computed"), which is allowed."""
+
+    def __init__(self, name, from_ns, value, contiguous=True):
+        variables = [Variable("y", "output"), Variable("note", "local", start=float("nan")),
+                     Variable("z", "output")]
+        super().__init__(name, variables if not contiguous else [variables[0], variables[2], variables[1]])
+        self.from_ns, self.value = from_ns, value
+        self.y, self.z = self.index("y", "z")
+
+    def calculate_outputs(self, current_time_ns):
+        self.values[self.y] = self.value if current_time_ns >= self.from_ns else 1.0
+        self.values[self.z] = 2.0
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("-inf")])
+@pytest.mark.parametrize("contiguous", [True, False])
+def test_a_python_slaves_non_finite_output_is_named(value, contiguous):
+    master = Master()
+    master.add_slave(Diverging("source", 3 * MS, value, contiguous), MS)
+    master.add_slave(Integrator(), MS)
+    master.connect("source.y", "integrator.u")
+    recorder = Recorder()
+    master.add_observer(recorder)
+    with pytest.raises(SlaveError) as info:
+        master.run(0, 6 * MS)
+    message = str(info.value)
+    assert "slave 'source' (Diverging) output a non-finite value for y at t = 0.003000 s" in message
+    assert "note" not in message.split("output", 1)[1] and ", z" not in message
+    assert info.value.slave == "source" and info.value.time == pytest.approx(0.003)
+    # what came before is kept, the bad value is not passed on
+    rows = recorder.of("integrator")
+    assert rows[-1][0] == 2 * MS and rows[-1][2][0] == pytest.approx(2e-3)
+    assert np.isfinite([o[0] for _, _, o in rows]).all()
+    assert recorder.finished[0] == "error"
+
+
+def test_a_python_slaves_nan_local_is_not_an_error():
+    master = Master()
+    master.add_slave(Diverging("source", 10 * MS, float("nan")), MS)
+    recorder = Recorder()
+    master.add_observer(recorder)
+    master.run(0, 5 * MS)
+    assert recorder.finished == ("ok", None)
+    assert all(np.isnan(o[-1]) for _, _, o in recorder.of("source"))
+
+
 def test_algebraic_loop_and_bad_timing_are_scenario_errors():
     master = Master()
     master.add_slave(Gain("g1"), MS)
