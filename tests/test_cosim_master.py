@@ -78,8 +78,8 @@ def test_gauss_seidel_loop_matches_the_analytic_recurrence():
     # x_n = r (1 - (1 - h k)^n); a strict Jacobi exchange would lag one step.
     h_ns, k, r = 250_000, 40.0, 2.0
     master = Master()
-    gain = master.add_slave(Gain(gain=k), h_ns)
-    integ = master.add_slave(Integrator(), h_ns)
+    master.add_slave(Gain(gain=k), h_ns)
+    master.add_slave(Integrator(), h_ns)
     master.connect("gain.y", "integrator.u")
     master.connect("integrator.x", "gain.u")
     master.add_event(Event(0, "gain", "r", "override", r))
@@ -115,8 +115,8 @@ def test_decimation_and_zero_order_hold():
 
 def test_event_takes_effect_at_first_step_at_or_after_its_time():
     master = Master()
-    slow = master.add_slave(Gain("slow"), 1 * MS)
-    fast = master.add_slave(Gain("fast"), MS // 4)
+    master.add_slave(Gain("slow"), 1 * MS)
+    master.add_slave(Gain("fast"), MS // 4)
     t_event = 1_100_000  # between steps of both slaves
     for name in ("slow", "fast"):
         master.add_event(Event(t_event, name, "r", "override", 3.0))
