@@ -159,3 +159,132 @@ def test_corrupt_serialised_state_is_refused(plant):
     with pytest.raises(FMICallException):
         plant.slave.deSerializeFMUstate(bytes(blob))
     assert any("not made by this version" in m for m in plant.errors())
+
+
+def _error_then_restore(plant, advance_error):
+    """Save a state, provoke an error, restore the state: the instance steps on as before."""
+    plant.initialise()
+    plant.slave.doStep(0.0, 2.5e-4)
+    state = plant.slave.getFMUstate()
+    expected_next = plant.slave.getReal([plant.vr["carriage_velocity"]])
+    with pytest.raises(FMICallException):
+        advance_error()
+    with pytest.raises(FMICallException):  # the instance is in the error state now
+        plant.slave.doStep(2.5e-4, 2.5e-4)
+    assert any("Illegal call sequence" in m for m in plant.errors())
+    plant.slave.setFMUstate(state)  # allowed in the error state (FMI 2.0 section 2.1.3)
+    assert plant.slave.getReal([plant.vr["carriage_velocity"]]) == expected_next
+    plant.slave.doStep(2.5e-4, 2.5e-4)
+    plant.slave.freeFMUstate(state)
+
+
+def test_a_state_saved_before_an_error_restores_the_instance(plant):
+    _error_then_restore(plant, lambda: plant.slave.setReal([plant.vr["arm_extension"]], [2.0]))
+
+
+def test_a_call_not_supported_is_an_error_that_ends_stepping(plant):
+    from fmpy.fmi2 import fmi2DoStepStatus
+
+    _error_then_restore(plant, lambda: plant.slave.getStatus(fmi2DoStepStatus))
+    assert any("fmi2GetStatus: not supported" in m for m in plant.errors())
+
+
+def test_a_step_past_the_stop_time_is_refused(plant):
+    plant.slave.setupExperiment(startTime=0.0, stopTime=1e-3)
+    plant.slave.enterInitializationMode()
+    plant.slave.exitInitializationMode()
+    for k in range(4):  # up to the stop time exactly, with the rounding of t += h
+        plant.slave.doStep(k * 2.5e-4, 2.5e-4)
+    with pytest.raises(FMICallException):
+        plant.slave.doStep(1e-3, 2.5e-4)
+    assert any("passes the stop time 0.001" in m for m in plant.errors())
+
+
+def test_a_master_adding_up_its_steps_at_a_late_start_time_is_accepted(plant):
+    # at t = 1e6 s a master's t += h drifts by more than 1e-3 of the 62.5 us solver step
+    start, h = 1e6, 2.5e-4
+    plant.slave.setupExperiment(startTime=start)
+    plant.slave.enterInitializationMode()
+    plant.slave.exitInitializationMode()
+    t = start
+    for _ in range(2000):
+        plant.slave.doStep(t, h)
+        t += h
+    assert abs(t - (start + 2000 * h)) > 1e-3 * 6.25e-5  # the drift the tolerance must absorb
+    with pytest.raises(FMICallException):  # a skipped step is still refused
+        plant.slave.doStep(t + h, h)
+    assert any("expected" in m for m in plant.errors())
+
+
+def test_the_model_exchange_states_are_unknown_to_a_co_simulation_build(plant):
+    plant.initialise()
+    with pytest.raises(FMICallException):
+        plant.slave.getReal([110])  # a state of modelExchange.xml
+    assert any("unknown value reference 110" in m for m in plant.errors())
+
+
+def test_a_saved_state_of_another_instance_state_is_refused(plant):
+    plant.initialise()
+    state = plant.slave.getFMUstate()
+    blob = bytearray(plant.slave.serializeFMUstate(state))
+    # SavedState: magic, format (uint32), dataSize (uint64), startTime, nSteps, time, state (int)
+    offset = 4 + 4 + 8 + 8 + 8 + 8
+    saved = int.from_bytes(blob[offset:offset + 4], "little")
+    assert saved == 1 << 3  # StepComplete
+    for bad in (0, 1 << 7, (1 << 3) | (1 << 2)):  # none, EventMode (model exchange), two at once
+        blob[offset:offset + 4] = bad.to_bytes(4, "little")
+        with pytest.raises(FMICallException):
+            plant.slave.deSerializeFMUstate(bytes(blob))
+        assert any(f"instance state {bad}," in m for m in plant.errors())
+    plant.slave.freeFMUstate(state)
+
+
+def test_log_categories_are_checked(plant):
+    plant.slave.setDebugLogging(True, ["logEvents", "logStatusError"])
+    plant.slave.setDebugLogging(True, [])
+    categories = [c.name for c in plant.md.logCategories]
+    assert categories == ["logEvents", "logStatusError"]
+    with pytest.raises(FMICallException):
+        plant.slave.setDebugLogging(True, ["nonsense"])
+    assert any("unknown log category nonsense" in m for m in plant.errors())
+
+
+@pytest.mark.parametrize("parameters", [{"motor_inertia": 1e-6}, {"belt_damping": 1e6}])
+def test_a_drive_too_fast_for_the_solver_step_is_refused_at_initialisation(plant, parameters):
+    # inside each parameter's declared range, but the belt's rate is beyond what the fixed
+    # RK4 step integrates: refused when initialisation ends, naming the parameters
+    plant.slave.setupExperiment(startTime=0.0)
+    for name, value in parameters.items():
+        plant.slave.setReal([plant.vr[name]], [value])
+    plant.slave.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        plant.slave.exitInitializationMode()
+    message = next(m for m in plant.errors() if "too fast for the fixed solver step" in m)
+    assert all(f"{name} = {value:g}" in message for name, value in parameters.items())
+
+
+def test_the_drive_check_matches_where_the_integration_diverges():
+    # the limit the check enforces (h |lambda| <= 2.5) against the fixed step's own
+    # behaviour: RK4's amplification R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 of an undamped
+    # belt (z = i h w) stays within the unit circle at 2.4 and leaves it at 2.9 (2.83 is
+    # the edge); the plant integrates at 2.4 and refuses 2.9
+    from fmpy import simulate_fmu
+
+    def amplification(z):
+        return abs(1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24)
+
+    assert amplification(2.4j) <= 1.0 < amplification(2.9j)
+
+    path = str(ensure_built("CmmPlant"))
+    # belt stiffness at which h sqrt(k mu) = 2.5 and 2.9 with the nominal other parameters
+    mu = 0.02 ** 2 / 2e-4 + 1 / 15.0
+    h = 6.25e-5
+    inside = (2.4 / h) ** 2 / mu
+    start = {"belt_stiffness": inside, "belt_damping": 0.0}
+    result = simulate_fmu(path, start_values=start, stop_time=0.05, output_interval=2.5e-4,
+                          input=np.array([(0.0, 1.0)], dtype=[("time", float), ("motor_torque", float)]),
+                          output=["carriage_velocity"])
+    assert np.isfinite(result["carriage_velocity"]).all()
+    with pytest.raises(Exception, match="exitInitializationMode|fmi2ExitInitializationMode|failed"):
+        simulate_fmu(path, start_values={"belt_stiffness": (2.9 / h) ** 2 / mu, "belt_damping": 0.0},
+                     stop_time=0.05, output_interval=2.5e-4, output=["carriage_velocity"])

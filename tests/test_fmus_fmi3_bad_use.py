@@ -218,3 +218,58 @@ def test_fmu_state_get_set_and_serialise_restore_the_trajectory(plant):
     with pytest.raises(FMICallException):
         plant.fmu.deserializeFMUState(bytes(broken))
     assert any("not made by this version" in m for m in plant.errors())
+
+
+def test_fmi3_a_state_saved_before_an_error_restores_the_instance(plant):
+    plant.initialise()
+    plant.fmu.doStep(0.0, 2.5e-4)
+    state = plant.fmu.getFMUState()
+    velocity = [plant.vr["carriage_velocity"]]
+    before = plant.fmu.getFloat64(velocity)
+    with pytest.raises(FMICallException):
+        plant.fmu.enterConfigurationMode()  # not supported: an error
+    assert any("fmi3EnterConfigurationMode: not supported" in m for m in plant.errors())
+    with pytest.raises(FMICallException):  # the instance is in the error state
+        plant.fmu.doStep(2.5e-4, 2.5e-4)
+    plant.fmu.setFMUState(state)  # allowed in the error state
+    assert plant.fmu.getFloat64(velocity) == before
+    plant.fmu.doStep(2.5e-4, 2.5e-4)
+    plant.fmu.freeFMUState(state)
+
+
+def test_fmi3_a_step_past_the_stop_time_is_refused(plant):
+    plant.fmu.enterInitializationMode(startTime=0.0, stopTime=5e-4)
+    plant.fmu.exitInitializationMode()
+    plant.fmu.doStep(0.0, 2.5e-4)
+    plant.fmu.doStep(2.5e-4, 2.5e-4)
+    with pytest.raises(FMICallException):
+        plant.fmu.doStep(5e-4, 2.5e-4)
+    assert any("passes the stop time 0.0005" in m for m in plant.errors())
+
+
+def test_fmi3_states_unknown_to_co_simulation_and_log_categories_checked(plant):
+    plant.fmu.setDebugLogging(True, ["logEvents"])
+    assert [c.name for c in plant.md.logCategories] == ["logEvents", "logStatusError"]
+    plant.initialise()
+    with pytest.raises(FMICallException):
+        plant.fmu.getFloat64([205])  # a derivative of modelExchange.xml
+    assert any("unknown value reference 205" in m for m in plant.errors())
+    other = Logged3("CmmPlant")
+    try:
+        with pytest.raises(FMICallException):
+            other.fmu.setDebugLogging(True, ["logEverything"])
+        assert any("unknown log category logEverything" in m for m in other.errors())
+    finally:
+        other.close()
+
+
+def test_fmi3_model_exchange_outputs_depend_on_the_states():
+    md = read_model_description(str(ensure_built("CmmPlant", fmi_version=3, interface="me")))
+    states = {d.variable.derivative.valueReference for d in md.derivatives}
+    assert len(states) == 16
+    for output in md.outputs:
+        vrs = {d.valueReference for d in output.dependencies}
+        assert states <= vrs, output.variable.name
+    acceleration = next(o for o in md.outputs if o.variable.name == "carriage_acceleration")
+    assert "disturbance_force" in {d.name for d in acceleration.dependencies}
+    assert "motor_torque" not in {d.name for d in acceleration.dependencies}

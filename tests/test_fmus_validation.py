@@ -1,5 +1,6 @@
 """The built FMUs as a third-party FMI user sees them: valid, loadable, self-contained."""
 
+import os
 import subprocess
 import sys
 import zipfile
@@ -12,7 +13,7 @@ from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
 from cmmvib.cli.main import cli
-from cmmvib.fmus.build import MODELS, ensure_built, source_hash
+from cmmvib.fmus.build import MODELS, ensure_built, model_sources, source_hash
 from cmmvib.fmus.reference import REFERENCE_INPUTS, read_reference, simulate_reference
 
 from support.fmu_pair import default_parameters
@@ -124,6 +125,72 @@ def test_the_cache_key_follows_the_sources(tmp_path, monkeypatch):
     model_c = copy / "CmmPlant" / "model.c"
     model_c.write_text(model_c.read_text().replace("d->carriage_mass = 15.0;", "d->carriage_mass = 16.0;"))
     assert source_hash("CmmPlant") != before
+
+
+def test_the_cache_key_follows_the_fmi_headers_and_the_packing(tmp_path, monkeypatch):
+    # another FMPy (its FMI headers) or another build.py (how archives are packed) builds anew
+    import shutil
+
+    from cmmvib.fmus import build as build_module
+
+    before = {variant: source_hash("CmmPlant", fmi_version=variant[0], interface=variant[1])
+              for variant in ((2, "cs"), (2, "me"), (3, "cs"))}
+    headers = tmp_path / "c-code"
+    headers.mkdir()
+    for header in build_module._fmi_headers():
+        shutil.copy(header, headers / header.name)
+    monkeypatch.setattr(build_module, "_fmi_header_dir", lambda: headers)
+    build_module._fmi_headers.cache_clear()
+    try:
+        assert source_hash("CmmPlant") == before[(2, "cs")]
+        header = headers / "fmi2FunctionTypes.h"
+        header.write_text(header.read_text() + "\n/* another FMPy */\n")
+        build_module._fmi_headers.cache_clear()
+        assert source_hash("CmmPlant") != before[(2, "cs")]
+    finally:
+        build_module._fmi_headers.cache_clear()
+    assert any(path.name == "build.py" for path in model_sources("CmmPlant").all_files())
+
+
+def test_an_unwritable_cache_is_a_build_error_naming_it(tmp_path, monkeypatch):
+    from cmmvib.cosim.errors import BuildError
+
+    not_a_folder = tmp_path / "afile"
+    not_a_folder.write_text("")
+    monkeypatch.setenv("CMMVIB_CACHE", str(not_a_folder))
+    with pytest.raises(BuildError, match=r"the FMU build cache .*afile.* cannot be written.*set CMMVIB_CACHE"):
+        ensure_built("ServoLoop")
+    result = subprocess.run([sys.executable, "-m", "cmmvib.cli.main", "fmus", "info", "ServoLoop"],
+                            capture_output=True, text=True, check=False, env=dict(os.environ))
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    assert "cannot be written" in result.stderr
+
+
+def test_the_fmi2_model_exchange_archive_builds_from_its_own_sources(tmp_path):
+    # FMI 2.0 cannot declare a define for its sources: the files the description lists
+    # must build the model-exchange binary by themselves (an importer compiling them)
+    from cmmvib.fmus import build as build_module
+
+    archive = ensure_built("CmmPlant", interface="me")
+    unzipped = tmp_path / "me"
+    with zipfile.ZipFile(archive) as zf:
+        zf.extractall(unzipped)
+    import xml.etree.ElementTree as ET
+
+    description = ET.parse(unzipped / "modelDescription.xml").getroot()
+    listed = [f.get("name") for f in description.find("ModelExchange").iter("File")]
+    assert listed == ["fmi2FunctionsME.c", "model.c"]
+    binary = next((unzipped / "binaries").rglob("CmmPlant.so"))
+    original = simulate_fmu(str(unzipped), fmi_type="ModelExchange", stop_time=0.2, output=["carriage_velocity"],
+                            input=np.array([(0.0, 0.5)], dtype=[("time", float), ("motor_torque", float)]))
+    command = [build_module.c_compiler(), "-std=c99", "-O2", "-fPIC", "-shared", "-I", str(unzipped / "sources"),
+               "-I", str(build_module._fmi_header_dir()), *[str(unzipped / "sources" / f) for f in listed],
+               "-o", str(binary), "-lm"]
+    subprocess.run(command, check=True, capture_output=True)
+    rebuilt = simulate_fmu(str(unzipped), fmi_type="ModelExchange", stop_time=0.2, output=["carriage_velocity"],
+                           input=np.array([(0.0, 0.5)], dtype=[("time", float), ("motor_torque", float)]))
+    assert np.allclose(rebuilt["carriage_velocity"], original["carriage_velocity"], rtol=0, atol=1e-12)
+    assert np.ptp(original["carriage_velocity"]) > 0.01
 
 
 def test_a_compile_error_is_a_clear_build_error(tmp_path, monkeypatch):

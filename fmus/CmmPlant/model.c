@@ -233,6 +233,25 @@ Status initializeModel(ModelInstance *comp) {
                        "(at most %g Hz).", d->antialias_cutoff, FIXED_SOLVER_STEP, 0.05 / FIXED_SOLVER_STEP);
         return Error;
     }
+    {
+        /* The fixed RK4 step must resolve the drive's fastest motion: the belt's, whose
+         * stretch s obeys s'' + (c mu + c_g / m) s' + k mu s = ... with mu = r^2 / J + 1 / m
+         * (the guide damping added as a bound). RK4 is stable for |h lambda| up to about 2.8
+         * along the real and imaginary axes; refuse beyond 2.5, naming the parameters (the
+         * nominal drive is at 0.16). */
+        double mu = d->pulley_radius * d->pulley_radius / d->motor_inertia + 1.0 / d->carriage_mass;
+        double a = d->belt_damping * mu + d->guide_damping / d->carriage_mass, b = d->belt_stiffness * mu;
+        double fastest = a * a > 4.0 * b ? 0.5 * (a + sqrt(a * a - 4.0 * b)) : sqrt(b);
+        if (!(fastest * FIXED_SOLVER_STEP <= 2.5)) {
+            logError(comp, "CmmPlant: the drive (motor_inertia = %g, pulley_radius = %g, belt_stiffness = %g, "
+                           "belt_damping = %g, carriage_mass = %g, guide_damping = %g) has a rate of %g 1/s, too "
+                           "fast for the fixed solver step %g s (at most %g 1/s): raise motor_inertia or "
+                           "carriage_mass, or lower belt_stiffness or belt_damping.",
+                     d->motor_inertia, d->pulley_radius, d->belt_stiffness, d->belt_damping, d->carriage_mass,
+                     d->guide_damping, fastest, FIXED_SOLVER_STEP, 2.5 / FIXED_SOLVER_STEP);
+            return Error;
+        }
+    }
     for (i = 0; i < N_STATES; i++) d->x[i] = 0.0;
     d->travel_direction = d->initial_direction >= 0.0 ? 1.0 : -1.0;
     return OK;
@@ -308,6 +327,12 @@ Status getFloat64(ModelInstance *comp, unsigned int vr, double *value) {
         case vr_accelerometer_offset: *value = d->accelerometer_offset; return OK;
         case vr_accelerometer_noise_std: *value = d->accelerometer_noise_std; return OK;
         default:
+            /* the states and derivatives of modelExchange.xml: declared by the model-exchange
+             * descriptions only */
+            if (!comp->modelExchange) {
+                logError(comp, "%s: unknown value reference %u.", FN_GET_FLOAT64, vr);
+                return Error;
+            }
             if (vr >= vr_mode1_displacement && vr <= vr_filter_rate) {
                 *value = d->x[X_MODE_DISPLACEMENT + (vr - vr_mode1_displacement)];
                 return OK;

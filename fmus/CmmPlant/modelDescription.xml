@@ -27,6 +27,10 @@
     <Unit name="rad"><BaseUnit rad="1"/></Unit>
     <Unit name="rad/s"><BaseUnit rad="1" s="-1"/></Unit>
   </UnitDefinitions>
+  <LogCategories>
+    <Category name="logEvents" description="Events of the model (shown only with logging on)"/>
+    <Category name="logStatusError" description="Errors: a refused call or value, a failed step (always shown)"/>
+  </LogCategories>
   <DefaultExperiment startTime="0" stopTime="1" stepSize="0.00025"/>
   <ModelVariables>
     <!-- index 1 -->

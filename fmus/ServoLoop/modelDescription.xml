@@ -22,6 +22,10 @@
     <Unit name="rad/(s.V)"><BaseUnit rad="1" kg="-1" m="-2" s="2" A="1"/></Unit>
     <Unit name="rad/s"><BaseUnit rad="1" s="-1"/></Unit>
   </UnitDefinitions>
+  <LogCategories>
+    <Category name="logEvents" description="Events of the model (shown only with logging on)"/>
+    <Category name="logStatusError" description="Errors: a refused call or value, a failed step (always shown)"/>
+  </LogCategories>
   <DefaultExperiment startTime="0" stopTime="1" stepSize="0.00025"/>
   <ModelVariables>
     <!-- index 1 -->

@@ -23,6 +23,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "glue.h"
 #include "model.h"
 
 #if defined(CMMVIB_INTERFACE_ME) && !defined(HAS_CONTINUOUS_STATES)
@@ -36,6 +37,9 @@
                   ContinuousTimeMode)
 #define MASK_FMU_STATE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | EventMode | \
                         ContinuousTimeMode)
+/* Setting an FMU state is allowed in the error state too, so that an instance can be
+ * restored from a state saved before the error (FMI 2.0 section 2.1.3). */
+#define MASK_SET_FMU_STATE (MASK_FMU_STATE | ErrorState)
 
 /* Serialised state layout: magic, format version, size of ModelData, then the
  * instance's time counters and ModelData itself. */
@@ -58,7 +62,7 @@ typedef struct {
 static void logv(ModelInstance *comp, fmi2Status status, const char *category, const char *fmt, va_list args) {
     char buffer[1024];
     if (!comp || !comp->logger) return;
-    if (status == fmi2OK && !comp->loggingOn) return;
+    if (status == fmi2OK && !comp->logEvents) return;
     vsnprintf(buffer, sizeof(buffer), fmt, args);
     /* The formatted text is passed as the message itself (importers such as
      * FMPy print it without formatting); a '%' left in it would be read as a
@@ -71,14 +75,14 @@ static void logv(ModelInstance *comp, fmi2Status status, const char *category, c
 void logError(ModelInstance *comp, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
-    logv(comp, fmi2Error, "logStatusError", fmt, args);
+    logv(comp, fmi2Error, LOG_STATUS_ERROR, fmt, args);
     va_end(args);
 }
 
 void logEvent(ModelInstance *comp, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
-    logv(comp, fmi2OK, "logEvents", fmt, args);
+    logv(comp, fmi2OK, LOG_EVENTS, fmt, args);
     va_end(args);
 }
 
@@ -131,10 +135,9 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     ModelInstance *comp = (ModelInstance *)c;
-    (void)categories;
-    (void)nCategories;
     if (invalidState(comp, "fmi2SetDebugLogging", MASK_ANY)) return fmi2Error;
-    comp->loggingOn = loggingOn ? true : false;
+    if (!setLogCategories(comp, loggingOn ? true : false, nCategories, categories, "fmi2SetDebugLogging"))
+        return toFmi(comp, Error);
     return fmi2OK;
 }
 
@@ -155,7 +158,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     comp->logger = (LogMessageFn)functions->logger;
     comp->allocateMemory = functions->allocateMemory;
     comp->freeMemory = functions->freeMemory;
-    comp->loggingOn = loggingOn ? true : false;
+    comp->loggingOn = comp->logEvents = loggingOn ? true : false;
     comp->state = Instantiated;
     if (!instanceName || !instanceName[0]) {
         logError(comp, "fmi2Instantiate: the instance name must not be empty.");
@@ -208,6 +211,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     }
     comp->startTime = startTime;
     comp->time = startTime;
+    comp->stopTimeDefined = stopTimeDefined ? true : false;
+    comp->stopTime = stopTimeDefined ? stopTime : 0.0;
     comp->nSteps = 0;
     return fmi2OK;
 }
@@ -245,6 +250,8 @@ fmi2Status fmi2Reset(fmi2Component c) {
     if (invalidState(comp, "fmi2Reset", MASK_ANY)) return fmi2Error;
     comp->state = Instantiated;
     comp->startTime = 0.0;
+    comp->stopTimeDefined = false;
+    comp->stopTime = 0.0;
     comp->time = 0.0;
     comp->nSteps = 0;
     setStartValues(comp);
@@ -406,9 +413,22 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     return fmi2OK;
 }
 
+/* The instance states a saved FMU state of this interface can hold. */
+#ifdef CMMVIB_INTERFACE_ME
+#define MASK_SAVED (Instantiated | InitializationMode | Terminated | EventMode | ContinuousTimeMode)
+#else
+#define MASK_SAVED (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated)
+#endif
+
 static bool validSaved(ModelInstance *comp, const char *function, const SavedState *saved) {
     if (saved->magic != STATE_MAGIC || saved->format != STATE_FORMAT || saved->dataSize != sizeof(ModelData)) {
         logError(comp, "%s: the FMU state was not made by this version of %s.", function, MODEL_IDENTIFIER);
+        return false;
+    }
+    if (!(saved->state & MASK_SAVED) || (saved->state & (saved->state - 1))) {
+        logError(comp, "%s: the FMU state holds the instance state %d, which this %s build never saves "
+                       "(a state of the other interface, or corrupted).", function, saved->state,
+                 comp->modelExchange ? "model-exchange" : "co-simulation");
         return false;
     }
     return true;
@@ -417,7 +437,7 @@ static bool validSaved(ModelInstance *comp, const char *function, const SavedSta
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     ModelInstance *comp = (ModelInstance *)c;
     const SavedState *saved = (const SavedState *)FMUstate;
-    if (invalidState(comp, "fmi2SetFMUstate", MASK_FMU_STATE)) return fmi2Error;
+    if (invalidState(comp, "fmi2SetFMUstate", MASK_SET_FMU_STATE)) return fmi2Error;
     if (nullPointer(comp, "fmi2SetFMUstate", "FMUstate", FMUstate)) return fmi2Error;
     if (!validSaved(comp, "fmi2SetFMUstate", saved)) return toFmi(comp, Error);
     comp->startTime = saved->startTime;
@@ -497,6 +517,7 @@ static fmi2Status notSupported(fmi2Component c, const char *function) {
     if (!comp) return fmi2Error;
     logError(comp, "%s: not supported by %s (the model description does not declare it).", function,
              MODEL_IDENTIFIER);
+    comp->state = ErrorState;
     return fmi2Error;
 }
 
@@ -573,7 +594,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     if (invalidState(comp, "fmi2DoStep", StepComplete)) return fmi2Error;
     expected = modelTime(comp);
     if (!isfinite(currentCommunicationPoint) ||
-        fabs(currentCommunicationPoint - expected) > 1e-3 * FIXED_SOLVER_STEP) {
+        fabs(currentCommunicationPoint - expected) > communicationTolerance(expected)) {
         logError(comp, "fmi2DoStep: currentCommunicationPoint = %.17g, expected %.17g (the end of the last step).",
                  currentCommunicationPoint, expected);
         comp->state = ErrorState;
@@ -587,6 +608,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         return fmi2Error;
     }
     nSub = (uint64_t)floor(ratio + 0.5);
+    if (comp->stopTimeDefined &&
+        expected + (double)nSub * FIXED_SOLVER_STEP > comp->stopTime + communicationTolerance(comp->stopTime)) {
+        logError(comp, "fmi2DoStep: a step from %.17g s by %.17g s passes the stop time %.17g s set by "
+                       "fmi2SetupExperiment.", currentCommunicationPoint, communicationStepSize, comp->stopTime);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
     for (k = 0; k < nSub; k++) {
         Status s = doFixedStep(comp);
         if (s > Warning) {

@@ -27,6 +27,7 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+#include "glue.h"
 #include "model.h"
 
 #if defined(CMMVIB_INTERFACE_CS) == defined(CMMVIB_INTERFACE_ME)
@@ -47,6 +48,9 @@
                   ContinuousTimeMode)
 #define MASK_FMU_STATE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | EventMode | \
                         ContinuousTimeMode)
+/* Setting an FMU state is allowed in the error state too, so that an instance can be
+ * restored from a state saved before the error (FMI 3.0 section 2.3.6). */
+#define MASK_SET_FMU_STATE (MASK_FMU_STATE | ErrorState)
 
 #define STATE_MAGIC 0x434d4d33u /* "CMM3" */
 #define STATE_FORMAT 1u
@@ -72,7 +76,7 @@ const char *const FN_SET_INT32 = "fmi3SetInt32";
 static void logv(ModelInstance *comp, fmi3Status status, const char *category, const char *fmt, va_list args) {
     char buffer[1024];
     if (!comp || !comp->logMessage) return;
-    if (status == fmi3OK && !comp->loggingOn) return;
+    if (status == fmi3OK && !comp->logEvents) return;
     vsnprintf(buffer, sizeof(buffer), fmt, args);
     comp->logMessage(comp->componentEnvironment, (int)status, category, buffer);
 }
@@ -80,14 +84,14 @@ static void logv(ModelInstance *comp, fmi3Status status, const char *category, c
 void logError(ModelInstance *comp, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
-    logv(comp, fmi3Error, "logStatusError", fmt, args);
+    logv(comp, fmi3Error, LOG_STATUS_ERROR, fmt, args);
     va_end(args);
 }
 
 void logEvent(ModelInstance *comp, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
-    logv(comp, fmi3OK, "logEvents", fmt, args);
+    logv(comp, fmi3OK, LOG_EVENTS, fmt, args);
     va_end(args);
 }
 
@@ -137,6 +141,7 @@ static fmi3Status notSupported(fmi3Instance instance, const char *function) {
     if (!comp) return fmi3Error;
     logError(comp, "%s: not supported by %s (the model description does not declare it).", function,
              MODEL_IDENTIFIER);
+    comp->state = ErrorState;
     return fmi3Error;
 }
 
@@ -147,10 +152,9 @@ const char *fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
     ModelInstance *comp = (ModelInstance *)instance;
-    (void)nCategories;
-    (void)categories;
     if (invalidState(comp, "fmi3SetDebugLogging", MASK_ANY)) return fmi3Error;
-    comp->loggingOn = loggingOn ? true : false;
+    if (!setLogCategories(comp, loggingOn ? true : false, nCategories, categories, "fmi3SetDebugLogging"))
+        return toFmi(comp, Error);
     return fmi3OK;
 }
 
@@ -166,7 +170,7 @@ static ModelInstance *instantiate(fmi3String instanceName, fmi3String instantiat
     comp->logMessage = (LogMessage3Fn)logMessage;
     comp->allocateMemory = calloc;
     comp->freeMemory = free;
-    comp->loggingOn = loggingOn ? true : false;
+    comp->loggingOn = comp->logEvents = loggingOn ? true : false;
     comp->state = Instantiated;
     if (!instanceName || !instanceName[0]) {
         logError(comp, "%s: the instance name must not be empty.", function);
@@ -189,7 +193,7 @@ static void refuseInterface(fmi3InstanceEnvironment env, fmi3LogMessageCallback 
     char buffer[256];
     if (!logMessage) return;
     snprintf(buffer, sizeof(buffer), "%s: this build of %s is %s.", function, MODEL_IDENTIFIER, what);
-    logMessage(env, fmi3Error, "logStatusError", buffer);
+    logMessage(env, fmi3Error, LOG_STATUS_ERROR, buffer);
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -289,6 +293,8 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     }
     comp->startTime = startTime;
     comp->time = startTime;
+    comp->stopTimeDefined = stopTimeDefined ? true : false;
+    comp->stopTime = stopTimeDefined ? stopTime : 0.0;
     comp->nSteps = 0;
     comp->state = InitializationMode;
     comp->valuesDirty = true;
@@ -327,6 +333,8 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     if (invalidState(comp, "fmi3Reset", MASK_ANY)) return fmi3Error;
     comp->state = Instantiated;
     comp->startTime = 0.0;
+    comp->stopTimeDefined = false;
+    comp->stopTime = 0.0;
     comp->time = 0.0;
     comp->nSteps = 0;
     setStartValues(comp);
@@ -731,9 +739,22 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     return fmi3OK;
 }
 
+/* The instance states a saved FMU state of this interface can hold. */
+#ifdef CMMVIB_INTERFACE_ME
+#define MASK_SAVED (Instantiated | InitializationMode | Terminated | EventMode | ContinuousTimeMode)
+#else
+#define MASK_SAVED (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated)
+#endif
+
 static bool validSaved(ModelInstance *comp, const char *function, const SavedState *saved) {
     if (saved->magic != STATE_MAGIC || saved->format != STATE_FORMAT || saved->dataSize != sizeof(ModelData)) {
         logError(comp, "%s: the FMU state was not made by this version of %s.", function, MODEL_IDENTIFIER);
+        return false;
+    }
+    if (!(saved->state & MASK_SAVED) || (saved->state & (saved->state - 1))) {
+        logError(comp, "%s: the FMU state holds the instance state %d, which this %s build never saves "
+                       "(a state of the other interface, or corrupted).", function, saved->state,
+                 comp->modelExchange ? "model-exchange" : "co-simulation");
         return false;
     }
     return true;
@@ -742,7 +763,7 @@ static bool validSaved(ModelInstance *comp, const char *function, const SavedSta
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     ModelInstance *comp = (ModelInstance *)instance;
     const SavedState *saved = (const SavedState *)FMUState;
-    if (invalidState(comp, "fmi3SetFMUState", MASK_FMU_STATE)) return fmi3Error;
+    if (invalidState(comp, "fmi3SetFMUState", MASK_SET_FMU_STATE)) return fmi3Error;
     if (nullPointer(comp, "fmi3SetFMUState", "FMUState", FMUState)) return fmi3Error;
     if (!validSaved(comp, "fmi3SetFMUState", saved)) return toFmi(comp, Error);
     comp->startTime = saved->startTime;
@@ -1094,7 +1115,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     expected = modelTime(comp);
     *lastSuccessfulTime = expected;
     if (!isfinite(currentCommunicationPoint) ||
-        fabs(currentCommunicationPoint - expected) > 1e-3 * FIXED_SOLVER_STEP) {
+        fabs(currentCommunicationPoint - expected) > communicationTolerance(expected)) {
         logError(comp, "fmi3DoStep: currentCommunicationPoint = %.17g, expected %.17g (the end of the last step).",
                  currentCommunicationPoint, expected);
         return fail(comp);
@@ -1106,6 +1127,13 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         return fail(comp);
     }
     nSub = (uint64_t)floor(ratio + 0.5);
+    if (comp->stopTimeDefined &&
+        expected + (double)nSub * FIXED_SOLVER_STEP > comp->stopTime + communicationTolerance(comp->stopTime)) {
+        logError(comp, "fmi3DoStep: a step from %.17g s by %.17g s passes the stop time %.17g s set by "
+                       "fmi3EnterInitializationMode.", currentCommunicationPoint, communicationStepSize,
+                 comp->stopTime);
+        return fail(comp);
+    }
     for (k = 0; k < nSub; k++) {
         Status s = doFixedStep(comp);
         if (s > Warning) {

@@ -57,8 +57,11 @@ struct ModelInstance {
     void *(*allocateMemory)(size_t, size_t);
     void (*freeMemory)(void *);
     bool loggingOn;
+    bool logEvents;           /* loggingOn and the category logEvents selected (all when none named) */
     ModelState state;
     double startTime;
+    bool stopTimeDefined;     /* a step may not pass stopTime (FMI: the FMU returns an error) */
+    double stopTime;
     uint64_t nSteps;          /* fixed solver steps since startTime: time = startTime + nSteps*FIXED_SOLVER_STEP */
     bool modelExchange;       /* FMI 3.0 model exchange: the importer sets time (and nSteps follows it) */
     double time;              /* model-exchange time, set by fmi3SetTime */
