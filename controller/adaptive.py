@@ -61,6 +61,7 @@ FALLBACK_REASONS = {
     "command_not_finite": "the computed command was NaN or inf",
     "quiet": "the output is inside the excitation dead zone (control_when_quiet off)",
     "prediction_unreliable": "the one-step prediction error is large against the output",
+    "measurement_out_of_range": "the measured sample was beyond +-measurement_limit_v (no A/D gives it)",
 }
 
 
@@ -752,12 +753,11 @@ class AdaptiveController:
             direction, carriage, self._position_bin(arm_extension))
 
         y = float(y_sample)
-        reason = ""
+        reason = _bad_sample(y, settings)
+        usable = not reason
         identification = None
         excited = True
-        if not math.isfinite(y):
-            reason = "measurement_not_finite"
-        else:
+        if usable:
             if self.excitation is None:
                 identification = self.identifier.update(self.previous_command, y)
             else:
@@ -857,7 +857,7 @@ class AdaptiveController:
                 self.fade -= 1
             else:
                 reason = "quiet"
-        elif (excited or vibrating) and math.isfinite(y):  # (a bad sample tells nothing)
+        elif (excited or vibrating) and usable:  # (a bad sample tells nothing)
             self.fade = settings.quiet_fade_samples
         if (not reason and settings.prediction_error_ratio > 0.0
                 and self.prediction_error_power > settings.prediction_error_ratio * max(
@@ -897,6 +897,17 @@ class AdaptiveController:
             model_position=(math.nan if self.position is None
                             else self.position * settings.position_memory_step))
         return command
+
+
+def _bad_sample(y, settings):
+    """The fallback reason of a sample the controller must not use, or "": NaN or inf, or
+    beyond the A/D's range (one absurd sample would otherwise stay in eq. 11's mean and
+    the models for good)."""
+    if not math.isfinite(y):
+        return "measurement_not_finite"
+    if abs(y) > settings.measurement_limit_v:
+        return "measurement_out_of_range"
+    return ""
 
 
 def _tested_order(identification):
@@ -943,12 +954,10 @@ class FixedModelController:
         are ignored)."""
         reference = float(reference_command) if math.isfinite(reference_command) else 0.0
         y = float(y_sample)
-        reason = ""
+        reason = _bad_sample(y, self.settings)
         v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         estimate = self.core.kalman.state
-        if not math.isfinite(y):
-            reason = "measurement_not_finite"
-        else:
+        if not reason:
             estimate = self.core.kalman.measurement_update(self.model, y - self.noise_mean_v).state
             first = self._unstable_reason is None
             v, predict, model_stable, loop_radius, reason = self.core.compute(

@@ -34,7 +34,7 @@ from cmmvib.cosim.cases import register_case
 __all__ = ["settings_from_parameters"]
 
 _FIELDS = {f.name: f for f in dataclasses.fields(ControllerSettings)}
-_RUN_FIELDS = ("sample_rate_hz", "dac_limit_v")
+_RUN_FIELDS = ("sample_rate_hz", "dac_limit_v", "measurement_limit_v")
 
 
 def settings_from_parameters(parameters, context, allowed_extra=()):
@@ -45,7 +45,7 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
     parameters : dict
         ``preset`` and settings fields (see the module docstring).
     context : cmmvib.cosim.cases.CaseContext
-        Supplies the sample rate and the D/A range.
+        Supplies the sample rate and the D/A and A/D ranges.
     allowed_extra : sequence of str
         Further keys the caller handles itself (left out of the settings).
 
@@ -68,8 +68,8 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
         if key in allowed_extra:
             continue
         if key in _RUN_FIELDS:
-            raise ValueError(f"controller parameter '{key}' is set by the run (controller step "
-                             "and D/A range), not by the case")
+            raise ValueError(f"controller parameter '{key}' is set by the run (controller step, "
+                             "D/A and A/D ranges), not by the case")
         if key not in _FIELDS:
             known = ", ".join(["preset", *allowed_extra, *sorted(set(_FIELDS) - set(_RUN_FIELDS))])
             raise ValueError(f"unknown controller parameter '{key}'; known parameters: {known}")
@@ -87,6 +87,7 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
         changes[key] = expected(value)
     changes["sample_rate_hz"] = 1e9 / context.step_ns
     changes["dac_limit_v"] = float(context.dac_range_v)
+    changes["measurement_limit_v"] = float(context.adc_range_v)
     return dataclasses.replace(base, **changes)
 
 

@@ -20,6 +20,8 @@ __all__ = [
     "IdentifierStep",
     "OnlineIdentifier",
     "IdentAdapter",
+    "IDENTIFIER_FIELDS",
+    "identifier_settings",
     "make_identifier",
 ]
 
@@ -31,7 +33,8 @@ class DetectorEvent:
     Attributes
     ----------
     name : str
-        ``"variance_f_test"`` or ``"cusum_high"`` / ``"cusum_low"``.
+        ``"variance_change"`` (the variance F-test, eqs. 12-13) or ``"mean_shift_up"`` /
+        ``"mean_shift_down"`` (the CUSUM, eq. 14): the identifier's event kinds.
     statistic : float
         Value of the test statistic when it fired.
     threshold : float
@@ -117,6 +120,7 @@ class IdentAdapter(OnlineIdentifier):
 
     _DETECTOR_KINDS = {"variance_change": "use_variance_test",
                        "mean_shift_up": "use_cusum", "mean_shift_down": "use_cusum"}
+    _CUSUM_SIDES = {"mean_shift_up": "cusum_high", "mean_shift_down": "cusum_low"}
 
     def __init__(self, identifier, use_variance_test=True, use_cusum=True,
                  control_order_floor=1):
@@ -159,6 +163,10 @@ class IdentAdapter(OnlineIdentifier):
             "cusum_high": float(identifier.cusum.high),
             "cusum_low": float(identifier.cusum.low),
         }
+        for event in events:  # the CUSUM restarts at its alarm: keep the value that fired
+            side = self._CUSUM_SIDES.get(event.kind)
+            if side is not None:
+                statistics[side] = float(event.statistic)
         tested = identifier.order
         order = max(tested, self.control_order_floor)
         a, b = identifier.estimator.parameters(order)
@@ -166,15 +174,70 @@ class IdentAdapter(OnlineIdentifier):
                               tuple(alarms), statistics, tested)
 
 
+#: The controller's identification fields and the :class:`cmmvib.ident.IdentifierSettings`
+#: fields they set (one to one), so that an error of the latter names the former.
+IDENTIFIER_FIELDS = {
+    "max_order": "max_order",
+    "forgetting_factor": "forgetting_factor",
+    "identifier_initial_covariance": "initial_covariance",
+    "identifier_covariance_limit": "covariance_limit",
+    "initial_order": "initial_order",
+    "order_window": "order_window",
+    "order_confidence": "order_confidence",
+    "order_change_count": "order_confirmations",
+    "use_noise_mean": "remove_mean",
+    "detector_window_before": "variance_window_old",
+    "detector_window_after": "variance_window_new",
+    "detector_f_threshold": "variance_threshold",
+    "cusum_shift": "cusum_shift",
+    "cusum_threshold": "cusum_threshold",
+    "detector_warmup": "detector_warmup",
+    "sample_rate_hz": "sample_time_s",
+}
+
+
+def identifier_settings(settings):
+    """The :class:`cmmvib.ident.IdentifierSettings` of controller `settings`.
+
+    Switching off the order rule sets N_f = 1 (every F-test decision is taken at once),
+    switching off the identifiability check raises the covariance bound out of reach,
+    switching off the noise-mean supervision identifies on the raw output.
+
+    Raises
+    ------
+    ValueError
+        A value the identifier refuses, named by the controller's field (e.g.
+        ``detector_f_threshold``, not the identifier's ``variance_threshold``).
+    """
+    from cmmvib.ident import IdentifierSettings
+
+    values = {target: getattr(settings, source) for source, target in IDENTIFIER_FIELDS.items()}
+    values["sample_time_s"] = settings.sample_time_s
+    if not settings.use_identifiability:
+        values["covariance_limit"] = 1e300
+    if not settings.use_order_rule:
+        values["order_confirmations"] = 1
+    try:
+        return IdentifierSettings(**values)
+    except ValueError as exc:
+        message = str(exc)
+        for source, target in IDENTIFIER_FIELDS.items():
+            prefix = f"IdentifierSettings.{target} = "
+            if message.startswith(prefix):
+                value, _, why = message[len(prefix):].partition(": ")
+                shown = getattr(settings, source)
+                raise ValueError(f"controller setting '{source}' = {shown!r}: {why} (the identifier's "
+                                 f"{target} = {value})") from None
+        raise
+
+
 def make_identifier(settings):
     """The identifier the controller uses, configured from `settings`.
 
     The identification fields of
     :class:`~cmmvib.controller.settings.ControllerSettings` map one to one to
-    :class:`cmmvib.ident.IdentifierSettings`; switching off the order rule sets
-    N_f = 1 (every F-test decision is taken at once), switching off the
-    identifiability check raises the covariance bound out of reach, switching
-    off the noise-mean supervision identifies on the raw output.
+    :class:`cmmvib.ident.IdentifierSettings` (:data:`IDENTIFIER_FIELDS`,
+    :func:`identifier_settings`).
 
     Parameters
     ----------
@@ -184,28 +247,9 @@ def make_identifier(settings):
     -------
     IdentAdapter
     """
-    from cmmvib.ident import IdentifierSettings, OnlineIdentifier as UdIdentifier
+    from cmmvib.ident import OnlineIdentifier as UdIdentifier
 
-    identifier_settings = IdentifierSettings(
-        max_order=settings.max_order,
-        forgetting_factor=settings.forgetting_factor,
-        initial_covariance=settings.identifier_initial_covariance,
-        covariance_limit=(settings.identifier_covariance_limit if settings.use_identifiability
-                          else 1e300),
-        initial_order=settings.initial_order,
-        order_window=settings.order_window,
-        order_confidence=settings.order_confidence,
-        order_confirmations=settings.order_change_count if settings.use_order_rule else 1,
-        remove_mean=settings.use_noise_mean,
-        variance_window_old=settings.detector_window_before,
-        variance_window_new=settings.detector_window_after,
-        variance_threshold=settings.detector_f_threshold,
-        cusum_shift=settings.cusum_shift,
-        cusum_threshold=settings.cusum_threshold,
-        detector_warmup=settings.detector_warmup,
-        sample_time_s=settings.sample_time_s,
-    )
-    return IdentAdapter(UdIdentifier(identifier_settings),
+    return IdentAdapter(UdIdentifier(identifier_settings(settings)),
                         use_variance_test=settings.use_variance_test,
                         use_cusum=settings.use_cusum,
                         control_order_floor=min(settings.control_order_floor, settings.max_order))

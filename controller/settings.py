@@ -241,6 +241,9 @@ class ControllerSettings:
         The largest pole magnitude that is projected (> 1).
     dac_limit_v : float
         D/A range: the total command is clipped to +-dac_limit_v [V].
+    measurement_limit_v : float
+        A/D range [V]: a sample beyond +-measurement_limit_v cannot come from the A/D and is
+        not used, like a NaN (fallback ``measurement_out_of_range``; *not in the paper*).
     max_correction_v : float
         Limit of the control correction itself [V] (*not in the paper*).
     use_order_rule, use_noise_mean, use_identifiability, use_variance_test, \
@@ -306,6 +309,7 @@ use_covariance_reset, use_fallback : bool
     pole_projection_radius: float = 0.0
     pole_projection_limit: float = 1.05
     dac_limit_v: float = 10.0
+    measurement_limit_v: float = 10.0
     max_correction_v: float = 5.0
     use_order_rule: bool = True
     use_noise_mean: bool = True
@@ -318,10 +322,26 @@ use_covariance_reset, use_fallback : bool
     use_fallback: bool = True
 
     def __post_init__(self):
+        # Every field of the type it is declared with: a bool a bool (not "false"), an int
+        # an integer (not 4.5 or nan), a float a finite number.
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if field.type is bool:
+                ok, expected = isinstance(value, bool), "true or false"
+            elif field.type is int:
+                ok, expected = isinstance(value, numbers.Integral) and not isinstance(value, bool), "an integer"
+            elif field.type is float:
+                ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                      and math.isfinite(value))
+                expected = "a finite number"
+            else:
+                ok, expected = isinstance(value, field.type), f"a {field.type.__name__}"
+            if not ok:
+                raise ValueError(f"controller setting '{field.name}' must be {expected}, got {value!r}")
         _positive = ("sample_rate_hz", "identifier_initial_covariance", "control_weight",
                      "detector_f_threshold", "cusum_shift", "cusum_threshold",
                      "covariance_reset", "process_noise", "measurement_noise",
-                     "max_spectral_radius", "dac_limit_v", "max_correction_v")
+                     "max_spectral_radius", "dac_limit_v", "measurement_limit_v", "max_correction_v")
         for name in _positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -432,6 +452,20 @@ use_covariance_reset, use_fallback : bool
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 0, "
                                  f"got {getattr(self, name)!r}")
+        if not 1 <= self.control_order_floor <= self.max_order:
+            raise ValueError(f"controller setting 'control_order_floor' must be in 1..max_order="
+                             f"{self.max_order}, got {self.control_order_floor!r}")
+        if not self.max_spectral_radius <= 1.0:
+            raise ValueError("controller setting 'max_spectral_radius' must be in (0, 1] (a model or "
+                             "predicted loop with a pole beyond it is not used), got "
+                             f"{self.max_spectral_radius!r}")
+        if not self.excitation_input_step >= 0.0:
+            raise ValueError("controller setting 'excitation_input_step' must be >= 0 [V], "
+                             f"got {self.excitation_input_step!r}")
+        # What the identifier refuses, named by the field here (not by the identifier's own).
+        from cmmvib.controller.identifier_adapter import identifier_settings
+
+        identifier_settings(self)
 
     @property
     def sample_time_s(self):

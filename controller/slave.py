@@ -34,6 +34,9 @@ __all__ = ["FALLBACK_CODES", "AdaptiveSlave", "FixedModelSlave", "ShaperSlave"]
 #: Code logged in ``fallback_code`` for each fallback reason (0: control active).
 FALLBACK_CODES = {reason: code for code, reason in enumerate(FALLBACK_REASONS)}
 
+#: Bit of each detector in ``detector_alarm`` (the sum of those that fired at a sample).
+_DETECTOR_BITS = {"variance_change": 1, "mean_shift_up": 2, "mean_shift_down": 4}
+
 _SCALARS = (
     ("model_order", "1", "Model order in use"),
     ("law_output", "V", "Output v of the predictive law, before the washout"),
@@ -43,9 +46,10 @@ _SCALARS = (
     ("noise_mean", "V", "Output mean removed before estimation (eq. 11)"),
     ("identifiable", "1", "1 while the identifier estimates, 0 while frozen"),
     ("variance_ratio", "1", "Statistic S_2^2 / S_1^2 of the variance F-test (eq. 13)"),
-    ("cusum_high", "V", "Upper CUSUM S_H (eq. 14)"),
-    ("cusum_low", "V", "Lower CUSUM S_L (eq. 14)"),
-    ("detector_alarm", "1", "1 when a detector raised an alarm at this sample"),
+    ("cusum_high", "V", "Upper CUSUM S_H (eq. 14); at its alarm the value that fired, before the restart"),
+    ("cusum_low", "V", "Lower CUSUM S_L (eq. 14); at its alarm the value that fired, before the restart"),
+    ("detector_alarm", "1", "Detectors that raised an alarm at this sample: 1 variance F-test + 2 CUSUM up "
+     "+ 4 CUSUM down (0: none)"),
     ("direction_change", "1", "1 when the motion direction reversed at this sample"),
     ("abrupt_change", "1", "1 when an abrupt change was acted on"),
     ("covariance_reset", "1", "1 when the Kalman covariance was reset to P_s I"),
@@ -71,9 +75,12 @@ def _record_variables(max_order, horizon):
                   for i in range(1, max_order + 1)]
     variables += [Variable(f"b_{i}", "local", unit="1", description=f"ARX parameter b_{i} (0 above the order)")
                   for i in range(1, max_order + 1)]
-    variables += [Variable(f"x_{i}", "local", unit="V", description=f"Kalman state estimate x_{i}")
+    variables += [Variable(f"x_{i}", "local", unit="V",
+                           description=f"Kalman state estimate x_{i}: x(k|k), or x(k|k-1) when the sample "
+                                       "was not used")
                   for i in range(1, max_order + 1)]
-    variables += [Variable(f"y_pred_{i}", "local", unit="V", description=f"Predicted output y(k+{i}|k)")
+    variables += [Variable(f"y_pred_{i}", "local", unit="V",
+                           description=f"Predicted output y(k+{i}|k) (nan: no prediction at this sample)")
                   for i in range(1, horizon + 1)]
     return variables
 
@@ -143,7 +150,8 @@ class _RecordingSlave(SampledController):
             record.order, record.law_output_v, record.correction_v, record.smoothed_reference_v,
             record.residual, record.noise_mean, float(record.identifiable),
             statistics.get("variance_ratio", math.nan), statistics.get("cusum_high", math.nan),
-            statistics.get("cusum_low", math.nan), float(bool(record.detector_events)),
+            statistics.get("cusum_low", math.nan),
+            float(sum(_DETECTOR_BITS.get(name, 0) for name in set(record.detector_events))),
             float(record.direction_change), float(record.abrupt_change),
             float(record.covariance_reset), float(record.in_transient),
             -1.0 if record.model_stable is None else float(record.model_stable),
@@ -153,12 +161,12 @@ class _RecordingSlave(SampledController):
             record.control_weight, record.tested_order, record.model_position,
         )
         row = list(scalars)
-        for size, values in zip(self._sizes, (record.a, record.b, record.state,
-                                              record.predicted_outputs)):
-            values = values.tolist()[:size]  # a lower order or no prediction: zeros after
+        for size, values, pad in zip(self._sizes, (record.a, record.b, record.state,
+                                                   record.predicted_outputs), (0.0, 0.0, 0.0, math.nan)):
+            values = values.tolist()[:size]  # a lower order: zeros after; no prediction: nan
             row += values
             if len(values) < size:
-                row += [0.0] * (size - len(values))
+                row += [pad] * (size - len(values))
         self.values[self._block] = row
 
     def metadata(self):

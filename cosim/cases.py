@@ -159,21 +159,22 @@ class SampledController(PythonSlave):
     """
 
     INPUTS = (
-        ("reference_command", "V"),
-        ("direction", "1"),
-        ("move_index", "1"),
-        ("event_index", "1"),
-        ("accelerometer", "V"),
-        ("arm_extension", "1"),
+        ("reference_command", "V", "Velocity reference of the motion program"),
+        ("direction", "1", "Direction of the move from the motion program: +1, -1, 0 at rest"),
+        ("move_index", "1", "Index of the current or last move of the motion program"),
+        ("event_index", "1", "Number of motion events (starts and stops) so far"),
+        ("accelerometer", "V", "Accelerometer signal of the plant, before the A/D"),
+        ("arm_extension", "1", "Arm extension from the motion program (nan: not known)"),
     )
 
     def __init__(self, name, context, extra_variables=()):
         # An unconnected arm_extension is not known (nan), not extension 0.
-        inputs = [Variable(n, "input", unit=u, start=float("nan") if n == "arm_extension" else 0.0)
-                  for n, u in self.INPUTS]
+        inputs = [Variable(n, "input", unit=u, start=float("nan") if n == "arm_extension" else 0.0,
+                           description=text)
+                  for n, u, text in self.INPUTS]
         variables = inputs + [
             Variable("velocity_command", "output", unit="V",
-                     depends_on=tuple(n for n, _ in self.INPUTS),
+                     depends_on=tuple(n for n, _, _ in self.INPUTS),
                      description="Command to the servo after the D/A"),
             Variable("measurement", "local", unit="V",
                      description="Accelerometer after the A/D"),

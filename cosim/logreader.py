@@ -33,6 +33,9 @@ class LogData:
         Metadata record name -> dict; ``cmmvib.run`` values that are JSON are decoded.
     units : dict
         ``"slave.variable"`` -> unit string.
+    descriptions : dict
+        ``"slave.variable"`` -> what the variable is (the slave's declaration; "" when it
+        has none or the log predates descriptions).
     message_counts : dict
         Topic -> number of messages read.
     complete : bool
@@ -43,6 +46,7 @@ class LogData:
     times_ns: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
     units: dict = field(default_factory=dict)
+    descriptions: dict = field(default_factory=dict)
     message_counts: dict = field(default_factory=dict)
     complete: bool = True
 
@@ -157,9 +161,11 @@ def read_log(path):
         result.times_ns[slave] = times
         time_s = times * 1e-9
         units = json.loads(channel.metadata.get("units", "{}"))
+        descriptions = json.loads(channel.metadata.get("descriptions", "{}"))
         for name in names:
             values = (np.concatenate([np.asarray(d[name], dtype=float) for d in decoded])
                       if decoded else np.zeros(0))
             result.signals[f"{slave}.{name}"] = (time_s, values)
             result.units[f"{slave}.{name}"] = units.get(name, "")
+            result.descriptions[f"{slave}.{name}"] = descriptions.get(name, "")
     return result

@@ -138,9 +138,11 @@ class McapLogger(Observer):
                     name=f"cmmvib.{slave.name}_block", encoding="jsonschema", data=_json_schema(names))
                 message_encoding = "json"
             units = {v.name: v.unit for v in slave.variables}
+            descriptions = {v.name: v.description for v in slave.variables}
             channel = self._writer.register_channel(
                 topic=f"/{slave.name}", message_encoding=message_encoding, schema_id=schema,
                 metadata={"units": json.dumps({n: units.get(n, "") for n in names}),
+                          "descriptions": json.dumps({n: descriptions.get(n) or "" for n in names}),
                           "step_ns": str(master.step_ns[number]),
                           "inputs": json.dumps(inputs), "outputs": json.dumps(outputs)})
             self._channels.append(channel)
@@ -213,8 +215,11 @@ class McapLogger(Observer):
         try:
             for number in range(len(self._blocks)):
                 self._flush(number)
+            text = str(error) if error is not None else ""
+            if isinstance(error, KeyboardInterrupt) and not text:
+                text = "the run was interrupted (Ctrl-C); the log holds every point up to then"
             status = {"status": "ok" if error is None else "failed",
-                      "error": "" if error is None else f"{type(error).__name__}: {error}",
+                      "error": "" if error is None else f"{type(error).__name__}: {text}",
                       "last_time_ns": str(self.last_time_ns if self.last_time_ns is not None else "")}
             self._writer.add_metadata("cmmvib.status", status)
             self._writer.finish()

@@ -76,12 +76,63 @@ def test_the_locals_of_a_sample_are_logged_with_its_command():
         r = bare.last_record
         expected.append([r.law_output_v, r.correction_v, FALLBACK_CODES[r.fallback_reason],
                          float(r.excited), r.state[0], r.order, r.a[0],
-                         r.predicted_outputs[0] if r.predicted_outputs.size else 0.0,
+                         r.predicted_outputs[0] if r.predicted_outputs.size else np.nan,
                          r.speed_guard, r.carriage_direction, r.model_regime,
                          float(r.models_restored), float(r.model_projected), r.control_weight,
                          r.tested_order])
     np.testing.assert_array_equal(np.array(frames), np.array(expected))
     assert len({row[2] for row in expected}) > 1  # cold start, then control: the codes change
+
+
+def test_a_sample_without_a_prediction_logs_nan_predictions():
+    slave = build_case("adaptive", "controller", {"preset": "tuned"}, CONTEXT)
+    inputs = list(slave.index("reference_command", "direction", "move_index", "event_index", "accelerometer"))
+    predicted = [slave.index(f"y_pred_{i}") for i in (1, TUNED.prediction_horizon)]
+    slave.setup(0, 10 * STEP_NS)
+    slave.start()
+    rows = []
+    for k in range(10):
+        y = np.nan if k == 6 else 0.01 * k  # a bad sample: no update, no prediction
+        slave.set_real(inputs, np.array([0.0, 0.0, 0.0, 0.0, y]))
+        slave.get_real([slave.index("velocity_command")])
+        rows.append(slave.get_real(predicted).copy())
+        slave.do_step(k * STEP_NS, STEP_NS)
+    rows = np.array(rows)
+    assert np.isnan(rows[6]).all() and np.isfinite(rows[5]).all() and np.isfinite(rows[7]).all()
+
+
+@pytest.mark.parametrize("events, code", [((), 0), (("variance_change",), 1), (("mean_shift_up",), 2),
+                                          (("mean_shift_down", "variance_change"), 5)])
+def test_the_alarm_code_says_which_detectors_fired(events, code):
+    import dataclasses
+
+    slave = build_case("adaptive", "controller", {"preset": "paper"}, CONTEXT)
+    _drive(slave, 5)
+    slave.controller.last_record = dataclasses.replace(slave.controller.last_record, detector_events=events)
+    slave._write_record()
+    assert slave.values[slave.index("detector_alarm")] == code
+
+
+def test_at_a_cusum_alarm_the_logged_sum_is_the_one_that_fired():
+    # the CUSUM restarts at its alarm; the adapter reports the sum that crossed h
+    from cmmvib.controller.identifier_adapter import make_identifier
+    from cmmvib.controller.settings import PAPER
+
+    identifier = make_identifier(PAPER)
+    rng = np.random.default_rng(5)
+    y = 0.4 + 0.01 * rng.normal(size=900)
+    y[300:] += 0.05 * rng.normal(size=600)
+    y[600:] += 1.0
+    fired = []
+    for value in y:
+        step = identifier.update(0.0, value)
+        for event in step.events:
+            side = {"mean_shift_up": ("cusum_high", "high"), "mean_shift_down": ("cusum_low", "low")}.get(event.name)
+            if side is not None:
+                fired.append((step.statistics[side[0]], event.statistic, getattr(identifier.identifier.cusum, side[1])))
+    assert fired
+    for logged, statistic, after in fired:
+        assert logged == statistic > PAPER.cusum_threshold and after == 0.0
 
 
 def test_an_unconnected_arm_extension_is_not_known_and_a_connected_one_picks_the_bin():

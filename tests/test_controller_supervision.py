@@ -222,6 +222,81 @@ def test_switched_off_rules_do_nothing():
     assert all(r.smoothed_reference_v == 1.0 for r in records)  # no eq. 15 smoothing
 
 
+@pytest.mark.parametrize("switch", ["use_covariance_reset", "use_transient_supervision"])
+def test_each_rule_of_an_abrupt_change_switches_off_alone(switch):
+    # one rule off, the others on: only that rule's action is missing at the reversal
+    controller = AdaptiveController(_settings(**{switch: False}), ScriptedIdentifier(MODE_A, MODE_B))
+    spy = _Spy(controller.core.kalman)
+    _run(controller, 30, direction=1.0)
+    records = _run(controller, 20, reference=-1.0, direction=-1.0)
+    assert records[0].abrupt_change
+    assert spy.calls == (0 if switch == "use_covariance_reset" else 1)
+    assert records[0].covariance_reset == (switch != "use_covariance_reset")
+    transient = [r.in_transient for r in records[:5]]
+    assert transient == ([False] * 5 if switch == "use_transient_supervision" else [True] * 5)
+
+
+def test_reference_smoothing_always_smooths_every_step_of_the_reference():
+    a_s = 0.5
+    controller = AdaptiveController(_settings(reference_smoothing="always", smoothing_coefficient=a_s),
+                                    ScriptedIdentifier(MODE_A, MODE_B))
+    records = _run(controller, 30, reference=0.0) + _run(controller, 6, reference=2.0)
+    smoothed, expected = 0.0, []
+    for _ in range(6):
+        smoothed += a_s * (2.0 - smoothed)
+        expected.append(smoothed)
+    np.testing.assert_allclose([r.smoothed_reference_v for r in records[30:]], expected, rtol=1e-12)
+    assert not any(r.in_transient for r in records)  # no transient: the smoothing is always on
+
+
+def _identifier_run(**changes):
+    """The real identifier (make_identifier) on noise whose variance steps up at sample 300
+    and whose mean shifts at sample 600, the input at rest: the events and noise means."""
+    from cmmvib.controller.identifier_adapter import make_identifier
+
+    settings = dataclasses.replace(PAPER, **changes)
+    identifier = make_identifier(settings)
+    rng = np.random.default_rng(5)
+    y = 0.4 + 0.01 * rng.normal(size=900)
+    y[300:] += 0.05 * rng.normal(size=600)  # variance x 26
+    y[600:] += 1.0  # mean shift
+    steps = [identifier.update(0.0, value) for value in y]
+    kinds = [{e.name for e in step.events} for step in steps]
+    return kinds, np.array([step.noise_mean for step in steps]), identifier
+
+
+@pytest.mark.parametrize("switch, kinds", [("use_variance_test", {"variance_change"}),
+                                           ("use_cusum", {"mean_shift_up", "mean_shift_down"})])
+def test_each_detector_switches_off_alone(switch, kinds):
+    on, _, _ = _identifier_run()
+    off, _, _ = _identifier_run(**{switch: False})
+    assert any(k & kinds for k in on), "the detector fires on this signal"
+    assert not any(k & kinds for k in off)
+    other = ({"mean_shift_up", "mean_shift_down"} if switch == "use_variance_test"
+             else {"variance_change"})
+    assert [k & other for k in off] == [k & other for k in on]  # the other detector is untouched
+
+
+def test_noise_mean_supervision_switches_off():
+    _, on, _ = _identifier_run()
+    _, off, _ = _identifier_run(use_noise_mean=False)
+    assert on[290] == pytest.approx(0.4, abs=0.01)  # eq. 11 follows the sensor offset
+    assert np.all(off == 0.0)
+
+
+@pytest.mark.parametrize("switch", ["use_order_rule", "use_identifiability", "use_noise_mean"])
+def test_the_identifier_is_built_with_each_switch(switch):
+    from cmmvib.controller.identifier_adapter import identifier_settings, make_identifier
+
+    settings = dataclasses.replace(PAPER, **{switch: False})
+    built = make_identifier(settings).identifier.settings
+    assert built == identifier_settings(settings) != identifier_settings(PAPER)
+    field = {"use_order_rule": "order_confirmations", "use_identifiability": "covariance_limit",
+             "use_noise_mean": "remove_mean"}[switch]
+    assert getattr(built, field) == {"use_order_rule": 1, "use_identifiability": 1e300,
+                                     "use_noise_mean": False}[switch]
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_never_nan_or_inf_and_always_within_the_dac_range(bad):
     # Large measurements on a model with a useful input gain push the law to large commands.
@@ -684,3 +759,35 @@ def test_without_an_identifier_the_tested_order_is_not_a_number():
     controller = FixedModelController(MODE_A, MODE_B, PAPER)
     controller.step(0.0, 1.0)
     assert math.isnan(controller.last_record.tested_order)
+
+
+@pytest.mark.parametrize("absurd", [1e200, -1e3, 10.5])
+def test_a_sample_beyond_the_ad_range_is_not_used(absurd):
+    # one absurd sample (the Python API; the runner's A/D clips to its range) must not
+    # enter eq. 11's mean or the models: the run goes on as if the sample were missing
+    def run(bad):
+        controller = AdaptiveController(_settings())
+        rng = np.random.default_rng(3)
+        records = []
+        for k in range(1500):
+            y = 0.05 + 0.02 * rng.normal()
+            controller.step(bad if k == 700 else y, 1.0 if (k // 300) % 2 else 0.0, 1.0)
+            records.append(controller.last_record)
+        return records
+
+    bad, missing = run(absurd), run(math.nan)
+    assert bad[700].fallback_reason == "measurement_out_of_range"
+    assert missing[700].fallback_reason == "measurement_not_finite"
+    assert [r.command_v for r in bad] == [r.command_v for r in missing]
+    assert abs(bad[-1].noise_mean - 0.05) < 0.02
+    assert sum(r.fallback_reason == "" for r in bad[800:]) > 0  # control goes on
+
+
+def test_the_ad_range_is_the_runs():
+    from cmmvib.controller.cases import settings_from_parameters
+    from cmmvib.cosim.cases import CaseContext
+
+    settings = settings_from_parameters({"preset": "tuned"}, CaseContext(adc_range_v=5.0))
+    assert settings.measurement_limit_v == 5.0
+    with pytest.raises(ValueError, match="'measurement_limit_v' is set by the run"):
+        settings_from_parameters({"measurement_limit_v": 20.0}, CaseContext())

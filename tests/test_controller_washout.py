@@ -72,3 +72,27 @@ def test_a_clipped_correction_still_returns_all_travel():
         total += max(c, -0.06) if 20 <= k < 400 else c
         naive.update(value)
     assert abs(total) > 1e3 * abs(sent.sum())
+
+
+def test_the_laws_augmented_model_predicts_the_plant_behind_the_washout():
+    # (A, B, E, C) of the law's system against a direct simulation: the correction v
+    # through (z - 1)/(z - a_w), added to the reference u_s, into the ARX difference
+    # equation y(k) = sum a_i y(k-i) + sum b_i u(k-i) (scipy's lfilter, not the realisation)
+    rng = np.random.default_rng(8)
+    a = np.array([1.2, -0.5, 0.1])
+    b = np.array([0.3, -0.1, 0.05])
+    model = arx_to_state_space(a, b, 0.0025)
+    core = PredictiveCore(TUNED, model.order)
+    A, B, E, C = core.augmented(model)
+    v = rng.normal(size=300)
+    u_s = np.repeat([0.0, 2.0, -1.0], 100)
+    x = np.zeros(A.shape[0])
+    y_augmented = []
+    for k in range(v.size):
+        y_augmented.append(C @ x)
+        x = A @ x + B * v[k] + E * u_s[k]
+    pole = core.washout.pole
+    correction = scipy.signal.lfilter([1.0, -1.0], [1.0, -pole], v)
+    y_direct = scipy.signal.lfilter(np.concatenate([[0.0], b]), np.concatenate([[1.0], -a]), u_s + correction)
+    np.testing.assert_allclose(y_augmented, y_direct, rtol=1e-9, atol=1e-9)
+    assert np.ptp(y_direct) > 1.0

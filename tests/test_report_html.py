@@ -184,7 +184,7 @@ def test_controller_activity_counts_and_markers_match_the_log(three):
     assert cell_values(page, "order_changes")[("adaptive", "", None)] == np.sum(order[1:] != order[:-1]) > 0
     for flag in ("detector_alarm", "abrupt_change", "covariance_reset"):
         shown = cell_values(page, flag)[("adaptive", "", None)]
-        assert shown == np.sum(log.signal(f"controller.{flag}")[1] == 1.0), flag
+        assert shown == np.sum(log.signal(f"controller.{flag}")[1] > 0.5), flag  # detector_alarm: a bit code
     _, code = log.signal("controller.fallback_code")
     assert cell_values(page, "fallback_percent")[("adaptive", "", None)] == pytest.approx(
         100 * np.mean(code != 0), rel=1e-12)

@@ -79,7 +79,8 @@ def test_ctrl_c_keeps_the_log_and_exits_130(tmp_path):
     assert result.exit_code == 130
     assert "case 'stop' interrupted at t = 0.2000 s" in result.output
     status = _check_log(out / "stop.mcap", 0.2)
-    assert "KeyboardInterrupt" in status["error"]
+    assert status["error"] == ("KeyboardInterrupt: the run was interrupted (Ctrl-C); the log holds every "
+                               "point up to then")
 
 
 def test_every_case_is_checked_before_the_first_runs(tmp_path):

@@ -85,6 +85,26 @@ def test_log_channels_counts_and_values_match_the_run(tmp_path, encoding):
     t, force = log.signal("plant.disturbance_force")
     assert force[t < 0.1 - 1e-12].max() == 0.0 and force[t >= 0.1 - 1e-12].min() == 3.0
     assert log.units["plant.motor_speed"] == "rad/s" and log.units["controller.measurement"] == "V"
+    # what each variable is travels with its unit, in the channel metadata a plain reader sees
+    descriptions = json.loads(topics["/plant"].metadata["descriptions"])
+    assert set(descriptions) == set(keeper.names["plant"])
+    assert log.descriptions["plant.motor_speed"] == descriptions["motor_speed"] != ""
+    assert log.descriptions["controller.measurement"] != ""
+
+
+def test_the_adaptive_controllers_decisions_are_described_in_the_log(tmp_path):
+    path = tmp_path / "small.yaml"
+    path.write_text(SMALL.replace("ENCODING", "cdr").replace("logging:", "cases: [{name: a, type: adaptive}]\nlogging:"))
+    scenario = load_scenario(path)
+    result = run_case(scenario, scenario.cases[0], tmp_path / "out")
+    log = read_log(result.log_path)
+    described = {"closed_loop_spectral_radius": "Spectral radius of the predicted closed loop",
+                 "fallback_code": "index of the reason in FALLBACK_REASONS", "a_1": "ARX parameter a_1",
+                 "x_1": "Kalman state estimate x_1", "y_pred_1": "Predicted output y(k+1|k)",
+                 "model_order": "Model order in use"}
+    for name, text in described.items():
+        assert text in log.descriptions[f"controller.{name}"], name
+    assert all(log.descriptions[name] for name in log.signals if name.startswith("controller."))
 
 
 def test_truncated_log_is_read_up_to_the_cut(tmp_path):

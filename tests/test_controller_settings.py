@@ -1,0 +1,78 @@
+"""ControllerSettings refuses a bad value naming its field, whatever the field's type."""
+
+import dataclasses
+
+import pytest
+
+from cmmvib.controller.identifier_adapter import IDENTIFIER_FIELDS, identifier_settings
+from cmmvib.controller.settings import PAPER, PRESETS, ControllerSettings
+
+
+def _fields(kind):
+    return [f.name for f in dataclasses.fields(ControllerSettings) if f.type is kind]
+
+
+@pytest.mark.parametrize("name", _fields(int))
+@pytest.mark.parametrize("value", [4.5, float("nan"), float("inf"), "4", True])
+def test_an_integer_field_takes_integers_only(name, value):
+    with pytest.raises(ValueError, match=rf"controller setting '{name}' must be an integer, got"):
+        dataclasses.replace(PAPER, **{name: value})
+
+
+@pytest.mark.parametrize("name", _fields(float))
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf"), "0.5", False])
+def test_a_number_field_takes_finite_numbers_only(name, value):
+    with pytest.raises(ValueError, match=rf"controller setting '{name}' must be a finite number, got"):
+        dataclasses.replace(PAPER, **{name: value})
+
+
+@pytest.mark.parametrize("name", _fields(bool))
+@pytest.mark.parametrize("value", ["false", 0, 1.0, None])
+def test_a_switch_takes_true_or_false_only(name, value):
+    # "false" is a true value in Python: a switch given as a string would be on
+    with pytest.raises(ValueError, match=rf"controller setting '{name}' must be true or false, got"):
+        dataclasses.replace(PAPER, **{name: value})
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"control_order_floor": 0}, "'control_order_floor' must be in 1..max_order=8"),
+    ({"control_order_floor": 9}, "'control_order_floor' must be in 1..max_order=8"),
+    ({"max_spectral_radius": 5.0}, "'max_spectral_radius' must be in (0, 1]"),
+    ({"excitation_input_step": -0.1}, "'excitation_input_step' must be >= 0"),
+    # refused by the identifier, named by the controller's field
+    ({"detector_f_threshold": 0.5}, "'detector_f_threshold' = 0.5: must exceed 1"),
+    ({"detector_window_before": 1}, "'detector_window_before' = 1: must be at least 2"),
+    ({"identifier_covariance_limit": 1.0}, "'identifier_covariance_limit' = 1.0: must exceed"),
+])
+def test_a_value_out_of_range_names_the_field(changes, message):
+    with pytest.raises(ValueError) as info:
+        dataclasses.replace(PAPER, **changes)
+    assert message in str(info.value)
+
+
+def test_the_presets_and_integer_valued_numbers_are_accepted():
+    for settings in PRESETS.values():
+        assert identifier_settings(settings).max_order == settings.max_order
+    # a YAML 1 for a float field, numpy scalars
+    import numpy as np
+
+    settings = dataclasses.replace(PAPER, control_weight=1, prediction_horizon=np.int64(5),
+                                   forgetting_factor=np.float64(0.98))
+    assert settings.control_weight == 1 and settings.prediction_horizon == 5
+
+
+def test_every_identifier_field_is_passed_on():
+    # each mapped field reaches the identifier: change it and the identifier's value follows
+    changed = {"max_order": 6, "forgetting_factor": 0.97, "identifier_initial_covariance": 100.0,
+               "identifier_covariance_limit": 1e8, "initial_order": 3, "order_window": 80,
+               "order_confidence": 0.95, "order_change_count": 4, "use_noise_mean": False,
+               "detector_window_before": 40, "detector_window_after": 30, "detector_f_threshold": 3.5,
+               "cusum_shift": 0.2, "cusum_threshold": 0.7, "detector_warmup": 90, "sample_rate_hz": 500.0}
+    assert set(changed) == set(IDENTIFIER_FIELDS)
+    ident = identifier_settings(dataclasses.replace(PAPER, **changed))
+    for source, target in IDENTIFIER_FIELDS.items():
+        expected = 1.0 / changed[source] if source == "sample_rate_hz" else changed[source]
+        assert getattr(ident, target) == pytest.approx(expected), source
+    # the switches that act through the identifier's settings
+    off = identifier_settings(dataclasses.replace(PAPER, use_order_rule=False, use_identifiability=False))
+    assert off.order_confirmations == 1 and off.covariance_limit == 1e300
