@@ -199,8 +199,18 @@ def _fit_offset_drift(ctx):
     return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
 
 
+def rest_level(ctx):
+    """The model's output at rest: its mean before the command first changes (the sensor's
+    offset), 0 when the data start moving (fewer than 20 samples of rest)."""
+    moving = np.flatnonzero(ctx.command != ctx.command[0])
+    rest = ctx.simulated[: moving[0] if moving.size else ctx.simulated.size]
+    return float(np.mean(rest)) if rest.size >= 20 else 0.0
+
+
 def _fit_gain(ctx):
-    fit = _linear(ctx, "sensor_gain", [ctx.simulated], ["gain_error"])
+    # about the output at rest: a sensitivity error scales what is measured, not the offset
+    zero = rest_level(ctx)
+    fit = _linear(ctx, "sensor_gain", [ctx.simulated - zero], ["gain_error"], extra={"zero": zero})
     return fit if fit.parameters["gain_error"] > -1.0 else None
 
 

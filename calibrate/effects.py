@@ -14,7 +14,7 @@ command_delay         command  the servo gets the command ``delay`` [s] late
 backlash              command  lost motion of ``gap`` [m] at every reversal: a play operator on
                                the commanded position (``gap``, ``initial_side``)
 sensor_offset_drift   sensor   ``y + offset + drift * t`` (``offset`` [V], ``drift`` [V/s])
-sensor_gain           sensor   ``(1 + gain_error) * y``
+sensor_gain           sensor   ``zero + (1 + gain_error) * (y - zero)``
 missing_mode          sensor   ``y + gain * LPF(q'')`` with ``q'' + 2 zeta w q' + w^2 q = -a_c``,
                                ``a_c`` the carriage acceleration, optionally only while moving in
                                one direction (``frequency`` [Hz], ``damping_ratio``, ``gain``
@@ -127,11 +127,12 @@ EFFECT_TYPES = {
         "accelerometer offset and linear drift"),
     "sensor_gain": EffectType(
         "sensor_gain", "sensor",
-        {"gain_error": 0.0},
-        {"gain_error": (-1.0, _INF)},
-        {"gain_error": "1"},
+        {"gain_error": 0.0, "zero": 0.0},
+        {"gain_error": (-1.0, _INF), "zero": (-_INF, _INF)},
+        {"gain_error": "1", "zero": "V"},
         ("gain_error",),
-        "accelerometer sensitivity error, y -> (1 + gain_error) y"),
+        "accelerometer sensitivity error, y -> zero + (1 + gain_error) (y - zero), zero the "
+        "sensor's output at rest (its offset, which a sensitivity error does not scale)"),
     "missing_mode": EffectType(
         "missing_mode", "sensor",
         {"frequency": 20.0, "damping_ratio": 0.015, "gain": 0.0, "direction": 0.0,
@@ -497,14 +498,16 @@ class SensorOffsetDrift(_Effect):
 
 
 class SensorGain(_Effect):
-    """``output = (1 + gain_error) * input``."""
+    """``output = zero + (1 + gain_error) * (input - zero)``: a sensitivity error scales what
+    the sensor measures, not its offset (``zero``, its output at rest)."""
 
     def __init__(self, name, parameters):
         super().__init__(name, parameters)
         self._factor = 1.0 + parameters["gain_error"]
+        self._zero = parameters.get("zero", 0.0)
 
     def calculate_outputs(self, current_time_ns):
-        self.values[self._out] = self._factor * self.values[self._in]
+        self.values[self._out] = self._zero + self._factor * (self.values[self._in] - self._zero)
 
 
 class MissingMode(_Effect):

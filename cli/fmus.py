@@ -76,7 +76,8 @@ def info(model):
             for v in rows:
                 unit = v.unit or v.declaredType and v.declaredType.unit or ""
                 start = "" if v.start is None else f" = {v.start}"
-                click.echo(f"    {v.name} [{unit or '1'}]{start}  {v.description or ''}".rstrip())
+                shown = f" [{unit}]" if unit else " (no unit declared)"
+                click.echo(f"    {v.name}{shown}{start}  {v.description or ''}".rstrip())
 
 
 @fmus.command()

@@ -30,6 +30,11 @@ def _figure_path(value):
     return value
 
 
+#: The identifier settings the options set, for the option an error names.
+_OPTIONS = {"max_order": "--max-order", "forgetting_factor": "--forgetting", "order_window": "--window",
+            "order_confidence": "--confidence"}
+
+
 @click.command("identify")
 @click.argument("data", type=click.Path(dir_okay=False))
 @click.option("--input", "input_column", default=None,
@@ -71,7 +76,12 @@ def identify(data, input_column, output_column, time_column, max_order, forgetti
             initial_order=min(DEFAULT_SETTINGS.initial_order, max_order),
         )
     except ValueError as exc:
-        raise click.BadParameter(str(exc)) from exc
+        message = str(exc)
+        for field, option in _OPTIONS.items():  # name the option, not the settings field
+            if message.startswith(f"IdentifierSettings.{field} = "):
+                raise click.BadParameter(message.split(": ", 1)[-1].replace("max_order", "--max-order"),
+                                         param_hint=f"'{option}'") from exc
+        raise click.BadParameter(message) from exc
     signals = read_signals(data, input_column, output_column, time_column)
     interval = float(np.median(np.diff(signals.time_s)))
     result = identify_series(signals.time_s, signals.output, signals.input, settings)

@@ -18,6 +18,7 @@ __all__ = [
     "FmuValidationError",
     "OutputError",
     "RunInterrupted",
+    "decode_utf8",
 ]
 
 
@@ -135,3 +136,22 @@ class RunInterrupted(CmmvibError):
     """The user interrupted a run (Ctrl-C); the log up to then is kept."""
 
     code = 130
+
+
+def decode_utf8(data, *, strip_bom=False):
+    """``data`` (bytes) as UTF-8 text; a ``ValueError`` whose message says where it is not.
+
+    The message names the line, the column and the byte, and what to do (save the file as
+    UTF-8), for the error of the caller's kind (``ScenarioError``, ``DataError``) to carry.
+    A UTF-16 file (a byte-order mark ``FF FE`` / ``FE FF``) is named as such.
+    """
+    try:
+        return data.decode("utf-8-sig" if strip_bom else "utf-8")
+    except UnicodeDecodeError as exc:
+        if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+            raise ValueError("the file is UTF-16 text, not UTF-8: save it as UTF-8 "
+                             "(in a spreadsheet: CSV UTF-8)") from None
+        line = data.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ValueError(f"not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line}, column {column}; "
+                         "save the file as UTF-8") from None

@@ -2,7 +2,7 @@
 
 The runner needs a few signals from the plant and the servo, called *roles*
 (``motor_torque``, ``motor_speed``, ``accelerometer``, ...; the contract of
-``shared/design/plant.md``). A scenario maps each role to a variable of its FMU::
+``docs/third_party_fmus.md``, "Roles"). A scenario maps each role to a variable of its FMU::
 
     plant:
       fmu: vendor_plant.fmu
@@ -343,7 +343,7 @@ def _value_problem(variable, value):
     return ""
 
 
-def check_event_targets(model_description, fmu_name, slave_role, events):
+def check_event_targets(model_description, fmu_name, slave_role, events, converted=()):
     """Check that the scenario's events on this slave target variables they can change.
 
     An event can manipulate an input, or a parameter whose variability is ``tunable``:
@@ -358,11 +358,16 @@ def check_event_targets(model_description, fmu_name, slave_role, events):
         ``"plant"`` or ``"servo"``; events on other slaves are ignored.
     events : sequence of EventSpec
         All the scenario's events, in file order (their position is the key index).
+    converted : collection of str, optional
+        FMU variables whose values a role's scale or offset converts: an override's value
+        is in the runner's unit there, so the FMU's declared range is not checked.
 
     Returns
     -------
     list of MappingProblem
-        Keyed ``("events", i, "variable")``.
+        Keyed ``("events", i, "variable")``, or ``("events", i, "value")`` for an override
+        outside the variable's declared range (checked when the file loads, as a
+        parameter's is, not when the run reaches the event).
     """
     problems = []
     variables = {v.name: v for v in model_description.modelVariables}
@@ -389,6 +394,11 @@ def check_event_targets(model_description, fmu_name, slave_role, events):
             problems.append(MappingProblem(
                 key, f"'{event.variable}' of the FMU '{fmu_name}' is {_a(variable.causality)}: events can "
                      f"change inputs and tunable parameters only: {changeable or 'none'}"))
+        elif event.action == "override" and event.variable not in converted:
+            problem = _value_problem(variable, event.value)
+            if problem:
+                problems.append(MappingProblem(("events", position, "value"),
+                                               f"'{event.variable}' of the FMU '{fmu_name}': {problem}"))
     return problems
 
 

@@ -251,9 +251,10 @@ class Master:
             raise ValueError(f"event action '{event.action}' is not one of {EVENT_ACTIONS}")
         variable = self.slave(event.slave).variable(event.variable)
         if variable.causality not in ("input", "parameter"):
+            article = "an" if variable.causality[0] in "aeiou" else "a"
             raise ValueError(
                 f"event on '{event.slave}.{event.variable}': only inputs and parameters "
-                f"can be manipulated, this is a {variable.causality}"
+                f"can be manipulated, and this is {article} {variable.causality}"
             )
         self.events.append(event)
 

@@ -10,7 +10,8 @@ without plugins:
     little-endian payload: the arrays go in as raw bytes, so logging costs little.
 ``json``
     ``jsonschema`` schema, JSON payload (``{"time_ns": [...], "motor_speed": [...]}``);
-    easy to read anywhere, several times slower to write.
+    easy to read anywhere, several times slower to write. Strict JSON: a nan (or an
+    infinite value) is ``null``, read back as nan.
 
 Message ``log_time`` and ``publish_time`` are the first ``time_ns`` of the block. The
 file's metadata records ``cmmvib.run`` (scenario path and text, resolved data, case,
@@ -22,6 +23,7 @@ run leaves a valid file with everything up to the failure.
 
 import ctypes
 import json
+import math
 import struct
 
 import numpy as np
@@ -72,8 +74,17 @@ def _json_schema(names):
     properties = {"time_ns": {"type": "array", "items": {"type": "integer"},
                               "description": "communication points [ns]"}}
     for name in names:
-        properties[name] = {"type": "array", "items": {"type": "number"}}
+        properties[name] = {"type": "array", "items": {"type": ["number", "null"]},
+                            "description": "null: not a number (nan, or infinite)"}
     return json.dumps({"type": "object", "properties": properties}).encode()
+
+
+def _json_column(values):
+    """A column for a JSON payload: JSON has no NaN or infinity, so those are null (a
+    strict parser, JavaScript's or Go's, refuses a bare NaN); read back as nan."""
+    if np.isfinite(values).all():
+        return values.tolist()
+    return [v if math.isfinite(v) else None for v in values.tolist()]
 
 
 class _Block:
@@ -198,7 +209,8 @@ class McapLogger(Observer):
             payload = encode_cdr_block(times, columns)
         else:
             payload = json.dumps({"time_ns": times.tolist(),
-                                  **{n: c.tolist() for n, c in zip(block.names, columns)}}).encode()
+                                  **{n: _json_column(c) for n, c in zip(block.names, columns)}},
+                                 allow_nan=False).encode()
         first = int(times[0])
         self._writer.add_message(self._channels[slave_number], log_time=first, data=payload,
                                  publish_time=first, sequence=block.messages)

@@ -120,11 +120,20 @@ class RunMetrics:
         Mean measurement over the initial rest [V] (0 when no baseline is used).
     events : list of EventMetrics
     moves : list of MoveMetrics
+    baseline_used : bool
+        Whether ``baseline_v`` was subtracted (``metrics.baseline: initial_rest``).
     """
 
     baseline_v: float
     events: list = field(default_factory=list)
     moves: list = field(default_factory=list)
+    baseline_used: bool = True
+
+    def signal_text(self):
+        """What y is, for a table's note or a figure's caption."""
+        if self.baseline_used:
+            return "y = A/D accelerometer minus its mean over the initial rest"
+        return "y = A/D accelerometer as measured (metrics.baseline: none, nothing subtracted)"
 
     def j_by_label(self):
         """Mean J(s) over the events of each Table-2 label [V^2] (over cycles); None if absent."""
@@ -191,7 +200,7 @@ def compute_metrics(sample_time_s, measurement_v, events, velocity=None, positio
         if rest.any():
             baseline = float(np.mean(y[rest]))
     y = y - baseline
-    result = RunMetrics(baseline)
+    result = RunMetrics(baseline, baseline_used=bool(use_baseline))
     if velocity is not None:
         vt, vv = (np.asarray(a, dtype=float) for a in velocity)
     end_time = t[-1] + (t[1] - t[0] if len(t) > 1 else 0.0) if len(t) else 0.0

@@ -148,14 +148,14 @@ def build_master(scenario, case):
     master.connect(f"servo.{sm['motor_torque']}", f"plant.{pm['motor_torque']}")
     if pm.get("arm_extension"):
         master.connect("motion.arm_extension", f"plant.{pm['arm_extension']}")
-    for event in scenario.events:
+    for position, event in enumerate(scenario.events):
         try:
             master.add_event(Event(int(round(event.time_s * 1e9)), event.slave, event.variable,
                                    event.action, event.value))
         except (KeyError, ValueError) as exc:
             message = exc.args[0] if exc.args else str(exc)
             raise ScenarioError(message, file=scenario.path, line=event.line,
-                                key="events") from None
+                                key=f"events[{position}].variable") from None
     return master
 
 
@@ -248,6 +248,12 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     return CaseResult(case.name, case.type, log_path, metrics, stop_ns * 1e-9, wall)
 
 
+def _signal_text(cases):
+    """What y is in the cases' metrics (one rule per scenario; all cases share it)."""
+    texts = {case.metrics.signal_text() for case in cases if case.metrics is not None}
+    return texts.pop() if len(texts) == 1 else "y = A/D accelerometer (see docs/metrics.md, baseline)"
+
+
 def format_j_table(result):
     """The J(s) table (last cycle), the learning over cycles and the per-event details as Markdown."""
     cases = result.cases
@@ -264,7 +270,7 @@ def format_j_table(result):
     text = f"# J(s) table: {result.scenario.name}\n\n" + header + "\n".join(rows) + "\n"
     cycles = max((len(v) for c in cases for v in c.metrics.j_cycles().values()), default=0)
     text += ("\nJ(s) = sum of y^2 over the first 256 controller samples (400 Hz) at or after each "
-             "event, y = A/D accelerometer minus its mean over the initial rest (docs/metrics.md)."
+             f"event, {_signal_text(cases)} (docs/metrics.md)."
              + (" The last of the cycles (what the controller has learnt); every cycle below."
                 if cycles > 1 else "") + "\n")
     if cycles > 1:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from cmmvib.cosim.errors import ScenarioError
+from cmmvib.cosim.errors import ScenarioError, decode_utf8
 from cmmvib.cosim.mapping import (RoleMapping, check_event_targets, check_mapping, check_parameters,
                                    parse_mapping_entry)
 from cmmvib.cosim.master import EVENT_ACTIONS
@@ -241,12 +241,26 @@ _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 class _Loader(yaml.SafeLoader):
-    """PyYAML's safe loader reading ``4e-4`` and ``1e12`` as numbers, as YAML 1.2 does
-    (YAML 1.1, PyYAML's, wants a dot: ``4.0e-4``), so that no parameter gets a string."""
+    """PyYAML's safe loader with the scalars of YAML 1.2's core schema instead of YAML 1.1's
+    (PyYAML's): ``4e-4`` and ``1e12`` are numbers (1.1 wants a dot: ``4.0e-4``), so that no
+    parameter gets a string; ``1:30`` is not 90 (base 60), ``yes``/``no``/``on``/``off`` are
+    not booleans and ``2024-01-01`` is not a date, so that a typo is refused by its key's
+    check instead of being read as something else."""
 
 
-_Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(f"^(?:{_FLOAT.pattern})$"),
-                              list("-+0123456789."))
+_YAML11 = {"tag:yaml.org,2002:bool", "tag:yaml.org,2002:int", "tag:yaml.org,2002:float",
+           "tag:yaml.org,2002:timestamp"}
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag not in _YAML11]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_Loader.add_implicit_resolver("tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+                              list("tTfF"))
+_Loader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^(?:[-+]?(?:0|[1-9][0-9]*)|0o[0-7]+|0x[0-9a-fA-F]+)$"),
+                              list("-+0123456789"))
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"),
+    list("-+0123456789."))
 
 
 def _yaml_load(text):
@@ -386,7 +400,8 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
             entries[role] = spec.role_mappings[role] = RoleMapping(None)
     problems = check_mapping(md, fmu_path.name, spec.role, roles, entries, spec.unmapped)
     problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
-    problems += check_event_targets(md, fmu_path.name, spec.role, events)
+    converted = {m.variable for m in entries.values() if m.variable is not None and m.converts}
+    problems += check_event_targets(md, fmu_path.name, spec.role, events, converted)
     if problems:
         check.error(problems[0].key, problems[0].message)
 
@@ -524,7 +539,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         case = check.mapping(case, cp, {"name", "type", "parameters"}, required=("type",))
         ctype = check.string(case["type"], cp + ("type",))
         name = check.string(case.get("name", ctype), cp + ("name",))
-        if not name or name.startswith(".") or any(c in name for c in "/\\\0"):
+        if not _file_name_ok(name):
             check.error(cp + ("name",), f"case name {name!r} is its log's file name (<name>.mcap in "
                                         "the output folder): it must not be empty, start with '.' "
                                         "or hold '/' or '\\'")
@@ -581,8 +596,14 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
             fmu_path = spec.fmu if spec.fmu is not None else _builtin(model, spec.fmi_version, spec.interface)
             _check_fmu(check, spec, roles, fmu_path, events)
 
+    name = data.get("name", path.stem)
+    name = str(name) if isinstance(name, (int, float)) and not isinstance(name, bool) else check.string(
+        name, ("name",))
+    if not _file_name_ok(name):
+        check.error(("name",), f"scenario name {name!r} is the default output folder (runs/<name>): it must "
+                               "not be empty, start with '.' or hold '/' or '\\'")
     return Scenario(
-        path=path, name=str(data.get("name", path.stem)), description=str(data.get("description", "")),
+        path=path, name=name, description=str(data.get("description", "")),
         plant=plant, servo=servo, fine_step_ns=fine_ns, controller_step_ns=ctrl_ns, motion=program,
         events=events, cases=cases, seed=seed, adc_bits=adc_bits, adc_range_v=adc_range,
         dac_range_v=dac_range, metrics=metrics_spec, log_block_steps=block, log_encoding=encoding,
@@ -591,10 +612,14 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
 
 
 def _parse_key_path(text):
+    """``motion.moves.0.duration`` or, as the errors write it, ``motion.moves[0].duration``."""
     parts = []
-    for part in text.split("."):
+    for part in re.sub(r"\[(-?\d+)\]", r".\1", text).split("."):
         if not part:
             raise ScenarioError(f"--set '{text}': empty key in the path", key=text)
+        if "[" in part or "]" in part:
+            raise ScenarioError(f"--set '{text}': '{part}' is not a key; a list item is written "
+                                "moves.0 or moves[0]", key=text)
         parts.append(int(part) if part.lstrip("-").isdigit() else part)
     return tuple(parts)
 
@@ -607,7 +632,7 @@ def apply_overrides(data, overrides, file=None):
     data : dict
         The document (changed in place).
     overrides : sequence of str
-        ``"motion.cycles=4"``, ``"motion.moves.0.duration=1.5"``, ...
+        ``"motion.cycles=4"``, ``"motion.moves.0.duration=1.5"`` (or ``moves[0]``), ...
     file : str or pathlib.Path, optional
         The scenario file, named in the errors.
 
@@ -659,6 +684,11 @@ def apply_overrides(data, overrides, file=None):
     return paths
 
 
+def _file_name_ok(name):
+    """Whether a name can be a file or folder name inside the output folder (no path)."""
+    return bool(name) and not name.startswith(".") and not any(c in name for c in "/\\\0")
+
+
 def load_scenario(path, overrides=(), check_fmus=True):
     """Read, override and validate a scenario file.
 
@@ -683,9 +713,13 @@ def load_scenario(path, overrides=(), check_fmus=True):
     """
     path = pathlib.Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(f"cannot read the scenario: {exc.strerror}", file=path) from None
+    try:
+        text = decode_utf8(raw)
+    except ValueError as exc:
+        raise ScenarioError(str(exc), file=path) from None
     try:
         node = yaml.compose(text, Loader=_Loader)
         data = _yaml_load(text)

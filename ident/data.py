@@ -8,13 +8,17 @@ column.
 """
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from cmmvib.cosim.errors import DataError
+from cmmvib.cosim.errors import DataError, decode_utf8
+
+#: The first bytes of every MCAP file.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 __all__ = ["Signals", "read_signals", "read_csv_signals", "read_csv_columns", "resolve_signal",
            "check_uniform_sampling", "INTERVAL_TOLERANCE"]
@@ -189,10 +193,17 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
     """
     path = Path(path)
     try:
-        handle = path.open(newline="", encoding="utf-8-sig")  # (a spreadsheet's BOM)
+        raw = path.read_bytes()
     except OSError as exc:
         raise DataError(f"cannot open the data file: {exc.strerror}", file=path) from exc
-    with handle:
+    if raw.startswith(MCAP_MAGIC):
+        raise DataError("this is an MCAP log, read as CSV because its name does not end in .mcap: "
+                        "rename it to .mcap", file=path)
+    try:
+        text = decode_utf8(raw, strip_bom=True)  # (a spreadsheet's BOM)
+    except ValueError as exc:
+        raise DataError(str(exc), file=path) from None
+    with io.StringIO(text, newline="") as handle:
         reader = csv.reader(handle)
         try:
             header = next(reader)

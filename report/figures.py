@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 
 from cmmvib.cosim.metrics import EVENT_LABELS  # noqa: E402
 from cmmvib.report.runs import MEASUREMENT  # noqa: E402
-from cmmvib.report.tables import CONTROLLER_FLAGS, fallback_reasons  # noqa: E402
+from cmmvib.report.tables import CONTROLLER_FLAGS, fallback_reasons, signal_text  # noqa: E402
 
 __all__ = ["OVERLAY_LIMIT", "DPI", "ReportFigure", "overlay_groups", "amplitude_spectrum",
            "two_step_prediction", "vibration_figures", "spectrum_figures", "sweep_figure",
@@ -223,7 +223,7 @@ def vibration_figures(records, baseline_index):
         cycle_text = "" if cycles == {1} else " Each panel shows the last cycle the run reached."
         figures.append(ReportFigure(
             f"vibration-{number + 1}", "Vibration around each event, with and without control (Fig. 8)",
-            "y = A/D accelerometer minus its mean over the initial rest, from 0.1 s before each "
+            f"{signal_text([records[i] for i in indices])}, from 0.1 s before each "
             f"event to the next event (at most {POST_EVENT_S:g} s); dashed: settling threshold "
             f"±{threshold:g} V.{cycle_text} Runs: {_captions(records, indices)}.",
             _png(figure)))

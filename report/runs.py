@@ -297,22 +297,25 @@ def load_run(path):
 
 
 def _assign_labels(records):
-    def unique(labels):
-        return len(set(labels)) == len(labels)
+    """Case names; when two runs share one, every label gets the scenario name, then the
+    folder; runs still alike get a number (those only)."""
+    from collections import Counter
 
     labels = [r.case_name for r in records]
-    if not unique(labels):
-        labels = [f"{r.scenario_name}/{r.case_name}" for r in records]
-    if not unique(labels):
-        labels = [f"{r.path.parent.name}/{r.path.stem}" for r in records]
-    if not unique(labels):
-        labels = [f"{label} #{i + 1}" for i, label in enumerate(labels)]
+    for widen in (lambda r: f"{r.scenario_name}/{r.case_name}", lambda r: f"{r.path.parent.name}/{r.path.stem}"):
+        if len(set(labels)) < len(labels):
+            labels = [widen(r) for r in records]
+    counts, seen = Counter(labels), Counter()
     for record, label in zip(records, labels):
+        if counts[label] > 1:
+            seen[label] += 1
+            label = f"{label} #{seen[label]}"
         record.label = label
 
 
 def expand_log_paths(paths):
-    """Log files from the arguments: files as given, folders by their ``*.mcap`` (sorted).
+    """Log files from the arguments: files as given, folders by their ``*.mcap`` (sorted); a
+    file given twice (say, itself and in its folder) is read once.
 
     Raises
     ------
@@ -330,7 +333,13 @@ def expand_log_paths(paths):
             out.append(path)
         else:
             raise DataError("log file does not exist", file=path)
-    return out
+    unique, seen = [], set()
+    for path in out:  # a file named twice (itself and through its folder) is one run
+        key = path.resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(path)
+    return unique
 
 
 def load_runs(paths):
@@ -388,6 +397,11 @@ def choose_baseline(records, baseline=None):
                 lambda r: r.path.stem, lambda r: str(r.path)):
         for i, record in enumerate(records):
             if key(record) == baseline:
+                return i
+    given = pathlib.Path(baseline)
+    if given.exists():  # the same file, however the path is spelt (./, absolute, ..)
+        for i, record in enumerate(records):
+            if record.path.exists() and record.path.samefile(given):
                 return i
     raise DataError(f"--baseline '{baseline}' matches no run; the runs are: "
                     + ", ".join(r.label for r in records))

@@ -106,12 +106,23 @@ def j_table(records, baseline_index):
             row.append(Cell(_DASH if imp is None else f"{imp:+.1f}", imp, "improvement", label, r.label))
         table.rows.append(row)
     table.note = (f"J(s) = sum of y² over the {_samples(records)} controller samples at or after each "
-                  "event, y the A/D accelerometer minus its mean over the initial rest; of the last "
+                  f"event, {signal_text(records)}; of the last "
                   "cycle a run reached when it has several (what the controller has learnt, as in "
                   "the table of cmmvib run; of a run cut short, its last complete cycle; every "
                   f"cycle in 'J(s) per event'). Improvement = 100 (J_{base.label} − J) / "
                   f"J_{base.label}: positive is less vibration than the baseline.")
     return table
+
+
+def signal_text(records):
+    """What y is in the runs' metrics: minus the rest's mean, or as measured (per run when
+    the runs differ)."""
+    texts = {r.metrics.signal_text() for r in records if r.metrics is not None}
+    if len(texts) <= 1:
+        return texts.pop() if texts else "y = A/D accelerometer"
+    return "y = A/D accelerometer minus its mean over the initial rest, or as measured in runs with " \
+           "metrics.baseline: none (" + ", ".join(r.label for r in records if r.metrics is not None
+                                                   and not r.metrics.baseline_used) + ")"
 
 
 def _samples(records):

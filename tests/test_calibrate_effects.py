@@ -42,12 +42,16 @@ def test_sensor_offset_and_drift(tmp_path):
     assert result.steps[-1].diagnostics.whiteness["white"]
 
 
-def test_sensor_gain_error(tmp_path):
-    result = _calibrate(tmp_path, gain_error=0.08)
+@pytest.mark.parametrize("error", [0.08, -0.05])
+def test_sensor_gain_error(tmp_path, error):
+    # the truth is the plant's own sensitivity off by `error`: it scales what the sensor
+    # measures, not its 0.05 V offset (nor its noise); nothing else may be added
+    result = _calibrate(tmp_path, truth_parameters={"accelerometer_sensitivity": SENSITIVITY * (1 + error)})
     effect = _only(result, "sensor_gain")
-    # the truth multiplies the plant's 0.05 V offset too, as a sensor gain does
-    assert effect.parameters["gain_error"] == pytest.approx(0.08, abs=0.004)   # 5 %
-    assert result.fit_percent_after - result.fit_percent_before > 4.0
+    assert effect.parameters["gain_error"] == pytest.approx(error, abs=0.05 * abs(error))   # 5 %
+    assert abs(effect.parameters["gain_error"] - error) < 2.576 * effect.standard_errors["gain_error"] + 1e-3
+    assert effect.parameters["zero"] == pytest.approx(0.05, abs=0.002)  # the model's rest output
+    assert result.fit_percent_after - result.fit_percent_before > 2.0
     assert result.fit_percent_after > 96.0
 
 

@@ -215,4 +215,5 @@ def test_fmus_info_lists_the_contract_variables():
     assert result.returncode == 0, result.stderr
     for name in ("motor_torque", "disturbance_force", "arm_extension", "motor_speed", "carriage_position",
                  "carriage_velocity", "carriage_acceleration", "tip_acceleration", "accelerometer"):
-        assert f"    {name} [" in result.stdout
+        assert f"    {name} [" in result.stdout or f"    {name} (no unit declared)" in result.stdout
+    assert "    arm_extension (no unit declared)" in result.stdout  # dimensionless, not "[1]"

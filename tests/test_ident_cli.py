@@ -1,6 +1,7 @@
 """``cmmvib identify``: JSON, plot, bad data (CliRunner and the installed console script)."""
 
 import json
+import pathlib
 import shutil
 import subprocess
 
@@ -198,3 +199,30 @@ def test_installed_console_script(tmp_path):
     done = subprocess.run([executable, "identify", str(bad)], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert "column 'accelerometer'" in done.stderr
+
+
+@pytest.mark.parametrize("content, message", [
+    ("time,velocity_command,accelerometer\n0,1,2\n0.0025,1,3 caf\xe9\n".encode("latin-1"),
+     "not UTF-8 text: byte 0xe9 at line 3, column 15; save the file as UTF-8"),
+    ("time,velocity_command,accelerometer\n0,1,2\n".encode("utf-16"), "the file is UTF-16 text, not UTF-8"),
+    (b"\x89MCAP0\r\n" + bytes(100), "this is an MCAP log, read as CSV because its name does not end in .mcap"),
+])
+def test_a_file_that_is_not_utf8_text_is_named(tmp_path, content, message):
+    data = tmp_path / "measured.dat"
+    data.write_bytes(content)
+    scenario = pathlib.Path(__file__).resolve().parents[1] / "scenarios" / "paper_table2.yaml"
+    for command in (["identify", str(data)],
+                    ["calibrate", str(data), "--scenario", str(scenario), "--out", str(tmp_path / "out")]):
+        result = CliRunner().invoke(_main(), command)
+        assert result.exit_code == 2, (command, result.output)
+        assert message in result.output and str(data) in result.output
+        assert "Traceback" not in result.output
+
+
+def test_a_setting_the_identifier_refuses_names_the_option(tmp_path):
+    data = tmp_path / "id.csv"
+    _write(data)
+    result = CliRunner().invoke(_main(), ["identify", str(data), "--window", "10"])
+    assert result.exit_code == 2
+    assert "Invalid value for '--window': must exceed 2 * --max-order + 1 = 17" in result.output
+    assert "IdentifierSettings" not in result.output

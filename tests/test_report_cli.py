@@ -2,6 +2,7 @@
 
 import html
 import json
+import pathlib
 import shutil
 import subprocess
 
@@ -175,3 +176,47 @@ def test_compare_never_reports_an_earlier_runs_log_as_this_ones(tmp_path):
                                     "events=[{time: 100, variable: plant.disturbance_force, action: override, value: 5}]"])
     assert done.exit_code == 2 and "would never take effect" in done.output
     assert not (tmp_path / "runs2").exists()
+
+
+def test_without_a_baseline_the_notes_say_nothing_was_subtracted(tmp_path):
+    # metrics.baseline: none: the table of cmmvib run, the report's table note and the
+    # vibration figure's caption say y is as measured, not "minus its mean"
+    from support.report_logs import SHORT
+
+    text = SHORT + "metrics: {baseline: none}\n"
+    result = run_short(tmp_path, "  - {name: none, type: none}\n", text=text)
+    table = (tmp_path / "out" / "j_table.md").read_text()
+    assert "y = A/D accelerometer as measured (metrics.baseline: none" in table
+    assert "minus its mean" not in table
+    out = tmp_path / "r.md"
+    done = CliRunner().invoke(cli, ["report", str(result.cases[0].log_path), "-o", str(out)])
+    assert done.exit_code == 0, done.output
+    page = out.read_text()
+    assert "minus its mean" not in page and page.count("as measured (metrics.baseline: none") >= 2
+    with_baseline = run_short(tmp_path / "b", "  - {name: none, type: none}\n")
+    assert "minus its mean over the initial rest" in (tmp_path / "b" / "out" / "j_table.md").read_text()
+    assert with_baseline.cases[0].metrics.baseline_used and not result.cases[0].metrics.baseline_used
+
+
+def test_a_log_given_twice_is_one_run_and_the_baseline_path_may_be_spelt_any_way(runs, monkeypatch):
+    folder, result = runs
+    log = result.cases[1].log_path  # zv
+    monkeypatch.chdir(log.parent.parent)
+    out = folder / "twice.md"
+    for baseline in (f"./{log.parent.name}/{log.name}", str(log.resolve()), f"{log.parent.name}/../{log.parent.name}/{log.name}"):
+        done = CliRunner().invoke(cli, ["report", str(log.parent), str(log), "-o", str(out), "--baseline", baseline])
+        assert done.exit_code == 0, done.output
+        assert "report of 2 run(s), baseline zv" in done.output  # not 3, no "#1"
+    assert "#1" not in out.read_text()
+
+
+def test_labels_number_only_the_runs_still_alike():
+    from cmmvib.report.runs import _assign_labels
+
+    class Run:
+        def __init__(self, case, scenario, path):
+            self.case_name, self.scenario_name, self.path, self.label = case, scenario, pathlib.Path(path), ""
+
+    runs = [Run("none", "s", "a/x/none.mcap"), Run("none", "s", "b/x/none.mcap"), Run("zv", "s", "a/x/zv.mcap")]
+    _assign_labels(runs)
+    assert [r.label for r in runs] == ["x/none #1", "x/none #2", "x/zv"]

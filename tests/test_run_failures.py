@@ -54,9 +54,11 @@ def _check_log(path, failed_at_s):
 
 
 def test_fmu_error_status_stops_the_run_with_a_readable_log(tmp_path):
-    # arm_extension is limited to [0, 1]: the FMU answers fmi2SetReal with fmi2Error.
+    # arm_extension is limited to [0, 1]: the FMU answers fmi2SetReal with fmi2Error (a
+    # bias: an override that far out is refused when the file loads; a bias adds to the
+    # value the run has then)
     result, out = _run(tmp_path, "events:\n  - {time: 0.3, variable: plant.arm_extension, "
-                                 "action: override, value: 5.0}\n")
+                                 "action: bias, value: 5.0}\n")
     assert result.exit_code == 4
     message = result.output.strip().splitlines()[-1]
     assert "slave(s) plant failed at t = 0.300000 s" in message

@@ -122,3 +122,31 @@ def test_truncated_log_is_read_up_to_the_cut(tmp_path):
     assert 0 < len(t_part) < len(t_whole)
     np.testing.assert_array_equal(v_part, v_whole[: len(v_part)])
     assert part.metadata["cmmvib.run"]["scenario_name"] == "small"
+
+
+def test_a_json_log_is_strict_json_and_reads_back_as_the_cdr_log(tmp_path):
+    # a strict parser refuses a bare NaN: nan goes in as null and comes back as nan
+    def refuse(constant):
+        raise ValueError(f"bare {constant} in a JSON payload")
+
+    logs = {}
+    for encoding in ("cdr", "json"):
+        path = tmp_path / f"{encoding}.yaml"
+        path.write_text(SMALL.replace("ENCODING", encoding).replace(
+            "logging:", "cases: [{name: a, type: adaptive, parameters: {preset: paper}}]\nlogging:"))
+        scenario = load_scenario(path)
+        logs[encoding] = run_case(scenario, scenario.cases[0], tmp_path / encoding).log_path
+    with open(logs["json"], "rb") as stream:
+        reader = make_reader(stream)
+        schema = next(s for s in reader.get_summary().schemas.values() if s.name == "cmmvib.controller_block")
+        assert json.loads(schema.data)["properties"]["variance_ratio"]["items"]["type"] == ["number", "null"]
+        nulls = 0
+        for _, channel, message in reader.iter_messages():
+            decoded = json.loads(message.data, parse_constant=refuse)
+            nulls += sum(v is None for values in decoded.values() for v in values)
+    assert nulls > 0
+    cdr, strict = read_log(logs["cdr"]), read_log(logs["json"])
+    assert set(cdr.signals) == set(strict.signals)
+    for name, (_, values) in cdr.signals.items():
+        np.testing.assert_array_equal(strict.signals[name][1], values)
+    assert np.isnan(cdr.signals["controller.closed_loop_spectral_radius"][1]).any()

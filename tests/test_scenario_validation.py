@@ -119,6 +119,13 @@ def test_set_overrides_are_validated_and_named(tmp_path):
     assert info.value.file == str(path)
     result = CliRunner().invoke(cli, ["run", str(path), "--set", "seed=abc"])
     assert result.exit_code == 2 and "key 'seed': expected a number" in result.output
+    # the notation of the errors works too
+    scenario = load_scenario(path, ["motion.moves[0].duration=1.5"])
+    assert scenario.motion.moves[0].duration_s == 1.5
+    with pytest.raises(ScenarioError, match=r"key 'motion.moves\[1\].dwell': must be at least 0.0.*--set"):
+        load_scenario(path, ["motion.moves[1].dwell=-1"])
+    with pytest.raises(ScenarioError, match=r"'moves\[x\]' is not a key; a list item is written moves.0 or moves\[0\]"):
+        load_scenario(path, ["motion.moves[x].dwell=1"])
 
 
 def test_a_bad_case_parameter_names_the_case_its_key_and_the_setting(tmp_path):
@@ -225,3 +232,61 @@ def test_exponents_without_a_dot_are_numbers_as_in_yaml_1_2(tmp_path):
     assert scenario.cases[0].parameters["measurement_noise"] == 4e-4
     assert scenario.plant.parameters["noise_seed"] == 1000
     assert load_scenario(_write(tmp_path, GOOD), ["name=1e5abc"]).name == "1e5abc"  # not a number
+
+
+def test_a_scenario_that_is_not_utf8_is_named(tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes(GOOD.replace("name: small", "name: caf\xe9").encode("latin-1"))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value) == f"{path}: not UTF-8 text: byte 0xe9 at line 2, column 10; save the file as UTF-8"
+    from cmmvib.fmus.build import ensure_built
+
+    for command in (["run", str(path)], ["fmus", "validate", str(ensure_built("CmmPlant")), "--scenario", str(path)]):
+        result = CliRunner().invoke(cli, command)
+        assert result.exit_code == 2 and "not UTF-8 text" in result.output, (command, result.output)
+
+
+@pytest.mark.parametrize("name", ["../../escaped", "", ".hidden", "a/b", "a\\\\b"])
+def test_a_scenario_name_that_is_not_a_folder_name_is_refused(tmp_path, name):
+    # the name is the default output folder, runs/<name>: a path would write elsewhere
+    path = _write(tmp_path, GOOD.replace("name: small", f'name: "{name}"'))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert "key 'name'" in str(info.value) and "scenario name" in str(info.value)
+    assert load_scenario(_write(tmp_path, GOOD.replace("name: small", "name: 2024"), "n.yaml")).name == "2024"
+
+
+def test_an_event_value_outside_the_fmus_declared_range_is_refused_when_the_file_loads(tmp_path):
+    text = GOOD + "events:\n  - {time: 0.2, variable: plant.arm_extension, action: override, value: 5}\n"
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.key == "events[0].value"
+    assert "'arm_extension' of the FMU 'CmmPlant.fmu': the FMU declares it at most 1, got 5" in str(info.value)
+    # a bias cannot be checked before the run (it adds to the value then), an in-range override passes
+    load_scenario(_write(tmp_path, text.replace("value: 5", "value: 0.5"), "ok.yaml"))
+    load_scenario(_write(tmp_path, text.replace("override, value: 5", "bias, value: 5"), "bias.yaml"))
+
+
+def test_an_event_on_an_output_names_the_event_and_reads_well(tmp_path):
+    path = _write(tmp_path, GOOD + "events:\n  - {time: 0.2, variable: controller.velocity_command, "
+                                   "action: override, value: 1}\n")
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2, result.output
+    assert "key 'events[0].variable'" in result.output
+    assert "only inputs and parameters can be manipulated, and this is an output" in result.output
+
+
+@pytest.mark.parametrize("line, key, message", [
+    ("  initial_rest: 1:30", "timing.initial_rest", "expected a number, got str '1:30'"),  # YAML 1.1: 90
+    ("seed: yes", "seed", "expected a number, got str 'yes'"),
+])
+def test_yaml_11_scalars_are_not_read_as_numbers_or_booleans(tmp_path, line, key, message):
+    text = GOOD.replace("  initial_rest: 0.5", line) if "initial_rest" in line else GOOD + line + "\n"
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    assert info.value.key == key and message in str(info.value)
+    on = GOOD.replace("  - none\n", "  - {name: a, type: adaptive, parameters: {use_cusum: yes}}\n")
+    result = CliRunner().invoke(cli, ["run", str(_write(tmp_path, on, "on.yaml")), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "'use_cusum' must be true or false, got 'yes'" in result.output

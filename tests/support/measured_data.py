@@ -127,7 +127,7 @@ class _Recorder(PythonSlave):
 
 
 def measure(plant_parameters=None, *, delay_s=0.0, friction_n=0.0, backlash_m=0.0,
-            backlash_side=1.0, offset_v=0.0, drift_v_per_s=0.0, gain_error=0.0,
+            backlash_side=1.0, offset_v=0.0, drift_v_per_s=0.0,
             sinusoid=None, quadratic=0.0, noise_seed=7, command=None):
     """Simulate the truth and return ``(time, command, accel, position)`` at 400 Hz.
 
@@ -161,7 +161,7 @@ def measure(plant_parameters=None, *, delay_s=0.0, friction_n=0.0, backlash_m=0.
     y0 = float(params.get("accelerometer_offset", 0.05))
     if quadratic:
         y = y + quadratic * (y - y0) ** 2
-    y = (1.0 + gain_error) * y + offset_v + drift_v_per_s * t
+    y = y + offset_v + drift_v_per_s * t
     if sinusoid is not None:
         amplitude, frequency = sinusoid
         y = y + amplitude * np.sin(2 * np.pi * frequency * t + 0.3)
