@@ -268,23 +268,29 @@ def test_the_drive_check_matches_where_the_integration_diverges():
     # behaviour: RK4's amplification R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 of an undamped
     # belt (z = i h w) stays within the unit circle at 2.4 and leaves it at 2.9 (2.83 is
     # the edge); the plant integrates at 2.4 and refuses 2.9
-    from fmpy import simulate_fmu
-
     def amplification(z):
         return abs(1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24)
 
     assert amplification(2.4j) <= 1.0 < amplification(2.9j)
-
-    path = str(ensure_built("CmmPlant"))
-    # belt stiffness at which h sqrt(k mu) = 2.5 and 2.9 with the nominal other parameters
-    mu = 0.02 ** 2 / 2e-4 + 1 / 15.0
+    mu = 0.02 ** 2 / 1e-4 + 1 / 15.0  # r^2 / J + 1 / m, half the nominal inertia
     h = 6.25e-5
-    inside = (2.4 / h) ** 2 / mu
-    start = {"belt_stiffness": inside, "belt_damping": 0.0}
-    result = simulate_fmu(path, start_values=start, stop_time=0.05, output_interval=2.5e-4,
-                          input=np.array([(0.0, 1.0)], dtype=[("time", float), ("motor_torque", float)]),
-                          output=["carriage_velocity"])
-    assert np.isfinite(result["carriage_velocity"]).all()
-    with pytest.raises(Exception, match="exitInitializationMode|fmi2ExitInitializationMode|failed"):
-        simulate_fmu(path, start_values={"belt_stiffness": (2.9 / h) ** 2 / mu, "belt_damping": 0.0},
-                     stop_time=0.05, output_interval=2.5e-4, output=["carriage_velocity"])
+    for rate, accepted in ((2.4, True), (2.9, False)):
+        plant = Logged("CmmPlant")
+        try:
+            plant.slave.setupExperiment(startTime=0.0)
+            plant.slave.setReal([plant.vr["belt_stiffness"], plant.vr["belt_damping"], plant.vr["motor_inertia"]],
+                                [(rate / h) ** 2 / mu, 0.0, 1e-4])
+            plant.slave.enterInitializationMode()
+            if not accepted:
+                with pytest.raises(FMICallException):
+                    plant.slave.exitInitializationMode()
+                assert any("too fast for the fixed solver step" in m for m in plant.errors())
+                continue
+            plant.slave.exitInitializationMode()
+            plant.slave.setReal([plant.vr["motor_torque"]], [1.0])
+            for k in range(200):
+                plant.slave.doStep(k * 2.5e-4, 2.5e-4)
+            velocity = plant.slave.getReal([plant.vr["carriage_velocity"]])[0]
+            assert np.isfinite(velocity) and velocity > 0.0
+        finally:
+            plant.close()
