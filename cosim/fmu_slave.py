@@ -36,6 +36,34 @@ __all__ = ["STATUS_NAMES", "REAL_TYPES", "read_fmu_variables", "FmuSlave"]
 
 #: Recent log lines of each FMI 2.0 instance, by instance name (see ``_instantiate_fmi2``).
 _INSTANCE_LOGS = {}
+#: The one FMI 2.0 logger callback of every FmuSlave, made on first use, kept for the process.
+_FMI2_LOGGER = []
+
+
+def _log_fmi2_message(env, instance, status, category, message):
+    """File an FMI 2.0 log message under the instance that sent it; print one that is not
+    an FmuSlave's (an FMU the user loaded with fmpy's default callbacks) as fmpy does."""
+    sender = instance.decode("utf-8", "replace") if instance else ""
+    log = _INSTANCE_LOGS.get(sender)
+    if log is None:
+        from fmpy.fmi1 import printLogMessage
+
+        printLogMessage(env, instance, status, category, message)
+        return
+    log.append(message.decode("utf-8", "replace") if message else "")
+    del log[:-20]
+
+
+def _fmi2_logger():
+    """The logger for fmpy's proxy. The proxy (which formats the variadic message) calls
+    one global Python callback, the one last given to ``addLoggerProxy``, for every FMU of
+    the process, fmpy's default callbacks included: that callback must live as long as the
+    process, or the next message any FMU sends calls freed memory (a crash)."""
+    if not _FMI2_LOGGER:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        _FMI2_LOGGER.append(fmi2CallbackLoggerTYPE(_log_fmi2_message))
+    return _FMI2_LOGGER[0]
 
 #: FMI 2.0 status codes by value.
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
@@ -374,7 +402,6 @@ class FmuSlave(Slave):
             fmi2CallbackAllocateMemoryTYPE,
             fmi2CallbackFreeMemoryTYPE,
             fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
         )
 
         try:
@@ -385,20 +412,11 @@ class FmuSlave(Slave):
                 f"FMU '{self.name}' ({self.path.name}): cannot load its binary for the interface the model "
                 f"description declares: {exc}", fmu=self.name, function="load") from exc
 
-        # fmpy's logger proxy (which formats the variadic message) keeps one global
-        # Python callback: the last instance's. Every callback therefore files the
-        # message under the instance that sent it, not under its own slave.
+        # fmpy's logger proxy keeps one global Python callback for every FMU: one logger
+        # for the process files each message under the instance that sent it.
         _INSTANCE_LOGS[self.name] = self._log
-
-        def log_message(env, instance, status, category, message):
-            text = message.decode("utf-8", "replace") if message else ""
-            sender = instance.decode("utf-8", "replace") if instance else self.name
-            log = _INSTANCE_LOGS.get(sender, self._log)
-            log.append(text)
-            del log[:-20]
-
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(log_message)
+        callbacks.logger = _fmi2_logger()
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:

@@ -115,3 +115,48 @@ def test_non_finite_output_is_an_error():
         assert np.isfinite(port.read()).all()
     finally:
         plant.end()
+
+
+CRASH_SCRIPT = """
+import gc
+from fmpy import simulate_fmu
+from cmmvib.cosim.fmu_slave import FmuSlave
+from cmmvib.fmus.build import ensure_built
+
+path = ensure_built("CmmPlant")
+slave = FmuSlave("plant", path, {})
+slave.setup(0, 250_000)
+slave.start()
+slave.end()
+del slave
+gc.collect()
+try:  # fmpy's default callbacks: its logger proxy calls the one global Python logger
+    simulate_fmu(str(path), start_values={"arm_extension": 5.0}, stop_time=0.01, output_interval=2.5e-4)
+except Exception as exc:
+    print("raised:", exc)
+"""
+
+
+def test_an_fmu_logging_after_a_slave_is_gone_does_not_crash_the_process():
+    # fmpy's logger proxy keeps the Python callback last given to it for every FMU of the
+    # process; a slave's own callback, freed with the slave, made the next message of any
+    # FMU (here one loaded by fmpy.simulate_fmu) call freed memory: a segmentation fault
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-c", CRASH_SCRIPT], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, (result.returncode, result.stderr[-2000:])
+    assert "[ERROR] fmi2SetReal: arm_extension = 5 is out of its range [0, 1]." in result.stdout  # fmpy prints it
+    assert "raised: fmi2SetReal failed with status 3" in result.stdout
+
+
+def test_a_slaves_fmu_messages_are_filed_under_its_instance():
+    from cmmvib.cosim.fmu_slave import _INSTANCE_LOGS
+
+    slave = FmuSlave("plant_messages", ensure_built("CmmPlant"), {})
+    slave.setup(0, 250_000)
+    slave.start()
+    with pytest.raises(FmuError, match="arm_extension = 2 is out of its range"):
+        slave.set_real([slave.index("arm_extension")], np.array([2.0]))
+    assert any("arm_extension = 2" in line for line in _INSTANCE_LOGS["plant_messages"])
+    slave.end()
