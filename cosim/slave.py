@@ -149,7 +149,8 @@ class RealPort:
             raise ValueError("port storage must be a contiguous float64 array of one value per index")
         self.values = values
         # The outputs among the port's variables, which must be finite when read (locals
-        # may hold nan for "not computed"): a slice when they are consecutive, else None.
+        # may hold nan for "not computed"): a slice when they are consecutive, else their
+        # positions; None when the port has none.
         outputs = [k for k, i in enumerate(self.indices) if slave.variables[i].causality == "output"]
         self._outputs = (slice(outputs[0], outputs[-1] + 1)
                          if outputs and outputs == list(range(outputs[0], outputs[-1] + 1))
