@@ -6,7 +6,7 @@ simulated output, from signals of the current replay; the fit minimises
 :func:`scipy.optimize.least_squares` or closed-form least squares. The predictions:
 
 * ``sensor_offset_drift``: ``offset + drift * t`` (linear).
-* ``sensor_gain``: ``gain_error * y_sim`` (linear).
+* ``sensor_gain``: ``gain_error * (y_sim - zero)`` (linear), ``zero`` the model's output at rest.
 * ``command_delay``: ``y_sim(t - delay) - y_sim(t)``, cubic-spline interpolation of the
   simulated output (exact for a time-invariant model started at rest).
 * ``coulomb_friction``: ``force * s_F`` with ``s_F`` the change of the output when a

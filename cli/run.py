@@ -7,7 +7,7 @@ import sys
 import click
 
 from cmmvib.cosim.runner import format_j_table, run_scenario
-from cmmvib.cosim.scenario import load_scenario
+from cmmvib.cosim.scenario import load_scenario, scenario_folder
 
 __all__ = ["run"]
 
@@ -49,7 +49,7 @@ def run(scenario, out_dir, case_names, overrides):
 
         scenario = builtin_scenario()
     loaded = load_scenario(scenario, overrides)
-    out_dir = out_dir or f"runs/{loaded.name}"
+    out_dir = out_dir or f"runs/{scenario_folder(loaded)}"
     result = run_scenario(loaded, out_dir, case_names, progress_factory=_progress_factory())
     click.echo(format_j_table(result))
     for case in result.cases:

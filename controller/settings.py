@@ -56,8 +56,9 @@ class ControllerSettings:
         Also re-open the identifier (D = rho I) on an abrupt change (*not in
         the paper*, which resets only the Kalman covariance; off in ``paper``).
     control_order_floor : int
-        The controller uses the model of order max(F-test order, floor) (*not
-        in the paper*; 1 in ``paper``: the F-test's order as is).
+        The controller uses the model of order max(F-test order, floor), at most
+        max_order (*not in the paper*; 1 in ``paper``: the F-test's order as is; 16 in
+        ``tuned``, so that the tuned preset with a lower max_order uses its highest).
     prediction_horizon : int
         N_p of equations 8-10 (paper: 4).
     control_weight : float
@@ -452,9 +453,9 @@ use_covariance_reset, use_fallback : bool
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"controller setting '{name}' must be an integer >= 0, "
                                  f"got {getattr(self, name)!r}")
-        if not 1 <= self.control_order_floor <= self.max_order:
-            raise ValueError(f"controller setting 'control_order_floor' must be in 1..max_order="
-                             f"{self.max_order}, got {self.control_order_floor!r}")
+        if not self.control_order_floor >= 1:  # (above max_order: max_order, the identifier's highest)
+            raise ValueError("controller setting 'control_order_floor' must be an integer >= 1, "
+                             f"got {self.control_order_floor!r}")
         if not self.max_spectral_radius <= 1.0:
             raise ValueError("controller setting 'max_spectral_radius' must be in (0, 1] (a model or "
                              "predicted loop with a pole beyond it is not used), got "

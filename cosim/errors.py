@@ -141,17 +141,20 @@ class RunInterrupted(CmmvibError):
 def decode_utf8(data, *, strip_bom=False):
     """``data`` (bytes) as UTF-8 text; a ``ValueError`` whose message says where it is not.
 
-    The message names the line, the column and the byte, and what to do (save the file as
-    UTF-8), for the error of the caller's kind (``ScenarioError``, ``DataError``) to carry.
-    A UTF-16 file (a byte-order mark ``FF FE`` / ``FE FF``) is named as such.
+    The message names the line, the column (in characters) and the byte, and what to do
+    (save the file as UTF-8), for the error of the caller's kind (``ScenarioError``,
+    ``DataError``) to carry. A UTF-16 file (a byte-order mark ``FF FE`` / ``FE FF``) is
+    named as such. ``strip_bom``: a UTF-8 byte-order mark is dropped (a spreadsheet's CSV;
+    the UTF-16 message then says how to save one).
     """
     try:
         return data.decode("utf-8-sig" if strip_bom else "utf-8")
     except UnicodeDecodeError as exc:
         if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
-            raise ValueError("the file is UTF-16 text, not UTF-8: save it as UTF-8 "
-                             "(in a spreadsheet: CSV UTF-8)") from None
+            raise ValueError("the file is UTF-16 text, not UTF-8: save it as UTF-8"
+                             + (" (in a spreadsheet: CSV UTF-8)" if strip_bom else "")) from None
         line = data.count(b"\n", 0, exc.start) + 1
-        column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        start = data.rfind(b"\n", 0, exc.start) + 1
+        column = len(data[start:exc.start].decode("utf-8", "replace")) + 1
         raise ValueError(f"not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line}, column {column}; "
                          "save the file as UTF-8") from None

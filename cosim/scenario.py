@@ -255,8 +255,19 @@ _Loader.yaml_implicit_resolvers = {
     for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
 _Loader.add_implicit_resolver("tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
                               list("tTfF"))
-_Loader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^(?:[-+]?(?:0|[1-9][0-9]*)|0o[0-7]+|0x[0-9a-fA-F]+)$"),
+_Loader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$"),
                               list("-+0123456789"))
+
+
+def _construct_int(loader, node):
+    """YAML 1.2 integers: ``007`` is 7 (decimal), not YAML 1.1's octal; ``0o17`` and ``0x1f``."""
+    text = loader.construct_scalar(node)
+    if text.startswith(("0o", "0x")):
+        return int(text, 0)
+    return int(text, 10)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:int", _construct_int)
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
     re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"),
@@ -599,9 +610,6 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     name = data.get("name", path.stem)
     name = str(name) if isinstance(name, (int, float)) and not isinstance(name, bool) else check.string(
         name, ("name",))
-    if not _file_name_ok(name):
-        check.error(("name",), f"scenario name {name!r} is the default output folder (runs/<name>): it must "
-                               "not be empty, start with '.' or hold '/' or '\\'")
     return Scenario(
         path=path, name=name, description=str(data.get("description", "")),
         plant=plant, servo=servo, fine_step_ns=fine_ns, controller_step_ns=ctrl_ns, motion=program,
@@ -611,17 +619,44 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     )
 
 
+_INDEXED = re.compile(r"^(.+?)((?:\[-?\d+\])+)$")
+
+
 def _parse_key_path(text):
-    """``motion.moves.0.duration`` or, as the errors write it, ``motion.moves[0].duration``."""
+    """``motion.moves.0.duration``; ``moves[0]``, as the errors write it, stays one part
+    here and is split by :func:`_split_indexed` where the data has a list there (a
+    parameter's own name may hold brackets: ``k[2]``)."""
     parts = []
-    for part in re.sub(r"\[(-?\d+)\]", r".\1", text).split("."):
+    for part in text.split("."):
         if not part:
             raise ScenarioError(f"--set '{text}': empty key in the path", key=text)
-        if "[" in part or "]" in part:
-            raise ScenarioError(f"--set '{text}': '{part}' is not a key; a list item is written "
-                                "moves.0 or moves[0]", key=text)
         parts.append(int(part) if part.lstrip("-").isdigit() else part)
     return tuple(parts)
+
+
+def _split_indexed(node, part):
+    """``("moves", 0)`` for the part ``moves[0]`` when ``node["moves"]`` is a list; else
+    ``(part,)``."""
+    match = _INDEXED.match(part) if isinstance(part, str) else None
+    if match is None or not isinstance(node, dict) or not isinstance(node.get(match.group(1)), list):
+        return (part,)
+    return (match.group(1), *(int(i) for i in re.findall(r"-?\d+", match.group(2))))
+
+
+def _expand_indexed(data, path):
+    """The key path with each ``name[i]`` split where the data holds a list under ``name``."""
+    out, node = [], data
+    for part in path:
+        pieces = _split_indexed(node, part)
+        out.extend(pieces)
+        for piece in pieces:
+            if isinstance(node, dict):
+                node = node.get(piece)
+            elif isinstance(node, list) and isinstance(piece, int) and -len(node) <= piece < len(node):
+                node = node[piece]
+            else:
+                node = None
+    return tuple(out)
 
 
 def apply_overrides(data, overrides, file=None):
@@ -651,7 +686,7 @@ def apply_overrides(data, overrides, file=None):
         if "=" not in text:
             raise ScenarioError(f"--set '{text}': write it as key.path=value", key=text, file=file)
         key, raw = text.split("=", 1)
-        path = _parse_key_path(key.strip())
+        path = _expand_indexed(data, _parse_key_path(key.strip()))
         try:
             value = _yaml_load(raw)
         except yaml.YAMLError as exc:
@@ -682,6 +717,20 @@ def apply_overrides(data, overrides, file=None):
                                 key=_format(path), file=file)
         paths.append(path)
     return paths
+
+
+def scenario_folder(scenario):
+    """The scenario's name as an output folder's (``runs/<name>``, ``compare``'s
+    ``OUT/<name>``); a ScenarioError when it cannot be one (empty, a leading ``.``, a
+    ``/`` or ``\\``: it would write elsewhere)."""
+    name = scenario.name
+    if _file_name_ok(name):
+        return name
+    given = "name" in scenario.data
+    where = f"scenario name {name!r}" if given else f"the file's name {name!r} (the scenario has no 'name')"
+    raise ScenarioError(f"{where} is the output folder (runs/<name>): it must not be empty, start with '.' or "
+                        "hold '/' or '\\'; give another name, or --out", file=scenario.path,
+                        line=scenario.lines.get(("name",)) if given else None, key="name" if given else None)
 
 
 def _file_name_ok(name):

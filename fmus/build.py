@@ -565,8 +565,8 @@ def ensure_built(name, cc=None, *, fmi_version=2, interface="cs"):
     except OSError as exc:
         raise BuildError(
             f"the FMU build cache {target_dir} cannot be written ({exc.strerror or exc}): set CMMVIB_CACHE "
-            f"to a folder you can write (now {os.environ.get('CMMVIB_CACHE') or 'unset'}; the default is "
-            "~/.cache/cmmvib)") from exc
+            f"to a folder you can write (now {os.environ.get('CMMVIB_CACHE') or 'unset'}; without it the "
+            "cache is $XDG_CACHE_HOME/cmmvib, or ~/.cache/cmmvib)") from exc
     os.close(fd)
     try:
         build_fmu(name, tmp_name, cc, fmi_version=fmi_version, interface=interface)

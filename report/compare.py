@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 from cmmvib.cosim.errors import CmmvibError, ScenarioError
 from cmmvib.cosim.runner import ScenarioResult, check_cases, run_case, write_j_table
-from cmmvib.cosim.scenario import load_scenario
+from cmmvib.cosim.scenario import load_scenario, scenario_folder
 
 __all__ = ["CompareResult", "run_for_compare"]
 
@@ -58,9 +58,10 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
             raise ScenarioError(f"none of the cases {', '.join(case_names)} is in the scenario; its "
                                 f"cases: {', '.join(c.name for c in scenario.cases)}",
                                 file=scenario.path, key="cases")
-        count = used.get(scenario.name, 0) + 1
-        used[scenario.name] = count
-        folder = pathlib.Path(out_dir) / (scenario.name if count == 1 else f"{scenario.name}-{count}")
+        name = scenario_folder(scenario)
+        count = used.get(name, 0) + 1
+        used[name] = count
+        folder = pathlib.Path(out_dir) / (name if count == 1 else f"{name}-{count}")
         plans.append((scenario, cases, folder))
     for scenario, cases, _ in plans:  # what run refuses, refused before anything runs
         scenario.check_events_act()

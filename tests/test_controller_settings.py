@@ -35,8 +35,7 @@ def test_a_switch_takes_true_or_false_only(name, value):
 
 
 @pytest.mark.parametrize("changes, message", [
-    ({"control_order_floor": 0}, "'control_order_floor' must be in 1..max_order=8"),
-    ({"control_order_floor": 9}, "'control_order_floor' must be in 1..max_order=8"),
+    ({"control_order_floor": 0}, "'control_order_floor' must be an integer >= 1, got 0"),
     ({"max_spectral_radius": 5.0}, "'max_spectral_radius' must be in (0, 1]"),
     ({"excitation_input_step": -0.1}, "'excitation_input_step' must be >= 0"),
     # refused by the identifier, named by the controller's field
@@ -76,3 +75,14 @@ def test_every_identifier_field_is_passed_on():
     # the switches that act through the identifier's settings
     off = identifier_settings(dataclasses.replace(PAPER, use_order_rule=False, use_identifiability=False))
     assert off.order_confirmations == 1 and off.covariance_limit == 1e300
+
+
+def test_the_tuned_preset_with_a_lower_max_order_uses_its_highest_order():
+    # tuned's floor is 16: with max_order 8 the law uses order 8 (the identifier's highest)
+    from cmmvib.controller.identifier_adapter import make_identifier
+    from cmmvib.controller.settings import TUNED
+
+    settings = dataclasses.replace(TUNED, max_order=8)
+    identifier = make_identifier(settings)
+    step = identifier.update(0.0, 0.01)
+    assert settings.control_order_floor == 16 and step.order == 8

@@ -1,6 +1,8 @@
 """Bad use of the FMUs gets an FMI error status and a log message, never a crash;
 FMU state get/set/serialise restores a simulation exactly."""
 
+import ctypes
+
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
@@ -183,10 +185,23 @@ def test_a_state_saved_before_an_error_restores_the_instance(plant):
 
 
 def test_a_call_not_supported_is_an_error_that_ends_stepping(plant):
-    from fmpy.fmi2 import fmi2DoStepStatus
+    _error_then_restore(plant, lambda: plant.slave.cancelStep())
+    assert any("fmi2CancelStep: not supported" in m for m in plant.errors())
 
-    _error_then_restore(plant, lambda: plant.slave.getStatus(fmi2DoStepStatus))
-    assert any("fmi2GetStatus: not supported" in m for m in plant.errors())
+
+def test_a_status_inquiry_is_answered_with_discard_and_stepping_goes_on(plant):
+    # informational, asked by some importers after any step: no status to give (every step
+    # completes), and no reason to end the instance
+    from fmpy.fmi2 import fmi2LastSuccessfulTime
+
+    plant.initialise()
+    plant.slave.doStep(0.0, 2.5e-4)
+    raw = plant.slave.dll.fmi2GetRealStatus  # the C function itself: fmpy raises on Discard
+    raw.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
+    raw.restype = ctypes.c_int
+    assert raw(plant.slave.component, fmi2LastSuccessfulTime, ctypes.byref(ctypes.c_double())) == 2  # fmi2Discard
+    plant.slave.doStep(2.5e-4, 2.5e-4)  # still stepping
+    assert plant.errors() == [] and any(s == 2 and "status not available" in m for s, m in plant.messages)
 
 
 def test_a_step_past_the_stop_time_is_refused(plant):
@@ -240,13 +255,15 @@ def test_a_saved_state_of_another_instance_state_is_refused(plant):
 
 
 def test_log_categories_are_checked(plant):
-    plant.slave.setDebugLogging(True, ["logEvents", "logStatusError"])
+    plant.slave.setDebugLogging(True, ["logEvents", "logStatusWarning", "logStatusError"])
     plant.slave.setDebugLogging(True, [])
     categories = [c.name for c in plant.md.logCategories]
-    assert categories == ["logEvents", "logStatusError"]
-    with pytest.raises(FMICallException):
-        plant.slave.setDebugLogging(True, ["nonsense"])
-    assert any("unknown log category nonsense" in m for m in plant.errors())
+    assert categories == ["logEvents", "logStatusWarning", "logStatusError"]
+    plant.slave.setDebugLogging(True, ["nonsense"])  # a warning: the name is ignored
+    assert any(s == 1 and "unknown log category nonsense ignored" in m for s, m in plant.messages)
+    plant.initialise()  # the instance goes on
+    plant.slave.doStep(0.0, 2.5e-4)
+    assert plant.errors() == []
 
 
 @pytest.mark.parametrize("parameters", [{"motor_inertia": 1e-6}, {"belt_damping": 1e6}])

@@ -249,16 +249,18 @@ def test_fmi3_a_step_past_the_stop_time_is_refused(plant):
 
 def test_fmi3_states_unknown_to_co_simulation_and_log_categories_checked(plant):
     plant.fmu.setDebugLogging(True, ["logEvents"])
-    assert [c.name for c in plant.md.logCategories] == ["logEvents", "logStatusError"]
+    assert [c.name for c in plant.md.logCategories] == ["logEvents", "logStatusWarning", "logStatusError"]
     plant.initialise()
     with pytest.raises(FMICallException):
         plant.fmu.getFloat64([205])  # a derivative of modelExchange.xml
     assert any("unknown value reference 205" in m for m in plant.errors())
     other = Logged3("CmmPlant")
     try:
-        with pytest.raises(FMICallException):
-            other.fmu.setDebugLogging(True, ["logEverything"])
-        assert any("unknown log category logEverything" in m for m in other.errors())
+        other.fmu.setDebugLogging(True, ["logEverything"])  # a warning: ignored
+        assert any(s == 1 and "unknown log category logEverything ignored" in m for s, m in other.messages)
+        other.initialise()
+        other.fmu.doStep(0.0, 2.5e-4)
+        assert other.errors() == []
     finally:
         other.close()
 
@@ -273,3 +275,22 @@ def test_fmi3_model_exchange_outputs_depend_on_the_states():
     acceleration = next(o for o in md.outputs if o.variable.name == "carriage_acceleration")
     assert "disturbance_force" in {d.name for d in acceleration.dependencies}
     assert "motor_torque" not in {d.name for d in acceleration.dependencies}
+
+
+def test_the_drive_check_is_for_the_co_simulation_step_only():
+    # belt damping 2e4 N s/m is beyond what the fixed 62.5 us RK4 step integrates
+    # (co-simulation refuses it); in model exchange the importer's integrator takes the step
+    for interface, refused in (("cs", True), ("me", False)):
+        plant = Logged3("CmmPlant", interface)
+        try:
+            plant.fmu.setFloat64([plant.vr["belt_damping"]], [2e4])
+            plant.fmu.enterInitializationMode(startTime=0.0)
+            if refused:
+                with pytest.raises(FMICallException):
+                    plant.fmu.exitInitializationMode()
+                assert any("too fast for the fixed solver step" in m for m in plant.errors())
+            else:
+                plant.fmu.exitInitializationMode()
+                assert plant.errors() == []
+        finally:
+            plant.close()

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from cmmvib.cli.main import cli
 from cmmvib.cosim.errors import ScenarioError
-from cmmvib.cosim.scenario import load_scenario
+from cmmvib.cosim.scenario import load_scenario, scenario_folder
 
 GOOD = """\
 schema_version: 1
@@ -124,8 +124,12 @@ def test_set_overrides_are_validated_and_named(tmp_path):
     assert scenario.motion.moves[0].duration_s == 1.5
     with pytest.raises(ScenarioError, match=r"key 'motion.moves\[1\].dwell': must be at least 0.0.*--set"):
         load_scenario(path, ["motion.moves[1].dwell=-1"])
-    with pytest.raises(ScenarioError, match=r"'moves\[x\]' is not a key; a list item is written moves.0 or moves\[0\]"):
-        load_scenario(path, ["motion.moves[x].dwell=1"])
+    # a key whose own name holds brackets (a structured FMU parameter) stays one key
+    from cmmvib.cosim.scenario import apply_overrides
+
+    data = {"plant": {"parameters": {}}, "motion": {"moves": [{}]}}
+    apply_overrides(data, ["plant.parameters.k[2]=5", "motion.moves[0].dwell=1"])
+    assert data == {"plant": {"parameters": {"k[2]": 5}}, "motion": {"moves": [{"dwell": 1}]}}
 
 
 def test_a_bad_case_parameter_names_the_case_its_key_and_the_setting(tmp_path):
@@ -248,12 +252,25 @@ def test_a_scenario_that_is_not_utf8_is_named(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["../../escaped", "", ".hidden", "a/b", "a\\\\b"])
-def test_a_scenario_name_that_is_not_a_folder_name_is_refused(tmp_path, name):
-    # the name is the default output folder, runs/<name>: a path would write elsewhere
+def test_a_scenario_name_that_is_not_a_folder_name_is_refused_as_the_output_folder(tmp_path, name):
+    # the name is the default output folder, runs/<name>, and compare's OUT/<name>: a path
+    # would write elsewhere; with --out, run does not use it
     path = _write(tmp_path, GOOD.replace("name: small", f'name: "{name}"'))
+    scenario = load_scenario(path)
     with pytest.raises(ScenarioError) as info:
-        load_scenario(path)
-    assert "key 'name'" in str(info.value) and "scenario name" in str(info.value)
+        scenario_folder(scenario)
+    assert info.value.key == "name" and "scenario name" in str(info.value) and "--out" in str(info.value)
+    result = CliRunner().invoke(cli, ["compare", str(path), "--out", str(tmp_path / "c")])
+    assert result.exit_code == 2 and "is the output folder" in result.output, result.output
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "r" / "none.mcap").is_file()
+
+
+def test_a_scenario_named_by_its_file_says_so(tmp_path):
+    path = _write(tmp_path, GOOD.replace("name: small\n", ""), name=".hidden.yaml")
+    with pytest.raises(ScenarioError, match=r"the file's name '.hidden' \(the scenario has no 'name'\)"):
+        scenario_folder(load_scenario(path))
     assert load_scenario(_write(tmp_path, GOOD.replace("name: small", "name: 2024"), "n.yaml")).name == "2024"
 
 

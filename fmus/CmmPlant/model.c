@@ -233,8 +233,9 @@ Status initializeModel(ModelInstance *comp) {
                        "(at most %g Hz).", d->antialias_cutoff, FIXED_SOLVER_STEP, 0.05 / FIXED_SOLVER_STEP);
         return Error;
     }
-    {
-        /* The fixed RK4 step must resolve the drive's fastest motion: the belt's, whose
+    if (!comp->modelExchange) {
+        /* The fixed RK4 step (co-simulation; in model exchange the importer integrates)
+         * must resolve the drive's fastest motion: the belt's, whose
          * stretch s obeys s'' + (c mu + c_g / m) s' + k mu s = ... with mu = r^2 / J + 1 / m
          * (the guide damping added as a bound). RK4 is stable for |h lambda| up to about 2.8
          * along the real and imaginary axes; refuse beyond 2.5, naming the parameters (the

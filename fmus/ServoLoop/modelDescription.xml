@@ -24,6 +24,7 @@
   </UnitDefinitions>
   <LogCategories>
     <Category name="logEvents" description="Events of the model (shown only with logging on)"/>
+    <Category name="logStatusWarning" description="Warnings: a request ignored (always shown)"/>
     <Category name="logStatusError" description="Errors: a refused call or value, a failed step (always shown)"/>
   </LogCategories>
   <DefaultExperiment startTime="0" stopTime="1" stepSize="0.00025"/>

@@ -79,6 +79,13 @@ void logError(ModelInstance *comp, const char *fmt, ...) {
     va_end(args);
 }
 
+void logWarning(ModelInstance *comp, const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    logv(comp, fmi2Warning, LOG_STATUS_WARNING, fmt, args);
+    va_end(args);
+}
+
 void logEvent(ModelInstance *comp, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
@@ -137,7 +144,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     ModelInstance *comp = (ModelInstance *)c;
     if (invalidState(comp, "fmi2SetDebugLogging", MASK_ANY)) return fmi2Error;
     if (!setLogCategories(comp, loggingOn ? true : false, nCategories, categories, "fmi2SetDebugLogging"))
-        return toFmi(comp, Error);
+        return fmi2Warning;
     return fmi2OK;
 }
 
@@ -553,34 +560,46 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 
 fmi2Status fmi2CancelStep(fmi2Component c) { return notSupported(c, "fmi2CancelStep"); }
 
+/* The status inquiries: informational (an importer may ask after any step), and this FMU
+ * never returns fmi2Pending, so there is no status to give: fmi2Discard, the instance
+ * left as it is (an error would end it over a question). */
+static fmi2Status statusNotAvailable(fmi2Component c, const char *function) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (invalidState(comp, function, MASK_GET)) return fmi2Error;
+    if (comp->logger)
+        comp->logger(comp->componentEnvironment, comp->instanceName, fmi2Discard, LOG_STATUS_WARNING,
+                     "status not available: this FMU completes every step (never fmi2Pending)");
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
     (void)s;
     (void)value;
-    return notSupported(c, "fmi2GetStatus");
+    return statusNotAvailable(c, "fmi2GetStatus");
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     (void)s;
     (void)value;
-    return notSupported(c, "fmi2GetRealStatus");
+    return statusNotAvailable(c, "fmi2GetRealStatus");
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     (void)s;
     (void)value;
-    return notSupported(c, "fmi2GetIntegerStatus");
+    return statusNotAvailable(c, "fmi2GetIntegerStatus");
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     (void)s;
     (void)value;
-    return notSupported(c, "fmi2GetBooleanStatus");
+    return statusNotAvailable(c, "fmi2GetBooleanStatus");
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     (void)s;
     (void)value;
-    return notSupported(c, "fmi2GetStringStatus");
+    return statusNotAvailable(c, "fmi2GetStringStatus");
 }
 
 /* ---- stepping ------------------------------------------------------------------------- */

@@ -88,6 +88,13 @@ void logError(ModelInstance *comp, const char *fmt, ...) {
     va_end(args);
 }
 
+void logWarning(ModelInstance *comp, const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    logv(comp, fmi3Warning, LOG_STATUS_WARNING, fmt, args);
+    va_end(args);
+}
+
 void logEvent(ModelInstance *comp, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
@@ -154,7 +161,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
     ModelInstance *comp = (ModelInstance *)instance;
     if (invalidState(comp, "fmi3SetDebugLogging", MASK_ANY)) return fmi3Error;
     if (!setLogCategories(comp, loggingOn ? true : false, nCategories, categories, "fmi3SetDebugLogging"))
-        return toFmi(comp, Error);
+        return fmi3Warning;
     return fmi3OK;
 }
 

@@ -12,31 +12,37 @@
 
 /* The log categories the model descriptions declare (LogCategories). */
 #define LOG_EVENTS "logEvents"
+#define LOG_STATUS_WARNING "logStatusWarning"
 #define LOG_STATUS_ERROR "logStatusError"
 
-/* fmi2SetDebugLogging / fmi3SetDebugLogging: no category named selects all; an unknown
- * name is refused (logged, and the caller returns an error). Errors are logged whatever
- * is selected. */
+/* fmi2SetDebugLogging / fmi3SetDebugLogging: no category named selects all. An unknown
+ * name is ignored with a warning (false returned: the caller answers with a warning
+ * status; a log filter is no reason to end the instance). Warnings and errors are logged
+ * whatever is selected. */
 static inline bool setLogCategories(ModelInstance *comp, bool loggingOn, size_t nCategories,
                                     const char *const categories[], const char *function) {
     size_t i;
-    bool events = nCategories == 0;
+    bool events = nCategories == 0, known = true;
     if (nCategories > 0 && !categories) {
-        logError(comp, "%s: Invalid argument categories = NULL with nCategories = %zu.", function, nCategories);
-        return false;
+        logWarning(comp, "%s: categories = NULL with nCategories = %zu; all categories selected.", function,
+                   nCategories);
+        nCategories = 0;
+        events = true;
+        known = false;
     }
     for (i = 0; i < nCategories; i++) {
-        if (categories[i] && strcmp(categories[i], LOG_EVENTS) == 0) {
+        const char *name = categories[i];
+        if (name && strcmp(name, LOG_EVENTS) == 0) {
             events = true;
-        } else if (!categories[i] || strcmp(categories[i], LOG_STATUS_ERROR) != 0) {
-            logError(comp, "%s: unknown log category %s; %s declares %s and %s.", function,
-                     categories[i] ? categories[i] : "NULL", MODEL_IDENTIFIER, LOG_EVENTS, LOG_STATUS_ERROR);
-            return false;
+        } else if (!name || (strcmp(name, LOG_STATUS_ERROR) != 0 && strcmp(name, LOG_STATUS_WARNING) != 0)) {
+            logWarning(comp, "%s: unknown log category %s ignored; %s declares %s, %s and %s.", function,
+                       name ? name : "NULL", MODEL_IDENTIFIER, LOG_EVENTS, LOG_STATUS_WARNING, LOG_STATUS_ERROR);
+            known = false;
         }
     }
     comp->loggingOn = loggingOn;
     comp->logEvents = loggingOn && events;
-    return true;
+    return known;
 }
 
 /* How far a communication point may be from the expected one: a thousandth of the

@@ -71,6 +71,7 @@ struct ModelInstance {
 
 /* Log through the importer's callback, formatted; a no-op when no logger. */
 void logError(ModelInstance *comp, const char *fmt, ...);
+void logWarning(ModelInstance *comp, const char *fmt, ...);
 void logEvent(ModelInstance *comp, const char *fmt, ...);
 
 /* Current simulation time: from the integer step count in co-simulation, as
