@@ -30,9 +30,9 @@ def _figure_path(value):
     return value
 
 
-#: The identifier settings the options set, for the option an error names.
-_OPTIONS = {"max_order": "--max-order", "forgetting_factor": "--forgetting", "order_window": "--window",
-            "order_confidence": "--confidence"}
+#: The identifier setting whose refusal an option's range cannot foresee (the window
+#: against the order), for the option the error names; the others' ranges are click's.
+_OPTIONS = {"order_window": "--window"}
 
 
 @click.command("identify")

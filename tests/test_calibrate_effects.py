@@ -156,3 +156,15 @@ def test_no_effect_no_false_discovery(tmp_path):
     # the residual is the measurement noise: 5 mV plus the A/D's 1.4 mV
     lsb = 20.0 / 4096
     assert result.steps[-1].rms == pytest.approx(np.hypot(0.005, lsb / np.sqrt(12)), rel=0.1)
+
+
+def test_the_rest_level_is_the_output_before_the_command_first_moves():
+    from types import SimpleNamespace
+
+    from cmmvib.calibrate.candidates import rest_level
+
+    command = np.r_[np.zeros(100), np.full(300, 2.0)]
+    simulated = np.r_[np.full(100, 0.05), np.full(300, 1.05)]  # the whole mean would be 0.8
+    assert rest_level(SimpleNamespace(command=command, simulated=simulated)) == pytest.approx(0.05)
+    short = SimpleNamespace(command=command[85:], simulated=simulated[85:])  # 15 samples of rest
+    assert rest_level(short) == 0.0

@@ -69,9 +69,14 @@ def test_every_identifier_field_is_passed_on():
                "cusum_shift": 0.2, "cusum_threshold": 0.7, "detector_warmup": 90, "sample_rate_hz": 500.0}
     assert set(changed) == set(IDENTIFIER_FIELDS)
     ident = identifier_settings(dataclasses.replace(PAPER, **changed))
-    for source, target in IDENTIFIER_FIELDS.items():
-        expected = 1.0 / changed[source] if source == "sample_rate_hz" else changed[source]
-        assert getattr(ident, target) == pytest.approx(expected), source
+    # the identifier's own field names, written out (not read from the mapping under test)
+    expected = {"max_order": 6, "forgetting_factor": 0.97, "initial_covariance": 100.0,
+                "covariance_limit": 1e8, "initial_order": 3, "order_window": 80, "order_confidence": 0.95,
+                "order_confirmations": 4, "remove_mean": False, "variance_window_old": 40,
+                "variance_window_new": 30, "variance_threshold": 3.5, "cusum_shift": 0.2,
+                "cusum_threshold": 0.7, "detector_warmup": 90, "sample_time_s": 1.0 / 500.0}
+    for target, value in expected.items():
+        assert getattr(ident, target) == pytest.approx(value), target
     # the switches that act through the identifier's settings
     off = identifier_settings(dataclasses.replace(PAPER, use_order_rule=False, use_identifiability=False))
     assert off.order_confirmations == 1 and off.covariance_limit == 1e300

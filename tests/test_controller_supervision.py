@@ -791,3 +791,12 @@ def test_the_ad_range_is_the_runs():
     assert settings.measurement_limit_v == 5.0
     with pytest.raises(ValueError, match="'measurement_limit_v' is set by the run"):
         settings_from_parameters({"measurement_limit_v": 20.0}, CaseContext())
+
+
+def test_the_fixed_model_controller_does_not_use_a_sample_beyond_the_ad_range():
+    controller = FixedModelController(MODE_A, MODE_B, _settings())
+    controller.step(0.01, 1.0)
+    state = controller.core.kalman.state.copy()
+    controller.step(10.5, 1.0)
+    assert controller.last_record.fallback_reason == "measurement_out_of_range"
+    np.testing.assert_array_equal(controller.last_record.state, state)  # no measurement update

@@ -311,3 +311,58 @@ def test_the_drive_check_matches_where_the_integration_diverges():
             assert np.isfinite(velocity) and velocity > 0.0
         finally:
             plant.close()
+
+
+def test_the_stop_time_absorbs_the_rounding_of_the_masters_sum(plant):
+    # 9 steps of 0.25 ms to a stop time of 2.25 ms: the model's 36 solver steps of
+    # 62.5 us land 4e-19 s past the double 2.25e-3; the step that ends there is accepted
+    plant.slave.setupExperiment(startTime=0.0, stopTime=2.25e-3)
+    plant.slave.enterInitializationMode()
+    plant.slave.exitInitializationMode()
+    t = 0.0
+    for _ in range(9):
+        plant.slave.doStep(t, 2.5e-4)
+        t += 2.5e-4
+    assert plant.errors() == []
+
+
+def test_the_tolerance_never_accepts_a_point_a_solver_step_off_at_late_times(plant):
+    # at t = 1e7 s, 1e-11 of the time would be 1e-4 s, more than a solver step: capped
+    start = 1e7
+    plant.slave.setupExperiment(startTime=start)
+    plant.slave.enterInitializationMode()
+    plant.slave.exitInitializationMode()
+    plant.slave.doStep(start, 2.5e-4)
+    with pytest.raises(FMICallException):
+        plant.slave.doStep(start + 2.5e-4 + 6.25e-5, 2.5e-4)
+    assert any("currentCommunicationPoint" in m for m in plant.errors())
+
+
+@pytest.mark.parametrize("rate, accepted", [(2.49, True), (2.51, False)])
+def test_the_drive_check_refuses_at_its_edge(rate, accepted):
+    # h sqrt(k mu) = rate with the nominal mass, radius and half the inertia
+    h, mu = 6.25e-5, 0.02 ** 2 / 1e-4 + 1 / 15.0
+    plant = Logged("CmmPlant")
+    try:
+        plant.slave.setupExperiment(startTime=0.0)
+        plant.slave.setReal([plant.vr["belt_stiffness"], plant.vr["belt_damping"], plant.vr["motor_inertia"]],
+                            [(rate / h) ** 2 / mu, 0.0, 1e-4])
+        plant.slave.enterInitializationMode()
+        if accepted:
+            plant.slave.exitInitializationMode()
+        else:
+            with pytest.raises(FMICallException):
+                plant.slave.exitInitializationMode()
+    finally:
+        plant.close()
+
+
+@pytest.mark.parametrize("categories, shown", [([], True), (["logEvents"], True), (["logStatusError"], False)])
+def test_the_direction_switch_is_an_event_logged_only_under_log_events(plant, categories, shown):
+    plant.slave.setDebugLogging(True, categories)
+    plant.initialise()
+    plant.slave.setReal([plant.vr["motor_torque"]], [-0.5])  # the carriage starts in -X
+    for k in range(40):
+        plant.slave.doStep(k * 2.5e-4, 2.5e-4)
+    events = [m for s, m in plant.messages if s == 0 and "travel direction +1 -> -1" in m]
+    assert (len(events) == 1) == shown and len(events) <= 1

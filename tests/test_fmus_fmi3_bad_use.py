@@ -294,3 +294,47 @@ def test_the_drive_check_is_for_the_co_simulation_step_only():
                 assert plant.errors() == []
         finally:
             plant.close()
+
+
+def test_fmi3_the_stop_time_absorbs_rounding_and_a_late_start_accepts_the_masters_sum(plant):
+    plant.fmu.enterInitializationMode(startTime=0.0, stopTime=2.25e-3)
+    plant.fmu.exitInitializationMode()
+    t = 0.0
+    for _ in range(9):
+        plant.fmu.doStep(t, 2.5e-4)
+        t += 2.5e-4
+    late = Logged3("CmmPlant")
+    try:
+        start = 1e6
+        late.fmu.enterInitializationMode(startTime=start)
+        late.fmu.exitInitializationMode()
+        t = start
+        for _ in range(2000):
+            late.fmu.doStep(t, 2.5e-4)
+            t += 2.5e-4
+        assert late.errors() == []
+    finally:
+        late.close()
+    assert plant.errors() == []
+
+
+def test_fmi3_a_saved_state_of_another_instance_state_is_refused(plant):
+    plant.initialise()
+    state = plant.fmu.getFMUState()
+    blob = bytearray(plant.fmu.serializeFMUState(state))
+    offset = 4 + 4 + 8 + 8 + 8 + 8  # magic, format, dataSize, startTime, nSteps, time
+    assert int.from_bytes(blob[offset:offset + 4], "little") == 1 << 3  # Step Mode
+    for bad in (0, 1 << 7, (1 << 3) | (1 << 2)):
+        blob[offset:offset + 4] = bad.to_bytes(4, "little")
+        with pytest.raises(FMICallException):
+            plant.fmu.deserializeFMUState(bytes(blob))
+        assert any(f"instance state {bad}," in m for m in plant.errors())
+    plant.fmu.freeFMUState(state)
+
+
+def test_fmi2_model_exchange_outputs_depend_on_the_states():
+    md = read_model_description(str(ensure_built("CmmPlant", interface="me")))
+    states = {d.variable.derivative.name for d in md.derivatives}
+    assert len(states) == 16
+    for output in md.outputs:
+        assert states <= {d.name for d in output.dependencies}, output.variable.name

@@ -220,3 +220,16 @@ def test_labels_number_only_the_runs_still_alike():
     runs = [Run("none", "s", "a/x/none.mcap"), Run("none", "s", "b/x/none.mcap"), Run("zv", "s", "a/x/zv.mcap")]
     _assign_labels(runs)
     assert [r.label for r in runs] == ["x/none #1", "x/none #2", "x/zv"]
+
+
+def test_the_note_names_the_runs_measured_without_a_baseline():
+    from cmmvib.cosim.metrics import RunMetrics
+    from cmmvib.report.tables import signal_text
+
+    class Run:
+        def __init__(self, label, used):
+            self.label, self.metrics = label, RunMetrics(0.05 if used else 0.0, baseline_used=used)
+
+    assert signal_text([Run("a", True), Run("b", True)]) == "y = A/D accelerometer minus its mean over the initial rest"
+    mixed = signal_text([Run("a", True), Run("raw", False)])
+    assert "or as measured in runs with metrics.baseline: none (raw)" in mixed

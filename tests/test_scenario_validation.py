@@ -298,6 +298,7 @@ def test_an_event_on_an_output_names_the_event_and_reads_well(tmp_path):
 @pytest.mark.parametrize("line, key, message", [
     ("  initial_rest: 1:30", "timing.initial_rest", "expected a number, got str '1:30'"),  # YAML 1.1: 90
     ("seed: yes", "seed", "expected a number, got str 'yes'"),
+    ("seed: 2024-01-01", "seed", "expected a number, got str '2024-01-01'"),  # YAML 1.1: a date
 ])
 def test_yaml_11_scalars_are_not_read_as_numbers_or_booleans(tmp_path, line, key, message):
     text = GOOD.replace("  initial_rest: 0.5", line) if "initial_rest" in line else GOOD + line + "\n"
@@ -307,3 +308,16 @@ def test_yaml_11_scalars_are_not_read_as_numbers_or_booleans(tmp_path, line, key
     on = GOOD.replace("  - none\n", "  - {name: a, type: adaptive, parameters: {use_cusum: yes}}\n")
     result = CliRunner().invoke(cli, ["run", str(_write(tmp_path, on, "on.yaml")), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2 and "'use_cusum' must be true or false, got 'yes'" in result.output
+
+
+def test_an_override_on_a_converted_variable_is_in_the_runners_unit(tmp_path):
+    # arm_extension mapped with a scale: the override's 1.5 is the role's value, the FMU
+    # gets 0.75, inside its [0, 1]; the load does not hold it against the FMU's range
+    text = GOOD.replace("plant:", "plant:") + (
+        "plant: {mapping: {arm_extension: {variable: arm_extension, scale: 2.0}}}\n"
+        "events:\n  - {time: 0.2, variable: plant.arm_extension, action: override, value: 1.5}\n")
+    scenario = load_scenario(_write(tmp_path, text))
+    assert scenario.events[0].value == 1.5
+    plain = text.replace("plant: {mapping: {arm_extension: {variable: arm_extension, scale: 2.0}}}\n", "")
+    with pytest.raises(ScenarioError, match="declares it at most 1, got 1.5"):
+        load_scenario(_write(tmp_path, plain, "plain.yaml"))

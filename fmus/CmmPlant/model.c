@@ -181,6 +181,15 @@ static double travelDirection(const ModelData *d) {
     return d->travel_direction;
 }
 
+/* Apply the direction rule; a switch is a model event (logged under logEvents). */
+static void setTravelDirection(ModelInstance *comp) {
+    double direction = travelDirection(&comp->data);
+    if (direction != comp->data.travel_direction)
+        logEvent(comp, "CmmPlant: travel direction %+g -> %+g at t = %.6f s (carriage speed %g m/s).",
+                 comp->data.travel_direction, direction, modelTime(comp), comp->data.x[X_CARRIAGE_VELOCITY]);
+    comp->data.travel_direction = direction;
+}
+
 Status doFixedStep(ModelInstance *comp) {
     ModelData *d = &comp->data;
     const double h = FIXED_SOLVER_STEP;
@@ -201,7 +210,7 @@ Status doFixedStep(ModelInstance *comp) {
             return Error;
         }
     }
-    d->travel_direction = travelDirection(d);
+    setTravelDirection(comp);
     return OK;
 }
 
@@ -223,7 +232,7 @@ bool discreteStatesNeedUpdate(const ModelInstance *comp) {
     return travelDirection(&comp->data) != comp->data.travel_direction;
 }
 
-void updateDiscreteStates(ModelInstance *comp) { comp->data.travel_direction = travelDirection(&comp->data); }
+void updateDiscreteStates(ModelInstance *comp) { setTravelDirection(comp); }
 
 Status initializeModel(ModelInstance *comp) {
     ModelData *d = &comp->data;
