@@ -22,7 +22,8 @@ REFERENCE_INPUTS = {
     "ServoLoop": {"velocity_command": 1.0, "motor_speed": 2.0},
 }
 _STOP_TIME = 1.0
-_STEP = 2.5e-4
+#: fmpy's co-simulation driver steps at the output interval (its step_size is for model
+#: exchange's fixed-step solvers): communication points every 2.5 ms.
 _OUTPUT_INTERVAL = 2.5e-3
 
 
@@ -39,7 +40,7 @@ def simulate_reference(name):
     inputs = REFERENCE_INPUTS[name]
     signals = np.array([(0.0, *inputs.values()), (_STOP_TIME, *inputs.values())],
                        dtype=[("time", float)] + [(k, float) for k in inputs])
-    return simulate_fmu(str(ensure_built(name)), stop_time=_STOP_TIME, step_size=_STEP,
+    return simulate_fmu(str(ensure_built(name)), stop_time=_STOP_TIME,
                         output_interval=_OUTPUT_INTERVAL, input=signals, fmi_type="CoSimulation")
 
 
