@@ -280,6 +280,19 @@ def test_a_drive_too_fast_for_the_solver_step_is_refused_at_initialisation(plant
     assert all(f"{name} = {value:g}" in message for name, value in parameters.items())
 
 
+def _plant_with_belt_rate(rate):
+    """A plant in initialisation mode whose undamped belt has h sqrt(k mu) = `rate` (the
+    fixed step h = 62.5 us, mu = r^2 / J + 1 / m with the nominal radius and mass and half
+    the nominal inertia, so that the stiffness stays inside its declared range)."""
+    h, mu = 6.25e-5, 0.02 ** 2 / 1e-4 + 1 / 15.0
+    plant = Logged("CmmPlant")
+    plant.slave.setupExperiment(startTime=0.0)
+    plant.slave.setReal([plant.vr["belt_stiffness"], plant.vr["belt_damping"], plant.vr["motor_inertia"]],
+                        [(rate / h) ** 2 / mu, 0.0, 1e-4])
+    plant.slave.enterInitializationMode()
+    return plant
+
+
 def test_the_drive_check_matches_where_the_integration_diverges():
     # the limit the check enforces (h |lambda| <= 2.5) against the fixed step's own
     # behaviour: RK4's amplification R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24 of an undamped
@@ -289,15 +302,9 @@ def test_the_drive_check_matches_where_the_integration_diverges():
         return abs(1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24)
 
     assert amplification(2.4j) <= 1.0 < amplification(2.9j)
-    mu = 0.02 ** 2 / 1e-4 + 1 / 15.0  # r^2 / J + 1 / m, half the nominal inertia
-    h = 6.25e-5
     for rate, accepted in ((2.4, True), (2.9, False)):
-        plant = Logged("CmmPlant")
+        plant = _plant_with_belt_rate(rate)
         try:
-            plant.slave.setupExperiment(startTime=0.0)
-            plant.slave.setReal([plant.vr["belt_stiffness"], plant.vr["belt_damping"], plant.vr["motor_inertia"]],
-                                [(rate / h) ** 2 / mu, 0.0, 1e-4])
-            plant.slave.enterInitializationMode()
             if not accepted:
                 with pytest.raises(FMICallException):
                     plant.slave.exitInitializationMode()
@@ -340,14 +347,8 @@ def test_the_tolerance_never_accepts_a_point_a_solver_step_off_at_late_times(pla
 
 @pytest.mark.parametrize("rate, accepted", [(2.49, True), (2.51, False)])
 def test_the_drive_check_refuses_at_its_edge(rate, accepted):
-    # h sqrt(k mu) = rate with the nominal mass, radius and half the inertia
-    h, mu = 6.25e-5, 0.02 ** 2 / 1e-4 + 1 / 15.0
-    plant = Logged("CmmPlant")
+    plant = _plant_with_belt_rate(rate)
     try:
-        plant.slave.setupExperiment(startTime=0.0)
-        plant.slave.setReal([plant.vr["belt_stiffness"], plant.vr["belt_damping"], plant.vr["motor_inertia"]],
-                            [(rate / h) ** 2 / mu, 0.0, 1e-4])
-        plant.slave.enterInitializationMode()
         if accepted:
             plant.slave.exitInitializationMode()
         else:
