@@ -8,6 +8,8 @@ chosen freely, in advance, under the tuned preset's guard on the command (from 3
 most 3 % of the step withheld), to minimise
 
 * J with its first K samples weighted 1 + alpha: ``sum_i w_i y_i^2 + R mean(w) sum_j c_j^2``;
+* J plus a penalty on the rate of the total command, ``lambda sum_j (u_j - u_(j-1))^2``
+  (GPC's move suppression; session 19);
 * a p-norm of the accelerometer, ``sum_i |y_i|^p + R ...``, by iteratively reweighted least
   squares (the weights ``|y_i|^(p - 2)``, damped by half at each of 40 iterations).
 
@@ -24,8 +26,9 @@ with 30 reweightings), in most of the time the script takes.
 It prints the peak-to-peak and J reductions against no control per column, start(+X) /
 stop(+X) / start(-X) / stop(-X), and the controller sample at which the carriage is at 95 %
 of its speed after each start (ZV's time to speed is 44.8 ms). The figures are quoted in
-docs/controller.md ("Tried in session 13", with the J-minimising command of
-``limits.least_energy``, and "the carriage speed as the law's constraint").
+docs/controller.md: "Tried in session 13" (with the J-minimising command of
+``limits.least_energy``), "the carriage speed as the law's constraint" and, for the command
+rate, "Where the controlled peak sits".
 """
 
 import pathlib
@@ -92,17 +95,25 @@ def p_norm_weights(p):
     return reweight
 
 
-def optimum(event, weights_of, weight=TUNED.control_weight, iterations=1):
-    """(accelerometer, speed fraction) of the command minimising the weighted cost."""
+def optimum(event, weights_of, weight=TUNED.control_weight, iterations=1, rate_weight=0.0):
+    """(accelerometer, speed fraction) of the command minimising the weighted cost.
+
+    With `rate_weight` lambda the cost also counts ``lambda sum_j (u_j - u_(j-1))^2``, the
+    rate of the total command u (u_(-1): the level before the step), GPC's move suppression.
+    """
     step = event.after - event.before
     Y = step * levels_to_outputs(event.accel)
     n = Y.shape[1]
     lower = np.full(n, -np.inf)
     lower[event.guard:] = -TUNED.speed_guard_fraction
+    # The levels are 1 + c (units of the step, 0 before it): their rate is D c + e_0.
+    difference = np.eye(n) - np.eye(n, k=-1)
+    rate = rate_weight * step * step
     w = np.ones(SAMPLES)
     for _ in range(iterations):
-        hessian = Y.T @ (w[:, None] * Y) + weight * step * step * w.mean() * np.eye(n)
-        gradient = Y.T @ (w * (Y @ np.ones(n)))
+        hessian = (Y.T @ (w[:, None] * Y) + weight * step * step * w.mean() * np.eye(n)
+                   + rate * difference.T @ difference)
+        gradient = Y.T @ (w * (Y @ np.ones(n))) + rate * difference[0]
         c = solve_bounded_qp(hessian, gradient, lower, np.full(n, np.inf)).x
         y = Y @ (1.0 + c)
         w = weights_of(w, y)
@@ -162,6 +173,9 @@ def main():
         fixed[:first] += alpha
         report(f"J, first {2.5 * first:.0f} ms x{1 + alpha}",
                [optimum(e, lambda w, y, f=fixed: f, iterations=2) for e in columns], none)
+    for rate in (0.03, 0.3, 3.0):
+        report(f"J + {rate:g} x command rate^2", [optimum(e, lambda w, y: w, rate_weight=rate)
+                                                 for e in columns], none)
     for p in (4, 6):
         report(f"p-norm, p = {p}", [optimum(e, p_norm_weights(p), iterations=40)
                                     for e in columns], none)
