@@ -165,13 +165,19 @@ class CusumDetector:
         self.low = 0.0
 
     def update(self, residual, sample, armed=True):
-        """Add one residual; return an event on an alarm (the sums restart), else None."""
+        """Add one residual; return an event on an alarm (the sums restart), else None.
+
+        While not `armed` (the detector's warm-up) the sums stay at zero: they start when
+        the detector arms, so the start-up transient of the residuals it did not watch
+        cannot raise an alarm at the first armed sample.
+        """
+        if not armed:
+            self.high = self.low = 0.0
+            return None
         high = self.high + residual - self.reference
         low = self.low - residual - self.reference
         self.high = high if high > 0.0 else 0.0
         self.low = low if low > 0.0 else 0.0
-        if not armed:
-            return None
         if self.high > self.threshold:
             kind, statistic, direction = "mean_shift_up", self.high, "S_H"
         elif self.low > self.threshold:

@@ -88,6 +88,30 @@ def test_cusum_catches_mean_steps_within_10_samples_and_false_alarm_rate():
     assert alarms <= 5
 
 
+
+def test_cusum_starts_when_armed_so_the_start_up_transient_raises_no_alarm():
+    """On a stationary order-2 process (nothing changes), the CUSUM does not carry the
+    residuals of the warm-up (the estimator's start-up transient) into its first armed
+    sample. It did: 9 of these 20 cold starts alarmed at exactly sample 121."""
+    warmup = IdentifierSettings().detector_warmup
+    alarms = []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        u = rng.standard_normal(400)
+        y = np.zeros(400)
+        for t in range(2, 400):
+            y[t] = 1.84 * y[t - 1] - 0.94 * y[t - 2] + 0.5 * u[t - 1] - 0.5 * u[t - 2] \
+                + 0.01 * rng.standard_normal()
+        identifier = OnlineIdentifier(IdentifierSettings(max_order=4))
+        for t in range(400):
+            step = identifier.update(y[t], u[t - 1] if t else 0.0)
+            if t < warmup:
+                assert identifier.cusum.high == identifier.cusum.low == 0.0
+            alarms += [(seed, event.sample) for event in step.events
+                       if event.kind.startswith("mean_shift")]
+    assert alarms == []
+
+
 ALARMS = ("variance_change", "mean_shift_up", "mean_shift_down")
 
 
