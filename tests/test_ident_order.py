@@ -110,9 +110,10 @@ def test_windowed_residual_sums_are_batch_loss_differences_without_forgetting():
 
 
 def test_f_statistic_degrees_of_freedom_and_candidate_against_scipy():
-    """Steps 8-9 recomputed from the windowed sums: F_{k,n} with (2 (n - k), N - 2 n)
-    degrees of freedom, the critical value from scipy's F quantile at the configured
-    confidence, and the candidate as the first k whose F is not significant."""
+    """Steps 8-9 recomputed from the windowed sums: F_{k,n} with (2 (n - k), min(t - n,
+    N) - 2 n) degrees of freedom, the critical value from scipy's F quantile at the
+    configured confidence, and the candidate as the first k whose F is not significant.
+    From the first sample on: before the window is full the sums hold t - n samples."""
     from scipy.stats import f as f_distribution
 
     y, u = _simulate([(3000, ONE_MODE, [0.5]), (1500, TWO_MODES, [0.5, 0.2])], seed=7)
@@ -120,15 +121,24 @@ def test_f_statistic_degrees_of_freedom_and_candidate_against_scipy():
         settings = IdentifierSettings(order_confidence=confidence)
         identifier = OnlineIdentifier(settings)
         n, window = settings.max_order, settings.order_window
-        checked, candidates = 0, set()
+        checked, early, candidates = 0, 0, set()
         for t in range(y.size):
             identifier.update(y[t], u[t - 1] if t else 0.0)
-            if t < 2 * window or t % 7:
+            count = t + 1
+            if count > 2 * window and t % 7:
+                continue
+            result = identifier.selector.test()
+            if count - n < 1:
+                assert result.candidate is None
                 continue
             sums = identifier.selector.windowed_sums()
             r_high, samples = sums[n]
-            assert samples == window
-            df2 = window - 2 * n
+            assert samples == min(count - n, window)
+            df2 = samples - 2 * n
+            if df2 < 1:
+                assert result.candidate is None
+                continue
+            early += samples < window
             expected = None
             for low in range(1, n):
                 df1 = 2 * (n - low)
@@ -139,14 +149,39 @@ def test_f_statistic_degrees_of_freedom_and_candidate_against_scipy():
                     break
             if expected is None:
                 expected = (n, statistic, threshold)
-            result = identifier.selector.test()
             assert result.candidate == expected[0]
             assert np.isclose(result.statistic, expected[1], rtol=1e-9)
             assert np.isclose(result.threshold, expected[2], rtol=1e-12)
             checked += 1
             candidates.add(result.candidate)
-        assert checked > 400
+        assert checked > 400 and early > 50
         assert len(candidates) >= 2  # both a low and a high candidate were tested
+
+
+def test_a_first_order_process_settles_on_order_one():
+    """Order 1 is a candidate like any other (a first-order lag, ARX(1, 0))."""
+    rng = np.random.default_rng(8)
+    count = 3000
+    u = rng.standard_normal(count)
+    y = np.zeros(count)
+    for t in range(1, count):
+        y[t] = 0.8 * y[t - 1] + 0.5 * u[t - 1] + 0.01 * rng.standard_normal()
+    orders = _orders(y, u, IdentifierSettings(remove_mean=False))
+    assert np.all(orders[-1000:] == 1)
+
+
+def test_samples_without_adaptation_do_not_enter_the_order_test():
+    """``adapt=False`` (a dead zone): the windowed sums and the N_f count stand still."""
+    y, u = _simulate([(600, ONE_MODE, [0.5])], seed=9)
+    identifier = OnlineIdentifier(IdentifierSettings())
+    for t in range(400):
+        identifier.update(y[t], u[t - 1])
+    selector = identifier.selector
+    before = (selector.count, selector.windowed_sums(), selector.pending, selector.pending_count)
+    for t in range(400, 600):
+        identifier.update(y[t], u[t - 1], adapt=False)
+    assert (selector.count, selector.windowed_sums(), selector.pending,
+            selector.pending_count) == before
 
 
 def test_an_order_change_needs_n_f_consecutive_proposals():

@@ -14,17 +14,25 @@ def test_noise_mean_is_the_running_sample_mean():
     assert np.allclose(means, np.cumsum(values) / np.arange(1, values.size + 1), rtol=1e-12, atol=1e-14)
 
 
-def test_variance_statistic_equals_numpy_window_variances():
+@pytest.mark.parametrize("window_old, window_new", [(50, 50), (30, 70), (80, 20)])
+def test_variance_statistic_equals_numpy_window_variances(window_old, window_new):
+    """Equal windows (the paper's N1 = N2 = 50) and unequal ones, where a wrong divisor
+    (N1 + 1 for N1, say) would no longer cancel in the ratio."""
     residuals = np.random.default_rng(1).standard_normal(2000)
-    detector = VarianceChangeDetector(50, 50, 2.73, 0.0025, recompute_every=256)
+    detector = VarianceChangeDetector(window_old, window_new, 2.73, 0.0025, recompute_every=256)
+    span = window_old + window_new + 2
+    checked = 0
     for k, value in enumerate(residuals, start=1):
         detector.update(value, k)
-        if k >= 102 and k % 37 == 0:
-            # residuals[k-1] is e(k); old window e(k-101..k-51), new e(k-50..k).
-            old = residuals[k - 102:k - 51]
-            new = residuals[k - 51:k]
+        if k >= span and k % 37 == 0:
+            # residuals[k-1] is e(k); the new window is the last N2 + 1 residuals, the old
+            # window the N1 + 1 before them (the windows of N1 and N2 degrees of freedom).
+            new = residuals[k - window_new - 1:k]
+            old = residuals[k - window_new - window_old - 2:k - window_new - 1]
             expected = np.var(new, ddof=1) / np.var(old, ddof=1)
             assert detector.statistic == pytest.approx(expected, rel=1e-9)
+            checked += 1
+    assert checked > 40
 
 
 def _first_alarm(detector, residuals, start):

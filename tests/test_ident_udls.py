@@ -114,3 +114,23 @@ def test_losses_never_increase_with_order():
         lower_next = history[1:, order]
         higher_now = history[:-1, order + 1]
         assert np.all(higher_now <= lower_next * (1 + 1e-12))
+
+
+def test_a_covariance_reset_keeps_every_estimate_and_sets_d():
+    """``reset_covariance`` (the supervisor's reaction to an abrupt change) sets D = rho I
+    and keeps U, so every order's parameters are those before the reset."""
+    y, u = _data(400, seed=11)
+    identifier = OnlineIdentifier(IdentifierSettings(
+        max_order=MAX_ORDER, initial_covariance=RHO, covariance_limit=1e12, remove_mean=False))
+    for t in range(y.size):
+        identifier.update(y[t], u[t - 1] if t else 0.0)
+    before = identifier.models()
+    unit_before, _ = identifier.estimator.factors()
+    identifier.reset_covariance()
+    unit_after, diagonal = identifier.estimator.factors()
+    np.testing.assert_array_equal(unit_after, unit_before)
+    np.testing.assert_array_equal(diagonal, RHO * np.eye(diagonal.shape[0]))
+    for order, model in enumerate(identifier.models(), start=1):
+        np.testing.assert_array_equal(model.a, before[order - 1].a)
+        np.testing.assert_array_equal(model.b, before[order - 1].b)
+        assert np.any(model.a != 0.0)
