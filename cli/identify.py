@@ -55,6 +55,12 @@ _OPTIONS = {"order_window": "--window"}
 @click.option("--confidence", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
               default=DEFAULT_SETTINGS.order_confidence, show_default=True,
               help="Confidence level of the order F-test.")
+@click.option("--mean-removal/--no-mean-removal", default=DEFAULT_SETTINGS.remove_mean,
+              show_default=True,
+              help="Remove the running mean of y (the paper's noise mean, eq. 11). Right when y "
+                   "does not respond to the mean of u (an accelerometer behind a velocity "
+                   "command); switch it off for a process with a static gain driven by an input "
+                   "with a mean, where it biases the models (docs/identification.md).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               callback=lambda ctx, param, value: _figure_path(value),
@@ -63,7 +69,7 @@ _OPTIONS = {"order_window": "--window"}
 @click.option("--output-unit", default="V", show_default=True,
               help="Unit of the output signal, for the plot axis.")
 def identify(data, input_column, output_column, time_column, max_order, forgetting, window,
-             confidence, as_json, plot_path, output_unit):
+             confidence, mean_removal, as_json, plot_path, output_unit):
     """Identify ARX models of orders 1..MAX_ORDER on line from DATA: a CSV with a
     'time' column [s] and the input and output columns, or an MCAP log of a run
     (columns named 'variable' or 'slave.variable')."""
@@ -73,6 +79,7 @@ def identify(data, input_column, output_column, time_column, max_order, forgetti
             forgetting_factor=forgetting,
             order_window=window,
             order_confidence=confidence,
+            remove_mean=mean_removal,
             initial_order=min(DEFAULT_SETTINGS.initial_order, max_order),
         )
     except ValueError as exc:

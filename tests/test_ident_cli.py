@@ -226,3 +226,55 @@ def test_a_setting_the_identifier_refuses_names_the_option(tmp_path):
     assert result.exit_code == 2
     assert "Invalid value for '--window': must exceed 2 * --max-order + 1 = 17" in result.output
     assert "IdentifierSettings" not in result.output
+
+
+def _true_arx(u, a, b, noise, rng):
+    y = np.zeros(u.size)
+    for t in range(len(a), u.size):
+        y[t] = sum(a[i] * y[t - 1 - i] + b[i] * u[t - 1 - i] for i in range(len(a))) \
+            + noise * rng.standard_normal()
+    return y
+
+
+def _batch_arx(y, u, order):
+    """Batch least squares of ARX(order, order - 1) and the parameters' standard errors."""
+    start = order
+    rows = np.array([[y[t - 1 - i] for i in range(order)] + [u[t - 1 - i] for i in range(order)]
+                     for t in range(start, y.size)])
+    theta, *_ = np.linalg.lstsq(rows, y[start:], rcond=None)
+    residual = y[start:] - rows @ theta
+    variance = residual @ residual / (rows.shape[0] - rows.shape[1])
+    return theta, np.sqrt(np.diag(variance * np.linalg.inv(rows.T @ rows)))
+
+
+@pytest.mark.parametrize("kind", ["accelerometer", "static_gain"])
+def test_identify_recovers_a_known_process(tmp_path, kind):
+    """What `cmmvib identify` prints against the true process and batch least squares.
+
+    ``accelerometer``: one mode with a zero at z = 1 (no static gain, as the CMM's
+    velocity-to-acceleration path) and a 0.3 V sensor offset, the default mean removal.
+    ``static_gain``: an ARX(2, 1) with DC gain 7.5 driven by an input of mean 1, with
+    ``--no-mean-removal`` (eq. 11 takes the mean of y for an offset, which it is not here:
+    the default then gives order 7 and an order-2 b of [0.56, -0.10]; docs/identification.md).
+    Forgetting 1, so that the on-line estimate is the batch one (up to the prior)."""
+    rng = np.random.default_rng(12)
+    count = 5000
+    if kind == "accelerometer":
+        a, b, offset, options = [1.84, -0.94], [0.5, -0.5], 0.3, []
+        u = rng.standard_normal(count)
+    else:
+        a, b, offset, options = [1.5, -0.7], [1.0, 0.5], 0.0, ["--no-mean-removal"]
+        u = 1.0 + rng.standard_normal(count)
+    y = _true_arx(u, a, b, 0.1, rng)
+    data = tmp_path / "run.csv"
+    np.savetxt(data, np.column_stack([np.arange(count) * 0.0025, u, y + offset]), delimiter=",",
+               header="time,velocity_command,accelerometer", comments="")
+    result = CliRunner().invoke(identify, [str(data), "--json", "--forgetting", "1.0", *options])
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.output)
+    assert document["final_order"] == 2
+    model = next(m for m in document["models"] if m["order"] == 2)
+    identified = np.array(model["a"] + model["b"])
+    theta, se = _batch_arx(y, u, 2)
+    assert np.all(np.abs(identified - np.array(a + b)) < 5 * se)  # the truth, statistically
+    assert np.all(np.abs(identified - theta) < 0.5 * se)  # and the batch fit, closely
