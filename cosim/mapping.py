@@ -20,7 +20,9 @@ way: ``fmu_value = (value - offset) / scale``). This module
   (:func:`check_mapping`): the variable exists, is real-valued, has the role's
   causality, and its declared unit is the role's unit unless a ``scale`` is given
   (units are compared by name and, where the FMU defines them, by their SI base
-  units; a unit the FMU does not declare is not checked);
+  units; a unit the FMU does not declare is not checked), and that no variable plays
+  two roles (an input takes one connection; an output is converted and logged once,
+  in one role's unit);
 * checks parameters set by name (:func:`check_parameters`): each exists, is a
   parameter (or an input, whose start value it sets), is not a constant and has a
   type the runner can set (real, integer, boolean);
@@ -234,7 +236,8 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping, unmap
     Returns
     -------
     list of MappingProblem
-        Empty when the FMU can play the role.
+        Empty when the FMU can play the role: the problems of each role's variable, then
+        one for each variable two roles would share.
     """
     problems = []
     variables = {v.name: v for v in model_description.modelVariables}
@@ -274,6 +277,39 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping, unmap
             if unit_problem:
                 problems.append(MappingProblem(
                     key, f"'{name}' of the FMU '{fmu_name}' for role '{role}': {unit_problem}"))
+    return problems + _shared_variables(fmu_name, slave_role, roles, mapping, unmapped)
+
+
+def _shared_variables(fmu_name, slave_role, roles, mapping, unmapped=()):
+    """Problems for FMU variables that play more than one role (part of :func:`check_mapping`).
+
+    Two input roles on one variable would be two connections into one input; two output
+    roles would share one conversion (the slave converts and logs a variable once, in
+    one role's unit), so one of them would get the other's scale. Neither can be run
+    correctly, so both are refused before anything is built.
+
+    Returns one :class:`MappingProblem` per shared variable, keyed at the last role
+    (in ``roles`` order) the scenario maps to it; a role in ``unmapped`` takes the
+    variable of its own name, which the message says.
+    """
+    players = {}
+    for role in roles:
+        entry = mapping.get(role, RoleMapping(role))
+        if entry.variable is not None:
+            players.setdefault(entry.variable, []).append(role)
+    problems = []
+    for variable, shared in players.items():
+        if len(shared) < 2:
+            continue
+        mapped = [role for role in shared if role not in unmapped]
+        key_role = (mapped or shared)[-1]
+        named = ", ".join(f"'{role}'" + (" (not mapped: its own name)" if role in unmapped else "")
+                          for role in shared)
+        problems.append(MappingProblem(
+            (slave_role, "mapping", key_role),
+            f"roles {named} map to one variable, '{variable}' of the FMU '{fmu_name}': a variable plays one role "
+            "only (an input takes one connection; an output is converted and logged once, in one "
+            "role's unit); map each role to a variable of its own (an optional role to null)"))
     return problems
 
 

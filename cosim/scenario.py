@@ -356,6 +356,13 @@ def _slave_spec(check, data, role, roles, base_dir):
         if isinstance(entry, str):
             check.error(path + ("mapping", name), entry)
         full[name], entries[name] = entry.variable, entry
+    unmapped = frozenset(name for name in roles if name not in mapping)
+    taken = {entry.variable for name, entry in entries.items() if name not in unmapped}
+    for name, (_, required) in roles.items():
+        # An optional role left unmapped is served by the variable of its name only if that
+        # variable can serve it: not when another role plays it.
+        if required is None and name in unmapped and entries[name].variable in taken:
+            full[name], entries[name] = None, RoleMapping(None)
     isolate = data.get("isolate", DEFAULTS["slave"]["isolate"])
     if not isinstance(isolate, bool):
         check.error(path + ("isolate",), f"expected true or false, got {isolate!r}")
@@ -366,7 +373,7 @@ def _slave_spec(check, data, role, roles, base_dir):
     for key, value in parameters.items():
         check.number(value, path + ("parameters", key))
     return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout, fmi_version, interface,
-                     frozenset(name for name in roles if name not in mapping))
+                     unmapped)
 
 
 def _builtin_variant(check, data, role, fmu):

@@ -13,7 +13,7 @@ from cmmvib.cosim.scenario import load_scenario
 from cmmvib.cosim.slave import PythonSlave, Variable
 
 from support.pythonfmu_plant import VENDOR_MAPPING_YAML, build_vendor_plant
-from support.thirdparty import SMALL, write_scenario
+from support.thirdparty import SMALL, run_cli, write_scenario
 
 
 @pytest.fixture(scope="module")
@@ -250,3 +250,38 @@ def test_a_float32_role_is_refused_at_load_not_missed_at_run_time():
     assert problem.key == ("plant", "mapping", "accelerometer")
     assert "needs a real variable (FMI 2.0 Real or FMI 3.0 Float64)" in problem.message
     assert "is a Float32" in problem.message
+
+
+@pytest.mark.parametrize("mapping_yaml, key, roles, variable", [
+    # two output roles: the servo would get the carriage velocity's conversion of the speed
+    ("  mapping:\n    carriage_velocity: {variable: motor_speed, scale: 0.02}\n    motor_speed: motor_speed\n",
+     "plant.mapping.carriage_velocity", "'motor_speed', 'carriage_velocity'", "motor_speed"),
+    # an output role on the variable another role takes by default (its own name)
+    ("  mapping:\n    carriage_velocity: {variable: motor_speed, scale: 0.02}\n",
+     "plant.mapping.carriage_velocity", "'motor_speed' (not mapped: its own name), 'carriage_velocity'",
+     "motor_speed"),
+    # two input roles: one input, two connections
+    ("  mapping:\n    arm_extension: {variable: motor_torque, scale: 1.0}\n",
+     "plant.mapping.arm_extension", "'motor_torque' (not mapped: its own name), 'arm_extension'",
+     "motor_torque"),
+])
+def test_one_variable_cannot_play_two_roles(tmp_path, mapping_yaml, key, roles, variable):
+    text = SMALL + "plant:\n  fmu: builtin\n" + mapping_yaml
+    path = write_scenario(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.key == key
+    assert info.value.line == _line_of(text.splitlines(), key.rsplit(".", 1)[1] + ":")
+    assert (f"roles {roles} map to one variable, '{variable}' of the FMU 'CmmPlant.fmu'" in str(info.value))
+    assert "map each role to a variable of its own" in str(info.value)
+    result = run_cli("run", path, "--out", tmp_path / "out")
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"key '{key}'" in result.output and not (tmp_path / "out").exists()
+
+
+def test_an_unmapped_optional_role_leaves_a_variable_another_role_plays(tmp_path):
+    # disturbance_force is served by the variable of its name only if that variable is free
+    text = SMALL + "plant:\n  mapping:\n    arm_extension: {variable: disturbance_force, scale: 1.0}\n"
+    scenario = load_scenario(write_scenario(tmp_path, text))
+    assert scenario.plant.mapping["arm_extension"] == "disturbance_force"
+    assert scenario.plant.mapping["disturbance_force"] is None

@@ -61,13 +61,16 @@ def test_role_checks_against_a_scenario(tmp_path, fmus):
             for word in ("motor_torque:", "motor_speed:", "offset_volts:")}
     result = run_cli("fmus", "validate", fmus["vendor"], "--scenario", bad, "--trial-steps", "0")
     assert result.exit_code == 5, result.output
-    assert "3 problem(s):" in result.output
+    assert "4 problem(s):" in result.output
     assert (f"{bad}:{line['motor_torque:']}: key 'plant.mapping.motor_torque': role 'motor_torque' needs an "
             "input, but 'acc_out' is an output") in result.output
     assert (f"{bad}:{line['motor_speed:']}: key 'plant.mapping.motor_speed': 'omega_rpm' of the FMU "
             "'VendorPlant.fmu' for role 'motor_speed': its unit 'rpm' is 0.10472 rad/s") in result.output
     assert (f"{bad}:{line['offset_volts:']}: key 'plant.parameters.offset_volts': the FMU 'VendorPlant.fmu' "
             "has no parameter 'offset_volts'") in result.output
+    accelerometer = next(i for i, text in enumerate(lines, 1) if "accelerometer:" in text)
+    assert (f"{bad}:{accelerometer}: key 'plant.mapping.accelerometer': roles 'motor_torque', 'accelerometer' "
+            "map to one variable, 'acc_out' of the FMU 'VendorPlant.fmu'") in result.output
 
 
 def test_the_servo_role_and_an_fmu_that_cannot_play_it(tmp_path, fmus):
