@@ -40,8 +40,10 @@ the frames in a buffer of its own (:meth:`Observer.sink`), and without a C compi
 
 A slave that raises is marked broken; the other due slaves still run their phase, the
 failures of the point are collected, and one :class:`~cmmvib.cosim.errors.SlaveError`
-is raised naming every failing slave and the time. ``end()`` is called on every slave
-and observers are finished in every case.
+is raised naming every failing slave and the time. An observer that raises (the MCAP
+logger on a full disk) is not a failing slave: its error ends the run as it is, in
+the Python loop as in the C loop. ``end()`` is called on every slave and observers are
+finished in every case.
 """
 
 import math
@@ -61,6 +63,8 @@ __all__ = [
 
 #: The actions an event can take on a variable.
 EVENT_ACTIONS = ("override", "bias", "reset")
+#: The phase of a point in which the observers see the due slaves (module docstring).
+_OBSERVE = 4
 
 
 @dataclass(frozen=True)
@@ -457,7 +461,7 @@ class Master:
         for slot in range(period):
             due = [k for k in self._order if slot % self.decimation[k] == 0]
             plan, info, native = [], [], []
-            for phase, names in ((2, ("early", "read")), (3, ("late",)), (4, ("observe",)),
+            for phase, names in ((2, ("early", "read")), (3, ("late",)), (_OBSERVE, ("observe",)),
                                  (5, ("step",))):
                 for k in due:
                     for name in names:
@@ -610,7 +614,7 @@ class Master:
                     steps = min(steps, -n % progress_every + 1)
                 try:
                     done, failure = native.run(n, steps)
-                except KeyboardInterrupt:  # after the call: its points were made
+                except BaseException:  # Ctrl-C, an observer's error: its points were made
                     self.time_ns = start_time_ns + (n + max(native.done - 1, 0)) * base
                     raise
                 if failure is not None:
@@ -630,6 +634,8 @@ class Master:
                     op(time_ns)
             except Exception as exc:  # noqa: BLE001 - collected, raised below
                 position = next(i for i, candidate in enumerate(plan) if candidate is op)
+                if infos[slot][position][1] == _OBSERVE:
+                    raise  # an observer's own error (a full disk), not a slave's: as the C loop
                 raise self._fail(self._collect(plan, infos[slot], position, exc, time_ns), time_ns) from None
             if progress is not None and n % progress_every == 0:
                 progress(n / total)

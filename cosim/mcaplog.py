@@ -18,7 +18,11 @@ file's metadata records ``cmmvib.run`` (scenario path and text, resolved data, c
 versions, slaves with their FMU hashes and parameters, motion events) at the start,
 and ``cmmvib.status`` (``ok`` or ``failed`` with the error and the time reached) at the
 end. :class:`McapLogger` finishes the file in every case, so a failed or interrupted
-run leaves a valid file with everything up to the failure.
+run leaves a valid file with everything up to the failure. The one exception is a write
+that fails (a full disk): from then on nothing more is written, since it would follow a
+partial record, and the file ends at its last complete chunk, without the status and
+the summary (:func:`~cmmvib.cosim.logreader.read_log` reads such a file, with
+``complete`` False); :attr:`McapLogger.write_error` is then that error.
 """
 
 import ctypes
@@ -128,6 +132,8 @@ class McapLogger(Observer):
         self._file = None
         self.message_counts = {}
         self.last_time_ns = None
+        #: The OSError of the first write that failed (None while every write succeeded).
+        self.write_error = None
 
     def start(self, master):
         self._file = open(self.path, "wb")
@@ -199,6 +205,15 @@ class McapLogger(Observer):
 
     def _flush(self, slave_number):
         """Write the block's rows as one message and empty it."""
+        if self.write_error is not None:
+            raise self.write_error  # nothing after a failed write: it may have left half a record
+        try:
+            self._write_block(slave_number)
+        except OSError as exc:
+            self.write_error = exc
+            raise
+
+    def _write_block(self, slave_number):
         block = self._blocks[slave_number]
         rows = int(block.count[0])
         if rows == 0:
@@ -225,6 +240,8 @@ class McapLogger(Observer):
         if self._file is None:
             return
         try:
+            if self.write_error is not None:
+                return  # the file ends at its last complete chunk (see the module docstring)
             for number in range(len(self._blocks)):
                 self._flush(number)
             text = str(error) if error is not None else ""
@@ -233,8 +250,12 @@ class McapLogger(Observer):
             status = {"status": "ok" if error is None else "failed",
                       "error": "" if error is None else f"{type(error).__name__}: {text}",
                       "last_time_ns": str(self.last_time_ns if self.last_time_ns is not None else "")}
-            self._writer.add_metadata("cmmvib.status", status)
-            self._writer.finish()
+            try:
+                self._writer.add_metadata("cmmvib.status", status)
+                self._writer.finish()
+            except OSError as exc:
+                self.write_error = exc
+                raise
         finally:
-            self._file.close()
-            self._file = None
+            file, self._file = self._file, None
+            file.close()

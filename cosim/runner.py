@@ -213,39 +213,61 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
         Ctrl-C; the log is kept.
     """
     master = build_master(scenario, case)
-    log_path = None
+    log_path = logger = None
     if log:
         out_dir = pathlib.Path(out_dir)
         OutputError.make_folder(out_dir, option="the output folder")
         log_path = out_dir / f"{case.name}.mcap"
-        master.add_observer(McapLogger(log_path, _run_metadata(scenario, case, master),
-                                       scenario.log_block_steps, scenario.log_encoding))
+        logger = McapLogger(log_path, _run_metadata(scenario, case, master), scenario.log_block_steps,
+                            scenario.log_encoding)
+        master.add_observer(logger)
     for observer in observers:
         master.add_observer(observer)
     stop_ns = scenario.stop_time_ns()
     start = time.perf_counter()
-    kept = f"; the log up to then is in {log_path}" if log_path else ""
     error = None
     try:
         master.run(0, stop_ns, progress=progress)
     except KeyboardInterrupt:
         error = RunInterrupted(
-            f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{kept}")
+            f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{_kept(logger)}")
     except SlaveError as exc:
-        error = SlaveError(f"case '{case.name}': {exc}{kept}", slave=exc.slave, time=exc.time,
+        error = SlaveError(f"case '{case.name}': {exc}{_kept(logger)}", slave=exc.slave, time=exc.time,
                            causes=exc.causes)
         error.__cause__ = exc
     except CmmvibError:
         raise
-    except OSError as exc:  # the log's disk (full, gone): what was written is kept
-        error = OutputError(log_path, f"{exc.strerror or exc} at t = {master.time_ns * 1e-9:.4f} s"
-                            f"{kept}", option="the log")
+    except OSError as exc:
+        if logger is not None and exc is logger.write_error:  # the log's disk (full, gone)
+            error = OutputError(log_path, f"{exc.strerror or exc} at t = {master.time_ns * 1e-9:.4f} s"
+                                f"{_kept(logger, said=True)}", option=f"the log of case '{case.name}'")
+        elif exc.filename:
+            error = OutputError(exc.filename, f"{exc.strerror or exc} (case '{case.name}', at t = "
+                                f"{master.time_ns * 1e-9:.4f} s){_kept(logger)}")
+        else:
+            raise
+        error.__cause__ = exc
     if error is not None:
         error.log_path = log_path  # (what compare may report: only a log this run wrote)
         raise error
     wall = time.perf_counter() - start
     metrics = metrics_from_log(read_log(log_path)) if log_path else None
     return CaseResult(case.name, case.type, log_path, metrics, stop_ns * 1e-9, wall)
+
+
+def _kept(logger, said=False):
+    """What the error of a failed case says about its log (nothing without one).
+
+    ``said``: the error is the log's own write error, which it already names.
+    """
+    if logger is None:
+        return ""
+    failure = logger.write_error
+    if failure is None:
+        return f"; the log up to then is in {logger.path}"
+    why = "" if said else f" a write failed ({failure.strerror or failure})"
+    return (f"; the log in {logger.path} holds what was written before{why}, up to its last complete "
+            "chunk, without the summary a plain MCAP reader needs (read_log and cmmvib report read it)")
 
 
 def _signal_text(cases):

@@ -117,22 +117,62 @@ def test_ctrl_c_outside_the_stepping_exits_130(tmp_path, monkeypatch):
     assert result.exit_code == 130 and "cmmvib: interrupted" in result.output
 
 
-def test_a_disk_error_while_logging_is_an_output_error_and_keeps_what_was_written(tmp_path, monkeypatch):
-    import errno
+class _FullDisk:
+    """The log's file on a disk that holds ``room`` more bytes: a write that does not fit
+    raises ENOSPC (and writes nothing), as on a full disk; the rest is the real file's."""
 
+    def __init__(self, file, room):
+        self._file, self.room, self.refused = file, room, 0
+
+    def write(self, data):
+        import errno
+
+        if len(data) > self.room:
+            self.refused += 1
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room -= len(data)
+        return self._file.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._file, name)
+
+
+def _full_disk(monkeypatch, room):
+    """Let the logger's files hold ``room`` bytes; returns the list of the fakes made."""
     from cmmvib.cosim import mcaplog
 
-    flush = mcaplog.McapLogger._flush
-    calls = {"n": 0}
+    made = []
 
-    def full_disk(self, slave_number):
-        calls["n"] += 1
-        if calls["n"] > 20:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return flush(self, slave_number)
+    def open_on_full_disk(path, mode="r", *args, **kwargs):
+        made.append(_FullDisk(open(path, mode, *args, **kwargs), room))
+        return made[-1]
 
-    monkeypatch.setattr(mcaplog.McapLogger, "_flush", full_disk)
-    result, out = _run(tmp_path, "")
+    monkeypatch.setattr(mcaplog, "open", open_on_full_disk, raising=False)
+    return made
+
+
+#: A scale or offset on a role keeps the whole run in the master's Python loop.
+PYTHON_LOOP = "plant:\n  mapping:\n    carriage_position: {variable: carriage_position, scale: 1.0, offset: 0.5}\n"
+
+
+@pytest.mark.parametrize("loop, extra", [("C", ""), ("Python", PYTHON_LOOP)])
+def test_a_disk_error_while_logging_is_an_output_error_and_keeps_what_was_written(tmp_path, monkeypatch,
+                                                                                    loop, extra):
+    made = _full_disk(monkeypatch, room=200_000)  # the log of SMALL is about 600 kB
+    result, out = _run(tmp_path, extra)
+    log_path = out / "none.mcap"
     assert result.exit_code == 2, result.output
-    assert f"cannot write '{out / 'none.mcap'}' (the log): No space left on device at t = " in result.output
-    assert f"the log up to then is in {out / 'none.mcap'}" in result.output
+    assert "Traceback" not in result.output and "slave(s)" not in result.output
+    message = result.output.strip().splitlines()[-1]
+    assert message.startswith(f"cmmvib: error: cannot write '{log_path}' (the log of case 'none'): "
+                              "No space left on device at t = ")
+    failed_at = float(message.split(" at t = ")[1].split(" s")[0])
+    assert 0.0 < failed_at < 0.75
+    assert (f"; the log in {log_path} holds what was written before, up to its last complete chunk, "
+            "without the summary a plain MCAP reader needs (read_log and cmmvib report read it)") in message
+    # nothing was written after the first refused write (it would follow a partial record)
+    assert made[0].refused == 1
+    log = read_log(log_path)
+    assert not log.complete
+    t, speed = log.signal("plant.motor_speed")
+    assert 0.0 < t[-1] < failed_at and len(t) == round(t[-1] / 0.00025) + 1
