@@ -7,9 +7,12 @@ writes ``<out>/<case>.mcap``; :func:`run_scenario` then writes ``j_table.json`` 
 ``j_table.md``.
 """
 
+import contextlib
 import json
+import os
 import pathlib
 import platform
+import tempfile
 import time
 from dataclasses import dataclass, field
 
@@ -23,7 +26,7 @@ from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent, metrics_from
 from cmmvib.cosim.motion import MotionSlave
 
 __all__ = ["CaseResult", "ScenarioResult", "build_master", "run_case", "run_scenario",
-           "write_j_table", "format_j_table"]
+           "write_j_table", "write_j_table_after_failure", "format_j_table"]
 
 
 @dataclass
@@ -357,10 +360,59 @@ def write_j_table(result, out_dir):
         "improvement_percent": {c.name: _improvements(first, c.metrics.j_by_label()) for c in cases[1:]},
     }
     json_path, md_path = out_dir / "j_table.json", out_dir / "j_table.md"
-    json_path.write_text(json.dumps(data, indent=2) + "\n")
-    md_path.write_text(format_j_table(result))
+    _write_atomically({json_path: json.dumps(data, indent=2) + "\n", md_path: format_j_table(result)})
     result.table_json, result.table_md = json_path, md_path
     return json_path, md_path
+
+
+def _write_atomically(texts):
+    """Write each ``path: text`` so that no file is ever left truncated.
+
+    Every text goes to a temporary file beside its path first; only when all are
+    written are they moved into place (``os.replace``), so a failure (a full disk)
+    leaves each path as it was. Raises :class:`OutputError` naming the path whose
+    write failed.
+    """
+    temporary = {}
+    try:
+        for path, text in texts.items():
+            try:
+                handle, temporary[path] = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
+                                                           dir=path.parent)
+                with open(handle, "w", encoding="utf-8") as file:
+                    file.write(text)
+            except OSError as exc:
+                raise OutputError.from_os_error(path, exc, option="the J(s) table") from None
+        for path, temp in list(temporary.items()):
+            try:
+                os.replace(temp, path)
+            except OSError as exc:
+                raise OutputError.from_os_error(path, exc, option="the J(s) table") from None
+            del temporary[path]
+    finally:
+        for temp in temporary.values():
+            with contextlib.suppress(OSError):
+                os.unlink(temp)
+
+
+def write_j_table_after_failure(result, out_dir, error):
+    """Write the table of the cases that finished before ``error`` ended the run.
+
+    The run's error stays the one to report: a table that cannot be written (an
+    :class:`OutputError`, the same full disk say) is added to its message, never raised
+    in its place. Nothing is written when no case finished.
+    """
+    if not result.cases:
+        return
+    try:
+        write_j_table(result, out_dir)
+    except OutputError as table_error:
+        names = ", ".join(case.name for case in result.cases)
+        text = f"the J(s) table of the case(s) that finished ({names}) was not written: {table_error}"
+        if isinstance(error, CmmvibError) and error.args and isinstance(error.args[0], str):
+            error.args = (f"{error.args[0]}; {text}",) + error.args[1:]
+        else:
+            error.add_note(text)
 
 
 def _build_controller(scenario, case):
@@ -407,7 +459,11 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
     ScenarioError
         An unknown case name, a case that cannot be built (checked for all before the
         first runs), or an event that would never take effect. On any failure after a
-        case has finished, the table of the finished cases is written first.
+        case has finished, the table of the finished cases is written first (if that
+        fails too, the run's error says so: see :func:`write_j_table_after_failure`).
+    OutputError
+        A log or a table cannot be written (the tables are written atomically: a failure
+        leaves no truncated table).
     """
     scenario.check_events_act()
     cases = scenario.cases
@@ -427,9 +483,8 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
             else:
                 with progress_factory(case.name) as progress:
                     result.cases.append(run_case(scenario, case, out_dir, progress=progress))
-    except BaseException:
-        if result.cases:  # the cases that finished keep their table
-            write_j_table(result, out_dir)
+    except BaseException as exc:
+        write_j_table_after_failure(result, out_dir, exc)  # the cases that finished keep their table
         raise
     write_j_table(result, out_dir)
     return result

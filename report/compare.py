@@ -10,7 +10,8 @@ import pathlib
 from dataclasses import dataclass, field
 
 from cmmvib.cosim.errors import CmmvibError, ScenarioError
-from cmmvib.cosim.runner import ScenarioResult, check_cases, run_case, write_j_table
+from cmmvib.cosim.runner import (ScenarioResult, check_cases, run_case, write_j_table,
+                                 write_j_table_after_failure)
 from cmmvib.cosim.scenario import load_scenario, scenario_folder
 
 __all__ = ["CompareResult", "run_for_compare"]
@@ -81,7 +82,7 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
                 if partial is not None and pathlib.Path(partial).is_file():
                     outcome.log_paths.append(pathlib.Path(partial))
                 if result.cases:
-                    write_j_table(result, folder)
+                    write_j_table_after_failure(result, folder, exc)
                     outcome.results.append(result)
                 outcome.error = exc
                 return outcome

@@ -136,18 +136,30 @@ class _FullDisk:
     def __getattr__(self, name):
         return getattr(self._file, name)
 
+    def __enter__(self):
+        return self
 
-def _full_disk(monkeypatch, room):
-    """Let the logger's files hold ``room`` bytes; returns the list of the fakes made."""
-    from cmmvib.cosim import mcaplog
+    def __exit__(self, *exc_info):
+        self._file.close()
+
+
+def _full_disk(monkeypatch, room, tables=None):
+    """Let each log file hold ``room`` bytes (a function of its path, or a number) and,
+    with ``tables``, each J(s) table ``tables`` bytes; returns the list of fakes made."""
+    from cmmvib.cosim import mcaplog, runner
 
     made = []
 
-    def open_on_full_disk(path, mode="r", *args, **kwargs):
-        made.append(_FullDisk(open(path, mode, *args, **kwargs), room))
-        return made[-1]
+    def opener(room_of):
+        def open_on_full_disk(path, mode="r", *args, **kwargs):
+            made.append(_FullDisk(open(path, mode, *args, **kwargs), room_of(path)))
+            return made[-1]
 
-    monkeypatch.setattr(mcaplog, "open", open_on_full_disk, raising=False)
+        return open_on_full_disk
+
+    monkeypatch.setattr(mcaplog, "open", opener(room if callable(room) else lambda path: room), raising=False)
+    if tables is not None:
+        monkeypatch.setattr(runner, "open", opener(lambda path: tables), raising=False)
     return made
 
 
@@ -176,3 +188,42 @@ def test_a_disk_error_while_logging_is_an_output_error_and_keeps_what_was_writte
     assert not log.complete
     t, speed = log.signal("plant.motor_speed")
     assert 0.0 < t[-1] < failed_at and len(t) == round(t[-1] / 0.00025) + 1
+
+
+def _earlier_tables(out):
+    """The tables of an earlier run in ``out``; returns their text."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "j_table.json").write_text('{"scenario": "an earlier run"}\n')
+    (out / "j_table.md").write_text("# an earlier run\n")
+    return {name: (out / name).read_text() for name in ("j_table.json", "j_table.md")}
+
+
+def test_a_disk_that_fills_during_a_later_case_keeps_its_error_and_leaves_no_truncated_table(tmp_path,
+                                                                                           monkeypatch):
+    # the first case logs, the second's log fills the disk, and then the table cannot be written
+    _full_disk(monkeypatch, lambda path: 10**9 if str(path).endswith("none.mcap") else 100_000, tables=0)
+    earlier = _earlier_tables(tmp_path / "out")
+    result, out = _run(tmp_path, "cases:\n  - none\n  - {name: second, type: none}\n")
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    message = result.output.strip().splitlines()[-1]
+    # the error that ended the run is the one reported, the table's failure added to it
+    assert message.startswith(f"cmmvib: error: cannot write '{out / 'second.mcap'}' (the log of case "
+                              "'second'): No space left on device at t = ")
+    assert (f"; the J(s) table of the case(s) that finished (none) was not written: cannot write "
+            f"'{out / 'j_table.json'}' (the J(s) table): No space left on device") in message
+    # no table is truncated: what was there is intact, and no temporary file is left
+    assert {name: (out / name).read_text() for name in earlier} == earlier
+    assert sorted(p.name for p in out.iterdir()) == ["j_table.json", "j_table.md", "none.mcap", "second.mcap"]
+    assert read_log(out / "none.mcap").metadata["cmmvib.status"]["status"] == "ok"
+
+
+def test_a_table_that_cannot_be_written_is_an_output_error_naming_it(tmp_path, monkeypatch):
+    _full_disk(monkeypatch, 10**9, tables=100)
+    earlier = _earlier_tables(tmp_path / "out")
+    result, out = _run(tmp_path, "")
+    assert result.exit_code == 2, result.output
+    assert result.output.strip().splitlines()[-1] == (
+        f"cmmvib: error: cannot write '{out / 'j_table.json'}' (the J(s) table): No space left on device")
+    assert {name: (out / name).read_text() for name in earlier} == earlier
+    assert sorted(p.name for p in out.iterdir()) == ["j_table.json", "j_table.md", "none.mcap"]
