@@ -32,7 +32,7 @@ import tempfile
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.slave import RealPort, Slave, Variable
 
-__all__ = ["STATUS_NAMES", "REAL_TYPES", "read_fmu_variables", "FmuSlave"]
+__all__ = ["STATUS_NAMES", "REAL_TYPES", "read_fmu_variables", "undeclared_dependencies", "FmuSlave"]
 
 #: Recent log lines of each FMI 2.0 instance, by instance name (see ``_instantiate_fmi2``).
 _INSTANCE_LOGS = {}
@@ -128,6 +128,16 @@ def read_fmu_variables(model_description):
             value_reference=int(v.valueReference),
         ))
     return variables
+
+
+def undeclared_dependencies(model_description):
+    """Names of the real outputs whose direct dependencies the model description does not
+    declare (no ``dependencies`` attribute in ``ModelStructure``, or no entry at all): FMI
+    then takes each to depend directly on every input (see :func:`read_fmu_variables`)."""
+    declared = {unknown.variable.name for unknown in model_description.outputs
+                if unknown.dependencies is not None}
+    return tuple(v.name for v in model_description.modelVariables
+                 if _exchanged(v) and v.causality == "output" and v.name not in declared)
 
 
 class _FmuPort(RealPort):
@@ -359,6 +369,13 @@ class FmuSlave(Slave):
     def time_s(self):
         """The slave's current time in seconds (for messages)."""
         return self._time_ns * 1e-9
+
+    def assumed_dependencies(self):
+        """Outputs whose direct dependencies the model description does not declare (FMI:
+        each then depends on every input); empty when the FMU has no real input."""
+        if not self.names_with("input"):
+            return ()
+        return undeclared_dependencies(self.model_description)
 
     def _raise(self, function, status, names=()):
         names_by_value = self.status_names

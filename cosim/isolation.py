@@ -206,6 +206,10 @@ class IsolatedSlave(Slave):
         """Names of every parameter that can be set by name (see FmuSlave)."""
         return self.description.parameter_names()
 
+    def assumed_dependencies(self):
+        """Outputs whose direct dependencies the FMU does not declare (see FmuSlave)."""
+        return self.description.assumed_dependencies()
+
     def time_s(self):
         """The slave's current time in seconds (for messages)."""
         return self._time_ns * 1e-9

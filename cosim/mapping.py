@@ -499,6 +499,9 @@ class ScaledSlave(Slave):
             raise AttributeError(name)
         return getattr(self.inner, name)
 
+    def assumed_dependencies(self):
+        return self.inner.assumed_dependencies()
+
     def real_port(self, indices, values=None):
         indices = np.asarray(indices, dtype=np.intp)
         if not (self._scale[indices] != 1.0).any() and not (self._offset[indices] != 0.0).any():

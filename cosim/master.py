@@ -306,15 +306,77 @@ class Master:
         while len(order) < count:
             ready = [n for n in range(count) if n not in placed and before[n] <= placed]
             if not ready:
-                loop = [self.slaves[n].name for n in range(count) if n not in placed]
-                raise ScenarioError(
-                    "the connections form an algebraic loop (direct feedthrough in a cycle) "
-                    f"between slaves {', '.join(loop)}; break it with a slave whose outputs "
-                    "do not depend directly on its inputs"
-                )
+                raise ScenarioError(self._loop_message([n for n in range(count) if n not in placed]))
             order.append(ready[0])
             placed.add(ready[0])
         return order
+
+    def _feedthrough_cycle(self, numbers):
+        """The shortest cycle of direct feedthrough among slaves ``numbers``, as a list of
+        ``(connection, output)``: each connection into an input on which ``output`` of
+        the target slave depends directly (the next connection's source); None if the
+        slaves only form a cycle as wholes (an input feeds some output, not the next one)."""
+        inside = set(numbers)
+        # From an output: the connections it feeds, each with the outputs of its target
+        # that depend directly on the input it sets.
+        successors = {}
+        for c in self.connections:
+            source, target = self._by_name[c.source_slave], self._by_name[c.target_slave]
+            if source in inside and target in inside:
+                outputs = [v.name for v in self.slaves[target].variables
+                           if v.causality == "output" and c.target_variable in v.depends_on]
+                successors.setdefault((source, c.source_variable), []).extend(
+                    (c, (target, name)) for name in outputs)
+        best = None
+        for start in successors:  # breadth first from each output: the shortest way back
+            queue, seen = [(start, [])], {start}
+            for node, path in queue:  # (the queue grows as it is read)
+                if best is not None and len(path) + 1 >= len(best):
+                    break
+                for connection, following in successors.get(node, ()):
+                    step = path + [(connection, following[1])]
+                    if following == start:
+                        best = step
+                        break
+                    if following not in seen:
+                        seen.add(following)
+                        queue.append((following, step))
+        return best
+
+    def _loop_message(self, numbers):
+        """The ScenarioError text of an algebraic loop among slaves ``numbers``: the
+        connections and variables of the loop, and what to do."""
+        names = ", ".join(self.slaves[n].name for n in numbers)
+        cycle = self._feedthrough_cycle(numbers)
+        text = f"the connections form an algebraic loop (direct feedthrough in a cycle) between slaves {names}"
+        assumed = {}  # slave name -> its outputs in the loop whose dependencies are assumed
+        if cycle is None:
+            links = [f"{c.source_slave}.{c.source_variable} -> {c.target_slave}.{c.target_variable}"
+                     for c in self.connections
+                     if self._by_name[c.source_slave] in numbers and self._by_name[c.target_slave] in numbers
+                     and c.target_variable in self.slaves[self._by_name[c.target_slave]].feedthrough_inputs()]
+            text += f" (connections into inputs with direct feedthrough: {', '.join(links)})"
+        else:
+            hops = []
+            for connection, output in cycle:
+                target = self.slave(connection.target_slave)
+                undeclared = output in target.assumed_dependencies()
+                if undeclared:
+                    assumed.setdefault(target.name, []).append(output)
+                hops.append(f"{connection.source_slave}.{connection.source_variable} -> "
+                            f"{connection.target_slave}.{connection.target_variable}, on which "
+                            f"{target.name}.{output} depends directly"
+                            + (" (not declared: assumed)" if undeclared else ""))
+            text += ": " + "; ".join(hops)
+        if not assumed:
+            return text + "; break it with a slave whose outputs do not depend directly on its inputs"
+        for name, outputs in assumed.items():
+            every = self.slave(name).assumed_dependencies()
+            text += (f". The FMU of '{name}' declares no dependencies for its output(s) {', '.join(every)} "
+                     "in its ModelStructure, and FMI then takes each to depend directly on every input")
+        return text + (": declare the dependencies each output has, dependencies=\"\" for one without direct "
+                       "feedthrough (on its Unknown (FMI 2.0) or Output (FMI 3.0) element; pythonfmu 0.7 "
+                       "writes none: see docs/third_party_fmus.md, 'Output dependencies')")
 
     # -- running ---------------------------------------------------------------------------
     def _prepare(self, start_time_ns):

@@ -289,6 +289,15 @@ class Slave:
                 names.update(variable.depends_on)
         return [n for n in self.names_with("input") if n in names]
 
+    def assumed_dependencies(self):
+        """Names of the outputs whose :attr:`Variable.depends_on` is assumed, not declared.
+
+        An FMU output whose ``ModelStructure`` entry has no ``dependencies`` attribute (or
+        that has no entry) depends directly on every input, as FMI says; the master names
+        these outputs when they close an algebraic loop. Empty by default.
+        """
+        return ()
+
     def real_port(self, indices, values=None):
         """A :class:`RealPort` bound to ``indices``, optionally on given storage (see there)."""
         return RealPort(self, indices, values)

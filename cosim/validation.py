@@ -10,7 +10,9 @@ the first, in this order:
    ``cmmvib run`` would build);
 4. with a scenario: the role mapping resolves (names, causality, real type, units or a
    ``scale``), the parameters set by name exist and can be set, and the events on the
-   slave target inputs or tunable parameters (:mod:`cmmvib.cosim.mapping`);
+   slave target inputs or tunable parameters (:mod:`cmmvib.cosim.mapping`); then the
+   run's connections with the FMU in its role close no algebraic loop (an output that
+   declares no dependencies is taken to depend on every input, as FMI says);
 5. a trial run, in an isolated process (:class:`~cmmvib.cosim.isolation.IsolatedSlave`)
    so that a crash or a hang is a finding, not the end of the validator: instantiate
    with the scenario's parameters, initialise, read every output and local, then
@@ -90,6 +92,27 @@ def _key(path):
     for part in path:
         out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
     return out
+
+
+def _connection_problem(scenario, spec, path):
+    """Why ``cmmvib run`` could not connect the FMU at ``path`` in its role, or None.
+
+    Builds the master of the scenario's first case with the FMU in the role (what the
+    runner builds, nothing is run) and orders its slaves: an algebraic loop (an output
+    that depends directly on the input the loop feeds back, for instance one that
+    declares no dependencies) is a problem, named as the runner names it.
+    """
+    import dataclasses
+
+    from cmmvib.cosim.runner import build_master
+
+    role_spec = dataclasses.replace(spec, fmu=path.resolve())
+    trial = dataclasses.replace(scenario, **{spec.role: role_spec})
+    try:
+        build_master(trial, trial.cases[0]).order()
+    except CmmvibError as exc:
+        return f"connections in the scenario's run: {exc}"
+    return None
 
 
 def _trial_run(report, path, parameters, steps, step_ns, timeout_s):
@@ -186,13 +209,14 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
             role = "servo" if scenario.servo.fmu is not None and scenario.servo.fmu == path.resolve() else "plant"
         spec = scenario.plant if role == "plant" else scenario.servo
         report.role = role
-    parameters = {}
+    parameters, role_problems = {}, False
     if spec is not None:
         report.checks.append(f"{role} mapping, units, causality, parameters")
         roles = PLANT_ROLES if role == "plant" else SERVO_ROLES
         found = check_mapping(md, path.name, role, roles, spec.role_mappings, spec.unmapped)
         bad_parameters = check_parameters(md, path.name, role, spec.parameters)
         found += check_event_targets(md, path.name, role, scenario.events)
+        role_problems = bool(found + bad_parameters)
         for problem in found + bad_parameters:
             file, line = scenario.where(problem.key)
             where = f"{file}:{line}" if line else str(file)
@@ -207,6 +231,12 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
     except FmuError as exc:
         report.problems.append(f"cmmvib cannot load it: {exc}")
         loadable = False
+
+    if spec is not None and loadable and not role_problems:  # (the connections need a good mapping)
+        report.checks.append("connections")
+        problem = _connection_problem(scenario, spec, path)
+        if problem:
+            report.problems.append(problem)
 
     if trial_steps and loadable:
         step_ns = scenario.fine_step_ns if scenario is not None else int(round(DEFAULT_TRIAL_STEP_S * 1e9))

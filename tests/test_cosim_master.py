@@ -226,8 +226,13 @@ def test_algebraic_loop_and_bad_timing_are_scenario_errors():
     master.add_slave(Gain("g2"), MS)
     master.connect("g1.y", "g2.u")
     master.connect("g2.y", "g1.u")
-    with pytest.raises(ScenarioError, match="algebraic loop"):
+    with pytest.raises(ScenarioError) as info:
         master.run(0, 2 * MS)
+    # the loop's connections and variables, and the declared feedthrough that closes it
+    assert str(info.value) == (
+        "the connections form an algebraic loop (direct feedthrough in a cycle) between slaves g1, g2: "
+        "g1.y -> g2.u, on which g2.y depends directly; g2.y -> g1.u, on which g1.y depends directly; "
+        "break it with a slave whose outputs do not depend directly on its inputs")
     other = Master()
     other.add_slave(Clock(), 2 * MS)
     with pytest.raises(ScenarioError, match="not a multiple"):

@@ -18,7 +18,7 @@ from cmmvib.cosim.runner import run_case
 from cmmvib.cosim.scenario import load_scenario
 
 from support.pythonfmu_plant import BUILTIN_EQUIVALENT, VENDOR_MAPPING_YAML, build_vendor_plant
-from support.thirdparty import SMALL, write_scenario
+from support.thirdparty import SMALL, edited_fmu, run_cli, write_scenario
 
 TOLERANCE = 1e-9  # of each signal's peak; see the module docstring
 PAIRS = [("motor_speed", "omega_rpm"), ("accelerometer", "acc_out"),
@@ -154,3 +154,35 @@ def test_calibration_friction_on_a_vendor_plant(tmp_path, vendor_fmu):
     assert result.effects == []
     assert [(r.name, r.resimulated) for r in result.rounds] == [("coulomb_friction", False)]
     assert "no input for a force on the carriage" in result.rounds[0].note
+
+
+@pytest.fixture(scope="module")
+def stock_export(vendor_fmu, tmp_path_factory):
+    """The vendor plant as a stock pythonfmu 0.7 export writes it: its outputs' ``Unknown``
+    elements without ``dependencies`` (so, by FMI's rule, each depends on every input)."""
+    return edited_fmu(vendor_fmu, tmp_path_factory.mktemp("stock") / "VendorPlant.fmu",
+                      (' dependencies=""', ""))
+
+
+STOCK_LOOP = ("plant.omega_rpm -> servo.motor_speed, on which servo.motor_torque depends directly; "
+              "servo.motor_torque -> plant.tau_in, on which plant.omega_rpm depends directly (not declared: "
+              "assumed). The FMU of 'plant' declares no dependencies for its output(s) omega_rpm, x_mm, "
+              "v_carriage, acc_out in its ModelStructure, and FMI then takes each to depend directly on every "
+              'input: declare the dependencies each output has, dependencies="" for one without direct '
+              "feedthrough")
+
+
+def test_outputs_without_declared_dependencies_are_named_as_the_algebraic_loop_they_make(tmp_path,
+                                                                                          stock_export):
+    scenario = _vendor_scenario(tmp_path, stock_export)
+    result = run_cli("run", scenario, "--out", tmp_path / "out")
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert "the connections form an algebraic loop (direct feedthrough in a cycle) between slaves " in result.output
+    assert STOCK_LOOP in result.output
+    # fmus validate says the same for the plant role, and nothing else is wrong with it
+    result = run_cli("fmus", "validate", stock_export, "--scenario", scenario, "--trial-steps", "10")
+    assert result.exit_code == 5, result.output
+    assert "1 problem(s):" in result.output
+    assert "connections in the scenario's run: the connections form an algebraic loop" in result.output
+    assert STOCK_LOOP in result.output

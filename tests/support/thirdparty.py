@@ -1,10 +1,12 @@
 """Scenario text and run helpers shared by the third-party, mapping, isolation and validate tests."""
 
+import zipfile
+
 from click.testing import CliRunner
 
 from cmmvib.cli.main import cli
 
-__all__ = ["SMALL", "BROKEN_PLANT_YAML", "FINE_STEP_S", "write_scenario", "run_cli"]
+__all__ = ["SMALL", "BROKEN_PLANT_YAML", "FINE_STEP_S", "write_scenario", "run_cli", "edited_fmu"]
 
 FINE_STEP_S = 0.00025
 
@@ -40,3 +42,19 @@ def write_scenario(tmp_path, text, name="scenario.yaml"):
 def run_cli(*args):
     """``cmmvib ARGS`` in-process (CliRunner); returns the click result."""
     return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def edited_fmu(source, path, *edits):
+    """A copy of the FMU ``source`` at ``path`` whose ``modelDescription.xml`` has each
+    ``(old, new)`` of ``edits`` replaced (each must occur); returns ``path``."""
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                text = data.decode()
+                for old, new in edits:
+                    assert old in text, f"{old!r} is not in the model description of {source}"
+                    text = text.replace(old, new)
+                data = text.encode()
+            zout.writestr(item, data)
+    return path
