@@ -305,11 +305,12 @@ class _Checker:
                 self.error(path, f"missing required key '{key}'")
         return value
 
-    def number(self, value, path, *, minimum=None, positive=False, integer=False, maximum=None):
+    def number(self, value, path, *, minimum=None, positive=False, integer=False, maximum=None,
+               expected="a number"):
         if isinstance(value, str) and _FLOAT.fullmatch(value.strip()):
             value = float(value)  # a quoted "1e5" (unquoted, _Loader reads it as a number)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.error(path, f"expected a number, got {type(value).__name__} {value!r}")
+            self.error(path, f"expected {expected}, got {type(value).__name__} {value!r}")
         if not math.isfinite(value):
             self.error(path, f"expected a finite number, got {value!r}")
         if integer and int(value) != value:
@@ -368,10 +369,15 @@ def _slave_spec(check, data, role, roles, base_dir):
         check.error(path + ("isolate",), f"expected true or false, got {isolate!r}")
     timeout = check.number(data.get("step_timeout", DEFAULTS["slave"]["step_timeout"]),
                            path + ("step_timeout",), positive=True)
-    parameters = check.mapping(data.get("parameters"), path + ("parameters",),
-                               set(data.get("parameters") or {}))
-    for key, value in parameters.items():
-        check.number(value, path + ("parameters", key))
+    parameters = dict(check.mapping(data.get("parameters"), path + ("parameters",),
+                                    set(data.get("parameters") or {})))
+    for key, value in list(parameters.items()):
+        # true/false is a Boolean parameter's value; whether each value suits its variable's
+        # type (number, integer, boolean) and range is checked against the FMU (_check_fmu)
+        if not isinstance(value, bool):
+            number = check.number(value, path + ("parameters", key),
+                                  expected="a number (or true/false for a Boolean parameter)")
+            parameters[key] = value if isinstance(value, (int, float)) else number
     return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout, fmi_version, interface,
                      unmapped)
 

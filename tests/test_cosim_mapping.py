@@ -21,6 +21,34 @@ def vendor_fmu(tmp_path_factory):
     return build_vendor_plant(tmp_path_factory.mktemp("vendor"))
 
 
+@pytest.fixture(scope="module")
+def switch_fmu(tmp_path_factory):
+    """The vendor plant with a Boolean parameter ``offset_on`` (true: the accelerometer
+    carries ``offset_mV``, false: it does not), exported with pythonfmu."""
+    import subprocess
+    import sys
+
+    from support.pythonfmu_plant import SCRIPT
+
+    edits = [("class VendorPlant(", "class SwitchPlant("),
+             ("from pythonfmu import Fmi2Causality,", "from pythonfmu import Boolean, Fmi2Causality,"),
+             ("        self.state = [0.0] * 8", "        self.offset_on = True\n"
+              "        self.register_variable(Boolean('offset_on', causality=Fmi2Causality.parameter,\n"
+              "                                       variability=Fmi2Variability.fixed))\n"
+              "        self.state = [0.0] * 8"),
+             ("self.acc_out = s[6] + self.offset_mV", "self.acc_out = s[6] + (self.offset_mV if self.offset_on else 0.0)")]
+    text = SCRIPT.read_text()
+    for old, new in edits:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    out = tmp_path_factory.mktemp("switch")
+    script = out / "SwitchPlant.py"
+    script.write_text(text)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out)],
+                   check=True, capture_output=True, cwd=out)
+    return out / "SwitchPlant.fmu"
+
+
 def _scenario(tmp_path, fmu, mapping_yaml):
     text = SMALL + f"plant:\n  fmu: {fmu}\n" + mapping_yaml
     path = write_scenario(tmp_path, text)
@@ -123,6 +151,37 @@ def test_parameters_by_name_are_set_in_the_fmu(tmp_path, vendor_fmu):
     scenario = load_scenario(path)
     log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
     np.testing.assert_allclose(log.signal("plant.acc_out")[1][:100], 0.12, rtol=1e-15)
+
+
+@pytest.mark.parametrize("isolate", [False, True])
+@pytest.mark.parametrize("offset_on, acc_at_rest_v", [("false", 0.0), ("true", 0.05)])
+def test_a_boolean_parameter_is_set_with_true_or_false(tmp_path, switch_fmu, offset_on, acc_at_rest_v, isolate):
+    mapping = VENDOR_MAPPING_YAML.replace("    gamma_mode: 0.77\n", f"    gamma_mode: 0.77\n    offset_on: {offset_on}\n")
+    path, _ = _scenario(tmp_path, switch_fmu, mapping + f"  isolate: {str(isolate).lower()}\n")
+    scenario = load_scenario(path)
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    # at rest the accelerometer is the offset, 50 mV (offset_on: true) or none (false)
+    np.testing.assert_allclose(log.signal("plant.acc_out")[1][:100], acc_at_rest_v, rtol=1e-15, atol=0)
+    plant = next(s for s in log.metadata["cmmvib.run"]["slaves"] if s["name"] == "plant")
+    assert plant["parameters"]["offset_on"] is (offset_on == "true")
+
+
+@pytest.mark.parametrize("parameter, value, expected", [
+    ("offset_on", "0", "'offset_on' of the FMU 'SwitchPlant.fmu': expects true or false, got 0"),
+    ("offset_on", "yes", "expected a number (or true/false for a Boolean parameter), got str 'yes'"),
+    ("offset_mV", "true", "'offset_mV' of the FMU 'SwitchPlant.fmu': expects a number, got True"),
+])
+def test_a_boolean_takes_true_or_false_and_a_number_takes_no_boolean(tmp_path, switch_fmu, parameter, value,
+                                                                    expected):
+    mapping = VENDOR_MAPPING_YAML.replace("    gamma_mode: 0.77\n", f"    gamma_mode: 0.77\n    {parameter}: {value}\n")
+    if parameter == "offset_mV":
+        mapping = mapping.replace("    offset_mV: 50.0\n", "")
+    path, lines = _scenario(tmp_path, switch_fmu, mapping)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value).endswith(expected)
+    assert info.value.key == f"plant.parameters.{parameter}"
+    assert info.value.line == _line_of(lines, f"    {parameter}: {value}")
 
 
 @pytest.mark.parametrize("parameter, expected", [
