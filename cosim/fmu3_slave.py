@@ -15,7 +15,9 @@ preallocated arrays. What FMI 3.0 changes for a slave without clocks:
   ``earlyReturn`` (early return was not allowed, so an FMU returning early breaks the
   contract); ``eventHandlingNeeded`` is meaningless without event mode and ignored, as
   the standard says;
-* integers are ``Int32`` and the independent variable ``time`` is not exchanged.
+* integer parameters are any of ``Int8`` ... ``UInt64`` (set by ``fmi3Set<type>``), reals
+  ``Float64`` (``Float32`` is not supported), and the independent variable ``time`` is
+  not exchanged.
 """
 
 import ctypes
@@ -30,6 +32,11 @@ __all__ = ["STATUS_NAMES_3", "Fmu3Slave"]
 
 #: FMI 3.0 status codes by value.
 STATUS_NAMES_3 = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
+#: The C type of each FMI 3.0 integer type (``fmi3Set<type>`` takes an array of it).
+_INTEGER_CTYPES = {
+    "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8, "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16,
+    "Int32": ctypes.c_int32, "UInt32": ctypes.c_uint32, "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64,
+}
 
 
 def _raw(function):
@@ -158,9 +165,10 @@ class Fmu3Slave(FmuSlave):
                     f"{kind}, got {value!r}", fmu=self.name, function="fmi3Set" + kind)
             array = (ctypes.c_uint * 1)(reference)
             if kind == "Boolean":
-                function, data = "fmi3SetBoolean", (ctypes.c_bool * 1)(bool(value))
+                data = (ctypes.c_bool * 1)(bool(value))
             else:
-                function, data = "fmi3SetInt32", (ctypes.c_int32 * 1)(int(value))
+                data = (_INTEGER_CTYPES[kind] * 1)(int(value))
+            function = f"fmi3Set{kind}"
             call = getattr(dll, function)
             call.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
                              ctypes.c_void_p, ctypes.c_size_t]

@@ -32,7 +32,8 @@ import tempfile
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.slave import RealPort, Slave, Variable
 
-__all__ = ["STATUS_NAMES", "REAL_TYPES", "read_fmu_variables", "undeclared_dependencies", "FmuSlave"]
+__all__ = ["STATUS_NAMES", "REAL_TYPES", "INTEGER_RANGES", "read_fmu_variables", "undeclared_dependencies",
+           "FmuSlave"]
 
 #: Recent log lines of each FMI 2.0 instance, by instance name (see ``_instantiate_fmi2``).
 _INSTANCE_LOGS = {}
@@ -69,8 +70,17 @@ def _fmi2_logger():
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
 #: Variable types exchanged as float64: FMI 2.0 ``Real``, FMI 3.0 ``Float64``.
 REAL_TYPES = ("Real", "Float64")
+#: The integer types a parameter can be set by name in, with their ranges: FMI 2.0
+#: ``Integer``, FMI 3.0 ``Int8`` ... ``UInt64`` (each set by the ``fmi3Set<type>`` of its type).
+INTEGER_RANGES = {
+    "Integer": (-2**31, 2**31 - 1),
+    "Int8": (-2**7, 2**7 - 1), "UInt8": (0, 2**8 - 1),
+    "Int16": (-2**15, 2**15 - 1), "UInt16": (0, 2**16 - 1),
+    "Int32": (-2**31, 2**31 - 1), "UInt32": (0, 2**32 - 1),
+    "Int64": (-2**63, 2**63 - 1), "UInt64": (0, 2**64 - 1),
+}
 #: Integer and Boolean parameter types that can be set by name before initialisation.
-_DISCRETE_TYPES = ("Integer", "Int32", "Boolean")
+_DISCRETE_TYPES = tuple(INTEGER_RANGES) + ("Boolean",)
 
 _CAUSALITY = {
     "input": "input",
@@ -328,12 +338,12 @@ class FmuSlave(Slave):
         variables = read_fmu_variables(md)
         parameters = dict(parameters or {})
         by_name = {v.name: v for v in variables}
-        # Integer and Boolean parameters can be set by name before initialisation
-        # (e.g. a noise seed); only reals are exchanged while stepping.
+        # Integer and Boolean parameters (and start values of such inputs) can be set by name
+        # before initialisation (e.g. a noise seed); only reals are exchanged while stepping.
         self._discrete_parameters = {
             v.name: (v.type, int(v.valueReference))
             for v in md.modelVariables
-            if v.type in _DISCRETE_TYPES and v.causality == "parameter"
+            if v.type in _DISCRETE_TYPES and v.causality in ("parameter", "input")
         }
         self.discrete_parameters = {
             key: parameters.pop(key) for key in list(parameters) if key in self._discrete_parameters
@@ -364,7 +374,9 @@ class FmuSlave(Slave):
     # -- helpers -------------------------------------------------------------------------
     def parameter_names(self):
         """Names of every parameter that can be set by name: real, integer and boolean."""
-        return self.names_with("parameter") + list(self._discrete_parameters)
+        return self.names_with("parameter") + [
+            v.name for v in self.model_description.modelVariables
+            if v.name in self._discrete_parameters and v.causality == "parameter"]
 
     def time_s(self):
         """The slave's current time in seconds (for messages)."""

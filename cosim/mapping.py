@@ -25,7 +25,8 @@ way: ``fmu_value = (value - offset) / scale``). This module
   in one role's unit);
 * checks parameters set by name (:func:`check_parameters`): each exists, is a
   parameter (or an input, whose start value it sets), is not a constant and has a
-  type the runner can set (real, integer, boolean);
+  type the runner can set (Real, Float64; Integer, Int8 ... UInt64; Boolean), and its
+  value suits that type and the declared range;
 * converts values at run time (:class:`ScaledSlave`), a wrapper around any slave that
   exposes the FMU's variables under their own names with the mapped ones in the
   runner's units.
@@ -40,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cmmvib.cosim.fmu_slave import INTEGER_RANGES
 from cmmvib.cosim.slave import RealPort, Slave, Variable
 
 __all__ = [
@@ -90,7 +92,8 @@ ROLE_BASE_UNITS = {
 
 #: Real types the FMU slaves exchange (FMI 3.0 Float32 variables are not exchanged).
 _REAL_TYPES = ("Real", "Float64")
-_INTEGER_TYPES = ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt16", "UInt8", "UInt64")
+#: The integer types the FMU slaves set by name (one table: cosim/fmu_slave.py).
+_INTEGER_TYPES = tuple(INTEGER_RANGES)
 _SETTABLE_TYPES = _REAL_TYPES + _INTEGER_TYPES + ("Boolean",)
 
 
@@ -185,7 +188,8 @@ def variable_unit(variable):
 
 
 def _a(word):
-    return ("an " if str(word)[:1] in "aeiou" else "a ") + str(word)
+    # "an Int8", "an input", "a UInt8" (said "you-int")
+    return ("an " if str(word)[:1] in "aeiouAEIO" else "a ") + str(word)
 
 
 def _base_unit(model_description, name):
@@ -270,7 +274,9 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping, unmap
         if not is_real(variable):
             problems.append(MappingProblem(
                 key, f"role '{role}' needs a real variable (FMI 2.0 Real or FMI 3.0 Float64), but "
-                     f"'{name}' of the FMU '{fmu_name}' is {_a(variable.type)}"))
+                     f"'{name}' of the FMU '{fmu_name}' is {_a(variable.type)}"
+                     + ("; 32-bit reals are not exchanged: export it as Float64" if variable.type == "Float32"
+                        else "")))
             continue
         if entry.scale is None and role in units:
             unit_problem = _unit_problem(model_description, variable_unit(variable), units[role])
@@ -348,9 +354,10 @@ def check_parameters(model_description, fmu_name, slave_role, parameters):
             problems.append(MappingProblem(
                 path, f"'{key}' of the FMU '{fmu_name}' is a constant: it cannot be set"))
         elif variable.type not in _SETTABLE_TYPES:
+            unsupported = " (FMI 3.0 Float32 is not supported)" if variable.type == "Float32" else ""
             problems.append(MappingProblem(
-                path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}; only real, integer "
-                      "and boolean parameters can be set"))
+                path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}: cmmvib sets parameters of "
+                      "type Real, Float64, Integer, Int8 to Int64, UInt8 to UInt64 and Boolean" + unsupported))
         else:
             problem = _value_problem(variable, parameters[key])
             if problem:
@@ -366,8 +373,12 @@ def _value_problem(variable, value):
         return f"expects a number, got {value!r}"
     if not math.isfinite(value):
         return f"expects a finite number, got {value!r}"
-    if variable.type in _INTEGER_TYPES and value != int(value):
-        return f"is an integer, got {value!r}"
+    if variable.type in _INTEGER_TYPES:
+        if value != int(value):
+            return f"is an integer, got {value!r}"
+        low, high = INTEGER_RANGES[variable.type]
+        if not low <= int(value) <= high:
+            return f"is {_a(variable.type)}, from {low} to {high}, got {value!r}"
     for bound, text, fails in (("min", "at least", lambda b: value < b), ("max", "at most", lambda b: value > b)):
         limit = getattr(variable, bound, None)
         try:

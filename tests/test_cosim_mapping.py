@@ -344,3 +344,53 @@ def test_an_unmapped_optional_role_leaves_a_variable_another_role_plays(tmp_path
     scenario = load_scenario(write_scenario(tmp_path, text))
     assert scenario.plant.mapping["arm_extension"] == "disturbance_force"
     assert scenario.plant.mapping["disturbance_force"] is None
+
+
+@pytest.fixture(scope="module")
+def fmi3_runs(tmp_path_factory):
+    """Logs of the built-in FMI 3.0 plant with the accelerometer noise seeded 7 and 1."""
+    folder = tmp_path_factory.mktemp("fmi3_seeds")
+    logs = {}
+    for seed in (7, 1):
+        text = SMALL + f"seed: {seed}\nplant: {{fmi_version: 3}}\n"
+        scenario = load_scenario(write_scenario(folder, text, f"seed{seed}.yaml"))
+        logs[seed] = read_log(run_case(scenario, scenario.cases[0], folder / f"seed{seed}").log_path)
+    return logs
+
+
+@pytest.mark.parametrize("type_name", ["Int8", "UInt8", "Int64", "UInt64"])
+def test_fmi3_integer_parameters_of_any_width_are_set(tmp_path, fmi3_runs, type_name):
+    from support.flagging_fmu import build_integer_seed_fmu
+
+    fmu = build_integer_seed_fmu(type_name, tmp_path)
+    text = SMALL + f"plant:\n  fmu: {fmu}\n  parameters: {{noise_seed: 7}}\n"
+    scenario = load_scenario(write_scenario(tmp_path, text))
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    # the seed reached the plant: its noise is the seed-7 noise, not the default seed's
+    acc = log.signal("plant.accelerometer")[1]
+    np.testing.assert_array_equal(acc, fmi3_runs[7].signal("plant.accelerometer")[1])
+    assert np.max(np.abs(acc - fmi3_runs[1].signal("plant.accelerometer")[1])) > 1e-3
+
+
+@pytest.mark.parametrize("declared, parameter, value, expected", [
+    ('<Int32 name="noise_seed"', "noise_seed", "300", "is a UInt8, from 0 to 255, got 300"),
+    ('<Int32 name="noise_seed"', "noise_seed", "-1", "is a UInt64, from 0 to 18446744073709551615, got -1"),
+    ('<Int32 name="noise_seed"', "noise_seed", "2147483648", "is an Int32, from -2147483648 to 2147483647, "
+                                                           "got 2147483648"),
+    ('<Float64 name="carriage_mass"', "carriage_mass", "20.0",
+     "'carriage_mass' of the FMU 'edited.fmu' is a Float32: cmmvib sets parameters of type Real, "
+     "Float64, Integer, Int8 to Int64, UInt8 to UInt64 and Boolean (FMI 3.0 Float32 is not supported)"),
+])
+def test_what_an_fmi3_parameter_cannot_take_is_refused_when_the_file_loads(tmp_path, declared, parameter, value,
+                                                                           expected):
+    from cmmvib.fmus.build import ensure_built
+    from support.thirdparty import edited_fmu
+
+    kind = {"300": "UInt8", "-1": "UInt64", "2147483648": "Int32", "20.0": "Float32"}[value]
+    fmu = edited_fmu(ensure_built("CmmPlant", fmi_version=3), tmp_path / "edited.fmu",
+                     (declared, declared.replace(declared.split()[0], "<" + kind)))
+    text = SMALL + f"plant:\n  fmu: {fmu}\n  parameters: {{{parameter}: {value}}}\n"
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write_scenario(tmp_path, text))
+    assert info.value.key == f"plant.parameters.{parameter}"
+    assert expected in str(info.value)

@@ -11,7 +11,9 @@ that every other function is the real one's):
   plant whose ``at_step``-th completed integrator step (counted from 1 after instantiation)
   asks to terminate (``completed_terminate``), or asks for Event Mode, after which the
   discrete-state update asks to terminate (``update_terminate``), defines a time event
-  (``time_event``) or never stops needing another update (``no_convergence``).
+  (``time_event``) or never stops needing another update (``no_convergence``);
+* :func:`build_integer_seed_fmu` (``int_shim.c``): the FMI 3.0 co-simulation plant whose
+  Int32 parameter ``noise_seed`` is declared (and served) as another FMI 3.0 integer type.
 """
 
 import subprocess
@@ -22,11 +24,14 @@ from pathlib import Path
 from cmmvib.cosim.errors import BuildError
 from cmmvib.fmus.build import _platform_folder, c_compiler, ensure_built
 
-__all__ = ["FLAG_KINDS", "ME_FLAG_KINDS", "build_flagging_fmu", "build_flagging_me_fmu"]
+__all__ = ["FLAG_KINDS", "ME_FLAG_KINDS", "INTEGER_TYPES", "build_flagging_fmu", "build_flagging_me_fmu",
+           "build_integer_seed_fmu"]
 
 HERE = Path(__file__).resolve().parent
 FLAG_KINDS = {"terminate": 1, "early_return": 2}
 ME_FLAG_KINDS = {"completed_terminate": 1, "update_terminate": 2, "time_event": 3, "no_convergence": 4}
+#: The FMI 3.0 integer types ``int_shim.c`` serves (Int32 is the plant's own).
+INTEGER_TYPES = ("Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64")
 
 
 def build_flagging_fmu(kind, at_step, out_dir):
@@ -58,7 +63,28 @@ def build_flagging_me_fmu(kind, at_step, out_dir, fmi_version=3):
                     f"CmmPlant_me{fmi_version}_{kind}_{at_step}", out_dir)
 
 
-def _shimmed(plant, fmi_version, source, defines, name, out_dir):
+def build_integer_seed_fmu(type_name, out_dir):
+    """The FMI 3.0 co-simulation plant whose ``noise_seed`` is a ``type_name`` parameter
+    (one of :data:`INTEGER_TYPES`), set through ``fmi3Set<type_name>``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``CmmPlant_seed_<type_name>.fmu`` in `out_dir`.
+    """
+    if type_name not in INTEGER_TYPES:
+        raise ValueError(f"{type_name!r} is not one of {INTEGER_TYPES}")
+
+    def declare(xml):
+        old = '<Int32 name="noise_seed"'
+        assert xml.count(old) == 1
+        return xml.replace(old, f'<{type_name} name="noise_seed"')
+
+    return _shimmed(ensure_built("CmmPlant", fmi_version=3), 3, "int_shim.c", {},
+                    f"CmmPlant_seed_{type_name}", out_dir, edit_description=declare)
+
+
+def _shimmed(plant, fmi_version, source, defines, name, out_dir, edit_description=None):
     """`plant` with the shim compiled from `source` as its binary ``CmmPlant.so``.
 
     The real binary goes beside it as ``CmmPlant_real_<name>.so``: a name of its own, since
@@ -79,6 +105,8 @@ def _shimmed(plant, fmi_version, source, defines, name, out_dir):
         real.write_bytes(zf.read(f"{binaries}/CmmPlant{suffix}"))
         contents = {entry: zf.read(entry) for entry in zf.namelist()
                     if not entry.startswith("binaries/")}
+    if edit_description is not None:
+        contents["modelDescription.xml"] = edit_description(contents["modelDescription.xml"].decode()).encode()
     headers = Path(fmpy.__file__).resolve().parent / "c-code"
     shim = work / f"CmmPlant{suffix}"
     defines = dict(defines, REAL_BINARY=f'"{real_name}"')
