@@ -27,6 +27,13 @@ class CmmvibError(Exception):
 
     code = 1
 
+    def add_context(self, prefix="", suffix=""):
+        """Say where the error happened and what it left: the message becomes ``prefix``
+        + message + ``suffix`` (the attributes and the exit code stay); returns ``self``."""
+        message = self.args[0] if self.args else ""
+        self.args = (f"{prefix}{message}{suffix}",) + tuple(self.args[1:])
+        return self
+
 
 class ScenarioError(CmmvibError, ValueError):
     """An invalid scenario file: names the file, the line and the key path."""

@@ -22,12 +22,15 @@ run leaves a valid file with everything up to the failure. The one exception is 
 that fails (a full disk): from then on nothing more is written, since it would follow a
 partial record, and the file ends at its last complete chunk, without the status and
 the summary (:func:`~cmmvib.cosim.logreader.read_log` reads such a file, with
-``complete`` False); :attr:`McapLogger.write_error` is then that error.
+``complete`` False); :attr:`McapLogger.write_error` is then that error. A file that
+cannot be started (its folder read-only, a full disk) is not left behind half-made:
+:attr:`McapLogger.started` then stays False.
 """
 
 import ctypes
 import json
 import math
+import os
 import struct
 
 import numpy as np
@@ -134,8 +137,24 @@ class McapLogger(Observer):
         self.last_time_ns = None
         #: The OSError of the first write that failed (None while every write succeeded).
         self.write_error = None
+        #: Whether :meth:`start` made the file (before, or when it failed, there is none).
+        self.started = False
 
     def start(self, master):
+        try:
+            self._start(master)
+        except OSError as exc:  # no file of this run is left: a log is all there or not there
+            self.write_error = exc
+            if self._file is not None:
+                file, self._file = self._file, None
+                try:
+                    file.close()
+                finally:
+                    os.unlink(self.path)
+            raise
+        self.started = True
+
+    def _start(self, master):
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.LZ4)
         self._writer.start(profile="", library="cmmvib")

@@ -17,7 +17,8 @@ import time
 from dataclasses import dataclass, field
 
 from cmmvib.cosim.cases import CaseContext, build_case
-from cmmvib.cosim.errors import CmmvibError, OutputError, RunInterrupted, ScenarioError, SlaveError
+from cmmvib.cosim.errors import (BuildError, CmmvibError, FmuError, OutputError, RunInterrupted, ScenarioError,
+                                 SlaveError)
 from cmmvib.cosim.mapping import fmu_slave_for
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.master import Event, Master
@@ -211,16 +212,27 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     Raises
     ------
     SlaveError, FmuError
-        A slave failed; the log up to the failure is finalised and named in the message.
+        A slave failed; the message names the case and says whether this run's log exists
+        (a failure before the first point leaves none: an earlier run's log of the case is
+        removed when the case starts) and what it holds: the log up to the failure,
+        finalised, or after a failed write what was written before.
+    OutputError
+        The log cannot be written (a full disk, a read-only folder).
     RunInterrupted
         Ctrl-C; the log is kept.
     """
-    master = build_master(scenario, case)
     log_path = logger = None
     if log:
         out_dir = pathlib.Path(out_dir)
         OutputError.make_folder(out_dir, option="the output folder")
         log_path = out_dir / f"{case.name}.mcap"
+        _remove_earlier(log_path, f"the log of case '{case.name}'", f"case '{case.name}' was not run")
+    no_log = "; no log of this run was written (the case failed before its first point)" if log else ""
+    try:
+        master = build_master(scenario, case)
+    except (FmuError, BuildError) as exc:  # (a ScenarioError names its file, line and key)
+        raise exc.add_context(f"case '{case.name}': ", no_log)
+    if log:
         logger = McapLogger(log_path, _run_metadata(scenario, case, master), scenario.log_block_steps,
                             scenario.log_encoding)
         master.add_observer(logger)
@@ -238,12 +250,13 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
         error = SlaveError(f"case '{case.name}': {exc}{_kept(logger)}", slave=exc.slave, time=exc.time,
                            causes=exc.causes)
         error.__cause__ = exc
-    except CmmvibError:
-        raise
+    except CmmvibError as exc:  # before the first point: an FMU that cannot start, a loop
+        error = exc.add_context(f"case '{case.name}': ", _kept(logger))
     except OSError as exc:
-        if logger is not None and exc is logger.write_error:  # the log's disk (full, gone)
-            error = OutputError(log_path, f"{exc.strerror or exc} at t = {master.time_ns * 1e-9:.4f} s"
-                                f"{_kept(logger, said=True)}", option=f"the log of case '{case.name}'")
+        if logger is not None and exc is logger.write_error:  # the log's disk (full, gone, read-only)
+            when = f" at t = {master.time_ns * 1e-9:.4f} s" if logger.started else ""
+            error = OutputError(log_path, f"{exc.strerror or exc}{when}{_kept(logger, said=True)}",
+                                option=f"the log of case '{case.name}'")
         elif exc.filename:
             error = OutputError(exc.filename, f"{exc.strerror or exc} (case '{case.name}', at t = "
                                 f"{master.time_ns * 1e-9:.4f} s){_kept(logger)}")
@@ -251,11 +264,22 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
             raise
         error.__cause__ = exc
     if error is not None:
-        error.log_path = log_path  # (what compare may report: only a log this run wrote)
+        # what compare may report: only a log this run wrote
+        error.log_path = log_path if logger is not None and logger.started else None
         raise error
     wall = time.perf_counter() - start
     metrics = metrics_from_log(read_log(log_path)) if log_path else None
     return CaseResult(case.name, case.type, log_path, metrics, stop_ns * 1e-9, wall)
+
+
+def _remove_earlier(path, what, consequence):
+    """Remove ``path``, an earlier run's output that this run replaces, so that a failure
+    never leaves it to pass for this run's; an OutputError naming it if it cannot be."""
+    try:
+        path.unlink(missing_ok=True)
+    except OSError as exc:
+        raise OutputError(path, f"{exc.strerror or exc}; {consequence}, and what is there is an earlier "
+                                "run's, not this run's", option=what) from None
 
 
 def _kept(logger, said=False):
@@ -266,6 +290,8 @@ def _kept(logger, said=False):
     if logger is None:
         return ""
     failure = logger.write_error
+    if not logger.started:
+        return "; no log of this run was written" + ("" if said else " (the case failed before its first point)")
     if failure is None:
         return f"; the log up to then is in {logger.path}"
     why = "" if said else f" a write failed ({failure.strerror or failure})"
@@ -475,6 +501,9 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
                                     f"{', '.join(known)}", file=scenario.path, key="cases")
         cases = [c for c in cases if c.name in set(case_names)]
     check_cases(scenario, cases)
+    OutputError.make_folder(out_dir, option="the output folder")
+    for name in ("j_table.json", "j_table.md"):  # this run's tables replace them, or none does
+        _remove_earlier(pathlib.Path(out_dir) / name, "the J(s) table", "nothing was run")
     result = ScenarioResult(scenario)
     try:
         for case in cases:

@@ -212,9 +212,9 @@ def test_a_disk_that_fills_during_a_later_case_keeps_its_error_and_leaves_no_tru
                               "'second'): No space left on device at t = ")
     assert (f"; the J(s) table of the case(s) that finished (none) was not written: cannot write "
             f"'{out / 'j_table.json'}' (the J(s) table): No space left on device") in message
-    # no table is truncated: what was there is intact, and no temporary file is left
-    assert {name: (out / name).read_text() for name in earlier} == earlier
-    assert sorted(p.name for p in out.iterdir()) == ["j_table.json", "j_table.md", "none.mcap", "second.mcap"]
+    # no table is left truncated, nor a temporary file; the earlier run's tables went when this
+    # run started (they are not this run's)
+    assert earlier and sorted(p.name for p in out.iterdir()) == ["none.mcap", "second.mcap"]
     assert read_log(out / "none.mcap").metadata["cmmvib.status"]["status"] == "ok"
 
 
@@ -225,5 +225,84 @@ def test_a_table_that_cannot_be_written_is_an_output_error_naming_it(tmp_path, m
     assert result.exit_code == 2, result.output
     assert result.output.strip().splitlines()[-1] == (
         f"cmmvib: error: cannot write '{out / 'j_table.json'}' (the J(s) table): No space left on device")
-    assert {name: (out / name).read_text() for name in earlier} == earlier
-    assert sorted(p.name for p in out.iterdir()) == ["j_table.json", "j_table.md", "none.mcap"]
+    assert earlier and sorted(p.name for p in out.iterdir()) == ["none.mcap"]
+
+
+def _earlier_run(tmp_path):
+    """A good run's log and tables in ``tmp_path / "out"``; returns the folder and their bytes."""
+    result, out = _run(tmp_path, "")
+    assert result.exit_code == 0, result.output
+    return out, {p.name: p.read_bytes() for p in out.iterdir()}
+
+
+def test_a_case_that_fails_before_its_first_point_leaves_no_earlier_log_to_pass_for_its_own(tmp_path):
+    import zipfile
+
+    from cmmvib.fmus.build import ensure_built
+
+    out, earlier = _earlier_run(tmp_path)
+    assert sorted(earlier) == ["j_table.json", "j_table.md", "none.mcap"]
+    no_binary = tmp_path / "nobin.fmu"  # fmi2Instantiate cannot load what is not there
+    with zipfile.ZipFile(ensure_built("CmmPlant")) as zin, zipfile.ZipFile(no_binary, "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/"):
+                zout.writestr(item, zin.read(item.filename))
+    result, out = _run(tmp_path, f"plant: {{fmu: {no_binary}}}\n")
+    assert result.exit_code == 4, result.output
+    message = result.output.strip().splitlines()[-1]
+    assert message.startswith("cmmvib: error: case 'none': FMU 'plant' (nobin.fmu): cannot load its binary")
+    assert message.endswith("; no log of this run was written (the case failed before its first point)")
+    # the earlier run's log and tables are gone: nothing in the folder passes for this run's
+    assert list(out.iterdir()) == []
+    report = CliRunner().invoke(cli, ["report", str(out), "-o", str(tmp_path / "r.html")])
+    assert report.exit_code == 2 and "folder has no .mcap log" in report.output
+
+
+def _read_only(monkeypatch, folder):
+    """``folder`` as a read-only folder is for a user who is not root: its files cannot be
+    removed or created (the tests run as root, for whom chmod would not do)."""
+    import errno
+    import pathlib
+
+    from cmmvib.cosim import mcaplog
+
+    def refused(path):
+        return PermissionError(errno.EACCES, "Permission denied", str(path))
+
+    unlink = pathlib.Path.unlink
+
+    def read_only_unlink(self, missing_ok=False):
+        if self.parent == folder and self.exists():
+            raise refused(self)
+        return unlink(self, missing_ok=missing_ok)
+
+    def read_only_open(path, mode="r", *args, **kwargs):
+        if "w" in mode and pathlib.Path(path).parent == folder:
+            raise refused(path)
+        return open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "unlink", read_only_unlink)
+    monkeypatch.setattr(mcaplog, "open", read_only_open, raising=False)
+
+
+@pytest.mark.parametrize("left, expected", [
+    (("j_table.json", "j_table.md", "none.mcap"),
+     "cannot write '{out}/j_table.json' (the J(s) table): Permission denied; nothing was run, and what is "
+     "there is an earlier run's, not this run's"),
+    (("none.mcap",),
+     "cannot write '{out}/none.mcap' (the log of case 'none'): Permission denied; case 'none' was not run, "
+     "and what is there is an earlier run's, not this run's"),
+    ((), "cannot write '{out}/none.mcap' (the log of case 'none'): Permission denied; no log of this run "
+         "was written"),
+])
+def test_a_read_only_output_folder_is_named_and_no_earlier_log_is_called_this_runs(tmp_path, monkeypatch,
+                                                                                    left, expected):
+    out, earlier = _earlier_run(tmp_path)
+    for name in set(earlier) - set(left):
+        (out / name).unlink()
+    _read_only(monkeypatch, out)
+    result, _ = _run(tmp_path, "")
+    assert result.exit_code == 2, result.output
+    assert result.output.strip().splitlines()[-1] == "cmmvib: error: " + expected.format(out=out)
+    assert "the log up to then" not in result.output
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == {name: earlier[name] for name in left}
