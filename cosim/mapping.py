@@ -55,6 +55,7 @@ __all__ = [
     "check_mapping",
     "check_parameters",
     "check_event_targets",
+    "converted_variables",
     "ScaledSlave",
     "fmu_slave_for",
 ]
@@ -388,6 +389,12 @@ def _value_problem(variable, value):
         if limit is not None and fails(limit):
             return f"the FMU declares it {text} {limit:g}, got {value!r}"
     return ""
+
+
+def converted_variables(mapping):
+    """The FMU variables whose values a role's scale or offset converts (``mapping``: role
+    -> :class:`RoleMapping`): where an override is in the runner's unit, not the FMU's."""
+    return {entry.variable for entry in mapping.values() if entry.variable is not None and entry.converts}
 
 
 def check_event_targets(model_description, fmu_name, slave_role, events, converted=()):

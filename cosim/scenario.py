@@ -19,7 +19,7 @@ import yaml
 
 from cmmvib.cosim.errors import ScenarioError, decode_utf8
 from cmmvib.cosim.mapping import (RoleMapping, check_event_targets, check_mapping, check_parameters,
-                                   parse_mapping_entry)
+                                   converted_variables, parse_mapping_entry)
 from cmmvib.cosim.master import EVENT_ACTIONS
 from cmmvib.cosim.motion import DEFAULT_SPEED_PER_VOLT, Move, MotionProgram
 
@@ -424,8 +424,7 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
             entries[role] = spec.role_mappings[role] = RoleMapping(None)
     problems = check_mapping(md, fmu_path.name, spec.role, roles, entries, spec.unmapped)
     problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
-    converted = {m.variable for m in entries.values() if m.variable is not None and m.converts}
-    problems += check_event_targets(md, fmu_path.name, spec.role, events, converted)
+    problems += check_event_targets(md, fmu_path.name, spec.role, events, converted_variables(entries))
     if problems:
         check.error(problems[0].key, problems[0].message)
 

@@ -170,7 +170,7 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
     from fmpy.validation import validate_fmu
 
     from cmmvib.cosim.isolation import make_fmu_slave
-    from cmmvib.cosim.mapping import check_event_targets, check_mapping, check_parameters
+    from cmmvib.cosim.mapping import check_event_targets, check_mapping, check_parameters, converted_variables
     from cmmvib.cosim.scenario import PLANT_ROLES, SERVO_ROLES
 
     path = pathlib.Path(path)
@@ -215,7 +215,8 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
         roles = PLANT_ROLES if role == "plant" else SERVO_ROLES
         found = check_mapping(md, path.name, role, roles, spec.role_mappings, spec.unmapped)
         bad_parameters = check_parameters(md, path.name, role, spec.parameters)
-        found += check_event_targets(md, path.name, role, scenario.events)
+        found += check_event_targets(md, path.name, role, scenario.events,
+                                     converted_variables(spec.role_mappings))  # as the loader does
         role_problems = bool(found + bad_parameters)
         for problem in found + bad_parameters:
             file, line = scenario.where(problem.key)

@@ -93,3 +93,22 @@ def test_installed_console_script(tmp_path, fmus):
     assert done.returncode == 5
     assert "FMI 2.0, co-simulation" in done.stdout and "unknown value reference 14" in done.stdout
     assert "cmmvib: error:" in done.stderr and "1 problem(s)" in done.stderr
+
+
+def test_an_override_on_a_scaled_variable_is_checked_in_the_runners_unit_as_run_does(tmp_path):
+    # arm_extension is declared 0..1; in percent (scale 100 from the FMU value) 50 is half way
+    text = SMALL + ("plant:\n  mapping:\n    arm_extension: {variable: arm_extension, scale: 100}\n"
+                    "events:\n  - {time: 0.3, variable: plant.arm_extension, action: override, value: 50}\n")
+    scenario = write_scenario(tmp_path, text)
+    from cmmvib.cosim.scenario import load_scenario
+
+    load_scenario(scenario)  # what run accepts
+    result = run_cli("fmus", "validate", ensure_built("CmmPlant"), "--scenario", scenario, "--trial-steps", "0")
+    assert result.exit_code == 0, result.output
+    assert "no problems" in result.output
+    # a value the FMU's range refuses after the conversion is still refused, by both
+    bad = write_scenario(tmp_path, text.replace("value: 50}", "value: 150}").replace("scale: 100}", "scale: 1.0}"),
+                         "bad.yaml")
+    result = run_cli("fmus", "validate", ensure_built("CmmPlant"), "--scenario", bad, "--trial-steps", "0")
+    assert result.exit_code == 5 and "key 'events[0].value'" in result.output
+    assert "the FMU declares it at most 1, got 150.0" in result.output
