@@ -566,7 +566,7 @@ def fmu_slave_for(spec, name, path, parameters):
 
     An :class:`~cmmvib.cosim.isolation.IsolatedSlave` when ``spec.isolate``, else the
     in-process FMU slave; wrapped in a :class:`ScaledSlave` when a mapped role has a
-    ``scale`` or ``offset``.
+    ``scale`` or ``offset`` (a scale of 1 only labels the variable with the role's unit).
 
     Parameters
     ----------
@@ -589,9 +589,11 @@ def fmu_slave_for(spec, name, path, parameters):
     else:
         inner = make_fmu_slave(name, path, parameters)
     units = ROLE_UNITS.get(spec.role, {})
+    # Every entry that gives a scale or an offset: its values are in the role's unit, also
+    # with scale 1 (relabelled, not converted: such a port costs nothing more).
     conversions = {
         entry.variable: (1.0 if entry.scale is None else entry.scale, entry.offset, units.get(role, ""))
         for role, entry in (spec.role_mappings or {}).items()
-        if entry.variable is not None and entry.converts
+        if entry.variable is not None and (entry.scale is not None or entry.converts)
     }
     return ScaledSlave(inner, conversions) if conversions else inner

@@ -394,3 +394,24 @@ def test_what_an_fmi3_parameter_cannot_take_is_refused_when_the_file_loads(tmp_p
         load_scenario(write_scenario(tmp_path, text))
     assert info.value.key == f"plant.parameters.{parameter}"
     assert expected in str(info.value)
+
+
+def test_an_explicit_scale_of_one_logs_the_variable_in_the_roles_unit(tmp_path):
+    # an FMU whose accelerometer says 'volt' (a name the role's 'V' is not): scale 1.0 says the
+    # values are the role's volts, so the log must say V, as for any other scale
+    from cmmvib.fmus.build import ensure_built
+    from support.thirdparty import edited_fmu
+
+    fmu = edited_fmu(ensure_built("CmmPlant"), tmp_path / "volt.fmu", ('      description="Accelerometer signal '
+                     'after the anti-alias low-pass, with offset and noise">\n      <Real unit="V"/>',
+                     '      description="Accelerometer signal after the anti-alias low-pass, with offset and '
+                     'noise">\n      <Real unit="volt"/>'),
+                     ("<UnitDefinitions>", '<UnitDefinitions>\n    <Unit name="volt"/>'))
+    plain = SMALL + f"plant:\n  fmu: {fmu}\n"
+    with pytest.raises(ScenarioError, match="its unit is 'volt', the role needs 'V'"):
+        load_scenario(write_scenario(tmp_path, plain))
+    scenario = load_scenario(write_scenario(
+        tmp_path, plain + "  mapping:\n    accelerometer: {variable: accelerometer, scale: 1.0}\n"))
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    assert log.units["plant.accelerometer"] == "V"
+    assert log.units["plant.motor_speed"] == "rad/s"  # the others as the FMU declares them
