@@ -219,7 +219,7 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     OutputError
         The log cannot be written (a full disk, a read-only folder).
     RunInterrupted
-        Ctrl-C; the log is kept.
+        Ctrl-C; the log is kept, and the message gives the time of its last point.
     """
     log_path = logger = None
     if log:
@@ -244,8 +244,8 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     try:
         master.run(0, stop_ns, progress=progress)
     except KeyboardInterrupt:
-        error = RunInterrupted(
-            f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{_kept(logger)}")
+        error = RunInterrupted(f"case '{case.name}' interrupted at {_interrupted_at(master, logger)}"
+                               f"{_kept(logger)}")
     except SlaveError as exc:
         error = SlaveError(f"case '{case.name}': {exc}{_kept(logger)}", slave=exc.slave, time=exc.time,
                            causes=exc.causes)
@@ -280,6 +280,13 @@ def _remove_earlier(path, what, consequence):
     except OSError as exc:
         raise OutputError(path, f"{exc.strerror or exc}; {consequence}, and what is there is an earlier "
                                 "run's, not this run's", option=what) from None
+
+
+def _interrupted_at(master, logger):
+    """When a run was interrupted: the time of the last point in its log, else the master's."""
+    if logger is not None and logger.last_time_ns is not None and logger.write_error is None:
+        return f"t = {logger.last_time_ns * 1e-9:.5f} s (the last point logged)"
+    return f"t = {master.time_ns * 1e-9:.5f} s"
 
 
 def _kept(logger, said=False):

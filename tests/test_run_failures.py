@@ -30,8 +30,22 @@ class Exploding(PassThrough):
             raise self.error
 
 
+class InterruptedEarly(PassThrough):
+    """Ctrl-C while its command at ``at_s`` is computed: before any slave is logged at ``at_s``."""
+
+    def __init__(self, name, context, at_s):
+        super().__init__(name, context)
+        self.at_ns = int(round(at_s * 1e9))
+
+    def command(self, sample):
+        if sample.time_ns >= self.at_ns:
+            raise KeyboardInterrupt
+        return super().command(sample)
+
+
 register_case("test_exploding", lambda name, p, c: Exploding(name, c, p["at"], RuntimeError("boom")))
 register_case("test_interrupted", lambda name, p, c: Exploding(name, c, p["at"], KeyboardInterrupt()))
+register_case("test_interrupted_early", lambda name, p, c: InterruptedEarly(name, c, p["at"]))
 
 
 def _run(tmp_path, extra):
@@ -79,10 +93,20 @@ def test_python_slave_exception_stops_the_run_with_a_readable_log(tmp_path):
 def test_ctrl_c_keeps_the_log_and_exits_130(tmp_path):
     result, out = _run(tmp_path, "cases:\n  - {name: stop, type: test_interrupted, parameters: {at: 0.2}}\n")
     assert result.exit_code == 130
-    assert "case 'stop' interrupted at t = 0.2000 s" in result.output
+    assert "case 'stop' interrupted at t = 0.20000 s (the last point logged)" in result.output
     status = _check_log(out / "stop.mcap", 0.2)
     assert status["error"] == ("KeyboardInterrupt: the run was interrupted (Ctrl-C); the log holds every "
                                "point up to then")
+
+
+def test_the_ctrl_c_message_gives_the_time_of_the_last_point_logged(tmp_path):
+    # interrupted at 0.2 s before the point was observed: the log ends a fine step earlier
+    result, out = _run(tmp_path, "cases:\n  - {name: stop, type: test_interrupted_early, parameters: {at: 0.2}}\n")
+    assert result.exit_code == 130
+    log = read_log(out / "stop.mcap")
+    last = max(t[-1] for t, _ in log.signals.values())
+    assert last == pytest.approx(0.2 - 0.00025, abs=1e-12)
+    assert f"case 'stop' interrupted at t = {last:.5f} s (the last point logged)" in result.output
 
 
 def test_every_case_is_checked_before_the_first_runs(tmp_path):
