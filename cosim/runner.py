@@ -442,9 +442,9 @@ def write_j_table_after_failure(result, out_dir, error):
     except OutputError as table_error:
         names = ", ".join(case.name for case in result.cases)
         text = f"the J(s) table of the case(s) that finished ({names}) was not written: {table_error}"
-        if isinstance(error, CmmvibError) and error.args and isinstance(error.args[0], str):
-            error.args = (f"{error.args[0]}; {text}",) + error.args[1:]
-        else:
+        if isinstance(error, CmmvibError):
+            error.add_context(suffix=f"; {text}")
+        else:  # Ctrl-C between cases, or a bug: its traceback shows the note
             error.add_note(text)
 
 
