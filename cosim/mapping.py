@@ -20,10 +20,13 @@ way: ``fmu_value = (value - offset) / scale``). This module
   (:func:`check_mapping`): the variable exists, is real-valued, has the role's
   causality, and its declared unit is the role's unit unless a ``scale`` is given
   (units are compared by name and, where the FMU defines them, by their SI base
-  units; a unit the FMU does not declare is not checked);
+  units; a unit the FMU does not declare is not checked), and that no variable plays
+  two roles (an input takes one connection; an output is converted and logged once,
+  in one role's unit);
 * checks parameters set by name (:func:`check_parameters`): each exists, is a
   parameter (or an input, whose start value it sets), is not a constant and has a
-  type the runner can set (real, integer, boolean);
+  type the runner can set (Real, Float64; Integer, Int8 ... UInt64; Boolean), and its
+  value suits that type and the declared range;
 * converts values at run time (:class:`ScaledSlave`), a wrapper around any slave that
   exposes the FMU's variables under their own names with the mapped ones in the
   runner's units.
@@ -38,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cmmvib.cosim.fmu_slave import INTEGER_RANGES
 from cmmvib.cosim.slave import RealPort, Slave, Variable
 
 __all__ = [
@@ -51,6 +55,7 @@ __all__ = [
     "check_mapping",
     "check_parameters",
     "check_event_targets",
+    "converted_variables",
     "ScaledSlave",
     "fmu_slave_for",
 ]
@@ -88,7 +93,8 @@ ROLE_BASE_UNITS = {
 
 #: Real types the FMU slaves exchange (FMI 3.0 Float32 variables are not exchanged).
 _REAL_TYPES = ("Real", "Float64")
-_INTEGER_TYPES = ("Integer", "Int32", "Int64", "Int16", "Int8", "UInt32", "UInt16", "UInt8", "UInt64")
+#: The integer types the FMU slaves set by name (one table: cosim/fmu_slave.py).
+_INTEGER_TYPES = tuple(INTEGER_RANGES)
 _SETTABLE_TYPES = _REAL_TYPES + _INTEGER_TYPES + ("Boolean",)
 
 
@@ -183,7 +189,8 @@ def variable_unit(variable):
 
 
 def _a(word):
-    return ("an " if str(word)[:1] in "aeiou" else "a ") + str(word)
+    # "an Int8", "an input", "a UInt8" (said "you-int")
+    return ("an " if str(word)[:1] in "aeiouAEIO" else "a ") + str(word)
 
 
 def _base_unit(model_description, name):
@@ -234,7 +241,8 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping, unmap
     Returns
     -------
     list of MappingProblem
-        Empty when the FMU can play the role.
+        Empty when the FMU can play the role: the problems of each role's variable, then
+        one for each variable two roles would share.
     """
     problems = []
     variables = {v.name: v for v in model_description.modelVariables}
@@ -267,13 +275,48 @@ def check_mapping(model_description, fmu_name, slave_role, roles, mapping, unmap
         if not is_real(variable):
             problems.append(MappingProblem(
                 key, f"role '{role}' needs a real variable (FMI 2.0 Real or FMI 3.0 Float64), but "
-                     f"'{name}' of the FMU '{fmu_name}' is {_a(variable.type)}"))
+                     f"'{name}' of the FMU '{fmu_name}' is {_a(variable.type)}"
+                     + ("; 32-bit reals are not exchanged: export it as Float64" if variable.type == "Float32"
+                        else "")))
             continue
         if entry.scale is None and role in units:
             unit_problem = _unit_problem(model_description, variable_unit(variable), units[role])
             if unit_problem:
                 problems.append(MappingProblem(
                     key, f"'{name}' of the FMU '{fmu_name}' for role '{role}': {unit_problem}"))
+    return problems + _shared_variables(fmu_name, slave_role, roles, mapping, unmapped)
+
+
+def _shared_variables(fmu_name, slave_role, roles, mapping, unmapped=()):
+    """Problems for FMU variables that play more than one role (part of :func:`check_mapping`).
+
+    Two input roles on one variable would be two connections into one input; two output
+    roles would share one conversion (the slave converts and logs a variable once, in
+    one role's unit), so one of them would get the other's scale. Neither can be run
+    correctly, so both are refused before anything is built.
+
+    Returns one :class:`MappingProblem` per shared variable, keyed at the last role
+    (in ``roles`` order) the scenario maps to it; a role in ``unmapped`` takes the
+    variable of its own name, which the message says.
+    """
+    players = {}
+    for role in roles:
+        entry = mapping.get(role, RoleMapping(role))
+        if entry.variable is not None:
+            players.setdefault(entry.variable, []).append(role)
+    problems = []
+    for variable, shared in players.items():
+        if len(shared) < 2:
+            continue
+        mapped = [role for role in shared if role not in unmapped]
+        key_role = (mapped or shared)[-1]
+        named = ", ".join(f"'{role}'" + (" (not mapped: its own name)" if role in unmapped else "")
+                          for role in shared)
+        problems.append(MappingProblem(
+            (slave_role, "mapping", key_role),
+            f"roles {named} map to one variable, '{variable}' of the FMU '{fmu_name}': a variable plays one role "
+            "only (an input takes one connection; an output is converted and logged once, in one "
+            "role's unit); map each role to a variable of its own (an optional role to null)"))
     return problems
 
 
@@ -312,9 +355,10 @@ def check_parameters(model_description, fmu_name, slave_role, parameters):
             problems.append(MappingProblem(
                 path, f"'{key}' of the FMU '{fmu_name}' is a constant: it cannot be set"))
         elif variable.type not in _SETTABLE_TYPES:
+            unsupported = " (FMI 3.0 Float32 is not supported)" if variable.type == "Float32" else ""
             problems.append(MappingProblem(
-                path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}; only real, integer "
-                      "and boolean parameters can be set"))
+                path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}: cmmvib sets parameters of "
+                      "type Real, Float64, Integer, Int8 to Int64, UInt8 to UInt64 and Boolean" + unsupported))
         else:
             problem = _value_problem(variable, parameters[key])
             if problem:
@@ -330,8 +374,12 @@ def _value_problem(variable, value):
         return f"expects a number, got {value!r}"
     if not math.isfinite(value):
         return f"expects a finite number, got {value!r}"
-    if variable.type in _INTEGER_TYPES and value != int(value):
-        return f"is an integer, got {value!r}"
+    if variable.type in _INTEGER_TYPES:
+        if value != int(value):
+            return f"is an integer, got {value!r}"
+        low, high = INTEGER_RANGES[variable.type]
+        if not low <= int(value) <= high:
+            return f"is {_a(variable.type)}, from {low} to {high}, got {value!r}"
     for bound, text, fails in (("min", "at least", lambda b: value < b), ("max", "at most", lambda b: value > b)):
         limit = getattr(variable, bound, None)
         try:
@@ -341,6 +389,12 @@ def _value_problem(variable, value):
         if limit is not None and fails(limit):
             return f"the FMU declares it {text} {limit:g}, got {value!r}"
     return ""
+
+
+def converted_variables(mapping):
+    """The FMU variables whose values a role's scale or offset converts (``mapping``: role
+    -> :class:`RoleMapping`): where an override is in the runner's unit, not the FMU's."""
+    return {entry.variable for entry in mapping.values() if entry.variable is not None and entry.converts}
 
 
 def check_event_targets(model_description, fmu_name, slave_role, events, converted=()):
@@ -463,6 +517,9 @@ class ScaledSlave(Slave):
             raise AttributeError(name)
         return getattr(self.inner, name)
 
+    def assumed_dependencies(self):
+        return self.inner.assumed_dependencies()
+
     def real_port(self, indices, values=None):
         indices = np.asarray(indices, dtype=np.intp)
         if not (self._scale[indices] != 1.0).any() and not (self._offset[indices] != 0.0).any():
@@ -509,7 +566,7 @@ def fmu_slave_for(spec, name, path, parameters):
 
     An :class:`~cmmvib.cosim.isolation.IsolatedSlave` when ``spec.isolate``, else the
     in-process FMU slave; wrapped in a :class:`ScaledSlave` when a mapped role has a
-    ``scale`` or ``offset``.
+    ``scale`` or ``offset`` (a scale of 1 only labels the variable with the role's unit).
 
     Parameters
     ----------
@@ -532,9 +589,11 @@ def fmu_slave_for(spec, name, path, parameters):
     else:
         inner = make_fmu_slave(name, path, parameters)
     units = ROLE_UNITS.get(spec.role, {})
+    # Every entry that gives a scale or an offset: its values are in the role's unit, also
+    # with scale 1 (relabelled, not converted: such a port costs nothing more).
     conversions = {
         entry.variable: (1.0 if entry.scale is None else entry.scale, entry.offset, units.get(role, ""))
         for role, entry in (spec.role_mappings or {}).items()
-        if entry.variable is not None and entry.converts
+        if entry.variable is not None and (entry.scale is not None or entry.converts)
     }
     return ScaledSlave(inner, conversions) if conversions else inner

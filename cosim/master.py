@@ -40,8 +40,10 @@ the frames in a buffer of its own (:meth:`Observer.sink`), and without a C compi
 
 A slave that raises is marked broken; the other due slaves still run their phase, the
 failures of the point are collected, and one :class:`~cmmvib.cosim.errors.SlaveError`
-is raised naming every failing slave and the time. ``end()`` is called on every slave
-and observers are finished in every case.
+is raised naming every failing slave and the time. An observer that raises (the MCAP
+logger on a full disk) is not a failing slave: its error ends the run as it is, in
+the Python loop as in the C loop. ``end()`` is called on every slave and observers are
+finished in every case.
 """
 
 import math
@@ -61,6 +63,8 @@ __all__ = [
 
 #: The actions an event can take on a variable.
 EVENT_ACTIONS = ("override", "bias", "reset")
+#: The phase of a point in which the observers see the due slaves (module docstring).
+_OBSERVE = 4
 
 
 @dataclass(frozen=True)
@@ -302,15 +306,77 @@ class Master:
         while len(order) < count:
             ready = [n for n in range(count) if n not in placed and before[n] <= placed]
             if not ready:
-                loop = [self.slaves[n].name for n in range(count) if n not in placed]
-                raise ScenarioError(
-                    "the connections form an algebraic loop (direct feedthrough in a cycle) "
-                    f"between slaves {', '.join(loop)}; break it with a slave whose outputs "
-                    "do not depend directly on its inputs"
-                )
+                raise ScenarioError(self._loop_message([n for n in range(count) if n not in placed]))
             order.append(ready[0])
             placed.add(ready[0])
         return order
+
+    def _feedthrough_cycle(self, numbers):
+        """The shortest cycle of direct feedthrough among slaves ``numbers``, as a list of
+        ``(connection, output)``: each connection into an input on which ``output`` of
+        the target slave depends directly (the next connection's source); None if the
+        slaves only form a cycle as wholes (an input feeds some output, not the next one)."""
+        inside = set(numbers)
+        # From an output: the connections it feeds, each with the outputs of its target
+        # that depend directly on the input it sets.
+        successors = {}
+        for c in self.connections:
+            source, target = self._by_name[c.source_slave], self._by_name[c.target_slave]
+            if source in inside and target in inside:
+                outputs = [v.name for v in self.slaves[target].variables
+                           if v.causality == "output" and c.target_variable in v.depends_on]
+                successors.setdefault((source, c.source_variable), []).extend(
+                    (c, (target, name)) for name in outputs)
+        best = None
+        for start in successors:  # breadth first from each output: the shortest way back
+            queue, seen = [(start, [])], {start}
+            for node, path in queue:  # (the queue grows as it is read)
+                if best is not None and len(path) + 1 >= len(best):
+                    break
+                for connection, following in successors.get(node, ()):
+                    step = path + [(connection, following[1])]
+                    if following == start:
+                        best = step
+                        break
+                    if following not in seen:
+                        seen.add(following)
+                        queue.append((following, step))
+        return best
+
+    def _loop_message(self, numbers):
+        """The ScenarioError text of an algebraic loop among slaves ``numbers``: the
+        connections and variables of the loop, and what to do."""
+        names = ", ".join(self.slaves[n].name for n in numbers)
+        cycle = self._feedthrough_cycle(numbers)
+        text = f"the connections form an algebraic loop (direct feedthrough in a cycle) between slaves {names}"
+        assumed = {}  # slave name -> its outputs in the loop whose dependencies are assumed
+        if cycle is None:
+            links = [f"{c.source_slave}.{c.source_variable} -> {c.target_slave}.{c.target_variable}"
+                     for c in self.connections
+                     if self._by_name[c.source_slave] in numbers and self._by_name[c.target_slave] in numbers
+                     and c.target_variable in self.slaves[self._by_name[c.target_slave]].feedthrough_inputs()]
+            text += f" (connections into inputs with direct feedthrough: {', '.join(links)})"
+        else:
+            hops = []
+            for connection, output in cycle:
+                target = self.slave(connection.target_slave)
+                undeclared = output in target.assumed_dependencies()
+                if undeclared:
+                    assumed.setdefault(target.name, []).append(output)
+                hops.append(f"{connection.source_slave}.{connection.source_variable} -> "
+                            f"{connection.target_slave}.{connection.target_variable}, on which "
+                            f"{target.name}.{output} depends directly"
+                            + (" (not declared: assumed)" if undeclared else ""))
+            text += ": " + "; ".join(hops)
+        if not assumed:
+            return text + "; break it with a slave whose outputs do not depend directly on its inputs"
+        for name, outputs in assumed.items():
+            every = self.slave(name).assumed_dependencies()
+            text += (f". The FMU of '{name}' declares no dependencies for its output(s) {', '.join(every)} "
+                     "in its ModelStructure, and FMI then takes each to depend directly on every input")
+        return text + (": declare the dependencies each output has, dependencies=\"\" for one without direct "
+                       "feedthrough (on its Unknown (FMI 2.0) or Output (FMI 3.0) element; pythonfmu 0.7 "
+                       "writes none: see docs/third_party_fmus.md, 'Output dependencies')")
 
     # -- running ---------------------------------------------------------------------------
     def _prepare(self, start_time_ns):
@@ -457,7 +523,7 @@ class Master:
         for slot in range(period):
             due = [k for k in self._order if slot % self.decimation[k] == 0]
             plan, info, native = [], [], []
-            for phase, names in ((2, ("early", "read")), (3, ("late",)), (4, ("observe",)),
+            for phase, names in ((2, ("early", "read")), (3, ("late",)), (_OBSERVE, ("observe",)),
                                  (5, ("step",))):
                 for k in due:
                     for name in names:
@@ -610,7 +676,7 @@ class Master:
                     steps = min(steps, -n % progress_every + 1)
                 try:
                     done, failure = native.run(n, steps)
-                except KeyboardInterrupt:  # after the call: its points were made
+                except BaseException:  # Ctrl-C, an observer's error: its points were made
                     self.time_ns = start_time_ns + (n + max(native.done - 1, 0)) * base
                     raise
                 if failure is not None:
@@ -630,6 +696,8 @@ class Master:
                     op(time_ns)
             except Exception as exc:  # noqa: BLE001 - collected, raised below
                 position = next(i for i, candidate in enumerate(plan) if candidate is op)
+                if infos[slot][position][1] == _OBSERVE:
+                    raise  # an observer's own error (a full disk), not a slave's: as the C loop
                 raise self._fail(self._collect(plan, infos[slot], position, exc, time_ns), time_ns) from None
             if progress is not None and n % progress_every == 0:
                 progress(n / total)

@@ -7,14 +7,18 @@ writes ``<out>/<case>.mcap``; :func:`run_scenario` then writes ``j_table.json`` 
 ``j_table.md``.
 """
 
+import contextlib
 import json
+import os
 import pathlib
 import platform
+import tempfile
 import time
 from dataclasses import dataclass, field
 
 from cmmvib.cosim.cases import CaseContext, build_case
-from cmmvib.cosim.errors import CmmvibError, OutputError, RunInterrupted, ScenarioError, SlaveError
+from cmmvib.cosim.errors import (BuildError, CmmvibError, FmuError, OutputError, RunInterrupted, ScenarioError,
+                                 SlaveError)
 from cmmvib.cosim.mapping import fmu_slave_for
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.master import Event, Master
@@ -23,7 +27,7 @@ from cmmvib.cosim.metrics import EVENT_LABELS, improvement_percent, metrics_from
 from cmmvib.cosim.motion import MotionSlave
 
 __all__ = ["CaseResult", "ScenarioResult", "build_master", "run_case", "run_scenario",
-           "write_j_table", "format_j_table"]
+           "write_j_table", "write_j_table_after_failure", "format_j_table"]
 
 
 @dataclass
@@ -208,44 +212,98 @@ def run_case(scenario, case, out_dir=None, progress=None, log=True, observers=()
     Raises
     ------
     SlaveError, FmuError
-        A slave failed; the log up to the failure is finalised and named in the message.
+        A slave failed; the message names the case and says whether this run's log exists
+        (a failure before the first point leaves none: an earlier run's log of the case is
+        removed when the case starts) and what it holds: the log up to the failure,
+        finalised, or after a failed write what was written before.
+    OutputError
+        The log cannot be written (a full disk, a read-only folder).
     RunInterrupted
-        Ctrl-C; the log is kept.
+        Ctrl-C; the log is kept, and the message gives the time of its last point.
     """
-    master = build_master(scenario, case)
-    log_path = None
+    log_path = logger = None
     if log:
         out_dir = pathlib.Path(out_dir)
         OutputError.make_folder(out_dir, option="the output folder")
         log_path = out_dir / f"{case.name}.mcap"
-        master.add_observer(McapLogger(log_path, _run_metadata(scenario, case, master),
-                                       scenario.log_block_steps, scenario.log_encoding))
+        _remove_earlier(log_path, f"the log of case '{case.name}'", f"case '{case.name}' was not run")
+    no_log = "; no log of this run was written (the case failed before its first point)" if log else ""
+    try:
+        master = build_master(scenario, case)
+    except (FmuError, BuildError) as exc:  # (a ScenarioError names its file, line and key)
+        raise exc.add_context(f"case '{case.name}': ", no_log)
+    if log:
+        logger = McapLogger(log_path, _run_metadata(scenario, case, master), scenario.log_block_steps,
+                            scenario.log_encoding)
+        master.add_observer(logger)
     for observer in observers:
         master.add_observer(observer)
     stop_ns = scenario.stop_time_ns()
     start = time.perf_counter()
-    kept = f"; the log up to then is in {log_path}" if log_path else ""
     error = None
     try:
         master.run(0, stop_ns, progress=progress)
     except KeyboardInterrupt:
-        error = RunInterrupted(
-            f"case '{case.name}' interrupted at t = {master.time_ns * 1e-9:.4f} s{kept}")
+        error = RunInterrupted(f"case '{case.name}' interrupted at {_interrupted_at(master, logger)}"
+                               f"{_kept(logger)}")
     except SlaveError as exc:
-        error = SlaveError(f"case '{case.name}': {exc}{kept}", slave=exc.slave, time=exc.time,
+        error = SlaveError(f"case '{case.name}': {exc}{_kept(logger)}", slave=exc.slave, time=exc.time,
                            causes=exc.causes)
         error.__cause__ = exc
-    except CmmvibError:
-        raise
-    except OSError as exc:  # the log's disk (full, gone): what was written is kept
-        error = OutputError(log_path, f"{exc.strerror or exc} at t = {master.time_ns * 1e-9:.4f} s"
-                            f"{kept}", option="the log")
+    except CmmvibError as exc:  # before the first point: an FMU that cannot start, a loop
+        error = exc.add_context(f"case '{case.name}': ", _kept(logger))
+    except OSError as exc:
+        if logger is not None and exc is logger.write_error:  # the log's disk (full, gone, read-only)
+            when = f" at t = {master.time_ns * 1e-9:.4f} s" if logger.started else ""
+            error = OutputError(log_path, f"{exc.strerror or exc}{when}{_kept(logger, said=True)}",
+                                option=f"the log of case '{case.name}'")
+        elif exc.filename:
+            error = OutputError(exc.filename, f"{exc.strerror or exc} (case '{case.name}', at t = "
+                                f"{master.time_ns * 1e-9:.4f} s){_kept(logger)}")
+        else:
+            raise
+        error.__cause__ = exc
     if error is not None:
-        error.log_path = log_path  # (what compare may report: only a log this run wrote)
+        # what compare may report: only a log this run wrote
+        error.log_path = log_path if logger is not None and logger.started else None
         raise error
     wall = time.perf_counter() - start
     metrics = metrics_from_log(read_log(log_path)) if log_path else None
     return CaseResult(case.name, case.type, log_path, metrics, stop_ns * 1e-9, wall)
+
+
+def _remove_earlier(path, what, consequence):
+    """Remove ``path``, an earlier run's output that this run replaces, so that a failure
+    never leaves it to pass for this run's; an OutputError naming it if it cannot be."""
+    try:
+        path.unlink(missing_ok=True)
+    except OSError as exc:
+        raise OutputError(path, f"{exc.strerror or exc}; {consequence}, and what is there is an earlier "
+                                "run's, not this run's", option=what) from None
+
+
+def _interrupted_at(master, logger):
+    """When a run was interrupted: the time of the last point in its log, else the master's."""
+    if logger is not None and logger.last_time_ns is not None and logger.write_error is None:
+        return f"t = {logger.last_time_ns * 1e-9:.5f} s (the last point logged)"
+    return f"t = {master.time_ns * 1e-9:.5f} s"
+
+
+def _kept(logger, said=False):
+    """What the error of a failed case says about its log (nothing without one).
+
+    ``said``: the error is the log's own write error, which it already names.
+    """
+    if logger is None:
+        return ""
+    failure = logger.write_error
+    if not logger.started:
+        return "; no log of this run was written" + ("" if said else " (the case failed before its first point)")
+    if failure is None:
+        return f"; the log up to then is in {logger.path}"
+    why = "" if said else f" a write failed ({failure.strerror or failure})"
+    return (f"; the log in {logger.path} holds what was written before{why}, up to its last complete "
+            "chunk, without the summary a plain MCAP reader needs (read_log and cmmvib report read it)")
 
 
 def _signal_text(cases):
@@ -335,10 +393,59 @@ def write_j_table(result, out_dir):
         "improvement_percent": {c.name: _improvements(first, c.metrics.j_by_label()) for c in cases[1:]},
     }
     json_path, md_path = out_dir / "j_table.json", out_dir / "j_table.md"
-    json_path.write_text(json.dumps(data, indent=2) + "\n")
-    md_path.write_text(format_j_table(result))
+    _write_atomically({json_path: json.dumps(data, indent=2) + "\n", md_path: format_j_table(result)})
     result.table_json, result.table_md = json_path, md_path
     return json_path, md_path
+
+
+def _write_atomically(texts):
+    """Write each ``path: text`` so that no file is ever left truncated.
+
+    Every text goes to a temporary file beside its path first; only when all are
+    written are they moved into place (``os.replace``), so a failure (a full disk)
+    leaves each path as it was. Raises :class:`OutputError` naming the path whose
+    write failed.
+    """
+    temporary = {}
+    try:
+        for path, text in texts.items():
+            try:
+                handle, temporary[path] = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
+                                                           dir=path.parent)
+                with open(handle, "w", encoding="utf-8") as file:
+                    file.write(text)
+            except OSError as exc:
+                raise OutputError.from_os_error(path, exc, option="the J(s) table") from None
+        for path, temp in list(temporary.items()):
+            try:
+                os.replace(temp, path)
+            except OSError as exc:
+                raise OutputError.from_os_error(path, exc, option="the J(s) table") from None
+            del temporary[path]
+    finally:
+        for temp in temporary.values():
+            with contextlib.suppress(OSError):
+                os.unlink(temp)
+
+
+def write_j_table_after_failure(result, out_dir, error):
+    """Write the table of the cases that finished before ``error`` ended the run.
+
+    The run's error stays the one to report: a table that cannot be written (an
+    :class:`OutputError`, the same full disk say) is added to its message, never raised
+    in its place. Nothing is written when no case finished.
+    """
+    if not result.cases:
+        return
+    try:
+        write_j_table(result, out_dir)
+    except OutputError as table_error:
+        names = ", ".join(case.name for case in result.cases)
+        text = f"the J(s) table of the case(s) that finished ({names}) was not written: {table_error}"
+        if isinstance(error, CmmvibError):
+            error.add_context(suffix=f"; {text}")
+        else:  # Ctrl-C between cases, or a bug: its traceback shows the note
+            error.add_note(text)
 
 
 def _build_controller(scenario, case):
@@ -385,7 +492,11 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
     ScenarioError
         An unknown case name, a case that cannot be built (checked for all before the
         first runs), or an event that would never take effect. On any failure after a
-        case has finished, the table of the finished cases is written first.
+        case has finished, the table of the finished cases is written first (if that
+        fails too, the run's error says so: see :func:`write_j_table_after_failure`).
+    OutputError
+        A log or a table cannot be written (the tables are written atomically: a failure
+        leaves no truncated table).
     """
     scenario.check_events_act()
     cases = scenario.cases
@@ -397,6 +508,9 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
                                     f"{', '.join(known)}", file=scenario.path, key="cases")
         cases = [c for c in cases if c.name in set(case_names)]
     check_cases(scenario, cases)
+    OutputError.make_folder(out_dir, option="the output folder")
+    for name in ("j_table.json", "j_table.md"):  # this run's tables replace them, or none does
+        _remove_earlier(pathlib.Path(out_dir) / name, "the J(s) table", "nothing was run")
     result = ScenarioResult(scenario)
     try:
         for case in cases:
@@ -405,9 +519,8 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
             else:
                 with progress_factory(case.name) as progress:
                     result.cases.append(run_case(scenario, case, out_dir, progress=progress))
-    except BaseException:
-        if result.cases:  # the cases that finished keep their table
-            write_j_table(result, out_dir)
+    except BaseException as exc:
+        write_j_table_after_failure(result, out_dir, exc)  # the cases that finished keep their table
         raise
     write_j_table(result, out_dir)
     return result

@@ -19,7 +19,7 @@ import yaml
 
 from cmmvib.cosim.errors import ScenarioError, decode_utf8
 from cmmvib.cosim.mapping import (RoleMapping, check_event_targets, check_mapping, check_parameters,
-                                   parse_mapping_entry)
+                                   converted_variables, parse_mapping_entry)
 from cmmvib.cosim.master import EVENT_ACTIONS
 from cmmvib.cosim.motion import DEFAULT_SPEED_PER_VOLT, Move, MotionProgram
 
@@ -305,11 +305,12 @@ class _Checker:
                 self.error(path, f"missing required key '{key}'")
         return value
 
-    def number(self, value, path, *, minimum=None, positive=False, integer=False, maximum=None):
+    def number(self, value, path, *, minimum=None, positive=False, integer=False, maximum=None,
+               expected="a number"):
         if isinstance(value, str) and _FLOAT.fullmatch(value.strip()):
             value = float(value)  # a quoted "1e5" (unquoted, _Loader reads it as a number)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.error(path, f"expected a number, got {type(value).__name__} {value!r}")
+            self.error(path, f"expected {expected}, got {type(value).__name__} {value!r}")
         if not math.isfinite(value):
             self.error(path, f"expected a finite number, got {value!r}")
         if integer and int(value) != value:
@@ -356,17 +357,29 @@ def _slave_spec(check, data, role, roles, base_dir):
         if isinstance(entry, str):
             check.error(path + ("mapping", name), entry)
         full[name], entries[name] = entry.variable, entry
+    unmapped = frozenset(name for name in roles if name not in mapping)
+    taken = {entry.variable for name, entry in entries.items() if name not in unmapped}
+    for name, (_, required) in roles.items():
+        # An optional role left unmapped is served by the variable of its name only if that
+        # variable can serve it: not when another role plays it.
+        if required is None and name in unmapped and entries[name].variable in taken:
+            full[name], entries[name] = None, RoleMapping(None)
     isolate = data.get("isolate", DEFAULTS["slave"]["isolate"])
     if not isinstance(isolate, bool):
         check.error(path + ("isolate",), f"expected true or false, got {isolate!r}")
     timeout = check.number(data.get("step_timeout", DEFAULTS["slave"]["step_timeout"]),
                            path + ("step_timeout",), positive=True)
-    parameters = check.mapping(data.get("parameters"), path + ("parameters",),
-                               set(data.get("parameters") or {}))
-    for key, value in parameters.items():
-        check.number(value, path + ("parameters", key))
+    parameters = dict(check.mapping(data.get("parameters"), path + ("parameters",),
+                                    set(data.get("parameters") or {})))
+    for key, value in list(parameters.items()):
+        # true/false is a Boolean parameter's value; whether each value suits its variable's
+        # type (number, integer, boolean) and range is checked against the FMU (_check_fmu)
+        if not isinstance(value, bool):
+            number = check.number(value, path + ("parameters", key),
+                                  expected="a number (or true/false for a Boolean parameter)")
+            parameters[key] = value if isinstance(value, (int, float)) else number
     return SlaveSpec(role, fmu_path, full, dict(parameters), entries, isolate, timeout, fmi_version, interface,
-                     frozenset(name for name in roles if name not in mapping))
+                     unmapped)
 
 
 def _builtin_variant(check, data, role, fmu):
@@ -411,8 +424,7 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
             entries[role] = spec.role_mappings[role] = RoleMapping(None)
     problems = check_mapping(md, fmu_path.name, spec.role, roles, entries, spec.unmapped)
     problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
-    converted = {m.variable for m in entries.values() if m.variable is not None and m.converts}
-    problems += check_event_targets(md, fmu_path.name, spec.role, events, converted)
+    problems += check_event_targets(md, fmu_path.name, spec.role, events, converted_variables(entries))
     if problems:
         check.error(problems[0].key, problems[0].message)
 

@@ -13,12 +13,40 @@ from cmmvib.cosim.scenario import load_scenario
 from cmmvib.cosim.slave import PythonSlave, Variable
 
 from support.pythonfmu_plant import VENDOR_MAPPING_YAML, build_vendor_plant
-from support.thirdparty import SMALL, write_scenario
+from support.thirdparty import SMALL, run_cli, write_scenario
 
 
 @pytest.fixture(scope="module")
 def vendor_fmu(tmp_path_factory):
     return build_vendor_plant(tmp_path_factory.mktemp("vendor"))
+
+
+@pytest.fixture(scope="module")
+def switch_fmu(tmp_path_factory):
+    """The vendor plant with a Boolean parameter ``offset_on`` (true: the accelerometer
+    carries ``offset_mV``, false: it does not), exported with pythonfmu."""
+    import subprocess
+    import sys
+
+    from support.pythonfmu_plant import SCRIPT
+
+    edits = [("class VendorPlant(", "class SwitchPlant("),
+             ("from pythonfmu import Fmi2Causality,", "from pythonfmu import Boolean, Fmi2Causality,"),
+             ("        self.state = [0.0] * 8", "        self.offset_on = True\n"
+              "        self.register_variable(Boolean('offset_on', causality=Fmi2Causality.parameter,\n"
+              "                                       variability=Fmi2Variability.fixed))\n"
+              "        self.state = [0.0] * 8"),
+             ("self.acc_out = s[6] + self.offset_mV", "self.acc_out = s[6] + (self.offset_mV if self.offset_on else 0.0)")]
+    text = SCRIPT.read_text()
+    for old, new in edits:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    out = tmp_path_factory.mktemp("switch")
+    script = out / "SwitchPlant.py"
+    script.write_text(text)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out)],
+                   check=True, capture_output=True, cwd=out)
+    return out / "SwitchPlant.fmu"
 
 
 def _scenario(tmp_path, fmu, mapping_yaml):
@@ -123,6 +151,37 @@ def test_parameters_by_name_are_set_in_the_fmu(tmp_path, vendor_fmu):
     scenario = load_scenario(path)
     log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
     np.testing.assert_allclose(log.signal("plant.acc_out")[1][:100], 0.12, rtol=1e-15)
+
+
+@pytest.mark.parametrize("isolate", [False, True])
+@pytest.mark.parametrize("offset_on, acc_at_rest_v", [("false", 0.0), ("true", 0.05)])
+def test_a_boolean_parameter_is_set_with_true_or_false(tmp_path, switch_fmu, offset_on, acc_at_rest_v, isolate):
+    mapping = VENDOR_MAPPING_YAML.replace("    gamma_mode: 0.77\n", f"    gamma_mode: 0.77\n    offset_on: {offset_on}\n")
+    path, _ = _scenario(tmp_path, switch_fmu, mapping + f"  isolate: {str(isolate).lower()}\n")
+    scenario = load_scenario(path)
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    # at rest the accelerometer is the offset, 50 mV (offset_on: true) or none (false)
+    np.testing.assert_allclose(log.signal("plant.acc_out")[1][:100], acc_at_rest_v, rtol=1e-15, atol=0)
+    plant = next(s for s in log.metadata["cmmvib.run"]["slaves"] if s["name"] == "plant")
+    assert plant["parameters"]["offset_on"] is (offset_on == "true")
+
+
+@pytest.mark.parametrize("parameter, value, expected", [
+    ("offset_on", "0", "'offset_on' of the FMU 'SwitchPlant.fmu': expects true or false, got 0"),
+    ("offset_on", "yes", "expected a number (or true/false for a Boolean parameter), got str 'yes'"),
+    ("offset_mV", "true", "'offset_mV' of the FMU 'SwitchPlant.fmu': expects a number, got True"),
+])
+def test_a_boolean_takes_true_or_false_and_a_number_takes_no_boolean(tmp_path, switch_fmu, parameter, value,
+                                                                    expected):
+    mapping = VENDOR_MAPPING_YAML.replace("    gamma_mode: 0.77\n", f"    gamma_mode: 0.77\n    {parameter}: {value}\n")
+    if parameter == "offset_mV":
+        mapping = mapping.replace("    offset_mV: 50.0\n", "")
+    path, lines = _scenario(tmp_path, switch_fmu, mapping)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value).endswith(expected)
+    assert info.value.key == f"plant.parameters.{parameter}"
+    assert info.value.line == _line_of(lines, f"    {parameter}: {value}")
 
 
 @pytest.mark.parametrize("parameter, expected", [
@@ -250,3 +309,109 @@ def test_a_float32_role_is_refused_at_load_not_missed_at_run_time():
     assert problem.key == ("plant", "mapping", "accelerometer")
     assert "needs a real variable (FMI 2.0 Real or FMI 3.0 Float64)" in problem.message
     assert "is a Float32" in problem.message
+
+
+@pytest.mark.parametrize("mapping_yaml, key, roles, variable", [
+    # two output roles: the servo would get the carriage velocity's conversion of the speed
+    ("  mapping:\n    carriage_velocity: {variable: motor_speed, scale: 0.02}\n    motor_speed: motor_speed\n",
+     "plant.mapping.carriage_velocity", "'motor_speed', 'carriage_velocity'", "motor_speed"),
+    # an output role on the variable another role takes by default (its own name)
+    ("  mapping:\n    carriage_velocity: {variable: motor_speed, scale: 0.02}\n",
+     "plant.mapping.carriage_velocity", "'motor_speed' (not mapped: its own name), 'carriage_velocity'",
+     "motor_speed"),
+    # two input roles: one input, two connections
+    ("  mapping:\n    arm_extension: {variable: motor_torque, scale: 1.0}\n",
+     "plant.mapping.arm_extension", "'motor_torque' (not mapped: its own name), 'arm_extension'",
+     "motor_torque"),
+])
+def test_one_variable_cannot_play_two_roles(tmp_path, mapping_yaml, key, roles, variable):
+    text = SMALL + "plant:\n  fmu: builtin\n" + mapping_yaml
+    path = write_scenario(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.key == key
+    assert info.value.line == _line_of(text.splitlines(), key.rsplit(".", 1)[1] + ":")
+    assert (f"roles {roles} map to one variable, '{variable}' of the FMU 'CmmPlant.fmu'" in str(info.value))
+    assert "map each role to a variable of its own" in str(info.value)
+    result = run_cli("run", path, "--out", tmp_path / "out")
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"key '{key}'" in result.output and not (tmp_path / "out").exists()
+
+
+def test_an_unmapped_optional_role_leaves_a_variable_another_role_plays(tmp_path):
+    # disturbance_force is served by the variable of its name only if that variable is free
+    text = SMALL + "plant:\n  mapping:\n    arm_extension: {variable: disturbance_force, scale: 1.0}\n"
+    scenario = load_scenario(write_scenario(tmp_path, text))
+    assert scenario.plant.mapping["arm_extension"] == "disturbance_force"
+    assert scenario.plant.mapping["disturbance_force"] is None
+
+
+@pytest.fixture(scope="module")
+def fmi3_runs(tmp_path_factory):
+    """Logs of the built-in FMI 3.0 plant with the accelerometer noise seeded 7 and 1."""
+    folder = tmp_path_factory.mktemp("fmi3_seeds")
+    logs = {}
+    for seed in (7, 1):
+        text = SMALL + f"seed: {seed}\nplant: {{fmi_version: 3}}\n"
+        scenario = load_scenario(write_scenario(folder, text, f"seed{seed}.yaml"))
+        logs[seed] = read_log(run_case(scenario, scenario.cases[0], folder / f"seed{seed}").log_path)
+    return logs
+
+
+@pytest.mark.parametrize("type_name", ["Int8", "UInt8", "Int64", "UInt64"])
+def test_fmi3_integer_parameters_of_any_width_are_set(tmp_path, fmi3_runs, type_name):
+    from support.flagging_fmu import build_integer_seed_fmu
+
+    fmu = build_integer_seed_fmu(type_name, tmp_path)
+    text = SMALL + f"plant:\n  fmu: {fmu}\n  parameters: {{noise_seed: 7}}\n"
+    scenario = load_scenario(write_scenario(tmp_path, text))
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    # the seed reached the plant: its noise is the seed-7 noise, not the default seed's
+    acc = log.signal("plant.accelerometer")[1]
+    np.testing.assert_array_equal(acc, fmi3_runs[7].signal("plant.accelerometer")[1])
+    assert np.max(np.abs(acc - fmi3_runs[1].signal("plant.accelerometer")[1])) > 1e-3
+
+
+@pytest.mark.parametrize("declared, parameter, value, expected", [
+    ('<Int32 name="noise_seed"', "noise_seed", "300", "is a UInt8, from 0 to 255, got 300"),
+    ('<Int32 name="noise_seed"', "noise_seed", "-1", "is a UInt64, from 0 to 18446744073709551615, got -1"),
+    ('<Int32 name="noise_seed"', "noise_seed", "2147483648", "is an Int32, from -2147483648 to 2147483647, "
+                                                           "got 2147483648"),
+    ('<Float64 name="carriage_mass"', "carriage_mass", "20.0",
+     "'carriage_mass' of the FMU 'edited.fmu' is a Float32: cmmvib sets parameters of type Real, "
+     "Float64, Integer, Int8 to Int64, UInt8 to UInt64 and Boolean (FMI 3.0 Float32 is not supported)"),
+])
+def test_what_an_fmi3_parameter_cannot_take_is_refused_when_the_file_loads(tmp_path, declared, parameter, value,
+                                                                           expected):
+    from cmmvib.fmus.build import ensure_built
+    from support.thirdparty import edited_fmu
+
+    kind = {"300": "UInt8", "-1": "UInt64", "2147483648": "Int32", "20.0": "Float32"}[value]
+    fmu = edited_fmu(ensure_built("CmmPlant", fmi_version=3), tmp_path / "edited.fmu",
+                     (declared, declared.replace(declared.split()[0], "<" + kind)))
+    text = SMALL + f"plant:\n  fmu: {fmu}\n  parameters: {{{parameter}: {value}}}\n"
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write_scenario(tmp_path, text))
+    assert info.value.key == f"plant.parameters.{parameter}"
+    assert expected in str(info.value)
+
+
+def test_an_explicit_scale_of_one_logs_the_variable_in_the_roles_unit(tmp_path):
+    # an FMU whose accelerometer says 'volt' (a name the role's 'V' is not): scale 1.0 says the
+    # values are the role's volts, so the log must say V, as for any other scale
+    from cmmvib.fmus.build import ensure_built
+    from support.thirdparty import edited_fmu
+
+    fmu = edited_fmu(ensure_built("CmmPlant"), tmp_path / "volt.fmu", ('      description="Accelerometer signal '
+                     'after the anti-alias low-pass, with offset and noise">\n      <Real unit="V"/>',
+                     '      description="Accelerometer signal after the anti-alias low-pass, with offset and '
+                     'noise">\n      <Real unit="volt"/>'),
+                     ("<UnitDefinitions>", '<UnitDefinitions>\n    <Unit name="volt"/>'))
+    plain = SMALL + f"plant:\n  fmu: {fmu}\n"
+    with pytest.raises(ScenarioError, match="its unit is 'volt', the role needs 'V'"):
+        load_scenario(write_scenario(tmp_path, plain))
+    scenario = load_scenario(write_scenario(
+        tmp_path, plain + "  mapping:\n    accelerometer: {variable: accelerometer, scale: 1.0}\n"))
+    log = read_log(run_case(scenario, scenario.cases[0], tmp_path / "out").log_path)
+    assert log.units["plant.accelerometer"] == "V"
+    assert log.units["plant.motor_speed"] == "rad/s"  # the others as the FMU declares them

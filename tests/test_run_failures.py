@@ -30,8 +30,22 @@ class Exploding(PassThrough):
             raise self.error
 
 
+class InterruptedEarly(PassThrough):
+    """Ctrl-C while its command at ``at_s`` is computed: before any slave is logged at ``at_s``."""
+
+    def __init__(self, name, context, at_s):
+        super().__init__(name, context)
+        self.at_ns = int(round(at_s * 1e9))
+
+    def command(self, sample):
+        if sample.time_ns >= self.at_ns:
+            raise KeyboardInterrupt
+        return super().command(sample)
+
+
 register_case("test_exploding", lambda name, p, c: Exploding(name, c, p["at"], RuntimeError("boom")))
 register_case("test_interrupted", lambda name, p, c: Exploding(name, c, p["at"], KeyboardInterrupt()))
+register_case("test_interrupted_early", lambda name, p, c: InterruptedEarly(name, c, p["at"]))
 
 
 def _run(tmp_path, extra):
@@ -79,10 +93,20 @@ def test_python_slave_exception_stops_the_run_with_a_readable_log(tmp_path):
 def test_ctrl_c_keeps_the_log_and_exits_130(tmp_path):
     result, out = _run(tmp_path, "cases:\n  - {name: stop, type: test_interrupted, parameters: {at: 0.2}}\n")
     assert result.exit_code == 130
-    assert "case 'stop' interrupted at t = 0.2000 s" in result.output
+    assert "case 'stop' interrupted at t = 0.20000 s (the last point logged)" in result.output
     status = _check_log(out / "stop.mcap", 0.2)
     assert status["error"] == ("KeyboardInterrupt: the run was interrupted (Ctrl-C); the log holds every "
                                "point up to then")
+
+
+def test_the_ctrl_c_message_gives_the_time_of_the_last_point_logged(tmp_path):
+    # interrupted at 0.2 s before the point was observed: the log ends a fine step earlier
+    result, out = _run(tmp_path, "cases:\n  - {name: stop, type: test_interrupted_early, parameters: {at: 0.2}}\n")
+    assert result.exit_code == 130
+    log = read_log(out / "stop.mcap")
+    last = max(t[-1] for t, _ in log.signals.values())
+    assert last == pytest.approx(0.2 - 0.00025, abs=1e-12)
+    assert f"case 'stop' interrupted at t = {last:.5f} s (the last point logged)" in result.output
 
 
 def test_every_case_is_checked_before_the_first_runs(tmp_path):
@@ -117,22 +141,192 @@ def test_ctrl_c_outside_the_stepping_exits_130(tmp_path, monkeypatch):
     assert result.exit_code == 130 and "cmmvib: interrupted" in result.output
 
 
-def test_a_disk_error_while_logging_is_an_output_error_and_keeps_what_was_written(tmp_path, monkeypatch):
+class _FullDisk:
+    """The log's file on a disk that holds ``room`` more bytes: a write that does not fit
+    raises ENOSPC (and writes nothing), as on a full disk; the rest is the real file's."""
+
+    def __init__(self, file, room):
+        self._file, self.room, self.refused = file, room, 0
+
+    def write(self, data):
+        import errno
+
+        if len(data) > self.room:
+            self.refused += 1
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room -= len(data)
+        return self._file.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._file, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self._file.close()
+
+
+def _full_disk(monkeypatch, room, tables=None):
+    """Let each log file hold ``room`` bytes (a function of its path, or a number) and,
+    with ``tables``, each J(s) table ``tables`` bytes; returns the list of fakes made."""
+    from cmmvib.cosim import mcaplog, runner
+
+    made = []
+
+    def opener(room_of):
+        def open_on_full_disk(path, mode="r", *args, **kwargs):
+            made.append(_FullDisk(open(path, mode, *args, **kwargs), room_of(path)))
+            return made[-1]
+
+        return open_on_full_disk
+
+    monkeypatch.setattr(mcaplog, "open", opener(room if callable(room) else lambda path: room), raising=False)
+    if tables is not None:
+        monkeypatch.setattr(runner, "open", opener(lambda path: tables), raising=False)
+    return made
+
+
+#: A scale or offset on a role keeps the whole run in the master's Python loop.
+PYTHON_LOOP = "plant:\n  mapping:\n    carriage_position: {variable: carriage_position, scale: 1.0, offset: 0.5}\n"
+
+
+@pytest.mark.parametrize("loop, extra", [("C", ""), ("Python", PYTHON_LOOP)])
+def test_a_disk_error_while_logging_is_an_output_error_and_keeps_what_was_written(tmp_path, monkeypatch,
+                                                                                    loop, extra):
+    made = _full_disk(monkeypatch, room=200_000)  # the log of SMALL is about 600 kB
+    result, out = _run(tmp_path, extra)
+    log_path = out / "none.mcap"
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output and "slave(s)" not in result.output
+    message = result.output.strip().splitlines()[-1]
+    assert message.startswith(f"cmmvib: error: cannot write '{log_path}' (the log of case 'none'): "
+                              "No space left on device at t = ")
+    failed_at = float(message.split(" at t = ")[1].split(" s")[0])
+    assert 0.0 < failed_at < 0.75
+    assert (f"; the log in {log_path} holds what was written before, up to its last complete chunk, "
+            "without the summary a plain MCAP reader needs (read_log and cmmvib report read it)") in message
+    # nothing was written after the first refused write (it would follow a partial record)
+    assert made[0].refused == 1
+    log = read_log(log_path)
+    assert not log.complete
+    t, speed = log.signal("plant.motor_speed")
+    assert 0.0 < t[-1] < failed_at and len(t) == round(t[-1] / 0.00025) + 1
+
+
+def _earlier_tables(out):
+    """The tables of an earlier run in ``out``; returns their text."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "j_table.json").write_text('{"scenario": "an earlier run"}\n')
+    (out / "j_table.md").write_text("# an earlier run\n")
+    return {name: (out / name).read_text() for name in ("j_table.json", "j_table.md")}
+
+
+def test_a_disk_that_fills_during_a_later_case_keeps_its_error_and_leaves_no_truncated_table(tmp_path,
+                                                                                           monkeypatch):
+    # the first case logs, the second's log fills the disk, and then the table cannot be written
+    _full_disk(monkeypatch, lambda path: 10**9 if str(path).endswith("none.mcap") else 100_000, tables=0)
+    earlier = _earlier_tables(tmp_path / "out")
+    result, out = _run(tmp_path, "cases:\n  - none\n  - {name: second, type: none}\n")
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    message = result.output.strip().splitlines()[-1]
+    # the error that ended the run is the one reported, the table's failure added to it
+    assert message.startswith(f"cmmvib: error: cannot write '{out / 'second.mcap'}' (the log of case "
+                              "'second'): No space left on device at t = ")
+    assert (f"; the J(s) table of the case(s) that finished (none) was not written: cannot write "
+            f"'{out / 'j_table.json'}' (the J(s) table): No space left on device") in message
+    # no table is left truncated, nor a temporary file; the earlier run's tables went when this
+    # run started (they are not this run's)
+    assert earlier and sorted(p.name for p in out.iterdir()) == ["none.mcap", "second.mcap"]
+    assert read_log(out / "none.mcap").metadata["cmmvib.status"]["status"] == "ok"
+
+
+def test_a_table_that_cannot_be_written_is_an_output_error_naming_it(tmp_path, monkeypatch):
+    _full_disk(monkeypatch, 10**9, tables=100)
+    earlier = _earlier_tables(tmp_path / "out")
+    result, out = _run(tmp_path, "")
+    assert result.exit_code == 2, result.output
+    assert result.output.strip().splitlines()[-1] == (
+        f"cmmvib: error: cannot write '{out / 'j_table.json'}' (the J(s) table): No space left on device")
+    assert earlier and sorted(p.name for p in out.iterdir()) == ["none.mcap"]
+
+
+def _earlier_run(tmp_path):
+    """A good run's log and tables in ``tmp_path / "out"``; returns the folder and their bytes."""
+    result, out = _run(tmp_path, "")
+    assert result.exit_code == 0, result.output
+    return out, {p.name: p.read_bytes() for p in out.iterdir()}
+
+
+def test_a_case_that_fails_before_its_first_point_leaves_no_earlier_log_to_pass_for_its_own(tmp_path):
+    import zipfile
+
+    from cmmvib.fmus.build import ensure_built
+
+    out, earlier = _earlier_run(tmp_path)
+    assert sorted(earlier) == ["j_table.json", "j_table.md", "none.mcap"]
+    no_binary = tmp_path / "nobin.fmu"  # fmi2Instantiate cannot load what is not there
+    with zipfile.ZipFile(ensure_built("CmmPlant")) as zin, zipfile.ZipFile(no_binary, "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/"):
+                zout.writestr(item, zin.read(item.filename))
+    result, out = _run(tmp_path, f"plant: {{fmu: {no_binary}}}\n")
+    assert result.exit_code == 4, result.output
+    message = result.output.strip().splitlines()[-1]
+    assert message.startswith("cmmvib: error: case 'none': FMU 'plant' (nobin.fmu): cannot load its binary")
+    assert message.endswith("; no log of this run was written (the case failed before its first point)")
+    # the earlier run's log and tables are gone: nothing in the folder passes for this run's
+    assert list(out.iterdir()) == []
+    report = CliRunner().invoke(cli, ["report", str(out), "-o", str(tmp_path / "r.html")])
+    assert report.exit_code == 2 and "folder has no .mcap log" in report.output
+
+
+def _read_only(monkeypatch, folder):
+    """``folder`` as a read-only folder is for a user who is not root: its files cannot be
+    removed or created (the tests run as root, for whom chmod would not do)."""
     import errno
+    import pathlib
 
     from cmmvib.cosim import mcaplog
 
-    flush = mcaplog.McapLogger._flush
-    calls = {"n": 0}
+    def refused(path):
+        return PermissionError(errno.EACCES, "Permission denied", str(path))
 
-    def full_disk(self, slave_number):
-        calls["n"] += 1
-        if calls["n"] > 20:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return flush(self, slave_number)
+    unlink = pathlib.Path.unlink
 
-    monkeypatch.setattr(mcaplog.McapLogger, "_flush", full_disk)
-    result, out = _run(tmp_path, "")
+    def read_only_unlink(self, missing_ok=False):
+        if self.parent == folder and self.exists():
+            raise refused(self)
+        return unlink(self, missing_ok=missing_ok)
+
+    def read_only_open(path, mode="r", *args, **kwargs):
+        if "w" in mode and pathlib.Path(path).parent == folder:
+            raise refused(path)
+        return open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "unlink", read_only_unlink)
+    monkeypatch.setattr(mcaplog, "open", read_only_open, raising=False)
+
+
+@pytest.mark.parametrize("left, expected", [
+    (("j_table.json", "j_table.md", "none.mcap"),
+     "cannot write '{out}/j_table.json' (the J(s) table): Permission denied; nothing was run, and what is "
+     "there is an earlier run's, not this run's"),
+    (("none.mcap",),
+     "cannot write '{out}/none.mcap' (the log of case 'none'): Permission denied; case 'none' was not run, "
+     "and what is there is an earlier run's, not this run's"),
+    ((), "cannot write '{out}/none.mcap' (the log of case 'none'): Permission denied; no log of this run "
+         "was written"),
+])
+def test_a_read_only_output_folder_is_named_and_no_earlier_log_is_called_this_runs(tmp_path, monkeypatch,
+                                                                                    left, expected):
+    out, earlier = _earlier_run(tmp_path)
+    for name in set(earlier) - set(left):
+        (out / name).unlink()
+    _read_only(monkeypatch, out)
+    result, _ = _run(tmp_path, "")
     assert result.exit_code == 2, result.output
-    assert f"cannot write '{out / 'none.mcap'}' (the log): No space left on device at t = " in result.output
-    assert f"the log up to then is in {out / 'none.mcap'}" in result.output
+    assert result.output.strip().splitlines()[-1] == "cmmvib: error: " + expected.format(out=out)
+    assert "the log up to then" not in result.output
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == {name: earlier[name] for name in left}
