@@ -106,12 +106,13 @@ def read_measured_data(path, step_s, columns=None):
 def _read_csv(path, step_s, given):
     names = {**CSV_COLUMNS, **given}
     hint = "map columns with --time-column, --command-column, --accel-column, --position-column"
-    data, rows = read_csv_columns(path, [names["time"], names["command"], names["accel"]],
-                                  optional=[names["position"]], time_column=names["time"], hint=hint,
+    required = [names["time"], names["command"], names["accel"]]
+    if "position" in given:  # named with --position-column: it must be there, like the others
+        required.append(names["position"])
+    data, rows = read_csv_columns(path, required, optional=[names["position"]],
+                                  time_column=names["time"], hint=hint,
                                   min_rows=0,  # (read_measured_data says why it needs MIN_SAMPLES)
                                   row_numbers=True)
-    if "position" in given and names["position"] not in data:
-        raise DataError(f"missing column ({hint})", file=path, row=1, column=names["position"])
     time_s = data[names["time"]]
     _check_step(path, time_s, step_s, names["time"], rows)
     return MeasuredData(time_s - (time_s[0] if time_s.size else 0.0), data[names["command"]], data[names["accel"]],

@@ -16,9 +16,13 @@ __all__ = ["calibrate"]
 
 
 def _candidates(ctx, param, value):
-    if not value:
+    if value is None:  # not given: all of them
         return CANDIDATES
     names = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not names:
+        raise click.BadParameter(f"names no effect; give one or more of {', '.join(CANDIDATES)} "
+                                 "(or leave the option out to try all)")
+    names = tuple(dict.fromkeys(names))  # (each once, in the order given)
     unknown = [n for n in names if n not in CANDIDATES]
     if unknown:
         raise click.BadParameter(f"unknown effect {', '.join(unknown)}; candidates: "
@@ -43,7 +47,7 @@ def _candidates(ctx, param, value):
 @click.option("--position-column", default=None,
               help="Column of the carriage position [m], optional (CSV: 'position'; MCAP: "
                    "'plant.carriage_position').")
-@click.option("--candidates", callback=_candidates, default="",
+@click.option("--candidates", callback=_candidates, default=None,
               help=f"Comma-separated effects to try (default: all: {', '.join(CANDIDATES)}).")
 @click.option("--max-effects", type=click.IntRange(min=0), default=MAX_EFFECTS, show_default=True,
               help="Add at most this many effects.")

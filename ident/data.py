@@ -188,8 +188,9 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
     Raises
     ------
     DataError
-        Missing file or column, non-numeric or non-finite cell (row and column named:
-        the header is row 1), non-increasing time, fewer than 3 data rows.
+        Missing file or column, a column read that the header names more than once,
+        non-numeric or non-finite cell (row and column named: the header is row 1),
+        non-increasing time, fewer than 3 data rows.
     """
     path = Path(path)
     try:
@@ -219,6 +220,15 @@ def read_csv_columns(path, columns, optional=(), time_column=TIME_COLUMN, hint="
                     file=path, row=1, column=name,
                 )
         wanted += [name for name in optional if name in header and name not in wanted]
+        for name in wanted:  # a second column of the same name would be silently ignored
+            where = [i + 1 for i, cell in enumerate(header) if cell == name]
+            if len(where) > 1:
+                raise DataError(
+                    f"the header names this column {len(where)} times, at positions "
+                    f"{', '.join(map(str, where[:-1]))} and {where[-1]} (counting from 1); "
+                    "rename or remove all but one, so that it is clear which is read",
+                    file=path, row=1, column=name,
+                )
         positions = [header.index(name) for name in wanted]
         time_slot = wanted.index(time_column) if time_column in wanted else None
         values = [[] for _ in wanted]

@@ -258,3 +258,50 @@ def test_an_unwritable_out_folder_is_refused_before_the_fit(tmp_path, monkeypatc
                                          "--out", str(blocker / "out")])
     assert result.exit_code == 2, result.output
     assert f"cannot write '{blocker / 'out'}' (--out): Not a directory" in result.output
+
+
+@pytest.mark.parametrize("header, column, positions", [
+    ("time,command,accel,accel", "accel", "3 and 4"),
+    ("time,accel,command,accel", "accel", "2 and 4"),
+    ("time,command,time,accel", "time", "1 and 3"),
+    ("time,command,accel,position,position", "position", "4 and 5"),  # optional, read when there
+])
+def test_a_column_read_twice_in_the_header_is_an_error_naming_both_positions(tmp_path, header, column,
+                                                                           positions):
+    path = tmp_path / "dup.csv"
+    width = len(header.split(","))
+    path.write_text("\n".join([header] + [f"{k * STEP_S:.6f}" + ",0.0" * (width - 1)
+                                          for k in range(600)]) + "\n")
+    with pytest.raises(DataError, match=f"positions {positions}") as info:
+        read_measured_data(path, STEP_S)
+    assert (info.value.row, info.value.column) == (1, column)
+    # a duplicate the calibration does not read is no problem
+    path.write_text("\n".join(["time,command,accel,extra,extra"] + [
+        f"{k * STEP_S:.6f},0.0,0.05,1,2" for k in range(600)]) + "\n")
+    assert read_measured_data(path, STEP_S).accel.size == 600
+
+
+def test_a_missing_position_column_gets_the_same_message_as_the_others(tmp_path):
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_rows(600)) + "\n")
+    with pytest.raises(DataError) as missing_accel:
+        read_measured_data(path, STEP_S, {"accel": "acc"})
+    with pytest.raises(DataError) as missing_position:
+        read_measured_data(path, STEP_S, {"position": "x_m"})
+    assert (missing_position.value.row, missing_position.value.column) == (1, "x_m")
+    assert str(missing_position.value).replace("x_m", "acc") == str(missing_accel.value)
+    assert "the header has time, command, accel, position" in str(missing_position.value)
+
+
+@pytest.mark.parametrize("value", ["", " , "])
+def test_an_empty_candidate_list_is_an_error_not_all(tmp_path, monkeypatch, value):
+    import cmmvib.cli.calibrate as command
+
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_rows(600)) + "\n")
+    monkeypatch.setattr(command, "run_calibration", lambda *a, **k: pytest.fail("the fit ran"))
+    result = CliRunner().invoke(_cli(), ["calibrate", str(path), "--scenario",
+                                         str(write_scenario(tmp_path / "model.yaml")),
+                                         "--candidates", value, "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2, result.output
+    assert "--candidates" in result.output and "names no effect" in result.output
