@@ -8,9 +8,13 @@ time not increasing: a :class:`~cmmvib.cosim.errors.DataError` naming row and co
 An MCAP log of ``cmmvib run`` gives ``controller.velocity_command``,
 ``controller.measurement`` and ``plant.carriage_position`` by default.
 
-The samples must be at the scenario's controller step: every time step must equal it
-to 1 part in 10^6 (else a DataError naming the row); time is taken from the first
-sample (sample k at ``k * step``).
+The samples must be at the scenario's controller step ``T`` (:func:`check_sample_times`):
+the median interval within :data:`INTERVAL_TOLERANCE` of ``T`` (else the data's rate is
+not the scenario's); every interval within :data:`INTERVAL_TOLERANCE` of ``T`` (a real
+logger's time stamps jitter by microseconds; a gap or a repeated sample is a whole step);
+and every time stamp within :data:`DRIFT_TOLERANCE` steps of ``first + k T`` (a clock
+whose rate is off accumulates). Sample k is then taken at ``k T`` from the first sample,
+as the replay has it.
 """
 
 from dataclasses import dataclass
@@ -20,17 +24,26 @@ import numpy as np
 
 from cmmvib.calibrate.diagnostics import MAX_LAG, MIN_SAMPLES, SEGMENT
 from cmmvib.cosim.errors import DataError
-from cmmvib.ident.data import check_uniform_sampling, read_csv_columns, resolve_signal
+from cmmvib.ident.data import read_csv_columns, resolve_signal
 
-__all__ = ["CSV_COLUMNS", "MCAP_COLUMNS", "MeasuredData", "read_measured_data"]
+__all__ = ["CSV_COLUMNS", "MCAP_COLUMNS", "INTERVAL_TOLERANCE", "DRIFT_TOLERANCE", "MeasuredData",
+           "check_sample_times", "read_measured_data"]
 
 #: Default column names of a CSV file: role -> column.
 CSV_COLUMNS = {"time": "time", "command": "command", "accel": "accel", "position": "position"}
 #: Default signals of an MCAP log of a run: role -> "slave.variable".
 MCAP_COLUMNS = {"command": "controller.velocity_command", "accel": "controller.measurement",
                 "position": "plant.carriage_position"}
-#: Relative tolerance on the sample interval.
-STEP_TOLERANCE = 1e-6
+#: Largest relative deviation of the median sample interval, and of any one interval,
+#: from the controller step. A logger's time stamps jitter by microseconds (2 us of
+#: jitter on each stamp moves an interval of 2.5 ms by up to ~0.5 %), a float written
+#: to 1 us at Unix-epoch seconds is off by up to 1.5 us; a missing or repeated sample
+#: is 100 %.
+INTERVAL_TOLERANCE = 0.01
+#: Largest deviation of a time stamp from ``first + k * step`` [steps]: beyond half a
+#: step, sample k's stamp is nearer another sample's slot than its own (the data's rate
+#: is not the scenario's, even if each interval is within :data:`INTERVAL_TOLERANCE`).
+DRIFT_TOLERANCE = 0.5
 
 
 @dataclass(frozen=True)
@@ -40,7 +53,8 @@ class MeasuredData:
     Attributes
     ----------
     time_s : numpy.ndarray
-        From the first sample [s].
+        ``k * step`` from the first sample [s] (the data's own stamps are checked against
+        it by :func:`check_sample_times`).
     command, accel : numpy.ndarray
         [V].
     position : numpy.ndarray or None
@@ -58,11 +72,96 @@ class MeasuredData:
     columns: dict
 
 
-def _check_step(path, time_s, step_s, time_column, rows):
-    check_uniform_sampling(
-        path, time_s, time_column, rows, interval=step_s, tolerance=STEP_TOLERANCE,
-        mismatch=(f"does not match the scenario's controller step {step_s:g} s ({1.0 / step_s:g} Hz); "
-                  "resample the data or set timing.controller_step"))
+def _rate(interval_s):
+    return f"{interval_s:.9g} s ({1.0 / interval_s:.6g} Hz)" if interval_s > 0 else f"{interval_s:g} s"
+
+
+def check_sample_times(path, time_s, step_s, column, rows):
+    """Check that the time stamps are samples at the controller step; raise DataError if not.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        For the message.
+    time_s : numpy.ndarray
+        The data's time stamps [s] (increasing).
+    step_s : float
+        The scenario's controller step [s].
+    column : str
+        The time column (or signal) named in the message.
+    rows : numpy.ndarray or int
+        Each sample's row in the file, or the row (sample index) of the first sample.
+
+    Raises
+    ------
+    DataError
+        Naming the row and saying what is wrong: the data's rate is not the scenario's
+        (median interval, or time stamps drifting by more than :data:`DRIFT_TOLERANCE`
+        steps), a gap (missing samples), a repeated sample, or jitter beyond
+        :data:`INTERVAL_TOLERANCE`. Times are given from the first sample.
+    """
+    time_s = np.asarray(time_s, dtype=float)
+    steps = np.diff(time_s)
+    if not steps.size:
+        return
+    step_s = float(step_s)
+
+    def row(index):
+        return int(rows[index]) if np.ndim(rows) else int(rows) + int(index)
+
+    def where(k):  # interval k: from sample k to k + 1
+        return (f"(time {round(time_s[k] - time_s[0], 6):.9g} -> "
+                f"{round(time_s[k + 1] - time_s[0], 6):.9g} s from the first sample)")
+
+    resample = "resample the data to the controller rate or set timing.controller_step"
+    median = float(np.median(steps))
+    if abs(median - step_s) > INTERVAL_TOLERANCE * step_s:
+        ratio = median / step_s
+        unit = ""
+        if abs(ratio / 1000.0 - 1.0) < 0.01:
+            unit = " (the time is in ms? it must be in s)"
+        elif abs(ratio * 1000.0 - 1.0) < 0.01:
+            unit = " (the time is in ks? it must be in s)"
+        k = int(np.flatnonzero(np.abs(steps - step_s) > INTERVAL_TOLERANCE * step_s)[0])
+        raise DataError(f"the data's sample interval, the median of its intervals, is "
+                        f"{_rate(median)}; it does not match the scenario's controller step "
+                        f"{_rate(step_s)}{unit}: the data's rate is not the scenario's; {resample}",
+                        file=path, row=row(k + 1), column=column)
+    bad = np.flatnonzero(np.abs(steps - step_s) > INTERVAL_TOLERANCE * step_s)
+    if bad.size:
+        k = int(bad[0])
+        interval = float(steps[k])
+        if interval >= 1.5 * step_s:
+            missing = int(round(interval / step_s)) - 1
+            what = (f"is a gap of {interval / step_s:.3g} controller steps: about {missing} "
+                    f"sample{'s' if missing != 1 else ''} missing here; the replay takes sample "
+                    "k at k times the step, so cut the data at the gap (calibrate each part) "
+                    "or fill the gap")
+        elif interval <= 0.5 * step_s:
+            what = (f"is {interval / step_s:.3g} of a controller step: a repeated or inserted "
+                    "sample; remove it")
+        else:
+            what = (f"differs from the scenario's controller step {step_s:g} s by "
+                    f"{100 * abs(interval / step_s - 1):.3g} %, more than the "
+                    f"{100 * INTERVAL_TOLERANCE:g} % a logger's jitter may be: the time "
+                    "stamps are not those of samples at the controller step")
+        raise DataError(f"the sample interval {interval:.9g} s {where(k)} {what}",
+                        file=path, row=row(k + 1), column=column)
+    k = np.arange(time_s.size)
+    deviation = (time_s - time_s[0]) - k * step_s
+    off = np.flatnonzero(np.abs(deviation) > DRIFT_TOLERANCE * step_s)
+    if off.size:
+        j = int(off[0])
+        slope = float(np.polyfit(k, time_s - time_s[0], 1)[0])
+        raise DataError(
+            f"the time stamps drift from the controller step: sample {j}, at "
+            f"{round(time_s[j] - time_s[0], 6):.9g} s from the first sample, is stamped "
+            f"{abs(deviation[j]) * 1e3:.4g} ms {'later' if deviation[j] > 0 else 'earlier'} than "
+            f"{j} x {step_s:g} s, more than {DRIFT_TOLERANCE:g} of a step (each interval is "
+            f"within {100 * INTERVAL_TOLERANCE:g} %, but they add up); their mean interval is "
+            f"{_rate(slope)}, {1e6 * (slope / step_s - 1):+.0f} ppm from the scenario's: the "
+            f"data's rate is not the scenario's; {resample}",
+            file=path, row=row(j), column=column)
 
 
 def read_measured_data(path, step_s, columns=None):
@@ -85,8 +184,9 @@ def read_measured_data(path, step_s, columns=None):
     Raises
     ------
     DataError
-        Missing file or column, bad cell, time not increasing, a sample interval that is
-        not the controller step, fewer than :data:`MIN_SAMPLES` samples.
+        Missing file or column, bad cell, time not increasing, time stamps that are not
+        samples at the controller step (:func:`check_sample_times`), fewer than
+        :data:`MIN_SAMPLES` samples.
     """
     path = Path(path)
     given = {k: v for k, v in (columns or {}).items() if v}
@@ -114,8 +214,8 @@ def _read_csv(path, step_s, given):
                                   min_rows=0,  # (read_measured_data says why it needs MIN_SAMPLES)
                                   row_numbers=True)
     time_s = data[names["time"]]
-    _check_step(path, time_s, step_s, names["time"], rows)
-    return MeasuredData(time_s - (time_s[0] if time_s.size else 0.0), data[names["command"]], data[names["accel"]],
+    check_sample_times(path, time_s, step_s, names["time"], rows)
+    return MeasuredData(np.arange(time_s.size) * step_s, data[names["command"]], data[names["accel"]],
                         data.get(names["position"]), str(path), names)
 
 
@@ -136,7 +236,7 @@ def _read_mcap(path, step_s, names, position_required=False):
                             file=path, row=int(back[0] + 1), column=name)
     if t_accel.size < 3:
         raise DataError(f"only {t_accel.size} samples", file=path, column=names["accel"])
-    _check_step(path, t_accel, step_s, names["accel"], rows=0)
+    check_sample_times(path, t_accel, step_s, names["accel"], rows=0)
 
     def held(times, values, name):
         index = np.searchsorted(times, t_accel + 1e-12, side="right") - 1
@@ -152,5 +252,5 @@ def _read_mcap(path, step_s, names, position_required=False):
         # (given explicitly, it must be there: resolve_signal names what the log has)
         t_pos, pos = (np.asarray(a, dtype=float) for a in resolve_signal(log, names["position"], path))
         position = held(t_pos, pos, names["position"])
-    return MeasuredData(t_accel - t_accel[0], held(t_cmd, command, names["command"]), accel,
+    return MeasuredData(np.arange(t_accel.size) * step_s, held(t_cmd, command, names["command"]), accel,
                         position, str(path), names)

@@ -62,8 +62,9 @@ def check_uniform_sampling(path, time_s, column, rows, interval=None, tolerance=
                            mismatch=None):
     """Raise DataError unless every sample interval of ``time_s`` is ``interval`` (default:
     the recording's median) within ``tolerance`` of it, naming the row of the first other one
-    (``rows``: each sample's row, or the row of the first sample when they follow on).
-    ``mismatch`` says what the interval should be and what to do (the default: uniform)."""
+    (``rows``: each sample's row, or the row of the first sample when they follow on), with
+    its times from the first sample, to 1 us (absolute ones, Unix-epoch seconds, would print
+    as 1.7e+09 -> 1.7e+09 s). ``mismatch`` says what the interval should be and what to do (the default: uniform)."""
     steps = np.diff(np.asarray(time_s, dtype=float))
     if not steps.size:
         return
@@ -75,7 +76,8 @@ def check_uniform_sampling(path, time_s, column, rows, interval=None, tolerance=
             f"is not the recording's {reference:.9g} s ({1.0 / reference:.6g} Hz): the models "
             "need uniformly sampled data; resample it or cut it at the gap")
         raise DataError(
-            f"the sample interval {steps[k]:.9g} s (time {time_s[k]:.9g} -> {time_s[k + 1]:.9g} s) "
+            f"the sample interval {steps[k]:.9g} s (time {round(time_s[k] - time_s[0], 6):.9g} -> "
+            f"{round(time_s[k + 1] - time_s[0], 6):.9g} s from the first sample) "
             f"{mismatch}", file=path, row=_row(rows, k + 1), column=column)
 
 

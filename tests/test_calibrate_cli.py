@@ -37,7 +37,7 @@ def _rows(n=40, step=STEP_S):
      "not finite"),
     (lambda rows: rows[:12] + [rows[12].replace(",0.05,", ",,")] + rows[13:], 13, "accel",
      "not a number"),
-    (lambda rows: rows[:20] + rows[21:], 21, "time", "does not match the scenario's controller step"),
+    (lambda rows: rows[:20] + rows[21:], 21, "time", "a gap of 2 controller steps: about 1 sample missing"),
 ])
 def test_bad_data_names_row_and_column(tmp_path, edit, row, column, message):
     path = tmp_path / "bad.csv"
@@ -305,3 +305,61 @@ def test_an_empty_candidate_list_is_an_error_not_all(tmp_path, monkeypatch, valu
                                          "--candidates", value, "--out", str(tmp_path / "out")])
     assert result.exit_code == 2, result.output
     assert "--candidates" in result.output and "names no effect" in result.output
+
+
+def _timed_rows(times, fmt="%.9f"):
+    return ["time,command,accel"] + [f"{fmt % t},0.0,0.05" for t in times]
+
+
+@pytest.mark.parametrize("name, times, fmt", [
+    ("2 us of jitter", np.arange(6000) * STEP_S + np.random.default_rng(0).normal(0, 2e-6, 6000), "%.9f"),
+    ("1 ns of jitter", np.arange(6000) * STEP_S + np.random.default_rng(1).normal(0, 1e-9, 6000), "%.12f"),
+    ("Unix-epoch seconds to 1 us", 1.7e9 + np.arange(6000) * STEP_S, "%.6f"),
+    ("Unix-epoch seconds to 1 us, 3 us jitter", 1.7e9 + np.arange(6000) * STEP_S
+     + np.random.default_rng(2).normal(0, 3e-6, 6000), "%.6f"),
+])
+def test_a_real_loggers_time_stamps_are_accepted_and_taken_as_k_steps(tmp_path, name, times, fmt):
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(times, fmt)) + "\n")
+    measured = read_measured_data(path, STEP_S)
+    # sample k is at k steps from the first sample, as the replay has it (not the stamps)
+    np.testing.assert_array_equal(measured.time_s, np.arange(6000) * STEP_S)
+
+
+def test_time_stamps_whose_rate_is_off_are_refused_when_the_drift_reaches_half_a_step(tmp_path):
+    # each interval 0.2 % long (within the 1 % a logger's jitter may be), 399.2 Hz: the stamps
+    # fall behind k steps by 5 us a sample and are half a step (1.25 ms) off after ~250
+    times = 1.7e9 + np.arange(800) * STEP_S * 1.002
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(times, "%.6f")) + "\n")
+    with pytest.raises(DataError, match="drift") as info:
+        read_measured_data(path, STEP_S)
+    written = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0)
+    deviation = (written - written[0]) - np.arange(written.size) * STEP_S
+    first = int(np.flatnonzero(np.abs(deviation) > 0.5 * STEP_S)[0])
+    assert first in (250, 251)
+    assert info.value.row == first + 2 and info.value.column == "time"
+    message = str(info.value)
+    assert "+2000 ppm" in message and "(399.202 Hz)" in message and "not the scenario's" in message
+    assert "1.7e+09" not in message
+    assert f"at {round(written[first] - written[0], 6):.9g} s from the first sample" in message
+    # the same rate over a record too short to drift half a step is accepted
+    path.write_text("\n".join(_timed_rows(times[:240], "%.6f")) + "\n")
+    with pytest.raises(DataError, match="only 240 samples"):  # (too short: but past the time checks)
+        read_measured_data(path, STEP_S)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: np.r_[t[:301], t[304:]], r"a gap of 4 controller steps: about 3 samples missing"),
+    (lambda t: np.sort(np.r_[t, t[300] + 0.0001]), r"0.04 of a controller step: a repeated or inserted"),
+    (lambda t: np.r_[t[:301], t[301:] + 0.03 * STEP_S], r"by 3 %, more than the 1 %"),
+])
+def test_a_gap_a_repeated_sample_and_jitter_are_told_apart_with_times_from_the_first_sample(
+        tmp_path, edit, message):
+    times = edit(1.7e9 + np.arange(700) * STEP_S)
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(times, "%.6f")) + "\n")
+    with pytest.raises(DataError, match=message) as info:
+        read_measured_data(path, STEP_S)
+    assert info.value.row == 303  # sample 301, at the end of interval 300 (the header is row 1)
+    assert f"(time {300 * STEP_S:.9g} -> " in str(info.value) and "1.7e+09" not in str(info.value)

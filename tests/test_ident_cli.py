@@ -163,6 +163,15 @@ def test_a_gap_in_the_samples_is_refused_with_its_row(tmp_path):
     result = CliRunner().invoke(_main(), ["identify", str(tmp_path / "gap.csv")])
     assert result.exit_code == 2 and "row 1003" in result.output
     assert (tmp_path / "gap.csv").read_text().splitlines()[1003 - 1].startswith("2.75")
+    # Unix-epoch time stamps: the gap's times are given from the first sample (2.4975 ->
+    # 2.75 s), not as 1.7e+09 -> 1.7e+09 s
+    header, *rows = lines
+    epoch = [f"{1.7e9 + float(row.split(',', 1)[0]):.6f}," + row.split(",", 1)[1] for row in rows]
+    (tmp_path / "gap.csv").write_text("\n".join([header] + epoch[:1000] + epoch[1100:]) + "\n")
+    result = CliRunner().invoke(_main(), ["identify", str(tmp_path / "gap.csv")])
+    assert result.exit_code == 2 and "row 1002" in result.output
+    assert "(time 2.4975 -> 2.75 s from the first sample)" in result.output
+    assert "1.7e+09" not in result.output
 
 
 def test_another_time_column_a_bom_and_the_rate_in_the_output(tmp_path):
