@@ -42,8 +42,8 @@ from cmmvib.calibrate.effects import (EFFECT_TYPES, backlash_command, mode_filte
                                       travel_direction, validate_effect)
 from cmmvib.calibrate.replay import replay
 
-__all__ = ["CANDIDATES", "CandidateFit", "FitContext", "fit_candidate", "mode_is_event_locked",
-           "standard_errors"]
+__all__ = ["CANDIDATES", "CandidateFit", "NotFitted", "FitContext", "fit_candidate",
+           "mode_is_event_locked", "standard_errors"]
 
 #: The candidate effects, in the order they are tried.
 CANDIDATES = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction",
@@ -64,6 +64,11 @@ FRICTION_REFINE_SHARE = 0.005
 QUIET_MIN_S = 0.5
 #: Length of the step responses used for backlash [s] (the ringing has decayed to < 1 %).
 STEP_RESPONSE_S = 4.0
+
+
+class NotFitted(ValueError):
+    """A candidate that has nothing to fit in this residual, or no valid fit; the message
+    says why (the loop lists it in the round's table)."""
 
 
 @dataclass
@@ -210,14 +215,22 @@ def rest_level(ctx):
 def _fit_gain(ctx):
     # about the output at rest: a sensitivity error scales what is measured, not the offset
     zero = rest_level(ctx)
-    fit = _linear(ctx, "sensor_gain", [ctx.simulated - zero], ["gain_error"], extra={"zero": zero})
-    return fit if fit.parameters["gain_error"] > -1.0 else None
+    x = ctx.simulated - zero
+    xx = float(np.dot(x, x))
+    if xx == 0.0:
+        raise NotFitted("the model's output does not move from its rest level: no gain to fit")
+    gain_error = float(np.dot(x, ctx.residual)) / xx
+    if gain_error <= -1.0:  # (checked before validate_effect, which would raise)
+        raise NotFitted(f"the best gain is {1.0 + gain_error:.3g} (gain_error {gain_error:.3g}): "
+                        "not a sensitivity error, which keeps the sign; the measured signal "
+                        "moves against the model's")
+    return _linear(ctx, "sensor_gain", [x], ["gain_error"], extra={"zero": zero})
 
 
 def _fit_friction(ctx):
     s = ctx.friction_sensitivity()
     if not np.any(s):
-        return None
+        raise NotFitted("a friction force changes nothing in the replay (the carriage does not move)")
     r = ctx.residual
     force = max(0.0, float(np.dot(s, r) / np.dot(s, s)))
     notes = []
@@ -294,7 +307,7 @@ def _fit_backlash(ctx):
     direction = _commanded_direction(u)
     speed = ctx.scenario.motion.speed_per_volt
     if not np.any(u):
-        return None
+        raise NotFitted("the command is 0 throughout: no reversal for a backlash")
 
     def delta(gap, side):
         du = backlash_command(u, ctx.step_s, gap, speed, side) - u
@@ -361,7 +374,8 @@ def _fit_mode(ctx):
     cutoff, filter_zeta, threshold = _filter_settings(ctx)
     starts = _start_frequencies(ctx)
     if not starts:
-        return None
+        raise NotFitted(f"the residual's spectrum has no maximum between "
+                        f"{MODE_FREQUENCY_RANGE_HZ[0]:g} and {MODE_FREQUENCY_RANGE_HZ[1]:g} Hz")
     best = None
     for direction in (0.0, 1.0, -1.0):
         accel = _mode_basis(ctx, direction, threshold)
@@ -389,7 +403,7 @@ def _fit_mode(ctx):
             if best is None or value < best[0]:
                 best = (value, result.x.copy(), direction, shape)
     if best is None:
-        return None
+        raise NotFitted("the model's carriage does not accelerate: nothing drives a mode")
     value, theta, direction, shape = best
     m = shape(theta)
     gain = float(np.dot(m, r) / np.dot(m, m))
@@ -465,7 +479,12 @@ def fit_candidate(name, ctx):
 
     Returns
     -------
-    CandidateFit or None
-        None when the candidate does not apply (nothing it could explain).
+    CandidateFit
+
+    Raises
+    ------
+    NotFitted
+        The candidate does not apply (nothing it could explain) or has no valid fit (a
+        sensor gain that would change the sign); the message says why.
     """
     return _FITTERS[name](ctx)

@@ -28,20 +28,25 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.stats
 
-from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, fit_candidate,
+from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, NotFitted, fit_candidate,
                                          mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
 from cmmvib.calibrate.replay import replay
+from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
-__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "Step", "RoundEntry", "CalibrationResult",
-           "fit_percent", "f_test", "calibrate", "unexplained"]
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "Step", "RoundEntry",
+           "CalibrationResult", "fit_percent", "f_test", "check_accelerometer_sign", "calibrate",
+           "unexplained"]
 
 #: Smallest share of the residual sum of squares an effect must explain to be kept.
 MIN_IMPROVEMENT = 0.01
 #: At most this many effects are added.
 MAX_EFFECTS = 5
+#: A measured accelerometer whose best gain on the model's output (about their rest
+#: levels) is below this moves against the model: a sign is inverted (refused).
+INVERTED_GAIN = -0.5
 
 
 def fit_percent(measured, simulated):
@@ -157,6 +162,52 @@ def _j_events(scenario, t, measured, simulated):
     return out
 
 
+def check_accelerometer_sign(data, simulated):
+    """Refuse a measured accelerometer that moves against the model's output.
+
+    The best gain ``c`` of ``accel = c0 + c (y_sim - zero)`` (least squares; ``zero`` the
+    model's output before the command first moves) is about 1 for a model that is
+    roughly right, whatever it lacks; about -1 when the accelerometer's sign or the
+    command's is inverted, which no effect can explain (the sensor-gain candidate keeps
+    the sign).
+
+    Parameters
+    ----------
+    data : MeasuredData
+    simulated : numpy.ndarray
+        The first replay's accelerometer [V].
+
+    Returns
+    -------
+    float
+        ``c`` (NaN when the model's output does not move).
+
+    Raises
+    ------
+    DataError
+        ``c`` < :data:`INVERTED_GAIN`, naming the accelerometer column.
+    """
+    y = np.asarray(data.accel, dtype=float)
+    moving = np.flatnonzero(data.command != data.command[0])
+    rest = simulated[: moving[0] if moving.size else simulated.size]
+    x = simulated - (float(np.mean(rest)) if rest.size else 0.0)
+    x = x - x.mean()
+    if not np.any(x):
+        return float("nan")
+    gain = float(np.dot(x, y - y.mean()) / np.dot(x, x))
+    if gain < INVERTED_GAIN:
+        accel, command = data.columns.get("accel"), data.columns.get("command")
+        raise DataError(
+            f"the measured accelerometer moves opposite to the model's: its best gain on the "
+            f"model's output is {gain:.2f} (about -1: the same signal with the other sign)"
+            + "; the sensor's sign or the command's is inverted (the accelerometer mounted "
+            f"or wired the other way, or "
+            f"the command logged with the other sign). Negate the column '{accel}' (or "
+            f"'{command}', whichever is wrong) and calibrate again; no effect can explain this",
+            file=data.source, column=accel)
+    return gain
+
+
 def _step(scenario, data, effects, sim, velocity_threshold):
     residual = data.accel - sim.accel
     position = data.position if data.position is not None else sim.position
@@ -190,12 +241,19 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     Returns
     -------
     CalibrationResult
+
+    Raises
+    ------
+    DataError
+        Before any fit: the accelerometer moves against the model's
+        (:func:`check_accelerometer_sign`).
     """
     say = progress or (lambda message: None)
     threshold = float(scenario.plant.parameters.get("direction_threshold", 1e-3))
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
     sim = replay(scenario, data.command, effects)
+    check_accelerometer_sign(data, sim.accel)  # (a data problem is not an effect)
     steps = [_step(scenario, data, effects, sim, threshold)]
     found, jacobians = [], []
     remaining = [c for c in candidates if c not in {name for name, _ in effects}]
@@ -218,9 +276,11 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
                          current.simulated, current.velocity, current.position, cache)
         fits = []
         for name in remaining:
-            fit = fit_candidate(name, ctx)
-            if fit is not None:
-                fits.append(fit)
+            try:
+                fits.append(fit_candidate(name, ctx))
+            except NotFitted as reason:
+                rounds.append(RoundEntry(round_number, name, {}, {}, 0.0,
+                                         note=f"not fitted: {reason}"))
         fits.sort(key=lambda f: f.rss)
         alpha = (1.0 - level) / max(len(fits), 1)
         accepted = None
