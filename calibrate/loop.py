@@ -32,6 +32,7 @@ from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, NotFitted, fit_
                                          mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
+from cmmvib.calibrate.program import check_command
 from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
@@ -133,6 +134,8 @@ class CalibrationResult:
     rounds: list
     unexplained: list
     prior_effects: list
+    warnings: list = field(default_factory=list)
+    command_check: object = None
 
     @property
     def fit_percent_before(self):
@@ -143,11 +146,7 @@ class CalibrationResult:
         return self.steps[-1].fit_percent
 
 
-def _j_events(scenario, t, measured, simulated):
-    events = [{"time_s": e.time_ns * 1e-9, "label": e.label, "kind": e.kind,
-               "direction": e.direction, "move_index": e.move_index,
-               "commanded_speed_m_per_s": e.commanded_speed_m_per_s, "duration_s": e.duration_s}
-              for e in scenario.motion.events() if e.time_ns * 1e-9 < t[-1]]
+def _j_events(scenario, t, measured, simulated, events):
     if not events:
         return []
     spec = scenario.metrics
@@ -162,7 +161,7 @@ def _j_events(scenario, t, measured, simulated):
     return out
 
 
-def check_accelerometer_sign(data, simulated):
+def check_accelerometer_sign(data, simulated, command_follows_program=True):
     """Refuse a measured accelerometer that moves against the model's output.
 
     The best gain ``c`` of ``accel = c0 + c (y_sim - zero)`` (least squares; ``zero`` the
@@ -176,6 +175,9 @@ def check_accelerometer_sign(data, simulated):
     data : MeasuredData
     simulated : numpy.ndarray
         The first replay's accelerometer [V].
+    command_follows_program : bool, optional
+        Whether the command's steps are the scenario's (said in the message: then the
+        accelerometer's sign is the likelier culprit).
 
     Returns
     -------
@@ -200,6 +202,8 @@ def check_accelerometer_sign(data, simulated):
         raise DataError(
             f"the measured accelerometer moves opposite to the model's: its best gain on the "
             f"model's output is {gain:.2f} (about -1: the same signal with the other sign)"
+            + (", while the command's steps are the scenario's motion program's" if
+               command_follows_program else "")
             + "; the sensor's sign or the command's is inverted (the accelerometer mounted "
             f"or wired the other way, or "
             f"the command logged with the other sign). Negate the column '{accel}' (or "
@@ -208,14 +212,14 @@ def check_accelerometer_sign(data, simulated):
     return gain
 
 
-def _step(scenario, data, effects, sim, velocity_threshold):
+def _step(scenario, data, effects, sim, velocity_threshold, events):
     residual = data.accel - sim.accel
     position = data.position if data.position is not None else sim.position
     diagnostics = diagnose(data.time_s, residual, data.command, sim.velocity, position,
                            1.0 / (scenario.controller_step_ns * 1e-9), velocity_threshold)
     return Step(list(effects), sim.accel, residual, sim.velocity, position, diagnostics,
                 fit_percent(data.accel, sim.accel), float(np.sqrt(np.mean(residual ** 2))),
-                _j_events(scenario, data.time_s, data.accel, sim.accel))
+                _j_events(scenario, data.time_s, data.accel, sim.accel, events))
 
 
 def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MAX_EFFECTS,
@@ -245,16 +249,22 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     Raises
     ------
     DataError
-        Before any fit: the accelerometer moves against the model's
-        (:func:`check_accelerometer_sign`).
+        Before any fit: the measured command is not the scenario's motion program's (its
+        steps of the opposite sign, or a clear factor off:
+        :func:`~cmmvib.calibrate.program.check_command`), or the accelerometer moves
+        against the model's (:func:`check_accelerometer_sign`).
     """
     say = progress or (lambda message: None)
     threshold = float(scenario.plant.parameters.get("direction_threshold", 1e-3))
+    command_check = check_command(scenario, data)  # (a data problem is not an effect)
+    for warning in command_check.warnings:
+        say(f"warning: {warning}")
+    events = command_check.events
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
     sim = replay(scenario, data.command, effects)
-    check_accelerometer_sign(data, sim.accel)  # (a data problem is not an effect)
-    steps = [_step(scenario, data, effects, sim, threshold)]
+    check_accelerometer_sign(data, sim.accel, command_check.matched)
+    steps = [_step(scenario, data, effects, sim, threshold, events)]
     found, jacobians = [], []
     remaining = [c for c in candidates if c not in {name for name, _ in effects}]
     rounds = []
@@ -326,7 +336,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         fit, effects, trial, test = accepted
         fitted_total += fit.fitted_count
         before = steps[-1].fit_percent
-        steps.append(_step(scenario, data, effects, trial, threshold))
+        steps.append(_step(scenario, data, effects, trial, threshold, events))
         found.append(FoundEffect(fit.name, fit.parameters, fit.standard_errors, before,
                                  steps[-1].fit_percent, test))
         jacobians.append(fit.jacobian)
@@ -336,7 +346,8 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         if jacobian is not None:
             values = standard_errors(jacobian, final)
             effect.standard_errors = dict(zip(effect.standard_errors, values))
-    result = CalibrationResult(scenario, data, steps, found, rounds, [], prior)
+    result = CalibrationResult(scenario, data, steps, found, rounds, [], prior,
+                               list(command_check.warnings), command_check)
     result.unexplained = unexplained(result)
     return result
 

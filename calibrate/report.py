@@ -168,8 +168,10 @@ def format_markdown(result, scenario_path, figures=()):
              f"{data.time_s.size} samples at {1.0 / (data.time_s[1] - data.time_s[0]):g} Hz "
              f"({data.time_s[-1]:.2f} s); columns {data.columns}. Calibrated scenario: "
              f"`{scenario_path}`. Method and stopping rule: docs/calibration.md.",
-             "",
-             "## Fit after each step",
+             ""]
+    if result.warnings:
+        lines += ["## Warnings", ""] + [f"- **{w}**" for w in result.warnings] + [""]
+    lines += ["## Fit after each step",
              "",
              "| step | model | NRMSE fit [%] | RMS residual [V] | white (Ljung-Box p) |",
              "|---:|---|---:|---:|---|"]
@@ -201,6 +203,10 @@ def format_markdown(result, scenario_path, figures=()):
                          f"{e.test['f']:.4g} | {e.test['critical']:.4g} |")
     if first.j_events:
         lines += ["", "## J(s) per event [V^2], after each step", "",
+                  "At the measured command's steps" + (
+                      ", labelled by the scenario's motion events." if result.command_check is None
+                      or result.command_check.matched else
+                      ": they do not follow the scenario's motion program (see the warnings)."), "",
                   "| event | time [s] | measured | " + " | ".join(
                       f"step {i}: model | error [%]" for i in range(len(result.steps))) + " |",
                   "|---|---:|---:|" + "---:|---:|" * len(result.steps)]
@@ -249,6 +255,7 @@ def summary_json(result, scenario_path):
         "fit_percent_before": result.fit_percent_before,
         "fit_percent_after": result.fit_percent_after,
         "unexplained": result.unexplained,
+        "warnings": list(result.warnings),
         "calibrated_scenario": str(scenario_path),
     })
 

@@ -87,5 +87,7 @@ def calibrate(data, scenario_path, out_dir, as_json, time_column, command_column
         click.echo("  unexplained: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                                  for k, v in item.items() if k != "kind")
                    + f" ({item['kind']})")
+    for warning in result.warnings:
+        click.echo(f"warning: {warning}")
     click.echo(f"calibrated scenario: {paths['scenario']}")
     click.echo(f"report: {paths['markdown']}")

@@ -108,7 +108,8 @@ def test_json_structure_and_the_calibrated_scenario_runs(tmp_path):
     assert result.exit_code == 0, result.output
     document = json.loads(result.output)
     assert set(document) == {"effects", "fit_percent_before", "fit_percent_after", "unexplained",
-                             "calibrated_scenario"}
+                             "warnings", "calibrated_scenario"}
+    assert document["warnings"] == []  # the data follow the program; the residual ends white
     assert [set(e) for e in document["effects"]] == [{"name", "parameters", "fit_percent_after"}]
     effect = document["effects"][0]
     assert effect["name"] == "sensor_offset_drift"

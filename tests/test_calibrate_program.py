@@ -1,5 +1,6 @@
-"""The measured data against the model: a data problem is refused before any fit
-(``calibrate/loop.py``)."""
+"""The measured command against the scenario's motion program, and the accelerometer against
+the model: data problems are refused before any fit (``calibrate/program.py``,
+``calibrate/loop.py``), and J(s) per event is taken at the data's own steps."""
 
 import numpy as np
 import pytest
@@ -7,9 +8,61 @@ from click.testing import CliRunner
 
 from cmmvib.calibrate.data import read_measured_data
 from cmmvib.calibrate.loop import calibrate
+from cmmvib.calibrate.program import check_command, program_steps
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.scenario import load_scenario
-from support.measured_data import STEP_S, measure, write_csv, write_scenario
+from support.measured_data import STEP_S, command_profile, measure, write_csv, write_scenario
+
+
+def _data(tmp_path, u, y=None, name="measured.csv"):
+    t = np.arange(u.size) * STEP_S
+    y = np.full(u.size, 0.05) if y is None else y
+    return read_measured_data(write_csv(tmp_path / name, t, u, y), STEP_S)
+
+
+def _no_fit(monkeypatch):
+    import cmmvib.calibrate.loop as loop
+
+    monkeypatch.setattr(loop, "replay", lambda *a, **k: pytest.fail("the model was replayed"))
+
+
+def test_the_programs_steps(tmp_path):
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    steps = program_steps(scenario.motion)
+    assert [(p.label, p.time_s, p.jump_v) for p in steps] == [
+        ("start(+X)", 1.0, 2.0), ("stop(+X)", 3.0, -2.0), ("start(-X)", 5.5, -2.0), ("stop(-X)", 7.5, 2.0)]
+
+
+@pytest.mark.parametrize("factor, message", [
+    (1000.0, r"1000 times the scenario's motion program's .*logged in mV\? It must be in V"),
+    (0.5, r"0.5 times the scenario's motion program's"),
+    (1.5, r"1.5 times the scenario's motion program's"),
+])
+def test_a_command_that_is_the_programs_times_a_factor_is_refused_before_any_fit(
+        tmp_path, monkeypatch, factor, message):
+    # (in mV the calibration came out with a sensor gain of -81 % and a mode; it is a data problem)
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    data = _data(tmp_path, factor * command_profile())
+    _no_fit(monkeypatch)
+    with pytest.raises(DataError, match=message) as info:
+        calibrate(scenario, data)
+    assert info.value.column == "command" and info.value.file == data.source
+
+
+def test_a_command_within_the_scale_tolerance_is_accepted(tmp_path):
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    check = check_command(scenario, _data(tmp_path, 1.1 * command_profile()))
+    assert check.matched and check.scale == pytest.approx(1.1) and check.warnings == []
+
+
+def test_an_inverted_command_is_refused_before_any_fit(tmp_path, monkeypatch):
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    data = _data(tmp_path, -command_profile())
+    _no_fit(monkeypatch)
+    with pytest.raises(DataError, match="the command's sign is inverted") as info:
+        calibrate(scenario, data)
+    assert info.value.column == "command"
+    assert "-2 V at 1 s where start(+X) is +2 V" in str(info.value)
 
 
 def test_an_inverted_accelerometer_is_refused_with_its_column_and_exit_code_2(tmp_path, monkeypatch):
@@ -52,3 +105,64 @@ def test_the_gain_candidate_never_raises_on_a_gain_below_minus_one(tmp_path, mon
     assert result.effects == []
     gain = [r for r in result.rounds if r.name == "sensor_gain"]
     assert len(gain) == 1 and gain[0].note.startswith("not fitted: the best gain is -1")
+
+
+def test_a_controllers_corrections_and_a_reference_ramp_are_not_steps(tmp_path):
+    """In a controlled run the command is the reference plus corrections of up to +-1.8 V
+    after each event (and, here, a 30 ms ramp of the reference): the steps found are the
+    program's four, at its times, without a warning."""
+    from cmmvib.cosim.runner import run_case
+
+    path = write_scenario(tmp_path / "model.yaml")
+    path.write_text(path.read_text() + "cases:\n  - {name: adaptive, type: adaptive, parameters: "
+                    "{preset: tuned, reference_ramp_s: 0.03}}\n")
+    scenario = load_scenario(path)
+    data = read_measured_data(run_case(scenario, scenario.cases[0], tmp_path / "run").log_path, STEP_S)
+    assert np.max(np.abs(np.diff(data.command))) > 0.5  # (corrections, not a clean staircase)
+    check = check_command(scenario, data)
+    assert check.matched and check.warnings == [] and check.shift_s == 0.0
+    assert [(e["label"], e["time_s"]) for e in check.events] == [
+        ("start(+X)", 1.0), ("stop(+X)", 3.0), ("start(-X)", 5.5), ("stop(-X)", 7.5)]
+    assert check.scale == pytest.approx(1.0, abs=0.02)
+
+
+def _j(y, t, events, samples=256):
+    """J(s) per event computed here: sum of (y - mean over the rest before the first event)^2."""
+    baseline = y[t < events[0] - 1e-9].mean()
+    out = []
+    for event in events:
+        k = int(np.searchsorted(t, event - 1e-9))
+        out.append(float(np.sum((y[k:k + samples] - baseline) ** 2)))
+    return out
+
+
+def test_j_per_event_is_taken_at_the_datas_steps_when_the_moves_start_late(tmp_path):
+    """Moves 1 s late: J(s) at the scenario's times gave errors of -100 %; at the data's
+    steps, labelled by the program's events, measured and simulated agree, with a warning."""
+    late = np.r_[np.zeros(400), command_profile()[:-400]]
+    t, u, y, _ = measure(command=late)
+    data = read_measured_data(write_csv(tmp_path / "late.csv", t, u, y), STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data, candidates=())
+    events = result.steps[0].j_events
+    assert [(e["label"], e["time_s"]) for e in events] == [
+        ("start(+X)", 2.0), ("stop(+X)", 4.0), ("start(-X)", 6.5), ("stop(-X)", 8.5)]
+    expected = _j(y, t, [2.0, 4.0, 6.5, 8.5])
+    np.testing.assert_allclose([e["j_measured"] for e in events], expected, rtol=1e-9)
+    simulated = _j(result.steps[0].simulated, t, [2.0, 4.0, 6.5, 8.5])
+    np.testing.assert_allclose([e["j_simulated"] for e in events], simulated, rtol=1e-9)
+    assert all(abs(e["j_error_percent"]) < 3.0 for e in events)  # (the model is the truth here)
+    assert len(result.warnings) == 1 and "+1000 ms after the scenario's events" in result.warnings[0]
+
+
+def test_steps_that_do_not_follow_the_program_are_used_with_their_own_labels_and_a_warning(tmp_path):
+    # a third move (+X again) the scenario does not have
+    u = command_profile()
+    u[(np.arange(u.size) >= 3400) & (np.arange(u.size) < 3700)] = 2.0  # 8.5 .. 9.25 s
+    check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, u))
+    assert not check.matched
+    assert [(e["label"], e["time_s"]) for e in check.events] == [
+        ("step 1 (+2 V)", 1.0), ("step 2 (-2 V)", 3.0), ("step 3 (-2 V)", 5.5), ("step 4 (+2 V)", 7.5),
+        ("step 5 (+2 V)", 8.5), ("step 6 (-2 V)", 9.25)]
+    assert len(check.warnings) == 1
+    assert "do not follow the scenario's motion program: 6 found" in check.warnings[0]
+    assert "the program has 4" in check.warnings[0]

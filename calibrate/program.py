@@ -1,0 +1,372 @@
+"""The measured command against the scenario's motion program: its steps, found in the data.
+
+The replay is driven by the measured command, so the model sees what the machine was
+sent; but the scenario's motion program still says what the data should be (its events
+label the J(s) table, its moves set the arm extension), and a command that does not
+follow it is a data problem that no effect can explain: a command logged in mV is 1000
+times the program's, an inverted sign moves the carriage the other way.
+
+:func:`command_steps` finds the steps of the measured command (reference plus control: a
+controller may add large, fast corrections after an event, a ramp or a shaper may spread
+a step over tens of ms); :func:`program_steps` lists those of the program;
+:func:`check_command` matches them in order, refuses a command whose steps are the
+program's times a clear factor (:data:`SCALE_TOLERANCE`) or of the opposite sign, and
+returns the events at the data's times, labelled by the program's when they match, with
+warnings when they do not.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cmmvib.cosim.errors import DataError
+
+__all__ = ["SCALE_TOLERANCE", "STEP_TIME_TOLERANCE_S", "LEVEL_WINDOW_S", "ProgramStep", "CommandStep", "CommandCheck",
+           "program_steps", "command_steps", "check_command"]
+
+#: A command whose steps are the program's times a factor outside
+#: ``[1 / SCALE_TOLERANCE, SCALE_TOLERANCE]`` is refused (units, or another program).
+SCALE_TOLERANCE = 1.25
+#: A step found within this of the program's event (moved by the steps' common shift) is
+#: taken to be there [s]: a controller's correction or a ramp blurs a step's first sample.
+STEP_TIME_TOLERANCE_S = 0.025
+#: Window over which the level after a candidate step is taken (its median) [s]; shorter
+#: when the program has shorter moves or dwells (a quarter of the shortest).
+LEVEL_WINDOW_S = 0.1
+
+
+@dataclass(frozen=True)
+class ProgramStep:
+    """A step of the program's reference command: one or more events at one time.
+
+    Attributes
+    ----------
+    time_s : float
+    before_v, after_v : float
+        The reference just before and from the step on [V].
+    events : tuple of MotionEvent
+        The program's events at that time (a stop and the next start when there is no dwell).
+    """
+
+    time_s: float
+    before_v: float
+    after_v: float
+    events: tuple
+
+    @property
+    def jump_v(self):
+        return self.after_v - self.before_v
+
+    @property
+    def label(self):
+        return "+".join(e.label for e in self.events)
+
+
+@dataclass(frozen=True)
+class CommandStep:
+    """A step found in the measured command.
+
+    Attributes
+    ----------
+    index : int
+        Its first sample.
+    time_s : float
+        ``index * step`` [s].
+    before_v, after_v : float
+        The command's level (median) over the segments before and after it [V].
+    """
+
+    index: int
+    time_s: float
+    before_v: float
+    after_v: float
+
+    @property
+    def jump_v(self):
+        return self.after_v - self.before_v
+
+
+@dataclass
+class CommandCheck:
+    """What :func:`check_command` found.
+
+    Attributes
+    ----------
+    steps : list of CommandStep
+    program : list of ProgramStep
+        The program's steps (all of them; the data may end before some).
+    events : list of dict
+        The events for J(s) per event (:func:`cmmvib.cosim.metrics.compute_metrics`), at
+        the data's step times: when matched, the program's event plus the common shift
+        (or the step's own time when it is more than :data:`STEP_TIME_TOLERANCE_S` from
+        that), labelled by the program's; otherwise the data's own steps ("step N").
+    matched : bool
+        The data's steps are the program's, in order (signs and sizes within
+        :data:`SCALE_TOLERANCE`).
+    scale : float or None
+        Median ratio of the data's step sizes to the program's (NaN without steps).
+    shift_s : float or None
+        Median time of the data's steps after the program's [s], a whole number of
+        samples, when matched.
+    warnings : list of str
+    """
+
+    steps: list
+    program: list
+    events: list = field(default_factory=list)
+    matched: bool = False
+    scale: float = float("nan")
+    shift_s: float = None
+    warnings: list = field(default_factory=list)
+
+
+def program_steps(motion):
+    """The steps of the program's reference command, in time order (events at one time merged).
+
+    Parameters
+    ----------
+    motion : MotionProgram
+
+    Returns
+    -------
+    list of ProgramStep
+        Steps whose before and after levels are equal (a stop and a start of the same
+        command with no dwell) are left out: nothing in the command shows them.
+    """
+    segments = motion.segments()
+
+    def level(time_ns, just_before):
+        total = 0.0
+        for start, stop, _, move in segments:
+            inside = (start < time_ns <= stop) if just_before else (start <= time_ns < stop)
+            if inside:
+                total += move.direction * move.command_v
+        return total
+
+    by_time = {}
+    for event in motion.events():
+        by_time.setdefault(event.time_ns, []).append(event)
+    out = []
+    for time_ns in sorted(by_time):
+        before, after = level(time_ns, True), level(time_ns, False)
+        if after != before:
+            out.append(ProgramStep(time_ns / 1e9, before, after, tuple(by_time[time_ns])))
+    return out
+
+
+def _shortest_segment_s(motion):
+    lengths = [motion.initial_rest_s] + [x for m in motion.moves for x in (m.duration_s, m.dwell_s)]
+    lengths = [x for x in lengths if x > 0]
+    return min(lengths) if lengths else LEVEL_WINDOW_S
+
+
+def command_steps(command, step_s, threshold_v, window):
+    """Find the steps of a measured command.
+
+    A sample that departs from the current level (the median of the segment's recent
+    samples) by more than ``threshold_v`` is a step when the median of the ``window``
+    samples from it is also that far from the level (a controller's correction, however
+    large, that returns is not a step). The step starts at the earliest sample of the run
+    of samples before it that depart already by more than 5 % of the step in its direction,
+    gaps of up to 2 samples allowed, at most ``window`` back (a ramp, a shaper's staircase,
+    a correction that comes with it; a controller's correction at rest, in both
+    directions, is not such a run). The levels before
+    and after are the medians of the segments between steps, over their later half
+    (after a controller's transient).
+
+    Parameters
+    ----------
+    command : numpy.ndarray
+        [V], one value per controller sample.
+    step_s : float
+        The controller step [s].
+    threshold_v : float
+        Smallest departure that can be a step [V] (half the smallest step expected).
+    window : int
+        Samples over which the level after a candidate step is taken.
+
+    Returns
+    -------
+    list of CommandStep
+    """
+    u = np.asarray(command, dtype=float)
+    n = u.size
+    window = max(int(window), 1)
+    if n < 2 or threshold_v <= 0:
+        return []
+    starts = []
+    level = float(np.median(u[:window]))  # the current segment's level, refreshed as it goes
+    settled, refreshed = 0, 0  # where the current segment's samples count for its level
+    k = 1
+    while k < n:
+        if k - refreshed >= window and k - settled >= window:
+            level = float(np.median(u[max(settled, k - 4 * window):k]))
+            refreshed = k
+        if abs(u[k] - level) > threshold_v:
+            after = float(np.median(u[k:k + window]))
+            if abs(after - level) > threshold_v:
+                # a ramp, a shaper or a controller's correction may spread the step: walk
+                # back over the samples that depart already (gaps of up to 2 samples)
+                direction, size = np.sign(after - level), abs(after - level)
+                lowest = max(settled, k - window + 1, 1)
+                start = k
+                while True:
+                    earlier = [j for j in (start - 1, start - 2, start - 3)
+                               if j >= lowest and direction * (u[j] - level) > 0.05 * size]
+                    if not earlier:
+                        break
+                    start = earlier[0]
+                starts.append(start)
+                level = after
+                settled = refreshed = k + window
+                k += window
+                continue
+        k += 1
+    bounds = [0] + starts + [n]
+    levels = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        later = u[a + (b - a) // 2:b]
+        levels.append(float(np.median(later)) if later.size else float(u[a]))
+    return [CommandStep(s, round(s * step_s, 9), levels[i], levels[i + 1]) for i, s in enumerate(starts)]
+
+
+def _event_dict(event, time_s):
+    return {"time_s": time_s, "label": event.label, "kind": event.kind,
+            "direction": event.direction, "move_index": event.move_index,
+            "commanded_speed_m_per_s": event.commanded_speed_m_per_s,
+            "duration_s": event.duration_s}
+
+
+def _own_events(steps, speed_per_volt, end_s):
+    """Events named after the data's own steps (when they do not follow the program)."""
+    out = []
+    for i, step in enumerate(steps):
+        start = abs(step.after_v) > abs(step.before_v)
+        moving = step.after_v if start else step.before_v
+        direction = 1 if moving >= 0 else -1
+        next_time = steps[i + 1].time_s if i + 1 < len(steps) else end_s
+        out.append({"time_s": step.time_s, "label": f"step {i + 1} ({step.jump_v:+.3g} V)",
+                    "kind": "start" if start else "stop", "direction": direction,
+                    "move_index": i, "commanded_speed_m_per_s": moving * speed_per_volt,
+                    "duration_s": next_time - step.time_s})
+    return out
+
+
+def check_command(scenario, data):
+    """Match the measured command's steps with the scenario's motion program.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    data : MeasuredData
+
+    Returns
+    -------
+    CommandCheck
+
+    Raises
+    ------
+    DataError
+        Naming the command column: every step has the opposite sign of the program's
+        (the command's sign is inverted), or the steps are the program's times a factor
+        outside ``[1 / SCALE_TOLERANCE, SCALE_TOLERANCE]`` (units: mV give 1000; or the
+        data is from another program than the scenario's).
+    """
+    step_s = scenario.controller_step_ns * 1e-9
+    motion = scenario.motion
+    u = np.asarray(data.command, dtype=float)
+    end_s = u.size * step_s
+    program = program_steps(motion)
+    check = CommandCheck([], program)
+    if not program or not u.size:
+        return check
+    expected = [p for p in program if p.time_s < end_s]
+    largest = max(abs(p.after_v) for p in program)
+    spread = float(np.quantile(np.abs(u), 0.99))
+    if spread == 0.0:
+        check.warnings.append(
+            f"the measured command ('{data.columns.get('command')}') is 0 throughout; the "
+            f"scenario's motion program has {len(expected)} steps in the data's "
+            f"{end_s:.3g} s: no J(s) per event")
+        return check
+    scale_guess = spread / largest  # the data's steps may be the program's times a factor
+    smallest = min(abs(p.jump_v) for p in program)
+    window = max(4, int(round(min(LEVEL_WINDOW_S, 0.25 * _shortest_segment_s(motion)) / step_s)))
+    steps = command_steps(u, step_s, 0.5 * smallest * scale_guess, window)
+    check.steps = steps
+    column = data.columns.get("command")
+    if not steps:
+        check.warnings.append(
+            f"no step found in the measured command ('{column}'), where the scenario's motion "
+            f"program has {len(expected)} in the data's {end_s:.3g} s "
+            f"({', '.join(f'{p.label} at {p.time_s:g} s' for p in expected[:4])}"
+            f"{', ...' if len(expected) > 4 else ''}): no J(s) per event; is the data from "
+            "this program?")
+        return check
+    pairs = list(zip(steps, program))
+    ratios = np.array([s.jump_v / p.jump_v for s, p in pairs])
+    check.scale = float(np.median(ratios))
+    if np.all(ratios < 0):
+        examples = "; ".join(f"{s.jump_v:+.3g} V at {s.time_s:g} s where {p.label} is "
+                             f"{p.jump_v:+.3g} V" for s, p in pairs[:2])
+        raise DataError(
+            f"the measured command steps the opposite way to the scenario's motion program at "
+            f"every step ({examples}{'; ...' if len(pairs) > 2 else ''}): the command's sign "
+            "is inverted (in the logger or in the data): negate the column; or the machine "
+            "ran the moves the other way round: make the scenario's motion.moves what it ran",
+            file=data.source, column=column)
+    if not 1.0 / SCALE_TOLERANCE <= check.scale <= SCALE_TOLERANCE:
+        hint = ""
+        for factor, what in ((1000.0, "Is it logged in mV? It must be in V. "),
+                             (0.001, "Is it logged in kV, or is the program's in mV? ")):
+            if abs(check.scale / factor - 1.0) < 0.05:
+                hint = what
+        raise DataError(
+            f"the measured command's steps are {check.scale:.4g} times the scenario's motion "
+            f"program's (the median over {len(pairs)} steps; {pairs[0][0].jump_v:+.4g} V at "
+            f"{pairs[0][0].time_s:g} s where {pairs[0][1].label} is {pairs[0][1].jump_v:+.4g} V). "
+            f"{hint}A calibration cannot tell this from an effect (a command 1000 times too "
+            "large came out as a sensor gain of -81 %): convert the column to volts, or make "
+            "the scenario's motion.moves the program the data was measured with",
+            file=data.source, column=column)
+    matched = (len(steps) <= len(program)
+               and all(1.0 / SCALE_TOLERANCE <= r <= SCALE_TOLERANCE for r in ratios)
+               and len(steps) >= len(expected) - 1)  # (the data may end within the last window)
+    check.matched = matched
+    if matched:
+        shifts = np.array([s.time_s - p.time_s for s, p in pairs])
+        shift = round(float(np.median(shifts)) / step_s) * step_s  # (a whole number of samples)
+        check.shift_s = shift
+        apart = np.abs(shifts - shift) > STEP_TIME_TOLERANCE_S
+        # within the tolerance a step is where the program's is, moved by the common shift
+        # (a controller's correction or a ramp blurs each step's first sample by a few)
+        check.events = [_event_dict(event, s.time_s if off else round(p.time_s + shift, 9))
+                        for (s, p), off in zip(pairs, apart) for event in p.events]
+        notes = []
+        if abs(shift) >= 0.5 * step_s:
+            notes.append(f"they come {1e3 * shift:+.4g} ms after the scenario's events "
+                         f"({pairs[0][1].label} at {pairs[0][0].time_s:g} s, not "
+                         f"{pairs[0][1].time_s:g} s)")
+        for (s, p), off in zip(pairs, apart):
+            if off:
+                notes.append(f"{p.label} at {s.time_s:g} s is {1e3 * (s.time_s - p.time_s - shift):+.4g} "
+                             f"ms from where the others put it ({p.time_s + shift:g} s)")
+        if notes:
+            extension = {m.arm_extension for m in motion.moves}
+            check.warnings.append(
+                "the measured command's steps are not at the scenario's motion event times: "
+                + "; ".join(notes[:4]) + ("; ..." if len(notes) > 4 else "")
+                + ". J(s) per event is taken at the data's steps, labelled by the program's"
+                + ("" if len(extension) <= 1 else
+                   "; the replay's arm extension still changes at the scenario's times"))
+    else:
+        check.events = _own_events(steps, motion.speed_per_volt, end_s)
+        found = ", ".join(f"{s.jump_v:+.3g} V at {s.time_s:g} s" for s in steps[:6])
+        wanted = ", ".join(f"{p.label} {p.jump_v:+.3g} V at {p.time_s:g} s" for p in expected[:6])
+        check.warnings.append(
+            f"the measured command's steps do not follow the scenario's motion program: "
+            f"{len(steps)} found ({found}{', ...' if len(steps) > 6 else ''}), the program has "
+            f"{len(expected)} in the data's {end_s:.3g} s ({wanted}"
+            f"{', ...' if len(expected) > 6 else ''}); J(s) per event is taken at the data's "
+            "own steps (labelled 'step N'); is the data from this program?")
+    return check
