@@ -11,8 +11,9 @@ simulated output, from signals of the current replay; the fit minimises
   simulated output (exact for a time-invariant model started at rest).
 * ``coulomb_friction``: ``force * s_F`` with ``s_F`` the change of the output when a
   1 N friction effect is added (one extra replay); when that explains at least 0.5 % of
-  the residual, re-simulated at the estimate and rescaled until the scale changes by less
-  than 1 % (the response is not quite proportional to the force: the servo's current
+  the residual, solved by Gauss-Newton on re-simulations at the estimate, the slope the
+  secant through the last two forces, until the step is below :data:`FRICTION_TOLERANCE`
+  of the force (the response is not quite proportional to the force: the servo's current
   limit, the linear zone).
 * ``backlash``: the change of the command the play operator makes, convolved with the
   model's step responses (one per direction of travel, two short replays; linear
@@ -56,8 +57,10 @@ MODE_DAMPING_RANGE = (0.002, 0.2)
 MODE_SEARCH_HALF_WIDTH_HZ = 1.5
 #: Number of spectral maxima tried as starting frequencies of a missing mode.
 MODE_STARTS = 3
-#: Re-simulations to settle the friction force (see ``_fit_friction``).
-FRICTION_ITERATIONS = 4
+#: At most this many re-simulations to settle the friction force (see ``_fit_friction``) ...
+FRICTION_ITERATIONS = 8
+#: ... until the Gauss-Newton step is below this share of the force.
+FRICTION_TOLERANCE = 1e-3
 #: ... done only when the 1 N sensitivity explains at least this share of the residual.
 FRICTION_REFINE_SHARE = 0.005
 #: Quiet time the event-lock check of a missing mode needs [s].
@@ -234,6 +237,7 @@ def _fit_friction(ctx):
     r = ctx.residual
     force = max(0.0, float(np.dot(s, r) / np.dot(s, s)))
     notes = []
+    jacobian = s
     if force == 0.0:
         notes.append("the best friction force is negative (less friction than modelled); "
                      "clipped at 0")
@@ -242,24 +246,34 @@ def _fit_friction(ctx):
         delta = force * s  # explains too little to be worth the re-simulations
     else:
         # The response is not proportional to the force (the servo's current limit, the
-        # linear zone): rescale by re-simulating at the estimate until it settles.
-        delta = None
+        # linear zone): Gauss-Newton on the re-simulated change, with the slope the secant
+        # through the last two forces (0 and 1 N to start with), until the step is below
+        # FRICTION_TOLERANCE of the force; the last step is applied (to first order).
+        last_force, last_delta = 1.0, s
         for _ in range(FRICTION_ITERATIONS):
-            trial = replay(ctx.scenario, ctx.command,
-                           ctx.effects + [("coulomb_friction", {"force": force})]).accel
-            d = trial - ctx.simulated
-            scale = float(np.dot(d, r) / np.dot(d, d)) if np.any(d) else 0.0
-            delta, s = d, d / force
-            if abs(scale - 1.0) < 0.01 or scale <= 0:
+            d = replay(ctx.scenario, ctx.command,
+                       ctx.effects + [("coulomb_friction", {"force": force})]).accel - ctx.simulated
+            if force != last_force:
+                jacobian = (d - last_delta) / (force - last_force)
+            jj = float(np.dot(jacobian, jacobian))
+            step = float(np.dot(jacobian, r - d)) / jj if jj > 0 else 0.0
+            last_force, last_delta = force, d
+            if force + step <= 0.0:
+                notes.append("the best friction force is negative (less friction than "
+                             "modelled); clipped at 0")
+                force, delta = 0.0, np.zeros_like(r)
                 break
-            force *= scale
-            delta = None
-        if delta is None:
-            delta = force * s
-    se = standard_errors(s.reshape(-1, 1), r - delta)
+            force += step
+            delta = d + step * jacobian
+            if abs(step) <= FRICTION_TOLERANCE * force:
+                break
+        else:
+            notes.append(f"the friction force had not settled after {FRICTION_ITERATIONS} "
+                         f"re-simulations (last step {step:+.3g} N)")
+    se = standard_errors(jacobian.reshape(-1, 1), r - delta)
     params = validate_effect("coulomb_friction", {"force": force})
     return CandidateFit("coulomb_friction", params, {"force": se[0]}, delta,
-                        float(np.sum((r - delta) ** 2)), notes, s.reshape(-1, 1))
+                        float(np.sum((r - delta) ** 2)), notes, jacobian.reshape(-1, 1))
 
 
 def _fit_delay(ctx):

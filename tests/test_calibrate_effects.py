@@ -168,3 +168,30 @@ def test_the_rest_level_is_the_output_before_the_command_first_moves():
     assert rest_level(SimpleNamespace(command=command, simulated=simulated)) == pytest.approx(0.05)
     short = SimpleNamespace(command=command[85:], simulated=simulated[85:])  # 15 samples of rest
     assert rest_level(short) == 0.0
+
+
+def test_a_known_friction_is_recovered_within_its_interval_at_the_replayed_optimum(tmp_path):
+    """The truth is the calibration's own effect model (-8 N sat(v / 1 mm/s), run by cmmvib
+    run with the plant's noise), so the fit must land on it: it used to stop short, here at
+    7.75 +- 0.076 N for a true 8.0 N, before the replayed residual was smallest (now 7.99 +- 0.13)."""
+    from cmmvib.calibrate.replay import replay
+    from cmmvib.cosim.runner import run_case
+
+    truth = write_scenario(tmp_path / "truth.yaml")
+    truth.write_text(truth.read_text() + "effects:\n  - {name: coulomb_friction, parameters: {force: 8.0}}\n")
+    truth_scenario = load_scenario(truth)
+    log = run_case(truth_scenario, truth_scenario.cases[0], tmp_path / "run").log_path
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    data = read_measured_data(log, STEP_S)
+    result = calibrate(scenario, data, candidates=("coulomb_friction",))
+    effect = _only(result, "coulomb_friction")
+    force, se = effect.parameters["force"], effect.standard_errors["force"]
+    assert abs(force - 8.0) < 2.576 * se and se < 0.25
+    # independently: the replayed residual sum of squares at force -+ se and at the fit (the
+    # loop's re-simulation); the vertex of the parabola through them is the fit
+    rss = [float(np.sum((data.accel - replay(scenario, data.command, [
+        ("coulomb_friction", {"force": f})]).accel) ** 2)) for f in (force - se, force + se)]
+    kept = [r for r in result.rounds if r.accepted][0]
+    low, mid, high = rss[0], kept.test["rss_after"], rss[1]
+    vertex = force + se * (low - high) / (2.0 * (low + high - 2.0 * mid))
+    assert abs(vertex - force) < 0.1 * se
