@@ -43,12 +43,17 @@ from cmmvib.calibrate.effects import (EFFECT_TYPES, backlash_command, mode_filte
                                       travel_direction, validate_effect)
 from cmmvib.calibrate.replay import replay
 
-__all__ = ["CANDIDATES", "CandidateFit", "NotFitted", "FitContext", "fit_candidate",
+__all__ = ["CANDIDATES", "REFITTABLE", "CandidateFit", "NotFitted", "FitContext", "fit_candidate",
            "mode_is_event_locked", "standard_errors"]
 
 #: The candidate effects, in the order they are tried.
 CANDIDATES = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction",
               "backlash", "missing_mode")
+#: The candidates that refit an effect of the same name already in the scenario: the fit
+#: of the change composes exactly with it (offsets and drifts add; gains about the same
+#: zero multiply; delays add; Coulomb forces with the same velocity band add). A second
+#: backlash in series or a second mode is another model, not a refit: those are not tried.
+REFITTABLE = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction")
 #: Search ranges.
 MAX_DELAY_S = 0.05
 MAX_GAP_M = 0.01
@@ -120,6 +125,11 @@ class FitContext:
     time_s, measured, command : numpy.ndarray
     simulated, velocity, position : numpy.ndarray
         The current replay.
+    cache : dict
+        Sensitivities shared between rounds.
+    refit : dict
+        Candidate name -> the parameters of the effect of that name in the model, for the
+        :data:`REFITTABLE` candidates that refit it (their fit is the effect's new total).
     """
 
     scenario: object
@@ -131,6 +141,14 @@ class FitContext:
     velocity: np.ndarray
     position: np.ndarray
     cache: dict = field(default_factory=dict, repr=False)
+    refit: dict = field(default_factory=dict)
+
+    def with_effect(self, name, parameters):
+        """The model's effects with ``name`` set to ``parameters``: in place of the one
+        being refitted, else added at the end."""
+        if name in self.refit:
+            return [(n, dict(parameters) if n == name else p) for n, p in self.effects]
+        return self.effects + [(name, dict(parameters))]
 
     @property
     def residual(self):
@@ -145,16 +163,24 @@ class FitContext:
         return tuple((name, tuple(sorted(p.items()))) for name, p in self.effects
                      if EFFECT_TYPES[name].kind != "sensor")
 
+    def friction_parameters(self, force):
+        """The Coulomb friction effect with a total ``force`` [N] (the refitted one's
+        velocity band when there is one)."""
+        return {**self.refit.get("coulomb_friction", {}), "force": float(force)}
+
     def friction_sensitivity(self):
-        """Change of the output for a 1 N Coulomb friction effect (one replay).
+        """Change of the output for 1 N more Coulomb friction (one replay): an added 1 N
+        effect, or 1 N more on the one being refitted.
 
         Kept in :attr:`cache` while only sensor effects are added (they change this
         sensitivity little; a friction candidate that is tried is re-simulated anyway).
         """
         key = ("friction", self._dynamic_effects())
         if key not in self.cache:
+            base = self.refit.get("coulomb_friction", {}).get("force", 0.0)
             with_friction = replay(self.scenario, self.command,
-                                   self.effects + [("coulomb_friction", {"force": 1.0})])
+                                   self.with_effect("coulomb_friction",
+                                                    self.friction_parameters(base + 1.0)))
             self.cache[key] = with_friction.accel - self.simulated
         return self.cache[key]
 
@@ -204,7 +230,13 @@ def _linear(ctx, name, columns, keys, extra=None):
 
 def _fit_offset_drift(ctx):
     t = ctx.time_s
-    return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
+    prior = ctx.refit.get("sensor_offset_drift")
+    if prior is None:
+        return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
+    change = _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
+    change.parameters = validate_effect("sensor_offset_drift", {
+        key: prior[key] + change.parameters[key] for key in ("offset", "drift")})  # (they add)
+    return change
 
 
 def rest_level(ctx):
@@ -217,51 +249,65 @@ def rest_level(ctx):
 
 def _fit_gain(ctx):
     # about the output at rest: a sensitivity error scales what is measured, not the offset
-    zero = rest_level(ctx)
+    prior = ctx.refit.get("sensor_gain")
+    zero = rest_level(ctx) if prior is None else prior["zero"]  # (a refit keeps its zero)
     x = ctx.simulated - zero
     xx = float(np.dot(x, x))
     if xx == 0.0:
         raise NotFitted("the model's output does not move from its rest level: no gain to fit")
-    gain_error = float(np.dot(x, ctx.residual)) / xx
-    if gain_error <= -1.0:  # (checked before validate_effect, which would raise)
-        raise NotFitted(f"the best gain is {1.0 + gain_error:.3g} (gain_error {gain_error:.3g}): "
+    change = float(np.dot(x, ctx.residual)) / xx
+    if change <= -1.0:  # (checked before validate_effect, which would raise)
+        raise NotFitted(f"the best gain is {1.0 + change:.3g} (gain_error {change:.3g}): "
                         "not a sensitivity error, which keeps the sign; the measured signal "
                         "moves against the model's")
-    return _linear(ctx, "sensor_gain", [x], ["gain_error"], extra={"zero": zero})
+    if prior is None:
+        return _linear(ctx, "sensor_gain", [x], ["gain_error"], extra={"zero": zero})
+    # zero + (1 + c)(y_s - zero) with y_s = zero + (1 + g)(y - zero): the gains multiply,
+    # g' = (1 + g)(1 + c) - 1, and d(output)/dg' = (y_s - zero) / (1 + g)
+    scale = 1.0 + prior["gain_error"]
+    column = (x / scale).reshape(-1, 1)
+    delta = change * x
+    r = ctx.residual - delta
+    params = validate_effect("sensor_gain", {"zero": zero, "gain_error": scale * (1.0 + change) - 1.0})
+    return CandidateFit("sensor_gain", params,
+                        {"gain_error": standard_errors(column, r)[0]}, delta,
+                        float(np.dot(r, r)), jacobian=column)
 
 
 def _fit_friction(ctx):
-    s = ctx.friction_sensitivity()
+    # in total forces: the model has `base` (0, or the force of the effect being refitted)
+    base = ctx.refit.get("coulomb_friction", {}).get("force", 0.0)
+    s = ctx.friction_sensitivity()  # the change for base + 1 N
     if not np.any(s):
         raise NotFitted("a friction force changes nothing in the replay (the carriage does not move)")
     r = ctx.residual
-    force = max(0.0, float(np.dot(s, r) / np.dot(s, s)))
+    force = base + float(np.dot(s, r) / np.dot(s, s))
     notes = []
     jacobian = s
-    if force == 0.0:
-        notes.append("the best friction force is negative (less friction than modelled); "
-                     "clipped at 0")
-        delta = np.zeros_like(r)
-    elif np.sum((r - force * s) ** 2) > (1.0 - FRICTION_REFINE_SHARE) * np.sum(r ** 2):
-        delta = force * s  # explains too little to be worth the re-simulations
+    negative = ("the best friction force is negative (less friction than modelled); clipped at 0"
+                if not base else "the best friction force is negative; clipped at 0")
+    if force <= 0.0:
+        notes.append(negative)
+        force, delta = 0.0, -base * s
+    elif np.sum((r - (force - base) * s) ** 2) > (1.0 - FRICTION_REFINE_SHARE) * np.sum(r ** 2):
+        delta = (force - base) * s  # explains too little to be worth the re-simulations
     else:
         # The response is not proportional to the force (the servo's current limit, the
         # linear zone): Gauss-Newton on the re-simulated change, with the slope the secant
-        # through the last two forces (0 and 1 N to start with), until the step is below
-        # FRICTION_TOLERANCE of the force; the last step is applied (to first order).
-        last_force, last_delta = 1.0, s
+        # through the last two forces (base and base + 1 N to start with), until the step
+        # is below FRICTION_TOLERANCE of the force; the last step is applied (to first order).
+        last_force, last_delta = base + 1.0, s
         for _ in range(FRICTION_ITERATIONS):
-            d = replay(ctx.scenario, ctx.command,
-                       ctx.effects + [("coulomb_friction", {"force": force})]).accel - ctx.simulated
+            d = replay(ctx.scenario, ctx.command, ctx.with_effect(
+                "coulomb_friction", ctx.friction_parameters(force))).accel - ctx.simulated
             if force != last_force:
                 jacobian = (d - last_delta) / (force - last_force)
             jj = float(np.dot(jacobian, jacobian))
             step = float(np.dot(jacobian, r - d)) / jj if jj > 0 else 0.0
             last_force, last_delta = force, d
             if force + step <= 0.0:
-                notes.append("the best friction force is negative (less friction than "
-                             "modelled); clipped at 0")
-                force, delta = 0.0, np.zeros_like(r)
+                notes.append(negative)
+                force, delta = 0.0, d - force * jacobian
                 break
             force += step
             delta = d + step * jacobian
@@ -271,7 +317,7 @@ def _fit_friction(ctx):
             notes.append(f"the friction force had not settled after {FRICTION_ITERATIONS} "
                          f"re-simulations (last step {step:+.3g} N)")
     se = standard_errors(jacobian.reshape(-1, 1), r - delta)
-    params = validate_effect("coulomb_friction", {"force": force})
+    params = validate_effect("coulomb_friction", ctx.friction_parameters(force))
     return CandidateFit("coulomb_friction", params, {"force": se[0]}, delta,
                         float(np.sum((r - delta) ** 2)), notes, jacobian.reshape(-1, 1))
 
@@ -279,15 +325,17 @@ def _fit_friction(ctx):
 def _fit_delay(ctx):
     t, y, r = ctx.time_s, ctx.simulated, ctx.residual
     spline = scipy.interpolate.CubicSpline(t, y)
+    # the change `tau` of the delay; a refit's total (prior + tau) stays in [0, MAX_DELAY_S]
+    prior = ctx.refit.get("command_delay", {}).get("delay", 0.0)
 
     def delta(tau):
-        return spline(np.maximum(t - tau, t[0])) - y
+        return spline(np.clip(t - tau, t[0], t[-1])) - y
 
     def cost(tau):
         d = r - delta(tau)
         return float(np.dot(d, d))
 
-    grid = np.arange(0.0, MAX_DELAY_S + 1e-12, ctx.step_s / 4)
+    grid = np.arange(-prior, MAX_DELAY_S - prior + 1e-12, ctx.step_s / 4)
     costs = [cost(tau) for tau in grid]
     best = int(np.argmin(costs))
     low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
@@ -297,9 +345,10 @@ def _fit_delay(ctx):
     else:
         tau = float(grid[best])
     d = delta(tau)
-    jac = -spline(np.maximum(t - tau, t[0]), 1).reshape(-1, 1)
+    jac = -spline(np.clip(t - tau, t[0], t[-1]), 1).reshape(-1, 1)
     se = standard_errors(jac, r - d)
-    return CandidateFit("command_delay", validate_effect("command_delay", {"delay": tau}),
+    total = min(max(prior + tau, 0.0), MAX_DELAY_S)  # (delays add; rounding kept in range)
+    return CandidateFit("command_delay", validate_effect("command_delay", {"delay": total}),
                         {"delay": se[0]}, d, cost(tau), jacobian=jac)
 
 

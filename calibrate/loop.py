@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.stats
 
-from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, NotFitted, fit_candidate,
-                                         mode_is_event_locked, standard_errors)
+from cmmvib.calibrate.candidates import (CANDIDATES, REFITTABLE, FitContext, NotFitted,
+                                         fit_candidate, mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
 from cmmvib.calibrate.program import check_command
@@ -113,7 +113,12 @@ class RoundEntry:
 
 @dataclass
 class FoundEffect:
-    """An effect kept by the loop."""
+    """An effect kept by the loop.
+
+    ``replaces`` is the parameters of the scenario's effect of that name when this one
+    refits it (:data:`~cmmvib.calibrate.candidates.REFITTABLE`; the calibrated scenario
+    then has this one in its place); ``notes`` what the reader must know about the value.
+    """
 
     name: str
     parameters: dict
@@ -121,6 +126,8 @@ class FoundEffect:
     fit_percent_before: float
     fit_percent_after: float
     test: dict
+    replaces: dict = None
+    notes: list = field(default_factory=list)
 
 
 @dataclass
@@ -212,6 +219,12 @@ def check_accelerometer_sign(data, simulated, command_follows_program=True):
     return gain
 
 
+def _refit_note(name, parameters):
+    kind = EFFECT_TYPES[name]
+    was = ", ".join(f"{key} = {parameters[key]:.4g} {kind.units[key]}" for key in kind.fitted)
+    return f"refits the scenario's {name} (was {was})"
+
+
 def _step(scenario, data, effects, sim, velocity_threshold, events):
     residual = data.accel - sim.accel
     position = data.position if data.position is not None else sim.position
@@ -266,8 +279,19 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     check_accelerometer_sign(data, sim.accel, command_check.matched)
     steps = [_step(scenario, data, effects, sim, threshold, events)]
     found, jacobians = [], []
-    remaining = [c for c in candidates if c not in {name for name, _ in effects}]
     rounds = []
+    in_scenario = [name for name, _ in prior]
+    refit = {}  # candidate -> the scenario's effect it refits
+    for name in candidates:
+        if name in REFITTABLE and in_scenario.count(name) == 1:
+            refit[name] = dict(prior[in_scenario.index(name)][1])
+        elif name in in_scenario:
+            rounds.append(RoundEntry(1, name, {}, {}, 0.0, note=(
+                "not tried: already in the scenario" + (
+                    f" {in_scenario.count(name)} times" if in_scenario.count(name) > 1 else
+                    f" (a second {name} is another model, not a refit of it)")
+                + "; to fit it afresh, remove it from the scenario's effects")))
+    remaining = [c for c in candidates if c not in in_scenario or c in refit]
     if plant_force_input(scenario.plant.mapping) is None:
         for name in [c for c in remaining if EFFECT_TYPES[c].kind == "force"]:
             remaining.remove(name)  # it has nothing to act on
@@ -283,7 +307,8 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         current = steps[-1]
         rss0 = float(np.sum(current.residual ** 2))
         ctx = FitContext(scenario, effects, data.time_s, data.accel, data.command,
-                         current.simulated, current.velocity, current.position, cache)
+                         current.simulated, current.velocity, current.position, cache,
+                         refit={name: refit[name] for name in remaining if name in refit})
         fits = []
         for name in remaining:
             try:
@@ -295,6 +320,8 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         alpha = (1.0 - level) / max(len(fits), 1)
         accepted = None
         for fit in fits:
+            if fit.name in refit:
+                fit.notes.insert(0, _refit_note(fit.name, refit[fit.name]))
             entry = RoundEntry(round_number, fit.name, fit.parameters, fit.standard_errors,
                                100.0 * (rss0 - fit.rss) / rss0 if rss0 > 0 else 0.0,
                                note="; ".join(fit.notes))
@@ -318,7 +345,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
                                   "not a mode driven by the carriage")
                     continue
             say(f"round {round_number}: trying {fit.name}")
-            trial_effects = effects + [(fit.name, fit.parameters)]
+            trial_effects = ctx.with_effect(fit.name, fit.parameters)
             trial = replay(scenario, data.command, trial_effects)
             rss1 = float(np.sum((data.accel - trial.accel) ** 2))
             entry.resimulated = True
@@ -338,7 +365,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         before = steps[-1].fit_percent
         steps.append(_step(scenario, data, effects, trial, threshold, events))
         found.append(FoundEffect(fit.name, fit.parameters, fit.standard_errors, before,
-                                 steps[-1].fit_percent, test))
+                                 steps[-1].fit_percent, test, refit.get(fit.name), list(fit.notes)))
         jacobians.append(fit.jacobian)
         remaining.remove(fit.name)
     final = steps[-1].residual

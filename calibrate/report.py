@@ -69,8 +69,12 @@ def write_calibrated_scenario(result, out_dir):
             data[role]["fmu"] = str(spec.fmu)
     effects = list(data.get("effects") or [])
     for effect in result.effects:
-        effects.append({"name": effect.name,
-                        "parameters": {k: float(v) for k, v in effect.parameters.items()}})
+        item = {"name": effect.name, "parameters": {k: float(v) for k, v in effect.parameters.items()}}
+        if effect.replaces is not None:  # a refit: in the place of the scenario's own
+            index = next(i for i, e in enumerate(effects) if e.get("name") == effect.name)
+            effects[index] = item
+        else:
+            effects.append(item)
     data["effects"] = effects
     data["name"] = f"{scenario.name}_calibrated"
     path = out_dir / f"{scenario.path.stem}_calibrated.yaml"
@@ -176,7 +180,8 @@ def format_markdown(result, scenario_path, figures=()):
              "| step | model | NRMSE fit [%] | RMS residual [V] | white (Ljung-Box p) |",
              "|---:|---|---:|---:|---|"]
     for i, step in enumerate(result.steps):
-        model = " + ".join(["scenario"] + [name for name, _ in step.effects[len(result.prior_effects):]])
+        model = " + ".join(["scenario"] + [e.name + (" (refitted)" if e.replaces is not None else "")
+                                           for e in result.effects[:i]])
         w = step.diagnostics.whiteness
         lines.append(f"| {i} | {model} | {step.fit_percent:.2f} | {step.rms:.5g} | "
                      f"{'yes' if w['white'] else 'no'} ({w['p_value']:.3g}) |")
@@ -196,6 +201,9 @@ def format_markdown(result, scenario_path, figures=()):
             if fixed:
                 lines.append(f"| {e.name} | (fixed) | " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())
                              + " | | | |")
+        notes = [(e.name, note) for e in result.effects for note in e.notes]
+        if notes:
+            lines += [""] + [f"- **{name}**: {note}" for name, note in notes]
         lines += ["", "| effect | fit before [%] | fit after [%] | F | F critical |",
                   "|---|---:|---:|---:|---:|"]
         for e in result.effects:
@@ -251,7 +259,8 @@ def summary_json(result, scenario_path):
     """The structure ``cmmvib calibrate --json`` prints (issue 8)."""
     return _clean({
         "effects": [{"name": e.name, "parameters": dict(e.parameters),
-                     "fit_percent_after": e.fit_percent_after} for e in result.effects],
+                     "fit_percent_after": e.fit_percent_after, "notes": list(e.notes)}
+                    for e in result.effects],
         "fit_percent_before": result.fit_percent_before,
         "fit_percent_after": result.fit_percent_after,
         "unexplained": result.unexplained,
@@ -267,7 +276,8 @@ def details_json(result, scenario_path):
         "effect_details": [{"name": e.name, "parameters": e.parameters,
                             "standard_errors": e.standard_errors,
                             "fit_percent_before": e.fit_percent_before,
-                            "fit_percent_after": e.fit_percent_after, "test": e.test}
+                            "fit_percent_after": e.fit_percent_after, "test": e.test,
+                            "replaces": e.replaces}
                            for e in result.effects],
         "steps": [s.summary() | {"diagnostics": s.diagnostics.to_dict()} for s in result.steps],
         "rounds": [{"round": r.round, "name": r.name, "parameters": r.parameters,

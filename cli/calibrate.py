@@ -79,6 +79,8 @@ def calibrate(data, scenario_path, out_dir, as_json, time_column, command_column
         values = ", ".join(f"{k} = {effect.parameters[k]:.5g} +- {effect.standard_errors[k]:.2g}"
                            for k in effect.standard_errors)
         click.echo(f"  + {effect.name}: {values}  -> fit {effect.fit_percent_after:.2f} %")
+        for note in effect.notes:
+            click.echo(f"      note: {note}")
     if not result.effects:
         click.echo("  no effect explains a significant part of the residual")
     click.echo(f"fit after: {result.fit_percent_after:.2f} %   RMS residual {result.steps[-1].rms:.4g} V"

@@ -110,7 +110,8 @@ def test_json_structure_and_the_calibrated_scenario_runs(tmp_path):
     assert set(document) == {"effects", "fit_percent_before", "fit_percent_after", "unexplained",
                              "warnings", "calibrated_scenario"}
     assert document["warnings"] == []  # the data follow the program; the residual ends white
-    assert [set(e) for e in document["effects"]] == [{"name", "parameters", "fit_percent_after"}]
+    assert [set(e) for e in document["effects"]] == [{"name", "parameters", "fit_percent_after", "notes"}]
+    assert document["effects"][0]["notes"] == []
     effect = document["effects"][0]
     assert effect["name"] == "sensor_offset_drift"
     assert document["fit_percent_after"] == effect["fit_percent_after"] > document["fit_percent_before"]

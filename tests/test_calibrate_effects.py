@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from cmmvib.calibrate.data import read_measured_data
+from cmmvib.calibrate.effects import EFFECT_TYPES
 from cmmvib.calibrate.loop import calibrate
 from cmmvib.cosim.scenario import load_scenario
-from support.measured_data import STEP_S, measure, write_csv, write_scenario
+from support.measured_data import STEP_S, command_profile, measure, write_csv, write_scenario
 
 SENSITIVITY = 1.0 / 9.80665  # V per m/s^2, the plant's accelerometer
 
@@ -195,3 +196,72 @@ def test_a_known_friction_is_recovered_within_its_interval_at_the_replayed_optim
     low, mid, high = rss[0], kept.test["rss_after"], rss[1]
     vertex = force + se * (low - high) / (2.0 * (low + high - 2.0 * mid))
     assert abs(vertex - force) < 0.1 * se
+
+
+def _with_effects(path, *effects):
+    """Append ``effects:`` items (YAML flow mappings) to the scenario at ``path``."""
+    path.write_text(path.read_text() + "effects:\n" + "".join(f"  - {e}\n" for e in effects))
+    return load_scenario(path)
+
+
+@pytest.mark.parametrize("prior, truth, candidate, key, value", [
+    # (the scenario's effect, the truth, what the refit must give: the fit from scratch)
+    ("{name: sensor_offset_drift, parameters: {offset: 0.01, drift: 0.001}}",
+     {"offset_v": 0.04, "drift_v_per_s": 0.004}, "sensor_offset_drift", "offset", 0.04),
+    ("{name: sensor_gain, parameters: {gain_error: 0.03, zero: 0.05}}",
+     {"plant_parameters": {"accelerometer_sensitivity": SENSITIVITY * 1.08}}, "sensor_gain",
+     "gain_error", 0.08),
+    ("{name: command_delay, parameters: {delay: 0.002}}", {"delay_s": 0.004}, "command_delay",
+     "delay", 0.004),
+    ("{name: command_delay, parameters: {delay: 0.007}}", {"delay_s": 0.004}, "command_delay",
+     "delay", 0.004),  # (a refit may lower it)
+])
+def test_an_effect_already_in_the_scenario_is_refitted_in_its_place(tmp_path, prior, truth,
+                                                                    candidate, key, value):
+    """It used to be skipped silently (a 0.2 V offset more than the scenario's stayed
+    unexplained); its refit composes exactly with it, so it must equal the fit from a
+    scenario without it, and the calibrated scenario has it once, with the new value."""
+    from cmmvib.calibrate.report import write_calibrated_scenario
+
+    t, u, y, x = measure(**truth)
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
+    fresh = _only(calibrate(load_scenario(write_scenario(tmp_path / "fresh.yaml")), data,
+                            candidates=(candidate,)), candidate)
+    scenario = _with_effects(write_scenario(tmp_path / "model.yaml"), prior)
+    result = calibrate(scenario, data, candidates=(candidate,))
+    effect = _only(result, candidate)
+    assert effect.replaces == dict(scenario.effects[0].parameters)
+    assert effect.parameters[key] == pytest.approx(value, rel=0.05)
+    for name in EFFECT_TYPES[candidate].fitted:
+        assert effect.parameters[name] == pytest.approx(fresh.parameters[name], rel=1e-4, abs=1e-9)
+        assert effect.standard_errors[name] == pytest.approx(fresh.standard_errors[name], rel=0.02)
+    assert "refits the scenario's" in result.rounds[0].note
+    written = load_scenario(write_calibrated_scenario(result, tmp_path / "out"))
+    assert [(e.name, e.parameters[key]) for e in written.effects] == [(candidate, effect.parameters[key])]
+
+
+def test_a_friction_already_in_the_scenario_is_refitted_to_the_same_total(tmp_path):
+    from cmmvib.calibrate.replay import replay
+
+    scenario = _with_effects(write_scenario(tmp_path / "model.yaml"),
+                             "{name: coulomb_friction, parameters: {force: 12.0}}")
+    u = command_profile()
+    y = replay(scenario, u, [("coulomb_friction", {"force": 8.0})], quiet=False).accel
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", np.arange(u.size) * STEP_S, u, y),
+                              STEP_S)
+    effect = _only(calibrate(scenario, data, candidates=("coulomb_friction",)), "coulomb_friction")
+    # less than the scenario's 12 N: the refit may lower it
+    assert abs(effect.parameters["force"] - 8.0) < 2.576 * effect.standard_errors["force"]
+    assert effect.replaces["force"] == 12.0
+
+
+def test_an_effect_in_the_scenario_that_cannot_be_refitted_is_listed_as_not_tried(tmp_path):
+    scenario = _with_effects(write_scenario(tmp_path / "model.yaml"),
+                             "{name: backlash, parameters: {gap: 0.001}}")
+    t, u, y, x = measure(backlash_m=0.002)
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
+    result = calibrate(scenario, data, candidates=("backlash", "sensor_offset_drift"))
+    backlash = [r for r in result.rounds if r.name == "backlash"]
+    assert len(backlash) == 1 and not backlash[0].accepted
+    assert backlash[0].note.startswith("not tried: already in the scenario")
+    assert "remove it from the scenario's effects" in backlash[0].note
