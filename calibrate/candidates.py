@@ -43,8 +43,8 @@ from cmmvib.calibrate.effects import (EFFECT_TYPES, backlash_command, mode_filte
                                       travel_direction, validate_effect)
 from cmmvib.calibrate.replay import replay
 
-__all__ = ["CANDIDATES", "REFITTABLE", "CandidateFit", "NotFitted", "FitContext", "fit_candidate",
-           "mode_is_event_locked", "standard_errors"]
+__all__ = ["CANDIDATES", "REFITTABLE", "EDGE_FRACTION", "CandidateFit", "NotFitted", "FitContext",
+           "fit_candidate", "edge_note", "mode_is_event_locked", "standard_errors"]
 
 #: The candidate effects, in the order they are tried.
 CANDIDATES = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction",
@@ -60,6 +60,9 @@ MAX_GAP_M = 0.01
 MODE_FREQUENCY_RANGE_HZ = (2.0, 150.0)
 MODE_DAMPING_RANGE = (0.002, 0.2)
 MODE_SEARCH_HALF_WIDTH_HZ = 1.5
+#: A fitted value within this share of its search range from one of its ends is "at the
+#: edge": the best value may lie beyond, and it gets a note saying so (:func:`edge_note`).
+EDGE_FRACTION = 1e-3
 #: Number of spectral maxima tried as starting frequencies of a missing mode.
 MODE_STARTS = 3
 #: At most this many re-simulations to settle the friction force (see ``_fit_friction``) ...
@@ -217,6 +220,33 @@ def standard_errors(jacobian, residual):
     return [float(np.sqrt(max(c, 0.0))) for c in np.diag(cov)]
 
 
+def edge_note(name, parameter, value, low, high, ends=("low", "high"), range_text=None):
+    """A note when ``value`` ends at an end of its search range ``[low, high]``, else None.
+
+    Parameters
+    ----------
+    name, parameter : str
+        The effect and its parameter (for the unit).
+    value, low, high : float
+    ends : tuple, optional
+        Which ends count: a physical limit (no delay, no gap) is not a search limit.
+    range_text : str, optional
+        How the range was chosen, when it is not fixed.
+    """
+    unit = EFFECT_TYPES[name].units[parameter]
+    unit = "" if unit == "1" else unit
+    tolerance = EDGE_FRACTION * (high - low)
+    at = [end for end, bound in (("low", low), ("high", high))
+          if end in ends and abs(value - bound) <= tolerance]
+    if not at:
+        return None
+    where = range_text or f"[{low:g}, {high:g}] {unit}".rstrip()
+    return (f"at the edge of its search range: {parameter} = {value:.4g}{' ' + unit if unit else ''} is the "
+            f"{'lowest' if at[0] == 'low' else 'highest'} value tried ({where}); the best value "
+            "may lie beyond, or the effect stands in for something else: this is not a "
+            "found value")
+
+
 def _linear(ctx, name, columns, keys, extra=None):
     r = ctx.residual
     x = np.column_stack(columns)
@@ -348,8 +378,10 @@ def _fit_delay(ctx):
     jac = -spline(np.clip(t - tau, t[0], t[-1]), 1).reshape(-1, 1)
     se = standard_errors(jac, r - d)
     total = min(max(prior + tau, 0.0), MAX_DELAY_S)  # (delays add; rounding kept in range)
+    note = edge_note("command_delay", "delay", total, 0.0, MAX_DELAY_S, ends=("high",),
+                     range_text=f"0 to {MAX_DELAY_S * 1e3:g} ms, MAX_DELAY_S")
     return CandidateFit("command_delay", validate_effect("command_delay", {"delay": total}),
-                        {"delay": se[0]}, d, cost(tau), jacobian=jac)
+                        {"delay": se[0]}, d, cost(tau), [note] if note else [], jacobian=jac)
 
 
 def _commanded_direction(u):
@@ -404,7 +436,10 @@ def _fit_backlash(ctx):
     jac = ((delta(gap + h, side) - delta(max(gap - h, 0.0), side)) / (gap + h - max(gap - h, 0.0)))
     se = standard_errors(jac.reshape(-1, 1), r - d)
     params = validate_effect("backlash", {"gap": gap, "initial_side": side})
-    return CandidateFit("backlash", params, {"gap": se[0]}, d, value, jacobian=jac.reshape(-1, 1))
+    note = edge_note("backlash", "gap", gap, 0.0, MAX_GAP_M, ends=("high",),
+                     range_text=f"0 to {MAX_GAP_M * 1e3:g} mm, MAX_GAP_M")
+    return CandidateFit("backlash", params, {"gap": se[0]}, d, value, [note] if note else [],
+                        jacobian=jac.reshape(-1, 1))
 
 
 def _mode_basis(ctx, direction, threshold):
@@ -464,10 +499,18 @@ def _fit_mode(ctx):
                 x_scale=[0.1, 0.005], diff_step=[1e-4, 1e-3])
             value = float(np.dot(result.fun, result.fun))
             if best is None or value < best[0]:
-                best = (value, result.x.copy(), direction, shape)
+                best = (value, result.x.copy(), direction, shape, (f0, lo, hi))
     if best is None:
         raise NotFitted("the model's carriage does not accelerate: nothing drives a mode")
-    value, theta, direction, shape = best
+    value, theta, direction, shape, (f0, lo, hi) = best
+    around = (f"{lo:g} to {hi:g} Hz: +-{MODE_SEARCH_HALF_WIDTH_HZ:g} Hz around the residual's "
+              f"spectral maximum at {f0:.3g} Hz, within {MODE_FREQUENCY_RANGE_HZ[0]:g} to "
+              f"{MODE_FREQUENCY_RANGE_HZ[1]:g} Hz")
+    notes = [n for n in (
+        edge_note("missing_mode", "frequency", float(theta[0]), lo, hi, range_text=around),
+        edge_note("missing_mode", "damping_ratio", float(theta[1]), *MODE_DAMPING_RANGE,
+                  range_text=f"{MODE_DAMPING_RANGE[0]:g} to {MODE_DAMPING_RANGE[1]:g}, "
+                             "MODE_DAMPING_RANGE")) if n]
     m = shape(theta)
     gain = float(np.dot(m, r) / np.dot(m, m))
     d = gain * m
@@ -487,7 +530,7 @@ def _fit_mode(ctx):
         "direction_threshold": threshold})
     fit = CandidateFit("missing_mode", params,
                        {"frequency": se[0], "damping_ratio": se[1], "gain": se[2]}, d, value,
-                       jacobian=jacobian)
+                       notes, jacobian=jacobian)
     return fit
 
 

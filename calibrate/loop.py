@@ -39,7 +39,7 @@ from cmmvib.cosim.metrics import compute_metrics
 
 __all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "Step", "RoundEntry",
            "CalibrationResult", "fit_percent", "f_test", "check_accelerometer_sign", "calibrate",
-           "unexplained"]
+           "unexplained", "caveats"]
 
 #: Smallest share of the residual sum of squares an effect must explain to be kept.
 MIN_IMPROVEMENT = 0.01
@@ -376,7 +376,54 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     result = CalibrationResult(scenario, data, steps, found, rounds, [], prior,
                                list(command_check.warnings), command_check)
     result.unexplained = unexplained(result)
+    result.warnings += caveats(result)
     return result
+
+
+def _effect_text(effect):
+    kind = EFFECT_TYPES[effect.name]
+    values = []
+    for key in kind.fitted:
+        value, unit = effect.parameters[key], kind.units[key]
+        if key == "gain_error":
+            values.append(f"gain error {100 * value:+.3g} %")
+        elif unit in ("s", "m"):
+            values.append(f"{key} {1e3 * value:.4g} m{unit}")
+        else:
+            values.append(f"{key} {value:.4g}" + ("" if unit == "1" else f" {unit}"))
+    return f"{effect.name} ({', '.join(values)})"
+
+
+def caveats(result):
+    """What the reader must know before using the calibrated scenario, from the final model.
+
+    * The final residual is not white: the model still lacks something none of the
+      candidates describes, and the effects kept may partly stand in for it (a mode
+      frequency 15 -> 15.5 Hz came out as a sensor gain of -34.5 % plus a 15.54 Hz mode).
+    * A kept effect's fit ended at the edge of its search range
+      (:func:`~cmmvib.calibrate.candidates.edge_note`).
+
+    Returns
+    -------
+    list of str
+    """
+    out = []
+    final = result.steps[-1].diagnostics.whiteness
+    if not final["white"]:
+        kept = "; ".join(_effect_text(e) for e in result.effects)
+        out.append(
+            f"the final residual is not white (Ljung-Box p = {final['p_value']:.2g}, "
+            f"{final['outside']} of {final['lags']} lags outside the 99 % band): the model "
+            "still lacks something that none of the candidates describes (see 'unexplained')"
+            + (f", and the effects kept may partly stand in for it: {kept}. Check that their "
+               "sizes are physically plausible before using the calibrated scenario "
+               "(docs/calibration.md, 'What calibrate cannot tell apart')" if result.effects
+               else "; no effect was kept, the calibrated scenario is the original one"))
+    for effect in result.effects:
+        for note in effect.notes:
+            if note.startswith("at the edge of its search range"):
+                out.append(f"{effect.name} was kept {note[:1].lower()}{note[1:]}")
+    return out
 
 
 def unexplained(result):

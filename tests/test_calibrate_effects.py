@@ -19,11 +19,11 @@ from support.measured_data import STEP_S, command_profile, measure, write_csv, w
 SENSITIVITY = 1.0 / 9.80665  # V per m/s^2, the plant's accelerometer
 
 
-def _calibrate(tmp_path, scenario_parameters=None, truth_parameters=None, **effect):
+def _calibrate(tmp_path, scenario_parameters=None, truth_parameters=None, candidates=None, **effect):
     scenario = load_scenario(write_scenario(tmp_path / "model.yaml", scenario_parameters))
     t, u, y, x = measure(truth_parameters, **effect)
     data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
-    return calibrate(scenario, data)
+    return calibrate(scenario, data) if candidates is None else calibrate(scenario, data, candidates)
 
 
 def _only(result, name):
@@ -265,3 +265,61 @@ def test_an_effect_in_the_scenario_that_cannot_be_refitted_is_listed_as_not_trie
     assert len(backlash) == 1 and not backlash[0].accepted
     assert backlash[0].note.startswith("not tried: already in the scenario")
     assert "remove it from the scenario's effects" in backlash[0].note
+
+
+def test_a_model_error_outside_the_candidates_is_said_to_be_stood_in_for(tmp_path):
+    """The model's dominant mode at 15 Hz where the machine's is at 15.5 Hz: no candidate is a
+    frequency error, so a 15.47 Hz "missing mode" and a sensor gain of -35 % are kept; the
+    residual stays coloured, and the report, the JSON and the calibrated scenario say that
+    the model still lacks something these effects may partly stand in for."""
+    import json
+
+    from cmmvib.calibrate.report import summary_json, write_report
+
+    result = _calibrate(tmp_path, truth_parameters={"mode1_frequency_extended": 15.5},
+                        candidates=("sensor_gain", "missing_mode"))
+    assert sorted(e.name for e in result.effects) == ["missing_mode", "sensor_gain"]
+    gain = [e for e in result.effects if e.name == "sensor_gain"][0].parameters["gain_error"]
+    assert gain < -0.2  # (implausible for an accelerometer's calibration: the point)
+    white = result.steps[-1].diagnostics.whiteness
+    assert not white["white"]
+    warning = [w for w in result.warnings if w.startswith("the final residual is not white")]
+    assert len(warning) == 1
+    assert f"Ljung-Box p = {white['p_value']:.2g}" in warning[0]
+    assert "still lacks something" in warning[0] and "stand in for it" in warning[0]
+    assert f"sensor_gain (gain error {100 * gain:+.3g} %)" in warning[0]
+    assert "physically plausible" in warning[0]
+    paths = write_report(result, tmp_path / "out", figures=False)
+    assert warning[0] in json.loads(paths["json"].read_text())["warnings"]
+    assert warning[0] in summary_json(result, paths["scenario"])["warnings"]
+    markdown = paths["markdown"].read_text()
+    assert markdown.index("## Warnings") < markdown.index("## Fit after each step")
+    assert f"- **{warning[0]}**" in markdown
+    assert f"# warning: {warning[0]}" in paths["scenario"].read_text()
+
+
+def test_a_white_residual_gets_no_such_warning(tmp_path):
+    result = _calibrate(tmp_path, offset_v=0.04, drift_v_per_s=0.004,
+                        candidates=("sensor_offset_drift",))
+    assert result.steps[-1].diagnostics.whiteness["white"] and result.warnings == []
+
+
+@pytest.mark.parametrize("scenario_parameters, truth, candidate, parameter, bound", [
+    # a 55 ms delay: the delay searched is 0..50 ms
+    (None, {"delay_s": 0.055}, "command_delay", "delay", 0.05),
+    # a mode with 30 % damping: the damping ratio searched is 0.002..0.2
+    ({"mode2_participation_extended": 0.0},
+     {"truth_parameters": {"mode2_participation_extended": 0.6, "mode2_damping_ratio": 0.3}},
+     "missing_mode", "damping_ratio", 0.2),
+])
+def test_a_fit_at_the_edge_of_its_search_range_is_not_presented_as_found(
+        tmp_path, scenario_parameters, truth, candidate, parameter, bound):
+    from cmmvib.calibrate.report import summary_json
+
+    result = _calibrate(tmp_path, scenario_parameters, candidates=(candidate,), **truth)
+    effect = _only(result, candidate)
+    assert effect.parameters[parameter] == pytest.approx(bound, rel=1e-3)
+    assert len(effect.notes) == 1 and effect.notes[0].startswith("at the edge of its search range")
+    assert f"{parameter} = {bound:.4g}" in effect.notes[0] and "not a found value" in effect.notes[0]
+    assert any(w.startswith(f"{candidate} was kept at the edge") for w in result.warnings)
+    assert summary_json(result, "x.yaml")["effects"][0]["notes"] == effect.notes
