@@ -43,7 +43,7 @@ from cmmvib.calibrate.effects import (EFFECT_TYPES, backlash_command, mode_filte
                                       travel_direction, validate_effect)
 from cmmvib.calibrate.replay import replay
 
-__all__ = ["CANDIDATES", "REFITTABLE", "EDGE_FRACTION", "CandidateFit", "NotFitted", "FitContext",
+__all__ = ["CANDIDATES", "REFITTABLE", "PLAUSIBLE_GAIN_ERROR", "EDGE_FRACTION", "CandidateFit", "NotFitted", "FitContext",
            "fit_candidate", "edge_note", "mode_is_event_locked", "standard_errors"]
 
 #: The candidate effects, in the order they are tried.
@@ -60,6 +60,9 @@ MAX_GAP_M = 0.01
 MODE_FREQUENCY_RANGE_HZ = (2.0, 150.0)
 MODE_DAMPING_RANGE = (0.002, 0.2)
 MODE_SEARCH_HALF_WIDTH_HZ = 1.5
+#: A sensor gain error beyond this, either way, is noted as implausible for an
+#: accelerometer's sensitivity (calibrated to a few %): units, or a stand-in for another error.
+PLAUSIBLE_GAIN_ERROR = 0.5
 #: A fitted value within this share of its search range from one of its ends is "at the
 #: edge": the best value may lie beyond, and it gets a note saying so (:func:`edge_note`).
 EDGE_FRACTION = 1e-3
@@ -277,6 +280,14 @@ def rest_level(ctx):
     return float(np.mean(rest)) if rest.size >= 20 else 0.0
 
 
+def _gain_notes(gain_error):
+    if abs(gain_error) <= PLAUSIBLE_GAIN_ERROR:
+        return []
+    return [f"implausible as a sensitivity error: {100 * gain_error:+.4g} % (an accelerometer is "
+            "calibrated to a few %); check the data's units and the plant's "
+            "accelerometer_sensitivity, or what else this gain stands in for"]
+
+
 def _fit_gain(ctx):
     # about the output at rest: a sensitivity error scales what is measured, not the offset
     prior = ctx.refit.get("sensor_gain")
@@ -291,7 +302,9 @@ def _fit_gain(ctx):
                         "not a sensitivity error, which keeps the sign; the measured signal "
                         "moves against the model's")
     if prior is None:
-        return _linear(ctx, "sensor_gain", [x], ["gain_error"], extra={"zero": zero})
+        fit = _linear(ctx, "sensor_gain", [x], ["gain_error"], extra={"zero": zero})
+        fit.notes += _gain_notes(fit.parameters["gain_error"])
+        return fit
     # zero + (1 + c)(y_s - zero) with y_s = zero + (1 + g)(y - zero): the gains multiply,
     # g' = (1 + g)(1 + c) - 1, and d(output)/dg' = (y_s - zero) / (1 + g)
     scale = 1.0 + prior["gain_error"]
@@ -301,7 +314,7 @@ def _fit_gain(ctx):
     params = validate_effect("sensor_gain", {"zero": zero, "gain_error": scale * (1.0 + change) - 1.0})
     return CandidateFit("sensor_gain", params,
                         {"gain_error": standard_errors(column, r)[0]}, delta,
-                        float(np.dot(r, r)), jacobian=column)
+                        float(np.dot(r, r)), _gain_notes(params["gain_error"]), jacobian=column)
 
 
 def _fit_friction(ctx):

@@ -38,7 +38,7 @@ from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
 __all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "Step", "RoundEntry",
-           "CalibrationResult", "fit_percent", "f_test", "check_accelerometer_sign", "calibrate",
+           "CalibrationResult", "fit_percent", "f_test", "check_accelerometer", "calibrate",
            "unexplained", "caveats"]
 
 #: Smallest share of the residual sum of squares an effect must explain to be kept.
@@ -168,14 +168,15 @@ def _j_events(scenario, t, measured, simulated, events):
     return out
 
 
-def check_accelerometer_sign(data, simulated, command_follows_program=True):
-    """Refuse a measured accelerometer that moves against the model's output.
+def check_accelerometer(data, simulated, command_follows_program=True):
+    """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
     The best gain ``c`` of ``accel = c0 + c (y_sim - zero)`` (least squares; ``zero`` the
     model's output before the command first moves) is about 1 for a model that is
     roughly right, whatever it lacks; about -1 when the accelerometer's sign or the
     command's is inverted, which no effect can explain (the sensor-gain candidate keeps
-    the sign).
+    the sign); 1000 (within 5 %) when it is logged in mV (it came out as a sensor gain
+    error of +99 900 %).
 
     Parameters
     ----------
@@ -194,7 +195,8 @@ def check_accelerometer_sign(data, simulated, command_follows_program=True):
     Raises
     ------
     DataError
-        ``c`` < :data:`INVERTED_GAIN`, naming the accelerometer column.
+        ``c`` < :data:`INVERTED_GAIN`, or ``c`` is 1000 or 1/1000 within 5 %, naming the
+        accelerometer column.
     """
     y = np.asarray(data.accel, dtype=float)
     moving = np.flatnonzero(data.command != data.command[0])
@@ -216,6 +218,14 @@ def check_accelerometer_sign(data, simulated, command_follows_program=True):
             f"the command logged with the other sign). Negate the column '{accel}' (or "
             f"'{command}', whichever is wrong) and calibrate again; no effect can explain this",
             file=data.source, column=accel)
+    for factor, what in ((1000.0, "logged in mV? It must be in V, as the model's"),
+                         (0.001, "logged in kV, or the plant's sensitivity in mV?")):
+        if abs(gain / factor - 1.0) < 0.05:
+            raise DataError(
+                f"the measured accelerometer is {gain:.4g} times the model's output (its best "
+                f"gain on it): {what}. A calibration cannot tell this from a sensitivity error "
+                "(it came out as a sensor gain error of +99 900 %): convert the column",
+                file=data.source, column=data.columns.get("accel"))
     return gain
 
 
@@ -265,7 +275,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         Before any fit: the measured command is not the scenario's motion program's (its
         steps of the opposite sign, or a clear factor off:
         :func:`~cmmvib.calibrate.program.check_command`), or the accelerometer moves
-        against the model's (:func:`check_accelerometer_sign`).
+        against the model's (:func:`check_accelerometer`).
     """
     say = progress or (lambda message: None)
     threshold = float(scenario.plant.parameters.get("direction_threshold", 1e-3))
@@ -276,7 +286,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
     sim = replay(scenario, data.command, effects)
-    check_accelerometer_sign(data, sim.accel, command_check.matched)
+    check_accelerometer(data, sim.accel, command_check.matched)
     steps = [_step(scenario, data, effects, sim, threshold, events)]
     found, jacobians = [], []
     rounds = []
@@ -400,8 +410,9 @@ def caveats(result):
     * The final residual is not white: the model still lacks something none of the
       candidates describes, and the effects kept may partly stand in for it (a mode
       frequency 15 -> 15.5 Hz came out as a sensor gain of -34.5 % plus a 15.54 Hz mode).
-    * A kept effect's fit ended at the edge of its search range
-      (:func:`~cmmvib.calibrate.candidates.edge_note`).
+    * A kept effect's note: its fit ended at the edge of its search range
+      (:func:`~cmmvib.calibrate.candidates.edge_note`), a sensor gain implausible as a
+      sensitivity error, a friction force that had not settled.
 
     Returns
     -------
@@ -421,8 +432,8 @@ def caveats(result):
                else "; no effect was kept, the calibrated scenario is the original one"))
     for effect in result.effects:
         for note in effect.notes:
-            if note.startswith("at the edge of its search range"):
-                out.append(f"{effect.name} was kept {note[:1].lower()}{note[1:]}")
+            if not note.startswith("refits the scenario's"):  # (that one is no doubt)
+                out.append(f"{effect.name} was kept, {note}")
     return out
 
 

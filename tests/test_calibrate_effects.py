@@ -321,5 +321,18 @@ def test_a_fit_at_the_edge_of_its_search_range_is_not_presented_as_found(
     assert effect.parameters[parameter] == pytest.approx(bound, rel=1e-3)
     assert len(effect.notes) == 1 and effect.notes[0].startswith("at the edge of its search range")
     assert f"{parameter} = {bound:.4g}" in effect.notes[0] and "not a found value" in effect.notes[0]
-    assert any(w.startswith(f"{candidate} was kept at the edge") for w in result.warnings)
+    assert f"{candidate} was kept, {effect.notes[0]}" in result.warnings
     assert summary_json(result, "x.yaml")["effects"][0]["notes"] == effect.notes
+
+
+def test_a_sensor_gain_implausible_for_an_accelerometer_is_noted(tmp_path):
+    # +80 %: fitted, it explains the data, but no accelerometer is that far off its calibration
+    result = _calibrate(tmp_path, truth_parameters={"accelerometer_sensitivity": SENSITIVITY * 1.8},
+                        candidates=("sensor_gain",))
+    effect = _only(result, "sensor_gain")
+    assert effect.parameters["gain_error"] == pytest.approx(0.8, rel=0.05)
+    assert effect.notes == [f"implausible as a sensitivity error: {100 * effect.parameters['gain_error']:+.4g} "
+                            "% (an accelerometer is calibrated to a few %); check the data's units "
+                            "and the plant's accelerometer_sensitivity, or what else this gain "
+                            "stands in for"]
+    assert f"sensor_gain was kept, {effect.notes[0]}" in result.warnings

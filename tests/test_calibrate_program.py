@@ -166,3 +166,15 @@ def test_steps_that_do_not_follow_the_program_are_used_with_their_own_labels_and
     assert len(check.warnings) == 1
     assert "do not follow the scenario's motion program: 6 found" in check.warnings[0]
     assert "the program has 4" in check.warnings[0]
+
+
+def test_an_accelerometer_in_mv_is_refused_with_its_column(tmp_path, monkeypatch):
+    """1000 times the model's output: it came out as a sensor gain error of +99 900 %."""
+    import cmmvib.calibrate.loop as loop
+
+    t, u, y, _ = measure()
+    data = read_measured_data(write_csv(tmp_path / "mv.csv", t, u, 1000 * y), STEP_S)
+    monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
+    with pytest.raises(DataError, match=r"is (1000|99\d\.\d) times the model's output .*logged in mV") as info:
+        calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data)
+    assert info.value.column == "accel"
