@@ -235,6 +235,12 @@ def edge_note(name, parameter, value, low, high, ends=("low", "high"), range_tex
         Which ends count: a physical limit (no delay, no gap) is not a search limit.
     range_text : str, optional
         How the range was chosen, when it is not fixed.
+
+    Returns
+    -------
+    str or None
+        "at the edge of its search range: ...", saying which end, the range, and that
+        the value is not a found one.
     """
     unit = EFFECT_TYPES[name].units[parameter]
     unit = "" if unit == "1" else unit
