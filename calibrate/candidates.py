@@ -11,8 +11,9 @@ simulated output, from signals of the current replay; the fit minimises
   simulated output (exact for a time-invariant model started at rest).
 * ``coulomb_friction``: ``force * s_F`` with ``s_F`` the change of the output when a
   1 N friction effect is added (one extra replay); when that explains at least 0.5 % of
-  the residual, re-simulated at the estimate and rescaled until the scale changes by less
-  than 1 % (the response is not quite proportional to the force: the servo's current
+  the residual, solved by Gauss-Newton on re-simulations at the estimate, the slope the
+  secant through the last two forces, until the step is below :data:`FRICTION_TOLERANCE`
+  of the force (the response is not quite proportional to the force: the servo's current
   limit, the linear zone).
 * ``backlash``: the change of the command the play operator makes, convolved with the
   model's step responses (one per direction of travel, two short replays; linear
@@ -42,28 +43,46 @@ from cmmvib.calibrate.effects import (EFFECT_TYPES, backlash_command, mode_filte
                                       travel_direction, validate_effect)
 from cmmvib.calibrate.replay import replay
 
-__all__ = ["CANDIDATES", "CandidateFit", "FitContext", "fit_candidate", "mode_is_event_locked",
-           "standard_errors"]
+__all__ = ["CANDIDATES", "REFITTABLE", "PLAUSIBLE_GAIN_ERROR", "EDGE_FRACTION", "CandidateFit", "NotFitted", "FitContext",
+           "fit_candidate", "edge_note", "mode_is_event_locked", "standard_errors"]
 
 #: The candidate effects, in the order they are tried.
 CANDIDATES = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction",
               "backlash", "missing_mode")
+#: The candidates that refit an effect of the same name already in the scenario: the fit
+#: of the change composes exactly with it (offsets and drifts add; gains about the same
+#: zero multiply; delays add; Coulomb forces with the same velocity band add). A second
+#: backlash in series or a second mode is another model, not a refit: those are not tried.
+REFITTABLE = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction")
 #: Search ranges.
 MAX_DELAY_S = 0.05
 MAX_GAP_M = 0.01
 MODE_FREQUENCY_RANGE_HZ = (2.0, 150.0)
 MODE_DAMPING_RANGE = (0.002, 0.2)
 MODE_SEARCH_HALF_WIDTH_HZ = 1.5
+#: A sensor gain error beyond this, either way, is noted as implausible for an
+#: accelerometer's sensitivity (calibrated to a few %): units, or a stand-in for another error.
+PLAUSIBLE_GAIN_ERROR = 0.5
+#: A fitted value within this share of its search range from one of its ends is "at the
+#: edge": the best value may lie beyond, and it gets a note saying so (:func:`edge_note`).
+EDGE_FRACTION = 1e-3
 #: Number of spectral maxima tried as starting frequencies of a missing mode.
 MODE_STARTS = 3
-#: Re-simulations to settle the friction force (see ``_fit_friction``).
-FRICTION_ITERATIONS = 4
+#: At most this many re-simulations to settle the friction force (see ``_fit_friction``) ...
+FRICTION_ITERATIONS = 8
+#: ... until the Gauss-Newton step is below this share of the force.
+FRICTION_TOLERANCE = 1e-3
 #: ... done only when the 1 N sensitivity explains at least this share of the residual.
 FRICTION_REFINE_SHARE = 0.005
 #: Quiet time the event-lock check of a missing mode needs [s].
 QUIET_MIN_S = 0.5
 #: Length of the step responses used for backlash [s] (the ringing has decayed to < 1 %).
 STEP_RESPONSE_S = 4.0
+
+
+class NotFitted(ValueError):
+    """A candidate that has nothing to fit in this residual, or no valid fit; the message
+    says why (the loop lists it in the round's table)."""
 
 
 @dataclass
@@ -112,6 +131,11 @@ class FitContext:
     time_s, measured, command : numpy.ndarray
     simulated, velocity, position : numpy.ndarray
         The current replay.
+    cache : dict
+        Sensitivities shared between rounds.
+    refit : dict
+        Candidate name -> the parameters of the effect of that name in the model, for the
+        :data:`REFITTABLE` candidates that refit it (their fit is the effect's new total).
     """
 
     scenario: object
@@ -123,6 +147,14 @@ class FitContext:
     velocity: np.ndarray
     position: np.ndarray
     cache: dict = field(default_factory=dict, repr=False)
+    refit: dict = field(default_factory=dict)
+
+    def with_effect(self, name, parameters):
+        """The model's effects with ``name`` set to ``parameters``: in place of the one
+        being refitted, else added at the end."""
+        if name in self.refit:
+            return [(n, dict(parameters) if n == name else p) for n, p in self.effects]
+        return self.effects + [(name, dict(parameters))]
 
     @property
     def residual(self):
@@ -137,16 +169,24 @@ class FitContext:
         return tuple((name, tuple(sorted(p.items()))) for name, p in self.effects
                      if EFFECT_TYPES[name].kind != "sensor")
 
+    def friction_parameters(self, force):
+        """The Coulomb friction effect with a total ``force`` [N] (the refitted one's
+        velocity band when there is one)."""
+        return {**self.refit.get("coulomb_friction", {}), "force": float(force)}
+
     def friction_sensitivity(self):
-        """Change of the output for a 1 N Coulomb friction effect (one replay).
+        """Change of the output for 1 N more Coulomb friction (one replay): an added 1 N
+        effect, or 1 N more on the one being refitted.
 
         Kept in :attr:`cache` while only sensor effects are added (they change this
         sensitivity little; a friction candidate that is tried is re-simulated anyway).
         """
         key = ("friction", self._dynamic_effects())
         if key not in self.cache:
+            base = self.refit.get("coulomb_friction", {}).get("force", 0.0)
             with_friction = replay(self.scenario, self.command,
-                                   self.effects + [("coulomb_friction", {"force": 1.0})])
+                                   self.with_effect("coulomb_friction",
+                                                    self.friction_parameters(base + 1.0)))
             self.cache[key] = with_friction.accel - self.simulated
         return self.cache[key]
 
@@ -183,6 +223,39 @@ def standard_errors(jacobian, residual):
     return [float(np.sqrt(max(c, 0.0))) for c in np.diag(cov)]
 
 
+def edge_note(name, parameter, value, low, high, ends=("low", "high"), range_text=None):
+    """A note when ``value`` ends at an end of its search range ``[low, high]``, else None.
+
+    Parameters
+    ----------
+    name, parameter : str
+        The effect and its parameter (for the unit).
+    value, low, high : float
+    ends : tuple, optional
+        Which ends count: a physical limit (no delay, no gap) is not a search limit.
+    range_text : str, optional
+        How the range was chosen, when it is not fixed.
+
+    Returns
+    -------
+    str or None
+        "at the edge of its search range: ...", saying which end, the range, and that
+        the value is not a found one.
+    """
+    unit = EFFECT_TYPES[name].units[parameter]
+    unit = "" if unit == "1" else unit
+    tolerance = EDGE_FRACTION * (high - low)
+    at = [end for end, bound in (("low", low), ("high", high))
+          if end in ends and abs(value - bound) <= tolerance]
+    if not at:
+        return None
+    where = range_text or f"[{low:g}, {high:g}] {unit}".rstrip()
+    return (f"at the edge of its search range: {parameter} = {value:.4g}{' ' + unit if unit else ''} is the "
+            f"{'lowest' if at[0] == 'low' else 'highest'} value tried ({where}); the best value "
+            "may lie beyond, or the effect stands in for something else: this is not a "
+            "found value")
+
+
 def _linear(ctx, name, columns, keys, extra=None):
     r = ctx.residual
     x = np.column_stack(columns)
@@ -196,7 +269,13 @@ def _linear(ctx, name, columns, keys, extra=None):
 
 def _fit_offset_drift(ctx):
     t = ctx.time_s
-    return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
+    prior = ctx.refit.get("sensor_offset_drift")
+    if prior is None:
+        return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
+    change = _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
+    change.parameters = validate_effect("sensor_offset_drift", {
+        key: prior[key] + change.parameters[key] for key in ("offset", "drift")})  # (they add)
+    return change
 
 
 def rest_level(ctx):
@@ -207,60 +286,105 @@ def rest_level(ctx):
     return float(np.mean(rest)) if rest.size >= 20 else 0.0
 
 
+def _gain_notes(gain_error):
+    if abs(gain_error) <= PLAUSIBLE_GAIN_ERROR:
+        return []
+    return [f"implausible as a sensitivity error: {100 * gain_error:+.4g} % (an accelerometer is "
+            "calibrated to a few %); check the data's units and the plant's "
+            "accelerometer_sensitivity, or what else this gain stands in for"]
+
+
 def _fit_gain(ctx):
     # about the output at rest: a sensitivity error scales what is measured, not the offset
-    zero = rest_level(ctx)
-    fit = _linear(ctx, "sensor_gain", [ctx.simulated - zero], ["gain_error"], extra={"zero": zero})
-    return fit if fit.parameters["gain_error"] > -1.0 else None
+    prior = ctx.refit.get("sensor_gain")
+    zero = rest_level(ctx) if prior is None else prior["zero"]  # (a refit keeps its zero)
+    x = ctx.simulated - zero
+    xx = float(np.dot(x, x))
+    if xx == 0.0:
+        raise NotFitted("the model's output does not move from its rest level: no gain to fit")
+    change = float(np.dot(x, ctx.residual)) / xx
+    if change <= -1.0:  # (checked before validate_effect, which would raise)
+        raise NotFitted(f"the best gain is {1.0 + change:.3g} (gain_error {change:.3g}): "
+                        "not a sensitivity error, which keeps the sign; the measured signal "
+                        "moves against the model's")
+    if prior is None:
+        fit = _linear(ctx, "sensor_gain", [x], ["gain_error"], extra={"zero": zero})
+        fit.notes += _gain_notes(fit.parameters["gain_error"])
+        return fit
+    # zero + (1 + c)(y_s - zero) with y_s = zero + (1 + g)(y - zero): the gains multiply,
+    # g' = (1 + g)(1 + c) - 1, and d(output)/dg' = (y_s - zero) / (1 + g)
+    scale = 1.0 + prior["gain_error"]
+    column = (x / scale).reshape(-1, 1)
+    delta = change * x
+    r = ctx.residual - delta
+    params = validate_effect("sensor_gain", {"zero": zero, "gain_error": scale * (1.0 + change) - 1.0})
+    return CandidateFit("sensor_gain", params,
+                        {"gain_error": standard_errors(column, r)[0]}, delta,
+                        float(np.dot(r, r)), _gain_notes(params["gain_error"]), jacobian=column)
 
 
 def _fit_friction(ctx):
-    s = ctx.friction_sensitivity()
+    # in total forces: the model has `base` (0, or the force of the effect being refitted)
+    base = ctx.refit.get("coulomb_friction", {}).get("force", 0.0)
+    s = ctx.friction_sensitivity()  # the change for base + 1 N
     if not np.any(s):
-        return None
+        raise NotFitted("a friction force changes nothing in the replay (the carriage does not move)")
     r = ctx.residual
-    force = max(0.0, float(np.dot(s, r) / np.dot(s, s)))
+    force = base + float(np.dot(s, r) / np.dot(s, s))
     notes = []
-    if force == 0.0:
-        notes.append("the best friction force is negative (less friction than modelled); "
-                     "clipped at 0")
-        delta = np.zeros_like(r)
-    elif np.sum((r - force * s) ** 2) > (1.0 - FRICTION_REFINE_SHARE) * np.sum(r ** 2):
-        delta = force * s  # explains too little to be worth the re-simulations
+    jacobian = s
+    negative = ("the best friction force is negative (less friction than modelled); clipped at 0"
+                if not base else "the best friction force is negative; clipped at 0")
+    if force <= 0.0:
+        notes.append(negative)
+        force, delta = 0.0, -base * s
+    elif np.sum((r - (force - base) * s) ** 2) > (1.0 - FRICTION_REFINE_SHARE) * np.sum(r ** 2):
+        delta = (force - base) * s  # explains too little to be worth the re-simulations
     else:
         # The response is not proportional to the force (the servo's current limit, the
-        # linear zone): rescale by re-simulating at the estimate until it settles.
-        delta = None
+        # linear zone): Gauss-Newton on the re-simulated change, with the slope the secant
+        # through the last two forces (base and base + 1 N to start with), until the step
+        # is below FRICTION_TOLERANCE of the force; the last step is applied (to first order).
+        last_force, last_delta = base + 1.0, s
         for _ in range(FRICTION_ITERATIONS):
-            trial = replay(ctx.scenario, ctx.command,
-                           ctx.effects + [("coulomb_friction", {"force": force})]).accel
-            d = trial - ctx.simulated
-            scale = float(np.dot(d, r) / np.dot(d, d)) if np.any(d) else 0.0
-            delta, s = d, d / force
-            if abs(scale - 1.0) < 0.01 or scale <= 0:
+            d = replay(ctx.scenario, ctx.command, ctx.with_effect(
+                "coulomb_friction", ctx.friction_parameters(force))).accel - ctx.simulated
+            if force != last_force:
+                jacobian = (d - last_delta) / (force - last_force)
+            jj = float(np.dot(jacobian, jacobian))
+            step = float(np.dot(jacobian, r - d)) / jj if jj > 0 else 0.0
+            last_force, last_delta = force, d
+            if force + step <= 0.0:
+                notes.append(negative)
+                force, delta = 0.0, d - force * jacobian
                 break
-            force *= scale
-            delta = None
-        if delta is None:
-            delta = force * s
-    se = standard_errors(s.reshape(-1, 1), r - delta)
-    params = validate_effect("coulomb_friction", {"force": force})
+            force += step
+            delta = d + step * jacobian
+            if abs(step) <= FRICTION_TOLERANCE * force:
+                break
+        else:
+            notes.append(f"the friction force had not settled after {FRICTION_ITERATIONS} "
+                         f"re-simulations (last step {step:+.3g} N)")
+    se = standard_errors(jacobian.reshape(-1, 1), r - delta)
+    params = validate_effect("coulomb_friction", ctx.friction_parameters(force))
     return CandidateFit("coulomb_friction", params, {"force": se[0]}, delta,
-                        float(np.sum((r - delta) ** 2)), notes, s.reshape(-1, 1))
+                        float(np.sum((r - delta) ** 2)), notes, jacobian.reshape(-1, 1))
 
 
 def _fit_delay(ctx):
     t, y, r = ctx.time_s, ctx.simulated, ctx.residual
     spline = scipy.interpolate.CubicSpline(t, y)
+    # the change `tau` of the delay; a refit's total (prior + tau) stays in [0, MAX_DELAY_S]
+    prior = ctx.refit.get("command_delay", {}).get("delay", 0.0)
 
     def delta(tau):
-        return spline(np.maximum(t - tau, t[0])) - y
+        return spline(np.clip(t - tau, t[0], t[-1])) - y
 
     def cost(tau):
         d = r - delta(tau)
         return float(np.dot(d, d))
 
-    grid = np.arange(0.0, MAX_DELAY_S + 1e-12, ctx.step_s / 4)
+    grid = np.arange(-prior, MAX_DELAY_S - prior + 1e-12, ctx.step_s / 4)
     costs = [cost(tau) for tau in grid]
     best = int(np.argmin(costs))
     low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
@@ -270,10 +394,13 @@ def _fit_delay(ctx):
     else:
         tau = float(grid[best])
     d = delta(tau)
-    jac = -spline(np.maximum(t - tau, t[0]), 1).reshape(-1, 1)
+    jac = -spline(np.clip(t - tau, t[0], t[-1]), 1).reshape(-1, 1)
     se = standard_errors(jac, r - d)
-    return CandidateFit("command_delay", validate_effect("command_delay", {"delay": tau}),
-                        {"delay": se[0]}, d, cost(tau), jacobian=jac)
+    total = min(max(prior + tau, 0.0), MAX_DELAY_S)  # (delays add; rounding kept in range)
+    note = edge_note("command_delay", "delay", total, 0.0, MAX_DELAY_S, ends=("high",),
+                     range_text=f"0 to {MAX_DELAY_S * 1e3:g} ms, MAX_DELAY_S")
+    return CandidateFit("command_delay", validate_effect("command_delay", {"delay": total}),
+                        {"delay": se[0]}, d, cost(tau), [note] if note else [], jacobian=jac)
 
 
 def _commanded_direction(u):
@@ -294,7 +421,7 @@ def _fit_backlash(ctx):
     direction = _commanded_direction(u)
     speed = ctx.scenario.motion.speed_per_volt
     if not np.any(u):
-        return None
+        raise NotFitted("the command is 0 throughout: no reversal for a backlash")
 
     def delta(gap, side):
         du = backlash_command(u, ctx.step_s, gap, speed, side) - u
@@ -328,7 +455,10 @@ def _fit_backlash(ctx):
     jac = ((delta(gap + h, side) - delta(max(gap - h, 0.0), side)) / (gap + h - max(gap - h, 0.0)))
     se = standard_errors(jac.reshape(-1, 1), r - d)
     params = validate_effect("backlash", {"gap": gap, "initial_side": side})
-    return CandidateFit("backlash", params, {"gap": se[0]}, d, value, jacobian=jac.reshape(-1, 1))
+    note = edge_note("backlash", "gap", gap, 0.0, MAX_GAP_M, ends=("high",),
+                     range_text=f"0 to {MAX_GAP_M * 1e3:g} mm, MAX_GAP_M")
+    return CandidateFit("backlash", params, {"gap": se[0]}, d, value, [note] if note else [],
+                        jacobian=jac.reshape(-1, 1))
 
 
 def _mode_basis(ctx, direction, threshold):
@@ -361,7 +491,8 @@ def _fit_mode(ctx):
     cutoff, filter_zeta, threshold = _filter_settings(ctx)
     starts = _start_frequencies(ctx)
     if not starts:
-        return None
+        raise NotFitted(f"the residual's spectrum has no maximum between "
+                        f"{MODE_FREQUENCY_RANGE_HZ[0]:g} and {MODE_FREQUENCY_RANGE_HZ[1]:g} Hz")
     best = None
     for direction in (0.0, 1.0, -1.0):
         accel = _mode_basis(ctx, direction, threshold)
@@ -387,10 +518,18 @@ def _fit_mode(ctx):
                 x_scale=[0.1, 0.005], diff_step=[1e-4, 1e-3])
             value = float(np.dot(result.fun, result.fun))
             if best is None or value < best[0]:
-                best = (value, result.x.copy(), direction, shape)
+                best = (value, result.x.copy(), direction, shape, (f0, lo, hi))
     if best is None:
-        return None
-    value, theta, direction, shape = best
+        raise NotFitted("the model's carriage does not accelerate: nothing drives a mode")
+    value, theta, direction, shape, (f0, lo, hi) = best
+    around = (f"{lo:g} to {hi:g} Hz: +-{MODE_SEARCH_HALF_WIDTH_HZ:g} Hz around the residual's "
+              f"spectral maximum at {f0:.3g} Hz, within {MODE_FREQUENCY_RANGE_HZ[0]:g} to "
+              f"{MODE_FREQUENCY_RANGE_HZ[1]:g} Hz")
+    notes = [n for n in (
+        edge_note("missing_mode", "frequency", float(theta[0]), lo, hi, range_text=around),
+        edge_note("missing_mode", "damping_ratio", float(theta[1]), *MODE_DAMPING_RANGE,
+                  range_text=f"{MODE_DAMPING_RANGE[0]:g} to {MODE_DAMPING_RANGE[1]:g}, "
+                             "MODE_DAMPING_RANGE")) if n]
     m = shape(theta)
     gain = float(np.dot(m, r) / np.dot(m, m))
     d = gain * m
@@ -410,7 +549,7 @@ def _fit_mode(ctx):
         "direction_threshold": threshold})
     fit = CandidateFit("missing_mode", params,
                        {"frequency": se[0], "damping_ratio": se[1], "gain": se[2]}, d, value,
-                       jacobian=jacobian)
+                       notes, jacobian=jacobian)
     return fit
 
 
@@ -465,7 +604,12 @@ def fit_candidate(name, ctx):
 
     Returns
     -------
-    CandidateFit or None
-        None when the candidate does not apply (nothing it could explain).
+    CandidateFit
+
+    Raises
+    ------
+    NotFitted
+        The candidate does not apply (nothing it could explain) or has no valid fit (a
+        sensor gain that would change the sign); the message says why.
     """
     return _FITTERS[name](ctx)

@@ -28,20 +28,26 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.stats
 
-from cmmvib.calibrate.candidates import (CANDIDATES, FitContext, fit_candidate,
-                                         mode_is_event_locked, standard_errors)
+from cmmvib.calibrate.candidates import (CANDIDATES, REFITTABLE, FitContext, NotFitted,
+                                         fit_candidate, mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
+from cmmvib.calibrate.program import check_command
 from cmmvib.calibrate.replay import replay
+from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
-__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "Step", "RoundEntry", "CalibrationResult",
-           "fit_percent", "f_test", "calibrate", "unexplained"]
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "Step", "RoundEntry",
+           "CalibrationResult", "fit_percent", "f_test", "check_accelerometer", "calibrate",
+           "unexplained", "caveats"]
 
 #: Smallest share of the residual sum of squares an effect must explain to be kept.
 MIN_IMPROVEMENT = 0.01
 #: At most this many effects are added.
 MAX_EFFECTS = 5
+#: A measured accelerometer whose best gain on the model's output (about their rest
+#: levels) is below this moves against the model: a sign is inverted (refused).
+INVERTED_GAIN = -0.5
 
 
 def fit_percent(measured, simulated):
@@ -107,7 +113,12 @@ class RoundEntry:
 
 @dataclass
 class FoundEffect:
-    """An effect kept by the loop."""
+    """An effect kept by the loop.
+
+    ``replaces`` is the parameters of the scenario's effect of that name when this one
+    refits it (:data:`~cmmvib.calibrate.candidates.REFITTABLE`; the calibrated scenario
+    then has this one in its place); ``notes`` what the reader must know about the value.
+    """
 
     name: str
     parameters: dict
@@ -115,6 +126,8 @@ class FoundEffect:
     fit_percent_before: float
     fit_percent_after: float
     test: dict
+    replaces: dict = None
+    notes: list = field(default_factory=list)
 
 
 @dataclass
@@ -128,6 +141,8 @@ class CalibrationResult:
     rounds: list
     unexplained: list
     prior_effects: list
+    warnings: list = field(default_factory=list)
+    command_check: object = None
 
     @property
     def fit_percent_before(self):
@@ -138,11 +153,7 @@ class CalibrationResult:
         return self.steps[-1].fit_percent
 
 
-def _j_events(scenario, t, measured, simulated):
-    events = [{"time_s": e.time_ns * 1e-9, "label": e.label, "kind": e.kind,
-               "direction": e.direction, "move_index": e.move_index,
-               "commanded_speed_m_per_s": e.commanded_speed_m_per_s, "duration_s": e.duration_s}
-              for e in scenario.motion.events() if e.time_ns * 1e-9 < t[-1]]
+def _j_events(scenario, t, measured, simulated, events):
     if not events:
         return []
     spec = scenario.metrics
@@ -157,14 +168,81 @@ def _j_events(scenario, t, measured, simulated):
     return out
 
 
-def _step(scenario, data, effects, sim, velocity_threshold):
+def check_accelerometer(data, simulated, command_follows_program=True):
+    """Refuse a measured accelerometer that moves against the model's output, or is in mV.
+
+    The best gain ``c`` of ``accel = c0 + c (y_sim - zero)`` (least squares; ``zero`` the
+    model's output before the command first moves) is about 1 for a model that is
+    roughly right, whatever it lacks; about -1 when the accelerometer's sign or the
+    command's is inverted, which no effect can explain (the sensor-gain candidate keeps
+    the sign); 1000 (within 5 %) when it is logged in mV (it came out as a sensor gain
+    error of +99 900 %).
+
+    Parameters
+    ----------
+    data : MeasuredData
+    simulated : numpy.ndarray
+        The first replay's accelerometer [V].
+    command_follows_program : bool, optional
+        Whether the command's steps are the scenario's (said in the message: then the
+        accelerometer's sign is the likelier culprit).
+
+    Returns
+    -------
+    float
+        ``c`` (NaN when the model's output does not move).
+
+    Raises
+    ------
+    DataError
+        ``c`` < :data:`INVERTED_GAIN`, or ``c`` is 1000 or 1/1000 within 5 %, naming the
+        accelerometer column.
+    """
+    y = np.asarray(data.accel, dtype=float)
+    moving = np.flatnonzero(data.command != data.command[0])
+    rest = simulated[: moving[0] if moving.size else simulated.size]
+    x = simulated - (float(np.mean(rest)) if rest.size else 0.0)
+    x = x - x.mean()
+    if not np.any(x):
+        return float("nan")
+    gain = float(np.dot(x, y - y.mean()) / np.dot(x, x))
+    if gain < INVERTED_GAIN:
+        accel, command = data.columns.get("accel"), data.columns.get("command")
+        raise DataError(
+            f"the measured accelerometer moves opposite to the model's: its best gain on the "
+            f"model's output is {gain:.2f} (about -1: the same signal with the other sign)"
+            + (", while the command's steps are the scenario's motion program's" if
+               command_follows_program else "")
+            + "; the sensor's sign or the command's is inverted (the accelerometer mounted "
+            f"or wired the other way, or "
+            f"the command logged with the other sign). Negate the column '{accel}' (or "
+            f"'{command}', whichever is wrong) and calibrate again; no effect can explain this",
+            file=data.source, column=accel)
+    for factor, what in ((1000.0, "logged in mV? It must be in V, as the model's"),
+                         (0.001, "logged in kV, or the plant's sensitivity in mV?")):
+        if abs(gain / factor - 1.0) < 0.05:
+            raise DataError(
+                f"the measured accelerometer is {gain:.4g} times the model's output (its best "
+                f"gain on it): {what}. A calibration cannot tell this from a sensitivity error "
+                "(it came out as a sensor gain error of +99 900 %): convert the column",
+                file=data.source, column=data.columns.get("accel"))
+    return gain
+
+
+def _refit_note(name, parameters):
+    kind = EFFECT_TYPES[name]
+    was = ", ".join(f"{key} = {parameters[key]:.4g} {kind.units[key]}" for key in kind.fitted)
+    return f"refits the scenario's {name} (was {was})"
+
+
+def _step(scenario, data, effects, sim, velocity_threshold, events):
     residual = data.accel - sim.accel
     position = data.position if data.position is not None else sim.position
     diagnostics = diagnose(data.time_s, residual, data.command, sim.velocity, position,
                            1.0 / (scenario.controller_step_ns * 1e-9), velocity_threshold)
     return Step(list(effects), sim.accel, residual, sim.velocity, position, diagnostics,
                 fit_percent(data.accel, sim.accel), float(np.sqrt(np.mean(residual ** 2))),
-                _j_events(scenario, data.time_s, data.accel, sim.accel))
+                _j_events(scenario, data.time_s, data.accel, sim.accel, events))
 
 
 def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MAX_EFFECTS,
@@ -190,16 +268,40 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     Returns
     -------
     CalibrationResult
+
+    Raises
+    ------
+    DataError
+        Before any fit: the measured command is not the scenario's motion program's (its
+        steps of the opposite sign, or a clear factor off:
+        :func:`~cmmvib.calibrate.program.check_command`), or the accelerometer moves
+        against the model's (:func:`check_accelerometer`).
     """
     say = progress or (lambda message: None)
     threshold = float(scenario.plant.parameters.get("direction_threshold", 1e-3))
+    command_check = check_command(scenario, data)  # (a data problem is not an effect)
+    for warning in command_check.warnings:
+        say(f"warning: {warning}")
+    events = command_check.events
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
     sim = replay(scenario, data.command, effects)
-    steps = [_step(scenario, data, effects, sim, threshold)]
+    check_accelerometer(data, sim.accel, command_check.matched)
+    steps = [_step(scenario, data, effects, sim, threshold, events)]
     found, jacobians = [], []
-    remaining = [c for c in candidates if c not in {name for name, _ in effects}]
     rounds = []
+    in_scenario = [name for name, _ in prior]
+    refit = {}  # candidate -> the scenario's effect it refits
+    for name in candidates:
+        if name in REFITTABLE and in_scenario.count(name) == 1:
+            refit[name] = dict(prior[in_scenario.index(name)][1])
+        elif name in in_scenario:
+            rounds.append(RoundEntry(1, name, {}, {}, 0.0, note=(
+                "not tried: already in the scenario" + (
+                    f" {in_scenario.count(name)} times" if in_scenario.count(name) > 1 else
+                    f" (a second {name} is another model, not a refit of it)")
+                + "; to fit it afresh, remove it from the scenario's effects")))
+    remaining = [c for c in candidates if c not in in_scenario or c in refit]
     if plant_force_input(scenario.plant.mapping) is None:
         for name in [c for c in remaining if EFFECT_TYPES[c].kind == "force"]:
             remaining.remove(name)  # it has nothing to act on
@@ -215,16 +317,21 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         current = steps[-1]
         rss0 = float(np.sum(current.residual ** 2))
         ctx = FitContext(scenario, effects, data.time_s, data.accel, data.command,
-                         current.simulated, current.velocity, current.position, cache)
+                         current.simulated, current.velocity, current.position, cache,
+                         refit={name: refit[name] for name in remaining if name in refit})
         fits = []
         for name in remaining:
-            fit = fit_candidate(name, ctx)
-            if fit is not None:
-                fits.append(fit)
+            try:
+                fits.append(fit_candidate(name, ctx))
+            except NotFitted as reason:
+                rounds.append(RoundEntry(round_number, name, {}, {}, 0.0,
+                                         note=f"not fitted: {reason}"))
         fits.sort(key=lambda f: f.rss)
         alpha = (1.0 - level) / max(len(fits), 1)
         accepted = None
         for fit in fits:
+            if fit.name in refit:
+                fit.notes.insert(0, _refit_note(fit.name, refit[fit.name]))
             entry = RoundEntry(round_number, fit.name, fit.parameters, fit.standard_errors,
                                100.0 * (rss0 - fit.rss) / rss0 if rss0 > 0 else 0.0,
                                note="; ".join(fit.notes))
@@ -248,7 +355,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
                                   "not a mode driven by the carriage")
                     continue
             say(f"round {round_number}: trying {fit.name}")
-            trial_effects = effects + [(fit.name, fit.parameters)]
+            trial_effects = ctx.with_effect(fit.name, fit.parameters)
             trial = replay(scenario, data.command, trial_effects)
             rss1 = float(np.sum((data.accel - trial.accel) ** 2))
             entry.resimulated = True
@@ -266,9 +373,9 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         fit, effects, trial, test = accepted
         fitted_total += fit.fitted_count
         before = steps[-1].fit_percent
-        steps.append(_step(scenario, data, effects, trial, threshold))
+        steps.append(_step(scenario, data, effects, trial, threshold, events))
         found.append(FoundEffect(fit.name, fit.parameters, fit.standard_errors, before,
-                                 steps[-1].fit_percent, test))
+                                 steps[-1].fit_percent, test, refit.get(fit.name), list(fit.notes)))
         jacobians.append(fit.jacobian)
         remaining.remove(fit.name)
     final = steps[-1].residual
@@ -276,9 +383,58 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         if jacobian is not None:
             values = standard_errors(jacobian, final)
             effect.standard_errors = dict(zip(effect.standard_errors, values))
-    result = CalibrationResult(scenario, data, steps, found, rounds, [], prior)
+    result = CalibrationResult(scenario, data, steps, found, rounds, [], prior,
+                               list(command_check.warnings), command_check)
     result.unexplained = unexplained(result)
+    result.warnings += caveats(result)
     return result
+
+
+def _effect_text(effect):
+    kind = EFFECT_TYPES[effect.name]
+    values = []
+    for key in kind.fitted:
+        value, unit = effect.parameters[key], kind.units[key]
+        if key == "gain_error":
+            values.append(f"gain error {100 * value:+.3g} %")
+        elif unit in ("s", "m"):
+            values.append(f"{key} {1e3 * value:.4g} m{unit}")
+        else:
+            values.append(f"{key} {value:.4g}" + ("" if unit == "1" else f" {unit}"))
+    return f"{effect.name} ({', '.join(values)})"
+
+
+def caveats(result):
+    """What the reader must know before using the calibrated scenario, from the final model.
+
+    * The final residual is not white: the model still lacks something none of the
+      candidates describes, and the effects kept may partly stand in for it (a mode
+      frequency 15 -> 15.5 Hz came out as a sensor gain of -34.5 % plus a 15.54 Hz mode).
+    * A kept effect's note: its fit ended at the edge of its search range
+      (:func:`~cmmvib.calibrate.candidates.edge_note`), a sensor gain implausible as a
+      sensitivity error, a friction force that had not settled.
+
+    Returns
+    -------
+    list of str
+    """
+    out = []
+    final = result.steps[-1].diagnostics.whiteness
+    if not final["white"]:
+        kept = "; ".join(_effect_text(e) for e in result.effects)
+        out.append(
+            f"the final residual is not white (Ljung-Box p = {final['p_value']:.2g}, "
+            f"{final['outside']} of {final['lags']} lags outside the 99 % band): the model "
+            "still lacks something that none of the candidates describes (see 'unexplained')"
+            + (f", and the effects kept may partly stand in for it: {kept}. Check that their "
+               "sizes are physically plausible before using the calibrated scenario "
+               "(docs/calibration.md, 'What calibrate cannot tell apart')" if result.effects
+               else "; no effect was kept, the calibrated scenario is the original one"))
+    for effect in result.effects:
+        for note in effect.notes:
+            if not note.startswith("refits the scenario's"):  # (that one is no doubt)
+                out.append(f"{effect.name} was kept, {note}")
+    return out
 
 
 def unexplained(result):

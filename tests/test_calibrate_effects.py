@@ -11,18 +11,19 @@ import numpy as np
 import pytest
 
 from cmmvib.calibrate.data import read_measured_data
+from cmmvib.calibrate.effects import EFFECT_TYPES
 from cmmvib.calibrate.loop import calibrate
 from cmmvib.cosim.scenario import load_scenario
-from support.measured_data import STEP_S, measure, write_csv, write_scenario
+from support.measured_data import STEP_S, command_profile, measure, write_csv, write_scenario
 
 SENSITIVITY = 1.0 / 9.80665  # V per m/s^2, the plant's accelerometer
 
 
-def _calibrate(tmp_path, scenario_parameters=None, truth_parameters=None, **effect):
+def _calibrate(tmp_path, scenario_parameters=None, truth_parameters=None, candidates=None, **effect):
     scenario = load_scenario(write_scenario(tmp_path / "model.yaml", scenario_parameters))
     t, u, y, x = measure(truth_parameters, **effect)
     data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
-    return calibrate(scenario, data)
+    return calibrate(scenario, data) if candidates is None else calibrate(scenario, data, candidates)
 
 
 def _only(result, name):
@@ -168,3 +169,170 @@ def test_the_rest_level_is_the_output_before_the_command_first_moves():
     assert rest_level(SimpleNamespace(command=command, simulated=simulated)) == pytest.approx(0.05)
     short = SimpleNamespace(command=command[85:], simulated=simulated[85:])  # 15 samples of rest
     assert rest_level(short) == 0.0
+
+
+def test_a_known_friction_is_recovered_within_its_interval_at_the_replayed_optimum(tmp_path):
+    """The truth is the calibration's own effect model (-8 N sat(v / 1 mm/s), run by cmmvib
+    run with the plant's noise), so the fit must land on it: it used to stop short, here at
+    7.75 +- 0.076 N for a true 8.0 N, before the replayed residual was smallest (now 7.99 +- 0.13)."""
+    from cmmvib.calibrate.replay import replay
+    from cmmvib.cosim.runner import run_case
+
+    truth = write_scenario(tmp_path / "truth.yaml")
+    truth.write_text(truth.read_text() + "effects:\n  - {name: coulomb_friction, parameters: {force: 8.0}}\n")
+    truth_scenario = load_scenario(truth)
+    log = run_case(truth_scenario, truth_scenario.cases[0], tmp_path / "run").log_path
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    data = read_measured_data(log, STEP_S)
+    result = calibrate(scenario, data, candidates=("coulomb_friction",))
+    effect = _only(result, "coulomb_friction")
+    force, se = effect.parameters["force"], effect.standard_errors["force"]
+    assert abs(force - 8.0) < 2.576 * se and se < 0.25
+    # independently: the replayed residual sum of squares at force -+ se and at the fit (the
+    # loop's re-simulation); the vertex of the parabola through them is the fit
+    rss = [float(np.sum((data.accel - replay(scenario, data.command, [
+        ("coulomb_friction", {"force": f})]).accel) ** 2)) for f in (force - se, force + se)]
+    kept = [r for r in result.rounds if r.accepted][0]
+    low, mid, high = rss[0], kept.test["rss_after"], rss[1]
+    vertex = force + se * (low - high) / (2.0 * (low + high - 2.0 * mid))
+    assert abs(vertex - force) < 0.1 * se
+
+
+def _with_effects(path, *effects):
+    """Append ``effects:`` items (YAML flow mappings) to the scenario at ``path``."""
+    path.write_text(path.read_text() + "effects:\n" + "".join(f"  - {e}\n" for e in effects))
+    return load_scenario(path)
+
+
+@pytest.mark.parametrize("prior, truth, candidate, key, value", [
+    # (the scenario's effect, the truth, what the refit must give: the fit from scratch)
+    ("{name: sensor_offset_drift, parameters: {offset: 0.01, drift: 0.001}}",
+     {"offset_v": 0.04, "drift_v_per_s": 0.004}, "sensor_offset_drift", "offset", 0.04),
+    ("{name: sensor_gain, parameters: {gain_error: 0.03, zero: 0.05}}",
+     {"plant_parameters": {"accelerometer_sensitivity": SENSITIVITY * 1.08}}, "sensor_gain",
+     "gain_error", 0.08),
+    ("{name: command_delay, parameters: {delay: 0.002}}", {"delay_s": 0.004}, "command_delay",
+     "delay", 0.004),
+    ("{name: command_delay, parameters: {delay: 0.007}}", {"delay_s": 0.004}, "command_delay",
+     "delay", 0.004),  # (a refit may lower it)
+])
+def test_an_effect_already_in_the_scenario_is_refitted_in_its_place(tmp_path, prior, truth,
+                                                                    candidate, key, value):
+    """It used to be skipped silently (a 0.2 V offset more than the scenario's stayed
+    unexplained); its refit composes exactly with it, so it must equal the fit from a
+    scenario without it, and the calibrated scenario has it once, with the new value."""
+    from cmmvib.calibrate.report import write_calibrated_scenario
+
+    t, u, y, x = measure(**truth)
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
+    fresh = _only(calibrate(load_scenario(write_scenario(tmp_path / "fresh.yaml")), data,
+                            candidates=(candidate,)), candidate)
+    scenario = _with_effects(write_scenario(tmp_path / "model.yaml"), prior)
+    result = calibrate(scenario, data, candidates=(candidate,))
+    effect = _only(result, candidate)
+    assert effect.replaces == dict(scenario.effects[0].parameters)
+    assert effect.parameters[key] == pytest.approx(value, rel=0.05)
+    for name in EFFECT_TYPES[candidate].fitted:
+        assert effect.parameters[name] == pytest.approx(fresh.parameters[name], rel=1e-4, abs=1e-9)
+        assert effect.standard_errors[name] == pytest.approx(fresh.standard_errors[name], rel=0.02)
+    assert "refits the scenario's" in result.rounds[0].note
+    written = load_scenario(write_calibrated_scenario(result, tmp_path / "out"))
+    assert [(e.name, e.parameters[key]) for e in written.effects] == [(candidate, effect.parameters[key])]
+
+
+def test_a_friction_already_in_the_scenario_is_refitted_to_the_same_total(tmp_path):
+    from cmmvib.calibrate.replay import replay
+
+    scenario = _with_effects(write_scenario(tmp_path / "model.yaml"),
+                             "{name: coulomb_friction, parameters: {force: 12.0}}")
+    u = command_profile()
+    y = replay(scenario, u, [("coulomb_friction", {"force": 8.0})], quiet=False).accel
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", np.arange(u.size) * STEP_S, u, y),
+                              STEP_S)
+    effect = _only(calibrate(scenario, data, candidates=("coulomb_friction",)), "coulomb_friction")
+    # less than the scenario's 12 N: the refit may lower it
+    assert abs(effect.parameters["force"] - 8.0) < 2.576 * effect.standard_errors["force"]
+    assert effect.replaces["force"] == 12.0
+
+
+def test_an_effect_in_the_scenario_that_cannot_be_refitted_is_listed_as_not_tried(tmp_path):
+    scenario = _with_effects(write_scenario(tmp_path / "model.yaml"),
+                             "{name: backlash, parameters: {gap: 0.001}}")
+    t, u, y, x = measure(backlash_m=0.002)
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
+    result = calibrate(scenario, data, candidates=("backlash", "sensor_offset_drift"))
+    backlash = [r for r in result.rounds if r.name == "backlash"]
+    assert len(backlash) == 1 and not backlash[0].accepted
+    assert backlash[0].note.startswith("not tried: already in the scenario")
+    assert "remove it from the scenario's effects" in backlash[0].note
+
+
+def test_a_model_error_outside_the_candidates_is_said_to_be_stood_in_for(tmp_path):
+    """The model's dominant mode at 15 Hz where the machine's is at 15.5 Hz: no candidate is a
+    frequency error, so a 15.47 Hz "missing mode" and a sensor gain of -35 % are kept; the
+    residual stays coloured, and the report, the JSON and the calibrated scenario say that
+    the model still lacks something these effects may partly stand in for."""
+    import json
+
+    from cmmvib.calibrate.report import summary_json, write_report
+
+    result = _calibrate(tmp_path, truth_parameters={"mode1_frequency_extended": 15.5},
+                        candidates=("sensor_gain", "missing_mode"))
+    assert sorted(e.name for e in result.effects) == ["missing_mode", "sensor_gain"]
+    gain = [e for e in result.effects if e.name == "sensor_gain"][0].parameters["gain_error"]
+    assert gain < -0.2  # (implausible for an accelerometer's calibration: the point)
+    white = result.steps[-1].diagnostics.whiteness
+    assert not white["white"]
+    warning = [w for w in result.warnings if w.startswith("the final residual is not white")]
+    assert len(warning) == 1
+    assert f"Ljung-Box p = {white['p_value']:.2g}" in warning[0]
+    assert "still lacks something" in warning[0] and "stand in for it" in warning[0]
+    assert f"sensor_gain (gain error {100 * gain:+.3g} %)" in warning[0]
+    assert "physically plausible" in warning[0]
+    paths = write_report(result, tmp_path / "out", figures=False)
+    assert warning[0] in json.loads(paths["json"].read_text())["warnings"]
+    assert warning[0] in summary_json(result, paths["scenario"])["warnings"]
+    markdown = paths["markdown"].read_text()
+    assert markdown.index("## Warnings") < markdown.index("## Fit after each step")
+    assert f"- **{warning[0]}**" in markdown
+    assert f"# warning: {warning[0]}" in paths["scenario"].read_text()
+
+
+def test_a_white_residual_gets_no_such_warning(tmp_path):
+    result = _calibrate(tmp_path, offset_v=0.04, drift_v_per_s=0.004,
+                        candidates=("sensor_offset_drift",))
+    assert result.steps[-1].diagnostics.whiteness["white"] and result.warnings == []
+
+
+@pytest.mark.parametrize("scenario_parameters, truth, candidate, parameter, bound", [
+    # a 55 ms delay: the delay searched is 0..50 ms
+    (None, {"delay_s": 0.055}, "command_delay", "delay", 0.05),
+    # a mode with 30 % damping: the damping ratio searched is 0.002..0.2
+    ({"mode2_participation_extended": 0.0},
+     {"truth_parameters": {"mode2_participation_extended": 0.6, "mode2_damping_ratio": 0.3}},
+     "missing_mode", "damping_ratio", 0.2),
+])
+def test_a_fit_at_the_edge_of_its_search_range_is_not_presented_as_found(
+        tmp_path, scenario_parameters, truth, candidate, parameter, bound):
+    from cmmvib.calibrate.report import summary_json
+
+    result = _calibrate(tmp_path, scenario_parameters, candidates=(candidate,), **truth)
+    effect = _only(result, candidate)
+    assert effect.parameters[parameter] == pytest.approx(bound, rel=1e-3)
+    assert len(effect.notes) == 1 and effect.notes[0].startswith("at the edge of its search range")
+    assert f"{parameter} = {bound:.4g}" in effect.notes[0] and "not a found value" in effect.notes[0]
+    assert f"{candidate} was kept, {effect.notes[0]}" in result.warnings
+    assert summary_json(result, "x.yaml")["effects"][0]["notes"] == effect.notes
+
+
+def test_a_sensor_gain_implausible_for_an_accelerometer_is_noted(tmp_path):
+    # +80 %: fitted, it explains the data, but no accelerometer is that far off its calibration
+    result = _calibrate(tmp_path, truth_parameters={"accelerometer_sensitivity": SENSITIVITY * 1.8},
+                        candidates=("sensor_gain",))
+    effect = _only(result, "sensor_gain")
+    assert effect.parameters["gain_error"] == pytest.approx(0.8, rel=0.05)
+    assert effect.notes == [f"implausible as a sensitivity error: {100 * effect.parameters['gain_error']:+.4g} "
+                            "% (an accelerometer is calibrated to a few %); check the data's units "
+                            "and the plant's accelerometer_sensitivity, or what else this gain "
+                            "stands in for"]
+    assert f"sensor_gain was kept, {effect.notes[0]}" in result.warnings
