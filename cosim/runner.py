@@ -282,6 +282,16 @@ def _remove_earlier(path, what, consequence):
                                 "run's, not this run's", option=what) from None
 
 
+def remove_earlier_tables(out_dir):
+    """Make ``out_dir`` and remove the J(s) tables an earlier run left there: this run's
+    tables replace them, or none does (a run that fails before any case finishes leaves no
+    table to pass for its own). An OutputError if the folder cannot be made or a table
+    cannot be removed."""
+    OutputError.make_folder(out_dir, option="the output folder")
+    for name in ("j_table.json", "j_table.md"):
+        _remove_earlier(pathlib.Path(out_dir) / name, "the J(s) table", "nothing was run")
+
+
 def _interrupted_at(master, logger):
     """When a run was interrupted: the time of the last point in its log, else the master's."""
     if logger is not None and logger.last_time_ns is not None and logger.write_error is None:
@@ -508,9 +518,7 @@ def run_scenario(scenario, out_dir, case_names=None, progress_factory=None):
                                     f"{', '.join(known)}", file=scenario.path, key="cases")
         cases = [c for c in cases if c.name in set(case_names)]
     check_cases(scenario, cases)
-    OutputError.make_folder(out_dir, option="the output folder")
-    for name in ("j_table.json", "j_table.md"):  # this run's tables replace them, or none does
-        _remove_earlier(pathlib.Path(out_dir) / name, "the J(s) table", "nothing was run")
+    remove_earlier_tables(out_dir)
     result = ScenarioResult(scenario)
     try:
         for case in cases:

@@ -4,14 +4,16 @@ Each scenario runs like ``cmmvib run`` (one log per case and ``j_table.json`` in
 folder ``<out>/<scenario name>``). A run that fails midway stops the comparison; the
 logs written so far, the failed one included (it is finalised up to the failure), are
 returned with the error so that the report can still be written and show what happened.
+Every scenario's folder loses its earlier ``j_table.*`` before the first case runs, so a
+scenario that fails before a case finishes, or never runs, leaves no earlier table.
 """
 
 import pathlib
 from dataclasses import dataclass, field
 
 from cmmvib.cosim.errors import CmmvibError, ScenarioError
-from cmmvib.cosim.runner import (ScenarioResult, check_cases, run_case, write_j_table,
-                                 write_j_table_after_failure)
+from cmmvib.cosim.runner import (ScenarioResult, check_cases, remove_earlier_tables, run_case,
+                                 write_j_table, write_j_table_after_failure)
 from cmmvib.cosim.scenario import load_scenario, scenario_folder
 
 __all__ = ["CompareResult", "run_for_compare"]
@@ -67,6 +69,8 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
     for scenario, cases, _ in plans:  # what run refuses, refused before anything runs
         scenario.check_events_act()
         check_cases(scenario, cases)
+    for _, _, folder in plans:  # no earlier run's table passes for this comparison's
+        remove_earlier_tables(folder)
     outcome = CompareResult()
     for scenario, cases, folder in plans:
         result = ScenarioResult(scenario)

@@ -330,3 +330,24 @@ def test_a_read_only_output_folder_is_named_and_no_earlier_log_is_called_this_ru
     assert result.output.strip().splitlines()[-1] == "cmmvib: error: " + expected.format(out=out)
     assert "the log up to then" not in result.output
     assert {p.name: p.read_bytes() for p in out.iterdir()} == {name: earlier[name] for name in left}
+
+
+def test_compare_leaves_no_earlier_table_in_a_folder_whose_scenario_did_not_finish_a_case(tmp_path):
+    """compare over two scenarios, each folder holding an earlier run's tables: the first
+    scenario's only case fails at t = 0.1 s (its log kept, no case finished), so the second
+    never runs. Neither folder may keep the earlier tables, which would pass for this
+    comparison's (compare wrote a table only when a case had finished)."""
+    first, second = tmp_path / "first.yaml", tmp_path / "second.yaml"
+    first.write_text(SMALL.replace("name: small", "name: first")
+                     + "cases:\n  - {name: boom, type: test_exploding, parameters: {at: 0.1}}\n")
+    second.write_text(SMALL.replace("name: small", "name: second"))
+    out = tmp_path / "out"
+    for name in ("first", "second"):
+        _earlier_tables(out / name)
+    result = CliRunner().invoke(cli, ["compare", str(first), str(second), "--out", str(out),
+                                      "-o", str(tmp_path / "r.html")])
+    assert result.exit_code != 0, result.output
+    assert "case 'boom'" in result.output.strip().splitlines()[-1]
+    assert sorted(p.name for p in (out / "first").iterdir()) == ["boom.mcap"]
+    assert list((out / "second").iterdir()) == []
+    _check_log(out / "first" / "boom.mcap", 0.1)
