@@ -59,6 +59,9 @@ class ValidationReport:
         Each says what is wrong, where (check, key or variable) and what to do.
     checks : list of str
         The checks that ran, for the printed summary.
+    notes : list of str
+        What the checks could not settle and the user should know (not problems: the
+        exit status does not count them), e.g. what is not checked without a scenario.
     """
 
     path: pathlib.Path
@@ -67,6 +70,7 @@ class ValidationReport:
     interfaces: list = field(default_factory=list)
     problems: list = field(default_factory=list)
     checks: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
 
     @property
     def ok(self):
@@ -79,6 +83,7 @@ class ValidationReport:
         if self.role:
             head += f", as the {self.role}"
         lines = [head, "checks: " + ", ".join(self.checks)]
+        lines += [f"note: {n}" for n in self.notes]
         if self.ok:
             lines.append("no problems")
         else:
@@ -113,6 +118,26 @@ def _connection_problem(scenario, spec, path):
     except CmmvibError as exc:
         return f"connections in the scenario's run: {exc}"
     return None
+
+
+def _without_scenario_notes(model_description):
+    """What validation without a scenario leaves unchecked, and the outputs that would
+    close an algebraic loop in any loop that feeds one of the FMU's inputs back from them
+    (no ``dependencies`` declared: FMI takes each to depend directly on every input)."""
+    from cmmvib.cosim.fmu_slave import undeclared_dependencies
+
+    notes = ["not checked without --scenario: the role's mapping, units, causality and "
+             "parameters, and the run's connections (an algebraic loop)"]
+    has_inputs = any(v.causality == "input" for v in model_description.modelVariables)
+    undeclared = undeclared_dependencies(model_description)
+    if undeclared and has_inputs:
+        notes.append(f"the ModelStructure declares no dependencies for the output(s) "
+                     f"{', '.join(undeclared)}: FMI then takes each to depend directly on every "
+                     "input, which closes an algebraic loop wherever an input is fed back from "
+                     "them (a plant's speed through the servo to its torque); declare the "
+                     'dependencies each output has, dependencies="" for one without direct '
+                     "feedthrough, and check with --scenario")
+    return notes
 
 
 def _trial_run(report, path, parameters, steps, step_ns, timeout_s):
@@ -238,6 +263,8 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
         problem = _connection_problem(scenario, spec, path)
         if problem:
             report.problems.append(problem)
+    if scenario is None:
+        report.notes += _without_scenario_notes(md)
 
     if trial_steps and loadable:
         step_ns = scenario.fine_step_ns if scenario is not None else int(round(DEFAULT_TRIAL_STEP_S * 1e9))

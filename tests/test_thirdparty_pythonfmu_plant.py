@@ -186,3 +186,21 @@ def test_outputs_without_declared_dependencies_are_named_as_the_algebraic_loop_t
     assert "1 problem(s):" in result.output
     assert "connections in the scenario's run: the connections form an algebraic loop" in result.output
     assert STOCK_LOOP in result.output
+
+
+def test_validate_without_a_scenario_says_what_it_did_not_check_and_names_undeclared_dependencies(
+        vendor_fmu, stock_export):
+    """Without --scenario there is no loop to check, so validate says so (exit 0: nothing
+    is wrong with the FMU alone); for the stock export, whose outputs declare no
+    dependencies, it names those outputs as what would close a loop, and not for the
+    export that declares them."""
+    result = run_cli("fmus", "validate", stock_export, "--trial-steps", "10")
+    assert result.exit_code == 0, result.output
+    assert ("note: not checked without --scenario: the role's mapping, units, causality and "
+            "parameters, and the run's connections (an algebraic loop)") in result.output
+    assert ("note: the ModelStructure declares no dependencies for the output(s) omega_rpm, x_mm, "
+            "v_carriage, acc_out: FMI then takes each to depend directly on every input") in result.output
+    declared = run_cli("fmus", "validate", vendor_fmu, "--trial-steps", "10")
+    assert declared.exit_code == 0, declared.output
+    assert "not checked without --scenario" in declared.output
+    assert "declares no dependencies" not in declared.output
