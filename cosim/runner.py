@@ -8,11 +8,12 @@ writes ``<out>/<case>.mcap``; :func:`run_scenario` then writes ``j_table.json`` 
 """
 
 import contextlib
+import itertools
 import json
 import os
 import pathlib
 import platform
-import tempfile
+import secrets
 import time
 from dataclasses import dataclass, field
 
@@ -412,16 +413,27 @@ def _write_atomically(texts):
     """Write each ``path: text`` so that no file is ever left truncated.
 
     Every text goes to a temporary file beside its path first; only when all are
-    written are they moved into place (``os.replace``), so a failure (a full disk)
-    leaves each path as it was. Raises :class:`OutputError` naming the path whose
-    write failed.
+    written are they moved into place (``os.replace``), so a failed write (a full disk)
+    leaves each path as it was. A move that fails after an earlier one succeeded (it
+    does not on one file system) leaves the earlier path new and the others as they
+    were; ``run_scenario`` removed the earlier tables before running, so none passes
+    for this run's. The files get the mode a plain ``open`` gives (0666 less the
+    umask, as the logs beside them), not ``mkstemp``'s 0600. Raises
+    :class:`OutputError` naming the path whose write or move failed.
     """
     temporary = {}
     try:
         for path, text in texts.items():
             try:
-                handle, temporary[path] = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
-                                                           dir=path.parent)
+                for attempt in itertools.count():  # a name no other writer holds
+                    temp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+                    try:
+                        handle = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+                        break
+                    except FileExistsError:
+                        if attempt > 100:
+                            raise
+                temporary[path] = temp
                 with open(handle, "w", encoding="utf-8") as file:
                     file.write(text)
             except OSError as exc:

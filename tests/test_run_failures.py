@@ -351,3 +351,23 @@ def test_compare_leaves_no_earlier_table_in_a_folder_whose_scenario_did_not_fini
     assert sorted(p.name for p in (out / "first").iterdir()) == ["boom.mcap"]
     assert list((out / "second").iterdir()) == []
     _check_log(out / "first" / "boom.mcap", 0.1)
+
+
+def test_the_tables_get_the_mode_of_the_log_beside_them(tmp_path):
+    """The tables are written atomically through a temporary file; they must still get
+    the mode a plain open gives (0666 less the umask), as the log beside them: a
+    temporary file made by mkstemp is 0600, and os.replace keeps that, so the group and
+    others could read the log of a shared results folder but not its tables."""
+    import os
+    import stat
+
+    for umask in (0o022, 0o077):
+        (tmp_path / oct(umask)).mkdir()
+        old = os.umask(umask)
+        try:
+            result, out = _run(tmp_path / oct(umask), "")
+        finally:
+            os.umask(old)
+        assert result.exit_code == 0, result.output
+        modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in out.iterdir()}
+        assert modes == dict.fromkeys(("none.mcap", "j_table.json", "j_table.md"), 0o666 & ~umask)
