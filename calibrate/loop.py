@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.stats
 
-from cmmvib.calibrate.candidates import (CANDIDATES, REFITTABLE, FitContext, NotFitted,
+from cmmvib.calibrate.candidates import (CANDIDATES, MAX_DELAY_S, REFITTABLE, FitContext, NotFitted,
                                          fit_candidate, mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
@@ -171,12 +171,15 @@ def _j_events(scenario, t, measured, simulated, events):
 def check_accelerometer(data, simulated, command_follows_program=True):
     """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
-    The best gain ``c`` of ``accel = c0 + c (y_sim - zero)`` (least squares; ``zero`` the
-    model's output before the command first moves) is about 1 for a model that is
+    The best gain ``c`` of ``accel = c0 + c (y_sim(t - d) - zero)`` (least squares;
+    ``zero`` the model's output before the command first moves; ``d`` the delay in the
+    delay candidate's range, 0 to ``MAX_DELAY_S`` at the data's step, whose output
+    correlates best with the accelerometer in magnitude) is about 1 for a model that is
     roughly right, whatever it lacks; about -1 when the accelerometer's sign or the
     command's is inverted, which no effect can explain (the sensor-gain candidate keeps
     the sign); 1000 (within 5 %) when it is logged in mV (it came out as a sensor gain
-    error of +99 900 %).
+    error of +99 900 %). Without ``d`` a real command delay near half a period of the
+    response (30 ms) gave ``c`` = -0.64 and was refused as an inverted sign.
 
     Parameters
     ----------
@@ -199,13 +202,28 @@ def check_accelerometer(data, simulated, command_follows_program=True):
         accelerometer column.
     """
     y = np.asarray(data.accel, dtype=float)
+    y = y - y.mean()
     moving = np.flatnonzero(data.command != data.command[0])
     rest = simulated[: moving[0] if moving.size else simulated.size]
-    x = simulated - (float(np.mean(rest)) if rest.size else 0.0)
-    x = x - x.mean()
-    if not np.any(x):
+    zero = float(np.mean(rest)) if rest.size else 0.0
+    # the model's output late by each delay the delay candidate searches: a delay near half
+    # a period of the response turns the gain on the undelayed output negative (30 ms:
+    # -0.64), which is no inverted sign; the delay that correlates best (in magnitude) says
+    # which it is
+    step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
+    best = None
+    for shift in range(int(np.floor(MAX_DELAY_S / step_s + 1e-9)) + 1):
+        late = np.concatenate([np.full(min(shift, simulated.size), zero), simulated[:simulated.size - shift]])
+        x = late - zero
+        x = x - x.mean()
+        if not np.any(x):
+            continue
+        correlation = float(np.dot(x, y)) / (np.linalg.norm(x) * (np.linalg.norm(y) or 1.0))
+        if best is None or abs(correlation) > abs(best[0]) + 1e-12:
+            best = correlation, float(np.dot(x, y) / np.dot(x, x))
+    if best is None:
         return float("nan")
-    gain = float(np.dot(x, y - y.mean()) / np.dot(x, x))
+    gain = best[1]
     if gain < INVERTED_GAIN:
         accel, command = data.columns.get("accel"), data.columns.get("command")
         raise DataError(

@@ -93,6 +93,44 @@ def test_an_inverted_accelerometer_is_refused_with_its_column_and_exit_code_2(tm
     assert "Traceback" not in result.output
 
 
+def test_a_command_delay_in_the_search_range_is_fitted_not_refused_as_an_inverted_sign(tmp_path):
+    """A 30 ms delay of the command is about half a period of the response: the gain of
+    the accelerometer on the undelayed model output is negative (computed here, -0.6),
+    and the data was refused as 'sign inverted'. The check now takes the delay in the
+    delay candidate's range that correlates best, and the candidate finds the delay."""
+    from cmmvib.calibrate.replay import replay
+
+    t, u, y, _ = measure(delay_s=0.03)
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    x = replay(scenario, u).accel
+    x = x - x.mean()
+    assert np.dot(x, y - y.mean()) / np.dot(x, x) < -0.5  # the old check's gain: refused
+    data = read_measured_data(write_csv(tmp_path / "d30.csv", t, u, y), STEP_S)
+    result = calibrate(scenario, data, candidates=("command_delay",))
+    assert [e.name for e in result.effects] == ["command_delay"]
+    assert result.effects[0].parameters["delay"] == pytest.approx(0.03, abs=1e-3)
+
+
+def test_an_inverted_accelerometer_behind_a_delay_is_still_refused(tmp_path, monkeypatch):
+    """-y with a 30 ms delay: the best-correlated delay is the true one, where the gain is
+    about -1 (a least-squares slope on the model's output 30 ms late, computed here)."""
+    import cmmvib.calibrate.loop as loop
+    from cmmvib.calibrate.replay import replay
+
+    t, u, y, _ = measure(delay_s=0.03)
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
+    simulated = replay(scenario, u).accel
+    shift = int(round(0.03 / STEP_S))
+    late = np.concatenate([np.full(shift, simulated[0]), simulated[:-shift]])
+    x = late - late.mean()
+    slope = np.dot(x, -y - np.mean(-y)) / np.dot(x, x)
+    assert slope == pytest.approx(-1.0, abs=0.05)
+    data = read_measured_data(write_csv(tmp_path / "flip.csv", t, u, -y), STEP_S)
+    with pytest.raises(DataError, match=f"best gain on the model's output is {slope:.2f}"):
+        calibrate(scenario, data)
+
+
 def test_the_gain_candidate_never_raises_on_a_gain_below_minus_one(tmp_path, monkeypatch):
     """Past the sign check (turned off here), the candidate says why it has no fit."""
     import cmmvib.calibrate.loop as loop
