@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from cmmvib.controller.state_space import arx_to_state_space, project_poles, spectral_radius
+from cmmvib.controller.state_space import (arx_is_stable, arx_to_state_space, project_poles,
+                                           spectral_radius)
 
 
 def _simulate_state_space(model, u):
@@ -77,6 +78,33 @@ def test_project_poles_moves_only_the_poles_outside_along_their_angles():
     den = lambda c: 1 - sum(c[i] * w ** -(i + 1) for i in range(c.size))  # noqa: E731
     ratio = np.prod((1 - expected[:2] / w) / (1 - wanted[:2] / w))
     np.testing.assert_allclose(den(projected) / den(a), ratio, rtol=1e-9)
+
+
+def test_project_poles_also_moves_the_poles_between_the_radius_and_the_unit_circle():
+    """Poles at 0.9995 (inside the unit circle but outside the projection radius 0.998)
+    are moved onto 0.998 as well as the one at 1.002; checked with np.roots of the
+    projected polynomial. A projection that moved only the poles outside the unit circle
+    would leave a model less damped than the radius promises (and one that
+    ``arx_is_stable(a, max_spectral_radius)`` still refuses)."""
+    wanted = np.array([0.9995 * np.exp(0.3j), 0.9995 * np.exp(-0.3j), 1.002, 0.5])
+    a = -np.real(np.poly(wanted))[1:]
+    projected = project_poles(a, 0.998, 1.05)
+    np.testing.assert_allclose(np.sort(np.abs(_poles(projected))), [0.5, 0.998, 0.998, 0.998],
+                               atol=1e-9)
+    np.testing.assert_allclose(np.sort(np.abs(np.angle(_poles(projected)))), [0.0, 0.0, 0.3, 0.3],
+                               atol=1e-9)
+
+
+@pytest.mark.parametrize("a, radius", [([1.0], 1.0), ([-1.0], 1.0), ([0.0, 1.0], 1.0),
+                                       ([0.9], 0.9), ([0.0, 0.25], 0.5)])
+def test_a_pole_on_the_radius_is_not_stable(a, radius):
+    """A pole exactly on ``max_radius`` (an integrator at radius 1; np.roots confirms where
+    the poles are) is not inside it: the Schur-Cohn test must say unstable (a reflection
+    coefficient of magnitude one), not treat the integrator as a stable model or divide by
+    ``1 - k^2 = 0``."""
+    assert np.max(np.abs(_poles(a))) == pytest.approx(radius, rel=1e-12)
+    assert arx_is_stable(a, radius) is False
+    assert arx_is_stable(a, radius * (1 + 1e-9)) is True
 
 
 def test_project_poles_leaves_stable_models_and_refuses_wrong_ones():
