@@ -230,6 +230,23 @@ def test_checks_are_schur_cohn_and_the_closed_loop_eigenvalues():
     assert outcomes == {True, False, "unstable model"}  # every branch was met
 
 
+@pytest.mark.parametrize("a, radius", [([1.0], 1.0), ([-1.0], 1.0), ([0.0, 1.0], 1.0),
+                                       ([0.9], 0.9), ([0.0, 0.25], 0.5)])
+def test_the_kernel_counts_a_pole_on_the_radius_as_unstable_as_numpy_does(a, radius):
+    """A model with a pole exactly on ``max_radius`` (an integrator at 1; np.roots says
+    where its poles are): the C Schur-Cohn test says unstable, as arx_is_stable does. A
+    kernel that let ``|k| = 1`` pass would control an integrator that the numpy controller
+    refuses (and the closed-loop check would run on it)."""
+    assert np.max(np.abs(np.roots(np.r_[1.0, -np.asarray(a)]))) == pytest.approx(radius)
+    core = PredictiveCore(TUNED, len(a))
+    model = arx_to_state_space(a, np.full(len(a), 0.1))
+    A, B, E, C = core.augmented(model)
+    _, stable, radius_found = kernel.LawKernel(20, 20).build(A, B, E, C, 0.04, model.order,
+                                                             radius, True)
+    assert stable is False and arx_is_stable(a, radius) is False
+    assert np.isnan(radius_found)
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 9, 12, 17])
 def test_spectral_radius_is_lapacks(n):
     rng = np.random.default_rng(n)
