@@ -41,6 +41,22 @@ def test_a_transient_correction_moves_nothing_in_the_end():
     assert sum(passthrough.output(value) for value in v) == pytest.approx(-150.0)
 
 
+def test_a_washout_with_corner_zero_passes_the_correction_through():
+    """Corner 0 is documented as a pass-through: used as PredictiveCore.apply uses it
+    (output, then update), the corrections sent are the law's outputs v themselves, at
+    every sample (a washout that filtered at corner 0 would send v(k) - v(k-1), a
+    differentiator, and the law's v would no longer be what reaches the servo)."""
+    washout = Washout(corner_hz=0.0, sample_time_s=0.0025)
+    v = np.random.default_rng(2).normal(size=50)
+    out = []
+    for value in v:
+        out.append(washout.output(value))
+        washout.update(value)
+        washout.update_sent(value)
+    np.testing.assert_array_equal(out, v)
+    assert not washout.enabled and washout.state == 0.0
+
+
 def test_bad_washout_parameters_are_rejected():
     with pytest.raises(ValueError, match="corner_hz"):
         Washout(corner_hz=-1.0, sample_time_s=0.0025)
