@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cmmvib.controller.kalman import KalmanFilter
-from cmmvib.controller.state_space import arx_to_state_space
+from cmmvib.controller.state_space import ArxStateSpace, arx_to_state_space
 
 
 def _model():
@@ -29,6 +29,58 @@ def test_gain_and_covariance_converge_to_dlqe():
     # python-control's L is the predictor gain A K and P the prior covariance.
     np.testing.assert_allclose(model.A @ update.gain, np.ravel(L), rtol=1e-6)
     np.testing.assert_allclose(kalman.covariance, P, rtol=1e-6)
+
+
+def test_a_model_not_in_canonical_form_converges_to_dlqe_and_predicts_as_its_predictor():
+    """The numpy path for a general C (a similarity transform of the canonical model,
+    ``canonical=False``) against python-control's dlqe for that realisation: the gain and
+    the prior covariance at steady state, and then the filter's priors against dlqe's
+    steady-state predictor ``x(k+1|k) = A x(k|k-1) + B u + L (y - C x(k|k-1))`` on random
+    data. The innovation variance is ``C P C^T + r`` (``P[0, 0] + r`` holds only for
+    ``C = e_1``)."""
+    model = _model()
+    T = np.array([[1.0, 0.3, 0.0], [0.2, 1.0, -0.4], [0.0, 0.5, 2.0]])
+    inverse = np.linalg.inv(T)
+    other = ArxStateSpace(T @ model.A @ inverse, T @ model.B, model.C @ inverse,
+                          model.sample_time_s, canonical=False)
+    assert abs(other.C[0] - 1.0) > 0.05 and np.any(other.C[1:] != 0.0)  # not C = e_1
+    q, r = 1e-3, 1e-2
+    kalman = KalmanFilter(3, q, r, initial_covariance=10.0)
+    for _ in range(300):
+        update = kalman.measurement_update(other, 0.0)
+        kalman.time_update(other, 0.0)
+    L, P, _ = control.dlqe(other.A, np.eye(3), other.C.reshape(1, -1), q * np.eye(3), [[r]])
+    L = np.ravel(L)
+    np.testing.assert_allclose(other.A @ update.gain, L, rtol=1e-9)
+    np.testing.assert_allclose(kalman.covariance, P, rtol=1e-9)
+    rng = np.random.default_rng(4)
+    predicted = kalman.state.copy()
+    for _ in range(50):
+        y, u = rng.normal(), rng.normal()
+        kalman.measurement_update(other, y)
+        kalman.time_update(other, u)
+        predicted = other.A @ predicted + other.B * u + L * (y - other.C @ predicted)
+        np.testing.assert_allclose(kalman.state, predicted, rtol=1e-9, atol=1e-12)
+
+
+def test_the_initial_covariance_and_every_restart_are_ps_identity():
+    """P(0) = P_s I (P_s = ``initial_covariance``, the settings' ``covariance_reset``),
+    and an order change and a cold start give P_s I of the new order again, not I: with
+    P_s = 5 the first gain on the output is P_s / (P_s + r), as in section 3.2."""
+    model = _model()
+    r = 1e-2
+    kalman = KalmanFilter(3, 1e-3, r, initial_covariance=5.0)
+    np.testing.assert_array_equal(kalman.covariance, 5.0 * np.eye(3))
+    assert kalman.measurement_update(model, 0.3).gain[0] == pytest.approx(5.0 / (5.0 + r),
+                                                                         rel=1e-12)
+    kalman.change_order(5)
+    np.testing.assert_array_equal(kalman.covariance, 5.0 * np.eye(5))
+    kalman.reset(2)
+    np.testing.assert_array_equal(kalman.covariance, 5.0 * np.eye(2))
+    np.testing.assert_array_equal(kalman.state, np.zeros(2))
+    kalman.covariance = np.eye(2)
+    kalman.reset()
+    np.testing.assert_array_equal(kalman.covariance, 5.0 * np.eye(2))
 
 
 def test_covariance_reset_restores_ps_identity_and_a_large_gain():
