@@ -36,8 +36,9 @@ def _cost(hessian, gradient, x):
 
 @pytest.mark.parametrize("primal_only", [False, True])
 def test_bounded_qp_matches_bounded_least_squares(monkeypatch, primal_only):
-    if primal_only:  # the fallback path alone: the primal active-set method
-        monkeypatch.setattr(bounded_qp, "_primal_dual", lambda *args, **kwargs: None)
+    if primal_only:  # the fallback path alone: the primal active-set method (the C
+        # iteration and its numpy twin are both behind _kernel_primal_dual)
+        monkeypatch.setattr(bounded_qp, "_kernel_primal_dual", lambda *args, **kwargs: None)
     rng = np.random.default_rng(3)
     bound_active = 0
     for _ in range(300):
@@ -50,6 +51,66 @@ def test_bounded_qp_matches_bounded_least_squares(monkeypatch, primal_only):
         np.testing.assert_allclose(result.x, expected, atol=1e-7)
         bound_active += result.active.any()
     assert bound_active > 100  # most of the problems do have bounds that hold
+
+
+def _kkt_violation(hessian, gradient, lower, upper, x):
+    """How far x is from the KKT conditions of the bounded QP (0 at the minimiser): the
+    bounds, a zero gradient on the free variables, and at a bound a gradient that pushes
+    into it (>= 0 at a lower bound, <= 0 at an upper one); relative to |g| + |H| |x|."""
+    slope = hessian @ x + gradient
+    scale = np.abs(gradient) + np.abs(hessian) @ np.abs(x) + 1e-300
+    at_lower, at_upper = x == lower, x == upper
+    free = ~(at_lower | at_upper)
+    return max(float(np.max(lower - x, initial=0.0)), float(np.max(x - upper, initial=0.0)),
+               float(np.max(np.abs(slope[free]) / scale[free], initial=0.0)),
+               float(np.max(-slope[at_lower & ~at_upper] / scale[at_lower & ~at_upper],
+                            initial=0.0)),
+               float(np.max(slope[at_upper & ~at_lower] / scale[at_upper & ~at_lower],
+                            initial=0.0)))
+
+
+def test_the_primal_method_settles_within_its_iteration_limit(monkeypatch):
+    """2000 box-bounded problems with strongly coupled variables, where the unconstrained
+    minimiser is far outside the box, solved by the primal active-set method alone (the
+    primal-dual start bypassed): each must settle (no RuntimeError) at the KKT point (for
+    a strictly convex QP, the minimiser), and on every tenth scipy's bounded least squares
+    finds no lower cost (its BVLS stops short of the minimiser on a few of these
+    ill-conditioned problems, so the costs are compared, not the points). Each iteration
+    adds or drops one bound, and many of these problems need more than n iterations: a
+    limit of n would raise on them where the default 4 n + 10 does not."""
+    monkeypatch.setattr(bounded_qp, "_kernel_primal_dual", lambda *args, **kwargs: None)
+    rng = np.random.default_rng(11)
+    beyond_n = 0
+    for trial in range(2000):
+        n = int(rng.integers(1, 17))
+        factor = rng.normal(size=(n, n))
+        hessian = factor.T @ factor + 0.01 * np.eye(n)
+        gradient = 10.0 * rng.normal(size=n)
+        lower, upper = -np.ones(n), np.ones(n)
+        result = solve_bounded_qp(hessian, gradient, lower, upper)
+        beyond_n += result.iterations > n
+        assert _kkt_violation(hessian, gradient, lower, upper, result.x) < 1e-9
+        if trial % 10 == 0:
+            expected = _cost(hessian, gradient, _reference(hessian, gradient, lower, upper))
+            assert _cost(hessian, gradient, result.x) <= expected + 1e-9 * (1 + abs(expected))
+    assert beyond_n > 50
+
+
+@pytest.mark.parametrize("primal_only", [False, True])
+def test_the_solution_scales_with_the_problem(monkeypatch, primal_only):
+    """x(s g, s l, s u) = s x(g, l, u): the same plan in volts or in tenths of a millivolt
+    (s = 1e-4), against scipy's bounded least squares of the unscaled problem. The
+    optimality test on the multipliers must be exact (>= 0), not absolute: a tolerance such
+    as -1e-3 accepts, at small scale, bounds that should have been dropped."""
+    if primal_only:
+        monkeypatch.setattr(bounded_qp, "_kernel_primal_dual", lambda *args, **kwargs: None)
+    rng = np.random.default_rng(3)
+    scale = 1e-4
+    for _ in range(200):
+        hessian, gradient, lower, upper = _random_problem(rng, int(rng.integers(1, 21)))
+        x = solve_bounded_qp(hessian, scale * gradient, scale * lower, scale * upper).x
+        np.testing.assert_allclose(x / scale, _reference(hessian, gradient, lower, upper),
+                                   atol=1e-7)
 
 
 def test_bounded_qp_without_active_bounds_is_the_linear_solve():
