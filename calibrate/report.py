@@ -69,14 +69,20 @@ def write_calibrated_scenario(result, out_dir):
             data[role]["fmu"] = str(spec.fmu)
     effects = list(data.get("effects") or [])
     for effect in result.effects:
-        effects.append({"name": effect.name,
-                        "parameters": {k: float(v) for k, v in effect.parameters.items()}})
+        item = {"name": effect.name, "parameters": {k: float(v) for k, v in effect.parameters.items()}}
+        if effect.replaces is not None:  # a refit: in the place of the scenario's own
+            index = next(i for i, e in enumerate(effects) if e.get("name") == effect.name)
+            effects[index] = item
+        else:
+            effects.append(item)
     data["effects"] = effects
     data["name"] = f"{scenario.name}_calibrated"
     path = out_dir / f"{scenario.path.stem}_calibrated.yaml"
     header = (f"# {scenario.path.name} calibrated by 'cmmvib calibrate' against "
               f"{pathlib.Path(result.data.source).name}:\n# the original scenario plus the "
               f"effects found (docs/calibration.md).\n")
+    for warning in result.warnings:  # (they belong with the file, not only the report)
+        header += "# warning: " + warning.replace("\n", " ") + "\n"
     path.write_text(header + yaml.safe_dump(_clean(data), sort_keys=False))
     return path
 
@@ -168,13 +174,16 @@ def format_markdown(result, scenario_path, figures=()):
              f"{data.time_s.size} samples at {1.0 / (data.time_s[1] - data.time_s[0]):g} Hz "
              f"({data.time_s[-1]:.2f} s); columns {data.columns}. Calibrated scenario: "
              f"`{scenario_path}`. Method and stopping rule: docs/calibration.md.",
-             "",
-             "## Fit after each step",
+             ""]
+    if result.warnings:
+        lines += ["## Warnings", ""] + [f"- **{w}**" for w in result.warnings] + [""]
+    lines += ["## Fit after each step",
              "",
              "| step | model | NRMSE fit [%] | RMS residual [V] | white (Ljung-Box p) |",
              "|---:|---|---:|---:|---|"]
     for i, step in enumerate(result.steps):
-        model = " + ".join(["scenario"] + [name for name, _ in step.effects[len(result.prior_effects):]])
+        model = " + ".join(["scenario"] + [e.name + (" (refitted)" if e.replaces is not None else "")
+                                           for e in result.effects[:i]])
         w = step.diagnostics.whiteness
         lines.append(f"| {i} | {model} | {step.fit_percent:.2f} | {step.rms:.5g} | "
                      f"{'yes' if w['white'] else 'no'} ({w['p_value']:.3g}) |")
@@ -194,6 +203,9 @@ def format_markdown(result, scenario_path, figures=()):
             if fixed:
                 lines.append(f"| {e.name} | (fixed) | " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())
                              + " | | | |")
+        notes = [(e.name, note) for e in result.effects for note in e.notes]
+        if notes:
+            lines += [""] + [f"- **{name}**: {note}" for name, note in notes]
         lines += ["", "| effect | fit before [%] | fit after [%] | F | F critical |",
                   "|---|---:|---:|---:|---:|"]
         for e in result.effects:
@@ -201,6 +213,10 @@ def format_markdown(result, scenario_path, figures=()):
                          f"{e.test['f']:.4g} | {e.test['critical']:.4g} |")
     if first.j_events:
         lines += ["", "## J(s) per event [V^2], after each step", "",
+                  "At the measured command's steps" + (
+                      ", labelled by the scenario's motion events." if result.command_check is None
+                      or result.command_check.matched else
+                      ": they do not follow the scenario's motion program (see the warnings)."), "",
                   "| event | time [s] | measured | " + " | ".join(
                       f"step {i}: model | error [%]" for i in range(len(result.steps))) + " |",
                   "|---|---:|---:|" + "---:|---:|" * len(result.steps)]
@@ -245,10 +261,12 @@ def summary_json(result, scenario_path):
     """The structure ``cmmvib calibrate --json`` prints (issue 8)."""
     return _clean({
         "effects": [{"name": e.name, "parameters": dict(e.parameters),
-                     "fit_percent_after": e.fit_percent_after} for e in result.effects],
+                     "fit_percent_after": e.fit_percent_after, "notes": list(e.notes)}
+                    for e in result.effects],
         "fit_percent_before": result.fit_percent_before,
         "fit_percent_after": result.fit_percent_after,
         "unexplained": result.unexplained,
+        "warnings": list(result.warnings),
         "calibrated_scenario": str(scenario_path),
     })
 
@@ -260,7 +278,8 @@ def details_json(result, scenario_path):
         "effect_details": [{"name": e.name, "parameters": e.parameters,
                             "standard_errors": e.standard_errors,
                             "fit_percent_before": e.fit_percent_before,
-                            "fit_percent_after": e.fit_percent_after, "test": e.test}
+                            "fit_percent_after": e.fit_percent_after, "test": e.test,
+                            "replaces": e.replaces}
                            for e in result.effects],
         "steps": [s.summary() | {"diagnostics": s.diagnostics.to_dict()} for s in result.steps],
         "rounds": [{"round": r.round, "name": r.name, "parameters": r.parameters,

@@ -16,9 +16,13 @@ __all__ = ["calibrate"]
 
 
 def _candidates(ctx, param, value):
-    if not value:
+    if value is None:  # not given: all of them
         return CANDIDATES
     names = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not names:
+        raise click.BadParameter(f"names no effect; give one or more of {', '.join(CANDIDATES)} "
+                                 "(or leave the option out to try all)")
+    names = tuple(dict.fromkeys(names))  # (each once, in the order given)
     unknown = [n for n in names if n not in CANDIDATES]
     if unknown:
         raise click.BadParameter(f"unknown effect {', '.join(unknown)}; candidates: "
@@ -43,7 +47,7 @@ def _candidates(ctx, param, value):
 @click.option("--position-column", default=None,
               help="Column of the carriage position [m], optional (CSV: 'position'; MCAP: "
                    "'plant.carriage_position').")
-@click.option("--candidates", callback=_candidates, default="",
+@click.option("--candidates", callback=_candidates, default=None,
               help=f"Comma-separated effects to try (default: all: {', '.join(CANDIDATES)}).")
 @click.option("--max-effects", type=click.IntRange(min=0), default=MAX_EFFECTS, show_default=True,
               help="Add at most this many effects.")
@@ -75,6 +79,8 @@ def calibrate(data, scenario_path, out_dir, as_json, time_column, command_column
         values = ", ".join(f"{k} = {effect.parameters[k]:.5g} +- {effect.standard_errors[k]:.2g}"
                            for k in effect.standard_errors)
         click.echo(f"  + {effect.name}: {values}  -> fit {effect.fit_percent_after:.2f} %")
+        for note in effect.notes:
+            click.echo(f"      note: {note}")
     if not result.effects:
         click.echo("  no effect explains a significant part of the residual")
     click.echo(f"fit after: {result.fit_percent_after:.2f} %   RMS residual {result.steps[-1].rms:.4g} V"
@@ -83,5 +89,7 @@ def calibrate(data, scenario_path, out_dir, as_json, time_column, command_column
         click.echo("  unexplained: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                                  for k, v in item.items() if k != "kind")
                    + f" ({item['kind']})")
+    for warning in result.warnings:
+        click.echo(f"warning: {warning}")
     click.echo(f"calibrated scenario: {paths['scenario']}")
     click.echo(f"report: {paths['markdown']}")

@@ -37,7 +37,7 @@ def _rows(n=40, step=STEP_S):
      "not finite"),
     (lambda rows: rows[:12] + [rows[12].replace(",0.05,", ",,")] + rows[13:], 13, "accel",
      "not a number"),
-    (lambda rows: rows[:20] + rows[21:], 21, "time", "does not match the scenario's controller step"),
+    (lambda rows: rows[:20] + rows[21:], 21, "time", "a gap of 2 controller steps: about 1 sample missing"),
 ])
 def test_bad_data_names_row_and_column(tmp_path, edit, row, column, message):
     path = tmp_path / "bad.csv"
@@ -108,8 +108,10 @@ def test_json_structure_and_the_calibrated_scenario_runs(tmp_path):
     assert result.exit_code == 0, result.output
     document = json.loads(result.output)
     assert set(document) == {"effects", "fit_percent_before", "fit_percent_after", "unexplained",
-                             "calibrated_scenario"}
-    assert [set(e) for e in document["effects"]] == [{"name", "parameters", "fit_percent_after"}]
+                             "warnings", "calibrated_scenario"}
+    assert document["warnings"] == []  # the data follow the program; the residual ends white
+    assert [set(e) for e in document["effects"]] == [{"name", "parameters", "fit_percent_after", "notes"}]
+    assert document["effects"][0]["notes"] == []
     effect = document["effects"][0]
     assert effect["name"] == "sensor_offset_drift"
     assert document["fit_percent_after"] == effect["fit_percent_after"] > document["fit_percent_before"]
@@ -258,3 +260,108 @@ def test_an_unwritable_out_folder_is_refused_before_the_fit(tmp_path, monkeypatc
                                          "--out", str(blocker / "out")])
     assert result.exit_code == 2, result.output
     assert f"cannot write '{blocker / 'out'}' (--out): Not a directory" in result.output
+
+
+@pytest.mark.parametrize("header, column, positions", [
+    ("time,command,accel,accel", "accel", "3 and 4"),
+    ("time,accel,command,accel", "accel", "2 and 4"),
+    ("time,command,time,accel", "time", "1 and 3"),
+    ("time,command,accel,position,position", "position", "4 and 5"),  # optional, read when there
+])
+def test_a_column_read_twice_in_the_header_is_an_error_naming_both_positions(tmp_path, header, column,
+                                                                           positions):
+    path = tmp_path / "dup.csv"
+    width = len(header.split(","))
+    path.write_text("\n".join([header] + [f"{k * STEP_S:.6f}" + ",0.0" * (width - 1)
+                                          for k in range(600)]) + "\n")
+    with pytest.raises(DataError, match=f"positions {positions}") as info:
+        read_measured_data(path, STEP_S)
+    assert (info.value.row, info.value.column) == (1, column)
+    # a duplicate the calibration does not read is no problem
+    path.write_text("\n".join(["time,command,accel,extra,extra"] + [
+        f"{k * STEP_S:.6f},0.0,0.05,1,2" for k in range(600)]) + "\n")
+    assert read_measured_data(path, STEP_S).accel.size == 600
+
+
+def test_a_missing_position_column_gets_the_same_message_as_the_others(tmp_path):
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_rows(600)) + "\n")
+    with pytest.raises(DataError) as missing_accel:
+        read_measured_data(path, STEP_S, {"accel": "acc"})
+    with pytest.raises(DataError) as missing_position:
+        read_measured_data(path, STEP_S, {"position": "x_m"})
+    assert (missing_position.value.row, missing_position.value.column) == (1, "x_m")
+    assert str(missing_position.value).replace("x_m", "acc") == str(missing_accel.value)
+    assert "the header has time, command, accel, position" in str(missing_position.value)
+
+
+@pytest.mark.parametrize("value", ["", " , "])
+def test_an_empty_candidate_list_is_an_error_not_all(tmp_path, monkeypatch, value):
+    import cmmvib.cli.calibrate as command
+
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_rows(600)) + "\n")
+    monkeypatch.setattr(command, "run_calibration", lambda *a, **k: pytest.fail("the fit ran"))
+    result = CliRunner().invoke(_cli(), ["calibrate", str(path), "--scenario",
+                                         str(write_scenario(tmp_path / "model.yaml")),
+                                         "--candidates", value, "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2, result.output
+    assert "--candidates" in result.output and "names no effect" in result.output
+
+
+def _timed_rows(times, fmt="%.9f"):
+    return ["time,command,accel"] + [f"{fmt % t},0.0,0.05" for t in times]
+
+
+@pytest.mark.parametrize("name, times, fmt", [
+    ("2 us of jitter", np.arange(6000) * STEP_S + np.random.default_rng(0).normal(0, 2e-6, 6000), "%.9f"),
+    ("1 ns of jitter", np.arange(6000) * STEP_S + np.random.default_rng(1).normal(0, 1e-9, 6000), "%.12f"),
+    ("Unix-epoch seconds to 1 us", 1.7e9 + np.arange(6000) * STEP_S, "%.6f"),
+    ("Unix-epoch seconds to 1 us, 3 us jitter", 1.7e9 + np.arange(6000) * STEP_S
+     + np.random.default_rng(2).normal(0, 3e-6, 6000), "%.6f"),
+])
+def test_a_real_loggers_time_stamps_are_accepted_and_taken_as_k_steps(tmp_path, name, times, fmt):
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(times, fmt)) + "\n")
+    measured = read_measured_data(path, STEP_S)
+    # sample k is at k steps from the first sample, as the replay has it (not the stamps)
+    np.testing.assert_array_equal(measured.time_s, np.arange(6000) * STEP_S)
+
+
+def test_time_stamps_whose_rate_is_off_are_refused_when_the_drift_reaches_half_a_step(tmp_path):
+    # each interval 0.2 % long (within the 1 % a logger's jitter may be), 399.2 Hz: the stamps
+    # fall behind k steps by 5 us a sample and are half a step (1.25 ms) off after ~250
+    times = 1.7e9 + np.arange(800) * STEP_S * 1.002
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(times, "%.6f")) + "\n")
+    with pytest.raises(DataError, match="drift") as info:
+        read_measured_data(path, STEP_S)
+    written = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0)
+    deviation = (written - written[0]) - np.arange(written.size) * STEP_S
+    first = int(np.flatnonzero(np.abs(deviation) > 0.5 * STEP_S)[0])
+    assert first in (250, 251)
+    assert info.value.row == first + 2 and info.value.column == "time"
+    message = str(info.value)
+    assert "+2000 ppm" in message and "(399.202 Hz)" in message and "not the scenario's" in message
+    assert "1.7e+09" not in message
+    assert f"at {round(written[first] - written[0], 6):.9g} s from the first sample" in message
+    # the same rate over a record too short to drift half a step is accepted
+    path.write_text("\n".join(_timed_rows(times[:240], "%.6f")) + "\n")
+    with pytest.raises(DataError, match="only 240 samples"):  # (too short: but past the time checks)
+        read_measured_data(path, STEP_S)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: np.r_[t[:301], t[304:]], r"a gap of 4 controller steps: about 3 samples missing"),
+    (lambda t: np.sort(np.r_[t, t[300] + 0.0001]), r"0.04 of a controller step: a repeated or inserted"),
+    (lambda t: np.r_[t[:301], t[301:] + 0.03 * STEP_S], r"by 3 %, more than the 1 %"),
+])
+def test_a_gap_a_repeated_sample_and_jitter_are_told_apart_with_times_from_the_first_sample(
+        tmp_path, edit, message):
+    times = edit(1.7e9 + np.arange(700) * STEP_S)
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(times, "%.6f")) + "\n")
+    with pytest.raises(DataError, match=message) as info:
+        read_measured_data(path, STEP_S)
+    assert info.value.row == 303  # sample 301, at the end of interval 300 (the header is row 1)
+    assert f"(time {300 * STEP_S:.9g} -> " in str(info.value) and "1.7e+09" not in str(info.value)
