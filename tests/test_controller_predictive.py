@@ -125,6 +125,46 @@ def test_control_horizon_law_minimises_the_multi_move_cost(seed):
                                rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_the_prediction_and_cost_of_a_plan_use_the_move_given(seed):
+    """With N_u > 1, predicted_outputs(x, u) and cost(x, u) are those of the plan whose
+    first move is the u given (the controller passes the v it finally applies: a clipped,
+    faded or zeroed one) and whose later moves are the optimal plan's: against stepping
+    the model with those moves, and the multi-move cost summed directly from that
+    simulation. Without ``moves[0] = command`` in ``_plan`` both would be those of the
+    optimal first move, whatever move is given."""
+    rng = np.random.default_rng(200 + seed)
+    order = int(rng.integers(1, 9))
+    horizon = int(rng.integers(3, 12))
+    moves_count = int(rng.integers(2, horizon + 1))
+    weight = float(rng.uniform(0.01, 1.0))
+    model = _random_model(rng, order)
+    state = rng.normal(size=order)
+    known_input = float(rng.normal())
+    state_weight = rng.normal(size=order) if seed % 2 else None
+    law = predictive_law(model.A, model.B, model.C, horizon, weight, control_horizon=moves_count,
+                         state_weight=state_weight,
+                         known_input_matrix=None if seed % 2 else model.B)
+    known = None if seed % 2 else law.known_response * known_input
+    held = 0.0 if seed % 2 else known_input
+    optimal = law.command(state, known)
+    for given in (0.0, optimal + 0.5, -2.0 * optimal):
+        moves = law.plan(state, known)
+        moves[0] = given
+        expected = _simulated_plan_outputs(model, state, moves, horizon, held)
+        np.testing.assert_allclose(law.predicted_outputs(state, given, known), expected,
+                                   rtol=1e-9, atol=1e-12)
+        extra = 0.0
+        if state_weight is not None:  # z = w x over the horizon, stepped alongside
+            x = state.copy()
+            for i in range(horizon):
+                x = model.A @ x + model.B * (moves[i] if i < moves_count else 0.0)
+                extra += (state_weight @ x) ** 2
+        direct = 0.5 * (np.sum(expected ** 2) + extra + weight * np.sum(moves ** 2))
+        assert law.cost(state, given, known) == pytest.approx(direct, rel=1e-9, abs=1e-12)
+        assert law.cost(state, given, known) >= law.cost(state, optimal, known)
+
+
 def test_control_horizon_one_is_equation_10_and_out_of_range_is_rejected():
     rng = np.random.default_rng(7)
     model = _random_model(rng, 3)
@@ -238,6 +278,20 @@ def test_a_weighted_state_adds_its_predictions_to_the_cost(seed):
     # Without the weight the law is another one.
     plain = predictive_law(model.A, model.B, model.C, horizon, weight, control_horizon=moves_count)
     assert abs(plain.command(state) - u) > 1e-9
+
+
+def test_a_weighted_state_that_sees_the_known_input_only_later_is_refused():
+    """z = w x with ``w E = 0`` but ``w A E != 0`` responds to the known input from the
+    second step of the horizon on (values exact in binary, so ``w E`` is exactly 0): the
+    law must refuse it as it refuses ``w E != 0``; its plan would otherwise count a
+    response of z to the reference that the law does not model. (A refusal only when
+    every ``w A^i E`` is non-zero, ``all`` for ``any``, would build it.)"""
+    model = arx_to_state_space([1.2, -0.5, 0.1], [0.5, -0.25, 0.125])
+    w = np.array([0.5, 1.0, 0.0])
+    assert w @ model.B == 0.0 and abs(w @ model.A @ model.B) > 0.01
+    with pytest.raises(ValueError, match="responds to the known input"):
+        predictive_law(model.A, model.B, model.C, 5, 0.1, known_input_matrix=model.B,
+                       control_horizon=3, state_weight=w)
 
 
 def test_a_weighted_state_that_sees_the_known_input_is_refused():
