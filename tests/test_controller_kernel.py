@@ -295,6 +295,32 @@ def test_the_kernel_declines_what_numpy_must_decide():
         kernel.LawKernel(4, 5)
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_kernel_refuses_a_weighted_state_that_sees_the_known_input_as_numpy_does(sign):
+    """A state weight w whose z = w x responds to the known input, with either sign
+    (w = +-e_1 on a first-order model: w A^i E = +-0.1 * 0.5^i), or only from the second
+    step on (w E = 0 exactly, w A E != 0): the kernel returns None, as predictive_law
+    raises. A test on ``s > 0`` only would let the kernel build, for w = -e_1, a law that
+    numpy refuses."""
+    core = PredictiveCore(TUNED, 1)
+    A, B, E, C = core.augmented(arx_to_state_space([0.5], [0.1]))
+    w = np.zeros(A.shape[0])
+    w[0] = sign
+    assert np.all(sign * np.array([w @ np.linalg.matrix_power(A, i) @ E for i in range(20)]) > 0)
+    later = np.array([0.5, 1.0, 0.0, 0.0])  # the plant's states of an ARX(3) and the washout's
+    A3, B3, E3, C3 = core.augmented(arx_to_state_space([1.2, -0.5, 0.1], [0.5, -0.25, 0.125]))
+    assert later @ E3 == 0.0 and later @ A3 @ E3 != 0.0
+    law_kernel = kernel.LawKernel(20, 20)
+    travel = np.zeros(A3.shape[0])  # the washout's state, which the reference never reaches:
+    travel[-1] = 1.0                # built (the refusals are not the kernel declining all)
+    assert law_kernel.build(A3, B3, E3, C3, 0.04, state_weight=travel) is not None
+    for system, weight in (((A, B, E, C), w), ((A3, B3, E3, C3), later)):
+        assert law_kernel.build(*system, 0.04, state_weight=weight) is None
+        with pytest.raises(ValueError, match="known input"):
+            predictive_law(system[0], system[1], system[3], 20, 0.04, known_input_matrix=system[2],
+                           control_horizon=20, state_weight=weight)
+
+
 def _kalman_pair(order):
     compiled = KalmanFilter(order, 0.01, 0.0004, 1.0)
     reference = KalmanFilter(order, 0.01, 0.0004, 1.0)
