@@ -800,3 +800,68 @@ def test_the_fixed_model_controller_does_not_use_a_sample_beyond_the_ad_range():
     controller.step(10.5, 1.0)
     assert controller.last_record.fallback_reason == "measurement_out_of_range"
     np.testing.assert_array_equal(controller.last_record.state, state)  # no measurement update
+
+
+def _first_filtered_state(y_centred, order, settings):
+    """x(0|0) of the filter's first measurement update, analytically: from x = 0 and
+    P = P_s I the gain is ``P_s e_1 / (P_s + r)`` (C = e_1 in observer canonical form)."""
+    state = np.zeros(order)
+    state[0] = settings.covariance_reset / (settings.covariance_reset
+                                            + settings.measurement_noise) * y_centred
+    return state
+
+
+def _offset_signal(samples, offset, seed=4):
+    rng = np.random.default_rng(seed)
+    k = np.arange(samples)
+    return offset + 0.05 * np.sin(2 * np.pi * 17 * k / 400) + 0.005 * rng.normal(size=samples)
+
+
+@pytest.mark.parametrize("use_noise_mean", [True, False])
+def test_the_kalman_filter_sees_the_output_less_the_noise_mean(use_noise_mean):
+    """With ``use_noise_mean`` the filter is given y - (the identifier's noise mean): its
+    first update is the analytic ``P_s / (P_s + r) (y - m)`` on the first state, and a run
+    with the output offset by m and the mean reported as m is the run without either (to
+    rounding). Without it the mean is not removed, whatever the identifier reports. A
+    ``y_centred = y`` that ignored the mean would give the filter the offset."""
+    settings = _settings(use_noise_mean=use_noise_mean, prediction_error_ratio=2.0,
+                         min_samples_after_cold_start=5, transient_samples=0)
+    mean = 0.3
+
+    def run(reported, offset):
+        controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B,
+                                                                     noise_mean=reported))
+        records = []
+        for y in _offset_signal(200, offset):
+            controller.step(y, 1.0, 1.0)
+            records.append(controller.last_record)
+        return records
+
+    records = run(mean, mean)
+    y0 = _offset_signal(1, mean)[0]
+    removed = mean if use_noise_mean else 0.0
+    np.testing.assert_allclose(records[0].state, _first_filtered_state(y0 - removed, 2, settings),
+                               rtol=1e-12)
+    same = run(0.0, mean - removed)  # nothing reported, the output as the filter should see it
+    np.testing.assert_allclose([r.command_v for r in records], [r.command_v for r in same],
+                               rtol=1e-9, atol=1e-12)
+    assert np.ptp([r.command_v for r in records[10:]]) > 1e-3  # the law did act
+
+
+def test_the_fixed_model_controller_removes_its_noise_mean():
+    """FixedModelController(noise_mean_v=m) gives the filter y - m: its first state is the
+    analytic ``P_s / (P_s + r) (y - m)``, and on an output offset by m it sends what the
+    controller with m = 0 sends on the output without the offset. Ignoring `noise_mean_v`
+    would leave the offset in the state estimate and the commands."""
+    settings = _settings()
+    mean = 0.3
+    offset = FixedModelController(MODE_A, MODE_B, settings, noise_mean_v=mean)
+    plain = FixedModelController(MODE_A, MODE_B, settings)
+    y = _offset_signal(200, 0.0)
+    sent = [offset.step(y[0] + mean, 1.0)]
+    np.testing.assert_allclose(offset.last_record.state, _first_filtered_state(y[0], 2, settings),
+                               rtol=1e-12)
+    sent += [offset.step(value + mean, 1.0) for value in y[1:]]
+    expected = [plain.step(value, 1.0) for value in y]
+    np.testing.assert_allclose(sent, expected, rtol=1e-9, atol=1e-12)
+    assert np.ptp(sent[10:]) > 1e-3
