@@ -865,3 +865,54 @@ def test_the_fixed_model_controller_removes_its_noise_mean():
     expected = [plain.step(value, 1.0) for value in y]
     np.testing.assert_allclose(sent, expected, rtol=1e-9, atol=1e-12)
     assert np.ptp(sent[10:]) > 1e-3
+
+
+def test_the_law_output_is_limited_to_max_correction_v():
+    """The core's v is the law's command (predictive_law on the washout-augmented system,
+    built here in numpy) clipped to +-max_correction_v: states scaled so that the law asks
+    for less than the limit, and for more on either side. Without the clamp the larger
+    commands would pass."""
+    from cmmvib.controller.adaptive import PredictiveCore
+    from cmmvib.controller.predictive import predictive_law
+    from cmmvib.controller.state_space import arx_to_state_space
+
+    limit = 0.2
+    settings = _settings(max_correction_v=limit)
+    model = arx_to_state_space(MODE_A, MODE_B, settings.sample_time_s)
+    core = PredictiveCore(settings, model.order)
+    A, B, E, C = core.augmented(model)
+    law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
+                         known_input_matrix=E)
+    core.washout.state = 0.01
+    asked, given = [], []
+    for scale in (-40.0, -0.05, 0.0, 0.05, 40.0):
+        core.kalman.state = scale * np.array([0.3, -0.1])
+        state = np.append(core.kalman.state, core.washout.state)
+        asked.append(law.command(state, law.known_response * 0.2))
+        given.append(core.compute(model, 0.2, check_stability=False)[0])
+    assert min(asked) < -limit and max(asked) > limit and min(np.abs(asked)) < limit
+    np.testing.assert_allclose(given, np.clip(asked, -limit, limit), rtol=1e-9, atol=1e-12)
+
+
+def test_a_model_order_change_keeps_the_leading_state_of_the_filter():
+    """When the identifier's order changes, the filter keeps the common leading part of
+    x(k|k-1) (in observer canonical form the output and its recent past) with P = P_s I;
+    the record's x(k|k) is then the analytic update of ``[x_1, x_2, 0]`` with the gain
+    ``P_s e_1 / (P_s + r)``. A reset to zero there (``reset`` for ``change_order``) would
+    lose x_2 and start x_1 from 0."""
+    settings = _settings(transient_samples=0)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    _run(controller, 40)
+    predicted = controller.core.kalman.state.copy()  # x(k|k-1), order 2
+    assert np.all(np.abs(predicted) > 1e-3)
+    poles = np.concatenate((np.roots(np.r_[1.0, -MODE_A]), [0.5]))
+    identifier.a, identifier.b = -np.real(np.poly(poles))[1:], np.array([0.05, -0.04, 0.01])
+    y = 0.2
+    controller.step(y, 1.0, 1.0)
+    record = controller.last_record
+    assert record.order == 3
+    kept = np.r_[predicted, 0.0]
+    gain = settings.covariance_reset / (settings.covariance_reset + settings.measurement_noise)
+    np.testing.assert_allclose(record.state, kept + gain * (y - kept[0]) * np.eye(3)[0],
+                               rtol=1e-12, atol=1e-15)
