@@ -916,3 +916,68 @@ def test_a_model_order_change_keeps_the_leading_state_of_the_filter():
     gain = settings.covariance_reset / (settings.covariance_reset + settings.measurement_noise)
     np.testing.assert_allclose(record.state, kept + gain * (y - kept[0]) * np.eye(3)[0],
                                rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("smoothing", ["always", "transient"])
+def test_with_reference_smoothing_the_law_holds_the_smoothed_reference(smoothing):
+    """A reference step behind a 30 ms ramp (12 samples: 2 (k + 1) / 12 V) through eq. 15
+    (``always``): the law's known input is the smoothed value u_s, held over the horizon,
+    not the ramp's known future (which is not what the smoothing will send); u_s is eq. 15
+    of the ramp computed here. Without smoothing (``transient``, no transient here) the
+    law is given the ramp's values. Keeping ``future`` under smoothing would give the law
+    the ramp's values in both cases."""
+    a_s = 0.5
+    settings = _settings(reference_smoothing=smoothing, smoothing_coefficient=a_s,
+                         reference_ramp_s=0.03, transient_samples=0)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    given = []
+    original = controller.core.compute
+
+    def spy(model, reference_v, *args, **kwargs):
+        given.append(reference_v)
+        return original(model, reference_v, *args, **kwargs)
+
+    controller.core.compute = spy
+    records = _run(controller, 20, reference=0.0) + _run(controller, 30, reference=2.0)
+    ramp = np.minimum(2.0 * np.arange(1, 31) / 12, 2.0)
+    if smoothing == "always":
+        smoothed, expected = 0.0, []
+        for value in ramp:
+            smoothed += a_s * (value - smoothed)
+            expected.append(smoothed)
+        np.testing.assert_allclose([r.smoothed_reference_v for r in records[20:]], expected,
+                                   rtol=1e-12)
+        assert all(np.ndim(value) == 0 for value in given)
+        assert [float(value) for value in given] == [r.smoothed_reference_v for r in records]
+    else:
+        np.testing.assert_allclose([r.smoothed_reference_v for r in records[20:]], ramp,
+                                   rtol=1e-12)
+        futures = [value for value in given[20:] if np.ndim(value)]
+        assert len(futures) == 12  # the ramp's values at each of its samples
+        np.testing.assert_allclose(futures[0][:3], 2.0 * np.arange(1, 4) / 12, rtol=1e-12)
+
+
+def test_the_dead_zone_sees_the_output_less_the_noise_mean():
+    """The excitation detector is fed y(k) less the noise mean of the previous identifier
+    step (0 before the first): on noise at a 0.5 V sensor offset, then a 0.1 V burst of
+    the 17 Hz mode, the flags are those of an ExcitationDetector fed those values, the
+    noise is not excited and the burst is. Fed the uncentred y, the offset's 0.25 V^2
+    would be the noise floor and the burst (5e-3 V^2) would never count."""
+    from cmmvib.ident.supervision import ExcitationDetector
+
+    settings = _settings(excitation_ratio=4.0, excitation_window=20, control_when_quiet=False,
+                         transient_samples=0)
+    mean = 0.5
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B, noise_mean=mean))
+    rng = np.random.default_rng(7)
+    k = np.arange(600)
+    y = mean + 0.005 * rng.normal(size=k.size) + np.where(
+        k >= 400, 0.1 * np.sin(2 * np.pi * 17 * k / 400), 0.0)
+    excited = []
+    for value in y:
+        controller.step(value, 0.0, 0.0)
+        excited.append(controller.last_record.excited)
+    detector = ExcitationDetector(4.0, 20, settings.excitation_input_step)
+    expected = [detector.update(value - (mean if i else 0.0), 0.0) for i, value in enumerate(y)]
+    assert excited == expected
+    assert not any(excited[:400]) and all(excited[410:])
