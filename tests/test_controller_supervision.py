@@ -981,3 +981,34 @@ def test_the_dead_zone_sees_the_output_less_the_noise_mean():
     expected = [detector.update(value - (mean if i else 0.0), 0.0) for i, value in enumerate(y)]
     assert excited == expected
     assert not any(excited[:400]) and all(excited[410:])
+
+
+def test_a_command_that_is_not_finite_falls_back_to_the_reference():
+    """A model whose input gains overflow the law (b = 1e160: g^T g = inf, so the law of
+    eq. 10, built here in numpy, gives NaN) with the stability checks off: each such sample
+    is the fallback ``command_not_finite``, with v = 0 and the command the reference (the
+    washout is at rest), and once the model is usable again control goes on, finite.
+    Without the fallback the NaN would reach the record and the washout's state."""
+    from cmmvib.controller.adaptive import PredictiveCore
+    from cmmvib.controller.predictive import predictive_law
+    from cmmvib.controller.state_space import arx_to_state_space
+
+    settings = _settings(use_fallback=False)
+    huge = np.array([1e160, 1e160])
+    core = PredictiveCore(settings, 2)
+    A, B, E, C = core.augmented(arx_to_state_space(MODE_A, huge, settings.sample_time_s))
+    with np.errstate(over="ignore", invalid="ignore"):
+        law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
+                             known_input_matrix=E)
+        assert not np.isfinite(law.command(np.array([0.01, 0.0, 0.0])))
+    identifier = ScriptedIdentifier(MODE_A, huge)
+    controller = AdaptiveController(settings, identifier)
+    with np.errstate(over="ignore", invalid="ignore"):
+        records = _run(controller, 10, reference=0.0)
+    assert all(r.fallback_reason == "command_not_finite" for r in records)
+    assert all(r.law_output_v == 0.0 and r.command_v == 0.0 for r in records)
+    identifier.b = MODE_B.copy()
+    records = _run(controller, 40, reference=1.0)
+    assert all(r.fallback_reason == "" for r in records)
+    assert all(math.isfinite(r.command_v) and math.isfinite(r.law_output_v) for r in records)
+    assert np.ptp([r.command_v for r in records]) > 1e-3
