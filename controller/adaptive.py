@@ -612,6 +612,11 @@ class AdaptiveController:
     ----------
     last_record : StepRecord or None
         The record of the latest :meth:`step`.
+    prediction_error_power, output_power : float
+        The averages of ``prediction_error_ratio``: the mean squares of the one-step
+        prediction error and of the output (0 at the start). When either would not be
+        finite (a prediction that is inf or NaN, or an error whose square overflows), it
+        restarts from 0, as at the start, so that the supervision goes on after it.
     """
 
     def __init__(self, settings=PAPER, identifier=None):
@@ -818,8 +823,14 @@ class AdaptiveController:
             if settings.prediction_error_ratio > 0.0:
                 weight = 1.0 / settings.prediction_error_window
                 error = y_centred - self.predicted_next
-                self.prediction_error_power += weight * (error * error - self.prediction_error_power)
-                self.output_power += weight * (y_centred * y_centred - self.output_power)
+                power = self.prediction_error_power + weight * (
+                    error * error - self.prediction_error_power)
+                output = self.output_power + weight * (y_centred * y_centred - self.output_power)
+                # A prediction that is not finite (a law on an overflowing model) would keep
+                # inf in the average (NaN at the next error: inf - inf) or NaN, with which
+                # the test below never fires again: the averages restart from 0 instead.
+                self.prediction_error_power = power if math.isfinite(power) else 0.0
+                self.output_power = output if math.isfinite(output) else 0.0
             estimate = self.core.kalman.measurement_update(self._model, y_centred).state
         else:
             estimate = self.core.kalman.state

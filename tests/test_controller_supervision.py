@@ -1012,3 +1012,49 @@ def test_a_command_that_is_not_finite_falls_back_to_the_reference():
     assert all(r.fallback_reason == "" for r in records)
     assert all(math.isfinite(r.command_v) and math.isfinite(r.law_output_v) for r in records)
     assert np.ptp([r.command_v for r in records]) > 1e-3
+
+
+@pytest.mark.parametrize("bad", [math.inf, math.nan])
+def test_the_prediction_supervision_recovers_from_a_prediction_that_is_not_finite(bad):
+    """The one-step prediction y(k+1|k) not finite for five samples (the law's predictions
+    stubbed so; an overflowing model gives such values): the error power must not keep
+    the inf (which turns into NaN at the next finite error, inf - inf) or the NaN (with
+    which the test never fires again). It restarts from 0: after the excursion it is the
+    exponential average of the squared errors from the last non-finite one on, computed
+    here from the records, the predicted outputs are not flagged, and a large oscillation
+    the model does not predict is flagged again within a window."""
+    window = 20
+    settings = _settings(prediction_error_ratio=2.0, prediction_error_window=window,
+                         transient_samples=0, min_samples_after_cold_start=0)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    original = controller.core.compute
+
+    def compute(*args, **kwargs):
+        v, predict, stable, radius, reason = original(*args, **kwargs)
+        if 100 <= controller.sample < 105:
+            return v, lambda applied: np.full(settings.prediction_horizon, bad), stable, radius, reason
+        return v, predict, stable, radius, reason
+
+    controller.core.compute = compute
+    rng = np.random.default_rng(6)
+    records, ys = [], []
+    for k in range(400):
+        if k < 300:  # the model's own prediction, with a little noise
+            previous = records[-1].predicted_outputs[0] if records else 0.0
+            y = (previous if math.isfinite(previous) else 0.0) + 0.001 * rng.normal()
+        else:        # what the model does not predict
+            y = float(np.sign(np.sin(2 * np.pi * 60 * k / 400)))
+        controller.step(y, 0.0, 1.0)
+        records.append(controller.last_record)
+        ys.append(y)
+        if k == 299:
+            power = controller.prediction_error_power
+    errors = np.array(ys[106:300]) - [r.predicted_outputs[0] for r in records[105:299]]
+    expected = 0.0  # from the last sample whose error was not finite (105) on
+    for error in errors:
+        expected += (error * error - expected) / window
+    assert power == pytest.approx(expected, rel=1e-9)
+    reasons = [r.fallback_reason for r in records]
+    assert "prediction_unreliable" not in reasons[106:300]
+    assert "prediction_unreliable" in reasons[300:300 + window]
+    assert all(math.isfinite(r.command_v) for r in records)
