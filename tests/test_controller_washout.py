@@ -112,3 +112,23 @@ def test_the_laws_augmented_model_predicts_the_plant_behind_the_washout():
     y_direct = scipy.signal.lfilter(np.concatenate([[0.0], b]), np.concatenate([[1.0], -a]), u_s + correction)
     np.testing.assert_allclose(y_augmented, y_direct, rtol=1e-9, atol=1e-9)
     assert np.ptp(y_direct) > 1.0
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_guard_clips_only_a_correction_beyond_its_bound(sign):
+    """With the floor (sign, bound) a correction u_c = v - x_w is sent as it is while
+    ``sign * u_c >= -bound`` (withholding less than the bound, or adding to the step) and
+    as ``-sign * bound`` beyond; ``clipped`` says which. Corrections on a grid across
+    -0.2..0.2 V against bound 0.065: a test ``sign * u_c < bound`` would also clip the
+    allowed ones in [-0.065, 0.065)."""
+    bound, state = 0.065, 0.03
+    model = arx_to_state_space(np.array([0.5, -0.2]), np.array([0.1, 0.05]))
+    for c in np.linspace(-0.2, 0.2, 41):  # steps of 0.01 V: none within 0.005 V of the bound
+        core = PredictiveCore(TUNED, 2)
+        core.washout.state = state
+        command, correction = core.apply(model, 2.0, c + state, (sign, bound))
+        beyond = sign * c < -bound
+        expected = -sign * bound if beyond else c
+        assert correction == pytest.approx(expected, abs=1e-12)
+        assert command == pytest.approx(2.0 + expected, abs=1e-12)
+        assert core.clipped == beyond
