@@ -132,3 +132,28 @@ def test_order_change_keeps_the_leading_state():
     kalman.change_order(2)
     np.testing.assert_array_equal(kalman.state, [1.0, 2.0])
     assert kalman.covariance.shape == (2, 2)
+
+
+@pytest.mark.parametrize("reference, v, floor, sent", [
+    (1.0, 0.5, None, 1.5),             # within the D/A range: the command itself
+    (9.5, 2.0, None, 10.0),            # beyond it: the D/A's 10 V
+    (-9.5, -2.0, None, -10.0),
+    (2.0, -0.5, (1.0, 0.06), 1.94)])   # the time-to-speed guard's clip
+def test_the_time_update_uses_the_command_sent(reference, v, floor, sent):
+    """PredictiveCore.apply advances the filter with the command that reaches the plant,
+    after the guard's clip and the D/A's: x(k+1|k) = A x(k|k) + B u_sent, computed here
+    with numpy (the washout at rest, so the correction is v). The command before the clips
+    would predict a state the plant never reaches."""
+    import dataclasses
+
+    from cmmvib.controller.adaptive import PredictiveCore
+    from cmmvib.controller.settings import TUNED
+
+    model = _model()
+    core = PredictiveCore(dataclasses.replace(TUNED, dac_limit_v=10.0), model.order)
+    state = np.array([0.2, -0.1, 0.05])
+    core.kalman.state = state
+    command, _ = core.apply(model, reference, v, floor)
+    assert command == pytest.approx(sent, abs=1e-12)
+    np.testing.assert_allclose(core.kalman.state, model.A @ state + model.B * sent,
+                               rtol=1e-12, atol=1e-15)
