@@ -10,6 +10,7 @@ from cmmvib.controller.bounded_qp import solve_bounded_qp
 from cmmvib.controller.predictive import predictive_law
 from cmmvib.controller.settings import TUNED
 from cmmvib.controller.state_space import arx_to_state_space
+from cmmvib.controller.washout import Washout
 
 
 def _random_problem(rng, n):
@@ -169,10 +170,21 @@ def test_bounded_plan_is_the_bounded_least_squares_of_the_plan_cost():
     np.testing.assert_allclose(law.plan_outputs(state, moves, known), free + G @ moves)
 
 
-def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
+def _sent_corrections(moves, washout_state):
+    """The corrections u_c(k+j) = v_j - x_w(k+j) a plan's moves send, by stepping the
+    controller's washout (TUNED's corner) from `washout_state`, as PredictiveCore.apply does."""
+    washout = Washout(TUNED.washout_corner_hz, TUNED.sample_time_s, washout_state)
+    sent = []
+    for v in moves:
+        sent.append(washout.output(v))
+        washout.update(v)
+    return np.array(sent)
+
+
+def _guard_problem():
+    """A core on the ARX(4) mode model, its state, the law and the unguarded plan."""
     model = _mode_model()
     core = PredictiveCore(TUNED, model.order)
-    A, B, E, C = core.augmented(model)
     rng = np.random.default_rng(9)
     core.kalman.state = 0.1 * rng.normal(size=model.order)
     core.washout.state = 0.2
@@ -180,8 +192,16 @@ def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
     free_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False)
     law = core._cache[2]
     known = law.known_response * 2.0
-    plan = law.plan(state, known)
-    sent = plan - (0.2 + (1 - core.washout.pole) * np.concatenate(([0.0], np.cumsum(plan - 0.2)[:-1])))
+    return model, core, state, free_v, law, known, law.plan(state, known)
+
+
+def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
+    """The guard (sign, bound, first) bounds the corrections the plan sends, which are the
+    moves through the washout (stepped here with Washout itself): a guard the plan breaks
+    gives the first move of the bounded plan, whose corrections keep it; its mirror image
+    the negated command; a guard the plan keeps leaves the law's command unchanged."""
+    model, core, state, free_v, law, known, plan = _guard_problem()
+    sent = _sent_corrections(plan, 0.2)
     assert free_v == pytest.approx(plan[0])
     # A guard this plan breaks: the first move of the bounded plan is applied.
     breaking = (1.0, 0.05, 6)
@@ -195,6 +215,7 @@ def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
                                    np.full(plan.size, 0.2))
     assert guarded_v == pytest.approx(moves[0], abs=1e-12) and guarded_v != pytest.approx(free_v)
     assert np.all(c[6:] >= -0.05 - 1e-12)
+    np.testing.assert_allclose(_sent_corrections(moves, 0.2), c, atol=1e-12)
     np.testing.assert_allclose(predict(guarded_v), law.plan_outputs(state, moves, known))
     # The mirror image, a step down (a stop of a +X move, a start in -X): state, washout,
     # reference and guard negated give the negated command, and the bound is kept from above.
@@ -215,6 +236,31 @@ def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
     kept_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False, model_changed=False,
                                       guard=kept)
     assert kept_v == free_v
+
+
+def test_a_guard_broken_only_at_its_first_move_is_planned():
+    """A guard from move `first` on that the plan breaks at that move only (the correction
+    sent there is below -bound, all later ones above it; from the washout stepped here):
+    the plan must be bounded, its first move differs from the law's, and the bounded plan's
+    correction at `first` keeps the bound. A check of the plan from ``first + 1`` on would
+    find nothing broken and send the unbounded plan."""
+    model, core, state, free_v, law, known, plan = _guard_problem()
+    sent = _sent_corrections(plan, 0.2)
+    gaps = [(min(sent[j + 1:]) - sent[j], j) for j in range(1, plan.size - 1)]
+    gap, first = max(gaps)
+    bound = -(sent[first] + gap / 2)  # between the move at `first` and all later ones
+    assert gap > 0.01 and bound > 0.0
+    assert sent[first] < -bound and np.all(sent[first + 1:] > -bound)
+    guarded_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False, model_changed=False,
+                                         guard=(1.0, bound, first))
+    lower = np.full(plan.size, -np.inf)
+    lower[first:] = -bound
+    basis = np.eye(plan.size) + (1 - core.washout.pole) * np.tri(plan.size, plan.size, -1)
+    moves, _, _ = law.bounded_plan(state, known, lower, np.full(plan.size, np.inf), basis,
+                                   np.full(plan.size, 0.2))
+    assert guarded_v == pytest.approx(moves[0], abs=1e-12)
+    assert abs(guarded_v - free_v) > 1e-6
+    assert np.all(_sent_corrections(moves, 0.2)[first:] >= -bound - 1e-12)
 
 
 def test_speed_guard_window_counts_down_to_the_guard():
