@@ -231,3 +231,38 @@ def test_speed_change_rules_check_the_speed_the_reversal_and_the_current_of_a_co
     short, _, _ = speed_change_rules(speed, current, before_v=0.0, after_v=2.0,
                                      current_samples=8, **kwargs)
     assert short.shape[0] == (n - budget) + n + 2 * 8  # the current over 8 samples only
+
+
+@pytest.mark.parametrize("current_samples", [None, 5])
+def test_the_current_rows_are_the_servo_current_against_its_limit_on_each_side(current_samples):
+    """At a stop (base current 3 A, limit 5 A) with the current sampled 3 times per
+    controller sample: for random levels, the upper current rows give ``i - limit`` and the
+    lower ones ``-limit - i`` at every fine sample (A w - b), with i the current computed
+    here by convolving the level steps with the fine step response; with
+    `current_samples` 5 only the first 5 * 3 fine samples have rows. Swapped upper and
+    lower rows, or a truncation to 5 fine samples rather than 5 controller samples,
+    would not give these values."""
+    n, budget, substeps = 24, 12, 3
+    base, limit, before, after = 3.0, 5.0, 2.0, 0.0
+    fine = np.exp(-np.arange(n * substeps) / (4.0 * substeps))  # A per volt of step
+    speed = 1.0 - np.exp(-np.arange(n) / 4.0)
+    A, b, _ = speed_change_rules(speed, fine, before_v=before, after_v=after,
+                                 budget_samples=budget, command_limit_v=10.0,
+                                 current_limit_a=limit, base_current_a=base,
+                                 current_substeps=substeps, current_samples=current_samples)
+    rows = n * substeps if current_samples is None else current_samples * substeps
+    speed_rows = (n - budget) + n  # the speed rule and the reversal rule come first
+    assert A.shape == (speed_rows + 2 * rows, n) and b.shape == (A.shape[0],)
+    rng = np.random.default_rng(12)
+    above = below = False
+    for _ in range(20):
+        levels = 3.0 * rng.normal(size=n)
+        steps = np.zeros(n * substeps)
+        steps[::substeps] = np.diff(np.r_[0.0, levels])  # w_j - w_{j-1} at fine sample j m
+        current = base + (after - before) * np.convolve(steps, fine)[:n * substeps]
+        excess = A[speed_rows:] @ levels - b[speed_rows:]
+        np.testing.assert_allclose(excess[:rows], current[:rows] - limit, atol=1e-12)
+        np.testing.assert_allclose(excess[rows:], -limit - current[:rows], atol=1e-12)
+        above |= bool(np.any(current[:rows] > limit))
+        below |= bool(np.any(current[:rows] < -limit))
+    assert above and below  # both sides of the limit were met
