@@ -10,6 +10,7 @@ from cmmvib.controller.bounded_qp import solve_bounded_qp
 from cmmvib.controller.predictive import predictive_law
 from cmmvib.controller.settings import TUNED
 from cmmvib.controller.state_space import arx_to_state_space
+from cmmvib.controller.washout import Washout
 
 
 def _random_problem(rng, n):
@@ -36,8 +37,9 @@ def _cost(hessian, gradient, x):
 
 @pytest.mark.parametrize("primal_only", [False, True])
 def test_bounded_qp_matches_bounded_least_squares(monkeypatch, primal_only):
-    if primal_only:  # the fallback path alone: the primal active-set method
-        monkeypatch.setattr(bounded_qp, "_primal_dual", lambda *args, **kwargs: None)
+    if primal_only:  # the fallback path alone: the primal active-set method (the C
+        # iteration and its numpy twin are both behind _kernel_primal_dual)
+        monkeypatch.setattr(bounded_qp, "_kernel_primal_dual", lambda *args, **kwargs: None)
     rng = np.random.default_rng(3)
     bound_active = 0
     for _ in range(300):
@@ -50,6 +52,66 @@ def test_bounded_qp_matches_bounded_least_squares(monkeypatch, primal_only):
         np.testing.assert_allclose(result.x, expected, atol=1e-7)
         bound_active += result.active.any()
     assert bound_active > 100  # most of the problems do have bounds that hold
+
+
+def _kkt_violation(hessian, gradient, lower, upper, x):
+    """How far x is from the KKT conditions of the bounded QP (0 at the minimiser): the
+    bounds, a zero gradient on the free variables, and at a bound a gradient that pushes
+    into it (>= 0 at a lower bound, <= 0 at an upper one); relative to |g| + |H| |x|."""
+    slope = hessian @ x + gradient
+    scale = np.abs(gradient) + np.abs(hessian) @ np.abs(x) + 1e-300
+    at_lower, at_upper = x == lower, x == upper
+    free = ~(at_lower | at_upper)
+    return max(float(np.max(lower - x, initial=0.0)), float(np.max(x - upper, initial=0.0)),
+               float(np.max(np.abs(slope[free]) / scale[free], initial=0.0)),
+               float(np.max(-slope[at_lower & ~at_upper] / scale[at_lower & ~at_upper],
+                            initial=0.0)),
+               float(np.max(slope[at_upper & ~at_lower] / scale[at_upper & ~at_lower],
+                            initial=0.0)))
+
+
+def test_the_primal_method_settles_within_its_iteration_limit(monkeypatch):
+    """2000 box-bounded problems with strongly coupled variables, where the unconstrained
+    minimiser is far outside the box, solved by the primal active-set method alone (the
+    primal-dual start bypassed): each must settle (no RuntimeError) at the KKT point (for
+    a strictly convex QP, the minimiser), and on every tenth scipy's bounded least squares
+    finds no lower cost (its BVLS stops short of the minimiser on a few of these
+    ill-conditioned problems, so the costs are compared, not the points). Each iteration
+    adds or drops one bound, and many of these problems need more than n iterations: a
+    limit of n would raise on them where the default 4 n + 10 does not."""
+    monkeypatch.setattr(bounded_qp, "_kernel_primal_dual", lambda *args, **kwargs: None)
+    rng = np.random.default_rng(11)
+    beyond_n = 0
+    for trial in range(2000):
+        n = int(rng.integers(1, 17))
+        factor = rng.normal(size=(n, n))
+        hessian = factor.T @ factor + 0.01 * np.eye(n)
+        gradient = 10.0 * rng.normal(size=n)
+        lower, upper = -np.ones(n), np.ones(n)
+        result = solve_bounded_qp(hessian, gradient, lower, upper)
+        beyond_n += result.iterations > n
+        assert _kkt_violation(hessian, gradient, lower, upper, result.x) < 1e-9
+        if trial % 10 == 0:
+            expected = _cost(hessian, gradient, _reference(hessian, gradient, lower, upper))
+            assert _cost(hessian, gradient, result.x) <= expected + 1e-9 * (1 + abs(expected))
+    assert beyond_n > 50
+
+
+@pytest.mark.parametrize("primal_only", [False, True])
+def test_the_solution_scales_with_the_problem(monkeypatch, primal_only):
+    """x(s g, s l, s u) = s x(g, l, u): the same plan in volts or in tenths of a millivolt
+    (s = 1e-4), against scipy's bounded least squares of the unscaled problem. The
+    optimality test on the multipliers must be exact (>= 0), not absolute: a tolerance such
+    as -1e-3 accepts, at small scale, bounds that should have been dropped."""
+    if primal_only:
+        monkeypatch.setattr(bounded_qp, "_kernel_primal_dual", lambda *args, **kwargs: None)
+    rng = np.random.default_rng(3)
+    scale = 1e-4
+    for _ in range(200):
+        hessian, gradient, lower, upper = _random_problem(rng, int(rng.integers(1, 21)))
+        x = solve_bounded_qp(hessian, scale * gradient, scale * lower, scale * upper).x
+        np.testing.assert_allclose(x / scale, _reference(hessian, gradient, lower, upper),
+                                   atol=1e-7)
 
 
 def test_bounded_qp_without_active_bounds_is_the_linear_solve():
@@ -108,10 +170,21 @@ def test_bounded_plan_is_the_bounded_least_squares_of_the_plan_cost():
     np.testing.assert_allclose(law.plan_outputs(state, moves, known), free + G @ moves)
 
 
-def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
+def _sent_corrections(moves, washout_state):
+    """The corrections u_c(k+j) = v_j - x_w(k+j) a plan's moves send, by stepping the
+    controller's washout (TUNED's corner) from `washout_state`, as PredictiveCore.apply does."""
+    washout = Washout(TUNED.washout_corner_hz, TUNED.sample_time_s, washout_state)
+    sent = []
+    for v in moves:
+        sent.append(washout.output(v))
+        washout.update(v)
+    return np.array(sent)
+
+
+def _guard_problem():
+    """A core on the ARX(4) mode model, its state, the law and the unguarded plan."""
     model = _mode_model()
     core = PredictiveCore(TUNED, model.order)
-    A, B, E, C = core.augmented(model)
     rng = np.random.default_rng(9)
     core.kalman.state = 0.1 * rng.normal(size=model.order)
     core.washout.state = 0.2
@@ -119,8 +192,16 @@ def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
     free_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False)
     law = core._cache[2]
     known = law.known_response * 2.0
-    plan = law.plan(state, known)
-    sent = plan - (0.2 + (1 - core.washout.pole) * np.concatenate(([0.0], np.cumsum(plan - 0.2)[:-1])))
+    return model, core, state, free_v, law, known, law.plan(state, known)
+
+
+def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
+    """The guard (sign, bound, first) bounds the corrections the plan sends, which are the
+    moves through the washout (stepped here with Washout itself): a guard the plan breaks
+    gives the first move of the bounded plan, whose corrections keep it; its mirror image
+    the negated command; a guard the plan keeps leaves the law's command unchanged."""
+    model, core, state, free_v, law, known, plan = _guard_problem()
+    sent = _sent_corrections(plan, 0.2)
     assert free_v == pytest.approx(plan[0])
     # A guard this plan breaks: the first move of the bounded plan is applied.
     breaking = (1.0, 0.05, 6)
@@ -134,6 +215,7 @@ def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
                                    np.full(plan.size, 0.2))
     assert guarded_v == pytest.approx(moves[0], abs=1e-12) and guarded_v != pytest.approx(free_v)
     assert np.all(c[6:] >= -0.05 - 1e-12)
+    np.testing.assert_allclose(_sent_corrections(moves, 0.2), c, atol=1e-12)
     np.testing.assert_allclose(predict(guarded_v), law.plan_outputs(state, moves, known))
     # The mirror image, a step down (a stop of a +X move, a start in -X): state, washout,
     # reference and guard negated give the negated command, and the bound is kept from above.
@@ -154,6 +236,31 @@ def test_the_core_plans_the_guard_only_when_the_plan_would_break_it():
     kept_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False, model_changed=False,
                                       guard=kept)
     assert kept_v == free_v
+
+
+def test_a_guard_broken_only_at_its_first_move_is_planned():
+    """A guard from move `first` on that the plan breaks at that move only (the correction
+    sent there is below -bound, all later ones above it; from the washout stepped here):
+    the plan must be bounded, its first move differs from the law's, and the bounded plan's
+    correction at `first` keeps the bound. A check of the plan from ``first + 1`` on would
+    find nothing broken and send the unbounded plan."""
+    model, core, state, free_v, law, known, plan = _guard_problem()
+    sent = _sent_corrections(plan, 0.2)
+    gaps = [(min(sent[j + 1:]) - sent[j], j) for j in range(1, plan.size - 1)]
+    gap, first = max(gaps)
+    bound = -(sent[first] + gap / 2)  # between the move at `first` and all later ones
+    assert gap > 0.01 and bound > 0.0
+    assert sent[first] < -bound and np.all(sent[first + 1:] > -bound)
+    guarded_v, _, _, _, _ = core.compute(model, 2.0, check_stability=False, model_changed=False,
+                                         guard=(1.0, bound, first))
+    lower = np.full(plan.size, -np.inf)
+    lower[first:] = -bound
+    basis = np.eye(plan.size) + (1 - core.washout.pole) * np.tri(plan.size, plan.size, -1)
+    moves, _, _ = law.bounded_plan(state, known, lower, np.full(plan.size, np.inf), basis,
+                                   np.full(plan.size, 0.2))
+    assert guarded_v == pytest.approx(moves[0], abs=1e-12)
+    assert abs(guarded_v - free_v) > 1e-6
+    assert np.all(_sent_corrections(moves, 0.2)[first:] >= -bound - 1e-12)
 
 
 def test_speed_guard_window_counts_down_to_the_guard():

@@ -800,3 +800,261 @@ def test_the_fixed_model_controller_does_not_use_a_sample_beyond_the_ad_range():
     controller.step(10.5, 1.0)
     assert controller.last_record.fallback_reason == "measurement_out_of_range"
     np.testing.assert_array_equal(controller.last_record.state, state)  # no measurement update
+
+
+def _first_filtered_state(y_centred, order, settings):
+    """x(0|0) of the filter's first measurement update, analytically: from x = 0 and
+    P = P_s I the gain is ``P_s e_1 / (P_s + r)`` (C = e_1 in observer canonical form)."""
+    state = np.zeros(order)
+    state[0] = settings.covariance_reset / (settings.covariance_reset
+                                            + settings.measurement_noise) * y_centred
+    return state
+
+
+def _offset_signal(samples, offset, seed=4):
+    rng = np.random.default_rng(seed)
+    k = np.arange(samples)
+    return offset + 0.05 * np.sin(2 * np.pi * 17 * k / 400) + 0.005 * rng.normal(size=samples)
+
+
+@pytest.mark.parametrize("use_noise_mean", [True, False])
+def test_the_kalman_filter_sees_the_output_less_the_noise_mean(use_noise_mean):
+    """With ``use_noise_mean`` the filter is given y - (the identifier's noise mean): its
+    first update is the analytic ``P_s / (P_s + r) (y - m)`` on the first state, and a run
+    with the output offset by m and the mean reported as m is the run without either (to
+    rounding). Without it the mean is not removed, whatever the identifier reports. A
+    ``y_centred = y`` that ignored the mean would give the filter the offset."""
+    settings = _settings(use_noise_mean=use_noise_mean, prediction_error_ratio=2.0,
+                         min_samples_after_cold_start=5, transient_samples=0)
+    mean = 0.3
+
+    def run(reported, offset):
+        controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B,
+                                                                     noise_mean=reported))
+        records = []
+        for y in _offset_signal(200, offset):
+            controller.step(y, 1.0, 1.0)
+            records.append(controller.last_record)
+        return records
+
+    records = run(mean, mean)
+    y0 = _offset_signal(1, mean)[0]
+    removed = mean if use_noise_mean else 0.0
+    np.testing.assert_allclose(records[0].state, _first_filtered_state(y0 - removed, 2, settings),
+                               rtol=1e-12)
+    same = run(0.0, mean - removed)  # nothing reported, the output as the filter should see it
+    np.testing.assert_allclose([r.command_v for r in records], [r.command_v for r in same],
+                               rtol=1e-9, atol=1e-12)
+    assert np.ptp([r.command_v for r in records[10:]]) > 1e-3  # the law did act
+
+
+def test_the_fixed_model_controller_removes_its_noise_mean():
+    """FixedModelController(noise_mean_v=m) gives the filter y - m: its first state is the
+    analytic ``P_s / (P_s + r) (y - m)``, and on an output offset by m it sends what the
+    controller with m = 0 sends on the output without the offset. Ignoring `noise_mean_v`
+    would leave the offset in the state estimate and the commands."""
+    settings = _settings()
+    mean = 0.3
+    offset = FixedModelController(MODE_A, MODE_B, settings, noise_mean_v=mean)
+    plain = FixedModelController(MODE_A, MODE_B, settings)
+    y = _offset_signal(200, 0.0)
+    sent = [offset.step(y[0] + mean, 1.0)]
+    np.testing.assert_allclose(offset.last_record.state, _first_filtered_state(y[0], 2, settings),
+                               rtol=1e-12)
+    sent += [offset.step(value + mean, 1.0) for value in y[1:]]
+    expected = [plain.step(value, 1.0) for value in y]
+    np.testing.assert_allclose(sent, expected, rtol=1e-9, atol=1e-12)
+    assert np.ptp(sent[10:]) > 1e-3
+
+
+def test_the_law_output_is_limited_to_max_correction_v():
+    """The core's v is the law's command (predictive_law on the washout-augmented system,
+    built here in numpy) clipped to +-max_correction_v: states scaled so that the law asks
+    for less than the limit, and for more on either side. Without the clamp the larger
+    commands would pass."""
+    from cmmvib.controller.adaptive import PredictiveCore
+    from cmmvib.controller.predictive import predictive_law
+    from cmmvib.controller.state_space import arx_to_state_space
+
+    limit = 0.2
+    settings = _settings(max_correction_v=limit)
+    model = arx_to_state_space(MODE_A, MODE_B, settings.sample_time_s)
+    core = PredictiveCore(settings, model.order)
+    A, B, E, C = core.augmented(model)
+    law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
+                         known_input_matrix=E)
+    core.washout.state = 0.01
+    asked, given = [], []
+    for scale in (-40.0, -0.05, 0.0, 0.05, 40.0):
+        core.kalman.state = scale * np.array([0.3, -0.1])
+        state = np.append(core.kalman.state, core.washout.state)
+        asked.append(law.command(state, law.known_response * 0.2))
+        given.append(core.compute(model, 0.2, check_stability=False)[0])
+    assert min(asked) < -limit and max(asked) > limit and min(np.abs(asked)) < limit
+    np.testing.assert_allclose(given, np.clip(asked, -limit, limit), rtol=1e-9, atol=1e-12)
+
+
+def test_a_model_order_change_keeps_the_leading_state_of_the_filter():
+    """When the identifier's order changes, the filter keeps the common leading part of
+    x(k|k-1) (in observer canonical form the output and its recent past) with P = P_s I;
+    the record's x(k|k) is then the analytic update of ``[x_1, x_2, 0]`` with the gain
+    ``P_s e_1 / (P_s + r)``. A reset to zero there (``reset`` for ``change_order``) would
+    lose x_2 and start x_1 from 0."""
+    settings = _settings(transient_samples=0)
+    identifier = ScriptedIdentifier(MODE_A, MODE_B)
+    controller = AdaptiveController(settings, identifier)
+    _run(controller, 40)
+    predicted = controller.core.kalman.state.copy()  # x(k|k-1), order 2
+    assert np.all(np.abs(predicted) > 1e-3)
+    poles = np.concatenate((np.roots(np.r_[1.0, -MODE_A]), [0.5]))
+    identifier.a, identifier.b = -np.real(np.poly(poles))[1:], np.array([0.05, -0.04, 0.01])
+    y = 0.2
+    controller.step(y, 1.0, 1.0)
+    record = controller.last_record
+    assert record.order == 3
+    kept = np.r_[predicted, 0.0]
+    gain = settings.covariance_reset / (settings.covariance_reset + settings.measurement_noise)
+    np.testing.assert_allclose(record.state, kept + gain * (y - kept[0]) * np.eye(3)[0],
+                               rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("smoothing", ["always", "transient"])
+def test_with_reference_smoothing_the_law_holds_the_smoothed_reference(smoothing):
+    """A reference step behind a 30 ms ramp (12 samples: 2 (k + 1) / 12 V) through eq. 15
+    (``always``): the law's known input is the smoothed value u_s, held over the horizon,
+    not the ramp's known future (which is not what the smoothing will send); u_s is eq. 15
+    of the ramp computed here. Without smoothing (``transient``, no transient here) the
+    law is given the ramp's values. Keeping ``future`` under smoothing would give the law
+    the ramp's values in both cases."""
+    a_s = 0.5
+    settings = _settings(reference_smoothing=smoothing, smoothing_coefficient=a_s,
+                         reference_ramp_s=0.03, transient_samples=0)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    given = []
+    original = controller.core.compute
+
+    def spy(model, reference_v, *args, **kwargs):
+        given.append(reference_v)
+        return original(model, reference_v, *args, **kwargs)
+
+    controller.core.compute = spy
+    records = _run(controller, 20, reference=0.0) + _run(controller, 30, reference=2.0)
+    ramp = np.minimum(2.0 * np.arange(1, 31) / 12, 2.0)
+    if smoothing == "always":
+        smoothed, expected = 0.0, []
+        for value in ramp:
+            smoothed += a_s * (value - smoothed)
+            expected.append(smoothed)
+        np.testing.assert_allclose([r.smoothed_reference_v for r in records[20:]], expected,
+                                   rtol=1e-12)
+        assert all(np.ndim(value) == 0 for value in given)
+        assert [float(value) for value in given] == [r.smoothed_reference_v for r in records]
+    else:
+        np.testing.assert_allclose([r.smoothed_reference_v for r in records[20:]], ramp,
+                                   rtol=1e-12)
+        futures = [value for value in given[20:] if np.ndim(value)]
+        assert len(futures) == 12  # the ramp's values at each of its samples
+        np.testing.assert_allclose(futures[0][:3], 2.0 * np.arange(1, 4) / 12, rtol=1e-12)
+
+
+def test_the_dead_zone_sees_the_output_less_the_noise_mean():
+    """The excitation detector is fed y(k) less the noise mean of the previous identifier
+    step (0 before the first): on noise at a 0.5 V sensor offset, then a 0.1 V burst of
+    the 17 Hz mode, the flags are those of an ExcitationDetector fed those values, the
+    noise is not excited and the burst is. Fed the uncentred y, the offset's 0.25 V^2
+    would be the noise floor and the burst (5e-3 V^2) would never count."""
+    from cmmvib.ident.supervision import ExcitationDetector
+
+    settings = _settings(excitation_ratio=4.0, excitation_window=20, control_when_quiet=False,
+                         transient_samples=0)
+    mean = 0.5
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B, noise_mean=mean))
+    rng = np.random.default_rng(7)
+    k = np.arange(600)
+    y = mean + 0.005 * rng.normal(size=k.size) + np.where(
+        k >= 400, 0.1 * np.sin(2 * np.pi * 17 * k / 400), 0.0)
+    excited = []
+    for value in y:
+        controller.step(value, 0.0, 0.0)
+        excited.append(controller.last_record.excited)
+    detector = ExcitationDetector(4.0, 20, settings.excitation_input_step)
+    expected = [detector.update(value - (mean if i else 0.0), 0.0) for i, value in enumerate(y)]
+    assert excited == expected
+    assert not any(excited[:400]) and all(excited[410:])
+
+
+def test_a_command_that_is_not_finite_falls_back_to_the_reference():
+    """A model whose input gains overflow the law (b = 1e160: g^T g = inf, so the law of
+    eq. 10, built here in numpy, gives NaN) with the stability checks off: each such sample
+    is the fallback ``command_not_finite``, with v = 0 and the command the reference (the
+    washout is at rest), and once the model is usable again control goes on, finite.
+    Without the fallback the NaN would reach the record and the washout's state."""
+    from cmmvib.controller.adaptive import PredictiveCore
+    from cmmvib.controller.predictive import predictive_law
+    from cmmvib.controller.state_space import arx_to_state_space
+
+    settings = _settings(use_fallback=False)
+    huge = np.array([1e160, 1e160])
+    core = PredictiveCore(settings, 2)
+    A, B, E, C = core.augmented(arx_to_state_space(MODE_A, huge, settings.sample_time_s))
+    with np.errstate(over="ignore", invalid="ignore"):
+        law = predictive_law(A, B, C, settings.prediction_horizon, settings.control_weight,
+                             known_input_matrix=E)
+        assert not np.isfinite(law.command(np.array([0.01, 0.0, 0.0])))
+    identifier = ScriptedIdentifier(MODE_A, huge)
+    controller = AdaptiveController(settings, identifier)
+    with np.errstate(over="ignore", invalid="ignore"):
+        records = _run(controller, 10, reference=0.0)
+    assert all(r.fallback_reason == "command_not_finite" for r in records)
+    assert all(r.law_output_v == 0.0 and r.command_v == 0.0 for r in records)
+    identifier.b = MODE_B.copy()
+    records = _run(controller, 40, reference=1.0)
+    assert all(r.fallback_reason == "" for r in records)
+    assert all(math.isfinite(r.command_v) and math.isfinite(r.law_output_v) for r in records)
+    assert np.ptp([r.command_v for r in records]) > 1e-3
+
+
+@pytest.mark.parametrize("bad", [math.inf, math.nan])
+def test_the_prediction_supervision_recovers_from_a_prediction_that_is_not_finite(bad):
+    """The one-step prediction y(k+1|k) not finite for five samples (the law's predictions
+    stubbed so; an overflowing model gives such values): the error power must not keep
+    the inf (which turns into NaN at the next finite error, inf - inf) or the NaN (with
+    which the test never fires again). It restarts from 0: after the excursion it is the
+    exponential average of the squared errors from the last non-finite one on, computed
+    here from the records, the predicted outputs are not flagged, and a large oscillation
+    the model does not predict is flagged again within a window."""
+    window = 20
+    settings = _settings(prediction_error_ratio=2.0, prediction_error_window=window,
+                         transient_samples=0, min_samples_after_cold_start=0)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    original = controller.core.compute
+
+    def compute(*args, **kwargs):
+        v, predict, stable, radius, reason = original(*args, **kwargs)
+        if 100 <= controller.sample < 105:
+            return v, lambda applied: np.full(settings.prediction_horizon, bad), stable, radius, reason
+        return v, predict, stable, radius, reason
+
+    controller.core.compute = compute
+    rng = np.random.default_rng(6)
+    records, ys = [], []
+    for k in range(400):
+        if k < 300:  # the model's own prediction, with a little noise
+            previous = records[-1].predicted_outputs[0] if records else 0.0
+            y = (previous if math.isfinite(previous) else 0.0) + 0.001 * rng.normal()
+        else:        # what the model does not predict
+            y = float(np.sign(np.sin(2 * np.pi * 60 * k / 400)))
+        controller.step(y, 0.0, 1.0)
+        records.append(controller.last_record)
+        ys.append(y)
+        if k == 299:
+            power = controller.prediction_error_power
+    errors = np.array(ys[106:300]) - [r.predicted_outputs[0] for r in records[105:299]]
+    expected = 0.0  # from the last sample whose error was not finite (105) on
+    for error in errors:
+        expected += (error * error - expected) / window
+    assert power == pytest.approx(expected, rel=1e-9)
+    reasons = [r.fallback_reason for r in records]
+    assert "prediction_unreliable" not in reasons[106:300]
+    assert "prediction_unreliable" in reasons[300:300 + window]
+    assert all(math.isfinite(r.command_v) for r in records)
