@@ -76,6 +76,24 @@ def _rate(interval_s):
     return f"{interval_s:.9g} s ({1.0 / interval_s:.6g} Hz)" if interval_s > 0 else f"{interval_s:g} s"
 
 
+def _stamp_resolution(time_s, step_s):
+    """The resolution the time stamps were written to [s] (1e-3 for '%.3f'), when it is
+    coarser than the interval tolerance, finer than half a step and not a whole fraction of
+    the step (it then explains intervals one resolution either side of the step); else 0. The coarsest decade
+    (1e-2 ... 1e-6 s) of which every stamp, from the first, is a whole multiple (to a
+    thousandth of it)."""
+    for resolution in (1e-2, 1e-3, 1e-4, 1e-5, 1e-6):
+        if not INTERVAL_TOLERANCE * step_s < resolution < 0.5 * step_s:
+            continue
+        if abs(step_s / resolution - round(step_s / resolution)) < 1e-6:
+            continue  # (the step is a whole number of it: the rounding moves no interval)
+        time = np.asarray(time_s, dtype=float)
+        units = (time - time[0]) / resolution  # (from the first: epoch stamps keep their digits)
+        if np.all(np.abs(units - np.round(units)) < 1e-3):
+            return resolution
+    return 0.0
+
+
 def check_sample_times(path, time_s, step_s, column, rows):
     """Check that the time stamps are samples at the controller step; raise DataError if not.
 
@@ -114,7 +132,16 @@ def check_sample_times(path, time_s, step_s, column, rows):
                 f"{round(time_s[k + 1] - time_s[0], 6):.9g} s from the first sample)")
 
     resample = "resample the data to the controller rate or set timing.controller_step"
-    median = float(np.median(steps))
+    # stamps written to a resolution coarser than the 1 % tolerance (1 ms at 400 Hz: '%.3f')
+    # give intervals one resolution either side of the step; each stamp is still within
+    # half a resolution of k * T, which the drift check below requires
+    resolution = _stamp_resolution(time_s, step_s)
+    tolerance = max(INTERVAL_TOLERANCE * step_s, resolution)
+    if resolution:  # over spans of m intervals, where the rounding is within the tolerance
+        m = min(steps.size, int(np.ceil(resolution / (0.5 * INTERVAL_TOLERANCE * step_s))))
+        median = float(np.median((time_s[m:] - time_s[:-m]) / m))
+    else:
+        median = float(np.median(steps))
     if abs(median - step_s) > INTERVAL_TOLERANCE * step_s:
         ratio = median / step_s
         unit = ""
@@ -122,12 +149,13 @@ def check_sample_times(path, time_s, step_s, column, rows):
             unit = " (the time is in ms? it must be in s)"
         elif abs(ratio * 1000.0 - 1.0) < 0.01:
             unit = " (the time is in ks? it must be in s)"
-        k = int(np.flatnonzero(np.abs(steps - step_s) > INTERVAL_TOLERANCE * step_s)[0])
-        raise DataError(f"the data's sample interval, the median of its intervals, is "
+        k = int(np.r_[np.flatnonzero(np.abs(steps - step_s) > tolerance), 0][0])
+        raise DataError(f"the data's sample interval, the "
+                        f"{'median over spans of several' if resolution else 'median of its'} intervals, is "
                         f"{_rate(median)}; it does not match the scenario's controller step "
                         f"{_rate(step_s)}{unit}: the data's rate is not the scenario's; {resample}",
                         file=path, row=row(k + 1), column=column)
-    bad = np.flatnonzero(np.abs(steps - step_s) > INTERVAL_TOLERANCE * step_s)
+    bad = np.flatnonzero(np.abs(steps - step_s) > tolerance)
     if bad.size:
         k = int(bad[0])
         interval = float(steps[k])
@@ -143,8 +171,9 @@ def check_sample_times(path, time_s, step_s, column, rows):
         else:
             what = (f"differs from the scenario's controller step {step_s:g} s by "
                     f"{100 * abs(interval / step_s - 1):.3g} %, more than the "
-                    f"{100 * INTERVAL_TOLERANCE:g} % a logger's jitter may be: the time "
-                    "stamps are not those of samples at the controller step")
+                    f"{100 * tolerance / step_s:g} % a logger's jitter may be"
+                    + (f" with stamps written to {resolution:g} s" if resolution else "")
+                    + ": the time stamps are not those of samples at the controller step")
         raise DataError(f"the sample interval {interval:.9g} s {where(k)} {what}",
                         file=path, row=row(k + 1), column=column)
     k = np.arange(time_s.size)
@@ -158,7 +187,9 @@ def check_sample_times(path, time_s, step_s, column, rows):
             f"{round(time_s[j] - time_s[0], 6):.9g} s from the first sample, is stamped "
             f"{abs(deviation[j]) * 1e3:.4g} ms {'later' if deviation[j] > 0 else 'earlier'} than "
             f"{j} x {step_s:g} s, more than {DRIFT_TOLERANCE:g} of a step (each interval is "
-            f"within {100 * INTERVAL_TOLERANCE:g} %, but they add up); their mean interval is "
+            f"within {100 * tolerance / step_s:g} %"
+            + (f" with stamps written to {resolution:g} s" if resolution else "")
+            + f", but they add up); their mean interval is "
             f"{_rate(slope)}, {1e6 * (slope / step_s - 1):+.0f} ppm from the scenario's: the "
             f"data's rate is not the scenario's; {resample}",
             file=path, row=row(j), column=column)

@@ -319,6 +319,10 @@ def _timed_rows(times, fmt="%.9f"):
     ("Unix-epoch seconds to 1 us", 1.7e9 + np.arange(6000) * STEP_S, "%.6f"),
     ("Unix-epoch seconds to 1 us, 3 us jitter", 1.7e9 + np.arange(6000) * STEP_S
      + np.random.default_rng(2).normal(0, 3e-6, 6000), "%.6f"),
+    # intervals of 2 and 3 ms, each stamp within 0.5 ms of k steps (the median interval is
+    # 2 or 3 ms: the rate was refused as 333 Hz)
+    ("stamps written to 1 ms", np.arange(6000) * STEP_S, "%.3f"),
+    ("Unix-epoch seconds to 1 ms", 1.7e9 + 0.0004 + np.arange(6000) * STEP_S, "%.3f"),
 ])
 def test_a_real_loggers_time_stamps_are_accepted_and_taken_as_k_steps(tmp_path, name, times, fmt):
     path = tmp_path / "data.csv"
@@ -365,3 +369,34 @@ def test_a_gap_a_repeated_sample_and_jitter_are_told_apart_with_times_from_the_f
         read_measured_data(path, STEP_S)
     assert info.value.row == 303  # sample 301, at the end of interval 300 (the header is row 1)
     assert f"(time {300 * STEP_S:.9g} -> " in str(info.value) and "1.7e+09" not in str(info.value)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: np.r_[t[:301], t[304:]], r"a gap of 4 controller steps: about 3 samples missing"),
+    (lambda t: np.r_[t[:301], t[301:] - 0.0012], r"0.4 of a controller step: a repeated or inserted"),
+])
+def test_stamps_written_to_1_ms_still_show_a_gap_and_a_jump(tmp_path, edit, message):
+    """With 1 ms stamps an interval may be 2 or 3 ms at 400 Hz, not 1 or 4: 3 missing
+    samples are still a gap, and samples 1.2 ms early from sample 301 on (an interval of
+    1.3 ms, written as 1 ms) still an inserted sample."""
+    times = edit(np.arange(700) * STEP_S)
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(times, "%.3f")) + "\n")
+    with pytest.raises(DataError, match=message) as info:
+        read_measured_data(path, STEP_S)
+    assert info.value.row == 303
+
+
+def test_stamps_written_to_1_ms_at_another_rate_are_refused(tmp_path):
+    """333 Hz written to 1 ms (intervals of 3 ms): the mean interval is 3 ms, not the
+    step, and the rate is refused as 333 Hz, as unquantised stamps are (over spans of
+    several intervals, which the rounding moves by less than the tolerance)."""
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(_timed_rows(np.arange(700) * 0.003, "%.3f")) + "\n")
+    with pytest.raises(DataError, match=r"the median over spans of several intervals, is 0.003 s \(333.333 Hz\)"):
+        read_measured_data(path, STEP_S)
+    # and a rate 0.4 % off, within a resolution per interval, drifts: refused as such
+    path.write_text("\n".join(_timed_rows(np.arange(700) * STEP_S * 1.004, "%.3f")) + "\n")
+    with pytest.raises(DataError, match=r"each interval is within 40 % with stamps written to "
+                                        r"0.001 s, but they add up\); their mean interval is "):
+        read_measured_data(path, STEP_S)
