@@ -37,7 +37,7 @@ from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
-__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "Step", "RoundEntry",
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "INVERTED_MARGIN", "Step", "RoundEntry",
            "CalibrationResult", "fit_percent", "f_test", "check_accelerometer", "calibrate",
            "unexplained", "caveats"]
 
@@ -48,6 +48,10 @@ MAX_EFFECTS = 5
 #: A measured accelerometer whose best gain on the model's output (about their rest
 #: levels) is below this moves against the model: a sign is inverted (refused).
 INVERTED_GAIN = -0.5
+#: ... when, over the delays the delay candidate searches, its best negative correlation
+#: with the model's output is stronger than its best positive one and negative at no
+#: delay, or this many times the positive one.
+INVERTED_MARGIN = 1.2
 
 
 def fit_percent(measured, simulated):
@@ -172,14 +176,18 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
     The best gain ``c`` of ``accel = c0 + c (y_sim(t - d) - zero)`` (least squares;
-    ``zero`` the model's output before the command first moves; ``d`` the delay in the
-    delay candidate's range, 0 to ``MAX_DELAY_S`` at the data's step, whose output
-    correlates best with the accelerometer in magnitude) is about 1 for a model that is
-    roughly right, whatever it lacks; about -1 when the accelerometer's sign or the
-    command's is inverted, which no effect can explain (the sensor-gain candidate keeps
-    the sign); 1000 (within 5 %) when it is logged in mV (it came out as a sensor gain
-    error of +99 900 %). Without ``d`` a real command delay near half a period of the
-    response (30 ms) gave ``c`` = -0.64 and was refused as an inverted sign.
+    ``zero`` the model's output before the command first moves; ``d`` a delay in the
+    delay candidate's range, 0 to ``MAX_DELAY_S`` at the data's step) is about 1 for a
+    model that is roughly right, whatever it lacks, at the ``d`` that correlates best;
+    about -1 when the accelerometer's sign or the command's is inverted, which no effect
+    can explain (the sensor-gain candidate keeps the sign): the best negative correlation
+    over ``d`` is then stronger than the best positive one, and either the correlation at
+    no delay is negative too or the negative one is :data:`INVERTED_MARGIN` times the
+    positive or more; ``c`` at it is below :data:`INVERTED_GAIN`. 1000 (within 5 %) when it is logged in mV
+    (it came out as a sensor gain error of +99 900 %). Without ``d`` a real command delay
+    near half a period of the response (30 ms) gave ``c`` = -0.64 and was refused as an
+    inverted sign; the margin keeps a model whose mode is 0.5 Hz off (correlations 0.55
+    at no delay, -0.56 at 20 ms) from being refused.
 
     Parameters
     ----------
@@ -211,20 +219,26 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     # -0.64), which is no inverted sign; the delay that correlates best (in magnitude) says
     # which it is
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
-    best = None
+    fits = []  # (correlation, gain) at each delay
     for shift in range(int(np.floor(MAX_DELAY_S / step_s + 1e-9)) + 1):
         late = np.concatenate([np.full(min(shift, simulated.size), zero), simulated[:simulated.size - shift]])
         x = late - zero
         x = x - x.mean()
-        if not np.any(x):
-            continue
-        correlation = float(np.dot(x, y)) / (np.linalg.norm(x) * (np.linalg.norm(y) or 1.0))
-        if best is None or abs(correlation) > abs(best[0]) + 1e-12:
-            best = correlation, float(np.dot(x, y) / np.dot(x, x))
-    if best is None:
+        if np.any(x):
+            fits.append((float(np.dot(x, y)) / (np.linalg.norm(x) * (np.linalg.norm(y) or 1.0)),
+                         float(np.dot(x, y) / np.dot(x, x))))
+    if not fits:
         return float("nan")
-    gain = best[1]
-    if gain < INVERTED_GAIN:
+    positive, negative = max(fits), min(fits)
+    # the other sign when it fits best over the delays, and either at no delay too or
+    # clearly better than the right sign: an inverted signal correlates -1 (-0.91 for a
+    # recording cut within the program) against the response's own sidelobe (0.64-0.8);
+    # a 30 ms delay -0.64 at no delay against +1 at 30 ms; a model whose mode is 0.5 Hz
+    # off has two lobes alike, +0.55 at no delay and -0.56 at 20 ms
+    inverted = -negative[0] > max(positive[0], 0.0) and (
+        fits[0][0] < 0 or -negative[0] > INVERTED_MARGIN * max(positive[0], 0.0))
+    gain = negative[1] if inverted else positive[1]
+    if inverted and gain < INVERTED_GAIN:
         accel, command = data.columns.get("accel"), data.columns.get("command")
         raise DataError(
             f"the measured accelerometer moves opposite to the model's: its best gain on the "

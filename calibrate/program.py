@@ -9,7 +9,8 @@ times the program's, an inverted sign moves the carriage the other way.
 :func:`command_steps` finds the steps of the measured command (reference plus control: a
 controller may add large, fast corrections after an event, a ramp or a shaper may spread
 a step over tens of ms); :func:`program_steps` lists those of the program;
-:func:`check_command` matches them in order, refuses a command whose steps are the
+:func:`check_command` matches them in order from the program's step where they fit (a
+recording may start within the program), refuses a command whose steps are the
 program's times a clear factor (:data:`SCALE_TOLERANCE`) or of the opposite sign, and
 returns the events at the data's times, labelled by the program's when they match, with
 warnings when they do not.
@@ -107,7 +108,8 @@ class CommandCheck:
         Median ratio of the data's step sizes to the program's (NaN without steps).
     shift_s : float or None
         Median time of the data's steps after the program's [s], a whole number of
-        samples, when matched.
+        samples, when matched; 0 when it is within the steps' own scatter about it (the
+        median absolute deviation).
     warnings : list of str
     """
 
@@ -168,7 +170,8 @@ def command_steps(command, step_s, threshold_v, window):
     samples from it is also that far from the level (a controller's correction, however
     large, that returns is not a step). The step starts at the earliest sample of the run
     of samples before it that depart already by more than 5 % of the step in its direction,
-    gaps of up to 2 samples allowed, at most ``window`` back (a ramp, a shaper's staircase,
+    gaps of up to 2 samples allowed, at most ``4 window`` back (a ramp's start extrapolated
+    to where it leaves the level: :func:`_ramp_start`) (a ramp, a shaper's staircase,
     a correction that comes with it; a controller's correction at rest, in both
     directions, is not such a run). The levels before
     and after are the medians of the segments between steps, over their later half
@@ -208,7 +211,7 @@ def command_steps(command, step_s, threshold_v, window):
                 # a ramp, a shaper or a controller's correction may spread the step: walk
                 # back over the samples that depart already (gaps of up to 2 samples)
                 direction, size = np.sign(after - level), abs(after - level)
-                lowest = max(settled, k - window + 1, 1)
+                lowest = max(settled, k - 4 * window + 1, 1)
                 start = k
                 while True:
                     earlier = [j for j in (start - 1, start - 2, start - 3)
@@ -216,7 +219,7 @@ def command_steps(command, step_s, threshold_v, window):
                     if not earlier:
                         break
                     start = earlier[0]
-                starts.append(start)
+                starts.append(_ramp_start(u, start, k, level, direction, size, lowest))
                 level = after
                 settled = refreshed = k + window
                 k += window
@@ -228,6 +231,31 @@ def command_steps(command, step_s, threshold_v, window):
         later = u[a + (b - a) // 2:b]
         levels.append(float(np.median(later)) if later.size else float(u[a]))
     return [CommandStep(s, round(s * step_s, 9), levels[i], levels[i + 1]) for i, s in enumerate(starts)]
+
+
+def _ramp_start(u, start, end, level, direction, size, lowest):
+    """The first sample of a step whose run of departing samples is ``start .. end``.
+
+    A ramp's first samples depart by less than the 5 % the walk back stops at: when the
+    run is a ramp (a least-squares line through it, rising, explains 90 % of its
+    variance and departs by at most 10 % of the step just before ``start``, where the
+    walk back stopped), the start is where that line leaves the level, plus one sample
+    (a ramp's first sample departs by one increment: a 0.1 s ramp from the event was
+    placed 7.5 ms late, a controlled run's 0.2 s ramp 12.5 ms). A jump or a staircase
+    (a shaper's first tread, which a line does not explain) is its own start.
+    """
+    if end - start < 2:
+        return start
+    j = np.arange(start, end + 1)
+    d = direction * (u[start:end + 1] - level)
+    slope, intercept = np.polyfit(j, d, 1)
+    fitted = slope * j + intercept
+    variance = float(np.sum((d - d.mean()) ** 2))
+    explained = 1.0 - float(np.sum((d - fitted) ** 2)) / variance if variance > 0 else 0.0
+    if slope <= 0 or explained < 0.9 or slope * (start - 1) + intercept > 0.1 * size:
+        return start
+    leaves = -intercept / slope  # where the line is at the level
+    return int(max(lowest, min(start, np.floor(leaves + 0.5) + 1)))
 
 
 def _event_dict(event, time_s):
@@ -250,6 +278,24 @@ def _own_events(steps, speed_per_volt, end_s):
                     "move_index": i, "commanded_speed_m_per_s": moving * speed_per_volt,
                     "duration_s": next_time - step.time_s})
     return out
+
+
+def _offset(steps, program):
+    """Where in the program the data's first step is: the offset ``o`` at which the
+    data's steps, paired in order with the program's from ``o`` on, all have the program's
+    sign and size within :data:`SCALE_TOLERANCE`; of several, the one whose time shifts
+    agree best, then the smallest shift. 0 when none does (the refusals then name the
+    first steps) or when the data has more steps than the program."""
+    best = None
+    for offset in range(max(len(program) - len(steps), 0) + 1):
+        pairs = list(zip(steps, program[offset:]))
+        if not all(1.0 / SCALE_TOLERANCE <= s.jump_v / p.jump_v <= SCALE_TOLERANCE for s, p in pairs):
+            continue
+        shifts = np.array([s.time_s - p.time_s for s, p in pairs])
+        key = (float(np.ptp(shifts)), abs(float(np.median(shifts))))
+        if best is None or key < best[0]:
+            best = key, offset
+    return 0 if best is None else best[1]
 
 
 def check_command(scenario, data):
@@ -282,7 +328,10 @@ def check_command(scenario, data):
         return check
     expected = [p for p in program if p.time_s < end_s]
     largest = max(abs(p.after_v) for p in program)
-    spread = float(np.quantile(np.abs(u), 0.99))
+    # the data's size: a high quantile of |u|, below the share of samples the program moves
+    # (moves of 20 ms in 10 s are 0.4 % of the samples: the 99 % quantile was 0)
+    moving = sum(m.duration_s for m in motion.moves) / max(motion.duration_ns() * 1e-9, 1e-12)
+    spread = float(np.quantile(np.abs(u), 1.0 - min(0.01, 0.5 * moving)))
     if spread == 0.0:
         check.warnings.append(
             f"the measured command ('{data.columns.get('command')}') is 0 throughout; the "
@@ -303,7 +352,8 @@ def check_command(scenario, data):
             f"{', ...' if len(expected) > 4 else ''}): no J(s) per event; is the data from "
             "this program?")
         return check
-    pairs = list(zip(steps, program))
+    offset = _offset(steps, program)
+    pairs = list(zip(steps, program[offset:]))
     ratios = np.array([s.jump_v / p.jump_v for s, p in pairs])
     check.scale = float(np.median(ratios))
     if np.all(ratios < 0):
@@ -329,13 +379,26 @@ def check_command(scenario, data):
             "large came out as a sensor gain of -81 %): convert the column to volts, or make "
             "the scenario's motion.moves the program the data was measured with",
             file=data.source, column=column)
-    matched = (len(steps) <= len(program)
+    shifts = np.array([s.time_s - p.time_s for s, p in pairs])
+    shift = float(np.median(shifts))
+    # a common shift within the steps' own scatter about it is none (a controller's
+    # corrections on a long ramp place each step a few samples either way)
+    if abs(shift) <= float(np.median(np.abs(shifts - shift))) <= STEP_TIME_TOLERANCE_S:
+        shift = 0.0
+    shift = round(shift / step_s) * step_s  # (a whole number of samples)
+    if offset:  # the program's steps the data's span holds (it starts within the program)
+        expected = [p for p in program if -shift - STEP_TIME_TOLERANCE_S <= p.time_s < end_s - shift]
+    matched = (len(steps) <= len(program) - offset
                and all(1.0 / SCALE_TOLERANCE <= r <= SCALE_TOLERANCE for r in ratios)
                and len(steps) >= len(expected) - 1)  # (the data may end within the last window)
     check.matched = matched
+    if abs(steps[0].before_v) > 0.5 * smallest * scale_guess:
+        check.warnings.append(
+            f"the measured command ('{column}') is {steps[0].before_v:+.3g} V from its first "
+            f"sample to its first step: the data starts during a move, and the replay starts "
+            f"the machine from rest there, a start the data does not hold (its first "
+            f"{steps[0].time_s:g} s fit badly); cut the data to begin at rest")
     if matched:
-        shifts = np.array([s.time_s - p.time_s for s, p in pairs])
-        shift = round(float(np.median(shifts)) / step_s) * step_s  # (a whole number of samples)
         check.shift_s = shift
         apart = np.abs(shifts - shift) > STEP_TIME_TOLERANCE_S
         # within the tolerance a step is where the program's is, moved by the common shift
@@ -343,10 +406,15 @@ def check_command(scenario, data):
         check.events = [_event_dict(event, s.time_s if off else round(p.time_s + shift, 9))
                         for (s, p), off in zip(pairs, apart) for event in p.events]
         notes = []
-        if abs(shift) >= 0.5 * step_s:
+        if offset:
+            notes.append(f"the data starts within the program: its first step is the "
+                         f"program's {pairs[0][1].label} at {pairs[0][1].time_s:g} s (step "
+                         f"{offset + 1} of {len(program)}), at {pairs[0][0].time_s:g} s in the data")
+        elif abs(shift) >= 0.5 * step_s:
+            example, program_step = pairs[int(np.argmin(np.abs(shifts - shift)))]
             notes.append(f"they come {1e3 * shift:+.4g} ms after the scenario's events "
-                         f"({pairs[0][1].label} at {pairs[0][0].time_s:g} s, not "
-                         f"{pairs[0][1].time_s:g} s)")
+                         f"({program_step.label} at {example.time_s:g} s, not "
+                         f"{program_step.time_s:g} s)")
         for (s, p), off in zip(pairs, apart):
             if off:
                 notes.append(f"{p.label} at {s.time_s:g} s is {1e3 * (s.time_s - p.time_s - shift):+.4g} "

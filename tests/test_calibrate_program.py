@@ -145,15 +145,17 @@ def test_the_gain_candidate_never_raises_on_a_gain_below_minus_one(tmp_path, mon
     assert len(gain) == 1 and gain[0].note.startswith("not fitted: the best gain is -1")
 
 
-def test_a_controllers_corrections_and_a_reference_ramp_are_not_steps(tmp_path):
+@pytest.mark.parametrize("ramp_s", [0.03, 0.2])
+def test_a_controllers_corrections_and_a_reference_ramp_are_not_steps(tmp_path, ramp_s):
     """In a controlled run the command is the reference plus corrections of up to +-1.8 V
-    after each event (and, here, a 30 ms ramp of the reference): the steps found are the
-    program's four, at its times, without a warning."""
+    after each event (and, here, a ramp of the reference): the steps found are the
+    program's four, at its times, without a warning. (With the 0.2 s ramp the -X steps,
+    blurred by corrections, were found 10 ms late and the data said to be 12.5 ms late.)"""
     from cmmvib.cosim.runner import run_case
 
     path = write_scenario(tmp_path / "model.yaml")
     path.write_text(path.read_text() + "cases:\n  - {name: adaptive, type: adaptive, parameters: "
-                    "{preset: tuned, reference_ramp_s: 0.03}}\n")
+                    f"{{preset: tuned, reference_ramp_s: {ramp_s}}}}}\n")
     scenario = load_scenario(path)
     data = read_measured_data(run_case(scenario, scenario.cases[0], tmp_path / "run").log_path, STEP_S)
     assert np.max(np.abs(np.diff(data.command))) > 0.5  # (corrections, not a clean staircase)
@@ -162,6 +164,82 @@ def test_a_controllers_corrections_and_a_reference_ramp_are_not_steps(tmp_path):
     assert [(e["label"], e["time_s"]) for e in check.events] == [
         ("start(+X)", 1.0), ("stop(+X)", 3.0), ("start(-X)", 5.5), ("stop(-X)", 7.5)]
     assert check.scale == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.parametrize("ramp_s", [0.05, 0.1, 0.2, 0.25])
+def test_a_ramp_from_each_event_is_found_at_the_event(tmp_path, ramp_s):
+    """A linear ramp of the command from each event (the step convolved with a box of the
+    ramp's length): its first sample is the event's, and no shift is said. The walk back
+    over departing samples stopped at 5 % of the step: 0.1 s ramps were placed 5 ms late,
+    0.25 s ones 27.5 ms (the walk back was limited to one level window)."""
+    u = command_profile()
+    n = int(round(ramp_s / STEP_S))
+    ramped = np.convolve(u, np.ones(n) / n)[:u.size]
+    assert ramped[400] == pytest.approx(2.0 / n) and ramped[399] == 0.0  # (its first sample)
+    check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, ramped))
+    assert check.matched and check.warnings == [] and check.shift_s == 0.0
+    assert [s.index for s in check.steps] == [400, 1200, 2200, 3000]
+
+
+def test_a_zv_staircase_starts_at_its_first_tread(tmp_path):
+    """A ZV-shaped command (half of each step, the rest 13 samples later): the line
+    through the run does not explain a staircase, so the step is its first tread, not a
+    point extrapolated before it."""
+    u = command_profile()
+    shaped = 0.5 * u + 0.5 * np.r_[np.zeros(13), u[:-13]]
+    check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, shaped))
+    assert check.matched and check.warnings == []
+    assert [s.index for s in check.steps] == [400, 1200, 2200, 3000]
+
+
+@pytest.mark.parametrize("cut_s, first, warns", [(4.0, "start(-X)", False), (2.0, "stop(+X)", True)])
+def test_data_that_starts_within_the_program_is_paired_at_its_place(tmp_path, cut_s, first, warns):
+    """A recording cut from the program's run at 4 s (in the dwell after +X) holds -X's
+    start and stop; they were paired with the program's first two steps, every ratio -1,
+    and the data refused as inverted. Cut at 2 s (in the +X move) it was refused as -1
+    times the program. Now the data's steps are paired from the program's step that
+    matches, the events labelled as the program's, at the data's times, with a note; a
+    recording that starts during a move is said to (the replay starts from rest)."""
+    u = command_profile()[int(round(cut_s / STEP_S)):]
+    check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, u))
+    assert check.matched and check.shift_s == pytest.approx(-cut_s)
+    program = {"start(+X)": 1.0, "stop(+X)": 3.0, "start(-X)": 5.5, "stop(-X)": 7.5}
+    labels = list(program)[list(program).index(first):]
+    assert [(e["label"], e["time_s"]) for e in check.events] == [
+        (label, pytest.approx(program[label] - cut_s)) for label in labels]
+    assert any(f"its first step is the program's {first}" in w for w in check.warnings)
+    assert any("the data starts during a move" in w for w in check.warnings) is warns
+
+
+def test_an_inverted_command_that_starts_within_the_program_is_caught_by_the_accelerometer(
+        tmp_path, monkeypatch):
+    """The same cut at 4 s with the command logged inverted pairs with start(+X) and
+    stop(+X) (the data has no absolute time); the replay then moves the other way from
+    the accelerometer, which is refused as inverted before any fit."""
+    import cmmvib.calibrate.loop as loop
+
+    start = int(round(4.0 / STEP_S))
+    t, u, y, _ = measure(command=command_profile()[start:])
+    monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
+    data = read_measured_data(write_csv(tmp_path / "flip.csv", t, -u, y), STEP_S)
+    with pytest.raises(DataError, match="moves opposite to the model's"):
+        calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data)
+
+
+def test_a_program_of_short_moves_is_found(tmp_path):
+    """Moves of 20 ms in 10 s are 0.4 % of the samples: the 99 % quantile of |u| that
+    sized the data's steps was 0, and the command was said to be 0 throughout."""
+    path = tmp_path / "short.yaml"
+    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
+                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.02, dwell: 4.0"))
+    t = np.arange(4000) * STEP_S
+    u = np.zeros(t.size)
+    u[(t >= 1 - 1e-9) & (t < 1.02 - 1e-9)] = 2.0
+    u[(t >= 5.02 - 1e-9) & (t < 5.04 - 1e-9)] = -2.0
+    check = check_command(load_scenario(path), _data(tmp_path, u))
+    assert check.matched and check.warnings == []
+    assert [(e["label"], e["time_s"]) for e in check.events] == [
+        ("start(+X)", 1.0), ("stop(+X)", 1.02), ("start(-X)", 5.02), ("stop(-X)", 5.04)]
 
 
 def _j(y, t, events, samples=256):
