@@ -26,9 +26,10 @@ is reported by :func:`unexplained` from the final residual's diagnostics.
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.signal
 import scipy.stats
 
-from cmmvib.calibrate.candidates import (CANDIDATES, MAX_DELAY_S, REFITTABLE, FitContext, NotFitted,
+from cmmvib.calibrate.candidates import (CANDIDATES, REFITTABLE, FitContext, NotFitted,
                                          fit_candidate, mode_is_event_locked, standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
@@ -37,7 +38,7 @@ from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
-__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "INVERTED_MARGIN", "Step", "RoundEntry",
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "Step", "RoundEntry",
            "CalibrationResult", "fit_percent", "f_test", "check_accelerometer", "calibrate",
            "unexplained", "caveats"]
 
@@ -45,13 +46,13 @@ __all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "INVERTED_MARGIN",
 MIN_IMPROVEMENT = 0.01
 #: At most this many effects are added.
 MAX_EFFECTS = 5
-#: A measured accelerometer whose best gain on the model's output (about their rest
+#: A measured accelerometer whose gain on the model's output below SIGN_CORNER_HZ (about their rest
 #: levels) is below this moves against the model: a sign is inverted (refused).
 INVERTED_GAIN = -0.5
-#: ... when, over the delays the delay candidate searches, its best negative correlation
-#: with the model's output is stronger than its best positive one and negative at no
-#: delay, or this many times the positive one.
-INVERTED_MARGIN = 1.2
+#: The gain is taken below this [Hz]: where the accelerometer is the carriage's rigid-body
+#: acceleration, below the arm's modes (15 Hz and up) and slow enough that the delay
+#: candidate's longest delay (50 ms) is 54 degrees.
+SIGN_CORNER_HZ = 3.0
 
 
 def fit_percent(measured, simulated):
@@ -172,22 +173,35 @@ def _j_events(scenario, t, measured, simulated, events):
     return out
 
 
+def _low_frequency(signal, before, step_s):
+    """``signal`` less its rest level (its mean before the command first moves, else its
+    mean), low-passed below :data:`SIGN_CORNER_HZ` without phase (second-order
+    Butterworth, forward and backward), less its mean; None for a record too short."""
+    v = np.asarray(signal, dtype=float)
+    rest = v[:before]
+    v = v - (float(np.mean(rest)) if rest.size else float(np.mean(v)))
+    sos = scipy.signal.butter(2, SIGN_CORNER_HZ, fs=1.0 / step_s, output="sos")
+    try:
+        v = scipy.signal.sosfiltfilt(sos, v)
+    except ValueError:  # (shorter than the filter's padding)
+        return None
+    return v - v.mean()
+
+
 def check_accelerometer(data, simulated, command_follows_program=True):
     """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
-    The best gain ``c`` of ``accel = c0 + c (y_sim(t - d) - zero)`` (least squares;
-    ``zero`` the model's output before the command first moves; ``d`` a delay in the
-    delay candidate's range, 0 to ``MAX_DELAY_S`` at the data's step) is about 1 for a
-    model that is roughly right, whatever it lacks, at the ``d`` that correlates best;
-    about -1 when the accelerometer's sign or the command's is inverted, which no effect
-    can explain (the sensor-gain candidate keeps the sign): the best negative correlation
-    over ``d`` is then stronger than the best positive one, and either the correlation at
-    no delay is negative too or the negative one is :data:`INVERTED_MARGIN` times the
-    positive or more; ``c`` at it is below :data:`INVERTED_GAIN`. 1000 (within 5 %) when it is logged in mV
-    (it came out as a sensor gain error of +99 900 %). Without ``d`` a real command delay
-    near half a period of the response (30 ms) gave ``c`` = -0.64 and was refused as an
-    inverted sign; the margin keeps a model whose mode is 0.5 Hz off (correlations 0.55
-    at no delay, -0.56 at 20 ms) from being refused.
+    The gain ``c`` is the least-squares slope of the accelerometer on the model's output,
+    each less its rest level and low-passed below :data:`SIGN_CORNER_HZ` (zero phase):
+    the carriage's rigid-body acceleration, which a delay of up to 50 ms or a mode
+    error does not turn round. It is about 1 for a model that is roughly right,
+    whatever it lacks (0.85-1.0 with the model's 15 Hz mode between 13 and 17 Hz and a
+    command delay of 0-50 ms); about -1 when the accelerometer's sign or the command's
+    is inverted, which no effect can explain (the sensor-gain candidate keeps the sign);
+    1000 (within 5 %) when it is logged in mV (it came out as a sensor gain error of
+    +99 900 %). On the whole band the sign was ambiguous: a real 30 ms command delay,
+    about half a period of the response, gave -0.64, and a mode 0.5-1 Hz off made a
+    right and an inverted sensor look alike.
 
     Parameters
     ----------
@@ -209,40 +223,25 @@ def check_accelerometer(data, simulated, command_follows_program=True):
         ``c`` < :data:`INVERTED_GAIN`, or ``c`` is 1000 or 1/1000 within 5 %, naming the
         accelerometer column.
     """
-    y = np.asarray(data.accel, dtype=float)
-    y = y - y.mean()
     moving = np.flatnonzero(data.command != data.command[0])
-    rest = simulated[: moving[0] if moving.size else simulated.size]
-    zero = float(np.mean(rest)) if rest.size else 0.0
-    # the model's output late by each delay the delay candidate searches: a delay near half
-    # a period of the response turns the gain on the undelayed output negative (30 ms:
-    # -0.64), which is no inverted sign; the delay that correlates best (in magnitude) says
-    # which it is
+    before = moving[0] if moving.size else simulated.size
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
-    fits = []  # (correlation, gain) at each delay
-    for shift in range(int(np.floor(MAX_DELAY_S / step_s + 1e-9)) + 1):
-        late = np.concatenate([np.full(min(shift, simulated.size), zero), simulated[:simulated.size - shift]])
-        x = late - zero
-        x = x - x.mean()
-        if np.any(x):
-            fits.append((float(np.dot(x, y)) / (np.linalg.norm(x) * (np.linalg.norm(y) or 1.0)),
-                         float(np.dot(x, y) / np.dot(x, x))))
-    if not fits:
+    # below SIGN_CORNER_HZ, where the accelerometer is the carriage's rigid-body
+    # acceleration: a delay within the delay candidate's range shifts it by less than a
+    # quarter period and a model's mode error is filtered out, so the sign is that of the
+    # correlation there (over all delays and mode errors the whole band's sign is not: a
+    # half-period delay, or a mode 0.5-1 Hz off, makes the right sign correlate negatively)
+    x = _low_frequency(simulated, before, step_s)
+    y = _low_frequency(np.asarray(data.accel, dtype=float), before, step_s)
+    if x is None or not np.any(x):
         return float("nan")
-    positive, negative = max(fits), min(fits)
-    # the other sign when it fits best over the delays, and either at no delay too or
-    # clearly better than the right sign: an inverted signal correlates -1 (-0.91 for a
-    # recording cut within the program) against the response's own sidelobe (0.64-0.8);
-    # a 30 ms delay -0.64 at no delay against +1 at 30 ms; a model whose mode is 0.5 Hz
-    # off has two lobes alike, +0.55 at no delay and -0.56 at 20 ms
-    inverted = -negative[0] > max(positive[0], 0.0) and (
-        fits[0][0] < 0 or -negative[0] > INVERTED_MARGIN * max(positive[0], 0.0))
-    gain = negative[1] if inverted else positive[1]
-    if inverted and gain < INVERTED_GAIN:
+    gain = float(np.dot(x, y) / np.dot(x, x))
+    if gain < INVERTED_GAIN:
         accel, command = data.columns.get("accel"), data.columns.get("command")
         raise DataError(
-            f"the measured accelerometer moves opposite to the model's: its best gain on the "
-            f"model's output is {gain:.2f} (about -1: the same signal with the other sign)"
+            f"the measured accelerometer moves opposite to the model's: its gain on the "
+            f"model's output below {SIGN_CORNER_HZ:g} Hz (the carriage's rigid-body "
+            f"acceleration) is {gain:.2f} (about -1: the same signal with the other sign)"
             + (", while the command's steps are the scenario's motion program's" if
                command_follows_program else "")
             + "; the sensor's sign or the command's is inverted (the accelerometer mounted "

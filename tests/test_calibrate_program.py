@@ -65,10 +65,33 @@ def test_an_inverted_command_is_refused_before_any_fit(tmp_path, monkeypatch):
     assert "-2 V at 1 s where start(+X) is +2 V" in str(info.value)
 
 
+def _brick_wall_slope(simulated, measured, before, corner_hz=3.0):
+    """The least-squares slope of ``measured`` on ``simulated`` below ``corner_hz``, each
+    less its mean over the first ``before`` samples, by an FFT brick wall (not the check's
+    Butterworth filter): what the sign check's gain should be near."""
+    def low(v):
+        v = np.asarray(v, float) - np.mean(v[:before])
+        spectrum = np.fft.rfft(v)
+        spectrum[np.fft.rfftfreq(v.size, STEP_S) > corner_hz] = 0.0
+        v = np.fft.irfft(spectrum, v.size)
+        return v - v.mean()
+
+    x, y = low(simulated), low(measured)
+    return float(np.dot(x, y) / np.dot(x, x))
+
+
+def _gain_in(message):
+    import re
+
+    return float(re.search(r"below 3 Hz \(the carriage's rigid-body acceleration\) is (-?[0-9.]+)",
+                           message).group(1))
+
+
 def test_an_inverted_accelerometer_is_refused_with_its_column_and_exit_code_2(tmp_path, monkeypatch):
-    """accel = -y: the best gain on the model's output is -1, which the sensor-gain candidate
+    """accel = -y: the gain on the model's output is -1, which the sensor-gain candidate
     (1 + gain_error > 0) cannot be; it used to end in a ValueError traceback from _fit_gain."""
     import cmmvib.calibrate.loop as loop
+    from cmmvib.calibrate.replay import replay
     from cmmvib.cli.main import cli
 
     t, u, y, _ = measure()
@@ -79,13 +102,9 @@ def test_an_inverted_accelerometer_is_refused_with_its_column_and_exit_code_2(tm
         calibrate(load_scenario(scenario_path), read_measured_data(path, STEP_S, {"accel": "acc_v"}))
     assert info.value.column == "acc_v"
     # the gain it names, against a least-squares slope computed here from a replay
-    from cmmvib.calibrate.replay import replay
-
-    simulated = replay(load_scenario(scenario_path), u).accel
-    x = simulated - simulated.mean()
-    slope = np.dot(x, -y - np.mean(-y)) / np.dot(x, x)
+    slope = _brick_wall_slope(replay(load_scenario(scenario_path), u).accel, -y, 400)
     assert slope == pytest.approx(-1.0, abs=0.02)
-    assert f"best gain on the model's output is {slope:.2f}" in str(info.value)
+    assert _gain_in(str(info.value)) == pytest.approx(slope, abs=0.02)
     result = CliRunner().invoke(cli, ["calibrate", str(path), "--scenario", str(scenario_path),
                                       "--accel-column", "acc_v", "--out", str(tmp_path / "out")])
     assert result.exit_code == 2, result.output
@@ -95,40 +114,72 @@ def test_an_inverted_accelerometer_is_refused_with_its_column_and_exit_code_2(tm
 
 def test_a_command_delay_in_the_search_range_is_fitted_not_refused_as_an_inverted_sign(tmp_path):
     """A 30 ms delay of the command is about half a period of the response: the gain of
-    the accelerometer on the undelayed model output is negative (computed here, -0.6),
-    and the data was refused as 'sign inverted'. The check now takes the delay in the
-    delay candidate's range that correlates best, and the candidate finds the delay."""
+    the accelerometer on the model output over the whole band is negative (computed here,
+    -0.6), and the data was refused as 'sign inverted'. Below 3 Hz, where the check now
+    looks, it is positive, and the candidate finds the delay."""
     from cmmvib.calibrate.replay import replay
 
     t, u, y, _ = measure(delay_s=0.03)
     scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
     x = replay(scenario, u).accel
     x = x - x.mean()
-    assert np.dot(x, y - y.mean()) / np.dot(x, x) < -0.5  # the old check's gain: refused
+    assert np.dot(x, y - y.mean()) / np.dot(x, x) < -0.5  # the whole band's gain: refused
     data = read_measured_data(write_csv(tmp_path / "d30.csv", t, u, y), STEP_S)
     result = calibrate(scenario, data, candidates=("command_delay",))
     assert [e.name for e in result.effects] == ["command_delay"]
     assert result.effects[0].parameters["delay"] == pytest.approx(0.03, abs=1e-3)
 
 
+@pytest.fixture(scope="module")
+def model_output(tmp_path_factory):
+    """The test scenario's replay of the nominal command (the model whose 15 Hz mode the
+    truths below miss)."""
+    from cmmvib.calibrate.replay import replay
+
+    path = write_scenario(tmp_path_factory.mktemp("model") / "model.yaml")
+    return replay(load_scenario(path), command_profile()).accel
+
+
+@pytest.mark.parametrize("mode_hz, delay_s, sensitivity", [
+    (15.75, 0.0, 1.3), (16.0, 0.0, 1.3), (15.5, 0.0, 1.0), (17.0, 0.0, 1.0), (13.0, 0.0, 1.0),
+    (14.0, 0.03, 1.0), (16.0, 0.05, 0.8)])
+def test_the_sign_check_tells_a_right_from_an_inverted_sensor_whatever_the_mode_and_delay(
+        tmp_path, model_output, mode_hz, delay_s, sensitivity):
+    """The truth's 15 Hz mode moved (13-17 Hz), a command delay up to 50 ms, a sensitivity
+    error: over the whole band a sign flip looks like a half-period delay, and the check
+    refused right sensors (15.75 and 16 Hz at +30 %) and accepted inverted ones (15.5 Hz).
+    Below 3 Hz the right sign gives a gain near 1 and the inverted one is refused, each
+    gain within 0.05 of a brick-wall low-pass computed here."""
+    from cmmvib.calibrate.loop import check_accelerometer
+
+    t, u, y, _ = measure({"mode1_frequency_extended": mode_hz}, delay_s=delay_s)
+    rest = float(np.mean(y[:400]))
+    y = rest + sensitivity * (y - rest)
+    expected = _brick_wall_slope(model_output, y, 400)
+    assert expected > 0.6 * sensitivity
+    right = read_measured_data(write_csv(tmp_path / "right.csv", t, u, y), STEP_S)
+    assert check_accelerometer(right, model_output) == pytest.approx(expected, abs=0.05)
+    inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t, u, 2 * rest - y), STEP_S)
+    with pytest.raises(DataError, match="moves opposite to the model's") as info:
+        check_accelerometer(inverted, model_output)
+    assert _gain_in(str(info.value)) == pytest.approx(-expected, abs=0.05)
+
+
 def test_an_inverted_accelerometer_behind_a_delay_is_still_refused(tmp_path, monkeypatch):
-    """-y with a 30 ms delay: the best-correlated delay is the true one, where the gain is
-    about -1 (a least-squares slope on the model's output 30 ms late, computed here)."""
+    """-y with a 30 ms delay: below 3 Hz the gain is still about -1 (a brick-wall slope on
+    the undelayed model output, computed here), and the data is refused."""
     import cmmvib.calibrate.loop as loop
     from cmmvib.calibrate.replay import replay
 
     t, u, y, _ = measure(delay_s=0.03)
     scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
     monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
-    simulated = replay(scenario, u).accel
-    shift = int(round(0.03 / STEP_S))
-    late = np.concatenate([np.full(shift, simulated[0]), simulated[:-shift]])
-    x = late - late.mean()
-    slope = np.dot(x, -y - np.mean(-y)) / np.dot(x, x)
-    assert slope == pytest.approx(-1.0, abs=0.05)
+    slope = _brick_wall_slope(replay(scenario, u).accel, -y, 400)
+    assert slope == pytest.approx(-0.95, abs=0.05)
     data = read_measured_data(write_csv(tmp_path / "flip.csv", t, u, -y), STEP_S)
-    with pytest.raises(DataError, match=f"best gain on the model's output is {slope:.2f}"):
+    with pytest.raises(DataError, match="moves opposite to the model's") as info:
         calibrate(scenario, data)
+    assert _gain_in(str(info.value)) == pytest.approx(slope, abs=0.02)
 
 
 def test_the_gain_candidate_never_raises_on_a_gain_below_minus_one(tmp_path, monkeypatch):
