@@ -280,22 +280,45 @@ def _own_events(steps, speed_per_volt, end_s):
     return out
 
 
+def _levels_match(step, program_step):
+    """The data's levels before and after ``step`` are the program's (within 30 % of its
+    jump: a stop(-X) from -2 V and a start(+X) from 0 V are both +2 V jumps)."""
+    tolerance = 0.3 * abs(program_step.jump_v)
+    return (abs(step.before_v - program_step.before_v) <= tolerance
+            and abs(step.after_v - program_step.after_v) <= tolerance)
+
+
 def _offset(steps, program):
     """Where in the program the data's first step is: the offset ``o`` at which the
     data's steps, paired in order with the program's from ``o`` on, all have the program's
-    sign and size within :data:`SCALE_TOLERANCE`; of several, the one whose time shifts
-    agree best, then the smallest shift. 0 when none does (the refusals then name the
-    first steps) or when the data has more steps than the program."""
+    sign and size within :data:`SCALE_TOLERANCE` and its levels before and after
+    (:func:`_levels_match`); of several, the one whose time shifts agree best, then the
+    smallest shift. 0 when none does (the refusals then name the first steps) or when the
+    data has more steps than the program."""
     best = None
     for offset in range(max(len(program) - len(steps), 0) + 1):
         pairs = list(zip(steps, program[offset:]))
-        if not all(1.0 / SCALE_TOLERANCE <= s.jump_v / p.jump_v <= SCALE_TOLERANCE for s, p in pairs):
+        if not all(1.0 / SCALE_TOLERANCE <= s.jump_v / p.jump_v <= SCALE_TOLERANCE
+                   and _levels_match(s, p) for s, p in pairs):
             continue
         shifts = np.array([s.time_s - p.time_s for s, p in pairs])
         key = (float(np.ptp(shifts)), abs(float(np.median(shifts))))
         if best is None or key < best[0]:
             best = key, offset
     return 0 if best is None else best[1]
+
+
+def _elsewhere(steps, program):
+    """The other reading of steps inverted at the program's times, when there is one: a
+    recording that starts within the program, where its steps are the program's."""
+    offset = _offset(steps, program)
+    if not offset:
+        return ""
+    first = program[offset]
+    return (f"; or, if the recording starts {first.time_s - steps[0].time_s:g} s into the "
+            f"program rather than at its start (its steps would then be the program's "
+            f"{first.label} on), give the scenario a motion program that starts where the "
+            "recording does")
 
 
 def check_command(scenario, data):
@@ -352,7 +375,12 @@ def check_command(scenario, data):
             f"{', ...' if len(expected) > 4 else ''}): no J(s) per event; is the data from "
             "this program?")
         return check
-    offset = _offset(steps, program)
+    from_start = list(zip(steps, program))
+    at_its_times = abs(float(np.median([s.time_s - p.time_s for s, p in from_start]))) <= STEP_TIME_TOLERANCE_S
+    inverted = all(s.jump_v / p.jump_v < 0 for s, p in from_start)
+    # steps of the other sign at the program's own times are an inverted command, not a
+    # recording that starts within the program (which the data's times cannot tell)
+    offset = 0 if inverted and at_its_times else _offset(steps, program)
     pairs = list(zip(steps, program[offset:]))
     ratios = np.array([s.jump_v / p.jump_v for s, p in pairs])
     check.scale = float(np.median(ratios))
@@ -363,7 +391,8 @@ def check_command(scenario, data):
             f"the measured command steps the opposite way to the scenario's motion program at "
             f"every step ({examples}{'; ...' if len(pairs) > 2 else ''}): the command's sign "
             "is inverted (in the logger or in the data): negate the column; or the machine "
-            "ran the moves the other way round: make the scenario's motion.moves what it ran",
+            "ran the moves the other way round: make the scenario's motion.moves what it ran"
+            + _elsewhere(steps, program),
             file=data.source, column=column)
     if not 1.0 / SCALE_TOLERANCE <= check.scale <= SCALE_TOLERANCE:
         hint = ""

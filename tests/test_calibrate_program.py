@@ -345,3 +345,33 @@ def test_an_accelerometer_in_mv_is_refused_with_its_column(tmp_path, monkeypatch
     with pytest.raises(DataError, match=r"is (1000|99\d\.\d) times the model's output .*logged in mV") as info:
         calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data)
     assert info.value.column == "accel"
+
+
+def test_an_inverted_command_of_a_recording_that_ends_early_is_refused(tmp_path, monkeypatch):
+    """The logger stopped at 4.5 s, in the dwell after +X, with the command's sign
+    inverted: its two steps are at the program's own times with the other sign. They also
+    pair, with the right sign, with -X's start and stop 4.5 s on, and were taken so; the
+    accelerometer was then blamed (negating it, as advised, let the data into the fits).
+    Steps of the other sign at the program's times are refused as an inverted command, and
+    the message names the other reading."""
+    end = int(round(4.5 / STEP_S))
+    t, u, y, _ = measure(command=command_profile()[:end])
+    _no_fit(monkeypatch)
+    data = read_measured_data(write_csv(tmp_path / "d.csv", t, -u, y), STEP_S)
+    with pytest.raises(DataError, match="the command's sign is inverted") as info:
+        calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data)
+    assert info.value.column == "command"
+    assert ("if the recording starts 4.5 s into the program rather than at its start (its steps "
+            "would then be the program's start(-X) on)") in str(info.value)
+
+
+def test_a_recording_that_starts_in_a_move_pairs_its_step_by_the_levels(tmp_path):
+    """Cut at 6 s, in the -X move: its one step, -2 V -> 0, is stop(-X); a start(+X),
+    0 -> +2 V, is the same jump, and it was paired with it (labelled a start, with a
+    +500 ms shift). The levels before and after tell them apart."""
+    u = command_profile()[int(round(6.0 / STEP_S)):]
+    check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, u))
+    assert check.matched and check.shift_s == pytest.approx(-6.0)
+    assert [(e["label"], e["kind"], e["time_s"]) for e in check.events] == [
+        ("stop(-X)", "stop", pytest.approx(1.5))]
+    assert any("the data starts during a move" in w for w in check.warnings)
