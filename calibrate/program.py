@@ -170,8 +170,8 @@ def command_steps(command, step_s, threshold_v, window):
     samples from it is also that far from the level (a controller's correction, however
     large, that returns is not a step). The step starts at the earliest sample of the run
     of samples before it that depart already by more than 5 % of the step in its direction,
-    gaps of up to 2 samples allowed, at most ``4 window`` back (a ramp's start extrapolated
-    to where it leaves the level: :func:`_ramp_start`) (a ramp, a shaper's staircase,
+    gaps of up to 2 samples allowed, at most ``4 window`` back, and then over those that
+    depart by more than the level's noise (:func:`_first_departure`) (a ramp, a shaper's staircase,
     a correction that comes with it; a controller's correction at rest, in both
     directions, is not such a run). The levels before
     and after are the medians of the segments between steps, over their later half
@@ -219,7 +219,7 @@ def command_steps(command, step_s, threshold_v, window):
                     if not earlier:
                         break
                     start = earlier[0]
-                starts.append(_ramp_start(u, start, k, level, direction, size, lowest))
+                starts.append(_first_departure(u, start, level, direction, size, lowest))
                 level = after
                 settled = refreshed = k + window
                 k += window
@@ -233,29 +233,27 @@ def command_steps(command, step_s, threshold_v, window):
     return [CommandStep(s, round(s * step_s, 9), levels[i], levels[i + 1]) for i, s in enumerate(starts)]
 
 
-def _ramp_start(u, start, end, level, direction, size, lowest):
-    """The first sample of a step whose run of departing samples is ``start .. end``.
-
-    A ramp's first samples depart by less than the 5 % the walk back stops at: when the
-    run is a ramp (a least-squares line through it, rising, explains 90 % of its
-    variance and departs by at most 10 % of the step just before ``start``, where the
-    walk back stopped), the start is where that line leaves the level, plus one sample
-    (a ramp's first sample departs by one increment: a 0.1 s ramp from the event was
-    placed 7.5 ms late, a controlled run's 0.2 s ramp 12.5 ms). A jump or a staircase
-    (a shaper's first tread, which a line does not explain) is its own start.
-    """
-    if end - start < 2:
-        return start
-    j = np.arange(start, end + 1)
-    d = direction * (u[start:end + 1] - level)
-    slope, intercept = np.polyfit(j, d, 1)
-    fitted = slope * j + intercept
-    variance = float(np.sum((d - d.mean()) ** 2))
-    explained = 1.0 - float(np.sum((d - fitted) ** 2)) / variance if variance > 0 else 0.0
-    if slope <= 0 or explained < 0.9 or slope * (start - 1) + intercept > 0.1 * size:
-        return start
-    leaves = -intercept / slope  # where the line is at the level
-    return int(max(lowest, min(start, np.floor(leaves + 0.5) + 1)))
+def _first_departure(u, start, level, direction, size, lowest):
+    """The first sample of a step whose run of samples departing by 5 % begins at
+    ``start``: the walk goes on back over the samples that still depart from the level,
+    in the step's direction, by more than the level's noise (4 times its robust standard
+    deviation over the samples before the run, at least 0.01 % of the step; gaps of up to
+    2 samples), to where the command leaves its rest. A ramp's or an S-curve's first
+    samples depart by less than 5 % (a 0.1 s linear ramp from the event was placed 7.5 ms
+    late, a 0.2 s S-curve 22.5 ms); a jump, or a staircase's first tread, leaves from the
+    level at once."""
+    before = u[max(lowest - 1, 0):start]
+    if before.size >= 3:
+        noise = 1.4826 * float(np.median(np.abs(before - level)))
+    else:
+        noise = 0.0
+    floor = max(4.0 * noise, 1e-4 * size)
+    while True:
+        earlier = [j for j in (start - 1, start - 2, start - 3)
+                   if j >= lowest and direction * (u[j] - level) > floor]
+        if not earlier:
+            return start
+        start = earlier[0]
 
 
 def _event_dict(event, time_s):
@@ -441,9 +439,13 @@ def check_command(scenario, data):
                          f"{offset + 1} of {len(program)}), at {pairs[0][0].time_s:g} s in the data")
         elif abs(shift) >= 0.5 * step_s:
             example, program_step = pairs[int(np.argmin(np.abs(shifts - shift)))]
+            scatter = float(np.median(np.abs(shifts - shift)))
             notes.append(f"they come {1e3 * shift:+.4g} ms after the scenario's events "
                          f"({program_step.label} at {example.time_s:g} s, not "
-                         f"{program_step.time_s:g} s)")
+                         f"{program_step.time_s:g} s"
+                         + (f"; the median over {len(pairs)} steps, which scatter by "
+                            f"{1e3 * scatter:.3g} ms about it (a noisy or corrected command "
+                            "blurs where each starts)" if scatter >= 0.5 * step_s else "") + ")")
         for (s, p), off in zip(pairs, apart):
             if off:
                 notes.append(f"{p.label} at {s.time_s:g} s is {1e3 * (s.time_s - p.time_s - shift):+.4g} "

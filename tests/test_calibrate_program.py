@@ -215,18 +215,33 @@ def test_a_controllers_corrections_and_a_reference_ramp_are_not_steps(tmp_path, 
     assert [(e["label"], e["time_s"]) for e in check.events] == [
         ("start(+X)", 1.0), ("stop(+X)", 3.0), ("start(-X)", 5.5), ("stop(-X)", 7.5)]
     assert check.scale == pytest.approx(1.0, abs=0.02)
+    assert [s.index for s in check.steps] == [400, 1200, 2200, 3000]
+    # a logger's delay of the command, 2.5 or 5 ms, is reported as itself (with the -X
+    # steps found 7.5-10 ms late it came out doubled)
+    for samples in (1, 2):
+        u = np.r_[np.zeros(samples), data.command[:-samples]]
+        delayed = check_command(scenario, _data(tmp_path, u, name=f"late{samples}.csv"))
+        assert delayed.shift_s == pytest.approx(samples * STEP_S)
+        assert [s.index for s in delayed.steps] == [400 + samples, 1200 + samples, 2200 + samples,
+                                                     3000 + samples]
 
 
+def _smoothstep(n):
+    x = np.arange(1, n + 1) / n
+    return np.diff(np.r_[0.0, x * x * (3 - 2 * x)])
+
+
+@pytest.mark.parametrize("shape", ["linear", "s-curve"])
 @pytest.mark.parametrize("ramp_s", [0.05, 0.1, 0.2, 0.25])
-def test_a_ramp_from_each_event_is_found_at_the_event(tmp_path, ramp_s):
-    """A linear ramp of the command from each event (the step convolved with a box of the
-    ramp's length): its first sample is the event's, and no shift is said. The walk back
-    over departing samples stopped at 5 % of the step: 0.1 s ramps were placed 5 ms late,
-    0.25 s ones 27.5 ms (the walk back was limited to one level window)."""
+def test_a_ramp_from_each_event_is_found_at_the_event(tmp_path, ramp_s, shape):
+    """A linear ramp or an S-curve (smoothstep) of the command from each event (the step
+    convolved with the ramp's increments): its first sample is the event's, and no shift
+    is said. The walk back over departing samples stopped at 5 % of the step: 0.1 s ramps
+    were placed 5 ms late, 0.25 s ones 27.5 ms, a 0.2 s S-curve 22.5 ms."""
     u = command_profile()
     n = int(round(ramp_s / STEP_S))
-    ramped = np.convolve(u, np.ones(n) / n)[:u.size]
-    assert ramped[400] == pytest.approx(2.0 / n) and ramped[399] == 0.0  # (its first sample)
+    ramped = np.convolve(u, np.ones(n) / n if shape == "linear" else _smoothstep(n))[:u.size]
+    assert ramped[400] > 0.0 and ramped[399] == 0.0  # (its first sample)
     check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, ramped))
     assert check.matched and check.warnings == [] and check.shift_s == 0.0
     assert [s.index for s in check.steps] == [400, 1200, 2200, 3000]
