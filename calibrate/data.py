@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.optimize
 
 from cmmvib.calibrate.diagnostics import MAX_LAG, MIN_SAMPLES, SEGMENT
 from cmmvib.cosim.errors import DataError
@@ -79,9 +80,9 @@ def _rate(interval_s):
 def _stamp_resolution(time_s, step_s):
     """The resolution the time stamps were written to [s] (1e-3 for '%.3f'), when it is
     coarser than the interval tolerance, finer than half a step and not a whole fraction of
-    the step (it then explains intervals one resolution either side of the step); else 0. The coarsest decade
-    (1e-2 ... 1e-6 s) of which every stamp, from the first, is a whole multiple (to a
-    thousandth of it)."""
+    the step (it then explains intervals one resolution either side of the step); else 0.
+    The coarsest decade (1e-2 ... 1e-6 s) of which every stamp, from the first, is a whole
+    multiple (to a thousandth of it, or the float's spacing at the stamps' size)."""
     for resolution in (1e-2, 1e-3, 1e-4, 1e-5, 1e-6):
         if not INTERVAL_TOLERANCE * step_s < resolution < 0.5 * step_s:
             continue
@@ -89,9 +90,31 @@ def _stamp_resolution(time_s, step_s):
             continue  # (the step is a whole number of it: the rounding moves no interval)
         time = np.asarray(time_s, dtype=float)
         units = (time - time[0]) / resolution  # (from the first: epoch stamps keep their digits)
-        if np.all(np.abs(units - np.round(units)) < 1e-3):
+        # to a thousandth, or to the float's own spacing at the stamps' size (epoch
+        # seconds, 1.7e9, are spaced 2.4e-7 s apart: 0.0024 of 0.1 ms)
+        allowed = 1e-3 + 4.0 * float(np.spacing(np.max(np.abs(time)))) / resolution
+        if np.all(np.abs(units - np.round(units)) < allowed):
             return resolution
     return 0.0
+
+
+def _minimax_residual(time_s, resolution):
+    """Each stamp less the line ``a + b k`` whose largest distance to any stamp is least
+    (the half-range of ``t_k - b k`` is convex in ``b``: a bounded scalar search about the
+    least-squares slope, within 4 resolutions over the record)."""
+    k = np.arange(time_s.size, dtype=float)
+    slope = float(np.polyfit(k, time_s, 1)[0]) if time_s.size > 1 else 0.0
+    reach = 4.0 * resolution / max(time_s.size - 1, 1)
+
+    def half_range(b):
+        r = time_s - b * k
+        return 0.5 * float(r.max() - r.min())
+
+    best = scipy.optimize.minimize_scalar(half_range, bounds=(slope - reach, slope + reach),
+                                          method="bounded",
+                                          options={"xatol": 1e-6 * resolution / max(time_s.size, 1)})
+    r = time_s - best.x * k
+    return r - 0.5 * (r.max() + r.min())
 
 
 def check_sample_times(path, time_s, step_s, column, rows):
@@ -193,6 +216,27 @@ def check_sample_times(path, time_s, step_s, column, rows):
             f"{_rate(slope)}, {1e6 * (slope / step_s - 1):+.0f} ppm from the scenario's: the "
             f"data's rate is not the scenario's; {resample}",
             file=path, row=row(j), column=column)
+    if resolution:
+        # a rounded stamp is within half its resolution of the sample's time: about the
+        # line nearest to all stamps at once (minimax; a clock's rate error is the drift
+        # check's), no further than that plus a logger's jitter. (A least-squares line is
+        # tilted by the ties, every other stamp at 400 Hz to 1 ms, by up to 0.07 ms.)
+        residual = _minimax_residual(time_s - time_s[0], resolution)
+        bound = 0.5 * resolution + INTERVAL_TOLERANCE * step_s
+        if np.max(np.abs(residual)) > bound:
+            # which: about the line through the stamps' median (the minimax line sits
+            # halfway between the samples in their places and those that are not)
+            residual = residual - float(np.median(residual))
+            off = np.flatnonzero(np.abs(residual) > bound)
+            j = int(off[0]) if off.size else int(np.argmax(np.abs(residual)))
+            raise DataError(
+                f"sample {j}, at {round(time_s[j] - time_s[0], 6):.9g} s from the first "
+                f"sample, is stamped {abs(residual[j]) * 1e3:.4g} ms "
+                f"{'later' if residual[j] > 0 else 'earlier'} than its place on the line "
+                f"through the stamps, more than half their resolution ({resolution:g} s) plus "
+                f"{100 * INTERVAL_TOLERANCE:g} % of a step of jitter ({bound * 1e3:.4g} ms): "
+                "the sample was not taken at its place on the controller step",
+                file=path, row=row(j), column=column)
 
 
 def read_measured_data(path, step_s, columns=None):

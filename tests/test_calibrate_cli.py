@@ -400,3 +400,36 @@ def test_stamps_written_to_1_ms_at_another_rate_are_refused(tmp_path):
     with pytest.raises(DataError, match=r"each interval is within 40 % with stamps written to "
                                         r"0.001 s, but they add up\); their mean interval is "):
         read_measured_data(path, STEP_S)
+
+
+def test_stamps_written_to_1_ms_still_show_samples_taken_off_their_place():
+    """100 samples 0.75 ms late (30 % of a step), written to 1 ms: intervals of 2 and 3 ms,
+    within a resolution of the step, and within the drift check's half a step, so they
+    were accepted (written to 1 us they are refused). A rounded stamp is within half a
+    resolution of its sample's time: one of them stamped more than half a resolution (plus
+    jitter) off the line nearest to all the stamps is refused, with its row."""
+    from cmmvib.calibrate.data import check_sample_times
+
+    k = np.arange(2000)
+    true = k * STEP_S + np.where((k >= 300) & (k < 400), 0.00075, 0.0)
+    for fmt in ("%.6f", "%.3f"):
+        stamps = np.array([float(fmt % x) for x in true])
+        with pytest.raises(DataError) as info:
+            check_sample_times("d.csv", stamps, STEP_S, "time", 2)
+        assert 2 + 300 <= info.value.row < 2 + 400  # one of the late samples (rows from 2)
+    assert "later than its place on the line through the stamps, more than half their resolution (0.001 s)" in str(info.value)
+    # the rounding alone (every sample in its place) is accepted
+    check_sample_times("d.csv", np.array([float("%.3f" % x) for x in k * STEP_S]), STEP_S, "time", 2)
+
+
+def test_epoch_stamps_written_to_0_1_ms_at_800_hz_are_accepted():
+    """1.7e9 s written to 0.1 ms: the float's spacing there (2.4e-7 s) is 0.0024 of the
+    resolution, more than the thousandth a stamp had to be a whole multiple to: the
+    resolution was not found and the 1.25 ms step's stamps (1.2 or 1.3 ms apart) refused
+    as an 833 Hz rate; counted from 0 they were accepted."""
+    from cmmvib.calibrate.data import check_sample_times
+
+    step = 0.00125
+    for origin in (0.0, 1.7e9):
+        stamps = np.array([float("%.4f" % (origin + n * step)) for n in range(4000)])
+        check_sample_times("d.csv", stamps, step, "time", 2)
