@@ -616,7 +616,8 @@ class AdaptiveController:
         The averages of ``prediction_error_ratio``: the mean squares of the one-step
         prediction error and of the output (0 at the start). When either would not be
         finite (a prediction that is inf or NaN, or an error whose square overflows), it
-        restarts from 0, as at the start, so that the supervision goes on after it.
+        restarts from 0, as at the start, so that the supervision goes on after it; that
+        sample is a fallback (``prediction_unreliable``), not a reliable one.
     """
 
     def __init__(self, settings=PAPER, identifier=None):
@@ -803,6 +804,7 @@ class AdaptiveController:
             self.smoothed_reference = reference
         u_s = self.smoothed_reference
 
+        prediction_lost = False  # (the prediction of this sample was not finite)
         if identification is not None:
             order_changed = identification.order != self._model.order
             if order_changed:
@@ -828,7 +830,9 @@ class AdaptiveController:
                 output = self.output_power + weight * (y_centred * y_centred - self.output_power)
                 # A prediction that is not finite (a law on an overflowing model) would keep
                 # inf in the average (NaN at the next error: inf - inf) or NaN, with which
-                # the test below never fires again: the averages restart from 0 instead.
+                # the test below never fires again: that sample is unreliable, and the
+                # averages restart from 0.
+                prediction_lost = not (math.isfinite(power) and math.isfinite(output))
                 self.prediction_error_power = power if math.isfinite(power) else 0.0
                 self.output_power = output if math.isfinite(output) else 0.0
             estimate = self.core.kalman.measurement_update(self._model, y_centred).state
@@ -871,8 +875,8 @@ class AdaptiveController:
         elif (excited or vibrating) and usable:  # (a bad sample tells nothing)
             self.fade = settings.quiet_fade_samples
         if (not reason and settings.prediction_error_ratio > 0.0
-                and self.prediction_error_power > settings.prediction_error_ratio * max(
-                    self.output_power, settings.measurement_noise)):
+                and (prediction_lost or self.prediction_error_power > settings.prediction_error_ratio
+                     * max(self.output_power, settings.measurement_noise))):
             reason = "prediction_unreliable"
         if reason:
             v = 0.0

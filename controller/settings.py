@@ -131,7 +131,8 @@ class ControllerSettings:
         (errors at the level of the noise the Kalman filter is told to expect say
         nothing of the model; note that raising ``measurement_noise`` to lower the
         filter's gain also raises this floor): the model no longer predicts what
-        the loop does. A prediction that is not finite restarts both averages from 0.
+        the loop does. A prediction that is not finite makes its error a fallback
+        (prediction_unreliable) and restarts both averages from 0.
     prediction_error_window : int
         Samples of those two averages.
     control_when_quiet : bool

@@ -1022,7 +1022,9 @@ def test_the_prediction_supervision_recovers_from_a_prediction_that_is_not_finit
     which the test never fires again). It restarts from 0: after the excursion it is the
     exponential average of the squared errors from the last non-finite one on, computed
     here from the records, the predicted outputs are not flagged, and a large oscillation
-    the model does not predict is flagged again within a window."""
+    the model does not predict is flagged again within a window. Each sample whose error
+    is not finite is itself a fallback (prediction_unreliable, no control): the restart
+    to 0 must not make it read as reliable."""
     window = 20
     settings = _settings(prediction_error_ratio=2.0, prediction_error_window=window,
                          transient_samples=0, min_samples_after_cold_start=0)
@@ -1055,6 +1057,8 @@ def test_the_prediction_supervision_recovers_from_a_prediction_that_is_not_finit
         expected += (error * error - expected) / window
     assert power == pytest.approx(expected, rel=1e-9)
     reasons = [r.fallback_reason for r in records]
+    assert reasons[101:106] == ["prediction_unreliable"] * 5  # (each error after a bad prediction)
+    assert all(r.law_output_v == 0.0 for r in records[101:106])
     assert "prediction_unreliable" not in reasons[106:300]
     assert "prediction_unreliable" in reasons[300:300 + window]
     assert all(math.isfinite(r.command_v) for r in records)
