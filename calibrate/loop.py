@@ -176,7 +176,8 @@ def _j_events(scenario, t, measured, simulated, events):
 def _low_frequency(signal, before, step_s):
     """``signal`` less its rest level (its mean before the command first moves, else its
     mean), low-passed below :data:`SIGN_CORNER_HZ` without phase (second-order
-    Butterworth, forward and backward), less its mean; None for a record too short."""
+    Butterworth, forward and backward), less its least-squares line (an offset and a
+    drift); None for a record too short."""
     v = np.asarray(signal, dtype=float)
     rest = v[:before]
     v = v - (float(np.mean(rest)) if rest.size else float(np.mean(v)))
@@ -185,7 +186,10 @@ def _low_frequency(signal, before, step_s):
         v = scipy.signal.sosfiltfilt(sos, v)
     except ValueError:  # (shorter than the filter's padding)
         return None
-    return v - v.mean()
+    # less an offset and a linear trend: a sensor's drift is a candidate effect, and left
+    # in it projects on the rigid-body acceleration of a program not symmetric in time (a
+    # recording that ends early: 0.05 V/s turned a right sensor's gain to -0.49)
+    return scipy.signal.detrend(v, type="linear")
 
 
 def check_accelerometer(data, simulated, command_follows_program=True):
@@ -198,8 +202,8 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     whatever it lacks (0.85-1.0 with the model's 15 Hz mode between 13 and 17 Hz and a
     command delay of 0-50 ms); about -1 when the accelerometer's sign or the command's
     is inverted, which no effect can explain (the sensor-gain candidate keeps the sign);
-    1000 (within 5 %) when it is logged in mV (it came out as a sensor gain error of
-    +99 900 %). On the whole band the sign was ambiguous: a real 30 ms command delay,
+    1000 (within a factor of 2) when it is logged in mV (it came out as a sensor gain
+    error of +99 900 %). On the whole band the sign was ambiguous: a real 30 ms command delay,
     about half a period of the response, gave -0.64, and a mode 0.5-1 Hz off made a
     right and an inverted sensor look alike.
 
@@ -220,7 +224,7 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     Raises
     ------
     DataError
-        ``c`` < :data:`INVERTED_GAIN`, or ``c`` is 1000 or 1/1000 within 5 %, naming the
+        ``c`` < :data:`INVERTED_GAIN`, or ``c`` is 1000 or 1/1000 within a factor of 2, naming the
         accelerometer column.
     """
     moving = np.flatnonzero(data.command != data.command[0])
@@ -249,9 +253,11 @@ def check_accelerometer(data, simulated, command_follows_program=True):
             f"the command logged with the other sign). Negate the column '{accel}' (or "
             f"'{command}', whichever is wrong) and calibrate again; no effect can explain this",
             file=data.source, column=accel)
+    # (within a factor of 2: the gain below 3 Hz falls to 0.85 behind a 50 ms delay, and no
+    # accelerometer's sensitivity is off by 500 times)
     for factor, what in ((1000.0, "logged in mV? It must be in V, as the model's"),
                          (0.001, "logged in kV, or the plant's sensitivity in mV?")):
-        if abs(gain / factor - 1.0) < 0.05:
+        if 0.5 <= gain / factor <= 2.0:
             raise DataError(
                 f"the measured accelerometer is {gain:.4g} times the model's output (its best "
                 f"gain on it): {what}. A calibration cannot tell this from a sensitivity error "

@@ -219,7 +219,7 @@ def command_steps(command, step_s, threshold_v, window):
                     if not earlier:
                         break
                     start = earlier[0]
-                starts.append(_first_departure(u, start, level, direction, size, lowest))
+                starts.append(_first_departure(u, start, level, direction, size, lowest, window))
                 level = after
                 settled = refreshed = k + window
                 k += window
@@ -233,20 +233,26 @@ def command_steps(command, step_s, threshold_v, window):
     return [CommandStep(s, round(s * step_s, 9), levels[i], levels[i + 1]) for i, s in enumerate(starts)]
 
 
-def _first_departure(u, start, level, direction, size, lowest):
+def _first_departure(u, start, level, direction, size, lowest, reach):
     """The first sample of a step whose run of samples departing by 5 % begins at
     ``start``: the walk goes on back over the samples that still depart from the level,
-    in the step's direction, by more than the level's noise (4 times its robust standard
-    deviation over the samples before the run, at least 0.01 % of the step; gaps of up to
-    2 samples), to where the command leaves its rest. A ramp's or an S-curve's first
+    in the step's direction, by more than the level's noise (4 times its standard
+    deviation, robust or plain, whichever is larger, over the samples before the run and
+    ``reach`` samples before it; at least 0.01 % of the step; gaps of up to 2 samples), to
+    where the command leaves its rest. A departure in the step's direction that leads
+    straight into it (a correction just before the event) is part of the step. A ramp's
+    or an S-curve's first
     samples depart by less than 5 % (a 0.1 s linear ramp from the event was placed 7.5 ms
     late, a 0.2 s S-curve 22.5 ms); a jump, or a staircase's first tread, leaves from the
     level at once."""
-    before = u[max(lowest - 1, 0):start]
-    if before.size >= 3:
-        noise = 1.4826 * float(np.median(np.abs(before - level)))
-    else:
-        noise = 0.0
+    # the level's noise over the rest before the run, less the last reach samples (where
+    # a long ramp's or S-curve's first samples may be): the robust deviation, or the
+    # standard deviation where that is larger (a rest between two codes of a logger's
+    # A/D, 40 % of its samples one code up, has a median deviation of 0)
+    reach = max(int(reach), 0)
+    before = u[max(lowest - 1, 0):max(start - reach, 0)] - level
+    noise = (max(1.4826 * float(np.median(np.abs(before))), float(np.std(before)))
+             if before.size >= 3 else 0.0)
     floor = max(4.0 * noise, 1e-4 * size)
     while True:
         earlier = [j for j in (start - 1, start - 2, start - 3)

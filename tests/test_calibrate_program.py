@@ -390,3 +390,55 @@ def test_a_recording_that_starts_in_a_move_pairs_its_step_by_the_levels(tmp_path
     assert [(e["label"], e["kind"], e["time_s"]) for e in check.events] == [
         ("stop(-X)", "stop", pytest.approx(1.5))]
     assert any("the data starts during a move" in w for w in check.warnings)
+
+
+@pytest.mark.parametrize("drift", [0.02, 0.05, 0.08])
+def test_a_sensor_drift_does_not_decide_the_sign_of_a_record_that_ends_early(tmp_path, model_output,
+                                                                           drift):
+    """A record that ends at 6 s (not symmetric in time) with a sensor drift: the drift
+    ramp passed the 3 Hz low-pass and projected on the rigid-body acceleration (0.05 V/s
+    turned a right sensor's gain to -0.49, 0.08 V/s refused it, and inverted ones were
+    accepted). With the line removed the gain is the brick-wall slope of the record
+    without drift, computed here."""
+    from cmmvib.calibrate.loop import check_accelerometer
+
+    end = int(round(6.0 / STEP_S))
+    t, u, y, _ = measure(command=command_profile()[:end])
+    model = model_output[:end]
+    expected = _brick_wall_slope(model, y, 400)
+    drifting = y + drift * t
+    right = read_measured_data(write_csv(tmp_path / "right.csv", t, u, drifting), STEP_S)
+    assert check_accelerometer(right, model) == pytest.approx(expected, abs=0.05)
+    inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t, u, 2 * y[0] - y + drift * t),
+                                  STEP_S)
+    with pytest.raises(DataError, match="moves opposite to the model's"):
+        check_accelerometer(inverted, model)
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.03, 0.05])
+def test_an_accelerometer_in_mv_is_refused_behind_a_command_delay(tmp_path, model_output, delay_s):
+    """Behind a 30 or 50 ms delay the gain below 3 Hz is 0.94 or 0.85 of the sensitivity
+    (brick-wall slope computed here): an accelerometer in mV, 850-1000 times the model,
+    was accepted by a 5 % window about 1000 and went into the fits."""
+    from cmmvib.calibrate.loop import check_accelerometer
+
+    t, u, y, _ = measure(delay_s=delay_s)
+    assert 0.8 < _brick_wall_slope(model_output, y, 400) < 1.05
+    data = read_measured_data(write_csv(tmp_path / "mv.csv", t, u, 1000 * y), STEP_S)
+    with pytest.raises(DataError, match="logged in mV"):
+        check_accelerometer(data, model_output)
+
+
+def test_a_rest_between_two_codes_of_a_loggers_ad_is_not_a_ramp(tmp_path):
+    """The command read by a 16-bit A/D (20 V range), its rest between two codes: 40 % of
+    the rest samples one code up. The median deviation is 0, and the walk to where the
+    command leaves its rest went back over every one-code flicker: start(+X) was placed
+    40 ms early."""
+    lsb = 20.0 / 65536
+    u = command_profile()
+    pattern = np.random.default_rng(1).permutation(np.r_[np.ones(2), np.zeros(3)])
+    flicker = lsb * np.resize(pattern, u.size)  # (two of every five samples one code up)
+    u = np.round(u / lsb) * lsb + flicker * (np.abs(u) < 1e-9)
+    check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, u))
+    assert check.matched and check.warnings == []
+    assert [s.index for s in check.steps] == [400, 1200, 2200, 3000]
