@@ -241,10 +241,9 @@ def _first_departure(u, start, level, direction, size, lowest, reach):
     ``reach`` samples before it; at least 0.01 % of the step; gaps of up to 2 samples), to
     where the command leaves its rest. A departure in the step's direction that leads
     straight into it (a correction just before the event) is part of the step. A ramp's
-    or an S-curve's first
-    samples depart by less than 5 % (a 0.1 s linear ramp from the event was placed 7.5 ms
-    late, a 0.2 s S-curve 22.5 ms); a jump, or a staircase's first tread, leaves from the
-    level at once."""
+    or an S-curve's first samples depart by less than 5 % (a 0.1 s linear ramp from the
+    event was placed 7.5 ms late, a 0.2 s S-curve 22.5 ms); a jump, or a staircase's
+    first tread, leaves from the level at once."""
     # the level's noise over the rest before the run, less the last reach samples (where
     # a long ramp's or S-curve's first samples may be): the robust deviation, or the
     # standard deviation where that is larger (a rest between two codes of a logger's
