@@ -236,23 +236,33 @@ def command_steps(command, step_s, threshold_v, window):
 def _first_departure(u, start, level, direction, size, lowest, reach):
     """The first sample of a step whose run of samples departing by 5 % begins at
     ``start``: the walk goes on back over the samples that still depart from the level,
-    in the step's direction, by more than the level's noise (4 times its standard
-    deviation, robust or plain, whichever is larger, over the samples before the run and
-    ``reach`` samples before it; at least 0.01 % of the step; gaps of up to 2 samples), to
+    in the step's direction, by more than the level's noise (4 times its robust standard
+    deviation over the samples before the run and ``reach`` samples before it, or before
+    the run if those are too few; 1.5 times the code spacing of a logger's A/D where the
+    rest sits between codes; at least 0.01 % of the step; gaps of up to 2 samples), to
     where the command leaves its rest. A departure in the step's direction that leads
     straight into it (a correction just before the event) is part of the step. A ramp's
     or an S-curve's first samples depart by less than 5 % (a 0.1 s linear ramp from the
     event was placed 7.5 ms late, a 0.2 s S-curve 22.5 ms); a jump, or a staircase's
     first tread, leaves from the level at once."""
-    # the level's noise over the rest before the run, less the last reach samples (where
-    # a long ramp's or S-curve's first samples may be): the robust deviation, or the
-    # standard deviation where that is larger (a rest between two codes of a logger's
-    # A/D, 40 % of its samples one code up, has a median deviation of 0)
-    reach = max(int(reach), 0)
-    before = u[max(lowest - 1, 0):max(start - reach, 0)] - level
-    noise = (max(1.4826 * float(np.median(np.abs(before))), float(np.std(before)))
-             if before.size >= 3 else 0.0)
-    floor = max(4.0 * noise, 1e-4 * size)
+    # the level's noise over the rest before the run, less its last reach samples (where
+    # a long ramp's or S-curve's first samples may be) when at least 3 are left (a short
+    # dwell): 4 robust standard deviations, and, where the rest sits between codes of a
+    # logger's A/D (40 % of the samples one code up: a median deviation of 0), 1.5 times
+    # the code spacing (a deviation that 10 % of the samples share; a controller's
+    # correction burst is a few scattered values, which the plain deviation would count)
+    first = max(lowest - 1, 0)
+    before = u[first:max(start - max(int(reach), 0), first)]
+    if before.size < 3:
+        before = u[first:start]
+    floor = 1e-4 * size
+    if before.size >= 3:
+        deviation = np.abs(before - level)
+        floor = max(floor, 4.0 * 1.4826 * float(np.median(deviation)))
+        values, counts = np.unique(deviation[deviation > 0], return_counts=True)
+        shared = values[counts >= 0.1 * deviation.size]
+        if shared.size:
+            floor = max(floor, 1.5 * float(shared[0]))
     while True:
         earlier = [j for j in (start - 1, start - 2, start - 3)
                    if j >= lowest and direction * (u[j] - level) > floor]

@@ -442,3 +442,37 @@ def test_a_rest_between_two_codes_of_a_loggers_ad_is_not_a_ramp(tmp_path):
     check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, u))
     assert check.matched and check.warnings == []
     assert [s.index for s in check.steps] == [400, 1200, 2200, 3000]
+
+
+@pytest.mark.parametrize("shape", ["sine", "hann"])
+@pytest.mark.parametrize("amplitude, length", [(0.2, 5), (1.0, 10)])
+def test_a_correction_burst_in_the_dwell_does_not_delay_a_ramped_step(tmp_path, amplitude, length,
+                                                                     shape):
+    """A 0.2 s S-curve from each event, and correction bursts (a sine period and a Hann
+    pulse of 0.2 or 1 V over 5 or 10 samples) in the dwell before start(-X): counted in a plain
+    standard deviation of the rest, the burst raised the noise floor above the walk's 5 %,
+    and start(-X) was found up to 9 samples late (a controlled run with a push in the
+    dwell: 27.5 ms, past the tolerance)."""
+    u = np.convolve(command_profile(), _smoothstep(80))[:4000]
+    u[2100:2100 + length] += amplitude * (np.sin(np.linspace(0, 2 * np.pi, length)) if shape == "sine"
+                                          else np.hanning(length + 2)[1:-1])
+    check = check_command(load_scenario(write_scenario(tmp_path / "model.yaml")), _data(tmp_path, u))
+    assert check.matched and check.warnings == []
+    assert [s.index for s in check.steps] == [400, 1200, 2200, 3000]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_step_after_a_short_dwell_is_not_placed_early(tmp_path, seed):
+    """A 0.02 s dwell between the moves (8 samples) and 2 mV of noise on the command: the
+    rest before the -X start is shorter than the samples the noise estimate leaves out
+    for a ramp's start, so the noise was 0 and the walk went back over the noise, 4
+    samples before the event."""
+    path = tmp_path / "short_dwell.yaml"
+    path.write_text(write_scenario(tmp_path / "model.yaml").read_text().replace(
+        "duration: 2.0, dwell: 2.5}\n    - {direction: -X", "duration: 2.0, dwell: 0.02}\n    - {direction: -X"))
+    u = np.zeros(2800)
+    u[400:1200], u[1208:2008] = 2.0, -2.0
+    u += 0.002 * np.random.default_rng(seed).standard_normal(u.size)
+    check = check_command(load_scenario(path), _data(tmp_path, u))
+    assert check.matched
+    assert [s.index for s in check.steps] == [400, 1200, 1208, 2008]
