@@ -86,16 +86,21 @@ def _simulated_plan_outputs(model, state, moves, horizon, known_input=0.0):
     return np.array(outputs)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_control_horizon_law_minimises_the_multi_move_cost(seed):
-    rng = np.random.default_rng(100 + seed)
+def _random_plan(rng, min_horizon):
+    """A random multi-move problem: order, horizon (from ``min_horizon``), moves, weight,
+    model, state and known input, drawn in that order."""
     order = int(rng.integers(1, 9))
-    horizon = int(rng.integers(2, 12))
+    horizon = int(rng.integers(min_horizon, 12))
     moves_count = int(rng.integers(2, horizon + 1))
     weight = float(rng.uniform(0.01, 1.0))
     model = _random_model(rng, order)
-    state = rng.normal(size=order)
-    known_input = float(rng.normal())
+    return order, horizon, moves_count, weight, model, rng.normal(size=order), float(rng.normal())
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_control_horizon_law_minimises_the_multi_move_cost(seed):
+    rng = np.random.default_rng(100 + seed)
+    order, horizon, moves_count, weight, model, state, known_input = _random_plan(rng, 2)
     law = predictive_law(model.A, model.B, model.C, horizon, weight,
                          known_input_matrix=model.B, control_horizon=moves_count)
     known = law.known_response * known_input
@@ -134,13 +139,7 @@ def test_the_prediction_and_cost_of_a_plan_use_the_move_given(seed):
     simulation. Without ``moves[0] = command`` in ``_plan`` both would be those of the
     optimal first move, whatever move is given."""
     rng = np.random.default_rng(200 + seed)
-    order = int(rng.integers(1, 9))
-    horizon = int(rng.integers(3, 12))
-    moves_count = int(rng.integers(2, horizon + 1))
-    weight = float(rng.uniform(0.01, 1.0))
-    model = _random_model(rng, order)
-    state = rng.normal(size=order)
-    known_input = float(rng.normal())
+    order, horizon, moves_count, weight, model, state, known_input = _random_plan(rng, 3)
     state_weight = rng.normal(size=order) if seed % 2 else None
     law = predictive_law(model.A, model.B, model.C, horizon, weight, control_horizon=moves_count,
                          state_weight=state_weight,
