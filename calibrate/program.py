@@ -22,7 +22,7 @@ import numpy as np
 
 from cmmvib.cosim.errors import DataError
 
-__all__ = ["SCALE_TOLERANCE", "STEP_TIME_TOLERANCE_S", "LEVEL_WINDOW_S", "ProgramStep", "CommandStep", "CommandCheck",
+__all__ = ["SCALE_TOLERANCE", "STEP_TIME_TOLERANCE_S", "STEP_THRESHOLD", "LEVEL_WINDOW_S", "ProgramStep", "CommandStep", "CommandCheck",
            "program_steps", "command_steps", "check_command"]
 
 #: A command whose steps are the program's times a factor outside
@@ -31,6 +31,10 @@ SCALE_TOLERANCE = 1.25
 #: A step found within this of the program's event (moved by the steps' common shift) is
 #: taken to be there [s]: a controller's correction or a ramp blurs a step's first sample.
 STEP_TIME_TOLERANCE_S = 0.025
+#: A departure of this share of the program's smallest step (scaled by the data's size)
+#: can be a step: below half, so that a ZV shaper's halves of the smallest step are found
+#: (and joined into one step) rather than sitting on the threshold.
+STEP_THRESHOLD = 0.4
 #: Window over which the level after a candidate step is taken (its median) [s]; shorter
 #: when the program has shorter moves or dwells (a quarter of the shortest).
 LEVEL_WINDOW_S = 0.1
@@ -208,9 +212,18 @@ def command_steps(command, step_s, threshold_v, window):
         if abs(u[k] - level) > threshold_v:
             after = float(np.median(u[k:k + window]))
             if abs(after - level) > threshold_v:
+                # a ramp or a shaper longer than the window goes on moving the same way:
+                # one step, up to where the level holds (a ZV's second half 13 samples on,
+                # a 0.1 s S-curve, in the 10-sample window of a program with 0.1 s dwells)
+                direction, end = np.sign(after - level), k + window
+                while end + window <= n:
+                    further = float(np.median(u[end:end + window]))
+                    if direction * (further - after) <= threshold_v:
+                        break
+                    after, end = further, end + window
                 # a ramp, a shaper or a controller's correction may spread the step: walk
                 # back over the samples that depart already (gaps of up to 2 samples)
-                direction, size = np.sign(after - level), abs(after - level)
+                size = abs(after - level)
                 lowest = max(settled, k - 4 * window + 1, 1)
                 start = k
                 while True:
@@ -219,10 +232,9 @@ def command_steps(command, step_s, threshold_v, window):
                     if not earlier:
                         break
                     start = earlier[0]
-                starts.append(_first_departure(u, start, level, direction, size, lowest, window))
+                starts.append(_first_departure(u, start, level, direction, size, lowest, window, settled))
                 level = after
-                settled = refreshed = k + window
-                k += window
+                settled = refreshed = k = end
                 continue
         k += 1
     bounds = [0] + starts + [n]
@@ -233,12 +245,13 @@ def command_steps(command, step_s, threshold_v, window):
     return [CommandStep(s, round(s * step_s, 9), levels[i], levels[i + 1]) for i, s in enumerate(starts)]
 
 
-def _first_departure(u, start, level, direction, size, lowest, reach):
+def _first_departure(u, start, level, direction, size, lowest, reach, rest_from):
     """The first sample of a step whose run of samples departing by 5 % begins at
     ``start``: the walk goes on back over the samples that still depart from the level,
     in the step's direction, by more than the level's noise (4 times its robust standard
-    deviation over the samples before the run and ``reach`` samples before it, or before
-    the run if those are too few; 1.5 times the code spacing of a logger's A/D where the
+    deviation over the rest since ``rest_from`` (the previous step's end), at most 4
+    ``reach`` or 120 samples back, up to ``reach`` samples before the run, or up to the run
+    if those are too few; 1.5 times the code spacing of a logger's A/D where the
     rest sits between codes; at least 0.01 % of the step; gaps of up to 2 samples), to
     where the command leaves its rest. A departure in the step's direction that leads
     straight into it (a correction just before the event) is part of the step. A ramp's
@@ -249,9 +262,13 @@ def _first_departure(u, start, level, direction, size, lowest, reach):
     # a long ramp's or S-curve's first samples may be) when at least 3 are left (a short
     # dwell): 4 robust standard deviations, and, where the rest sits between codes of a
     # logger's A/D (40 % of the samples one code up: a median deviation of 0), 1.5 times
-    # the code spacing (a deviation that 10 % of the samples share; a controller's
+    # the code spacing (a deviation that 10 % of the samples, and 3, share; a controller's
     # correction burst is a few scattered values, which the plain deviation would count)
-    first = max(lowest - 1, 0)
+    # (over the rest since the last step, 4 windows back as the walk or 120 samples where
+    # that is more: 30 samples gave 1.0 mV for 2 mV of noise, and a 2-sigma sample walked
+    # a step 3 early; not further back, where the tail of a controller's corrections
+    # after the last step lifts the floor)
+    first = max(min(max(rest_from, start - max(4 * int(reach), 120)), lowest - 1), 0)
     before = u[first:max(start - max(int(reach), 0), first)]
     if before.size < 3:
         before = u[first:start]
@@ -260,7 +277,7 @@ def _first_departure(u, start, level, direction, size, lowest, reach):
         deviation = np.abs(before - level)
         floor = max(floor, 4.0 * 1.4826 * float(np.median(deviation)))
         values, counts = np.unique(deviation[deviation > 0], return_counts=True)
-        shared = values[counts >= 0.1 * deviation.size]
+        shared = values[counts >= max(3, 0.1 * deviation.size)]
         if shared.size:
             floor = max(floor, 1.5 * float(shared[0]))
     while True:
@@ -377,7 +394,7 @@ def check_command(scenario, data):
     scale_guess = spread / largest  # the data's steps may be the program's times a factor
     smallest = min(abs(p.jump_v) for p in program)
     window = max(4, int(round(min(LEVEL_WINDOW_S, 0.25 * _shortest_segment_s(motion)) / step_s)))
-    steps = command_steps(u, step_s, 0.5 * smallest * scale_guess, window)
+    steps = command_steps(u, step_s, STEP_THRESHOLD * smallest * scale_guess, window)
     check.steps = steps
     column = data.columns.get("command")
     if not steps:
@@ -397,7 +414,15 @@ def check_command(scenario, data):
     pairs = list(zip(steps, program[offset:]))
     ratios = np.array([s.jump_v / p.jump_v for s, p in pairs])
     check.scale = float(np.median(ratios))
-    if np.all(ratios < 0):
+    # the refusals below need steps that are the program's, one for one: as many as it has
+    # in the data's span (the data may end within the last window); other counts (a
+    # shaper's half steps found apart in short dwells, another program) are warned of
+    corresponds = offset > 0 or len(expected) - 1 <= len(steps) <= len(program)
+    # ... and one factor for all of them (a step missed in the middle pairs the rest with
+    # the wrong ones: ratios of both signs and any size, which are no units error)
+    alike = bool(np.all(np.abs(np.log(np.abs(ratios) / abs(check.scale))) <= np.log(SCALE_TOLERANCE))
+                 ) if check.scale != 0 and np.all(ratios != 0) else False
+    if corresponds and np.all(ratios < 0):
         examples = "; ".join(f"{s.jump_v:+.3g} V at {s.time_s:g} s where {p.label} is "
                              f"{p.jump_v:+.3g} V" for s, p in pairs[:2])
         raise DataError(
@@ -407,7 +432,8 @@ def check_command(scenario, data):
             "ran the moves the other way round: make the scenario's motion.moves what it ran"
             + _elsewhere(steps, program),
             file=data.source, column=column)
-    if not 1.0 / SCALE_TOLERANCE <= check.scale <= SCALE_TOLERANCE:
+    if corresponds and alike and np.all(ratios * check.scale > 0) and not (
+            1.0 / SCALE_TOLERANCE <= check.scale <= SCALE_TOLERANCE):
         hint = ""
         for factor, what in ((1000.0, "Is it logged in mV? It must be in V. "),
                              (0.001, "Is it logged in kV, or is the program's in mV? ")):

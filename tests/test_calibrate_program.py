@@ -476,3 +476,99 @@ def test_a_step_after_a_short_dwell_is_not_placed_early(tmp_path, seed):
     check = check_command(load_scenario(path), _data(tmp_path, u))
     assert check.matched
     assert [s.index for s in check.steps] == [400, 1200, 1208, 2008]
+
+
+def _random_program(rng):
+    """1-4 moves of random direction, command, duration and dwell; the last dwell 1.5 s."""
+    moves = [(str(rng.choice(["+X", "-X"])), float(rng.choice([0.5, 1.0, 2.0, 3.0])),
+              float(rng.choice([0.3, 0.5, 1.0, 2.0])), float(rng.choice([0.1, 0.3, 1.0, 2.0])))
+             for _ in range(int(rng.integers(1, 5)))]
+    moves[-1] = moves[-1][:3] + (1.5,)
+    return float(rng.choice([0.25, 0.5, 1.0])), moves
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_programs_shaped_delayed_and_quantised_are_found_at_their_steps(tmp_path, seed):
+    """25 random programs per seed (1-4 moves, commands 0.5-3 V, segments 0.1-2 s), each
+    command shaped (none, a linear ramp or an S-curve of 10-100 ms, a ZV staircase),
+    delayed by 0-2 samples, and in a third of them read by a 16-bit A/D: every step is
+    found at its first sample, the steps match the program, and no data is refused. The
+    step finder's window is a quarter of the shortest segment: a ZV's halves 13 samples
+    apart and ramps longer than the window were found as several steps, and refused as
+    'times the program' when one was missed. (A ramp as long as half the shortest segment
+    leaves no rest between two steps and is left out.)"""
+    rng = np.random.default_rng(1000 + seed)
+    lsb = 20.0 / 65536
+    for trial in range(25):
+        rest, moves = _random_program(rng)
+        path = _program_file(tmp_path, rest, moves, f"random{trial}.yaml")
+        u, truth = _program_command(rest, moves)
+        n = u.size
+        shortest = min([rest] + [x for m in moves for x in m[2:]])
+        samples = int(rng.choice([4, 12, 20, 40]))
+        shape = str(rng.choice(["step", "linear", "s-curve", "zv"]))
+        if shape in ("linear", "s-curve") and samples * STEP_S > 0.5 * shortest:
+            shape = "step"
+        kernel = {"step": np.ones(1), "linear": np.ones(samples) / samples, "s-curve": _smoothstep(samples),
+                  "zv": np.r_[0.5, np.zeros(12), 0.5]}[shape]
+        delay = int(rng.integers(0, 3))
+        u = np.r_[np.zeros(delay), np.convolve(u, kernel)[:n - delay]]
+        if rng.random() < 1 / 3:
+            u = np.round(u / lsb) * lsb
+        check = check_command(load_scenario(path), _data(tmp_path, u, name=f"random{trial}.csv"))
+        assert check.matched, (trial, shape, samples, moves, check.warnings)
+        assert [s.index for s in check.steps] == [t + delay for t in truth], (trial, shape, samples, moves)
+        assert check.shift_s == pytest.approx(delay * STEP_S)
+
+
+def _program_command(rest, moves):
+    """The command of a program, one value per controller sample, and its steps' samples."""
+    n = int(round((rest + sum(m[2] + m[3] for m in moves)) / STEP_S))
+    u, k, steps = np.zeros(n), int(round(rest / STEP_S)), []
+    for direction, command, duration, dwell in moves:
+        end = k + int(round(duration / STEP_S))
+        u[k:end] = (1 if direction == "+X" else -1) * command
+        steps += [k, end]
+        k = end + int(round(dwell / STEP_S))
+    return u, steps
+
+
+def _program_file(tmp_path, rest, moves, name="program.yaml"):
+    head, _ = write_scenario(tmp_path / "model.yaml").read_text().split("  moves:\n")
+    path = tmp_path / name
+    path.write_text(head.replace("initial_rest: 1.0", f"initial_rest: {rest}") + "  moves:\n" + "".join(
+        f"    - {{direction: {d}, command: {c}, duration: {du}, dwell: {dw}}}\n" for d, c, du, dw in moves)
+        + "seed: 1\n")
+    return path
+
+
+def test_steps_that_pair_wrongly_are_warned_of_not_refused_as_a_factor(tmp_path):
+    """0.1 s S-curves on a program with 0.1 s dwells: a stop's ramp runs into the next
+    start's, and one step is not found. The other seven, paired in order with the
+    program's eight, have ratios of both signs and any size; their median (-0.98) was
+    refused as 'the command is -0.98 times the program', which is no units error. Steps
+    that do not share one factor are warned of as not following the program."""
+    moves = [("+X", 1.0, 0.3, 0.1), ("-X", 3.0, 0.5, 0.1), ("-X", 0.5, 0.5, 1.0), ("-X", 2.0, 1.0, 1.5)]
+    path = _program_file(tmp_path, 1.0, moves)
+    u, _ = _program_command(1.0, moves)
+    u = np.convolve(u, _smoothstep(40))[:u.size]
+    check = check_command(load_scenario(path), _data(tmp_path, u))
+    assert not check.matched and len(check.steps) < 8
+    assert len(check.warnings) == 1 and "do not follow the scenario's motion program" in check.warnings[0]
+
+
+def test_zv_halves_of_the_smallest_step_on_a_noisy_command_are_one_step(tmp_path):
+    """A ZV-shaped command whose smallest step is 0.5 V (halves of 0.25 V, 13 samples
+    apart) with 1 mV of noise, in the 10-sample window of a program with a 0.1 s dwell:
+    at a threshold of half the smallest step each half sat on it, and noise made some
+    halves steps of their own. At 0.4 of it both halves are found and joined."""
+    moves = [("+X", 3.0, 1.0, 1.0), ("+X", 0.5, 1.0, 0.1), ("+X", 1.0, 0.5, 1.5)]
+    path = _program_file(tmp_path, 1.0, moves)
+    u, truth = _program_command(1.0, moves)
+    n = u.size
+    u = np.convolve(u, np.r_[0.5, np.zeros(12), 0.5])[:n]
+    for seed in range(10):
+        noisy = u + 0.001 * np.random.default_rng(seed).standard_normal(n)
+        check = check_command(load_scenario(path), _data(tmp_path, noisy, name=f"zv{seed}.csv"))
+        assert check.matched, (seed, check.warnings)
+        assert [s.index for s in check.steps] == truth
