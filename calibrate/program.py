@@ -172,14 +172,16 @@ def command_steps(command, step_s, threshold_v, window):
     A sample that departs from the current level (the median of the segment's recent
     samples) by more than ``threshold_v`` is a step when the median of the ``window``
     samples from it is also that far from the level (a controller's correction, however
-    large, that returns is not a step). The step starts at the earliest sample of the run
-    of samples before it that depart already by more than 5 % of the step in its direction,
-    gaps of up to 2 samples allowed, at most ``4 window`` back, and then over those that
-    depart by more than the level's noise (:func:`_first_departure`) (a ramp, a shaper's staircase,
-    a correction that comes with it; a controller's correction at rest, in both
-    directions, is not such a run). The levels before
-    and after are the medians of the segments between steps, over their later half
-    (after a controller's transient).
+    large, that returns is not a step); while the median of each next ``window`` samples
+    moves on the same way by more than ``threshold_v`` (a shaper's later treads, a ramp
+    longer than the window), it is the same step. The step starts at the earliest sample
+    of the run of samples before it that depart already by more than 5 % of the step in
+    its direction, gaps of up to 2 samples allowed, at most ``4 window`` back, and then
+    over those that depart by more than the level's noise (:func:`_first_departure`) (a
+    ramp, a shaper's staircase, a correction that comes with it; a controller's correction
+    at rest, in both directions, is not such a run). The levels before and after are the
+    medians of the segments between steps, over their later half (after a controller's
+    transient).
 
     Parameters
     ----------
@@ -188,7 +190,8 @@ def command_steps(command, step_s, threshold_v, window):
     step_s : float
         The controller step [s].
     threshold_v : float
-        Smallest departure that can be a step [V] (half the smallest step expected).
+        Smallest departure that can be a step [V] (:data:`STEP_THRESHOLD` of the smallest
+        step expected).
     window : int
         Samples over which the level after a candidate step is taken.
 
