@@ -173,7 +173,7 @@ def command_steps(command, step_s, threshold_v, window):
     samples) by more than ``threshold_v`` is a step when the median of the ``window``
     samples from it is also that far from the level (a controller's correction, however
     large, that returns is not a step); while the median of each next ``window`` samples
-    moves on the same way by more than ``threshold_v`` (a shaper's later treads, a ramp
+    moves on the same way by more than half ``threshold_v`` (a shaper's later treads, a ramp
     longer than the window), it is the same step. The step starts at the earliest sample
     of the run of samples before it that depart already by more than 5 % of the step in
     its direction, gaps of up to 2 samples allowed, at most ``4 window`` back, and then
@@ -217,11 +217,13 @@ def command_steps(command, step_s, threshold_v, window):
             if abs(after - level) > threshold_v:
                 # a ramp or a shaper longer than the window goes on moving the same way:
                 # one step, up to where the level holds (a ZV's second half 13 samples on,
-                # a 0.1 s S-curve, in the 10-sample window of a program with 0.1 s dwells)
+                # a 0.1 s S-curve, in the 10-sample window of a program with 0.1 s dwells);
+                # by half the threshold, so that what is left of a step never sits on it
+                # (a 0.25 s ramp in 40-sample windows: 0.8 V on a threshold of 0.8 V)
                 direction, end = np.sign(after - level), k + window
                 while end + window <= n:
                     further = float(np.median(u[end:end + window]))
-                    if direction * (further - after) <= threshold_v:
+                    if direction * (further - after) <= 0.5 * threshold_v:
                         break
                     after, end = further, end + window
                 # a ramp, a shaper or a controller's correction may spread the step: walk

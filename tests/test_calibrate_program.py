@@ -196,7 +196,7 @@ def test_the_gain_candidate_never_raises_on_a_gain_below_minus_one(tmp_path, mon
     assert len(gain) == 1 and gain[0].note.startswith("not fitted: the best gain is -1")
 
 
-@pytest.mark.parametrize("ramp_s", [0.03, 0.2])
+@pytest.mark.parametrize("ramp_s", [0.03, 0.2, 0.25])
 def test_a_controllers_corrections_and_a_reference_ramp_are_not_steps(tmp_path, ramp_s):
     """In a controlled run the command is the reference plus corrections of up to +-1.8 V
     after each event (and, here, a ramp of the reference): the steps found are the
@@ -209,7 +209,8 @@ def test_a_controllers_corrections_and_a_reference_ramp_are_not_steps(tmp_path, 
                     f"{{preset: tuned, reference_ramp_s: {ramp_s}}}}}\n")
     scenario = load_scenario(path)
     data = read_measured_data(run_case(scenario, scenario.cases[0], tmp_path / "run").log_path, STEP_S)
-    assert np.max(np.abs(np.diff(data.command))) > 0.5  # (corrections, not a clean staircase)
+    # (corrections, not a clean staircase or ramp: jumps three times the ramp's increments)
+    assert np.max(np.abs(np.diff(data.command))) > 3 * 2.0 * STEP_S / ramp_s
     check = check_command(scenario, data)
     assert check.matched and check.warnings == [] and check.shift_s == 0.0
     assert [(e["label"], e["time_s"]) for e in check.events] == [
