@@ -221,7 +221,7 @@ def command_steps(command, step_s, threshold_v, window):
                 # by half the threshold, so that what is left of a step never sits on it
                 # (a 0.25 s ramp in 40-sample windows: 0.8 V on a threshold of 0.8 V)
                 direction, end = np.sign(after - level), k + window
-                while end + window <= n:
+                while end < n:  # (the last window may be short: the data's end)
                     further = float(np.median(u[end:end + window]))
                     if direction * (further - after) <= 0.5 * threshold_v:
                         break
@@ -327,8 +327,9 @@ def _offset(steps, program):
     """Where in the program the data's first step is: the offset ``o`` at which the
     data's steps, paired in order with the program's from ``o`` on, all have the program's
     sign and size within :data:`SCALE_TOLERANCE` and its levels before and after
-    (:func:`_levels_match`); of several, the one whose time shifts agree best, then the
-    smallest shift. 0 when none does (the refusals then name the first steps) or when the
+    (:func:`_levels_match`), and, past the first, whose time shifts agree (within twice
+    :data:`STEP_TIME_TOLERANCE_S`); of several, the one whose time shifts agree best, then
+    the smallest shift. 0 when none does (the refusals then name the first steps) or when the
     data has more steps than the program."""
     best = None
     for offset in range(max(len(program) - len(steps), 0) + 1):
@@ -337,6 +338,8 @@ def _offset(steps, program):
                    and _levels_match(s, p) for s, p in pairs):
             continue
         shifts = np.array([s.time_s - p.time_s for s, p in pairs])
+        if offset and np.ptp(shifts) > 2 * STEP_TIME_TOLERANCE_S:
+            continue  # (a recording that starts within the program has one common shift)
         key = (float(np.ptp(shifts)), abs(float(np.median(shifts))))
         if best is None or key < best[0]:
             best = key, offset
@@ -412,10 +415,14 @@ def check_command(scenario, data):
         return check
     from_start = list(zip(steps, program))
     at_its_times = abs(float(np.median([s.time_s - p.time_s for s, p in from_start]))) <= STEP_TIME_TOLERANCE_S
-    inverted = all(s.jump_v / p.jump_v < 0 for s, p in from_start)
-    # steps of the other sign at the program's own times are an inverted command, not a
-    # recording that starts within the program (which the data's times cannot tell)
-    offset = 0 if inverted and at_its_times else _offset(steps, program)
+    factors = np.array([s.jump_v / p.jump_v for s, p in from_start])
+    one_factor = bool(np.all(factors * factors[0] > 0) and np.all(
+        np.abs(np.log(np.abs(factors / factors[0]))) <= 2 * np.log(SCALE_TOLERANCE)))
+    # steps at the program's own times that share one factor (of the other sign, or 0.5 or
+    # 1000 times) are the program's, inverted or in other units, not a recording that
+    # starts within the program (which the data's times cannot tell), even where a later
+    # step of the program has their sign and size
+    offset = 0 if at_its_times and one_factor else _offset(steps, program)
     pairs = list(zip(steps, program[offset:]))
     ratios = np.array([s.jump_v / p.jump_v for s, p in pairs])
     check.scale = float(np.median(ratios))

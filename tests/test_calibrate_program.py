@@ -573,3 +573,53 @@ def test_zv_halves_of_the_smallest_step_on_a_noisy_command_are_one_step(tmp_path
         check = check_command(load_scenario(path), _data(tmp_path, noisy, name=f"zv{seed}.csv"))
         assert check.matched, (seed, check.warnings)
         assert [s.index for s in check.steps] == truth
+
+
+@pytest.mark.parametrize("rest, moves, factor, end", [
+    (1.0, [("+X", 2.0, 1.0, 1.0), ("+X", 1.0, 0.5, 1.5)], 0.5, 1000),
+    (0.25, [("+X", 1.0, 1.0, 2.0), ("+X", 0.5, 2.0, 0.0), ("+X", 0.5, 1.0, 1.5)], 0.5, 900),
+    (1.0, [("-X", 2.0, 2.0, 0.3), ("-X", 3.0, 2.0, 0.0), ("+X", 1.0, 0.1, 1.5)], 1.5, 800),
+])
+def test_a_command_a_factor_off_that_ends_early_is_refused(tmp_path, rest, moves, factor, end):
+    """The program's command times 0.5 or 1.5, recorded from its start and ending early:
+    its steps, at the program's own times, paired in size with later steps of the program
+    (a 1 V move taken for the program's second, 0.5 s long, move) and were accepted as
+    a recording that starts within it. Steps at the program's own times sharing one
+    factor are the program's; a later place needs time shifts that agree."""
+    path = _program_file(tmp_path, rest, moves)
+    u, _ = _program_command(rest, moves)
+    with pytest.raises(DataError, match=f"steps are {factor:g} times the scenario's motion program's"):
+        check_command(load_scenario(path), _data(tmp_path, factor * u[:end]))
+
+
+@pytest.mark.parametrize("factor", [1.0, 1000.0, 0.5, 1.5, -1.0])
+def test_data_that_ends_just_after_a_ramped_step_keeps_it_one_step(tmp_path, factor):
+    """12-sample S-curves; the data ends 20 samples after a stop begins (8 samples of rest
+    after it): the last window is short, and the step was cut there, its rest found as a
+    step of its own, so the steps no longer paired one for one and the refusals of 1000x,
+    0.5x, 1.5x and an inverted command were lost."""
+    rest = 0.25
+    moves = [("+X", 3.0, 0.3, 0.1), ("+X", 2.0, 2.0, 0.1), ("+X", 1.0, 0.5, 1.0), ("-X", 2.0, 0.3, 1.5)]
+    path = _program_file(tmp_path, rest, moves)
+    u, truth = _program_command(rest, moves)
+    u = factor * np.convolve(u, _smoothstep(12))[:u.size][:1080]
+    if factor == 1.0:
+        check = check_command(load_scenario(path), _data(tmp_path, u))
+        assert check.matched and [s.index for s in check.steps] == truth[:4]
+    else:
+        with pytest.raises(DataError, match="inverted" if factor < 0 else f"{factor:g} times"):
+            check_command(load_scenario(path), _data(tmp_path, u))
+
+
+def test_a_place_in_the_program_needs_one_time_shift():
+    """_offset pairs the data's steps with the program's from a later step only when their
+    time shifts agree: a 1 V move of 1 s is not the program's 0.5 s move of 1 V, whose
+    steps are 0.5 s apart, though their signs, sizes and levels match."""
+    from cmmvib.calibrate.program import CommandStep, ProgramStep, _offset
+
+    program = [ProgramStep(1.0, 0.0, 2.0, ()), ProgramStep(2.0, 2.0, 0.0, ()),
+               ProgramStep(3.0, 0.0, 1.0, ()), ProgramStep(3.5, 1.0, 0.0, ())]
+    one_second = [CommandStep(400, 1.0, 0.0, 1.0), CommandStep(800, 2.0, 1.0, 0.0)]
+    assert _offset(one_second, program) == 0  # (no place: the refusals name the first steps)
+    half_second = [CommandStep(400, 1.0, 0.0, 1.0), CommandStep(600, 1.5, 1.0, 0.0)]
+    assert _offset(half_second, program) == 2
