@@ -346,6 +346,15 @@ def _offset(steps, program):
     return 0 if best is None else best[1]
 
 
+def _share_one_factor(ratios, reference, width):
+    """Whether every ratio has the sign of ``reference`` and is within ``width`` of it in
+    log (e^width times it at most either way)."""
+    ratios = np.asarray(ratios, dtype=float)
+    if reference == 0 or not np.all(ratios * reference > 0):
+        return False
+    return bool(np.all(np.abs(np.log(ratios / reference)) <= width))
+
+
 def _elsewhere(steps, program):
     """The other reading of steps inverted at the program's times, when there is one: a
     recording that starts within the program, where its steps are the program's."""
@@ -416,8 +425,7 @@ def check_command(scenario, data):
     from_start = list(zip(steps, program))
     at_its_times = abs(float(np.median([s.time_s - p.time_s for s, p in from_start]))) <= STEP_TIME_TOLERANCE_S
     factors = np.array([s.jump_v / p.jump_v for s, p in from_start])
-    one_factor = bool(np.all(factors * factors[0] > 0) and np.all(
-        np.abs(np.log(np.abs(factors / factors[0]))) <= 2 * np.log(SCALE_TOLERANCE)))
+    one_factor = _share_one_factor(factors, factors[0], 2 * np.log(SCALE_TOLERANCE))
     # steps at the program's own times that share one factor (of the other sign, or 0.5 or
     # 1000 times) are the program's, inverted or in other units, not a recording that
     # starts within the program (which the data's times cannot tell), even where a later
@@ -432,8 +440,7 @@ def check_command(scenario, data):
     corresponds = offset > 0 or len(expected) - 1 <= len(steps) <= len(program)
     # ... and one factor for all of them (a step missed in the middle pairs the rest with
     # the wrong ones: ratios of both signs and any size, which are no units error)
-    alike = bool(np.all(np.abs(np.log(np.abs(ratios) / abs(check.scale))) <= np.log(SCALE_TOLERANCE))
-                 ) if check.scale != 0 and np.all(ratios != 0) else False
+    alike = _share_one_factor(ratios, check.scale, np.log(SCALE_TOLERANCE))
     if corresponds and np.all(ratios < 0):
         examples = "; ".join(f"{s.jump_v:+.3g} V at {s.time_s:g} s where {p.label} is "
                              f"{p.jump_v:+.3g} V" for s, p in pairs[:2])
@@ -444,7 +451,7 @@ def check_command(scenario, data):
             "ran the moves the other way round: make the scenario's motion.moves what it ran"
             + _elsewhere(steps, program),
             file=data.source, column=column)
-    if corresponds and alike and np.all(ratios * check.scale > 0) and not (
+    if corresponds and alike and not (
             1.0 / SCALE_TOLERANCE <= check.scale <= SCALE_TOLERANCE):
         hint = ""
         for factor, what in ((1000.0, "Is it logged in mV? It must be in V. "),
