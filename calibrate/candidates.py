@@ -55,7 +55,7 @@ CANDIDATES = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_fr
 #: backlash in series or a second mode is another model, not a refit: those are not tried.
 REFITTABLE = ("sensor_offset_drift", "sensor_gain", "command_delay", "coulomb_friction")
 #: Search ranges.
-MAX_DELAY_S = 0.05
+MAX_DELAY_S = 0.2
 MAX_GAP_M = 0.01
 MODE_FREQUENCY_RANGE_HZ = (2.0, 150.0)
 MODE_DAMPING_RANGE = (0.002, 0.2)

@@ -24,13 +24,15 @@ is reported by :func:`unexplained` from the final residual's diagnostics.
 """
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.signal
 import scipy.stats
 
-from cmmvib.calibrate.candidates import (CANDIDATES, REFITTABLE, FitContext, NotFitted,
-                                         fit_candidate, mode_is_event_locked, standard_errors)
+from cmmvib.calibrate.candidates import (CANDIDATES, MAX_DELAY_S, REFITTABLE, FitContext,
+                                         NotFitted, fit_candidate, mode_is_event_locked,
+                                         standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
 from cmmvib.calibrate.program import check_command
@@ -38,9 +40,9 @@ from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
-__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "Step", "RoundEntry",
-           "CalibrationResult", "fit_percent", "f_test", "check_accelerometer", "calibrate",
-           "unexplained", "caveats"]
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "LAG_SEARCH_S",
+           "Step", "RoundEntry", "CalibrationResult", "SignCheck", "fit_percent", "f_test",
+           "check_accelerometer", "lag_warnings", "calibrate", "unexplained", "caveats"]
 
 #: Smallest share of the residual sum of squares an effect must explain to be kept.
 MIN_IMPROVEMENT = 0.01
@@ -50,9 +52,13 @@ MAX_EFFECTS = 5
 #: levels) is below this moves against the model: a sign is inverted (refused).
 INVERTED_GAIN = -0.5
 #: The gain is taken below this [Hz]: where the accelerometer is the carriage's rigid-body
-#: acceleration, below the arm's modes (15 Hz and up) and slow enough that the delay
-#: candidate's longest delay (50 ms) is 54 degrees.
+#: acceleration, below the arm's modes (15 Hz and up).
 SIGN_CORNER_HZ = 3.0
+#: The sign check's gain is taken at the lag within +-LAG_SEARCH_S [s] where the two
+#: low-passed signals correlate most in magnitude: twice the delay candidate's range, so
+#: that a delay beyond that range is seen (and warned of, :func:`lag_warnings`) rather than
+#: turning the sign.
+LAG_SEARCH_S = 2 * MAX_DELAY_S
 
 
 def fit_percent(measured, simulated):
@@ -192,20 +198,56 @@ def _low_frequency(signal, before, step_s):
     return scipy.signal.detrend(v, type="linear")
 
 
+def _gain_at_best_lag(x, y, max_lag):
+    """The least-squares slope of ``y`` on ``x`` at the lag ``k`` (``y[n]`` against
+    ``x[n - k]``, ``|k| <= max_lag`` samples, over the samples the two overlap) where they
+    correlate most in magnitude; ``(gain, k)``, ``(nan, 0)`` when ``x`` is zero.
+
+    The correlation of a signal with itself is largest at lag 0 (Cauchy-Schwarz), so for
+    ``y = c x(n - d)`` the magnitude peaks at ``k = d`` with the sign of ``c``: a delay
+    does not turn the sign, and an inverted signal peaks with the other sign."""
+    n = x.size
+    max_lag = min(int(max_lag), n // 2)
+    best = (-1.0, float("nan"), 0)
+    for k in range(-max_lag, max_lag + 1):
+        xs, ys = (x[:n - k], y[k:]) if k >= 0 else (x[-k:], y[:n + k])
+        xx, yy = float(np.dot(xs, xs)), float(np.dot(ys, ys))
+        if xx == 0.0:
+            continue
+        xy = float(np.dot(xs, ys))
+        r = abs(xy) / np.sqrt(xx * yy) if yy > 0.0 else 0.0
+        if r > best[0]:
+            best = (r, xy / xx, k)
+    return best[1], best[2]
+
+
+class SignCheck(NamedTuple):
+    """What :func:`check_accelerometer` measured."""
+
+    #: The accelerometer's gain on the model's output below SIGN_CORNER_HZ, at ``lag_s``.
+    gain: float
+    #: The lag [s] of the accelerometer behind the model's output where they correlate
+    #: most below SIGN_CORNER_HZ: the command delay the model lacks (negative: it leads).
+    lag_s: float
+
+
 def check_accelerometer(data, simulated, command_follows_program=True):
     """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
     The gain ``c`` is the least-squares slope of the accelerometer on the model's output,
-    each less its rest level and low-passed below :data:`SIGN_CORNER_HZ` (zero phase):
-    the carriage's rigid-body acceleration, which a delay of up to 50 ms or a mode
-    error does not turn round. It is about 1 for a model that is roughly right,
-    whatever it lacks (0.85-1.0 with the model's 15 Hz mode between 13 and 17 Hz and a
-    command delay of 0-50 ms); about -1 when the accelerometer's sign or the command's
-    is inverted, which no effect can explain (the sensor-gain candidate keeps the sign);
-    1000 (within a factor of 2) when it is logged in mV (it came out as a sensor gain
-    error of +99 900 %). On the whole band the sign was ambiguous: a real 30 ms command delay,
-    about half a period of the response, gave -0.64, and a mode 0.5-1 Hz off made a
-    right and an inverted sensor look alike.
+    each less its rest level and low-passed below :data:`SIGN_CORNER_HZ` (zero phase): the
+    carriage's rigid-body acceleration, which a mode error does not turn round. It is taken
+    at the lag within :data:`LAG_SEARCH_S` where the two correlate most in magnitude, so
+    that a command delay does not turn it either (at lag 0 it fell from 0.85 behind 50 ms to
+    0.52 behind 100 ms and -0.01 behind 200 ms, and an inverted sensor behind 150 ms gave
+    -0.2 and was accepted). It is about 1 for a model that is roughly right, whatever it
+    lacks (0.96-1.0 with the model's 15 Hz mode between 13 and 17 Hz in the truth and a
+    command delay of 0-200 ms); about -1 when the accelerometer's sign or the command's is
+    inverted, which no effect can explain (the sensor-gain candidate keeps the sign); 1000
+    (within a factor of 2) when it is logged in mV (it came out as a sensor gain error of
+    +99 900 %). On the whole band the sign was ambiguous: a real 30 ms command delay, about
+    half a period of the response, gave -0.64, and a mode 0.5-1 Hz off made a right and an
+    inverted sensor look alike.
 
     Parameters
     ----------
@@ -218,8 +260,8 @@ def check_accelerometer(data, simulated, command_follows_program=True):
 
     Returns
     -------
-    float
-        ``c`` (NaN when the model's output does not move).
+    SignCheck
+        ``c`` and the lag (NaN and 0 when the model's output does not move).
 
     Raises
     ------
@@ -231,21 +273,24 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     before = moving[0] if moving.size else simulated.size
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
     # below SIGN_CORNER_HZ, where the accelerometer is the carriage's rigid-body
-    # acceleration: a delay within the delay candidate's range shifts it by less than a
-    # quarter period and a model's mode error is filtered out, so the sign is that of the
-    # correlation there (over all delays and mode errors the whole band's sign is not: a
-    # half-period delay, or a mode 0.5-1 Hz off, makes the right sign correlate negatively)
+    # acceleration, a model's mode error is filtered out; at the best lag, a delay does not
+    # matter; so the sign is that of the correlation there (over all delays and mode errors
+    # the whole band's sign is not: a half-period delay, or a mode 0.5-1 Hz off, makes the
+    # right sign correlate negatively)
     x = _low_frequency(simulated, before, step_s)
     y = _low_frequency(np.asarray(data.accel, dtype=float), before, step_s)
     if x is None or not np.any(x):
-        return float("nan")
-    gain = float(np.dot(x, y) / np.dot(x, x))
+        return SignCheck(float("nan"), 0.0)
+    gain, lag = _gain_at_best_lag(x, y, round(LAG_SEARCH_S / step_s))
+    if not np.isfinite(gain):
+        return SignCheck(float("nan"), 0.0)
+    at = f" (at a lag of {lag * step_s * 1e3:+.4g} ms, where they correlate most)"
     if gain < INVERTED_GAIN:
         accel, command = data.columns.get("accel"), data.columns.get("command")
         raise DataError(
             f"the measured accelerometer moves opposite to the model's: its gain on the "
             f"model's output below {SIGN_CORNER_HZ:g} Hz (the carriage's rigid-body "
-            f"acceleration) is {gain:.2f} (about -1: the same signal with the other sign)"
+            f"acceleration) is {gain:.2f}{at} (about -1: the same signal with the other sign)"
             + (", while the command's steps are the scenario's motion program's" if
                command_follows_program else "")
             + "; the sensor's sign or the command's is inverted (the accelerometer mounted "
@@ -253,17 +298,43 @@ def check_accelerometer(data, simulated, command_follows_program=True):
             f"the command logged with the other sign). Negate the column '{accel}' (or "
             f"'{command}', whichever is wrong) and calibrate again; no effect can explain this",
             file=data.source, column=accel)
-    # (within a factor of 2: the gain below 3 Hz falls to 0.85 behind a 50 ms delay, and no
-    # accelerometer's sensitivity is off by 500 times)
+    # (within a factor of 2: no accelerometer's sensitivity is off by 500 times)
     for factor, what in ((1000.0, "logged in mV? It must be in V, as the model's"),
                          (0.001, "logged in kV, or the plant's sensitivity in mV?")):
         if 0.5 <= gain / factor <= 2.0:
             raise DataError(
                 f"the measured accelerometer is {gain:.4g} times the model's output (its best "
-                f"gain on it): {what}. A calibration cannot tell this from a sensitivity error "
-                "(it came out as a sensor gain error of +99 900 %): convert the column",
+                f"gain on it below {SIGN_CORNER_HZ:g} Hz{at}): {what}. A calibration cannot "
+                "tell this from a sensitivity error (it came out as a sensor gain error of +99 900 %): convert the column",
                 file=data.source, column=data.columns.get("accel"))
-    return gain
+    return SignCheck(gain, lag * step_s)
+
+
+def lag_warnings(lag_s, step_s, prior_delay_s=0.0):
+    """Warnings about the lag :func:`check_accelerometer` found, that the delay candidate
+    cannot fit: its total with the scenario's own ``command_delay`` (``prior_delay_s``)
+    beyond :data:`~cmmvib.calibrate.candidates.MAX_DELAY_S` (the candidate then fits an
+    alias, one period of the ringing shorter: a true 210 ms came out as 144 ms), or below
+    -2 samples (the accelerometer leads the command: a logging lag; negative delays are
+    not searched). The lag's own error is within a sample (13-17 Hz modes, 0-200 ms)."""
+    total = prior_delay_s + lag_s
+    ms = f"{lag_s * 1e3:.4g} ms"
+    if total > MAX_DELAY_S + step_s:
+        return [f"below {SIGN_CORNER_HZ:g} Hz the measured accelerometer lags the model's output "
+                f"by {ms}" + (f" (the scenario's command delay of {prior_delay_s * 1e3:.4g} ms "
+                              "included)" if prior_delay_s else "")
+                + f": a command delay beyond the {MAX_DELAY_S * 1e3:g} ms searched "
+                "(MAX_DELAY_S), which the delay candidate fits as a shorter one, a period of "
+                "the ringing off, or other effects stand in for; check the logger's and the "
+                "machine's delays, and put that delay in the scenario's effects "
+                "(command_delay) before calibrating"]
+    if total <= -2.0 * step_s:
+        return [f"below {SIGN_CORNER_HZ:g} Hz the measured accelerometer leads the model's output "
+                f"by {-lag_s * 1e3:.4g} ms: the machine would answer before it is commanded. The "
+                "command is likely logged later than the accelerometer (negative delays are not "
+                "searched, and the effects fitted stand in for the lag): align the columns "
+                f"(the command {-total * 1e3:.4g} ms earlier) and calibrate again"]
+    return []
 
 
 def _refit_note(name, parameters):
@@ -323,7 +394,12 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
     sim = replay(scenario, data.command, effects)
-    check_accelerometer(data, sim.accel, command_check.matched)
+    sign = check_accelerometer(data, sim.accel, command_check.matched)
+    step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
+    data_warnings = list(command_check.warnings) + lag_warnings(
+        sign.lag_s, step_s, sum(p.get("delay", 0.0) for n, p in prior if n == "command_delay"))
+    for warning in data_warnings[len(command_check.warnings):]:
+        say(f"warning: {warning}")
     steps = [_step(scenario, data, effects, sim, threshold, events)]
     found, jacobians = [], []
     rounds = []
@@ -420,8 +496,8 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         if jacobian is not None:
             values = standard_errors(jacobian, final)
             effect.standard_errors = dict(zip(effect.standard_errors, values))
-    result = CalibrationResult(scenario, data, steps, found, rounds, [], prior,
-                               list(command_check.warnings), command_check)
+    result = CalibrationResult(scenario, data, steps, found, rounds, [], prior, data_warnings,
+                               command_check)
     result.unexplained = unexplained(result)
     result.warnings += caveats(result)
     return result

@@ -56,12 +56,17 @@ def test_sensor_gain_error(tmp_path, error):
     assert result.fit_percent_after > 96.0
 
 
-def test_pure_time_delay_on_the_command(tmp_path):
-    result = _calibrate(tmp_path, delay_s=0.004)
+@pytest.mark.parametrize("delay_s", [0.004, 0.07, 0.15])
+def test_pure_time_delay_on_the_command(tmp_path, delay_s):
+    """70 ms, searched over 0-50 ms, came out as a 7 mm backlash, a 34 Hz mode, a 1.4 ms
+    delay (the alias of 70 ms one period of the 15 Hz ringing, 67 ms, away) and a -10 %
+    gain, with a residual far from white; within the 0-200 ms searched now it is itself."""
+    result = _calibrate(tmp_path, delay_s=delay_s)
     effect = _only(result, "command_delay")
-    assert effect.parameters["delay"] == pytest.approx(0.004, abs=0.0002)    # 0.2 ms
+    assert effect.parameters["delay"] == pytest.approx(delay_s, abs=0.0002)    # 0.2 ms
     assert effect.standard_errors["delay"] < 1e-4
     assert result.fit_percent_after - result.fit_percent_before > 30.0
+    assert result.warnings == []
 
 
 def test_coulomb_friction_on_the_carriage(tmp_path):
@@ -305,7 +310,8 @@ def test_a_white_residual_gets_no_such_warning(tmp_path):
 
 
 @pytest.mark.parametrize("scenario_parameters, truth, candidate, parameter, bound", [
-    # a 55 ms delay: the delay searched is 0..50 ms
+    # a 55 ms delay with the delay searched over 0..50 ms (MAX_DELAY_S set so: with the
+    # 200 ms searched, a delay past it is fitted as its alias, a ringing period shorter)
     (None, {"delay_s": 0.055}, "command_delay", "delay", 0.05),
     # a mode with 30 % damping: the damping ratio searched is 0.002..0.2
     ({"mode2_participation_extended": 0.0},
@@ -313,9 +319,11 @@ def test_a_white_residual_gets_no_such_warning(tmp_path):
      "missing_mode", "damping_ratio", 0.2),
 ])
 def test_a_fit_at_the_edge_of_its_search_range_is_not_presented_as_found(
-        tmp_path, scenario_parameters, truth, candidate, parameter, bound):
+        tmp_path, monkeypatch, scenario_parameters, truth, candidate, parameter, bound):
+    import cmmvib.calibrate.candidates as candidates
     from cmmvib.calibrate.report import summary_json
 
+    monkeypatch.setattr(candidates, "MAX_DELAY_S", 0.05)
     result = _calibrate(tmp_path, scenario_parameters, candidates=(candidate,), **truth)
     effect = _only(result, candidate)
     assert effect.parameters[parameter] == pytest.approx(bound, rel=1e-3)
@@ -323,6 +331,33 @@ def test_a_fit_at_the_edge_of_its_search_range_is_not_presented_as_found(
     assert f"{parameter} = {bound:.4g}" in effect.notes[0] and "not a found value" in effect.notes[0]
     assert f"{candidate} was kept, {effect.notes[0]}" in result.warnings
     assert summary_json(result, "x.yaml")["effects"][0]["notes"] == effect.notes
+
+
+@pytest.mark.parametrize("delay_s, prior_s, late, says", [
+    (0.21, 0.0, 0, "lags the model's output by 210 ms"),
+    (0.21, 0.1, 0, "lags the model's output by 110 ms (the scenario's command delay of 100 ms"),
+    (0.0, 0.0, 4, "leads the model's output by 10 ms"),
+    (0.0, 0.005, 4, "leads the model's output by 15 ms"),
+])
+def test_a_lag_the_delay_candidate_cannot_fit_is_warned_of(tmp_path, delay_s, prior_s, late, says):
+    """A delay past the 200 ms searched is fitted as its alias (210 ms as 144 ms), a
+    negative one (the command logged ``late`` samples after the accelerometer) not at all:
+    the sign check's lag below 3 Hz, which has no alias, says so."""
+    path = write_scenario(tmp_path / "model.yaml")
+    if prior_s:
+        _with_effects(path, f"{{name: command_delay, parameters: {{delay: {prior_s}}}}}")
+    scenario = load_scenario(path)
+    t, u, y, x = measure(delay_s=delay_s)
+    u = np.r_[np.zeros(late), u[:u.size - late]]
+    data = read_measured_data(write_csv(tmp_path / "measured.csv", t, u, y, x), STEP_S)
+    result = calibrate(scenario, data, candidates=("command_delay",))
+    lagged = [w for w in result.warnings if "the measured accelerometer" in w]
+    assert len(lagged) == 1 and says in lagged[0], result.warnings
+
+
+def test_a_lag_within_the_range_gets_no_such_warning(tmp_path):
+    result = _calibrate(tmp_path, candidates=("command_delay",), delay_s=0.15)
+    assert not [w for w in result.warnings if "the measured accelerometer" in w]
 
 
 def test_a_sensor_gain_implausible_for_an_accelerometer_is_noted(tmp_path):

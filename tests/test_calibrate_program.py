@@ -65,10 +65,15 @@ def test_an_inverted_command_is_refused_before_any_fit(tmp_path, monkeypatch):
     assert "-2 V at 1 s where start(+X) is +2 V" in str(info.value)
 
 
-def _brick_wall_slope(simulated, measured, before, corner_hz=3.0):
+def _brick_wall_slope(simulated, measured, before, corner_hz=3.0, max_lag_s=0.0):
     """The least-squares slope of ``measured`` on ``simulated`` below ``corner_hz``, each
     less its mean over the first ``before`` samples, by an FFT brick wall (not the check's
-    Butterworth filter): what the sign check's gain should be near."""
+    Butterworth filter), at the lag within ``+-max_lag_s`` where their correlation (from
+    ``scipy.signal.correlate`` and the overlaps' energies by cumulative sums, not the
+    check's loop over lags) is largest in magnitude: what the sign check's gain should be
+    near. Returns the slope, and with ``max_lag_s`` also the lag [s]."""
+    import scipy.signal
+
     def low(v):
         v = np.asarray(v, float) - np.mean(v[:before])
         spectrum = np.fft.rfft(v)
@@ -77,7 +82,17 @@ def _brick_wall_slope(simulated, measured, before, corner_hz=3.0):
         return v - v.mean()
 
     x, y = low(simulated), low(measured)
-    return float(np.dot(x, y) / np.dot(x, x))
+    if not max_lag_s:
+        return float(np.dot(x, y) / np.dot(x, x))
+    n, m = x.size, int(round(max_lag_s / STEP_S))
+    cross = scipy.signal.correlate(y, x, mode="full")[n - 1 - m:n + m]  # lag -m..m
+    lags = np.arange(-m, m + 1)
+    ex, ey = np.r_[0.0, np.cumsum(x * x)], np.r_[0.0, np.cumsum(y * y)]
+    # lag k >= 0 pairs x[:n-k] with y[k:]; k < 0 pairs x[-k:] with y[:n+k]
+    xx = np.where(lags >= 0, ex[n - np.maximum(lags, 0)], ex[n] - ex[np.maximum(-lags, 0)])
+    yy = np.where(lags >= 0, ey[n] - ey[np.maximum(lags, 0)], ey[n + np.minimum(lags, 0)])
+    best = int(np.argmax(np.abs(cross) / np.sqrt(xx * yy)))
+    return float(cross[best] / xx[best]), float(lags[best] * STEP_S)
 
 
 def _gain_in(message):
@@ -140,46 +155,63 @@ def model_output(tmp_path_factory):
     return replay(load_scenario(path), command_profile()).accel
 
 
+def _lag_in(message):
+    import re
+
+    return 1e-3 * float(re.search(r"at a lag of ([-+0-9.e]+) ms", message).group(1))
+
+
 @pytest.mark.parametrize("mode_hz, delay_s, sensitivity", [
     (15.75, 0.0, 1.3), (16.0, 0.0, 1.3), (15.5, 0.0, 1.0), (17.0, 0.0, 1.0), (13.0, 0.0, 1.0),
-    (14.0, 0.03, 1.0), (16.0, 0.05, 0.8)])
+    (14.0, 0.03, 1.0), (16.0, 0.05, 0.8), (15.0, 0.1, 1.0), (14.0, 0.2, 1.0)])
 def test_the_sign_check_tells_a_right_from_an_inverted_sensor_whatever_the_mode_and_delay(
         tmp_path, model_output, mode_hz, delay_s, sensitivity):
-    """The truth's 15 Hz mode moved (13-17 Hz), a command delay up to 50 ms, a sensitivity
+    """The truth's 15 Hz mode moved (13-17 Hz), a command delay up to 200 ms, a sensitivity
     error: over the whole band a sign flip looks like a half-period delay, and the check
     refused right sensors (15.75 and 16 Hz at +30 %) and accepted inverted ones (15.5 Hz).
-    Below 3 Hz the right sign gives a gain near 1 and the inverted one is refused, each
-    gain within 0.05 of a brick-wall low-pass computed here."""
+    Below 3 Hz at lag 0 a delay turned the gain down (0.52 behind 100 ms, 0 behind 200 ms:
+    an inverted sensor there was accepted). At the best lag the right sign gives the
+    sensitivity, the inverted one is refused, each gain within 0.05 of a brick-wall
+    low-pass computed here, and the lag is the delay."""
     from cmmvib.calibrate.loop import check_accelerometer
 
     t, u, y, _ = measure({"mode1_frequency_extended": mode_hz}, delay_s=delay_s)
     rest = float(np.mean(y[:400]))
     y = rest + sensitivity * (y - rest)
-    expected = _brick_wall_slope(model_output, y, 400)
-    assert expected > 0.6 * sensitivity
+    expected, lag = _brick_wall_slope(model_output, y, 400, max_lag_s=0.2)
+    assert expected == pytest.approx(sensitivity, rel=0.06)
+    assert lag == pytest.approx(delay_s, abs=1.5 * STEP_S)
     right = read_measured_data(write_csv(tmp_path / "right.csv", t, u, y), STEP_S)
-    assert check_accelerometer(right, model_output) == pytest.approx(expected, abs=0.05)
+    check = check_accelerometer(right, model_output)
+    assert check.gain == pytest.approx(expected, abs=0.05)
+    assert check.lag_s == pytest.approx(delay_s, abs=1.5 * STEP_S)
     inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t, u, 2 * rest - y), STEP_S)
     with pytest.raises(DataError, match="moves opposite to the model's") as info:
         check_accelerometer(inverted, model_output)
     assert _gain_in(str(info.value)) == pytest.approx(-expected, abs=0.05)
+    assert _lag_in(str(info.value)) == pytest.approx(delay_s, abs=1.5 * STEP_S)
 
 
-def test_an_inverted_accelerometer_behind_a_delay_is_still_refused(tmp_path, monkeypatch):
-    """-y with a 30 ms delay: below 3 Hz the gain is still about -1 (a brick-wall slope on
-    the undelayed model output, computed here), and the data is refused."""
+@pytest.mark.parametrize("delay_s", [0.03, 0.15])
+def test_an_inverted_accelerometer_behind_a_delay_is_still_refused(tmp_path, monkeypatch, delay_s):
+    """-y with a 30 or 150 ms delay: below 3 Hz at lag 0 the gain was -0.95 and -0.2 (a
+    brick-wall slope on the undelayed model output, computed here: the second passed the
+    check, and went into the fits); at the best lag it is -1, and the data is refused."""
     import cmmvib.calibrate.loop as loop
     from cmmvib.calibrate.replay import replay
 
-    t, u, y, _ = measure(delay_s=0.03)
+    t, u, y, _ = measure(delay_s=delay_s)
     scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
     monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
-    slope = _brick_wall_slope(replay(scenario, u).accel, -y, 400)
-    assert slope == pytest.approx(-0.95, abs=0.05)
+    model = replay(scenario, u).accel
+    assert _brick_wall_slope(model, -y, 400) > loop.INVERTED_GAIN + (0.4 if delay_s > 0.1 else -0.5)
+    slope, lag = _brick_wall_slope(model, -y, 400, max_lag_s=0.2)
+    assert slope == pytest.approx(-1.0, abs=0.05) and lag == pytest.approx(delay_s, abs=1.5 * STEP_S)
     data = read_measured_data(write_csv(tmp_path / "flip.csv", t, u, -y), STEP_S)
     with pytest.raises(DataError, match="moves opposite to the model's") as info:
         calibrate(scenario, data)
     assert _gain_in(str(info.value)) == pytest.approx(slope, abs=0.02)
+    assert _lag_in(str(info.value)) == pytest.approx(delay_s, abs=1.5 * STEP_S)
 
 
 def test_the_gain_candidate_never_raises_on_a_gain_below_minus_one(tmp_path, monkeypatch):
@@ -409,22 +441,23 @@ def test_a_sensor_drift_does_not_decide_the_sign_of_a_record_that_ends_early(tmp
     expected = _brick_wall_slope(model, y, 400)
     drifting = y + drift * t
     right = read_measured_data(write_csv(tmp_path / "right.csv", t, u, drifting), STEP_S)
-    assert check_accelerometer(right, model) == pytest.approx(expected, abs=0.05)
+    assert check_accelerometer(right, model).gain == pytest.approx(expected, abs=0.05)
     inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t, u, 2 * y[0] - y + drift * t),
                                   STEP_S)
     with pytest.raises(DataError, match="moves opposite to the model's"):
         check_accelerometer(inverted, model)
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 0.03, 0.05])
+@pytest.mark.parametrize("delay_s", [0.0, 0.03, 0.05, 0.2])
 def test_an_accelerometer_in_mv_is_refused_behind_a_command_delay(tmp_path, model_output, delay_s):
-    """Behind a 30 or 50 ms delay the gain below 3 Hz is 0.94 or 0.85 of the sensitivity
-    (brick-wall slope computed here): an accelerometer in mV, 850-1000 times the model,
-    was accepted by a 5 % window about 1000 and went into the fits."""
+    """Behind a 30 or 50 ms delay the gain below 3 Hz at lag 0 is 0.94 or 0.85 of the
+    sensitivity, behind 200 ms 0 (brick-wall slopes computed here); at the best lag it is 1:
+    an accelerometer in mV, 850-1000 times the model, was accepted by a 5 % window about
+    1000 and went into the fits."""
     from cmmvib.calibrate.loop import check_accelerometer
 
     t, u, y, _ = measure(delay_s=delay_s)
-    assert 0.8 < _brick_wall_slope(model_output, y, 400) < 1.05
+    assert 0.95 < _brick_wall_slope(model_output, y, 400, max_lag_s=0.2)[0] < 1.05
     data = read_measured_data(write_csv(tmp_path / "mv.csv", t, u, 1000 * y), STEP_S)
     with pytest.raises(DataError, match="logged in mV"):
         check_accelerometer(data, model_output)
