@@ -136,6 +136,9 @@ class FitContext:
     refit : dict
         Candidate name -> the parameters of the effect of that name in the model, for the
         :data:`REFITTABLE` candidates that refit it (their fit is the effect's new total).
+    program_shift_s : float
+        The data's steps after the program's [s]: every replay plays the motion program
+        (the arm extension) that much later (:func:`~cmmvib.calibrate.replay.replay`).
     """
 
     scenario: object
@@ -148,6 +151,12 @@ class FitContext:
     position: np.ndarray
     cache: dict = field(default_factory=dict, repr=False)
     refit: dict = field(default_factory=dict)
+    program_shift_s: float = 0.0
+
+    def replay(self, effects, command=None):
+        """The replay of ``command`` (the data's by default) through the model with ``effects``."""
+        return replay(self.scenario, self.command if command is None else command, effects,
+                      program_shift_s=self.program_shift_s)
 
     def with_effect(self, name, parameters):
         """The model's effects with ``name`` set to ``parameters``: in place of the one
@@ -184,9 +193,8 @@ class FitContext:
         key = ("friction", self._dynamic_effects())
         if key not in self.cache:
             base = self.refit.get("coulomb_friction", {}).get("force", 0.0)
-            with_friction = replay(self.scenario, self.command,
-                                   self.with_effect("coulomb_friction",
-                                                    self.friction_parameters(base + 1.0)))
+            with_friction = self.replay(self.with_effect("coulomb_friction",
+                                                         self.friction_parameters(base + 1.0)))
             self.cache[key] = with_friction.accel - self.simulated
         return self.cache[key]
 
@@ -199,10 +207,10 @@ class FitContext:
         key = ("steps", self._dynamic_effects())
         if key not in self.cache:
             n = min(self.command.size, int(round(STEP_RESPONSE_S / self.step_s)))
-            zero = replay(self.scenario, np.zeros(n), self.effects).accel
+            zero = self.replay(self.effects, np.zeros(n)).accel
             out = {}
             for sign in (1.0, -1.0):
-                out[sign] = sign * (replay(self.scenario, np.full(n, sign), self.effects).accel - zero)
+                out[sign] = sign * (self.replay(self.effects, np.full(n, sign)).accel - zero)
             self.cache[key] = out
         return self.cache[key]
 
@@ -347,7 +355,7 @@ def _fit_friction(ctx):
         # is below FRICTION_TOLERANCE of the force; the last step is applied (to first order).
         last_force, last_delta = base + 1.0, s
         for _ in range(FRICTION_ITERATIONS):
-            d = replay(ctx.scenario, ctx.command, ctx.with_effect(
+            d = ctx.replay(ctx.with_effect(
                 "coulomb_friction", ctx.friction_parameters(force))).accel - ctx.simulated
             if force != last_force:
                 jacobian = (d - last_delta) / (force - last_force)

@@ -393,7 +393,9 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     events = command_check.events
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
-    sim = replay(scenario, data.command, effects)
+    # the arm extension as the data's moves had it: the program at the data's times
+    shift = command_check.shift_s if command_check.matched and command_check.shift_s else 0.0
+    sim = replay(scenario, data.command, effects, program_shift_s=shift)
     sign = check_accelerometer(data, sim.accel, command_check.matched)
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
     data_warnings = list(command_check.warnings) + lag_warnings(
@@ -431,7 +433,8 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         rss0 = float(np.sum(current.residual ** 2))
         ctx = FitContext(scenario, effects, data.time_s, data.accel, data.command,
                          current.simulated, current.velocity, current.position, cache,
-                         refit={name: refit[name] for name in remaining if name in refit})
+                         refit={name: refit[name] for name in remaining if name in refit},
+                         program_shift_s=shift)
         fits = []
         for name in remaining:
             try:
@@ -469,7 +472,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
                     continue
             say(f"round {round_number}: trying {fit.name}")
             trial_effects = ctx.with_effect(fit.name, fit.parameters)
-            trial = replay(scenario, data.command, trial_effects)
+            trial = replay(scenario, data.command, trial_effects, program_shift_s=shift)
             rss1 = float(np.sum((data.accel - trial.accel) ** 2))
             entry.resimulated = True
             entry.test = f_test(rss0, rss1, fit.fitted_count, k,

@@ -517,7 +517,9 @@ def check_command(scenario, data):
                 + "; ".join(notes[:4]) + ("; ..." if len(notes) > 4 else "")
                 + ". J(s) per event is taken at the data's steps, labelled by the program's"
                 + ("" if len(extension) <= 1 else
-                   "; the replay's arm extension still changes at the scenario's times"))
+                   f"; the replay changes the arm extension at the program's times "
+                   f"{shift:+.4g} s, as the steps are"
+                   + (" (not at the steps off that shift)" if np.any(apart) else "")))
     else:
         check.events = _own_events(steps, motion.speed_per_volt, end_s)
         found = ", ".join(f"{s.jump_v:+.3g} V at {s.time_s:g} s" for s in steps[:6])

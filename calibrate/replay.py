@@ -106,7 +106,7 @@ def _plant_parameters(scenario, plant_fmu, quiet):
     return params
 
 
-def replay(scenario, command, effects=(), *, quiet=True, fine_signals=()):
+def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), program_shift_s=0.0):
     """Simulate the scenario's servo and plant driven by ``command``.
 
     Parameters
@@ -122,6 +122,12 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=()):
     fine_signals : sequence of str, optional
         Outputs of ``plant`` or ``servo`` (``"servo.motor_current"``) to record at every
         fine step as well.
+    program_shift_s : float, optional
+        Time of the data's steps after the program's [s]
+        (:attr:`~cmmvib.calibrate.program.CommandCheck.shift_s`): the motion program, which
+        sets the arm extension, is played that much later (earlier when negative), so that
+        each move is replayed at its own extension in a recording that starts within the
+        program.
 
     Returns
     -------
@@ -149,7 +155,8 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=()):
     master.add_slave(servo, fine_ns)
     master.add_slave(recorder, ctrl_ns)
     if pm.get("arm_extension"):
-        master.add_slave(MotionSlave(scenario.motion), ctrl_ns)
+        master.add_slave(MotionSlave(scenario.motion, time_shift_ns=round(program_shift_s * 1e9)),
+                         ctrl_ns)
         master.connect("motion.arm_extension", f"plant.{pm['arm_extension']}")
     master.connect(f"plant.{pm['motor_speed']}", f"servo.{sm['motor_speed']}")
     master.connect(f"servo.{sm['motor_torque']}", f"plant.{pm['motor_torque']}")

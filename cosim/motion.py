@@ -158,6 +158,10 @@ class MotionSlave(PythonSlave):
         What to play.
     name : str, optional
         Slave name, ``"motion"`` by default.
+    time_shift_ns : int, optional
+        Play the program this much later (earlier when negative): at time ``t`` the
+        outputs are the program's at ``t - time_shift_ns`` (a recording that starts within
+        the program, or whose moves came late, replayed at its own times).
     """
 
     OUTPUTS = (
@@ -168,7 +172,7 @@ class MotionSlave(PythonSlave):
         ("arm_extension", "1", "Arm extension of the current or last move"),
     )
 
-    def __init__(self, program, name="motion"):
+    def __init__(self, program, name="motion", time_shift_ns=0):
         super().__init__(name, [Variable(n, "output", unit=u, description=d) for n, u, d in self.OUTPUTS])
         self.program = program
         segments = program.segments()
@@ -185,7 +189,9 @@ class MotionSlave(PythonSlave):
             events += 1
             times.append(stop)
             rows.append((0.0, 0.0, float(index), float(events), move.arm_extension))
-        self._times = times  # a list: scalar comparisons on it are fast
+        shift = int(time_shift_ns)
+        # a list: scalar comparisons on it are fast
+        self._times = times[:1] + [time + shift for time in times[1:]]
         self._rows = np.array(rows, dtype=float)
         self._row, self._filled = 0, False
 

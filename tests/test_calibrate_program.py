@@ -310,6 +310,48 @@ def test_data_that_starts_within_the_program_is_paired_at_its_place(tmp_path, cu
     assert any("the data starts during a move" in w for w in check.warnings) is warns
 
 
+def test_a_recording_that_starts_within_the_program_is_replayed_at_its_moves_arm_extension(tmp_path):
+    """The +X move at extension 1, the -X move at 0; a recording cut from the program's run
+    at 4 s holds the -X move. The replay played the program from the data's start, so the
+    -X move (1.5 s in the data) was replayed at the +X move's extension: the model's
+    output there was off by 1.9 times the signal (computed here, unshifted). Now the
+    program is played at the data's times (the steps' shift, -4 s): off by what the cut
+    leaves of the +X stop's ringing only (the truth here is the model's own replay of the
+    whole program)."""
+    from cmmvib.calibrate.replay import replay
+    from support.measured_data import SCENARIO_TEXT
+
+    text = (SCENARIO_TEXT.format(PLANT="{}")
+            .replace("dwell: 2.5}", "dwell: 2.5, arm_extension: 1.0}", 1)
+            .replace("dwell: 2.5}", "dwell: 2.5, arm_extension: 0.0}", 1))
+    (tmp_path / "model.yaml").write_text(text)
+    scenario = load_scenario(tmp_path / "model.yaml")
+    assert [m.arm_extension for m in scenario.motion.moves] == [1.0, 0.0]
+    u, cut = command_profile(), 1600
+    truth = replay(scenario, u).accel[cut:]
+    result = calibrate(scenario, _data(tmp_path, u[cut:], truth), candidates=())
+    assert result.command_check.shift_s == pytest.approx(-4.0)
+    window = slice(600, 1400)  # the -X move's start and stop, 1.5-3.5 s in the data
+
+    def error(simulated):
+        return float(np.std(simulated[window] - truth[window]) / np.std(truth[window]))
+
+    assert error(replay(scenario, u[cut:]).accel) > 1.0
+    assert error(result.steps[0].simulated) < 0.1
+    assert any("arm extension at the program's times -4 s" in w for w in result.warnings)
+    # the candidates' own replays (friction's sensitivity and re-simulations) are at the
+    # data's times too: 8 N of friction is found as itself in the model's output with it,
+    # at the times just checked (the full program's run cut at 4 s is not that: the
+    # replay starts from rest, without the servo's hold against the friction, and 13.6 N
+    # are found at one extension throughout)
+    rubbing = replay(scenario, u[cut:], [("coulomb_friction", {"force": 8.0})],
+                     program_shift_s=-4.0).accel
+    fitted = calibrate(scenario, _data(tmp_path, u[cut:], rubbing, name="friction.csv"),
+                       candidates=("coulomb_friction",))
+    assert [e.name for e in fitted.effects] == ["coulomb_friction"]
+    assert fitted.effects[0].parameters["force"] == pytest.approx(8.0, rel=0.02)
+
+
 def test_an_inverted_command_that_starts_within_the_program_is_caught_by_the_accelerometer(
         tmp_path, monkeypatch):
     """The same cut at 4 s with the command logged inverted pairs with start(+X) and
