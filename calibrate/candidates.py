@@ -139,6 +139,9 @@ class FitContext:
     program_shift_s : float
         The data's steps after the program's [s]: every replay plays the motion program
         (the arm extension) that much later (:func:`~cmmvib.calibrate.replay.replay`).
+    lead_in : numpy.ndarray or None
+        The program's command before the data (:func:`~cmmvib.calibrate.program.lead_in`),
+        replayed before the data's own.
     """
 
     scenario: object
@@ -152,11 +155,15 @@ class FitContext:
     cache: dict = field(default_factory=dict, repr=False)
     refit: dict = field(default_factory=dict)
     program_shift_s: float = 0.0
+    lead_in: np.ndarray = None
 
     def replay(self, effects, command=None):
-        """The replay of ``command`` (the data's by default) through the model with ``effects``."""
-        return replay(self.scenario, self.command if command is None else command, effects,
-                      program_shift_s=self.program_shift_s)
+        """The replay of ``command`` through the model with ``effects``; by default the
+        data's, after the program's command before it (:attr:`lead_in`)."""
+        if command is None:
+            return replay(self.scenario, self.command, effects,
+                          program_shift_s=self.program_shift_s, lead_in=self.lead_in)
+        return replay(self.scenario, command, effects, program_shift_s=self.program_shift_s)
 
     def with_effect(self, name, parameters):
         """The model's effects with ``name`` set to ``parameters``: in place of the one

@@ -35,7 +35,7 @@ from cmmvib.calibrate.candidates import (CANDIDATES, MAX_DELAY_S, REFITTABLE, Fi
                                          standard_errors)
 from cmmvib.calibrate.diagnostics import LEVEL, diagnose, effective_samples
 from cmmvib.calibrate.effects import EFFECT_TYPES, plant_force_input
-from cmmvib.calibrate.program import check_command
+from cmmvib.calibrate.program import check_command, lead_in
 from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
@@ -393,9 +393,12 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     events = command_check.events
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
-    # the arm extension as the data's moves had it: the program at the data's times
+    # the arm extension as the data's moves had it: the program at the data's times; a
+    # recording that starts within the program is replayed from the move before it
     shift = command_check.shift_s if command_check.matched and command_check.shift_s else 0.0
-    sim = replay(scenario, data.command, effects, program_shift_s=shift)
+    lead = (lead_in(scenario.motion, -shift, scenario.controller_step_ns * 1e-9)
+            if shift < 0.0 else np.zeros(0))
+    sim = replay(scenario, data.command, effects, program_shift_s=shift, lead_in=lead)
     sign = check_accelerometer(data, sim.accel, command_check.matched)
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
     data_warnings = list(command_check.warnings) + lag_warnings(
@@ -434,7 +437,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         ctx = FitContext(scenario, effects, data.time_s, data.accel, data.command,
                          current.simulated, current.velocity, current.position, cache,
                          refit={name: refit[name] for name in remaining if name in refit},
-                         program_shift_s=shift)
+                         program_shift_s=shift, lead_in=lead)
         fits = []
         for name in remaining:
             try:
@@ -472,7 +475,8 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
                     continue
             say(f"round {round_number}: trying {fit.name}")
             trial_effects = ctx.with_effect(fit.name, fit.parameters)
-            trial = replay(scenario, data.command, trial_effects, program_shift_s=shift)
+            trial = replay(scenario, data.command, trial_effects, program_shift_s=shift,
+                           lead_in=lead)
             rss1 = float(np.sum((data.accel - trial.accel) ** 2))
             entry.resimulated = True
             entry.test = f_test(rss0, rss1, fit.fitted_count, k,

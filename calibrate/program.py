@@ -23,7 +23,7 @@ import numpy as np
 from cmmvib.cosim.errors import DataError
 
 __all__ = ["SCALE_TOLERANCE", "STEP_TIME_TOLERANCE_S", "STEP_THRESHOLD", "LEVEL_WINDOW_S", "ProgramStep", "CommandStep", "CommandCheck",
-           "program_steps", "command_steps", "check_command"]
+           "program_steps", "lead_in", "command_steps", "check_command"]
 
 #: A command whose steps are the program's times a factor outside
 #: ``[1 / SCALE_TOLERANCE, SCALE_TOLERANCE]`` is refused (units, or another program).
@@ -158,6 +158,32 @@ def program_steps(motion):
         if after != before:
             out.append(ProgramStep(time_ns / 1e9, before, after, tuple(by_time[time_ns])))
     return out
+
+
+def lead_in(motion, start_s, step_s):
+    """The program's reference command before a recording that starts at program time
+    ``start_s`` [s]: one value per controller sample, from the program's start up to
+    ``start_s`` (empty when that is the start).
+
+    Replayed first (:func:`~cmmvib.calibrate.replay.replay`'s ``lead_in``), it brings the
+    model to the recording's first sample in the state the machine was in: moving, or in a
+    dwell with what is left of the last stop's ringing and the servo's hold against
+    friction, which lasts through the next move too. Replayed from rest instead, 8 N of
+    friction came out as 13.8 N from a recording that starts in a dwell, 70.7 N from one
+    that starts in a move, and one that starts in the -X move was refused as an inverted
+    sensor (the replay's start pulse, which the data does not hold); from the start of the
+    move before the recording only, as 14.1 N from that one. The command before the
+    recording is the program's, not the machine's (a controller's corrections, a shaper
+    are not in it).
+    """
+    n = int(round(start_s / step_s))
+    if n <= 0:
+        return np.zeros(0)
+    t = np.arange(n) * step_s
+    command = np.zeros(n)
+    for p in program_steps(motion):  # the level from each step on
+        command[t >= p.time_s - 1e-9] = p.after_v
+    return command
 
 
 def _shortest_segment_s(motion):
@@ -480,11 +506,16 @@ def check_command(scenario, data):
                and len(steps) >= len(expected) - 1)  # (the data may end within the last window)
     check.matched = matched
     if abs(steps[0].before_v) > 0.5 * smallest * scale_guess:
+        during = (f"the measured command ('{column}') is {steps[0].before_v:+.3g} V from its "
+                  f"first sample to its first step: the data starts during a move")
         check.warnings.append(
-            f"the measured command ('{column}') is {steps[0].before_v:+.3g} V from its first "
-            f"sample to its first step: the data starts during a move, and the replay starts "
-            f"the machine from rest there, a start the data does not hold (its first "
-            f"{steps[0].time_s:g} s fit badly); cut the data to begin at rest")
+            during + (", and the replay plays the program's command from that move's start "
+                      "up to the data's first sample (lead_in): what the machine was sent "
+                      "before the data (a controller's corrections, a shaper) is not in it"
+                      if matched and shift < 0.0 else
+                      ", and the replay starts the machine from rest there, a start the data "
+                      f"does not hold (its first {steps[0].time_s:g} s fit badly); cut the "
+                      "data to begin at rest"))
     if matched:
         check.shift_s = shift
         apart = np.abs(shifts - shift) > STEP_TIME_TOLERANCE_S

@@ -106,7 +106,8 @@ def _plant_parameters(scenario, plant_fmu, quiet):
     return params
 
 
-def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), program_shift_s=0.0):
+def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), program_shift_s=0.0,
+           lead_in=None):
     """Simulate the scenario's servo and plant driven by ``command``.
 
     Parameters
@@ -125,9 +126,14 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), progra
     program_shift_s : float, optional
         Time of the data's steps after the program's [s]
         (:attr:`~cmmvib.calibrate.program.CommandCheck.shift_s`): the motion program, which
-        sets the arm extension, is played that much later (earlier when negative), so that
-        each move is replayed at its own extension in a recording that starts within the
-        program.
+        sets the arm extension, and the scenario's events are played that much later
+        (earlier when negative), so that each move is replayed at its own extension in a
+        recording that starts within the program.
+    lead_in : array_like, optional
+        Command played before ``command`` [V] (:func:`~cmmvib.calibrate.program.lead_in`:
+        the program's, from the start of the move before a recording that starts within
+        the program), so that the replay reaches ``command``'s first sample in the state
+        the machine was in; its outputs are not returned.
 
     Returns
     -------
@@ -138,9 +144,12 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), progra
     ScenarioError
         An effect cannot be inserted (e.g. the plant has no ``disturbance_force``).
     """
-    command = np.asarray(command, dtype=float)
+    lead = np.zeros(0) if lead_in is None else np.asarray(lead_in, dtype=float)
+    command = np.r_[lead, np.asarray(command, dtype=float)]
     samples = command.size
     ctrl_ns, fine_ns = scenario.controller_step_ns, scenario.fine_step_ns
+    # the program's (and its events') time at the replay's time t: t - shift_ns
+    shift_ns = round(program_shift_s * 1e9) + lead.size * ctrl_ns
     pm, sm = scenario.plant.mapping, scenario.servo.mapping
     plant_fmu = _fmu_path(scenario.plant, "CmmPlant")
     master = Master()
@@ -155,8 +164,7 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), progra
     master.add_slave(servo, fine_ns)
     master.add_slave(recorder, ctrl_ns)
     if pm.get("arm_extension"):
-        master.add_slave(MotionSlave(scenario.motion, time_shift_ns=round(program_shift_s * 1e9)),
-                         ctrl_ns)
+        master.add_slave(MotionSlave(scenario.motion, time_shift_ns=shift_ns), ctrl_ns)
         master.connect("motion.arm_extension", f"plant.{pm['arm_extension']}")
     master.connect(f"plant.{pm['motor_speed']}", f"servo.{sm['motor_speed']}")
     master.connect(f"servo.{sm['motor_torque']}", f"plant.{pm['motor_torque']}")
@@ -184,13 +192,14 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), progra
             master.connect(name, f"fine_recorder.{name.replace('.', '_')}")
     for event in scenario.events:  # the scenario's manipulations of plant and servo
         if event.slave in ("plant", "servo"):
-            master.add_event(Event(int(round(event.time_s * 1e9)), event.slave, event.variable,
-                                   event.action, event.value))
+            master.add_event(Event(int(round(event.time_s * 1e9)) + shift_ns, event.slave,
+                                   event.variable, event.action, event.value))
     master.run(0, samples * ctrl_ns)
-    data = recorder.data
-    fine = ({name: fine_recorder.data[:, i].copy() for i, name in enumerate(fine_names)}
-            if fine_names else {})
-    return ReplayResult(np.arange(samples) * (ctrl_ns * 1e-9), data[:, 0].copy(),
+    data = recorder.data[lead.size:]
+    per_sample = int(round(ctrl_ns / fine_ns))
+    fine = ({name: fine_recorder.data[lead.size * per_sample:, i].copy()
+             for i, name in enumerate(fine_names)} if fine_names else {})
+    return ReplayResult(np.arange(samples - lead.size) * (ctrl_ns * 1e-9), data[:, 0].copy(),
                         data[:, 1].copy(), data[:, 2].copy(), fine)
 
 

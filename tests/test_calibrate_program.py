@@ -314,10 +314,9 @@ def test_a_recording_that_starts_within_the_program_is_replayed_at_its_moves_arm
     """The +X move at extension 1, the -X move at 0; a recording cut from the program's run
     at 4 s holds the -X move. The replay played the program from the data's start, so the
     -X move (1.5 s in the data) was replayed at the +X move's extension: the model's
-    output there was off by 1.9 times the signal (computed here, unshifted). Now the
-    program is played at the data's times (the steps' shift, -4 s): off by what the cut
-    leaves of the +X stop's ringing only (the truth here is the model's own replay of the
-    whole program)."""
+    output there was off by 1.9 times the signal (computed here, unshifted, from rest).
+    Now the program is played at the data's times (the steps' shift, -4 s), after its own
+    command from its start (the lead-in): the model's run of the whole program, cut."""
     from cmmvib.calibrate.replay import replay
     from support.measured_data import SCENARIO_TEXT
 
@@ -337,19 +336,80 @@ def test_a_recording_that_starts_within_the_program_is_replayed_at_its_moves_arm
         return float(np.std(simulated[window] - truth[window]) / np.std(truth[window]))
 
     assert error(replay(scenario, u[cut:]).accel) > 1.0
-    assert error(result.steps[0].simulated) < 0.1
+    assert np.max(np.abs(result.steps[0].simulated - truth)) < 1e-9
     assert any("arm extension at the program's times -4 s" in w for w in result.warnings)
-    # the candidates' own replays (friction's sensitivity and re-simulations) are at the
-    # data's times too: 8 N of friction is found as itself in the model's output with it,
-    # at the times just checked (the full program's run cut at 4 s is not that: the
-    # replay starts from rest, without the servo's hold against the friction, and 13.6 N
-    # are found at one extension throughout)
-    rubbing = replay(scenario, u[cut:], [("coulomb_friction", {"force": 8.0})],
-                     program_shift_s=-4.0).accel
+    # the candidates' own replays (friction's sensitivity and re-simulations) are the same
+    # replay: 8 N of friction in the model's run of the whole program is found as itself
+    rubbing = replay(scenario, u, [("coulomb_friction", {"force": 8.0})]).accel[cut:]
     fitted = calibrate(scenario, _data(tmp_path, u[cut:], rubbing, name="friction.csv"),
                        candidates=("coulomb_friction",))
     assert [e.name for e in fitted.effects] == ["coulomb_friction"]
-    assert fitted.effects[0].parameters["force"] == pytest.approx(8.0, rel=0.02)
+    assert fitted.effects[0].parameters["force"] == pytest.approx(8.0, rel=1e-3)
+
+
+def test_the_lead_in_is_the_programs_reference_up_to_the_recordings_start(tmp_path):
+    """Against the motion slave's own ``reference_command`` of the runner, sampled."""
+    from cmmvib.calibrate.program import lead_in
+    from cmmvib.cosim.motion import MotionSlave
+
+    motion = load_scenario(write_scenario(tmp_path / "model.yaml")).motion
+    slave = MotionSlave(motion)
+    slave.setup(0, 10**10)
+    reference = []
+    for k in range(2800):
+        slave.calculate_outputs(k * 2_500_000)
+        reference.append(slave.values[0])
+    for start_s in (0.5, 4.0, 6.0, 7.0):
+        n = int(round(start_s / STEP_S))
+        np.testing.assert_array_equal(lead_in(motion, start_s, STEP_S), reference[:n])
+    assert lead_in(motion, 0.0, STEP_S).size == 0
+
+
+def test_a_replay_after_a_lead_in_is_the_whole_runs_tail(tmp_path):
+    """The accelerometer, the fine-step signals and the scenario's events (a force pushed
+    on at 6.5 s of the program) of a replay of the data from 4 s on, after the program's
+    command before it, are those of the replay of the whole program from 4 s on."""
+    from cmmvib.calibrate.replay import replay
+
+    path = write_scenario(tmp_path / "model.yaml")
+    path.write_text(path.read_text() + "events:\n  - {time: 6.5, variable: plant.disturbance_force, "
+                                       "action: override, value: 30.0}\n")
+    scenario = load_scenario(path)
+    u, cut = command_profile(), 1600
+    whole = replay(scenario, u, fine_signals=("servo.motor_current",))
+    tail = replay(scenario, u[cut:], program_shift_s=-4.0, lead_in=u[:cut],
+                  fine_signals=("servo.motor_current",))
+    pushed = replay(scenario, np.zeros(u.size - cut), program_shift_s=-4.0)  # (no lead-in)
+    assert np.max(np.abs(tail.accel - whole.accel[cut:])) < 1e-12
+    np.testing.assert_allclose(tail.time_s, whole.time_s[:u.size - cut])
+    per = int(round(scenario.controller_step_ns / scenario.fine_step_ns))
+    fine = whole.fine["servo.motor_current"][cut * per:]
+    assert np.max(np.abs(tail.fine["servo.motor_current"] - fine)) < 1e-12
+    # the push is at 2.5 s in the data (program 6.5 s), not at 6.5 s
+    k = int(round(2.5 / STEP_S))
+    assert np.ptp(pushed.accel[k - 40:k]) < 0.02 < np.ptp(pushed.accel[k:k + 40])
+
+
+@pytest.mark.parametrize("cut_s", [2.0, 4.0, 6.0])
+def test_a_recording_that_starts_within_the_program_starts_in_the_machines_state(tmp_path, cut_s):
+    """8 N of friction (the truth's tanh, not the effect's) in the program's run, cut at
+    2 s (in the +X move), 4 s (in the dwell) and 6 s (in the -X move). Replayed from rest at
+    the data's first sample, the model lacked the move under way, the last stop's ringing
+    and the servo's hold against the friction: 70.7 N and 13.8 N came out, and the 6 s
+    recording was refused as an inverted sensor (the replay's start pulse, which the data
+    does not hold). After the program's command from its start, the force is the truth's
+    within 3 standard errors, as from the whole run."""
+    t, u, y, _ = measure(friction_n=8.0)
+    cut = int(round(cut_s / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
+                       candidates=("coulomb_friction",))
+    assert [e.name for e in result.effects] == ["coulomb_friction"]
+    force, se = result.effects[0].parameters["force"], result.effects[0].standard_errors["force"]
+    assert abs(force - 8.0) < 3 * se and abs(force - 8.0) < 0.06 * 8.0
+    residual = result.steps[-1].residual
+    assert np.std(residual[:400]) < 1.3 * np.std(residual[-400:])  # the first second: noise
 
 
 def test_an_inverted_command_that_starts_within_the_program_is_caught_by_the_accelerometer(
