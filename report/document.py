@@ -83,17 +83,35 @@ def _motion(record):
     return [(e.get("label"), round(float(e.get("time_s", 0.0)), 9)) for e in events]
 
 
+def _describe_j(definition):
+    step = definition["sample_time_s"]
+    rate = f"{1.0 / step:g} Hz" if step else "unknown rate"
+    return f"{definition['samples']} samples at {rate}, metrics.baseline {definition['baseline']}"
+
+
 def _note_other_motion(runs, baseline_index):
     """A note on each run whose motion program is not the baseline's: its improvements
-    compare different moves (a folder can hold the logs of several scenarios)."""
+    compare different moves (a folder can hold the logs of several scenarios). A run whose
+    J(s) is another quantity than the baseline's (another window, sample rate or
+    ``metrics.baseline``) gets no improvement at all (``improvement_refused``), and a note."""
     baseline = runs[baseline_index]
     reference = _motion(baseline)
+    reference_j = baseline.j_definition()
     for record in runs:
-        if record is not baseline and _motion(record) != reference:
+        if record is baseline:
+            continue
+        if _motion(record) != reference:
             record.notes.append(
                 f"its motion program (scenario '{record.scenario_name}') is not the baseline's "
                 f"({baseline.label}, scenario '{baseline.scenario_name}'): its improvements "
                 "compare different moves")
+        own_j = record.j_definition()
+        if own_j is not None and reference_j is not None and own_j != reference_j:
+            record.improvement_refused = (
+                f"its J(s) is over {_describe_j(own_j)}, the baseline's ({baseline.label}) over "
+                f"{_describe_j(reference_j)}: not the same quantity, so no improvement is shown "
+                "(run both with the same timing.controller_step and metrics)")
+            record.notes.append(record.improvement_refused)
 
 
 def build_report(paths, baseline=None, title=None):

@@ -13,6 +13,8 @@ import pathlib
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log
@@ -59,6 +61,9 @@ class RunRecord:
         What the log lacks and what that leaves out of the report.
     timings : dict
         Seconds spent ``reading`` the log and computing its ``metrics``.
+    improvement_refused : str
+        Why this run's J(s) is not the baseline's quantity (another J(s) window, sample
+        time or ``metrics.baseline``), so that no improvement is shown; "" when it is.
     """
 
     path: pathlib.Path
@@ -78,6 +83,7 @@ class RunRecord:
     move_coverage: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    improvement_refused: str = ""
 
     @property
     def run_metadata(self):
@@ -145,6 +151,22 @@ class RunRecord:
         number, _ = self.headline_cycle()
         events = self.cycles()[number - 1] if number else {}
         return {label: (events[label].j if label in events else None) for label in EVENT_LABELS}
+
+    def j_definition(self):
+        """What this run's J(s) is: ``{"samples": n, "sample_time_s": s, "baseline": mode}``.
+
+        J(s) sums y² over ``samples`` controller samples: two runs' J(s) are the same
+        quantity only when the window, the sample time (the measurement's, from the log)
+        and what is subtracted from y agree. None without metrics.
+        """
+        if self.metrics is None:
+            return None
+        t, _ = self.log.signal(MEASUREMENT)
+        step = float(np.median(np.diff(t))) if len(t) > 1 else None
+        settings = self.run_metadata.get("metrics", {})
+        return {"samples": int(settings.get("samples", 256)),
+                "sample_time_s": None if step is None else round(step, 9),
+                "baseline": str(settings.get("baseline", "initial_rest"))}
 
     def seed(self):
         """The plant's noise seed of the run (None if the log does not say)."""

@@ -101,7 +101,7 @@ def j_table(records, baseline_index):
         j = r.j_last_by_label()
         row = [Cell(r.label)]
         for label in EVENT_LABELS:
-            imp = improvement_percent(reference[label], j[label])
+            imp = None if r.improvement_refused else improvement_percent(reference[label], j[label])
             row.append(Cell(_fmt(j[label]), j[label], "j", label, r.label))
             row.append(Cell(_DASH if imp is None else f"{imp:+.1f}", imp, "improvement", label, r.label))
         table.rows.append(row)
