@@ -78,9 +78,17 @@ def _version():
 
 
 def _motion(record):
-    """The motion program a run followed: its events' labels and times [s]."""
+    """The motion program a run followed: each event's label, time [s], kind, direction,
+    commanded speed [m/s] and move duration [s] (a move at another speed is another move,
+    whatever its times)."""
     events = record.log.metadata.get("cmmvib.run", {}).get("motion_events", [])
-    return [(e.get("label"), round(float(e.get("time_s", 0.0)), 9)) for e in events]
+
+    def number(value):
+        return None if value is None else round(float(value), 9)
+
+    return [(e.get("label"), number(e.get("time_s", 0.0)), e.get("kind"), e.get("direction"),
+             number(e.get("commanded_speed_m_per_s")), number(e.get("duration_s")))
+            for e in events]
 
 
 def _describe_j(definition):

@@ -48,3 +48,15 @@ def test_the_same_j_definition_keeps_the_improvement(baseline):
     assert report.runs[1].improvement_refused == ""
     assert not any("J(s) is over" in n for n in report.runs[1].notes)
 
+
+def test_moves_at_another_speed_are_another_motion_program(baseline):
+    # Half the commanded speed at the same times: the uncontrolled run showed +75 %
+    # "improvement" in every column against the uncontrolled baseline, without a word.
+    folder, none_log = baseline
+    slow = run_short(folder / "slow", "  - {name: slow, type: none}\n",
+                     SHORT.replace("command: 2.0", "command: 1.0")).cases[0].log_path
+    report = build_report([none_log, slow])
+    assert any("its motion program (scenario 'short') is not the baseline's" in n
+               for n in report.runs[1].notes), report.runs[1].notes
+    same = run_short(folder / "same_moves", "  - {name: other, type: none}\n").cases[0].log_path
+    assert not any("motion program" in n for n in build_report([none_log, same]).runs[1].notes)
