@@ -83,7 +83,8 @@ def compare(scenarios, out_dir, case_names, overrides, output, output_format, ba
     from cmmvib.cli.run import _progress_factory
 
     output, output_format = _output_and_format(output, output_format)  # (before running)
-    outcome = run_for_compare(scenarios, out_dir, case_names, overrides, _progress_factory())
+    outcome = run_for_compare(scenarios, out_dir, case_names, overrides, _progress_factory(),
+                              baseline=baseline)
     for result in outcome.results:
         click.echo(f"{result.scenario.name}: {len(result.cases)} case(s), table {result.table_json}")
     if outcome.log_paths:

@@ -15,6 +15,7 @@ from cmmvib.cosim.errors import CmmvibError, ScenarioError
 from cmmvib.cosim.runner import (ScenarioResult, check_cases, remove_earlier_tables, run_case,
                                  write_j_table, write_j_table_after_failure)
 from cmmvib.cosim.scenario import load_scenario, scenario_folder
+from cmmvib.report.runs import RunRecord, _assign_labels, choose_baseline
 
 __all__ = ["CompareResult", "run_for_compare"]
 
@@ -28,7 +29,8 @@ class CompareResult:
     error: CmmvibError | None = None
 
 
-def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progress_factory=None):
+def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progress_factory=None,
+                    baseline=None):
     """Run every scenario's cases (or only those named) and collect the logs.
 
     Parameters
@@ -43,6 +45,9 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
         ``key.path=value`` applied to every scenario.
     progress_factory : callable, optional
         As for :func:`cmmvib.cosim.runner.run_scenario`.
+    baseline : str, optional
+        The report's ``--baseline``: checked against the planned runs (labels, case names,
+        log files) before anything runs.
 
     Returns
     -------
@@ -52,6 +57,8 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
     ------
     ScenarioError
         A scenario is invalid, or has none of ``case_names`` (before anything runs).
+    DataError
+        ``baseline`` names none of the planned runs (before anything runs).
     """
     scenarios = [load_scenario(path, overrides) for path in scenario_paths]
     plans, used = [], {}
@@ -69,6 +76,12 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
     for scenario, cases, _ in plans:  # what run refuses, refused before anything runs
         scenario.check_events_act()
         check_cases(scenario, cases)
+    if baseline is not None:  # a typo found after every run would lose the report
+        planned = [RunRecord(folder / f"{case.name}.mcap", None, scenario_name=scenario.name,
+                             case_name=case.name)
+                   for scenario, cases, folder in plans for case in cases]
+        _assign_labels(planned)
+        choose_baseline(planned, baseline)
     for _, _, folder in plans:  # no earlier run's table passes for this comparison's
         remove_earlier_tables(folder)
     outcome = CompareResult()

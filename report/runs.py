@@ -421,9 +421,10 @@ def choose_baseline(records, baseline=None):
             if key(record) == baseline:
                 return i
     given = pathlib.Path(baseline)
-    if given.exists():  # the same file, however the path is spelt (./, absolute, ..)
-        for i, record in enumerate(records):
-            if record.path.exists() and record.path.samefile(given):
-                return i
+    for i, record in enumerate(records):  # the same file, however the path is spelt (./, absolute, ..)
+        if given.resolve() == record.path.resolve():
+            return i
+        if given.exists() and record.path.exists() and record.path.samefile(given):
+            return i
     raise DataError(f"--baseline '{baseline}' matches no run; the runs are: "
                     + ", ".join(r.label for r in records))

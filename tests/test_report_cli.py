@@ -233,3 +233,20 @@ def test_the_note_names_the_runs_measured_without_a_baseline():
     assert signal_text([Run("a", True), Run("b", True)]) == "y = A/D accelerometer minus its mean over the initial rest"
     mixed = signal_text([Run("a", True), Run("raw", False)])
     assert "or as measured in runs with metrics.baseline: none (raw)" in mixed
+
+
+def test_compare_refuses_an_unknown_baseline_before_running(tmp_path):
+    # A typo in --baseline was found only after every scenario had run: exit 2, no report.
+    first = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n" + ZV)
+    runs = tmp_path / "runs"
+    done = CliRunner().invoke(cli, ["compare", str(first), "--out", str(runs), "--baseline", "nnone",
+                                    "-o", str(tmp_path / "c.html")])
+    assert done.exit_code == 2, done.output
+    assert "cmmvib: error: --baseline 'nnone' matches no run; the runs are: none, zv" in done.output
+    assert not runs.exists() and not (tmp_path / "c.html").exists()
+    # the log a run will write names its run before it exists, however spelt
+    done = CliRunner().invoke(cli, ["compare", str(first), "--out", str(runs), "--case", "zv",
+                                    "--baseline", str(runs / "x" / ".." / "short" / "zv.mcap"),
+                                    "-o", str(tmp_path / "c.html")])
+    assert done.exit_code == 0, done.output
+    assert "report of 1 run(s), baseline zv" in done.output
