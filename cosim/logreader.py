@@ -98,6 +98,30 @@ def decode_cdr_block(payload, fields):
     return out
 
 
+def _decode_channel(channel, schema, blocks):
+    """``(time_ns, {name: values})`` of one channel of cmmvib signal blocks
+    (CDR with a ``ros2msg`` schema of arrays, or JSON with a JSON schema); a channel of
+    anything else raises ValueError, KeyError or struct.error."""
+    if channel.message_encoding == "cdr":
+        fields = _field_names(schema.data.decode())
+        if not fields or any(not kind.endswith("[]") for kind, _ in fields):
+            raise ValueError("its schema is not a list of int64[]/float64[] arrays")
+        decoded = [decode_cdr_block(b, fields) for b in blocks]
+        names = [n for _, n in fields if n != "time_ns"]
+    elif channel.message_encoding == "json":
+        decoded = [json.loads(b) for b in blocks]
+        names = [n for n in json.loads(schema.data)["properties"] if n != "time_ns"]
+    else:
+        raise ValueError("cmmvib writes only 'cdr' and 'json' channels")
+    times = (np.concatenate([np.asarray(d["time_ns"], dtype=np.int64) for d in decoded])
+             if decoded else np.zeros(0, dtype=np.int64))
+    values = {name: (np.concatenate([np.asarray(d[name], dtype=float) for d in decoded])
+                     if decoded else np.zeros(0)) for name in names}
+    if any(len(v) != len(times) for v in values.values()):
+        raise ValueError("its blocks hold arrays of other lengths than their time_ns")
+    return times, values
+
+
 def read_log(path):
     """Read an MCAP log written by a run.
 
@@ -113,7 +137,9 @@ def read_log(path):
     Raises
     ------
     DataError
-        The file is missing or is not an MCAP file at all.
+        The file is missing or is not an MCAP file at all, or a channel does not hold
+        cmmvib signal blocks (an MCAP file of another tool; the error's ``channel`` is its
+        topic).
     """
     path = pathlib.Path(path)
     if not path.is_file():
@@ -149,23 +175,21 @@ def read_log(path):
         slave = channel.topic.lstrip("/")
         blocks = parts.get(channel_id, [])
         result.message_counts[channel.topic] = len(blocks)
-        if channel.message_encoding == "cdr":
-            fields = _field_names(schema.data.decode())
-            decoded = [decode_cdr_block(b, fields) for b in blocks]
-            names = [n for _, n in fields if n != "time_ns"]
-        else:
-            decoded = [json.loads(b) for b in blocks]
-            names = [n for n in json.loads(schema.data)["properties"] if n != "time_ns"]
-        times = (np.concatenate([np.asarray(d["time_ns"], dtype=np.int64) for d in decoded])
-                 if decoded else np.zeros(0, dtype=np.int64))
+        try:
+            times, values = _decode_channel(channel, schema, blocks)
+        except (ValueError, KeyError, TypeError, IndexError, AttributeError, struct.error) as exc:
+            error = DataError(
+                f"channel '{channel.topic}' (message encoding '{channel.message_encoding}', schema "
+                f"'{schema.name}') does not hold cmmvib signal blocks ({type(exc).__name__}: {exc}): "
+                "give a log written by cmmvib run", file=path)
+            error.channel = channel.topic  # (an MCAP file, but not a cmmvib log)
+            raise error from None
         result.times_ns[slave] = times
         time_s = times * 1e-9
         units = json.loads(channel.metadata.get("units", "{}"))
         descriptions = json.loads(channel.metadata.get("descriptions", "{}"))
-        for name in names:
-            values = (np.concatenate([np.asarray(d[name], dtype=float) for d in decoded])
-                      if decoded else np.zeros(0))
-            result.signals[f"{slave}.{name}"] = (time_s, values)
+        for name, signal in values.items():
+            result.signals[f"{slave}.{name}"] = (time_s, signal)
             result.units[f"{slave}.{name}"] = units.get(name, "")
             result.descriptions[f"{slave}.{name}"] = descriptions.get(name, "")
     return result

@@ -301,9 +301,9 @@ def load_run(path):
                         "report; run it again", file=path)
     try:
         log = read_log(path)
-    except DataError:
-        if not path.is_file():
-            raise
+    except DataError as exc:
+        if not path.is_file() or getattr(exc, "channel", None) is not None:
+            raise  # (missing, or an MCAP file whose channel the reader names)
         raise DataError(f"cannot be reported: not an MCAP log, or cut before its first channel "
                         f"({path.stat().st_size} bytes)", file=path) from None
     read_s = time.perf_counter() - start

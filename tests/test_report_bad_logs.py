@@ -153,3 +153,37 @@ def test_a_run_cut_in_its_second_cycle_shows_its_first_complete_cycle(tmp_path):
         assert j[("bad", label, None)] == event.j  # all four from cycle 1
     assert j[("bad", "start(+X)", None)] != cycles[1]["start(+X)"].j
     assert any("shows cycle 1, the last one complete" in n for n in record.notes)
+
+
+def _foreign_log(path, schema, channel):
+    """An MCAP file another tool wrote: one channel and one message, no cmmvib metadata."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        schema_id = writer.register_schema(schema[0], schema[1], schema[2])
+        channel_id = writer.register_channel(channel[0], channel[1], schema_id)
+        writer.add_message(channel_id, 1000, channel[2], 1000)
+        writer.finish()
+    return path
+
+
+@pytest.mark.parametrize("schema, channel", [
+    (("std_msgs/msg/String", "ros2msg", b"string data"),  # a ROS 2 bag
+     ("/chatter", "cdr", b"\x00\x01\x00\x00\x06\x00\x00\x00hello\x00")),
+    (("Foo", "jsonschema", b'{"type": "object"}'), ("/foo", "json", b'{"a": 1}')),
+    (("Foo", "jsonschema", b'{"type": "object", "properties": {"a": {"type": "number"}}}'),
+     ("/foo", "json", b'{"a": 1}')),  # no time_ns
+    (("foo.Bar", "protobuf", b"\x0a\x00"), ("/bar", "protobuf", b"\x08\x01")),
+])
+def test_an_mcap_file_of_another_tool_is_a_clear_error(tmp_path, schema, channel):
+    # Each was a traceback (ValueError, KeyError, JSONDecodeError) from the log reader.
+    path = _foreign_log(tmp_path / "foreign.mcap", schema, channel)
+    done = CliRunner().invoke(cli, ["report", str(path), "-o", str(tmp_path / "x.html")])
+    assert done.exit_code == 2, done.output
+    assert done.output.startswith(f"cmmvib: error: {path}: channel '{channel[0]}' (message encoding "
+                                  f"'{channel[1]}', schema '{schema[0]}') does not hold cmmvib signal "
+                                  "blocks"), done.output
+    assert "give a log written by cmmvib run" in done.output
+    assert not (tmp_path / "x.html").exists()
