@@ -5,6 +5,7 @@ links relative to the Markdown file, so the folder can be moved as a whole.
 """
 
 import pathlib
+from urllib.parse import quote
 
 __all__ = ["figure_folder", "render_markdown", "write_markdown"]
 
@@ -19,6 +20,10 @@ def _cell(text):
     return text.replace("|", "\\|").replace("\n", " ")
 
 
+def _alt(text):
+    return text.replace("\\", "\\\\").replace("[", "\\[").replace("]", "\\]").replace("\n", " ")
+
+
 def _table(table):
     lines = [f"### {table.title}", "", "| " + " | ".join(_cell(h) for h in table.header) + " |",
              "|" + "---|" + "---:|" * (len(table.header) - 1)]
@@ -30,7 +35,8 @@ def _table(table):
 
 
 def render_markdown(report, folder_name):
-    """The Markdown text of ``report``; images are linked as ``folder_name/<id>.png``."""
+    """The Markdown text of ``report``; images are linked as ``folder_name/<id>.png``
+    (percent-encoded, so that a folder name with spaces or parentheses still links)."""
     lines = [f"# {report.title}", "",
              f"Made by {report.generated} from {len(report.runs)} MCAP log(s); baseline (without "
              f"control): {report.baseline.label}. Definitions: docs/report.md and docs/metrics.md.", ""]
@@ -44,7 +50,8 @@ def render_markdown(report, folder_name):
         lines += [f"## {section.title}", ""]
         lines += [f"- {n}" for n in section.notes] + ([""] if section.notes else [])
         for figure in section.figures:
-            lines += [f"![{figure.title}]({folder_name}/{figure.id}.png)", "",
+            # (percent-encoded: a space or parenthesis in the folder's name ends a link)
+            lines += [f"![{_alt(figure.title)}]({quote(folder_name)}/{quote(figure.id)}.png)", "",
                       f"*{figure.title}.* {figure.caption}", ""]
     return "\n".join(lines)
 

@@ -250,3 +250,20 @@ def test_compare_refuses_an_unknown_baseline_before_running(tmp_path):
                                     "-o", str(tmp_path / "c.html")])
     assert done.exit_code == 0, done.output
     assert "report of 1 run(s), baseline zv" in done.output
+
+
+def test_markdown_image_links_work_in_a_folder_name_with_spaces(runs, tmp_path):
+    # 'my report (v2).md' linked its PNGs as '](my report (v2)_files/...png)': a space ends a
+    # Markdown link destination, so no renderer showed a single figure.
+    import re
+    from urllib.parse import unquote
+
+    folder, result = runs
+    out = tmp_path / "my report (v2).md"
+    done = CliRunner().invoke(cli, ["report", str(result.cases[1].log_path), "-o", str(out)])
+    assert done.exit_code == 0, done.output
+    links = re.findall(r"^!\[[^\]]*\]\(([^)]*)\)$", out.read_text(), flags=re.MULTILINE)
+    assert len(links) == 3
+    for link in links:
+        assert not re.search(r"[\s()<>]", link), link
+        assert (tmp_path / unquote(link)).is_file(), link
