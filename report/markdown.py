@@ -5,6 +5,7 @@ links relative to the Markdown file, so the folder can be moved as a whole.
 """
 
 import pathlib
+import re
 from urllib.parse import quote
 
 __all__ = ["figure_folder", "render_markdown", "write_markdown"]
@@ -56,11 +57,24 @@ def render_markdown(report, folder_name):
     return "\n".join(lines)
 
 
+#: The PNGs a report writes into its folder (``<kind>-<number>.png``).
+_FIGURE_FILE = re.compile(r"(vibration|spectrum|sweep|timeline|prediction)-[0-9]+\.png")
+
+
 def write_markdown(report, path):
-    """Write ``path`` and the PNGs of its figures; return ``path``."""
+    """Write ``path`` and the PNGs of its figures; return ``path``.
+
+    The folder loses the figures of an earlier report that this one does not have (a
+    report of fewer runs written over one of more), so that it holds only this report's;
+    other files in it stay.
+    """
     path = pathlib.Path(path)
     folder = figure_folder(path)
     folder.mkdir(parents=True, exist_ok=True)
+    wanted = {f"{figure.id}.png" for figure in report.figures}
+    for old in folder.iterdir():
+        if old.name not in wanted and _FIGURE_FILE.fullmatch(old.name) and old.is_file():
+            old.unlink()
     for figure in report.figures:
         (folder / f"{figure.id}.png").write_bytes(figure.png)
     path.write_text(render_markdown(report, folder.name), encoding="utf-8")

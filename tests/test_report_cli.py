@@ -267,3 +267,20 @@ def test_markdown_image_links_work_in_a_folder_name_with_spaces(runs, tmp_path):
     for link in links:
         assert not re.search(r"[\s()<>]", link), link
         assert (tmp_path / unquote(link)).is_file(), link
+
+
+def test_markdown_over_an_earlier_report_keeps_only_its_own_figures(runs, tmp_path):
+    # A report of one run written over one of two left the other run's timeline-2.png in
+    # report_files/: the folder, archived or sent, held a figure of another report.
+    folder, result = runs
+    out = tmp_path / "report.md"
+    figures = tmp_path / "report_files"
+    logs = [str(c.log_path) for c in result.cases]
+    assert CliRunner().invoke(cli, ["report", *logs, "-o", str(out)]).exit_code == 0
+    assert "timeline-2.png" in {p.name for p in figures.iterdir()}
+    (figures / "my_notes.txt").write_text("mine")
+    (figures / "photo.png").write_bytes(b"")
+    done = CliRunner().invoke(cli, ["report", logs[1], "-o", str(out)])
+    assert done.exit_code == 0, done.output
+    assert sorted(p.name for p in figures.iterdir()) == [
+        "my_notes.txt", "photo.png", "spectrum-1.png", "timeline-1.png", "vibration-1.png"]
