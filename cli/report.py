@@ -1,11 +1,13 @@
 """``cmmvib report`` and ``cmmvib compare``: one page of tables and figures from runs."""
 
+import os
 import pathlib
 
 import click
 
 from cmmvib.report.compare import run_for_compare
 from cmmvib.report.document import FORMATS, build_report, write_report
+from cmmvib.report.markdown import figure_folder
 
 __all__ = ["report", "compare"]
 
@@ -19,7 +21,9 @@ def _output_and_format(output, output_format):
     file's suffix; a suffix that says another format, or none known, is a usage error."""
     if output is None:
         output_format = output_format or "html"
-        return ("report.md" if output_format == "md" else "report.html"), output_format
+        output = "report.md" if output_format == "md" else "report.html"
+        _check_writable(output, output_format)
+        return output, output_format
     suffix = pathlib.Path(output).suffix.lower()
     implied = next((name for name, known in SUFFIXES.items() if suffix in known), None)
     if output_format is None and implied is None:
@@ -30,7 +34,30 @@ def _output_and_format(output, output_format):
         raise click.BadParameter(
             f"'{output}' is a {implied} name but --format is {output_format}",
             param_hint="'-o' / '--output'")
-    return output, output_format or implied
+    output_format = output_format or implied
+    _check_writable(output, output_format)
+    return output, output_format
+
+
+def _check_writable(output, output_format):
+    """Refuse, before any log is read or scenario run, a report file that cannot be
+    written: a file where a folder on its path must be, a folder that cannot be written, or
+    (Markdown) a file where its figure folder goes."""
+    path = pathlib.Path(output)
+    for parent in path.parents:  # the nearest that exists: the folders below it are made
+        if parent.exists():
+            if not parent.is_dir():
+                raise click.BadParameter(f"'{output}': '{parent}' is a file, not a folder",
+                                         param_hint="'-o' / '--output'")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise click.BadParameter(f"'{output}': the folder '{parent}' cannot be written",
+                                         param_hint="'-o' / '--output'")
+            break
+    if output_format == "md":
+        folder = figure_folder(path)
+        if folder.exists() and not folder.is_dir():
+            raise click.BadParameter(f"'{output}': its figures go to the folder '{folder}', which is "
+                                     "a file", param_hint="'-o' / '--output'")
 
 
 def _write(paths, baseline, output, output_format):

@@ -284,3 +284,24 @@ def test_markdown_over_an_earlier_report_keeps_only_its_own_figures(runs, tmp_pa
     assert done.exit_code == 0, done.output
     assert sorted(p.name for p in figures.iterdir()) == [
         "my_notes.txt", "photo.png", "spectrum-1.png", "timeline-1.png", "vibration-1.png"]
+
+
+def test_a_report_file_that_cannot_be_written_is_refused_before_running(runs, tmp_path):
+    # 'cmmvib compare ... -o afile/x.html' ran every scenario, then failed with "cannot
+    # write the report: File exists": the report was lost and the message was wrong.
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "page_files").write_text("")
+    scenario = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    runs_folder = tmp_path / "runs"
+    for output, said in ((tmp_path / "afile" / "x.html", f"'{tmp_path / 'afile'}' is a file, not a folder"),
+                         (tmp_path / "afile" / "sub" / "x.md", f"'{tmp_path / 'afile'}' is a file, not a folder"),
+                         (tmp_path / "page.md", f"its figures go to the folder '{tmp_path / 'page_files'}', "
+                                                "which is a file")):
+        done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(runs_folder), "-o", str(output)])
+        assert done.exit_code == 2 and said in done.output, done.output
+        assert not runs_folder.exists()
+        done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o", str(output)])
+        assert done.exit_code == 2 and said in done.output, done.output
+    done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o",
+                                    str(tmp_path / "new" / "deeper" / "x.html")])
+    assert done.exit_code == 0, done.output  # missing folders are made
