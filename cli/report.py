@@ -115,6 +115,14 @@ def compare(scenarios, out_dir, case_names, overrides, output, output_format, ba
     for result in outcome.results:
         click.echo(f"{result.scenario.name}: {len(result.cases)} case(s), table {result.table_json}")
     if outcome.log_paths:
+        if outcome.baseline_log is not None:  # (named by its log: labels of fewer runs differ)
+            written = {pathlib.Path(p).resolve() for p in outcome.log_paths}
+            if outcome.baseline_log.resolve() in written:
+                baseline = str(outcome.baseline_log)
+            else:  # the comparison stopped before the baseline ran
+                click.echo(f"note: the baseline '{baseline}' did not run (the comparison stopped "
+                           "before it): the report compares against the default baseline", err=True)
+                baseline = None
         _write(outcome.log_paths, baseline, output, output_format)
     if outcome.error is not None:
         raise outcome.error

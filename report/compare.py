@@ -27,6 +27,8 @@ class CompareResult:
     log_paths: list = field(default_factory=list)
     results: list = field(default_factory=list)
     error: CmmvibError | None = None
+    #: The log of the run that ``baseline`` names (None without a baseline).
+    baseline_log: pathlib.Path | None = None
 
 
 def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progress_factory=None,
@@ -52,6 +54,7 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
     Returns
     -------
     CompareResult
+        With ``baseline_log``, the log of the run ``baseline`` names.
 
     Raises
     ------
@@ -76,15 +79,16 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
     for scenario, cases, _ in plans:  # what run refuses, refused before anything runs
         scenario.check_events_act()
         check_cases(scenario, cases)
+    baseline_log = None
     if baseline is not None:  # a typo found after every run would lose the report
         planned = [RunRecord(folder / f"{case.name}.mcap", None, scenario_name=scenario.name,
                              case_name=case.name)
                    for scenario, cases, folder in plans for case in cases]
         _assign_labels(planned)
-        choose_baseline(planned, baseline)
+        baseline_log = planned[choose_baseline(planned, baseline)].path
     for _, _, folder in plans:  # no earlier run's table passes for this comparison's
         remove_earlier_tables(folder)
-    outcome = CompareResult()
+    outcome = CompareResult(baseline_log=baseline_log)
     for scenario, cases, folder in plans:
         result = ScenarioResult(scenario)
         for case in cases:

@@ -305,3 +305,18 @@ def test_a_report_file_that_cannot_be_written_is_refused_before_running(runs, tm
     done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o",
                                     str(tmp_path / "new" / "deeper" / "x.html")])
     assert done.exit_code == 0, done.output  # missing folders are made
+
+
+def test_compare_stopped_before_its_baseline_still_reports_and_exits_4(tmp_path):
+    # The first scenario's run failed, the --baseline named a later run: the comparison
+    # ended with "--baseline 'none' matches no run" (exit 2), the failure and the report lost.
+    bad = write_scenario(tmp_path / "b", "  - {name: bad, type: test_report_fails, parameters: {at: 1.0}}\n",
+                         SHORT.replace("name: short", "name: broken"))
+    ok = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    out = tmp_path / "c.html"
+    done = CliRunner().invoke(cli, ["compare", str(bad), str(ok), "--out", str(tmp_path / "runs"),
+                                    "-o", str(out), "--baseline", "none"])
+    assert done.exit_code == 4, done.output
+    assert "slave(s) controller failed at t = 1.000000 s" in done.output
+    assert "note: the baseline 'none' did not run (the comparison stopped before it)" in done.output
+    assert "report of 1 run(s), baseline bad" in done.output and "The run failed" in out.read_text()
