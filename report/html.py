@@ -37,7 +37,8 @@ def _table(table, baseline_label):
     out += [f"<th>{escape(h)}</th>" for h in table.header]
     out.append("</tr></thead><tbody>")
     for row in table.rows:
-        is_baseline = row and row[0].text.split(" (")[0] == baseline_label
+        # (the runs table names the baseline "<label> (baseline)"; a label may hold " (")
+        is_baseline = bool(row) and row[0].text in (baseline_label, f"{baseline_label} (baseline)")
         out.append('<tr class="baseline">' if is_baseline else "<tr>")
         for k, cell in enumerate(row):
             if k == 0:

@@ -203,3 +203,17 @@ def test_every_axis_carries_a_unit(three):
         assert unit.match(axes[-1][0]), axes  # the bottom (or only) row names time or frequency
         assert all(unit.match(y) for x, y in axes if y), axes
         assert any(y for _, y in axes), axes
+
+
+def test_the_shaded_rows_are_the_baselines_when_a_label_holds_a_parenthesis(tmp_path):
+    # Rows were matched on the label up to its first " (": with the baseline 'zv (15 Hz)' no
+    # row was shaded; with the baseline 'zv', the rows of 'zv (15 Hz)' were shaded as well.
+    result = run_short(tmp_path, "  - {name: 'zv (15 Hz)', type: zv, parameters: {frequency_hz: 15.0, "
+                                 "damping_ratio: 0.015}}\n"
+                                 "  - {name: zv, type: zv, parameters: {frequency_hz: 20.0, damping_ratio: 0.015}}\n")
+    for baseline in ("zv (15 Hz)", "zv"):
+        report = build_report([c.log_path for c in result.cases], baseline=baseline)
+        text = write_report(report, tmp_path / "r.html").read_text()
+        shaded = re.findall(r'<tr class="baseline">\s*<th>([^<]*)</th>', text)
+        assert shaded and set(shaded) <= {baseline, f"{baseline} (baseline)"}, shaded
+        assert len(shaded) == len(report.tables)  # one row per table (one cycle)
