@@ -407,7 +407,8 @@ def choose_baseline(records, baseline=None):
     Raises
     ------
     DataError
-        ``baseline`` matches no run (the message lists the labels).
+        ``baseline`` matches no run (the message lists the labels), or several (two case
+        names ``none`` of two scenarios).
     """
     if baseline is None:
         for key in ("case_type", "case_name"):
@@ -417,9 +418,13 @@ def choose_baseline(records, baseline=None):
         return 0
     for key in (lambda r: r.label, lambda r: r.case_name, lambda r: r.path.name,
                 lambda r: r.path.stem, lambda r: str(r.path)):
-        for i, record in enumerate(records):
-            if key(record) == baseline:
-                return i
+        matches = [i for i, record in enumerate(records) if key(record) == baseline]
+        if len(matches) == 1:
+            return matches[0]
+        if matches:
+            raise DataError(f"--baseline '{baseline}' matches several runs ("
+                            + ", ".join(records[i].label for i in matches)
+                            + "); name one by its label")
     given = pathlib.Path(baseline)
     for i, record in enumerate(records):  # the same file, however the path is spelt (./, absolute, ..)
         if given.resolve() == record.path.resolve():

@@ -320,3 +320,19 @@ def test_compare_stopped_before_its_baseline_still_reports_and_exits_4(tmp_path)
     assert "slave(s) controller failed at t = 1.000000 s" in done.output
     assert "note: the baseline 'none' did not run (the comparison stopped before it)" in done.output
     assert "report of 1 run(s), baseline bad" in done.output and "The run failed" in out.read_text()
+
+
+def test_a_baseline_that_matches_several_runs_is_refused(runs, tmp_path):
+    # Two folders' 'none' runs: '--baseline none' took the first one, silently.
+    folder, result = runs
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(result.cases[0].log_path, other / "none.mcap")
+    logs = [str(result.cases[0].log_path), str(other / "none.mcap")]
+    for baseline in ("none", "none.mcap"):
+        done = CliRunner().invoke(cli, ["report", *logs, "--baseline", baseline, "-o", str(tmp_path / "x.html")])
+        assert done.exit_code == 2, done.output
+        assert (f"--baseline '{baseline}' matches several runs (out/none, other/none); name one by its "
+                "label") in done.output
+    done = CliRunner().invoke(cli, ["report", *logs, "--baseline", "other/none", "-o", str(tmp_path / "x.html")])
+    assert done.exit_code == 0 and "baseline other/none" in done.output, done.output
