@@ -130,6 +130,12 @@ def _samples(records):
     return "/".join(str(v) for v in sorted(values))
 
 
+def _speed_fractions(records):
+    """The runs' ``metrics.speed_fraction`` in % (``90/95`` when they differ)."""
+    values = {100.0 * float(r.run_metadata.get("metrics", {}).get("speed_fraction", 0.95)) for r in records}
+    return "/".join(f"{v:g}" for v in sorted(values))
+
+
 def _cycles(record):
     """(cycle number, label, index) of each reached event of a run."""
     seen = {}
@@ -163,7 +169,8 @@ def event_tables(records):
          "sqrt(mean(y²)) from the end of the J(s) window to the next event: the vibration J(s) "
          "does not see (after a stop, while the machine measures); the sensor noise alone gives "
          "its RMS."),
-        ("move-time", "Move time: time to 95 % of the commanded speed [s]", "rise_time_s",
+        ("move-time", f"Move time: time to {_speed_fractions(records)} % of the commanded speed [s]",
+         "rise_time_s",
          tuple(lab for lab in EVENT_LABELS if lab.startswith("start")),
          "From the start event to the first fine-rate sample at which the carriage velocity in "
          "the direction of the move reaches the speed fraction of the commanded speed."),

@@ -60,3 +60,18 @@ def test_moves_at_another_speed_are_another_motion_program(baseline):
                for n in report.runs[1].notes), report.runs[1].notes
     same = run_short(folder / "same_moves", "  - {name: other, type: none}\n").cases[0].log_path
     assert not any("motion program" in n for n in build_report([none_log, same]).runs[1].notes)
+
+
+def test_the_move_time_title_says_the_runs_speed_fraction(baseline):
+    # metrics.speed_fraction: 0.9 measures the time to 90 % of the speed; the table's title
+    # said 95 % whatever the runs used.
+    folder, none_log = baseline
+    ninety = run_short(folder / "ninety", "  - {name: ninety, type: none}\n",
+                       SHORT + "metrics: {speed_fraction: 0.9}\n").cases[0].log_path
+    from cmmvib.report.runs import load_runs
+    from cmmvib.report.tables import all_tables
+
+    titles = {t.id: t.title for t in all_tables(load_runs([ninety]), 0)}
+    assert titles["move-time"] == "Move time: time to 90 % of the commanded speed [s]"
+    titles = {t.id: t.title for t in all_tables(load_runs([none_log, ninety]), 0)}
+    assert titles["move-time"] == "Move time: time to 90/95 % of the commanded speed [s]"
