@@ -349,7 +349,10 @@ def expand_log_paths(paths):
         if path.is_dir():
             found = sorted(path.glob("*.mcap"))
             if not found:
-                raise DataError("folder has no .mcap log", file=path)
+                below = sorted({p.parent for p in path.glob("*/*.mcap")})
+                hint = ("; its sub-folders hold logs (cmmvib compare writes OUT/<scenario>/): give "
+                        + " ".join(str(p) for p in below)) if below else ""
+                raise DataError("folder has no .mcap log" + hint, file=path)
             out.extend(found)
         elif path.exists():
             out.append(path)

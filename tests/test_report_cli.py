@@ -336,3 +336,16 @@ def test_a_baseline_that_matches_several_runs_is_refused(runs, tmp_path):
                 "label") in done.output
     done = CliRunner().invoke(cli, ["report", *logs, "--baseline", "other/none", "-o", str(tmp_path / "x.html")])
     assert done.exit_code == 0 and "baseline other/none" in done.output, done.output
+
+
+def test_the_folder_of_a_comparison_names_its_sub_folders(runs, tmp_path):
+    # 'cmmvib report runs/compare', the --out of a comparison, said only "folder has no .mcap log".
+    folder, result = runs
+    for name in ("short", "shaped"):
+        (tmp_path / "compare" / name).mkdir(parents=True)
+        shutil.copy(result.cases[0].log_path, tmp_path / "compare" / name / "none.mcap")
+    done = CliRunner().invoke(cli, ["report", str(tmp_path / "compare"), "-o", str(tmp_path / "x.html")])
+    assert done.exit_code == 2
+    assert done.output.strip() == (f"cmmvib: error: {tmp_path / 'compare'}: folder has no .mcap log; its "
+                                   "sub-folders hold logs (cmmvib compare writes OUT/<scenario>/): give "
+                                   f"{tmp_path / 'compare' / 'shaped'} {tmp_path / 'compare' / 'short'}")
