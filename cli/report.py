@@ -12,6 +12,9 @@ from cmmvib.report.markdown import figure_folder
 __all__ = ["report", "compare"]
 
 
+#: The first bytes of an MCAP file.
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
 #: The file suffixes of each format.
 SUFFIXES = {"html": (".html", ".htm"), "md": (".md", ".markdown")}
 
@@ -42,8 +45,13 @@ def _output_and_format(output, output_format):
 def _check_writable(output, output_format):
     """Refuse, before any log is read or scenario run, a report file that cannot be
     written: a file where a folder on its path must be, a folder that cannot be written, or
-    (Markdown) a file where its figure folder goes."""
+    (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data)."""
     path = pathlib.Path(output)
+    if path.is_file():
+        with open(path, "rb") as stream:
+            if stream.read(len(_MCAP_MAGIC)) == _MCAP_MAGIC:
+                raise click.BadParameter(f"'{output}' is an MCAP log: the report would overwrite it; "
+                                         "name the report *.html or *.md", param_hint="'-o' / '--output'")
     for parent in path.parents:  # the nearest that exists: the folders below it are made
         if parent.exists():
             if not parent.is_dir():

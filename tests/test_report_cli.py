@@ -349,3 +349,16 @@ def test_the_folder_of_a_comparison_names_its_sub_folders(runs, tmp_path):
     assert done.output.strip() == (f"cmmvib: error: {tmp_path / 'compare'}: folder has no .mcap log; its "
                                    "sub-folders hold logs (cmmvib compare writes OUT/<scenario>/): give "
                                    f"{tmp_path / 'compare' / 'shaped'} {tmp_path / 'compare' / 'short'}")
+
+
+def test_a_report_never_overwrites_an_mcap_log(runs, tmp_path):
+    # 'cmmvib report victim.mcap --format html -o victim.mcap' replaced the run's log by the page.
+    folder, result = runs
+    victim = tmp_path / "victim.mcap"
+    shutil.copy(result.cases[0].log_path, victim)
+    before = victim.read_bytes()
+    for args in (["--format", "html", "-o", str(victim)], ["--format", "md", "-o", str(victim)]):
+        done = CliRunner().invoke(cli, ["report", str(victim), *args])
+        assert done.exit_code == 2, done.output
+        assert f"'{victim}' is an MCAP log: the report would overwrite it" in done.output
+    assert victim.read_bytes() == before
