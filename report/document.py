@@ -200,7 +200,7 @@ def write_report(report, path, format="html"):
         Unknown format, or the file cannot be written (names the file).
     """
     from cmmvib.report.html import render_html
-    from cmmvib.report.markdown import write_markdown
+    from cmmvib.report.markdown import write_markdown, write_whole
 
     if format not in FORMATS:
         raise DataError(f"unknown report format '{format}'; expected one of: {', '.join(FORMATS)}",
@@ -210,7 +210,7 @@ def write_report(report, path, format="html"):
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         if format == "html":
-            path.write_text(render_html(report), encoding="utf-8")
+            write_whole(path, render_html(report))
         else:
             write_markdown(report, path)
     except OSError as exc:

@@ -4,11 +4,12 @@ Tables are pipe tables (the text of each cell as in the HTML page), figures are 
 links relative to the Markdown file, so the folder can be moved as a whole.
 """
 
+import os
 import pathlib
 import re
 from urllib.parse import quote
 
-__all__ = ["figure_folder", "render_markdown", "write_markdown"]
+__all__ = ["figure_folder", "render_markdown", "write_markdown", "write_whole"]
 
 
 def figure_folder(path):
@@ -77,5 +78,19 @@ def write_markdown(report, path):
             old.unlink()
     for figure in report.figures:
         (folder / f"{figure.id}.png").write_bytes(figure.png)
-    path.write_text(render_markdown(report, folder.name), encoding="utf-8")
+    write_whole(path, render_markdown(report, folder.name))
     return path
+
+
+def write_whole(path, text):
+    """Write ``text`` to ``path`` whole or not at all: into a temporary file beside it, then
+    renamed over it, so that a failed write (a full disk) leaves the earlier file as it was
+    and no half page."""
+    path = pathlib.Path(path)
+    partial = path.with_name(f".{path.name}.partial")
+    try:
+        partial.write_text(text, encoding="utf-8")
+        os.replace(partial, path)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise

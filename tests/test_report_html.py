@@ -217,3 +217,29 @@ def test_the_shaded_rows_are_the_baselines_when_a_label_holds_a_parenthesis(tmp_
         shaded = re.findall(r'<tr class="baseline">\s*<th>([^<]*)</th>', text)
         assert shaded and set(shaded) <= {baseline, f"{baseline} (baseline)"}, shaded
         assert len(shaded) == len(report.tables)  # one row per table (one cycle)
+
+
+@pytest.mark.parametrize("format", ["html", "md"])
+def test_a_write_that_fails_leaves_the_earlier_report_and_no_half_page(three, tmp_path, monkeypatch, format):
+    # The page was written in place: a full disk midway left a truncated report where the
+    # earlier one was, which opens as if complete.
+    import errno
+    import pathlib
+
+    from cmmvib.cosim.errors import DataError
+
+    _, report, _ = three
+    path = tmp_path / f"report.{format}"
+    path.write_text("the earlier report")
+    original = pathlib.Path.write_text
+
+    def disk_full(self, text, *args, **kwargs):
+        original(self, text[: len(text) // 2], *args, **kwargs)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pathlib.Path, "write_text", disk_full)
+    with pytest.raises(DataError, match="No space left on device"):
+        write_report(report, path, format)
+    monkeypatch.undo()
+    assert path.read_text() == "the earlier report"
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == [path.name]
