@@ -47,11 +47,14 @@ def _check_writable(output, output_format):
     written: a file where a folder on its path must be, a folder that cannot be written, or
     (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data)."""
     path = pathlib.Path(output)
-    if path.is_file():
+    try:
         with open(path, "rb") as stream:
-            if stream.read(len(_MCAP_MAGIC)) == _MCAP_MAGIC:
-                raise click.BadParameter(f"'{output}' is an MCAP log: the report would overwrite it; "
-                                         "name the report *.html or *.md", param_hint="'-o' / '--output'")
+            start = stream.read(len(_MCAP_MAGIC))
+    except OSError:  # (none yet, or not readable: writing it says why)
+        start = b""
+    if start == _MCAP_MAGIC:
+        raise click.BadParameter(f"'{output}' is an MCAP log: the report would overwrite it; "
+                                 "name the report *.html or *.md", param_hint="'-o' / '--output'")
     for parent in path.parents:  # the nearest that exists: the folders below it are made
         if parent.exists():
             if not parent.is_dir():
