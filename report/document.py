@@ -78,22 +78,48 @@ def _version():
 
 
 def _motion(record):
-    """The motion program a run followed: its events' labels and times [s]."""
+    """The motion program a run followed: each event's label, time [s], kind, direction,
+    commanded speed [m/s] and move duration [s] (a move at another speed is another move,
+    whatever its times)."""
     events = record.log.metadata.get("cmmvib.run", {}).get("motion_events", [])
-    return [(e.get("label"), round(float(e.get("time_s", 0.0)), 9)) for e in events]
+
+    def number(value):
+        return None if value is None else round(float(value), 9)
+
+    return [(e.get("label"), number(e.get("time_s", 0.0)), e.get("kind"), e.get("direction"),
+             number(e.get("commanded_speed_m_per_s")), number(e.get("duration_s")))
+            for e in events]
+
+
+def _describe_j(definition):
+    step = definition["sample_time_s"]
+    rate = f"{1.0 / step:g} Hz" if step else "unknown rate"
+    return f"{definition['samples']} samples at {rate}, metrics.baseline {definition['baseline']}"
 
 
 def _note_other_motion(runs, baseline_index):
     """A note on each run whose motion program is not the baseline's: its improvements
-    compare different moves (a folder can hold the logs of several scenarios)."""
+    compare different moves (a folder can hold the logs of several scenarios). A run whose
+    J(s) is another quantity than the baseline's (another window, sample rate or
+    ``metrics.baseline``) gets no improvement at all (``improvement_refused``), and a note."""
     baseline = runs[baseline_index]
     reference = _motion(baseline)
+    reference_j = baseline.j_definition()
     for record in runs:
-        if record is not baseline and _motion(record) != reference:
+        if record is baseline:
+            continue
+        if _motion(record) != reference:
             record.notes.append(
                 f"its motion program (scenario '{record.scenario_name}') is not the baseline's "
                 f"({baseline.label}, scenario '{baseline.scenario_name}'): its improvements "
                 "compare different moves")
+        own_j = record.j_definition()
+        if own_j is not None and reference_j is not None and own_j != reference_j:
+            record.improvement_refused = (
+                f"its J(s) is over {_describe_j(own_j)}, the baseline's ({baseline.label}) over "
+                f"{_describe_j(reference_j)}: not the same quantity, so no improvement is shown "
+                "(run both with the same timing.controller_step and metrics)")
+            record.notes.append(record.improvement_refused)
 
 
 def build_report(paths, baseline=None, title=None):
@@ -174,7 +200,7 @@ def write_report(report, path, format="html"):
         Unknown format, or the file cannot be written (names the file).
     """
     from cmmvib.report.html import render_html
-    from cmmvib.report.markdown import write_markdown
+    from cmmvib.report.markdown import write_markdown, write_whole
 
     if format not in FORMATS:
         raise DataError(f"unknown report format '{format}'; expected one of: {', '.join(FORMATS)}",
@@ -184,7 +210,7 @@ def write_report(report, path, format="html"):
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         if format == "html":
-            path.write_text(render_html(report), encoding="utf-8")
+            write_whole(path, render_html(report))
         else:
             write_markdown(report, path)
     except OSError as exc:

@@ -4,9 +4,12 @@ Tables are pipe tables (the text of each cell as in the HTML page), figures are 
 links relative to the Markdown file, so the folder can be moved as a whole.
 """
 
+import os
 import pathlib
+import re
+from urllib.parse import quote
 
-__all__ = ["figure_folder", "render_markdown", "write_markdown"]
+__all__ = ["figure_folder", "render_markdown", "write_markdown", "write_whole"]
 
 
 def figure_folder(path):
@@ -17,6 +20,10 @@ def figure_folder(path):
 
 def _cell(text):
     return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _alt(text):
+    return text.replace("\\", "\\\\").replace("[", "\\[").replace("]", "\\]").replace("\n", " ")
 
 
 def _table(table):
@@ -30,7 +37,8 @@ def _table(table):
 
 
 def render_markdown(report, folder_name):
-    """The Markdown text of ``report``; images are linked as ``folder_name/<id>.png``."""
+    """The Markdown text of ``report``; images are linked as ``folder_name/<id>.png``
+    (percent-encoded, so that a folder name with spaces or parentheses still links)."""
     lines = [f"# {report.title}", "",
              f"Made by {report.generated} from {len(report.runs)} MCAP log(s); baseline (without "
              f"control): {report.baseline.label}. Definitions: docs/report.md and docs/metrics.md.", ""]
@@ -44,17 +52,45 @@ def render_markdown(report, folder_name):
         lines += [f"## {section.title}", ""]
         lines += [f"- {n}" for n in section.notes] + ([""] if section.notes else [])
         for figure in section.figures:
-            lines += [f"![{figure.title}]({folder_name}/{figure.id}.png)", "",
+            # (percent-encoded: a space or parenthesis in the folder's name ends a link)
+            lines += [f"![{_alt(figure.title)}]({quote(folder_name)}/{quote(figure.id)}.png)", "",
                       f"*{figure.title}.* {figure.caption}", ""]
     return "\n".join(lines)
 
 
+#: The PNGs a report writes into its folder (``<kind>-<number>.png``).
+_FIGURE_FILE = re.compile(r"(vibration|spectrum|sweep|timeline|prediction)-[0-9]+\.png")
+
+
 def write_markdown(report, path):
-    """Write ``path`` and the PNGs of its figures; return ``path``."""
+    """Write ``path`` and the PNGs of its figures; return ``path``.
+
+    The folder loses the figures of an earlier report that this one does not have (a
+    report of fewer runs written over one of more), so that it holds only this report's;
+    other files in it stay.
+    """
     path = pathlib.Path(path)
     folder = figure_folder(path)
     folder.mkdir(parents=True, exist_ok=True)
+    wanted = {f"{figure.id}.png" for figure in report.figures}
+    for old in folder.iterdir():
+        if old.name not in wanted and _FIGURE_FILE.fullmatch(old.name) and old.is_file():
+            old.unlink()
     for figure in report.figures:
         (folder / f"{figure.id}.png").write_bytes(figure.png)
-    path.write_text(render_markdown(report, folder.name), encoding="utf-8")
+    write_whole(path, render_markdown(report, folder.name))
     return path
+
+
+def write_whole(path, text):
+    """Write ``text`` to ``path`` whole or not at all: into a temporary file beside it, then
+    renamed over it, so that a failed write (a full disk) leaves the earlier file as it was
+    and no half page."""
+    path = pathlib.Path(path)
+    partial = path.with_name(f".{path.name}.partial")
+    try:
+        partial.write_text(text, encoding="utf-8")
+        os.replace(partial, path)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise

@@ -13,6 +13,8 @@ import pathlib
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.logreader import read_log
 from cmmvib.cosim.metrics import EVENT_LABELS, metrics_from_log
@@ -59,6 +61,9 @@ class RunRecord:
         What the log lacks and what that leaves out of the report.
     timings : dict
         Seconds spent ``reading`` the log and computing its ``metrics``.
+    improvement_refused : str
+        Why this run's J(s) is not the baseline's quantity (another J(s) window, sample
+        time or ``metrics.baseline``), so that no improvement is shown; "" when it is.
     """
 
     path: pathlib.Path
@@ -78,6 +83,7 @@ class RunRecord:
     move_coverage: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    improvement_refused: str = ""
 
     @property
     def run_metadata(self):
@@ -145,6 +151,22 @@ class RunRecord:
         number, _ = self.headline_cycle()
         events = self.cycles()[number - 1] if number else {}
         return {label: (events[label].j if label in events else None) for label in EVENT_LABELS}
+
+    def j_definition(self):
+        """What this run's J(s) is: ``{"samples": n, "sample_time_s": s, "baseline": mode}``.
+
+        J(s) sums y² over ``samples`` controller samples: two runs' J(s) are the same
+        quantity only when the window, the sample time (the measurement's, from the log)
+        and what is subtracted from y agree. None without metrics.
+        """
+        if self.metrics is None:
+            return None
+        t, _ = self.log.signal(MEASUREMENT)
+        step = float(np.median(np.diff(t))) if len(t) > 1 else None
+        settings = self.run_metadata.get("metrics", {})
+        return {"samples": int(settings.get("samples", 256)),
+                "sample_time_s": None if step is None else round(step, 9),
+                "baseline": str(settings.get("baseline", "initial_rest"))}
 
     def seed(self):
         """The plant's noise seed of the run (None if the log does not say)."""
@@ -279,9 +301,9 @@ def load_run(path):
                         "report; run it again", file=path)
     try:
         log = read_log(path)
-    except DataError:
-        if not path.is_file():
-            raise
+    except DataError as exc:
+        if not path.is_file() or getattr(exc, "channel", None) is not None:
+            raise  # (missing, or an MCAP file whose channel the reader names)
         raise DataError(f"cannot be reported: not an MCAP log, or cut before its first channel "
                         f"({path.stat().st_size} bytes)", file=path) from None
     read_s = time.perf_counter() - start
@@ -327,7 +349,10 @@ def expand_log_paths(paths):
         if path.is_dir():
             found = sorted(path.glob("*.mcap"))
             if not found:
-                raise DataError("folder has no .mcap log", file=path)
+                below = sorted({p.parent for p in path.glob("*/*.mcap")})
+                hint = ("; its sub-folders hold logs (cmmvib compare writes OUT/<scenario>/): give "
+                        + " ".join(str(p) for p in below)) if below else ""
+                raise DataError("folder has no .mcap log" + hint, file=path)
             out.extend(found)
         elif path.exists():
             out.append(path)
@@ -385,7 +410,8 @@ def choose_baseline(records, baseline=None):
     Raises
     ------
     DataError
-        ``baseline`` matches no run (the message lists the labels).
+        ``baseline`` matches no run (the message lists the labels), or several (two case
+        names ``none`` of two scenarios).
     """
     if baseline is None:
         for key in ("case_type", "case_name"):
@@ -395,13 +421,18 @@ def choose_baseline(records, baseline=None):
         return 0
     for key in (lambda r: r.label, lambda r: r.case_name, lambda r: r.path.name,
                 lambda r: r.path.stem, lambda r: str(r.path)):
-        for i, record in enumerate(records):
-            if key(record) == baseline:
-                return i
+        matches = [i for i, record in enumerate(records) if key(record) == baseline]
+        if len(matches) == 1:
+            return matches[0]
+        if matches:
+            raise DataError(f"--baseline '{baseline}' matches several runs ("
+                            + ", ".join(records[i].label for i in matches)
+                            + "); name one by its label")
     given = pathlib.Path(baseline)
-    if given.exists():  # the same file, however the path is spelt (./, absolute, ..)
-        for i, record in enumerate(records):
-            if record.path.exists() and record.path.samefile(given):
-                return i
+    for i, record in enumerate(records):  # the same file, however the path is spelt (./, absolute, ..)
+        if given.resolve() == record.path.resolve():
+            return i
+        if given.exists() and record.path.exists() and record.path.samefile(given):
+            return i
     raise DataError(f"--baseline '{baseline}' matches no run; the runs are: "
                     + ", ".join(r.label for r in records))

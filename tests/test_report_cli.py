@@ -233,3 +233,132 @@ def test_the_note_names_the_runs_measured_without_a_baseline():
     assert signal_text([Run("a", True), Run("b", True)]) == "y = A/D accelerometer minus its mean over the initial rest"
     mixed = signal_text([Run("a", True), Run("raw", False)])
     assert "or as measured in runs with metrics.baseline: none (raw)" in mixed
+
+
+def test_compare_refuses_an_unknown_baseline_before_running(tmp_path):
+    # A typo in --baseline was found only after every scenario had run: exit 2, no report.
+    first = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n" + ZV)
+    runs = tmp_path / "runs"
+    done = CliRunner().invoke(cli, ["compare", str(first), "--out", str(runs), "--baseline", "nnone",
+                                    "-o", str(tmp_path / "c.html")])
+    assert done.exit_code == 2, done.output
+    assert "cmmvib: error: --baseline 'nnone' matches no run; the runs are: none, zv" in done.output
+    assert not runs.exists() and not (tmp_path / "c.html").exists()
+    # the log a run will write names its run before it exists, however spelt
+    done = CliRunner().invoke(cli, ["compare", str(first), "--out", str(runs), "--case", "zv",
+                                    "--baseline", str(runs / "x" / ".." / "short" / "zv.mcap"),
+                                    "-o", str(tmp_path / "c.html")])
+    assert done.exit_code == 0, done.output
+    assert "report of 1 run(s), baseline zv" in done.output
+
+
+def test_markdown_image_links_work_in_a_folder_name_with_spaces(runs, tmp_path):
+    # 'my report (v2).md' linked its PNGs as '](my report (v2)_files/...png)': a space ends a
+    # Markdown link destination, so no renderer showed a single figure.
+    import re
+    from urllib.parse import unquote
+
+    folder, result = runs
+    out = tmp_path / "my report (v2).md"
+    done = CliRunner().invoke(cli, ["report", str(result.cases[1].log_path), "-o", str(out)])
+    assert done.exit_code == 0, done.output
+    links = re.findall(r"^!\[[^\]]*\]\(([^)]*)\)$", out.read_text(), flags=re.MULTILINE)
+    assert len(links) == 3
+    for link in links:
+        assert not re.search(r"[\s()<>]", link), link
+        assert (tmp_path / unquote(link)).is_file(), link
+
+
+def test_markdown_over_an_earlier_report_keeps_only_its_own_figures(runs, tmp_path):
+    # A report of one run written over one of two left the other run's timeline-2.png in
+    # report_files/: the folder, archived or sent, held a figure of another report.
+    folder, result = runs
+    out = tmp_path / "report.md"
+    figures = tmp_path / "report_files"
+    logs = [str(c.log_path) for c in result.cases]
+    assert CliRunner().invoke(cli, ["report", *logs, "-o", str(out)]).exit_code == 0
+    assert "timeline-2.png" in {p.name for p in figures.iterdir()}
+    (figures / "my_notes.txt").write_text("mine")
+    (figures / "photo.png").write_bytes(b"")
+    done = CliRunner().invoke(cli, ["report", logs[1], "-o", str(out)])
+    assert done.exit_code == 0, done.output
+    assert sorted(p.name for p in figures.iterdir()) == [
+        "my_notes.txt", "photo.png", "spectrum-1.png", "timeline-1.png", "vibration-1.png"]
+
+
+def test_a_report_file_that_cannot_be_written_is_refused_before_running(runs, tmp_path):
+    # 'cmmvib compare ... -o afile/x.html' ran every scenario, then failed with "cannot
+    # write the report: File exists": the report was lost and the message was wrong.
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "page_files").write_text("")
+    scenario = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    runs_folder = tmp_path / "runs"
+    for output, said in ((tmp_path / "afile" / "x.html", f"'{tmp_path / 'afile'}' is a file, not a folder"),
+                         (tmp_path / "afile" / "sub" / "x.md", f"'{tmp_path / 'afile'}' is a file, not a folder"),
+                         (tmp_path / "page.md", f"its figures go to the folder '{tmp_path / 'page_files'}', "
+                                                "which is a file")):
+        done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(runs_folder), "-o", str(output)])
+        assert done.exit_code == 2 and said in done.output, done.output
+        assert not runs_folder.exists()
+        done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o", str(output)])
+        assert done.exit_code == 2 and said in done.output, done.output
+    done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o",
+                                    str(tmp_path / "new" / "deeper" / "x.html")])
+    assert done.exit_code == 0, done.output  # missing folders are made
+
+
+def test_compare_stopped_before_its_baseline_still_reports_and_exits_4(tmp_path):
+    # The first scenario's run failed, the --baseline named a later run: the comparison
+    # ended with "--baseline 'none' matches no run" (exit 2), the failure and the report lost.
+    bad = write_scenario(tmp_path / "b", "  - {name: bad, type: test_report_fails, parameters: {at: 1.0}}\n",
+                         SHORT.replace("name: short", "name: broken"))
+    ok = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    out = tmp_path / "c.html"
+    done = CliRunner().invoke(cli, ["compare", str(bad), str(ok), "--out", str(tmp_path / "runs"),
+                                    "-o", str(out), "--baseline", "none"])
+    assert done.exit_code == 4, done.output
+    assert "slave(s) controller failed at t = 1.000000 s" in done.output
+    assert "note: the baseline 'none' did not run (the comparison stopped before it)" in done.output
+    assert "report of 1 run(s), baseline bad" in done.output and "The run failed" in out.read_text()
+
+
+def test_a_baseline_that_matches_several_runs_is_refused(runs, tmp_path):
+    # Two folders' 'none' runs: '--baseline none' took the first one, silently.
+    folder, result = runs
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(result.cases[0].log_path, other / "none.mcap")
+    logs = [str(result.cases[0].log_path), str(other / "none.mcap")]
+    for baseline in ("none", "none.mcap"):
+        done = CliRunner().invoke(cli, ["report", *logs, "--baseline", baseline, "-o", str(tmp_path / "x.html")])
+        assert done.exit_code == 2, done.output
+        assert (f"--baseline '{baseline}' matches several runs (out/none, other/none); name one by its "
+                "label") in done.output
+    done = CliRunner().invoke(cli, ["report", *logs, "--baseline", "other/none", "-o", str(tmp_path / "x.html")])
+    assert done.exit_code == 0 and "baseline other/none" in done.output, done.output
+
+
+def test_the_folder_of_a_comparison_names_its_sub_folders(runs, tmp_path):
+    # 'cmmvib report runs/compare', the --out of a comparison, said only "folder has no .mcap log".
+    folder, result = runs
+    for name in ("short", "shaped"):
+        (tmp_path / "compare" / name).mkdir(parents=True)
+        shutil.copy(result.cases[0].log_path, tmp_path / "compare" / name / "none.mcap")
+    done = CliRunner().invoke(cli, ["report", str(tmp_path / "compare"), "-o", str(tmp_path / "x.html")])
+    assert done.exit_code == 2
+    assert done.output.strip() == (f"cmmvib: error: {tmp_path / 'compare'}: folder has no .mcap log; its "
+                                   "sub-folders hold logs (cmmvib compare writes OUT/<scenario>/): give "
+                                   f"{tmp_path / 'compare' / 'shaped'} {tmp_path / 'compare' / 'short'}")
+
+
+def test_a_report_never_overwrites_an_mcap_log(runs, tmp_path):
+    # 'cmmvib report victim.mcap --format html -o victim.mcap' replaced the run's log by the page.
+    folder, result = runs
+    victim = tmp_path / "victim.mcap"
+    shutil.copy(result.cases[0].log_path, victim)
+    before = victim.read_bytes()
+    for args in (["--format", "html", "-o", str(victim)], ["--format", "md", "-o", str(victim)]):
+        done = CliRunner().invoke(cli, ["report", str(victim), *args])
+        assert done.exit_code == 2, done.output
+        assert f"'{victim}' is an MCAP log: the report would overwrite it" in done.output
+    assert victim.read_bytes() == before
