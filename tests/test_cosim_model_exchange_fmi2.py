@@ -133,3 +133,11 @@ def test_fmi2_and_fmi3_me_descriptions_declare_the_same_states():
     reals2 = {v.name: (v.valueReference, v.causality) for v in md2.modelVariables}
     reals3 = {v.name: (v.valueReference, v.causality) for v in md3.modelVariables if v.name != "time"}
     assert reals2 == reals3
+
+
+def test_a_time_beyond_the_solver_step_count_is_refused(me):
+    # 1e30 s is 1.6e34 solver steps: the noise index was converted with undefined behaviour
+    me.to_continuous_time()
+    with pytest.raises(Exception, match="fmi2SetTime"):
+        me.fmu.setTime(1e30)
+    assert any("fmi2SetTime" in m and "solver steps" in m for m in me.errors())

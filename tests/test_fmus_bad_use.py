@@ -367,3 +367,19 @@ def test_the_direction_switch_is_an_event_logged_only_under_log_events(plant, ca
         plant.slave.doStep(k * 2.5e-4, 2.5e-4)
     events = [m for s, m in plant.messages if s == 0 and "travel direction +1 -> -1" in m]
     assert (len(events) == 1) == shown and len(events) <= 1
+
+
+def test_a_step_too_long_for_the_solver_step_count_is_refused(plant):
+    # 1e20 s is 1.6e24 solver steps: converted to the 64-bit count it was undefined
+    # behaviour, in practice 0 steps, and the FMU answered fmi2OK without advancing
+    plant.initialise()
+    with pytest.raises(FMICallException, match="fmi2DoStep"):
+        plant.slave.doStep(0.0, 1e20)
+    assert any("too long" in m for m in plant.errors())
+    other = Logged("CmmPlant")
+    try:
+        other.initialise()
+        other.slave.doStep(0.0, 1.0)  # a long step that fits is taken (16000 solver steps)
+        other.slave.doStep(1.0, 2.5e-4)
+    finally:
+        other.close()

@@ -338,3 +338,20 @@ def test_fmi2_model_exchange_outputs_depend_on_the_states():
     assert len(states) == 16
     for output in md.outputs:
         assert states <= {d.name for d in output.dependencies}, output.variable.name
+
+
+def test_fmi3_a_step_too_long_for_the_solver_step_count_is_refused(plant):
+    # 1e20 s: 1.6e24 solver steps, more than a 64-bit count holds; was fmi3OK with no step taken
+    plant.initialise()
+    with pytest.raises(FMICallException, match="fmi3DoStep"):
+        plant.fmu.doStep(0.0, 1e20)
+    assert any("too long" in m for m in plant.errors())
+
+
+def test_fmi3_model_exchange_refuses_a_time_beyond_the_solver_step_count(plant_me):
+    # the noise index of a time past 2^53 solver steps (5.6e11 s) cannot be formed: refused,
+    # not converted with undefined behaviour
+    plant_me.initialise()
+    with pytest.raises(FMICallException, match="fmi3SetTime"):
+        plant_me.fmu.setTime(1e30)
+    assert any("fmi3SetTime" in m and "solver steps" in m for m in plant_me.errors())

@@ -626,6 +626,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         comp->state = ErrorState;
         return fmi2Error;
     }
+    if (!solverStepsFit(comp->nSteps, floor(ratio + 0.5))) {
+        logError(comp, "fmi2DoStep: communicationStepSize = %.17g s is too long: %.17g solver steps of %g s, "
+                       "and the instance counts at most %.17g from its start time.", communicationStepSize,
+                 floor(ratio + 0.5), FIXED_SOLVER_STEP, MAX_SOLVER_STEPS);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
     nSub = (uint64_t)floor(ratio + 0.5);
     if (comp->stopTimeDefined &&
         expected + (double)nSub * FIXED_SOLVER_STEP > comp->stopTime + communicationTolerance(comp->stopTime)) {
@@ -707,15 +714,24 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
     ModelInstance *comp = (ModelInstance *)c;
+    double steps;
     if (invalidState(comp, "fmi2SetTime", EventMode | ContinuousTimeMode)) return fmi2Error;
     if (!isfinite(time) || time < comp->startTime) {
         logError(comp, "fmi2SetTime: time = %.17g is before the start time %.17g.", time, comp->startTime);
         comp->state = ErrorState;
         return fmi2Error;
     }
+    steps = floor((time - comp->startTime) / FIXED_SOLVER_STEP + 1e-6);
+    if (!solverStepsFit(0, steps)) {
+        logError(comp, "fmi2SetTime: time = %.17g is %.17g solver steps of %g s after the start time %.17g; "
+                       "the instance counts at most %.17g.", time, steps, FIXED_SOLVER_STEP, comp->startTime,
+                 MAX_SOLVER_STEPS);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
     comp->time = time;
     /* the co-simulation solver-step counter, so that the noise sample at a time is the same */
-    comp->nSteps = (uint64_t)floor((time - comp->startTime) / FIXED_SOLVER_STEP + 1e-6);
+    comp->nSteps = (uint64_t)steps;
     comp->valuesDirty = true;
     return fmi2OK;
 }

@@ -917,10 +917,16 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
         logError(comp, "fmi3SetTime: time = %.17g is before the start time %.17g.", time, comp->startTime);
         return fail(comp);
     }
-    comp->time = time;
     /* The solver-step counter of co-simulation, so that quantities indexed by it
      * (CmmPlant's noise sample) are the same at the same time. */
     steps = floor((time - comp->startTime) / FIXED_SOLVER_STEP + 1e-6);
+    if (!solverStepsFit(0, steps)) {
+        logError(comp, "fmi3SetTime: time = %.17g is %.17g solver steps of %g s after the start time %.17g; "
+                       "the instance counts at most %.17g.", time, steps, FIXED_SOLVER_STEP, comp->startTime,
+                 MAX_SOLVER_STEPS);
+        return fail(comp);
+    }
+    comp->time = time;
     comp->nSteps = (uint64_t)steps;
     comp->valuesDirty = true;
     return fmi3OK;
@@ -1131,6 +1137,12 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     if (!isfinite(ratio) || ratio < 0.5 || fabs(ratio - floor(ratio + 0.5)) > 1e-6) {
         logError(comp, "fmi3DoStep: communicationStepSize = %.17g is not a positive multiple of the fixed solver "
                        "step %.17g s.", communicationStepSize, FIXED_SOLVER_STEP);
+        return fail(comp);
+    }
+    if (!solverStepsFit(comp->nSteps, floor(ratio + 0.5))) {
+        logError(comp, "fmi3DoStep: communicationStepSize = %.17g s is too long: %.17g solver steps of %g s, "
+                       "and the instance counts at most %.17g from its start time.", communicationStepSize,
+                 floor(ratio + 0.5), FIXED_SOLVER_STEP, MAX_SOLVER_STEPS);
         return fail(comp);
     }
     nSub = (uint64_t)floor(ratio + 0.5);

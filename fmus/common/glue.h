@@ -54,4 +54,16 @@ static inline double communicationTolerance(double time) {
     return tolerance < 0.25 * FIXED_SOLVER_STEP ? tolerance : 0.25 * FIXED_SOLVER_STEP;
 }
 
+/* The most fixed solver steps an instance counts from its start time: 2^53, the largest count
+ * a double holds exactly (time = startTime + nSteps * FIXED_SOLVER_STEP, 5.6e11 s at 62.5 us).
+ * A step or a model-exchange time beyond it is refused: converting a larger double to the
+ * 64-bit count is undefined behaviour (a step of 1e20 s became 0 solver steps and fmi2OK),
+ * and between 2^53 and 2^64 steps a step would run for centuries. */
+#define MAX_SOLVER_STEPS 9007199254740992.0
+
+/* Whether nSub more solver steps (a double, already rounded) keep the count within MAX_SOLVER_STEPS. */
+static inline bool solverStepsFit(uint64_t nSteps, double nSub) {
+    return nSub <= MAX_SOLVER_STEPS - (double)nSteps;
+}
+
 #endif
