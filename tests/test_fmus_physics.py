@@ -193,3 +193,33 @@ def test_arm_extension_is_an_input_that_can_change_during_a_run():
         assert inst.get(["mode1_frequency"])[0] == pytest.approx(expected)
     finally:
         inst.close()
+
+
+@pytest.mark.parametrize("initial_direction, travel_direction", [(-1.0, -1.0), (0.0, 1.0), (1.0, 1.0)])
+def test_initial_values_in_initialization_mode_follow_the_initial_direction(initial_direction, travel_direction):
+    # The initial unknowns read in Initialization Mode are those of the parameters set: with
+    # initial_direction -1 the direction mode (present in +X) is not excited. It was: the
+    # direction was taken from initial_direction only on leaving Initialization Mode, so
+    # tip_acceleration read -0.49 m/s2 there and -0.14 m/s2 just after, for one and the same point.
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from cmmvib.fmus.build import ensure_built
+
+    path = str(ensure_built("CmmPlant"))
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="CmmPlant", instanceName="init")
+    slave.instantiate()
+    try:
+        slave.setupExperiment(startTime=0.0)
+        slave.setReal([vr["initial_direction"], vr["disturbance_force"]], [initial_direction, 15.0])
+        slave.enterInitializationMode()
+        outputs = [vr["tip_acceleration"], vr["travel_direction"]]
+        during = slave.getReal(outputs)
+        slave.exitInitializationMode()
+        after = slave.getReal(outputs)
+        assert during == after
+        assert after[1] == travel_direction
+    finally:
+        slave.freeInstance()

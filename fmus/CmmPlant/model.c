@@ -181,6 +181,9 @@ static double travelDirection(const ModelData *d) {
     return d->travel_direction;
 }
 
+/* The travel direction before the first move: initial_direction's sign, +1 for 0. */
+static double initialDirection(const ModelData *d) { return d->initial_direction >= 0.0 ? 1.0 : -1.0; }
+
 /* Apply the direction rule; a switch is a model event (logged under logEvents). */
 static void setTravelDirection(ModelInstance *comp) {
     double direction = travelDirection(&comp->data);
@@ -263,7 +266,7 @@ Status initializeModel(ModelInstance *comp) {
         }
     }
     for (i = 0; i < N_STATES; i++) d->x[i] = 0.0;
-    d->travel_direction = d->initial_direction >= 0.0 ? 1.0 : -1.0;
+    d->travel_direction = initialDirection(d);
     return OK;
 }
 
@@ -396,7 +399,13 @@ Status setFloat64(ModelInstance *comp, unsigned int vr, double value) {
         case vr_direction_mode_damping_ratio: SET_CHECKED(direction_mode_damping_ratio, 0.0, 1.0, 0);
         case vr_direction_mode_direction: SET_CHECKED(direction_mode_direction, -1.0, 1.0, 0);
         case vr_direction_threshold: SET_CHECKED(direction_threshold, 0.0, 1.0, 1);
-        case vr_initial_direction: SET_CHECKED(initial_direction, -1.0, 1.0, 0);
+        case vr_initial_direction:
+            /* a fixed parameter, set before initialisation ends: the initial values read in
+             * Initialization Mode already follow it (initializeModel applies the same rule) */
+            if (checkRange(comp, "initial_direction", value, -1.0, 1.0, 0) != OK) return Error;
+            d->initial_direction = value;
+            d->travel_direction = initialDirection(d);
+            return OK;
         case vr_accelerometer_sensitivity: SET_CHECKED(accelerometer_sensitivity, 0.0, 100.0, 1);
         case vr_antialias_cutoff: SET_CHECKED(antialias_cutoff, 0.0, 800.0, 1);
         case vr_antialias_damping_ratio: SET_CHECKED(antialias_damping_ratio, 0.0, 2.0, 1);
