@@ -383,3 +383,21 @@ def test_a_step_too_long_for_the_solver_step_count_is_refused(plant):
         other.slave.doStep(1.0, 2.5e-4)
     finally:
         other.close()
+
+
+def test_a_refused_serialised_state_leaves_the_state_it_was_to_overwrite(plant):
+    # De-serialising into an existing FMU state wrote the bytes into it before checking them:
+    # a corrupt blob destroyed a good saved state, and the error it caused could no longer
+    # be recovered from by restoring that state.
+    plant.initialise()
+    plant.slave.doStep(0.0, 2.5e-4)
+    state = plant.slave.getFMUstate()
+    expected = plant.slave.getReal([plant.vr["carriage_velocity"]])
+    broken = bytearray(plant.slave.serializeFMUstate(state))
+    broken[0] ^= 0xFF
+    with pytest.raises(FMICallException, match="fmi2DeSerializeFMUstate"):
+        plant.slave.deSerializeFMUstate(bytes(broken), state)
+    plant.slave.setFMUstate(state)  # the error state allows it, and the state is intact
+    assert plant.slave.getReal([plant.vr["carriage_velocity"]]) == expected
+    plant.slave.doStep(2.5e-4, 2.5e-4)
+    plant.slave.freeFMUstate(state)

@@ -355,3 +355,19 @@ def test_fmi3_model_exchange_refuses_a_time_beyond_the_solver_step_count(plant_m
     with pytest.raises(FMICallException, match="fmi3SetTime"):
         plant_me.fmu.setTime(1e30)
     assert any("fmi3SetTime" in m and "solver steps" in m for m in plant_me.errors())
+
+
+def test_fmi3_a_refused_serialised_state_leaves_the_state_it_was_to_overwrite(plant):
+    # a corrupt blob de-serialised into an existing FMU state destroyed that state
+    plant.initialise()
+    plant.fmu.doStep(0.0, 2.5e-4)
+    state = plant.fmu.getFMUState()
+    expected = plant.fmu.getFloat64([plant.vr["carriage_velocity"]])
+    broken = bytearray(plant.fmu.serializeFMUState(state))
+    broken[0] ^= 0xFF
+    with pytest.raises(FMICallException, match="fmi3DeserializeFMUState"):
+        plant.fmu.deserializeFMUState(bytes(broken), state)
+    plant.fmu.setFMUState(state)
+    assert plant.fmu.getFloat64([plant.vr["carriage_velocity"]]) == expected
+    plant.fmu.doStep(2.5e-4, 2.5e-4)
+    plant.fmu.freeFMUState(state)

@@ -491,7 +491,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     ModelInstance *comp = (ModelInstance *)c;
-    SavedState *saved;
+    SavedState *saved, incoming;
     if (invalidState(comp, "fmi2DeSerializeFMUstate", MASK_ANY)) return fmi2Error;
     if (nullPointer(comp, "fmi2DeSerializeFMUstate", "serializedState", serializedState) ||
         nullPointer(comp, "fmi2DeSerializeFMUstate", "FMUstate", FMUstate))
@@ -500,6 +500,10 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         logError(comp, "fmi2DeSerializeFMUstate: %zu bytes given, %zu expected.", size, sizeof(SavedState));
         return toFmi(comp, Error);
     }
+    /* checked before anything is written: a refused state leaves the caller's FMU state as it
+     * was (one saved before an error must still restore the instance) */
+    memcpy(&incoming, serializedState, sizeof(SavedState));
+    if (!validSaved(comp, "fmi2DeSerializeFMUstate", &incoming)) return toFmi(comp, Error);
     saved = (SavedState *)*FMUstate;
     if (!saved) {
         saved = (SavedState *)comp->allocateMemory(1, sizeof(SavedState));
@@ -508,11 +512,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
             return toFmi(comp, Error);
         }
     }
-    memcpy(saved, serializedState, sizeof(SavedState));
-    if (!validSaved(comp, "fmi2DeSerializeFMUstate", saved)) {
-        if (!*FMUstate) comp->freeMemory(saved);
-        return toFmi(comp, Error);
-    }
+    *saved = incoming;
     *FMUstate = saved;
     return fmi2OK;
 }

@@ -818,7 +818,7 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, f
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     ModelInstance *comp = (ModelInstance *)instance;
-    SavedState *saved;
+    SavedState *saved, incoming;
     if (invalidState(comp, "fmi3DeserializeFMUState", MASK_ANY)) return fmi3Error;
     if (nullPointer(comp, "fmi3DeserializeFMUState", "serializedState", serializedState) ||
         nullPointer(comp, "fmi3DeserializeFMUState", "FMUState", FMUState))
@@ -827,6 +827,10 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
         logError(comp, "fmi3DeserializeFMUState: %zu bytes given, %zu expected.", size, sizeof(SavedState));
         return toFmi(comp, Error);
     }
+    /* checked before anything is written: a refused state leaves the caller's FMU state as it
+     * was (one saved before an error must still restore the instance) */
+    memcpy(&incoming, serializedState, sizeof(SavedState));
+    if (!validSaved(comp, "fmi3DeserializeFMUState", &incoming)) return toFmi(comp, Error);
     saved = (SavedState *)*FMUState;
     if (!saved) {
         saved = (SavedState *)calloc(1, sizeof(SavedState));
@@ -835,11 +839,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
             return toFmi(comp, Error);
         }
     }
-    memcpy(saved, serializedState, sizeof(SavedState));
-    if (!validSaved(comp, "fmi3DeserializeFMUState", saved)) {
-        if (!*FMUState) free(saved);
-        return toFmi(comp, Error);
-    }
+    *saved = incoming;
     *FMUState = saved;
     return fmi3OK;
 }
