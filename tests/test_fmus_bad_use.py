@@ -401,3 +401,23 @@ def test_a_refused_serialised_state_leaves_the_state_it_was_to_overwrite(plant):
     assert plant.slave.getReal([plant.vr["carriage_velocity"]]) == expected
     plant.slave.doStep(2.5e-4, 2.5e-4)
     plant.slave.freeFMUstate(state)
+
+
+def test_the_direction_switch_is_logged_at_the_time_of_the_switch(plant):
+    # The log gave the start of the 62.5 us solver step whose end state switched (t = 0.000875 s
+    # for a switch read at 0.0009375 s, with that point's carriage speed); model exchange logs
+    # the time of the completed step: the two builds disagreed by a solver step.
+    import re
+
+    plant.slave.setDebugLogging(True, ["logEvents"])
+    plant.initialise()
+    plant.slave.setReal([plant.vr["motor_torque"]], [-0.5])
+    h = 6.25e-5
+    for k in range(400):
+        plant.slave.doStep(k * h, h)
+        if plant.slave.getReal([plant.vr["travel_direction"]])[0] < 0.0:
+            break
+    switched_at = (k + 1) * h
+    logged = [float(re.search(r"at t = ([0-9.e+-]+) s", m).group(1)) for s, m in plant.messages
+              if "travel direction +1 -> -1" in m]
+    assert logged == [pytest.approx(switched_at, abs=1e-9)]

@@ -184,12 +184,13 @@ static double travelDirection(const ModelData *d) {
 /* The travel direction before the first move: initial_direction's sign, +1 for 0. */
 static double initialDirection(const ModelData *d) { return d->initial_direction >= 0.0 ? 1.0 : -1.0; }
 
-/* Apply the direction rule; a switch is a model event (logged under logEvents). */
-static void setTravelDirection(ModelInstance *comp) {
+/* Apply the direction rule to the state at time t; a switch is a model event (logged under
+ * logEvents, with t). */
+static void setTravelDirection(ModelInstance *comp, double t) {
     double direction = travelDirection(&comp->data);
     if (direction != comp->data.travel_direction)
-        logEvent(comp, "CmmPlant: travel direction %+g -> %+g at t = %.6f s (carriage speed %g m/s).",
-                 comp->data.travel_direction, direction, modelTime(comp), comp->data.x[X_CARRIAGE_VELOCITY]);
+        logEvent(comp, "CmmPlant: travel direction %+g -> %+g at t = %.7f s (carriage speed %g m/s).",
+                 comp->data.travel_direction, direction, t, comp->data.x[X_CARRIAGE_VELOCITY]);
     comp->data.travel_direction = direction;
 }
 
@@ -213,7 +214,8 @@ Status doFixedStep(ModelInstance *comp) {
             return Error;
         }
     }
-    setTravelDirection(comp);
+    /* the state is now that of the end of the step (the glue counts the step after this returns) */
+    setTravelDirection(comp, modelTime(comp) + h);
     return OK;
 }
 
@@ -235,7 +237,7 @@ bool discreteStatesNeedUpdate(const ModelInstance *comp) {
     return travelDirection(&comp->data) != comp->data.travel_direction;
 }
 
-void updateDiscreteStates(ModelInstance *comp) { setTravelDirection(comp); }
+void updateDiscreteStates(ModelInstance *comp) { setTravelDirection(comp, modelTime(comp)); }
 
 Status initializeModel(ModelInstance *comp) {
     ModelData *d = &comp->data;
