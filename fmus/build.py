@@ -244,12 +244,21 @@ def _fmi3_description(sources):
                 derivatives.append(element)
     structure = ET.SubElement(root, "ModelStructure")
     vr_of_index = {str(i + 1): sv.get("valueReference") for i, sv in enumerate(scalars)}
-    # In model exchange an output's knowns are its inputs and the continuous states (the
-    # importer sets those): every output depends on the states.
+    # In model exchange an output's knowns are its inputs, the continuous states and time (the
+    # importer sets those): every output depends on the states, and the outputs
+    # modelExchange.xml names on time (value reference 0).
     states = sorted({int(e.get("derivative")) for e in derivatives})
+    on_time = set() if additions is None else {
+        e.get("name") for e in additions.iterfind("OutputsDependingOnTime/Output")}
+    name_of_index = {str(i + 1): sv.get("name") for i, sv in enumerate(scalars)}
+    outputs = {name_of_index[u.get("index")] for u in root2.find("ModelStructure").find("Outputs")}
+    if on_time - outputs:
+        raise BuildError(f"{sources.model_exchange_additions}: OutputsDependingOnTime names "
+                         f"{', '.join(sorted(on_time - outputs))}, not an output of {sources.name}")
     for unknown in root2.find("ModelStructure").find("Outputs"):
         inputs = [int(vr_of_index[i]) for i in (unknown.get("dependencies") or "").split()]
-        dependencies = " ".join(str(vr) for vr in sorted(set(inputs) | set(states)))
+        time = {0} if name_of_index[unknown.get("index")] in on_time else set()
+        dependencies = " ".join(str(vr) for vr in sorted(set(inputs) | set(states) | time))
         ET.SubElement(structure, "Output", {"valueReference": vr_of_index[unknown.get("index")],
                                             "dependencies": dependencies})
     for element in derivatives:

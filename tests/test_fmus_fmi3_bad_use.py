@@ -371,3 +371,30 @@ def test_fmi3_a_refused_serialised_state_leaves_the_state_it_was_to_overwrite(pl
     assert plant.fmu.getFloat64([plant.vr["carriage_velocity"]]) == expected
     plant.fmu.doStep(2.5e-4, 2.5e-4)
     plant.fmu.freeFMUState(state)
+
+
+def test_fmi3_model_exchange_declares_which_outputs_depend_on_time():
+    # With the states and inputs held, the accelerometer changes with the time the importer
+    # sets (its noise sample is indexed by time): in model exchange time is a known, and the
+    # description must list it (value reference 0) among the accelerometer's dependencies. It
+    # listed only the inputs and states, telling an importer the output could be cached.
+    inst = Logged3("CmmPlant", "me")
+    try:
+        md = inst.md
+        inst.initialise()
+        inst.fmu.updateDiscreteStates()
+        inst.fmu.enterContinuousTimeMode()
+        x = (ctypes.c_double * 16)(*np.linspace(1e-4, 2e-3, 16))
+        inst.fmu.setContinuousStates(x, 16)
+        changes = {}
+        for output in md.outputs:
+            vr = [output.variable.valueReference]
+            inst.fmu.setTime(0.01)
+            before = inst.fmu.getFloat64(vr)
+            inst.fmu.setTime(0.02)
+            changes[output.variable.name] = inst.fmu.getFloat64(vr) != before
+        declared = {o.variable.name: 0 in {d.valueReference for d in o.dependencies} for o in md.outputs}
+        assert changes["accelerometer"]
+        assert declared == changes
+    finally:
+        inst.close()

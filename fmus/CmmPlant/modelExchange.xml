@@ -69,4 +69,11 @@
     <Float64 name="der(filter_rate)" valueReference="215" causality="local" variability="continuous" initial="calculated"
       unit="V/s2" derivative="111" description="Time derivative of filter_rate"/>
   </ModelVariables>
+  <!-- Outputs that change with the time the importer sets, states and inputs held: the
+       accelerometer's noise sample is indexed by time. In model exchange time is a known, so
+       the FMI 3.0 description lists the independent variable (value reference 0) among their
+       dependencies; the FMI 2.0 description declares no independent variable to list. -->
+  <OutputsDependingOnTime>
+    <Output name="accelerometer"/>
+  </OutputsDependingOnTime>
 </ModelExchangeAdditions>
