@@ -421,3 +421,22 @@ def test_the_direction_switch_is_logged_at_the_time_of_the_switch(plant):
     logged = [float(re.search(r"at t = ([0-9.e+-]+) s", m).group(1)) for s, m in plant.messages
               if "travel direction +1 -> -1" in m]
     assert logged == [pytest.approx(switched_at, abs=1e-9)]
+
+
+def test_a_master_passing_the_difference_of_its_points_at_a_late_start_is_accepted(plant):
+    # A master that computes its points as t0 + k h and passes each step as the difference of
+    # two of them: at t = 1e6 s the difference is 2.4999992e-4 s, 1.2e-6 of a solver step off
+    # 4 solver steps; the step-size check allowed 1e-6 and refused the second step, though
+    # the step ends on the point the next call starts from, within the communication point's
+    # tolerance. A step that does not end on the solver grid is still refused.
+    start, h = 1e6, 2.5e-4
+    plant.slave.setupExperiment(startTime=start)
+    plant.slave.enterInitializationMode()
+    plant.slave.exitInitializationMode()
+    for k in range(2000):
+        t, t_next = start + k * h, start + (k + 1) * h
+        plant.slave.doStep(t, t_next - t)
+    assert plant.errors() == []
+    with pytest.raises(FMICallException):
+        plant.slave.doStep(start + 2000 * h, 1e-4)
+    assert any("not a positive multiple" in m for m in plant.errors())

@@ -398,3 +398,18 @@ def test_fmi3_model_exchange_declares_which_outputs_depend_on_time():
         assert declared == changes
     finally:
         inst.close()
+
+
+def test_fmi3_a_master_passing_the_difference_of_its_points_at_a_late_start_is_accepted(plant):
+    # at t = 1e6 s, (t0 + (k+1) h) - (t0 + k h) is 1.2e-6 of a solver step off a whole number
+    # of them: it was refused as not a multiple, at the second step
+    start, h = 1e6, 2.5e-4
+    plant.fmu.enterInitializationMode(startTime=start)
+    plant.fmu.exitInitializationMode()
+    for k in range(2000):
+        t, t_next = start + k * h, start + (k + 1) * h
+        plant.fmu.doStep(t, t_next - t)
+    assert plant.errors() == []
+    with pytest.raises(FMICallException):
+        plant.fmu.doStep(start + 2000 * h, 1e-4)
+    assert any("not a positive multiple" in m for m in plant.errors())

@@ -620,7 +620,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         return fmi2Error;
     }
     ratio = communicationStepSize / FIXED_SOLVER_STEP;
-    if (!isfinite(ratio) || ratio < 0.5 || fabs(ratio - floor(ratio + 0.5)) > 1e-6) {
+    if (!isfinite(ratio) || ratio < 0.5 ||
+        fabs(ratio - floor(ratio + 0.5)) * FIXED_SOLVER_STEP > stepSizeTolerance(expected)) {
         logError(comp, "fmi2DoStep: communicationStepSize = %.17g is not a positive multiple of the fixed solver "
                        "step %.17g s.", communicationStepSize, FIXED_SOLVER_STEP);
         comp->state = ErrorState;

@@ -1134,7 +1134,8 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         return fail(comp);
     }
     ratio = communicationStepSize / FIXED_SOLVER_STEP;
-    if (!isfinite(ratio) || ratio < 0.5 || fabs(ratio - floor(ratio + 0.5)) > 1e-6) {
+    if (!isfinite(ratio) || ratio < 0.5 ||
+        fabs(ratio - floor(ratio + 0.5)) * FIXED_SOLVER_STEP > stepSizeTolerance(expected)) {
         logError(comp, "fmi3DoStep: communicationStepSize = %.17g is not a positive multiple of the fixed solver "
                        "step %.17g s.", communicationStepSize, FIXED_SOLVER_STEP);
         return fail(comp);

@@ -54,6 +54,15 @@ static inline double communicationTolerance(double time) {
     return tolerance < 0.25 * FIXED_SOLVER_STEP ? tolerance : 0.25 * FIXED_SOLVER_STEP;
 }
 
+/* How far a communication step may be from a whole number of solver steps: a millionth of
+ * the solver step, plus the rounding of a master that passes the difference of two of its
+ * points near the time (t0 + (k+1) h - (t0 + k h) is 1.2e-6 of a 62.5 us step off at 1e6 s;
+ * 1e-15 of the time is a few units in the last place), at most a quarter of a step. */
+static inline double stepSizeTolerance(double time) {
+    double tolerance = 1e-6 * FIXED_SOLVER_STEP + 1e-15 * fabs(time);
+    return tolerance < 0.25 * FIXED_SOLVER_STEP ? tolerance : 0.25 * FIXED_SOLVER_STEP;
+}
+
 /* The most fixed solver steps an instance counts from its start time: 2^53, the largest count
  * a double holds exactly (time = startTime + nSteps * FIXED_SOLVER_STEP, 5.6e11 s at 62.5 us).
  * A step or a model-exchange time beyond it is refused: converting a larger double to the
