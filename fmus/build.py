@@ -362,21 +362,28 @@ def model_description_text(sources):
 
 
 @lru_cache(maxsize=None)
+def _parameter_start_items(name):
+    root = ET.fromstring(model_sources(name).model_description.read_bytes())
+    items = []
+    for variable in root.iter("ScalarVariable"):
+        real = variable.find("Real")
+        if variable.get("causality") == "parameter" and real is not None and real.get("start"):
+            items.append((variable.get("name"), float(real.get("start"))))
+    return tuple(items)
+
+
 def parameter_start_values(name):
     """``{parameter name: start value}`` of a built-in model, from its model description.
+
+    The description is read once per process; each call returns a new dict, so that a caller
+    may edit its copy without changing the defaults other callers read.
 
     Parameters
     ----------
     name : str
         One of :data:`MODELS`.
     """
-    root = ET.fromstring(model_sources(name).model_description.read_bytes())
-    values = {}
-    for variable in root.iter("ScalarVariable"):
-        real = variable.find("Real")
-        if variable.get("causality") == "parameter" and real is not None and real.get("start"):
-            values[variable.get("name")] = float(real.get("start"))
-    return values
+    return dict(_parameter_start_items(name))
 
 
 def _fmi_header_dir():

@@ -100,3 +100,15 @@ def test_parameter_start_values_are_those_fmpy_reads_from_the_built_fmu(name):
                 if v.causality == "parameter" and v.type == "Real" and v.start is not None}
     assert parameter_start_values(name) == expected
     assert expected  # the models have real parameters
+
+
+def test_parameter_start_values_are_a_copy_a_caller_may_edit():
+    # the cached dict itself was returned: a caller that edited its defaults (a scenario
+    # builder scaling a parameter) changed them for every later caller in the process
+    from cmmvib.fmus.build import parameter_start_values
+
+    mine = parameter_start_values("CmmPlant")
+    mine["carriage_mass"] *= 2.0
+    del mine["belt_stiffness"]
+    again = parameter_start_values("CmmPlant")
+    assert again["carriage_mass"] == 15.0 and again["belt_stiffness"] == 3e6
