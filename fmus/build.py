@@ -244,12 +244,21 @@ def _fmi3_description(sources):
                 derivatives.append(element)
     structure = ET.SubElement(root, "ModelStructure")
     vr_of_index = {str(i + 1): sv.get("valueReference") for i, sv in enumerate(scalars)}
-    # In model exchange an output's knowns are its inputs and the continuous states (the
-    # importer sets those): every output depends on the states.
+    # In model exchange an output's knowns are its inputs, the continuous states and time (the
+    # importer sets those): every output depends on the states, and the outputs
+    # modelExchange.xml names on time (value reference 0).
     states = sorted({int(e.get("derivative")) for e in derivatives})
+    on_time = set() if additions is None else {
+        e.get("name") for e in additions.iterfind("OutputsDependingOnTime/Output")}
+    name_of_index = {str(i + 1): sv.get("name") for i, sv in enumerate(scalars)}
+    outputs = {name_of_index[u.get("index")] for u in root2.find("ModelStructure").find("Outputs")}
+    if on_time - outputs:
+        raise BuildError(f"{sources.model_exchange_additions}: OutputsDependingOnTime names "
+                         f"{', '.join(sorted(on_time - outputs))}, not an output of {sources.name}")
     for unknown in root2.find("ModelStructure").find("Outputs"):
         inputs = [int(vr_of_index[i]) for i in (unknown.get("dependencies") or "").split()]
-        dependencies = " ".join(str(vr) for vr in sorted(set(inputs) | set(states)))
+        time = {0} if name_of_index[unknown.get("index")] in on_time else set()
+        dependencies = " ".join(str(vr) for vr in sorted(set(inputs) | set(states) | time))
         ET.SubElement(structure, "Output", {"valueReference": vr_of_index[unknown.get("index")],
                                             "dependencies": dependencies})
     for element in derivatives:
@@ -353,21 +362,28 @@ def model_description_text(sources):
 
 
 @lru_cache(maxsize=None)
+def _parameter_start_items(name):
+    root = ET.fromstring(model_sources(name).model_description.read_bytes())
+    items = []
+    for variable in root.iter("ScalarVariable"):
+        real = variable.find("Real")
+        if variable.get("causality") == "parameter" and real is not None and real.get("start"):
+            items.append((variable.get("name"), float(real.get("start"))))
+    return tuple(items)
+
+
 def parameter_start_values(name):
     """``{parameter name: start value}`` of a built-in model, from its model description.
+
+    The description is read once per process; each call returns a new dict, so that a caller
+    may edit its copy without changing the defaults other callers read.
 
     Parameters
     ----------
     name : str
         One of :data:`MODELS`.
     """
-    root = ET.fromstring(model_sources(name).model_description.read_bytes())
-    values = {}
-    for variable in root.iter("ScalarVariable"):
-        real = variable.find("Real")
-        if variable.get("causality") == "parameter" and real is not None and real.get("start"):
-            values[variable.get("name")] = float(real.get("start"))
-    return values
+    return dict(_parameter_start_items(name))
 
 
 def _fmi_header_dir():

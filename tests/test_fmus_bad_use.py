@@ -367,3 +367,76 @@ def test_the_direction_switch_is_an_event_logged_only_under_log_events(plant, ca
         plant.slave.doStep(k * 2.5e-4, 2.5e-4)
     events = [m for s, m in plant.messages if s == 0 and "travel direction +1 -> -1" in m]
     assert (len(events) == 1) == shown and len(events) <= 1
+
+
+def test_a_step_too_long_for_the_solver_step_count_is_refused(plant):
+    # 1e20 s is 1.6e24 solver steps: converted to the 64-bit count it was undefined
+    # behaviour, in practice 0 steps, and the FMU answered fmi2OK without advancing
+    plant.initialise()
+    with pytest.raises(FMICallException, match="fmi2DoStep"):
+        plant.slave.doStep(0.0, 1e20)
+    assert any("too long" in m for m in plant.errors())
+    other = Logged("CmmPlant")
+    try:
+        other.initialise()
+        other.slave.doStep(0.0, 1.0)  # a long step that fits is taken (16000 solver steps)
+        other.slave.doStep(1.0, 2.5e-4)
+    finally:
+        other.close()
+
+
+def test_a_refused_serialised_state_leaves_the_state_it_was_to_overwrite(plant):
+    # De-serialising into an existing FMU state wrote the bytes into it before checking them:
+    # a corrupt blob destroyed a good saved state, and the error it caused could no longer
+    # be recovered from by restoring that state.
+    plant.initialise()
+    plant.slave.doStep(0.0, 2.5e-4)
+    state = plant.slave.getFMUstate()
+    expected = plant.slave.getReal([plant.vr["carriage_velocity"]])
+    broken = bytearray(plant.slave.serializeFMUstate(state))
+    broken[0] ^= 0xFF
+    with pytest.raises(FMICallException, match="fmi2DeSerializeFMUstate"):
+        plant.slave.deSerializeFMUstate(bytes(broken), state)
+    plant.slave.setFMUstate(state)  # the error state allows it, and the state is intact
+    assert plant.slave.getReal([plant.vr["carriage_velocity"]]) == expected
+    plant.slave.doStep(2.5e-4, 2.5e-4)
+    plant.slave.freeFMUstate(state)
+
+
+def test_the_direction_switch_is_logged_at_the_time_of_the_switch(plant):
+    # The log gave the start of the 62.5 us solver step whose end state switched (t = 0.000875 s
+    # for a switch read at 0.0009375 s, with that point's carriage speed); model exchange logs
+    # the time of the completed step: the two builds disagreed by a solver step.
+    import re
+
+    plant.slave.setDebugLogging(True, ["logEvents"])
+    plant.initialise()
+    plant.slave.setReal([plant.vr["motor_torque"]], [-0.5])
+    h = 6.25e-5
+    for k in range(400):
+        plant.slave.doStep(k * h, h)
+        if plant.slave.getReal([plant.vr["travel_direction"]])[0] < 0.0:
+            break
+    switched_at = (k + 1) * h
+    logged = [float(re.search(r"at t = ([0-9.e+-]+) s", m).group(1)) for s, m in plant.messages
+              if "travel direction +1 -> -1" in m]
+    assert logged == [pytest.approx(switched_at, abs=1e-9)]
+
+
+def test_a_master_passing_the_difference_of_its_points_at_a_late_start_is_accepted(plant):
+    # A master that computes its points as t0 + k h and passes each step as the difference of
+    # two of them: at t = 1e6 s the difference is 2.4999992e-4 s, 1.2e-6 of a solver step off
+    # 4 solver steps; the step-size check allowed 1e-6 and refused the second step, though
+    # the step ends on the point the next call starts from, within the communication point's
+    # tolerance. A step that does not end on the solver grid is still refused.
+    start, h = 1e6, 2.5e-4
+    plant.slave.setupExperiment(startTime=start)
+    plant.slave.enterInitializationMode()
+    plant.slave.exitInitializationMode()
+    for k in range(2000):
+        t, t_next = start + k * h, start + (k + 1) * h
+        plant.slave.doStep(t, t_next - t)
+    assert plant.errors() == []
+    with pytest.raises(FMICallException):
+        plant.slave.doStep(start + 2000 * h, 1e-4)
+    assert any("not a positive multiple" in m for m in plant.errors())

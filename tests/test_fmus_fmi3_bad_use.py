@@ -338,3 +338,78 @@ def test_fmi2_model_exchange_outputs_depend_on_the_states():
     assert len(states) == 16
     for output in md.outputs:
         assert states <= {d.name for d in output.dependencies}, output.variable.name
+
+
+def test_fmi3_a_step_too_long_for_the_solver_step_count_is_refused(plant):
+    # 1e20 s: 1.6e24 solver steps, more than a 64-bit count holds; was fmi3OK with no step taken
+    plant.initialise()
+    with pytest.raises(FMICallException, match="fmi3DoStep"):
+        plant.fmu.doStep(0.0, 1e20)
+    assert any("too long" in m for m in plant.errors())
+
+
+def test_fmi3_model_exchange_refuses_a_time_beyond_the_solver_step_count(plant_me):
+    # the noise index of a time past 2^53 solver steps (5.6e11 s) cannot be formed: refused,
+    # not converted with undefined behaviour
+    plant_me.initialise()
+    with pytest.raises(FMICallException, match="fmi3SetTime"):
+        plant_me.fmu.setTime(1e30)
+    assert any("fmi3SetTime" in m and "solver steps" in m for m in plant_me.errors())
+
+
+def test_fmi3_a_refused_serialised_state_leaves_the_state_it_was_to_overwrite(plant):
+    # a corrupt blob de-serialised into an existing FMU state destroyed that state
+    plant.initialise()
+    plant.fmu.doStep(0.0, 2.5e-4)
+    state = plant.fmu.getFMUState()
+    expected = plant.fmu.getFloat64([plant.vr["carriage_velocity"]])
+    broken = bytearray(plant.fmu.serializeFMUState(state))
+    broken[0] ^= 0xFF
+    with pytest.raises(FMICallException, match="fmi3DeserializeFMUState"):
+        plant.fmu.deserializeFMUState(bytes(broken), state)
+    plant.fmu.setFMUState(state)
+    assert plant.fmu.getFloat64([plant.vr["carriage_velocity"]]) == expected
+    plant.fmu.doStep(2.5e-4, 2.5e-4)
+    plant.fmu.freeFMUState(state)
+
+
+def test_fmi3_model_exchange_declares_which_outputs_depend_on_time():
+    # With the states and inputs held, the accelerometer changes with the time the importer
+    # sets (its noise sample is indexed by time): in model exchange time is a known, and the
+    # description must list it (value reference 0) among the accelerometer's dependencies. It
+    # listed only the inputs and states, telling an importer the output could be cached.
+    inst = Logged3("CmmPlant", "me")
+    try:
+        md = inst.md
+        inst.initialise()
+        inst.fmu.updateDiscreteStates()
+        inst.fmu.enterContinuousTimeMode()
+        x = (ctypes.c_double * 16)(*np.linspace(1e-4, 2e-3, 16))
+        inst.fmu.setContinuousStates(x, 16)
+        changes = {}
+        for output in md.outputs:
+            vr = [output.variable.valueReference]
+            inst.fmu.setTime(0.01)
+            before = inst.fmu.getFloat64(vr)
+            inst.fmu.setTime(0.02)
+            changes[output.variable.name] = inst.fmu.getFloat64(vr) != before
+        declared = {o.variable.name: 0 in {d.valueReference for d in o.dependencies} for o in md.outputs}
+        assert changes["accelerometer"]
+        assert declared == changes
+    finally:
+        inst.close()
+
+
+def test_fmi3_a_master_passing_the_difference_of_its_points_at_a_late_start_is_accepted(plant):
+    # at t = 1e6 s, (t0 + (k+1) h) - (t0 + k h) is 1.2e-6 of a solver step off a whole number
+    # of them: it was refused as not a multiple, at the second step
+    start, h = 1e6, 2.5e-4
+    plant.fmu.enterInitializationMode(startTime=start)
+    plant.fmu.exitInitializationMode()
+    for k in range(2000):
+        t, t_next = start + k * h, start + (k + 1) * h
+        plant.fmu.doStep(t, t_next - t)
+    assert plant.errors() == []
+    with pytest.raises(FMICallException):
+        plant.fmu.doStep(start + 2000 * h, 1e-4)
+    assert any("not a positive multiple" in m for m in plant.errors())

@@ -181,12 +181,16 @@ static double travelDirection(const ModelData *d) {
     return d->travel_direction;
 }
 
-/* Apply the direction rule; a switch is a model event (logged under logEvents). */
-static void setTravelDirection(ModelInstance *comp) {
+/* The travel direction before the first move: initial_direction's sign, +1 for 0. */
+static double initialDirection(const ModelData *d) { return d->initial_direction >= 0.0 ? 1.0 : -1.0; }
+
+/* Apply the direction rule to the state at time t; a switch is a model event (logged under
+ * logEvents, with t). */
+static void setTravelDirection(ModelInstance *comp, double t) {
     double direction = travelDirection(&comp->data);
     if (direction != comp->data.travel_direction)
-        logEvent(comp, "CmmPlant: travel direction %+g -> %+g at t = %.6f s (carriage speed %g m/s).",
-                 comp->data.travel_direction, direction, modelTime(comp), comp->data.x[X_CARRIAGE_VELOCITY]);
+        logEvent(comp, "CmmPlant: travel direction %+g -> %+g at t = %.7f s (carriage speed %g m/s).",
+                 comp->data.travel_direction, direction, t, comp->data.x[X_CARRIAGE_VELOCITY]);
     comp->data.travel_direction = direction;
 }
 
@@ -210,7 +214,8 @@ Status doFixedStep(ModelInstance *comp) {
             return Error;
         }
     }
-    setTravelDirection(comp);
+    /* the state is now that of the end of the step (the glue counts the step after this returns) */
+    setTravelDirection(comp, modelTime(comp) + h);
     return OK;
 }
 
@@ -232,7 +237,7 @@ bool discreteStatesNeedUpdate(const ModelInstance *comp) {
     return travelDirection(&comp->data) != comp->data.travel_direction;
 }
 
-void updateDiscreteStates(ModelInstance *comp) { setTravelDirection(comp); }
+void updateDiscreteStates(ModelInstance *comp) { setTravelDirection(comp, modelTime(comp)); }
 
 Status initializeModel(ModelInstance *comp) {
     ModelData *d = &comp->data;
@@ -263,7 +268,7 @@ Status initializeModel(ModelInstance *comp) {
         }
     }
     for (i = 0; i < N_STATES; i++) d->x[i] = 0.0;
-    d->travel_direction = d->initial_direction >= 0.0 ? 1.0 : -1.0;
+    d->travel_direction = initialDirection(d);
     return OK;
 }
 
@@ -396,7 +401,13 @@ Status setFloat64(ModelInstance *comp, unsigned int vr, double value) {
         case vr_direction_mode_damping_ratio: SET_CHECKED(direction_mode_damping_ratio, 0.0, 1.0, 0);
         case vr_direction_mode_direction: SET_CHECKED(direction_mode_direction, -1.0, 1.0, 0);
         case vr_direction_threshold: SET_CHECKED(direction_threshold, 0.0, 1.0, 1);
-        case vr_initial_direction: SET_CHECKED(initial_direction, -1.0, 1.0, 0);
+        case vr_initial_direction:
+            /* a fixed parameter, set before initialisation ends: the initial values read in
+             * Initialization Mode already follow it (initializeModel applies the same rule) */
+            if (checkRange(comp, "initial_direction", value, -1.0, 1.0, 0) != OK) return Error;
+            d->initial_direction = value;
+            d->travel_direction = initialDirection(d);
+            return OK;
         case vr_accelerometer_sensitivity: SET_CHECKED(accelerometer_sensitivity, 0.0, 100.0, 1);
         case vr_antialias_cutoff: SET_CHECKED(antialias_cutoff, 0.0, 800.0, 1);
         case vr_antialias_damping_ratio: SET_CHECKED(antialias_damping_ratio, 0.0, 2.0, 1);

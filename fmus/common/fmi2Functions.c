@@ -491,7 +491,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     ModelInstance *comp = (ModelInstance *)c;
-    SavedState *saved;
+    SavedState *saved, incoming;
     if (invalidState(comp, "fmi2DeSerializeFMUstate", MASK_ANY)) return fmi2Error;
     if (nullPointer(comp, "fmi2DeSerializeFMUstate", "serializedState", serializedState) ||
         nullPointer(comp, "fmi2DeSerializeFMUstate", "FMUstate", FMUstate))
@@ -500,6 +500,10 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         logError(comp, "fmi2DeSerializeFMUstate: %zu bytes given, %zu expected.", size, sizeof(SavedState));
         return toFmi(comp, Error);
     }
+    /* checked before anything is written: a refused state leaves the caller's FMU state as it
+     * was (one saved before an error must still restore the instance) */
+    memcpy(&incoming, serializedState, sizeof(SavedState));
+    if (!validSaved(comp, "fmi2DeSerializeFMUstate", &incoming)) return toFmi(comp, Error);
     saved = (SavedState *)*FMUstate;
     if (!saved) {
         saved = (SavedState *)comp->allocateMemory(1, sizeof(SavedState));
@@ -508,11 +512,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
             return toFmi(comp, Error);
         }
     }
-    memcpy(saved, serializedState, sizeof(SavedState));
-    if (!validSaved(comp, "fmi2DeSerializeFMUstate", saved)) {
-        if (!*FMUstate) comp->freeMemory(saved);
-        return toFmi(comp, Error);
-    }
+    *saved = incoming;
     *FMUstate = saved;
     return fmi2OK;
 }
@@ -620,9 +620,17 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         return fmi2Error;
     }
     ratio = communicationStepSize / FIXED_SOLVER_STEP;
-    if (!isfinite(ratio) || ratio < 0.5 || fabs(ratio - floor(ratio + 0.5)) > 1e-6) {
+    if (!isfinite(ratio) || ratio < 0.5 ||
+        fabs(ratio - floor(ratio + 0.5)) * FIXED_SOLVER_STEP > stepSizeTolerance(expected)) {
         logError(comp, "fmi2DoStep: communicationStepSize = %.17g is not a positive multiple of the fixed solver "
                        "step %.17g s.", communicationStepSize, FIXED_SOLVER_STEP);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
+    if (!solverStepsFit(comp->nSteps, floor(ratio + 0.5))) {
+        logError(comp, "fmi2DoStep: communicationStepSize = %.17g s is too long: %.17g solver steps of %g s, "
+                       "and the instance counts at most %.17g from its start time.", communicationStepSize,
+                 floor(ratio + 0.5), FIXED_SOLVER_STEP, MAX_SOLVER_STEPS);
         comp->state = ErrorState;
         return fmi2Error;
     }
@@ -707,15 +715,24 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
     ModelInstance *comp = (ModelInstance *)c;
+    double steps;
     if (invalidState(comp, "fmi2SetTime", EventMode | ContinuousTimeMode)) return fmi2Error;
     if (!isfinite(time) || time < comp->startTime) {
         logError(comp, "fmi2SetTime: time = %.17g is before the start time %.17g.", time, comp->startTime);
         comp->state = ErrorState;
         return fmi2Error;
     }
+    steps = floor((time - comp->startTime) / FIXED_SOLVER_STEP + 1e-6);
+    if (!solverStepsFit(0, steps)) {
+        logError(comp, "fmi2SetTime: time = %.17g is %.17g solver steps of %g s after the start time %.17g; "
+                       "the instance counts at most %.17g.", time, steps, FIXED_SOLVER_STEP, comp->startTime,
+                 MAX_SOLVER_STEPS);
+        comp->state = ErrorState;
+        return fmi2Error;
+    }
     comp->time = time;
     /* the co-simulation solver-step counter, so that the noise sample at a time is the same */
-    comp->nSteps = (uint64_t)floor((time - comp->startTime) / FIXED_SOLVER_STEP + 1e-6);
+    comp->nSteps = (uint64_t)steps;
     comp->valuesDirty = true;
     return fmi2OK;
 }

@@ -818,7 +818,7 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, f
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     ModelInstance *comp = (ModelInstance *)instance;
-    SavedState *saved;
+    SavedState *saved, incoming;
     if (invalidState(comp, "fmi3DeserializeFMUState", MASK_ANY)) return fmi3Error;
     if (nullPointer(comp, "fmi3DeserializeFMUState", "serializedState", serializedState) ||
         nullPointer(comp, "fmi3DeserializeFMUState", "FMUState", FMUState))
@@ -827,6 +827,10 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
         logError(comp, "fmi3DeserializeFMUState: %zu bytes given, %zu expected.", size, sizeof(SavedState));
         return toFmi(comp, Error);
     }
+    /* checked before anything is written: a refused state leaves the caller's FMU state as it
+     * was (one saved before an error must still restore the instance) */
+    memcpy(&incoming, serializedState, sizeof(SavedState));
+    if (!validSaved(comp, "fmi3DeserializeFMUState", &incoming)) return toFmi(comp, Error);
     saved = (SavedState *)*FMUState;
     if (!saved) {
         saved = (SavedState *)calloc(1, sizeof(SavedState));
@@ -835,11 +839,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
             return toFmi(comp, Error);
         }
     }
-    memcpy(saved, serializedState, sizeof(SavedState));
-    if (!validSaved(comp, "fmi3DeserializeFMUState", saved)) {
-        if (!*FMUState) free(saved);
-        return toFmi(comp, Error);
-    }
+    *saved = incoming;
     *FMUState = saved;
     return fmi3OK;
 }
@@ -917,10 +917,16 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
         logError(comp, "fmi3SetTime: time = %.17g is before the start time %.17g.", time, comp->startTime);
         return fail(comp);
     }
-    comp->time = time;
     /* The solver-step counter of co-simulation, so that quantities indexed by it
      * (CmmPlant's noise sample) are the same at the same time. */
     steps = floor((time - comp->startTime) / FIXED_SOLVER_STEP + 1e-6);
+    if (!solverStepsFit(0, steps)) {
+        logError(comp, "fmi3SetTime: time = %.17g is %.17g solver steps of %g s after the start time %.17g; "
+                       "the instance counts at most %.17g.", time, steps, FIXED_SOLVER_STEP, comp->startTime,
+                 MAX_SOLVER_STEPS);
+        return fail(comp);
+    }
+    comp->time = time;
     comp->nSteps = (uint64_t)steps;
     comp->valuesDirty = true;
     return fmi3OK;
@@ -1128,9 +1134,16 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         return fail(comp);
     }
     ratio = communicationStepSize / FIXED_SOLVER_STEP;
-    if (!isfinite(ratio) || ratio < 0.5 || fabs(ratio - floor(ratio + 0.5)) > 1e-6) {
+    if (!isfinite(ratio) || ratio < 0.5 ||
+        fabs(ratio - floor(ratio + 0.5)) * FIXED_SOLVER_STEP > stepSizeTolerance(expected)) {
         logError(comp, "fmi3DoStep: communicationStepSize = %.17g is not a positive multiple of the fixed solver "
                        "step %.17g s.", communicationStepSize, FIXED_SOLVER_STEP);
+        return fail(comp);
+    }
+    if (!solverStepsFit(comp->nSteps, floor(ratio + 0.5))) {
+        logError(comp, "fmi3DoStep: communicationStepSize = %.17g s is too long: %.17g solver steps of %g s, "
+                       "and the instance counts at most %.17g from its start time.", communicationStepSize,
+                 floor(ratio + 0.5), FIXED_SOLVER_STEP, MAX_SOLVER_STEPS);
         return fail(comp);
     }
     nSub = (uint64_t)floor(ratio + 0.5);
