@@ -32,7 +32,7 @@ from cmmvib.report.runs import MEASUREMENT  # noqa: E402
 from cmmvib.report.tables import CONTROLLER_FLAGS, fallback_reasons, signal_text  # noqa: E402
 
 __all__ = ["OVERLAY_LIMIT", "DPI", "ReportFigure", "overlay_groups", "amplitude_spectrum",
-           "two_step_prediction", "vibration_figures", "spectrum_figures", "sweep_figure",
+           "two_step_prediction", "PredictionQuality", "prediction_quality", "vibration_figures", "spectrum_figures", "sweep_figure",
            "timeline_figure",
            "prediction_figure"]
 
@@ -392,45 +392,140 @@ def timeline_figure(record, number):
                         caption + f" Run: {record.caption()}.", _png(figure)), notes
 
 
+@dataclass
+class PredictionQuality:
+    """The prediction of a run on the report's basis, and how good it was where it was used.
+
+    Attributes
+    ----------
+    time_s : ndarray
+        Time of the predicted sample k [s].
+    y_v, predicted_v : ndarray
+        y(k) and its prediction made ``steps`` samples earlier, both less the metrics
+        baseline (the mean of the measurement over the initial rest) [V]; the prediction
+        is nan where none was made.
+    steps : int
+        2, or 1 when only ``y_pred_1`` is logged.
+    start_s : float
+        The first motion event [s] (the first sample without one); the NRMSE counts from it.
+    used : ndarray of bool or None
+        The samples from ``start_s`` on with a prediction made at a sample where the law
+        ran (``controller.fallback_code`` 0 at ``k - steps``): the predictions the control
+        acted on. None when the log has no ``controller.fallback_code``.
+    nrmse_used, nrmse_all : float
+        ``rms(y - ŷ) / std(y)`` over ``used`` and over every sample from ``start_s`` on
+        with a prediction (nan without such samples, or without ``used``).
+    """
+
+    time_s: np.ndarray
+    y_v: np.ndarray
+    predicted_v: np.ndarray
+    steps: int
+    start_s: float
+    used: object
+    nrmse_used: float
+    nrmse_all: float
+
+
+def _nrmse(y, predicted, mask):
+    if mask is None or not mask.any():
+        return float("nan")
+    error = y[mask] - predicted[mask]
+    spread = y[mask] - np.mean(y[mask])
+    return float(np.sqrt(np.mean(error ** 2)) / np.sqrt(np.mean(spread ** 2))) if np.any(spread) \
+        else float("nan")
+
+
+def prediction_quality(record):
+    """The prediction of y(k) made at ``k - steps``, on the basis of the report's y.
+
+    The NRMSE over every sample includes the samples where the controller was in a
+    fallback (no control: ``cold_start``, ``quiet`` at rest, ...), where its prediction
+    was made but not acted on; at rest y is the sensor noise, which no model predicts,
+    so that NRMSE says little about the model the law used. Both are returned.
+
+    Returns
+    -------
+    PredictionQuality or None
+        None without a logged prediction or measurement.
+    """
+    aligned = two_step_prediction(record)
+    if aligned is None:
+        return None
+    t, measured, predicted, steps = aligned
+    baseline = record.metrics.baseline_v if record.metrics is not None else 0.0
+    y, predicted = measured - baseline, predicted - baseline
+    events = record.run_metadata.get("motion_events", []) or []
+    start = float(events[0]["time_s"]) if events else float(t[0])
+    predicted_from_start = np.isfinite(predicted) & (t >= start - 1e-9)
+    used = None
+    if record.has("controller.fallback_code"):
+        code = record.log.signal("controller.fallback_code")[1]
+        law_ran = np.zeros(len(t), dtype=bool)
+        made_at = np.arange(len(t)) - steps  # the sample each prediction was made at
+        known = (made_at >= 0) & (made_at < len(code))
+        law_ran[known] = code[made_at[known]] == 0
+        used = predicted_from_start & law_ran
+    return PredictionQuality(t, y, predicted, steps, start, used, _nrmse(y, predicted, used),
+                             _nrmse(y, predicted, predicted_from_start))
+
+
 def prediction_figure(record, number):
-    """Fig. 6/7: the two-step-ahead prediction against the measured output.
+    """Fig. 6/7: the two-step-ahead prediction against the measured output y.
+
+    y and the prediction are the measurement less its mean over the initial rest, as
+    everywhere in the report. The NRMSE is over the samples whose prediction the law
+    used (made at a sample where the controller was not in a fallback), and over every
+    sample from the first event for comparison; shaded: predictions not used.
 
     Returns
     -------
     figure : ReportFigure or None
     notes : list of str
     """
-    aligned = two_step_prediction(record)
-    if aligned is None:
+    quality = prediction_quality(record)
+    if quality is None:
         if record.has("controller.model_order"):
             return None, [f"{record.label}: no prediction figure: the log has no controller.y_pred_2."]
         return None, []
-    t, measured, predicted, steps = aligned
-    events = record.run_metadata.get("motion_events", []) or []
-    start = events[0]["time_s"] if events else float(t[0])
-    valid = np.isfinite(predicted) & (t >= start - 1e-9)
-    error = measured[valid] - predicted[valid]
-    spread = measured[valid] - np.mean(measured[valid]) if valid.any() else np.zeros(0)
-    nrmse = (float(np.sqrt(np.mean(error ** 2)) / np.sqrt(np.mean(spread ** 2)))
-             if valid.any() and np.any(spread) else float("nan"))
+    t, y, predicted, steps, start = (quality.time_s, quality.y_v, quality.predicted_v,
+                                     quality.steps, quality.start_s)
     figure, axes = plt.subplots(2, 1, figsize=(10, 5.6))
     unit = record.unit(MEASUREMENT, "V")
     zoom = (t >= start - 0.05) & (t <= start + 0.6)
-    for axis, mask in ((axes[0], slice(None)), (axes[1], zoom)):
+    for row, (axis, mask) in enumerate(((axes[0], slice(None)), (axes[1], zoom))):
+        if quality.used is not None:
+            axis.fill_between(t, 0, 1, where=~quality.used & (t >= start - 1e-9), step="post",
+                              color="0.88", lw=0, transform=axis.get_xaxis_transform(),
+                              label="prediction not used (fallback)" if row == 0 else None)
         axis.plot(t[mask], predicted[mask], color="tab:orange", lw=1.1,
                   label=f"{steps}-step-ahead prediction")
-        axis.plot(t[mask], measured[mask], color="black", lw=0.7, label="measured y")
+        axis.plot(t[mask], y[mask], color="black", lw=0.7, label="measured y")
         axis.set_ylabel(f"y [{unit}]")
         axis.grid(True, alpha=0.3)
         _event_lines(axis, record)
     axes[1].set_xlim(start - 0.05, start + 0.6)
     axes[0].legend(loc="upper right", fontsize=7)
     axes[1].set_xlabel("time [s]")
-    axes[0].set_title(f"whole run (NRMSE from the first event {nrmse:.3g})", fontsize=9)
+    all_text = f"over every sample from the first event {quality.nrmse_all:.3g}"
+    if quality.used is None:
+        title = f"whole run (NRMSE {all_text})"
+        how = (f"NRMSE = rms(y − ŷ) / std(y) {all_text} (this log has no "
+               "controller.fallback_code, so the samples where the law ran are not known).")
+    else:
+        count = int(np.count_nonzero(quality.used))
+        title = f"whole run (NRMSE where the law ran {quality.nrmse_used:.3g}; {all_text})"
+        how = (f"NRMSE = rms(y − ŷ) / std(y) (0 is perfect, 1 is no better than the mean) over "
+               f"the {count} samples from the first event whose prediction the law used (made at a "
+               f"sample without a fallback): {quality.nrmse_used:.3g}; {all_text}, the fallbacks "
+               "included (shaded: no control, the prediction not acted on; at rest y is the "
+               "sensor noise).")
+    axes[0].set_title(title, fontsize=9)
     axes[1].set_title(f"zoom: {start - 0.05:.2f} s to {start + 0.6:.2f} s", fontsize=9)
     return ReportFigure(
         f"prediction-{number}", f"{steps}-step-ahead prediction against the measured output (Fig. 6/7): "
         f"{record.label}",
         f"The prediction of y(k) made at sample k−{steps} (controller.y_pred_{steps} plus the "
-        "noise mean removed before estimation), against the A/D measurement. NRMSE = rms(y − ŷ) / "
-        f"std(y) from the first event on. Run: {record.caption()}.", _png(figure)), []
+        "noise mean removed before estimation), against the A/D measurement; both less the "
+        f"measurement's mean over the initial rest, as y everywhere in the report. {how} "
+        f"Run: {record.caption()}.", _png(figure)), []
