@@ -18,43 +18,80 @@ def figure_folder(path):
     return path.with_name(f"{path.stem}_files")
 
 
-def _cell(text):
-    return text.replace("|", "\\|").replace("\n", " ")
+#: Characters that mean something inline in CommonMark / GFM wherever they stand: a
+#: backslash, code, emphasis, HTML and entities, strikethrough, the table's pipe.
+_INLINE = r"[\\`*<>&|~]"
+#: ``_`` opens or closes emphasis unless it stands between two letters or digits
+#: (``adaptive_paper`` stays as it is; ``_x_`` is escaped). A ``]`` makes a link (or, at
+#: a line's start, a link definition) only before ``(``, ``[`` or ``:``: elsewhere
+#: brackets stay as they are, so that units read ``[V]``, not ``\[V\]``.
+_ESCAPED = re.compile(_INLINE + r"|(?<![^\W_])_|_(?![^\W_])|\](?=[(\[:])")
+#: In an image's alternative text every bracket is escaped (they must balance there).
+_ESCAPED_ALT = re.compile(_INLINE + r"|(?<![^\W_])_|_(?![^\W_])|[\[\]]")
+#: Written as character references rather than backslash escapes: renderers that are not
+#: CommonMark (Python-Markdown) show ``\<`` with its backslash, every one decodes ``&lt;``.
+_ENTITIES = {"<": "&lt;", ">": "&gt;", "&": "&amp;", "~": "&#126;"}
 
 
-def _alt(text):
-    return text.replace("\\", "\\\\").replace("[", "\\[").replace("]", "\\]").replace("\n", " ")
+def _text(text, line_start=False, pattern=_ESCAPED):
+    r"""Plain ``text`` as Markdown inline content that shows as itself.
+
+    Every character with an inline meaning is escaped: ``<``, ``>``, ``&`` and ``~`` as
+    character references, the others with a backslash (CommonMark: a backslash before
+    ASCII punctuation is that character; ``pattern`` says which, :data:`_ESCAPED_ALT` for
+    an image's text). So ``<b>`` stays text, not HTML, ``*x*`` is not
+    emphasis, and a backslash of the text is written ``\\``, so that it never escapes
+    what follows (the text ``x\|`` was written ``x\\|``: an escaped backslash, then a live
+    pipe that split the table row). Line breaks become spaces. With ``line_start`` (a
+    paragraph, list item or heading) a leading block marker (``#``, ``-``, ``+``, ``=``,
+    ``1.``) is escaped too, and a trailing ``#`` (a heading's closing sequence).
+    """
+    text = " ".join(str(text).splitlines())
+    text = pattern.sub(lambda match: _ENTITIES.get(match.group(0), "\\" + match.group(0)), text)
+    if line_start:
+        text = text.lstrip()
+        text = re.sub(r"^([#+=-])", r"\\\1", text)
+        text = re.sub(r"^([0-9]+)([.)])", r"\1\\\2", text)
+        text = re.sub(r"#$", r"\\#", text)
+    return text
 
 
 def _table(table):
-    lines = [f"### {table.title}", "", "| " + " | ".join(_cell(h) for h in table.header) + " |",
+    lines = [f"### {_text(table.title, True)}", "",
+             "| " + " | ".join(_text(h) for h in table.header) + " |",
              "|" + "---|" + "---:|" * (len(table.header) - 1)]
     for row in table.rows:
-        lines.append("| " + " | ".join(_cell(c.text) for c in row) + " |")
+        lines.append("| " + " | ".join(_text(c.text) for c in row) + " |")
     if table.note:
-        lines += ["", table.note]
+        lines += ["", _text(table.note, True)]
     return lines + [""]
 
 
 def render_markdown(report, folder_name):
-    """The Markdown text of ``report``; images are linked as ``folder_name/<id>.png``
-    (percent-encoded, so that a folder name with spaces or parentheses still links)."""
-    lines = [f"# {report.title}", "",
-             f"Made by {report.generated} from {len(report.runs)} MCAP log(s); baseline (without "
-             f"control): {report.baseline.label}. Definitions: docs/report.md and docs/metrics.md.", ""]
+    r"""The Markdown text of ``report``; images are linked as ``folder_name/<id>.png``
+    (percent-encoded, so that a folder name with spaces or parentheses still links).
+
+    Every text of the report (labels, cells, notes, titles, captions) is escaped so that
+    it shows as written: a ``|``, ``\``, ``<`` or ``*`` in a run label, a parameter or an
+    error message neither breaks a table row nor turns into HTML or emphasis.
+    """
+    lines = [f"# {_text(report.title, True)}", "",
+             f"Made by {_text(report.generated)} from {len(report.runs)} MCAP log(s); baseline "
+             f"(without control): {_text(report.baseline.label)}. Definitions: docs/report.md and "
+             "docs/metrics.md.", ""]
     run_notes = [f"{r.label}: {n}" for r in report.runs for n in r.notes]
     if run_notes:
-        lines += ["## Notes", ""] + [f"- {n}" for n in run_notes] + [""]
+        lines += ["## Notes", ""] + [f"- {_text(n, True)}" for n in run_notes] + [""]
     lines += ["## Tables", ""]
     for table in report.tables:
         lines += _table(table)
     for section in report.sections:
-        lines += [f"## {section.title}", ""]
-        lines += [f"- {n}" for n in section.notes] + ([""] if section.notes else [])
+        lines += [f"## {_text(section.title, True)}", ""]
+        lines += [f"- {_text(n, True)}" for n in section.notes] + ([""] if section.notes else [])
         for figure in section.figures:
             # (percent-encoded: a space or parenthesis in the folder's name ends a link)
-            lines += [f"![{_alt(figure.title)}]({quote(folder_name)}/{quote(figure.id)}.png)", "",
-                      f"*{figure.title}.* {figure.caption}", ""]
+            lines += [f"![{_text(figure.title, pattern=_ESCAPED_ALT)}]({quote(folder_name)}/{quote(figure.id)}.png)", "",
+                      f"*{_text(figure.title)}.* {_text(figure.caption)}", ""]
     return "\n".join(lines)
 
 

@@ -1,0 +1,118 @@
+"""Markdown output: every text of the report shows as written (CommonMark / GFM escaping).
+
+The review's finding: cells escaped only ``|``, so a backslash before a pipe in a label,
+a parameter or an error message (``x\\|y`` written ``x\\\\|y``: an escaped backslash, then a
+live pipe) split the table row (Python-Markdown shifted the cells, mistune dropped the
+table), ``<b>`` in a label went into the rendered page as HTML, and ``*x*`` became
+emphasis. The check reads the Markdown as CommonMark does: a backslash before ASCII
+punctuation, or a character reference, is that character; nothing else is an escape.
+"""
+
+import string
+import types
+
+from cmmvib.report.document import Report, Section
+from cmmvib.report.figures import ReportFigure
+from cmmvib.report.markdown import render_markdown
+from cmmvib.report.tables import Cell, Table
+
+#: Texts a user can put into a report: run labels, folder paths, --set values, errors.
+NASTY = ["a\\|b", "trail\\", "<b>bold</b> & <script>", "*star* and **two**", "_under_ x__y",
+         "`tick`", "[link](x) ![img](y)", "~~gone~~", "C:\\runs\\", "plain adaptive_paper -3.5"]
+#: What has an inline meaning when not escaped (``_`` only next to a non-alphanumeric,
+#: ``]`` only before ``(``, ``[`` or ``:``, but anywhere in an image's text).
+SPECIAL = set("\\`*<>&|~")
+
+
+#: The character references the output may use, and the characters they stand for.
+ENTITIES = {"&lt;": "<", "&gt;": ">", "&amp;": "&", "&#126;": "~"}
+
+
+def _tokens(markdown_text):
+    """``(character, escaped, source)`` of the text as CommonMark reads it: a backslash
+    before ASCII punctuation, or a character reference, is that character, escaped."""
+    out, i = [], 0
+    while i < len(markdown_text):
+        entity = next((e for e in ENTITIES if markdown_text.startswith(e, i)), None)
+        if entity:
+            out.append((ENTITIES[entity], True, entity))
+            i += len(entity)
+        elif (markdown_text[i] == "\\" and i + 1 < len(markdown_text)
+                and markdown_text[i + 1] in string.punctuation):
+            out.append((markdown_text[i + 1], True, markdown_text[i:i + 2]))
+            i += 2
+        else:
+            out.append((markdown_text[i], False, markdown_text[i]))
+            i += 1
+    return out
+
+
+def _decode(markdown_text, alt=False):
+    """The text shown, asserting that no character with an inline meaning is left bare."""
+    tokens = _tokens(markdown_text)
+    for k, (char, escaped, _) in enumerate(tokens):
+        if escaped:
+            continue
+        assert char not in SPECIAL, (markdown_text, k)
+        if alt:
+            assert char not in "[]", (markdown_text, k)
+        if char == "]" and k + 1 < len(tokens):
+            assert tokens[k + 1][0] not in "([:", (markdown_text, k)
+        if char == "_":  # bare only between two letters or digits
+            assert 0 < k < len(tokens) - 1 and tokens[k - 1][0].isalnum() and tokens[k + 1][0].isalnum(), \
+                (markdown_text, k)
+    return "".join(char for char, _, _ in tokens)
+
+
+def _cells(row):
+    """The cells of a pipe-table row, split at the pipes CommonMark leaves bare."""
+    assert row.startswith("| ") and row.endswith(" |"), row
+    cells, current = [], ""
+    for char, escaped, source in _tokens(row[2:-2]):
+        if char == "|" and not escaped:
+            cells.append(current)
+            current = ""
+        else:
+            current += source
+    return [c.strip() for c in cells + [current]]
+
+
+def _report():
+    runs = [types.SimpleNamespace(label=text, notes=[f"note {text}"]) for text in NASTY]
+    table = Table("runs", "Runs <of> *this*", ["run", "status | what", "log\\"],
+                  [[Cell(text), Cell(f"failed: {text}"), Cell(text + "\\")] for text in NASTY],
+                  note="1. a note *with* <html>")
+    figure = ReportFigure("prediction-1", "Prediction: a\\|b <i> [x]", "Run: *x* | <y> \\", b"")
+    section = Section("Run a\\|b: command #", [figure], ["- no figure for <b>x</b>"])
+    return Report("cmmvib report: <b>s</b> #", "cmmvib 0.1.0, 2026-01-01 00:00 UTC", runs, 0,
+                  [table], [section])
+
+
+def test_table_rows_keep_their_cells_and_show_the_text_as_written():
+    report = _report()
+    lines = render_markdown(report, "report_files").splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("| run | "))
+    for row, text in zip(lines[header + 2:header + 2 + len(NASTY)], NASTY):
+        assert len(_cells(row)) == 3, row  # the row keeps its cells
+        assert [_decode(c) for c in _cells(row)] == [text, f"failed: {text}", text + "\\"], row
+    assert [_decode(c) for c in _cells(lines[header])] == ["run", "status | what", "log\\"]
+    assert _decode(lines[header - 2][4:]) == "Runs <of> *this*"
+
+
+def test_headings_notes_and_captions_show_the_text_as_written():
+    text = render_markdown(_report(), "report_files")
+    lines = text.splitlines()
+    assert _decode(lines[0][2:]) == "cmmvib report: <b>s</b> #"
+    assert lines[0].endswith("\\#")  # not an ATX heading's closing sequence
+    notes = [line[2:] for line in lines if line.startswith("- ") and ": note " in line]
+    assert [_decode(n) for n in notes] == [f"{t}: note {t}" for t in NASTY]
+    assert _decode(next(line for line in lines if line.startswith("## Run"))[3:]) == "Run a\\|b: command #"
+    section_note = next(line for line in lines if line.startswith("- ") and "no figure" in line)
+    assert section_note.startswith("- \\-") and _decode(section_note[2:]) == "- no figure for <b>x</b>"
+    table_note = next(line for line in lines if "a note" in line)
+    assert table_note.startswith("1\\.") and _decode(table_note) == "1. a note *with* <html>"
+    caption = next(line for line in lines if line.startswith("*Prediction"))
+    title, rest = caption[1:].split(".* ", 1)
+    assert _decode(title) == "Prediction: a\\|b <i> [x]" and _decode(rest) == "Run: *x* | <y> \\"
+    alt = next(line for line in lines if line.startswith("!["))
+    assert _decode(alt[2:alt.index("](")], alt=True) == "Prediction: a\\|b <i> [x]"
