@@ -9,6 +9,7 @@ writing.
 """
 
 import datetime
+import os
 import pathlib
 import time
 from dataclasses import dataclass, field
@@ -41,7 +42,8 @@ class Report:
     ----------
     title : str
     generated : str
-        Who and when: ``cmmvib <version>, <UTC time>``.
+        Who and when: ``cmmvib <version>, <UTC time>``; the time is ``SOURCE_DATE_EPOCH``
+        when that is set (a reproducible report).
     runs : list of RunRecord
     baseline_index : int
     tables : list of Table
@@ -175,8 +177,28 @@ def build_report(paths, baseline=None, title=None):
     timings["plotting"] = time.perf_counter() - start
     scenarios = list(dict.fromkeys(r.scenario_name for r in runs))
     title = title or f"cmmvib report: {', '.join(scenarios)}"
-    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = _made_at().strftime("%Y-%m-%d %H:%M UTC")
     return Report(title, f"cmmvib {_version()}, {now}", runs, baseline_index, tables, sections, timings)
+
+
+def _made_at():
+    """The time a report says it was made at: ``SOURCE_DATE_EPOCH`` (seconds since 1970,
+    UTC) when set, so that the same logs give the same file byte for byte (the
+    reproducible-builds convention), else now.
+
+    Raises
+    ------
+    DataError
+        ``SOURCE_DATE_EPOCH`` is set but not a whole number of seconds.
+    """
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch is None or epoch == "":
+        return datetime.datetime.now(datetime.timezone.utc)
+    try:
+        return datetime.datetime.fromtimestamp(int(epoch), datetime.timezone.utc)
+    except (ValueError, OverflowError, OSError):
+        raise DataError(f"SOURCE_DATE_EPOCH is {epoch!r}: expected a whole number of seconds since "
+                        "1970-01-01 UTC (unset it for the current time)") from None
 
 
 def write_report(report, path, format="html"):

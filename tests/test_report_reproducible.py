@@ -1,0 +1,36 @@
+"""SOURCE_DATE_EPOCH: the same logs give the same report, byte for byte."""
+
+import pytest
+from support.report_logs import run_short
+
+from cmmvib.cosim.errors import DataError
+from cmmvib.report import build_report, write_report
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("reproducible")
+    return folder, run_short(folder, "  - {name: none, type: none}\n").cases[0].log_path
+
+
+def test_source_date_epoch_makes_the_stamp_and_the_files_reproducible(log, monkeypatch):
+    # The "Made by cmmvib ..., <UTC time>" stamp was the time of the run of `cmmvib report`,
+    # so a report rebuilt from the same logs (CI artifacts, archived reports) never matched.
+    folder, path = log
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")  # 2023-11-14 22:13:20 UTC
+    written = []
+    for attempt in (1, 2):
+        report = build_report([path])
+        assert report.generated.endswith(", 2023-11-14 22:13 UTC"), report.generated
+        written.append((write_report(report, folder / f"{attempt}" / "r.html").read_bytes(),
+                        write_report(report, folder / f"{attempt}" / "r.md", "md").read_bytes(),
+                        sorted((p.name, p.read_bytes()) for p in (folder / f"{attempt}" / "r_files").iterdir())))
+    assert b"2023-11-14 22:13 UTC" in written[0][0] and b"2023-11-14 22:13 UTC" in written[0][1]
+    assert written[0] == written[1]
+
+
+def test_a_malformed_source_date_epoch_is_an_error_naming_it(log, monkeypatch):
+    _, path = log
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
+    with pytest.raises(DataError, match="SOURCE_DATE_EPOCH is 'yesterday'"):
+        build_report([path])
