@@ -40,7 +40,8 @@ from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
-__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "LAG_SEARCH_S",
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "SIGN_EDGE_TAPER_S",
+           "LAG_SEARCH_S",
            "Step", "RoundEntry", "CalibrationResult", "SignCheck", "fit_percent", "f_test",
            "check_accelerometer", "lag_warnings", "calibrate", "unexplained", "caveats"]
 
@@ -54,6 +55,10 @@ INVERTED_GAIN = -0.5
 #: The gain is taken below this [Hz]: where the accelerometer is the carriage's rigid-body
 #: acceleration, below the arm's modes (15 Hz and up).
 SIGN_CORNER_HZ = 3.0
+#: Both signals are tapered to 0 over this [s] at each end before they are low-passed
+#: below SIGN_CORNER_HZ (a raised cosine; more than the arm's ringing period, so that it
+#: passes none of it below the corner).
+SIGN_EDGE_TAPER_S = 0.25
 #: The sign check's gain is taken at the lag within +-LAG_SEARCH_S [s] where the two
 #: low-passed signals correlate most in magnitude: twice the delay candidate's range, so
 #: that a delay beyond that range is seen (and warned of, :func:`lag_warnings`) rather than
@@ -179,23 +184,30 @@ def _j_events(scenario, t, measured, simulated, events):
     return out
 
 
-def _low_frequency(signal, before, step_s):
-    """``signal`` less its rest level (its mean before the command first moves, else its
-    mean), low-passed below :data:`SIGN_CORNER_HZ` without phase (second-order
-    Butterworth, forward and backward), less its least-squares line (an offset and a
-    drift); None for a record too short."""
-    v = np.asarray(signal, dtype=float)
-    rest = v[:before]
-    v = v - (float(np.mean(rest)) if rest.size else float(np.mean(v)))
-    sos = scipy.signal.butter(2, SIGN_CORNER_HZ, fs=1.0 / step_s, output="sos")
-    try:
-        v = scipy.signal.sosfiltfilt(sos, v)
-    except ValueError:  # (shorter than the filter's padding)
-        return None
+def _low_frequency(signal, step_s):
+    """``signal`` less its least-squares line (its rest level, an offset and a drift),
+    tapered to 0 over :data:`SIGN_EDGE_TAPER_S` at each end (raised cosine), low-passed
+    below :data:`SIGN_CORNER_HZ` without phase (second-order Butterworth, forward and
+    backward); None for a record too short."""
     # less an offset and a linear trend: a sensor's drift is a candidate effect, and left
     # in it projects on the rigid-body acceleration of a program not symmetric in time (a
     # recording that ends early: 0.05 V/s turned a right sensor's gain to -0.49)
-    return scipy.signal.detrend(v, type="linear")
+    v = scipy.signal.detrend(np.asarray(signal, dtype=float), type="linear")
+    # tapered: a recording cut within the program starts (or ends) in the arm's ringing or
+    # the servo's transient, whose value at the first sample the filter holds as a level
+    # for ~0.2 s, more than the rigid-body acceleration of a stop; in a model that lacks a
+    # command delay it is at another phase: cut at 6 s (in the -X move), a right sensor
+    # behind 100 ms gave -0.51 and was refused, inverted ones behind 50 and 150 ms passed
+    m = int(round(SIGN_EDGE_TAPER_S / step_s))
+    if 0 < m and 2 * m < v.size:
+        ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
+        v[:m] *= ramp
+        v[-m:] *= ramp[::-1]
+    sos = scipy.signal.butter(2, SIGN_CORNER_HZ, fs=1.0 / step_s, output="sos")
+    try:
+        return scipy.signal.sosfiltfilt(sos, v)
+    except ValueError:  # (shorter than the filter's padding)
+        return None
 
 
 def _gain_at_best_lag(x, y, max_lag):
@@ -235,7 +247,8 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
     The gain ``c`` is the least-squares slope of the accelerometer on the model's output,
-    each less its rest level and low-passed below :data:`SIGN_CORNER_HZ` (zero phase): the
+    each less its least-squares line, tapered at the ends (:data:`SIGN_EDGE_TAPER_S`) and
+    low-passed below :data:`SIGN_CORNER_HZ` (zero phase): the
     carriage's rigid-body acceleration, which a mode error does not turn round. It is taken
     at the lag within :data:`LAG_SEARCH_S` where the two correlate most in magnitude, so
     that a command delay does not turn it either (at lag 0 it fell from 0.85 behind 50 ms to
@@ -269,16 +282,14 @@ def check_accelerometer(data, simulated, command_follows_program=True):
         ``c`` < :data:`INVERTED_GAIN`, or ``c`` is 1000 or 1/1000 within a factor of 2, naming the
         accelerometer column.
     """
-    moving = np.flatnonzero(data.command != data.command[0])
-    before = moving[0] if moving.size else simulated.size
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
     # below SIGN_CORNER_HZ, where the accelerometer is the carriage's rigid-body
     # acceleration, a model's mode error is filtered out; at the best lag, a delay does not
     # matter; so the sign is that of the correlation there (over all delays and mode errors
     # the whole band's sign is not: a half-period delay, or a mode 0.5-1 Hz off, makes the
     # right sign correlate negatively)
-    x = _low_frequency(simulated, before, step_s)
-    y = _low_frequency(np.asarray(data.accel, dtype=float), before, step_s)
+    x = _low_frequency(simulated, step_s)
+    y = _low_frequency(data.accel, step_s)
     if x is None or not np.any(x):
         return SignCheck(float("nan"), 0.0)
     gain, lag = _gain_at_best_lag(x, y, round(LAG_SEARCH_S / step_s))

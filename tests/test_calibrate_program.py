@@ -412,6 +412,34 @@ def test_a_recording_that_starts_within_the_program_starts_in_the_machines_state
     assert np.std(residual[:400]) < 1.3 * np.std(residual[-400:])  # the first second: noise
 
 
+@pytest.mark.parametrize("delay_s", [0.05, 0.1, 0.15])
+def test_a_recording_cut_in_a_move_behind_a_delay_keeps_the_accelerometers_sign(
+        tmp_path, monkeypatch, delay_s):
+    """The program's run behind a command delay, cut at 6 s (in the -X move): the data
+    start in the arm's ringing, at another phase than in the model, which lacks the delay.
+    The sign check's low-pass held that first sample as a level for ~0.2 s, more than the
+    rigid-body acceleration of the stop: behind 100 ms a right sensor gave -0.51 and was
+    refused as inverted, and inverted ones behind 50 and 150 ms gave -0.11 and -0.40 and
+    passed. Now the right one gives about 1, its delay is fitted, the inverted one is
+    refused."""
+    import cmmvib.calibrate.loop as loop
+
+    t, u, y, _ = measure(delay_s=delay_s)
+    cut = int(round(6.0 / STEP_S))
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    right = read_measured_data(write_csv(tmp_path / "right.csv", t[:t.size - cut], u[cut:],
+                                         y[cut:]), STEP_S)
+    result = calibrate(scenario, right, candidates=("command_delay",))
+    assert [e.name for e in result.effects] == ["command_delay"]
+    assert result.effects[0].parameters["delay"] == pytest.approx(delay_s, abs=1e-3)
+    assert not any("lags the model's output" in w or "leads" in w for w in result.warnings)
+    monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
+    inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t[:t.size - cut], u[cut:],
+                                            0.1 - y[cut:]), STEP_S)
+    with pytest.raises(DataError, match="moves opposite to the model's"):
+        calibrate(scenario, inverted, candidates=("command_delay",))
+
+
 def test_an_inverted_command_that_starts_within_the_program_is_caught_by_the_accelerometer(
         tmp_path, monkeypatch):
     """The same cut at 4 s with the command logged inverted pairs with start(+X) and
