@@ -405,9 +405,12 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
     # the arm extension as the data's moves had it: the program at the data's times; a
-    # recording that starts within the program is replayed from the move before it
+    # recording that starts within the program is replayed after the program's command
+    # from its start, at the size of the data's steps (accepted within SCALE_TOLERANCE: at
+    # the program's own, a run at 0.9 times it cut in the +X move started with a 0.2 V
+    # step the data does not hold, and 8 N of friction came out as 5.5 N)
     shift = command_check.shift_s if command_check.matched and command_check.shift_s else 0.0
-    lead = (lead_in(scenario.motion, -shift, scenario.controller_step_ns * 1e-9)
+    lead = (command_check.scale * lead_in(scenario.motion, -shift, scenario.controller_step_ns * 1e-9)
             if shift < 0.0 else np.zeros(0))
     sim = replay(scenario, data.command, effects, program_shift_s=shift, lead_in=lead)
     sign = check_accelerometer(data, sim.accel, command_check.matched)

@@ -509,9 +509,10 @@ def check_command(scenario, data):
         during = (f"the measured command ('{column}') is {steps[0].before_v:+.3g} V from its "
                   f"first sample to its first step: the data starts during a move")
         check.warnings.append(
-            during + (", and the replay plays the program's command from that move's start "
-                      "up to the data's first sample (lead_in): what the machine was sent "
-                      "before the data (a controller's corrections, a shaper) is not in it"
+            during + (", and the replay plays the program's command from the program's "
+                      "start up to the data's first sample (lead_in, at the size of the "
+                      "data's steps): what the machine was sent before the data (a "
+                      "controller's corrections, a shaper) is not in it"
                       if matched and shift < 0.0 else
                       ", and the replay starts the machine from rest there, a start the data "
                       f"does not hold (its first {steps[0].time_s:g} s fit badly); cut the "

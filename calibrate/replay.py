@@ -131,8 +131,8 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), progra
         recording that starts within the program.
     lead_in : array_like, optional
         Command played before ``command`` [V] (:func:`~cmmvib.calibrate.program.lead_in`:
-        the program's, from the start of the move before a recording that starts within
-        the program), so that the replay reaches ``command``'s first sample in the state
+        the program's, from its start up to a recording that starts within the program),
+        so that the replay reaches ``command``'s first sample in the state
         the machine was in; its outputs are not returned.
 
     Returns

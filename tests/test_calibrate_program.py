@@ -412,6 +412,27 @@ def test_a_recording_that_starts_within_the_program_starts_in_the_machines_state
     assert np.std(residual[:400]) < 1.3 * np.std(residual[-400:])  # the first second: noise
 
 
+def test_a_recording_at_another_size_that_starts_in_a_move_is_led_in_at_its_size(tmp_path):
+    """The program's run at 0.9 times its command (within SCALE_TOLERANCE: the data is the
+    program's), with 8 N of friction, cut at 2 s (in the +X move). The lead-in at the
+    program's 2 V ended in a 0.2 V step to the data's 1.8 V, which the machine never made:
+    the residual of its first 0.2 s was 7 times the noise and 5.5 N came out. At the
+    data's size: the force as from the run at the program's size, the start noise."""
+    t, u, y, _ = measure(friction_n=8.0, command=0.9 * command_profile())
+    cut = int(round(2.0 / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
+                       candidates=("coulomb_friction",))
+    assert result.command_check.scale == pytest.approx(0.9, rel=1e-3)
+    assert [e.name for e in result.effects] == ["coulomb_friction"]
+    assert result.effects[0].parameters["force"] == pytest.approx(8.0, rel=0.04)
+    residual = result.steps[-1].residual
+    assert np.std(residual[:80]) < 1.3 * np.std(residual[-400:])
+    assert any("from the program's start up to the data's first sample" in w
+               for w in result.warnings)
+
+
 @pytest.mark.parametrize("delay_s", [0.05, 0.1, 0.15])
 def test_a_recording_cut_in_a_move_behind_a_delay_keeps_the_accelerometers_sign(
         tmp_path, monkeypatch, delay_s):
