@@ -41,9 +41,9 @@ from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
 __all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "SIGN_EDGE_TAPER_S",
-           "LAG_SEARCH_S",
+           "LAG_SEARCH_S", "SIGN_AMBIGUITY",
            "Step", "RoundEntry", "CalibrationResult", "SignCheck", "fit_percent", "f_test",
-           "check_accelerometer", "lag_warnings", "calibrate", "unexplained", "caveats"]
+           "check_accelerometer", "sign_warnings", "lag_warnings", "calibrate", "unexplained", "caveats"]
 
 #: Smallest share of the residual sum of squares an effect must explain to be kept.
 MIN_IMPROVEMENT = 0.01
@@ -64,6 +64,11 @@ SIGN_EDGE_TAPER_S = 0.25
 #: that a delay beyond that range is seen (and warned of, :func:`lag_warnings`) rather than
 #: turning the sign.
 LAG_SEARCH_S = 2 * MAX_DELAY_S
+#: A correlation with the other sign, at another lag, this share of the best one or more
+#: makes the sign check undecided (a program that repeats within the lags): 0.05-0.17 for
+#: the tests' program (2 s moves) with delays of 0-150 ms, whole or cut; 0.7-0.97 for
+#: moves of 0.15-0.2 s with dwells of 0.1-0.15 s to and fro.
+SIGN_AMBIGUITY = 0.5
 
 
 def fit_percent(measured, simulated):
@@ -213,14 +218,18 @@ def _low_frequency(signal, step_s):
 def _gain_at_best_lag(x, y, max_lag):
     """The least-squares slope of ``y`` on ``x`` at the lag ``k`` (``y[n]`` against
     ``x[n - k]``, ``|k| <= max_lag`` samples, over the samples the two overlap) where they
-    correlate most in magnitude; ``(gain, k)``, ``(nan, 0)`` when ``x`` is zero.
+    correlate most in magnitude; ``(gain, k, r, r_other, k_other)``, with ``r`` that
+    correlation's magnitude and ``r_other`` the largest with the other sign, at
+    ``k_other``; ``(nan, 0, 0, 0, 0)`` when ``x`` is zero.
 
     The correlation of a signal with itself is largest at lag 0 (Cauchy-Schwarz), so for
     ``y = c x(n - d)`` the magnitude peaks at ``k = d`` with the sign of ``c``: a delay
-    does not turn the sign, and an inverted signal peaks with the other sign."""
+    does not turn the sign, and an inverted signal peaks with the other sign. A program
+    that repeats within the lags (short moves to and fro) also correlates with the other
+    sign at half its period: ``r_other`` says how nearly."""
     n = x.size
     max_lag = min(int(max_lag), n // 2)
-    best = (-1.0, float("nan"), 0)
+    best = {1.0: (0.0, float("nan"), 0), -1.0: (0.0, float("nan"), 0)}  # by the sign
     for k in range(-max_lag, max_lag + 1):
         xs, ys = (x[:n - k], y[k:]) if k >= 0 else (x[-k:], y[:n + k])
         xx, yy = float(np.dot(xs, xs)), float(np.dot(ys, ys))
@@ -228,9 +237,14 @@ def _gain_at_best_lag(x, y, max_lag):
             continue
         xy = float(np.dot(xs, ys))
         r = abs(xy) / np.sqrt(xx * yy) if yy > 0.0 else 0.0
-        if r > best[0]:
-            best = (r, xy / xx, k)
-    return best[1], best[2]
+        sign = 1.0 if xy >= 0.0 else -1.0
+        if r > best[sign][0] or not np.isfinite(best[sign][1]):
+            best[sign] = (r, xy / xx, k)
+    won = 1.0 if best[1.0][0] >= best[-1.0][0] else -1.0
+    (r, gain, k), (r_other, _, k_other) = best[won], best[-won]
+    if not np.isfinite(best[-won][1]):
+        r_other, k_other = 0.0, 0
+    return gain, k, r, r_other, k_other
 
 
 class SignCheck(NamedTuple):
@@ -241,6 +255,15 @@ class SignCheck(NamedTuple):
     #: The lag [s] of the accelerometer behind the model's output where they correlate
     #: most below SIGN_CORNER_HZ: the command delay the model lacks (negative: it leads).
     lag_s: float
+    #: The largest correlation with the other sign, over that at ``lag_s`` (0-1); from
+    #: :data:`SIGN_AMBIGUITY` on, the sign cannot be told (not refused: :func:`sign_warnings`).
+    other_ratio: float = 0.0
+    #: Where that other correlation is [s].
+    other_lag_s: float = 0.0
+
+    @property
+    def ambiguous(self):
+        return self.other_ratio >= SIGN_AMBIGUITY
 
 
 def check_accelerometer(data, simulated, command_follows_program=True):
@@ -292,11 +315,16 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     y = _low_frequency(data.accel, step_s)
     if x is None or not np.any(x):
         return SignCheck(float("nan"), 0.0)
-    gain, lag = _gain_at_best_lag(x, y, round(LAG_SEARCH_S / step_s))
+    gain, lag, r, r_other, lag_other = _gain_at_best_lag(x, y, round(LAG_SEARCH_S / step_s))
     if not np.isfinite(gain):
         return SignCheck(float("nan"), 0.0)
+    check = SignCheck(gain, lag * step_s, r_other / r if r > 0.0 else 0.0, lag_other * step_s)
     at = f" (at a lag of {lag * step_s * 1e3:+.4g} ms, where they correlate most)"
-    if gain < INVERTED_GAIN:
+    # a program that repeats within the lags searched correlates nearly as well with the
+    # other sign half its period away: a sign flip is that shift (short moves to and fro,
+    # 0.15 s with 0.15 s dwells, cut at both ends: a right sensor behind 100 ms correlated
+    # best at -200 ms with the other sign, gain -0.96, and was refused): the sign is not told
+    if gain < INVERTED_GAIN and not check.ambiguous:
         accel, command = data.columns.get("accel"), data.columns.get("command")
         raise DataError(
             f"the measured accelerometer moves opposite to the model's: its gain on the "
@@ -312,13 +340,29 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     # (within a factor of 2: no accelerometer's sensitivity is off by 500 times)
     for factor, what in ((1000.0, "logged in mV? It must be in V, as the model's"),
                          (0.001, "logged in kV, or the plant's sensitivity in mV?")):
-        if 0.5 <= gain / factor <= 2.0:
+        if 0.5 <= abs(gain) / factor <= 2.0:
             raise DataError(
                 f"the measured accelerometer is {gain:.4g} times the model's output (its best "
                 f"gain on it below {SIGN_CORNER_HZ:g} Hz{at}): {what}. A calibration cannot "
                 "tell this from a sensitivity error (it came out as a sensor gain error of +99 900 %): convert the column",
                 file=data.source, column=data.columns.get("accel"))
-    return SignCheck(gain, lag * step_s)
+    return check
+
+
+def sign_warnings(check):
+    """The warning for a :class:`SignCheck` that cannot tell the sign
+    (:attr:`SignCheck.ambiguous`), else none."""
+    if not check.ambiguous:
+        return []
+    return [f"the accelerometer's sign cannot be told from the model's: below "
+            f"{SIGN_CORNER_HZ:g} Hz it correlates with the model's output at a lag of "
+            f"{check.lag_s * 1e3:+.4g} ms (gain {check.gain:.2f}) and nearly as well "
+            f"({100 * check.other_ratio:.0f} %) with the other sign at "
+            f"{check.other_lag_s * 1e3:+.4g} ms: the program repeats within the "
+            f"{LAG_SEARCH_S * 1e3:g} ms searched, where a sign flip is a shift of half its "
+            "period. The data is not refused as inverted; check the sensor's and the command's "
+            "signs (a record with a longer move, or from rest to rest, tells them), and the "
+            "lag (the command delay the model lacks) may be either"]
 
 
 def lag_warnings(lag_s, step_s, prior_delay_s=0.0):
@@ -415,8 +459,9 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     sim = replay(scenario, data.command, effects, program_shift_s=shift, lead_in=lead)
     sign = check_accelerometer(data, sim.accel, command_check.matched)
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
-    data_warnings = list(command_check.warnings) + lag_warnings(
-        sign.lag_s, step_s, sum(p.get("delay", 0.0) for n, p in prior if n == "command_delay"))
+    prior_delay_s = sum(p.get("delay", 0.0) for n, p in prior if n == "command_delay")
+    data_warnings = list(command_check.warnings) + (
+        sign_warnings(sign) if sign.ambiguous else lag_warnings(sign.lag_s, step_s, prior_delay_s))
     for warning in data_warnings[len(command_check.warnings):]:
         say(f"warning: {warning}")
     steps = [_step(scenario, data, effects, sim, threshold, events)]

@@ -433,6 +433,30 @@ def test_a_recording_at_another_size_that_starts_in_a_move_is_led_in_at_its_size
                for w in result.warnings)
 
 
+def test_a_program_that_repeats_within_the_lags_does_not_decide_the_sign(tmp_path):
+    """Moves of 0.15 s with dwells of 0.15 s to and fro, 12 cycles, behind a 100 ms delay,
+    recorded from 2 s to 4.6 s (within the program at both ends). Below 3 Hz the pattern
+    is nearly a sinusoid, and a sign flip is a shift by half its period: the right sensor
+    correlated best at -200 ms, with the other sign (gain -0.96), and was refused as
+    inverted. Now
+    neither sign is refused, and a warning says the sign cannot be told."""
+    from cmmvib.calibrate.program import lead_in
+
+    path = tmp_path / "to_and_fro.yaml"
+    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
+                    .replace("speed_per_volt: 0.05", "speed_per_volt: 0.05\n  cycles: 12")
+                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.15, dwell: 0.15"))
+    scenario = load_scenario(path)
+    u = lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
+    t, u, y, _ = measure(command=u, delay_s=0.1)
+    a, b = int(round(2.0 / STEP_S)), int(round(4.6 / STEP_S))
+    for name, accel in (("right", y[a:b]), ("inverted", 0.1 - y[a:b])):
+        data = read_measured_data(write_csv(tmp_path / f"{name}.csv", t[:b - a], u[a:b], accel),
+                                  STEP_S)
+        result = calibrate(scenario, data, candidates=("sensor_offset_drift",))
+        assert any("the accelerometer's sign cannot be told" in w for w in result.warnings)
+
+
 @pytest.mark.parametrize("delay_s", [0.05, 0.1, 0.15])
 def test_a_recording_cut_in_a_move_behind_a_delay_keeps_the_accelerometers_sign(
         tmp_path, monkeypatch, delay_s):
