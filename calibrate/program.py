@@ -366,7 +366,9 @@ def _offset(steps, program):
         shifts = np.array([s.time_s - p.time_s for s, p in pairs])
         if offset and np.ptp(shifts) > 2 * STEP_TIME_TOLERANCE_S:
             continue  # (a recording that starts within the program has one common shift)
-        key = (float(np.ptp(shifts)), abs(float(np.median(shifts))))
+        # (to 1 us: the shifts of the cycles of a repeated program agree alike but for the
+        # float's rounding, which chose among them, not the smallest shift)
+        key = (round(float(np.ptp(shifts)), 6), abs(float(np.median(shifts))))
         if best is None or key < best[0]:
             best = key, offset
     return 0 if best is None else best[1]

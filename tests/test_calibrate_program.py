@@ -433,6 +433,26 @@ def test_a_recording_at_another_size_that_starts_in_a_move_is_led_in_at_its_size
                for w in result.warnings)
 
 
+def test_a_recording_within_a_repeated_program_pairs_with_the_nearest_cycle(tmp_path):
+    """Moves of 0.15 s with 0.15 s dwells to and fro, 12 cycles, recorded from 2 s: its
+    first step, a stop(-X), is that of the program at 1.45 s, 2.05 s, 2.65 s, ...; every
+    cycle pairs alike, and the nearest, -1.4 s, is taken (the docs' rule). The time
+    shifts' spread was compared to the float's rounding: 1e-15 s chose the shift -5 s."""
+    path = tmp_path / "to_and_fro.yaml"
+    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
+                    .replace("speed_per_volt: 0.05", "speed_per_volt: 0.05\n  cycles: 12")
+                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.15, dwell: 0.15"))
+    scenario = load_scenario(path)
+    from cmmvib.calibrate.program import lead_in
+
+    u = lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
+    for start_s, shift_s in ((2.0, -1.4), (2.1, -0.9), (5.0, -1.4)):
+        a = int(round(start_s / STEP_S))
+        check = check_command(scenario, _data(tmp_path, u[a:a + 1000]))
+        assert check.matched
+        assert check.shift_s == pytest.approx(shift_s, abs=1e-9)
+
+
 def test_a_program_that_repeats_within_the_lags_does_not_decide_the_sign(tmp_path):
     """Moves of 0.15 s with dwells of 0.15 s to and fro, 12 cycles, behind a 100 ms delay,
     recorded from 2 s to 4.6 s (within the program at both ends). Below 3 Hz the pattern
