@@ -41,7 +41,7 @@ from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
 __all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "SIGN_EDGE_TAPER_S",
-           "LAG_SEARCH_S", "SIGN_AMBIGUITY",
+           "LAG_SEARCH_S", "SIGN_AMBIGUITY", "SIGN_REPEAT",
            "Step", "RoundEntry", "CalibrationResult", "SignCheck", "fit_percent", "f_test",
            "check_accelerometer", "sign_warnings", "lag_warnings", "calibrate", "unexplained", "caveats"]
 
@@ -55,20 +55,26 @@ INVERTED_GAIN = -0.5
 #: The gain is taken below this [Hz]: where the accelerometer is the carriage's rigid-body
 #: acceleration, below the arm's modes (15 Hz and up).
 SIGN_CORNER_HZ = 3.0
-#: Both signals are tapered to 0 over this [s] at each end before they are low-passed
-#: below SIGN_CORNER_HZ (a raised cosine; more than the arm's ringing period, so that it
-#: passes none of it below the corner).
+#: A recording that starts within the program, after a lead-in that moved, has both
+#: signals tapered from 0 over this [s] at its start before they are low-passed below
+#: SIGN_CORNER_HZ (a raised cosine; more than the arm's ringing period, so that it passes
+#: none of it below the corner). Not at the end: a short record whose step is near its end
+#: (1.28 s from rest, the start 0.28 s before the end, behind 100 ms) lost its pulse to it.
 SIGN_EDGE_TAPER_S = 0.25
 #: The sign check's gain is taken at the lag within +-LAG_SEARCH_S [s] where the two
 #: low-passed signals correlate most in magnitude: twice the delay candidate's range, so
 #: that a delay beyond that range is seen (and warned of, :func:`lag_warnings`) rather than
 #: turning the sign.
 LAG_SEARCH_S = 2 * MAX_DELAY_S
-#: A correlation with the other sign, at another lag, this share of the best one or more
-#: makes the sign check undecided (a program that repeats within the lags): 0.05-0.17 for
-#: the tests' program (2 s moves) with delays of 0-150 ms, whole or cut; 0.7-0.97 for
-#: moves of 0.15-0.2 s with dwells of 0.1-0.15 s to and fro.
-SIGN_AMBIGUITY = 0.5
+#: The sign check is undecided when the accelerometer correlates with the other sign, at
+#: another lag, this share of the best one or more, and the model's output correlates with
+#: itself, within twice the lags, at minus SIGN_REPEAT or below (the program repeats with
+#: the other sign: short moves to and fro): the data's share is 0.05-0.34 for the tests'
+#: program (2 s moves) with delays of 0-150 ms, whole or cut, up to 0.69 for a record of
+#: 1.28-1.6 s with its step near its end (the model's -0.47 at most); 0.74-0.99 for moves
+#: of 0.15-0.2 s with dwells of 0.1-0.15 s to and fro, cut (the model's -0.59 to -0.97).
+SIGN_AMBIGUITY = 0.7
+SIGN_REPEAT = 0.5
 
 
 def fit_percent(measured, simulated):
@@ -189,30 +195,32 @@ def _j_events(scenario, t, measured, simulated, events):
     return out
 
 
-def _low_frequency(signal, step_s):
-    """``signal`` less its least-squares line (its rest level, an offset and a drift),
-    tapered to 0 over :data:`SIGN_EDGE_TAPER_S` at each end (raised cosine), low-passed
-    below :data:`SIGN_CORNER_HZ` without phase (second-order Butterworth, forward and
-    backward); None for a record too short."""
-    # less an offset and a linear trend: a sensor's drift is a candidate effect, and left
-    # in it projects on the rigid-body acceleration of a program not symmetric in time (a
-    # recording that ends early: 0.05 V/s turned a right sensor's gain to -0.49)
-    v = scipy.signal.detrend(np.asarray(signal, dtype=float), type="linear")
-    # tapered: a recording cut within the program starts (or ends) in the arm's ringing or
-    # the servo's transient, whose value at the first sample the filter holds as a level
-    # for ~0.2 s, more than the rigid-body acceleration of a stop; in a model that lacks a
+def _low_frequency(signal, before, step_s, taper_start=False):
+    """``signal`` less its rest level (its mean before the command first moves, else its
+    mean), tapered from 0 over :data:`SIGN_EDGE_TAPER_S` at its start when
+    ``taper_start`` (raised cosine), low-passed below :data:`SIGN_CORNER_HZ` without phase
+    (second-order Butterworth, forward and backward), less its least-squares line (an
+    offset and a drift); None for a record too short."""
+    v = np.asarray(signal, dtype=float)
+    rest = v[:before]
+    v = v - (float(np.mean(rest)) if rest.size else float(np.mean(v)))
+    # tapered: a recording cut within the program starts in the arm's ringing or the
+    # servo's transient, whose value at the first sample the filter holds as a level for
+    # ~0.2 s, more than the rigid-body acceleration of a stop; in a model that lacks a
     # command delay it is at another phase: cut at 6 s (in the -X move), a right sensor
     # behind 100 ms gave -0.51 and was refused, inverted ones behind 50 and 150 ms passed
     m = int(round(SIGN_EDGE_TAPER_S / step_s))
-    if 0 < m and 2 * m < v.size:
-        ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
-        v[:m] *= ramp
-        v[-m:] *= ramp[::-1]
+    if taper_start and 0 < m and 2 * m < v.size:
+        v[:m] *= 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
     sos = scipy.signal.butter(2, SIGN_CORNER_HZ, fs=1.0 / step_s, output="sos")
     try:
-        return scipy.signal.sosfiltfilt(sos, v)
+        v = scipy.signal.sosfiltfilt(sos, v)
     except ValueError:  # (shorter than the filter's padding)
         return None
+    # less an offset and a linear trend: a sensor's drift is a candidate effect, and left
+    # in it projects on the rigid-body acceleration of a program not symmetric in time (a
+    # recording that ends early: 0.05 V/s turned a right sensor's gain to -0.49)
+    return scipy.signal.detrend(v, type="linear")
 
 
 def _gain_at_best_lag(x, y, max_lag):
@@ -260,18 +268,21 @@ class SignCheck(NamedTuple):
     other_ratio: float = 0.0
     #: Where that other correlation is [s].
     other_lag_s: float = 0.0
+    #: The least correlation of the model's output with itself within twice the lags (-1
+    #: to 1; near -1 when the program repeats with the other sign).
+    model_repeat: float = 0.0
 
     @property
     def ambiguous(self):
-        return self.other_ratio >= SIGN_AMBIGUITY
+        return self.other_ratio >= SIGN_AMBIGUITY and self.model_repeat <= -SIGN_REPEAT
 
 
-def check_accelerometer(data, simulated, command_follows_program=True):
+def check_accelerometer(data, simulated, command_follows_program=True, starts_moving=False):
     """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
     The gain ``c`` is the least-squares slope of the accelerometer on the model's output,
-    each less its least-squares line, tapered at the ends (:data:`SIGN_EDGE_TAPER_S`) and
-    low-passed below :data:`SIGN_CORNER_HZ` (zero phase): the
+    each less its least-squares line, tapered at the start of a recording that starts
+    within the program (:data:`SIGN_EDGE_TAPER_S`) and low-passed below :data:`SIGN_CORNER_HZ` (zero phase): the
     carriage's rigid-body acceleration, which a mode error does not turn round. It is taken
     at the lag within :data:`LAG_SEARCH_S` where the two correlate most in magnitude, so
     that a command delay does not turn it either (at lag 0 it fell from 0.85 behind 50 ms to
@@ -293,6 +304,9 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     command_follows_program : bool, optional
         Whether the command's steps are the scenario's (said in the message: then the
         accelerometer's sign is the likelier culprit).
+    starts_moving : bool, optional
+        Whether the data start within the program after a lead-in that moved (the replay's
+        ``lead_in``): then in the ringing or a move, and the start is tapered.
 
     Returns
     -------
@@ -305,20 +319,25 @@ def check_accelerometer(data, simulated, command_follows_program=True):
         ``c`` < :data:`INVERTED_GAIN`, or ``c`` is 1000 or 1/1000 within a factor of 2, naming the
         accelerometer column.
     """
+    moving = np.flatnonzero(data.command != data.command[0])
+    before = moving[0] if moving.size else simulated.size
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
     # below SIGN_CORNER_HZ, where the accelerometer is the carriage's rigid-body
     # acceleration, a model's mode error is filtered out; at the best lag, a delay does not
     # matter; so the sign is that of the correlation there (over all delays and mode errors
     # the whole band's sign is not: a half-period delay, or a mode 0.5-1 Hz off, makes the
     # right sign correlate negatively)
-    x = _low_frequency(simulated, step_s)
-    y = _low_frequency(data.accel, step_s)
+    x = _low_frequency(simulated, before, step_s, starts_moving)
+    y = _low_frequency(np.asarray(data.accel, dtype=float), before, step_s, starts_moving)
     if x is None or not np.any(x):
         return SignCheck(float("nan"), 0.0)
     gain, lag, r, r_other, lag_other = _gain_at_best_lag(x, y, round(LAG_SEARCH_S / step_s))
     if not np.isfinite(gain):
         return SignCheck(float("nan"), 0.0)
-    check = SignCheck(gain, lag * step_s, r_other / r if r > 0.0 else 0.0, lag_other * step_s)
+    n, xx = x.size, float(np.dot(x, x))
+    repeat = min((float(np.dot(x[:n - k], x[k:])) / xx
+                  for k in range(1, min(2 * round(LAG_SEARCH_S / step_s), n - 1) + 1)), default=0.0)
+    check = SignCheck(gain, lag * step_s, r_other / r if r > 0.0 else 0.0, lag_other * step_s, repeat)
     at = f" (at a lag of {lag * step_s * 1e3:+.4g} ms, where they correlate most)"
     # a program that repeats within the lags searched correlates nearly as well with the
     # other sign half its period away: a sign flip is that shift (short moves to and fro,
@@ -457,7 +476,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     lead = (command_check.scale * lead_in(scenario.motion, -shift, scenario.controller_step_ns * 1e-9)
             if shift < 0.0 else np.zeros(0))
     sim = replay(scenario, data.command, effects, program_shift_s=shift, lead_in=lead)
-    sign = check_accelerometer(data, sim.accel, command_check.matched)
+    sign = check_accelerometer(data, sim.accel, command_check.matched, bool(np.any(lead)))
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
     prior_delay_s = sum(p.get("delay", 0.0) for n, p in prior if n == "command_delay")
     data_warnings = list(command_check.warnings) + (

@@ -477,6 +477,26 @@ def test_a_program_that_repeats_within_the_lags_does_not_decide_the_sign(tmp_pat
         assert any("the accelerometer's sign cannot be told" in w for w in result.warnings)
 
 
+@pytest.mark.parametrize("samples", [512, 560])
+def test_a_short_record_with_its_step_near_its_end_still_decides_the_sign(tmp_path, samples):
+    """1.28 s and 1.4 s from rest, the start(+X) at 1 s, behind 100 ms: the accelerometer
+    correlates with the other sign 0.58 times as well as with its own at the best lag (few
+    samples after the step), but the model's output does not repeat with the other sign
+    (-0.47 at most): the inverted sensor is refused, the right one passes."""
+    from cmmvib.calibrate.loop import check_accelerometer
+    from cmmvib.calibrate.replay import replay
+
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    t, u, y, _ = measure(delay_s=0.1, command=command_profile()[:samples])
+    model = replay(scenario, u).accel
+    right = read_measured_data(write_csv(tmp_path / "right.csv", t, u, y), STEP_S)
+    check = check_accelerometer(right, model)
+    assert check.gain > 0.8 and not check.ambiguous
+    inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t, u, 0.1 - y), STEP_S)
+    with pytest.raises(DataError, match="moves opposite to the model's"):
+        check_accelerometer(inverted, model)
+
+
 @pytest.mark.parametrize("delay_s", [0.05, 0.1, 0.15])
 def test_a_recording_cut_in_a_move_behind_a_delay_keeps_the_accelerometers_sign(
         tmp_path, monkeypatch, delay_s):
