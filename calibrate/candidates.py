@@ -399,8 +399,19 @@ def _fit_delay(ctx):
         d = r - delta(tau)
         return float(np.dot(d, d))
 
+    # a quarter sample's grid over the range, its cost taken at every fourth point (a
+    # sample: the cost's valleys are the ringing's 67 ms wide) and then about the best of
+    # those: over 0-200 ms the 321 spline evaluations took 0.61 s on 60 s of data, 4 times
+    # those over 0-50 ms, in every round; now 89, the same delay found
     grid = np.arange(-prior, MAX_DELAY_S - prior + 1e-12, ctx.step_s / 4)
-    costs = [cost(tau) for tau in grid]
+    costs = np.full(grid.size, np.inf)
+    coarse = np.unique(np.r_[np.arange(0, grid.size, 4), grid.size - 1])
+    for j in coarse:
+        costs[j] = cost(grid[j])
+    around = int(coarse[np.argmin(costs[coarse])])
+    for j in range(max(around - 4, 0), min(around + 5, grid.size)):
+        if not np.isfinite(costs[j]):
+            costs[j] = cost(grid[j])
     best = int(np.argmin(costs))
     low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
     if high > low:

@@ -371,3 +371,43 @@ def test_a_sensor_gain_implausible_for_an_accelerometer_is_noted(tmp_path):
                             "and the plant's accelerometer_sensitivity, or what else this gain "
                             "stands in for"]
     assert f"sensor_gain was kept, {effect.notes[0]}" in result.warnings
+
+
+@pytest.mark.parametrize("delay_s", [0.0007, 0.07, 0.199])
+def test_the_delay_fit_takes_the_grids_best_with_a_quarter_of_its_costs(tmp_path, monkeypatch,
+                                                                      delay_s):
+    """The delay candidate's grid is a quarter sample over 0-200 ms (321 points: 4 times
+    the 0-50 ms grid, 0.61 s on the benchmark's 60 s of data in every round). Its cost is
+    taken at every sample and then about the best: at most 100 spline evaluations besides
+    the bounded minimisation's, and the delay found is that from the whole grid."""
+    import types
+
+    import scipy.interpolate
+
+    import cmmvib.calibrate.candidates as candidates
+    from cmmvib.calibrate.replay import replay
+
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    u = command_profile()
+    base = replay(scenario, u).accel
+    truth = replay(scenario, u, [("command_delay", {"delay": delay_s})]).accel
+    noisy = truth + 0.005 * np.random.default_rng(3).standard_normal(u.size)
+    ctx = types.SimpleNamespace(time_s=np.arange(u.size) * STEP_S, simulated=base,
+                                residual=noisy - base, refit={}, step_s=STEP_S)
+    spline = scipy.interpolate.CubicSpline(ctx.time_s, base)
+    grid = np.arange(0.0, candidates.MAX_DELAY_S + 1e-12, STEP_S / 4)
+    costs = [float(np.sum((ctx.residual - spline(np.clip(ctx.time_s - tau, 0.0, ctx.time_s[-1]))
+                           + base) ** 2)) for tau in grid]
+    evaluations = []
+
+    class Counted(scipy.interpolate.CubicSpline):
+        def __call__(self, x, nu=0, extrapolate=None):
+            evaluations.append(nu)
+            return super().__call__(x, nu, extrapolate)
+
+    monkeypatch.setattr(candidates.scipy.interpolate, "CubicSpline", Counted)
+    fit = candidates._fit_delay(ctx)
+    best = int(np.argmin(costs))
+    assert grid[max(best - 1, 0)] <= fit.parameters["delay"] <= grid[min(best + 1, grid.size - 1)]
+    assert fit.parameters["delay"] == pytest.approx(delay_s, abs=2e-4)
+    assert len(evaluations) <= 100 + 40  # (the grid's, then the bounded minimisation's)
