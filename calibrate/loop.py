@@ -40,9 +40,10 @@ from cmmvib.calibrate.replay import replay
 from cmmvib.cosim.errors import DataError
 from cmmvib.cosim.metrics import compute_metrics
 
-__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "LAG_SEARCH_S",
+__all__ = ["MIN_IMPROVEMENT", "MAX_EFFECTS", "INVERTED_GAIN", "SIGN_CORNER_HZ", "SIGN_EDGE_TAPER_S",
+           "LAG_SEARCH_S", "SIGN_AMBIGUITY", "SIGN_REPEAT",
            "Step", "RoundEntry", "CalibrationResult", "SignCheck", "fit_percent", "f_test",
-           "check_accelerometer", "lag_warnings", "calibrate", "unexplained", "caveats"]
+           "check_accelerometer", "sign_warnings", "lag_warnings", "calibrate", "unexplained", "caveats"]
 
 #: Smallest share of the residual sum of squares an effect must explain to be kept.
 MIN_IMPROVEMENT = 0.01
@@ -54,11 +55,26 @@ INVERTED_GAIN = -0.5
 #: The gain is taken below this [Hz]: where the accelerometer is the carriage's rigid-body
 #: acceleration, below the arm's modes (15 Hz and up).
 SIGN_CORNER_HZ = 3.0
+#: A recording that starts within the program, after a lead-in that moved, has both
+#: signals tapered from 0 over this [s] at its start before they are low-passed below
+#: SIGN_CORNER_HZ (a raised cosine; more than the arm's ringing period, so that it passes
+#: none of it below the corner). Not at the end: a short record whose step is near its end
+#: (1.28 s from rest, the start 0.28 s before the end, behind 100 ms) lost its pulse to it.
+SIGN_EDGE_TAPER_S = 0.25
 #: The sign check's gain is taken at the lag within +-LAG_SEARCH_S [s] where the two
 #: low-passed signals correlate most in magnitude: twice the delay candidate's range, so
 #: that a delay beyond that range is seen (and warned of, :func:`lag_warnings`) rather than
 #: turning the sign.
 LAG_SEARCH_S = 2 * MAX_DELAY_S
+#: The sign check is undecided when the accelerometer correlates with the other sign, at
+#: another lag, this share of the best one or more, and the model's output correlates with
+#: itself, within twice the lags, at minus SIGN_REPEAT or below (the program repeats with
+#: the other sign: short moves to and fro): the data's share is 0.05-0.34 for the tests'
+#: program (2 s moves) with delays of 0-150 ms, whole or cut, up to 0.69 for a record of
+#: 1.28-1.6 s with its step near its end (the model's -0.47 at most); 0.74-0.99 for moves
+#: of 0.15-0.2 s with dwells of 0.1-0.15 s to and fro, cut (the model's -0.59 to -0.97).
+SIGN_AMBIGUITY = 0.7
+SIGN_REPEAT = 0.5
 
 
 def fit_percent(measured, simulated):
@@ -179,14 +195,23 @@ def _j_events(scenario, t, measured, simulated, events):
     return out
 
 
-def _low_frequency(signal, before, step_s):
+def _low_frequency(signal, before, step_s, taper_start=False):
     """``signal`` less its rest level (its mean before the command first moves, else its
-    mean), low-passed below :data:`SIGN_CORNER_HZ` without phase (second-order
-    Butterworth, forward and backward), less its least-squares line (an offset and a
-    drift); None for a record too short."""
+    mean), tapered from 0 over :data:`SIGN_EDGE_TAPER_S` at its start when
+    ``taper_start`` (raised cosine), low-passed below :data:`SIGN_CORNER_HZ` without phase
+    (second-order Butterworth, forward and backward), less its least-squares line (an
+    offset and a drift); None for a record too short."""
     v = np.asarray(signal, dtype=float)
     rest = v[:before]
     v = v - (float(np.mean(rest)) if rest.size else float(np.mean(v)))
+    # tapered: a recording cut within the program starts in the arm's ringing or the
+    # servo's transient, whose value at the first sample the filter holds as a level for
+    # ~0.2 s, more than the rigid-body acceleration of a stop; in a model that lacks a
+    # command delay it is at another phase: cut at 6 s (in the -X move), a right sensor
+    # behind 100 ms gave -0.51 and was refused, inverted ones behind 50 and 150 ms passed
+    m = int(round(SIGN_EDGE_TAPER_S / step_s))
+    if taper_start and 0 < m and 2 * m < v.size:
+        v[:m] *= 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
     sos = scipy.signal.butter(2, SIGN_CORNER_HZ, fs=1.0 / step_s, output="sos")
     try:
         v = scipy.signal.sosfiltfilt(sos, v)
@@ -201,14 +226,18 @@ def _low_frequency(signal, before, step_s):
 def _gain_at_best_lag(x, y, max_lag):
     """The least-squares slope of ``y`` on ``x`` at the lag ``k`` (``y[n]`` against
     ``x[n - k]``, ``|k| <= max_lag`` samples, over the samples the two overlap) where they
-    correlate most in magnitude; ``(gain, k)``, ``(nan, 0)`` when ``x`` is zero.
+    correlate most in magnitude; ``(gain, k, r, r_other, k_other)``, with ``r`` that
+    correlation's magnitude and ``r_other`` the largest with the other sign, at
+    ``k_other``; ``(nan, 0, 0, 0, 0)`` when ``x`` is zero.
 
     The correlation of a signal with itself is largest at lag 0 (Cauchy-Schwarz), so for
     ``y = c x(n - d)`` the magnitude peaks at ``k = d`` with the sign of ``c``: a delay
-    does not turn the sign, and an inverted signal peaks with the other sign."""
+    does not turn the sign, and an inverted signal peaks with the other sign. A program
+    that repeats within the lags (short moves to and fro) also correlates with the other
+    sign at half its period: ``r_other`` says how nearly."""
     n = x.size
     max_lag = min(int(max_lag), n // 2)
-    best = (-1.0, float("nan"), 0)
+    best = {1.0: (0.0, float("nan"), 0), -1.0: (0.0, float("nan"), 0)}  # by the sign
     for k in range(-max_lag, max_lag + 1):
         xs, ys = (x[:n - k], y[k:]) if k >= 0 else (x[-k:], y[:n + k])
         xx, yy = float(np.dot(xs, xs)), float(np.dot(ys, ys))
@@ -216,9 +245,14 @@ def _gain_at_best_lag(x, y, max_lag):
             continue
         xy = float(np.dot(xs, ys))
         r = abs(xy) / np.sqrt(xx * yy) if yy > 0.0 else 0.0
-        if r > best[0]:
-            best = (r, xy / xx, k)
-    return best[1], best[2]
+        sign = 1.0 if xy >= 0.0 else -1.0
+        if r > best[sign][0] or not np.isfinite(best[sign][1]):
+            best[sign] = (r, xy / xx, k)
+    won = 1.0 if best[1.0][0] >= best[-1.0][0] else -1.0
+    (r, gain, k), (r_other, _, k_other) = best[won], best[-won]
+    if not np.isfinite(best[-won][1]):
+        r_other, k_other = 0.0, 0
+    return gain, k, r, r_other, k_other
 
 
 class SignCheck(NamedTuple):
@@ -229,13 +263,26 @@ class SignCheck(NamedTuple):
     #: The lag [s] of the accelerometer behind the model's output where they correlate
     #: most below SIGN_CORNER_HZ: the command delay the model lacks (negative: it leads).
     lag_s: float
+    #: The largest correlation with the other sign, over that at ``lag_s`` (0-1); from
+    #: :data:`SIGN_AMBIGUITY` on, the sign cannot be told (not refused: :func:`sign_warnings`).
+    other_ratio: float = 0.0
+    #: Where that other correlation is [s].
+    other_lag_s: float = 0.0
+    #: The least correlation of the model's output with itself within twice the lags (-1
+    #: to 1; near -1 when the program repeats with the other sign).
+    model_repeat: float = 0.0
+
+    @property
+    def ambiguous(self):
+        return self.other_ratio >= SIGN_AMBIGUITY and self.model_repeat <= -SIGN_REPEAT
 
 
-def check_accelerometer(data, simulated, command_follows_program=True):
+def check_accelerometer(data, simulated, command_follows_program=True, starts_moving=False):
     """Refuse a measured accelerometer that moves against the model's output, or is in mV.
 
     The gain ``c`` is the least-squares slope of the accelerometer on the model's output,
-    each less its rest level and low-passed below :data:`SIGN_CORNER_HZ` (zero phase): the
+    each less its least-squares line, tapered at the start of a recording that starts
+    within the program (:data:`SIGN_EDGE_TAPER_S`) and low-passed below :data:`SIGN_CORNER_HZ` (zero phase): the
     carriage's rigid-body acceleration, which a mode error does not turn round. It is taken
     at the lag within :data:`LAG_SEARCH_S` where the two correlate most in magnitude, so
     that a command delay does not turn it either (at lag 0 it fell from 0.85 behind 50 ms to
@@ -257,6 +304,9 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     command_follows_program : bool, optional
         Whether the command's steps are the scenario's (said in the message: then the
         accelerometer's sign is the likelier culprit).
+    starts_moving : bool, optional
+        Whether the data start within the program after a lead-in that moved (the replay's
+        ``lead_in``): then in the ringing or a move, and the start is tapered.
 
     Returns
     -------
@@ -277,15 +327,23 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     # matter; so the sign is that of the correlation there (over all delays and mode errors
     # the whole band's sign is not: a half-period delay, or a mode 0.5-1 Hz off, makes the
     # right sign correlate negatively)
-    x = _low_frequency(simulated, before, step_s)
-    y = _low_frequency(np.asarray(data.accel, dtype=float), before, step_s)
+    x = _low_frequency(simulated, before, step_s, starts_moving)
+    y = _low_frequency(np.asarray(data.accel, dtype=float), before, step_s, starts_moving)
     if x is None or not np.any(x):
         return SignCheck(float("nan"), 0.0)
-    gain, lag = _gain_at_best_lag(x, y, round(LAG_SEARCH_S / step_s))
+    gain, lag, r, r_other, lag_other = _gain_at_best_lag(x, y, round(LAG_SEARCH_S / step_s))
     if not np.isfinite(gain):
         return SignCheck(float("nan"), 0.0)
+    n, xx = x.size, float(np.dot(x, x))
+    repeat = min((float(np.dot(x[:n - k], x[k:])) / xx
+                  for k in range(1, min(2 * round(LAG_SEARCH_S / step_s), n - 1) + 1)), default=0.0)
+    check = SignCheck(gain, lag * step_s, r_other / r if r > 0.0 else 0.0, lag_other * step_s, repeat)
     at = f" (at a lag of {lag * step_s * 1e3:+.4g} ms, where they correlate most)"
-    if gain < INVERTED_GAIN:
+    # a program that repeats within the lags searched correlates nearly as well with the
+    # other sign half its period away: a sign flip is that shift (short moves to and fro,
+    # 0.15 s with 0.15 s dwells, cut at both ends: a right sensor behind 100 ms correlated
+    # best at -200 ms with the other sign, gain -0.96, and was refused): the sign is not told
+    if gain < INVERTED_GAIN and not check.ambiguous:
         accel, command = data.columns.get("accel"), data.columns.get("command")
         raise DataError(
             f"the measured accelerometer moves opposite to the model's: its gain on the "
@@ -301,13 +359,29 @@ def check_accelerometer(data, simulated, command_follows_program=True):
     # (within a factor of 2: no accelerometer's sensitivity is off by 500 times)
     for factor, what in ((1000.0, "logged in mV? It must be in V, as the model's"),
                          (0.001, "logged in kV, or the plant's sensitivity in mV?")):
-        if 0.5 <= gain / factor <= 2.0:
+        if 0.5 <= abs(gain) / factor <= 2.0:
             raise DataError(
                 f"the measured accelerometer is {gain:.4g} times the model's output (its best "
                 f"gain on it below {SIGN_CORNER_HZ:g} Hz{at}): {what}. A calibration cannot "
                 "tell this from a sensitivity error (it came out as a sensor gain error of +99 900 %): convert the column",
                 file=data.source, column=data.columns.get("accel"))
-    return SignCheck(gain, lag * step_s)
+    return check
+
+
+def sign_warnings(check):
+    """The warning for a :class:`SignCheck` that cannot tell the sign
+    (:attr:`SignCheck.ambiguous`), else none."""
+    if not check.ambiguous:
+        return []
+    return [f"the accelerometer's sign cannot be told from the model's: below "
+            f"{SIGN_CORNER_HZ:g} Hz it correlates with the model's output at a lag of "
+            f"{check.lag_s * 1e3:+.4g} ms (gain {check.gain:.2f}) and nearly as well "
+            f"({100 * check.other_ratio:.0f} %) with the other sign at "
+            f"{check.other_lag_s * 1e3:+.4g} ms: the program repeats within the "
+            f"{LAG_SEARCH_S * 1e3:g} ms searched, where a sign flip is a shift of half its "
+            "period. The data is not refused as inverted; check the sensor's and the command's "
+            "signs (a record with a longer move, or from rest to rest, tells them), and the "
+            "lag (the command delay the model lacks) may be either"]
 
 
 def lag_warnings(lag_s, step_s, prior_delay_s=0.0):
@@ -394,15 +468,19 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
     prior = [(e.name, dict(e.parameters)) for e in getattr(scenario, "effects", [])]
     effects = list(prior)
     # the arm extension as the data's moves had it: the program at the data's times; a
-    # recording that starts within the program is replayed from the move before it
+    # recording that starts within the program is replayed after the program's command
+    # from its start, at the size of the data's steps (accepted within SCALE_TOLERANCE: at
+    # the program's own, a run at 0.9 times it cut in the +X move started with a 0.2 V
+    # step the data does not hold, and 8 N of friction came out as 5.5 N)
     shift = command_check.shift_s if command_check.matched and command_check.shift_s else 0.0
-    lead = (lead_in(scenario.motion, -shift, scenario.controller_step_ns * 1e-9)
+    lead = (command_check.scale * lead_in(scenario.motion, -shift, scenario.controller_step_ns * 1e-9)
             if shift < 0.0 else np.zeros(0))
     sim = replay(scenario, data.command, effects, program_shift_s=shift, lead_in=lead)
-    sign = check_accelerometer(data, sim.accel, command_check.matched)
+    sign = check_accelerometer(data, sim.accel, command_check.matched, bool(np.any(lead)))
     step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
-    data_warnings = list(command_check.warnings) + lag_warnings(
-        sign.lag_s, step_s, sum(p.get("delay", 0.0) for n, p in prior if n == "command_delay"))
+    prior_delay_s = sum(p.get("delay", 0.0) for n, p in prior if n == "command_delay")
+    data_warnings = list(command_check.warnings) + (
+        sign_warnings(sign) if sign.ambiguous else lag_warnings(sign.lag_s, step_s, prior_delay_s))
     for warning in data_warnings[len(command_check.warnings):]:
         say(f"warning: {warning}")
     steps = [_step(scenario, data, effects, sim, threshold, events)]

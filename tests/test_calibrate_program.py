@@ -412,6 +412,119 @@ def test_a_recording_that_starts_within_the_program_starts_in_the_machines_state
     assert np.std(residual[:400]) < 1.3 * np.std(residual[-400:])  # the first second: noise
 
 
+def test_a_recording_at_another_size_that_starts_in_a_move_is_led_in_at_its_size(tmp_path):
+    """The program's run at 0.9 times its command (within SCALE_TOLERANCE: the data is the
+    program's), with 8 N of friction, cut at 2 s (in the +X move). The lead-in at the
+    program's 2 V ended in a 0.2 V step to the data's 1.8 V, which the machine never made:
+    the residual of its first 0.2 s was 7 times the noise and 5.5 N came out. At the
+    data's size: the force as from the run at the program's size, the start noise."""
+    t, u, y, _ = measure(friction_n=8.0, command=0.9 * command_profile())
+    cut = int(round(2.0 / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
+                       candidates=("coulomb_friction",))
+    assert result.command_check.scale == pytest.approx(0.9, rel=1e-3)
+    assert [e.name for e in result.effects] == ["coulomb_friction"]
+    assert result.effects[0].parameters["force"] == pytest.approx(8.0, rel=0.04)
+    residual = result.steps[-1].residual
+    assert np.std(residual[:80]) < 1.3 * np.std(residual[-400:])
+    assert any("from the program's start up to the data's first sample" in w
+               for w in result.warnings)
+
+
+def test_a_recording_within_a_repeated_program_pairs_with_the_nearest_cycle(tmp_path):
+    """Moves of 0.15 s with 0.15 s dwells to and fro, 12 cycles, recorded from 2 s: its
+    first step, a stop(-X), is that of the program at 1.45 s, 2.05 s, 2.65 s, ...; every
+    cycle pairs alike, and the nearest, -1.4 s, is taken (the docs' rule). The time
+    shifts' spread was compared to the float's rounding: 1e-15 s chose the shift -5 s."""
+    path = tmp_path / "to_and_fro.yaml"
+    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
+                    .replace("speed_per_volt: 0.05", "speed_per_volt: 0.05\n  cycles: 12")
+                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.15, dwell: 0.15"))
+    scenario = load_scenario(path)
+    from cmmvib.calibrate.program import lead_in
+
+    u = lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
+    for start_s, shift_s in ((2.0, -1.4), (2.1, -0.9), (5.0, -1.4)):
+        a = int(round(start_s / STEP_S))
+        check = check_command(scenario, _data(tmp_path, u[a:a + 1000]))
+        assert check.matched
+        assert check.shift_s == pytest.approx(shift_s, abs=1e-9)
+
+
+def test_a_program_that_repeats_within_the_lags_does_not_decide_the_sign(tmp_path):
+    """Moves of 0.15 s with dwells of 0.15 s to and fro, 12 cycles, behind a 100 ms delay,
+    recorded from 2 s to 4.6 s (within the program at both ends). Below 3 Hz the pattern
+    is nearly a sinusoid, and a sign flip is a shift by half its period: the right sensor
+    correlated best at -200 ms, with the other sign (gain -0.96), and was refused as
+    inverted. Now
+    neither sign is refused, and a warning says the sign cannot be told."""
+    from cmmvib.calibrate.program import lead_in
+
+    path = tmp_path / "to_and_fro.yaml"
+    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
+                    .replace("speed_per_volt: 0.05", "speed_per_volt: 0.05\n  cycles: 12")
+                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.15, dwell: 0.15"))
+    scenario = load_scenario(path)
+    u = lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
+    t, u, y, _ = measure(command=u, delay_s=0.1)
+    a, b = int(round(2.0 / STEP_S)), int(round(4.6 / STEP_S))
+    for name, accel in (("right", y[a:b]), ("inverted", 0.1 - y[a:b])):
+        data = read_measured_data(write_csv(tmp_path / f"{name}.csv", t[:b - a], u[a:b], accel),
+                                  STEP_S)
+        result = calibrate(scenario, data, candidates=("sensor_offset_drift",))
+        assert any("the accelerometer's sign cannot be told" in w for w in result.warnings)
+
+
+@pytest.mark.parametrize("samples", [512, 560])
+def test_a_short_record_with_its_step_near_its_end_still_decides_the_sign(tmp_path, samples):
+    """1.28 s and 1.4 s from rest, the start(+X) at 1 s, behind 100 ms: the accelerometer
+    correlates with the other sign 0.58 times as well as with its own at the best lag (few
+    samples after the step), but the model's output does not repeat with the other sign
+    (-0.47 at most): the inverted sensor is refused, the right one passes."""
+    from cmmvib.calibrate.loop import check_accelerometer
+    from cmmvib.calibrate.replay import replay
+
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    t, u, y, _ = measure(delay_s=0.1, command=command_profile()[:samples])
+    model = replay(scenario, u).accel
+    right = read_measured_data(write_csv(tmp_path / "right.csv", t, u, y), STEP_S)
+    check = check_accelerometer(right, model)
+    assert check.gain > 0.8 and not check.ambiguous
+    inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t, u, 0.1 - y), STEP_S)
+    with pytest.raises(DataError, match="moves opposite to the model's"):
+        check_accelerometer(inverted, model)
+
+
+@pytest.mark.parametrize("delay_s", [0.05, 0.1, 0.15])
+def test_a_recording_cut_in_a_move_behind_a_delay_keeps_the_accelerometers_sign(
+        tmp_path, monkeypatch, delay_s):
+    """The program's run behind a command delay, cut at 6 s (in the -X move): the data
+    start in the arm's ringing, at another phase than in the model, which lacks the delay.
+    The sign check's low-pass held that first sample as a level for ~0.2 s, more than the
+    rigid-body acceleration of the stop: behind 100 ms a right sensor gave -0.51 and was
+    refused as inverted, and inverted ones behind 50 and 150 ms gave -0.11 and -0.40 and
+    passed. Now the right one gives about 1, its delay is fitted, the inverted one is
+    refused."""
+    import cmmvib.calibrate.loop as loop
+
+    t, u, y, _ = measure(delay_s=delay_s)
+    cut = int(round(6.0 / STEP_S))
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    right = read_measured_data(write_csv(tmp_path / "right.csv", t[:t.size - cut], u[cut:],
+                                         y[cut:]), STEP_S)
+    result = calibrate(scenario, right, candidates=("command_delay",))
+    assert [e.name for e in result.effects] == ["command_delay"]
+    assert result.effects[0].parameters["delay"] == pytest.approx(delay_s, abs=1e-3)
+    assert not any("lags the model's output" in w or "leads" in w for w in result.warnings)
+    monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
+    inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t[:t.size - cut], u[cut:],
+                                            0.1 - y[cut:]), STEP_S)
+    with pytest.raises(DataError, match="moves opposite to the model's"):
+        calibrate(scenario, inverted, candidates=("command_delay",))
+
+
 def test_an_inverted_command_that_starts_within_the_program_is_caught_by_the_accelerometer(
         tmp_path, monkeypatch):
     """The same cut at 4 s with the command logged inverted pairs with start(+X) and
