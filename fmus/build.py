@@ -181,6 +181,16 @@ def _fixed_solver_step(model_dir):
     return match.group(1)
 
 
+def _outputs_depending_on_time(sources, additions, outputs):
+    """The names ``modelExchange.xml`` lists under ``OutputsDependingOnTime``, checked to be
+    among ``outputs`` (the model's output names)."""
+    on_time = {e.get("name") for e in additions.iterfind("OutputsDependingOnTime/Output")}
+    if on_time - outputs:
+        raise BuildError(f"{sources.model_exchange_additions}: OutputsDependingOnTime names "
+                         f"{', '.join(sorted(on_time - outputs))}, not an output of {sources.name}")
+    return on_time
+
+
 def _fmi3_description(sources):
     """The FMI 3.0 ``modelDescription.xml`` of a variant, as an :class:`ET.Element`.
 
@@ -248,13 +258,9 @@ def _fmi3_description(sources):
     # importer sets those): every output depends on the states, and the outputs
     # modelExchange.xml names on time (value reference 0).
     states = sorted({int(e.get("derivative")) for e in derivatives})
-    on_time = set() if additions is None else {
-        e.get("name") for e in additions.iterfind("OutputsDependingOnTime/Output")}
     name_of_index = {str(i + 1): sv.get("name") for i, sv in enumerate(scalars)}
-    outputs = {name_of_index[u.get("index")] for u in root2.find("ModelStructure").find("Outputs")}
-    if on_time - outputs:
-        raise BuildError(f"{sources.model_exchange_additions}: OutputsDependingOnTime names "
-                         f"{', '.join(sorted(on_time - outputs))}, not an output of {sources.name}")
+    on_time = set() if additions is None else _outputs_depending_on_time(
+        sources, additions, {name_of_index[u.get("index")] for u in root2.find("ModelStructure").find("Outputs")})
     for unknown in root2.find("ModelStructure").find("Outputs"):
         inputs = [int(vr_of_index[i]) for i in (unknown.get("dependencies") or "").split()]
         time = {0} if name_of_index[unknown.get("index")] in on_time else set()
@@ -309,14 +315,26 @@ def _fmi2_me_description(sources):
             derivatives.append(len(index_of) + 1)
         ET.SubElement(sv, "Real", real)
         index_of[element.get("valueReference")] = len(index_of) + 1
+    # The independent variable, declared (FMI 2.0 makes it implicit otherwise, and an implicit
+    # variable has no index to list among an output's dependencies); last, so that the indices
+    # above keep their numbers, and value reference 0, as in the FMI 3.0 descriptions.
+    time_index = len(index_of) + 1
+    ET.SubElement(ET.SubElement(variables, "ScalarVariable", {
+        "name": "time", "valueReference": "0", "causality": "independent", "variability": "continuous",
+        "description": "Simulation time"}), "Real")
     structure = root.find("ModelStructure")
     states = {int(sv.find("Real").get("derivative")) for sv in variables.iter("ScalarVariable")
               if sv.find("Real") is not None and sv.find("Real").get("derivative")}
-    # In model exchange an output's knowns are its inputs and the continuous states (the
-    # importer sets those): every output depends on the states.
+    # In model exchange an output's knowns are its inputs, the continuous states and time (the
+    # importer sets those): every output depends on the states, and the outputs
+    # modelExchange.xml names on time.
+    name_of_index = {str(i + 1): sv.get("name") for i, sv in enumerate(variables.iter("ScalarVariable"))}
+    on_time = _outputs_depending_on_time(sources, additions, {name_of_index[u.get("index")]
+                                                              for u in structure.find("Outputs")})
     for unknown in structure.find("Outputs"):
         inputs = {int(i) for i in (unknown.get("dependencies") or "").split()}
-        unknown.set("dependencies", " ".join(str(i) for i in sorted(inputs | states)))
+        time = {time_index} if name_of_index[unknown.get("index")] in on_time else set()
+        unknown.set("dependencies", " ".join(str(i) for i in sorted(inputs | states | time)))
     # FMI 2.0 cannot declare the define that selects model exchange: its sources list the
     # unit that defines it (fmi2FunctionsME.c).
     for file in me.iter("File"):

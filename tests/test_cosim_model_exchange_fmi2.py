@@ -131,7 +131,7 @@ def test_fmi2_and_fmi3_me_descriptions_declare_the_same_states():
     assert states(md2) == states(md3) and len(states(md2)) == 16
     assert md2.numberOfEventIndicators == 0
     reals2 = {v.name: (v.valueReference, v.causality) for v in md2.modelVariables}
-    reals3 = {v.name: (v.valueReference, v.causality) for v in md3.modelVariables if v.name != "time"}
+    reals3 = {v.name: (v.valueReference, v.causality) for v in md3.modelVariables}  # time too
     assert reals2 == reals3
 
 
@@ -141,3 +141,30 @@ def test_a_time_beyond_the_solver_step_count_is_refused(me):
     with pytest.raises(Exception, match="fmi2SetTime"):
         me.fmu.setTime(1e30)
     assert any("fmi2SetTime" in m and "solver steps" in m for m in me.errors())
+
+
+def test_fmi2_model_exchange_declares_which_outputs_depend_on_time(me):
+    # As in the FMI 3.0 build: with the states and inputs held, the accelerometer changes with
+    # the time the importer sets (its noise sample is indexed by time), and FMI 2.0 lists the
+    # independent variable among an output's knowns too. The description declared no
+    # independent variable, so that the accelerometer's dependencies (the states only) told an
+    # importer it could cache the output across time; FMI 2.0 lets an FMU declare `time`
+    # (causality "independent") and list its index.
+    me.to_continuous_time()
+    me.fmu.setContinuousStates((ctypes.c_double * 16)(*np.linspace(1e-4, 2e-3, 16)), 16)
+    time = [v for v in me.md.modelVariables if v.causality == "independent"]
+    assert [v.name for v in time] == ["time"]
+    changes = {}
+    for output in me.md.outputs:
+        vr = [output.variable.valueReference]
+        me.fmu.setTime(0.01)
+        before = me.fmu.getReal(vr)
+        me.fmu.setTime(0.02)
+        changes[output.variable.name] = me.fmu.getReal(vr) != before
+    declared = {o.variable.name: time[0] in o.dependencies for o in me.md.outputs}
+    assert changes["accelerometer"]
+    assert declared == changes
+    assert me.fmu.getReal([time[0].valueReference]) == [0.02]  # read as in FMI 3.0; set by fmi2SetTime only
+    with pytest.raises(FMICallException):
+        me.fmu.setReal([time[0].valueReference], [0.03])
+    assert any("independent variable time" in m for m in me.errors())

@@ -71,8 +71,9 @@
   </ModelVariables>
   <!-- Outputs that change with the time the importer sets, states and inputs held: the
        accelerometer's noise sample is indexed by time. In model exchange time is a known, so
-       the FMI 3.0 description lists the independent variable (value reference 0) among their
-       dependencies; the FMI 2.0 description declares no independent variable to list. -->
+       both model-exchange descriptions list the independent variable (value reference 0) among
+       their dependencies; build.py declares it in the FMI 2.0 one, where it is otherwise implicit
+       and has no index to list. -->
   <OutputsDependingOnTime>
     <Output name="accelerometer"/>
   </OutputsDependingOnTime>

@@ -30,6 +30,12 @@
 #error "model exchange needs a model with continuous states (HAS_CONTINUOUS_STATES)"
 #endif
 
+#ifdef CMMVIB_INTERFACE_ME
+/* Value reference of the independent variable "time" the FMI 2.0 model-exchange description
+ * declares (models number their variables from 1; the co-simulation description has none). */
+#define VR_TIME 0u
+#endif
+
 #define MASK_ANY (StartAndEnd | Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | \
                   ErrorState | EventMode | ContinuousTimeMode)
 #define MASK_SET_REAL (Instantiated | InitializationMode | StepComplete | EventMode | ContinuousTimeMode)
@@ -284,7 +290,14 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         return fmi2Error;
     refresh(comp);
     for (i = 0; i < nvr; i++) {
-        Status s = getFloat64(comp, vr[i], &value[i]);
+        Status s;
+#ifdef CMMVIB_INTERFACE_ME
+        if (vr[i] == VR_TIME) {
+            value[i] = modelTime(comp);
+            continue;
+        }
+#endif
+        s = getFloat64(comp, vr[i], &value[i]);
         if (s > Warning) return toFmi(comp, s);
     }
     return fmi2OK;
@@ -292,6 +305,12 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 static bool settable(ModelInstance *comp, const char *function, unsigned int vr) {
     int kind = variableKind(vr);
+#ifdef CMMVIB_INTERFACE_ME
+    if (vr == VR_TIME) {
+        logError(comp, "%s: value reference 0 is the independent variable time; set it with fmi2SetTime.", function);
+        return false;
+    }
+#endif
     if (kind < 0) {
         logError(comp, "%s: unknown value reference %u.", function, vr);
         return false;
