@@ -142,6 +142,10 @@ class FitContext:
     lead_in : numpy.ndarray or None
         The program's command before the data (:func:`~cmmvib.calibrate.program.lead_in`),
         replayed before the data's own.
+    lead_simulated : numpy.ndarray or None
+        The current model's output over :attr:`lead_in` [V]
+        (:attr:`~cmmvib.calibrate.replay.ReplayResult.lead_accel`): the model's history
+        before the data's first sample.
     """
 
     scenario: object
@@ -156,6 +160,7 @@ class FitContext:
     refit: dict = field(default_factory=dict)
     program_shift_s: float = 0.0
     lead_in: np.ndarray = None
+    lead_simulated: np.ndarray = None
 
     def replay(self, effects, command=None):
         """The replay of ``command`` through the model with ``effects``; by default the
@@ -441,12 +446,17 @@ def _commanded_direction(u):
 
 
 def _fit_backlash(ctx):
-    u, r = ctx.command, ctx.residual
-    n = u.size
+    # over the lead-in and the data, the data's part kept: the direction and the play's
+    # state at the data's first sample are the lead-in's (a recording that starts in the
+    # dwell after a -X move was fitted with the play engaged for -X at its start, i.e.
+    # initial_side -1, which the calibrated scenario then had at the program's start)
+    lead = np.zeros(0) if ctx.lead_in is None else np.asarray(ctx.lead_in, dtype=float)
+    u, r = np.r_[lead, ctx.command], ctx.residual
+    n, m = u.size, lead.size
     steps = ctx.step_responses()
     direction = _commanded_direction(u)
     speed = ctx.scenario.motion.speed_per_volt
-    if not np.any(u):
+    if not np.any(ctx.command):
         raise NotFitted("the command is 0 throughout: no reversal for a backlash")
 
     def delta(gap, side):
@@ -457,10 +467,20 @@ def _fit_backlash(ctx):
             part = jumps * (direction == sign)
             if np.any(part):
                 out += scipy.signal.fftconvolve(part, response)[:n]
-        return out
+        return out[m:]
 
+    # the side the play starts on only matters until the first reversal: when the lead-in
+    # has reversed, both leave the play where it is at the data's start, and the data
+    # cannot tell them apart; the default (+1) is kept
+    sides = (1.0, -1.0)
+    if m:
+        half, scale = 0.5 * MAX_GAP_M, speed * ctx.step_s  # (reversed at the widest gap: at all)
+        ends = [-side * half + scale * np.sum(backlash_command(lead, ctx.step_s, MAX_GAP_M, speed, side))
+                for side in sides]
+        if abs(ends[0] - ends[1]) <= 1e-9 * MAX_GAP_M:
+            sides = (1.0,)
     best = None
-    for side in (1.0, -1.0):
+    for side in sides:
         def cost(gap, side=side):
             d = r - delta(gap, side)
             return float(np.dot(d, d))

@@ -115,6 +115,7 @@ class Step:
     fit_percent: float = 0.0
     rms: float = 0.0
     j_events: list = field(default_factory=list)
+    lead_simulated: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     def summary(self):
         """JSON-able figures of merit."""
@@ -424,7 +425,7 @@ def _step(scenario, data, effects, sim, velocity_threshold, events):
                            1.0 / (scenario.controller_step_ns * 1e-9), velocity_threshold)
     return Step(list(effects), sim.accel, residual, sim.velocity, position, diagnostics,
                 fit_percent(data.accel, sim.accel), float(np.sqrt(np.mean(residual ** 2))),
-                _j_events(scenario, data.time_s, data.accel, sim.accel, events))
+                _j_events(scenario, data.time_s, data.accel, sim.accel, events), sim.lead_accel)
 
 
 def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MAX_EFFECTS,
@@ -515,7 +516,8 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
         ctx = FitContext(scenario, effects, data.time_s, data.accel, data.command,
                          current.simulated, current.velocity, current.position, cache,
                          refit={name: refit[name] for name in remaining if name in refit},
-                         program_shift_s=shift, lead_in=lead)
+                         program_shift_s=shift, lead_in=lead,
+                         lead_simulated=current.lead_simulated)
         fits = []
         for name in remaining:
             try:

@@ -47,6 +47,10 @@ class ReplayResult:
     fine : dict
         ``"slave.variable"`` -> values at every fine step (sample k of the controller
         rate is value ``k * fine_per_sample``), for the names asked with ``fine_signals``.
+    lead_accel : numpy.ndarray
+        The accelerometer over the lead-in [V] (``replay``'s ``lead_in``), one value per
+        its sample; empty without one. The candidate fits need the model's history before
+        the data: its output at rest, and before the data's first sample for a delay.
     """
 
     time_s: np.ndarray
@@ -54,6 +58,7 @@ class ReplayResult:
     velocity: np.ndarray
     position: np.ndarray
     fine: dict = field(default_factory=dict)
+    lead_accel: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
 
 class CommandSource(PythonSlave):
@@ -133,7 +138,8 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), progra
         Command played before ``command`` [V] (:func:`~cmmvib.calibrate.program.lead_in`:
         the program's, from its start up to a recording that starts within the program),
         so that the replay reaches ``command``'s first sample in the state
-        the machine was in; its outputs are not returned.
+        the machine was in; of its outputs only the accelerometer's is returned
+        (:attr:`ReplayResult.lead_accel`).
 
     Returns
     -------
@@ -200,7 +206,8 @@ def replay(scenario, command, effects=(), *, quiet=True, fine_signals=(), progra
     fine = ({name: fine_recorder.data[lead.size * per_sample:, i].copy()
              for i, name in enumerate(fine_names)} if fine_names else {})
     return ReplayResult(np.arange(samples - lead.size) * (ctrl_ns * 1e-9), data[:, 0].copy(),
-                        data[:, 1].copy(), data[:, 2].copy(), fine)
+                        data[:, 1].copy(), data[:, 2].copy(), fine,
+                        recorder.data[:lead.size, 0].copy())
 
 
 @dataclass

@@ -871,3 +871,43 @@ def test_a_place_in_the_program_needs_one_time_shift():
     assert _offset(one_second, program) == 0  # (no place: the refusals name the first steps)
     half_second = [CommandStep(400, 1.0, 0.0, 1.0), CommandStep(600, 1.5, 1.0, 0.0)]
     assert _offset(half_second, program) == 2
+
+
+def _three_moves(tmp_path):
+    """The test scenario with a third move, +X at 1.5 V (2 s, dwell 2.5 s): a recording
+    from the dwell after -X holds a +X move, paired with the program's third by its size."""
+    path = write_scenario(tmp_path / "three_moves.yaml")
+    path.write_text(path.read_text().replace(
+        "    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.5}\n",
+        "    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.5}\n"
+        "    - {direction: +X, command: 1.5, duration: 2.0, dwell: 2.5}\n"))
+    scenario = load_scenario(path)
+    from cmmvib.calibrate.program import lead_in
+
+    return scenario, lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
+
+
+@pytest.mark.parametrize("cut_s", [6.5, 7.6])
+def test_a_backlash_fitted_after_a_lead_in_starts_the_play_where_the_program_does(tmp_path, cut_s):
+    """A 2 mm backlash, engaged for +X at the program's start, in the run of a +X, -X, +X
+    program, cut at 6.5 s (in the -X move) and 7.6 s (in the dwell after it). The play was
+    started at the data's first sample: engaged for -X there, it came out as initial_side
+    -1, which the calibrated scenario then had at the program's start (its whole run fitted
+    26.1 % instead of 97.2 %, its first move's -17.9 %). Over the lead-in and the data, the
+    lead-in's reversal leaves both sides alike at the data's start, and the default +1,
+    the truth's, is kept; the gap is 2.001 mm as before."""
+    from cmmvib.calibrate.loop import fit_percent
+    from cmmvib.calibrate.replay import replay
+
+    scenario, u = _three_moves(tmp_path)
+    t, u, y, _ = measure(backlash_m=0.002, command=u)
+    cut = int(round(cut_s / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(scenario, data, candidates=("backlash",))
+    assert result.command_check.shift_s == pytest.approx(-cut_s)
+    assert [e.name for e in result.effects] == ["backlash"]
+    parameters = result.effects[0].parameters
+    assert parameters["gap"] == pytest.approx(0.002, rel=0.01)
+    assert parameters["initial_side"] == 1.0
+    assert fit_percent(y, replay(scenario, u, [("backlash", parameters)]).accel) > 96.0
