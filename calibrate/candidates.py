@@ -5,7 +5,8 @@ simulated output, from signals of the current replay; the fit minimises
 ``|r - delta(theta)|^2`` (``r`` the residual, measured minus simulated) with
 :func:`scipy.optimize.least_squares` or closed-form least squares. The predictions:
 
-* ``sensor_offset_drift``: ``offset + drift * t`` (linear).
+* ``sensor_offset_drift``: ``offset + drift * t`` (linear), ``t`` from the replay's start
+  (the lead-in's, when there is one).
 * ``sensor_gain``: ``gain_error * (y_sim - zero)`` (linear), ``zero`` the model's output at rest.
 * ``command_delay``: ``y_sim(t - delay) - y_sim(t)``, cubic-spline interpolation of the
   simulated output (exact for a time-invariant model started at rest).
@@ -288,7 +289,11 @@ def _linear(ctx, name, columns, keys, extra=None):
 
 
 def _fit_offset_drift(ctx):
-    t = ctx.time_s
+    # at the effect's time, the replay's: from the lead-in's start (the program's) when the
+    # data start within the program (fitted at the data's own, offset + drift t was
+    # replayed drift times the lead-in's length off: 0.03 V + 0.004 V/s cut at 4 s came out
+    # as 0.0458 V, the data's offset at their start, and fitted 89.7 %; now 0.0295 V, 96.8 %)
+    t = ctx.time_s + (0 if ctx.lead_in is None else len(ctx.lead_in)) * ctx.step_s
     prior = ctx.refit.get("sensor_offset_drift")
     if prior is None:
         return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])

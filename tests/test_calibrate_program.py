@@ -911,3 +911,23 @@ def test_a_backlash_fitted_after_a_lead_in_starts_the_play_where_the_program_doe
     assert parameters["gap"] == pytest.approx(0.002, rel=0.01)
     assert parameters["initial_side"] == 1.0
     assert fit_percent(y, replay(scenario, u, [("backlash", parameters)]).accel) > 96.0
+
+
+def test_a_sensor_drift_fitted_after_a_lead_in_is_at_the_replays_time(tmp_path):
+    """0.03 V of offset and 0.004 V/s of drift from the program's start, in its run cut at
+    4 s (in the dwell after +X). The sensor effect adds ``offset + drift t`` at the replay's
+    time, which starts with the lead-in, 4 s before the data: fitted at the data's own time,
+    the offset came out as the data's at their start, 0.0458 V, replayed 0.016 V too high
+    (fit 89.7 %; 97.3 % from the whole run). Fitted at the replay's time: 0.0295 V
+    (+-0.0005), 0.00407 V/s, fit 96.8 %."""
+    t, u, y, _ = measure(offset_v=0.03, drift_v_per_s=0.004)
+    cut = int(round(4.0 / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
+                       candidates=("sensor_offset_drift",))
+    assert [e.name for e in result.effects] == ["sensor_offset_drift"]
+    effect = result.effects[0]
+    assert abs(effect.parameters["offset"] - 0.03) < 3 * effect.standard_errors["offset"] + 2e-4
+    assert effect.parameters["drift"] == pytest.approx(0.004, rel=0.05)
+    assert result.fit_percent_after > 96.0
