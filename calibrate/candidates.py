@@ -305,9 +305,22 @@ def _fit_offset_drift(ctx):
 
 def rest_level(ctx):
     """The model's output at rest: its mean before the command first changes (the sensor's
-    offset), 0 when the data start moving (fewer than 20 samples of rest)."""
-    moving = np.flatnonzero(ctx.command != ctx.command[0])
-    rest = ctx.simulated[: moving[0] if moving.size else ctx.simulated.size]
+    offset), 0 when there is no rest (fewer than 20 samples of it).
+
+    With a lead-in (:attr:`FitContext.lead_in`) the command and the output are the
+    lead-in's and the data's: a recording that starts within the program has its rest
+    before the program's first move. From the data alone the rest was the mean of the
+    move or the dwell they start in: 0.0506 V in a move, 0.0493 V in the ringing after a
+    stop, where the model rests at 0.0500 V.
+    """
+    command, simulated = ctx.command, ctx.simulated
+    lead = getattr(ctx, "lead_in", None)
+    lead_simulated = getattr(ctx, "lead_simulated", None)
+    if lead is not None and len(lead) and lead_simulated is not None \
+            and len(lead_simulated) == len(lead):
+        command, simulated = np.r_[lead, command], np.r_[lead_simulated, simulated]
+    moving = np.flatnonzero(command != command[0])
+    rest = simulated[: moving[0] if moving.size else simulated.size]
     return float(np.mean(rest)) if rest.size >= 20 else 0.0
 
 

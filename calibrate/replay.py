@@ -49,8 +49,8 @@ class ReplayResult:
         rate is value ``k * fine_per_sample``), for the names asked with ``fine_signals``.
     lead_accel : numpy.ndarray
         The accelerometer over the lead-in [V] (``replay``'s ``lead_in``), one value per
-        its sample; empty without one. The candidate fits need the model's history before
-        the data: its output at rest, and before the data's first sample for a delay.
+        its sample; empty without one: the model's history before the data (its output
+        at rest, the sensor gain's zero: :func:`~cmmvib.calibrate.candidates.rest_level`).
     """
 
     time_s: np.ndarray

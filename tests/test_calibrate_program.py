@@ -931,3 +931,23 @@ def test_a_sensor_drift_fitted_after_a_lead_in_is_at_the_replays_time(tmp_path):
     assert abs(effect.parameters["offset"] - 0.03) < 3 * effect.standard_errors["offset"] + 2e-4
     assert effect.parameters["drift"] == pytest.approx(0.004, rel=0.05)
     assert result.fit_percent_after > 96.0
+
+
+@pytest.mark.parametrize("cut_s", [2.0, 3.1])
+def test_a_sensor_gain_fitted_after_a_lead_in_is_about_the_programs_rest(tmp_path, cut_s):
+    """A +10 % sensitivity error in the program's run cut at 2 s (in the +X move) and 3.1 s
+    (in the ringing 0.1 s after its stop). The gain's zero, the model's output at rest, was
+    the mean before the data's command first changes: that of the move, 0.0506 V, or of
+    the ringing dwell, 0.0509 V, where the model rests at 0.0500 V (the sensor's offset);
+    now the mean before the lead-in's first move. The gain did not move with it (the same
+    to 0.01 %)."""
+    t, u, y, _ = measure({"accelerometer_sensitivity": 1.1 / 9.80665})
+    cut = int(round(cut_s / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
+                       candidates=("sensor_gain",))
+    assert [e.name for e in result.effects] == ["sensor_gain"]
+    effect = result.effects[0]
+    assert effect.parameters["zero"] == pytest.approx(0.05, abs=2e-5)
+    assert effect.parameters["gain_error"] == pytest.approx(0.1, abs=0.003)
