@@ -5,7 +5,8 @@ simulated output, from signals of the current replay; the fit minimises
 ``|r - delta(theta)|^2`` (``r`` the residual, measured minus simulated) with
 :func:`scipy.optimize.least_squares` or closed-form least squares. The predictions:
 
-* ``sensor_offset_drift``: ``offset + drift * t`` (linear).
+* ``sensor_offset_drift``: ``offset + drift * t`` (linear), ``t`` from the replay's start
+  (the lead-in's, when there is one).
 * ``sensor_gain``: ``gain_error * (y_sim - zero)`` (linear), ``zero`` the model's output at rest.
 * ``command_delay``: ``y_sim(t - delay) - y_sim(t)``, cubic-spline interpolation of the
   simulated output (exact for a time-invariant model started at rest).
@@ -142,6 +143,10 @@ class FitContext:
     lead_in : numpy.ndarray or None
         The program's command before the data (:func:`~cmmvib.calibrate.program.lead_in`),
         replayed before the data's own.
+    lead_simulated : numpy.ndarray or None
+        The current model's output over :attr:`lead_in` [V]
+        (:attr:`~cmmvib.calibrate.replay.ReplayResult.lead_accel`): the model's history
+        before the data's first sample.
     """
 
     scenario: object
@@ -156,6 +161,7 @@ class FitContext:
     refit: dict = field(default_factory=dict)
     program_shift_s: float = 0.0
     lead_in: np.ndarray = None
+    lead_simulated: np.ndarray = None
 
     def replay(self, effects, command=None):
         """The replay of ``command`` through the model with ``effects``; by default the
@@ -283,7 +289,11 @@ def _linear(ctx, name, columns, keys, extra=None):
 
 
 def _fit_offset_drift(ctx):
-    t = ctx.time_s
+    # at the effect's time, the replay's: from the lead-in's start (the program's) when the
+    # data start within the program (fitted at the data's own, offset + drift t was
+    # replayed drift times the lead-in's length off: 0.03 V + 0.004 V/s cut at 4 s came out
+    # as 0.0458 V, the data's offset at their start, and fitted 89.7 %; now 0.0295 V, 96.8 %)
+    t = ctx.time_s + (0 if ctx.lead_in is None else len(ctx.lead_in)) * ctx.step_s
     prior = ctx.refit.get("sensor_offset_drift")
     if prior is None:
         return _linear(ctx, "sensor_offset_drift", [np.ones_like(t), t], ["offset", "drift"])
@@ -295,9 +305,22 @@ def _fit_offset_drift(ctx):
 
 def rest_level(ctx):
     """The model's output at rest: its mean before the command first changes (the sensor's
-    offset), 0 when the data start moving (fewer than 20 samples of rest)."""
-    moving = np.flatnonzero(ctx.command != ctx.command[0])
-    rest = ctx.simulated[: moving[0] if moving.size else ctx.simulated.size]
+    offset), 0 when there is no rest (fewer than 20 samples of it).
+
+    With a lead-in (:attr:`FitContext.lead_in`) the command and the output are the
+    lead-in's and the data's: a recording that starts within the program has its rest
+    before the program's first move. From the data alone the rest was the mean of the
+    move or the dwell they start in: 0.0506 V in a move, 0.0493 V in the ringing after a
+    stop, where the model rests at 0.0500 V.
+    """
+    command, simulated = ctx.command, ctx.simulated
+    lead = getattr(ctx, "lead_in", None)
+    lead_simulated = getattr(ctx, "lead_simulated", None)
+    if lead is not None and len(lead) and lead_simulated is not None \
+            and len(lead_simulated) == len(lead):
+        command, simulated = np.r_[lead, command], np.r_[lead_simulated, simulated]
+    moving = np.flatnonzero(command != command[0])
+    rest = simulated[: moving[0] if moving.size else simulated.size]
     return float(np.mean(rest)) if rest.size >= 20 else 0.0
 
 
@@ -441,12 +464,17 @@ def _commanded_direction(u):
 
 
 def _fit_backlash(ctx):
-    u, r = ctx.command, ctx.residual
-    n = u.size
+    # over the lead-in and the data, the data's part kept: the direction and the play's
+    # state at the data's first sample are the lead-in's (a recording that starts in the
+    # dwell after a -X move was fitted with the play engaged for -X at its start, i.e.
+    # initial_side -1, which the calibrated scenario then had at the program's start)
+    lead = np.zeros(0) if ctx.lead_in is None else np.asarray(ctx.lead_in, dtype=float)
+    u, r = np.r_[lead, ctx.command], ctx.residual
+    n, m = u.size, lead.size
     steps = ctx.step_responses()
     direction = _commanded_direction(u)
     speed = ctx.scenario.motion.speed_per_volt
-    if not np.any(u):
+    if not np.any(ctx.command):
         raise NotFitted("the command is 0 throughout: no reversal for a backlash")
 
     def delta(gap, side):
@@ -457,10 +485,20 @@ def _fit_backlash(ctx):
             part = jumps * (direction == sign)
             if np.any(part):
                 out += scipy.signal.fftconvolve(part, response)[:n]
-        return out
+        return out[m:]
 
+    # the side the play starts on only matters until the first reversal: when the lead-in
+    # has reversed, both leave the play where it is at the data's start, and the data
+    # cannot tell them apart; the default (+1) is kept
+    sides = (1.0, -1.0)
+    if m:
+        half, scale = 0.5 * MAX_GAP_M, speed * ctx.step_s  # (reversed at the widest gap: at all)
+        ends = [-side * half + scale * np.sum(backlash_command(lead, ctx.step_s, MAX_GAP_M, speed, side))
+                for side in sides]
+        if abs(ends[0] - ends[1]) <= 1e-9 * MAX_GAP_M:
+            sides = (1.0,)
     best = None
-    for side in (1.0, -1.0):
+    for side in sides:
         def cost(gap, side=side):
             d = r - delta(gap, side)
             return float(np.dot(d, d))

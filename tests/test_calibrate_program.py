@@ -871,3 +871,83 @@ def test_a_place_in_the_program_needs_one_time_shift():
     assert _offset(one_second, program) == 0  # (no place: the refusals name the first steps)
     half_second = [CommandStep(400, 1.0, 0.0, 1.0), CommandStep(600, 1.5, 1.0, 0.0)]
     assert _offset(half_second, program) == 2
+
+
+def _three_moves(tmp_path):
+    """The test scenario with a third move, +X at 1.5 V (2 s, dwell 2.5 s): a recording
+    from the dwell after -X holds a +X move, paired with the program's third by its size."""
+    path = write_scenario(tmp_path / "three_moves.yaml")
+    path.write_text(path.read_text().replace(
+        "    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.5}\n",
+        "    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.5}\n"
+        "    - {direction: +X, command: 1.5, duration: 2.0, dwell: 2.5}\n"))
+    scenario = load_scenario(path)
+    from cmmvib.calibrate.program import lead_in
+
+    return scenario, lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
+
+
+@pytest.mark.parametrize("cut_s", [6.5, 7.6])
+def test_a_backlash_fitted_after_a_lead_in_starts_the_play_where_the_program_does(tmp_path, cut_s):
+    """A 2 mm backlash, engaged for +X at the program's start, in the run of a +X, -X, +X
+    program, cut at 6.5 s (in the -X move) and 7.6 s (in the dwell after it). The play was
+    started at the data's first sample: engaged for -X there, it came out as initial_side
+    -1, which the calibrated scenario then had at the program's start (its whole run fitted
+    26.1 % instead of 97.2 %, its first move's -17.9 %). Over the lead-in and the data, the
+    lead-in's reversal leaves both sides alike at the data's start, and the default +1,
+    the truth's, is kept; the gap is 2.001 mm as before."""
+    from cmmvib.calibrate.loop import fit_percent
+    from cmmvib.calibrate.replay import replay
+
+    scenario, u = _three_moves(tmp_path)
+    t, u, y, _ = measure(backlash_m=0.002, command=u)
+    cut = int(round(cut_s / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(scenario, data, candidates=("backlash",))
+    assert result.command_check.shift_s == pytest.approx(-cut_s)
+    assert [e.name for e in result.effects] == ["backlash"]
+    parameters = result.effects[0].parameters
+    assert parameters["gap"] == pytest.approx(0.002, rel=0.01)
+    assert parameters["initial_side"] == 1.0
+    assert fit_percent(y, replay(scenario, u, [("backlash", parameters)]).accel) > 96.0
+
+
+def test_a_sensor_drift_fitted_after_a_lead_in_is_at_the_replays_time(tmp_path):
+    """0.03 V of offset and 0.004 V/s of drift from the program's start, in its run cut at
+    4 s (in the dwell after +X). The sensor effect adds ``offset + drift t`` at the replay's
+    time, which starts with the lead-in, 4 s before the data: fitted at the data's own time,
+    the offset came out as the data's at their start, 0.0458 V, replayed 0.016 V too high
+    (fit 89.7 %; 97.3 % from the whole run). Fitted at the replay's time: 0.0295 V
+    (+-0.0005), 0.00407 V/s, fit 96.8 %."""
+    t, u, y, _ = measure(offset_v=0.03, drift_v_per_s=0.004)
+    cut = int(round(4.0 / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
+                       candidates=("sensor_offset_drift",))
+    assert [e.name for e in result.effects] == ["sensor_offset_drift"]
+    effect = result.effects[0]
+    assert abs(effect.parameters["offset"] - 0.03) < 3 * effect.standard_errors["offset"] + 2e-4
+    assert effect.parameters["drift"] == pytest.approx(0.004, rel=0.05)
+    assert result.fit_percent_after > 96.0
+
+
+@pytest.mark.parametrize("cut_s", [2.0, 3.1])
+def test_a_sensor_gain_fitted_after_a_lead_in_is_about_the_programs_rest(tmp_path, cut_s):
+    """A +10 % sensitivity error in the program's run cut at 2 s (in the +X move) and 3.1 s
+    (in the ringing 0.1 s after its stop). The gain's zero, the model's output at rest, was
+    the mean before the data's command first changes: that of the move, 0.0506 V, or of
+    the ringing dwell, 0.0509 V, where the model rests at 0.0500 V (the sensor's offset);
+    now the mean before the lead-in's first move. The gain did not move with it (the same
+    to 0.01 %)."""
+    t, u, y, _ = measure({"accelerometer_sensitivity": 1.1 / 9.80665})
+    cut = int(round(cut_s / STEP_S))
+    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+    result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
+                       candidates=("sensor_gain",))
+    assert [e.name for e in result.effects] == ["sensor_gain"]
+    effect = result.effects[0]
+    assert effect.parameters["zero"] == pytest.approx(0.05, abs=2e-5)
+    assert effect.parameters["gain_error"] == pytest.approx(0.1, abs=0.003)
