@@ -101,7 +101,9 @@ def decode_cdr_block(payload, fields):
 def _decode_channel(channel, schema, blocks):
     """``(time_ns, {name: values})`` of one channel of cmmvib signal blocks
     (CDR with a ``ros2msg`` schema of arrays, or JSON with a JSON schema); a channel of
-    anything else raises ValueError, KeyError or struct.error."""
+    anything else raises ValueError, KeyError, OverflowError or struct.error."""
+    if schema is None:  # (schema id 0, allowed in MCAP: a schemaless channel)
+        raise ValueError("it has no schema")
     if channel.message_encoding == "cdr":
         fields = _field_names(schema.data.decode())
         if not fields or any(not kind.endswith("[]") for kind, _ in fields):
@@ -171,16 +173,18 @@ def read_log(path):
         except (TypeError, ValueError):
             pass
     for channel_id, channel in channels.items():
-        schema = schemas[channel.schema_id]
+        schema = schemas.get(channel.schema_id)  # (None: a channel without a schema)
         slave = channel.topic.lstrip("/")
         blocks = parts.get(channel_id, [])
         result.message_counts[channel.topic] = len(blocks)
         try:
             times, values = _decode_channel(channel, schema, blocks)
-        except (ValueError, KeyError, TypeError, IndexError, AttributeError, struct.error) as exc:
+        except (ValueError, KeyError, TypeError, IndexError, AttributeError, OverflowError,
+                struct.error) as exc:
+            schema_text = "no schema" if schema is None else f"schema '{schema.name}'"
             error = DataError(
-                f"channel '{channel.topic}' (message encoding '{channel.message_encoding}', schema "
-                f"'{schema.name}') does not hold cmmvib signal blocks ({type(exc).__name__}: {exc}): "
+                f"channel '{channel.topic}' (message encoding '{channel.message_encoding}', "
+                f"{schema_text}) does not hold cmmvib signal blocks ({type(exc).__name__}: {exc}): "
                 "give a log written by cmmvib run", file=path)
             error.channel = channel.topic  # (an MCAP file, but not a cmmvib log)
             raise error from None

@@ -187,3 +187,34 @@ def test_an_mcap_file_of_another_tool_is_a_clear_error(tmp_path, schema, channel
                                   "blocks"), done.output
     assert "give a log written by cmmvib run" in done.output
     assert not (tmp_path / "x.html").exists()
+
+
+@pytest.mark.parametrize("message, said", [
+    (b'{"text": "hi"}', "no schema"),
+    (None, "OverflowError"),
+])
+def test_a_schemaless_channel_or_a_huge_integer_is_a_clear_error(tmp_path, message, said):
+    # A channel without a schema (schema id 0, allowed in MCAP: JSON of many tools) ended in
+    # a traceback 'KeyError: 0' from the log reader; a time_ns beyond int64 in
+    # 'OverflowError: Python int too large to convert to C long'.
+    from mcap.writer import Writer
+
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        if message is None:
+            schema_id = writer.register_schema(
+                "Foo", "jsonschema", b'{"type": "object", "properties": {"time_ns": {}, "a": {}}}')
+            message = b'{"time_ns": [100000000000000000000000000000], "a": [1.0]}'
+        else:
+            schema_id = 0
+        channel_id = writer.register_channel("/chatter", "json", schema_id)
+        writer.add_message(channel_id, 1000, message, 1000)
+        writer.finish()
+    done = CliRunner().invoke(cli, ["report", str(path), "-o", str(tmp_path / "x.html")])
+    assert done.exit_code == 2, done.output
+    assert done.output.startswith(f"cmmvib: error: {path}: channel '/chatter' (message encoding "
+                                  "'json', "), done.output
+    assert said in done.output and "does not hold cmmvib signal blocks" in done.output, done.output
+    assert not (tmp_path / "x.html").exists()
