@@ -104,18 +104,38 @@ def write_markdown(report, path):
 
     The folder loses the figures of an earlier report that this one does not have (a
     report of fewer runs written over one of more), so that it holds only this report's;
-    other files in it stay.
+    other files in it stay. Every file is written to a temporary name first and renamed
+    into place only when all are written: a write that fails (a full disk) leaves an
+    earlier report, its Markdown file and its figures, as it was.
     """
     path = pathlib.Path(path)
     folder = figure_folder(path)
+    made = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
-    wanted = {f"{figure.id}.png" for figure in report.figures}
+    staged = [(folder / f".{figure.id}.png.partial", folder / f"{figure.id}.png", figure.png)
+              for figure in report.figures]
+    page = path.with_name(f".{path.name}.partial")
+    try:
+        for partial, _, png in staged:
+            partial.write_bytes(png)
+        page.write_text(render_markdown(report, folder.name), encoding="utf-8")
+        os.replace(page, path)
+    except BaseException:
+        for partial, _, _ in staged:
+            partial.unlink(missing_ok=True)
+        page.unlink(missing_ok=True)
+        if made:
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        raise
+    for partial, final, _ in staged:  # (renames: no space needed)
+        os.replace(partial, final)
+    wanted = {final.name for _, final, _ in staged}
     for old in folder.iterdir():
         if old.name not in wanted and _FIGURE_FILE.fullmatch(old.name) and old.is_file():
             old.unlink()
-    for figure in report.figures:
-        (folder / f"{figure.id}.png").write_bytes(figure.png)
-    write_whole(path, render_markdown(report, folder.name))
     return path
 
 

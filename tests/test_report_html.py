@@ -243,3 +243,39 @@ def test_a_write_that_fails_leaves_the_earlier_report_and_no_half_page(three, tm
     monkeypatch.undo()
     assert path.read_text() == "the earlier report"
     assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == [path.name]
+
+
+def test_a_markdown_write_that_fails_leaves_the_earlier_figures_as_they_were(three, tmp_path, monkeypatch):
+    # The Markdown file was written whole, but its figures in place before it: a full disk
+    # at the second PNG left the earlier report's text over a folder whose first figure was
+    # already this report's, and whose figures this one lacks were already deleted.
+    import errno
+    import pathlib
+
+    from cmmvib.cosim.errors import DataError
+
+    _, report, _ = three
+    path = tmp_path / "report.md"
+    write_report(report, path, "md")
+    folder = tmp_path / "report_files"
+    path.write_text("the earlier report")
+    for png in folder.iterdir():
+        png.write_bytes(b"earlier " + png.name.encode())
+    (folder / "prediction-9.png").write_bytes(b"a figure of the earlier report only")
+    before = sorted((p.name, p.read_bytes()) for p in folder.iterdir())
+    original, calls = pathlib.Path.write_bytes, []
+
+    def disk_full(self, data):
+        calls.append(self.name)
+        if len(calls) == 2:
+            original(self, data[: len(data) // 2])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return original(self, data)
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", disk_full)
+    with pytest.raises(DataError, match="No space left on device"):
+        write_report(report, path, "md")
+    monkeypatch.undo()
+    assert path.read_text() == "the earlier report"
+    assert sorted((p.name, p.read_bytes()) for p in folder.iterdir()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md", "report_files"]
