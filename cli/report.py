@@ -122,7 +122,7 @@ def compare(scenarios, out_dir, case_names, overrides, output, output_format, ba
 
     output, output_format = _output_and_format(output, output_format)  # (before running)
     outcome = run_for_compare(scenarios, out_dir, case_names, overrides, _progress_factory(),
-                              baseline=baseline)
+                              baseline=baseline, report_path=output)
     for result in outcome.results:
         click.echo(f"{result.scenario.name}: {len(result.cases)} case(s), table {result.table_json}")
     if outcome.log_paths:

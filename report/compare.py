@@ -11,7 +11,7 @@ scenario that fails before a case finishes, or never runs, leaves no earlier tab
 import pathlib
 from dataclasses import dataclass, field
 
-from cmmvib.cosim.errors import CmmvibError, ScenarioError
+from cmmvib.cosim.errors import CmmvibError, DataError, ScenarioError
 from cmmvib.cosim.runner import (ScenarioResult, check_cases, remove_earlier_tables, run_case,
                                  write_j_table, write_j_table_after_failure)
 from cmmvib.cosim.scenario import load_scenario, scenario_folder
@@ -32,7 +32,7 @@ class CompareResult:
 
 
 def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progress_factory=None,
-                    baseline=None):
+                    baseline=None, report_path=None):
     """Run every scenario's cases (or only those named) and collect the logs.
 
     Parameters
@@ -50,6 +50,10 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
     baseline : str, optional
         The report's ``--baseline``: checked against the planned runs (labels, case names,
         log files) before anything runs.
+    report_path : str or pathlib.Path, optional
+        The report's ``-o``: refused, before anything runs, when it is a file the comparison
+        writes (a run's log, its scenario's ``j_table.json`` or ``j_table.md``), which the
+        report would overwrite.
 
     Returns
     -------
@@ -61,7 +65,8 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
     ScenarioError
         A scenario is invalid, or has none of ``case_names`` (before anything runs).
     DataError
-        ``baseline`` names none of the planned runs (before anything runs).
+        ``baseline`` names none of the planned runs, or ``report_path`` is a file the
+        comparison writes (before anything runs).
     """
     scenarios = [load_scenario(path, overrides) for path in scenario_paths]
     plans, used = [], {}
@@ -86,6 +91,16 @@ def run_for_compare(scenario_paths, out_dir, case_names=(), overrides=(), progre
                    for scenario, cases, folder in plans for case in cases]
         _assign_labels(planned)
         baseline_log = planned[choose_baseline(planned, baseline)].path
+    if report_path is not None:  # (a log not written yet is no MCAP file for the CLI's check)
+        report = pathlib.Path(report_path).resolve()
+        for scenario, cases, folder in plans:
+            written = [(folder / f"{case.name}.mcap", f"the log of case '{case.name}'") for case in cases]
+            written += [(folder / name, "the table of its cases") for name in ("j_table.json", "j_table.md")]
+            for path, what in written:
+                if path.resolve() == report:
+                    raise DataError(f"-o '{report_path}' is {what} of scenario '{scenario.name}', which "
+                                    "this comparison writes: the report would overwrite it; name the "
+                                    "report elsewhere")
     for _, _, folder in plans:  # no earlier run's table passes for this comparison's
         remove_earlier_tables(folder)
     outcome = CompareResult(baseline_log=baseline_log)

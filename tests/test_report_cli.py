@@ -362,3 +362,22 @@ def test_a_report_never_overwrites_an_mcap_log(runs, tmp_path):
         assert done.exit_code == 2, done.output
         assert f"'{victim}' is an MCAP log: the report would overwrite it" in done.output
     assert victim.read_bytes() == before
+
+
+@pytest.mark.parametrize("target, what", [
+    (("short", "zv.mcap"), "the log of case 'zv'"),
+    (("short", "j_table.md"), "the table of its cases"),
+])
+def test_compare_refuses_a_report_over_a_file_it_writes_before_running(tmp_path, target, what):
+    # 'cmmvib compare s.yaml --out runs --format html -o runs/short/zv.mcap' ran the case,
+    # then wrote the page over the log it had just written (the MCAP check of -o found no
+    # log yet): the run's data was lost and j_table.json named an HTML file as its log.
+    first = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n" + ZV)
+    runs = tmp_path / "runs"
+    output = runs.joinpath(*target)
+    done = CliRunner().invoke(cli, ["compare", str(first), "--out", str(runs), "--format",
+                                    "html" if target[1].endswith(".mcap") else "md", "-o", str(output)])
+    assert done.exit_code == 2, done.output
+    assert f"cmmvib: error: -o '{output}' is {what} of scenario 'short', which this comparison writes" \
+        in done.output, done.output
+    assert not runs.exists()
