@@ -47,11 +47,13 @@ def _check_writable(output, output_format):
     written: a file where a folder on its path must be, a folder that cannot be written, or
     (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data)."""
     path = pathlib.Path(output)
+    start = b""
     try:
-        with open(path, "rb") as stream:
-            start = stream.read(len(_MCAP_MAGIC))
-    except OSError:  # (none yet, or not readable: writing it says why)
-        start = b""
+        if path.is_file():  # (a regular file: reading a FIFO or /dev/stdout waits for input)
+            with open(path, "rb") as stream:
+                start = stream.read(len(_MCAP_MAGIC))
+    except OSError:  # (not readable: writing it says why)
+        pass
     if start == _MCAP_MAGIC:
         raise click.BadParameter(f"'{output}' is an MCAP log: the report would overwrite it; "
                                  "name the report *.html or *.md", param_hint="'-o' / '--output'")

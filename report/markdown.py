@@ -106,24 +106,22 @@ def write_markdown(report, path):
     report of fewer runs written over one of more), so that it holds only this report's;
     other files in it stay. Every file is written to a temporary name first and renamed
     into place only when all are written: a write that fails (a full disk) leaves an
-    earlier report, its Markdown file and its figures, as it was.
+    earlier report, its Markdown file and its figures, as it was. Through a symbolic
+    link, the files go beside the file it names (the link stays).
     """
-    path = pathlib.Path(path)
-    folder = figure_folder(path)
+    target, _ = _destination(path)
+    folder = figure_folder(target)
     made = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     staged = [(folder / f".{figure.id}.png.partial", folder / f"{figure.id}.png", figure.png)
               for figure in report.figures]
-    page = path.with_name(f".{path.name}.partial")
     try:
         for partial, _, png in staged:
             partial.write_bytes(png)
-        page.write_text(render_markdown(report, folder.name), encoding="utf-8")
-        os.replace(page, path)
+        write_whole(target, render_markdown(report, folder.name))
     except BaseException:
         for partial, _, _ in staged:
             partial.unlink(missing_ok=True)
-        page.unlink(missing_ok=True)
         if made:
             try:
                 folder.rmdir()
@@ -139,15 +137,34 @@ def write_markdown(report, path):
     return path
 
 
+def _destination(path):
+    """``(file to write, in place)``: the file a symbolic link names, or, for a file that is
+    neither a regular file nor a folder (a FIFO, a terminal, ``/dev/stdout``), the file
+    itself, to be written in place."""
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():
+        return path, True
+    return (path.resolve() if path.is_symlink() else path), False
+
+
 def write_whole(path, text):
     """Write ``text`` to ``path`` whole or not at all: into a temporary file beside it, then
     renamed over it, so that a failed write (a full disk) leaves the earlier file as it was
-    and no half page."""
-    path = pathlib.Path(path)
-    partial = path.with_name(f".{path.name}.partial")
+    and no half page.
+
+    Through a symbolic link the file it names is replaced (the link stays); a file that is
+    no regular file (a FIFO, ``/dev/stdout``: a stream, which cannot be replaced) is
+    written in place.
+    """
+    target, in_place = _destination(path)
+    if in_place:
+        with open(target, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        return
+    partial = target.with_name(f".{target.name}.partial")
     try:
         partial.write_text(text, encoding="utf-8")
-        os.replace(partial, path)
+        os.replace(partial, target)
     except BaseException:
         partial.unlink(missing_ok=True)
         raise

@@ -279,3 +279,50 @@ def test_a_markdown_write_that_fails_leaves_the_earlier_figures_as_they_were(thr
     assert path.read_text() == "the earlier report"
     assert sorted((p.name, p.read_bytes()) for p in folder.iterdir()) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md", "report_files"]
+
+
+@pytest.mark.parametrize("format", ["html", "md"])
+def test_a_report_written_through_a_symbolic_link_replaces_the_file_it_names(three, tmp_path, format):
+    # The page, written to a temporary file and renamed, replaced the link itself: a
+    # report.html linked to the page a web server shows became a file of its own, and the
+    # page the link named kept the earlier report.
+    _, report, _ = three
+    (tmp_path / "site").mkdir()
+    target = tmp_path / "site" / f"page.{format}"
+    target.write_text("the earlier report")
+    link = tmp_path / f"report.{format}"
+    link.symlink_to(target)
+    write_report(report, link, format)
+    assert link.is_symlink() and link.resolve() == target
+    assert target.read_text().startswith("<!DOCTYPE html>" if format == "html" else "# cmmvib report")
+    if format == "md":  # the figures go beside the file the links are relative to
+        assert sorted(p.name for p in (tmp_path / "site" / "page_files").iterdir()) == sorted(
+            f"{figure.id}.png" for figure in report.figures)
+
+
+def test_a_report_to_a_fifo_is_written_into_it_and_its_check_does_not_wait(three, tmp_path):
+    # '-o /dev/stdout' (a pipe) hung forever: the check that -o is no MCAP log opened the
+    # pipe to read its first bytes; and the page, renamed into place, would have replaced
+    # the FIFO by a file instead of writing into it.
+    import os
+    import threading
+
+    from cmmvib.cli.report import _output_and_format
+
+    _, report, _ = three
+    fifo = tmp_path / "stream"
+    os.mkfifo(fifo)
+    checked = threading.Thread(target=_output_and_format, args=(str(fifo), "html"), daemon=True)
+    checked.start()
+    checked.join(timeout=2.0)
+    waited = checked.is_alive()
+    if waited:  # (stuck opening the FIFO to read: release it)
+        os.close(os.open(fifo, os.O_WRONLY))
+    assert not waited, "the -o check waited for input on the FIFO"
+    received = []
+    reader = threading.Thread(target=lambda: received.append(fifo.read_bytes()), daemon=True)
+    reader.start()
+    write_report(report, fifo, "html")
+    reader.join(timeout=5.0)
+    assert received and received[0].startswith(b"<!DOCTYPE html>")
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["stream"]
