@@ -6,6 +6,7 @@ options, calls library code and writes results. Errors derived from
 into their exit code; anything else is a bug and keeps its traceback.
 """
 
+import os
 import sys
 from importlib.metadata import version as _dist_version
 
@@ -36,6 +37,28 @@ def cli():
     """Active vibration control of a CMM by co-simulation."""
 
 
+def _check_source_date_epoch():
+    """A malformed ``SOURCE_DATE_EPOCH`` is one line and exit 2, not a traceback.
+
+    numpy.f2py, which scipy imports with the sub-commands, reads the variable with
+    ``int()`` at import: "yesterday", "1.7e9" or "" ended every command, ``--help``
+    included, in a ValueError traceback before any of cmmvib's own checks. An empty value
+    means unset (as for the report's "Made by" time), so it is removed.
+    """
+    value = os.environ.get("SOURCE_DATE_EPOCH")
+    if value is None:
+        return
+    if not value.strip():
+        del os.environ["SOURCE_DATE_EPOCH"]
+        return
+    try:
+        int(value)
+    except ValueError:
+        sys.stderr.write(f"cmmvib: error: SOURCE_DATE_EPOCH is {value!r}: expected a whole number "
+                         "of seconds since 1970-01-01 UTC (unset it for the current time)\n")
+        sys.exit(2)
+
+
 def _register():
     from cmmvib.cli.fmus import fmus
 
@@ -55,6 +78,7 @@ def _register():
     cli.add_command(calibrate)
 
 
+_check_source_date_epoch()  # (before the imports that read it)
 _register()
 
 

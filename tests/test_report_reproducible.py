@@ -34,3 +34,24 @@ def test_a_malformed_source_date_epoch_is_an_error_naming_it(log, monkeypatch):
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
     with pytest.raises(DataError, match="SOURCE_DATE_EPOCH is 'yesterday'"):
         build_report([path])
+
+
+@pytest.mark.parametrize("value, code", [("yesterday", 2), ("", 0)])
+def test_the_command_line_with_a_malformed_or_empty_source_date_epoch_has_no_traceback(value, code):
+    # numpy.f2py (imported through scipy by the sub-commands) reads SOURCE_DATE_EPOCH with
+    # int(): "yesterday", or an empty value, ended every cmmvib command, --help included,
+    # in a ValueError traceback before the report's own check could say what was wrong.
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, SOURCE_DATE_EPOCH=value)
+    done = subprocess.run([sys.executable, "-m", "cmmvib.cli.main", "report", "--help"], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == code, done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
+    if code:
+        assert done.stderr == ("cmmvib: error: SOURCE_DATE_EPOCH is 'yesterday': expected a whole number "
+                               "of seconds since 1970-01-01 UTC (unset it for the current time)\n")
+    else:
+        assert "Usage: " in done.stdout
