@@ -73,8 +73,12 @@ def _check_writable(output, output_format):
                                      "a file", param_hint="'-o' / '--output'")
 
 
-def _write(paths, baseline, output, output_format):
+def _write(paths, baseline, output, output_format, baseline_note=None):
+    """Build and write the report; ``baseline_note`` goes into its notes (on the baseline
+    run) without being echoed again."""
     built = build_report(paths, baseline=baseline)
+    if baseline_note:
+        built.baseline.notes.append(baseline_note)
     path = write_report(built, output, output_format)
     t = built.timings
     click.echo(f"report of {len(built.runs)} run(s), baseline {built.baseline.label}: {path} "
@@ -82,6 +86,8 @@ def _write(paths, baseline, output, output_format):
                f"plots {t['plotting']:.2f} s, write {t['writing']:.2f} s)")
     for record in built.runs:
         for note in record.notes:
+            if record is built.baseline and note == baseline_note:
+                continue  # (said by the caller)
             click.echo(f"note: {record.label}: {note}", err=True)
     return path
 
@@ -128,14 +134,16 @@ def compare(scenarios, out_dir, case_names, overrides, output, output_format, ba
     for result in outcome.results:
         click.echo(f"{result.scenario.name}: {len(result.cases)} case(s), table {result.table_json}")
     if outcome.log_paths:
+        baseline_note = None
         if outcome.baseline_log is not None:  # (named by its log: labels of fewer runs differ)
             written = {pathlib.Path(p).resolve() for p in outcome.log_paths}
             if outcome.baseline_log.resolve() in written:
                 baseline = str(outcome.baseline_log)
-            else:  # the comparison stopped before the baseline ran
-                click.echo(f"note: the baseline '{baseline}' did not run (the comparison stopped "
-                           "before it): the report compares against the default baseline", err=True)
+            else:  # the comparison stopped before the baseline ran (the page says so too)
+                baseline_note = (f"the baseline '{baseline}' did not run (the comparison stopped "
+                                 "before it): the report compares against the default baseline")
+                click.echo(f"note: {baseline_note}", err=True)
                 baseline = None
-        _write(outcome.log_paths, baseline, output, output_format)
+        _write(outcome.log_paths, baseline, output, output_format, baseline_note)
     if outcome.error is not None:
         raise outcome.error

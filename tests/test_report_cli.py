@@ -381,3 +381,22 @@ def test_compare_refuses_a_report_over_a_file_it_writes_before_running(tmp_path,
     assert f"cmmvib: error: -o '{output}' is {what} of scenario 'short', which this comparison writes" \
         in done.output, done.output
     assert not runs.exists()
+
+
+@pytest.mark.parametrize("format", ["html", "md"])
+def test_a_compare_stopped_before_its_baseline_says_so_on_the_page(tmp_path, format):
+    # docs/report.md: "when it stopped before the run --baseline names, the report says so";
+    # only the terminal did: the page, archived or mailed, showed 'baseline: bad' with no
+    # word that --baseline none had been asked for.
+    bad = write_scenario(tmp_path / "b", "  - {name: bad, type: test_report_fails, parameters: {at: 1.0}}\n",
+                         SHORT.replace("name: short", "name: broken"))
+    ok = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    out = tmp_path / f"c.{format}"
+    done = CliRunner().invoke(cli, ["compare", str(bad), str(ok), "--out", str(tmp_path / "runs"),
+                                    "-o", str(out), "--baseline", "none"])
+    assert done.exit_code == 4, done.output
+    said = ("bad: the baseline 'none' did not run (the comparison stopped before it): the report "
+            "compares against the default baseline")
+    text = out.read_text()
+    assert said in (html.unescape(text) if format == "html" else text.replace("\\", ""))
+    assert done.output.count("the baseline 'none' did not run") == 1, done.output
