@@ -7,6 +7,7 @@ links relative to the Markdown file, so the folder can be moved as a whole.
 import os
 import pathlib
 import re
+import stat
 from urllib.parse import quote
 
 __all__ = ["figure_folder", "render_markdown", "write_markdown", "write_whole"]
@@ -116,8 +117,9 @@ def write_markdown(report, path):
     staged = [(folder / f".{figure.id}.png.partial", folder / f"{figure.id}.png", figure.png)
               for figure in report.figures]
     try:
-        for partial, _, png in staged:
+        for partial, final, png in staged:
             partial.write_bytes(png)
+            _keep_mode(partial, final)
         write_whole(target, render_markdown(report, folder.name))
     except BaseException:
         for partial, _, _ in staged:
@@ -135,6 +137,16 @@ def write_markdown(report, path):
         if old.name not in wanted and _FIGURE_FILE.fullmatch(old.name) and old.is_file():
             old.unlink()
     return path
+
+
+def _keep_mode(partial, final):
+    """Give ``partial`` the permissions of the file it will replace (a report kept private,
+    0600, stays so; a new file has the umask's)."""
+    try:
+        mode = stat.S_IMODE(final.stat().st_mode)
+    except FileNotFoundError:
+        return
+    os.chmod(partial, mode)
 
 
 def _destination(path):
@@ -164,6 +176,7 @@ def write_whole(path, text):
     partial = target.with_name(f".{target.name}.partial")
     try:
         partial.write_text(text, encoding="utf-8")
+        _keep_mode(partial, target)
         os.replace(partial, target)
     except BaseException:
         partial.unlink(missing_ok=True)

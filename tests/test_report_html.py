@@ -326,3 +326,19 @@ def test_a_report_to_a_fifo_is_written_into_it_and_its_check_does_not_wait(three
     reader.join(timeout=5.0)
     assert received and received[0].startswith(b"<!DOCTYPE html>")
     assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["stream"]
+
+
+@pytest.mark.parametrize("format", ["html", "md"])
+def test_a_report_written_again_keeps_its_file_permissions(three, tmp_path, format):
+    # Written to a temporary file and renamed over the report, the page got the umask's
+    # permissions: a report kept private (chmod 600) became readable by all when rebuilt.
+    import stat
+
+    _, report, _ = three
+    path = write_report(report, tmp_path / f"report.{format}", format)
+    files = [path] + (sorted((tmp_path / "report_files").iterdir()) if format == "md" else [])
+    for file in files:
+        file.chmod(0o604)  # (no umask gives this one)
+    write_report(report, path, format)
+    assert {file.name: oct(stat.S_IMODE(file.stat().st_mode)) for file in files} == {
+        file.name: oct(0o604) for file in files}
