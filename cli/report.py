@@ -47,11 +47,13 @@ def _check_writable(output, output_format):
     written: a file where a folder on its path must be, a folder that cannot be written, or
     (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data)."""
     path = pathlib.Path(output)
+    start = b""
     try:
-        with open(path, "rb") as stream:
-            start = stream.read(len(_MCAP_MAGIC))
-    except OSError:  # (none yet, or not readable: writing it says why)
-        start = b""
+        if path.is_file():  # (a regular file: reading a FIFO or /dev/stdout waits for input)
+            with open(path, "rb") as stream:
+                start = stream.read(len(_MCAP_MAGIC))
+    except OSError:  # (not readable: writing it says why)
+        pass
     if start == _MCAP_MAGIC:
         raise click.BadParameter(f"'{output}' is an MCAP log: the report would overwrite it; "
                                  "name the report *.html or *.md", param_hint="'-o' / '--output'")
@@ -71,8 +73,12 @@ def _check_writable(output, output_format):
                                      "a file", param_hint="'-o' / '--output'")
 
 
-def _write(paths, baseline, output, output_format):
+def _write(paths, baseline, output, output_format, baseline_note=None):
+    """Build and write the report; ``baseline_note`` goes into its notes (on the baseline
+    run) without being echoed again."""
     built = build_report(paths, baseline=baseline)
+    if baseline_note:
+        built.baseline.notes.append(baseline_note)
     path = write_report(built, output, output_format)
     t = built.timings
     click.echo(f"report of {len(built.runs)} run(s), baseline {built.baseline.label}: {path} "
@@ -80,6 +86,8 @@ def _write(paths, baseline, output, output_format):
                f"plots {t['plotting']:.2f} s, write {t['writing']:.2f} s)")
     for record in built.runs:
         for note in record.notes:
+            if record is built.baseline and note == baseline_note:
+                continue  # (said by the caller)
             click.echo(f"note: {record.label}: {note}", err=True)
     return path
 
@@ -122,18 +130,20 @@ def compare(scenarios, out_dir, case_names, overrides, output, output_format, ba
 
     output, output_format = _output_and_format(output, output_format)  # (before running)
     outcome = run_for_compare(scenarios, out_dir, case_names, overrides, _progress_factory(),
-                              baseline=baseline)
+                              baseline=baseline, report_path=output)
     for result in outcome.results:
         click.echo(f"{result.scenario.name}: {len(result.cases)} case(s), table {result.table_json}")
     if outcome.log_paths:
+        baseline_note = None
         if outcome.baseline_log is not None:  # (named by its log: labels of fewer runs differ)
             written = {pathlib.Path(p).resolve() for p in outcome.log_paths}
             if outcome.baseline_log.resolve() in written:
                 baseline = str(outcome.baseline_log)
-            else:  # the comparison stopped before the baseline ran
-                click.echo(f"note: the baseline '{baseline}' did not run (the comparison stopped "
-                           "before it): the report compares against the default baseline", err=True)
+            else:  # the comparison stopped before the baseline ran (the page says so too)
+                baseline_note = (f"the baseline '{baseline}' did not run (the comparison stopped "
+                                 "before it): the report compares against the default baseline")
+                click.echo(f"note: {baseline_note}", err=True)
                 baseline = None
-        _write(outcome.log_paths, baseline, output, output_format)
+        _write(outcome.log_paths, baseline, output, output_format, baseline_note)
     if outcome.error is not None:
         raise outcome.error

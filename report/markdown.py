@@ -7,6 +7,7 @@ links relative to the Markdown file, so the folder can be moved as a whole.
 import os
 import pathlib
 import re
+import stat
 from urllib.parse import quote
 
 __all__ = ["figure_folder", "render_markdown", "write_markdown", "write_whole"]
@@ -104,30 +105,79 @@ def write_markdown(report, path):
 
     The folder loses the figures of an earlier report that this one does not have (a
     report of fewer runs written over one of more), so that it holds only this report's;
-    other files in it stay.
+    other files in it stay. Every file is written to a temporary name first and renamed
+    into place only when all are written: a write that fails (a full disk) leaves an
+    earlier report, its Markdown file and its figures, as it was. Through a symbolic
+    link, the files go beside the file it names (the link stays).
     """
-    path = pathlib.Path(path)
-    folder = figure_folder(path)
+    target, _ = _destination(path)
+    folder = figure_folder(target)
+    made = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
-    wanted = {f"{figure.id}.png" for figure in report.figures}
+    staged = [(folder / f".{figure.id}.png.partial", folder / f"{figure.id}.png", figure.png)
+              for figure in report.figures]
+    try:
+        for partial, final, png in staged:
+            partial.write_bytes(png)
+            _keep_mode(partial, final)
+        write_whole(target, render_markdown(report, folder.name))
+    except BaseException:
+        for partial, _, _ in staged:
+            partial.unlink(missing_ok=True)
+        if made:
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        raise
+    for partial, final, _ in staged:  # (renames: no space needed)
+        os.replace(partial, final)
+    wanted = {final.name for _, final, _ in staged}
     for old in folder.iterdir():
         if old.name not in wanted and _FIGURE_FILE.fullmatch(old.name) and old.is_file():
             old.unlink()
-    for figure in report.figures:
-        (folder / f"{figure.id}.png").write_bytes(figure.png)
-    write_whole(path, render_markdown(report, folder.name))
     return path
+
+
+def _keep_mode(partial, final):
+    """Give ``partial`` the permissions of the file it will replace (a report kept private,
+    0600, stays so; a new file has the umask's)."""
+    try:
+        mode = stat.S_IMODE(final.stat().st_mode)
+    except FileNotFoundError:
+        return
+    os.chmod(partial, mode)
+
+
+def _destination(path):
+    """``(file to write, in place)``: the file a symbolic link names, or, for a file that is
+    neither a regular file nor a folder (a FIFO, a terminal, ``/dev/stdout``), the file
+    itself, to be written in place."""
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():
+        return path, True
+    return (path.resolve() if path.is_symlink() else path), False
 
 
 def write_whole(path, text):
     """Write ``text`` to ``path`` whole or not at all: into a temporary file beside it, then
     renamed over it, so that a failed write (a full disk) leaves the earlier file as it was
-    and no half page."""
-    path = pathlib.Path(path)
-    partial = path.with_name(f".{path.name}.partial")
+    and no half page.
+
+    Through a symbolic link the file it names is replaced (the link stays); a file that is
+    no regular file (a FIFO, ``/dev/stdout``: a stream, which cannot be replaced) is
+    written in place.
+    """
+    target, in_place = _destination(path)
+    if in_place:
+        with open(target, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        return
+    partial = target.with_name(f".{target.name}.partial")
     try:
         partial.write_text(text, encoding="utf-8")
-        os.replace(partial, path)
+        _keep_mode(partial, target)
+        os.replace(partial, target)
     except BaseException:
         partial.unlink(missing_ok=True)
         raise

@@ -243,3 +243,102 @@ def test_a_write_that_fails_leaves_the_earlier_report_and_no_half_page(three, tm
     monkeypatch.undo()
     assert path.read_text() == "the earlier report"
     assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == [path.name]
+
+
+def test_a_markdown_write_that_fails_leaves_the_earlier_figures_as_they_were(three, tmp_path, monkeypatch):
+    # The Markdown file was written whole, but its figures in place before it: a full disk
+    # at the second PNG left the earlier report's text over a folder whose first figure was
+    # already this report's, and whose figures this one lacks were already deleted.
+    import errno
+    import pathlib
+
+    from cmmvib.cosim.errors import DataError
+
+    _, report, _ = three
+    path = tmp_path / "report.md"
+    write_report(report, path, "md")
+    folder = tmp_path / "report_files"
+    path.write_text("the earlier report")
+    for png in folder.iterdir():
+        png.write_bytes(b"earlier " + png.name.encode())
+    (folder / "prediction-9.png").write_bytes(b"a figure of the earlier report only")
+    before = sorted((p.name, p.read_bytes()) for p in folder.iterdir())
+    original, calls = pathlib.Path.write_bytes, []
+
+    def disk_full(self, data):
+        calls.append(self.name)
+        if len(calls) == 2:
+            original(self, data[: len(data) // 2])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return original(self, data)
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", disk_full)
+    with pytest.raises(DataError, match="No space left on device"):
+        write_report(report, path, "md")
+    monkeypatch.undo()
+    assert path.read_text() == "the earlier report"
+    assert sorted((p.name, p.read_bytes()) for p in folder.iterdir()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md", "report_files"]
+
+
+@pytest.mark.parametrize("format", ["html", "md"])
+def test_a_report_written_through_a_symbolic_link_replaces_the_file_it_names(three, tmp_path, format):
+    # The page, written to a temporary file and renamed, replaced the link itself: a
+    # report.html linked to the page a web server shows became a file of its own, and the
+    # page the link named kept the earlier report.
+    _, report, _ = three
+    (tmp_path / "site").mkdir()
+    target = tmp_path / "site" / f"page.{format}"
+    target.write_text("the earlier report")
+    link = tmp_path / f"report.{format}"
+    link.symlink_to(target)
+    write_report(report, link, format)
+    assert link.is_symlink() and link.resolve() == target
+    assert target.read_text().startswith("<!DOCTYPE html>" if format == "html" else "# cmmvib report")
+    if format == "md":  # the figures go beside the file the links are relative to
+        assert sorted(p.name for p in (tmp_path / "site" / "page_files").iterdir()) == sorted(
+            f"{figure.id}.png" for figure in report.figures)
+
+
+def test_a_report_to_a_fifo_is_written_into_it_and_its_check_does_not_wait(three, tmp_path):
+    # '-o /dev/stdout' (a pipe) hung forever: the check that -o is no MCAP log opened the
+    # pipe to read its first bytes; and the page, renamed into place, would have replaced
+    # the FIFO by a file instead of writing into it.
+    import os
+    import threading
+
+    from cmmvib.cli.report import _output_and_format
+
+    _, report, _ = three
+    fifo = tmp_path / "stream"
+    os.mkfifo(fifo)
+    checked = threading.Thread(target=_output_and_format, args=(str(fifo), "html"), daemon=True)
+    checked.start()
+    checked.join(timeout=2.0)
+    waited = checked.is_alive()
+    if waited:  # (stuck opening the FIFO to read: release it)
+        os.close(os.open(fifo, os.O_WRONLY))
+    assert not waited, "the -o check waited for input on the FIFO"
+    received = []
+    reader = threading.Thread(target=lambda: received.append(fifo.read_bytes()), daemon=True)
+    reader.start()
+    write_report(report, fifo, "html")
+    reader.join(timeout=5.0)
+    assert received and received[0].startswith(b"<!DOCTYPE html>")
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["stream"]
+
+
+@pytest.mark.parametrize("format", ["html", "md"])
+def test_a_report_written_again_keeps_its_file_permissions(three, tmp_path, format):
+    # Written to a temporary file and renamed over the report, the page got the umask's
+    # permissions: a report kept private (chmod 600) became readable by all when rebuilt.
+    import stat
+
+    _, report, _ = three
+    path = write_report(report, tmp_path / f"report.{format}", format)
+    files = [path] + (sorted((tmp_path / "report_files").iterdir()) if format == "md" else [])
+    for file in files:
+        file.chmod(0o604)  # (no umask gives this one)
+    write_report(report, path, format)
+    assert {file.name: oct(stat.S_IMODE(file.stat().st_mode)) for file in files} == {
+        file.name: oct(0o604) for file in files}
