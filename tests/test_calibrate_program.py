@@ -26,6 +26,21 @@ def _no_fit(monkeypatch):
     monkeypatch.setattr(loop, "replay", lambda *a, **k: pytest.fail("the model was replayed"))
 
 
+def _to_and_fro(tmp_path):
+    """The test scenario with moves of 0.15 s and dwells of 0.15 s, 12 cycles."""
+    path = tmp_path / "to_and_fro.yaml"
+    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
+                    .replace("speed_per_volt: 0.05", "speed_per_volt: 0.05\n  cycles: 12")
+                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.15, dwell: 0.15"))
+    return load_scenario(path)
+
+
+def _cut(tmp_path, t, u, y, cut, name="cut.csv"):
+    """The record from sample ``cut`` on, its time from 0, as measured data."""
+    return read_measured_data(write_csv(tmp_path / name, t[:t.size - cut], u[cut:], y[cut:]),
+                              STEP_S)
+
+
 def test_the_programs_steps(tmp_path):
     scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
     steps = program_steps(scenario.motion)
@@ -401,8 +416,7 @@ def test_a_recording_that_starts_within_the_program_starts_in_the_machines_state
     within 3 standard errors, as from the whole run."""
     t, u, y, _ = measure(friction_n=8.0)
     cut = int(round(cut_s / STEP_S))
-    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
-                              STEP_S)
+    data = _cut(tmp_path, t, u, y, cut)
     result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
                        candidates=("coulomb_friction",))
     assert [e.name for e in result.effects] == ["coulomb_friction"]
@@ -420,8 +434,7 @@ def test_a_recording_at_another_size_that_starts_in_a_move_is_led_in_at_its_size
     data's size: the force as from the run at the program's size, the start noise."""
     t, u, y, _ = measure(friction_n=8.0, command=0.9 * command_profile())
     cut = int(round(2.0 / STEP_S))
-    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
-                              STEP_S)
+    data = _cut(tmp_path, t, u, y, cut)
     result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
                        candidates=("coulomb_friction",))
     assert result.command_check.scale == pytest.approx(0.9, rel=1e-3)
@@ -438,11 +451,7 @@ def test_a_recording_within_a_repeated_program_pairs_with_the_nearest_cycle(tmp_
     first step, a stop(-X), is that of the program at 1.45 s, 2.05 s, 2.65 s, ...; every
     cycle pairs alike, and the nearest, -1.4 s, is taken (the docs' rule). The time
     shifts' spread was compared to the float's rounding: 1e-15 s chose the shift -5 s."""
-    path = tmp_path / "to_and_fro.yaml"
-    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
-                    .replace("speed_per_volt: 0.05", "speed_per_volt: 0.05\n  cycles: 12")
-                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.15, dwell: 0.15"))
-    scenario = load_scenario(path)
+    scenario = _to_and_fro(tmp_path)
     from cmmvib.calibrate.program import lead_in
 
     u = lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
@@ -462,11 +471,7 @@ def test_a_program_that_repeats_within_the_lags_does_not_decide_the_sign(tmp_pat
     neither sign is refused, and a warning says the sign cannot be told."""
     from cmmvib.calibrate.program import lead_in
 
-    path = tmp_path / "to_and_fro.yaml"
-    path.write_text(write_scenario(tmp_path / "model.yaml").read_text()
-                    .replace("speed_per_volt: 0.05", "speed_per_volt: 0.05\n  cycles: 12")
-                    .replace("duration: 2.0, dwell: 2.5", "duration: 0.15, dwell: 0.15"))
-    scenario = load_scenario(path)
+    scenario = _to_and_fro(tmp_path)
     u = lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
     t, u, y, _ = measure(command=u, delay_s=0.1)
     a, b = int(round(2.0 / STEP_S)), int(round(4.6 / STEP_S))
@@ -512,15 +517,13 @@ def test_a_recording_cut_in_a_move_behind_a_delay_keeps_the_accelerometers_sign(
     t, u, y, _ = measure(delay_s=delay_s)
     cut = int(round(6.0 / STEP_S))
     scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
-    right = read_measured_data(write_csv(tmp_path / "right.csv", t[:t.size - cut], u[cut:],
-                                         y[cut:]), STEP_S)
+    right = _cut(tmp_path, t, u, y, cut, "right.csv")
     result = calibrate(scenario, right, candidates=("command_delay",))
     assert [e.name for e in result.effects] == ["command_delay"]
     assert result.effects[0].parameters["delay"] == pytest.approx(delay_s, abs=1e-3)
     assert not any("lags the model's output" in w or "leads" in w for w in result.warnings)
     monkeypatch.setattr(loop, "fit_candidate", lambda *a, **k: pytest.fail("a candidate was fitted"))
-    inverted = read_measured_data(write_csv(tmp_path / "inverted.csv", t[:t.size - cut], u[cut:],
-                                            0.1 - y[cut:]), STEP_S)
+    inverted = _cut(tmp_path, t, u, 0.1 - y, cut, "inverted.csv")
     with pytest.raises(DataError, match="moves opposite to the model's"):
         calibrate(scenario, inverted, candidates=("command_delay",))
 
@@ -902,8 +905,7 @@ def test_a_backlash_fitted_after_a_lead_in_starts_the_play_where_the_program_doe
     scenario, u = _three_moves(tmp_path)
     t, u, y, _ = measure(backlash_m=0.002, command=u)
     cut = int(round(cut_s / STEP_S))
-    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
-                              STEP_S)
+    data = _cut(tmp_path, t, u, y, cut)
     result = calibrate(scenario, data, candidates=("backlash",))
     assert result.command_check.shift_s == pytest.approx(-cut_s)
     assert [e.name for e in result.effects] == ["backlash"]
@@ -922,8 +924,7 @@ def test_a_sensor_drift_fitted_after_a_lead_in_is_at_the_replays_time(tmp_path):
     (+-0.0005), 0.00407 V/s, fit 96.8 %."""
     t, u, y, _ = measure(offset_v=0.03, drift_v_per_s=0.004)
     cut = int(round(4.0 / STEP_S))
-    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
-                              STEP_S)
+    data = _cut(tmp_path, t, u, y, cut)
     result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
                        candidates=("sensor_offset_drift",))
     assert [e.name for e in result.effects] == ["sensor_offset_drift"]
@@ -943,8 +944,7 @@ def test_a_sensor_gain_fitted_after_a_lead_in_is_about_the_programs_rest(tmp_pat
     to 0.01 %)."""
     t, u, y, _ = measure({"accelerometer_sensitivity": 1.1 / 9.80665})
     cut = int(round(cut_s / STEP_S))
-    data = read_measured_data(write_csv(tmp_path / "cut.csv", t[:t.size - cut], u[cut:], y[cut:]),
-                              STEP_S)
+    data = _cut(tmp_path, t, u, y, cut)
     result = calibrate(load_scenario(write_scenario(tmp_path / "model.yaml")), data,
                        candidates=("sensor_gain",))
     assert [e.name for e in result.effects] == ["sensor_gain"]
