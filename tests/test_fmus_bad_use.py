@@ -81,6 +81,9 @@ def test_step_that_is_not_a_multiple_of_the_solver_step(plant):
     ("arm_extension", 1.5, "arm_extension = 1.5"),
     ("arm_extension", -0.1, "arm_extension = -0.1"),
     ("mode1_damping_ratio", 2.0, "mode1_damping_ratio = 2"),
+    # a direction, +1 or -1: 0 silently removed the 30.8 Hz mode, 0.5 kept it
+    ("direction_mode_direction", 0.0, "direction_mode_direction = 0: expected +1"),
+    ("direction_mode_direction", 0.5, "direction_mode_direction = 0.5: expected +1"),
 ])
 def test_out_of_range_values_are_refused(plant, name, value, text):
     plant.slave.setupExperiment(startTime=0.0)
@@ -88,6 +91,15 @@ def test_out_of_range_values_are_refused(plant, name, value, text):
     with pytest.raises(FMICallException, match="fmi2SetReal"):
         plant.slave.setReal([plant.vr[name]], [value])
     assert any(text in m for m in plant.errors())
+
+
+def test_the_direction_modes_direction_takes_either_sign(plant):
+    plant.slave.setupExperiment(startTime=0.0)
+    plant.slave.enterInitializationMode()
+    for value in (-1.0, 1.0):
+        plant.slave.setReal([plant.vr["direction_mode_direction"]], [value])
+        assert plant.slave.getReal([plant.vr["direction_mode_direction"]]) == [value]
+    assert plant.errors() == []
 
 
 def test_nan_input_is_refused(plant):

@@ -399,7 +399,17 @@ Status setFloat64(ModelInstance *comp, unsigned int vr, double value) {
         case vr_direction_mode_frequency: SET_CHECKED(direction_mode_frequency, 0.0, 150.0, 1);
         case vr_direction_mode_participation: SET_CHECKED(direction_mode_participation, -10.0, 10.0, 0);
         case vr_direction_mode_damping_ratio: SET_CHECKED(direction_mode_damping_ratio, 0.0, 1.0, 0);
-        case vr_direction_mode_direction: SET_CHECKED(direction_mode_direction, -1.0, 1.0, 0);
+        case vr_direction_mode_direction:
+            /* a direction, not a weight: 0 or 0.5 would remove the mode, or keep it, silently
+             * (the mode is present while d * direction_mode_direction > 0) */
+            if (value != 1.0 && value != -1.0) {
+                logError(comp, "%s: direction_mode_direction = %g: expected +1 (the mode present "
+                         "moving +X) or -1 (-X); direction_mode_participation = 0 removes it.",
+                         FN_SET_FLOAT64, value);
+                return Error;
+            }
+            d->direction_mode_direction = value;
+            return OK;
         case vr_direction_threshold: SET_CHECKED(direction_threshold, 0.0, 1.0, 1);
         case vr_initial_direction:
             /* a fixed parameter, set before initialisation ends: the initial values read in
