@@ -451,7 +451,11 @@ def check_command(scenario, data):
             "this program?")
         return check
     from_start = list(zip(steps, program))
-    at_its_times = abs(float(np.median([s.time_s - p.time_s for s, p in from_start]))) <= STEP_TIME_TOLERANCE_S
+    # at the program's own times: most steps each (the median of their distances), not the
+    # steps' median (a recording of a program's last +X move, cut 8.5 s in, had its start and
+    # stop 0.5 s either side of the first +X move's: median shift 0, paired with it)
+    at_its_times = (float(np.median([abs(s.time_s - p.time_s) for s, p in from_start]))
+                    <= STEP_TIME_TOLERANCE_S)
     factors = np.array([s.jump_v / p.jump_v for s, p in from_start])
     one_factor = _share_one_factor(factors, factors[0], 2 * np.log(SCALE_TOLERANCE))
     # steps at the program's own times that share one factor (of the other sign, or 0.5 or

@@ -446,6 +446,27 @@ def test_a_recording_at_another_size_that_starts_in_a_move_is_led_in_at_its_size
                for w in result.warnings)
 
 
+@pytest.mark.parametrize("cut_s", [8.5, 9.0])
+def test_a_recording_of_a_later_repeat_of_a_move_pairs_with_that_repeat(tmp_path, cut_s):
+    """A third move, +X for 1 s from 10 s, recorded from 8.5 s: its start and stop are
+    0.5 s either side of the first +X move's (1 and 3 s), their median shift 0, and the
+    data was taken as recorded from the program's start (shift 0, no lead-in); from 9 s
+    the median was -0.5 s and it paired right. Each step's own distance says it is not
+    at the program's times."""
+    from support.measured_data import SCENARIO_TEXT
+    from cmmvib.calibrate.program import lead_in
+
+    third = "    - {direction: +X, command: 2.0, duration: 1.0, dwell: 2.0}\n"
+    last = "    - {direction: -X, command: 2.0, duration: 2.0, dwell: 2.5}\n"
+    (tmp_path / "three.yaml").write_text(SCENARIO_TEXT.format(PLANT="{}").replace(last, last + third))
+    scenario = load_scenario(tmp_path / "three.yaml")
+    u = lead_in(scenario.motion, scenario.motion.duration_ns() * 1e-9, STEP_S)
+    check = check_command(scenario, _data(tmp_path, u[int(round(cut_s / STEP_S)):]))
+    assert check.matched and check.shift_s == pytest.approx(-cut_s)
+    assert [(e["label"], e["time_s"]) for e in check.events] == [
+        ("start(+X)", pytest.approx(10.0 - cut_s)), ("stop(+X)", pytest.approx(11.0 - cut_s))]
+
+
 def test_a_recording_within_a_repeated_program_pairs_with_the_nearest_cycle(tmp_path):
     """Moves of 0.15 s with 0.15 s dwells to and fro, 12 cycles, recorded from 2 s: its
     first step, a stop(-X), is that of the program at 1.45 s, 2.05 s, 2.65 s, ...; every
