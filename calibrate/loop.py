@@ -196,6 +196,11 @@ def _j_events(scenario, t, measured, simulated, events):
     return out
 
 
+def _sample_step_s(data):
+    """The data's sample step [s] (1 for a record of one sample)."""
+    return float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
+
+
 def _low_frequency(signal, before, step_s, taper_start=False):
     """``signal`` less its rest level (its mean before the command first moves, else its
     mean), tapered from 0 over :data:`SIGN_EDGE_TAPER_S` at its start when
@@ -322,7 +327,7 @@ def check_accelerometer(data, simulated, command_follows_program=True, starts_mo
     """
     moving = np.flatnonzero(data.command != data.command[0])
     before = moving[0] if moving.size else simulated.size
-    step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
+    step_s = _sample_step_s(data)
     # below SIGN_CORNER_HZ, where the accelerometer is the carriage's rigid-body
     # acceleration, a model's mode error is filtered out; at the best lag, a delay does not
     # matter; so the sign is that of the correlation there (over all delays and mode errors
@@ -478,7 +483,7 @@ def calibrate(scenario, data, candidates=CANDIDATES, level=LEVEL, max_effects=MA
             if shift < 0.0 else np.zeros(0))
     sim = replay(scenario, data.command, effects, program_shift_s=shift, lead_in=lead)
     sign = check_accelerometer(data, sim.accel, command_check.matched, bool(np.any(lead)))
-    step_s = float(data.time_s[1] - data.time_s[0]) if data.time_s.size > 1 else 1.0
+    step_s = _sample_step_s(data)
     prior_delay_s = sum(p.get("delay", 0.0) for n, p in prior if n == "command_delay")
     data_warnings = list(command_check.warnings) + (
         sign_warnings(sign) if sign.ambiguous else lag_warnings(sign.lag_s, step_s, prior_delay_s))
