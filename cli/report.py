@@ -97,7 +97,7 @@ _OUTPUT = click.option("-o", "--output", type=click.Path(dir_okay=False), defaul
                             "its suffix, .html or .md, sets the format.")
 _FORMAT = click.option("--format", "output_format", type=click.Choice(FORMATS), default=None,
                        help="html (default): one self-contained page; md: Markdown with PNGs in "
-                            "<name>_files/. Default: from the -o file's suffix.")
+                            "<file name>_files/ (report.md_files/). Default: from the -o file's suffix.")
 _BASELINE = click.option("--baseline", default=None, metavar="RUN",
                          help="Run to compare against (case name, run label or log file); "
                               "default: case 'none' if present, else the first run.")

@@ -208,7 +208,8 @@ def write_report(report, path, format="html"):
     ----------
     report : Report
     path : str or pathlib.Path
-        The HTML or Markdown file. For ``md`` the PNGs go to ``<stem>_files/`` beside it.
+        The HTML or Markdown file. For ``md`` the PNGs go to ``<name>_files/`` beside it
+        (``report.md_files/``).
     format : {"html", "md"}
 
     Returns

@@ -1,4 +1,4 @@
-"""A report as Markdown: ``report.md`` and its PNGs in ``report_files/`` beside it.
+"""A report as Markdown: ``report.md`` and its PNGs in ``report.md_files/`` beside it.
 
 Tables are pipe tables (the text of each cell as in the HTML page), figures are image
 links relative to the Markdown file, so the folder can be moved as a whole.
@@ -14,9 +14,15 @@ __all__ = ["figure_folder", "render_markdown", "write_markdown", "write_whole"]
 
 
 def figure_folder(path):
-    """The folder of the PNGs of the Markdown file ``path``: ``<stem>_files`` beside it."""
+    """The folder of the PNGs of the Markdown file ``path``: ``<name>_files`` beside it.
+
+    Named after the whole file name, suffix included (``x.md`` -> ``x.md_files``), so that
+    two reports in one folder never share one: ``x.md`` and ``x.markdown`` (or ``x.MD``, or
+    ``--format md -o x``) each have their own, and writing one leaves the other's figures
+    as they are.
+    """
     path = pathlib.Path(path)
-    return path.with_name(f"{path.stem}_files")
+    return path.with_name(f"{path.name}_files")
 
 
 #: Characters that mean something inline in CommonMark / GFM wherever they stand: a

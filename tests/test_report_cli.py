@@ -40,7 +40,7 @@ def test_report_of_a_folder_in_markdown(runs):
     assert done.exit_code == 0, done.output
     text = out.read_text()
     assert "| none | " in text and "| zv | " in text
-    assert sorted(p.name for p in (folder / "md" / "report_files").iterdir()) == [
+    assert sorted(p.name for p in (folder / "md" / "report.md_files").iterdir()) == [
         "spectrum-1.png", "timeline-1.png", "timeline-2.png", "vibration-1.png"]
 
 
@@ -52,7 +52,7 @@ def test_the_report_format_follows_the_file_name(runs, tmp_path):
     done = CliRunner().invoke(cli, ["report", log, "-o", str(tmp_path / "page.md")])
     assert done.exit_code == 0, done.output
     assert (tmp_path / "page.md").read_text().startswith("#")
-    assert (tmp_path / "page_files").is_dir()
+    assert (tmp_path / "page.md_files").is_dir()
     for args, expected in ((["-o", str(tmp_path / "page.pdf")], "cannot tell the format from the suffix '.pdf'"),
                            (["-o", str(tmp_path / "x.md"), "--format", "html"], "is a md name but --format is html")):
         done = CliRunner().invoke(cli, ["report", log, *args])
@@ -274,7 +274,7 @@ def test_markdown_over_an_earlier_report_keeps_only_its_own_figures(runs, tmp_pa
     # report_files/: the folder, archived or sent, held a figure of another report.
     folder, result = runs
     out = tmp_path / "report.md"
-    figures = tmp_path / "report_files"
+    figures = tmp_path / "report.md_files"
     logs = [str(c.log_path) for c in result.cases]
     assert CliRunner().invoke(cli, ["report", *logs, "-o", str(out)]).exit_code == 0
     assert "timeline-2.png" in {p.name for p in figures.iterdir()}
@@ -290,12 +290,12 @@ def test_a_report_file_that_cannot_be_written_is_refused_before_running(runs, tm
     # 'cmmvib compare ... -o afile/x.html' ran every scenario, then failed with "cannot
     # write the report: File exists": the report was lost and the message was wrong.
     (tmp_path / "afile").write_text("")
-    (tmp_path / "page_files").write_text("")
+    (tmp_path / "page.md_files").write_text("")
     scenario = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
     runs_folder = tmp_path / "runs"
     for output, said in ((tmp_path / "afile" / "x.html", f"'{tmp_path / 'afile'}' is a file, not a folder"),
                          (tmp_path / "afile" / "sub" / "x.md", f"'{tmp_path / 'afile'}' is a file, not a folder"),
-                         (tmp_path / "page.md", f"its figures go to the folder '{tmp_path / 'page_files'}', "
+                         (tmp_path / "page.md", f"its figures go to the folder '{tmp_path / 'page.md_files'}', "
                                                 "which is a file")):
         done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(runs_folder), "-o", str(output)])
         assert done.exit_code == 2 and said in done.output, done.output

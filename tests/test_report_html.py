@@ -257,7 +257,7 @@ def test_a_markdown_write_that_fails_leaves_the_earlier_figures_as_they_were(thr
     _, report, _ = three
     path = tmp_path / "report.md"
     write_report(report, path, "md")
-    folder = tmp_path / "report_files"
+    folder = tmp_path / "report.md_files"
     path.write_text("the earlier report")
     for png in folder.iterdir():
         png.write_bytes(b"earlier " + png.name.encode())
@@ -278,7 +278,7 @@ def test_a_markdown_write_that_fails_leaves_the_earlier_figures_as_they_were(thr
     monkeypatch.undo()
     assert path.read_text() == "the earlier report"
     assert sorted((p.name, p.read_bytes()) for p in folder.iterdir()) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md", "report_files"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md", "report.md_files"]
 
 
 @pytest.mark.parametrize("format", ["html", "md"])
@@ -296,7 +296,7 @@ def test_a_report_written_through_a_symbolic_link_replaces_the_file_it_names(thr
     assert link.is_symlink() and link.resolve() == target
     assert target.read_text().startswith("<!DOCTYPE html>" if format == "html" else "# cmmvib report")
     if format == "md":  # the figures go beside the file the links are relative to
-        assert sorted(p.name for p in (tmp_path / "site" / "page_files").iterdir()) == sorted(
+        assert sorted(p.name for p in (tmp_path / "site" / "page.md_files").iterdir()) == sorted(
             f"{figure.id}.png" for figure in report.figures)
 
 
@@ -336,9 +336,32 @@ def test_a_report_written_again_keeps_its_file_permissions(three, tmp_path, form
 
     _, report, _ = three
     path = write_report(report, tmp_path / f"report.{format}", format)
-    files = [path] + (sorted((tmp_path / "report_files").iterdir()) if format == "md" else [])
+    files = [path] + (sorted((tmp_path / "report.md_files").iterdir()) if format == "md" else [])
     for file in files:
         file.chmod(0o604)  # (no umask gives this one)
     write_report(report, path, format)
     assert {file.name: oct(stat.S_IMODE(file.stat().st_mode)) for file in files} == {
         file.name: oct(0o604) for file in files}
+
+
+def test_markdown_reports_of_one_stem_keep_their_own_figure_folders(three, tmp_path):
+    # x.md and x.markdown both put their PNGs in x_files/: writing x.markdown (one run) after
+    # x.md (three) replaced x.md's vibration-1.png by its own and deleted timeline-2.png,
+    # timeline-3.png and prediction-3.png, which x.md still linked to.
+    from urllib.parse import unquote
+
+    _, report, _ = three
+    alone = build_report([report.runs[0].path])
+    assert len(alone.figures) < len(report.figures)
+    written = {name: (write_report(built, tmp_path / name, "md"), built)
+               for name, built in (("x.md", report), ("x.markdown", alone))}
+    folders = set()
+    for path, built in written.values():
+        links = re.findall(r"^!\[[^\]]*\]\(([^)]*)\)$", path.read_text(), flags=re.MULTILINE)
+        assert len(links) == len(built.figures)
+        for link, figure in zip(links, built.figures):
+            png = tmp_path / unquote(link)
+            assert png.name == f"{figure.id}.png" and png.read_bytes() == figure.png, link
+            folders.add(png.parent)
+        assert sorted(p.name for p in png.parent.iterdir()) == sorted(f"{f.id}.png" for f in built.figures)
+    assert len(folders) == 2

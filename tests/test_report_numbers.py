@@ -159,8 +159,8 @@ def test_markdown_has_the_same_tables_and_every_png_beside_it(runs):
     links = [line for line in text.splitlines() if line.startswith("![")]
     assert len(links) == len(report.figures) >= 4
     for figure in report.figures:
-        png = folder / "md" / "report_files" / f"{figure.id}.png"
-        assert f"(report_files/{figure.id}.png)" in text
+        png = folder / "md" / "report.md_files" / f"{figure.id}.png"
+        assert f"(report.md_files/{figure.id}.png)" in text
         assert imread(png).shape[0] > 100
 
 

@@ -24,7 +24,7 @@ def test_source_date_epoch_makes_the_stamp_and_the_files_reproducible(log, monke
         assert report.generated.endswith(", 2023-11-14 22:13 UTC"), report.generated
         written.append((write_report(report, folder / f"{attempt}" / "r.html").read_bytes(),
                         write_report(report, folder / f"{attempt}" / "r.md", "md").read_bytes(),
-                        sorted((p.name, p.read_bytes()) for p in (folder / f"{attempt}" / "r_files").iterdir())))
+                        sorted((p.name, p.read_bytes()) for p in (folder / f"{attempt}" / "r.md_files").iterdir())))
     assert b"2023-11-14 22:13 UTC" in written[0][0] and b"2023-11-14 22:13 UTC" in written[0][1]
     assert written[0] == written[1]
 
