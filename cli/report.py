@@ -45,7 +45,8 @@ def _output_and_format(output, output_format):
 def _check_writable(output, output_format):
     """Refuse, before any log is read or scenario run, a report file that cannot be
     written: a file where a folder on its path must be, a folder that cannot be written, or
-    (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data)."""
+    (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data).
+    Through a symbolic link, where the report is written: beside the file it names."""
     path = pathlib.Path(output)
     start = b""
     try:
@@ -57,7 +58,8 @@ def _check_writable(output, output_format):
     if start == _MCAP_MAGIC:
         raise click.BadParameter(f"'{output}' is an MCAP log: the report would overwrite it; "
                                  "name the report *.html or *.md", param_hint="'-o' / '--output'")
-    for parent in path.parents:  # the nearest that exists: the folders below it are made
+    target = path.resolve() if path.is_symlink() else path  # (as write_report writes it)
+    for parent in target.parents:  # the nearest that exists: the folders below it are made
         if parent.exists():
             if not parent.is_dir():
                 raise click.BadParameter(f"'{output}': '{parent}' is a file, not a folder",
@@ -67,7 +69,7 @@ def _check_writable(output, output_format):
                                          param_hint="'-o' / '--output'")
             break
     if output_format == "md":
-        folder = figure_folder(path)
+        folder = figure_folder(target)
         if folder.exists() and not folder.is_dir():
             raise click.BadParameter(f"'{output}': its figures go to the folder '{folder}', which is "
                                      "a file", param_hint="'-o' / '--output'")

@@ -307,6 +307,27 @@ def test_a_report_file_that_cannot_be_written_is_refused_before_running(runs, tm
     assert done.exit_code == 0, done.output  # missing folders are made
 
 
+def test_a_markdown_report_through_a_link_is_checked_where_it_is_written(runs, tmp_path):
+    # The report goes beside the file a symbolic link names (site/page.md, its figures in
+    # site/page.md_files/), but the check before running looked beside the link: a file
+    # where site/page.md_files goes passed it, and 'compare' ran every scenario, then
+    # failed with "cannot write the report: File exists".
+    (tmp_path / "site").mkdir()
+    (tmp_path / "site" / "page.md").write_text("the earlier report")
+    (tmp_path / "site" / "page.md_files").write_text("")
+    link = tmp_path / "report.md"
+    link.symlink_to(tmp_path / "site" / "page.md")
+    said = f"its figures go to the folder '{tmp_path / 'site' / 'page.md_files'}', which is a file"
+    scenario = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    runs_folder = tmp_path / "runs"
+    done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(runs_folder), "-o", str(link)])
+    assert done.exit_code == 2 and said in done.output, done.output
+    assert not runs_folder.exists()
+    done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o", str(link)])
+    assert done.exit_code == 2 and said in done.output, done.output
+    assert (tmp_path / "site" / "page.md").read_text() == "the earlier report"
+
+
 def test_compare_stopped_before_its_baseline_still_reports_and_exits_4(tmp_path):
     # The first scenario's run failed, the --baseline named a later run: the comparison
     # ended with "--baseline 'none' matches no run" (exit 2), the failure and the report lost.
