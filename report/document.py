@@ -99,11 +99,19 @@ def _describe_j(definition):
     return f"{definition['samples']} samples at {rate}, metrics.baseline {definition['baseline']}"
 
 
+def _differ(own, reference):
+    """True if two J(s) definitions differ in a part both logs tell (None: not told)."""
+    return any(own[key] != reference[key] for key in own
+               if own[key] is not None and reference[key] is not None)
+
+
 def _note_other_motion(runs, baseline_index):
     """A note on each run whose motion program is not the baseline's: its improvements
     compare different moves (a folder can hold the logs of several scenarios). A run whose
     J(s) is another quantity than the baseline's (another window, sample rate or
-    ``metrics.baseline``) gets no improvement at all (``improvement_refused``), and a note."""
+    ``metrics.baseline``) gets no improvement at all (``improvement_refused``), and a note.
+    A log of fewer than two samples (a run that failed at its first step) does not tell its
+    sample time: that part is not compared (the log's own notes say how far the run got)."""
     baseline = runs[baseline_index]
     reference = _motion(baseline)
     reference_j = baseline.j_definition()
@@ -116,7 +124,7 @@ def _note_other_motion(runs, baseline_index):
                 f"({baseline.label}, scenario '{baseline.scenario_name}'): its improvements "
                 "compare different moves")
         own_j = record.j_definition()
-        if own_j is not None and reference_j is not None and own_j != reference_j:
+        if own_j is not None and reference_j is not None and _differ(own_j, reference_j):
             record.improvement_refused = (
                 f"its J(s) is over {_describe_j(own_j)}, the baseline's ({baseline.label}) over "
                 f"{_describe_j(reference_j)}: not the same quantity, so no improvement is shown "

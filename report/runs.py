@@ -216,7 +216,18 @@ def _describe(record):
         record.status = str(status.get("status", "?"))
         record.error = str(status.get("error", ""))
         if record.status != "ok":
-            record.notes.append(f"The run {record.status}: {record.error or 'no error recorded'}.")
+            record.notes.append(f"The run {record.status}{_how_far(log)}: "
+                                f"{record.error or 'no error recorded'}.")
+
+
+def _how_far(log):
+    """`` after N controller samples (its log ends at t = T s)``: how far a run that did not
+    finish got ("" when the log has no measurement samples: other notes say so)."""
+    t = log.signals.get(MEASUREMENT, ((),))[0]
+    if len(t) == 0:
+        return ""
+    return (f" after {len(t)} controller sample{'' if len(t) == 1 else 's'} "
+            f"(its log ends at t = {float(t[-1]):.4f} s)")
 
 
 def _compute_metrics(record):

@@ -133,6 +133,38 @@ def test_failed_run_log_shows_the_error(tmp_path):
     assert "The run failed" in text and "test failure" in text
 
 
+@pytest.fixture(scope="module")
+def one_sample(tmp_path_factory):
+    """The logs of an uncontrolled run and of one whose controller failed at its first step
+    (``cmmvib run`` finalised its log with one sample)."""
+    folder = tmp_path_factory.mktemp("one_sample")
+    path = write_scenario(folder, "  - {name: none, type: none}\n"
+                                  "  - {name: bad, type: test_report_fails, parameters: {at: 0.0}}\n")
+    run = CliRunner().invoke(cli, ["run", str(path), "--out", str(folder / "out")])
+    assert run.exit_code == 4, run.output
+    return [folder / "out" / "none.mcap", folder / "out" / "bad.mcap"]
+
+
+@pytest.mark.parametrize("baseline", ["none", "bad"])
+def test_a_run_failed_after_one_sample_is_noted_as_such(one_sample, baseline):
+    # Beside the baseline, the run was said to have "J(s) ... at unknown rate ...: not the
+    # same quantity, so no improvement is shown (run both with the same
+    # timing.controller_step and metrics)": one sample tells no sample time, and the run had
+    # the baseline's. As the baseline, the same note went on the other run. The note on the
+    # failure did not say how far the run got.
+    from cmmvib.report.runs import MEASUREMENT
+
+    report = build_report(one_sample, baseline=baseline)
+    bad = report.runs[1]
+    assert bad.status == "failed" and len(bad.log.signal(MEASUREMENT)[0]) == 1
+    notes = [n for r in report.runs for n in r.notes]
+    assert not any("J(s) is over" in n or "not the same quantity" in n for n in notes), notes
+    assert [r.improvement_refused for r in report.runs] == ["", ""]
+    assert "controller failed at t = 0.000000 s: controller: test failure" in bad.error
+    assert (f"The run failed after 1 controller sample (its log ends at t = 0.0000 s): "
+            f"{bad.error}.") in bad.notes, bad.notes
+
+
 def test_a_run_cut_in_its_second_cycle_shows_its_first_complete_cycle(tmp_path):
     """The headline J(s) row never mixes cycles or puts a cut window first: cut at 5.7 s,
     cycle 2 has start(+X) and 80 samples of stop(+X); the row is cycle 1's, every cycle below."""
