@@ -168,8 +168,9 @@ def _runs_with_events(records, baseline_index, missing):
     (None when there is none).
     """
     usable = [i for i, r in enumerate(records) if r.metrics is not None and r.reached_events()]
-    notes = [f"{records[i].label}: {missing} (no metrics; see the run's notes)."
-             for i in range(len(records)) if i not in usable]
+    notes = [f"{records[i].label}: {missing} ("
+             + ("no metrics" if records[i].metrics is None else "the log ends before its first event")
+             + "; see the run's notes)." for i in range(len(records)) if i not in usable]
     base = baseline_index if baseline_index in usable else (usable[0] if usable else None)
     return usable, notes, base
 

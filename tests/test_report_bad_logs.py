@@ -165,6 +165,18 @@ def test_a_run_failed_after_one_sample_is_noted_as_such(one_sample, baseline):
             f"{bad.error}.") in bad.notes, bad.notes
 
 
+def test_figures_left_out_of_a_run_that_ended_before_its_first_event_say_so(one_sample, logs):
+    # The figure notes said "no vibration figure (no metrics; see the run's notes)" for a
+    # run that has metrics (of its one sample) but whose log ends before the first event.
+    report = build_report(one_sample + [copy_log(logs[1]["zv"], logs[0] / "no_ctrl_fig.mcap",
+                                                 drop_topics=("/controller",))])
+    notes = {n for s in report.sections[:2] for n in s.notes}
+    assert notes == {"bad: no vibration figure (the log ends before its first event; see the run's notes).",
+                     "bad: no spectrum (the log ends before its first event; see the run's notes).",
+                     "zv: no vibration figure (no metrics; see the run's notes).",
+                     "zv: no spectrum (no metrics; see the run's notes)."}, notes
+
+
 def test_a_run_cut_in_its_second_cycle_shows_its_first_complete_cycle(tmp_path):
     """The headline J(s) row never mixes cycles or puts a cut window first: cut at 5.7 s,
     cycle 2 has start(+X) and 80 samples of stop(+X); the row is cycle 1's, every cycle below."""
