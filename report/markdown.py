@@ -50,14 +50,20 @@ def _text(text, line_start=False, pattern=_ESCAPED):
     emphasis, and a backslash of the text is written ``\\``, so that it never escapes
     what follows (the text ``x\|`` was written ``x\\|``: an escaped backslash, then a live
     pipe that split the table row). Line breaks become spaces. With ``line_start`` (a
-    paragraph, list item or heading) a leading block marker (``#``, ``-``, ``+``, ``=``,
-    ``1.``) is escaped too, and a trailing ``#`` (a heading's closing sequence).
+    paragraph, list item or heading) a leading block marker (``#``, ``-``, ``+``, ``1.``)
+    is escaped too, and a trailing ``#`` (a heading's closing sequence).
+
+    Every backslash escape is of a character that Python-Markdown escapes too (with its
+    tables extension, ``|``): it shows any other, ``\=`` say, with its backslash. So a
+    text that could underline a setext heading (``===``; ``=-=`` in Python-Markdown) has
+    its leading ``=`` written ``&#61;``, and only such a text (``=x`` is no underline).
     """
     text = " ".join(str(text).splitlines())
     text = pattern.sub(lambda match: _ENTITIES.get(match.group(0), "\\" + match.group(0)), text)
     if line_start:
         text = text.lstrip()
-        text = re.sub(r"^([#+=-])", r"\\\1", text)
+        text = re.sub(r"^([#+-])", r"\\\1", text)
+        text = re.sub(r"^=(?=[=-]*[ \t]*$)", "&#61;", text)
         text = re.sub(r"^([0-9]+)([.)])", r"\1\\\2", text)
         text = re.sub(r"#$", r"\\#", text)
     return text

@@ -6,14 +6,19 @@ live pipe) split the table row (Python-Markdown shifted the cells, mistune dropp
 table), ``<b>`` in a label went into the rendered page as HTML, and ``*x*`` became
 emphasis. The check reads the Markdown as CommonMark does: a backslash before ASCII
 punctuation, or a character reference, is that character; nothing else is an escape.
+A backslash escape must also be one Python-Markdown knows (``\\=`` was not: it showed
+the backslash), and where Python-Markdown is installed the page goes through it too.
 """
 
+import re
 import string
 import types
 
+import pytest
+
 from cmmvib.report.document import Report, Section
 from cmmvib.report.figures import ReportFigure
-from cmmvib.report.markdown import render_markdown
+from cmmvib.report.markdown import _text, render_markdown
 from cmmvib.report.tables import Cell, Table
 
 #: Texts a user can put into a report: run labels, folder paths, --set values, errors.
@@ -25,7 +30,11 @@ SPECIAL = set("\\`*<>&|~")
 
 
 #: The character references the output may use, and the characters they stand for.
-ENTITIES = {"&lt;": "<", "&gt;": ">", "&amp;": "&", "&#126;": "~"}
+ENTITIES = {"&lt;": "<", "&gt;": ">", "&amp;": "&", "&#126;": "~", "&#61;": "="}
+#: What a backslash may escape: what CommonMark and Python-Markdown both take as escaped
+#: (Python-Markdown's ESCAPED_CHARS, and ``|`` with its tables extension); before any other
+#: character Python-Markdown shows the backslash (``\=`` as ``\=``).
+ESCAPABLE = set("\\`*_{}[]()>#+-.!|")
 
 
 def _tokens(markdown_text):
@@ -50,8 +59,9 @@ def _tokens(markdown_text):
 def _decode(markdown_text, alt=False):
     """The text shown, asserting that no character with an inline meaning is left bare."""
     tokens = _tokens(markdown_text)
-    for k, (char, escaped, _) in enumerate(tokens):
+    for k, (char, escaped, source) in enumerate(tokens):
         if escaped:
+            assert not source.startswith("\\") or char in ESCAPABLE, (markdown_text, k)
             continue
         assert char not in SPECIAL, (markdown_text, k)
         if alt:
@@ -116,3 +126,74 @@ def test_headings_notes_and_captions_show_the_text_as_written():
     assert _decode(title) == "Prediction: a\\|b <i> [x]" and _decode(rest) == "Run: *x* | <y> \\"
     alt = next(line for line in lines if line.startswith("!["))
     assert _decode(alt[2:alt.index("](")], alt=True) == "Prediction: a\\|b <i> [x]"
+
+
+#: Texts that begin with ``=``: only those that could underline a setext heading (a line
+#: of ``=``, or in Python-Markdown of ``=`` and ``-``) need anything.
+EQUALS = ["=x", "= 5 V", "=== a rule", "===", "=-=", "==  ", "=\\|"]
+
+
+def test_a_leading_equals_sign_shows_without_a_backslash_and_underlines_nothing():
+    # A text beginning with '=' was written '\=...': CommonMark shows '=', Python-Markdown
+    # (for which '=' is not escapable) '\=' with its backslash.
+    for text in EQUALS:
+        written = _text(text, line_start=True)
+        assert "\\=" not in written and _decode(written) == text, (text, written)
+        assert not re.fullmatch(r"[ ]{0,3}[=-]+[ \t]*", written), (text, written)  # no underline
+    assert [_text(t, line_start=True) for t in ("=x", "= 5 V", "===", "=-=")] == [
+        "=x", "= 5 V", "&#61;==", "&#61;-="]  # (a reference only where one is needed)
+    report = Report("===", "cmmvib 0.1.0", [types.SimpleNamespace(label="a", notes=[])], 0,
+                    [Table("t", "=x", ["run"], [[Cell("=")]], note="=== after the table")],
+                    [Section("= y", [], EQUALS)])
+    lines = render_markdown(report, "r.md_files").splitlines()
+    assert lines[0] == "# &#61;==" and "### =x" in lines and "| = |" in lines
+    assert "&#61;== after the table" not in lines and "=== after the table" in lines
+    assert [_decode(line[2:]) for line in lines if line.startswith("- ")] == EQUALS
+
+
+def _python_markdown(text):
+    return pytest.importorskip("markdown").markdown(text, extensions=["tables"])
+
+
+def _commonmark(text):  # (markdown-it-py: CommonMark, with GFM's tables)
+    return pytest.importorskip("markdown_it").MarkdownIt("commonmark").enable("table").render(text)
+
+
+@pytest.mark.parametrize("render", [_python_markdown, _commonmark])
+def test_a_renderer_shows_every_text_as_written(render):
+    """The same texts through Python-Markdown (with its tables extension) and a CommonMark
+    renderer, where installed: headings, list items and table cells show as written, the
+    rows keep their cells."""
+    from html.parser import HTMLParser
+
+    class Texts(HTMLParser):
+        def __init__(self):
+            super().__init__(convert_charrefs=True)
+            self.found, self.open = [], None
+
+        def handle_starttag(self, tag, attrs):
+            if tag in ("h1", "h2", "h3", "li", "th", "td"):
+                self.open = [tag, ""]
+            elif self.open is not None:
+                self.open[1] += f"<{tag}>"  # (markup inside: the text did not show as written)
+
+        def handle_data(self, data):
+            if self.open is not None:
+                self.open[1] += data
+
+        def handle_endtag(self, tag):
+            if self.open is not None and tag == self.open[0]:  # (ends' spaces do not show)
+                self.found.append((tag, self.open[1].strip()))
+                self.open = None
+
+    report = _report()
+    report.sections.append(Section("=== sec", [], EQUALS))
+    parser = Texts()
+    parser.feed(render(render_markdown(report, "r.md_files")))
+    found = parser.found
+    assert ("h1", report.title) in found and ("h3", report.tables[0].title) in found
+    items = [text for tag, text in found if tag == "li"]
+    assert items == [f"{t}: note {t}" for t in NASTY] + report.sections[0].notes + [t.strip() for t in EQUALS]
+    assert [text for tag, text in found if tag == "h2"][-2:] == [report.sections[0].title, "=== sec"]
+    cells = [text for tag, text in found if tag in ("th", "td")]
+    assert cells == report.tables[0].header + [c.text for row in report.tables[0].rows for c in row]
