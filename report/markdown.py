@@ -57,12 +57,14 @@ def _text(text, line_start=False, pattern=_ESCAPED):
     tables extension, ``|``): it shows any other, ``\=`` say, with its backslash. So a
     text that could underline a setext heading (``===``; ``=-=`` in Python-Markdown) has
     its leading ``=`` written ``&#61;``, and only such a text (``=x`` is no underline).
+    A leading ``[`` is escaped: Python-Markdown takes ``[x\]: y`` at a line's start for a
+    link definition (its pattern does not see the escape) and drops the line.
     """
     text = " ".join(str(text).splitlines())
     text = pattern.sub(lambda match: _ENTITIES.get(match.group(0), "\\" + match.group(0)), text)
     if line_start:
         text = text.lstrip()
-        text = re.sub(r"^([#+-])", r"\\\1", text)
+        text = re.sub(r"^([#+\[-])", r"\\\1", text)
         text = re.sub(r"^=(?=[=-]*[ \t]*$)", "&#61;", text)
         text = re.sub(r"^([0-9]+)([.)])", r"\1\\\2", text)
         text = re.sub(r"#$", r"\\#", text)

@@ -151,6 +151,19 @@ def test_a_leading_equals_sign_shows_without_a_backslash_and_underlines_nothing(
     assert [_decode(line[2:]) for line in lines if line.startswith("- ")] == EQUALS
 
 
+def test_a_note_that_begins_like_a_link_definition_is_kept():
+    # A note or list item '[v2]: 3.5' was written '[v2\\]: 3.5', which Python-Markdown took
+    # for the definition of a link '[v2\\]' (its pattern does not see the escape): the line
+    # was left out of the page. (CommonMark keeps it: '\\]' closes no label.)
+    # Python-Markdown's pattern of a link definition (blockprocessors.ReferenceProcessor):
+    definition = re.compile(r'^[ ]{0,3}\[([^\[\]]*)\]:[ ]*(?:\n[ ]*)?([^\s]+)[ ]*(?:\n[ ]*)?'
+                            r'((["\'])(.*)\4[ ]*|\((.*)\)[ ]*)?$')
+    for text in ("[v2]: 3.5", "[x]:y", "[V]: volts (SI)", "[a] [b]: c", "[x]: a 'b c'"):
+        written = _text(text, line_start=True)
+        assert not definition.match(written) and _decode(written) == text, (text, written)
+    assert _text("[V] and [x]: y") == "[V] and [x\\]: y"  # (inside a line, as before)
+
+
 def _python_markdown(text):
     return pytest.importorskip("markdown").markdown(text, extensions=["tables"])
 
@@ -187,13 +200,15 @@ def test_a_renderer_shows_every_text_as_written(render):
                 self.open = None
 
     report = _report()
+    report.runs.append(types.SimpleNamespace(label="[v2]", notes=["3.5"]))
     report.sections.append(Section("=== sec", [], EQUALS))
     parser = Texts()
     parser.feed(render(render_markdown(report, "r.md_files")))
     found = parser.found
     assert ("h1", report.title) in found and ("h3", report.tables[0].title) in found
     items = [text for tag, text in found if tag == "li"]
-    assert items == [f"{t}: note {t}" for t in NASTY] + report.sections[0].notes + [t.strip() for t in EQUALS]
+    assert items == ([f"{t}: note {t}" for t in NASTY] + ["[v2]: 3.5"] + report.sections[0].notes
+                     + [t.strip() for t in EQUALS])
     assert [text for tag, text in found if tag == "h2"][-2:] == [report.sections[0].title, "=== sec"]
     cells = [text for tag, text in found if tag in ("th", "td")]
     assert cells == report.tables[0].header + [c.text for row in report.tables[0].rows for c in row]
