@@ -7,7 +7,7 @@ import click
 
 from cmmvib.report.compare import run_for_compare
 from cmmvib.report.document import FORMATS, build_report, write_report
-from cmmvib.report.markdown import figure_folder
+from cmmvib.report.markdown import STREAM_REFUSED, figure_folder
 
 __all__ = ["report", "compare"]
 
@@ -69,6 +69,8 @@ def _check_writable(output, output_format):
                                          param_hint="'-o' / '--output'")
             break
     if output_format == "md":
+        if path.exists() and not path.is_file() and not path.is_dir():
+            raise click.BadParameter(f"'{output}' is {STREAM_REFUSED}", param_hint="'-o' / '--output'")
         folder = figure_folder(target)
         if folder.exists() and not folder.is_dir():
             raise click.BadParameter(f"'{output}': its figures go to the folder '{folder}', which is "

@@ -10,7 +10,14 @@ import re
 import stat
 from urllib.parse import quote
 
-__all__ = ["figure_folder", "render_markdown", "write_markdown", "write_whole"]
+from cmmvib.cosim.errors import DataError
+
+__all__ = ["STREAM_REFUSED", "figure_folder", "render_markdown", "write_markdown", "write_whole"]
+
+#: Why a Markdown report is not written into a stream.
+STREAM_REFUSED = ("no regular file (a FIFO, a terminal or /dev/stdout): a Markdown report links its "
+                  "figures in a folder beside its file, which a stream has not; write it to a file, "
+                  "or use --format html (one self-contained page)")
 
 
 def figure_folder(path):
@@ -123,8 +130,17 @@ def write_markdown(report, path):
     into place only when all are written: a write that fails (a full disk) leaves an
     earlier report, its Markdown file and its figures, as it was. Through a symbolic
     link, the files go beside the file it names (the link stays).
+
+    Raises
+    ------
+    DataError
+        ``path`` is no regular file (a FIFO, a terminal, ``/dev/stdout``): the text, read
+        from the stream and kept anywhere, could not link figures in a folder beside it
+        (they went to ``/dev/stdout_files/``).
     """
-    target, _ = _destination(path)
+    target, in_place = _destination(path)
+    if in_place:
+        raise DataError(STREAM_REFUSED, file=path)
     folder = figure_folder(target)
     made = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)

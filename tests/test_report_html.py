@@ -328,6 +328,38 @@ def test_a_report_to_a_fifo_is_written_into_it_and_its_check_does_not_wait(three
     assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["stream"]
 
 
+def test_a_markdown_report_to_a_stream_is_refused_and_leaves_no_figure_folder(three, tmp_path):
+    # '--format md -o /dev/stdout' wrote its PNGs into /dev/stdout_files/ (made in /dev, as
+    # root) and a FIFO's into <fifo>_files/, while the text, read from the stream and kept
+    # anywhere, linked them relative to itself: to nothing.
+    import os
+    import threading
+
+    from click.testing import CliRunner
+
+    from cmmvib.cli.main import cli
+    from cmmvib.cosim.errors import DataError
+
+    _, report, _ = three
+    fifo = tmp_path / "stream"
+    os.mkfifo(fifo)
+    reader = threading.Thread(target=lambda: [fifo.read_bytes() for _ in range(2)], daemon=True)
+    reader.start()  # (so that a write into the FIFO ends instead of waiting for a reader)
+    try:
+        with pytest.raises(DataError, match="no regular file"):
+            write_report(report, fifo, "md")
+        done = CliRunner().invoke(cli, ["report", str(report.runs[0].path), "--format", "md", "-o", str(fifo)])
+        assert done.exit_code == 2 and "no regular file" in done.output and "--format html" in done.output, \
+            done.output
+        assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["stream"]
+    finally:
+        while reader.is_alive():  # (release the reader waiting for a writer)
+            try:
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))  # (ENXIO: no reader yet)
+            except OSError:
+                pass
+            reader.join(timeout=0.2)
+
 @pytest.mark.parametrize("format", ["html", "md"])
 def test_a_report_written_again_keeps_its_file_permissions(three, tmp_path, format):
     # Written to a temporary file and renamed over the report, the page got the umask's
