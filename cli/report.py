@@ -7,7 +7,7 @@ import click
 
 from cmmvib.report.compare import run_for_compare
 from cmmvib.report.document import FORMATS, build_report, write_report
-from cmmvib.report.markdown import figure_folder
+from cmmvib.report.markdown import STREAM_REFUSED, figure_folder
 
 __all__ = ["report", "compare"]
 
@@ -45,7 +45,8 @@ def _output_and_format(output, output_format):
 def _check_writable(output, output_format):
     """Refuse, before any log is read or scenario run, a report file that cannot be
     written: a file where a folder on its path must be, a folder that cannot be written, or
-    (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data)."""
+    (Markdown) a file where its figure folder goes; nor overwrite an MCAP log (a run's data).
+    Through a symbolic link, where the report is written: beside the file it names."""
     path = pathlib.Path(output)
     start = b""
     try:
@@ -57,7 +58,8 @@ def _check_writable(output, output_format):
     if start == _MCAP_MAGIC:
         raise click.BadParameter(f"'{output}' is an MCAP log: the report would overwrite it; "
                                  "name the report *.html or *.md", param_hint="'-o' / '--output'")
-    for parent in path.parents:  # the nearest that exists: the folders below it are made
+    target = path.resolve() if path.is_symlink() else path  # (as write_report writes it)
+    for parent in target.parents:  # the nearest that exists: the folders below it are made
         if parent.exists():
             if not parent.is_dir():
                 raise click.BadParameter(f"'{output}': '{parent}' is a file, not a folder",
@@ -67,7 +69,9 @@ def _check_writable(output, output_format):
                                          param_hint="'-o' / '--output'")
             break
     if output_format == "md":
-        folder = figure_folder(path)
+        if path.exists() and not path.is_file() and not path.is_dir():
+            raise click.BadParameter(f"'{output}' is {STREAM_REFUSED}", param_hint="'-o' / '--output'")
+        folder = figure_folder(target)
         if folder.exists() and not folder.is_dir():
             raise click.BadParameter(f"'{output}': its figures go to the folder '{folder}', which is "
                                      "a file", param_hint="'-o' / '--output'")
@@ -97,7 +101,7 @@ _OUTPUT = click.option("-o", "--output", type=click.Path(dir_okay=False), defaul
                             "its suffix, .html or .md, sets the format.")
 _FORMAT = click.option("--format", "output_format", type=click.Choice(FORMATS), default=None,
                        help="html (default): one self-contained page; md: Markdown with PNGs in "
-                            "<name>_files/. Default: from the -o file's suffix.")
+                            "<file name>_files/ (report.md_files/). Default: from the -o file's suffix.")
 _BASELINE = click.option("--baseline", default=None, metavar="RUN",
                          help="Run to compare against (case name, run label or log file); "
                               "default: case 'none' if present, else the first run.")

@@ -1,4 +1,4 @@
-"""A report as Markdown: ``report.md`` and its PNGs in ``report_files/`` beside it.
+"""A report as Markdown: ``report.md`` and its PNGs in ``report.md_files/`` beside it.
 
 Tables are pipe tables (the text of each cell as in the HTML page), figures are image
 links relative to the Markdown file, so the folder can be moved as a whole.
@@ -10,13 +10,26 @@ import re
 import stat
 from urllib.parse import quote
 
-__all__ = ["figure_folder", "render_markdown", "write_markdown", "write_whole"]
+from cmmvib.cosim.errors import DataError
+
+__all__ = ["STREAM_REFUSED", "figure_folder", "render_markdown", "write_markdown", "write_whole"]
+
+#: Why a Markdown report is not written into a stream.
+STREAM_REFUSED = ("no regular file (a FIFO, a terminal or /dev/stdout): a Markdown report links its "
+                  "figures in a folder beside its file, which a stream has not; write it to a file, "
+                  "or use --format html (one self-contained page)")
 
 
 def figure_folder(path):
-    """The folder of the PNGs of the Markdown file ``path``: ``<stem>_files`` beside it."""
+    """The folder of the PNGs of the Markdown file ``path``: ``<name>_files`` beside it.
+
+    Named after the whole file name, suffix included (``x.md`` -> ``x.md_files``), so that
+    two reports in one folder never share one: ``x.md`` and ``x.markdown`` (or ``x.MD``, or
+    ``--format md -o x``) each have their own, and writing one leaves the other's figures
+    as they are.
+    """
     path = pathlib.Path(path)
-    return path.with_name(f"{path.stem}_files")
+    return path.with_name(f"{path.name}_files")
 
 
 #: Characters that mean something inline in CommonMark / GFM wherever they stand: a
@@ -44,14 +57,22 @@ def _text(text, line_start=False, pattern=_ESCAPED):
     emphasis, and a backslash of the text is written ``\\``, so that it never escapes
     what follows (the text ``x\|`` was written ``x\\|``: an escaped backslash, then a live
     pipe that split the table row). Line breaks become spaces. With ``line_start`` (a
-    paragraph, list item or heading) a leading block marker (``#``, ``-``, ``+``, ``=``,
-    ``1.``) is escaped too, and a trailing ``#`` (a heading's closing sequence).
+    paragraph, list item or heading) a leading block marker (``#``, ``-``, ``+``, ``1.``)
+    is escaped too, and a trailing ``#`` (a heading's closing sequence).
+
+    Every backslash escape is of a character that Python-Markdown escapes too (with its
+    tables extension, ``|``): it shows any other, ``\=`` say, with its backslash. So a
+    text that could underline a setext heading (``===``; ``=-=`` in Python-Markdown) has
+    its leading ``=`` written ``&#61;``, and only such a text (``=x`` is no underline).
+    A leading ``[`` is escaped: Python-Markdown takes ``[x\]: y`` at a line's start for a
+    link definition (its pattern does not see the escape) and drops the line.
     """
     text = " ".join(str(text).splitlines())
     text = pattern.sub(lambda match: _ENTITIES.get(match.group(0), "\\" + match.group(0)), text)
     if line_start:
         text = text.lstrip()
-        text = re.sub(r"^([#+=-])", r"\\\1", text)
+        text = re.sub(r"^([#+\[-])", r"\\\1", text)
+        text = re.sub(r"^=(?=[=-]*[ \t]*$)", "&#61;", text)
         text = re.sub(r"^([0-9]+)([.)])", r"\1\\\2", text)
         text = re.sub(r"#$", r"\\#", text)
     return text
@@ -109,8 +130,17 @@ def write_markdown(report, path):
     into place only when all are written: a write that fails (a full disk) leaves an
     earlier report, its Markdown file and its figures, as it was. Through a symbolic
     link, the files go beside the file it names (the link stays).
+
+    Raises
+    ------
+    DataError
+        ``path`` is no regular file (a FIFO, a terminal, ``/dev/stdout``): the text, read
+        from the stream and kept anywhere, could not link figures in a folder beside it
+        (they went to ``/dev/stdout_files/``).
     """
-    target, _ = _destination(path)
+    target, in_place = _destination(path)
+    if in_place:
+        raise DataError(STREAM_REFUSED, file=path)
     folder = figure_folder(target)
     made = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)

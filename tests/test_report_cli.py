@@ -40,7 +40,7 @@ def test_report_of_a_folder_in_markdown(runs):
     assert done.exit_code == 0, done.output
     text = out.read_text()
     assert "| none | " in text and "| zv | " in text
-    assert sorted(p.name for p in (folder / "md" / "report_files").iterdir()) == [
+    assert sorted(p.name for p in (folder / "md" / "report.md_files").iterdir()) == [
         "spectrum-1.png", "timeline-1.png", "timeline-2.png", "vibration-1.png"]
 
 
@@ -52,7 +52,7 @@ def test_the_report_format_follows_the_file_name(runs, tmp_path):
     done = CliRunner().invoke(cli, ["report", log, "-o", str(tmp_path / "page.md")])
     assert done.exit_code == 0, done.output
     assert (tmp_path / "page.md").read_text().startswith("#")
-    assert (tmp_path / "page_files").is_dir()
+    assert (tmp_path / "page.md_files").is_dir()
     for args, expected in ((["-o", str(tmp_path / "page.pdf")], "cannot tell the format from the suffix '.pdf'"),
                            (["-o", str(tmp_path / "x.md"), "--format", "html"], "is a md name but --format is html")):
         done = CliRunner().invoke(cli, ["report", log, *args])
@@ -274,7 +274,7 @@ def test_markdown_over_an_earlier_report_keeps_only_its_own_figures(runs, tmp_pa
     # report_files/: the folder, archived or sent, held a figure of another report.
     folder, result = runs
     out = tmp_path / "report.md"
-    figures = tmp_path / "report_files"
+    figures = tmp_path / "report.md_files"
     logs = [str(c.log_path) for c in result.cases]
     assert CliRunner().invoke(cli, ["report", *logs, "-o", str(out)]).exit_code == 0
     assert "timeline-2.png" in {p.name for p in figures.iterdir()}
@@ -290,12 +290,12 @@ def test_a_report_file_that_cannot_be_written_is_refused_before_running(runs, tm
     # 'cmmvib compare ... -o afile/x.html' ran every scenario, then failed with "cannot
     # write the report: File exists": the report was lost and the message was wrong.
     (tmp_path / "afile").write_text("")
-    (tmp_path / "page_files").write_text("")
+    (tmp_path / "page.md_files").write_text("")
     scenario = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
     runs_folder = tmp_path / "runs"
     for output, said in ((tmp_path / "afile" / "x.html", f"'{tmp_path / 'afile'}' is a file, not a folder"),
                          (tmp_path / "afile" / "sub" / "x.md", f"'{tmp_path / 'afile'}' is a file, not a folder"),
-                         (tmp_path / "page.md", f"its figures go to the folder '{tmp_path / 'page_files'}', "
+                         (tmp_path / "page.md", f"its figures go to the folder '{tmp_path / 'page.md_files'}', "
                                                 "which is a file")):
         done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(runs_folder), "-o", str(output)])
         assert done.exit_code == 2 and said in done.output, done.output
@@ -305,6 +305,27 @@ def test_a_report_file_that_cannot_be_written_is_refused_before_running(runs, tm
     done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o",
                                     str(tmp_path / "new" / "deeper" / "x.html")])
     assert done.exit_code == 0, done.output  # missing folders are made
+
+
+def test_a_markdown_report_through_a_link_is_checked_where_it_is_written(runs, tmp_path):
+    # The report goes beside the file a symbolic link names (site/page.md, its figures in
+    # site/page.md_files/), but the check before running looked beside the link: a file
+    # where site/page.md_files goes passed it, and 'compare' ran every scenario, then
+    # failed with "cannot write the report: File exists".
+    (tmp_path / "site").mkdir()
+    (tmp_path / "site" / "page.md").write_text("the earlier report")
+    (tmp_path / "site" / "page.md_files").write_text("")
+    link = tmp_path / "report.md"
+    link.symlink_to(tmp_path / "site" / "page.md")
+    said = f"its figures go to the folder '{tmp_path / 'site' / 'page.md_files'}', which is a file"
+    scenario = write_scenario(tmp_path / "a", "  - {name: none, type: none}\n")
+    runs_folder = tmp_path / "runs"
+    done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(runs_folder), "-o", str(link)])
+    assert done.exit_code == 2 and said in done.output, done.output
+    assert not runs_folder.exists()
+    done = CliRunner().invoke(cli, ["report", str(runs[1].cases[0].log_path), "-o", str(link)])
+    assert done.exit_code == 2 and said in done.output, done.output
+    assert (tmp_path / "site" / "page.md").read_text() == "the earlier report"
 
 
 def test_compare_stopped_before_its_baseline_still_reports_and_exits_4(tmp_path):
