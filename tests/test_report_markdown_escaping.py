@@ -7,12 +7,15 @@ table), ``<b>`` in a label went into the rendered page as HTML, and ``*x*`` beca
 emphasis. The check reads the Markdown as CommonMark does: a backslash before ASCII
 punctuation, or a character reference, is that character; nothing else is an escape.
 A backslash escape must also be one Python-Markdown knows (``\\=`` was not: it showed
-the backslash), and where Python-Markdown is installed the page goes through it too.
+the backslash), and the page goes through Python-Markdown and markdown-it-py (the test extras).
 """
 
 import re
 import string
 import types
+
+import markdown  # (the test extras: the two renderers a reader's tools use)
+import markdown_it
 
 import pytest
 
@@ -165,11 +168,11 @@ def test_a_note_that_begins_like_a_link_definition_is_kept():
 
 
 def _python_markdown(text):
-    return pytest.importorskip("markdown").markdown(text, extensions=["tables"])
+    return markdown.markdown(text, extensions=["tables"])
 
 
 def _commonmark(text):  # (markdown-it-py: CommonMark, with GFM's tables)
-    return pytest.importorskip("markdown_it").MarkdownIt("commonmark").enable("table").render(text)
+    return markdown_it.MarkdownIt("commonmark").enable("table").render(text)
 
 
 @pytest.mark.parametrize("render", [_python_markdown, _commonmark])
