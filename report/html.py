@@ -8,9 +8,22 @@ table cells carry their exact value and meaning as ``data-value``, ``data-metric
 """
 
 import base64
-from html import escape
+import html
+import re
 
 __all__ = ["CSS", "render_html"]
+
+#: What XML 1.0 (and HTML as text) does not allow even as a character reference: the C0
+#: controls but tab, line feed and carriage return, the surrogates and U+FFFE / U+FFFF.
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
+
+
+def escape(text):
+    """`text` escaped for the page; a character XML cannot hold is shown as its code
+    (``\\x07``), so that a label or an error that holds one still gives a well-formed page."""
+    return html.escape(_NOT_XML.sub(lambda m: f"\\x{ord(m.group()):02x}" if ord(m.group()) < 0x100
+                                    else f"\\u{ord(m.group()):04x}", str(text)))
+
 
 #: The page's style sheet (inline).
 CSS = """

@@ -1,4 +1,4 @@
-"""Markdown output: every text of the report shows as written (CommonMark / GFM escaping).
+"""Markdown output: every text of the report shows as written (CommonMark / GFM escaping); and the HTML page of the same texts.
 
 The review's finding: cells escaped only ``|``, so a backslash before a pipe in a label,
 a parameter or an error message (``x\\|y`` written ``x\\\\|y``: an escaped backslash, then a
@@ -215,3 +215,20 @@ def test_a_renderer_shows_every_text_as_written(render):
     assert [text for tag, text in found if tag == "h2"][-2:] == [report.sections[0].title, "=== sec"]
     cells = [text for tag, text in found if tag in ("th", "td")]
     assert cells == report.tables[0].header + [c.text for row in report.tables[0].rows for c in row]
+
+
+def test_the_html_page_of_texts_with_control_characters_is_well_formed_and_shows_their_codes():
+    # (review: a label, path or error with a control character went into the page as it
+    # was, which XML 1.0 cannot hold even as a character reference: not well-formed)
+    import xml.etree.ElementTree as ElementTree
+
+    from cmmvib.report.html import render_html
+
+    report = _report()
+    report.runs[0].label = "bell\x07run"
+    report.tables[0].rows[0][1] = Cell("failed: stop\x1b[0m and \ufffe")
+    text = render_html(report)
+    root = ElementTree.fromstring(text.split("\n", 1)[1])  # after <!DOCTYPE html>
+    shown = "".join(root.itertext())
+    assert "failed: stop\\x1b[0m and \\ufffe" in shown and "bell\\x07run" in shown
+    assert not any(0 < ord(c) < 0x20 and c not in "\t\n\r" for c in text)
