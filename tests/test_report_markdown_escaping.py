@@ -1,4 +1,5 @@
-"""Markdown output: every text of the report shows as written (CommonMark / GFM escaping); and the HTML page of the same texts.
+"""Markdown output: every text of the report shows as written (CommonMark / GFM escaping);
+and the HTML page of the same texts.
 
 The review's finding: cells escaped only ``|``, so a backslash before a pipe in a label,
 a parameter or an error message (``x\\|y`` written ``x\\\\|y``: an escaped backslash, then a
