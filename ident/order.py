@@ -143,6 +143,7 @@ class OrderSelector:
             return OrderTest(None, float("nan"), float("nan"))
         scale = df2 / r_high
         critical = self.critical
+        value = threshold = float("nan")  # n_max = 1: no lower order to test, 1 it is
         for low in range(1, n):
             c = count - low
             history = cumulative[low]

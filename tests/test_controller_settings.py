@@ -91,3 +91,26 @@ def test_the_tuned_preset_with_a_lower_max_order_uses_its_highest_order():
     identifier = make_identifier(settings)
     step = identifier.update(0.0, 0.01)
     assert settings.control_order_floor == 16 and step.order == 8
+
+
+@pytest.mark.parametrize("name", ["paper", "tuned"])
+def test_max_order_1_the_documented_least_runs_a_closed_loop(name):
+    # max_order >= 1 is what the settings accept; at 1 the order test has no lower order
+    # to try, and its result (an unset statistic) ended the run at the third sample.
+    import math
+
+    from cmmvib.controller.adaptive import AdaptiveController
+    from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+
+    settings = dataclasses.replace(PRESETS[name], max_order=1, initial_order=1)
+    controller = AdaptiveController(settings)
+    plant = ModePlant(ModePlantParameters(noise_v=0.005), seed=1)
+    reasons = set()
+    for k in range(800):
+        command = controller.step(plant.measure(), 2.0 if k % 400 < 200 else 0.0,
+                                  1.0 if k % 400 < 200 else 0.0)
+        assert math.isfinite(command) and abs(command) <= settings.dac_limit_v
+        assert controller.last_record.order == 1
+        reasons.add(controller.last_record.fallback_reason)
+        plant.step(command)
+    assert "" in reasons  # it controls, not only falls back
