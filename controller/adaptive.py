@@ -209,7 +209,9 @@ class ReferenceRamp:
         if reference != self.target:
             self.target = reference
             self.rate = abs(reference - self.value) / self.samples
-            self.remaining = self.samples if self.rate > 0.0 else 0
+            # (a step whose size overflows, e.g. 1e308 to -1e308, is not ramped: its
+            # values would be inf and NaN, and so would the command)
+            self.remaining = self.samples if 0.0 < self.rate < math.inf else 0
         if self.remaining == 0:
             self.value = self.target
             return self.value, None
@@ -799,6 +801,8 @@ class AdaptiveController:
         if smoothing:
             self.smoothed_reference += settings.smoothing_coefficient * (
                 reference - self.smoothed_reference)
+            if not math.isfinite(self.smoothed_reference):  # a step whose size overflows
+                self.smoothed_reference = reference  # (inf, then NaN for good)
             future = None
         else:
             self.smoothed_reference = reference

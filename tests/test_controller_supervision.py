@@ -1062,3 +1062,26 @@ def test_the_prediction_supervision_recovers_from_a_prediction_that_is_not_finit
     assert "prediction_unreliable" not in reasons[106:300]
     assert "prediction_unreliable" in reasons[300:300 + window]
     assert all(math.isfinite(r.command_v) for r in records)
+
+
+@pytest.mark.parametrize("changes", [{"reference_smoothing": "always"}, {"reference_ramp_s": 0.05}],
+                         ids=["smoothing", "ramp"])
+def test_a_reference_step_whose_size_overflows_gives_finite_commands(changes):
+    """References of +-1e308 V (finite, so not replaced by 0) alternating: their difference
+    overflows. Eq. 15's u_s += a_s (r - u_s) became -inf and then NaN for good (NaN +
+    anything), the ramp's slope inf and its values inf and NaN, and the command NaN. Now
+    such a step is taken at once: every command is finite and within the D/A range, and
+    once the reference is 1 V again u_s goes to it."""
+    settings = _settings(transient_samples=0, **changes)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    rng = np.random.default_rng(2)
+    commands = []
+    with np.errstate(all="ignore"):
+        for k in range(500):  # (from 1e308, eq. 15's a_s = 0.95 takes 240 samples to 1 V)
+            reference = (1e308 if (k // 30) % 2 else -1e308) if 40 <= k < 160 else 1.0
+            commands.append(controller.step(0.01 * rng.normal(), reference, 1.0))
+            assert math.isfinite(controller.last_record.smoothed_reference_v)
+    commands = np.array(commands)
+    assert np.all(np.isfinite(commands)) and np.max(np.abs(commands)) <= settings.dac_limit_v
+    assert np.max(np.abs(commands[40:160])) == settings.dac_limit_v  # the reference, clipped
+    assert controller.last_record.smoothed_reference_v == pytest.approx(1.0, abs=1e-9)
