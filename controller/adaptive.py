@@ -676,7 +676,10 @@ class AdaptiveController:
             return None
         if arm_extension is None or not math.isfinite(arm_extension):
             return self.position
-        return math.floor(float(arm_extension) / step + 0.5)  # half up, not to even
+        scaled = float(arm_extension) / step + 0.5
+        if not math.isfinite(scaled):  # (an extension of 1e308: no bin, as not known)
+            return self.position
+        return math.floor(scaled)  # half up, not to even
 
     def _schedule_models(self, direction, carriage, position=None):
         """Model memory: save and restore the identifier's models per direction.
@@ -742,7 +745,7 @@ class AdaptiveController:
             Direction of travel from the motion program (+1, -1; 0 when idle).
         arm_extension : float, optional
             The arm's extension from the motion program (0..1), for
-            ``position_memory_step``; None or nan: not known.
+            ``position_memory_step``; None, nan or one too large for a bin: not known.
 
         Returns
         -------

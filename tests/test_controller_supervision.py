@@ -506,6 +506,27 @@ def test_position_memory_keeps_the_models_of_each_arm_position():
     assert records[-1].model_position == 0.0 and not records[-1].models_restored
 
 
+@pytest.mark.parametrize("extension, step", [(1e308, 0.1), (-1e308, 0.1), (1.0, 5e-324)])
+def test_an_arm_extension_whose_bin_overflows_is_not_known(extension, step):
+    """An extension over the bin width that overflows (1e308 / 0.1, or 1 over the least
+    positive step) has no bin: math.floor(inf) raised OverflowError and ended the run (the
+    slave passes the motion program's input as it comes). It is taken as not known, as
+    nan is: the bin in use stays, and the command is the one an unknown extension gives."""
+    settings = _settings(model_memory=True, transient_samples=0, position_memory_step=step)
+
+    def run(extensions):
+        controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+        commands = []
+        for k, value in enumerate(extensions):
+            commands.append(controller.step(0.01 * np.sin(k), 1.0, 1.0, value))
+            assert math.isfinite(commands[-1])
+        return commands, controller.last_record.model_position
+
+    commands, position = run([0.0] * 20 + [extension] * 20)
+    assert position == 0.0
+    assert commands == run([0.0] * 20 + [math.nan] * 20)[0]
+
+
 def test_position_memory_with_the_rest_scheduling_of_the_tuned_preset():
     # The tuned preset also keys the models at rest by the carriage's direction. A bin
     # change at rest restores the new bin's models of the carriage's direction; one in
