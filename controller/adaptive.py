@@ -742,7 +742,8 @@ class AdaptiveController:
         reference_command : float
             Velocity reference of the motion program at this sample [V].
         direction : float
-            Direction of travel from the motion program (+1, -1; 0 when idle).
+            Direction of travel from the motion program (+1, -1; 0 when idle). Its sign
+            is what counts (nan or inf: idle).
         arm_extension : float, optional
             The arm's extension from the motion program (0..1), for
             ``position_memory_step``; None, nan or one too large for a bin: not known.
@@ -754,7 +755,9 @@ class AdaptiveController:
         """
         settings = self.settings
         reference = float(reference_command) if math.isfinite(reference_command) else 0.0
-        direction = float(direction) if math.isfinite(direction) else 0.0
+        # Its sign (+1, -1; 0 idle): a 2 after a 1 is no reversal, nor its own models.
+        direction = (math.copysign(1.0, direction) if math.isfinite(direction) and direction
+                     else 0.0)
         direction_change = (direction != 0.0 and self.previous_direction != 0.0
                             and direction != self.previous_direction)
         if direction != 0.0:

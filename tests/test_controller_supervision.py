@@ -191,6 +191,31 @@ def test_direction_change_resets_the_kalman_covariance(use_direction_change):
     assert records[5].fallback_reason == ""
 
 
+@pytest.mark.parametrize("size", [2.0, 0.5, 1e300])
+def test_a_direction_counts_by_its_sign(size):
+    """The direction is documented +1, -1 (0 idle), and a reversal is +1 <-> -1. Given as
+    `size` and 1 in turn (the same direction), every change was taken as a reversal
+    (a covariance reset and a transient each time) and, with model_memory, each value kept
+    models of its own. Now the commands and records are those of the directions' signs:
+    one reversal, at the sign change."""
+    def run(directions):
+        controller = AdaptiveController(_settings(model_memory=True),
+                                        ScriptedIdentifier(MODE_A, MODE_B))
+        rng = np.random.default_rng(4)
+        commands, changes = [], []
+        for direction in directions:
+            reference = 0.0 if direction == 0.0 else math.copysign(1.0, direction)
+            commands.append(controller.step(0.1 * rng.normal(), reference, direction))
+            changes.append(controller.last_record.direction_change)
+        return commands, changes
+
+    given = [1.0] * 30 + [size, 1.0] * 20 + [0.0] * 10 + [-size, -1.0] * 20
+    commands, changes = run(given)
+    expected, expected_changes = run([float(np.sign(d)) for d in given])
+    assert changes == expected_changes and sum(changes) == 1 and changes[80]
+    assert commands == expected
+
+
 def test_detector_event_starts_a_transient_with_reference_smoothing():
     a_s = 0.6
     controller = AdaptiveController(_settings(smoothing_coefficient=a_s, transient_samples=6),
