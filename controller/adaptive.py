@@ -874,8 +874,9 @@ class AdaptiveController:
         # quiet_control_ratio: outside the window the law still acts while the output
         # vibrates (a disturbance in a dwell), without adapting the models.
         vibrating = (settings.quiet_control_ratio > 0.0 and self.excitation is not None
-                     and self.excitation.power
-                     > settings.quiet_control_ratio ** 2 * self.excitation.floor)
+                     and self.excitation.power  # (r * r: r ** 2 raised OverflowError at 1e155)
+                     > settings.quiet_control_ratio * settings.quiet_control_ratio
+                     * self.excitation.floor)
         if not reason and not excited and not vibrating and not settings.control_when_quiet:
             if self.fade > 0:
                 fade = self.fade / (settings.quiet_fade_samples + 1)

@@ -243,7 +243,8 @@ class ExcitationDetector:
         hold = int(window) if hold is None else int(hold)
         if hold < 1:
             raise ValueError(f"excitation hold must be >= 1 sample, got {hold!r}")
-        self.ratio_squared = float(ratio) ** 2 if ratio else math.inf
+        # (a product, not ** 2, which raises OverflowError above 1.3e154: inf, no power exceeds it)
+        self.ratio_squared = float(ratio) * float(ratio) if ratio else math.inf
         self.window = int(window)
         self.hold_samples = hold
         self.input_step = float(input_step)

@@ -470,6 +470,33 @@ def test_with_quiet_control_ratio_a_vibration_in_the_dwell_brings_the_law_back()
     assert outputs[14:] == [0.0] * 186                        # without it: never back
 
 
+@pytest.mark.parametrize("field", ["excitation_ratio", "quiet_control_ratio"])
+def test_a_ratio_too_large_to_square_is_a_rule_that_never_fires(field):
+    """The settings accept any finite ratio > 1; squared with ** 2, one above 1.3e154 raised
+    OverflowError (excitation_ratio when the controller was built, quiet_control_ratio at
+    every sample of the dead zone). Now it is a threshold no output power exceeds: the run
+    is that of a ratio of 1e100 (1e200 squared, which no power reaches either)."""
+    base = _settings(excitation_hold_samples=10, control_when_quiet=False, transient_samples=0,
+                     min_samples_after_cold_start=1,
+                     **({"quiet_control_ratio": 3.0} if field == "excitation_ratio" else {}))
+
+    def run(ratio):
+        controller = AdaptiveController(dataclasses.replace(base, **{field: ratio}),
+                                        ScriptedIdentifier(MODE_A, MODE_B))
+        rng = np.random.default_rng(3)
+        records = []
+        for k in range(200):
+            burst = 0.5 * np.sin(2 * np.pi * 17 * k / 400) if 60 <= k < 90 else 0.0
+            controller.step(0.002 * rng.normal() + burst, 1.0 if k >= 5 else 0.0, 1.0)
+            records.append(controller.last_record)
+        return [(r.command_v, r.excited, r.fallback_reason) for r in records]
+
+    huge = run(1e200)
+    assert huge == run(1e100)
+    assert [excited for _, excited, _ in huge[20:]] == [False] * 180  # (the burst included)
+    assert all(math.isfinite(command) for command, _, _ in huge)
+
+
 def test_model_memory_restores_the_model_of_each_direction():
     settings = _settings(model_memory=True, transient_samples=0)
     identifier = ScriptedIdentifier(MODE_A, MODE_B)
