@@ -23,6 +23,7 @@ Why the reference and the washout enter this way is explained in
 
 import dataclasses
 import math
+import sys
 from functools import lru_cache
 
 import numpy as np
@@ -368,8 +369,11 @@ def scaled_weight(model, settings):
     authority = float(g @ g)
     if not (math.isfinite(authority) and authority > 0.0):
         return settings.control_weight
-    return settings.control_weight * max(settings.weight_scaling_floor,
-                                         authority / settings.weight_scaling_gain)
+    weight = settings.control_weight * max(settings.weight_scaling_floor,
+                                           authority / settings.weight_scaling_gain)
+    # (a gain as small as 5e-324 overflows it: the largest R there is, a law that does
+    # next to nothing, not inf, which no law can be built with)
+    return weight if math.isfinite(weight) else sys.float_info.max
 
 
 @lru_cache(maxsize=8)

@@ -45,6 +45,26 @@ def test_the_floor_bounds_the_factor_and_a_model_without_authority_keeps_r():
     assert scaled_weight(arx_to_state_space(np.zeros(2), np.zeros(2)), floored) == TUNED.control_weight
 
 
+def test_a_scaled_weight_that_overflows_is_the_largest_r_and_the_controller_runs():
+    """A gain of 5e-324 (finite and positive, so accepted) makes g^T g / gain inf: R = inf
+    made the law's build raise ValueError at the first step of the reference, ending the
+    run. R is the largest float instead, and the run is that of R = 1.8e308 set directly."""
+    import sys
+
+    settings = dataclasses.replace(TUNED, weight_scaling_gain=5e-324, min_samples_after_cold_start=10)
+    assert scaled_weight(arx_to_state_space(MODE_A, MODE_B), settings) == sys.float_info.max
+    scaled = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    fixed = AdaptiveController(dataclasses.replace(settings, weight_scaling_gain=0.0,
+                                                   control_weight=sys.float_info.max),
+                               ScriptedIdentifier(MODE_A, MODE_B))
+    rng = np.random.default_rng(3)
+    reference, direction = _program(180)
+    for r, d in zip(reference, direction):
+        y = 0.05 * rng.normal()
+        assert scaled.step(y, r, d) == fixed.step(y, r, d)
+    assert scaled.last_record.control_weight == sys.float_info.max
+
+
 def test_the_core_rebuilds_its_law_when_r_changes_and_the_model_does_not():
     model = arx_to_state_space(A3, B3, TUNED.sample_time_s)
     core, fresh = PredictiveCore(TUNED, 3), PredictiveCore(TUNED, 3)
