@@ -14,6 +14,7 @@ change single fields.
 import dataclasses
 import math
 import numbers
+import sys
 
 __all__ = [
     "ControllerSettings",
@@ -407,6 +408,13 @@ use_covariance_reset, use_fallback : bool
         if not (math.isfinite(self.reference_ramp_s) and self.reference_ramp_s >= 0.0):
             raise ValueError("controller setting 'reference_ramp_s' must be >= 0 (0: off), "
                              f"got {self.reference_ramp_s!r}")
+        for name in ("reference_ramp_s", "speed_guard_s", "speed_guard_stop_s"):
+            # counted in samples (an int): a duration whose count overflows is none
+            if not math.isfinite(getattr(self, name) / self.sample_time_s):
+                raise ValueError(f"controller setting '{name}' must be at most "
+                                 f"{sys.float_info.max * self.sample_time_s:.3g} s (a finite number "
+                                 f"of samples at {self.sample_rate_hz!r} Hz), got "
+                                 f"{getattr(self, name)!r}")
         if not (math.isfinite(self.travel_weight) and self.travel_weight >= 0.0):
             raise ValueError("controller setting 'travel_weight' must be >= 0 (0: off), "
                              f"got {self.travel_weight!r}")

@@ -114,3 +114,18 @@ def test_max_order_1_the_documented_least_runs_a_closed_loop(name):
         reasons.add(controller.last_record.fallback_reason)
         plant.step(command)
     assert "" in reasons  # it controls, not only falls back
+
+
+@pytest.mark.parametrize("name", ["reference_ramp_s", "speed_guard_s", "speed_guard_stop_s"])
+def test_a_duration_of_more_samples_than_a_float_holds_names_the_field(name):
+    # 1e306 s is finite and >= 0, but at 400 Hz its samples overflow: the controller's
+    # construction raised OverflowError (cannot convert float infinity to integer).
+    from cmmvib.controller.adaptive import AdaptiveController
+
+    changes = {name: 1e306}
+    if name == "speed_guard_stop_s":
+        changes["speed_guard_s"] = 0.03  # (used only with the guard on)
+    with pytest.raises(ValueError, match=rf"controller setting '{name}' must be at most 4.49e\+305 s"):
+        AdaptiveController(dataclasses.replace(PAPER, **changes))
+    changes[name] = 4e305  # below that: accepted, and the controller builds
+    AdaptiveController(dataclasses.replace(PAPER, **changes))
