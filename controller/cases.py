@@ -26,7 +26,7 @@ import dataclasses
 import math
 
 from cmmvib.controller.adaptive import AdaptiveController, FixedModelController
-from cmmvib.controller.settings import ControllerSettings, preset
+from cmmvib.controller.settings import ControllerSettings, _is_finite, preset
 from cmmvib.controller.shaping import ShaperFilter, zv_shaper, zvd_shaper
 from cmmvib.controller.slave import AdaptiveSlave, FixedModelSlave, ShaperSlave
 from cmmvib.cosim.cases import register_case
@@ -78,7 +78,7 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
             raise TypeError(f"controller parameter '{key}' must be true or false, got {value!r}")
         if expected in (int, float) and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise TypeError(f"controller parameter '{key}' must be a number, got {value!r}")
-        if expected in (int, float) and not math.isfinite(value):
+        if expected in (int, float) and not _is_finite(value):  # (10**400: not a float)
             raise ValueError(f"controller parameter '{key}' must be a finite number, got {value!r}")
         if expected is int and value != int(value):
             raise TypeError(f"controller parameter '{key}' must be an integer, got {value!r}")

@@ -335,7 +335,7 @@ use_covariance_reset, use_fallback : bool
                 ok, expected = isinstance(value, numbers.Integral) and not isinstance(value, bool), "an integer"
             elif field.type is float:
                 ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
-                      and math.isfinite(value))
+                      and _is_finite(value))
                 expected = "a finite number"
             else:
                 ok, expected = isinstance(value, field.type), f"a {field.type.__name__}"
@@ -492,6 +492,15 @@ use_covariance_reset, use_fallback : bool
             reset_identifier_on_change=False, excitation_ratio=0.0, excitation_hold_samples=0,
             model_memory=False,
             prediction_error_ratio=0.0, speed_guard_s=0.0)
+
+
+def _is_finite(value):
+    """math.isfinite, False for an integer too large for a float (math.isfinite raises
+    OverflowError for 10**400, e.g. a YAML literal of 400 digits)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 #: The parameters of the paper's experiment (section 3.3).

@@ -26,6 +26,20 @@ def test_a_number_field_takes_finite_numbers_only(name, value):
         dataclasses.replace(PAPER, **{name: value})
 
 
+@pytest.mark.parametrize("name", _fields(float))
+def test_an_integer_too_large_for_a_float_is_not_a_finite_number(name):
+    # 10**400 (a YAML literal of 400 digits) made math.isfinite raise OverflowError, a
+    # traceback naming no field, here and from a scenario (cmmvib run)
+    from cmmvib.controller.cases import settings_from_parameters
+    from cmmvib.cosim.cases import CaseContext
+
+    with pytest.raises(ValueError, match=rf"controller setting '{name}' must be a finite number, got"):
+        dataclasses.replace(PAPER, **{name: 10**400})
+    if name not in ("sample_rate_hz", "dac_limit_v", "measurement_limit_v"):  # (the run's)
+        with pytest.raises(ValueError, match=rf"controller parameter '{name}' must be a finite number"):
+            settings_from_parameters({name: 10**400}, CaseContext())
+
+
 @pytest.mark.parametrize("name", _fields(bool))
 @pytest.mark.parametrize("value", ["false", 0, 1.0, None])
 def test_a_switch_takes_true_or_false_only(name, value):
