@@ -91,6 +91,10 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
     return dataclasses.replace(base, **changes)
 
 
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _build_adaptive(name, parameters, context):
     settings = settings_from_parameters(parameters, context)
     return AdaptiveSlave(name, context, AdaptiveController(settings))
@@ -107,8 +111,18 @@ def _build_fixed_model(name, parameters, context):
         raise ValueError(f"case type 'fixed_model' needs the model: missing {', '.join(missing)} "
                          "(lists of ARX coefficients a_1..a_n and b_1..b_n)")
     settings = settings_from_parameters(parameters, context, allowed_extra=("a", "b", "noise_mean_v"))
+    for key in ("a", "b"):
+        value = parameters[key]
+        if not (isinstance(value, (list, tuple)) and all(_is_number(x) for x in value)):
+            raise ValueError(f"case type 'fixed_model': '{key}' must be a list of numbers (ARX "
+                             f"coefficients {key}_1..{key}_n), got {value!r}")
+    noise_mean = parameters.get("noise_mean_v", 0.0)
+    # (nan was taken: every state estimate then nan, every sample command_not_finite)
+    if not (_is_number(noise_mean) and _is_finite(noise_mean)):
+        raise ValueError("case type 'fixed_model': 'noise_mean_v' must be a finite number [V], "
+                         f"got {noise_mean!r}")
     controller = FixedModelController(parameters["a"], parameters["b"], settings,
-                                      noise_mean_v=float(parameters.get("noise_mean_v", 0.0)))
+                                      noise_mean_v=float(noise_mean))
     return FixedModelSlave(name, context, controller)
 
 

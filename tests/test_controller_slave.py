@@ -178,6 +178,11 @@ def test_fixed_model_slave_runs_and_stays_finite():
     ("adaptive", {"use_cusum": 1}, "must be true or false"),
     ("adaptive", {"prediction_horizon": 4.5}, "must be an integer"),
     ("fixed_model", {"a": [0.5]}, "missing b"),
+    ("fixed_model", {"a": [0.5], "b": [0.1], "noise_mean_v": float("nan")},
+     "'noise_mean_v' must be a finite number"),  # (was taken: every sample a fallback)
+    ("fixed_model", {"a": [0.5], "b": [0.1], "noise_mean_v": "0.1"}, "'noise_mean_v' must be a"),
+    ("fixed_model", {"a": ["x"], "b": [0.1]}, "'a' must be a list of numbers"),
+    ("fixed_model", {"a": [0.5], "b": 0.1}, "'b' must be a list of numbers"),
     ("zv", {"frequency_hz": 17.0}, "missing: damping_ratio"),
     ("zvd", {"frequency_hz": 17.0, "damping_ratio": 0.01, "order": 2}, "unknown: order"),
 ])
