@@ -967,13 +967,16 @@ class FixedModelController:
     Raises
     ------
     ValueError
-        If the model is not finite or has inconsistent lengths.
+        If the model or `noise_mean_v` is not finite or the lengths are inconsistent.
     """
 
     def __init__(self, a, b, settings=PAPER, noise_mean_v=0.0):
         self.settings = settings
         self.model = arx_to_state_space(a, b, settings.sample_time_s)
         self.noise_mean_v = float(noise_mean_v)
+        if not math.isfinite(self.noise_mean_v):  # (nan: every state estimate nan)
+            raise ValueError(f"FixedModelController: noise_mean_v must be a finite number [V], "
+                             f"got {noise_mean_v!r}")
         self.core = PredictiveCore(settings, self.model.order)
         self.sample = 0
         self.last_record = None

@@ -921,6 +921,13 @@ def test_the_kalman_filter_sees_the_output_less_the_noise_mean(use_noise_mean):
     assert np.ptp([r.command_v for r in records[10:]]) > 1e-3  # the law did act
 
 
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_the_fixed_model_controller_refuses_a_noise_mean_that_is_not_finite(bad):
+    # taken, it made every state estimate nan and every sample command_not_finite
+    with pytest.raises(ValueError, match="noise_mean_v must be a finite number"):
+        FixedModelController(MODE_A, MODE_B, PAPER, noise_mean_v=bad)
+
+
 def test_the_fixed_model_controller_removes_its_noise_mean():
     """FixedModelController(noise_mean_v=m) gives the filter y - m: its first state is the
     analytic ``P_s / (P_s + r) (y - m)``, and on an output offset by m it sends what the
