@@ -23,6 +23,7 @@ Why the reference and the washout enter this way is explained in
 
 import dataclasses
 import math
+import sys
 from functools import lru_cache
 
 import numpy as np
@@ -209,7 +210,9 @@ class ReferenceRamp:
         if reference != self.target:
             self.target = reference
             self.rate = abs(reference - self.value) / self.samples
-            self.remaining = self.samples if self.rate > 0.0 else 0
+            # (a step whose size overflows, e.g. 1e308 to -1e308, is not ramped: its
+            # values would be inf and NaN, and so would the command)
+            self.remaining = self.samples if 0.0 < self.rate < math.inf else 0
         if self.remaining == 0:
             self.value = self.target
             return self.value, None
@@ -366,8 +369,11 @@ def scaled_weight(model, settings):
     authority = float(g @ g)
     if not (math.isfinite(authority) and authority > 0.0):
         return settings.control_weight
-    return settings.control_weight * max(settings.weight_scaling_floor,
-                                         authority / settings.weight_scaling_gain)
+    weight = settings.control_weight * max(settings.weight_scaling_floor,
+                                           authority / settings.weight_scaling_gain)
+    # (a gain as small as 5e-324 overflows it: the largest R there is, a law that does
+    # next to nothing, not inf, which no law can be built with)
+    return weight if math.isfinite(weight) else sys.float_info.max
 
 
 @lru_cache(maxsize=8)
@@ -674,7 +680,10 @@ class AdaptiveController:
             return None
         if arm_extension is None or not math.isfinite(arm_extension):
             return self.position
-        return math.floor(float(arm_extension) / step + 0.5)  # half up, not to even
+        scaled = float(arm_extension) / step + 0.5
+        if not math.isfinite(scaled):  # (an extension of 1e308: no bin, as not known)
+            return self.position
+        return math.floor(scaled)  # half up, not to even
 
     def _schedule_models(self, direction, carriage, position=None):
         """Model memory: save and restore the identifier's models per direction.
@@ -737,10 +746,11 @@ class AdaptiveController:
         reference_command : float
             Velocity reference of the motion program at this sample [V].
         direction : float
-            Direction of travel from the motion program (+1, -1; 0 when idle).
+            Direction of travel from the motion program (+1, -1; 0 when idle). Its sign
+            is what counts (nan or inf: idle).
         arm_extension : float, optional
             The arm's extension from the motion program (0..1), for
-            ``position_memory_step``; None or nan: not known.
+            ``position_memory_step``; None, nan or one too large for a bin: not known.
 
         Returns
         -------
@@ -749,7 +759,9 @@ class AdaptiveController:
         """
         settings = self.settings
         reference = float(reference_command) if math.isfinite(reference_command) else 0.0
-        direction = float(direction) if math.isfinite(direction) else 0.0
+        # Its sign (+1, -1; 0 idle): a 2 after a 1 is no reversal, nor its own models.
+        direction = (math.copysign(1.0, direction) if math.isfinite(direction) and direction
+                     else 0.0)
         direction_change = (direction != 0.0 and self.previous_direction != 0.0
                             and direction != self.previous_direction)
         if direction != 0.0:
@@ -799,6 +811,8 @@ class AdaptiveController:
         if smoothing:
             self.smoothed_reference += settings.smoothing_coefficient * (
                 reference - self.smoothed_reference)
+            if not math.isfinite(self.smoothed_reference):  # a step whose size overflows
+                self.smoothed_reference = reference  # (inf, then NaN for good)
             future = None
         else:
             self.smoothed_reference = reference
@@ -864,8 +878,9 @@ class AdaptiveController:
         # quiet_control_ratio: outside the window the law still acts while the output
         # vibrates (a disturbance in a dwell), without adapting the models.
         vibrating = (settings.quiet_control_ratio > 0.0 and self.excitation is not None
-                     and self.excitation.power
-                     > settings.quiet_control_ratio ** 2 * self.excitation.floor)
+                     and self.excitation.power  # (r * r: r ** 2 raised OverflowError at 1e155)
+                     > settings.quiet_control_ratio * settings.quiet_control_ratio
+                     * self.excitation.floor)
         if not reason and not excited and not vibrating and not settings.control_when_quiet:
             if self.fade > 0:
                 fade = self.fade / (settings.quiet_fade_samples + 1)
@@ -952,13 +967,16 @@ class FixedModelController:
     Raises
     ------
     ValueError
-        If the model is not finite or has inconsistent lengths.
+        If the model or `noise_mean_v` is not finite or the lengths are inconsistent.
     """
 
     def __init__(self, a, b, settings=PAPER, noise_mean_v=0.0):
         self.settings = settings
         self.model = arx_to_state_space(a, b, settings.sample_time_s)
         self.noise_mean_v = float(noise_mean_v)
+        if not math.isfinite(self.noise_mean_v):  # (nan: every state estimate nan)
+            raise ValueError(f"FixedModelController: noise_mean_v must be a finite number [V], "
+                             f"got {noise_mean_v!r}")
         self.core = PredictiveCore(settings, self.model.order)
         self.sample = 0
         self.last_record = None

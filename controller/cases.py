@@ -26,7 +26,7 @@ import dataclasses
 import math
 
 from cmmvib.controller.adaptive import AdaptiveController, FixedModelController
-from cmmvib.controller.settings import ControllerSettings, preset
+from cmmvib.controller.settings import ControllerSettings, _is_finite, preset
 from cmmvib.controller.shaping import ShaperFilter, zv_shaper, zvd_shaper
 from cmmvib.controller.slave import AdaptiveSlave, FixedModelSlave, ShaperSlave
 from cmmvib.cosim.cases import register_case
@@ -78,7 +78,7 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
             raise TypeError(f"controller parameter '{key}' must be true or false, got {value!r}")
         if expected in (int, float) and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise TypeError(f"controller parameter '{key}' must be a number, got {value!r}")
-        if expected in (int, float) and not math.isfinite(value):
+        if expected in (int, float) and not _is_finite(value):  # (10**400: not a float)
             raise ValueError(f"controller parameter '{key}' must be a finite number, got {value!r}")
         if expected is int and value != int(value):
             raise TypeError(f"controller parameter '{key}' must be an integer, got {value!r}")
@@ -89,6 +89,10 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
     changes["dac_limit_v"] = float(context.dac_range_v)
     changes["measurement_limit_v"] = float(context.adc_range_v)
     return dataclasses.replace(base, **changes)
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _build_adaptive(name, parameters, context):
@@ -107,8 +111,18 @@ def _build_fixed_model(name, parameters, context):
         raise ValueError(f"case type 'fixed_model' needs the model: missing {', '.join(missing)} "
                          "(lists of ARX coefficients a_1..a_n and b_1..b_n)")
     settings = settings_from_parameters(parameters, context, allowed_extra=("a", "b", "noise_mean_v"))
+    for key in ("a", "b"):
+        value = parameters[key]
+        if not (isinstance(value, (list, tuple)) and all(_is_number(x) for x in value)):
+            raise ValueError(f"case type 'fixed_model': '{key}' must be a list of numbers (ARX "
+                             f"coefficients {key}_1..{key}_n), got {value!r}")
+    noise_mean = parameters.get("noise_mean_v", 0.0)
+    # (nan was taken: every state estimate then nan, every sample command_not_finite)
+    if not (_is_number(noise_mean) and _is_finite(noise_mean)):
+        raise ValueError("case type 'fixed_model': 'noise_mean_v' must be a finite number [V], "
+                         f"got {noise_mean!r}")
     controller = FixedModelController(parameters["a"], parameters["b"], settings,
-                                      noise_mean_v=float(parameters.get("noise_mean_v", 0.0)))
+                                      noise_mean_v=float(noise_mean))
     return FixedModelSlave(name, context, controller)
 
 

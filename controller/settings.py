@@ -14,6 +14,7 @@ change single fields.
 import dataclasses
 import math
 import numbers
+import sys
 
 __all__ = [
     "ControllerSettings",
@@ -334,7 +335,7 @@ use_covariance_reset, use_fallback : bool
                 ok, expected = isinstance(value, numbers.Integral) and not isinstance(value, bool), "an integer"
             elif field.type is float:
                 ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
-                      and math.isfinite(value))
+                      and _is_finite(value))
                 expected = "a finite number"
             else:
                 ok, expected = isinstance(value, field.type), f"a {field.type.__name__}"
@@ -407,6 +408,13 @@ use_covariance_reset, use_fallback : bool
         if not (math.isfinite(self.reference_ramp_s) and self.reference_ramp_s >= 0.0):
             raise ValueError("controller setting 'reference_ramp_s' must be >= 0 (0: off), "
                              f"got {self.reference_ramp_s!r}")
+        for name in ("reference_ramp_s", "speed_guard_s", "speed_guard_stop_s"):
+            # counted in samples (an int): a duration whose count overflows is none
+            if not math.isfinite(getattr(self, name) / self.sample_time_s):
+                raise ValueError(f"controller setting '{name}' must be at most "
+                                 f"{sys.float_info.max * self.sample_time_s:.3g} s (a finite number "
+                                 f"of samples at {self.sample_rate_hz!r} Hz), got "
+                                 f"{getattr(self, name)!r}")
         if not (math.isfinite(self.travel_weight) and self.travel_weight >= 0.0):
             raise ValueError("controller setting 'travel_weight' must be >= 0 (0: off), "
                              f"got {self.travel_weight!r}")
@@ -484,6 +492,15 @@ use_covariance_reset, use_fallback : bool
             reset_identifier_on_change=False, excitation_ratio=0.0, excitation_hold_samples=0,
             model_memory=False,
             prediction_error_ratio=0.0, speed_guard_s=0.0)
+
+
+def _is_finite(value):
+    """math.isfinite, False for an integer too large for a float (math.isfinite raises
+    OverflowError for 10**400, e.g. a YAML literal of 400 digits)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 #: The parameters of the paper's experiment (section 3.3).

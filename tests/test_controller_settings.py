@@ -26,6 +26,20 @@ def test_a_number_field_takes_finite_numbers_only(name, value):
         dataclasses.replace(PAPER, **{name: value})
 
 
+@pytest.mark.parametrize("name", _fields(float))
+def test_an_integer_too_large_for_a_float_is_not_a_finite_number(name):
+    # 10**400 (a YAML literal of 400 digits) made math.isfinite raise OverflowError, a
+    # traceback naming no field, here and from a scenario (cmmvib run)
+    from cmmvib.controller.cases import settings_from_parameters
+    from cmmvib.cosim.cases import CaseContext
+
+    with pytest.raises(ValueError, match=rf"controller setting '{name}' must be a finite number, got"):
+        dataclasses.replace(PAPER, **{name: 10**400})
+    if name not in ("sample_rate_hz", "dac_limit_v", "measurement_limit_v"):  # (the run's)
+        with pytest.raises(ValueError, match=rf"controller parameter '{name}' must be a finite number"):
+            settings_from_parameters({name: 10**400}, CaseContext())
+
+
 @pytest.mark.parametrize("name", _fields(bool))
 @pytest.mark.parametrize("value", ["false", 0, 1.0, None])
 def test_a_switch_takes_true_or_false_only(name, value):
@@ -91,3 +105,41 @@ def test_the_tuned_preset_with_a_lower_max_order_uses_its_highest_order():
     identifier = make_identifier(settings)
     step = identifier.update(0.0, 0.01)
     assert settings.control_order_floor == 16 and step.order == 8
+
+
+@pytest.mark.parametrize("name", ["paper", "tuned"])
+def test_max_order_1_the_documented_least_runs_a_closed_loop(name):
+    # max_order >= 1 is what the settings accept; at 1 the order test has no lower order
+    # to try, and its result (an unset statistic) ended the run at the third sample.
+    import math
+
+    from cmmvib.controller.adaptive import AdaptiveController
+    from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+
+    settings = dataclasses.replace(PRESETS[name], max_order=1, initial_order=1)
+    controller = AdaptiveController(settings)
+    plant = ModePlant(ModePlantParameters(noise_v=0.005), seed=1)
+    reasons = set()
+    for k in range(800):
+        command = controller.step(plant.measure(), 2.0 if k % 400 < 200 else 0.0,
+                                  1.0 if k % 400 < 200 else 0.0)
+        assert math.isfinite(command) and abs(command) <= settings.dac_limit_v
+        assert controller.last_record.order == 1
+        reasons.add(controller.last_record.fallback_reason)
+        plant.step(command)
+    assert "" in reasons  # it controls, not only falls back
+
+
+@pytest.mark.parametrize("name", ["reference_ramp_s", "speed_guard_s", "speed_guard_stop_s"])
+def test_a_duration_of_more_samples_than_a_float_holds_names_the_field(name):
+    # 1e306 s is finite and >= 0, but at 400 Hz its samples overflow: the controller's
+    # construction raised OverflowError (cannot convert float infinity to integer).
+    from cmmvib.controller.adaptive import AdaptiveController
+
+    changes = {name: 1e306}
+    if name == "speed_guard_stop_s":
+        changes["speed_guard_s"] = 0.03  # (used only with the guard on)
+    with pytest.raises(ValueError, match=rf"controller setting '{name}' must be at most 4.49e\+305 s"):
+        AdaptiveController(dataclasses.replace(PAPER, **changes))
+    changes[name] = 4e305  # below that: accepted, and the controller builds
+    AdaptiveController(dataclasses.replace(PAPER, **changes))

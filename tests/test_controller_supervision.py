@@ -191,6 +191,31 @@ def test_direction_change_resets_the_kalman_covariance(use_direction_change):
     assert records[5].fallback_reason == ""
 
 
+@pytest.mark.parametrize("size", [2.0, 0.5, 1e300])
+def test_a_direction_counts_by_its_sign(size):
+    """The direction is documented +1, -1 (0 idle), and a reversal is +1 <-> -1. Given as
+    `size` and 1 in turn (the same direction), every change was taken as a reversal
+    (a covariance reset and a transient each time) and, with model_memory, each value kept
+    models of its own. Now the commands and records are those of the directions' signs:
+    one reversal, at the sign change."""
+    def run(directions):
+        controller = AdaptiveController(_settings(model_memory=True),
+                                        ScriptedIdentifier(MODE_A, MODE_B))
+        rng = np.random.default_rng(4)
+        commands, changes = [], []
+        for direction in directions:
+            reference = 0.0 if direction == 0.0 else math.copysign(1.0, direction)
+            commands.append(controller.step(0.1 * rng.normal(), reference, direction))
+            changes.append(controller.last_record.direction_change)
+        return commands, changes
+
+    given = [1.0] * 30 + [size, 1.0] * 20 + [0.0] * 10 + [-size, -1.0] * 20
+    commands, changes = run(given)
+    expected, expected_changes = run([float(np.sign(d)) for d in given])
+    assert changes == expected_changes and sum(changes) == 1 and changes[80]
+    assert commands == expected
+
+
 def test_detector_event_starts_a_transient_with_reference_smoothing():
     a_s = 0.6
     controller = AdaptiveController(_settings(smoothing_coefficient=a_s, transient_samples=6),
@@ -445,6 +470,33 @@ def test_with_quiet_control_ratio_a_vibration_in_the_dwell_brings_the_law_back()
     assert outputs[14:] == [0.0] * 186                        # without it: never back
 
 
+@pytest.mark.parametrize("field", ["excitation_ratio", "quiet_control_ratio"])
+def test_a_ratio_too_large_to_square_is_a_rule_that_never_fires(field):
+    """The settings accept any finite ratio > 1; squared with ** 2, one above 1.3e154 raised
+    OverflowError (excitation_ratio when the controller was built, quiet_control_ratio at
+    every sample of the dead zone). Now it is a threshold no output power exceeds: the run
+    is that of a ratio of 1e100 (1e200 squared, which no power reaches either)."""
+    base = _settings(excitation_hold_samples=10, control_when_quiet=False, transient_samples=0,
+                     min_samples_after_cold_start=1,
+                     **({"quiet_control_ratio": 3.0} if field == "excitation_ratio" else {}))
+
+    def run(ratio):
+        controller = AdaptiveController(dataclasses.replace(base, **{field: ratio}),
+                                        ScriptedIdentifier(MODE_A, MODE_B))
+        rng = np.random.default_rng(3)
+        records = []
+        for k in range(200):
+            burst = 0.5 * np.sin(2 * np.pi * 17 * k / 400) if 60 <= k < 90 else 0.0
+            controller.step(0.002 * rng.normal() + burst, 1.0 if k >= 5 else 0.0, 1.0)
+            records.append(controller.last_record)
+        return [(r.command_v, r.excited, r.fallback_reason) for r in records]
+
+    huge = run(1e200)
+    assert huge == run(1e100)
+    assert [excited for _, excited, _ in huge[20:]] == [False] * 180  # (the burst included)
+    assert all(math.isfinite(command) for command, _, _ in huge)
+
+
 def test_model_memory_restores_the_model_of_each_direction():
     settings = _settings(model_memory=True, transient_samples=0)
     identifier = ScriptedIdentifier(MODE_A, MODE_B)
@@ -504,6 +556,27 @@ def test_position_memory_keeps_the_models_of_each_arm_position():
     # An unknown extension (nan, None) keeps the bin in use.
     records = _run(controller, 1, 1.0, 1.0, arm_extension=float("nan"))
     assert records[-1].model_position == 0.0 and not records[-1].models_restored
+
+
+@pytest.mark.parametrize("extension, step", [(1e308, 0.1), (-1e308, 0.1), (1.0, 5e-324)])
+def test_an_arm_extension_whose_bin_overflows_is_not_known(extension, step):
+    """An extension over the bin width that overflows (1e308 / 0.1, or 1 over the least
+    positive step) has no bin: math.floor(inf) raised OverflowError and ended the run (the
+    slave passes the motion program's input as it comes). It is taken as not known, as
+    nan is: the bin in use stays, and the command is the one an unknown extension gives."""
+    settings = _settings(model_memory=True, transient_samples=0, position_memory_step=step)
+
+    def run(extensions):
+        controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+        commands = []
+        for k, value in enumerate(extensions):
+            commands.append(controller.step(0.01 * np.sin(k), 1.0, 1.0, value))
+            assert math.isfinite(commands[-1])
+        return commands, controller.last_record.model_position
+
+    commands, position = run([0.0] * 20 + [extension] * 20)
+    assert position == 0.0
+    assert commands == run([0.0] * 20 + [math.nan] * 20)[0]
 
 
 def test_position_memory_with_the_rest_scheduling_of_the_tuned_preset():
@@ -848,6 +921,13 @@ def test_the_kalman_filter_sees_the_output_less_the_noise_mean(use_noise_mean):
     assert np.ptp([r.command_v for r in records[10:]]) > 1e-3  # the law did act
 
 
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_the_fixed_model_controller_refuses_a_noise_mean_that_is_not_finite(bad):
+    # taken, it made every state estimate nan and every sample command_not_finite
+    with pytest.raises(ValueError, match="noise_mean_v must be a finite number"):
+        FixedModelController(MODE_A, MODE_B, PAPER, noise_mean_v=bad)
+
+
 def test_the_fixed_model_controller_removes_its_noise_mean():
     """FixedModelController(noise_mean_v=m) gives the filter y - m: its first state is the
     analytic ``P_s / (P_s + r) (y - m)``, and on an output offset by m it sends what the
@@ -1062,3 +1142,26 @@ def test_the_prediction_supervision_recovers_from_a_prediction_that_is_not_finit
     assert "prediction_unreliable" not in reasons[106:300]
     assert "prediction_unreliable" in reasons[300:300 + window]
     assert all(math.isfinite(r.command_v) for r in records)
+
+
+@pytest.mark.parametrize("changes", [{"reference_smoothing": "always"}, {"reference_ramp_s": 0.05}],
+                         ids=["smoothing", "ramp"])
+def test_a_reference_step_whose_size_overflows_gives_finite_commands(changes):
+    """References of +-1e308 V (finite, so not replaced by 0) alternating: their difference
+    overflows. Eq. 15's u_s += a_s (r - u_s) became -inf and then NaN for good (NaN +
+    anything), the ramp's slope inf and its values inf and NaN, and the command NaN. Now
+    such a step is taken at once: every command is finite and within the D/A range, and
+    once the reference is 1 V again u_s goes to it."""
+    settings = _settings(transient_samples=0, **changes)
+    controller = AdaptiveController(settings, ScriptedIdentifier(MODE_A, MODE_B))
+    rng = np.random.default_rng(2)
+    commands = []
+    with np.errstate(all="ignore"):
+        for k in range(500):  # (from 1e308, eq. 15's a_s = 0.95 takes 240 samples to 1 V)
+            reference = (1e308 if (k // 30) % 2 else -1e308) if 40 <= k < 160 else 1.0
+            commands.append(controller.step(0.01 * rng.normal(), reference, 1.0))
+            assert math.isfinite(controller.last_record.smoothed_reference_v)
+    commands = np.array(commands)
+    assert np.all(np.isfinite(commands)) and np.max(np.abs(commands)) <= settings.dac_limit_v
+    assert np.max(np.abs(commands[40:160])) == settings.dac_limit_v  # the reference, clipped
+    assert controller.last_record.smoothed_reference_v == pytest.approx(1.0, abs=1e-9)
