@@ -63,6 +63,7 @@ FALLBACK_REASONS = {
     "quiet": "the output is inside the excitation dead zone (control_when_quiet off)",
     "prediction_unreliable": "the one-step prediction error is large against the output",
     "measurement_out_of_range": "the measured sample was beyond +-measurement_limit_v (no A/D gives it)",
+    "measurement_stuck": "the measurement repeated exactly over stuck_samples samples (a stuck sensor)",
 }
 
 
@@ -222,6 +223,38 @@ class ReferenceRamp:
         future = self.value + slope * np.arange(horizon)
         future[self.remaining:] = self.target
         return self.value, future
+
+
+class StuckMeasurement:
+    """A stuck sensor: the same measured value over `samples` samples in a row.
+
+    A working accelerometer's noise moves the A/D by a code or more from sample to
+    sample; one whose cable or amplifier failed, or that sits at the A/D's rail, gives
+    one value for good. The identifier then fits the constant and the law's prediction
+    agrees with it, so no other rule sees that the loop is blind, and the law goes on
+    correcting a vibration it cannot measure (on the mode plant, a measurement stuck at
+    9.995 V from 5 s on gave corrections of up to 8.5 V and 2-4 times the arm's
+    uncontrolled vibration). A noise-free simulation at rest repeats its value too; its
+    commands are 0 there, and the first sample that moves ends the fallback.
+
+    Parameters
+    ----------
+    samples : int
+        0 switches the rule off (:meth:`update` returns False).
+    """
+
+    def __init__(self, samples):
+        self.samples = int(samples)
+        self.last = math.nan
+        self.repeats = 0  # samples in a row equal to the one before
+
+    def update(self, y):
+        """Take sample `y`; True while the last `samples` samples are one value."""
+        if not self.samples:
+            return False
+        self.repeats = self.repeats + 1 if y == self.last else 0  # (nan: never equal)
+        self.last = y
+        return self.repeats >= self.samples - 1
 
 
 class CarriageDirection:
@@ -647,6 +680,7 @@ class AdaptiveController:
         self.position_memories = {None: self.saved_models}
         self.rest_switches = 0
         self.moving = False
+        self.stuck = StuckMeasurement(settings.stuck_samples)
         self.carriage = CarriageDirection(settings.rest_direction_lag_s,
                                           settings.rest_direction_threshold_v,
                                           settings.sample_time_s)
@@ -773,6 +807,7 @@ class AdaptiveController:
         y = float(y_sample)
         reason = _bad_sample(y, settings)
         usable = not reason
+        stuck = self.stuck.update(y)
         identification = None
         excited = True
         if usable:
@@ -786,6 +821,8 @@ class AdaptiveController:
             if not math.isfinite(sum(identification.a.tolist()) + sum(identification.b.tolist())):
                 reason = "model_not_finite"
                 identification = None
+        if stuck and not reason:  # (the samples still go to the identifier, as the others)
+            reason = "measurement_stuck"
 
         model_changed = True
         events = identification.events if identification is not None else ()
@@ -981,6 +1018,7 @@ class FixedModelController:
         self.sample = 0
         self.last_record = None
         self._unstable_reason = None  # decided at the first sample
+        self.stuck = StuckMeasurement(settings.stuck_samples)
 
     def step(self, y_sample, reference_command, direction=0.0, arm_extension=None):
         """One sample; see :meth:`AdaptiveController.step` (direction and arm_extension
@@ -988,6 +1026,7 @@ class FixedModelController:
         reference = float(reference_command) if math.isfinite(reference_command) else 0.0
         y = float(y_sample)
         reason = _bad_sample(y, self.settings)
+        stuck = self.stuck.update(y)
         v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         estimate = self.core.kalman.state
         if not reason:
@@ -999,6 +1038,8 @@ class FixedModelController:
                 self._unstable_reason = reason
             elif self._unstable_reason:
                 reason = self._unstable_reason
+            if stuck and not reason:
+                reason = "measurement_stuck"
         if reason:
             v = 0.0
         predicted = predict(v) if predict is not None else np.zeros(0)

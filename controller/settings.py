@@ -249,6 +249,11 @@ class ControllerSettings:
         not used, like a NaN (fallback ``measurement_out_of_range``; *not in the paper*).
     max_correction_v : float
         Limit of the control correction itself [V] (*not in the paper*).
+    stuck_samples : int
+        A measurement that repeats exactly over this many samples in a row is a stuck
+        sensor (or one at the A/D's rail): no new control (fallback
+        ``measurement_stuck``) until it moves (*not in the paper*; both presets 40,
+        0.1 s at 400 Hz; 0: off; the rest of the supervision goes on as before).
     use_order_rule, use_noise_mean, use_identifiability, use_variance_test, \
 use_cusum, use_direction_change, use_transient_supervision, \
 use_covariance_reset, use_fallback : bool
@@ -314,6 +319,7 @@ use_covariance_reset, use_fallback : bool
     dac_limit_v: float = 10.0
     measurement_limit_v: float = 10.0
     max_correction_v: float = 5.0
+    stuck_samples: int = 40
     use_order_rule: bool = True
     use_noise_mean: bool = True
     use_identifiability: bool = True
@@ -435,6 +441,10 @@ use_covariance_reset, use_fallback : bool
                 and (ratio == 0.0 or ratio > 1.0)):
             raise ValueError("controller setting 'quiet_control_ratio' must be 0 (off) or > 1, "
                              f"got {ratio!r}")
+        stuck = self.stuck_samples
+        if isinstance(stuck, bool) or not isinstance(stuck, numbers.Integral) or stuck < 0 or stuck == 1:
+            raise ValueError("controller setting 'stuck_samples' must be 0 (off) or an integer >= 2, "
+                             f"got {stuck!r}")
         fade = self.quiet_fade_samples
         if isinstance(fade, bool) or not isinstance(fade, numbers.Integral) or fade < 0:
             raise ValueError("controller setting 'quiet_fade_samples' must be an integer >= 0 "

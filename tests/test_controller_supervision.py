@@ -1165,3 +1165,69 @@ def test_a_reference_step_whose_size_overflows_gives_finite_commands(changes):
     assert np.all(np.isfinite(commands)) and np.max(np.abs(commands)) <= settings.dac_limit_v
     assert np.max(np.abs(commands[40:160])) == settings.dac_limit_v  # the reference, clipped
     assert controller.last_record.smoothed_reference_v == pytest.approx(1.0, abs=1e-9)
+
+
+def _to_and_fro(samples, command=2.0, move=400, dwell=240):
+    """(reference, direction) of +X and -X moves with dwells, one value per sample."""
+    k = np.arange(samples) % (2 * (move + dwell))
+    reference = np.select([k < move, k < move + dwell, k < 2 * move + dwell], [command, 0.0, -command], 0.0)
+    direction = np.where(reference > 0, 1.0, np.where(reference < 0, -1.0, 0.0))
+    return reference, direction
+
+
+@pytest.mark.parametrize("name", ["paper", "tuned"])
+@pytest.mark.parametrize("stuck_at", [9.9951171875, -10.0, 0.5])
+def test_a_stuck_sensor_stops_the_control_until_it_moves_again(name, stuck_at):
+    # (review: a measurement stuck at a constant, a failed cable or the A/D's rail, agreed
+    # with the law's prediction once the identifier had fitted it, so no rule fired and the
+    # tuned preset corrected a vibration it could not see: up to 8.5 V of correction and the
+    # arm 2-4 times as far from rest as without control)
+    from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+
+    samples, fails, returns = 6000, 2000, 4500
+    reference, direction = _to_and_fro(samples)
+
+    def run(controller):
+        plant = ModePlant(ModePlantParameters(noise_v=0.005, offset_v=0.02), seed=1)
+        true_y, records = [], []
+        for k in range(samples):
+            y = plant.measure()
+            true_y.append(y - 0.02)
+            seen = stuck_at if fails <= k < returns else y
+            plant.step(reference[k] if controller is None else controller.step(seen, reference[k], direction[k]))
+            records.append(None if controller is None else controller.last_record)
+        return np.array(true_y), records
+
+    uncontrolled, _ = run(None)
+    settings = preset(name)
+    true_y, records = run(AdaptiveController(settings))
+    detected = fails + settings.stuck_samples - 1  # the 40th sample of one value
+    reasons = [r.fallback_reason for r in records]
+    assert "measurement_stuck" not in reasons[:detected] + reasons[returns:]
+    assert all(reason == "measurement_stuck" for reason in reasons[detected:returns])
+    assert all(r.law_output_v == 0.0 for r in records[detected:returns])
+    blind = slice(detected + 400, returns)  # once the washout has returned what it held
+    assert np.sqrt(np.mean(true_y[blind] ** 2)) <= 1.05 * np.sqrt(np.mean(uncontrolled[blind] ** 2))
+
+
+def test_the_fixed_model_controller_stops_on_a_stuck_sensor_too():
+    controller = FixedModelController(MODE_A, MODE_B, PAPER)
+    reasons = []
+    for k in range(100):
+        controller.step(0.3 if k >= 10 else 0.01 * (-1) ** k, 1.0)
+        reasons.append(controller.last_record.fallback_reason)
+    first = 10 + PAPER.stuck_samples - 1
+    assert "measurement_stuck" not in reasons[:first]
+    assert set(reasons[first:]) == {"measurement_stuck"}
+    controller.step(0.31, 1.0)  # it moves: the rule lets go at once
+    assert controller.last_record.fallback_reason != "measurement_stuck"
+
+
+def test_stuck_samples_0_switches_the_rule_off_and_other_values_are_checked():
+    controller = AdaptiveController(_settings(stuck_samples=0))
+    for _ in range(200):
+        controller.step(0.25, 1.0, 1.0)
+    assert controller.last_record.fallback_reason != "measurement_stuck"
+    for bad in (1, -1, 2.5, True, "40"):
+        with pytest.raises((ValueError, TypeError), match="stuck_samples"):
+            ControllerSettings(stuck_samples=bad)
