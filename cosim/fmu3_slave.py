@@ -116,13 +116,24 @@ class Fmu3Slave(FmuSlave):
         self._log_function = fmi3LogMessageCallback(log_message)
         return log_message
 
+    def _load(self, fmu_class, model_identifier):
+        """fmpy's ``fmu_class`` on the extracted archive: a binary that is missing for this
+        platform, or lacks an FMI 3.0 function (fmpy binds them all), is an ``FmuError``
+        naming it, as for FMI 2.0 (``FmuSlave._instantiate_fmi2``)."""
+        try:
+            return fmu_class(guid=self.model_description.guid, unzipDirectory=self._unzip_dir,
+                             modelIdentifier=model_identifier, instanceName=self.name)
+        except Exception as exc:  # noqa: BLE001 - fmpy/ctypes raise Exception, OSError, AttributeError ...
+            raise FmuError(
+                f"FMU '{self.name}' ({self.path.name}): cannot load its binary for the interface the model "
+                f"description declares: {exc}", fmu=self.name, function="load") from exc
+
     def _instantiate(self):
         """Load and instantiate the FMU (co-simulation); sets ``_fmu``."""
         from fmpy.fmi3 import FMU3Slave
 
         md = self.model_description
-        self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzip_dir,
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
+        self._fmu = self._load(FMU3Slave, md.coSimulation.modelIdentifier)
         log_message = self._log_callback()
         try:
             self._fmu.instantiate(visible=False, loggingOn=False, eventModeUsed=False,

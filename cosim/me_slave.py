@@ -140,8 +140,7 @@ class ModelExchangeSlave(Fmu3Slave):
         from fmpy.fmi3 import FMU3Model
 
         md = self.model_description
-        self._fmu = FMU3Model(guid=md.guid, unzipDirectory=self._unzip_dir,
-                              modelIdentifier=md.modelExchange.modelIdentifier, instanceName=self.name)
+        self._fmu = self._load(FMU3Model, md.modelExchange.modelIdentifier)
         log_message = self._log_callback()
         try:
             self._fmu.instantiate(visible=False, loggingOn=False, logMessage=log_message)

@@ -282,6 +282,31 @@ def test_a_case_that_fails_before_its_first_point_leaves_no_earlier_log_to_pass_
     assert report.exit_code == 2 and "folder has no .mcap log" in report.output
 
 
+@pytest.mark.parametrize("interface", ["cs", "me"])
+def test_an_fmi3_fmu_without_a_binary_for_this_platform_is_an_fmu_error_not_a_traceback(tmp_path, interface):
+    # A vendor's FMI 3.0 archive with binaries for another platform only (here: none): fmpy
+    # raises a bare Exception ("Cannot find shared library"), which the FMI 3.0 slaves let
+    # through as a traceback (exit 1) where the FMI 2.0 slave says what is wrong (exit 4).
+    import zipfile
+
+    from cmmvib.fmus.build import ensure_built
+
+    no_binary = tmp_path / "nobin3.fmu"
+    with zipfile.ZipFile(ensure_built("CmmPlant", fmi_version=3, interface=interface)) as zin, \
+            zipfile.ZipFile(no_binary, "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/"):
+                zout.writestr(item, zin.read(item.filename))
+    result, out = _run(tmp_path, f"plant: {{fmu: {no_binary}}}\n")
+    assert result.exit_code == 4, result.output
+    message = result.output.strip().splitlines()[-1]
+    assert message.startswith("cmmvib: error: case 'none': FMU 'plant' (nobin3.fmu): cannot load its "
+                              "binary for the interface the model description declares: Cannot find "
+                              "shared library"), message
+    assert message.endswith("; no log of this run was written (the case failed before its first point)")
+    assert not (out / "none.mcap").exists()
+
+
 def _read_only(monkeypatch, folder):
     """``folder`` as a read-only folder is for a user who is not root: its files cannot be
     removed or created (the tests run as root, for whom chmod would not do)."""
