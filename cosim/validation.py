@@ -7,7 +7,8 @@ the first, in this order:
    and ``ModelStructure`` consistency) has nothing to say;
 2. FMI version 2.0 or 3.x, and a co-simulation or model-exchange interface;
 3. the project's loader accepts it (:func:`cmmvib.cosim.isolation.make_fmu_slave`: what
-   ``cmmvib run`` would build);
+   ``cmmvib run`` would build), and the archive lists a binary for this platform and the
+   interface that slave drives;
 4. with a scenario: the role mapping resolves (names, causality, real type, units or a
    ``scale``), the parameters set by name exist and can be set, and the events on the
    slave target inputs or tunable parameters (:mod:`cmmvib.cosim.mapping`); then the
@@ -140,6 +141,30 @@ def _without_scenario_notes(model_description):
     return notes
 
 
+def _binary_problem(path, model_description, slave):
+    """The archive's binary for this platform and the interface ``slave`` drives, if it is
+    not in the archive (read from its listing: nothing is loaded or run), else None."""
+    import zipfile
+
+    import fmpy
+
+    from cmmvib.cosim.me_slave import ModelExchangeSlave
+
+    md = model_description
+    interface = md.modelExchange if isinstance(slave, ModelExchangeSlave) else md.coSimulation
+    folder = fmpy.platform_tuple if md.fmiVersion.startswith("3") else fmpy.platform
+    member = f"binaries/{folder}/{interface.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+    if member in names:
+        return None
+    present = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
+                      and n.split("/")[1]})
+    has = f"binaries for {', '.join(present)} only" if present else "no binaries"
+    return (f"no binary for this platform: the archive has no {member} ({has}); cmmvib runs the "
+            "FMU's compiled binary, not its sources: export it for this platform")
+
+
 def _trial_run(report, path, parameters, steps, step_ns, timeout_s):
     from cmmvib.cosim.isolation import IsolatedSlave
 
@@ -252,11 +277,16 @@ def validate_fmu_for_role(path, scenario=None, role=None, trial_steps=DEFAULT_TR
 
     report.checks.append("loader")
     try:
-        make_fmu_slave(role or "fmu", path, parameters)
+        slave = make_fmu_slave(role or "fmu", path, parameters)
         loadable = True
     except FmuError as exc:
         report.problems.append(f"cmmvib cannot load it: {exc}")
         loadable = False
+    if loadable:
+        problem = _binary_problem(path, md, slave)
+        if problem:
+            report.problems.append(problem)
+            loadable = False
 
     if spec is not None and loadable and not role_problems:  # (the connections need a good mapping)
         report.checks.append("connections")

@@ -112,3 +112,36 @@ def test_an_override_on_a_scaled_variable_is_checked_in_the_runners_unit_as_run_
     result = run_cli("fmus", "validate", ensure_built("CmmPlant"), "--scenario", bad, "--trial-steps", "0")
     assert result.exit_code == 5 and "key 'events[0].value'" in result.output
     assert "the FMU declares it at most 1, got 150.0" in result.output
+
+
+@pytest.mark.parametrize("fmi_version, interface, member", [
+    (2, "cs", "binaries/linux64/CmmPlant.so"),
+    (3, "cs", "binaries/x86_64-linux/CmmPlant.so"),
+    (3, "me", "binaries/x86_64-linux/CmmPlant.so"),
+])
+def test_an_fmu_without_a_binary_for_this_platform_is_a_problem_without_the_trial_run(
+        tmp_path, fmi_version, interface, member):
+    # A vendor's archive built for Windows only: the loader reads the description alone, so
+    # with the trial run skipped it was "no problems" for an FMU that cmmvib run cannot load.
+    import sys
+    import zipfile
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the platform folders named here are Linux x86-64's")
+    source = ensure_built("CmmPlant", fmi_version=fmi_version, interface=interface)
+    windows_only = tmp_path / "windows_only.fmu"
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(windows_only, "w") as zout:
+        assert member in zin.namelist()
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/"):
+                zout.writestr(item, zin.read(item.filename))
+        zout.writestr("binaries/win64/CmmPlant.dll", b"MZ")
+    for trial in ("0", "40"):
+        result = run_cli("fmus", "validate", windows_only, "--trial-steps", trial)
+        assert result.exit_code == 5, result.output
+        assert "1 problem(s):" in result.output
+        assert (f"no binary for this platform: the archive has no {member} (binaries for win64 only); "
+                "cmmvib runs the FMU's compiled binary, not its sources") in result.output
+        assert "trial run (" not in result.output  # not tried: nothing to run
+    result = run_cli("fmus", "validate", source, "--trial-steps", "0")
+    assert result.exit_code == 0 and "no problems" in result.output, result.output
