@@ -6,7 +6,8 @@ accelerometer) and optionally ``position`` [m]; any column name can be mapped. C
 validation is :func:`cmmvib.ident.data.read_csv_columns` (non-numbers, NaN/inf gaps,
 time not increasing: a :class:`~cmmvib.cosim.errors.DataError` naming row and column).
 An MCAP log of ``cmmvib run`` gives ``controller.velocity_command``,
-``controller.measurement`` and ``plant.carriage_position`` by default.
+``controller.measurement`` and ``plant.carriage_position`` by default (for a third-party
+plant, the variable the log's ``plant_mapping`` names for ``carriage_position``).
 
 The samples must be at the scenario's controller step ``T`` (:func:`check_sample_times`):
 the median interval within :data:`INTERVAL_TOLERANCE` of ``T`` (else the data's rate is
@@ -291,13 +292,24 @@ def _read_csv(path, step_s, given):
     time_s = data[names["time"]]
     check_sample_times(path, time_s, step_s, names["time"], rows)
     return MeasuredData(np.arange(time_s.size) * step_s, data[names["command"]], data[names["accel"]],
-                        data.get(names["position"]), str(path), names)
+                        data.get(names["position"]), str(path), _read_columns(names, data.get(names["position"])))
+
+
+def _read_columns(names, position):
+    """``names`` without the optional position when the data has none (it is not read from)."""
+    return names if position is not None else {k: v for k, v in names.items() if k != "position"}
 
 
 def _read_mcap(path, step_s, names, position_required=False):
     from cmmvib.cosim.logreader import read_log
 
     log = read_log(path)
+    if not position_required:
+        # A third-party plant logs its carriage position under its own variable name (the
+        # run's plant_mapping, in the role's unit m): the default is the role's variable.
+        mapped = log.metadata.get("cmmvib.run", {}).get("plant_mapping", {}).get("carriage_position")
+        if isinstance(mapped, str) and names["position"] == MCAP_COLUMNS["position"]:
+            names = {**names, "position": f"plant.{mapped}"}
     t_accel, accel = (np.asarray(a, dtype=float) for a in resolve_signal(log, names["accel"], path))
     t_cmd, command = (np.asarray(a, dtype=float) for a in resolve_signal(log, names["command"], path))
     for name, times, values in ((names["accel"], t_accel, accel), (names["command"], t_cmd, command)):
@@ -328,4 +340,4 @@ def _read_mcap(path, step_s, names, position_required=False):
         t_pos, pos = (np.asarray(a, dtype=float) for a in resolve_signal(log, names["position"], path))
         position = held(t_pos, pos, names["position"])
     return MeasuredData(np.arange(t_accel.size) * step_s, held(t_cmd, command, names["command"]), accel,
-                        position, str(path), names)
+                        position, str(path), _read_columns(names, position))

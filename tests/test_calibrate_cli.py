@@ -170,6 +170,40 @@ def test_mcap_log_of_a_run_is_data_and_nothing_is_found_in_it(tmp_path):
     assert document["fit_percent_after"] == document["fit_percent_before"] > 95.0
 
 
+def test_the_log_of_a_third_party_plant_gives_its_carriage_position_by_the_runs_mapping(tmp_path):
+    # A plant with its own name for the carriage position (CmmPlant's description with it
+    # renamed: the binary serves value references) logs it as plant.x_m; the default
+    # position signal plant.carriage_position is not there, and the measured position was
+    # silently not read while the report said it was read from plant.carriage_position.
+    from cmmvib.cosim.runner import run_case
+    from cmmvib.fmus.build import ensure_built
+    from support.thirdparty import edited_fmu
+
+    plant = edited_fmu(ensure_built("CmmPlant"), tmp_path / "Renamed.fmu",
+                       ('name="carriage_position"', 'name="x_m"'))
+    text = write_scenario(tmp_path / "base.yaml").read_text().replace(
+        "  fmu: builtin\n  parameters: {}", f"  fmu: {plant}\n  mapping: {{carriage_position: x_m}}", 1)
+    assert "mapping: {carriage_position: x_m}" in text
+    scenario_path = tmp_path / "model.yaml"
+    scenario_path.write_text(text)
+    scenario = load_scenario(scenario_path)
+    case = run_case(scenario, scenario.cases[0], tmp_path / "run")
+    log = read_log(case.log_path)
+    assert "plant.x_m" in log.signals and "plant.carriage_position" not in log.signals
+    measured = read_measured_data(case.log_path, STEP_S)
+    assert measured.columns["position"] == "plant.x_m"
+    t, x = log.signal("plant.x_m")
+    held = x[np.searchsorted(t, log.signal("controller.measurement")[0] + 1e-12, side="right") - 1]
+    np.testing.assert_array_equal(measured.position, held)
+    # named explicitly, the name given is the one read
+    assert read_measured_data(case.log_path, STEP_S, {"position": "plant.x_m"}).columns["position"] == "plant.x_m"
+    # data without a position do not claim a column they were not read from
+    rows = tmp_path / "no_position.csv"
+    write_csv(rows, np.arange(600) * STEP_S, np.zeros(600), np.full(600, 0.05))
+    without = read_measured_data(rows, STEP_S)
+    assert without.position is None and "position" not in without.columns
+
+
 def test_effects_key_errors_name_the_line(tmp_path):
     path = write_scenario(tmp_path / "model.yaml")
     path.write_text(path.read_text() + "effects:\n  - {name: command_delay, parameters: {delay: 0.002}}\n"
