@@ -172,6 +172,8 @@ class Scenario:
     text: str = field(default="", repr=False)
     overrides: list = field(default_factory=list)
     effects: list = field(default_factory=list)
+    #: Key paths (tuples) that ``--set`` gave, for errors raised after loading.
+    overridden: list = field(default_factory=list, repr=False)
 
     def stop_time_ns(self):
         """End of the run [ns]: the motion program's length."""
@@ -189,15 +191,25 @@ class Scenario:
         for i, event in enumerate(self.events):
             step_ns = self.controller_step_ns if event.slave == "controller" else self.fine_step_ns
             if int(round(event.time_s * 1e9)) > stop_ns - step_ns:
+                line, note = self.where_given(("events", i, "time"))
                 raise ScenarioError(
                     f"{event.time_s:g} s is after the {event.slave}'s last step of the run (at "
                     f"{(stop_ns - step_ns) * 1e-9:g} s; the run ends at {stop_ns * 1e-9:g} s: rest, moves "
-                    "and dwells); the event would never take effect",
-                    file=self.path, line=event.line, key=f"events[{i}].time")
+                    f"and dwells); the event would never take effect{note}",
+                    file=self.path, line=line, key=f"events[{i}].time")
 
     def where(self, path):
         """``(file, line)`` of a key path tuple, for error messages."""
         return self.path, _line_of(self.lines, path)
+
+    def where_given(self, path):
+        """``(line, note)`` for an error about a key path found after loading: its line in
+        the file and ``""``, or None and ``" (set by --set)"`` when ``--set`` gave it (the
+        file's line would show another value), as the loader's own errors say."""
+        path = tuple(path)
+        if any(path[: len(o)] == o for o in self.overridden):
+            return None, " (set by --set)"
+        return _line_of(self.lines, path), ""
 
 
 # -- YAML with line numbers ------------------------------------------------------------
@@ -627,7 +639,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         plant=plant, servo=servo, fine_step_ns=fine_ns, controller_step_ns=ctrl_ns, motion=program,
         events=events, cases=cases, seed=seed, adc_bits=adc_bits, adc_range_v=adc_range,
         dac_range_v=dac_range, metrics=metrics_spec, log_block_steps=block, log_encoding=encoding,
-        data=data, lines=lines, effects=effects,
+        data=data, lines=lines, effects=effects, overridden=list(check.overridden),
     )
 
 
@@ -740,9 +752,10 @@ def scenario_folder(scenario):
         return name
     given = "name" in scenario.data
     where = f"scenario name {name!r}" if given else f"the file's name {name!r} (the scenario has no 'name')"
+    line, note = scenario.where_given(("name",)) if given else (None, "")
     raise ScenarioError(f"{where} is the output folder (runs/<name>): it must not be empty, start with '.' or "
-                        "hold '/' or '\\'; give another name, or --out", file=scenario.path,
-                        line=scenario.lines.get(("name",)) if given else None, key="name" if given else None)
+                        f"hold '/' or '\\'; give another name, or --out{note}", file=scenario.path,
+                        line=line, key="name" if given else None)
 
 
 def _file_name_ok(name):

@@ -267,6 +267,32 @@ def test_a_scenario_name_that_is_not_a_folder_name_is_refused_as_the_output_fold
     assert (tmp_path / "r" / "none.mcap").is_file()
 
 
+def test_errors_found_after_loading_about_a_key_set_by_set_say_so_and_name_no_line(tmp_path):
+    # The output folder's name and an event that would never act are checked after the file
+    # loads; for a key --set gave, they named the file's line of the value --set replaced
+    # (line 2, "name: small", a good name) or nothing, where the loader says "(set by --set)".
+    events = "events:\n  - {time: 0.2, variable: plant.disturbance_force, action: override, value: 1.0}\n"
+    path = _write(tmp_path, GOOD + events)
+    with pytest.raises(ScenarioError) as info:
+        scenario_folder(load_scenario(path, ["name=a/b"]))
+    assert (info.value.line, info.value.key) == (None, "name")
+    assert str(info.value).endswith("give another name, or --out (set by --set)")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, ["events.0.time=100"]).check_events_act()
+    assert (info.value.line, info.value.key) == (None, "events[0].time")
+    assert str(info.value).endswith("the event would never take effect (set by --set)")
+    # from the file itself: its line, and no note
+    with pytest.raises(ScenarioError) as info:
+        scenario_folder(load_scenario(_write(tmp_path, GOOD.replace("name: small", "name: a/b"), "f.yaml")))
+    assert info.value.line == 2 and "--set" not in str(info.value)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, GOOD + events.replace("0.2", "100"), "e.yaml"), ["name=other"]).check_events_act()
+    assert info.value.line == 12 and "--set" not in str(info.value)
+    result = CliRunner().invoke(cli, ["run", str(path), "--set", "name=a/b"])
+    assert result.exit_code == 2
+    assert result.output.startswith(f"cmmvib: error: {path}: key 'name': scenario name 'a/b'"), result.output
+
+
 def test_a_scenario_named_by_its_file_says_so(tmp_path):
     path = _write(tmp_path, GOOD.replace("name: small\n", ""), name=".hidden.yaml")
     with pytest.raises(ScenarioError, match=r"the file's name '.hidden' \(the scenario has no 'name'\)"):
