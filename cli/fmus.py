@@ -51,7 +51,8 @@ def _has_variant(name, fmi_version, interface):
 @fmus.command()
 @click.argument("model", required=False)
 def info(model):
-    """Show an FMU's variables: a built-in MODEL name or a path to any .fmu."""
+    """Show an FMU's variables: a built-in MODEL name or a path to any .fmu (default: both
+    built-in models)."""
     from fmpy import read_model_description
 
     names = [model] if model else list(MODELS)
