@@ -143,8 +143,8 @@ def build_master(scenario, case):
                 sensor_source=f"plant.{pm['accelerometer']}")
         except (KeyError, ValueError) as exc:
             message = exc.args[0] if exc.args else str(exc)
-            raise ScenarioError(message, file=scenario.path, line=scenario.effects[0].line,
-                                key="effects") from None
+            line, note = scenario.where_given(("effects", 0))
+            raise ScenarioError(message + note, file=scenario.path, line=line, key="effects") from None
         master.connect(accelerometer, "controller.accelerometer")
     else:
         master.connect(f"plant.{pm['accelerometer']}", "controller.accelerometer")

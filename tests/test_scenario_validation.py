@@ -291,6 +291,15 @@ def test_errors_found_after_loading_about_a_key_set_by_set_say_so_and_name_no_li
     result = CliRunner().invoke(cli, ["run", str(path), "--set", "name=a/b"])
     assert result.exit_code == 2
     assert result.output.startswith(f"cmmvib: error: {path}: key 'name': scenario name 'a/b'"), result.output
+    # effects are connected when the run is built
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "o"), "--set",
+                                      "plant.mapping.disturbance_force=null", "--set",
+                                      "effects=[{name: coulomb_friction, parameters: {force: 8}}]"])
+    assert result.exit_code == 2
+    assert result.output.strip() == (
+        f"cmmvib: error: {path}: key 'effects': the plant FMU has no input for a force on the carriage "
+        "(role 'disturbance_force'), which a force effect drives; map one with "
+        "'plant.mapping.disturbance_force' (set by --set)"), result.output
 
 
 def test_a_scenario_named_by_its_file_says_so(tmp_path):
