@@ -204,3 +204,32 @@ def test_validate_without_a_scenario_says_what_it_did_not_check_and_names_undecl
     assert declared.exit_code == 0, declared.output
     assert "not checked without --scenario" in declared.output
     assert "declares no dependencies" not in declared.output
+
+
+def test_the_docs_example_plant_block_runs_as_written(tmp_path, vendor_fmu):
+    """The ``plant:`` block of docs/third_party_fmus.md, copied verbatim beside a motion
+    program, with the vendor plant at the path it names: it loads, validates and runs,
+    isolated, with the mapping and the parameter it gives (a doc that drifts from the
+    roles, the keys or the checks fails here)."""
+    import pathlib
+    import re
+    import shutil
+
+    docs = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "third_party_fmus.md").read_text()
+    block = re.search(r"```yaml\n(plant:\n.*?)```", docs, flags=re.S).group(1)
+    assert "fmu: vendor/VendorPlant.fmu" in block and "isolate: true" in block
+    (tmp_path / "vendor").mkdir()
+    shutil.copy(vendor_fmu, tmp_path / "vendor" / "VendorPlant.fmu")
+    scenario = write_scenario(tmp_path, SMALL + block)
+    result = run_cli("fmus", "validate", tmp_path / "vendor" / "VendorPlant.fmu", "--scenario", scenario,
+                     "--trial-steps", "10")
+    assert result.exit_code == 0 and "no problems" in result.output, result.output
+    result = run_cli("run", scenario, "--out", tmp_path / "out")
+    assert result.exit_code == 0, result.output
+    log = read_log(tmp_path / "out" / "none.mcap")
+    assert log.metadata["cmmvib.run"]["plant_mapping"] == {
+        "motor_torque": "tau_in", "motor_speed": "omega_rpm", "accelerometer": "acc_out",
+        "carriage_position": "x_mm", "carriage_velocity": "v_carriage", "arm_extension": None,
+        "disturbance_force": "F_dist"}
+    _, accel = log.signal("plant.acc_out")
+    assert log.units["plant.acc_out"] == "V" and accel[0] == pytest.approx(0.050)  # offset_mV: 50.0, in V
