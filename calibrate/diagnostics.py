@@ -16,8 +16,9 @@ Every test is at a stated level (99 % by default, :data:`LEVEL`) and says what i
   frequencies), with the estimate's equivalent degrees of freedom ``1.89 n_segments``.
 * **Correlations** of the residual with the sign of the velocity, the velocity, the
   position and the direction of motion: Pearson's r, significant when
-  ``|r| > z_{0.995} * sqrt(sum_k rho_r(k) rho_g(k)) / sqrt(N)`` (Bartlett's variance for
-  two autocorrelated series).
+  ``|r| > z_{0.995} * sqrt(sum_k w_k rho_r(k) rho_g(k)) / sqrt(N)`` (Bartlett's variance for
+  two autocorrelated series; over lags |k| <= 400 with the triangular weights
+  ``w_k = 1 - |k| / 401``, so that the sum is never negative).
 * **Mean and drift**: the mean and the least-squares slope against time, with standard
   errors inflated by the residual's integrated autocorrelation time
   (:func:`effective_samples`).
@@ -183,7 +184,16 @@ def correlation_test(r, g, level=LEVEL, max_lag=400):
         return {"r": 0.0, "bound": float("inf"), "significant": False}
     rho = float(np.corrcoef(r, g)[0, 1])
     lags = min(max_lag, r.size - 1)
-    bartlett = 1.0 + 2.0 * float(np.sum(autocorrelation(r, lags)[1:] * autocorrelation(g, lags)[1:]))
+    # Bartlett's sum of rho_r(k) rho_g(k) over the lags, with the triangular (Bartlett) lag
+    # window: cut off at the last lag instead, it can be negative (the biased
+    # autocorrelations of a mean-removed series sum to 0 over all lags; a slow regressor,
+    # the position, has rho_g near 1 over every lag kept, so the sum was the residual's
+    # partial sum), and the bound fell to its 1e-12 floor (2e-8): every correlation
+    # "significant". The windowed sum is the product spectrum seen through a Fejer kernel,
+    # never negative.
+    weights = 1.0 - np.arange(1, lags + 1) / (lags + 1.0)
+    bartlett = 1.0 + 2.0 * float(np.sum(weights * autocorrelation(r, lags)[1:]
+                                        * autocorrelation(g, lags)[1:]))
     bound = float(scipy.stats.norm.ppf(0.5 + 0.5 * level) * np.sqrt(max(bartlett, 1e-12) / r.size))
     return {"r": rho, "bound": bound, "significant": bool(abs(rho) > bound)}
 

@@ -89,6 +89,23 @@ def test_correlation_test_matches_pearson_and_bartletts_variance():
     assert linked["significant"]
 
 
+def test_correlation_test_keeps_its_level_for_a_slow_regressor_and_an_oscillating_residual():
+    # (review: Bartlett's sum cut off at the last lag went negative, so the bound fell to
+    # its floor, 2e-8, and an AR(1) residual with phi = -0.9 against an independent random
+    # walk, the kind of slow regressor the position is, was "significant" in 11 % of 300
+    # trials at the 99 % level; with the triangular lag window 0.7 %)
+    rng = np.random.default_rng(1)
+    n, trials = 4000, 200
+    significant = 0
+    for _ in range(trials):
+        residual = scipy.signal.lfilter([1.0], [1.0, 0.9], rng.standard_normal(n))
+        walk = np.cumsum(rng.standard_normal(n))
+        test = dg.correlation_test(residual, walk)
+        assert test["bound"] > 0.1 * dg.correlation_band(n)  # never the floor
+        significant += test["significant"]
+    assert significant <= 0.03 * trials  # the level asks 1 %: 2 of 200, 3 sigma is 6
+
+
 def test_mean_and_drift_against_least_squares():
     rng = np.random.default_rng(10)
     t = np.arange(4000) * 0.0025
