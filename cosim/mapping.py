@@ -320,7 +320,7 @@ def _shared_variables(fmu_name, slave_role, roles, mapping, unmapped=()):
     return problems
 
 
-def check_parameters(model_description, fmu_name, slave_role, parameters):
+def check_parameters(model_description, fmu_name, slave_role, parameters, exclusive_minimums=None):
     """Check parameters set by name against a model description.
 
     Parameters
@@ -332,6 +332,10 @@ def check_parameters(model_description, fmu_name, slave_role, parameters):
         Key prefix (``"plant"`` or ``"servo"``).
     parameters : mapping of str to float
         Name -> value.
+    exclusive_minimums : mapping of str to (float, float or None), optional
+        Parameters whose model refuses their lower bound itself, which FMI 2.0's ``min``
+        cannot say: name -> ``(low, high)``, the value must be in ``(low, high]``
+        (:func:`cmmvib.fmus.build.exclusive_minimums` for the built-in FMUs).
 
     Returns
     -------
@@ -360,20 +364,30 @@ def check_parameters(model_description, fmu_name, slave_role, parameters):
                 path, f"'{key}' of the FMU '{fmu_name}' is {_a(variable.type)}: cmmvib sets parameters of "
                       "type Real, Float64, Integer, Int8 to Int64, UInt8 to UInt64 and Boolean" + unsupported))
         else:
-            problem = _value_problem(variable, parameters[key])
+            problem = _value_problem(variable, parameters[key], (exclusive_minimums or {}).get(key))
             if problem:
                 problems.append(MappingProblem(path, f"'{key}' of the FMU '{fmu_name}': {problem}"))
     return problems
 
 
-def _value_problem(variable, value):
-    """Why ``value`` cannot be set on ``variable`` (type, finiteness, declared range), or ""."""
+def _value_problem(variable, value, exclusive=None):
+    """Why ``value`` cannot be set on ``variable`` (type, finiteness, declared range), or "".
+
+    ``exclusive``: ``(low, high)`` of a parameter whose model refuses ``low`` itself (high
+    None: no upper bound); the value must then be in ``(low, high]``."""
     if variable.type == "Boolean":
         return "" if isinstance(value, bool) else f"expects true or false, got {value!r}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return f"expects a number, got {value!r}"
     if not math.isfinite(value):
         return f"expects a finite number, got {value!r}"
+    if exclusive is not None:
+        low, high = exclusive
+        if not (value > low and (high is None or value <= high)):
+            expected = f"greater than {low:g}" if high is None else f"in ({low:g}, {high:g}]"
+            why = (f" (the model refuses {low:g} itself, which the min=\"{low:g}\" of its model "
+                   "description cannot say)") if value <= low else ""
+            return f"must be {expected}, got {value!r}{why}"
     if variable.type in _INTEGER_TYPES:
         if value != int(value):
             return f"is an integer, got {value!r}"

@@ -410,6 +410,8 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
     against the FMU (cosim/mapping.py)."""
     import fmpy
 
+    from cmmvib.fmus.build import exclusive_minimums
+
     try:
         md = fmpy.read_model_description(str(fmu_path))
     except Exception as exc:  # noqa: BLE001 - fmpy raises bare exceptions
@@ -423,7 +425,9 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
             spec.mapping[role] = None
             entries[role] = spec.role_mappings[role] = RoleMapping(None)
     problems = check_mapping(md, fmu_path.name, spec.role, roles, entries, spec.unmapped)
-    problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
+    # the built-in FMUs' parameters that must not be 0 (or their lower bound), from model.c
+    exclusive = exclusive_minimums(_BUILTIN_MODELS[spec.role]) if spec.fmu is None else None
+    problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters, exclusive)
     problems += check_event_targets(md, fmu_path.name, spec.role, events, converted_variables(entries))
     if problems:
         check.error(problems[0].key, problems[0].message)

@@ -41,7 +41,7 @@ from pathlib import Path
 from cmmvib.cosim.errors import BuildError
 
 __all__ = ["MODELS", "FMI_VERSIONS", "INTERFACES", "FmuSources", "model_sources", "model_description_text",
-           "parameter_start_values", "ensure_built", "build_fmu", "cache_dir", "source_hash",
+           "parameter_start_values", "exclusive_minimums", "ensure_built", "build_fmu", "cache_dir", "source_hash",
            "fmu_file_name", "c_compiler", "compiler_identity", "CFLAGS"]
 
 #: The models this project builds, by model identifier.
@@ -402,6 +402,50 @@ def parameter_start_values(name):
         One of :data:`MODELS`.
     """
     return dict(_parameter_start_items(name))
+
+
+#: How ``model.c`` refuses a parameter's lower bound itself: ``SET_CHECKED(name, lo, hi, 1)``
+#: and ``checkRange(comp, "name", value, lo, hi, 1)`` (CmmPlant; the last argument is
+#: ``openLow``), ``positive(comp, "name", ...)`` (ServoLoop: above 0, no upper bound).
+_EXCLUSIVE_MINIMUM = (
+    re.compile(r"\bSET_CHECKED\(\s*(?P<name>\w+)\s*,\s*(?P<low>[^,()]+?)\s*,\s*(?P<high>[^,()]+?)\s*,\s*1\s*\)"),
+    re.compile(r"\bcheckRange\(\s*comp\s*,\s*\"(?P<name>\w+)\"\s*,\s*value\s*,\s*(?P<low>[^,()]+?)\s*,"
+               r"\s*(?P<high>[^,()]+?)\s*,\s*1\s*\)"),
+    re.compile(r"\bpositive\(\s*comp\s*,\s*\"(?P<name>\w+)\""),
+)
+
+
+@lru_cache(maxsize=None)
+def _exclusive_minimum_items(name):
+    path = model_sources(name).model_dir / "model.c"
+    items = {}
+    for pattern in _EXCLUSIVE_MINIMUM:
+        for match in pattern.finditer(path.read_text()):
+            bounds = match.groupdict()
+            try:
+                low = float(bounds.get("low") or 0.0)
+                high = None if bounds.get("high") is None else float(bounds["high"])
+            except ValueError:
+                raise ValueError(f"{path}: the bounds of '{match.group(0)}' are not numbers") from None
+            items[match.group("name")] = (low, high)
+    return tuple(items.items())
+
+
+def exclusive_minimums(name):
+    """``{parameter: (low, high)}`` of a built-in model: the parameters whose setter in its
+    ``model.c`` refuses ``low`` itself, so that they take values in ``(low, high]``
+    (``high`` None: no upper bound), read from that C source, the one place that says so.
+
+    FMI 2.0 has no exclusive bound, so the model description can only say ``min="0"`` for
+    a mass that must not be 0; the scenario loader refuses such values up front, naming
+    the key, instead of the FMU at set-up.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`MODELS`.
+    """
+    return dict(_exclusive_minimum_items(name))
 
 
 def _fmi_header_dir():

@@ -136,6 +136,33 @@ def test_servo_refuses_negative_gain():
         servo.close()
 
 
+@pytest.mark.parametrize("name", ["CmmPlant", "ServoLoop"])
+def test_exclusive_minimums_are_the_parameters_the_fmu_refuses_at_their_declared_min(name):
+    """``exclusive_minimums`` (read from model.c, what the scenario loader checks) names every
+    parameter whose setter refuses the min="..." its model description declares, and no other."""
+    from cmmvib.fmus.build import exclusive_minimums
+
+    table = exclusive_minimums(name)
+    md = read_model_description(str(ensure_built(name)))
+    refused, declared = set(), {}
+    for v in md.modelVariables:
+        if v.causality == "parameter" and v.type == "Real" and v.min not in (None, ""):
+            declared[v.name] = (float(v.min), None if v.max in (None, "") else float(v.max))
+            inst = Logged(name)  # (an instance that refused a value stays in its error state)
+            try:
+                inst.slave.setupExperiment(startTime=0.0)
+                inst.slave.enterInitializationMode()
+                inst.slave.setReal([v.valueReference], [float(v.min)])
+            except FMICallException:
+                refused.add(v.name)
+            finally:
+                inst.close()
+    assert refused and refused == set(table)
+    assert all(table[n] == declared[n] for n in table)  # the same (low, high) as the description
+    if name == "CmmPlant":
+        assert table["carriage_mass"] == (0.0, 1e4)
+
+
 def test_fmu_state_get_set_and_serialise_restore_the_trajectory(plant):
     plant.initialise()
     outputs = [plant.vr[n] for n in ("carriage_velocity", "accelerometer", "tip_acceleration")]

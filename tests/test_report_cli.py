@@ -169,7 +169,7 @@ def test_compare_never_reports_an_earlier_runs_log_as_this_ones(tmp_path):
     done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", runs, "-o", str(tmp_path / "c1.html")])
     assert done.exit_code == 0, done.output
     done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", runs, "-o", str(tmp_path / "c2.html"),
-                                    "--set", "plant.parameters.carriage_mass=0"])  # (min 0: open in the FMU)
+                                    "--set", "plant.parameters.carriage_mass=1e-9"])  # (the drive too fast)
     assert done.exit_code == 4 and "carriage_mass" in done.output
     assert not (tmp_path / "c2.html").exists() and "report of" not in done.output
     done = CliRunner().invoke(cli, ["compare", str(scenario), "--out", str(tmp_path / "runs2"), "--set",

@@ -321,3 +321,29 @@ def test_an_override_on_a_converted_variable_is_in_the_runners_unit(tmp_path):
     plain = text.replace("plant: {mapping: {arm_extension: {variable: arm_extension, scale: 2.0}}}\n", "")
     with pytest.raises(ScenarioError, match="declares it at most 1, got 1.5"):
         load_scenario(_write(tmp_path, plain, "plain.yaml"))
+
+
+def test_a_parameter_the_built_in_fmu_refuses_at_0_is_refused_when_the_file_loads(tmp_path):
+    """carriage_mass: 0 (min="0" in the description, refused by the C code) was refused only by
+    the FMU at set-up (exit 4, no key, no line); the loader names the key and the range."""
+    from cmmvib.fmus.build import exclusive_minimums
+
+    text = GOOD.replace("name: small\n", "name: small\nplant:\n  parameters:\n    carriage_mass: 0\n")
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.line == 5 and info.value.key == "plant.parameters.carriage_mass"
+    assert "must be in (0, 10000], got 0" in str(info.value)
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and not (tmp_path / "out").exists()
+    assert result.output.splitlines() == [f"cmmvib: error: {info.value}"]
+    good = _write(tmp_path, GOOD, "good.yaml")
+    for role, model in (("plant", "CmmPlant"), ("servo", "ServoLoop")):
+        for name, (low, high) in exclusive_minimums(model).items():
+            with pytest.raises(ScenarioError) as info:
+                load_scenario(good, [f"{role}.parameters.{name}={low}"])
+            assert info.value.key == f"{role}.parameters.{name}"
+            expected = f"greater than {low:g}" if high is None else f"in ({low:g}, {high:g}]"
+            assert f"must be {expected}, got {low!r}" in str(info.value)
+    scenario = load_scenario(good, ["plant.parameters.carriage_mass=10000", "servo.parameters.speed_gain=1e-3"])
+    assert scenario.plant.parameters["carriage_mass"] == 10000
