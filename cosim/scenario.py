@@ -439,6 +439,29 @@ def _builtin(model, fmi_version=2, interface="cs"):
     return ensure_built(model, fmi_version=fmi_version, interface=interface)
 
 
+#: Values YAML's tags make that the JSON of a log's metadata (the scenario, ``cmmvib.run``)
+#: cannot hold, by what the file writes.
+_NOT_PLAIN = {bytes: "!!binary", set: "!!set"}
+
+
+def _check_plain(check, node, path=()):
+    """A ScenarioError at the first ``!!binary`` or ``!!set`` value or key in the data: a
+    scenario goes into its logs as JSON (``cmmvib.run``), which holds numbers, strings,
+    true/false, null, lists and mappings only, also where no other check looks (``description``)."""
+    why = "which a scenario cannot hold (its logs keep it as JSON)"
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if type(key) in _NOT_PLAIN:
+                check.error(path + (key,), f"a {_NOT_PLAIN[type(key)]} key, {why}: expected a string")
+            _check_plain(check, value, path + (key,))
+    elif isinstance(node, (list, tuple)):
+        for i, item in enumerate(node):
+            _check_plain(check, item, path + (i,))
+    elif type(node) in _NOT_PLAIN:
+        check.error(path, f"a {_NOT_PLAIN[type(node)]} value, {why}: expected a number, a string, "
+                          "true/false, null, a list or a mapping")
+
+
 TOP_KEYS = {"schema_version", "name", "description", "plant", "servo", "timing", "converters",
             "motion", "events", "cases", "seed", "metrics", "logging", "effects"}
 
@@ -470,6 +493,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     path = pathlib.Path(path)
     check = _Checker(path, lines, [tuple(o) for o in overridden])
     data = check.mapping(data, (), TOP_KEYS, required=("schema_version", "motion"))
+    _check_plain(check, data)
     version = data["schema_version"]
     if version != SCHEMA_VERSION:
         check.error(("schema_version",), f"unsupported schema version {version!r}; this cmmvib "

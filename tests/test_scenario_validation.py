@@ -73,6 +73,11 @@ BAD = [
     ("off-grid duration", GOOD.replace("duration: 0.5, dwell: 0.5}\n    - {direction: -X",
                                        "duration: 0.5001, dwell: 0.5}\n    - {direction: -X"),
      r"not a multiple of the controller step", 7),
+    # the scenario goes into its logs as JSON: a TypeError traceback as the log started
+    ("binary value", GOOD.replace("name: small\n", "name: small\ndescription: !!binary aGVsbG8=\n"),
+     r"scenario.yaml:3: key 'description': a !!binary value, which a scenario cannot hold", 3),
+    ("set value", GOOD.replace("name: small\n", "name: small\ndescription:\n  notes: !!set {a: null}\n"),
+     r"scenario.yaml:4: key 'description.notes': a !!set value, which a scenario cannot hold", 4),
 ]
 
 
