@@ -23,8 +23,8 @@ that fails (a full disk): from then on nothing more is written, since it would f
 partial record, and the file ends at its last complete chunk, without the status and
 the summary (:func:`~cmmvib.cosim.logreader.read_log` reads such a file, with
 ``complete`` False); :attr:`McapLogger.write_error` is then that error. A file that
-cannot be started (its folder read-only, a full disk) is not left behind half-made:
-:attr:`McapLogger.started` then stays False.
+cannot be started (its folder read-only, a full disk, Ctrl-C as it starts) is not left
+behind half-made: :attr:`McapLogger.started` then stays False.
 """
 
 import ctypes
@@ -143,8 +143,9 @@ class McapLogger(Observer):
     def start(self, master):
         try:
             self._start(master)
-        except OSError as exc:  # no file of this run is left: a log is all there or not there
-            self.write_error = exc
+        except BaseException as exc:  # no file of this run is left: a log is all there or not there
+            if isinstance(exc, OSError):  # (not Ctrl-C, or metadata that is not JSON)
+                self.write_error = exc
             if self._file is not None:
                 file, self._file = self._file, None
                 try:

@@ -9,6 +9,7 @@ from mcap.reader import make_reader
 
 from cmmvib.cosim.logreader import decode_cdr_block, read_log
 from cmmvib.cosim.master import Observer
+from cmmvib.cosim.mcaplog import McapLogger
 from cmmvib.cosim.runner import run_case
 from cmmvib.cosim.scenario import load_scenario
 
@@ -150,3 +151,25 @@ def test_a_json_log_is_strict_json_and_reads_back_as_the_cdr_log(tmp_path):
     for name, (_, values) in cdr.signals.items():
         np.testing.assert_array_equal(strict.signals[name][1], values)
     assert np.isnan(cdr.signals["controller.closed_loop_spectral_radius"][1]).any()
+
+
+@pytest.mark.parametrize("error", [KeyboardInterrupt, TypeError])
+def test_a_log_whose_start_fails_is_not_left_half_made(tmp_path, monkeypatch, error):
+    """Ctrl-C as the log starts (or metadata that is not JSON) left the file's first bytes,
+    which no reader opens, while the run said no log was written; as for a full disk, the
+    file is removed."""
+    import types
+
+    from cmmvib.cosim import mcaplog
+
+    def dumps(*args, **kwargs):
+        raise error()
+
+    monkeypatch.setattr(mcaplog, "json", types.SimpleNamespace(dumps=dumps))
+    path = tmp_path / "case.mcap"
+    logger = McapLogger(path, {"scenario": {"name": "x"}})
+    with pytest.raises(error):
+        logger.start(None)
+    assert not path.exists() and not logger.started and logger.write_error is None
+    logger.finish(error())  # (the master does not finish an observer that did not start)
+    assert not path.exists()
