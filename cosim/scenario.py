@@ -237,6 +237,10 @@ def _format(path):
     return out
 
 
+#: The latest time a run can reach [ns]: its clock is an int64 count of nanoseconds (the
+#: master's C loop, the logs' time stamps), about 292 years.
+MAX_TIME_NS = 2**63 - 1
+
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
@@ -322,6 +326,14 @@ class _Checker:
         if maximum is not None and value > maximum:
             self.error(path, f"must be at most {maximum}, got {value!r}")
         return int(value) if integer else float(value)
+
+    def seconds(self, value, path, **kwargs):
+        """A time [s], checked as :meth:`number` is and within the run's clock (MAX_TIME_NS)."""
+        value = self.number(value, path, **kwargs)
+        if value * 1e9 > MAX_TIME_NS:
+            self.error(path, f"{value:g} s is beyond the run's clock, which counts nanoseconds in 64 bits: "
+                             f"at most {MAX_TIME_NS * 1e-9:.4g} s (292 years)")
+        return value
 
     def string(self, value, path, choices=None):
         if not isinstance(value, str):
@@ -504,9 +516,9 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
 
     timing = check.mapping(data.get("timing"), ("timing",), set(DEFAULTS["timing"]))
     timing = {**DEFAULTS["timing"], **timing}
-    fine = check.number(timing["fine_step"], ("timing", "fine_step"), positive=True)
-    ctrl = check.number(timing["controller_step"], ("timing", "controller_step"), positive=True)
-    rest = check.number(timing["initial_rest"], ("timing", "initial_rest"), minimum=0.0)
+    fine = check.seconds(timing["fine_step"], ("timing", "fine_step"), positive=True)
+    ctrl = check.seconds(timing["controller_step"], ("timing", "controller_step"), positive=True)
+    rest = check.seconds(timing["initial_rest"], ("timing", "initial_rest"), minimum=0.0)
     fine_ns, ctrl_ns = int(round(fine * 1e9)), int(round(ctrl * 1e9))
     if fine_ns <= 0 or ctrl_ns % fine_ns:
         check.error(("timing", "controller_step"),
@@ -547,14 +559,21 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         if command > dac_range:
             check.error(mp + ("speed" if "speed" in move else "command",),
                         f"the command {command:g} V exceeds the D/A range {dac_range:g} V")
-        duration = check.number(move["duration"], mp + ("duration",), positive=True)
-        dwell = check.number(move.get("dwell", 0.0), mp + ("dwell",), minimum=0.0)
+        duration = check.seconds(move["duration"], mp + ("duration",), positive=True)
+        dwell = check.seconds(move.get("dwell", 0.0), mp + ("dwell",), minimum=0.0)
         check.multiple(duration, ctrl_ns, mp + ("duration",), "the duration")
         check.multiple(dwell, ctrl_ns, mp + ("dwell",), "the dwell")
         extension = check.number(move.get("arm_extension", default_ext), mp + ("arm_extension",),
                                  minimum=0.0, maximum=1.0)
         moves.append(Move(1 if direction == "+X" else -1, command, duration, dwell, extension))
     program = MotionProgram(tuple(moves), cycles, rest, speed_per_volt)
+    length_ns = int(round(rest * 1e9)) + cycles * sum(int(round(m.duration_s * 1e9)) + int(round(m.dwell_s * 1e9))
+                                                      for m in moves)
+    if length_ns > MAX_TIME_NS:
+        check.error(("motion", "cycles" if cycles > 1 else "moves"),
+                    f"the run would last {length_ns * 1e-9:g} s (the rest, then {cycles} cycle(s) of moves and "
+                    f"dwells), beyond its clock, which counts nanoseconds in 64 bits: at most "
+                    f"{MAX_TIME_NS * 1e-9:.4g} s (292 years)")
 
     events = []
     events_data = data.get("events") or []
@@ -564,7 +583,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         ep = ("events", i)
         event = check.mapping(event, ep, {"time", "variable", "action", "value"},
                               required=("time", "variable", "action"))
-        time_s = check.number(event["time"], ep + ("time",), minimum=0.0)
+        time_s = check.seconds(event["time"], ep + ("time",), minimum=0.0)
         variable = check.string(event["variable"], ep + ("variable",))
         if variable.count(".") < 1:
             check.error(ep + ("variable",), "write the variable as 'slave.variable', "

@@ -352,3 +352,32 @@ def test_a_parameter_the_built_in_fmu_refuses_at_0_is_refused_when_the_file_load
             assert f"must be {expected}, got {low!r}" in str(info.value)
     scenario = load_scenario(good, ["plant.parameters.carriage_mass=10000", "servo.parameters.speed_gain=1e-3"])
     assert scenario.plant.parameters["carriage_mass"] == 10000
+
+
+@pytest.mark.parametrize("override, key", [
+    ("timing.fine_step=1e300", "timing.fine_step"),
+    ("timing.controller_step=1e300", "timing.controller_step"),
+    ("timing.initial_rest=1e300", "timing.initial_rest"),
+    ("motion.moves.0.duration=1e300", "motion.moves[0].duration"),
+    ("motion.moves.1.dwell=1e300", "motion.moves[1].dwell"),
+    ("events=[{time: 1e300, variable: plant.disturbance_force, action: override, value: 1}]", "events[0].time"),
+])
+def test_a_time_beyond_the_runs_nanosecond_clock_is_refused(tmp_path, override, key):
+    """1e300 s was finite, so accepted, and its nanoseconds overflowed: an OverflowError
+    traceback (exit 1) while loading or checking the events."""
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, [override]).check_events_act()
+    assert info.value.key == key
+    assert "1e+300 s is beyond the run's clock, which counts nanoseconds in 64 bits" in str(info.value)
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out"), "--set", override])
+    assert result.exit_code == 2 and result.output.splitlines() == [f"cmmvib: error: {info.value}"]
+
+
+def test_a_run_longer_than_its_clock_is_refused_naming_the_cycles(tmp_path):
+    # each time fits, the whole does not (2**62 cycles of 2 s): it was accepted, and the run
+    # then listed its moves one by one (an endless loop, then out of memory)
+    with pytest.raises(ScenarioError, match=r"the run would last 9.2\d*e\+18 s .* beyond its clock") as info:
+        load_scenario(_write(tmp_path, GOOD), [f"motion.cycles={2**62}"])
+    assert info.value.key == "motion.cycles"
+    assert load_scenario(_write(tmp_path, GOOD), ["motion.cycles=1000"]).motion.cycles == 1000
