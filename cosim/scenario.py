@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import yaml
 
 from cmmvib.cosim.errors import ScenarioError, decode_utf8
-from cmmvib.cosim.mapping import (RoleMapping, check_event_targets, check_mapping, check_parameters,
-                                   converted_variables, parse_mapping_entry)
+from cmmvib.cosim.mapping import (MappingProblem, RoleMapping, check_event_targets, check_mapping,
+                                   check_parameters, converted_variables, parse_mapping_entry)
 from cmmvib.cosim.master import EVENT_ACTIONS
 from cmmvib.cosim.motion import DEFAULT_SPEED_PER_VOLT, Move, MotionProgram
 
@@ -417,9 +417,10 @@ def _builtin_variant(check, data, role, fmu):
 _BUILTIN_MODELS = {"plant": "CmmPlant", "servo": "ServoLoop"}
 
 
-def _check_fmu(check, spec, roles, fmu_path, events=()):
+def _check_fmu(check, spec, roles, fmu_path, events=(), seed=None):
     """Check mapping (names, causality, units), parameters and the events on this slave
-    against the FMU (cosim/mapping.py)."""
+    against the FMU (cosim/mapping.py); ``seed``, the scenario's, as the value of the
+    plant's ``noise_seed`` that the runner gives it unless ``plant.parameters`` sets it."""
     import fmpy
 
     from cmmvib.fmus.build import exclusive_minimums
@@ -441,6 +442,11 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
     exclusive = exclusive_minimums(_BUILTIN_MODELS[spec.role]) if spec.fmu is None else None
     problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters, exclusive)
     problems += check_event_targets(md, fmu_path.name, spec.role, events, converted_variables(entries))
+    if seed is not None and "noise_seed" not in spec.parameters and any(
+            v.name == "noise_seed" and v.causality == "parameter" for v in md.modelVariables):
+        # (an Integer, 32 bits in the built-in plant: a larger seed would wrap around)
+        problems += [MappingProblem(("seed",), f"the seed is the plant's noise_seed: {p.message}")
+                     for p in check_parameters(md, fmu_path.name, spec.role, {"noise_seed": seed})]
     if problems:
         check.error(problems[0].key, problems[0].message)
 
@@ -664,7 +670,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     if check_fmus:
         for spec, roles, model in ((plant, PLANT_ROLES, "CmmPlant"), (servo, SERVO_ROLES, "ServoLoop")):
             fmu_path = spec.fmu if spec.fmu is not None else _builtin(model, spec.fmi_version, spec.interface)
-            _check_fmu(check, spec, roles, fmu_path, events)
+            _check_fmu(check, spec, roles, fmu_path, events, seed if spec.role == "plant" else None)
 
     name = data.get("name", path.stem)
     name = str(name) if isinstance(name, (int, float)) and not isinstance(name, bool) else check.string(

@@ -381,3 +381,16 @@ def test_a_run_longer_than_its_clock_is_refused_naming_the_cycles(tmp_path):
         load_scenario(_write(tmp_path, GOOD), [f"motion.cycles={2**62}"])
     assert info.value.key == "motion.cycles"
     assert load_scenario(_write(tmp_path, GOOD), ["motion.cycles=1000"]).motion.cycles == 1000
+
+
+def test_a_seed_the_plants_noise_seed_cannot_hold_is_refused(tmp_path):
+    """The seed becomes the plant's noise_seed, a 32-bit Integer: seed 2**32 was accepted and
+    wrapped to 0 on its way into the FMU (the noise of seed 0, silently)."""
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, [f"seed={2**32}"])
+    assert info.value.key == "seed"
+    assert "the seed is the plant's noise_seed" in str(info.value) and "to 2147483647, got 4294967296" in str(info.value)
+    assert load_scenario(path, [f"seed={2**31 - 1}"]).seed == 2**31 - 1
+    # with noise_seed set, the seed is the controller's only, which takes any
+    assert load_scenario(path, [f"seed={2**32}", "plant.parameters.noise_seed=3"]).seed == 2**32
