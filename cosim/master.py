@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cmmvib.cosim.errors import BuildError, ScenarioError, SlaveError
+from cmmvib.cosim.errors import BuildError, CmmvibError, ScenarioError, SlaveError
 
 __all__ = [
     "EVENT_ACTIONS",
@@ -603,7 +603,8 @@ class Master:
         Raises
         ------
         SlaveError
-            One or more slaves failed at a point; all of them are named.
+            One or more slaves failed at a point; all of them are named. Also a slave whose
+            ``setup`` or ``start`` raised (other than a cmmvib error, raised as it is).
         ScenarioError
             The timing does not fit the steps, or the connections form an algebraic loop.
         """
@@ -619,10 +620,7 @@ class Master:
         started_observers = []
         error = None
         try:
-            for slave in self.slaves:
-                slave.setup(start_time_ns, stop_time_ns)
-            for slave in self.slaves:
-                slave.start()
+            self._set_up(start_time_ns, stop_time_ns)
             for observer in self.observers:
                 observer.start(self)
                 started_observers.append(observer)
@@ -642,6 +640,18 @@ class Master:
                     slave.end()
                 except Exception:  # noqa: BLE001 - end() must not hide the real error
                     pass
+
+    def _set_up(self, start_time_ns, stop_time_ns):
+        """``setup`` then ``start`` every slave; a slave that raises anything but a cmmvib
+        error (an FMU's FmuError names its call) fails as at a point: a SlaveError naming it."""
+        for method in ("setup", "start"):
+            for number, slave in enumerate(self.slaves):
+                try:
+                    getattr(slave, method)(*((start_time_ns, stop_time_ns) if method == "setup" else ()))
+                except CmmvibError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a Python slave's (a controller's) own error
+                    raise self._fail([(number, exc)], start_time_ns) from exc
 
     def _fail(self, failures, time_ns):
         for number, _exc in failures:

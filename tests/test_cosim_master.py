@@ -172,6 +172,42 @@ def test_failures_of_a_step_are_collected_into_one_error():
     assert max(t for _, t, _, _ in recorder.rows) == 2 * MS
 
 
+class FailingToStart(Failing):
+    """Raises ``error`` in its ``setup`` or ``start`` (``method``)."""
+
+    def __init__(self, name, method, error):
+        super().__init__(name, 10 * MS)
+        self.method, self.error = method, error
+
+    def setup(self, start_time_ns, stop_time_ns):
+        super().setup(start_time_ns, stop_time_ns)
+        if self.method == "setup":
+            raise self.error
+
+    def start(self):
+        super().start()
+        if self.method == "start":
+            raise self.error
+
+
+@pytest.mark.parametrize("method", ["setup", "start"])
+@pytest.mark.parametrize("error", [ValueError("no table"), FileNotFoundError(2, "No such file", "gains.csv")])
+def test_a_python_slave_failing_in_setup_or_start_is_a_slave_error_naming_it(method, error):
+    """A Python slave's setup() or start() that raised ended master.run with the bare error
+    (cmmvib run: a traceback, or for an OSError with a file name 'cannot write' that file, as
+    if the output were at fault); it is the slave's failure, as in a step."""
+    master = Master()
+    a = master.add_slave(Failing("a", 10 * MS), MS)
+    b = master.add_slave(FailingToStart("b", method, error), MS)
+    recorder = Recorder()
+    master.add_observer(recorder)
+    with pytest.raises(SlaveError) as info:
+        master.run(0, 5 * MS)
+    assert str(info.value) == f"slave(s) b failed at t = 0.000000 s: b: {error}"
+    assert info.value.slave == "b" and info.value.causes == [error] and info.value.__cause__ is error
+    assert a.ended and b.ended and recorder.finished is None  # (no observer started, none finished)
+
+
 class Diverging(PythonSlave):
     """Outputs ``y`` (and ``z``, not consecutive with it) become non-finite from a given time;
     the local ``note`` is nan throughout ("not computed"), which is allowed."""

@@ -43,7 +43,15 @@ class InterruptedEarly(PassThrough):
         return super().command(sample)
 
 
+class NotStarting(PassThrough):
+    """Its start() cannot read a file it needs."""
+
+    def start(self):
+        raise FileNotFoundError(2, "No such file or directory", "gains.csv")
+
+
 register_case("test_exploding", lambda name, p, c: Exploding(name, c, p["at"], RuntimeError("boom")))
+register_case("test_not_starting", lambda name, p, c: NotStarting(name, c))
 register_case("test_interrupted", lambda name, p, c: Exploding(name, c, p["at"], KeyboardInterrupt()))
 register_case("test_interrupted_early", lambda name, p, c: InterruptedEarly(name, c, p["at"]))
 
@@ -88,6 +96,16 @@ def test_python_slave_exception_stops_the_run_with_a_readable_log(tmp_path):
     assert "slave(s) controller failed at t = 0.400000 s: controller: boom" in result.output
     # The fine slaves were observed at 0.4 s (phase 4) before the controller's step failed.
     _check_log(out / "bad.mcap", 0.4)
+
+
+def test_a_controller_failing_to_start_is_a_slave_failure_not_an_output_error(tmp_path):
+    # before: "cmmvib: error: cannot write 'gains.csv': No such file or directory", exit 2
+    result, out = _run(tmp_path, "cases:\n  - {name: bad, type: test_not_starting}\n")
+    assert result.exit_code == 4
+    assert result.output.splitlines() == [
+        "cmmvib: error: case 'bad': slave(s) controller failed at t = 0.000000 s: controller: [Errno 2] No such "
+        "file or directory: 'gains.csv'; no log of this run was written (the case failed before its first point)"]
+    assert not (out / "bad.mcap").exists()
 
 
 def test_ctrl_c_keeps_the_log_and_exits_130(tmp_path):
