@@ -657,7 +657,8 @@ class Master:
         for number, _exc in failures:
             self.broken.add(number)
         names = ", ".join(self.slaves[n].name for n, _ in failures)
-        details = "; ".join(f"{self.slaves[n].name}: {exc}" for n, exc in failures)
+        # (an error without a message, MemoryError() or a bare assert's, by its type)
+        details = "; ".join(f"{self.slaves[n].name}: {str(exc) or type(exc).__name__}" for n, exc in failures)
         return SlaveError(
             f"slave(s) {names} failed at t = {time_ns * 1e-9:.6f} s: {details}",
             slave=self.slaves[failures[0][0]].name,

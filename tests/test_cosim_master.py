@@ -208,6 +208,22 @@ def test_a_python_slave_failing_in_setup_or_start_is_a_slave_error_naming_it(met
     assert a.ended and b.ended and recorder.finished is None  # (no observer started, none finished)
 
 
+class Asserting(Integrator):
+    def step(self, current_time_ns, step_ns):
+        if current_time_ns >= 2 * MS:
+            raise AssertionError  # as a bare assert does (pytest would rewrite one here)
+        super().step(current_time_ns, step_ns)
+
+
+def test_a_slave_error_without_a_message_is_named_by_its_type():
+    # "slave(s) b failed at t = 0.002000 s: b: " said nothing of what happened
+    master = Master()
+    master.add_slave(Asserting("b"), MS)
+    with pytest.raises(SlaveError) as info:
+        master.run(0, 5 * MS)
+    assert str(info.value) == "slave(s) b failed at t = 0.002000 s: b: AssertionError"
+
+
 class Diverging(PythonSlave):
     """Outputs ``y`` (and ``z``, not consecutive with it) become non-finite from a given time;
     the local ``note`` is nan throughout ("not computed"), which is allowed."""
