@@ -198,6 +198,8 @@ class Master:
         self.observers = []
         self.broken = set()
         self.time_ns = None
+        #: The end of the current (or last) run [ns], set by :meth:`run` before observers start.
+        self.stop_time_ns = None
         self._by_name = {}
 
     # -- building ------------------------------------------------------------------------
@@ -617,6 +619,7 @@ class Master:
                 )
         self._prepare(start_time_ns)
         self.time_ns = start_time_ns
+        self.stop_time_ns = stop_time_ns
         started_observers = []
         error = None
         try:

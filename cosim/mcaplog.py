@@ -183,8 +183,13 @@ class McapLogger(Observer):
                           "step_ns": str(master.step_ns[number]),
                           "inputs": json.dumps(inputs), "outputs": json.dumps(outputs)})
             self._channels.append(channel)
+            # no more rows than the slave has points in the run: block_steps 1e12 (one message
+            # per slave) is not 1e12 rows allocated (a MemoryError) for a run of 1e4
+            points = self.block_steps
+            if getattr(master, "stop_time_ns", None) is not None:
+                points = max(1, (master.stop_time_ns - master.time_ns) // master.step_ns[number])
             self._blocks.append(_Block(names, master.step_ns[number], master.time_ns,
-                                       self.block_steps))
+                                       min(self.block_steps, points)))
             self.message_counts[f"/{slave.name}"] = 0
             self._topics.append(f"/{slave.name}")
 
@@ -193,7 +198,7 @@ class McapLogger(Observer):
         count = block.count[0]
         block.rows[count] = values
         block.count[0] = count + 1
-        if count + 1 == self.block_steps:
+        if count + 1 == len(block.rows):
             self._flush(slave_number)
 
     def bind(self, slave_number, values):
@@ -201,7 +206,7 @@ class McapLogger(Observer):
         # Byte slices of the block and a ctypes counter: the cheapest row copy in Python.
         rows, frame = memoryview(block.rows).cast("B"), memoryview(values).cast("B")
         counter = (ctypes.c_int64 * 1).from_buffer(block.count)
-        width, limit = len(frame), self.block_steps
+        width, limit = len(frame), len(block.rows)
         flush = self._flush
 
         def record(time_ns):

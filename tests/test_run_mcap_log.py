@@ -173,3 +173,27 @@ def test_a_log_whose_start_fails_is_not_left_half_made(tmp_path, monkeypatch, er
     assert not path.exists() and not logger.started and logger.write_error is None
     logger.finish(error())  # (the master does not finish an observer that did not start)
     assert not path.exists()
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_a_block_longer_than_the_run_is_one_message_per_slave_not_a_memory_error(tmp_path, monkeypatch, native):
+    """logging.block_steps: 1e12 preallocated 1e12 rows per slave: a numpy MemoryError
+    traceback for a run of 3000 steps. A block holds at most the slave's points in the run."""
+    from cmmvib.cosim.master import Master
+
+    monkeypatch.setattr(Master, "native", native)  # the C loop's sinks and the Python loop's rows
+    path = tmp_path / "small.yaml"
+    path.write_text(SMALL.replace("ENCODING", "cdr"))
+    reference = load_scenario(path)
+    reference = read_log(run_case(reference, reference.cases[0], tmp_path / "a").log_path)
+    scenario = load_scenario(path, ["logging.block_steps=1e12"])
+    result = run_case(scenario, scenario.cases[0], tmp_path / "b")
+    with open(result.log_path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert sorted(summary.statistics.channel_message_counts.values()) == [1, 1, 1, 1]
+    log = read_log(result.log_path)
+    assert log.complete and log.metadata["cmmvib.status"]["status"] == "ok"
+    assert set(log.signals) == set(reference.signals)
+    for name in reference.signals:
+        assert np.array_equal(log.signal(name)[0], reference.signal(name)[0])
+        assert np.array_equal(log.signal(name)[1], reference.signal(name)[1])
