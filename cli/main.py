@@ -79,7 +79,11 @@ def _register():
 
 
 _check_source_date_epoch()  # (before the imports that read it)
-_register()
+try:
+    _register()  # (imports numpy, scipy, fmpy ...: the second or so after the command is typed)
+except KeyboardInterrupt:
+    sys.stderr.write("cmmvib: interrupted\n")
+    sys.exit(RunInterrupted.code)
 
 
 def main():  # pragma: no cover - console entry point

@@ -159,6 +159,29 @@ def test_ctrl_c_outside_the_stepping_exits_130(tmp_path, monkeypatch):
     assert result.exit_code == 130 and "cmmvib: interrupted" in result.output
 
 
+def test_ctrl_c_while_the_command_starts_exits_130_without_a_traceback():
+    """Ctrl-C in the second the sub-commands' imports (numpy, scipy, fmpy) take, before click
+    runs: a KeyboardInterrupt traceback of those imports, exit 1."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import sys
+
+        class Interrupt:  # Ctrl-C as cmmvib.cli.run is imported
+            def find_spec(self, name, path=None, target=None):
+                if name == "cmmvib.cli.run":
+                    raise KeyboardInterrupt
+
+        sys.meta_path.insert(0, Interrupt())
+        from cmmvib.cli.main import main
+        main()
+    """)
+    done = subprocess.run([sys.executable, "-c", code, "run", "--help"], capture_output=True, text=True)
+    assert (done.returncode, done.stderr, done.stdout) == (130, "cmmvib: interrupted\n", "")
+
+
 class _FullDisk:
     """The log's file on a disk that holds ``room`` more bytes: a write that does not fit
     raises ENOSPC (and writes nothing), as on a full disk; the rest is the real file's."""
