@@ -359,8 +359,11 @@ def _slave_spec(check, data, role, roles, base_dir):
     fmu_path = None
     if fmu != "builtin":
         fmu_path = (base_dir / fmu).resolve()
+        if fmu_path.is_dir():
+            check.error(path + ("fmu",), f"'{fmu_path}' is a folder; expected an FMU file (.fmu, a zip archive)")
         if not fmu_path.is_file():
-            check.error(path + ("fmu",), f"FMU file '{fmu_path}' does not exist")
+            check.error(path + ("fmu",), f"FMU file '{fmu_path}' does not exist" if not fmu_path.exists()
+                        else f"'{fmu_path}' is not a regular file; expected an FMU file (.fmu, a zip archive)")
     fmi_version, interface = _builtin_variant(check, data, role, fmu)
     mapping = check.mapping(data.get("mapping"), path + ("mapping",), set(roles))
     full, entries = {}, {}

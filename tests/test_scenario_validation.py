@@ -64,6 +64,11 @@ BAD = [
      r"scenario.yaml:7: key 'motion.moves\[0\].duration': must be positive", 7),
     ("missing fmu", GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: nowhere/plant.fmu\n"),
      r"scenario.yaml:4: key 'plant.fmu': FMU file .*nowhere/plant.fmu' does not exist", 4),
+    # (an existing folder was said not to exist)
+    ("fmu is a folder", GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: .\n"),
+     r"scenario.yaml:4: key 'plant.fmu': '.*' is a folder; expected an FMU file \(.fmu, a zip archive\)", 4),
+    ("fmu is a device", GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: /dev/null\n"),
+     r"scenario.yaml:4: key 'plant.fmu': '/dev/null' is not a regular file; expected an FMU file", 4),
     ("bad version", GOOD.replace("schema_version: 1", "schema_version: 7"),
      r"scenario.yaml:1: key 'schema_version': unsupported schema version 7", 1),
     ("bad direction", GOOD.replace("direction: +X", "direction: +Y"),
