@@ -768,6 +768,12 @@ def apply_overrides(data, overrides, file=None):
                                         key=_format(path[: i + 1]), file=file)
                 node = node[part]
             elif isinstance(node, dict):
+                following = path[i + 1]
+                if part not in node and isinstance(following, int):  # (not a mapping {0: ...})
+                    where = _format(path[: i + 1])
+                    raise ScenarioError(f"--set '{text}': the scenario has no list '{where}' to take item "
+                                        f"{following} of; set the whole list: --set '{where}=[...]'",
+                                        key=where, file=file)
                 node = node.setdefault(part, {})
             else:
                 raise ScenarioError(f"--set '{text}': '{_format(path[:i])}' is not a mapping or list",

@@ -399,3 +399,17 @@ def test_a_seed_the_plants_noise_seed_cannot_hold_is_refused(tmp_path):
     assert load_scenario(path, [f"seed={2**31 - 1}"]).seed == 2**31 - 1
     # with noise_seed set, the seed is the controller's only, which takes any
     assert load_scenario(path, [f"seed={2**32}", "plant.parameters.noise_seed=3"]).seed == 2**32
+
+
+def test_an_override_into_a_list_the_scenario_lacks_says_so(tmp_path):
+    # events.0.time=1 without events made events a mapping {0: {time: 1}}, refused as
+    # "key 'events': expected a list of events", with no line and no word of --set
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, ["events.0.time=1"])
+    assert info.value.key == "events" and info.value.file == str(path)
+    assert "--set 'events.0.time=1': the scenario has no list 'events' to take item 0 of; set the whole list: " \
+           "--set 'events=[...]'" in str(info.value)
+    scenario = load_scenario(path, ["events=[{time: 1, variable: plant.disturbance_force, action: override, "
+                                    "value: 2}]", "events.0.time=1.5"])
+    assert scenario.events[0].time_s == 1.5
