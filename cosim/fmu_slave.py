@@ -28,9 +28,16 @@ import math
 import pathlib
 import shutil
 import tempfile
+import warnings
 
 from cmmvib.cosim.errors import FmuError
 from cmmvib.cosim.slave import RealPort, Slave, Variable
+
+#: The FMU slaves check their values with one dot product (and the model-exchange slave its
+#: RK4 arithmetic), which overflows for an absurd value: that is the check failing, and the
+#: FmuError it raises says so; numpy's RuntimeWarning would only print internals before it.
+warnings.filterwarnings("ignore", message=r"(overflow|invalid value) encountered in", category=RuntimeWarning,
+                        module=r"cmmvib\.cosim\.(fmu_slave|fmu3_slave|me_slave)$")
 
 __all__ = ["STATUS_NAMES", "REAL_TYPES", "INTEGER_RANGES", "read_fmu_variables", "undeclared_dependencies",
            "FmuSlave"]

@@ -90,6 +90,24 @@ def test_fmu_error_status_stops_the_run_with_a_readable_log(tmp_path):
     assert "FmuError" in status["error"] or "SlaveError" in status["error"]
 
 
+@pytest.mark.parametrize("variant", ["", "plant: {fmi_version: 3}\n", "plant: {interface: me}\n"])
+def test_a_diverging_fmu_is_one_line_on_stderr_without_numpys_warning(tmp_path, variant):
+    """The finiteness check's dot product overflows for a value beyond 1e154, which is the
+    check failing; numpy's "RuntimeWarning: overflow encountered in dot" and the source line
+    came first on stderr (outside pytest, whose filters make warnings errors)."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "s.yaml"
+    path.write_text(SMALL + variant + "events:\n  - {time: 0.3, variable: plant.disturbance_force, action: bias, "
+                                      "value: 1e300}\n")
+    done = subprocess.run([sys.executable, "-m", "cmmvib.cli.main", "run", str(path), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True)
+    assert done.returncode == 4
+    (line,) = done.stderr.splitlines()
+    assert line.startswith("cmmvib: error: case 'none': slave(s) plant failed at t = 0.300000 s") and "1e154" in line
+
+
 def test_python_slave_exception_stops_the_run_with_a_readable_log(tmp_path):
     result, out = _run(tmp_path, "cases:\n  - {name: bad, type: test_exploding, parameters: {at: 0.4}}\n")
     assert result.exit_code == 4
