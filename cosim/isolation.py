@@ -50,7 +50,7 @@ import numpy as np
 from cmmvib.cosim.errors import CmmvibError, FmuError
 from cmmvib.cosim.slave import RealPort, Slave
 
-__all__ = ["DEFAULT_STEP_TIMEOUT_S", "DEFAULT_START_TIMEOUT_S", "IsolatedSlave", "make_fmu_slave"]
+__all__ = ["DEFAULT_STEP_TIMEOUT_S", "DEFAULT_START_TIMEOUT_S", "MAX_TIMEOUT_S", "IsolatedSlave", "make_fmu_slave"]
 
 #: Longest wall time one call into an isolated FMU may take [s] (scenario key
 #: ``step_timeout``): a communication step of a stiff third-party model can take long,
@@ -58,6 +58,8 @@ __all__ = ["DEFAULT_STEP_TIMEOUT_S", "DEFAULT_START_TIMEOUT_S", "IsolatedSlave",
 DEFAULT_STEP_TIMEOUT_S = 10.0
 #: Longest wall time for the child to start, load the FMU and instantiate it [s].
 DEFAULT_START_TIMEOUT_S = 60.0
+#: The longest timeout a call can have [s]: ``poll`` waits a C int of milliseconds (24.8 days).
+MAX_TIMEOUT_S = (2**31 - 1) / 1000.0
 
 _HEADER = struct.Struct("<cqI")   # command, int64 argument, payload length
 _REPLY = struct.Struct("<cI")     # status, payload length

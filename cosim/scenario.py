@@ -384,6 +384,11 @@ def _slave_spec(check, data, role, roles, base_dir):
         check.error(path + ("isolate",), f"expected true or false, got {isolate!r}")
     timeout = check.number(data.get("step_timeout", DEFAULTS["slave"]["step_timeout"]),
                            path + ("step_timeout",), positive=True)
+    from cmmvib.cosim.isolation import MAX_TIMEOUT_S
+
+    if timeout > MAX_TIMEOUT_S:
+        check.error(path + ("step_timeout",), f"must be at most {MAX_TIMEOUT_S} s (24.8 days: the wait for the "
+                                              f"FMU's process counts milliseconds in 32 bits), got {timeout!r}")
     parameters = dict(check.mapping(data.get("parameters"), path + ("parameters",),
                                     set(data.get("parameters") or {})))
     for key, value in list(parameters.items()):

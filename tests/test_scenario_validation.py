@@ -413,3 +413,14 @@ def test_an_override_into_a_list_the_scenario_lacks_says_so(tmp_path):
     scenario = load_scenario(path, ["events=[{time: 1, variable: plant.disturbance_force, action: override, "
                                     "value: 2}]", "events.0.time=1.5"])
     assert scenario.events[0].time_s == 1.5
+
+
+def test_a_step_timeout_the_isolated_fmus_wait_cannot_hold_is_refused(tmp_path):
+    # poll() waits a C int of milliseconds: step_timeout 1e300 failed the isolated FMU as its
+    # process started, "plant: timestamp out of range for platform time_t" (a traceback before)
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, ["plant.isolate=true", "plant.step_timeout=1e300"])
+    assert info.value.key == "plant.step_timeout"
+    assert "must be at most 2147483.647 s (24.8 days" in str(info.value) and "got 1e+300" in str(info.value)
+    assert load_scenario(path, ["servo.step_timeout=2147483.647"]).servo.step_timeout_s == 2147483.647
