@@ -534,7 +534,11 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     ctrl = check.seconds(timing["controller_step"], ("timing", "controller_step"), positive=True)
     rest = check.seconds(timing["initial_rest"], ("timing", "initial_rest"), minimum=0.0)
     fine_ns, ctrl_ns = int(round(fine * 1e9)), int(round(ctrl * 1e9))
-    if fine_ns <= 0 or ctrl_ns % fine_ns:
+    for key, seconds, ns in (("fine_step", fine, fine_ns), ("controller_step", ctrl, ctrl_ns)):
+        if ns < 1 or abs(seconds * 1e9 - ns) > 1e-6 * ns:  # (what the steps' arithmetic rounds away)
+            check.error(("timing", key), f"must be a whole number of nanoseconds (the run's clock counts them), "
+                                         f"got {seconds:g} s")
+    if ctrl_ns % fine_ns:
         check.error(("timing", "controller_step"),
                     f"must be a multiple of timing.fine_step ({fine:g} s), got {ctrl:g} s")
     check.multiple(rest, ctrl_ns, ("timing", "initial_rest"), "the rest")

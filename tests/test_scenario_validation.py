@@ -424,3 +424,17 @@ def test_a_step_timeout_the_isolated_fmus_wait_cannot_hold_is_refused(tmp_path):
     assert info.value.key == "plant.step_timeout"
     assert "must be at most 2147483.647 s (24.8 days" in str(info.value) and "got 1e+300" in str(info.value)
     assert load_scenario(path, ["servo.step_timeout=2147483.647"]).servo.step_timeout_s == 2147483.647
+
+
+@pytest.mark.parametrize("overrides, key", [
+    (["timing.controller_step=1e-12"], "timing.controller_step"),  # 0 ns: a ZeroDivisionError traceback
+    (["timing.fine_step=4e-10", "timing.controller_step=4e-10"], "timing.fine_step"),  # "not a multiple" of itself
+    (["timing.fine_step=1.5e-9", "timing.controller_step=3e-9"], "timing.fine_step"),  # rounded to 2 ns
+])
+def test_a_step_that_is_not_a_whole_number_of_nanoseconds_is_refused(tmp_path, overrides, key):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, GOOD), overrides)
+    assert info.value.key == key
+    assert "must be a whole number of nanoseconds (the run's clock counts them)" in str(info.value)
+    scenario = load_scenario(_write(tmp_path, GOOD), ["timing.fine_step=6.25e-5"])
+    assert scenario.fine_step_ns == 62_500
