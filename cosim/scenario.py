@@ -766,8 +766,12 @@ def apply_overrides(data, overrides, file=None):
         path = _expand_indexed(data, _parse_key_path(key.strip()))
         try:
             value = _yaml_load(raw)
-        except yaml.YAMLError as exc:
-            raise ScenarioError(f"--set '{text}': the value is not valid YAML: {exc}", key=key,
+        except yaml.YAMLError as exc:  # (its problem, as for the file: str(exc) is a multi-line excerpt)
+            mark = getattr(exc, "problem_mark", None)
+            problem = getattr(exc, "problem", None) or str(exc)
+            where = "" if mark is None else (f" (at character {mark.column + 1} of the value"
+                                             + (f"'s line {mark.line + 1})" if mark.line else ")"))
+            raise ScenarioError(f"--set '{text}': the value is not valid YAML: {problem}{where}", key=key,
                                 file=file) from None
         node = data
         for i, part in enumerate(path[:-1]):

@@ -438,3 +438,13 @@ def test_a_step_that_is_not_a_whole_number_of_nanoseconds_is_refused(tmp_path, o
     assert "must be a whole number of nanoseconds (the run's clock counts them)" in str(info.value)
     scenario = load_scenario(_write(tmp_path, GOOD), ["timing.fine_step=6.25e-5"])
     assert scenario.fine_step_ns == 62_500
+
+
+def test_an_override_that_is_not_yaml_is_one_line_naming_the_problem(tmp_path):
+    # the message held PyYAML's excerpt: four lines, the value and a caret under it
+    path = _write(tmp_path, GOOD)
+    result = CliRunner().invoke(cli, ["run", str(path), "--set", "motion.cycles=[", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert result.output.splitlines() == [
+        f"cmmvib: error: {path}: key 'motion.cycles': --set 'motion.cycles=[': the value is not valid YAML: "
+        "expected the node content, but found '<stream end>' (at character 2 of the value)"]
