@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cmmvib.cosim.errors import BuildError, ScenarioError, SlaveError
+from cmmvib.cosim.errors import BuildError, CmmvibError, ScenarioError, SlaveError
 
 __all__ = [
     "EVENT_ACTIONS",
@@ -198,6 +198,8 @@ class Master:
         self.observers = []
         self.broken = set()
         self.time_ns = None
+        #: The end of the current (or last) run [ns], set by :meth:`run` before observers start.
+        self.stop_time_ns = None
         self._by_name = {}
 
     # -- building ------------------------------------------------------------------------
@@ -603,7 +605,8 @@ class Master:
         Raises
         ------
         SlaveError
-            One or more slaves failed at a point; all of them are named.
+            One or more slaves failed at a point; all of them are named. Also a slave whose
+            ``setup`` or ``start`` raised (other than a cmmvib error, raised as it is).
         ScenarioError
             The timing does not fit the steps, or the connections form an algebraic loop.
         """
@@ -616,13 +619,11 @@ class Master:
                 )
         self._prepare(start_time_ns)
         self.time_ns = start_time_ns
+        self.stop_time_ns = stop_time_ns
         started_observers = []
         error = None
         try:
-            for slave in self.slaves:
-                slave.setup(start_time_ns, stop_time_ns)
-            for slave in self.slaves:
-                slave.start()
+            self._set_up(start_time_ns, stop_time_ns)
             for observer in self.observers:
                 observer.start(self)
                 started_observers.append(observer)
@@ -643,11 +644,24 @@ class Master:
                 except Exception:  # noqa: BLE001 - end() must not hide the real error
                     pass
 
+    def _set_up(self, start_time_ns, stop_time_ns):
+        """``setup`` then ``start`` every slave; a slave that raises anything but a cmmvib
+        error (an FMU's FmuError names its call) fails as at a point: a SlaveError naming it."""
+        for method in ("setup", "start"):
+            for number, slave in enumerate(self.slaves):
+                try:
+                    getattr(slave, method)(*((start_time_ns, stop_time_ns) if method == "setup" else ()))
+                except CmmvibError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a Python slave's (a controller's) own error
+                    raise self._fail([(number, exc)], start_time_ns) from exc
+
     def _fail(self, failures, time_ns):
         for number, _exc in failures:
             self.broken.add(number)
         names = ", ".join(self.slaves[n].name for n, _ in failures)
-        details = "; ".join(f"{self.slaves[n].name}: {exc}" for n, exc in failures)
+        # (an error without a message, MemoryError() or a bare assert's, by its type)
+        details = "; ".join(f"{self.slaves[n].name}: {str(exc) or type(exc).__name__}" for n, exc in failures)
         return SlaveError(
             f"slave(s) {names} failed at t = {time_ns * 1e-9:.6f} s: {details}",
             slave=self.slaves[failures[0][0]].name,

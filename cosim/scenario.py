@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import yaml
 
 from cmmvib.cosim.errors import ScenarioError, decode_utf8
-from cmmvib.cosim.mapping import (RoleMapping, check_event_targets, check_mapping, check_parameters,
-                                   converted_variables, parse_mapping_entry)
+from cmmvib.cosim.mapping import (MappingProblem, RoleMapping, check_event_targets, check_mapping,
+                                   check_parameters, converted_variables, parse_mapping_entry)
 from cmmvib.cosim.master import EVENT_ACTIONS
 from cmmvib.cosim.motion import DEFAULT_SPEED_PER_VOLT, Move, MotionProgram
 
@@ -249,6 +249,10 @@ def _format(path):
     return out
 
 
+#: The latest time a run can reach [ns]: its clock is an int64 count of nanoseconds (the
+#: master's C loop, the logs' time stamps), about 292 years.
+MAX_TIME_NS = 2**63 - 1
+
 _FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
@@ -335,6 +339,14 @@ class _Checker:
             self.error(path, f"must be at most {maximum}, got {value!r}")
         return int(value) if integer else float(value)
 
+    def seconds(self, value, path, **kwargs):
+        """A time [s], checked as :meth:`number` is and within the run's clock (MAX_TIME_NS)."""
+        value = self.number(value, path, **kwargs)
+        if value * 1e9 > MAX_TIME_NS:
+            self.error(path, f"{value:g} s is beyond the run's clock, which counts nanoseconds in 64 bits: "
+                             f"at most {MAX_TIME_NS * 1e-9:.4g} s (292 years)")
+        return value
+
     def string(self, value, path, choices=None):
         if not isinstance(value, str):
             self.error(path, f"expected a string, got {type(value).__name__} {value!r}")
@@ -359,8 +371,11 @@ def _slave_spec(check, data, role, roles, base_dir):
     fmu_path = None
     if fmu != "builtin":
         fmu_path = (base_dir / fmu).resolve()
+        if fmu_path.is_dir():
+            check.error(path + ("fmu",), f"'{fmu_path}' is a folder; expected an FMU file (.fmu, a zip archive)")
         if not fmu_path.is_file():
-            check.error(path + ("fmu",), f"FMU file '{fmu_path}' does not exist")
+            check.error(path + ("fmu",), f"FMU file '{fmu_path}' does not exist" if not fmu_path.exists()
+                        else f"'{fmu_path}' is not a regular file; expected an FMU file (.fmu, a zip archive)")
     fmi_version, interface = _builtin_variant(check, data, role, fmu)
     mapping = check.mapping(data.get("mapping"), path + ("mapping",), set(roles))
     full, entries = {}, {}
@@ -381,6 +396,11 @@ def _slave_spec(check, data, role, roles, base_dir):
         check.error(path + ("isolate",), f"expected true or false, got {isolate!r}")
     timeout = check.number(data.get("step_timeout", DEFAULTS["slave"]["step_timeout"]),
                            path + ("step_timeout",), positive=True)
+    from cmmvib.cosim.isolation import MAX_TIMEOUT_S
+
+    if timeout > MAX_TIMEOUT_S:
+        check.error(path + ("step_timeout",), f"must be at most {MAX_TIMEOUT_S} s (24.8 days: the wait for the "
+                                              f"FMU's process counts milliseconds in 32 bits), got {timeout!r}")
     parameters = dict(check.mapping(data.get("parameters"), path + ("parameters",),
                                     set(data.get("parameters") or {})))
     for key, value in list(parameters.items()):
@@ -417,10 +437,13 @@ def _builtin_variant(check, data, role, fmu):
 _BUILTIN_MODELS = {"plant": "CmmPlant", "servo": "ServoLoop"}
 
 
-def _check_fmu(check, spec, roles, fmu_path, events=()):
+def _check_fmu(check, spec, roles, fmu_path, events=(), seed=None):
     """Check mapping (names, causality, units), parameters and the events on this slave
-    against the FMU (cosim/mapping.py)."""
+    against the FMU (cosim/mapping.py); ``seed``, the scenario's, as the value of the
+    plant's ``noise_seed`` that the runner gives it unless ``plant.parameters`` sets it."""
     import fmpy
+
+    from cmmvib.fmus.build import exclusive_minimums
 
     try:
         md = fmpy.read_model_description(str(fmu_path))
@@ -435,8 +458,15 @@ def _check_fmu(check, spec, roles, fmu_path, events=()):
             spec.mapping[role] = None
             entries[role] = spec.role_mappings[role] = RoleMapping(None)
     problems = check_mapping(md, fmu_path.name, spec.role, roles, entries, spec.unmapped)
-    problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters)
+    # the built-in FMUs' parameters that must not be 0 (or their lower bound), from model.c
+    exclusive = exclusive_minimums(_BUILTIN_MODELS[spec.role]) if spec.fmu is None else None
+    problems += check_parameters(md, fmu_path.name, spec.role, spec.parameters, exclusive)
     problems += check_event_targets(md, fmu_path.name, spec.role, events, converted_variables(entries))
+    if seed is not None and "noise_seed" not in spec.parameters and any(
+            v.name == "noise_seed" and v.causality == "parameter" for v in md.modelVariables):
+        # (an Integer, 32 bits in the built-in plant: a larger seed would wrap around)
+        problems += [MappingProblem(("seed",), f"the seed is the plant's noise_seed: {p.message}")
+                     for p in check_parameters(md, fmu_path.name, spec.role, {"noise_seed": seed})]
     if problems:
         check.error(problems[0].key, problems[0].message)
 
@@ -445,6 +475,29 @@ def _builtin(model, fmi_version=2, interface="cs"):
     from cmmvib.fmus.build import ensure_built
 
     return ensure_built(model, fmi_version=fmi_version, interface=interface)
+
+
+#: Values YAML's tags make that the JSON of a log's metadata (the scenario, ``cmmvib.run``)
+#: cannot hold, by what the file writes.
+_NOT_PLAIN = {bytes: "!!binary", set: "!!set"}
+
+
+def _check_plain(check, node, path=()):
+    """A ScenarioError at the first ``!!binary`` or ``!!set`` value or key in the data: a
+    scenario goes into its logs as JSON (``cmmvib.run``), which holds numbers, strings,
+    true/false, null, lists and mappings only, also where no other check looks (``description``)."""
+    why = "which a scenario cannot hold (its logs keep it as JSON)"
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if type(key) in _NOT_PLAIN:
+                check.error(path + (key,), f"a {_NOT_PLAIN[type(key)]} key, {why}: expected a string")
+            _check_plain(check, value, path + (key,))
+    elif isinstance(node, (list, tuple)):
+        for i, item in enumerate(node):
+            _check_plain(check, item, path + (i,))
+    elif type(node) in _NOT_PLAIN:
+        check.error(path, f"a {_NOT_PLAIN[type(node)]} value, {why}: expected a number, a string, "
+                          "true/false, null, a list or a mapping")
 
 
 TOP_KEYS = {"schema_version", "name", "description", "plant", "servo", "timing", "converters",
@@ -478,6 +531,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     path = pathlib.Path(path)
     check = _Checker(path, lines, [tuple(o) for o in overridden])
     data = check.mapping(data, (), TOP_KEYS, required=("schema_version", "motion"))
+    _check_plain(check, data)
     version = data["schema_version"]
     if version != SCHEMA_VERSION:
         check.error(("schema_version",), f"unsupported schema version {version!r}; this cmmvib "
@@ -488,11 +542,15 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
 
     timing = check.mapping(data.get("timing"), ("timing",), set(DEFAULTS["timing"]))
     timing = {**DEFAULTS["timing"], **timing}
-    fine = check.number(timing["fine_step"], ("timing", "fine_step"), positive=True)
-    ctrl = check.number(timing["controller_step"], ("timing", "controller_step"), positive=True)
-    rest = check.number(timing["initial_rest"], ("timing", "initial_rest"), minimum=0.0)
+    fine = check.seconds(timing["fine_step"], ("timing", "fine_step"), positive=True)
+    ctrl = check.seconds(timing["controller_step"], ("timing", "controller_step"), positive=True)
+    rest = check.seconds(timing["initial_rest"], ("timing", "initial_rest"), minimum=0.0)
     fine_ns, ctrl_ns = int(round(fine * 1e9)), int(round(ctrl * 1e9))
-    if fine_ns <= 0 or ctrl_ns % fine_ns:
+    for key, seconds, ns in (("fine_step", fine, fine_ns), ("controller_step", ctrl, ctrl_ns)):
+        if ns < 1 or abs(seconds * 1e9 - ns) > 1e-6 * ns:  # (what the steps' arithmetic rounds away)
+            check.error(("timing", key), f"must be a whole number of nanoseconds (the run's clock counts them), "
+                                         f"got {seconds:g} s")
+    if ctrl_ns % fine_ns:
         check.error(("timing", "controller_step"),
                     f"must be a multiple of timing.fine_step ({fine:g} s), got {ctrl:g} s")
     check.multiple(rest, ctrl_ns, ("timing", "initial_rest"), "the rest")
@@ -531,14 +589,21 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         if command > dac_range:
             check.error(mp + ("speed" if "speed" in move else "command",),
                         f"the command {command:g} V exceeds the D/A range {dac_range:g} V")
-        duration = check.number(move["duration"], mp + ("duration",), positive=True)
-        dwell = check.number(move.get("dwell", 0.0), mp + ("dwell",), minimum=0.0)
+        duration = check.seconds(move["duration"], mp + ("duration",), positive=True)
+        dwell = check.seconds(move.get("dwell", 0.0), mp + ("dwell",), minimum=0.0)
         check.multiple(duration, ctrl_ns, mp + ("duration",), "the duration")
         check.multiple(dwell, ctrl_ns, mp + ("dwell",), "the dwell")
         extension = check.number(move.get("arm_extension", default_ext), mp + ("arm_extension",),
                                  minimum=0.0, maximum=1.0)
         moves.append(Move(1 if direction == "+X" else -1, command, duration, dwell, extension))
     program = MotionProgram(tuple(moves), cycles, rest, speed_per_volt)
+    length_ns = int(round(rest * 1e9)) + cycles * sum(int(round(m.duration_s * 1e9)) + int(round(m.dwell_s * 1e9))
+                                                      for m in moves)
+    if length_ns > MAX_TIME_NS:
+        check.error(("motion", "cycles" if cycles > 1 else "moves"),
+                    f"the run would last {length_ns * 1e-9:g} s (the rest, then {cycles} cycle(s) of moves and "
+                    f"dwells), beyond its clock, which counts nanoseconds in 64 bits: at most "
+                    f"{MAX_TIME_NS * 1e-9:.4g} s (292 years)")
 
     events = []
     events_data = data.get("events") or []
@@ -548,7 +613,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
         ep = ("events", i)
         event = check.mapping(event, ep, {"time", "variable", "action", "value"},
                               required=("time", "variable", "action"))
-        time_s = check.number(event["time"], ep + ("time",), minimum=0.0)
+        time_s = check.seconds(event["time"], ep + ("time",), minimum=0.0)
         variable = check.string(event["variable"], ep + ("variable",))
         if variable.count(".") < 1:
             check.error(ep + ("variable",), "write the variable as 'slave.variable', "
@@ -629,7 +694,7 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     if check_fmus:
         for spec, roles, model in ((plant, PLANT_ROLES, "CmmPlant"), (servo, SERVO_ROLES, "ServoLoop")):
             fmu_path = spec.fmu if spec.fmu is not None else _builtin(model, spec.fmi_version, spec.interface)
-            _check_fmu(check, spec, roles, fmu_path, events)
+            _check_fmu(check, spec, roles, fmu_path, events, seed if spec.role == "plant" else None)
 
     name = data.get("name", path.stem)
     name = str(name) if isinstance(name, (int, float)) and not isinstance(name, bool) else check.string(
@@ -713,8 +778,12 @@ def apply_overrides(data, overrides, file=None):
         path = _expand_indexed(data, _parse_key_path(key.strip()))
         try:
             value = _yaml_load(raw)
-        except yaml.YAMLError as exc:
-            raise ScenarioError(f"--set '{text}': the value is not valid YAML: {exc}", key=key,
+        except yaml.YAMLError as exc:  # (its problem, as for the file: str(exc) is a multi-line excerpt)
+            mark = getattr(exc, "problem_mark", None)
+            problem = getattr(exc, "problem", None) or str(exc)
+            where = "" if mark is None else (f" (at character {mark.column + 1} of the value"
+                                             + (f"'s line {mark.line + 1})" if mark.line else ")"))
+            raise ScenarioError(f"--set '{text}': the value is not valid YAML: {problem}{where}", key=key,
                                 file=file) from None
         node = data
         for i, part in enumerate(path[:-1]):
@@ -724,6 +793,12 @@ def apply_overrides(data, overrides, file=None):
                                         key=_format(path[: i + 1]), file=file)
                 node = node[part]
             elif isinstance(node, dict):
+                following = path[i + 1]
+                if part not in node and isinstance(following, int):  # (not a mapping {0: ...})
+                    where = _format(path[: i + 1])
+                    raise ScenarioError(f"--set '{text}': the scenario has no list '{where}' to take item "
+                                        f"{following} of; set the whole list: --set '{where}=[...]'",
+                                        key=where, file=file)
                 node = node.setdefault(part, {})
             else:
                 raise ScenarioError(f"--set '{text}': '{_format(path[:i])}' is not a mapping or list",

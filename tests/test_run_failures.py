@@ -43,7 +43,15 @@ class InterruptedEarly(PassThrough):
         return super().command(sample)
 
 
+class NotStarting(PassThrough):
+    """Its start() cannot read a file it needs."""
+
+    def start(self):
+        raise FileNotFoundError(2, "No such file or directory", "gains.csv")
+
+
 register_case("test_exploding", lambda name, p, c: Exploding(name, c, p["at"], RuntimeError("boom")))
+register_case("test_not_starting", lambda name, p, c: NotStarting(name, c))
 register_case("test_interrupted", lambda name, p, c: Exploding(name, c, p["at"], KeyboardInterrupt()))
 register_case("test_interrupted_early", lambda name, p, c: InterruptedEarly(name, c, p["at"]))
 
@@ -82,12 +90,40 @@ def test_fmu_error_status_stops_the_run_with_a_readable_log(tmp_path):
     assert "FmuError" in status["error"] or "SlaveError" in status["error"]
 
 
+@pytest.mark.parametrize("variant", ["", "plant: {fmi_version: 3}\n", "plant: {interface: me}\n"])
+def test_a_diverging_fmu_is_one_line_on_stderr_without_numpys_warning(tmp_path, variant):
+    """The finiteness check's dot product overflows for a value beyond 1e154, which is the
+    check failing; numpy's "RuntimeWarning: overflow encountered in dot" and the source line
+    came first on stderr (outside pytest, whose filters make warnings errors)."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "s.yaml"
+    path.write_text(SMALL + variant + "events:\n  - {time: 0.3, variable: plant.disturbance_force, action: bias, "
+                                      "value: 1e300}\n")
+    done = subprocess.run([sys.executable, "-m", "cmmvib.cli.main", "run", str(path), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True)
+    assert done.returncode == 4
+    (line,) = done.stderr.splitlines()
+    assert line.startswith("cmmvib: error: case 'none': slave(s) plant failed at t = 0.300000 s") and "1e154" in line
+
+
 def test_python_slave_exception_stops_the_run_with_a_readable_log(tmp_path):
     result, out = _run(tmp_path, "cases:\n  - {name: bad, type: test_exploding, parameters: {at: 0.4}}\n")
     assert result.exit_code == 4
     assert "slave(s) controller failed at t = 0.400000 s: controller: boom" in result.output
     # The fine slaves were observed at 0.4 s (phase 4) before the controller's step failed.
     _check_log(out / "bad.mcap", 0.4)
+
+
+def test_a_controller_failing_to_start_is_a_slave_failure_not_an_output_error(tmp_path):
+    # before: "cmmvib: error: cannot write 'gains.csv': No such file or directory", exit 2
+    result, out = _run(tmp_path, "cases:\n  - {name: bad, type: test_not_starting}\n")
+    assert result.exit_code == 4
+    assert result.output.splitlines() == [
+        "cmmvib: error: case 'bad': slave(s) controller failed at t = 0.000000 s: controller: [Errno 2] No such "
+        "file or directory: 'gains.csv'; no log of this run was written (the case failed before its first point)"]
+    assert not (out / "bad.mcap").exists()
 
 
 def test_ctrl_c_keeps_the_log_and_exits_130(tmp_path):
@@ -139,6 +175,29 @@ def test_ctrl_c_outside_the_stepping_exits_130(tmp_path, monkeypatch):
     monkeypatch.setattr(run_module, "load_scenario", interrupted)
     result, _ = _run(tmp_path, "")
     assert result.exit_code == 130 and "cmmvib: interrupted" in result.output
+
+
+def test_ctrl_c_while_the_command_starts_exits_130_without_a_traceback():
+    """Ctrl-C in the second the sub-commands' imports (numpy, scipy, fmpy) take, before click
+    runs: a KeyboardInterrupt traceback of those imports, exit 1."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import sys
+
+        class Interrupt:  # Ctrl-C as cmmvib.cli.run is imported
+            def find_spec(self, name, path=None, target=None):
+                if name == "cmmvib.cli.run":
+                    raise KeyboardInterrupt
+
+        sys.meta_path.insert(0, Interrupt())
+        from cmmvib.cli.main import main
+        main()
+    """)
+    done = subprocess.run([sys.executable, "-c", code, "run", "--help"], capture_output=True, text=True)
+    assert (done.returncode, done.stderr, done.stdout) == (130, "cmmvib: interrupted\n", "")
 
 
 class _FullDisk:

@@ -64,6 +64,11 @@ BAD = [
      r"scenario.yaml:7: key 'motion.moves\[0\].duration': must be positive", 7),
     ("missing fmu", GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: nowhere/plant.fmu\n"),
      r"scenario.yaml:4: key 'plant.fmu': FMU file .*nowhere/plant.fmu' does not exist", 4),
+    # (an existing folder was said not to exist)
+    ("fmu is a folder", GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: .\n"),
+     r"scenario.yaml:4: key 'plant.fmu': '.*' is a folder; expected an FMU file \(.fmu, a zip archive\)", 4),
+    ("fmu is a device", GOOD.replace("name: small\n", "name: small\nplant:\n  fmu: /dev/null\n"),
+     r"scenario.yaml:4: key 'plant.fmu': '/dev/null' is not a regular file; expected an FMU file", 4),
     ("bad version", GOOD.replace("schema_version: 1", "schema_version: 7"),
      r"scenario.yaml:1: key 'schema_version': unsupported schema version 7", 1),
     ("bad direction", GOOD.replace("direction: +X", "direction: +Y"),
@@ -73,6 +78,11 @@ BAD = [
     ("off-grid duration", GOOD.replace("duration: 0.5, dwell: 0.5}\n    - {direction: -X",
                                        "duration: 0.5001, dwell: 0.5}\n    - {direction: -X"),
      r"not a multiple of the controller step", 7),
+    # the scenario goes into its logs as JSON: a TypeError traceback as the log started
+    ("binary value", GOOD.replace("name: small\n", "name: small\ndescription: !!binary aGVsbG8=\n"),
+     r"scenario.yaml:3: key 'description': a !!binary value, which a scenario cannot hold", 3),
+    ("set value", GOOD.replace("name: small\n", "name: small\ndescription:\n  notes: !!set {a: null}\n"),
+     r"scenario.yaml:4: key 'description.notes': a !!set value, which a scenario cannot hold", 4),
 ]
 
 
@@ -356,3 +366,120 @@ def test_an_override_on_a_converted_variable_is_in_the_runners_unit(tmp_path):
     plain = text.replace("plant: {mapping: {arm_extension: {variable: arm_extension, scale: 2.0}}}\n", "")
     with pytest.raises(ScenarioError, match="declares it at most 1, got 1.5"):
         load_scenario(_write(tmp_path, plain, "plain.yaml"))
+
+
+def test_a_parameter_the_built_in_fmu_refuses_at_0_is_refused_when_the_file_loads(tmp_path):
+    """carriage_mass: 0 (min="0" in the description, refused by the C code) was refused only by
+    the FMU at set-up (exit 4, no key, no line); the loader names the key and the range."""
+    from cmmvib.fmus.build import exclusive_minimums
+
+    text = GOOD.replace("name: small\n", "name: small\nplant:\n  parameters:\n    carriage_mass: 0\n")
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.line == 5 and info.value.key == "plant.parameters.carriage_mass"
+    assert "must be in (0, 10000], got 0" in str(info.value)
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and not (tmp_path / "out").exists()
+    assert result.output.splitlines() == [f"cmmvib: error: {info.value}"]
+    good = _write(tmp_path, GOOD, "good.yaml")
+    for role, model in (("plant", "CmmPlant"), ("servo", "ServoLoop")):
+        for name, (low, high) in exclusive_minimums(model).items():
+            with pytest.raises(ScenarioError) as info:
+                load_scenario(good, [f"{role}.parameters.{name}={low}"])
+            assert info.value.key == f"{role}.parameters.{name}"
+            expected = f"greater than {low:g}" if high is None else f"in ({low:g}, {high:g}]"
+            assert f"must be {expected}, got {low!r}" in str(info.value)
+    scenario = load_scenario(good, ["plant.parameters.carriage_mass=10000", "servo.parameters.speed_gain=1e-3"])
+    assert scenario.plant.parameters["carriage_mass"] == 10000
+
+
+@pytest.mark.parametrize("override, key", [
+    ("timing.fine_step=1e300", "timing.fine_step"),
+    ("timing.controller_step=1e300", "timing.controller_step"),
+    ("timing.initial_rest=1e300", "timing.initial_rest"),
+    ("motion.moves.0.duration=1e300", "motion.moves[0].duration"),
+    ("motion.moves.1.dwell=1e300", "motion.moves[1].dwell"),
+    ("events=[{time: 1e300, variable: plant.disturbance_force, action: override, value: 1}]", "events[0].time"),
+])
+def test_a_time_beyond_the_runs_nanosecond_clock_is_refused(tmp_path, override, key):
+    """1e300 s was finite, so accepted, and its nanoseconds overflowed: an OverflowError
+    traceback (exit 1) while loading or checking the events."""
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, [override]).check_events_act()
+    assert info.value.key == key
+    assert "1e+300 s is beyond the run's clock, which counts nanoseconds in 64 bits" in str(info.value)
+    result = CliRunner().invoke(cli, ["run", str(path), "--out", str(tmp_path / "out"), "--set", override])
+    assert result.exit_code == 2 and result.output.splitlines() == [f"cmmvib: error: {info.value}"]
+
+
+def test_a_run_longer_than_its_clock_is_refused_naming_the_cycles(tmp_path):
+    # each time fits, the whole does not (2**62 cycles of 2 s): it was accepted, and the run
+    # then listed its moves one by one (an endless loop, then out of memory)
+    with pytest.raises(ScenarioError, match=r"the run would last 9.2\d*e\+18 s .* beyond its clock") as info:
+        load_scenario(_write(tmp_path, GOOD), [f"motion.cycles={2**62}"])
+    assert info.value.key == "motion.cycles"
+    assert load_scenario(_write(tmp_path, GOOD), ["motion.cycles=1000"]).motion.cycles == 1000
+
+
+def test_a_seed_the_plants_noise_seed_cannot_hold_is_refused(tmp_path):
+    """The seed becomes the plant's noise_seed, a 32-bit Integer: seed 2**32 was accepted and
+    wrapped to 0 on its way into the FMU (the noise of seed 0, silently)."""
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, [f"seed={2**32}"])
+    assert info.value.key == "seed"
+    assert "the seed is the plant's noise_seed" in str(info.value) and "to 2147483647, got 4294967296" in str(info.value)
+    assert load_scenario(path, [f"seed={2**31 - 1}"]).seed == 2**31 - 1
+    # with noise_seed set, the seed is the controller's only, which takes any
+    assert load_scenario(path, [f"seed={2**32}", "plant.parameters.noise_seed=3"]).seed == 2**32
+
+
+def test_an_override_into_a_list_the_scenario_lacks_says_so(tmp_path):
+    # events.0.time=1 without events made events a mapping {0: {time: 1}}, refused as
+    # "key 'events': expected a list of events", with no line and no word of --set
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, ["events.0.time=1"])
+    assert info.value.key == "events" and info.value.file == str(path)
+    assert "--set 'events.0.time=1': the scenario has no list 'events' to take item 0 of; set the whole list: " \
+           "--set 'events=[...]'" in str(info.value)
+    scenario = load_scenario(path, ["events=[{time: 1, variable: plant.disturbance_force, action: override, "
+                                    "value: 2}]", "events.0.time=1.5"])
+    assert scenario.events[0].time_s == 1.5
+
+
+def test_a_step_timeout_the_isolated_fmus_wait_cannot_hold_is_refused(tmp_path):
+    # poll() waits a C int of milliseconds: step_timeout 1e300 failed the isolated FMU as its
+    # process started, "plant: timestamp out of range for platform time_t" (a traceback before)
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, ["plant.isolate=true", "plant.step_timeout=1e300"])
+    assert info.value.key == "plant.step_timeout"
+    assert "must be at most 2147483.647 s (24.8 days" in str(info.value) and "got 1e+300" in str(info.value)
+    assert load_scenario(path, ["servo.step_timeout=2147483.647"]).servo.step_timeout_s == 2147483.647
+
+
+@pytest.mark.parametrize("overrides, key", [
+    (["timing.controller_step=1e-12"], "timing.controller_step"),  # 0 ns: a ZeroDivisionError traceback
+    (["timing.fine_step=4e-10", "timing.controller_step=4e-10"], "timing.fine_step"),  # "not a multiple" of itself
+    (["timing.fine_step=1.5e-9", "timing.controller_step=3e-9"], "timing.fine_step"),  # rounded to 2 ns
+])
+def test_a_step_that_is_not_a_whole_number_of_nanoseconds_is_refused(tmp_path, overrides, key):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, GOOD), overrides)
+    assert info.value.key == key
+    assert "must be a whole number of nanoseconds (the run's clock counts them)" in str(info.value)
+    scenario = load_scenario(_write(tmp_path, GOOD), ["timing.fine_step=6.25e-5"])
+    assert scenario.fine_step_ns == 62_500
+
+
+def test_an_override_that_is_not_yaml_is_one_line_naming_the_problem(tmp_path):
+    # the message held PyYAML's excerpt: four lines, the value and a caret under it
+    path = _write(tmp_path, GOOD)
+    result = CliRunner().invoke(cli, ["run", str(path), "--set", "motion.cycles=[", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert result.output.splitlines() == [
+        f"cmmvib: error: {path}: key 'motion.cycles': --set 'motion.cycles=[': the value is not valid YAML: "
+        "expected the node content, but found '<stream end>' (at character 2 of the value)"]
