@@ -126,6 +126,11 @@ def _build_fixed_model(name, parameters, context):
     return FixedModelSlave(name, context, controller)
 
 
+#: The longest delay a shaper case may add to a move [controller samples]: its filter holds
+#: as many (1e7: 80 MB, 7 h at 400 Hz).
+MAX_SHAPER_SAMPLES = 10_000_000
+
+
 def _shaper_builder(type_name, make):
     def build(name, parameters, context):
         unknown = set(parameters) - {"frequency_hz", "damping_ratio"}
@@ -135,8 +140,24 @@ def _shaper_builder(type_name, make):
                              f"(the mode it is tuned at); "
                              + (f"unknown: {', '.join(sorted(unknown))}" if unknown
                                 else f"missing: {', '.join(sorted(missing))}"))
-        shaper = make(float(parameters["frequency_hz"]), float(parameters["damping_ratio"]))
-        return ShaperSlave(name, context, ShaperFilter(shaper, context.step_ns * 1e-9))
+        for key, unit in (("frequency_hz", "Hz"), ("damping_ratio", "")):
+            value = parameters[key]
+            if not (_is_number(value) and _is_finite(value)):  # ('x', '17', nan, true)
+                raise ValueError(f"case type '{type_name}': '{key}' must be a finite number"
+                                 f"{f' [{unit}]' if unit else ''}, got {value!r}")
+        step_s = context.step_ns * 1e-9
+        frequency = float(parameters["frequency_hz"])
+        if frequency > 0.5 / step_s:
+            raise ValueError(f"case type '{type_name}': 'frequency_hz' {frequency:g} Hz is above the "
+                             f"controller's Nyquist frequency, {0.5 / step_s:g} Hz: a shaper tuned there "
+                             "shapes nothing the controller samples (a frequency in rad/s?)")
+        shaper = make(frequency, float(parameters["damping_ratio"]))
+        if shaper.duration_s > MAX_SHAPER_SAMPLES * step_s:  # (1e-300 Hz: a buffer of 1e302)
+            raise ValueError(f"case type '{type_name}': 'frequency_hz' {frequency:g} Hz delays a move "
+                             f"by {shaper.duration_s:.3g} s, more than {MAX_SHAPER_SAMPLES:g} "
+                             f"controller samples ({MAX_SHAPER_SAMPLES * step_s:.3g} s); a shaper is "
+                             "tuned at a structural mode, a few tenths of a Hz or more")
+        return ShaperSlave(name, context, ShaperFilter(shaper, step_s))
     return build
 
 

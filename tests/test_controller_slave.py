@@ -185,6 +185,14 @@ def test_fixed_model_slave_runs_and_stays_finite():
     ("fixed_model", {"a": [0.5], "b": 0.1}, "'b' must be a list of numbers"),
     ("zv", {"frequency_hz": 17.0}, "missing: damping_ratio"),
     ("zvd", {"frequency_hz": 17.0, "damping_ratio": 0.01, "order": 2}, "unknown: order"),
+    # (ctrl-fuzz review: 'x' gave "could not convert string to float", naming no key; '17' and
+    # true were taken as numbers; 1e-300 Hz "Maximum allowed dimension exceeded")
+    ("zv", {"frequency_hz": "x", "damping_ratio": 0.01}, "'zv': 'frequency_hz' must be a finite number"),
+    ("zv", {"frequency_hz": "17", "damping_ratio": 0.01}, "'frequency_hz' must be a finite number"),
+    ("zvd", {"frequency_hz": 17.0, "damping_ratio": True}, "'damping_ratio' must be a finite number"),
+    ("zv", {"frequency_hz": float("inf"), "damping_ratio": 0.01}, "'frequency_hz' must be a finite"),
+    ("zv", {"frequency_hz": 1e-300, "damping_ratio": 0.01}, "delays a move by 5e\\+299 s, more than"),
+    ("zvd", {"frequency_hz": 300.0, "damping_ratio": 0.01}, "above the controller's Nyquist frequency, 200 Hz"),
 ])
 def test_bad_case_parameters_say_what_is_wrong(type_name, parameters, message):
     with pytest.raises((ValueError, TypeError), match=message):
