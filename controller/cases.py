@@ -23,7 +23,6 @@ controller step and converters), not from the preset.
 """
 
 import dataclasses
-import math
 
 from cmmvib.controller.adaptive import AdaptiveController, FixedModelController
 from cmmvib.controller.settings import ControllerSettings, _is_finite, preset
