@@ -691,6 +691,16 @@ def parse_scenario(data, lines, path, overridden=(), check_fmus=True):
     block = check.number(log["block_steps"], ("logging", "block_steps"), integer=True, minimum=1)
     encoding = check.string(log["encoding"], ("logging", "encoding"), ("cdr", "json"))
 
+    for spec in (plant, servo):  # (a model-exchange FMU is stepped by the master's own solver)
+        if spec.fmu is None and spec.interface == "cs":
+            from cmmvib.fmus.build import fixed_solver_step_ns
+
+            solver_ns = fixed_solver_step_ns(_BUILTIN_MODELS[spec.role])
+            if fine_ns % solver_ns:
+                check.error(("timing", "fine_step"),
+                            f"must be a multiple of the built-in {_BUILTIN_MODELS[spec.role]} FMU's fixed "
+                            f"solver step, {solver_ns * 1e-9:g} s (co-simulation), got {fine:g} s")
+
     if check_fmus:
         for spec, roles, model in ((plant, PLANT_ROLES, "CmmPlant"), (servo, SERVO_ROLES, "ServoLoop")):
             fmu_path = spec.fmu if spec.fmu is not None else _builtin(model, spec.fmi_version, spec.interface)

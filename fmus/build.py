@@ -448,6 +448,23 @@ def exclusive_minimums(name):
     return dict(_exclusive_minimum_items(name))
 
 
+def fixed_solver_step_ns(name):
+    """The fixed solver step of a built-in model's co-simulation FMU [ns], from its
+    ``config.h`` (``FIXED_SOLVER_STEP``): a communication step must be a whole number of
+    them (the FMU refuses another at its first step).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`MODELS`.
+    """
+    text = _fixed_solver_step(model_sources(name).model_dir)
+    step_ns = float(text) * 1e9
+    if not (step_ns >= 1 and step_ns == round(step_ns)):
+        raise ValueError(f"{name}/config.h: FIXED_SOLVER_STEP {text} is not a whole number of nanoseconds")
+    return int(round(step_ns))
+
+
 def _fmi_header_dir():
     import fmpy
 

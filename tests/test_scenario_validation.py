@@ -475,6 +475,25 @@ def test_a_step_that_is_not_a_whole_number_of_nanoseconds_is_refused(tmp_path, o
     assert scenario.fine_step_ns == 62_500
 
 
+def test_a_fine_step_the_built_in_fmus_cannot_take_is_refused_when_the_file_loads(tmp_path):
+    # (review-run: 0.1 ms loaded, and both built-in FMUs refused it at the first step, exit 4,
+    # naming their solver step but not the key); the step is read from their config.h
+    from cmmvib.fmus.build import ensure_built, fixed_solver_step_ns
+
+    assert fixed_solver_step_ns("CmmPlant") == fixed_solver_step_ns("ServoLoop") == 62_500
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, ["timing.fine_step=1e-4", "timing.controller_step=2e-3"])
+    assert info.value.key == "timing.fine_step"
+    assert "must be a multiple of the built-in CmmPlant FMU's fixed solver step, 6.25e-05 s" in str(info.value)
+    assert load_scenario(path, ["timing.fine_step=1.25e-4"]).fine_step_ns == 125_000
+    # the master integrates a model-exchange plant itself, and a file's FMU says for itself
+    servo = shutil.copy(ensure_built("ServoLoop"), tmp_path / "Servo.fmu")
+    scenario = load_scenario(path, ["timing.fine_step=1e-4", "timing.controller_step=2e-3",
+                                    "plant.interface=me", f"servo.fmu={servo}"])
+    assert scenario.fine_step_ns == 100_000
+
+
 def test_an_override_that_is_not_yaml_is_one_line_naming_the_problem(tmp_path):
     # the message held PyYAML's excerpt: four lines, the value and a caret under it
     path = _write(tmp_path, GOOD)
