@@ -54,14 +54,18 @@ def _candidates(ctx, param, value):
 @click.option("--level", type=click.FloatRange(0.5, 1.0, min_open=False, max_open=True),
               default=LEVEL, show_default=True, help="Confidence level of the stopping rule.")
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
+              help="Override a scenario value, as for 'cmmvib run', e.g. --set "
+                   "plant.parameters.belt_stiffness=2e5 (value read as YAML); the calibrated "
+                   "scenario holds it.")
 def calibrate(data, scenario_path, out_dir, as_json, time_column, command_column, accel_column,
-              position_column, candidates, max_effects, level, no_figures):
+              position_column, candidates, max_effects, level, no_figures, overrides):
     """Replay DATA's velocity command through the scenario's servo and plant, diagnose the
     residual, add the candidate effects that explain a significant part of it, and write
     the calibrated scenario (runs with 'cmmvib run'), figures and calibration.md to --out.
     DATA is a CSV (time, command, accel[, position]) at the controller rate or a run's
     MCAP log."""
-    scenario = load_scenario(scenario_path)
+    scenario = load_scenario(scenario_path, overrides)
     measured = read_measured_data(data, scenario.controller_step_ns * 1e-9,
                                   {"time": time_column, "command": command_column,
                                    "accel": accel_column, "position": position_column})

@@ -170,6 +170,31 @@ def test_mcap_log_of_a_run_is_data_and_nothing_is_found_in_it(tmp_path):
     assert document["fit_percent_after"] == document["fit_percent_before"] > 95.0
 
 
+def test_set_overrides_the_model_to_check_and_the_calibrated_scenario_holds_it(tmp_path):
+    # (journey: calibrate had no --set, unlike run and compare: checking the model with
+    # another belt meant editing a copy of the scenario)
+    from cmmvib.cosim.runner import run_case
+
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    case = run_case(scenario, scenario.cases[0], tmp_path / "run")
+    fits = {}
+    for label, extra in (("as is", []), ("soft belt", ["--set", "plant.parameters.belt_stiffness=1.0e5"])):
+        out = tmp_path / label.replace(" ", "_")
+        result = CliRunner().invoke(_cli(), ["calibrate", str(case.log_path), "--scenario", str(scenario.path),
+                                             "--out", str(out), "--json", "--no-figures",
+                                             "--max-effects", "0", *extra])
+        assert result.exit_code == 0, result.output
+        document = json.loads(result.output)
+        fits[label] = document["fit_percent_before"]
+        written = pathlib.Path(document["calibrated_scenario"])
+    assert fits["as is"] > 95.0 > fits["soft belt"]  # the data are the scenario's own plant's
+    assert load_scenario(written).plant.parameters["belt_stiffness"] == 1.0e5
+    assert "# with --set plant.parameters.belt_stiffness=1.0e5" in written.read_text()
+    bad = CliRunner().invoke(_cli(), ["calibrate", str(case.log_path), "--scenario", str(scenario.path),
+                                      "--out", str(tmp_path / "bad"), "--set", "plant.parameters.belt_stifness=1"])
+    assert bad.exit_code == 2 and "belt_stifness" in bad.output and "(set by --set)" in bad.output
+
+
 def test_the_log_of_a_third_party_plant_gives_its_carriage_position_by_the_runs_mapping(tmp_path):
     # A plant with its own name for the carriage position (CmmPlant's description with it
     # renamed: the binary serves value references) logs it as plant.x_m; the default
