@@ -410,15 +410,18 @@ class IsolatedSlave(Slave):
         process = self._process
         if process is not None:
             try:
-                self._call(b"X", function=f"{self._prefix}Terminate", timeout_s=min(5.0, self.step_timeout_s))
-            except Exception:  # noqa: BLE001 - end() must not raise
-                pass
-            try:
+                try:
+                    self._call(b"X", function=f"{self._prefix}Terminate", timeout_s=min(5.0, self.step_timeout_s))
+                except Exception:  # noqa: BLE001 - end() must not raise
+                    pass
                 process.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-            self._close()
+                pass
+            finally:  # also on a second Ctrl-C while it ends: a hung child is never left behind
+                if process.poll() is None:
+                    process.kill()
+                    process.wait()
+                self._close()
         self._shared = None
         if self._mmap is not None:
             try:

@@ -150,3 +150,38 @@ def test_isolated_slave_refuses_calls_after_its_process_died(broken):
             step(2 * step_ns)
     finally:
         slave.end()
+
+
+def test_a_second_ctrl_c_while_a_hung_child_ends_still_kills_and_reaps_it(broken):
+    # Ctrl-C during a step that hangs, then Ctrl-C again while end() waits for the child to
+    # terminate: before, the second KeyboardInterrupt left end() before it killed the child,
+    # which then hung on (an orphan once the parent exited).
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    slave = IsolatedSlave("plant", broken["hang"], {"fail_at_step": 2}, step_timeout_s=30.0)
+    process = None
+    try:
+        slave.setup(0, 10 * 250_000)
+        slave.start()
+        process = slave._process
+        step = slave.stepper(250_000)
+        step(0)
+        signal.setitimer(signal.ITIMER_REAL, 0.3)
+        with pytest.raises(KeyboardInterrupt):
+            step(250_000)  # hangs in fmi2DoStep
+        signal.setitimer(signal.ITIMER_REAL, 0.3)
+        with pytest.raises(KeyboardInterrupt):
+            slave.end()  # waits up to 5 s for the hung child to answer fmi2Terminate
+        assert process.returncode is not None  # killed and reaped, not left running
+        assert slave._process is None
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        if process is not None and process.poll() is None:
+            process.kill()
+            process.wait()
+        slave.end()
