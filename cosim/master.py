@@ -638,11 +638,16 @@ class Master:
                 except Exception:  # noqa: BLE001 - finishing must not hide the real error
                     if error is None:
                         raise
+            interrupted = None
             for slave in self.slaves:
                 try:
                     slave.end()
                 except Exception:  # noqa: BLE001 - end() must not hide the real error
                     pass
+                except BaseException as exc:  # Ctrl-C while one ends: end the others first
+                    interrupted = interrupted or exc
+            if interrupted is not None:
+                raise interrupted
 
     def _set_up(self, start_time_ns, stop_time_ns):
         """``setup`` then ``start`` every slave; a slave that raises anything but a cmmvib

@@ -302,3 +302,28 @@ def test_connection_errors_name_the_variable():
     master.connect("g.y", "i.u")
     with pytest.raises(ValueError, match="connected twice"):
         master.connect("g.y", "i.u")
+
+
+def test_a_ctrl_c_while_one_slave_ends_still_ends_the_others():
+    # Ctrl-C arriving in one slave's end() (an isolated FMU waiting for its child to
+    # terminate): before, it left the master's loop of end() calls, so the slaves after it
+    # were never ended (FMUs left instantiated, isolated children left running).
+    ended = []
+
+    class Ending(Clock):
+        def __init__(self, name, interrupt=False):
+            super().__init__(name)
+            self.interrupt = interrupt
+
+        def end(self):
+            ended.append(self.name)
+            if self.interrupt:
+                raise KeyboardInterrupt
+
+    master = Master()
+    master.add_slave(Ending("first", interrupt=True), MS)
+    master.add_slave(Ending("second"), MS)
+    with pytest.raises(KeyboardInterrupt):
+        master.run(0, 3 * MS)
+    assert ended == ["first", "second"]
+    assert master.slave("first").steps and master.slave("second").steps  # the run itself ran
