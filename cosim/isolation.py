@@ -32,7 +32,8 @@ Exchange, designed for one round trip per step:
   master's next read, as in process.
 
 The child ignores SIGINT (the parent handles Ctrl-C and ends it) and writes no core
-file. Cost per step: ``benchmarks/bench_isolation.py``.
+file; on Linux it is killed when its parent dies, even by SIGKILL, so a child hung in its
+FMU is never left behind (``PR_SET_PDEATHSIG``). Cost per step: ``benchmarks/bench_isolation.py``.
 """
 
 import mmap
@@ -351,7 +352,8 @@ class IsolatedSlave(Slave):
         shm_fd = self._shm_file.fileno()
         try:
             self._process = subprocess.Popen(
-                [sys.executable, "-m", "cmmvib.cosim.isolation", str(command_r), str(reply_w), str(shm_fd)],
+                [sys.executable, "-m", "cmmvib.cosim.isolation", str(command_r), str(reply_w), str(shm_fd),
+                 str(os.getpid())],
                 pass_fds=(command_r, reply_w, shm_fd), stdin=subprocess.DEVNULL, close_fds=True)
         finally:
             os.close(command_r)
@@ -441,9 +443,29 @@ class IsolatedSlave(Slave):
 
 
 # -- the child -------------------------------------------------------------------------------
-def _child(command_fd, reply_fd, shm_fd):
+def _die_with_parent(parent_pid):
+    """Linux: the kernel kills this child when its parent dies, even by SIGKILL (a child hung in
+    an FMU's call never reads the closed pipe that otherwise tells it; review: a parent killed
+    while the child hung left it running for good). ``PR_SET_PDEATHSIG`` acts when the thread
+    that started the child ends: the runner starts and ends its children in one thread."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent_pid:  # the parent died before the call: nobody to serve
+        os._exit(0)
+
+
+def _child(command_fd, reply_fd, shm_fd, parent_pid=None):
     """Serve one FMU: read commands, answer each (runs in the child process)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
     try:
         import resource
 
@@ -536,4 +558,4 @@ def _child(command_fd, reply_fd, shm_fd):
 
 
 if __name__ == "__main__":
-    _child(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]))
+    _child(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]) if len(sys.argv) > 4 else None)

@@ -9,6 +9,13 @@ torques logged (nothing lost, nothing garbled). A segfault, an abort and a hang 
 only run isolated (in process they would kill or block the test process).
 """
 
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
 import numpy as np
 import pytest
 
@@ -185,3 +192,43 @@ def test_a_second_ctrl_c_while_a_hung_child_ends_still_kills_and_reaps_it(broken
             process.kill()
             process.wait()
         slave.end()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_parent_killed_while_its_child_hangs_takes_the_child_with_it(broken, tmp_path):
+    # (master-review: a hung child never reads the pipe whose close tells it that the parent
+    # is gone; a parent killed by SIGKILL, or a SIGTERM without Ctrl-C's handler, left it
+    # running for good, an orphan under init)
+    script = tmp_path / "parent.py"
+    script.write_text(textwrap.dedent(f"""
+        from cmmvib.cosim.isolation import IsolatedSlave
+        slave = IsolatedSlave("plant", {str(broken["hang"])!r}, {{"fail_at_step": 2}}, step_timeout_s=60.0)
+        slave.setup(0, 10 * 250_000)
+        slave.start()
+        print(slave._process.pid, flush=True)
+        step = slave.stepper(250_000)
+        step(0)
+        step(250_000)  # hangs in fmi2DoStep
+    """))
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    time.sleep(0.5)  # into the hung step
+    assert _alive(child)
+    parent.kill()
+    parent.wait()
+    parent.stdout.close()
+    deadline = time.monotonic() + 5.0
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if _alive(child):
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the hung child outlived its killed parent")
+
+
+def _alive(pid):
+    """Whether process `pid` runs (a zombie, dead but not yet reaped by init, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
