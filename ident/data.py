@@ -310,7 +310,12 @@ def _read_mcap(path, input_column, output_column):
             raise DataError(f"time does not increase at sample {steps[0] + 1}",
                             file=path, row=int(steps[0] + 1), column=name)
     if output_time.size < 3:
-        raise DataError(f"only {output_time.size} samples of '{output_column}'", file=path)
+        raise DataError(f"only {output_time.size} samples of '{output_column}'; need at least 3",
+                        file=path, column=output_column)
+    if not input_time.size:  # (a channel without messages, as in a log cut short)
+        raise DataError(f"the log holds no samples of '{input_column}'; need the input over the "
+                        f"output's {output_time[0]:.9g} .. {output_time[-1]:.9g} s",
+                        file=path, column=input_column)
     # The input is held (zero-order hold) between its own samples: sample it at the
     # output's times (identical time bases give the input unchanged).
     index = np.searchsorted(input_time, output_time, side="right") - 1

@@ -124,6 +124,33 @@ def test_a_runs_log_defaults_to_what_the_controller_sent_and_sampled(tmp_path, m
         read_signals(tmp_path / "run.mcap", "velocity_command", "accelerometer")
 
 
+def test_a_log_whose_input_channel_has_no_samples_names_the_column(tmp_path, monkeypatch):
+    """A channel without messages (a log cut short, or a slave that logged nothing): the
+    error names the file and the input column; it was an IndexError traceback."""
+    from cmmvib.cosim import logreader
+
+    time = np.arange(6) * 0.0025
+    log = logreader.LogData(signals={
+        "controller.measurement": (time, np.arange(6.0)),
+        "controller.velocity_command": (np.zeros(0), np.zeros(0)),
+    })
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"")  # (read_log is replaced: the content is not read)
+    with pytest.raises(DataError, match="no samples of 'controller.velocity_command'") as error:
+        read_signals(path)
+    assert error.value.column == "controller.velocity_command"
+    result = CliRunner().invoke(_main(), ["identify", str(path)])
+    assert result.exit_code == 2 and not isinstance(result.exception, IndexError)
+    assert str(path) in result.output and "column 'controller.velocity_command'" in result.output
+    assert "0 .. 0.0125 s" in result.output
+    log.signals["controller.measurement"] = (time[:2], np.arange(2.0))  # too short an output
+    with pytest.raises(DataError, match="only 2 samples of 'controller.measurement'; need at "
+                                        "least 3") as error:
+        read_signals(path)
+    assert error.value.column == "controller.measurement"
+
+
 def test_a_figure_that_cannot_be_written_is_named(tmp_path):
     data = tmp_path / "run.csv"
     _write(data, count=300)
