@@ -324,6 +324,18 @@ def _read_mcap(path, input_column, output_column):
             f"'{input_column}' starts at {input_time[0]} s, after '{output_column}' "
             f"({output_time[0]} s)", file=path, column=input_column,
         )
+    # ... but not beyond one of its own intervals after its last sample: the hold would invent
+    # the input there (a log cut short ends each slave's channel at another time).
+    interval = float(np.median(np.diff(input_time))) if input_time.size > 1 else 0.0
+    held_until = input_time[-1] + interval * (1.0 - INTERVAL_TOLERANCE)  # (its next would start)
+    if output_time[-1] > held_until:
+        unknown = output_time.size - int(np.searchsorted(output_time, held_until, side="right"))
+        raise DataError(
+            f"'{input_column}' ends at {input_time[-1]:.9g} s, before '{output_column}' "
+            f"({output_time[-1]:.9g} s): the input of its last {unknown} samples is "
+            "unknown (a log cut short?); choose an input and an output of one slave, which end "
+            "together", file=path, column=input_column,
+        )
     return Signals(
         time_s=output_time,
         input=input_values[index],

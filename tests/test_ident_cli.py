@@ -151,6 +151,31 @@ def test_a_log_whose_input_channel_has_no_samples_names_the_column(tmp_path, mon
     assert error.value.column == "controller.measurement"
 
 
+def test_an_input_that_ends_before_the_output_is_refused_not_held(tmp_path, monkeypatch):
+    """In a log cut short each slave's channel ends at another time. The zero-order hold held
+    the input's last value over the rest of the output (2399 samples of a cut run's 4 kHz
+    accelerometer were identified against an invented constant command); now that is refused,
+    naming the input column and both ends. An input that ends within one of its own
+    intervals of the output (a 400 Hz command and a 4 kHz output of a complete run) is held."""
+    from cmmvib.cosim import logreader
+
+    output_time = np.arange(600) * 0.00025
+    log = logreader.LogData(signals={
+        "plant.accelerometer": (output_time, np.sin(np.arange(600.0))),
+        "controller.velocity_command": (np.arange(60) * 0.0025, np.arange(60.0)),  # to 0.1475 s
+    })
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    path = tmp_path / "run.mcap"
+    signals = read_signals(path, "controller.velocity_command", "plant.accelerometer")
+    assert np.array_equal(signals.input, np.repeat(np.arange(60.0), 10))  # ends together
+    log.signals["controller.velocity_command"] = (np.arange(40) * 0.0025, np.arange(40.0))
+    with pytest.raises(DataError, match=r"'controller.velocity_command' ends at 0.0975 s, before "
+                                        r"'plant.accelerometer' \(0.14975 s\): the input of its "
+                                        r"last 200 samples is unknown") as error:
+        read_signals(path, "controller.velocity_command", "plant.accelerometer")
+    assert error.value.column == "controller.velocity_command" and error.value.file == str(path)
+
+
 def test_a_figure_that_cannot_be_written_is_named(tmp_path):
     data = tmp_path / "run.csv"
     _write(data, count=300)
