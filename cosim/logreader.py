@@ -164,7 +164,11 @@ def read_log(path):
             complete = True
         except Exception as exc:  # noqa: BLE001 - a truncated file ends in any of several errors
             if not channels and not schemas:
-                raise DataError(f"not a readable MCAP file: {exc}", file=path) from None
+                # (mcap's EndOfFile has no message, struct's says only 'unpack requires ...')
+                detail = f"; {exc}" if str(exc) else ""
+                raise DataError(f"not a readable MCAP file: no channel in its {path.stat().st_size} "
+                                f"bytes (empty, cut short or not an MCAP log{detail}); give a log "
+                                "written by cmmvib run", file=path) from None
     result.complete = complete and "cmmvib.status" in result.metadata
     run = result.metadata.get("cmmvib.run", {})
     for key, value in list(run.items()):

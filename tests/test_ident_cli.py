@@ -279,6 +279,20 @@ def test_a_file_that_is_not_utf8_text_is_named(tmp_path, content, message):
         assert message in result.output and str(data) in result.output
         assert "Traceback" not in result.output
 
+@pytest.mark.parametrize("content", [b"", b"\x89MCAP0\r\n", b"\x89MCAP0\r\n" + bytes(32)])
+def test_an_empty_or_headless_mcap_log_says_what_is_wrong(tmp_path, content):
+    """An empty .mcap, or one cut before its first channel: mcap's EndOfFile has no message,
+    and the error ended in 'not a readable MCAP file: ' with nothing after it (or, for 32
+    zero bytes after the magic, in struct's 'unpack requires a buffer of 8 bytes')."""
+    log = tmp_path / "run.mcap"
+    log.write_bytes(content)
+    result = CliRunner().invoke(_main(), ["identify", str(log)])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert (f"{log}: not a readable MCAP file: no channel in its {len(content)} bytes (empty, "
+            "cut short or not an MCAP log") in result.output
+    assert "); give a log written by cmmvib run" in result.output
+
+
 
 def test_a_setting_the_identifier_refuses_names_the_option(tmp_path):
     data = tmp_path / "id.csv"
