@@ -280,7 +280,8 @@ def resolve_signal(log, name, path):
         return log.signals[matches[0]]
     if not matches:
         raise DataError(
-            f"the log has no signal '{name}'; it has: {', '.join(sorted(log.signals))}",
+            f"the log has no signal '{name}'; it has: {', '.join(sorted(log.signals))}"
+            if log.signals else f"the log has no signal '{name}', nor any other",
             file=path, column=name,
         )
     raise DataError(
@@ -303,7 +304,7 @@ def _read_mcap(path, input_column, output_column):
                                 (input_column, input_time, input_values)):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
-            raise DataError(f"value {values[bad[0]]!r} is not finite (message sample {bad[0]})",
+            raise DataError(f"value {float(values[bad[0]])!r} is not finite (message sample {bad[0]})",
                             file=path, row=int(bad[0]), column=name)
         steps = np.flatnonzero(np.diff(times) <= 0.0)
         if steps.size:

@@ -151,6 +151,27 @@ def test_a_log_whose_input_channel_has_no_samples_names_the_column(tmp_path, mon
     assert error.value.column == "controller.measurement"
 
 
+def test_a_log_without_signals_or_with_a_nan_sample_is_named_plainly(tmp_path, monkeypatch):
+    """A log without any signal said 'it has: ' and stopped; a NaN sample was shown as
+    'value np.float64(nan)'."""
+    from cmmvib.cosim import logreader
+
+    time = np.arange(6) * 0.0025
+    log = logreader.LogData(signals={})
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    path = tmp_path / "run.mcap"
+    with pytest.raises(DataError) as error:
+        read_signals(path)
+    assert str(error.value) == (f"{path}, column 'controller.measurement': the log has no signal "
+                                "'controller.measurement', nor any other")
+    log.signals.update({"controller.measurement": (time, np.array([0, 1, np.nan, 2, 3, 4.0])),
+                        "controller.velocity_command": (time, np.zeros(6))})
+    with pytest.raises(DataError) as error:
+        read_signals(path)
+    assert str(error.value) == (f"{path}, row 2, column 'controller.measurement': value nan is not "
+                                "finite (message sample 2)")
+
+
 def test_an_input_that_ends_before_the_output_is_refused_not_held(tmp_path, monkeypatch):
     """In a log cut short each slave's channel ends at another time. The zero-order hold held
     the input's last value over the rest of the output (2399 samples of a cut run's 4 kHz
