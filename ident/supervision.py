@@ -59,7 +59,19 @@ class VarianceChangeDetector:
     recompute_every : int
         The running sums are recomputed from the buffer this often (samples),
         so that rounding errors of add/remove cannot accumulate.
+
+    Notes
+    -----
+    The sums are one-pass (sum and sum of squares, of each value minus a shift per
+    window, 0 until needed), and ``sum x^2 - (sum x)^2 / n`` cancels when a window's
+    mean is far above its spread, or after a large value left it. When a window's result
+    falls below :data:`CANCELLATION` times the largest sum of squares since the last
+    recomputation (half of the 16 digits lost), the sums are recomputed from the buffer
+    about each window's own mean, which is equation 13 as written.
     """
+
+    #: See the notes: below this fraction of the sums' scale, the windows are recomputed.
+    CANCELLATION = 1e-8
 
     def __init__(self, window_old, window_new, threshold, sample_time_s, recompute_every=256):
         self.window_old = int(window_old)
@@ -71,10 +83,13 @@ class VarianceChangeDetector:
         self.buffer = [0.0] * self.length
         self.count = 0
         self.sums = [0.0, 0.0, 0.0, 0.0]  # old sum, old squares, new sum, new squares
+        self.shifts = [0.0, 0.0]  # subtracted from the old and the new window's values
+        self._scale = 0.0  # the largest sum of squares since the last recomputation
         self.alarm = False
         self.statistic = float("nan")
 
-    def _recompute(self):
+    def _recompute(self, centre=False):
+        """The sums from the buffer; with `centre`, about each window's own mean."""
         buffer = self.buffer
         newest = self.count
         new = [buffer[(newest - i) % self.length] for i in range(self.window_new + 1)]
@@ -82,7 +97,13 @@ class VarianceChangeDetector:
             buffer[(newest - self.window_new - 1 - i) % self.length]
             for i in range(self.window_old + 1)
         ]
+        if centre:
+            self.shifts = [sum(old) / len(old), sum(new) / len(new)]
+        shift_old, shift_new = self.shifts
+        old = [x - shift_old for x in old]
+        new = [x - shift_new for x in new]
         self.sums = [sum(old), sum(x * x for x in old), sum(new), sum(x * x for x in new)]
+        self._scale = max(self.sums[1], self.sums[3])
 
     def update(self, residual, sample, armed=True):
         """Add one residual; return an event when an alarm starts, else None.
@@ -99,14 +120,17 @@ class VarianceChangeDetector:
         length = self.length
         buffer = self.buffer
         slot = self.count % length
-        leaving = buffer[slot]  # e(k - N1 - N2 - 2) leaves the old window
+        shift_old, shift_new = self.shifts
+        leaving = buffer[slot] - shift_old  # e(k - N1 - N2 - 2) leaves the old window
         buffer[slot] = residual
         moving = buffer[(self.count - self.window_new - 1) % length]  # new -> old
+        moving_old, moving_new, entering = moving - shift_old, moving - shift_new, residual - shift_new
         sums = self.sums
-        sums[0] += moving - leaving
-        sums[1] += moving * moving - leaving * leaving
-        sums[2] += residual - moving
-        sums[3] += residual * residual - moving * moving
+        sums[0] += moving_old - leaving
+        sums[1] += moving_old * moving_old - leaving * leaving
+        sums[2] += entering - moving_new
+        sums[3] += entering * entering - moving_new * moving_new
+        self._scale = max(self._scale, sums[1], sums[3])
         if self.count % self.recompute_every == 0:
             self._recompute()
             sums = self.sums
@@ -115,8 +139,15 @@ class VarianceChangeDetector:
             return None
         n_old = self.window_old + 1
         n_new = self.window_new + 1
-        var_old = (sums[1] - sums[0] * sums[0] / n_old) / self.window_old
-        var_new = (sums[3] - sums[2] * sums[2] / n_new) / self.window_new
+        spread_old = sums[1] - sums[0] * sums[0] / n_old
+        spread_new = sums[3] - sums[2] * sums[2] / n_new
+        if min(spread_old, spread_new) < self.CANCELLATION * self._scale:  # digits lost
+            self._recompute(centre=True)
+            sums = self.sums
+            spread_old = sums[1] - sums[0] * sums[0] / n_old
+            spread_new = sums[3] - sums[2] * sums[2] / n_new
+        var_old = spread_old / self.window_old
+        var_new = spread_new / self.window_new
         if var_old > 0.0:
             statistic = var_new / var_old
         else:

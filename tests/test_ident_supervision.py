@@ -35,6 +35,46 @@ def test_variance_statistic_equals_numpy_window_variances(window_old, window_new
     assert checked > 40
 
 
+def _equation_13(residuals, window_old=50, window_new=50):
+    """f(k) = S_2^2 / S_1^2 of equations 12-13 by numpy's two-pass variances (index k - 1 is
+    sample k; NaN until both windows are full), and the samples where f first reaches 2.73."""
+    span = window_old + window_new + 2
+    f = np.full(residuals.size, np.nan)
+    for k in range(span, residuals.size + 1):
+        new = residuals[k - window_new - 1:k]
+        old = residuals[k - span:k - window_new - 1]
+        s1, s2 = np.var(old, ddof=1), np.var(new, ddof=1)
+        f[k - 1] = s2 / s1 if s1 > 0 else (np.inf if s2 > 0 else 1.0)
+    above = f >= 2.73
+    rising = [k for k in range(span, residuals.size + 1) if above[k - 1] and not above[k - 2]]
+    return f, rising
+
+
+@pytest.mark.parametrize("case", ["mean far above the spread", "after a start-up transient"])
+def test_variance_statistic_is_equation_13_where_one_pass_sums_cancel(case):
+    """The running sum and sum of squares of a window give its variance as
+    sum x^2 - (sum x)^2 / n, which cancels when the mean is far above the spread (a frozen
+    model's residual on an offset) or after a large value left the window (the start-up
+    residuals, before the model has converged). There the statistic was rounding noise: inf
+    against eq. 13's 1.16, with 59 alarms in these 3000 samples of 0.3 + 1e-9 noise, which
+    does not change; -3.8e-16 after the transient, a negative variance ratio for 134 samples.
+    Now it is eq. 13 and its alarms are eq. 13's."""
+    rng = np.random.default_rng(9)
+    if case == "mean far above the spread":
+        residuals = 0.3 + 1e-9 * rng.standard_normal(3000)
+    else:
+        residuals = np.concatenate([rng.standard_normal(20), 1e-9 * rng.standard_normal(3000)])
+    detector = VarianceChangeDetector(50, 50, 2.73, 0.0025)
+    statistics, alarms = [], []
+    for k, value in enumerate(residuals, start=1):
+        if detector.update(value, k) is not None:
+            alarms.append(k)
+        statistics.append(detector.statistic)
+    expected, rising = _equation_13(residuals)
+    np.testing.assert_allclose(statistics[101:], expected[101:], rtol=1e-6)
+    assert alarms == rising
+
+
 def _first_alarm(detector, residuals, start):
     for k, value in enumerate(residuals, start=1):
         event = detector.update(value, k)
