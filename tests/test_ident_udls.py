@@ -134,3 +134,42 @@ def test_a_covariance_reset_keeps_every_estimate_and_sets_d():
         np.testing.assert_array_equal(model.a, before[order - 1].a)
         np.testing.assert_array_equal(model.b, before[order - 1].b)
         assert np.any(model.a != 0.0)
+
+
+@pytest.mark.parametrize("forgetting", [1.0, 0.99])
+def test_every_order_and_its_residual_equal_batch_least_squares_at_every_sample(forgetting):
+    """At every sample t, not only at a few instants: each order's parameters are the
+    weighted batch fit of the first t rows, and its a-priori residual f_2k(t) is the error on
+    row t of the batch fit of the rows before it. The highest order's is
+    ``IdentificationStep.residual``, the signal of the abrupt-change detectors (a version
+    that passed them order n_max - 1's residual passed every other test)."""
+    y, u = _data(300, seed=21)
+    phi = _regressors(y, u, MAX_ORDER)
+    identifier = OnlineIdentifier(IdentifierSettings(
+        max_order=MAX_ORDER, forgetting_factor=forgetting, initial_covariance=RHO,
+        covariance_limit=1e12, remove_mean=False,
+    ))
+    errors = []
+    update = identifier.estimator.update
+
+    def recording(regressor, adapt=True):
+        outcome = update(regressor, adapt)
+        errors.append(list(outcome.prediction_errors))
+        return outcome
+
+    identifier.estimator.update = recording
+    size = np.max(np.abs(phi))
+    before = {order: np.zeros(2 * order) for order in range(1, MAX_ORDER + 1)}  # the prior's
+    for t in range(y.size):
+        step = identifier.update(y[t], u[t - 1] if t else 0.0)
+        for model in step.models:
+            order = model.order
+            expected_error = phi[t, 2 * order] - phi[t, :2 * order] @ before[order]
+            assert errors[t][2 * order] == pytest.approx(expected_error, abs=1e-9 * size), (t, order)
+            if order == MAX_ORDER:
+                assert step.residual == pytest.approx(expected_error, abs=1e-9 * size), t
+            theta, _ = _batch(phi, t + 1, order, forgetting)
+            scale = np.max(np.abs(theta))
+            assert np.max(np.abs(model.a - theta[0::2][::-1])) <= 1e-8 * scale, (t, order)
+            assert np.max(np.abs(model.b - theta[1::2][::-1])) <= 1e-8 * scale, (t, order)
+            before[order] = theta
