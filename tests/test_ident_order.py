@@ -5,6 +5,7 @@ damped modes and a zero at z = 1 (no static gain), 400 Hz, white input, noise.
 """
 
 import numpy as np
+import pytest
 
 from cmmvib.ident import IdentifierSettings, OnlineIdentifier
 
@@ -107,6 +108,61 @@ def test_windowed_residual_sums_are_batch_loss_differences_without_forgetting():
                 expected = losses[c - 1][order] - (losses[c - window - 1][order] if c > window else settings.initial_covariance ** -1)
                 assert samples == min(c, window)
                 assert np.isclose(value, expected, rtol=1e-7, atol=1e-12)
+
+
+def _batch_losses(y, u, max_order, forgetting, rho):
+    """J_k(t), t = 0..T, k = 0..max_order: the weighted, regularised least-squares loss of
+    y(t - n + k) on its ARX(k, k-1) regressors over the first t rows (numpy lstsq), with the
+    zero padding and the prior lambda^t / rho (|theta|^2 + 1) of the identifier."""
+    n, count = max_order, y.size
+    padded_y, padded_u = np.concatenate([np.zeros(n), y]), np.concatenate([np.zeros(n), u])
+    phi = np.zeros((count, 2 * n + 1))  # [y(t-n), u(t-n), ..., y(t-1), u(t-1), y(t)]
+    for k in range(n):
+        phi[:, 2 * k] = padded_y[k:k + count]
+        phi[:, 2 * k + 1] = padded_u[k:k + count]
+    phi[:, 2 * n] = y
+    losses = np.full((count + 1, n + 1), 1.0 / rho)
+    for t in range(1, count + 1):
+        root = np.sqrt(forgetting ** np.arange(t - 1, -1, -1, dtype=float))
+        prior = forgetting ** t / rho
+        for k in range(n + 1):
+            column = 2 * k
+            matrix = np.vstack([root[:, None] * phi[:t, :column], np.sqrt(prior) * np.eye(column)])
+            target = np.concatenate([root * phi[:t, column], np.zeros(column)])
+            theta = np.linalg.lstsq(matrix, target, rcond=None)[0]
+            losses[t, k] = np.sum((target - matrix @ theta) ** 2) + prior
+    return losses
+
+
+def test_windowed_residual_sums_with_forgetting_sum_the_batch_loss_increments():
+    """Step 7 with lambda < 1: each sample adds lambda f^2 / alpha = J_k(t) - lambda J_k(t - 1)
+    to R_k, so R_k(c, N) is the sum of those batch-loss increments over the window's samples.
+    (With lambda = 1 the test above cannot see the lambda of step 7: a version without it
+    passed every test.)"""
+    forgetting, window, max_order = 0.99, 40, 3
+    y, u = _simulate([(300, ONE_MODE, [0.5])], seed=10)
+    settings = IdentifierSettings(forgetting_factor=forgetting, remove_mean=False,
+                                  max_order=max_order, order_window=window, initial_covariance=1e4,
+                                  covariance_limit=1e12)
+    losses = _batch_losses(y, u, max_order, forgetting, settings.initial_covariance)
+    increments = losses[1:] - forgetting * losses[:-1]  # row c - 1: the increment of sample c
+    identifier = OnlineIdentifier(settings)
+    checked = 0
+    for t in range(y.size):
+        identifier.update(y[t], u[t - 1] if t else 0.0)
+        count = t + 1
+        sums = identifier.selector.windowed_sums(count)
+        for order in range(1, max_order + 1):
+            c = count - order
+            if c < 1:
+                assert sums[order] is None
+                continue
+            value, samples = sums[order]
+            assert samples == min(c, window)
+            expected = np.sum(increments[max(c - window, 0):c, order])
+            assert value == pytest.approx(expected, rel=1e-7, abs=1e-12), (count, order)
+            checked += 1
+    assert checked > 800
 
 
 def test_f_statistic_degrees_of_freedom_and_candidate_against_scipy():
