@@ -117,6 +117,40 @@ def test_cusum_equals_the_closed_form_before_the_first_alarm():
     assert np.allclose(low, expected_low, atol=1e-12)
 
 
+def test_cusum_restarts_both_sums_after_each_alarm():
+    """Eq. 14 with the restart of docs section 8: from each alarm on, S_H and S_L are the
+    closed form of the test above started afresh, and an alarm is raised exactly at the first
+    sample where one of them exceeds h, up if S_H. (Without the restart, alarms followed on
+    every sample until the sums fell back, and no test noticed.)"""
+    rng = np.random.default_rng(10)
+    residuals = rng.normal(0.0, 0.05, 3000)
+    residuals[1000:1400] += 0.2
+    residuals[2000:2300] -= 0.2
+    reference, threshold = 0.05, 0.5
+    detector = CusumDetector(2 * reference, threshold, 0.0025)
+    found = []
+    for k, value in enumerate(residuals, start=1):
+        event = detector.update(value, k)
+        if event is not None:
+            found.append((k, event.kind))
+            assert detector.high == detector.low == 0.0
+    expected, start = [], 0
+    while start < residuals.size:
+        sides = []
+        for signed in (residuals[start:], -residuals[start:]):
+            cumulative = np.cumsum(signed - reference)
+            sides.append(cumulative - np.minimum(0.0, np.minimum.accumulate(cumulative)))
+        over = np.flatnonzero((sides[0] > threshold) | (sides[1] > threshold))
+        if not over.size:
+            break
+        expected.append((start + over[0] + 1,
+                         "mean_shift_up" if sides[0][over[0]] > threshold else "mean_shift_down"))
+        start += over[0] + 1
+    assert found == expected
+    kinds = [kind for _, kind in found]
+    assert kinds.count("mean_shift_up") >= 10 and kinds.count("mean_shift_down") >= 10
+
+
 def test_cusum_catches_mean_steps_within_10_samples_and_false_alarm_rate():
     rng = np.random.default_rng(4)
     for sign, kind in ((1.0, "mean_shift_up"), (-1.0, "mean_shift_down")):
