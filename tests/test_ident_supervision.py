@@ -75,6 +75,21 @@ def test_variance_statistic_is_equation_13_where_one_pass_sums_cancel(case):
     assert alarms == rising
 
 
+def test_variance_alarms_are_the_rising_edges_of_equation_13():
+    """An alarm is reported once, when f = S_2^2 / S_1^2 reaches F_alpha (docs section 8:
+    rising edge), and again only after f fell below it: the alarm samples are exactly eq. 13's
+    rising edges, fewer than the samples at or above F_alpha. (Reporting every such sample
+    passed every test, which looked at the first alarm only.)"""
+    rng = np.random.default_rng(11)
+    residuals = np.concatenate([rng.standard_normal(500), 3.0 * rng.standard_normal(400),
+                                rng.standard_normal(400), 4.0 * rng.standard_normal(300)])
+    detector = VarianceChangeDetector(50, 50, 2.73, 0.0025)
+    alarms = [k for k, value in enumerate(residuals, start=1) if detector.update(value, k)]
+    f, rising = _equation_13(residuals)
+    assert alarms == rising
+    assert 2 <= len(rising) and np.count_nonzero(f >= 2.73) >= 10 * len(rising)
+
+
 def _first_alarm(detector, residuals, start):
     for k, value in enumerate(residuals, start=1):
         event = detector.update(value, k)
