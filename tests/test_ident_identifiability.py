@@ -90,3 +90,21 @@ def test_badly_scaled_data_stay_finite_and_positive():
     assert all(0.0 < value <= settings.covariance_limit for value in diagonal)
     assert all(math.isfinite(value) for column in identifier.estimator.columns for value in column)
     assert all(math.isfinite(value) for model in step.models for value in [*model.a, *model.b, model.loss])
+
+
+def test_samples_without_adaptation_neither_lift_nor_raise_the_freeze():
+    """``adapt=False`` only evaluates a sample (no update, so nothing is rejected): while
+    frozen it keeps the freeze and reports no ``identifiability_restored``, and the next
+    adapting sample of the same data is still rejected, without a second
+    ``identifiability_lost``. (Without the ``adapt`` condition on the state change, every
+    such sample reported the estimation resumed, and no test saw it.)"""
+    identifier = OnlineIdentifier(IdentifierSettings(max_order=2))
+    kinds = []
+    for _ in range(3000):
+        kinds += [event.kind for event in identifier.update(0.7, 2.0).events]
+    assert identifier.frozen and kinds.count("identifiability_lost") == 1
+    identifiability = ("identifiability_lost", "identifiability_restored")
+    for adapt in (False, False, False, True, False, True):
+        step = identifier.update(0.7, 2.0, adapt=adapt)
+        assert step.frozen and identifier.frozen
+        assert [event.kind for event in step.events if event.kind in identifiability] == []
