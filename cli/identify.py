@@ -30,6 +30,21 @@ def _figure_path(value):
     return value
 
 
+def _frozen_note(result, signals, settings):
+    """The line that says how often the identifiability check froze the estimation ("" never):
+    the models printed are then fitted to the other samples only."""
+    frozen = int(np.count_nonzero(result.frozen))
+    if not frozen:
+        return ""
+    count = result.frozen.size
+    rms_y, rms_u = (float(np.sqrt(np.mean(np.square(v)))) for v in (signals.output, signals.input))
+    return (f"note: the identifiability check froze the estimation at {frozen} of {count} samples "
+            f"({100.0 * frozen / count:.3g} %), where the data do not identify every order up to "
+            f"--max-order {settings.max_order} or are too small for the covariance limit "
+            f"{settings.covariance_limit:.3g} (rms y = {rms_y:.3g}, u = {rms_u:.3g}): the models are "
+            "fitted to the other samples (docs/identification.md, section 7)")
+
+
 #: The identifier setting whose refusal an option's range cannot foresee (the window
 #: against the order), for the option the error names; the others' ranges are click's.
 _OPTIONS = {"order_window": "--window"}
@@ -96,12 +111,17 @@ def identify(data, input_column, output_column, time_column, max_order, forgetti
         from cmmvib.ident.plot import plot_identification
 
         plot_identification(result, signals.output, signals.output_name, plot_path, output_unit)
+    frozen = _frozen_note(result, signals, settings)
     if as_json:
         click.echo(json.dumps(result.as_dict()))
+        if frozen:
+            click.echo(f"cmmvib identify: {frozen}", err=True)
         return
     click.echo(f"{signals.source}: {signals.time_s.size} samples at {1.0 / interval:.6g} Hz, "
                f"u = '{signals.input_name}', y = '{signals.output_name}'")
     click.echo(f"final order: {result.final_order}   two-step NRMSE: {result.two_step_nrmse:.4g}")
+    if frozen:
+        click.echo(frozen)
     for change in result.order_changes:
         click.echo(f"  t = {change['time']:.4f} s: order -> {change['order']}")
     for model in result.models:

@@ -374,3 +374,29 @@ def test_identify_recovers_a_known_process(tmp_path, kind):
     theta, se = _batch_arx(y, u, 2)
     assert np.all(np.abs(identified - np.array(a + b)) < 5 * se)  # the truth, statistically
     assert np.all(np.abs(identified - theta) < 0.5 * se)  # and the batch fit, closely
+
+
+def test_a_frozen_estimation_is_said_with_its_count(tmp_path):
+    """Signals of 1e-6 V: the identifiability check (D below the covariance limit of 1e10,
+    which is in data units) refused most updates, and the models printed, fitted to the
+    other samples, came without a word of it (order 4 where the process has 2, two-step
+    NRMSE 0.61). Now a note gives the count; with --json it goes to stderr and the JSON is
+    unchanged. Data that never freeze print no note."""
+    time, u, y = _write(tmp_path / "run.csv", count=4000)
+    small = tmp_path / "small.csv"
+    np.savetxt(small, np.column_stack([time, 1e-6 * u, 1e-6 * y]), delimiter=",",
+               header="time,velocity_command,accelerometer", comments="")
+    expected = identify_series(time, 1e-6 * y, 1e-6 * u, IdentifierSettings(max_order=4))
+    frozen = int(np.count_nonzero(expected.frozen))
+    assert frozen > 1000
+    result = CliRunner().invoke(identify, [str(small), "--max-order", "4"])
+    assert result.exit_code == 0, result.output
+    assert (f"note: the identifiability check froze the estimation at {frozen} of 4000 samples "
+            f"({100 * frozen / 4000:.3g} %)") in result.stdout
+    assert "covariance limit 1e+10 (rms y = " in result.stdout
+    result = CliRunner().invoke(identify, [str(small), "--max-order", "4", "--json"])
+    assert result.exit_code == 0
+    assert json.loads(result.stdout) == json.loads(json.dumps(expected.as_dict()))
+    assert f"froze the estimation at {frozen} of 4000 samples" in result.stderr
+    result = CliRunner().invoke(identify, [str(tmp_path / "run.csv"), "--max-order", "4"])
+    assert result.exit_code == 0 and "froze the estimation" not in result.output
