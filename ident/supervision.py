@@ -130,7 +130,9 @@ class VarianceChangeDetector:
         sums[1] += moving_old * moving_old - leaving * leaving
         sums[2] += entering - moving_new
         sums[3] += entering * entering - moving_new * moving_new
-        self._scale = max(self._scale, sums[1], sums[3])
+        scale = self._scale
+        if sums[1] > scale or sums[3] > scale:
+            self._scale = sums[1] if sums[1] > sums[3] else sums[3]
         if self.count % self.recompute_every == 0:
             self._recompute()
             sums = self.sums
@@ -141,7 +143,8 @@ class VarianceChangeDetector:
         n_new = self.window_new + 1
         spread_old = sums[1] - sums[0] * sums[0] / n_old
         spread_new = sums[3] - sums[2] * sums[2] / n_new
-        if min(spread_old, spread_new) < self.CANCELLATION * self._scale:  # digits lost
+        bound = self.CANCELLATION * self._scale
+        if spread_old < bound or spread_new < bound:  # digits lost
             self._recompute(centre=True)
             sums = self.sums
             spread_old = sums[1] - sums[0] * sums[0] / n_old
