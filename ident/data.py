@@ -280,7 +280,8 @@ def resolve_signal(log, name, path):
         return log.signals[matches[0]]
     if not matches:
         raise DataError(
-            f"the log has no signal '{name}'; it has: {', '.join(sorted(log.signals))}",
+            f"the log has no signal '{name}'; it has: {', '.join(sorted(log.signals))}"
+            if log.signals else f"the log has no signal '{name}', nor any other",
             file=path, column=name,
         )
     raise DataError(
@@ -303,14 +304,19 @@ def _read_mcap(path, input_column, output_column):
                                 (input_column, input_time, input_values)):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
-            raise DataError(f"value {values[bad[0]]!r} is not finite (message sample {bad[0]})",
+            raise DataError(f"value {float(values[bad[0]])!r} is not finite (message sample {bad[0]})",
                             file=path, row=int(bad[0]), column=name)
         steps = np.flatnonzero(np.diff(times) <= 0.0)
         if steps.size:
             raise DataError(f"time does not increase at sample {steps[0] + 1}",
                             file=path, row=int(steps[0] + 1), column=name)
     if output_time.size < 3:
-        raise DataError(f"only {output_time.size} samples of '{output_column}'", file=path)
+        raise DataError(f"only {output_time.size} samples of '{output_column}'; need at least 3",
+                        file=path, column=output_column)
+    if not input_time.size:  # (a channel without messages, as in a log cut short)
+        raise DataError(f"the log holds no samples of '{input_column}'; need the input over the "
+                        f"output's {output_time[0]:.9g} .. {output_time[-1]:.9g} s",
+                        file=path, column=input_column)
     # The input is held (zero-order hold) between its own samples: sample it at the
     # output's times (identical time bases give the input unchanged).
     index = np.searchsorted(input_time, output_time, side="right") - 1
@@ -318,6 +324,18 @@ def _read_mcap(path, input_column, output_column):
         raise DataError(
             f"'{input_column}' starts at {input_time[0]} s, after '{output_column}' "
             f"({output_time[0]} s)", file=path, column=input_column,
+        )
+    # ... but not beyond one of its own intervals after its last sample: the hold would invent
+    # the input there (a log cut short ends each slave's channel at another time).
+    interval = float(np.median(np.diff(input_time))) if input_time.size > 1 else 0.0
+    held_until = input_time[-1] + interval * (1.0 - INTERVAL_TOLERANCE)  # (its next would start)
+    if output_time[-1] > held_until:
+        unknown = output_time.size - int(np.searchsorted(output_time, held_until, side="right"))
+        raise DataError(
+            f"'{input_column}' ends at {input_time[-1]:.9g} s, before '{output_column}' "
+            f"({output_time[-1]:.9g} s): the input of its last {unknown} samples is "
+            "unknown (a log cut short?); choose an input and an output of one slave, which end "
+            "together", file=path, column=input_column,
         )
     return Signals(
         time_s=output_time,

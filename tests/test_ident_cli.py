@@ -124,6 +124,79 @@ def test_a_runs_log_defaults_to_what_the_controller_sent_and_sampled(tmp_path, m
         read_signals(tmp_path / "run.mcap", "velocity_command", "accelerometer")
 
 
+def test_a_log_whose_input_channel_has_no_samples_names_the_column(tmp_path, monkeypatch):
+    """A channel without messages (a log cut short, or a slave that logged nothing): the
+    error names the file and the input column; it was an IndexError traceback."""
+    from cmmvib.cosim import logreader
+
+    time = np.arange(6) * 0.0025
+    log = logreader.LogData(signals={
+        "controller.measurement": (time, np.arange(6.0)),
+        "controller.velocity_command": (np.zeros(0), np.zeros(0)),
+    })
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"")  # (read_log is replaced: the content is not read)
+    with pytest.raises(DataError, match="no samples of 'controller.velocity_command'") as error:
+        read_signals(path)
+    assert error.value.column == "controller.velocity_command"
+    result = CliRunner().invoke(_main(), ["identify", str(path)])
+    assert result.exit_code == 2 and not isinstance(result.exception, IndexError)
+    assert str(path) in result.output and "column 'controller.velocity_command'" in result.output
+    assert "0 .. 0.0125 s" in result.output
+    log.signals["controller.measurement"] = (time[:2], np.arange(2.0))  # too short an output
+    with pytest.raises(DataError, match="only 2 samples of 'controller.measurement'; need at "
+                                        "least 3") as error:
+        read_signals(path)
+    assert error.value.column == "controller.measurement"
+
+
+def test_a_log_without_signals_or_with_a_nan_sample_is_named_plainly(tmp_path, monkeypatch):
+    """A log without any signal said 'it has: ' and stopped; a NaN sample was shown as
+    'value np.float64(nan)'."""
+    from cmmvib.cosim import logreader
+
+    time = np.arange(6) * 0.0025
+    log = logreader.LogData(signals={})
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    path = tmp_path / "run.mcap"
+    with pytest.raises(DataError) as error:
+        read_signals(path)
+    assert str(error.value) == (f"{path}, column 'controller.measurement': the log has no signal "
+                                "'controller.measurement', nor any other")
+    log.signals.update({"controller.measurement": (time, np.array([0, 1, np.nan, 2, 3, 4.0])),
+                        "controller.velocity_command": (time, np.zeros(6))})
+    with pytest.raises(DataError) as error:
+        read_signals(path)
+    assert str(error.value) == (f"{path}, row 2, column 'controller.measurement': value nan is not "
+                                "finite (message sample 2)")
+
+
+def test_an_input_that_ends_before_the_output_is_refused_not_held(tmp_path, monkeypatch):
+    """In a log cut short each slave's channel ends at another time. The zero-order hold held
+    the input's last value over the rest of the output (2399 samples of a cut run's 4 kHz
+    accelerometer were identified against an invented constant command); now that is refused,
+    naming the input column and both ends. An input that ends within one of its own
+    intervals of the output (a 400 Hz command and a 4 kHz output of a complete run) is held."""
+    from cmmvib.cosim import logreader
+
+    output_time = np.arange(600) * 0.00025
+    log = logreader.LogData(signals={
+        "plant.accelerometer": (output_time, np.sin(np.arange(600.0))),
+        "controller.velocity_command": (np.arange(60) * 0.0025, np.arange(60.0)),  # to 0.1475 s
+    })
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    path = tmp_path / "run.mcap"
+    signals = read_signals(path, "controller.velocity_command", "plant.accelerometer")
+    assert np.array_equal(signals.input, np.repeat(np.arange(60.0), 10))  # ends together
+    log.signals["controller.velocity_command"] = (np.arange(40) * 0.0025, np.arange(40.0))
+    with pytest.raises(DataError, match=r"'controller.velocity_command' ends at 0.0975 s, before "
+                                        r"'plant.accelerometer' \(0.14975 s\): the input of its "
+                                        r"last 200 samples is unknown") as error:
+        read_signals(path, "controller.velocity_command", "plant.accelerometer")
+    assert error.value.column == "controller.velocity_command" and error.value.file == str(path)
+
+
 def test_a_figure_that_cannot_be_written_is_named(tmp_path):
     data = tmp_path / "run.csv"
     _write(data, count=300)
@@ -227,6 +300,20 @@ def test_a_file_that_is_not_utf8_text_is_named(tmp_path, content, message):
         assert message in result.output and str(data) in result.output
         assert "Traceback" not in result.output
 
+@pytest.mark.parametrize("content", [b"", b"\x89MCAP0\r\n", b"\x89MCAP0\r\n" + bytes(32)])
+def test_an_empty_or_headless_mcap_log_says_what_is_wrong(tmp_path, content):
+    """An empty .mcap, or one cut before its first channel: mcap's EndOfFile has no message,
+    and the error ended in 'not a readable MCAP file: ' with nothing after it (or, for 32
+    zero bytes after the magic, in struct's 'unpack requires a buffer of 8 bytes')."""
+    log = tmp_path / "run.mcap"
+    log.write_bytes(content)
+    result = CliRunner().invoke(_main(), ["identify", str(log)])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert (f"{log}: not a readable MCAP file: no channel in its {len(content)} bytes (empty, "
+            "cut short or not an MCAP log") in result.output
+    assert "); give a log written by cmmvib run" in result.output
+
+
 
 def test_a_setting_the_identifier_refuses_names_the_option(tmp_path):
     data = tmp_path / "id.csv"
@@ -287,3 +374,29 @@ def test_identify_recovers_a_known_process(tmp_path, kind):
     theta, se = _batch_arx(y, u, 2)
     assert np.all(np.abs(identified - np.array(a + b)) < 5 * se)  # the truth, statistically
     assert np.all(np.abs(identified - theta) < 0.5 * se)  # and the batch fit, closely
+
+
+def test_a_frozen_estimation_is_said_with_its_count(tmp_path):
+    """Signals of 1e-6 V: the identifiability check (D below the covariance limit of 1e10,
+    which is in data units) refused most updates, and the models printed, fitted to the
+    other samples, came without a word of it (order 4 where the process has 2, two-step
+    NRMSE 0.61). Now a note gives the count; with --json it goes to stderr and the JSON is
+    unchanged. Data that never freeze print no note."""
+    time, u, y = _write(tmp_path / "run.csv", count=4000)
+    small = tmp_path / "small.csv"
+    np.savetxt(small, np.column_stack([time, 1e-6 * u, 1e-6 * y]), delimiter=",",
+               header="time,velocity_command,accelerometer", comments="")
+    expected = identify_series(time, 1e-6 * y, 1e-6 * u, IdentifierSettings(max_order=4))
+    frozen = int(np.count_nonzero(expected.frozen))
+    assert frozen > 1000
+    result = CliRunner().invoke(identify, [str(small), "--max-order", "4"])
+    assert result.exit_code == 0, result.output
+    assert (f"note: the identifiability check froze the estimation at {frozen} of 4000 samples "
+            f"({100 * frozen / 4000:.3g} %)") in result.stdout
+    assert "covariance limit 1e+10 (rms y = " in result.stdout
+    result = CliRunner().invoke(identify, [str(small), "--max-order", "4", "--json"])
+    assert result.exit_code == 0
+    assert json.loads(result.stdout) == json.loads(json.dumps(expected.as_dict()))
+    assert f"froze the estimation at {frozen} of 4000 samples" in result.stderr
+    result = CliRunner().invoke(identify, [str(tmp_path / "run.csv"), "--max-order", "4"])
+    assert result.exit_code == 0 and "froze the estimation" not in result.output

@@ -35,6 +35,61 @@ def test_variance_statistic_equals_numpy_window_variances(window_old, window_new
     assert checked > 40
 
 
+def _equation_13(residuals, window_old=50, window_new=50):
+    """f(k) = S_2^2 / S_1^2 of equations 12-13 by numpy's two-pass variances (index k - 1 is
+    sample k; NaN until both windows are full), and the samples where f first reaches 2.73."""
+    span = window_old + window_new + 2
+    f = np.full(residuals.size, np.nan)
+    for k in range(span, residuals.size + 1):
+        new = residuals[k - window_new - 1:k]
+        old = residuals[k - span:k - window_new - 1]
+        s1, s2 = np.var(old, ddof=1), np.var(new, ddof=1)
+        f[k - 1] = s2 / s1 if s1 > 0 else (np.inf if s2 > 0 else 1.0)
+    above = f >= 2.73
+    rising = [k for k in range(span, residuals.size + 1) if above[k - 1] and not above[k - 2]]
+    return f, rising
+
+
+@pytest.mark.parametrize("case", ["mean far above the spread", "after a start-up transient"])
+def test_variance_statistic_is_equation_13_where_one_pass_sums_cancel(case):
+    """The running sum and sum of squares of a window give its variance as
+    sum x^2 - (sum x)^2 / n, which cancels when the mean is far above the spread (a frozen
+    model's residual on an offset) or after a large value left the window (the start-up
+    residuals, before the model has converged). There the statistic was rounding noise: inf
+    against eq. 13's 1.16, with 59 alarms in these 3000 samples of 0.3 + 1e-9 noise, which
+    does not change; -3.8e-16 after the transient, a negative variance ratio for 134 samples.
+    Now it is eq. 13 and its alarms are eq. 13's."""
+    rng = np.random.default_rng(9)
+    if case == "mean far above the spread":
+        residuals = 0.3 + 1e-9 * rng.standard_normal(3000)
+    else:
+        residuals = np.concatenate([rng.standard_normal(20), 1e-9 * rng.standard_normal(3000)])
+    detector = VarianceChangeDetector(50, 50, 2.73, 0.0025)
+    statistics, alarms = [], []
+    for k, value in enumerate(residuals, start=1):
+        if detector.update(value, k) is not None:
+            alarms.append(k)
+        statistics.append(detector.statistic)
+    expected, rising = _equation_13(residuals)
+    np.testing.assert_allclose(statistics[101:], expected[101:], rtol=1e-6)
+    assert alarms == rising
+
+
+def test_variance_alarms_are_the_rising_edges_of_equation_13():
+    """An alarm is reported once, when f = S_2^2 / S_1^2 reaches F_alpha (docs section 8:
+    rising edge), and again only after f fell below it: the alarm samples are exactly eq. 13's
+    rising edges, fewer than the samples at or above F_alpha. (Reporting every such sample
+    passed every test, which looked at the first alarm only.)"""
+    rng = np.random.default_rng(11)
+    residuals = np.concatenate([rng.standard_normal(500), 3.0 * rng.standard_normal(400),
+                                rng.standard_normal(400), 4.0 * rng.standard_normal(300)])
+    detector = VarianceChangeDetector(50, 50, 2.73, 0.0025)
+    alarms = [k for k, value in enumerate(residuals, start=1) if detector.update(value, k)]
+    f, rising = _equation_13(residuals)
+    assert alarms == rising
+    assert 2 <= len(rising) and np.count_nonzero(f >= 2.73) >= 10 * len(rising)
+
+
 def _first_alarm(detector, residuals, start):
     for k, value in enumerate(residuals, start=1):
         event = detector.update(value, k)
@@ -75,6 +130,40 @@ def test_cusum_equals_the_closed_form_before_the_first_alarm():
     expected_low = cumulative_low - np.minimum(0.0, np.minimum.accumulate(cumulative_low))
     assert np.allclose(high, expected_high, atol=1e-12)
     assert np.allclose(low, expected_low, atol=1e-12)
+
+
+def test_cusum_restarts_both_sums_after_each_alarm():
+    """Eq. 14 with the restart of docs section 8: from each alarm on, S_H and S_L are the
+    closed form of the test above started afresh, and an alarm is raised exactly at the first
+    sample where one of them exceeds h, up if S_H. (Without the restart, alarms followed on
+    every sample until the sums fell back, and no test noticed.)"""
+    rng = np.random.default_rng(10)
+    residuals = rng.normal(0.0, 0.05, 3000)
+    residuals[1000:1400] += 0.2
+    residuals[2000:2300] -= 0.2
+    reference, threshold = 0.05, 0.5
+    detector = CusumDetector(2 * reference, threshold, 0.0025)
+    found = []
+    for k, value in enumerate(residuals, start=1):
+        event = detector.update(value, k)
+        if event is not None:
+            found.append((k, event.kind))
+            assert detector.high == detector.low == 0.0
+    expected, start = [], 0
+    while start < residuals.size:
+        sides = []
+        for signed in (residuals[start:], -residuals[start:]):
+            cumulative = np.cumsum(signed - reference)
+            sides.append(cumulative - np.minimum(0.0, np.minimum.accumulate(cumulative)))
+        over = np.flatnonzero((sides[0] > threshold) | (sides[1] > threshold))
+        if not over.size:
+            break
+        expected.append((start + over[0] + 1,
+                         "mean_shift_up" if sides[0][over[0]] > threshold else "mean_shift_down"))
+        start += over[0] + 1
+    assert found == expected
+    kinds = [kind for _, kind in found]
+    assert kinds.count("mean_shift_up") >= 10 and kinds.count("mean_shift_down") >= 10
 
 
 def test_cusum_catches_mean_steps_within_10_samples_and_false_alarm_rate():
