@@ -10,6 +10,7 @@ same way and named as such.
 """
 
 import copy
+import datetime
 import math
 import pathlib
 import re
@@ -290,6 +291,20 @@ _Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+def _construct_object(self, node, deep=False):
+    """A tagged scalar its constructor cannot read (``!!int 0b1``, ``!!bool maybe``,
+    ``!!timestamp x``) is a YAML error at its place, not the constructor's ValueError,
+    KeyError or AttributeError (a traceback naming no key)."""
+    try:
+        return yaml.SafeLoader.construct_object(self, node, deep)
+    except (ValueError, KeyError, AttributeError, TypeError, OverflowError):
+        raise yaml.constructor.ConstructorError(
+            None, None, f"{node.value!r} is not a valid !!{node.tag.rsplit(':', 1)[-1]}", node.start_mark) from None
+
+
+_Loader.construct_object = _construct_object
+
+
 def _yaml_load(text):
     return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
@@ -479,11 +494,11 @@ def _builtin(model, fmi_version=2, interface="cs"):
 
 #: Values YAML's tags make that the JSON of a log's metadata (the scenario, ``cmmvib.run``)
 #: cannot hold, by what the file writes.
-_NOT_PLAIN = {bytes: "!!binary", set: "!!set"}
+_NOT_PLAIN = {bytes: "!!binary", set: "!!set", datetime.date: "!!timestamp", datetime.datetime: "!!timestamp"}
 
 
 def _check_plain(check, node, path=()):
-    """A ScenarioError at the first ``!!binary`` or ``!!set`` value or key in the data: a
+    """A ScenarioError at the first ``!!binary``, ``!!set`` or ``!!timestamp`` value or key in the data: a
     scenario goes into its logs as JSON (``cmmvib.run``), which holds numbers, strings,
     true/false, null, lists and mappings only, also where no other check looks (``description``)."""
     why = "which a scenario cannot hold (its logs keep it as JSON)"

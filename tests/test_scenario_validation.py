@@ -83,6 +83,18 @@ BAD = [
      r"scenario.yaml:3: key 'description': a !!binary value, which a scenario cannot hold", 3),
     ("set value", GOOD.replace("name: small\n", "name: small\ndescription:\n  notes: !!set {a: null}\n"),
      r"scenario.yaml:4: key 'description.notes': a !!set value, which a scenario cannot hold", 4),
+    # (a datetime.date: a TypeError traceback as the log started, as for !!binary)
+    ("timestamp value", GOOD.replace("name: small\n", "name: small\ndescription: !!timestamp 2024-01-01\n"),
+     r"scenario.yaml:3: key 'description': a !!timestamp value, which a scenario cannot hold", 3),
+    ("timestamp key", GOOD.replace("name: small\n", "name: small\ndescription: {!!timestamp 2024-01-01: x}\n"),
+     r"scenario.yaml:3: key 'description.2024-01-01': a !!timestamp key, which a scenario cannot hold", 3),
+    # a tagged scalar its constructor cannot read: a ValueError, KeyError or AttributeError traceback
+    ("bad int tag", GOOD.replace("name: small\n", "name: small\nseed: !!int 0b1\n"),
+     r"scenario.yaml:3: malformed YAML: '0b1' is not a valid !!int", 3),
+    ("bad bool tag", GOOD.replace("name: small\n", "name: small\ndescription: !!bool maybe\n"),
+     r"scenario.yaml:3: malformed YAML: 'maybe' is not a valid !!bool", 3),
+    ("bad timestamp tag", GOOD.replace("name: small\n", "name: small\ndescription: !!timestamp soon\n"),
+     r"scenario.yaml:3: malformed YAML: 'soon' is not a valid !!timestamp", 3),
 ]
 
 
