@@ -506,6 +506,7 @@ def _check_plain(check, node, path=()):
         for key, value in node.items():
             if type(key) in _NOT_PLAIN:
                 check.error(path + (key,), f"a {_NOT_PLAIN[type(key)]} key, {why}: expected a string")
+            _check_surrogate(check, key, path, f"its key {ascii(key)}")  # (the key path cannot show it)
             _check_plain(check, value, path + (key,))
     elif isinstance(node, (list, tuple)):
         for i, item in enumerate(node):
@@ -513,6 +514,22 @@ def _check_plain(check, node, path=()):
     elif type(node) in _NOT_PLAIN:
         check.error(path, f"a {_NOT_PLAIN[type(node)]} value, {why}: expected a number, a string, "
                           "true/false, null, a list or a mapping")
+    else:
+        _check_surrogate(check, node, path)
+
+
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def _check_surrogate(check, text, path, what="it"):
+    """A string with a lone surrogate (a double-quoted ``"\\ud800"``: no character, and UTF-8
+    cannot encode it) is refused: in the name or a case name it ended in a UnicodeEncodeError
+    traceback at the run's folder, the log's metadata or the J(s) table."""
+    if isinstance(text, str):
+        match = _SURROGATE.search(text)
+        if match:
+            check.error(path, f"{what} holds \\u{ord(match.group()):04x}, a lone UTF-16 surrogate, which is no character "
+                              "(UTF-8, file names and the logs cannot hold it): remove the escape")
 
 
 TOP_KEYS = {"schema_version", "name", "description", "plant", "servo", "timing", "converters",

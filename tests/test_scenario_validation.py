@@ -93,6 +93,14 @@ BAD = [
      r"scenario.yaml:3: malformed YAML: '0b1' is not a valid !!int", 3),
     ("bad bool tag", GOOD.replace("name: small\n", "name: small\ndescription: !!bool maybe\n"),
      r"scenario.yaml:3: malformed YAML: 'maybe' is not a valid !!bool", 3),
+    # a lone surrogate (a double-quoted "\ud800", no character): a UnicodeEncodeError traceback as
+    # the log's metadata (the name), the run's folder or the J(s) table (a case name) was written
+    ("surrogate in the name", GOOD.replace("name: small\n", 'name: "small\\ud800"\n'),
+     r"scenario.yaml:2: key 'name': it holds \\ud800, a lone UTF-16 surrogate", 2),
+    ("surrogate in a case name", GOOD.replace("  - none\n", '  - {name: "n\\udc80", type: none}\n'),
+     r"scenario.yaml:10: key 'cases\[0\].name': it holds \\udc80, a lone UTF-16 surrogate", 10),
+    ("surrogate in a key", GOOD.replace("name: small\n", 'name: small\ndescription: {"k\\ud800": 1}\n'),
+     r"scenario.yaml:3: key 'description': its key 'k\\ud800' holds \\ud800", 3),
     ("bad timestamp tag", GOOD.replace("name: small\n", "name: small\ndescription: !!timestamp soon\n"),
      r"scenario.yaml:3: malformed YAML: 'soon' is not a valid !!timestamp", 3),
 ]
