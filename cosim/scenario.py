@@ -10,6 +10,7 @@ same way and named as such.
 """
 
 import copy
+import datetime
 import math
 import pathlib
 import re
@@ -290,6 +291,20 @@ _Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+def _construct_object(self, node, deep=False):
+    """A tagged scalar its constructor cannot read (``!!int 0b1``, ``!!bool maybe``,
+    ``!!timestamp x``) is a YAML error at its place, not the constructor's ValueError,
+    KeyError or AttributeError (a traceback naming no key)."""
+    try:
+        return yaml.SafeLoader.construct_object(self, node, deep)
+    except (ValueError, KeyError, AttributeError, TypeError, OverflowError):
+        raise yaml.constructor.ConstructorError(
+            None, None, f"{node.value!r} is not a valid !!{node.tag.rsplit(':', 1)[-1]}", node.start_mark) from None
+
+
+_Loader.construct_object = _construct_object
+
+
 def _yaml_load(text):
     return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
@@ -479,11 +494,11 @@ def _builtin(model, fmi_version=2, interface="cs"):
 
 #: Values YAML's tags make that the JSON of a log's metadata (the scenario, ``cmmvib.run``)
 #: cannot hold, by what the file writes.
-_NOT_PLAIN = {bytes: "!!binary", set: "!!set"}
+_NOT_PLAIN = {bytes: "!!binary", set: "!!set", datetime.date: "!!timestamp", datetime.datetime: "!!timestamp"}
 
 
 def _check_plain(check, node, path=()):
-    """A ScenarioError at the first ``!!binary`` or ``!!set`` value or key in the data: a
+    """A ScenarioError at the first ``!!binary``, ``!!set`` or ``!!timestamp`` value or key in the data: a
     scenario goes into its logs as JSON (``cmmvib.run``), which holds numbers, strings,
     true/false, null, lists and mappings only, also where no other check looks (``description``)."""
     why = "which a scenario cannot hold (its logs keep it as JSON)"
@@ -491,6 +506,7 @@ def _check_plain(check, node, path=()):
         for key, value in node.items():
             if type(key) in _NOT_PLAIN:
                 check.error(path + (key,), f"a {_NOT_PLAIN[type(key)]} key, {why}: expected a string")
+            _check_surrogate(check, key, path, f"its key {ascii(key)}")  # (the key path cannot show it)
             _check_plain(check, value, path + (key,))
     elif isinstance(node, (list, tuple)):
         for i, item in enumerate(node):
@@ -498,6 +514,22 @@ def _check_plain(check, node, path=()):
     elif type(node) in _NOT_PLAIN:
         check.error(path, f"a {_NOT_PLAIN[type(node)]} value, {why}: expected a number, a string, "
                           "true/false, null, a list or a mapping")
+    else:
+        _check_surrogate(check, node, path)
+
+
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def _check_surrogate(check, text, path, what="it"):
+    """A string with a lone surrogate (a double-quoted ``"\\ud800"``: no character, and UTF-8
+    cannot encode it) is refused: in the name or a case name it ended in a UnicodeEncodeError
+    traceback at the run's folder, the log's metadata or the J(s) table."""
+    if isinstance(text, str):
+        match = _SURROGATE.search(text)
+        if match:
+            check.error(path, f"{what} holds \\u{ord(match.group()):04x}, a lone UTF-16 surrogate, which is no character "
+                              "(UTF-8, file names and the logs cannot hold it): remove the escape")
 
 
 TOP_KEYS = {"schema_version", "name", "description", "plant", "servo", "timing", "converters",
