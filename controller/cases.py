@@ -112,9 +112,11 @@ def _build_fixed_model(name, parameters, context):
     settings = settings_from_parameters(parameters, context, allowed_extra=("a", "b", "noise_mean_v"))
     for key in ("a", "b"):
         value = parameters[key]
-        if not (isinstance(value, (list, tuple)) and all(_is_number(x) for x in value)):
+        # (_is_finite: an integer too large for a float, a 400-digit YAML literal, raised
+        # OverflowError naming no key)
+        if not (isinstance(value, (list, tuple)) and all(_is_number(x) and _is_finite(x) for x in value)):
             raise ValueError(f"case type 'fixed_model': '{key}' must be a list of numbers (ARX "
-                             f"coefficients {key}_1..{key}_n), got {value!r}")
+                             f"coefficients {key}_1..{key}_n, finite), got {value!r}")
     noise_mean = parameters.get("noise_mean_v", 0.0)
     # (nan was taken: every state estimate then nan, every sample command_not_finite)
     if not (_is_number(noise_mean) and _is_finite(noise_mean)):

@@ -183,6 +183,9 @@ def test_fixed_model_slave_runs_and_stays_finite():
     ("fixed_model", {"a": [0.5], "b": [0.1], "noise_mean_v": "0.1"}, "'noise_mean_v' must be a"),
     ("fixed_model", {"a": ["x"], "b": [0.1]}, "'a' must be a list of numbers"),
     ("fixed_model", {"a": [0.5], "b": 0.1}, "'b' must be a list of numbers"),
+    # (an integer too large for a float, a 400-digit YAML literal: OverflowError, no key)
+    ("fixed_model", {"a": [10**400], "b": [0.1]}, "'a' must be a list of numbers .*finite"),
+    ("fixed_model", {"a": [0.5], "b": [-10**400]}, "'b' must be a list of numbers .*finite"),
     ("zv", {"frequency_hz": 17.0}, "missing: damping_ratio"),
     ("zvd", {"frequency_hz": 17.0, "damping_ratio": 0.01, "order": 2}, "unknown: order"),
     # (ctrl-fuzz review: 'x' gave "could not convert string to float", naming no key; '17' and
