@@ -80,10 +80,13 @@ def arx_to_state_space(a, b, sample_time_s=None):
     ValueError
         If `a` and `b` are empty, have different lengths or are not finite.
     """
-    if not (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1):
-        a = np.asarray(a, dtype=float).ravel()
-    if not (type(b) is np.ndarray and b.dtype == np.float64 and b.ndim == 1):
-        b = np.asarray(b, dtype=float).ravel()
+    try:
+        if not (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1):
+            a = np.asarray(a, dtype=float).ravel()
+        if not (type(b) is np.ndarray and b.dtype == np.float64 and b.ndim == 1):
+            b = np.asarray(b, dtype=float).ravel()
+    except OverflowError:  # (an integer too large for a float, 10**400: not finite either)
+        raise ValueError("ARX coefficients 'a' and 'b' must be finite") from None
     if a.size == 0 or a.size != b.size:
         raise ValueError(f"ARX coefficients 'a' (length {a.size}) and 'b' (length {b.size}) "
                          "must have the same non-zero length n")

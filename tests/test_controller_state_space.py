@@ -47,7 +47,9 @@ def test_to_control_has_the_same_transfer_function():
     np.testing.assert_allclose(den / den[0], [1.0, -1.6, 0.8], rtol=1e-9)
 
 
-@pytest.mark.parametrize("a, b", [([], []), ([0.5], [1.0, 2.0]), ([np.nan], [1.0])])
+# (10**400: an integer too large for a float raised OverflowError, not this ValueError)
+@pytest.mark.parametrize("a, b", [([], []), ([0.5], [1.0, 2.0]), ([np.nan], [1.0]),
+                                  ([10**400], [1.0]), ([0.5], [-10**400])])
 def test_bad_coefficients_are_rejected(a, b):
     with pytest.raises(ValueError, match="ARX coefficients"):
         arx_to_state_space(a, b)
