@@ -154,10 +154,14 @@ def _shaper_builder(type_name, make):
                              "shapes nothing the controller samples (a frequency in rad/s?)")
         shaper = make(frequency, float(parameters["damping_ratio"]))
         if shaper.duration_s > MAX_SHAPER_SAMPLES * step_s:  # (1e-300 Hz: a buffer of 1e302)
-            raise ValueError(f"case type '{type_name}': 'frequency_hz' {frequency:g} Hz delays a move "
+            # (the delay is half a damped period: a damping_ratio next to 1, 1 - 1e-16 at 10 Hz,
+            # gives it as well as a tiny frequency, so both keys are named)
+            raise ValueError(f"case type '{type_name}': 'frequency_hz' {frequency:g} Hz with "
+                             f"'damping_ratio' {float(parameters['damping_ratio'])!r} delays a move "
                              f"by {shaper.duration_s:.3g} s, more than {MAX_SHAPER_SAMPLES:g} "
                              f"controller samples ({MAX_SHAPER_SAMPLES * step_s:.3g} s); a shaper is "
-                             "tuned at a structural mode, a few tenths of a Hz or more")
+                             "tuned at a structural mode, a few tenths of a Hz or more, with a "
+                             "damping ratio below 1")
         return ShaperSlave(name, context, ShaperFilter(shaper, step_s))
     return build
 

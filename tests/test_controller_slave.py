@@ -195,6 +195,9 @@ def test_fixed_model_slave_runs_and_stays_finite():
     ("zvd", {"frequency_hz": 17.0, "damping_ratio": True}, "'damping_ratio' must be a finite number"),
     ("zv", {"frequency_hz": float("inf"), "damping_ratio": 0.01}, "'frequency_hz' must be a finite"),
     ("zv", {"frequency_hz": 1e-300, "damping_ratio": 0.01}, "delays a move by 5e\\+299 s, more than"),
+    # (the delay of a damping ratio next to 1 named only 'frequency_hz', 10 Hz, as its cause)
+    ("zv", {"frequency_hz": 10.0, "damping_ratio": 0.9999999999999999},
+     "'frequency_hz' 10 Hz with 'damping_ratio' 0.9999999999999999 delays a move by 3.36e\\+06 s"),
     ("zvd", {"frequency_hz": 300.0, "damping_ratio": 0.01}, "above the controller's Nyquist frequency, 200 Hz"),
 ])
 def test_bad_case_parameters_say_what_is_wrong(type_name, parameters, message):
