@@ -82,7 +82,9 @@ def write_calibrated_scenario(result, out_dir):
               f"{pathlib.Path(result.data.source).name}:\n# the original scenario plus the "
               f"effects found (docs/calibration.md).\n")
     for override in scenario.overrides:  # (--set: in the data below)
-        header += f"# with --set {override}\n"
+        # (on one line: a value with a line break, description=$'a\n b', left ' b' outside
+        # the comment, and the calibrated scenario was malformed YAML)
+        header += f"# with --set {' '.join(override.splitlines())}\n"
     for warning in result.warnings:  # (they belong with the file, not only the report)
         header += "# warning: " + warning.replace("\n", " ") + "\n"
     path.write_text(header + yaml.safe_dump(_clean(data), sort_keys=False))

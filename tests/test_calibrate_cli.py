@@ -195,6 +195,22 @@ def test_set_overrides_the_model_to_check_and_the_calibrated_scenario_holds_it(t
     assert bad.exit_code == 2 and "belt_stifness" in bad.output and "(set by --set)" in bad.output
 
 
+def test_a_set_value_with_a_line_break_leaves_the_calibrated_scenario_loadable(tmp_path):
+    # (review: the header's '# with --set description=a' comment ended at the line break
+    # and ' b' began the YAML: 'malformed YAML: mapping values are not allowed here')
+    from cmmvib.cosim.runner import run_case
+
+    scenario = load_scenario(write_scenario(tmp_path / "model.yaml"))
+    case = run_case(scenario, scenario.cases[0], tmp_path / "run")
+    result = CliRunner().invoke(_cli(), ["calibrate", str(case.log_path), "--scenario", str(scenario.path),
+                                         "--out", str(tmp_path / "out"), "--json", "--no-figures",
+                                         "--max-effects", "0", "--set", "description=a\n b"])
+    assert result.exit_code == 0, result.output
+    written = pathlib.Path(json.loads(result.output)["calibrated_scenario"])
+    assert "# with --set description=a  b\n" in written.read_text()
+    assert load_scenario(written).description == "a b"
+
+
 def test_the_log_of_a_third_party_plant_gives_its_carriage_position_by_the_runs_mapping(tmp_path):
     # A plant with its own name for the carriage position (CmmPlant's description with it
     # renamed: the binary serves value references) logs it as plant.x_m; the default
