@@ -315,7 +315,7 @@ def _read_mcap(path, step_s, names, position_required=False):
     for name, times, values in ((names["accel"], t_accel, accel), (names["command"], t_cmd, command)):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
-            raise DataError(f"value {values[bad[0]]!r} is not finite (sample {bad[0]})",
+            raise DataError(f"value {float(values[bad[0]])!r} is not finite (sample {bad[0]})",
                             file=path, row=int(bad[0]), column=name)
         back = np.flatnonzero(np.diff(times) <= 0.0)
         if back.size:
@@ -326,10 +326,23 @@ def _read_mcap(path, step_s, names, position_required=False):
     check_sample_times(path, t_accel, step_s, names["accel"], rows=0)
 
     def held(times, values, name):
+        # (as ident.data's MCAP reader: a channel without messages was an IndexError
+        # traceback, and one that ends early, in a log cut short, was held at its last value
+        # over the rest of the accelerometer without a word)
+        if not times.size:
+            raise DataError(f"the log holds no samples of '{name}'; need it over the accelerometer's "
+                            f"{t_accel[0]:.9g} .. {t_accel[-1]:.9g} s", file=path, column=name)
         index = np.searchsorted(times, t_accel + 1e-12, side="right") - 1
         if index[0] < 0:
             raise DataError(f"starts at {times[0]} s, after the accelerometer ({t_accel[0]} s)",
                             file=path, column=name)
+        interval = float(np.median(np.diff(times))) if times.size > 1 else 0.0
+        held_until = times[-1] + interval * (1.0 - INTERVAL_TOLERANCE) + 1e-12  # (its next would start)
+        if t_accel[-1] > held_until:
+            unknown = t_accel.size - int(np.searchsorted(t_accel, held_until, side="right"))
+            raise DataError(f"'{name}' ends at {times[-1]:.9g} s, before '{names['accel']}' "
+                            f"({t_accel[-1]:.9g} s): its value at the last {unknown} samples is "
+                            "unknown (a log cut short?)", file=path, column=name)
         return values[index]
 
     position = None

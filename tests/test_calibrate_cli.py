@@ -195,6 +195,52 @@ def test_set_overrides_the_model_to_check_and_the_calibrated_scenario_holds_it(t
     assert bad.exit_code == 2 and "belt_stifness" in bad.output and "(set by --set)" in bad.output
 
 
+def test_an_mcap_channel_empty_cut_short_or_with_nan_is_named(tmp_path, monkeypatch):
+    # (review: the defects fixed in ident.data's MCAP reader were in calibrate's too: an
+    # empty command or position channel was an IndexError traceback, one that ended early
+    # was held at its last value over the rest of the data without a word, and a NaN was
+    # 'value np.float64(nan)')
+    from cmmvib.cosim import logreader
+
+    time = np.arange(600) * STEP_S
+    accel = np.sin(time)
+    log = logreader.LogData(signals={})
+    monkeypatch.setattr(logreader, "read_log", lambda path: log)
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"")  # (read_log is replaced: the content is not read)
+    cases = [
+        ("controller.velocity_command", (np.zeros(0), np.zeros(0)), None,
+         r"no samples of 'controller.velocity_command'; need it over the accelerometer's 0 \.\. 1.4975 s"),
+        ("controller.velocity_command", (time[:100], np.zeros(100)), None,
+         r"'controller.velocity_command' ends at 0.2475 s, before 'controller.measurement' "
+         r"\(1.4975 s\): its value at the last 500 samples is unknown"),
+        ("plant.carriage_position", (time, np.zeros(600)), (np.zeros(0), np.zeros(0)),
+         "no samples of 'plant.carriage_position'"),
+        ("plant.carriage_position", (time, np.zeros(600)), (time[:50], np.zeros(50)),
+         "'plant.carriage_position' ends at 0.1225 s"),
+    ]
+    for column, command, position, message in cases:
+        log.signals.clear()
+        log.signals.update({"controller.measurement": (time, accel), "controller.velocity_command": command})
+        if position is not None:
+            log.signals["plant.carriage_position"] = position
+        with pytest.raises(DataError, match=message) as info:
+            read_measured_data(path, STEP_S)
+        assert info.value.column == column
+    # a command of the controller's rate and a position of the plant's fine step, both
+    # ending with the accelerometer, are held as before
+    fine = np.arange(6000) * STEP_S / 10
+    log.signals.update({"controller.velocity_command": (time, np.arange(600.0)),
+                        "plant.carriage_position": (fine, fine)})
+    measured = read_measured_data(path, STEP_S)
+    assert np.array_equal(measured.command, np.arange(600.0))
+    np.testing.assert_allclose(measured.position, time, atol=1e-12)
+    accel[5] = np.nan
+    with pytest.raises(DataError) as info:
+        read_measured_data(path, STEP_S)
+    assert "value nan is not finite (sample 5)" in str(info.value)
+
+
 def test_a_set_value_with_a_line_break_leaves_the_calibrated_scenario_loadable(tmp_path):
     # (review: the header's '# with --set description=a' comment ended at the line break
     # and ' b' began the YAML: 'malformed YAML: mapping values are not allowed here')
