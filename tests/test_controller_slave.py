@@ -183,6 +183,9 @@ def test_fixed_model_slave_runs_and_stays_finite():
     ("fixed_model", {"a": [0.5], "b": [0.1], "noise_mean_v": "0.1"}, "'noise_mean_v' must be a"),
     ("fixed_model", {"a": ["x"], "b": [0.1]}, "'a' must be a list of numbers"),
     ("fixed_model", {"a": [0.5], "b": 0.1}, "'b' must be a list of numbers"),
+    # (an integer too large for a float, a 400-digit YAML literal: OverflowError, no key)
+    ("fixed_model", {"a": [10**400], "b": [0.1]}, "'a' must be a list of numbers .*finite"),
+    ("fixed_model", {"a": [0.5], "b": [-10**400]}, "'b' must be a list of numbers .*finite"),
     ("zv", {"frequency_hz": 17.0}, "missing: damping_ratio"),
     ("zvd", {"frequency_hz": 17.0, "damping_ratio": 0.01, "order": 2}, "unknown: order"),
     # (ctrl-fuzz review: 'x' gave "could not convert string to float", naming no key; '17' and
@@ -192,6 +195,9 @@ def test_fixed_model_slave_runs_and_stays_finite():
     ("zvd", {"frequency_hz": 17.0, "damping_ratio": True}, "'damping_ratio' must be a finite number"),
     ("zv", {"frequency_hz": float("inf"), "damping_ratio": 0.01}, "'frequency_hz' must be a finite"),
     ("zv", {"frequency_hz": 1e-300, "damping_ratio": 0.01}, "delays a move by 5e\\+299 s, more than"),
+    # (the delay of a damping ratio next to 1 named only 'frequency_hz', 10 Hz, as its cause)
+    ("zv", {"frequency_hz": 10.0, "damping_ratio": 0.9999999999999999},
+     "'frequency_hz' 10 Hz with 'damping_ratio' 0.9999999999999999 delays a move by 3.36e\\+06 s"),
     ("zvd", {"frequency_hz": 300.0, "damping_ratio": 0.01}, "above the controller's Nyquist frequency, 200 Hz"),
 ])
 def test_bad_case_parameters_say_what_is_wrong(type_name, parameters, message):
