@@ -226,7 +226,8 @@ class ReferenceRamp:
 
 
 class StuckMeasurement:
-    """A stuck sensor: the same measured value over `samples` samples in a row.
+    """A stuck sensor: the same measured value over `samples` samples in a row, away from
+    the output's rest level.
 
     A working accelerometer's noise moves the A/D by a code or more from sample to
     sample; one whose cable or amplifier failed, or that sits at the A/D's rail, gives
@@ -234,27 +235,36 @@ class StuckMeasurement:
     agrees with it, so no other rule sees that the loop is blind, and the law goes on
     correcting a vibration it cannot measure (on the mode plant, a measurement stuck at
     9.995 V from 5 s on gave corrections of up to 8.5 V and 2-4 times the arm's
-    uncontrolled vibration). A noise-free simulation at rest repeats its value too; its
-    commands are 0 there, and the first sample that moves ends the fallback.
+    uncontrolled vibration). A quiet sensor on a fine A/D, or a noise-free simulation,
+    repeats its rest value too, also while it moves at constant speed: a value counts as
+    stuck only when it is more than `offset_v` from the output's noise mean (eq. 11) as it
+    was when the value began to repeat (the mean then follows the stuck value).
 
     Parameters
     ----------
     samples : int
         0 switches the rule off (:meth:`update` returns False).
+    offset_v : float
+        [V].
     """
 
-    def __init__(self, samples):
+    def __init__(self, samples, offset_v):
         self.samples = int(samples)
+        self.offset_v = float(offset_v)
         self.last = math.nan
         self.repeats = 0  # samples in a row equal to the one before
+        self.rest = 0.0  # the noise mean when the value began to repeat
 
-    def update(self, y):
-        """Take sample `y`; True while the last `samples` samples are one value."""
+    def update(self, y, noise_mean):
+        """Take sample `y` (`noise_mean`: the output's noise mean before it); True while the
+        last `samples` samples are one value, away from the rest level."""
         if not self.samples:
             return False
-        self.repeats = self.repeats + 1 if y == self.last else 0  # (nan: never equal)
-        self.last = y
-        return self.repeats >= self.samples - 1
+        if y == self.last:  # (nan: never equal)
+            self.repeats += 1
+        else:
+            self.repeats, self.last, self.rest = 0, y, noise_mean
+        return self.repeats >= self.samples - 1 and abs(y - self.rest) > self.offset_v
 
 
 class CarriageDirection:
@@ -680,7 +690,7 @@ class AdaptiveController:
         self.position_memories = {None: self.saved_models}
         self.rest_switches = 0
         self.moving = False
-        self.stuck = StuckMeasurement(settings.stuck_samples)
+        self.stuck = StuckMeasurement(settings.stuck_samples, settings.stuck_offset_v)
         self.carriage = CarriageDirection(settings.rest_direction_lag_s,
                                           settings.rest_direction_threshold_v,
                                           settings.sample_time_s)
@@ -807,7 +817,7 @@ class AdaptiveController:
         y = float(y_sample)
         reason = _bad_sample(y, settings)
         usable = not reason
-        stuck = self.stuck.update(y)
+        stuck = self.stuck.update(y, self.previous_noise_mean)
         identification = None
         excited = True
         if usable:
@@ -1018,7 +1028,7 @@ class FixedModelController:
         self.sample = 0
         self.last_record = None
         self._unstable_reason = None  # decided at the first sample
-        self.stuck = StuckMeasurement(settings.stuck_samples)
+        self.stuck = StuckMeasurement(settings.stuck_samples, settings.stuck_offset_v)
 
     def step(self, y_sample, reference_command, direction=0.0, arm_extension=None):
         """One sample; see :meth:`AdaptiveController.step` (direction and arm_extension
@@ -1026,7 +1036,7 @@ class FixedModelController:
         reference = float(reference_command) if math.isfinite(reference_command) else 0.0
         y = float(y_sample)
         reason = _bad_sample(y, self.settings)
-        stuck = self.stuck.update(y)
+        stuck = self.stuck.update(y, self.noise_mean_v)
         v, predict, model_stable, loop_radius = 0.0, None, None, math.nan
         estimate = self.core.kalman.state
         if not reason:

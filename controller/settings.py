@@ -250,10 +250,14 @@ class ControllerSettings:
     max_correction_v : float
         Limit of the control correction itself [V] (*not in the paper*).
     stuck_samples : int
-        A measurement that repeats exactly over this many samples in a row is a stuck
-        sensor (or one at the A/D's rail): no new control (fallback
-        ``measurement_stuck``) until it moves (*not in the paper*; both presets 40,
-        0.1 s at 400 Hz; 0: off; the rest of the supervision goes on as before).
+        A measurement that repeats exactly over this many samples in a row, more than
+        ``stuck_offset_v`` from the output's rest level, is a stuck sensor (or one at the
+        A/D's rail): no new control (fallback ``measurement_stuck``) until it moves (*not
+        in the paper*; both presets 40, 0.1 s at 400 Hz; 0: off; the rest of the
+        supervision goes on as before).
+    stuck_offset_v : float
+        [V]; the rest level is the noise mean (eq. 11) when the value began to repeat: a
+        quiet sensor or a noise-free simulation repeats that level itself (both presets 0.1).
     use_order_rule, use_noise_mean, use_identifiability, use_variance_test, \
 use_cusum, use_direction_change, use_transient_supervision, \
 use_covariance_reset, use_fallback : bool
@@ -320,6 +324,7 @@ use_covariance_reset, use_fallback : bool
     measurement_limit_v: float = 10.0
     max_correction_v: float = 5.0
     stuck_samples: int = 40
+    stuck_offset_v: float = 0.1
     use_order_rule: bool = True
     use_noise_mean: bool = True
     use_identifiability: bool = True
@@ -445,6 +450,9 @@ use_covariance_reset, use_fallback : bool
         if isinstance(stuck, bool) or not isinstance(stuck, numbers.Integral) or stuck < 0 or stuck == 1:
             raise ValueError("controller setting 'stuck_samples' must be 0 (off) or an integer >= 2, "
                              f"got {stuck!r}")
+        if not self.stuck_offset_v >= 0.0:
+            raise ValueError("controller setting 'stuck_offset_v' must be a number >= 0 [V], "
+                             f"got {self.stuck_offset_v!r}")
         fade = self.quiet_fade_samples
         if isinstance(fade, bool) or not isinstance(fade, numbers.Integral) or fade < 0:
             raise ValueError("controller setting 'quiet_fade_samples' must be an integer >= 0 "

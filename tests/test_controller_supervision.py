@@ -1210,6 +1210,37 @@ def test_a_stuck_sensor_stops_the_control_until_it_moves_again(name, stuck_at):
     assert np.sqrt(np.mean(true_y[blind] ** 2)) <= 1.05 * np.sqrt(np.mean(uncontrolled[blind] ** 2))
 
 
+@pytest.mark.parametrize("name", ["paper", "tuned"])
+@pytest.mark.parametrize("bits, noise_v", [(12, 0.0), (16, 2e-5)])
+def test_a_healthy_sensor_that_repeats_its_rest_level_is_not_stuck(name, bits, noise_v):
+    # (review of the rule: a noise-free plant on the 12-bit A/D, or a quiet accelerometer on
+    # a 16-bit one, repeats its rest level for 0.1 s and more, also while the carriage moves
+    # at constant speed; counted as stuck, the paper preset lost 435 samples of control and
+    # its J changed by a factor of 2-4) the commands are those with the rule off
+    from cmmvib.controller.mode_plant import ModePlant, ModePlantParameters
+    from cmmvib.cosim.cases import quantize
+
+    reference, direction = _to_and_fro(3000)
+
+    def run(settings):
+        controller = AdaptiveController(settings)
+        plant = ModePlant(ModePlantParameters(noise_v=noise_v, offset_v=0.02), seed=1)
+        commands, repeats, longest, previous = [], 0, 0, None
+        for k in range(reference.size):
+            y = quantize(plant.measure(), bits, 10.0)
+            repeats = repeats + 1 if y == previous else 0
+            longest, previous = max(longest, repeats + 1), y
+            commands.append(controller.step(y, reference[k], direction[k]))
+            plant.step(commands[-1])
+            assert controller.last_record.fallback_reason != "measurement_stuck"
+        return np.array(commands), longest
+
+    on, longest = run(preset(name))
+    off, _ = run(dataclasses.replace(preset(name), stuck_samples=0))
+    assert longest >= preset(name).stuck_samples  # the data do repeat a value that long
+    np.testing.assert_array_equal(on, off)
+
+
 def test_the_fixed_model_controller_stops_on_a_stuck_sensor_too():
     controller = FixedModelController(MODE_A, MODE_B, PAPER)
     reasons = []
@@ -1231,3 +1262,6 @@ def test_stuck_samples_0_switches_the_rule_off_and_other_values_are_checked():
     for bad in (1, -1, 2.5, True, "40"):
         with pytest.raises((ValueError, TypeError), match="stuck_samples"):
             ControllerSettings(stuck_samples=bad)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="stuck_offset_v"):
+            ControllerSettings(stuck_offset_v=bad)
