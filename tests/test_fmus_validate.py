@@ -10,7 +10,7 @@ from cmmvib.fmus.build import ensure_built
 
 from support.broken_fmus import build_broken_fmu
 from support.pythonfmu_plant import VENDOR_MAPPING_YAML, build_vendor_plant
-from support.thirdparty import SMALL, run_cli, write_scenario
+from support.thirdparty import SMALL, fmu_without_binaries, run_cli, write_scenario
 
 
 @pytest.fixture(scope="module")
@@ -129,13 +129,10 @@ def test_an_fmu_without_a_binary_for_this_platform_is_a_problem_without_the_tria
     if not sys.platform.startswith("linux"):
         pytest.skip("the platform folders named here are Linux x86-64's")
     source = ensure_built("CmmPlant", fmi_version=fmi_version, interface=interface)
-    windows_only = tmp_path / "windows_only.fmu"
-    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(windows_only, "w") as zout:
+    with zipfile.ZipFile(source) as zin:
         assert member in zin.namelist()
-        for item in zin.infolist():
-            if not item.filename.startswith("binaries/"):
-                zout.writestr(item, zin.read(item.filename))
-        zout.writestr("binaries/win64/CmmPlant.dll", b"MZ")
+    windows_only = fmu_without_binaries(source, tmp_path / "windows_only.fmu",
+                                        {"binaries/win64/CmmPlant.dll": b"MZ"})
     for trial in ("0", "40"):
         result = run_cli("fmus", "validate", windows_only, "--trial-steps", trial)
         assert result.exit_code == 5, result.output

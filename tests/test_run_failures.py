@@ -2,6 +2,7 @@
 
 import pytest
 from click.testing import CliRunner
+from support.thirdparty import fmu_without_binaries
 
 from cmmvib.cli.main import cli
 from cmmvib.cosim.cases import PassThrough, register_case
@@ -319,17 +320,12 @@ def _earlier_run(tmp_path):
 
 
 def test_a_case_that_fails_before_its_first_point_leaves_no_earlier_log_to_pass_for_its_own(tmp_path):
-    import zipfile
-
     from cmmvib.fmus.build import ensure_built
 
     out, earlier = _earlier_run(tmp_path)
     assert sorted(earlier) == ["j_table.json", "j_table.md", "none.mcap"]
-    no_binary = tmp_path / "nobin.fmu"  # fmi2Instantiate cannot load what is not there
-    with zipfile.ZipFile(ensure_built("CmmPlant")) as zin, zipfile.ZipFile(no_binary, "w") as zout:
-        for item in zin.infolist():
-            if not item.filename.startswith("binaries/"):
-                zout.writestr(item, zin.read(item.filename))
+    # fmi2Instantiate cannot load what is not there
+    no_binary = fmu_without_binaries(ensure_built("CmmPlant"), tmp_path / "nobin.fmu")
     result, out = _run(tmp_path, f"plant: {{fmu: {no_binary}}}\n")
     assert result.exit_code == 4, result.output
     message = result.output.strip().splitlines()[-1]
@@ -346,16 +342,10 @@ def test_an_fmi3_fmu_without_a_binary_for_this_platform_is_an_fmu_error_not_a_tr
     # A vendor's FMI 3.0 archive with binaries for another platform only (here: none): fmpy
     # raises a bare Exception ("Cannot find shared library"), which the FMI 3.0 slaves let
     # through as a traceback (exit 1) where the FMI 2.0 slave says what is wrong (exit 4).
-    import zipfile
-
     from cmmvib.fmus.build import ensure_built
 
-    no_binary = tmp_path / "nobin3.fmu"
-    with zipfile.ZipFile(ensure_built("CmmPlant", fmi_version=3, interface=interface)) as zin, \
-            zipfile.ZipFile(no_binary, "w") as zout:
-        for item in zin.infolist():
-            if not item.filename.startswith("binaries/"):
-                zout.writestr(item, zin.read(item.filename))
+    no_binary = fmu_without_binaries(ensure_built("CmmPlant", fmi_version=3, interface=interface),
+                                     tmp_path / "nobin3.fmu")
     result, out = _run(tmp_path, f"plant: {{fmu: {no_binary}}}\n")
     assert result.exit_code == 4, result.output
     message = result.output.strip().splitlines()[-1]

@@ -58,3 +58,16 @@ def edited_fmu(source, path, *edits):
                 data = text.encode()
             zout.writestr(item, data)
     return path
+
+
+def fmu_without_binaries(source, path, extra=None):
+    """A copy of the FMU ``source`` at ``path`` without its ``binaries/`` folder (an archive
+    for another platform, or none), plus the members ``extra`` ``{name: bytes}``; returns
+    ``path``."""
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(path, "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/"):
+                zout.writestr(item, zin.read(item.filename))
+        for name, data in (extra or {}).items():
+            zout.writestr(name, data)
+    return path
