@@ -26,7 +26,7 @@ import scipy.optimize
 
 from cmmvib.calibrate.diagnostics import MAX_LAG, MIN_SAMPLES, SEGMENT
 from cmmvib.cosim.errors import DataError
-from cmmvib.ident.data import read_csv_columns, resolve_signal
+from cmmvib.ident.data import held_at, read_csv_columns, resolve_signal
 
 __all__ = ["CSV_COLUMNS", "MCAP_COLUMNS", "INTERVAL_TOLERANCE", "DRIFT_TOLERANCE", "MeasuredData",
            "check_sample_times", "read_measured_data"]
@@ -325,25 +325,9 @@ def _read_mcap(path, step_s, names, position_required=False):
         raise DataError(f"only {t_accel.size} samples", file=path, column=names["accel"])
     check_sample_times(path, t_accel, step_s, names["accel"], rows=0)
 
-    def held(times, values, name):
-        # (as ident.data's MCAP reader: a channel without messages was an IndexError
-        # traceback, and one that ends early, in a log cut short, was held at its last value
-        # over the rest of the accelerometer without a word)
-        if not times.size:
-            raise DataError(f"the log holds no samples of '{name}'; need it over the accelerometer's "
-                            f"{t_accel[0]:.9g} .. {t_accel[-1]:.9g} s", file=path, column=name)
-        index = np.searchsorted(times, t_accel + 1e-12, side="right") - 1
-        if index[0] < 0:
-            raise DataError(f"starts at {times[0]} s, after the accelerometer ({t_accel[0]} s)",
-                            file=path, column=name)
-        interval = float(np.median(np.diff(times))) if times.size > 1 else 0.0
-        held_until = times[-1] + interval * (1.0 - INTERVAL_TOLERANCE) + 1e-12  # (its next would start)
-        if t_accel[-1] > held_until:
-            unknown = t_accel.size - int(np.searchsorted(t_accel, held_until, side="right"))
-            raise DataError(f"'{name}' ends at {times[-1]:.9g} s, before '{names['accel']}' "
-                            f"({t_accel[-1]:.9g} s): its value at the last {unknown} samples is "
-                            "unknown (a log cut short?)", file=path, column=name)
-        return values[index]
+    def held(times, values, name):  # (1e-12: the plant's fine-step times against the controller's)
+        return held_at(times, values, t_accel, name, names["accel"], path, over="the accelerometer's",
+                       unknown="its value at the last {} samples", slack=1e-12)
 
     position = None
     if position_required or (names.get("position") and (

@@ -21,7 +21,7 @@ from cmmvib.cosim.errors import DataError, decode_utf8
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 __all__ = ["Signals", "read_signals", "read_csv_signals", "read_csv_columns", "resolve_signal",
-           "check_uniform_sampling", "INTERVAL_TOLERANCE"]
+           "held_at", "check_uniform_sampling", "INTERVAL_TOLERANCE"]
 
 #: Column names used when the caller names none: of a CSV ...
 DEFAULT_INPUT_COLUMN = "velocity_command"
@@ -290,6 +290,56 @@ def resolve_signal(log, name, path):
     )
 
 
+def held_at(times, values, at, name, reference, path, *, over, unknown, slack=0.0, advice=""):
+    """The log channel ``name`` (samples ``values`` at ``times``) held (zero-order hold)
+    at the times ``at`` of the channel ``reference``, refused where the hold would invent it.
+
+    Identical time bases give the values unchanged. The channel must have samples, start
+    no later than ``at`` and reach its end: it is held up to one of its own intervals
+    after its last sample (the one its next sample would start), no further (in a log cut
+    short each slave's channel ends at another time).
+
+    Parameters
+    ----------
+    times, values : numpy.ndarray
+    at : numpy.ndarray
+        Increasing times [s], at least one.
+    name, reference : str
+        The channels' names, for the messages.
+    path : str or pathlib.Path
+        The log, for the messages.
+    over : str
+        What ``at`` is, possessive ("the output's").
+    unknown : str
+        The samples without a value, a format of their count ("the input of its last {}
+        samples").
+    slack : float
+        [s] added to ``at`` (a time written in another rounding).
+    advice : str
+        Appended to the message of a channel that ends early.
+
+    Raises
+    ------
+    DataError
+        Naming the file and ``name``.
+    """
+    if not times.size:  # (a channel without messages, as in a log cut short)
+        raise DataError(f"the log holds no samples of '{name}'; need it over {over} "
+                        f"{at[0]:.9g} .. {at[-1]:.9g} s", file=path, column=name)
+    index = np.searchsorted(times, at + slack, side="right") - 1
+    if index[0] < 0:
+        raise DataError(f"'{name}' starts at {times[0]} s, after '{reference}' ({at[0]} s)",
+                        file=path, column=name)
+    interval = float(np.median(np.diff(times))) if times.size > 1 else 0.0
+    held_until = times[-1] + interval * (1.0 - INTERVAL_TOLERANCE) + slack  # (its next would start)
+    if at[-1] > held_until:
+        count = at.size - int(np.searchsorted(at, held_until, side="right"))
+        raise DataError(f"'{name}' ends at {times[-1]:.9g} s, before '{reference}' ({at[-1]:.9g} s): "
+                        f"{unknown.format(count)} is unknown (a log cut short?){advice}",
+                        file=path, column=name)
+    return values[index]
+
+
 def _read_mcap(path, input_column, output_column):
     from cmmvib.cosim.logreader import read_log
 
@@ -313,33 +363,12 @@ def _read_mcap(path, input_column, output_column):
     if output_time.size < 3:
         raise DataError(f"only {output_time.size} samples of '{output_column}'; need at least 3",
                         file=path, column=output_column)
-    if not input_time.size:  # (a channel without messages, as in a log cut short)
-        raise DataError(f"the log holds no samples of '{input_column}'; need the input over the "
-                        f"output's {output_time[0]:.9g} .. {output_time[-1]:.9g} s",
-                        file=path, column=input_column)
-    # The input is held (zero-order hold) between its own samples: sample it at the
-    # output's times (identical time bases give the input unchanged).
-    index = np.searchsorted(input_time, output_time, side="right") - 1
-    if index[0] < 0:
-        raise DataError(
-            f"'{input_column}' starts at {input_time[0]} s, after '{output_column}' "
-            f"({output_time[0]} s)", file=path, column=input_column,
-        )
-    # ... but not beyond one of its own intervals after its last sample: the hold would invent
-    # the input there (a log cut short ends each slave's channel at another time).
-    interval = float(np.median(np.diff(input_time))) if input_time.size > 1 else 0.0
-    held_until = input_time[-1] + interval * (1.0 - INTERVAL_TOLERANCE)  # (its next would start)
-    if output_time[-1] > held_until:
-        unknown = output_time.size - int(np.searchsorted(output_time, held_until, side="right"))
-        raise DataError(
-            f"'{input_column}' ends at {input_time[-1]:.9g} s, before '{output_column}' "
-            f"({output_time[-1]:.9g} s): the input of its last {unknown} samples is "
-            "unknown (a log cut short?); choose an input and an output of one slave, which end "
-            "together", file=path, column=input_column,
-        )
+    held = held_at(input_time, input_values, output_time, input_column, output_column, path,
+                   over="the output's", unknown="the input of its last {} samples",
+                   advice="; choose an input and an output of one slave, which end together")
     return Signals(
         time_s=output_time,
-        input=input_values[index],
+        input=held,
         output=output_values,
         input_name=input_column,
         output_name=output_column,
