@@ -438,23 +438,22 @@ use_covariance_reset, use_fallback : bool
                 raise ValueError(f"controller setting '{name}' must be an integer >= 1, "
                                  f"got {getattr(self, name)!r}")
         switches = self.rest_direction_switches
-        if isinstance(switches, bool) or not isinstance(switches, numbers.Integral) or switches < 0:
+        if switches < 0:  # (an integer: checked with every field's type above)
             raise ValueError("controller setting 'rest_direction_switches' must be an integer "
                              f">= 0 (0: no limit), got {self.rest_direction_switches!r}")
         ratio = self.quiet_control_ratio
-        if not (isinstance(ratio, (int, float)) and not isinstance(ratio, bool)
-                and (ratio == 0.0 or ratio > 1.0)):
+        if not (ratio == 0.0 or ratio > 1.0):
             raise ValueError("controller setting 'quiet_control_ratio' must be 0 (off) or > 1, "
                              f"got {ratio!r}")
         stuck = self.stuck_samples
-        if isinstance(stuck, bool) or not isinstance(stuck, numbers.Integral) or stuck < 0 or stuck == 1:
+        if stuck < 0 or stuck == 1:
             raise ValueError("controller setting 'stuck_samples' must be 0 (off) or an integer >= 2, "
                              f"got {stuck!r}")
         if not self.stuck_offset_v >= 0.0:
             raise ValueError("controller setting 'stuck_offset_v' must be a number >= 0 [V], "
                              f"got {self.stuck_offset_v!r}")
         fade = self.quiet_fade_samples
-        if isinstance(fade, bool) or not isinstance(fade, numbers.Integral) or fade < 0:
+        if fade < 0:
             raise ValueError("controller setting 'quiet_fade_samples' must be an integer >= 0 "
                              f"(0: no fade), got {fade!r}")
         if int(self.excitation_hold_samples) < 0:
