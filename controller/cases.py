@@ -75,7 +75,7 @@ def settings_from_parameters(parameters, context, allowed_extra=()):
         expected = type(getattr(base, key))
         if expected is bool and not isinstance(value, bool):
             raise TypeError(f"controller parameter '{key}' must be true or false, got {value!r}")
-        if expected in (int, float) and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        if expected in (int, float) and not _is_number(value):
             raise TypeError(f"controller parameter '{key}' must be a number, got {value!r}")
         if expected in (int, float) and not _is_finite(value):  # (10**400: not a float)
             raise ValueError(f"controller parameter '{key}' must be a finite number, got {value!r}")
