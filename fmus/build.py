@@ -24,6 +24,7 @@ The FMI 2.0 and 3.0 standard headers are taken from FMPy (a dependency),
 which ships the Modelica Association's headers unchanged.
 """
 
+import decimal
 import hashlib
 import os
 import re
@@ -41,7 +42,7 @@ from pathlib import Path
 from cmmvib.cosim.errors import BuildError
 
 __all__ = ["MODELS", "FMI_VERSIONS", "INTERFACES", "FmuSources", "model_sources", "model_description_text",
-           "parameter_start_values", "exclusive_minimums", "ensure_built", "build_fmu", "cache_dir", "source_hash",
+           "parameter_start_values", "exclusive_minimums", "fixed_solver_step_ns", "ensure_built", "build_fmu", "cache_dir", "source_hash",
            "fmu_file_name", "c_compiler", "compiler_identity", "CFLAGS"]
 
 #: The models this project builds, by model identifier.
@@ -448,6 +449,7 @@ def exclusive_minimums(name):
     return dict(_exclusive_minimum_items(name))
 
 
+@lru_cache(maxsize=None)
 def fixed_solver_step_ns(name):
     """The fixed solver step of a built-in model's co-simulation FMU [ns], from its
     ``config.h`` (``FIXED_SOLVER_STEP``): a communication step must be a whole number of
@@ -459,10 +461,10 @@ def fixed_solver_step_ns(name):
         One of :data:`MODELS`.
     """
     text = _fixed_solver_step(model_sources(name).model_dir)
-    step_ns = float(text) * 1e9
-    if not (step_ns >= 1 and step_ns == round(step_ns)):
+    step_ns = decimal.Decimal(text) * 10**9  # (exact: 6.25e-5 * 1e9 in floats is 62500 only by luck)
+    if not (step_ns >= 1 and step_ns == step_ns.to_integral_value()):
         raise ValueError(f"{name}/config.h: FIXED_SOLVER_STEP {text} is not a whole number of nanoseconds")
-    return int(round(step_ns))
+    return int(step_ns)
 
 
 def _fmi_header_dir():
