@@ -652,10 +652,10 @@ class Master:
     def _set_up(self, start_time_ns, stop_time_ns):
         """``setup`` then ``start`` every slave; a slave that raises anything but a cmmvib
         error (an FMU's FmuError names its call) fails as at a point: a SlaveError naming it."""
-        for method in ("setup", "start"):
+        for method, arguments in (("setup", (start_time_ns, stop_time_ns)), ("start", ())):
             for number, slave in enumerate(self.slaves):
                 try:
-                    getattr(slave, method)(*((start_time_ns, stop_time_ns) if method == "setup" else ()))
+                    getattr(slave, method)(*arguments)
                 except CmmvibError:
                     raise
                 except Exception as exc:  # noqa: BLE001 - a Python slave's (a controller's) own error
